@@ -1,0 +1,1 @@
+"""Reserved layer: see README (filled by later issues)."""
