@@ -1,0 +1,56 @@
+"""Persistent workspaces: one planning task each, stored in SQLite at ``settings.db_path``.
+
+>>> store = WorkspaceStore(settings.db_path)          # doctest: +SKIP
+>>> ws = store.create("blocks world")                  # doctest: +SKIP
+>>> v = store.commit(ws.id, "domain", code, author="client", reason="first draft")  # doctest: +SKIP
+
+See :mod:`tapas_mcp.workspaces.store` for the durability / concurrency guarantees.
+"""
+
+from tapas_mcp.workspaces.models import (
+    ARTIFACT_KINDS,
+    CODE_KINDS,
+    PDDL_KINDS,
+    ArtifactKind,
+    ArtifactVersion,
+    BuildRecord,
+    CallRecord,
+    PlanOrigin,
+    PlanRecord,
+    WorkspaceInfo,
+    WorkspaceSource,
+    WorkspaceState,
+)
+from tapas_mcp.workspaces.store import (
+    SCHEMA_VERSION,
+    WORKSPACE_ID_RE,
+    WorkspaceStore,
+    new_workspace_id,
+    sha256_text,
+    unified_diff,
+    validate_kind,
+    validate_workspace_id,
+)
+
+__all__ = [
+    "WorkspaceStore",
+    "WorkspaceInfo",
+    "ArtifactVersion",
+    "BuildRecord",
+    "PlanRecord",
+    "CallRecord",
+    "WorkspaceState",
+    "ArtifactKind",
+    "ARTIFACT_KINDS",
+    "CODE_KINDS",
+    "PDDL_KINDS",
+    "PlanOrigin",
+    "WorkspaceSource",
+    "SCHEMA_VERSION",
+    "WORKSPACE_ID_RE",
+    "new_workspace_id",
+    "validate_workspace_id",
+    "validate_kind",
+    "sha256_text",
+    "unified_diff",
+]

@@ -1,0 +1,116 @@
+"""Pydantic models returned by :class:`tapas_mcp.workspaces.store.WorkspaceStore`.
+
+All models are plain JSON-able data (``extra="forbid"``) so tools can return them as structured
+content unchanged.  Timestamps are UTC ISO-8601 strings with microseconds and a ``+00:00`` offset.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = [
+    "ArtifactKind",
+    "ARTIFACT_KINDS",
+    "CODE_KINDS",
+    "PDDL_KINDS",
+    "WorkspaceSource",
+    "PlanOrigin",
+    "WorkspaceInfo",
+    "ArtifactVersion",
+    "BuildRecord",
+    "PlanRecord",
+    "CallRecord",
+    "WorkspaceState",
+]
+
+ArtifactKind = Literal["domain", "initial_state", "goal", "domain_pddl", "problem_pddl"]
+#: UP Python code parts, in execution order.
+CODE_KINDS: tuple[str, ...] = ("domain", "initial_state", "goal")
+#: PDDL source texts.
+PDDL_KINDS: tuple[str, ...] = ("domain_pddl", "problem_pddl")
+ARTIFACT_KINDS: tuple[str, ...] = CODE_KINDS + PDDL_KINDS
+
+WorkspaceSource = Literal["code", "pddl"]
+PlanOrigin = Literal["code", "pddl"]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class WorkspaceInfo(_Model):
+    """Metadata of one workspace (one planning task)."""
+
+    id: str = Field(description="workspace id, 'ws-' + 16 lowercase base32 characters")
+    title: str | None = None
+    created_at: str
+    updated_at: str = Field(description="last artifact commit, build, plan or state change")
+    source: WorkspaceSource | None = Field(
+        default=None, description="where the model comes from: UP 'code' or 'pddl' (set by the first commit unless given)"
+    )
+    versions: dict[str, int] = Field(default_factory=dict, description="current version of each committed artifact kind")
+    state_version: int = Field(default=0, description="version of the workspace's JSON state (0: never set)")
+
+
+class ArtifactVersion(_Model):
+    """One committed version of an artifact (UP code part or PDDL text)."""
+
+    workspace_id: str
+    kind: ArtifactKind
+    version: int = Field(description="1, 2, ... per (workspace, kind), without gaps")
+    text: str | None = Field(default=None, description="full text (omitted in history listings unless asked for)")
+    sha256: str = Field(description="hex SHA-256 of the UTF-8 text")
+    size: int = Field(description="UTF-8 size of the text in bytes")
+    author: str = Field(description="who committed it, e.g. 'client', 'domain_generator', 'debugger'")
+    reason: str = Field(default="", description="why it was committed")
+    created_at: str
+    diff: str | None = Field(default=None, description="unified diff from the previous version (None for version 1)")
+    unchanged: bool = Field(
+        default=False, description="true when the commit was identical to the current version and nothing was written"
+    )
+
+
+class BuildRecord(_Model):
+    """A recorded model build (a ModelBuild-like JSON dict) with the artifact versions it was built from."""
+
+    id: int
+    workspace_id: str
+    created_at: str
+    ok: bool | None = Field(default=None, description="the build's 'ok' field, if it had one")
+    build: dict[str, Any]
+    sources: dict[str, int] = Field(default_factory=dict, description="{artifact kind: version} used")
+
+
+class PlanRecord(_Model):
+    """A recorded solve result (a SolveResult-like JSON dict)."""
+
+    id: int
+    workspace_id: str
+    created_at: str
+    origin: PlanOrigin = Field(description="whether the plan was computed from the 'pddl' texts or the UP 'code'")
+    status: str | None = Field(default=None, description="the result's 'status' field, if it had one")
+    result: dict[str, Any]
+    sources: dict[str, int] = Field(default_factory=dict, description="{artifact kind: version} used")
+
+
+class CallRecord(_Model):
+    """One logged tool call."""
+
+    id: int
+    workspace_id: str | None = None
+    created_at: str
+    tool: str
+    args: dict[str, Any] = Field(default_factory=dict, description="truncated summary of the arguments")
+    outcome: str = Field(description="'ok' or an error code")
+    elapsed_s: float
+
+
+class WorkspaceState(_Model):
+    """The small free-form JSON state later layers keep per workspace (e.g. pending questions)."""
+
+    workspace_id: str
+    state: dict[str, Any] = Field(default_factory=dict)
+    version: int = Field(description="0 before the first set, then 1, 2, ...")
+    updated_at: str | None = None

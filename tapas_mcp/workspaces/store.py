@@ -1,0 +1,1067 @@
+"""Persistent workspace store on SQLite (standard library ``sqlite3`` only).
+
+One *workspace* holds one planning task: versioned artifacts (UP code parts and PDDL texts), the
+builds and plans computed from them, a tool-call log and a small JSON state for later layers.
+
+Durability and concurrency
+--------------------------
+* WAL journal, ``synchronous=FULL`` (a committed transaction survives a crash or power loss),
+  foreign keys on, ``busy_timeout`` so concurrent writers wait instead of failing.
+* Every write is exactly one ``BEGIN IMMEDIATE`` transaction: the write lock is taken *before*
+  the current version is read, so two threads or two processes can never allocate the same
+  version or lose a write; a crash (even ``kill -9``) leaves either the old or the new state.
+* Connections are pooled: a thread borrows one for a single operation and returns it, so the
+  store is safe to call from any thread (e.g. ``anyio.to_thread``).  In-process writers are
+  additionally serialised by a lock (fast hand-off instead of SQLite's sleeping busy handler);
+  writers in other processes are serialised by SQLite's file locks.
+* The schema is versioned (table ``schema_version``); :data:`MIGRATIONS` is applied in order at
+  open time, inside one transaction.  A database written by a newer schema is refused.
+
+Input checking
+--------------
+Workspace ids are validated strictly (``^ws-[a-z2-7]{16}$``) before they reach SQL or any path:
+malformed ids raise :class:`~tapas_mcp.errors.InvalidInput`, unknown ones
+:class:`~tapas_mcp.errors.NotFound`.  Texts, reasons, JSON payloads and limits are size-capped
+(:class:`~tapas_mcp.errors.InvalidInput`).
+"""
+
+from __future__ import annotations
+
+import base64
+import difflib
+import hashlib
+import json
+import logging
+import math
+import os
+import re
+import secrets
+import sqlite3
+import threading
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel
+
+from tapas_mcp.errors import Busy, ConfigError, Conflict, InvalidInput, NotFound, TapasError
+from tapas_mcp.workspaces.models import (
+    ARTIFACT_KINDS,
+    CODE_KINDS,
+    PDDL_KINDS,
+    ArtifactVersion,
+    BuildRecord,
+    CallRecord,
+    PlanRecord,
+    WorkspaceInfo,
+    WorkspaceState,
+)
+
+__all__ = [
+    "WorkspaceStore",
+    "SCHEMA_VERSION",
+    "MIGRATIONS",
+    "WORKSPACE_ID_RE",
+    "new_workspace_id",
+    "validate_workspace_id",
+    "validate_kind",
+    "unified_diff",
+    "sha256_text",
+]
+
+log = logging.getLogger(__name__)
+
+WORKSPACE_ID_RE = re.compile(r"ws-[a-z2-7]{16}")
+_AUTHOR_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:@/-]{0,63}")
+_TOOL_RE = re.compile(r"[A-Za-z0-9_.:/-]{1,128}")
+_OUTCOME_RE = re.compile(r"[A-Za-z0-9_.:-]{1,64}")
+
+DEFAULT_MAX_TEXT_BYTES = 2_000_000
+DEFAULT_MAX_JSON_BYTES = 8_000_000
+DEFAULT_MAX_STATE_BYTES = 64_000
+DEFAULT_MAX_ARGS_BYTES = 4_096
+DEFAULT_MAX_DIFF_BYTES = 1_000_000
+MAX_TITLE_CHARS = 200
+MAX_REASON_CHARS = 4_000
+MAX_LIMIT = 1_000
+
+# --------------------------------------------------------------------------------------------
+# schema
+
+#: Ordered migrations: ``(version, [statements])``.  Append new entries; never edit old ones.
+MIGRATIONS: list[tuple[int, list[str]]] = [
+    (
+        1,
+        [
+            """CREATE TABLE workspaces (
+                id            TEXT PRIMARY KEY,
+                title         TEXT,
+                created_at    TEXT NOT NULL,
+                updated_at    TEXT NOT NULL,
+                source        TEXT CHECK (source IS NULL OR source IN ('code', 'pddl')),
+                state         TEXT NOT NULL DEFAULT '{}',
+                state_version INTEGER NOT NULL DEFAULT 0,
+                state_updated_at TEXT
+            )""",
+            "CREATE INDEX workspaces_updated ON workspaces(updated_at)",
+            """CREATE TABLE artifacts (
+                id           INTEGER PRIMARY KEY AUTOINCREMENT,
+                workspace_id TEXT NOT NULL REFERENCES workspaces(id) ON DELETE CASCADE,
+                kind         TEXT NOT NULL CHECK (kind IN
+                               ('domain', 'initial_state', 'goal', 'domain_pddl', 'problem_pddl')),
+                version      INTEGER NOT NULL CHECK (version >= 1),
+                text         TEXT NOT NULL,
+                sha256       TEXT NOT NULL,
+                size         INTEGER NOT NULL,
+                author       TEXT NOT NULL,
+                reason       TEXT NOT NULL DEFAULT '',
+                created_at   TEXT NOT NULL,
+                diff         TEXT,
+                UNIQUE (workspace_id, kind, version)
+            )""",
+            """CREATE TABLE builds (
+                id           INTEGER PRIMARY KEY AUTOINCREMENT,
+                workspace_id TEXT NOT NULL REFERENCES workspaces(id) ON DELETE CASCADE,
+                created_at   TEXT NOT NULL,
+                ok           INTEGER,
+                data         TEXT NOT NULL,
+                sources      TEXT NOT NULL
+            )""",
+            "CREATE INDEX builds_ws ON builds(workspace_id, id)",
+            """CREATE TABLE plans (
+                id           INTEGER PRIMARY KEY AUTOINCREMENT,
+                workspace_id TEXT NOT NULL REFERENCES workspaces(id) ON DELETE CASCADE,
+                created_at   TEXT NOT NULL,
+                origin       TEXT NOT NULL CHECK (origin IN ('code', 'pddl')),
+                status       TEXT,
+                data         TEXT NOT NULL,
+                sources      TEXT NOT NULL
+            )""",
+            "CREATE INDEX plans_ws ON plans(workspace_id, id)",
+            # no foreign key: calls that failed on an unknown workspace are logged too
+            """CREATE TABLE calls (
+                id           INTEGER PRIMARY KEY AUTOINCREMENT,
+                workspace_id TEXT,
+                created_at   TEXT NOT NULL,
+                tool         TEXT NOT NULL,
+                args         TEXT NOT NULL,
+                outcome      TEXT NOT NULL,
+                elapsed_s    REAL NOT NULL
+            )""",
+            "CREATE INDEX calls_ws ON calls(workspace_id, id)",
+        ],
+    ),
+]
+SCHEMA_VERSION = MIGRATIONS[-1][0]
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="microseconds")
+
+
+def new_workspace_id() -> str:
+    """A fresh random id: ``"ws-"`` + 16 lowercase base32 characters (80 bits from :mod:`secrets`)."""
+    return "ws-" + base64.b32encode(secrets.token_bytes(10)).decode("ascii").lower()
+
+
+def validate_workspace_id(ws: object) -> str:
+    """Return ``ws`` if it is a well-formed workspace id, else raise :class:`InvalidInput`.
+
+    The check is a full-string match on ASCII ``[a-z2-7]`` so no separator, dot, percent
+    escape, NUL, newline or non-ASCII character can ever get through.
+    """
+    if not isinstance(ws, str) or len(ws) != 19 or not WORKSPACE_ID_RE.fullmatch(ws):
+        shown = repr(ws)
+        if len(shown) > 60:
+            shown = shown[:57] + "..."
+        raise InvalidInput(
+            f"malformed workspace id {shown}",
+            hint="workspace ids look like 'ws-' followed by 16 characters a-z/2-7, as returned by create",
+            details={"field": "workspace_id"},
+        )
+    return ws
+
+
+def validate_kind(kind: object) -> str:
+    """Return ``kind`` if it is an artifact kind, else raise :class:`InvalidInput`."""
+    if not isinstance(kind, str) or kind not in ARTIFACT_KINDS:
+        raise InvalidInput(
+            f"unknown artifact kind {kind!r}",
+            hint=f"use one of: {', '.join(ARTIFACT_KINDS)}",
+            details={"field": "kind"},
+        )
+    return kind
+
+
+def sha256_text(text: str) -> str:
+    """Hex SHA-256 of the UTF-8 encoding of ``text``."""
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def unified_diff(old: str, new: str, fromfile: str, tofile: str, *, max_bytes: int = DEFAULT_MAX_DIFF_BYTES) -> str:
+    """A git-style unified diff of two texts (``\\ No newline at end of file`` markers included).
+
+    Diffs longer than ``max_bytes`` characters are cut with a trailing marker line.
+    """
+    out: list[str] = []
+    total = 0
+    for line in difflib.unified_diff(
+        old.splitlines(keepends=True), new.splitlines(keepends=True), fromfile=fromfile, tofile=tofile, n=3
+    ):
+        if not line.endswith("\n"):
+            line += "\n\\ No newline at end of file\n"
+        total += len(line)
+        if total > max_bytes:
+            out.append(f"... diff truncated at {max_bytes} characters ...\n")
+            break
+        out.append(line)
+    return "".join(out)
+
+
+def _check_int(name: str, value: object, *, minimum: int, maximum: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum or (maximum is not None and value > maximum):
+        rng = f">= {minimum}" if maximum is None else f"between {minimum} and {maximum}"
+        raise InvalidInput(f"{name} must be an integer {rng}, got {value!r}", details={"field": name})
+    return value
+
+
+def _check_text(name: str, value: object, *, max_bytes: int, allow_empty: bool = True) -> str:
+    if not isinstance(value, str):
+        raise InvalidInput(f"{name} must be a string, got {type(value).__name__}", details={"field": name})
+    try:
+        size = len(value.encode("utf-8"))
+    except UnicodeEncodeError:
+        raise InvalidInput(f"{name} is not valid Unicode (lone surrogate)", details={"field": name}) from None
+    if size > max_bytes:
+        raise InvalidInput(
+            f"{name} is too large: {size} bytes (limit {max_bytes})",
+            hint="split or shorten it",
+            details={"field": name, "size": size, "limit": max_bytes},
+        )
+    if "\x00" in value:
+        raise InvalidInput(f"{name} contains a NUL character", details={"field": name})
+    if not allow_empty and not value.strip():
+        raise InvalidInput(f"{name} must not be empty", details={"field": name})
+    return value
+
+
+def _to_json_dict(name: str, value: object, *, max_bytes: int) -> tuple[dict[str, Any], str]:
+    """Validate a JSON object (dict or pydantic model) and return it with its canonical dump."""
+    if isinstance(value, BaseModel):
+        value = value.model_dump(mode="json")
+    if not isinstance(value, Mapping):
+        raise InvalidInput(f"{name} must be a JSON object (dict), got {type(value).__name__}", details={"field": name})
+    try:
+        text = json.dumps(dict(value), ensure_ascii=False, separators=(",", ":"), allow_nan=True)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"{name} is not JSON-serialisable: {exc}", details={"field": name}) from None
+    try:
+        size = len(text.encode("utf-8"))
+    except UnicodeEncodeError:
+        raise InvalidInput(f"{name} contains invalid Unicode (lone surrogate)", details={"field": name}) from None
+    if size > max_bytes:
+        raise InvalidInput(
+            f"{name} is too large: {size} bytes of JSON (limit {max_bytes})", details={"field": name, "size": size}
+        )
+    return json.loads(text), text
+
+
+def _summarize(value: Any, depth: int = 0) -> Any:
+    """Shrink an arguments structure for the call log (long strings, long lists, deep nesting)."""
+    if isinstance(value, BaseModel):
+        value = value.model_dump(mode="json")
+    if value is None or isinstance(value, (bool, int)):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else repr(value)
+    if isinstance(value, str):
+        value = value.encode("utf-8", "replace").decode("utf-8")  # lone surrogates -> '?'
+        return value if len(value) <= 300 else value[:300] + f"...(+{len(value) - 300} chars)"
+    if depth >= 4:
+        return _summarize(repr(value), depth)
+    if isinstance(value, Mapping):
+        items = list(value.items())
+        out = {_summarize(str(k)[:100], depth): _summarize(v, depth + 1) for k, v in items[:50]}
+        if len(items) > 50:
+            out["..."] = f"+{len(items) - 50} keys"
+        return out
+    if isinstance(value, (list, tuple, set, frozenset)):
+        seq = list(value)
+        out_list = [_summarize(v, depth + 1) for v in seq[:20]]
+        if len(seq) > 20:
+            out_list.append(f"...(+{len(seq) - 20} items)")
+        return out_list
+    return _summarize(repr(value), depth)
+
+
+def _is_busy(exc: sqlite3.OperationalError) -> bool:
+    msg = str(exc).lower()
+    return "locked" in msg or "busy" in msg
+
+
+# --------------------------------------------------------------------------------------------
+# the store
+
+
+class WorkspaceStore:
+    """Thread- and process-safe SQLite store of workspaces.
+
+    ``WorkspaceStore(settings.db_path)`` (or :meth:`from_settings`).  Methods take and return
+    plain values / pydantic models from :mod:`tapas_mcp.workspaces.models`; errors are
+    :mod:`tapas_mcp.errors` exceptions (InvalidInput, NotFound, Conflict, Busy).
+    """
+
+    def __init__(
+        self,
+        db_path: str | os.PathLike[str],
+        *,
+        max_text_bytes: int = DEFAULT_MAX_TEXT_BYTES,
+        max_json_bytes: int = DEFAULT_MAX_JSON_BYTES,
+        max_state_bytes: int = DEFAULT_MAX_STATE_BYTES,
+        max_args_bytes: int = DEFAULT_MAX_ARGS_BYTES,
+        busy_timeout_s: float = 30.0,
+        max_idle_connections: int = 8,
+    ) -> None:
+        self.db_path = Path(db_path)
+        self.max_text_bytes = max_text_bytes
+        self.max_json_bytes = max_json_bytes
+        self.max_state_bytes = max_state_bytes
+        self.max_args_bytes = max_args_bytes
+        self.busy_timeout_s = busy_timeout_s
+        self._max_idle = max_idle_connections
+        self._pool: list[sqlite3.Connection] = []
+        self._all: set[sqlite3.Connection] = set()
+        self._pool_lock = threading.Lock()
+        self._write_lock = threading.Lock()
+        self._closed = False
+        self._pid = os.getpid()
+        self._prepare_files()
+        conn = self._acquire()
+        try:
+            self._migrate(conn)
+        finally:
+            self._release(conn)
+
+    @classmethod
+    def from_settings(cls, settings: Any, **kwargs: Any) -> "WorkspaceStore":
+        """Open the store at ``settings.db_path``; the text cap defaults to ``settings.max_pddl_bytes``."""
+        kwargs.setdefault("max_text_bytes", getattr(settings, "max_pddl_bytes", DEFAULT_MAX_TEXT_BYTES))
+        return cls(settings.db_path, **kwargs)
+
+    # ------------------------------------------------------------------ connections
+
+    def _prepare_files(self) -> None:
+        parent = self.db_path.parent
+        missing: list[Path] = []
+        p = parent
+        while not p.exists():
+            missing.append(p)
+            p = p.parent
+        parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+        for d in missing:  # mkdir's mode is filtered by the umask: enforce it on what we created
+            try:
+                os.chmod(d, 0o700)
+            except OSError:  # pragma: no cover
+                pass
+        if not self.db_path.exists():
+            fd = os.open(self.db_path, os.O_RDWR | os.O_CREAT, 0o600)
+            os.close(fd)
+
+    def _connect(self) -> sqlite3.Connection:
+        conn = sqlite3.connect(
+            str(self.db_path), timeout=self.busy_timeout_s, isolation_level=None, check_same_thread=False
+        )
+        try:
+            conn.execute(f"PRAGMA busy_timeout = {int(self.busy_timeout_s * 1000)}")
+            mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+            if str(mode).lower() != "wal":  # pragma: no cover - e.g. an unsupported filesystem
+                log.warning("SQLite journal_mode is %s, not wal, for %s", mode, self.db_path)
+            conn.execute("PRAGMA synchronous = FULL")
+            conn.execute("PRAGMA foreign_keys = ON")
+        except sqlite3.OperationalError as exc:
+            conn.close()
+            if _is_busy(exc):
+                raise Busy("workspace database is busy", hint="retry shortly") from None
+            raise TapasError(f"cannot open workspace database {self.db_path}: {exc}", code="storage_error") from None
+        except BaseException:
+            conn.close()
+            raise
+        return conn
+
+    def _acquire(self) -> sqlite3.Connection:
+        with self._pool_lock:
+            if self._closed:
+                raise TapasError("workspace store is closed", code="storage_error")
+            if os.getpid() != self._pid:
+                # forked child: never reuse the parent's connections (do not close them either)
+                self._pool = []
+                self._all = set()
+                self._pid = os.getpid()
+                self._write_lock = threading.Lock()
+            if self._pool:
+                return self._pool.pop()
+        conn = self._connect()
+        with self._pool_lock:
+            self._all.add(conn)
+        return conn
+
+    def _release(self, conn: sqlite3.Connection) -> None:
+        if conn.in_transaction:  # pragma: no cover - defensive
+            try:
+                conn.rollback()
+            except sqlite3.Error:
+                pass
+        with self._pool_lock:
+            if not self._closed and len(self._pool) < self._max_idle and conn in self._all:
+                self._pool.append(conn)
+                return
+            self._all.discard(conn)
+        conn.close()
+
+    @contextmanager
+    def _tx(self, write: bool) -> Iterator[sqlite3.Connection]:
+        """One transaction: ``BEGIN IMMEDIATE`` for writes (lock first, then read), ``BEGIN`` for reads."""
+        conn = self._acquire()
+        lock = self._write_lock if write else None
+        try:
+            if lock is not None:
+                if not lock.acquire(timeout=self.busy_timeout_s):
+                    raise Busy("workspace database is busy (in-process writers)", hint="retry shortly")
+            try:
+                conn.execute("BEGIN IMMEDIATE" if write else "BEGIN")
+                try:
+                    yield conn
+                    conn.execute("COMMIT")
+                except BaseException:
+                    if conn.in_transaction:
+                        try:
+                            conn.execute("ROLLBACK")
+                        except sqlite3.Error:  # pragma: no cover
+                            pass
+                    raise
+            finally:
+                if lock is not None:
+                    lock.release()
+        except sqlite3.OperationalError as exc:
+            if _is_busy(exc):
+                raise Busy("workspace database is busy", hint="retry shortly", details={"sqlite": str(exc)}) from None
+            raise TapasError(f"workspace database error: {exc}", code="storage_error") from None
+        except sqlite3.DatabaseError as exc:
+            raise TapasError(f"workspace database error: {exc}", code="storage_error") from None
+        finally:
+            self._release(conn)
+
+    def _migrate(self, conn: sqlite3.Connection) -> None:
+        with self._write_lock:
+            try:
+                conn.execute("BEGIN IMMEDIATE")
+                conn.execute("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)")
+                row = conn.execute("SELECT MAX(version) FROM schema_version").fetchone()
+                current = row[0] or 0
+                if current > SCHEMA_VERSION:
+                    raise ConfigError(
+                        f"workspace database {self.db_path} has schema version {current}, "
+                        f"newer than this TAPAS-MCP supports ({SCHEMA_VERSION})",
+                        hint="upgrade tapas-mcp or point TAPAS_HOME elsewhere",
+                    )
+                for version, statements in MIGRATIONS:
+                    if version <= current:
+                        continue
+                    for stmt in statements:
+                        conn.execute(stmt)
+                    conn.execute("DELETE FROM schema_version")
+                    conn.execute("INSERT INTO schema_version(version) VALUES (?)", (version,))
+                    log.info("workspace database %s migrated to schema %d", self.db_path, version)
+                conn.execute("COMMIT")
+            except BaseException:
+                if conn.in_transaction:
+                    conn.execute("ROLLBACK")
+                raise
+
+    def close(self) -> None:
+        """Close every pooled connection; later calls raise. Idempotent."""
+        with self._pool_lock:
+            self._closed = True
+            idle, self._pool = self._pool, []
+            for conn in idle:
+                self._all.discard(conn)
+        for conn in idle:
+            try:
+                conn.close()
+            except sqlite3.Error:  # pragma: no cover
+                pass
+
+    def __enter__(self) -> "WorkspaceStore":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def schema_version(self) -> int:
+        """The schema version of the open database."""
+        with self._tx(write=False) as conn:
+            return int(conn.execute("SELECT MAX(version) FROM schema_version").fetchone()[0])
+
+    # ------------------------------------------------------------------ internals
+
+    @staticmethod
+    def _require(conn: sqlite3.Connection, ws: str) -> sqlite3.Row | tuple:
+        row = conn.execute(
+            "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces WHERE id = ?", (ws,)
+        ).fetchone()
+        if row is None:
+            raise NotFound(
+                f"workspace {ws} does not exist",
+                hint="create a workspace first (or list the existing ones)",
+                details={"workspace_id": ws},
+            )
+        return row
+
+    @staticmethod
+    def _versions(conn: sqlite3.Connection, ws: str) -> dict[str, int]:
+        rows = conn.execute(
+            "SELECT kind, MAX(version) FROM artifacts WHERE workspace_id = ? GROUP BY kind", (ws,)
+        ).fetchall()
+        found = {k: v for k, v in rows}
+        return {k: found[k] for k in ARTIFACT_KINDS if k in found}
+
+    def _info(self, conn: sqlite3.Connection, row: tuple) -> WorkspaceInfo:
+        return WorkspaceInfo(
+            id=row[0],
+            title=row[1],
+            created_at=row[2],
+            updated_at=row[3],
+            source=row[4],
+            state_version=row[5],
+            versions=self._versions(conn, row[0]),
+        )
+
+    @staticmethod
+    def _touch(conn: sqlite3.Connection, ws: str, now: str) -> None:
+        conn.execute("UPDATE workspaces SET updated_at = ? WHERE id = ?", (now, ws))
+
+    @staticmethod
+    def _head(conn: sqlite3.Connection, ws: str, kind: str) -> tuple[int, str, str] | None:
+        row = conn.execute(
+            "SELECT version, text, sha256 FROM artifacts WHERE workspace_id = ? AND kind = ? "
+            "ORDER BY version DESC LIMIT 1",
+            (ws, kind),
+        ).fetchone()
+        return None if row is None else (row[0], row[1], row[2])
+
+    _ART_COLS = "workspace_id, kind, version, sha256, size, author, reason, created_at, diff"
+
+    @staticmethod
+    def _art(row: tuple, text: str | None, unchanged: bool = False) -> ArtifactVersion:
+        return ArtifactVersion(
+            workspace_id=row[0],
+            kind=row[1],
+            version=row[2],
+            sha256=row[3],
+            size=row[4],
+            author=row[5],
+            reason=row[6],
+            created_at=row[7],
+            diff=row[8],
+            text=text,
+            unchanged=unchanged,
+        )
+
+    def _check_sources(self, conn: sqlite3.Connection, ws: str, sources: object) -> dict[str, int]:
+        if sources is None:
+            return {}
+        if not isinstance(sources, Mapping):
+            raise InvalidInput("sources must be a dict {artifact kind: version}", details={"field": "sources"})
+        out: dict[str, int] = {}
+        for kind, version in sources.items():
+            validate_kind(kind)
+            _check_int(f"sources[{kind!r}]", version, minimum=1)
+            exists = conn.execute(
+                "SELECT 1 FROM artifacts WHERE workspace_id = ? AND kind = ? AND version = ?", (ws, kind, version)
+            ).fetchone()
+            if exists is None:
+                raise InvalidInput(
+                    f"sources refers to {kind} version {version}, which workspace {ws} does not have",
+                    details={"field": "sources", "kind": kind, "version": version},
+                )
+            out[kind] = version
+        return {k: out[k] for k in ARTIFACT_KINDS if k in out}
+
+    @staticmethod
+    def _limit(limit: object, offset: object = 0) -> tuple[int, int]:
+        return _check_int("limit", limit, minimum=1, maximum=MAX_LIMIT), _check_int("offset", offset, minimum=0)
+
+    # ------------------------------------------------------------------ workspaces
+
+    def create(self, title: str | None = None, *, source: str | None = None) -> WorkspaceInfo:
+        """Create an empty workspace with a fresh random id."""
+        if title is not None:
+            title = _check_text("title", title, max_bytes=4 * MAX_TITLE_CHARS)
+            if len(title) > MAX_TITLE_CHARS:
+                raise InvalidInput(f"title is longer than {MAX_TITLE_CHARS} characters", details={"field": "title"})
+        if source is not None and source not in ("code", "pddl"):
+            raise InvalidInput(f"source must be 'code' or 'pddl', not {source!r}", details={"field": "source"})
+        now = _now()
+        with self._tx(write=True) as conn:
+            for _ in range(5):
+                ws = new_workspace_id()
+                try:
+                    conn.execute(
+                        "INSERT INTO workspaces(id, title, created_at, updated_at, source) VALUES (?, ?, ?, ?, ?)",
+                        (ws, title, now, now, source),
+                    )
+                    break
+                except sqlite3.IntegrityError:  # pragma: no cover - 80-bit collision
+                    continue
+            else:  # pragma: no cover
+                raise TapasError("could not allocate a workspace id", code="storage_error")
+            return self._info(conn, self._require(conn, ws))
+
+    def get(self, ws: str) -> WorkspaceInfo:
+        """Metadata of one workspace (NotFound if unknown)."""
+        validate_workspace_id(ws)
+        with self._tx(write=False) as conn:
+            return self._info(conn, self._require(conn, ws))
+
+    def exists(self, ws: str) -> bool:
+        """True if a (well-formed) workspace id exists."""
+        validate_workspace_id(ws)
+        with self._tx(write=False) as conn:
+            return conn.execute("SELECT 1 FROM workspaces WHERE id = ?", (ws,)).fetchone() is not None
+
+    def list(self, limit: int = 50, offset: int = 0) -> list[WorkspaceInfo]:
+        """Workspaces, most recently updated first."""
+        limit, offset = self._limit(limit, offset)
+        with self._tx(write=False) as conn:
+            rows = conn.execute(
+                "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces "
+                "ORDER BY updated_at DESC, rowid DESC LIMIT ? OFFSET ?",
+                (limit, offset),
+            ).fetchall()
+            return [self._info(conn, r) for r in rows]
+
+    def count(self) -> int:
+        """Number of workspaces."""
+        with self._tx(write=False) as conn:
+            return int(conn.execute("SELECT COUNT(*) FROM workspaces").fetchone()[0])
+
+    def ensure(self, ws: str | None, title: str | None = None) -> tuple[WorkspaceInfo, bool]:
+        """``(info, created)``: the existing workspace ``ws``, or a new one when ``ws`` is None.
+
+        An unknown id raises NotFound (ids are never chosen by the caller, so they stay unguessable).
+        """
+        if ws is None:
+            return self.create(title), True
+        return self.get(ws), False
+
+    def update(self, ws: str, *, title: str | None = None, source: str | None = None) -> WorkspaceInfo:
+        """Change the title and/or source of a workspace (None leaves a field as it is)."""
+        validate_workspace_id(ws)
+        if title is not None:
+            _check_text("title", title, max_bytes=4 * MAX_TITLE_CHARS)
+            if len(title) > MAX_TITLE_CHARS:
+                raise InvalidInput(f"title is longer than {MAX_TITLE_CHARS} characters", details={"field": "title"})
+        if source is not None and source not in ("code", "pddl"):
+            raise InvalidInput(f"source must be 'code' or 'pddl', not {source!r}", details={"field": "source"})
+        with self._tx(write=True) as conn:
+            self._require(conn, ws)
+            now = _now()
+            if title is not None:
+                conn.execute("UPDATE workspaces SET title = ? WHERE id = ?", (title, ws))
+            if source is not None:
+                conn.execute("UPDATE workspaces SET source = ? WHERE id = ?", (source, ws))
+            self._touch(conn, ws, now)
+            return self._info(conn, self._require(conn, ws))
+
+    def delete(self, ws: str) -> None:
+        """Delete a workspace with all its artifacts, builds, plans and logged calls."""
+        validate_workspace_id(ws)
+        with self._tx(write=True) as conn:
+            self._require(conn, ws)
+            conn.execute("DELETE FROM calls WHERE workspace_id = ?", (ws,))
+            conn.execute("DELETE FROM workspaces WHERE id = ?", (ws,))
+
+    # ------------------------------------------------------------------ artifacts
+
+    def commit(
+        self,
+        ws: str,
+        kind: str,
+        text: str,
+        author: str = "client",
+        reason: str = "",
+        base_version: int | None = None,
+    ) -> ArtifactVersion:
+        """Commit a new version of artifact ``kind``; returns it (text included).
+
+        ``base_version`` (optional) is the version the change was based on (0 = "no version yet");
+        if it is not the current version, :class:`Conflict` is raised and nothing is written.
+        Committing text identical to the current version writes nothing and returns the current
+        version with ``unchanged=True``.  The first commit of a workspace without a ``source``
+        sets it ('code' for UP code kinds, 'pddl' for PDDL kinds).
+        """
+        validate_workspace_id(ws)
+        validate_kind(kind)
+        _check_text("text", text, max_bytes=self.max_text_bytes)
+        if not isinstance(author, str) or not _AUTHOR_RE.fullmatch(author):
+            raise InvalidInput(
+                f"invalid author {author!r}",
+                hint="a short name such as 'client', 'domain_generator' or 'debugger' (letters, digits, _ . : @ / -)",
+                details={"field": "author"},
+            )
+        _check_text("reason", reason, max_bytes=4 * MAX_REASON_CHARS)
+        if len(reason) > MAX_REASON_CHARS:
+            raise InvalidInput(f"reason is longer than {MAX_REASON_CHARS} characters", details={"field": "reason"})
+        if base_version is not None:
+            _check_int("base_version", base_version, minimum=0)
+        digest = sha256_text(text)
+        size = len(text.encode("utf-8"))
+
+        # Compute the (possibly expensive) diff outside the write lock against the head we see
+        # now; inside the transaction it is recomputed only if the head moved meanwhile.
+        with self._tx(write=False) as conn:
+            self._require(conn, ws)
+            seen = self._head(conn, ws, kind)
+        pre_diff = self._diff_for(kind, seen, text, digest)
+
+        with self._tx(write=True) as conn:
+            self._require(conn, ws)
+            head = self._head(conn, ws, kind)
+            current = head[0] if head else 0
+            if base_version is not None and base_version != current:
+                raise Conflict(
+                    f"{kind} of workspace {ws} is at version {current}, not {base_version}",
+                    hint=f"re-read {kind} version {current} and base the change on it",
+                    details={"workspace_id": ws, "kind": kind, "current_version": current, "base_version": base_version},
+                )
+            if head is not None and head[2] == digest and head[1] == text:
+                row = conn.execute(
+                    f"SELECT {self._ART_COLS} FROM artifacts WHERE workspace_id = ? AND kind = ? AND version = ?",
+                    (ws, kind, current),
+                ).fetchone()
+                return self._art(row, text, unchanged=True)
+            if (seen[0] if seen else 0) == current:
+                diff = pre_diff
+            else:
+                diff = self._diff_for(kind, head, text, digest)
+            version = current + 1
+            now = _now()
+            conn.execute(
+                "INSERT INTO artifacts(workspace_id, kind, version, text, sha256, size, author, reason, created_at, diff)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (ws, kind, version, text, digest, size, author, reason, now, diff),
+            )
+            conn.execute(
+                "UPDATE workspaces SET updated_at = ?, source = COALESCE(source, ?) WHERE id = ?",
+                (now, "code" if kind in CODE_KINDS else "pddl", ws),
+            )
+            return ArtifactVersion(
+                workspace_id=ws,
+                kind=kind,  # type: ignore[arg-type]
+                version=version,
+                text=text,
+                sha256=digest,
+                size=size,
+                author=author,
+                reason=reason,
+                created_at=now,
+                diff=diff,
+            )
+
+    @staticmethod
+    def _diff_for(kind: str, head: tuple[int, str, str] | None, text: str, digest: str) -> str | None:
+        if head is None or head[2] == digest:
+            return None
+        return unified_diff(head[1], text, f"{kind} v{head[0]}", f"{kind} v{head[0] + 1}")
+
+    def artifact(self, ws: str, kind: str, version: int | None = None) -> ArtifactVersion | None:
+        """One version (default: the current one) with its text, or None if there is no such version."""
+        validate_workspace_id(ws)
+        validate_kind(kind)
+        if version is not None:
+            _check_int("version", version, minimum=1)
+        with self._tx(write=False) as conn:
+            self._require(conn, ws)
+            if version is None:
+                row = conn.execute(
+                    f"SELECT {self._ART_COLS}, text FROM artifacts WHERE workspace_id = ? AND kind = ? "
+                    "ORDER BY version DESC LIMIT 1",
+                    (ws, kind),
+                ).fetchone()
+            else:
+                row = conn.execute(
+                    f"SELECT {self._ART_COLS}, text FROM artifacts WHERE workspace_id = ? AND kind = ? AND version = ?",
+                    (ws, kind, version),
+                ).fetchone()
+            return None if row is None else self._art(row, row[9])
+
+    def current(self, ws: str) -> dict[str, ArtifactVersion]:
+        """The current version (text included) of every committed kind, read in one snapshot."""
+        validate_workspace_id(ws)
+        with self._tx(write=False) as conn:
+            self._require(conn, ws)
+            rows = conn.execute(
+                f"SELECT {self._ART_COLS}, text FROM artifacts a WHERE workspace_id = ? AND version = "
+                "(SELECT MAX(version) FROM artifacts b WHERE b.workspace_id = a.workspace_id AND b.kind = a.kind)",
+                (ws,),
+            ).fetchall()
+            found = {r[1]: self._art(r, r[9]) for r in rows}
+            return {k: found[k] for k in ARTIFACT_KINDS if k in found}
+
+    def history(
+        self,
+        ws: str,
+        kind: str | None = None,
+        *,
+        include_text: bool = False,
+        limit: int = MAX_LIMIT,
+        offset: int = 0,
+    ) -> list[ArtifactVersion]:
+        """Committed versions, newest first, with their diffs (texts only if ``include_text``)."""
+        validate_workspace_id(ws)
+        if kind is not None:
+            validate_kind(kind)
+        limit, offset = self._limit(limit, offset)
+        cols = self._ART_COLS + (", text" if include_text else "")
+        with self._tx(write=False) as conn:
+            self._require(conn, ws)
+            if kind is None:
+                rows = conn.execute(
+                    f"SELECT {cols} FROM artifacts WHERE workspace_id = ? ORDER BY id DESC LIMIT ? OFFSET ?",
+                    (ws, limit, offset),
+                ).fetchall()
+            else:
+                rows = conn.execute(
+                    f"SELECT {cols} FROM artifacts WHERE workspace_id = ? AND kind = ? "
+                    "ORDER BY version DESC LIMIT ? OFFSET ?",
+                    (ws, kind, limit, offset),
+                ).fetchall()
+        return [self._art(r, r[9] if include_text else None) for r in rows]
+
+    def current_versions(self, ws: str) -> dict[str, int]:
+        """``{kind: current version}`` for every committed kind."""
+        validate_workspace_id(ws)
+        with self._tx(write=False) as conn:
+            self._require(conn, ws)
+            return self._versions(conn, ws)
+
+    # ------------------------------------------------------------------ builds and plans
+
+    def record_build(self, ws: str, build: Mapping[str, Any] | BaseModel, sources: Mapping[str, int] | None = None) -> int:
+        """Record a ModelBuild-like JSON object built from ``sources`` ({kind: version}); returns its id."""
+        validate_workspace_id(ws)
+        data, text = _to_json_dict("build", build, max_bytes=self.max_json_bytes)
+        ok = data.get("ok")
+        ok_int = None if not isinstance(ok, bool) else int(ok)
+        with self._tx(write=True) as conn:
+            self._require(conn, ws)
+            src = self._check_sources(conn, ws, sources)
+            now = _now()
+            cur = conn.execute(
+                "INSERT INTO builds(workspace_id, created_at, ok, data, sources) VALUES (?, ?, ?, ?, ?)",
+                (ws, now, ok_int, text, json.dumps(src)),
+            )
+            self._touch(conn, ws, now)
+            return int(cur.lastrowid)
+
+    @staticmethod
+    def _build(row: tuple) -> BuildRecord:
+        return BuildRecord(
+            id=row[0],
+            workspace_id=row[1],
+            created_at=row[2],
+            ok=None if row[3] is None else bool(row[3]),
+            build=json.loads(row[4]),
+            sources=json.loads(row[5]),
+        )
+
+    def latest_build(self, ws: str) -> BuildRecord | None:
+        """The most recently recorded build, or None."""
+        validate_workspace_id(ws)
+        with self._tx(write=False) as conn:
+            self._require(conn, ws)
+            row = conn.execute(
+                "SELECT id, workspace_id, created_at, ok, data, sources FROM builds WHERE workspace_id = ? "
+                "ORDER BY id DESC LIMIT 1",
+                (ws,),
+            ).fetchone()
+        return None if row is None else self._build(row)
+
+    def builds(self, ws: str, limit: int = 20) -> list[BuildRecord]:
+        """Recorded builds, newest first."""
+        validate_workspace_id(ws)
+        limit, _ = self._limit(limit)
+        with self._tx(write=False) as conn:
+            self._require(conn, ws)
+            rows = conn.execute(
+                "SELECT id, workspace_id, created_at, ok, data, sources FROM builds WHERE workspace_id = ? "
+                "ORDER BY id DESC LIMIT ?",
+                (ws, limit),
+            ).fetchall()
+        return [self._build(r) for r in rows]
+
+    def record_plan(
+        self,
+        ws: str,
+        result: Mapping[str, Any] | BaseModel,
+        sources: Mapping[str, int] | None = None,
+        origin: str = "code",
+    ) -> int:
+        """Record a SolveResult-like JSON object; ``origin`` is 'pddl' or 'code'; returns the plan id."""
+        validate_workspace_id(ws)
+        if origin not in ("code", "pddl"):
+            raise InvalidInput(f"origin must be 'code' or 'pddl', not {origin!r}", details={"field": "origin"})
+        data, text = _to_json_dict("result", result, max_bytes=self.max_json_bytes)
+        status = data.get("status")
+        status = status if isinstance(status, str) else None
+        with self._tx(write=True) as conn:
+            self._require(conn, ws)
+            src = self._check_sources(conn, ws, sources)
+            now = _now()
+            cur = conn.execute(
+                "INSERT INTO plans(workspace_id, created_at, origin, status, data, sources) VALUES (?, ?, ?, ?, ?, ?)",
+                (ws, now, origin, status, text, json.dumps(src)),
+            )
+            self._touch(conn, ws, now)
+            return int(cur.lastrowid)
+
+    @staticmethod
+    def _plan(row: tuple) -> PlanRecord:
+        return PlanRecord(
+            id=row[0],
+            workspace_id=row[1],
+            created_at=row[2],
+            origin=row[3],
+            status=row[4],
+            result=json.loads(row[5]),
+            sources=json.loads(row[6]),
+        )
+
+    def latest_plan(self, ws: str) -> PlanRecord | None:
+        """The most recently recorded plan, or None."""
+        plans = self.plans(ws, limit=1)
+        return plans[0] if plans else None
+
+    def plans(self, ws: str, limit: int = 20) -> list[PlanRecord]:
+        """Recorded plans, newest first."""
+        validate_workspace_id(ws)
+        limit, _ = self._limit(limit)
+        with self._tx(write=False) as conn:
+            self._require(conn, ws)
+            rows = conn.execute(
+                "SELECT id, workspace_id, created_at, origin, status, data, sources FROM plans "
+                "WHERE workspace_id = ? ORDER BY id DESC LIMIT ?",
+                (ws, limit),
+            ).fetchall()
+        return [self._plan(r) for r in rows]
+
+    # ------------------------------------------------------------------ call log
+
+    def log_call(
+        self,
+        ws: str | None,
+        tool: str,
+        args_summary: Mapping[str, Any] | None = None,
+        outcome: str = "ok",
+        elapsed_s: float = 0.0,
+    ) -> int:
+        """Append a tool call to the log; returns its id.
+
+        Lenient about the workspace (a log must not fail because the call it records failed): a
+        malformed or unknown ``ws`` is logged without a workspace, its ``repr`` kept in
+        ``args['_workspace']``.  Arguments are summarised (long strings/lists cut) and capped at
+        ``max_args_bytes`` of JSON.
+        """
+        if not isinstance(tool, str) or not _TOOL_RE.fullmatch(tool):
+            raise InvalidInput(f"invalid tool name {tool!r}", details={"field": "tool"})
+        if not isinstance(outcome, str) or not _OUTCOME_RE.fullmatch(outcome):
+            raise InvalidInput(f"invalid outcome {outcome!r} (use 'ok' or an error code)", details={"field": "outcome"})
+        if isinstance(elapsed_s, bool) or not isinstance(elapsed_s, (int, float)) or not math.isfinite(elapsed_s) or elapsed_s < 0:
+            raise InvalidInput(f"elapsed_s must be a finite number >= 0, got {elapsed_s!r}", details={"field": "elapsed_s"})
+        args = _summarize(dict(args_summary or {})) if isinstance(args_summary, (Mapping, type(None))) else {
+            "_value": _summarize(args_summary)
+        }
+        ws_id: str | None = None
+        if ws is not None:
+            if isinstance(ws, str) and WORKSPACE_ID_RE.fullmatch(ws) and len(ws) == 19:
+                ws_id = ws
+            else:
+                args["_workspace"] = _summarize(repr(ws))[:100]
+        text = json.dumps(args, ensure_ascii=False, separators=(",", ":"))
+        if len(text.encode("utf-8")) > self.max_args_bytes:
+            cut = self.max_args_bytes // 2
+            text = json.dumps({"_truncated": text[:cut]}, ensure_ascii=False)
+        with self._tx(write=True) as conn:
+            if ws_id is not None and conn.execute("SELECT 1 FROM workspaces WHERE id = ?", (ws_id,)).fetchone() is None:
+                args = json.loads(text)
+                args["_workspace"] = ws_id
+                text = json.dumps(args, ensure_ascii=False, separators=(",", ":"))
+                ws_id = None
+            cur = conn.execute(
+                "INSERT INTO calls(workspace_id, created_at, tool, args, outcome, elapsed_s) VALUES (?, ?, ?, ?, ?, ?)",
+                (ws_id, _now(), tool, text, outcome, float(elapsed_s)),
+            )
+            return int(cur.lastrowid)
+
+    def calls(self, ws: str | None = None, limit: int = 50) -> list[CallRecord]:
+        """Logged calls of one workspace (or of all, ``ws=None``), newest first."""
+        limit, _ = self._limit(limit)
+        with self._tx(write=False) as conn:
+            if ws is None:
+                rows = conn.execute(
+                    "SELECT id, workspace_id, created_at, tool, args, outcome, elapsed_s FROM calls "
+                    "ORDER BY id DESC LIMIT ?",
+                    (limit,),
+                ).fetchall()
+            else:
+                validate_workspace_id(ws)
+                self._require(conn, ws)
+                rows = conn.execute(
+                    "SELECT id, workspace_id, created_at, tool, args, outcome, elapsed_s FROM calls "
+                    "WHERE workspace_id = ? ORDER BY id DESC LIMIT ?",
+                    (ws, limit),
+                ).fetchall()
+        return [
+            CallRecord(id=r[0], workspace_id=r[1], created_at=r[2], tool=r[3], args=json.loads(r[4]), outcome=r[5], elapsed_s=r[6])
+            for r in rows
+        ]
+
+    # ------------------------------------------------------------------ state
+
+    def get_state(self, ws: str) -> WorkspaceState:
+        """The workspace's JSON state and its version (0 if never set)."""
+        validate_workspace_id(ws)
+        with self._tx(write=False) as conn:
+            self._require(conn, ws)
+            row = conn.execute(
+                "SELECT state, state_version, state_updated_at FROM workspaces WHERE id = ?", (ws,)
+            ).fetchone()
+        return WorkspaceState(workspace_id=ws, state=json.loads(row[0]), version=row[1], updated_at=row[2])
+
+    def set_state(self, ws: str, state: Mapping[str, Any], base_version: int | None = None) -> WorkspaceState:
+        """Replace the JSON state; with ``base_version``, raise Conflict unless it is the current version."""
+        validate_workspace_id(ws)
+        if base_version is not None:
+            _check_int("base_version", base_version, minimum=0)
+        data, text = _to_json_dict("state", state, max_bytes=self.max_state_bytes)
+        with self._tx(write=True) as conn:
+            self._require(conn, ws)
+            current = conn.execute("SELECT state_version FROM workspaces WHERE id = ?", (ws,)).fetchone()[0]
+            if base_version is not None and base_version != current:
+                raise Conflict(
+                    f"state of workspace {ws} is at version {current}, not {base_version}",
+                    hint=f"re-read the state (version {current}) and apply the change to it",
+                    details={"workspace_id": ws, "current_version": current, "base_version": base_version},
+                )
+            now = _now()
+            conn.execute(
+                "UPDATE workspaces SET state = ?, state_version = ?, state_updated_at = ?, updated_at = ? WHERE id = ?",
+                (text, current + 1, now, now, ws),
+            )
+        return WorkspaceState(workspace_id=ws, state=data, version=current + 1, updated_at=now)
