@@ -3,7 +3,8 @@
 usage: python _writer.py DB WS OUT N [SIZE]
 
 Commits N versions of the workspace's "domain" (N <= 0: forever) and, after each commit,
-appends "committed <version> <sha256>\\n" to OUT, flushed and fsynced.  Each text is unique
+appends "committed <version> <sha256>\\n" to OUT, flushed and fsynced.  Prints "ready" on
+stdout once the store is open.  Each text is unique
 (pid + counter + random) and about SIZE bytes, so commits are never "unchanged".
 """
 
@@ -21,6 +22,8 @@ def main() -> None:
 
     store = WorkspaceStore(db)
     fd = os.open(out, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o600)
+    sys.stdout.write("ready\n")
+    sys.stdout.flush()
     i = 0
     while n <= 0 or i < n:
         i += 1
