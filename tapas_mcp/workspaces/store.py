@@ -50,7 +50,6 @@ from tapas_mcp.errors import Busy, ConfigError, Conflict, InvalidInput, NotFound
 from tapas_mcp.workspaces.models import (
     ARTIFACT_KINDS,
     CODE_KINDS,
-    PDDL_KINDS,
     ArtifactVersion,
     BuildRecord,
     CallRecord,
@@ -322,6 +321,7 @@ class WorkspaceStore:
         db_path: str | os.PathLike[str],
         *,
         max_text_bytes: int = DEFAULT_MAX_TEXT_BYTES,
+        max_code_bytes: int | None = None,
         max_json_bytes: int = DEFAULT_MAX_JSON_BYTES,
         max_state_bytes: int = DEFAULT_MAX_STATE_BYTES,
         max_args_bytes: int = DEFAULT_MAX_ARGS_BYTES,
@@ -330,6 +330,8 @@ class WorkspaceStore:
     ) -> None:
         self.db_path = Path(db_path)
         self.max_text_bytes = max_text_bytes
+        #: cap for the UP code kinds (domain, initial_state, goal); PDDL kinds use max_text_bytes
+        self.max_code_bytes = max_text_bytes if max_code_bytes is None else max_code_bytes
         self.max_json_bytes = max_json_bytes
         self.max_state_bytes = max_state_bytes
         self.max_args_bytes = max_args_bytes
@@ -350,8 +352,10 @@ class WorkspaceStore:
 
     @classmethod
     def from_settings(cls, settings: Any, **kwargs: Any) -> "WorkspaceStore":
-        """Open the store at ``settings.db_path``; the text cap defaults to ``settings.max_pddl_bytes``."""
+        """Open the store at ``settings.db_path`` with the text caps ``settings.max_pddl_bytes`` (PDDL
+        kinds) and ``settings.max_code_bytes`` (UP code kinds)."""
         kwargs.setdefault("max_text_bytes", getattr(settings, "max_pddl_bytes", DEFAULT_MAX_TEXT_BYTES))
+        kwargs.setdefault("max_code_bytes", getattr(settings, "max_code_bytes", None))
         return cls(settings.db_path, **kwargs)
 
     # ------------------------------------------------------------------ connections
@@ -708,7 +712,7 @@ class WorkspaceStore:
         """
         validate_workspace_id(ws)
         validate_kind(kind)
-        _check_text("text", text, max_bytes=self.max_text_bytes)
+        _check_text("text", text, max_bytes=self.max_code_bytes if kind in CODE_KINDS else self.max_text_bytes)
         if not isinstance(author, str) or not _AUTHOR_RE.fullmatch(author):
             raise InvalidInput(
                 f"invalid author {author!r}",

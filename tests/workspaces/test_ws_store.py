@@ -44,6 +44,15 @@ def test_db_created_under_home_private(tapas_home):
         assert stat.S_IMODE(os.stat(settings.db_path).st_mode) == 0o600
         assert store.schema_version() == SCHEMA_VERSION
         assert store.max_text_bytes == settings.max_pddl_bytes
+        assert store.max_code_bytes == settings.max_code_bytes
+        ws = store.create()
+        with pytest.raises(errors.InvalidInput, match="too large"):
+            store.commit(ws.id, "domain", "x" * (settings.max_code_bytes + 1))
+        store.commit(ws.id, "domain_pddl", "x" * (settings.max_code_bytes + 1))
+        for suffix in ("-wal", "-shm"):
+            side = settings.db_path.with_name(settings.db_path.name + suffix)
+            if side.exists():
+                assert stat.S_IMODE(os.stat(side).st_mode) & 0o077 == 0, suffix
 
 
 def test_pragmas(store):
@@ -75,6 +84,25 @@ def test_newer_schema_refused(store):
     conn.close()
     with pytest.raises(errors.ConfigError, match="newer"):
         WorkspaceStore(store.db_path)
+
+
+def test_busy_when_locked_by_another_connection(store):
+    """A writer in another process holding the lock: writes wait, then answer Busy; reads go on (WAL)."""
+    ws = store.create()
+    store.commit(ws.id, "domain", "v1")
+    impatient = WorkspaceStore(store.db_path, busy_timeout_s=0.3)
+    other = sqlite3.connect(store.db_path, isolation_level=None)
+    try:
+        other.execute("BEGIN IMMEDIATE")
+        with pytest.raises(errors.Busy) as exc:
+            impatient.commit(ws.id, "domain", "v2")
+        assert exc.value.retryable
+        assert impatient.artifact(ws.id, "domain").text == "v1"
+        other.execute("ROLLBACK")
+        assert impatient.commit(ws.id, "domain", "v2").version == 2
+    finally:
+        other.close()
+        impatient.close()
 
 
 def test_closed_store_raises(store):
