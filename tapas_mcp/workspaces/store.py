@@ -988,9 +988,10 @@ class WorkspaceStore:
             raise InvalidInput(f"invalid outcome {outcome!r} (use 'ok' or an error code)", details={"field": "outcome"})
         if isinstance(elapsed_s, bool) or not isinstance(elapsed_s, (int, float)) or not math.isfinite(elapsed_s) or elapsed_s < 0:
             raise InvalidInput(f"elapsed_s must be a finite number >= 0, got {elapsed_s!r}", details={"field": "elapsed_s"})
-        args = _summarize(dict(args_summary or {})) if isinstance(args_summary, (Mapping, type(None))) else {
-            "_value": _summarize(args_summary)
-        }
+        if args_summary is None or isinstance(args_summary, Mapping):
+            args = _summarize(dict(args_summary or {}))
+        else:
+            args = {"_value": _summarize(args_summary)}
         ws_id: str | None = None
         if ws is not None:
             if isinstance(ws, str) and WORKSPACE_ID_RE.fullmatch(ws) and len(ws) == 19:

@@ -261,3 +261,41 @@ def test_kill_9_never_loses_or_corrupts(store, tmp_path):
         f"kill -9: {killed} kills ({kills_mid_run} while committing) in {elapsed:.1f}s, {len(reported)} reported commits, "
         f"{len(rows)} in the DB, integrity ok"
     )
+
+
+def test_from_anyio_worker_threads(store):
+    """The server calls the store via anyio.to_thread: many concurrent calls, one workspace."""
+    anyio = pytest.importorskip("anyio")
+    ws = store.create().id
+
+    async def main() -> list[int]:
+        results: list[int] = []
+
+        async def one(i: int) -> None:
+            v = await anyio.to_thread.run_sync(store.commit, ws, "initial_state", f"state {i}")
+            results.append(v.version)
+
+        async with anyio.create_task_group() as tg:
+            for i in range(60):
+                tg.start_soon(one, i)
+        return results
+
+    versions = anyio.run(main)
+    assert sorted(versions) == list(range(1, 61))
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
+def test_forked_child_uses_fresh_connections(store):
+    ws = store.create().id
+    store.commit(ws, "domain", "parent 1")
+    pid = os.fork()
+    if pid == 0:  # child: must not reuse the parent's pooled connections
+        code = 1
+        try:
+            code = 0 if store.commit(ws, "domain", "child").version == 2 else 1
+        finally:
+            os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
+    assert store.commit(ws, "domain", "parent 3").version == 3
+    assert store.artifact(ws, "domain", 2).text == "child"
