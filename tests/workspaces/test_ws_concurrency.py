@@ -220,6 +220,8 @@ def test_kill_9_never_loses_or_corrupts(store, tmp_path):
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
         )
+        watchdog = threading.Timer(15.0, proc.kill)  # never hang on a stuck child
+        watchdog.start()
         if rng.random() < 0.2:
             # sometimes kill early: while it imports, opens the DB or runs WAL recovery
             time.sleep(rng.uniform(0.0, 0.3))
@@ -230,6 +232,7 @@ def test_kill_9_never_loses_or_corrupts(store, tmp_path):
             os.kill(proc.pid, signal.SIGKILL)
             killed += 1
         proc.wait(10)
+        watchdog.cancel()
         err = proc.stderr.read().decode(errors="replace")
         proc.stdout.close()
         proc.stderr.close()
