@@ -34,6 +34,14 @@ import warnings
 from fractions import Fraction
 from typing import Any, Iterable
 
+# UP is imported eagerly: the sandbox preloads this module in its zygote, and after hardening a
+# child may no longer read files, so nothing may be imported lazily on the job path.
+import unified_planning.model.walkers  # noqa: F401  (StateEvaluator)
+import unified_planning.shortcuts as _up_shortcuts
+from unified_planning.io import PDDLWriter
+from unified_planning.model import Problem as _UPProblem
+from unified_planning.model.fluent import get_all_fluent_exp
+
 from tapas_mcp.results import (
     ActionInfo,
     CodeIssue,
@@ -52,6 +60,7 @@ __all__ = [
     "WARNING_PREFIX",
     "MAX_LISTED",
     "exec_parts",
+    "job_build_model",
     "check_problem",
     "summarize",
     "to_pddl",
@@ -93,9 +102,7 @@ def blocking_issues(issues: Iterable[CodeIssue]) -> list[CodeIssue]:
 
 def _quiet_env() -> Any:
     """The global UP environment with engine credits switched off."""
-    from unified_planning.shortcuts import get_environment
-
-    env = get_environment()
+    env = _up_shortcuts.get_environment()
     env.credits_stream = None
     return env
 
@@ -248,13 +255,8 @@ def _hint_for(exc: BaseException, part: Stage, ns: dict[str, Any], src: str | No
             if part == "domain":
                 return "create it in the domain part: problem = Problem('my_domain'), then add fluents and actions"
             return "the domain part must create `problem = Problem(...)`; later parts reuse that variable"
-        try:
-            import unified_planning.shortcuts as sc
-
-            if hasattr(sc, missing):
-                return f"`{missing}` comes from UP: start the part with `from unified_planning.shortcuts import *`"
-        except Exception:  # pragma: no cover
-            pass
+        if missing and hasattr(_up_shortcuts, missing):
+            return f"`{missing}` comes from UP: start the part with `from unified_planning.shortcuts import *`"
         close = _close(missing, ns)
         extra = f" Did you mean {', '.join(close)}?" if close else ""
         return (f"`{missing}` is not defined. Parts share one namespace in the order domain -> initial_state -> goal: "
@@ -316,7 +318,8 @@ def _hint_for(exc: BaseException, part: Stage, ns: dict[str, Any], src: str | No
 
 def _runtime_issue(exc: BaseException, part: Stage, code: str, ns: dict[str, Any]) -> CodeIssue:
     fname = f"<{part}>"
-    frames = traceback.extract_tb(exc.__traceback__)
+    # lookup_lines=False: do not read UP's source files (the hardened child may not be able to)
+    frames = traceback.StackSummary.extract(traceback.walk_tb(exc.__traceback__), lookup_lines=False)
     mine = [f for f in frames if f.filename == fname]
     line = mine[-1].lineno if mine else None
     # If the error surfaced in a helper defined in another part, say so.
@@ -411,8 +414,7 @@ def exec_parts(parts: list[CodePart], stage: Stage, *, namespace: dict[str, Any]
 
     problem = ns.get("problem")
     summary = domain_pddl = problem_pddl = None
-    from unified_planning.model import Problem
-
+    Problem = _UPProblem
     if "problem" not in ns:
         if not failed:
             issues.append(CodeIssue(
@@ -721,10 +723,8 @@ def _check(problem: Any, stage: Stage) -> tuple[list[CodeIssue], tuple[str, str]
 def _check_goal_satisfied(problem: Any, goals: list[Any], out: _Issues) -> None:
     """Warn when every goal already holds in the initial state (the plan would be empty)."""
     try:
-        from unified_planning.model.walkers import StateEvaluator
-
         state = _InitState(problem)
-        ev = StateEvaluator(problem)
+        ev = unified_planning.model.walkers.StateEvaluator(problem)
         if all(ev.evaluate(g, state).is_true() for g in goals):
             out.add("goal satisfied", "goal",
                     "all goals already hold in the initial state, so the plan is empty",
@@ -808,8 +808,70 @@ def to_pddl(problem: Any) -> tuple[str, str]:
     Works on a clone: UP's ``initial_values`` (used by the writer) writes the defaults into the
     problem's explicit initial values, which would change later summaries.
     """
-    from unified_planning.io import PDDLWriter
-
     _quiet_env()
-    writer = PDDLWriter(problem.clone())
+    clone = problem.clone()
+    if type(clone) is _UPProblem:
+        clone.__class__ = _ClosedWorldProblem
+    writer = PDDLWriter(clone)
     return writer.get_domain(), writer.get_problem()
+
+
+class _ClosedWorldProblem(_UPProblem):  # type: ignore[misc]
+    """A Problem whose ``initial_values`` skips ground atoms of bool fluents defaulting to false.
+
+    UP's PDDLWriter enumerates every ground atom of every fluent with a default (e.g. 62,500 for a
+    2-ary fluent over 250 objects) only to drop the false ones; PDDL is closed-world, so the output
+    is identical without them and large problems export in a fraction of the time.
+    """
+
+    @property
+    def initial_values(self):  # type: ignore[override]
+        res = dict(self.explicit_initial_values)
+        for f in self.fluents:
+            d = self.fluents_defaults.get(f)
+            if d is None or (d.is_bool_constant() and d.is_false()):
+                continue
+            for fe in get_all_fluent_exp(self, f):
+                res.setdefault(fe, d)
+        return res
+
+
+def job_build_model(payload: dict) -> dict:
+    """Sandbox job handler: ``{"parts": [CodePart json], "stage": Stage}`` -> ``ModelBuild`` json."""
+    parts = [CodePart.model_validate(p) for p in payload.get("parts", [])]
+    return exec_parts(parts, payload.get("stage", "goal")).model_dump(mode="json")
+
+
+_WARM_UP_DOMAIN = """\
+from unified_planning.shortcuts import *
+T = UserType("T")
+p_ = Fluent("p_", BoolType(), t=T)
+n_ = Fluent("n_", IntType(0, 9), t=T)
+a = InstantaneousAction("a", t=T)
+a.add_precondition(Not(p_(a.parameter("t"))))
+a.add_precondition(GE(n_(a.parameter("t")), 1))
+a.add_effect(p_(a.parameter("t")), True)
+a.add_decrease_effect(n_(a.parameter("t")), 1)
+problem = Problem("warm_up")
+problem.add_fluent(p_, default_initial_value=False)
+problem.add_fluent(n_, default_initial_value=0)
+problem.add_action(a)
+"""
+
+
+def _warm_up() -> None:
+    """Run every code path once (exec, lint, checks, goal evaluation, summary, PDDL, error mapping)
+    so that all lazily imported UP/stdlib modules are loaded before the sandbox hardens."""
+    try:
+        good = [CodePart(stage="domain", code=_WARM_UP_DOMAIN),
+                CodePart(stage="initial_state", code='o = Object("o", T)\nproblem.add_object(o)\n'
+                                                     'problem.set_initial_value(n_(o), 2)\n'),
+                CodePart(stage="goal", code="problem.add_goal(And(p_(o), Exists(p_(v), v := Variable('v', T))))\n"
+                                            "problem.add_goal(Not(p_(o)) and p_(o))\n")]
+        exec_parts(good, "goal")
+        exec_parts([CodePart(stage="domain", code=_WARM_UP_DOMAIN + "problem.nope\nundefined_name\n")], "domain")
+    except Exception as exc:  # pragma: no cover - warm-up is best effort
+        log.debug("planning.model warm-up failed: %r", exc)
+
+
+_warm_up()

@@ -541,3 +541,57 @@ def test_durative_action_summary():
     assert any("f := true" in e for e in a.effects)
     assert "CONTINUOUS_TIME" in b.summary.features
     assert ":durative-actions" in b.domain_pddl
+
+
+# --------------------------------------------------------------------------------------------
+# sandbox readiness: after import, builds need no new imports and no file reads
+# --------------------------------------------------------------------------------------------
+
+_AUDIT_SCRIPT = r"""
+import sys
+sys.path[:0] = [sys.argv[1], sys.argv[2]]
+import tapas_mcp.planning.model as m
+from fixtures import up_code as u
+bad = []
+def hook(ev, args):
+    if ev == "open" and not str(args[0]).startswith("<"):
+        bad.append(("open", str(args[0])))
+        raise PermissionError("blocked by test")
+    if ev == "import" and args[0] not in sys.modules:
+        bad.append(("import", args[0]))
+sys.addaudithook(hook)
+cases = list(u.SCENARIOS.values()) + [
+    (u.BROKEN_RUNTIME_DOMAIN, u.BLOCKSWORLD_INIT, u.BLOCKSWORLD_GOAL),
+    (u.BLOCKSWORLD_DOMAIN, u.BROKEN_WRONG_ARITY_INIT, u.BLOCKSWORLD_GOAL),
+    (u.BLOCKSWORLD_DOMAIN, u.BLOCKSWORLD_INIT, u.BROKEN_EQUALS_GOAL),
+    (u.BLOCKSWORLD_DOMAIN, u.BLOCKSWORLD_INIT, u.BROKEN_SYNTAX_GOAL),
+    (u.BLOCKSWORLD_DOMAIN, u.BLOCKSWORLD_INIT, u.BROKEN_GOAL_SATISFIED),
+    (u.BLOCKSWORLD_DOMAIN, u.BLOCKSWORLD_INIT, u.BROKEN_GOAL_UNDECLARED_OBJECT),
+    (u.BATTERY_DOMAIN, u.BROKEN_UNSET_NUMERIC_INIT, u.BATTERY_GOAL),
+    (u.BROKEN_UNDECLARED_FLUENT_DOMAIN, u.BLOCKSWORLD_INIT, u.BLOCKSWORLD_GOAL),
+]
+results = [m.job_build_model({"parts": [p.model_dump() for p in u.parts(*c)], "stage": "goal"})["ok"] for c in cases]
+assert results == [True, True, True] + [False] * 4 + [True] + [False] * 3, results
+print("BAD", bad)
+"""
+
+
+def test_builds_need_no_imports_or_file_reads_after_import(tmp_path):
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[2]
+    script = tmp_path / "audit.py"
+    script.write_text(_AUDIT_SCRIPT)
+    out = subprocess.run([sys.executable, str(script), str(repo), str(repo / "tests")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "BAD []" in out.stdout, out.stdout
+
+
+def test_job_build_model_payload_roundtrip():
+    from tapas_mcp.planning.model import job_build_model
+
+    raw = job_build_model({"parts": [p.model_dump(mode="json") for p in parts(*BW)], "stage": "goal"})
+    b = ModelBuild.model_validate(raw)
+    assert b.ok and b.summary.goals == ["on(b2, b3)"]
