@@ -1,0 +1,61 @@
+"""Registry of sandboxed job handlers: ``JOBS[kind](payload: dict) -> dict`` (JSON in, JSON out).
+
+Handlers run **inside a forked, hardened child** (see :mod:`tapas_mcp.planning.sandbox`), never in
+the server process. The registry is only reachable through :class:`SandboxPool.run`; the MCP server
+calls pool methods with fixed kinds and never lets a client choose ``kind``.
+
+Adding a job: import the implementing module *lazily* inside the handler so this module stays
+cheap to import, and list the module in :data:`PRELOAD` so the zygote imports it before forking
+(after hardening, a child can no longer read most files, so late imports of new modules may fail)::
+
+    def _build_model(payload):
+        from tapas_mcp.planning.model import job_build_model
+        return job_build_model(payload)
+    JOBS["build_model"] = _build_model
+    PRELOAD.append("tapas_mcp.planning.model")
+
+Test-only kinds (e.g. ``exec_unchecked``) live in :mod:`tapas_mcp.planning.sandbox.testjobs` and
+are loaded only by pools created with ``test_jobs=True``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Callable
+
+__all__ = ["JOBS", "PRELOAD"]
+
+
+def _ping(payload: dict) -> dict:
+    """Liveness check: echoes ``payload['echo']`` and reports the child's identity."""
+    return {"pong": True, "echo": payload.get("echo"), "pid": os.getpid(), "uid": os.getuid(), "time": time.time()}
+
+
+def _up_selftest(payload: dict) -> dict:
+    """Build a tiny UP problem in the child (proves UP works after hardening)."""
+    from unified_planning.shortcuts import BoolType, Fluent, InstantaneousAction, Not, Object, Problem, UserType
+
+    block = UserType("Block")
+    clear = Fluent("clear", BoolType(), b=block)
+    pick = InstantaneousAction("pick", b=block)
+    pick.add_precondition(clear(pick.parameter("b")))
+    pick.add_effect(clear(pick.parameter("b")), False)
+    problem = Problem(payload.get("name", "selftest"))
+    problem.add_fluent(clear, default_initial_value=False)
+    problem.add_action(pick)
+    a = Object("a", block)
+    problem.add_object(a)
+    problem.set_initial_value(clear(a), True)
+    problem.add_goal(Not(clear(a)))
+    return {"name": problem.name, "fluents": len(problem.fluents), "actions": len(problem.actions),
+            "objects": len(problem.all_objects), "kind": sorted(problem.kind.features)}
+
+
+JOBS: dict[str, Callable[[dict], dict]] = {
+    "ping": _ping,
+    "up_selftest": _up_selftest,
+}
+
+#: modules the zygote imports before forking (handlers' implementation modules)
+PRELOAD: list[str] = []

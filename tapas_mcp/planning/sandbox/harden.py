@@ -1,0 +1,216 @@
+"""Hardening steps applied by a forked job child to itself, in a fixed order.
+
+Profile ``code`` (generated Python; full lockdown), in this order — each step that succeeds is
+appended to ``layers`` under the given name:
+
+``setsid``  new session / process group (the zygote kills the whole group at the end)
+``fds``     every fd closed except the result pipe; 0 -> /dev/null; 1, 2 -> the capped capture pipe
+``cwd``     a private, empty temporary working directory
+``rlimits`` CPU, AS, NOFILE, FSIZE, CORE=0, NPROC=0
+``netns``   a new, empty network namespace (no interfaces up; CLONE_NEWUSER too when not root)
+``setuid``  drop to uid/gid 65534 with no supplementary groups (when root)
+``no_new_privs``  PR_SET_NO_NEW_PRIVS
+``landlock``  read-only access to the interpreter, site-packages, the tapas_mcp package and the
+              shared-library directories in use; nothing writable; with ABI >= 4 no TCP; ABI >= 6
+              no signals / abstract sockets outside the domain
+``seccomp``  the filter of :mod:`tapas_mcp.planning.sandbox.seccomp` (no exec/fork/sockets/...)
+
+Profile ``planner`` (trusted planner code on untrusted PDDL; exec allowed):
+``setsid``, ``fds``, ``cwd`` (writable by the job), ``rlimits`` (CPU, CORE=0; AS only if asked),
+``netns`` and ``setuid`` when available (never required), ``no_new_privs``.
+
+Modes: ``strict`` — any code-profile layer that fails raises :class:`LayerUnavailable`
+(reported as ``errors.SandboxUnavailable``); ``best_effort`` — failures are listed in ``missing``;
+``off`` — only setsid, fds, cwd and rlimits.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import sys
+
+__all__ = ["LayerUnavailable", "apply", "readable_paths", "CODE_LAYERS", "NOBODY"]
+
+CODE_LAYERS = ("setsid", "fds", "cwd", "rlimits", "netns", "setuid", "no_new_privs", "landlock", "seccomp")
+NOBODY = 65534
+CLONE_NEWNET = 0x40000000
+CLONE_NEWUSER = 0x10000000
+PR_SET_NO_NEW_PRIVS = 38
+PR_SET_PDEATHSIG = 1
+
+
+class LayerUnavailable(Exception):
+    """A required layer could not be applied (strict mode)."""
+
+    def __init__(self, layer: str, reason: str) -> None:
+        super().__init__(f"sandbox layer {layer!r} is unavailable: {reason}")
+        self.layer = layer
+        self.reason = reason
+
+
+def readable_paths() -> list[str]:
+    """Directories the ``code`` profile may read: Python, site-packages, tapas_mcp, loaded libs' dirs."""
+    import site
+
+    import tapas_mcp
+
+    paths = {sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix,
+             os.path.dirname(os.path.abspath(tapas_mcp.__file__))}
+    try:
+        paths.update(site.getsitepackages())
+    except Exception:  # pragma: no cover
+        pass
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                parts = line.split(None, 5)
+                if len(parts) == 6 and parts[5].startswith("/"):
+                    p = parts[5].strip()
+                    if p.startswith(("/etc", "/proc", "/dev", "/sys", "/tmp/tapas")) or " (deleted)" in p:
+                        continue
+                    paths.add(os.path.dirname(p))
+    except OSError:  # pragma: no cover
+        pass
+    return sorted(p for p in paths if p and p != "/" and os.path.isdir(p))
+
+
+def _close_fds(keep: set[int]) -> None:
+    try:
+        fds = [int(x) for x in os.listdir("/proc/self/fd")]
+    except OSError:
+        fds = list(range(3, 1024))
+    for fd in fds:
+        if fd > 2 and fd not in keep:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+def apply(
+    *,
+    profile: str,
+    mode: str,
+    result_fd: int,
+    capture_fd: int,
+    cwd: str,
+    cpu_s: int,
+    memory_mb: int | None,
+    read_paths: list[str],
+) -> tuple[list[str], list[str], int]:
+    """Harden the calling process. Returns ``(layers, missing, result_fd)`` (the result fd may move)."""
+    from tapas_mcp.planning.sandbox import _libc
+
+    layers: list[str] = []
+    missing: list[str] = []
+    code = profile == "code"
+    required = code and mode == "strict"
+    optional_os_layers = mode != "off"
+
+    def failed(layer: str, exc: BaseException) -> None:
+        if required:
+            raise LayerUnavailable(layer, str(exc))
+        missing.append(layer)
+
+    # setsid (always)
+    os.setsid()
+    layers.append("setsid")
+    try:
+        _libc.prctl(PR_SET_PDEATHSIG, 9)  # die with the zygote
+    except OSError:
+        pass
+
+    # fds: result pipe to fd 3, capture on 1 and 2, /dev/null on 0
+    devnull = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(devnull, 0)
+    os.dup2(capture_fd, 1)
+    os.dup2(capture_fd, 2)
+    if result_fd != 3:
+        os.dup2(result_fd, 3)
+        result_fd = 3
+    os.set_inheritable(3, False)
+    _close_fds({3})
+    layers.append("fds")
+
+    os.chdir(cwd)
+    layers.append("cwd")
+
+    # rlimits
+    def setlim(res: int, soft: int, hard: int | None = None) -> None:
+        hard = soft if hard is None else hard
+        cur_soft, cur_hard = resource.getrlimit(res)
+        if cur_hard != resource.RLIM_INFINITY and hard > cur_hard:
+            hard = cur_hard
+            soft = min(soft, hard)
+        resource.setrlimit(res, (soft, hard))
+
+    setlim(resource.RLIMIT_CPU, max(1, int(cpu_s)), max(1, int(cpu_s)) + 1)
+    setlim(resource.RLIMIT_CORE, 0)
+    if memory_mb:
+        setlim(resource.RLIMIT_AS, int(memory_mb) * 1024 * 1024)
+    if code:
+        setlim(resource.RLIMIT_NOFILE, 64)
+        setlim(resource.RLIMIT_FSIZE, 1 << 20)
+        setlim(resource.RLIMIT_NPROC, 0)
+    else:
+        setlim(resource.RLIMIT_FSIZE, 1 << 30)
+    layers.append("rlimits")
+
+    if not optional_os_layers:
+        return layers, missing, result_fd
+
+    is_root = os.geteuid() == 0
+
+    # network namespace
+    try:
+        _libc.unshare(CLONE_NEWNET if is_root else CLONE_NEWUSER | CLONE_NEWNET)
+        layers.append("netns")
+    except OSError as exc:
+        if code:
+            failed("netns", exc)
+        else:
+            missing.append("netns")
+
+    # unprivileged uid
+    if is_root:
+        try:
+            os.setgroups([])
+            os.setresgid(NOBODY, NOBODY, NOBODY)
+            os.setresuid(NOBODY, NOBODY, NOBODY)
+            layers.append("setuid")
+            try:
+                _libc.prctl(PR_SET_PDEATHSIG, 9)  # cleared by the credential change: set again
+            except OSError:
+                pass
+        except OSError as exc:
+            if code:
+                failed("setuid", exc)
+            else:
+                missing.append("setuid")
+    elif os.geteuid() != 0:
+        layers.append("setuid")  # already unprivileged
+
+    try:
+        _libc.prctl(PR_SET_NO_NEW_PRIVS, 1)
+        layers.append("no_new_privs")
+    except OSError as exc:
+        failed("no_new_privs", exc) if code else missing.append("no_new_privs")
+
+    if not code:
+        return layers, missing, result_fd
+
+    from tapas_mcp.planning.sandbox import landlock, seccomp
+
+    try:
+        landlock.restrict_read_only(read_paths)
+        layers.append("landlock")
+    except OSError as exc:
+        failed("landlock", exc)
+
+    try:
+        seccomp.install_filter(os.getpid())
+        layers.append("seccomp")
+    except OSError as exc:
+        failed("seccomp", exc)
+    return layers, missing, result_fd
