@@ -148,7 +148,13 @@ class ScriptedBackend:
 
     def complete(self, request: LLMRequest) -> LLMResponse:
         t0 = time.monotonic()
-        return self._to_response(self._reply_for(request), request, t0)
+        reply = self._reply_for(request)
+        if hasattr(reply, "__await__"):
+            close = getattr(reply, "close", None)
+            if close:
+                close()
+            raise LLMBadResponse("the scripted function is async: call `await acomplete()`, not complete()")
+        return self._to_response(reply, request, t0)
 
     async def acomplete(self, request: LLMRequest) -> LLMResponse:
         t0 = time.monotonic()
