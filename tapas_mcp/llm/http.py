@@ -25,6 +25,7 @@ from typing import Any, Callable, Mapping
 
 import httpx
 
+from tapas_mcp.errors import ConfigError
 from tapas_mcp.llm.exceptions import (
     LLMAuthError,
     LLMBadRequest,
@@ -48,17 +49,21 @@ _MODEL_MISSING = re.compile(
     re.IGNORECASE,
 )
 _TOOLS_UNSUPPORTED = re.compile(
-    r"(does not|doesn't|do not|not) support(s|ed)? (function|tool)|(tool|function)s?[^.]{0,40}(not supported|unsupported)",
+    r"(does not|doesn't|do not|not) support(s|ed)? (function|tool)|(tool|function)s?[^.]{0,40}(not supported|unsupported)|"
+    r"enable-auto-tool-choice|tools? param[^.]{0,40}requires|--jinja",
     re.IGNORECASE,
 )
 _KEYLIKE = re.compile(r"\b(sk|key|pk)-[A-Za-z0-9_\-]{12,}")
+_USERINFO = re.compile(r"://[^/@\s]+@")
 
 
 def redact(text: str, secrets: tuple[str, ...] = ()) -> str:
-    """Remove every secret (and anything shaped like an ``sk-...`` key) from ``text``."""
+    """Remove every secret, URL credentials (``user:pass@``) and anything shaped like an
+    ``sk-...`` key from ``text``."""
     for s in secrets:
         if s:
             text = text.replace(s, "***")
+    text = _USERINFO.sub("://***@", text)
     return _KEYLIKE.sub(lambda m: m.group(1) + "-***", text)
 
 
@@ -315,7 +320,21 @@ class HTTPBackend:
         )
         return resp
 
-    def _transport_retry(self, exc: Exception) -> _Retry:
+    def _bad_url(self, exc: Exception) -> ConfigError:
+        return ConfigError(
+            f"invalid LLM URL {self._redact(self._url())!r}: {self._redact(str(exc))}",
+            code="llm_config_invalid",
+            hint="TAPAS_LLM_BASE_URL must be an http(s) URL such as http://127.0.0.1:11434/v1",
+            details=self._details(),
+        )
+
+    def _send_error(self, exc: Exception) -> Exception:
+        """Map an httpx failure: bad URL -> ConfigError, undecodable body -> LLMBadResponse,
+        timeouts / connection errors -> :class:`_Retry`."""
+        if isinstance(exc, (httpx.UnsupportedProtocol, httpx.InvalidURL)):
+            return self._bad_url(exc)
+        if isinstance(exc, httpx.DecodingError):
+            return LLMBadResponse(f"cannot decode the {self.provider} response: {self._redact(str(exc))}", details=self._details())
         if isinstance(exc, (httpx.TimeoutException, _Deadline)):
             return _Retry(f"timed out after {self.timeout_s:g}s", timeout=True)
         return _Retry(f"connection error: {type(exc).__name__}: {exc}")
@@ -330,8 +349,8 @@ class HTTPBackend:
             try:
                 try:
                     status, headers, content = self._post_sync(body)
-                except (httpx.TransportError, _Deadline) as exc:
-                    raise self._transport_retry(exc) from None
+                except (httpx.HTTPError, httpx.InvalidURL, _Deadline) as exc:
+                    raise self._send_error(exc) from None
                 return self._finish(parse(self._check(status, headers, content)), t0, attempts)
             except _Retry as sig:
                 wait = self._wait_for(sig, attempts, waited)
@@ -348,8 +367,8 @@ class HTTPBackend:
                 try:
                     try:
                         status, headers, content = await self._post_async(client, body)
-                    except (httpx.TransportError, _Deadline) as exc:
-                        raise self._transport_retry(exc) from None
+                    except (httpx.HTTPError, httpx.InvalidURL, _Deadline) as exc:
+                        raise self._send_error(exc) from None
                     return self._finish(parse(self._check(status, headers, content)), t0, attempts)
                 except _Retry as sig:
                     wait = self._wait_for(sig, attempts, waited)

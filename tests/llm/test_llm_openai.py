@@ -309,3 +309,60 @@ def test_secret_never_logged(server, caplog):
     assert_no_secret(ei.value)
     assert SECRET not in caplog.text and "retry" in caplog.text
     assert SECRET not in repr(b)
+
+
+def test_bad_base_url_is_a_config_error_not_retried():
+    from tapas_mcp.errors import ConfigError
+
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError) as ei:
+        OpenAIChatBackend(base_url="127.0.0.1:11434/v1", model="m", api_key=SECRET, retry=RetryPolicy(base_delay_s=1)).complete(req())
+    assert time.monotonic() - t0 < 0.5
+    assert ei.value.code == "llm_config_invalid" and "TAPAS_LLM_BASE_URL" in ei.value.hint
+    assert_no_secret(ei.value)
+
+
+def test_redact_helper():
+    from tapas_mcp.llm.http import redact
+
+    assert redact(f"key {SECRET} end", (SECRET,)) == "key *** end"
+    assert redact("http://bob:hunter2@host/v1") == "http://***@host/v1"
+    assert "abcdefghijklmnop" not in redact("Incorrect API key provided: sk-abcdefghijklmnopqrst")
+
+
+def test_vllm_style_tool_refusal_triggers_text_mode(server):
+    server.queue(
+        openai_error(400, '"auto" tool choice requires --enable-auto-tool-choice and --tool-call-parser to be set'),
+        openai_text('```json\n{"tool": "missing_or_incorrect_fluent", "arguments": {"fluent_name": "size", "fluent_description": "d"}}\n```'),
+    )
+    resp = backend(server).complete(req(tools=[FLUENT_TOOL]))
+    assert resp.tool_calls[0].arguments["fluent_name"] == "size" and resp.text == ""
+
+
+def test_native_mode_does_not_fall_back(server):
+    server.queue(Reply(400, {"error": {"message": "model does not support tools"}}))
+    with pytest.raises(LLMBadRequest):
+        backend(server, tool_mode="native").complete(req(tools=[FLUENT_TOOL]))
+    assert len(server.requests) == 1
+
+
+@pytest.mark.anyio
+async def test_async_cancellation_aborts_request(server):
+    import asyncio
+
+    server.queue(Reply(200, {}, delay_s=10))
+    t0 = time.monotonic()
+    with pytest.raises(asyncio.TimeoutError):
+        await asyncio.wait_for(backend(server, timeout_s=30).acomplete(req()), 0.2)
+    assert time.monotonic() - t0 < 1
+
+
+def test_shared_sync_backend_across_threads(server):
+    from concurrent.futures import ThreadPoolExecutor
+
+    server.queue(*[openai_text(f"r{i}") for i in range(8)])
+    b = backend(server)
+    with ThreadPoolExecutor(4) as ex:
+        texts = sorted(ex.map(lambda _: b.complete(req()).text, range(8)))
+    b.close()
+    assert texts == sorted(f"r{i}" for i in range(8)) and len(server.requests) == 8
