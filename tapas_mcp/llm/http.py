@@ -158,6 +158,7 @@ class HTTPBackend:
         async_transport: httpx.AsyncBaseTransport | None = None,
         extra_headers: Mapping[str, str] | None = None,
         rng: random.Random | None = None,
+        trust_env: bool = True,
     ) -> None:
         if not model:
             raise ValueError("model is required")
@@ -172,6 +173,7 @@ class HTTPBackend:
         self._async_transport = async_transport
         self._extra_headers = dict(extra_headers or {})
         self._rng = rng or random.Random()
+        self._trust_env = trust_env  # honour HTTPS_PROXY / NO_PROXY / SSL_CERT_FILE
         self._client: httpx.Client | None = None
         self._lock = threading.Lock()
 
@@ -215,7 +217,7 @@ class HTTPBackend:
     def _sync_client(self) -> httpx.Client:
         with self._lock:
             if self._client is None:
-                self._client = httpx.Client(timeout=self._httpx_timeout(), transport=self._transport, trust_env=False)
+                self._client = httpx.Client(timeout=self._httpx_timeout(), transport=self._transport, trust_env=self._trust_env)
             return self._client
 
     def close(self) -> None:
@@ -361,7 +363,7 @@ class HTTPBackend:
         """Async call with bounded retries; cancelling the task aborts the request."""
         body, parse = self._prepare(request)
         t0, attempts, waited = time.monotonic(), 0, 0.0
-        async with httpx.AsyncClient(timeout=self._httpx_timeout(), transport=self._async_transport, trust_env=False) as client:
+        async with httpx.AsyncClient(timeout=self._httpx_timeout(), transport=self._async_transport, trust_env=self._trust_env) as client:
             while True:
                 attempts += 1
                 try:

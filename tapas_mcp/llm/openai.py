@@ -209,7 +209,8 @@ class OpenAIChatBackend(HTTPBackend):
 
 class AzureOpenAIBackend(OpenAIChatBackend):
     """Azure OpenAI: ``POST {base_url}/openai/deployments/{deployment}/chat/completions?api-version=…``
-    with an ``api-key`` header. ``deployment`` defaults to ``model``."""
+    with an ``api-key`` header (``model`` is not sent: the deployment decides). ``deployment``
+    defaults to ``model``; ``api_version="v1"`` uses the v1 form (see :attr:`v1`)."""
 
     provider = "azure"
 
@@ -224,20 +225,36 @@ class AzureOpenAIBackend(OpenAIChatBackend):
         **kwargs: Any,
     ) -> None:
         base = base_url.rstrip("/")
-        if base.endswith("/openai"):
-            base = base[: -len("/openai")]
+        for suffix in ("/openai/v1", "/openai"):
+            if base.endswith(suffix):
+                base = base[: -len(suffix)]
+                break
         super().__init__(model=model, base_url=base, api_key=api_key, **kwargs)
         self.api_version = api_version or DEFAULT_AZURE_API_VERSION
         self.deployment = deployment or model
 
+    @property
+    def v1(self) -> bool:
+        """``api_version="v1"`` selects Azure's v1 API: ``{base}/openai/v1/chat/completions`` with
+        the deployment as ``model`` in the body."""
+        return self.api_version == "v1"
+
     def _url(self) -> str:
+        if self.v1:
+            return f"{self.base_url}/openai/v1/chat/completions"
         return f"{self.base_url}/openai/deployments/{self.deployment}/chat/completions?api-version={self.api_version}"
 
     def _auth_headers(self) -> dict[str, str]:
         return {"api-key": self._api_key} if self._api_key else {}
 
     def _include_model(self) -> bool:
-        return False
+        return self.v1
+
+    def _prepare(self, request: LLMRequest) -> tuple[dict, Callable[[dict], LLMResponse]]:
+        body, parse = super()._prepare(request)
+        if self.v1:
+            body["model"] = self.deployment
+        return body, parse
 
     def _auth_hint(self) -> str:
         return "set TAPAS_LLM_API_KEY to the Azure OpenAI resource key (sent as the api-key header)"

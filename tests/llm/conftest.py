@@ -18,3 +18,10 @@ def server():
 @pytest.fixture()
 def anyio_backend():
     return "asyncio"
+
+
+@pytest.fixture(autouse=True)
+def _no_proxy(monkeypatch):
+    """Backends honour proxy variables; the fake servers are local, so keep proxies out."""
+    for name in ("HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY", "http_proxy", "https_proxy", "all_proxy"):
+        monkeypatch.delenv(name, raising=False)

@@ -212,3 +212,12 @@ def test_mock_transport_wire_check():
     assert str(seen[0].url) == "https://api.anthropic.com/v1/messages"
     assert json.loads(seen[0].content)["messages"][0]["role"] == "user"
     assert resp.text == "mock" and resp.usage.input_tokens == 0
+
+
+def test_azure_v1_form(server):
+    server.queue(openai_text("ok"))
+    AzureOpenAIBackend(base_url=server.url + "/openai/v1/", model="my-dep", api_key="k", api_version="v1", retry=FAST).complete(
+        LLMRequest(messages=[Message.user("x")])
+    )
+    r = server.requests[0]
+    assert r.path == "/openai/v1/chat/completions" and r.query == {} and r.body["model"] == "my-dep" and r.headers["api-key"] == "k"
