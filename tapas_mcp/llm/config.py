@@ -38,7 +38,8 @@ Per-agent overrides: ``TAPAS_LLM_<AGENT>_<NAME>`` (e.g. ``TAPAS_LLM_CRITIC_MODEL
     temperature = 0.2
 
 Precedence, lowest first: defaults < file ``[llm]`` < ``TAPAS_LLM_*`` < file
-``[llm.agents.<agent>]`` < ``TAPAS_LLM_<AGENT>_*``.
+``[llm.agents.<agent>]`` < ``TAPAS_LLM_<AGENT>_*``. An agent whose override names another
+provider does not inherit the global base URL, key, model, API version, deployment or script.
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ ENV_FIELDS: dict[str, str] = {
     "tool_mode": "TOOL_MODE",
     "script": "SCRIPT",
 }
+_CONNECTION_FIELDS = ("base_url", "model", "api_key", "api_version", "deployment", "script")
 _SUFFIXES = sorted(ENV_FIELDS.items(), key=lambda kv: -len(kv[1]))
 
 NOT_CONFIGURED_MESSAGE = (
@@ -123,6 +125,12 @@ class LLMConfig(BaseModel):
         data = self.model_dump(exclude={"agents"})
         if self.api_key is not None:
             data["api_key"] = self.api_key.get_secret_value()
+        new_provider = str(over.get("provider") or "").strip().lower() or None
+        if new_provider and new_provider != self.provider:
+            # another provider: the global endpoint, key and model do not carry over
+            for k in _CONNECTION_FIELDS:
+                data.pop(k, None)
+            over = {**over, "provider": new_provider}
         data.update(over)
         return _validate(data, f"agent {agent!r}")
 
@@ -230,13 +238,18 @@ def configured(env: Mapping[str, str] | None = None, agent: str | None = None) -
         return bool(e.get("TAPAS_LLM_PROVIDER"))
 
 
-def _require(cfg: LLMConfig, field: str, why: str) -> Any:
+def _require(cfg: LLMConfig, field: str, why: str, agent: str | None = None) -> Any:
     value = getattr(cfg, field)
     if not value:
+        var = f"TAPAS_LLM_{ENV_FIELDS[field]}"
+        if agent:
+            var += f" (or TAPAS_LLM_{_agent_key(agent).upper()}_{ENV_FIELDS[field]})"
         raise ConfigError(
-            f"TAPAS_LLM_PROVIDER={cfg.provider} needs TAPAS_LLM_{ENV_FIELDS[field]} ({why})",
+            f"provider {cfg.provider} needs {var}: {why}",
             code="llm_config_invalid",
-            hint=f"set TAPAS_LLM_{ENV_FIELDS[field]} (or `{field}` in the config file's [llm] section)",
+            hint=f"set {var}, or `{field}` in the config file's [llm] section"
+            + (f" / [llm.agents.{_agent_key(agent)}]" if agent else ""),
+            details={"agent": agent} if agent else {},
         )
     return value
 
@@ -282,7 +295,7 @@ def make_backend(
     backend: Any
     if cfg.provider == "openai":
         backend = OpenAIChatBackend(
-            model=_require(cfg, "model", "the model name"),
+            model=_require(cfg, "model", "the model name", agent),
             base_url=cfg.base_url or "https://api.openai.com/v1",
             tool_mode=cfg.tool_mode,
             default_max_tokens=cfg.max_tokens,
@@ -290,19 +303,19 @@ def make_backend(
         )
     elif cfg.provider == "azure":
         backend = AzureOpenAIBackend(
-            model=_require(cfg, "model", "the deployment name"),
-            base_url=_require(cfg, "base_url", "https://<resource>.openai.azure.com"),
+            model=_require(cfg, "model", "the deployment name", agent),
+            base_url=_require(cfg, "base_url", "https://<resource>.openai.azure.com", agent),
             api_version=cfg.api_version or "2024-10-21",
             deployment=cfg.deployment,
             tool_mode=cfg.tool_mode,
             default_max_tokens=cfg.max_tokens,
             **http_kwargs,
         )
-        _require(cfg, "api_key", "the Azure resource key")
+        _require(cfg, "api_key", "the Azure resource key", agent)
     elif cfg.provider == "anthropic":
-        _require(cfg, "api_key", "an Anthropic API key")
+        _require(cfg, "api_key", "an Anthropic API key", agent)
         backend = AnthropicBackend(
-            model=_require(cfg, "model", "e.g. claude-sonnet-4-5"),
+            model=_require(cfg, "model", "e.g. claude-sonnet-4-5", agent),
             base_url=cfg.base_url or "https://api.anthropic.com",
             default_max_tokens=cfg.max_tokens,
             **http_kwargs,
@@ -324,7 +337,7 @@ def make_backend(
         )
     else:  # scripted
         if script is None:
-            path = _require(cfg, "script", "a JSON file of scripted replies")
+            path = _require(cfg, "script", "a JSON file of scripted replies", agent)
             try:
                 script = load_script(path)
             except (OSError, ValueError) as exc:

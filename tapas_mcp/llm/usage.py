@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 import time
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, computed_field
 
 from tapas_mcp.llm.types import LLMRequest, LLMResponse
 
@@ -20,13 +20,14 @@ __all__ = ["AgentUsage", "UsageSnapshot", "UsageMeter", "MeteredBackend"]
 class AgentUsage(BaseModel):
     """Totals for one agent (or for everything)."""
 
-    calls: int = 0
+    calls: int = Field(default=0, description="LLM calls made, failed ones included")
     errors: int = Field(default=0, description="calls that raised")
     input_tokens: int = 0
     output_tokens: int = 0
     latency_s: float = 0.0
     estimated: bool = Field(default=False, description="some token counts are estimates (no provider usage)")
 
+    @computed_field  # type: ignore[prop-decorator]
     @property
     def total_tokens(self) -> int:
         return self.input_tokens + self.output_tokens

@@ -178,3 +178,25 @@ def test_layer_imports_no_mcp():
     code = "import sys, tapas_mcp.llm; bad = [m for m in sys.modules if m == 'mcp' or m.startswith('mcp.')]; print(bad)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=str(__import__("pathlib").Path(__file__).parents[2]))
     assert out.stdout.strip() == "[]"
+
+
+def test_agent_with_other_provider_does_not_inherit_endpoint(tmp_path):
+    e = env(
+        tmp_path,
+        TAPAS_LLM_PROVIDER="openai",
+        TAPAS_LLM_BASE_URL="http://127.0.0.1:11434/v1",
+        TAPAS_LLM_MODEL="qwen",
+        TAPAS_LLM_API_KEY="ollama-key",
+        TAPAS_LLM_TEMPERATURE="0.2",
+        TAPAS_LLM_CRITIC_PROVIDER="anthropic",
+        TAPAS_LLM_CRITIC_MODEL="claude-x",
+        TAPAS_LLM_CRITIC_API_KEY="anthropic-key",
+    )
+    cfg = load_llm_config(e)
+    critic = cfg.for_agent("critic")
+    assert critic.provider == "anthropic" and critic.base_url is None and critic.model == "claude-x"
+    assert critic.api_key.get_secret_value() == "anthropic-key" and critic.temperature == 0.2
+    b = make_backend(cfg, agent="critic")
+    assert isinstance(b, AnthropicBackend) and b.base_url == "https://api.anthropic.com"
+    with pytest.raises(ConfigError, match="TAPAS_LLM_CRITIC_MODEL"):
+        make_backend(load_llm_config({**e, "TAPAS_LLM_CRITIC_MODEL": ""}), agent="critic")
