@@ -23,7 +23,9 @@ from tapas_mcp.llm.types import LLMRequest, Message, ToolCall, ToolSpec
 
 __all__ = ["render_tool_prompt", "to_text_messages", "parse_tool_reply", "new_call_id"]
 
-_FENCE = re.compile(r"```[ \t]*(?:json|JSON)?[ \t]*\r?\n?(.*?)```", re.DOTALL)
+_FENCE = re.compile(r"```[ \t]*([A-Za-z0-9_+\-]*)[ \t]*\r?\n?(.*?)```", re.DOTALL)
+_JSON_LANGS = ("", "json", "jsonc", "json5", "tool", "tool_call")
+_OPEN_FENCE = re.compile(r"```[ \t]*([A-Za-z0-9_+\-]*)")
 
 
 def new_call_id() -> str:
@@ -135,7 +137,9 @@ def parse_tool_reply(text: str, tools: list[ToolSpec], *, truncated: bool = Fals
     kept: list[str] = []
     pos = 0
     for m in _FENCE.finditer(text):
-        body = m.group(1).strip()
+        if m.group(1).lower() not in _JSON_LANGS:
+            continue  # e.g. a ```python block: never a tool call
+        body = m.group(2).strip()
         try:
             obj = json.loads(body)
         except ValueError:
@@ -150,8 +154,11 @@ def parse_tool_reply(text: str, tools: list[ToolSpec], *, truncated: bool = Fals
         calls.extend(found)
     rest = text[pos:]
     # an opening fence that never closed: a truncated tool call
-    if rest.count("```") % 2 == 1 and '"tool"' in rest.split("```")[-1]:
-        raise LLMBadResponse("the reply ends inside an unterminated tool-call JSON block", hint=hint)
+    if text.count("```") % 2 == 1:
+        tail = text[text.rfind("```") :]
+        lang = _OPEN_FENCE.match(tail)
+        if lang and lang.group(1).lower() in _JSON_LANGS and '"tool"' in tail:
+            raise LLMBadResponse("the reply ends inside an unterminated tool-call JSON block", hint=hint)
     kept.append(rest)
     remaining = "".join(kept).strip()
     if not calls and tools:

@@ -269,3 +269,11 @@ def test_usage_meter_thread_safe():
     snap = meter.snapshot()
     assert snap.calls == 4000 and snap.input_tokens == 12000 and snap.output_tokens == 8000
     assert sum(a.calls for a in snap.agents.values()) == 4000
+
+
+def test_parse_ignores_code_blocks_in_other_languages():
+    text = 'Domain code:\n```python\nproblem.add_object(Object("tool", Item))  # "tool": not JSON\n```\nDone.'
+    assert parse_tool_reply(text, TOOLS) == (text, [])
+    mixed = text + '\n```json\n{"tool": "missing_objects", "arguments": {"object_type": "tool"}}\n```'
+    rest, calls = parse_tool_reply(mixed, TOOLS)
+    assert rest == text and calls[0].arguments == {"object_type": "tool"}
