@@ -52,10 +52,18 @@ def _up_selftest(payload: dict) -> dict:
             "objects": len(problem.all_objects), "kind": sorted(problem.kind.features)}
 
 
+def _build_model(payload: dict) -> dict:
+    """``{"parts": [CodePart json], "stage": Stage}`` -> ``ModelBuild`` json (tapas_mcp.planning.model)."""
+    from tapas_mcp.planning.model import job_build_model
+
+    return job_build_model(payload)
+
+
 JOBS: dict[str, Callable[[dict], dict]] = {
     "ping": _ping,
     "up_selftest": _up_selftest,
+    "build_model": _build_model,
 }
 
 #: modules the zygote imports before forking (handlers' implementation modules)
-PRELOAD: list[str] = []
+PRELOAD: list[str] = ["tapas_mcp.planning.model"]

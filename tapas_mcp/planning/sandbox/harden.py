@@ -17,7 +17,8 @@ appended to ``layers`` under the given name:
 
 Profile ``planner`` (trusted planner code on untrusted PDDL; exec allowed):
 ``setsid``, ``fds``, ``cwd`` (writable by the job), ``rlimits`` (CPU, CORE=0; AS only if asked),
-``netns`` and ``setuid`` when available (never required), ``no_new_privs``.
+``netns`` and ``setuid`` when available (never required; ``setuid`` is skipped when uid 65534
+could not execute the interpreter, e.g. a pyenv under a 0700 ``/root``), ``no_new_privs``.
 
 Modes: ``strict`` — any code-profile layer that fails raises :class:`LayerUnavailable`
 (reported as ``errors.SandboxUnavailable``); ``best_effort`` — failures are listed in ``missing``;
@@ -38,6 +39,10 @@ CLONE_NEWNET = 0x40000000
 CLONE_NEWUSER = 0x10000000
 PR_SET_NO_NEW_PRIVS = 38
 PR_SET_PDEATHSIG = 1
+
+
+#: where the result pipe is now (apply() moves it to fd 3); read by the child even when apply() raised
+current_result_fd: int | None = None
 
 
 class LayerUnavailable(Exception):
@@ -75,6 +80,22 @@ def readable_paths() -> list[str]:
     return sorted(p for p in paths if p and p != "/" and os.path.isdir(p))
 
 
+def others_can_exec(path: str) -> bool:
+    """True when an unprivileged uid can execute ``path`` (every parent directory o+x, file o+rx)."""
+    import stat
+
+    real = os.path.realpath(path)
+    parts = real.split("/")
+    try:
+        for i in range(2, len(parts)):
+            if not os.stat("/".join(parts[:i])).st_mode & stat.S_IXOTH:
+                return False
+        mode = os.stat(real).st_mode
+    except OSError:
+        return False
+    return bool(mode & stat.S_IXOTH and mode & stat.S_IROTH)
+
+
 def _close_fds(keep: set[int]) -> None:
     try:
         fds = [int(x) for x in os.listdir("/proc/self/fd")]
@@ -98,8 +119,12 @@ def apply(
     cpu_s: int,
     memory_mb: int | None,
     read_paths: list[str],
+    disable: frozenset[str] = frozenset(),
 ) -> tuple[list[str], list[str], int]:
-    """Harden the calling process. Returns ``(layers, missing, result_fd)`` (the result fd may move)."""
+    """Harden the calling process. Returns ``(layers, missing, result_fd)`` (the result fd may move).
+
+    ``disable`` (tests only) simulates unavailable layers among netns, setuid, landlock, seccomp.
+    """
     from tapas_mcp.planning.sandbox import _libc
 
     layers: list[str] = []
@@ -129,6 +154,8 @@ def apply(
     if result_fd != 3:
         os.dup2(result_fd, 3)
         result_fd = 3
+    global current_result_fd
+    current_result_fd = 3
     os.set_inheritable(3, False)
     _close_fds({3})
     layers.append("fds")
@@ -164,6 +191,8 @@ def apply(
 
     # network namespace
     try:
+        if "netns" in disable:
+            raise OSError("disabled (simulated)")
         _libc.unshare(CLONE_NEWNET if is_root else CLONE_NEWUSER | CLONE_NEWNET)
         layers.append("netns")
     except OSError as exc:
@@ -172,9 +201,13 @@ def apply(
         else:
             missing.append("netns")
 
-    # unprivileged uid
-    if is_root:
+    # unprivileged uid (planners re-exec the interpreter: skip when nobody could not run it)
+    if is_root and not code and not others_can_exec(sys.executable):
+        missing.append("setuid")
+    elif is_root:
         try:
+            if "setuid" in disable:
+                raise OSError("disabled (simulated)")
             os.setgroups([])
             os.setresgid(NOBODY, NOBODY, NOBODY)
             os.setresuid(NOBODY, NOBODY, NOBODY)
@@ -203,12 +236,16 @@ def apply(
     from tapas_mcp.planning.sandbox import landlock, seccomp
 
     try:
+        if "landlock" in disable:
+            raise OSError("disabled (simulated)")
         landlock.restrict_read_only(read_paths)
         layers.append("landlock")
     except OSError as exc:
         failed("landlock", exc)
 
     try:
+        if "seccomp" in disable:
+            raise OSError("disabled (simulated)")
         seccomp.install_filter(os.getpid())
         layers.append("seccomp")
     except OSError as exc:

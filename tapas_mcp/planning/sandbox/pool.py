@@ -291,7 +291,8 @@ class SandboxPool:
             raise
 
     def run_detailed(self, kind: str, payload: dict, *, profile: Profile, timeout_s: float, cpu_s: int | None = None,
-                     memory_mb: int | None = None, _cancel: threading.Event | None = None) -> JobOutcome:
+                     memory_mb: int | None = None, _cancel: threading.Event | None = None,
+                     _test_disable_layers: tuple[str, ...] = ()) -> JobOutcome:
         """Like :meth:`run` but returns a :class:`JobOutcome` (result, stdout, stderr, report)."""
         if profile not in ("code", "planner"):
             raise errors.InvalidInput(f"unknown sandbox profile {profile!r}")
@@ -304,6 +305,8 @@ class SandboxPool:
             memory_mb = s.sandbox_memory_mb
         req = {"op": "job", "kind": kind, "payload": payload, "profile": profile, "mode": self.mode,
                "timeout_s": float(timeout_s), "cpu_s": int(max(1, cpu_s)), "memory_mb": memory_mb}
+        if _test_disable_layers and self.test_jobs:
+            req["test_disable_layers"] = list(_test_disable_layers)
         attempts = 0
         while True:
             attempts += 1

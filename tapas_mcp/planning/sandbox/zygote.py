@@ -139,6 +139,7 @@ def _run_child(req: dict, jobs: dict, result_w: int, capture_w: int, cwd: str, r
         layers, missing, fd = harden.apply(
             profile=req["profile"], mode=req["mode"], result_fd=result_w, capture_fd=capture_w, cwd=cwd,
             cpu_s=int(req["cpu_s"]), memory_mb=req.get("memory_mb"), read_paths=read_paths,
+            disable=frozenset(req.get("test_disable_layers") or ()) if "exec_unchecked" in jobs else frozenset(),
         )
         sys.dont_write_bytecode = True
         sys.stdout = writer
@@ -148,6 +149,9 @@ def _run_child(req: dict, jobs: dict, result_w: int, capture_w: int, cwd: str, r
         out = {"ok": True, "result": result}
     except BaseException as exc:  # noqa: BLE001 - everything becomes data
         out = {"ok": False, "error": _describe(exc)}
+        from tapas_mcp.planning.sandbox import harden as _h
+
+        fd = _h.current_result_fd if _h.current_result_fd is not None else fd
         exc = None  # noqa: F841 - drop frames (and whatever they hold) before serialising
     out.update(layers=layers, missing=missing, stdout=writer.text(), elapsed_s=round(time.monotonic() - t0, 4))
     try:
