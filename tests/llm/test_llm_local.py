@@ -277,3 +277,22 @@ def test_parse_ignores_code_blocks_in_other_languages():
     mixed = text + '\n```json\n{"tool": "missing_objects", "arguments": {"object_type": "tool"}}\n```'
     rest, calls = parse_tool_reply(mixed, TOOLS)
     assert rest == text and calls[0].arguments == {"object_type": "tool"}
+
+
+def test_every_backend_satisfies_the_protocol():
+    from tapas_mcp.llm import AnthropicBackend, AzureOpenAIBackend, OpenAIChatBackend
+
+    async def bridge(sreq):
+        return "x"
+
+    backends = [
+        OpenAIChatBackend(model="m", api_key="sk-abcdefghijklmnopqrstuvwxyz"),
+        AzureOpenAIBackend(model="d", base_url="https://r.openai.azure.com", api_key="sk-abcdefghijklmnopqrstuvwxyz"),
+        AnthropicBackend(model="c", api_key="sk-abcdefghijklmnopqrstuvwxyz"),
+        SamplingBackend(bridge),
+        ScriptedBackend([]),
+        MeteredBackend(ScriptedBackend([]), UsageMeter()),
+    ]
+    for b in backends:
+        assert isinstance(b, LLMBackend), b
+        assert "abcdefghijklmnop" not in repr(b)
