@@ -221,11 +221,26 @@ class HTTPBackend:
             return self._client
 
     def close(self) -> None:
-        """Close the pooled sync HTTP client (async calls use a client per call)."""
+        """Close the pooled sync HTTP client (async calls use a client per call). The backend
+        stays usable: the next sync call opens a new client."""
         with self._lock:
             if self._client is not None:
                 self._client.close()
                 self._client = None
+
+    def __enter__(self) -> "HTTPBackend":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # best effort: do not leak sockets when a backend is dropped
+        client = getattr(self, "_client", None)
+        if client is not None:
+            try:
+                client.close()
+            except Exception:  # pragma: no cover - interpreter shutdown
+                pass
 
     # -- one attempt ------------------------------------------------------------------------
     def _post_sync(self, body: dict) -> tuple[int, httpx.Headers, bytes]:

@@ -64,7 +64,7 @@ class FakeServer:
                     reply = reply(rec)
                 try:
                     outer._answer(self, reply)
-                except (BrokenPipeError, ConnectionResetError):
+                except OSError:  # the client gave up (timeout tests)
                     pass
 
         self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
