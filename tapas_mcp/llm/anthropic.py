@@ -98,7 +98,7 @@ class AnthropicBackend(HTTPBackend):
             "model": self.model,
             "max_tokens": request.max_tokens or self.default_max_tokens,
             "messages": _messages(request),
-            "temperature": self._temperature(request),
+            "temperature": min(1.0, self._temperature(request)),  # Anthropic accepts 0..1
         }
         if system:
             body["system"] = system

@@ -296,3 +296,17 @@ def test_every_backend_satisfies_the_protocol():
     for b in backends:
         assert isinstance(b, LLMBackend), b
         assert "abcdefghijklmnop" not in repr(b)
+
+
+def test_backoff_is_exponential_jittered_and_capped():
+    import random
+
+    from tapas_mcp.llm import RetryPolicy
+
+    pol = RetryPolicy(base_delay_s=1.0, max_delay_s=5.0, jitter=0.5)
+    rng = random.Random(7)
+    for _ in range(50):
+        assert 0.5 <= pol.backoff(0, rng) <= 1.0
+        assert 1.0 <= pol.backoff(1, rng) <= 2.0
+        assert 2.5 <= pol.backoff(5, rng) <= 5.0  # capped at max_delay_s
+    assert len({round(pol.backoff(2, rng), 6) for _ in range(20)}) > 1  # jitter varies
