@@ -44,6 +44,7 @@ provider does not inherit the global base URL, key, model, API version, deployme
 
 from __future__ import annotations
 
+import logging
 import os
 import tomllib
 from pathlib import Path
@@ -58,6 +59,8 @@ from tapas_mcp.llm.types import LLMBackend
 __all__ = ["Provider", "LLMConfig", "load_llm_config", "make_backend", "configured", "not_configured_error", "ENV_FIELDS"]
 
 Provider = Literal["openai", "azure", "anthropic", "sampling", "scripted"]
+log = logging.getLogger("tapas_mcp.llm")
+
 PROVIDERS = ("openai", "azure", "anthropic", "sampling", "scripted")
 
 ENV_FIELDS: dict[str, str] = {
@@ -210,6 +213,9 @@ def load_llm_config(env: Mapping[str, str] | None = None, file_data: Mapping[str
                 agent = _agent_key(rest[: -len(suffix) - 1])
                 agents.setdefault(agent, {})[field] = value
                 break
+        else:
+            log.warning("ignoring unknown variable %s (known: TAPAS_LLM_{%s}[, per agent TAPAS_LLM_<AGENT>_...])",
+                        key, ",".join(ENV_FIELDS.values()))
     if isinstance(data.get("provider"), str):
         data["provider"] = data["provider"].strip().lower()
     cfg = _validate({**data, "agents": agents}, "TAPAS_LLM_*")

@@ -200,3 +200,8 @@ def test_agent_with_other_provider_does_not_inherit_endpoint(tmp_path):
     assert isinstance(b, AnthropicBackend) and b.base_url == "https://api.anthropic.com"
     with pytest.raises(ConfigError, match="TAPAS_LLM_CRITIC_MODEL"):
         make_backend(load_llm_config({**e, "TAPAS_LLM_CRITIC_MODEL": ""}), agent="critic")
+
+
+def test_unknown_llm_variable_is_warned(tmp_path, caplog):
+    cfg = load_llm_config(env(tmp_path, TAPAS_LLM_PROVIDR="openai"))
+    assert cfg.provider is None and "TAPAS_LLM_PROVIDR" in caplog.text
