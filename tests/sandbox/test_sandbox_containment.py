@@ -324,3 +324,56 @@ def test_fresh_process_fallback(settings):
         out = p.run_detailed("exec_unchecked", {"code": "import os\nresult = dict(os.environ)"}, profile="code", timeout_s=30)
         assert "TAPAS_LLM_API_KEY" not in out.result["result"] and not out.sandbox.zygote
         assert out.sandbox.missing == []
+
+
+def test_unix_sockets_outside_unreachable(pool, tmp_path):
+    tmp_path.chmod(0o755)
+    path = str(tmp_path / "open.sock")
+    named = socket.socket(socket.AF_UNIX)
+    named.bind(path)
+    os.chmod(path, 0o777)  # even a world-writable socket
+    named.listen(1)
+    abstract = socket.socket(socket.AF_UNIX)
+    abstract.bind("\0tapas-sandbox-test")
+    abstract.listen(1)
+    try:
+        for addr in (path, "\0tapas-sandbox-test"):
+            e = failed(pool, f"import socket\ns = socket.socket(socket.AF_UNIX)\ns.connect({addr!r})")
+            assert "PermissionError" in e.message, addr
+        e = failed(pool, f"import socket\ns = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)\ns.sendto(b'x', {path!r})")
+        assert "PermissionError" in e.message
+        # an in-process socketpair still works
+        r = run(pool, "import socket\na, b = socket.socketpair()\na.send(b'x')\nresult = b.recv(1).decode()")
+        assert r.result["result"] == "x"
+    finally:
+        named.close()
+        abstract.close()
+
+
+def test_build_model_job(pool):
+    code = ('from unified_planning.shortcuts import *\nB = UserType("B")\nc = Fluent("c", BoolType(), b=B)\n'
+            'a = InstantaneousAction("a", b=B)\na.add_precondition(c(a.parameter("b")))\n'
+            'a.add_effect(c(a.parameter("b")), False)\nproblem = Problem("p")\n'
+            'problem.add_fluent(c, default_initial_value=False)\nproblem.add_action(a)\nprint("built")\n')
+    r = pool.run("build_model", {"parts": [{"stage": "domain", "code": code}], "stage": "domain"}, profile="code",
+                 timeout_s=20)
+    assert r["sandbox"]["layers"][-1] == "seccomp" and "built" in r["stdout"]
+
+
+@pytest.mark.slow
+def test_planner_profile_runs_real_planners(pool):
+    code = (
+        "from unified_planning.shortcuts import *\n"
+        "get_environment().credits_stream = None\n"
+        "B = UserType('B')\nc = Fluent('c', BoolType(), b=B)\n"
+        "a = InstantaneousAction('a', b=B)\na.add_precondition(c(a.parameter('b')))\n"
+        "a.add_effect(c(a.parameter('b')), False)\n"
+        "problem = Problem('p')\nproblem.add_fluent(c, default_initial_value=False)\nproblem.add_action(a)\n"
+        "o = Object('o', B)\nproblem.add_object(o)\nproblem.set_initial_value(c(o), True)\nproblem.add_goal(Not(c(o)))\n"
+        "result = {}\n"
+        "for name in ['fast-downward', 'enhsp']:\n"
+        "    with OneshotPlanner(name=name) as pl:\n"
+        "        result[name] = str(pl.solve(problem).plan.actions[0])\n"
+    )
+    r = run(pool, code, profile="planner", timeout_s=60)
+    assert r.result["result"] == {"fast-downward": "a(o)", "enhsp": "a(o)"}

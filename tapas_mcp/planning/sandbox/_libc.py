@@ -18,7 +18,8 @@ libc.unshare.argtypes = [ctypes.c_int]
 
 #: x86_64 syscall numbers used by the sandbox (and denied by its seccomp filter)
 SYS = {
-    "socket": 41, "socketpair": 53, "clone": 56, "fork": 57, "vfork": 58, "execve": 59, "kill": 62,
+    "socket": 41, "connect": 42, "accept": 43, "sendto": 44, "sendmsg": 46, "bind": 49, "listen": 50,
+    "accept4": 288, "sendmmsg": 307, "socketpair": 53, "clone": 56, "fork": 57, "vfork": 58, "execve": 59, "kill": 62,
     "ptrace": 101, "rt_sigqueueinfo": 129, "mknod": 133, "personality": 135, "pivot_root": 155, "chroot": 161,
     "acct": 163, "settimeofday": 164, "mount": 165, "umount2": 166, "swapon": 167, "swapoff": 168,
     "reboot": 169, "iopl": 172, "ioperm": 173, "init_module": 175, "delete_module": 176, "quotactl": 179,

@@ -5,7 +5,10 @@ Policy for the ``code`` profile (default: allow; the Landlock/uid/netns layers c
 * wrong architecture or x32 ABI -> kill the process;
 * ``execve``/``execveat``, ``fork``/``vfork``, ``clone`` without ``CLONE_THREAD`` -> EPERM;
   ``clone3`` -> ENOSYS (glibc then falls back to ``clone``, which is checked);
-* ``socket``/``socketpair`` with a family other than ``AF_UNIX`` -> EPERM;
+* ``socket``/``socketpair`` with a family other than ``AF_UNIX`` -> EPERM; and even for
+  ``AF_UNIX``: no ``connect``/``bind``/``listen``/``accept``/``sendmsg``, and ``sendto`` only
+  without an address — a world-writable named socket (or ``/dev/log``) is unreachable, while
+  ``socketpair`` still works;
 * ``kill``/``tkill``/``tgkill`` aimed at another process -> EPERM;
 * ptrace, mount family, unshare/setns, bpf, keyring, perf, module loading, kexec, io_uring,
   userfaultfd, pidfd, process_vm_* and other privileged calls -> EPERM.
@@ -48,7 +51,8 @@ DENIED = (
     "reboot", "swapon", "swapoff", "acct", "settimeofday", "open_by_handle_at", "name_to_handle_at",
     "userfaultfd", "io_uring_setup", "io_uring_enter", "io_uring_register", "personality", "iopl", "ioperm",
     "quotactl", "mknod", "mknodat", "fanotify_init", "pidfd_open", "pidfd_send_signal", "pidfd_getfd",
-    "rt_sigqueueinfo", "rt_tgsigqueueinfo", "open_tree", "move_mount", "fsopen", "fsconfig", "fsmount", "fspick",
+    "rt_sigqueueinfo", "rt_tgsigqueueinfo", "connect", "bind", "listen", "accept", "accept4", "sendmsg",
+    "sendmmsg", "open_tree", "move_mount", "fsopen", "fsconfig", "fsmount", "fspick",
 )
 
 
@@ -85,6 +89,9 @@ def build_filter(my_pid: int) -> list[tuple[int, int, int, int]]:
     for name in ("socket", "socketpair"):
         p += [(JEQ_K, 0, 4, SYS[name]), (LD_W_ABS, 0, 0, OFF_ARG0), (JEQ_K, 0, 1, AF_UNIX),
               (RET_K, 0, 0, RET_ALLOW), (RET_K, 0, 0, eperm)]
+    # sendto(fd, buf, len, flags, addr, addrlen): only with addr == NULL (connected sockets)
+    p += [(JEQ_K, 0, 6, SYS["sendto"]), (LD_W_ABS, 0, 0, OFF_ARG0 + 32), (JEQ_K, 0, 3, 0),
+          (LD_W_ABS, 0, 0, OFF_ARG0 + 36), (JEQ_K, 0, 1, 0), (RET_K, 0, 0, RET_ALLOW), (RET_K, 0, 0, eperm)]
     # kill(pid, sig): pid == me or 0 (own process group; the child is a session leader)
     p += [(JEQ_K, 0, 5, SYS["kill"]), (LD_W_ABS, 0, 0, OFF_ARG0), (JEQ_K, 2, 0, my_pid), (JEQ_K, 1, 0, 0),
           (RET_K, 0, 0, eperm), (RET_K, 0, 0, RET_ALLOW)]
