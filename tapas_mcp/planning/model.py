@@ -13,6 +13,16 @@ issues whose ``message`` starts with :data:`WARNING_PREFIX` (``"warning: "``). U
 :func:`is_warning` / :func:`blocking_issues`; ``ModelBuild.ok`` is true when no *blocking* issue was
 found (warnings allowed).
 
+What is checked
+---------------
+* per part: syntax; a light lint for Python ``and``/``or``/``not``/``==``/``!=`` inside UP expression
+  calls (``add_precondition``, ``add_goal``, ``And`` ...), which silently build the wrong condition;
+  runtime exceptions with hints for the common UP mistakes;
+* the result: ``problem`` exists and is a ``Problem`` (a later part rebinding it is a warning);
+* :func:`check_problem`: declared fluents/objects/types, at least one action+fluent / object / goal
+  depending on the stage, numeric fluents initialised, constant true/false conditions, goal already
+  true (warning), PDDL name clashes (warning) and a trial PDDL export.
+
 Where an issue's ``part`` points
 --------------------------------
 Runtime errors point at the part that raised (``line`` is the line in THAT part). Structural issues
@@ -199,6 +209,23 @@ def _call_name(node: ast.Call) -> str | None:
     return None
 
 
+def _expr_nodes(root: ast.AST) -> Iterable[ast.AST]:
+    """Nodes of ``root`` that become part of the UP expression: plain-Python tests (comprehension
+    ``if`` filters, ``x if test else y`` tests, lambda bodies) are skipped."""
+    stack = [root]
+    while stack:
+        node = stack.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            if isinstance(node, ast.comprehension) and child in node.ifs:
+                continue
+            if isinstance(node, ast.IfExp) and child is node.test:
+                continue
+            if isinstance(node, ast.Lambda):
+                continue
+            stack.append(child)
+
+
 def _lint(code: str, part: Stage) -> list[CodeIssue]:
     """Python `and`/`or`/`not`/`==`/`!=` inside UP expression calls silently build the wrong thing."""
     try:
@@ -211,7 +238,7 @@ def _lint(code: str, part: Stage) -> list[CodeIssue]:
         if not isinstance(call, ast.Call) or _call_name(call) not in _EXPR_CALLS:
             continue
         for arg in list(call.args) + [k.value for k in call.keywords]:
-            for node in ast.walk(arg):
+            for node in _expr_nodes(arg):
                 what = hint = None
                 if isinstance(node, ast.BoolOp):
                     op = "and" if isinstance(node.op, ast.And) else "or"
@@ -264,6 +291,9 @@ def _hint_for(exc: BaseException, part: Stage, ns: dict[str, Any], src: str | No
                 f"problem.object('name') / problem.fluent('name').{extra}")
     if isinstance(exc, AttributeError):
         obj, attr = getattr(exc, "obj", None), getattr(exc, "name", None)
+        if isinstance(obj, bool):
+            return ("a plain Python True/False was used where a UP expression was expected: Python `==`, `and`, `or`, "
+                    "`not` on UP expressions give bools; use Equals(a, b), And(...), Or(...), Not(...)")
         if isinstance(obj, str):
             return ("a string was used where a UP object was expected: types must be UserType(...) objects "
                     "(e.g. Block = UserType('Block')) and objects Object('a', Block); use the Python variables, not names")
@@ -286,6 +316,9 @@ def _hint_for(exc: BaseException, part: Stage, ns: dict[str, Any], src: str | No
             return ("the value does not match the fluent's type: bool fluents take True/False, int fluents ints "
                     "within their bounds (IntType(lo, hi)), real fluents ints or Fraction('1/2'); floats are not exact, "
                     "use Fraction or a RealType fluent")
+        if "effect has an incompatible value type" in msg and "integer" in msg.split("//")[0] and "real" in msg:
+            return ("the fluent is an int but the value is a fraction/float: use whole numbers, or declare the "
+                    "fluent with RealType() (values may then be ints, floats or Fraction)")
         if "effect has an incompatible value type" in msg:
             return ("the effect value must have the fluent's type: True/False for bool fluents, a number/numeric "
                     "expression for numeric ones (use add_increase_effect/add_decrease_effect for += / -=)")

@@ -595,3 +595,28 @@ def test_job_build_model_payload_roundtrip():
     raw = job_build_model({"parts": [p.model_dump(mode="json") for p in parts(*BW)], "stage": "goal"})
     b = ModelBuild.model_validate(raw)
     assert b.ok and b.summary.goals == ["on(b2, b3)"]
+
+
+def test_float_on_int_fluent_hint():
+    domain = BATTERY_DOMAIN.replace("move.add_decrease_effect(battery(r), 5)", "move.add_decrease_effect(battery(r), 2.5)")
+    b = build(domain, stage="domain")
+    (i,) = b.issues
+    assert i.exception_type == "UPTypeError" and "RealType" in i.hint
+    assert i.line == marked_line(domain, "2.5)")
+
+
+def test_python_bool_attribute_hint():
+    b = build(*BW[:2], "g = on(b2, b3) == on(b2, b3)\nproblem.add_goal(g.fluent())\n")
+    (i,) = b.issues
+    assert (i.part, i.line, i.exception_type) == ("goal", 2, "AttributeError")
+    assert "Equals(a, b)" in i.hint
+
+
+def test_lint_ignores_plain_python_tests_inside_calls():
+    goal = (
+        "blocks = [b1, b2, b3]\n"
+        "problem.add_goal(And(*[clear(b) for b in blocks if b != b1 and b != b2]))\n"
+        "problem.add_goal(on(b2, b3) if len(blocks) == 3 else on(b3, b2))\n"
+    )
+    b = build(*BW[:2], goal)
+    assert b.ok and b.issues == [], b.issues
