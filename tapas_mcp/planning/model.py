@@ -732,6 +732,14 @@ def _check(problem: Any, stage: Stage) -> tuple[list[CodeIssue], tuple[str, str]
             elif g.is_true():
                 out.add("const goal", "goal", "a goal is the constant true (it has no effect)",
                         hint="did you write `x == y` or `x != y`? Use Equals(x, y) / Not(Equals(x, y))", warning=True)
+    for m in getattr(problem, "quality_metrics", []):
+        exprs = [getattr(m, "expression", None)]
+        exprs += list(getattr(m, "costs", {}).values()) + list(getattr(m, "goals", {}).keys())
+        fluents, objects, _ = _scan([e for e in exprs if hasattr(e, "node_type")])
+        for f in fluents:
+            uses.fluent(f, f"quality metric {type(m).__name__}")
+        for o in objects:
+            uses.object(o, f"quality metric {type(m).__name__}")
     uses.report(out)
     if idx >= 2 and problem.goals and not out.any_blocking():
         _check_goal_satisfied(problem, list(problem.goals), out)

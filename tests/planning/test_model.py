@@ -620,3 +620,17 @@ def test_lint_ignores_plain_python_tests_inside_calls():
     )
     b = build(*BW[:2], goal)
     assert b.ok and b.issues == [], b.issues
+
+
+def test_metric_with_undeclared_fluent():
+    goal = BLOCKSWORLD_GOAL + (
+        "cost = Fluent('cost', IntType())\n"
+        "problem.add_quality_metric(MinimizeExpressionOnFinalState(cost()))\n"
+    )
+    b = build(BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT, goal)
+    assert not b.ok
+    (i,) = only_blocking(b)
+    assert i.part == "domain" and "'cost'" in i.message and "quality metric" in i.message
+    # a well-formed metric is fine
+    ok = build(BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT, BLOCKSWORLD_GOAL + "problem.add_quality_metric(MinimizeSequentialPlanLength())\n")
+    assert ok.ok and "PLAN_LENGTH" in ok.summary.features
