@@ -309,6 +309,8 @@ def test_best_effort_mode_lists_missing_layers(settings):
     from tapas_mcp.planning.sandbox import SandboxPool
 
     with SandboxPool(settings.with_(sandbox_mode="best_effort", sandbox_workers=1), test_jobs=True) as p:
+        p.warm()
+        assert len(p.zygote_status()) == 1
         out = p.run_detailed("ping", {}, profile="code", timeout_s=20, _test_disable_layers=("seccomp", "netns"))
         assert out.sandbox.missing == ["netns", "seccomp"] and "landlock" in out.sandbox.layers
         # with seccomp missing, the other layers still contain a fork (NPROC=0 as uid 65534)

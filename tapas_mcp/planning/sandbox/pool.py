@@ -284,10 +284,11 @@ class SandboxPool:
         loop = asyncio.get_running_loop()
         fut = loop.run_in_executor(None, lambda: self.run_detailed(
             kind, payload, profile=profile, timeout_s=timeout_s, cpu_s=cpu_s, memory_mb=memory_mb, _cancel=cancel))
+        fut.add_done_callback(lambda f: f.cancelled() or f.exception())  # never "exception not retrieved"
         try:
             return (await asyncio.shield(fut)).result
         except asyncio.CancelledError:
-            cancel.set()
+            cancel.set()  # the worker thread sends "cancel"; the zygote SIGKILLs the job's process group
             raise
 
     def run_detailed(self, kind: str, payload: dict, *, profile: Profile, timeout_s: float, cpu_s: int | None = None,
@@ -301,8 +302,12 @@ class SandboxPool:
         s = self.settings
         if cpu_s is None:
             cpu_s = s.sandbox_cpu_s if profile == "code" else int(max(timeout_s, 1)) + 5
-        if memory_mb is None and profile == "code":
-            memory_mb = s.sandbox_memory_mb
+        if memory_mb is None:
+            # planner: the JVM of ENHSP needs RLIMIT_AS >= ~4 GiB (measured: 2048 MiB fails, 4096 works;
+            # the JVM sizes its heap from the limit); Fast Downward and Tamer are fine far below that
+            memory_mb = s.sandbox_memory_mb if profile == "code" else s.planner_memory_mb
+        if profile == "planner" and memory_mb and memory_mb < 4096:
+            log.warning("planner memory limit %s MiB is below 4096 MiB: ENHSP (Java) will fail to start", memory_mb)
         req = {"op": "job", "kind": kind, "payload": payload, "profile": profile, "mode": self.mode,
                "timeout_s": float(timeout_s), "cpu_s": int(max(1, cpu_s)), "memory_mb": memory_mb}
         if _test_disable_layers and self.test_jobs:
@@ -349,14 +354,6 @@ class SandboxPool:
     def zygote_status(self) -> list[dict]:
         """For tests/diagnostics: pid and current children of each idle zygote."""
         out = []
-        with self._lock:
-            workers = list(self._all)
-        for w in workers:
-            if w.alive and w.write_lock.acquire(blocking=False):
-                try:
-                    pass
-                finally:
-                    w.write_lock.release()
         # only idle workers can be asked safely
         taken: list[_Worker] = []
         while True:
@@ -375,6 +372,22 @@ class SandboxPool:
             for w in taken:
                 self._idle.put(w)
         return out
+
+    def warm(self) -> None:
+        """Start every zygote now (in parallel) instead of on first use; call at server start-up."""
+        if not self.use_zygote:
+            return
+        with self._lock:
+            missing = max(0, self.settings.sandbox_workers - len(self._all))
+            new = [_Worker(self.test_jobs) for _ in range(missing)]
+            self._all.extend(new)
+        threads = [threading.Thread(target=w.start, daemon=True) for w in new]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        for w in new:
+            self._idle.put(w)
 
     def close(self) -> None:
         """Stop every zygote (running jobs are killed)."""
