@@ -1,0 +1,925 @@
+"""PDDL text in and out: input hygiene, normalisation, parsing to a UP problem, writing back.
+
+Untrusted PDDL goes through three steps:
+
+1. **Hygiene** (:func:`_clean_text`, :func:`_read_sexprs`): size cap, no NUL bytes, strict UTF-8
+   (a BOM is stripped), balanced parentheses, nesting depth <= :data:`MAX_DEPTH`, and (after the
+   structure pass) at most ``max_objects`` objects + constants. All of this runs *before* UP's
+   pyparsing grammar, which is recursive (60 levels -> ``RecursionError``) and quadratic in the
+   number of objects (50k objects ~ 1 min).
+2. **Normalisation** (:func:`normalize_pddl`): PDDL that is legal (or that a benchmark relies on)
+   but that UP 1.3 rejects is rewritten, layout-preserving where possible (edits keep line numbers
+   so UP's error positions still point at the user's lines), each rewrite explained in ``notes``:
+
+   * everything is lower-cased (PDDL is case-insensitive; UP lower-cases too);
+   * ``(either t1 t2)`` in a *predicate or function* parameter becomes the closest common supertype
+     of t1 and t2 (UP types have one parent).  This is faithful: which atoms can become true is
+     decided by action parameters, which keep their exact types, and the problem's init facts of
+     that predicate are checked to use only t1/t2 objects.  ``either`` in an *action* parameter is
+     expanded into one copy of the action per alternative (``name--t1``, ``name--t2``), mapped back
+     to ``name`` in plans;
+   * names shared by different kinds of element (UP has ONE namespace for types, fluents, actions
+     and objects; PDDL keeps them apart), e.g. floortile's predicate and action ``up``: the
+     predicate/function is renamed (``up-p``) because it never appears in plans; a clashing type
+     becomes ``name-t``; an object clashing with an action becomes ``name-o`` and is mapped back;
+   * names used as constants in the domain but declared only as problem objects (tyreworld's
+     ``wrench``, ``jack``, ``pump``) are moved to a domain ``(:constants ...)`` with the type the
+     problem gives them.
+3. **Parsing** (:func:`parse_pddl`) with UP's ``PDDLReader`` in a quiet environment; every failure
+   becomes :class:`tapas_mcp.errors.PDDLError` with a short message (line/column when known).
+
+The :class:`NameMap` of a parsed problem (``names_of(problem)``) maps internal UP names back to the
+original PDDL names, so plans are reported with the names the user wrote.
+"""
+
+from __future__ import annotations
+
+import bisect
+import itertools
+import re
+from dataclasses import dataclass, field
+from typing import Any, Iterator
+
+from tapas_mcp.errors import PDDLError
+
+__all__ = [
+    "MAX_DEPTH",
+    "MAX_OBJECTS",
+    "DEFAULT_MAX_BYTES",
+    "SUPPORTED_REQUIREMENTS",
+    "NameMap",
+    "NormalizedPDDL",
+    "ParsedPDDL",
+    "normalize_pddl",
+    "parse_pddl",
+    "load_pddl",
+    "names_of",
+    "write_pddl",
+]
+
+MAX_DEPTH = 40
+MAX_OBJECTS = 10_000
+DEFAULT_MAX_BYTES = 2_000_000
+
+#: the requirement flags UP 1.3's PDDL grammar accepts
+SUPPORTED_REQUIREMENTS = frozenset(
+    ":strips :typing :negative-preconditions :disjunctive-preconditions :equality "
+    ":existential-preconditions :universal-preconditions :quantified-preconditions "
+    ":conditional-effects :fluents :numeric-fluents :adl :durative-actions :duration-inequalities "
+    ":timed-initial-literals :timed-initial-effects :action-costs :hierarchy :method-preconditions "
+    ":constraints :contingent :preferences :time :continuous-effects".split()
+)
+
+_NAME_RE = re.compile(r"^[a-z][a-z0-9_-]*$")
+_NUMBER_RE = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)$")
+_TOKEN_RE = re.compile(r"\(|\)|;[^\n]*|[^\s();]+")
+# formula keywords whose arguments are formulas/terms (not object names)
+_LOGIC = {"and", "or", "not", "imply", "when", "preference", "=", "<", ">", "<=", ">=", "+", "-", "*", "/",
+          "increase", "decrease", "assign", "scale-up", "scale-down", "always", "sometime", "within",
+          "at-most-once", "sometime-after", "sometime-before", "always-within", "hold-during", "hold-after"}
+_QUANT = {"forall", "exists"}
+
+
+# --------------------------------------------------------------------------------------- s-exprs
+@dataclass
+class _Atom:
+    text: str
+    start: int
+    end: int
+
+
+@dataclass
+class _List:
+    items: list
+    start: int
+    end: int = -1
+
+    def head(self) -> str | None:
+        return self.items[0].text if self.items and isinstance(self.items[0], _Atom) else None
+
+
+class _Src:
+    """Text of one PDDL file (``label`` is 'domain' or 'problem') with position helpers."""
+
+    def __init__(self, text: str, label: str):
+        self.text = text
+        self.label = label
+        self._starts = [0] + [m.end() for m in re.finditer("\n", text)]
+
+    def pos(self, offset: int) -> tuple[int, int]:
+        i = bisect.bisect_right(self._starts, offset) - 1
+        return i + 1, offset - self._starts[i] + 1
+
+    def err(self, msg: str, offset: int | None = None, hint: str | None = None) -> PDDLError:
+        details: dict[str, Any] = {"file": self.label}
+        where = ""
+        if offset is not None:
+            line, col = self.pos(offset)
+            details.update(line=line, col=col)
+            where = f" (line {line}, col {col})"
+        return PDDLError(f"{self.label} PDDL{where}: {msg}", hint=hint, details=details)
+
+
+def _clean_text(raw: str | bytes, label: str, max_bytes: int) -> str:
+    """Size cap, NUL bytes, strict UTF-8 with BOM stripping; returns the text."""
+    if isinstance(raw, (bytes, bytearray)):
+        data = bytes(raw)
+        if len(data) > max_bytes:
+            raise PDDLError(f"{label} PDDL is {len(data)} bytes, more than the limit of {max_bytes}",
+                            hint="send a smaller file", details={"file": label})
+        if b"\x00" in data:
+            off = data.index(b"\x00")
+            raise PDDLError(f"{label} PDDL contains a NUL byte at byte offset {off}",
+                            hint="PDDL is plain text; remove binary data", details={"file": label})
+        if data.startswith(b"\xef\xbb\xbf"):
+            data = data[3:]
+        try:
+            text = data.decode("utf-8", errors="strict")
+        except UnicodeDecodeError as exc:
+            before = data[: exc.start]
+            line = before.count(b"\n") + 1
+            raise PDDLError(f"{label} PDDL is not valid UTF-8 (line {line}, byte offset {exc.start}: {exc.reason})",
+                            hint="send the text UTF-8 encoded", details={"file": label, "line": line}) from None
+    elif isinstance(raw, str):
+        text = raw
+        if "\x00" in text:
+            src = _Src(text, label)
+            raise src.err("contains a NUL character", text.index("\x00"), hint="PDDL is plain text; remove binary data")
+        try:
+            size = len(text.encode("utf-8"))
+        except UnicodeEncodeError:
+            raise PDDLError(f"{label} PDDL contains unencodable characters (lone surrogates)",
+                            details={"file": label}) from None
+        if size > max_bytes:
+            raise PDDLError(f"{label} PDDL is {size} bytes, more than the limit of {max_bytes}",
+                            hint="send a smaller file", details={"file": label})
+        if text.startswith("\ufeff"):
+            text = text[1:]
+    else:
+        raise PDDLError(f"{label} PDDL must be text, not {type(raw).__name__}", details={"file": label})
+    if not text.strip():
+        raise PDDLError(f"{label} PDDL is empty", hint="send a (define ...) form", details={"file": label})
+    return text.replace("\r\n", "\n").replace("\r", "\n").replace("\t", " ")
+
+
+def _read_sexprs(src: _Src) -> _List:
+    """Tokenise and build the tree of the single top-level ``(define ...)``; hygiene errors."""
+    text = src.text
+    stack: list[_List] = []
+    top: list = []
+    for m in _TOKEN_RE.finditer(text):
+        tok = m.group()
+        if tok[0] == ";":
+            continue
+        if tok == "(":
+            if len(stack) >= MAX_DEPTH:
+                raise src.err(f"parentheses nested more than {MAX_DEPTH} levels deep", m.start(),
+                              hint="flatten the formula (e.g. one (and ...) with many conjuncts)")
+            node = _List([], m.start())
+            (stack[-1].items if stack else top).append(node)
+            stack.append(node)
+        elif tok == ")":
+            if not stack:
+                raise src.err("unbalanced parentheses: this ')' closes nothing", m.start(),
+                              hint="remove the extra ')' or add the missing '('")
+            stack.pop().end = m.end()
+        else:
+            if not stack:
+                raise src.err(f"unexpected text {tok[:40]!r} outside of (define ...)", m.start())
+            stack[-1].items.append(_Atom(tok.lower(), m.start(), m.end()))
+    if stack:
+        opened = stack[-1]
+        what = " ".join(a.text for a in opened.items[:2] if isinstance(a, _Atom))
+        raise src.err(f"unbalanced parentheses: the '(' of '({what} ...' is never closed "
+                      f"({len(stack)} missing ')' at the end; the text may be truncated)", opened.start,
+                      hint="add the missing ')' (or send the complete file)")
+    if not top:
+        raise src.err("no (define ...) form found")
+    if len(top) > 1:
+        raise src.err("more than one top-level form; a file holds exactly one (define ...)", top[1].start,
+                      hint="send the domain and the problem as separate texts")
+    root = top[0]
+    if root.head() != "define":
+        raise src.err("the file must start with (define ...)", root.start)
+    return root
+
+
+# --------------------------------------------------------------------------------- structure pass
+@dataclass
+class _Decl:
+    name: _Atom
+    type: Any  # _Atom | _List (either) | None
+    dash: _Atom | None = None
+
+
+@dataclass
+class _Action:
+    node: _List
+    name: _Atom
+    params: list[_Decl]
+    body: list  # formula nodes (precondition, effect, condition, duration)
+
+
+@dataclass
+class _Domain:
+    src: _Src
+    root: _List
+    name: str = ""
+    requirements: list[_Atom] = field(default_factory=list)
+    types: list[_Decl] = field(default_factory=list)
+    types_node: _List | None = None
+    constants: list[_Decl] = field(default_factory=list)
+    constants_node: _List | None = None
+    predicates: list[tuple[_Atom, list[_Decl], _List]] = field(default_factory=list)
+    functions: list[tuple[_Atom, list[_Decl], _List]] = field(default_factory=list)
+    actions: list[_Action] = field(default_factory=list)
+    derived: list[_List] = field(default_factory=list)
+    other_formulas: list = field(default_factory=list)
+    predicates_node: _List | None = None
+
+
+@dataclass
+class _ProblemPDDL:
+    src: _Src
+    root: _List
+    objects: list[_Decl] = field(default_factory=list)
+    objects_node: _List | None = None
+    init: list = field(default_factory=list)
+    formulas: list = field(default_factory=list)  # goal, constraints, metric
+
+
+def _typed_list(src: _Src, items: list, what: str, variables: bool) -> list[_Decl]:
+    """Parse ``a b - t c - (either x y) d`` (names or ``?vars``)."""
+    out: list[_Decl] = []
+    pending: list[_Atom] = []
+    i = 0
+    while i < len(items):
+        it = items[i]
+        if isinstance(it, _Atom) and it.text == "-":
+            if i + 1 >= len(items):
+                raise src.err(f"'-' without a type in {what}", it.start)
+            typ = items[i + 1]
+            if isinstance(typ, _List):
+                if typ.head() != "either" or len(typ.items) < 2 or not all(isinstance(x, _Atom) for x in typ.items[1:]):
+                    raise src.err(f"bad type in {what}: expected a type name or (either t1 t2 ...)", typ.start)
+                for x in typ.items[1:]:
+                    _check_name(src, x, "type")
+            else:
+                _check_name(src, typ, "type")
+            if not pending:
+                raise src.err(f"type without names before it in {what}", it.start)
+            out.extend(_Decl(p, typ, it) for p in pending)
+            pending = []
+            i += 2
+            continue
+        if isinstance(it, _List):
+            raise src.err(f"unexpected '(' in {what}", it.start)
+        if variables:
+            if not it.text.startswith("?"):
+                raise src.err(f"expected a ?variable in {what}, got {it.text[:40]!r}", it.start)
+            _check_name(src, _Atom(it.text[1:], it.start + 1, it.end), "variable")
+        else:
+            _check_name(src, it, what)
+        pending.append(it)
+        i += 1
+    out.extend(_Decl(p, None) for p in pending)
+    return out
+
+
+def _check_name(src: _Src, atom: _Atom, what: str) -> None:
+    if not _NAME_RE.match(atom.text):
+        raise src.err(f"invalid {what} name {atom.text[:60]!r}: PDDL names start with a letter and contain only "
+                      "letters, digits, '-' and '_'", atom.start)
+
+
+def _keyword_args(src: _Src, node: _List, start: int, what: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    items = node.items
+    i = start
+    while i < len(items):
+        k = items[i]
+        if not isinstance(k, _Atom) or not k.text.startswith(":"):
+            raise src.err(f"expected a :keyword in {what}", k.start)
+        if i + 1 >= len(items):
+            raise src.err(f"{k.text} has no value in {what}", k.start)
+        out[k.text] = items[i + 1]
+        i += 2
+    return out
+
+
+def _parse_domain(src: _Src) -> _Domain:
+    root = _read_sexprs(src)
+    d = _Domain(src, root)
+    items = root.items
+    if len(items) < 2 or not isinstance(items[1], _List) or items[1].head() != "domain" or len(items[1].items) != 2:
+        raise src.err("expected (define (domain NAME) ...)", root.start,
+                      hint="a problem file was maybe sent as the domain" if len(items) > 1 and isinstance(items[1], _List)
+                      and items[1].head() == "problem" else None)
+    d.name = items[1].items[1].text
+    for sec in items[2:]:
+        if not isinstance(sec, _List) or not sec.head() or not sec.head().startswith(":"):
+            raise src.err("expected a (:section ...) in the domain", sec.start)
+        h = sec.head()
+        if h == ":requirements":
+            for r in sec.items[1:]:
+                if not isinstance(r, _Atom) or r.text not in SUPPORTED_REQUIREMENTS:
+                    raise src.err(f"unknown or unsupported requirement {getattr(r, 'text', '(...)')!r}", r.start,
+                                  hint="supported: " + " ".join(sorted(SUPPORTED_REQUIREMENTS)))
+                d.requirements.append(r)
+        elif h == ":types":
+            d.types_node = sec
+            d.types = _typed_list(src, sec.items[1:], ":types", False)
+            for t in d.types:
+                if isinstance(t.type, _List):
+                    raise src.err("(either ...) is not allowed as a parent type in :types", t.type.start)
+        elif h == ":constants":
+            d.constants_node = sec
+            d.constants = _typed_list(src, sec.items[1:], ":constants", False)
+        elif h == ":predicates":
+            d.predicates_node = sec
+            for p in sec.items[1:]:
+                if not isinstance(p, _List) or not p.items or not isinstance(p.items[0], _Atom):
+                    raise src.err("expected (predicate-name ?arg - type ...) in :predicates", p.start)
+                _check_name(src, p.items[0], "predicate")
+                d.predicates.append((p.items[0], _typed_list(src, p.items[1:], f"predicate {p.items[0].text}", True), p))
+        elif h == ":functions":
+            fitems = sec.items[1:]
+            i = 0
+            while i < len(fitems):
+                f = fitems[i]
+                if isinstance(f, _Atom) and f.text == "-":
+                    i += 2  # '- number' return type
+                    continue
+                if not isinstance(f, _List) or not f.items or not isinstance(f.items[0], _Atom):
+                    raise src.err("expected (function-name ?arg - type ...) in :functions", f.start)
+                _check_name(src, f.items[0], "function")
+                d.functions.append((f.items[0], _typed_list(src, f.items[1:], f"function {f.items[0].text}", True), f))
+                i += 1
+        elif h in (":action", ":durative-action", ":process", ":event"):
+            if len(sec.items) < 2 or not isinstance(sec.items[1], _Atom):
+                raise src.err(f"{h} needs a name", sec.start)
+            _check_name(src, sec.items[1], "action")
+            kw = _keyword_args(src, sec, 2, f"{h} {sec.items[1].text}")
+            params = kw.get(":parameters")
+            if params is not None and not isinstance(params, _List):
+                raise src.err(":parameters must be a list (?x - type ...)", params.start)
+            decls = _typed_list(src, params.items, f":parameters of {sec.items[1].text}", True) if params else []
+            body = [v for k, v in kw.items() if k != ":parameters"]
+            d.actions.append(_Action(sec, sec.items[1], decls, body))
+        elif h == ":derived":
+            d.derived.append(sec)
+        else:
+            d.other_formulas.extend(sec.items[1:])
+    return d
+
+
+def _parse_problem(src: _Src) -> _ProblemPDDL:
+    root = _read_sexprs(src)
+    p = _ProblemPDDL(src, root)
+    items = root.items
+    if len(items) < 2 or not isinstance(items[1], _List) or items[1].head() != "problem":
+        raise src.err("expected (define (problem NAME) (:domain NAME) ...)", root.start,
+                      hint="a domain file was maybe sent as the problem" if len(items) > 1 and isinstance(items[1], _List)
+                      and items[1].head() == "domain" else None)
+    for sec in items[2:]:
+        if not isinstance(sec, _List) or not sec.head() or not sec.head().startswith(":"):
+            raise src.err("expected a (:section ...) in the problem", sec.start)
+        h = sec.head()
+        if h == ":objects":
+            p.objects_node = sec
+            p.objects = _typed_list(src, sec.items[1:], ":objects", False)
+            for o in p.objects:
+                if isinstance(o.type, _List):
+                    raise src.err("(either ...) is not allowed for objects: give each object one type", o.type.start)
+        elif h == ":init":
+            p.init = sec.items[1:]
+        elif h in (":domain", ":requirements"):
+            pass
+        else:
+            p.formulas.extend(sec.items[1:])
+    if not any(isinstance(s, _List) and s.head() == ":goal" for s in items[2:]):
+        raise src.err("the problem has no (:goal ...)", root.start)
+    return p
+
+
+def _walk_formula(node: Any, out: list[tuple[str, _Atom]]) -> None:
+    """Classify the atoms of a formula: ('head', a) predicate/function/keyword heads, ('arg', a)
+    object names (constants), ('type', a) types in quantifier variable lists."""
+    stack = [node]
+    while stack:
+        n = stack.pop()
+        if isinstance(n, _Atom):
+            t = n.text
+            if not t.startswith("?") and not _NUMBER_RE.match(t):
+                out.append(("arg", n))
+            continue
+        if not n.items:
+            continue
+        first = n.items[0]
+        rest = n.items[1:]
+        if isinstance(first, _List):  # e.g. a list of formulas in :init
+            stack.extend(n.items)
+            continue
+        h = first.text
+        out.append(("head", first))
+        if h in _QUANT and rest and isinstance(rest[0], _List):
+            for it in rest[0].items:
+                if isinstance(it, _List):  # (either ...)
+                    out.extend(("type", x) for x in it.items[1:] if isinstance(x, _Atom))
+                elif it.text != "-" and not it.text.startswith("?"):
+                    out.append(("type", it))
+            stack.extend(rest[1:])
+        elif h in ("at", "over") and rest and isinstance(rest[0], _Atom) and rest[0].text in ("start", "end", "all"):
+            stack.extend(rest[1:])
+        elif h in (":metric",) or (rest and isinstance(rest[0], _Atom) and rest[0].text in ("minimize", "maximize")):
+            stack.extend(rest[1:])
+        else:
+            stack.extend(rest)
+
+
+def _type_atoms(decls: list[_Decl]) -> Iterator[_Atom]:
+    for d in decls:
+        if isinstance(d.type, _Atom):
+            yield d.type
+        elif isinstance(d.type, _List):
+            yield from (x for x in d.type.items[1:] if isinstance(x, _Atom))
+
+
+# ------------------------------------------------------------------------------------ name maps
+@dataclass
+class NameMap:
+    """Internal (UP) names -> original PDDL names, for names the normaliser changed."""
+
+    actions: dict[str, str] = field(default_factory=dict)
+    objects: dict[str, str] = field(default_factory=dict)
+    fluents: dict[str, str] = field(default_factory=dict)
+    types: dict[str, str] = field(default_factory=dict)
+
+    def action(self, internal: str) -> str:
+        return self.actions.get(internal, internal)
+
+    def obj(self, internal: str) -> str:
+        return self.objects.get(internal, internal)
+
+    def internal_actions(self, original: str) -> list[str]:
+        """Internal action names for an original name (several when ``either`` was expanded)."""
+        found = [k for k, v in self.actions.items() if v == original]
+        return found or [original]
+
+    def internal_object(self, original: str) -> str:
+        for k, v in self.objects.items():
+            if v == original:
+                return k
+        return original
+
+    def display(self, text: str) -> str:
+        """Rewrite internal names in a message (e.g. a goal 'up-p(a, b)') to the original ones."""
+        mapping = {**self.types, **self.fluents, **self.objects, **self.actions}
+        if not mapping:
+            return text
+        pat = re.compile(r"(?<![\w-])(" + "|".join(re.escape(k) for k in sorted(mapping, key=len, reverse=True)) + r")(?![\w-])")
+        return pat.sub(lambda m: mapping[m.group(1)], text)
+
+    def to_dict(self) -> dict[str, dict[str, str]]:
+        return {"actions": dict(self.actions), "objects": dict(self.objects),
+                "fluents": dict(self.fluents), "types": dict(self.types)}
+
+    @classmethod
+    def from_dict(cls, data: dict | None) -> "NameMap":
+        data = data or {}
+        return cls(**{k: dict(data.get(k) or {}) for k in ("actions", "objects", "fluents", "types")})
+
+
+@dataclass(frozen=True)
+class NormalizedPDDL:
+    """PDDL rewritten so UP can parse it; ``notes`` say what changed and why; ``names`` maps back."""
+
+    domain: str
+    problem: str | None
+    notes: list[str] = field(default_factory=list)
+    names: NameMap = field(default_factory=NameMap)
+
+
+@dataclass(frozen=True)
+class ParsedPDDL:
+    problem: Any  # unified_planning.model.Problem
+    normalized: NormalizedPDDL
+
+
+class _Edits:
+    def __init__(self, text: str):
+        self.text = text
+        self.edits: list[tuple[int, int, str]] = []
+
+    def replace(self, start: int, end: int, new: str) -> None:
+        self.edits.append((start, end, new))
+
+    def apply(self) -> str:
+        out = []
+        pos = 0
+        for start, end, new in sorted(self.edits, key=lambda e: (e[0], e[1])):
+            if start < pos:  # overlapping edit (e.g. inside a replaced span): the outer one wins
+                continue
+            out.append(self.text[pos:start])
+            out.append(new)
+            pos = end
+        out.append(self.text[pos:])
+        return "".join(out)
+
+
+def _blank_decls(edits: _Edits, decls: list[_Decl], drop: list[_Decl]) -> None:
+    """Blank out the names of ``drop`` (and '- type' of groups left empty), keeping positions."""
+    ids = {id(d) for d in drop}
+    for d in drop:
+        edits.replace(d.name.start, d.name.end, " " * (d.name.end - d.name.start))
+    groups: dict[int, list[_Decl]] = {}
+    for d in decls:
+        if d.dash is not None:
+            groups.setdefault(id(d.dash), []).append(d)
+    for members in groups.values():
+        if all(id(m) in ids for m in members):
+            dash, typ = members[0].dash, members[0].type
+            edits.replace(dash.start, typ.end, " " * (typ.end - dash.start))
+
+
+def _fresh(base: str, suffix: str, used: set[str]) -> str:
+    cand = f"{base}-{suffix}"
+    n = 2
+    while cand in used:
+        cand = f"{base}-{suffix}{n}"
+        n += 1
+    used.add(cand)
+    return cand
+
+
+def _ancestors(t: str, parent: dict[str, str]) -> list[str]:
+    chain = [t]
+    seen = {t}
+    while chain[-1] in parent and parent[chain[-1]] not in seen:
+        chain.append(parent[chain[-1]])
+        seen.add(chain[-1])
+    if chain[-1] != "object":
+        chain.append("object")
+    return chain
+
+
+def _subtype(t: str, of: str, parent: dict[str, str]) -> bool:
+    return of in _ancestors(t, parent)
+
+
+def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
+                   max_bytes: int = DEFAULT_MAX_BYTES, max_objects: int = MAX_OBJECTS) -> NormalizedPDDL:
+    """Check and rewrite a domain (and optional problem) so that UP's PDDLReader accepts it.
+
+    Raises :class:`PDDLError` for hostile or malformed input (see the module docstring for the
+    rewrites and the limits). The returned texts are lower-cased and keep the original line
+    numbers except where constants are added or actions expanded (said in ``notes``).
+    """
+    dsrc = _Src(_clean_text(domain, "domain", max_bytes), "domain")
+    dom = _parse_domain(dsrc)
+    psrc = prob = None
+    if problem is not None:
+        psrc = _Src(_clean_text(problem, "problem", max_bytes), "problem")
+        prob = _parse_problem(psrc)
+
+    notes: list[str] = []
+    names = NameMap()
+    n_obj = len(dom.constants) + (len(prob.objects) if prob else 0)
+    if n_obj > max_objects:
+        raise PDDLError(f"too many objects: {n_obj} (constants + objects), the limit is {max_objects}",
+                        hint="split the problem or abstract it", details={"objects": n_obj, "limit": max_objects})
+
+    # ---- declared names per category; duplicates
+    dedits = _Edits(dsrc.text)
+    pedits = _Edits(psrc.text) if psrc else None
+    parent: dict[str, str] = {}
+    type_names: set[str] = {"object"}
+    seen_type: dict[str, _Decl] = {}
+    drop_types: list[_Decl] = []
+    for t in dom.types:
+        n = t.name.text
+        par = t.type.text if isinstance(t.type, _Atom) else "object"
+        if n in seen_type:
+            old = seen_type[n]
+            old_par = old.type.text if isinstance(old.type, _Atom) else "object"
+            if old_par != "object" and par != "object" and old_par != par:
+                raise dsrc.err(f"type {n!r} is declared twice with different parents ({old_par!r} and {par!r})",
+                               t.name.start, hint="a type has exactly one parent; use (either ...) in parameters instead")
+            keep, drop = (t, old) if old_par == "object" else (old, t)
+            drop_types.append(drop)
+            seen_type[n] = keep
+            notes.append(f"type {n!r} is declared twice (under 'object' and under "
+                         f"{max(old_par, par, key=lambda x: x != 'object')!r}); UP rejects repeated types, so the "
+                         "more specific declaration was kept")
+        else:
+            seen_type[n] = t
+    if drop_types:
+        _blank_decls(dedits, dom.types, drop_types)
+    for n, t in seen_type.items():
+        type_names.add(n)
+        if isinstance(t.type, _Atom):
+            parent[n] = t.type.text
+            type_names.add(t.type.text)
+    pred_names: dict[str, _Atom] = {}
+    for a, _, _ in dom.predicates:
+        if a.text in pred_names:
+            raise dsrc.err(f"predicate {a.text!r} is declared twice", a.start)
+        pred_names[a.text] = a
+    func_names: dict[str, _Atom] = {}
+    for a, _, _ in dom.functions:
+        if a.text in func_names or a.text in pred_names:
+            raise dsrc.err(f"{a.text!r} is declared twice (as a function, or as a predicate and a function)", a.start)
+        func_names[a.text] = a
+    action_names: dict[str, _Atom] = {}
+    for act in dom.actions:
+        if act.name.text in action_names:
+            raise dsrc.err(f"action {act.name.text!r} is defined twice", act.name.start)
+        action_names[act.name.text] = act.name
+    const_types: dict[str, str] = {}
+    for c in dom.constants:
+        if c.name.text in const_types:
+            raise dsrc.err(f"constant {c.name.text!r} is declared twice", c.name.start)
+        const_types[c.name.text] = c.type.text if isinstance(c.type, _Atom) else "object"
+    obj_types: dict[str, str] = {}
+    drop_objects: list[_Decl] = []
+    if prob:
+        for o in prob.objects:
+            t = o.type.text if isinstance(o.type, _Atom) else "object"
+            if o.name.text in obj_types:
+                raise psrc.err(f"object {o.name.text!r} is declared twice", o.name.start)
+            if o.name.text in const_types:
+                if const_types[o.name.text] != t:
+                    raise psrc.err(f"object {o.name.text!r} is already a domain constant of type "
+                                   f"{const_types[o.name.text]!r}", o.name.start)
+                drop_objects.append(o)
+                notes.append(f"object {o.name.text} is already a domain constant; its repeated declaration "
+                             "in :objects was removed")
+                continue
+            obj_types[o.name.text] = t
+        for t in itertools.chain(_type_atoms(prob.objects)):
+            if t.text not in type_names:
+                raise psrc.err(f"type {t.text!r} is not declared in the domain's :types", t.start)
+    for t in itertools.chain(_type_atoms(dom.constants), *(_type_atoms(ds) for _, ds, _ in dom.predicates),
+                             *(_type_atoms(a.params) for a in dom.actions)):
+        if t.text not in type_names:
+            raise dsrc.err(f"type {t.text!r} is not declared in :types", t.start)
+
+
+    # ---- formula atoms of the domain
+    dom_atoms: list[tuple[str, _Atom]] = []
+    act_atoms: dict[int, list[tuple[str, _Atom]]] = {}
+    for act in dom.actions:
+        lst: list[tuple[str, _Atom]] = []
+        for b in act.body:
+            _walk_formula(b, lst)
+        act_atoms[id(act)] = lst
+        dom_atoms.extend(lst)
+    for dv in dom.derived:  # (:derived (p ?x - t) φ): the (p ...) is a declaration, handled below
+        for b in dv.items[2:]:
+            _walk_formula(b, dom_atoms)
+    for f in dom.other_formulas:
+        _walk_formula(f, dom_atoms)
+    prob_atoms: list[tuple[str, _Atom]] = []
+    if prob:
+        for f in (*prob.init, *prob.formulas):
+            _walk_formula(f, prob_atoms)
+
+    # ---- undeclared constants used in the domain (tyreworld): move problem objects to :constants
+    undeclared: dict[str, _Atom] = {}
+    for role, a in dom_atoms:
+        if role == "arg" and a.text not in const_types and a.text not in undeclared:
+            undeclared[a.text] = a
+    if undeclared:
+        missing = [n for n in undeclared if n not in obj_types]
+        if missing:
+            a = undeclared[missing[0]]
+            where = next((act.name.text for act in dom.actions
+                          if act.node.start <= a.start < act.node.end), None)
+            raise dsrc.err(f"{a.text!r} is used as a constant" + (f" in action {where}" if where else "")
+                           + " but is neither a parameter (?var) nor declared in (:constants ...)", a.start,
+                           hint=f"declare it: (:constants {a.text} - <type>), or make it a parameter ?{a.text}")
+        by_type: dict[str, list[str]] = {}
+        for n in undeclared:
+            by_type.setdefault(obj_types[n], []).append(n)
+        for o in prob.objects:
+            if o.name.text in undeclared:
+                drop_objects.append(o)
+                const_types[o.name.text] = obj_types.pop(o.name.text)
+        decl = " ".join(f"{' '.join(ns)} - {t}" for t, ns in by_type.items())
+        if dom.constants_node is not None:
+            dedits.replace(dom.constants_node.end - 1, dom.constants_node.end - 1, " " + decl)
+        else:
+            anchor = dom.types_node or dom.predicates_node
+            if anchor is not None and anchor is dom.types_node:
+                dedits.replace(anchor.end, anchor.end, f" (:constants {decl})")
+            elif anchor is not None:
+                dedits.replace(anchor.start, anchor.start, f"(:constants {decl}) ")
+            else:
+                dedits.replace(dom.root.end - 1, dom.root.end - 1, f" (:constants {decl})")
+        notes.append(f"the domain uses {', '.join(undeclared)} as constants without declaring them (only the problem "
+                     f"declares them, as objects); they were moved from the problem's :objects to the domain's "
+                     f"(:constants {decl})")
+        if not any(r.text in (":typing", ":adl") for r in dom.requirements) and by_type.keys() - {"object"}:
+            pass  # UP accepts types without :typing
+
+    if drop_objects:
+        _blank_decls(pedits, prob.objects, drop_objects)
+
+    # ---- name clashes (UP: one namespace for types, fluents, actions, objects)
+    used = set(type_names) | set(pred_names) | set(func_names) | set(action_names) | set(const_types) | set(obj_types)
+    others_for_fluents = set(type_names) | set(action_names) | set(const_types) | set(obj_types)
+    fluent_ren: dict[str, str] = {}
+    for n in list(pred_names) + list(func_names):
+        if n in others_for_fluents:
+            fluent_ren[n] = _fresh(n, "p", used)
+            kinds = [k for k, s in (("action", action_names), ("type", type_names), ("constant", const_types),
+                                    ("object", obj_types)) if n in s]
+            notes.append(f"{'predicate' if n in pred_names else 'function'} {n!r} shares its name with "
+                         f"{' and '.join('an ' + k if k[0] in 'aeio' else 'a ' + k for k in kinds)}; UP needs unique "
+                         f"names, so it is called {fluent_ren[n]!r} internally (plans are unchanged)")
+    type_ren: dict[str, str] = {}
+    for n in sorted(type_names - {"object"}):
+        if n in action_names or n in const_types or n in obj_types:
+            type_ren[n] = _fresh(n, "t", used)
+            notes.append(f"type {n!r} shares its name with an action or object; it is called {type_ren[n]!r} internally")
+    obj_ren: dict[str, str] = {}
+    for n in sorted(set(const_types) | set(obj_types)):
+        if n in action_names:
+            obj_ren[n] = _fresh(n, "o", used)
+            notes.append(f"object {n!r} shares its name with an action; it is called {obj_ren[n]!r} internally and "
+                         "mapped back in plans")
+    names.fluents.update({v: k for k, v in fluent_ren.items()})
+    names.types.update({v: k for k, v in type_ren.items()})
+    names.objects.update({v: k for k, v in obj_ren.items()})
+
+    def rename(edits: _Edits, atoms: list[tuple[str, _Atom]]) -> None:
+        for role, a in atoms:
+            if role == "head" and a.text in fluent_ren:
+                edits.replace(a.start, a.end, fluent_ren[a.text])
+            elif role == "arg" and a.text in obj_ren:
+                edits.replace(a.start, a.end, obj_ren[a.text])
+            elif role == "type" and a.text in type_ren:
+                edits.replace(a.start, a.end, type_ren[a.text])
+
+    def rename_decls(edits: _Edits, decls: list[_Decl], table: dict[str, str] | None) -> None:
+        for dcl in decls:
+            if table is not None and dcl.name.text in table:
+                edits.replace(dcl.name.start, dcl.name.end, table[dcl.name.text])
+        for t in _type_atoms(decls):
+            if t.text in type_ren:
+                edits.replace(t.start, t.end, type_ren[t.text])
+
+    rename(dedits, dom_atoms)
+    for dv in dom.derived:  # derived heads are declarations of predicates
+        if len(dv.items) > 1 and isinstance(dv.items[1], _List) and dv.items[1].items:
+            h = dv.items[1].items[0]
+            if isinstance(h, _Atom) and h.text in fluent_ren:
+                dedits.replace(h.start, h.end, fluent_ren[h.text])
+            rename_decls(dedits, _typed_list(dsrc, dv.items[1].items[1:], ":derived", True), None)
+    rename_decls(dedits, dom.types, type_ren)
+    rename_decls(dedits, dom.constants, obj_ren)
+    for a, decls, _ in (*dom.predicates, *dom.functions):
+        if a.text in fluent_ren:
+            dedits.replace(a.start, a.end, fluent_ren[a.text])
+        rename_decls(dedits, decls, None)
+    if prob:
+        rename(pedits, prob_atoms)
+        rename_decls(pedits, prob.objects, obj_ren)
+    # types of parameters of actions are renamed in the action pass below
+
+    # ---- (either ...) in predicate / function parameters: closest common supertype
+    widened: dict[str, list[tuple[int, set[str]]]] = {}
+    for a, decls, _ in (*dom.predicates, *dom.functions):
+        for i, dcl in enumerate(decls):
+            if isinstance(dcl.type, _List):
+                alts = [x.text for x in dcl.type.items[1:]]
+                chains = [_ancestors(t, parent) for t in alts]
+                common = next(t for t in chains[0] if all(t in c for c in chains[1:]))
+                dedits.replace(dcl.type.start, dcl.type.end, type_ren.get(common, common))
+                widened.setdefault(a.text, []).append((i, set(alts)))
+                notes.append(f"{a.text}: parameter {dcl.name.text} has type (either {' '.join(alts)}); UP needs one type "
+                             f"per parameter, so it is {common!r}, their closest common supertype (faithful: actions "
+                             f"keep their exact parameter types, and init facts were checked to use only "
+                             f"{'/'.join(alts)} objects)")
+    if widened and prob:
+        all_types = {**const_types, **obj_types}
+        for f in prob.init:
+            if isinstance(f, _List) and f.head() in widened:
+                args = f.items[1:]
+                for i, alts in widened[f.head()]:
+                    if i < len(args) and isinstance(args[i], _Atom) and args[i].text in all_types:
+                        ot = all_types[args[i].text]
+                        if not any(_subtype(ot, t, parent) for t in alts):
+                            raise psrc.err(f"{args[i].text!r} has type {ot!r}, but argument {i + 1} of "
+                                           f"{f.head()} must be one of {', '.join(sorted(alts))}", args[i].start)
+
+    # ---- actions: parameter type renames and (either ...) expansion
+    appended: list[str] = []
+    for act in dom.actions:
+        either_params = [d for d in act.params if isinstance(d.type, _List)]
+        if not either_params:
+            for t in _type_atoms(act.params):
+                if t.text in type_ren:
+                    dedits.replace(t.start, t.end, type_ren[t.text])
+            continue
+        alts_lists = [[x.text for x in d.type.items[1:]] for d in either_params]
+        copies = []
+        for combo in itertools.product(*alts_lists):
+            sub = _Edits(dsrc.text)
+            # collect inner edits already planned inside the action and replay them on the copy
+            for s, e, new in dedits.edits:
+                if act.node.start <= s and e <= act.node.end:
+                    sub.replace(s, e, new)
+            iname = _fresh(act.name.text, "-".join(combo), used).replace(f"{act.name.text}-", f"{act.name.text}--", 1)
+            used.add(iname)
+            sub.replace(act.name.start, act.name.end, iname)
+            for dcl, t in zip(either_params, combo):
+                sub.replace(dcl.type.start, dcl.type.end, type_ren.get(t, t))
+            for t in _type_atoms([d for d in act.params if not isinstance(d.type, _List)]):
+                if t.text in type_ren:
+                    sub.replace(t.start, t.end, type_ren[t.text])
+            full = sub.apply()
+            shift = len(full) - len(dsrc.text)
+            copies.append(full[act.node.start: act.node.end + shift])
+            names.actions[iname] = act.name.text
+        dedits.edits = [e for e in dedits.edits if not (act.node.start <= e[0] and e[1] <= act.node.end)]
+        dedits.replace(act.node.start, act.node.end, copies[0])
+        appended.extend(copies[1:])
+        notes.append(f"action {act.name.text}: (either ...) parameter types; it was expanded into "
+                     f"{len(copies)} actions, one per type ({', '.join(k for k, v in names.actions.items() if v == act.name.text)}),"
+                     f" mapped back to {act.name.text!r} in plans")
+    if appended:
+        dedits.replace(dom.root.end - 1, dom.root.end - 1, "\n" + "\n".join(appended) + "\n")
+
+    dtext = dedits.apply()
+    ptext = pedits.apply() if pedits else None
+    # lower-case the untouched text too (PDDL is case-insensitive; edits are lower-case already)
+    dtext = dtext.lower()
+    ptext = ptext.lower() if ptext is not None else None
+    return NormalizedPDDL(dtext, ptext, notes, names)
+
+
+# ---------------------------------------------------------------------------------------- parse
+_NAMES_ATTR = "_tapas_pddl_names"
+
+
+def names_of(problem: Any) -> NameMap:
+    """The :class:`NameMap` attached to a problem parsed by :func:`parse_pddl` (empty otherwise)."""
+    return getattr(problem, _NAMES_ATTR, None) or NameMap()
+
+
+def _up_error(exc: BaseException, norm: NormalizedPDDL) -> PDDLError:
+    from pyparsing import ParseBaseException
+
+    if isinstance(exc, RecursionError):
+        return PDDLError("PDDL is nested too deeply for the parser", hint="flatten the formulas")
+    if isinstance(exc, ParseBaseException):
+        # which file? UP parses the domain first; find the file whose line matches
+        label = "domain"
+        if norm.problem is not None and exc.line and exc.line in norm.problem and exc.line not in norm.domain:
+            label = "problem"
+        snippet = (exc.line or "").strip()[:80]
+        return PDDLError(f"{label} PDDL (line {exc.lineno}, col {exc.col}): syntax error near {snippet!r}"
+                         + (f": {exc.msg}" if exc.msg else ""),
+                         details={"file": label, "line": exc.lineno, "col": exc.col})
+    msg = str(exc).strip().splitlines()[0][:300] if str(exc).strip() else type(exc).__name__
+    return PDDLError(norm.names.display(f"PDDL rejected by the parser: {msg}"),
+                     details={"exception": type(exc).__name__})
+
+
+def load_pddl(domain: str | bytes, problem: str | bytes | None = None, *, max_bytes: int = DEFAULT_MAX_BYTES,
+              max_objects: int = MAX_OBJECTS, env: Any = None) -> ParsedPDDL:
+    """Normalise and parse; returns the UP problem together with the :class:`NormalizedPDDL`."""
+    from tapas_mcp.planning._up import quiet_env
+    from unified_planning.io import PDDLReader
+
+    norm = normalize_pddl(domain, problem, max_bytes=max_bytes, max_objects=max_objects)
+    reader = PDDLReader(env if env is not None else quiet_env())
+    try:
+        up_problem = reader.parse_problem_string(norm.domain, norm.problem)
+    except PDDLError:
+        raise
+    except Exception as exc:  # pyparsing, UP definition/type errors, RecursionError, ...
+        raise _up_error(exc, norm) from None
+    setattr(up_problem, _NAMES_ATTR, norm.names)
+    return ParsedPDDL(up_problem, norm)
+
+
+def parse_pddl(domain: str | bytes, problem: str | bytes | None = None, *, max_bytes: int = DEFAULT_MAX_BYTES,
+               max_objects: int = MAX_OBJECTS, env: Any = None) -> Any:
+    """Parse PDDL (after :func:`normalize_pddl`) into a ``unified_planning.model.Problem``.
+
+    Raises :class:`PDDLError` with a short, LLM-readable message. Without ``problem`` an
+    incomplete problem (domain only) is returned. Use :func:`names_of` for the name mapping.
+    """
+    return load_pddl(domain, problem, max_bytes=max_bytes, max_objects=max_objects, env=env).problem
+
+
+def write_pddl(problem: Any) -> tuple[str, str]:
+    """(domain_text, problem_text) of a UP problem, via UP's PDDLWriter (internal names)."""
+    from tapas_mcp.planning._up import silence
+    from unified_planning.io import PDDLWriter
+
+    silence(problem.environment)
+    w = PDDLWriter(problem)
+    return w.get_domain(), w.get_problem()

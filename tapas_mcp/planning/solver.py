@@ -1,0 +1,231 @@
+"""Run a planner on a UP problem and report a :class:`tapas_mcp.results.SolveResult`.
+
+Planner choice (``planner="auto"``) follows ``problem.kind``:
+
+* classical (no numeric fluents, no time) -> ``fast-downward`` (Fast Downward, ``lama-first``,
+  satisficing); ask for ``fast-downward-opt`` (A* + LM-cut) for optimal plans;
+* numeric fluents -> ``enhsp`` (honours the timeout; Fast Downward fails on numeric problems with
+  INTERNAL_ERROR), falling back to ``tamer`` automatically if ENHSP errors (said in
+  ``planner_reason``);
+* temporal -> ``tamer``.
+
+The chosen engine must support ``problem.kind``; otherwise the next candidate is tried, and if none
+fits the result is ``unsupported`` with the features that no engine handles. Explicit names are
+checked against :data:`PLANNERS`.
+
+Statuses (as up-fast-downward maps its exit codes): SOLVED_SATISFICING/SOLVED_OPTIMALLY -> solved,
+UNSOLVABLE_PROVEN/UNSOLVABLE_INCOMPLETELY -> unsolvable, TIMEOUT -> timeout, UNSUPPORTED_PROBLEM ->
+unsupported, MEMOUT/INTERNAL_ERROR/anything else -> error with the planner log tail. Every plan is
+checked with UP's PlanValidator (``validation``) and reported in the original PDDL names.
+
+Runs in-process (in the planner worker). Planner output goes to the ``tapas_mcp.planning`` logger
+(stderr), never to stdout: UP captures the subprocess output of Fast Downward and ENHSP, and the
+credits banner is disabled.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from typing import Any
+
+from tapas_mcp.errors import InvalidInput
+from tapas_mcp.results import ErrorInfo, SolveResult, ValidationResult
+
+__all__ = ["PLANNERS", "choose_planner", "solve_problem", "LOG_TAIL_CHARS"]
+
+log = logging.getLogger("tapas_mcp.planning.solver")
+
+#: planner name -> short description
+PLANNERS: dict[str, str] = {
+    "fast-downward": "Fast Downward, lama-first (satisficing; classical, action costs)",
+    "fast-downward-opt": "Fast Downward, A* with LM-cut (optimal; classical, action costs)",
+    "enhsp": "ENHSP (numeric and classical; Java)",
+    "tamer": "Tamer (numeric, temporal, classical; in-process, ignores timeouts)",
+}
+LOG_TAIL_CHARS = 1500
+
+_OPTIMAL = {"fast-downward-opt"}  # optimal search (UP reports SATISFICING when there is no metric)
+_NUMERIC = {"INT_FLUENTS", "REAL_FLUENTS", "NUMERIC_FLUENTS", "BOUNDED_TYPES"}
+_TEMPORAL = {"CONTINUOUS_TIME", "DISCRETE_TIME", "INTERMEDIATE_CONDITIONS_AND_EFFECTS", "TIMED_EFFECTS",
+             "TIMED_GOALS", "DURATION_INEQUALITIES"}
+
+
+def _features(problem: Any) -> list[str]:
+    return sorted(problem.kind.features)
+
+
+def _supports(problem: Any, name: str) -> tuple[bool, list[str]]:
+    """Does engine ``name`` support the problem's kind? (yes/no, unsupported features)."""
+    from tapas_mcp.planning._up import silence
+
+    env = silence(problem.environment)
+    try:
+        cls = env.factory.engine(name)
+    except Exception as exc:  # engine not installed
+        return False, [f"engine not available: {exc}"]
+    kind = problem.kind
+    if cls.supports(kind):
+        return True, []
+    missing = sorted(set(kind.features) - set(cls.supported_kind().features))
+    return False, missing or ["(combination of features)"]
+
+
+def choose_planner(problem: Any, planner: str = "auto") -> tuple[list[str], str]:
+    """Candidate planners in order and the reason for the first; raises InvalidInput on a bad name."""
+    name = (planner or "auto").strip().lower()
+    if name != "auto" and name not in PLANNERS:
+        raise InvalidInput(f"unknown planner {planner!r}", hint="valid planners: auto, " + ", ".join(PLANNERS),
+                           details={"valid": ["auto", *PLANNERS]})
+    feats = set(_features(problem))
+    if name != "auto":
+        return [name], f"{name} was requested"
+    if feats & _TEMPORAL:
+        return ["tamer"], "temporal problem (" + ", ".join(sorted(feats & _TEMPORAL)) + "): Tamer handles time"
+    if feats & _NUMERIC:
+        return (["enhsp", "tamer"],
+                "numeric fluents (" + ", ".join(sorted(feats & _NUMERIC)) + "): ENHSP (Fast Downward does not support "
+                "numeric planning); Tamer as fallback")
+    return (["fast-downward", "enhsp", "tamer"],
+            "classical problem: Fast Downward (lama-first, satisficing)")
+
+
+def _log_tail(res: Any) -> str:
+    text = "\n".join(m.message for m in (res.log_messages or []) if m.message)
+    return text[-LOG_TAIL_CHARS:].strip()
+
+
+def _status(name: str) -> str:
+    if name in ("SOLVED_SATISFICING", "SOLVED_OPTIMALLY"):
+        return "solved"
+    if name in ("UNSOLVABLE_PROVEN", "UNSOLVABLE_INCOMPLETELY"):
+        return "unsolvable"
+    if name == "TIMEOUT":
+        return "timeout"
+    if name == "UNSUPPORTED_PROBLEM":
+        return "unsupported"
+    return "error"
+
+
+def _run(problem: Any, name: str, timeout_s: float) -> tuple[Any | None, float, str | None]:
+    """Run one engine; (UP result or None, seconds, exception text)."""
+    from tapas_mcp.planning._up import make_engine
+
+    t0 = time.monotonic()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with make_engine(problem, name) as engine:
+                if name == "tamer":  # in-process C++: no timeout support (the worker's wall clock kills it)
+                    res = engine.solve(problem)
+                else:
+                    res = engine.solve(problem, timeout=timeout_s)
+    except Exception as exc:
+        log.warning("planner %s raised %s: %s", name, type(exc).__name__, exc)
+        return None, time.monotonic() - t0, f"{type(exc).__name__}: {exc}"
+    elapsed = time.monotonic() - t0
+    tail = _log_tail(res)
+    if tail:
+        log.debug("planner %s output (tail):\n%s", name, tail)
+    return res, elapsed, None
+
+
+def _cost(problem: Any, metrics: dict, length: int) -> float | None:
+    for key in ("MinimizeActionCosts", "MinimizeSequentialPlanLength", "MinimizeMakespan",
+                "MinimizeExpressionOnFinalState", "MaximizeExpressionOnFinalState"):
+        if key in metrics and metrics[key] is not None:
+            try:
+                return float(metrics[key])
+            except (TypeError, ValueError):
+                pass
+    return float(length)
+
+
+def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0) -> SolveResult:
+    """Solve a UP problem (see the module docstring). Errors become data in the result.
+
+    ``InvalidInput`` is raised only for an unknown planner name or a non-positive timeout.
+    """
+    from tapas_mcp.planning.validate import check_up_plan, from_up_plan
+
+    if not timeout_s or timeout_s <= 0:
+        raise InvalidInput(f"timeout_s must be positive, got {timeout_s!r}")
+    t_start = time.monotonic()
+    feats = _features(problem)
+    candidates, reason = choose_planner(problem, planner)
+    explicit = len(candidates) == 1 and planner not in ("auto", None, "")
+
+    skipped: list[str] = []
+    runnable: list[str] = []
+    for c in candidates:
+        ok, missing = _supports(problem, c)
+        if ok:
+            runnable.append(c)
+        else:
+            skipped.append(f"{c} does not support: {', '.join(missing)}")
+    if not runnable:
+        msg = "; ".join(skipped)
+        return SolveResult(status="unsupported", planner=candidates[0], planner_reason=reason, features=feats,
+                           message=f"no planner supports this problem ({msg})",
+                           error=ErrorInfo(code="unsupported", message=msg,
+                                           hint="valid planners: " + ", ".join(PLANNERS)),
+                           total_time_s=time.monotonic() - t_start)
+    if skipped and runnable[0] != candidates[0]:
+        reason += f"; {skipped[0]}, so {runnable[0]} runs"
+
+    attempts: list[str] = []
+    result: SolveResult | None = None
+    for i, name in enumerate(runnable):
+        remaining = timeout_s - (time.monotonic() - t_start)
+        if i > 0 and remaining <= 0.5:
+            break
+        res, elapsed, exc_text = _run(problem, name, max(remaining, 0.1) if i else timeout_s)
+        if res is None:
+            status, tail, status_name = "error", exc_text or "", "EXCEPTION"
+        else:
+            status_name = res.status.name
+            status, tail = _status(status_name), _log_tail(res)
+        planner_time = elapsed
+        if res is not None and res.metrics and "engine_internal_time" in res.metrics:
+            try:
+                planner_time = float(res.metrics["engine_internal_time"])
+            except ValueError:
+                pass
+        if status == "solved" and res.plan is not None:
+            steps = from_up_plan(problem, res.plan)
+            try:
+                validation, metrics = check_up_plan(problem, res.plan)
+            except Exception as exc:  # validator cannot handle this kind: report, do not fail
+                validation, metrics = ValidationResult(valid=None, reason=f"not validated: {exc}"), {}
+            result = SolveResult(status="solved", planner=name, planner_reason=reason, plan=steps, length=len(steps),
+                                 cost=_cost(problem, metrics, len(steps)), planner_time_s=round(planner_time, 4),
+                                 validation=validation, features=feats,
+                                 message=("optimal plan" if status_name == "SOLVED_OPTIMALLY" or name in _OPTIMAL
+                                          else "plan found")
+                                 + ("" if validation.valid else f"; but validation failed: {validation.reason}"))
+            break
+        message = {
+            "unsolvable": "the problem has no plan" + (" (proven)" if status_name == "UNSOLVABLE_PROVEN"
+                                                        else " (the planner's search space is exhausted)"),
+            "timeout": f"no plan within {timeout_s:g} s",
+            "unsupported": f"{name} reports the problem as unsupported",
+            "error": f"{name} failed ({status_name})",
+        }[status]
+        err = None
+        if status in ("error", "unsupported"):
+            err = ErrorInfo(code="planner_error" if status == "error" else "unsupported", message=message,
+                            details={"planner_status": status_name, "log_tail": tail})
+        result = SolveResult(status=status, planner=name, planner_reason=reason, features=feats,
+                             planner_time_s=round(planner_time, 4), message=message, error=err)
+        attempts.append(f"{name}: {status_name}")
+        if status == "error" and not explicit and i + 1 < len(runnable):
+            reason += f"; {name} failed ({status_name}), falling back to {runnable[i + 1]}"
+            if runnable[i + 1] == "tamer":
+                reason += " (Tamer ignores the timeout)"
+            continue
+        break
+    assert result is not None
+    result.planner_reason = reason
+    result.total_time_s = round(time.monotonic() - t_start, 4)
+    return result

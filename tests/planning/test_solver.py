@@ -1,0 +1,231 @@
+"""Planner selection, status mapping, validation, quiet stdout (tapas_mcp.planning.solver/validate)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from tapas_mcp.errors import InvalidInput
+from tapas_mcp.planning.pddl_io import parse_pddl
+from tapas_mcp.planning.solver import PLANNERS, choose_planner, solve_problem
+from tapas_mcp.results import PlanStep
+from tapas_mcp.planning.validate import parse_plan_text, validate_against_pddl, validate_plan
+
+from test_pddl_io import BW_DOMAIN, BW_PROBLEM
+
+REPO = Path(__file__).resolve().parents[2]
+
+NUM_DOMAIN = """(define (domain nbw)
+  (:requirements :strips :typing :numeric-fluents)
+  (:types block)
+  (:predicates (on ?x - block ?y - block) (ontable ?x - block) (clear ?x - block) (holding ?x - block) (handempty))
+  (:functions (size ?b - block))
+  (:action pickup :parameters (?x - block)
+    :precondition (and (clear ?x) (ontable ?x) (handempty))
+    :effect (and (not (ontable ?x)) (not (clear ?x)) (not (handempty)) (holding ?x)))
+  (:action putdown :parameters (?x - block)
+    :precondition (holding ?x)
+    :effect (and (not (holding ?x)) (clear ?x) (handempty) (ontable ?x)))
+  (:action stack :parameters (?b1 - block ?b2 - block)
+    :precondition (and (holding ?b1) (clear ?b2) (< (size ?b1) (size ?b2)))
+    :effect (and (not (holding ?b1)) (not (clear ?b2)) (clear ?b1) (handempty) (on ?b1 ?b2)))
+  (:action unstack :parameters (?x - block ?y - block)
+    :precondition (and (on ?x ?y) (clear ?x) (handempty))
+    :effect (and (holding ?x) (clear ?y) (not (clear ?x)) (not (handempty)) (not (on ?x ?y)))))
+"""
+NUM_PROBLEM = """(define (problem np) (:domain nbw)
+  (:objects a b c - block)
+  (:init (clear a) (clear b) (clear c) (ontable a) (ontable b) (ontable c) (handempty)
+         (= (size a) 1) (= (size b) 2) (= (size c) 3))
+  (:goal (and (on a b) (on b c))))
+"""
+
+
+@pytest.fixture(scope="module")
+def bw():
+    return parse_pddl(BW_DOMAIN, BW_PROBLEM)
+
+
+@pytest.fixture(scope="module")
+def nbw():
+    return parse_pddl(NUM_DOMAIN, NUM_PROBLEM)
+
+
+# --------------------------------------------------------------------------------- selection
+def test_classical_goes_to_fast_downward(bw):
+    res = solve_problem(bw, timeout_s=30)
+    assert res.status == "solved" and res.planner == "fast-downward"
+    assert "classical" in res.planner_reason and "lama-first" in res.planner_reason
+    assert [s.text() for s in res.plan] == ["pickup(b)", "stack(b, c)", "pickup(a)", "stack(a, b)"]
+    assert res.length == 4 and res.cost == 4.0 and res.validation.valid is True
+    assert res.planner_time_s is not None and res.total_time_s >= res.planner_time_s
+
+
+def test_numeric_goes_to_enhsp(nbw):
+    cands, reason = choose_planner(nbw)
+    assert cands[0] == "enhsp" and "numeric" in reason
+    res = solve_problem(nbw, timeout_s=60)
+    assert res.status == "solved" and res.planner == "enhsp", res
+    assert "numeric" in res.planner_reason and res.validation.valid
+    assert res.plan[-1].text() == "stack(a, b)"
+
+
+def test_numeric_with_tamer_explicitly(nbw):
+    res = solve_problem(nbw, planner="tamer", timeout_s=30)
+    assert res.status == "solved" and res.planner == "tamer" and res.validation.valid
+
+
+def test_fast_downward_does_not_take_numeric(nbw):
+    res = solve_problem(nbw, planner="fast-downward", timeout_s=30)
+    assert res.status == "unsupported" and "does not support" in res.message
+    assert "fast-downward" in res.message
+
+
+def test_unknown_planner_lists_valid_names(bw):
+    with pytest.raises(InvalidInput) as ei:
+        solve_problem(bw, planner="lpg")
+    assert all(n in ei.value.hint for n in PLANNERS)
+
+
+def test_optimal_planner(bw):
+    res = solve_problem(bw, planner="fast-downward-opt", timeout_s=30)
+    assert res.status == "solved" and res.length == 4 and "optimal" in res.message
+
+
+def test_fallback_when_first_numeric_planner_fails(nbw, monkeypatch):
+    from tapas_mcp.planning import solver
+
+    real = solver._run
+
+    def broken_enhsp(problem, name, timeout_s):
+        if name == "enhsp":
+            return None, 0.01, "FileNotFoundError: java"
+        return real(problem, name, timeout_s)
+
+    monkeypatch.setattr(solver, "_run", broken_enhsp)
+    res = solve_problem(nbw, timeout_s=30)
+    assert res.status == "solved" and res.planner == "tamer"
+    assert "falling back to tamer" in res.planner_reason
+
+
+# ------------------------------------------------------------------------------ status mapping
+def test_unsolvable():
+    prob = BW_PROBLEM.replace("(:goal (and (on a b) (on b c)))", "(:goal (and (on a b) (on b a)))")
+    res = solve_problem(parse_pddl(BW_DOMAIN, prob), timeout_s=30)
+    assert res.status == "unsolvable" and res.plan == []
+
+
+def _gripper(n: int) -> tuple[str, str]:
+    dom = """(define (domain gripper) (:requirements :strips)
+      (:predicates (room ?r) (ball ?b) (gripper ?g) (at-robby ?r) (at ?b ?r) (free ?g) (carry ?o ?g))
+      (:action move :parameters (?from ?to) :precondition (and (room ?from) (room ?to) (at-robby ?from))
+        :effect (and (at-robby ?to) (not (at-robby ?from))))
+      (:action pick :parameters (?obj ?room ?g)
+        :precondition (and (ball ?obj) (room ?room) (gripper ?g) (at ?obj ?room) (at-robby ?room) (free ?g))
+        :effect (and (carry ?obj ?g) (not (at ?obj ?room)) (not (free ?g))))
+      (:action drop :parameters (?obj ?room ?g)
+        :precondition (and (ball ?obj) (room ?room) (gripper ?g) (carry ?obj ?g) (at-robby ?room))
+        :effect (and (at ?obj ?room) (free ?g) (not (carry ?obj ?g)))))"""
+    balls = " ".join(f"b{i}" for i in range(n))
+    init = " ".join(f"(ball b{i}) (at b{i} ra)" for i in range(n))
+    goal = " ".join(f"(at b{i} rb)" for i in range(n))
+    prob = f"""(define (problem g{n}) (:domain gripper) (:objects ra rb l r {balls})
+      (:init (room ra) (room rb) (gripper l) (gripper r) (free l) (free r) (at-robby ra) {init})
+      (:goal (and {goal})))"""
+    return dom, prob
+
+
+def test_timeout_on_hard_problem(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    dom, prob = _gripper(40)
+    res = solve_problem(parse_pddl(dom, prob), planner="fast-downward-opt", timeout_s=2.0)
+    assert res.status == "timeout", res
+    assert res.total_time_s < 15
+    assert list(tmp_path.iterdir()) == []  # Fast Downward's output.sas stays in its temporary directory
+
+
+def test_bad_timeout(bw):
+    with pytest.raises(InvalidInput):
+        solve_problem(bw, timeout_s=0)
+
+
+# ---------------------------------------------------------------------------------- validation
+def test_plan_text_forms():
+    a = parse_plan_text("(pickup b)\n(stack b c)\n")
+    b = parse_plan_text("pickup(b)\nstack(b, c)\n")
+    c = parse_plan_text("1. pickup b\n2. stack b c\n")
+    d = parse_plan_text("0: (pickup b) [1]\n; comment\n\n1: (STACK b c) [1]\n; cost = 2 (unit cost)\n")
+    assert [s.text() for s in a] == [s.text() for s in b] == [s.text() for s in c] == [s.text() for s in d]
+    assert [s.index for s in d] == [0, 1]
+
+
+def test_valid_plan(bw):
+    v = validate_plan(bw, "(pickup b)\n(stack b c)\n(pickup a)\n(stack a b)")
+    assert v.valid is True and v.failed_step is None and v.validator
+
+
+def test_bad_step(bw):
+    v = validate_plan(bw, "pickup(b)\nstack(b, c)\nstack(a, b)\n")
+    assert v.valid is False and v.failed_step == 2
+    assert "holding(a)" in v.reason
+
+
+def test_missing_goal(bw):
+    steps = [PlanStep(index=0, action="pickup", args=["b"]), PlanStep(index=1, action="stack", args=["b", "c"])]
+    v = validate_plan(bw, steps)
+    assert v.valid is False and v.failed_step is None
+    assert v.unsatisfied_goals == ["on(a, b)"]
+
+
+def test_unknown_action_object_arity_and_garbage(bw):
+    assert validate_plan(bw, "(fly a)").failed_step == 0
+    assert "unknown object" in validate_plan(bw, "(pickup zz)").reason
+    v = validate_plan(bw, "(pickup b)\n(stack b)")
+    assert v.failed_step == 1 and "takes 2 argument" in v.reason
+    v = validate_plan(bw, "(pickup b\n")
+    assert v.valid is False and "cannot read" in v.reason
+
+
+def test_validate_against_pddl():
+    assert validate_against_pddl(BW_DOMAIN, BW_PROBLEM, "(pickup b)\n(stack b c)\n(pickup a)\n(stack a b)").valid
+    assert not validate_against_pddl(BW_DOMAIN, BW_PROBLEM, "(pickup b)").valid
+
+
+def test_numeric_plan_validation(nbw):
+    v = validate_plan(nbw, "(pickup b)\n(stack b a)")
+    assert v.valid is False and v.failed_step == 1 and "size" in v.reason
+
+
+# -------------------------------------------------------------------------------- quiet stdout
+def test_nothing_reaches_stdout():
+    """Parsing and running every planner in a fresh process writes nothing to fd 1."""
+    code = textwrap.dedent(
+        f"""
+        import sys
+        sys.path.insert(0, {str(REPO)!r})
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from test_pddl_io import BW_DOMAIN, BW_PROBLEM
+        from test_solver import NUM_DOMAIN, NUM_PROBLEM
+        from tapas_mcp.planning.pddl_io import parse_pddl, write_pddl
+        from tapas_mcp.planning.solver import solve_problem
+        from tapas_mcp.planning.validate import validate_plan
+        p = parse_pddl(BW_DOMAIN, BW_PROBLEM)
+        write_pddl(p)
+        out = [solve_problem(p, planner=n, timeout_s=30).status for n in ("auto", "fast-downward-opt", "enhsp", "tamer")]
+        q = parse_pddl(NUM_DOMAIN, NUM_PROBLEM)
+        out += [solve_problem(q, planner=n, timeout_s=30).status for n in ("auto", "tamer")]
+        validate_plan(p, "(pickup a)")
+        sys.stderr.write("STATUSES " + " ".join(out) + "\\n")
+        """
+    )
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, env=env, timeout=240,
+                          cwd=str(REPO))
+    assert proc.returncode == 0, proc.stderr.decode()[-2000:]
+    assert "STATUSES solved solved solved solved solved solved" in proc.stderr.decode()
+    assert proc.stdout == b"", proc.stdout[:500]
