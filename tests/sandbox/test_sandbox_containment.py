@@ -379,3 +379,22 @@ def test_planner_profile_runs_real_planners(pool):
     )
     r = run(pool, code, profile="planner", timeout_s=60)
     assert r.result["result"] == {"fast-downward": "a(o)", "enhsp": "a(o)"}
+
+
+@pytest.mark.slow
+def test_off_mode_only_basic_layers(settings):
+    from tapas_mcp.planning.sandbox import SandboxPool
+
+    with SandboxPool(settings.with_(sandbox_mode="off", sandbox_workers=1), test_jobs=True) as p:
+        out = p.run_detailed("ping", {}, profile="code", timeout_s=30)
+        assert out.sandbox.layers == ["setsid", "fds", "cwd", "rlimits"] and out.sandbox.mode == "off"
+        with pytest.raises(errors.JobTimeout):
+            p.run("exec_unchecked", {"code": "import time\ntime.sleep(600)"}, profile="code", timeout_s=1)
+
+
+def test_thread_safe_concurrent_runs(pool):
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(6) as ex:
+        got = list(ex.map(lambda i: pool.run("ping", {"echo": i}, profile="code", timeout_s=20)["echo"], range(24)))
+    assert got == list(range(24))

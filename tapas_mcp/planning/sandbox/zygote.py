@@ -264,7 +264,14 @@ class _Zygote:
             if op == "exit":
                 return
             if op == "job":
-                self.send(self.run_job(msg))
+                try:
+                    reply = self.run_job(msg)
+                except Exception as exc:  # noqa: BLE001 - e.g. fork() failed: answer, keep serving
+                    _reap_all()
+                    reply = {"id": msg.get("id"), "status": "error", "layers": [], "missing": [], "stdout": "",
+                             "stderr": "", "error": {"type": "SandboxError",
+                                                     "message": f"the zygote could not run the job: {exc!r}"[:500]}}
+                self.send(reply)
             elif op == "ping":
                 self.send({"id": msg.get("id"), "status": "pong", "pid": os.getpid(), "children": _children()})
             # a "cancel" for a job that already finished is ignored
@@ -279,7 +286,13 @@ class _Zygote:
         result_r, result_w = os.pipe()
         cap_r, cap_w = os.pipe()
         t0 = time.monotonic()
-        pid = os.fork()
+        try:
+            pid = os.fork()
+        except OSError:
+            for fd in (result_r, result_w, cap_r, cap_w):
+                os.close(fd)
+            shutil.rmtree(cwd, ignore_errors=True)
+            raise
         if pid == 0:  # child
             try:
                 os.close(result_r)
