@@ -398,3 +398,12 @@ def test_thread_safe_concurrent_runs(pool):
     with ThreadPoolExecutor(6) as ex:
         got = list(ex.map(lambda i: pool.run("ping", {"echo": i}, profile="code", timeout_s=20)["echo"], range(24)))
     assert got == list(range(24))
+
+
+def test_up_config_files_are_never_read(pool):
+    # UP imports modules named in up.ini files found in the parents of the script dir and in ~
+    st = pool.zygote_status()[0]
+    assert os.readlink(f"/proc/{st['pid']}/cwd") == "/"
+    code = ("import unified_planning.engines.factory as f\nfrom unified_planning.shortcuts import *\n"
+            "from unified_planning.environment import Environment\ne = Environment()\nresult = [f.get_possible_config_locations(), len(e.factory.engines) > 0]")
+    assert run(pool, code).result["result"] == [[], True]

@@ -14,7 +14,6 @@ import select
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -91,7 +90,6 @@ class _Worker:
         self.proc: subprocess.Popen | None = None
         self.reader: FrameReader | None = None
         self.kinds: set[str] = set()
-        self.cwd = tempfile.mkdtemp(prefix="tapas-zygote-")
         self.write_lock = threading.Lock()
         self.started_at = 0.0
 
@@ -103,7 +101,7 @@ class _Worker:
         self.stop()
         self.proc = subprocess.Popen(
             zygote_command(self.test_jobs), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None,
-            env=zygote_env(), cwd=self.cwd, close_fds=True, start_new_session=True, bufsize=0,
+            env=zygote_env(), cwd="/", close_fds=True, start_new_session=True, bufsize=0,
         )
         self.reader = FrameReader(self.proc.stdout.fileno())
         hello = self._read(time.monotonic() + _START_TIMEOUT_S, None)

@@ -100,7 +100,13 @@ def _warm(test_jobs: bool) -> dict:
 
     try:
         import unified_planning.shortcuts as shortcuts
+        import unified_planning.engines.factory as up_factory
 
+        # UP reads up.ini / .up.ini from every parent of the *calling script's* directory and from ~,
+        # then imports the modules they name. The zygote runs with cwd "/" and HOME=/nonexistent (so the
+        # first Factory saw only /up.ini, root-owned); every later Factory (new Environments in jobs)
+        # reads no config file at all.
+        up_factory.get_possible_config_locations = lambda: []
         shortcuts.get_environment().credits_stream = None
         for plugin in ("up_fast_downward", "up_enhsp", "up_tamer"):
             try:
