@@ -407,3 +407,16 @@ def test_up_config_files_are_never_read(pool):
     code = ("import unified_planning.engines.factory as f\nfrom unified_planning.shortcuts import *\n"
             "from unified_planning.environment import Environment\ne = Environment()\nresult = [f.get_possible_config_locations(), len(e.factory.engines) > 0]")
     assert run(pool, code).result["result"] == [[], True]
+
+
+def test_planner_profile_filesystem_confined(pool):
+    r = run(pool, "import tempfile, os\nwith tempfile.NamedTemporaryFile() as f:\n    result = [os.path.dirname(f.name) == os.getcwd()]\n"
+                  "open('plan.txt', 'w').write('ok')\nresult.append(open('plan.txt').read())", profile="planner")
+    assert r.result["result"] == [True, "ok"] and "landlock" in r.sandbox.layers
+    for code in ("open('/tmp/owned', 'w')", "open('/etc/passwd').read()", "import os\nos.listdir('/root')",
+                 "open('/work/up.ini', 'w')"):
+        e = failed(pool, code, profile="planner")
+        assert "PermissionError" in e.message, code
+    r = run(pool, "import subprocess\nresult = subprocess.run(['sh', '-c', 'touch /tmp/owned; echo $?'], capture_output=True).stdout.decode()",
+            profile="planner")
+    assert r.result["result"].strip() != "0"

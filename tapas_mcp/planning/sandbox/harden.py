@@ -17,7 +17,8 @@ appended to ``layers`` under the given name:
 
 Profile ``planner`` (trusted planner code on untrusted PDDL; exec allowed):
 ``setsid``, ``fds``, ``cwd`` (writable by the job), ``rlimits`` (CPU, CORE=0; AS only if asked),
-``netns`` and ``setuid`` when available (never required; ``setuid`` is skipped when uid 65534
+``netns``, ``setuid`` and ``landlock`` (read/exec system + Python, write only the job dir) when
+available (never required; ``setuid`` is skipped when uid 65534
 could not execute the interpreter, e.g. a pyenv under a 0700 ``/root``), ``no_new_privs``.
 
 Modes: ``strict`` — any code-profile layer that fails raises :class:`LayerUnavailable`
@@ -230,10 +231,33 @@ def apply(
     except OSError as exc:
         failed("no_new_privs", exc) if code else missing.append("no_new_privs")
 
-    if not code:
-        return layers, missing, result_fd
-
     from tapas_mcp.planning.sandbox import landlock, seccomp
+
+    if not code:
+        # planner: Landlock (best effort, never required) — read/exec the system and Python, write
+        # only the job's own directory (TMPDIR points there) and /dev/null; TCP stays allowed only
+        # in the (empty) network namespace
+        os.environ["TMPDIR"] = cwd
+        import tempfile
+
+        tempfile.tempdir = cwd
+        rules = [(p, landlock.READ_EXEC) for p in read_paths]
+        rules += [(p, landlock.READ_EXEC) for p in ("/usr", "/lib", "/lib64", "/bin", "/sbin",
+                                                     "/opt", os.path.dirname(os.path.realpath(sys.executable)))]
+        # Fast Downward needs /proc/self/status (its own pid: Landlock cannot express that, so all of
+        # /proc is readable; see the known gap in docs/SANDBOX.md); /etc is not needed
+        rules += [("/proc", landlock.READ)]
+        rules += [("/sys/devices/system/cpu", landlock.READ), ("/sys/fs/cgroup", landlock.READ)]
+        rules += [(cwd, landlock.ALL), ("/dev/null", landlock.ALL), ("/dev/urandom", landlock.READ),
+                  ("/dev/random", landlock.READ), ("/dev/zero", landlock.READ)]
+        try:
+            if "landlock" in disable:
+                raise OSError("disabled (simulated)")
+            landlock.restrict(rules, net=False)
+            layers.append("landlock")
+        except OSError:
+            missing.append("landlock")
+        return layers, missing, result_fd
 
     try:
         if "landlock" in disable:

@@ -11,7 +11,7 @@ import os
 
 from tapas_mcp.planning.sandbox._libc import SYS, syscall
 
-__all__ = ["abi_version", "restrict_read_only"]
+__all__ = ["abi_version", "restrict", "restrict_read_only", "READ", "READ_EXEC", "ALL"]
 
 ACCESS_FS = {
     "execute": 1 << 0, "write_file": 1 << 1, "read_file": 1 << 2, "read_dir": 1 << 3, "remove_dir": 1 << 4,
@@ -54,36 +54,57 @@ def _handled_fs(abi: int) -> int:
     return mask
 
 
+READ = ACCESS_FS["read_file"] | ACCESS_FS["read_dir"]
+READ_EXEC = READ | ACCESS_FS["execute"]
+ALL = (1 << 16) - 1
+
+
 def restrict_read_only(paths: list[str], *, abi: int | None = None) -> list[str]:
     """Restrict the calling process: read files/dirs only under ``paths``; nothing else.
 
     Returns the feature names applied (e.g. ``["fs", "net", "scope"]``). Raises OSError when
     Landlock is unavailable. Needs ``PR_SET_NO_NEW_PRIVS`` first (or CAP_SYS_ADMIN).
     """
+    return restrict([(p, READ) for p in paths], abi=abi)
+
+
+def restrict(rules: list[tuple[str, int]], *, abi: int | None = None, net: bool = True) -> list[str]:
+    """Restrict the calling process to ``rules`` = [(path, access bits)]; everything else denied.
+
+    Access bits a kernel's ABI does not know are dropped. Paths that do not exist are skipped.
+    ``net``: also deny TCP bind/connect (ABI >= 4). Signals/abstract sockets are scoped (ABI >= 6).
+    """
     abi = abi_version() if abi is None else abi
     if abi < 1:
         raise OSError("Landlock is not supported by this kernel")
-    attr = _RulesetAttr(_handled_fs(abi), 0, 0)
+    handled = _handled_fs(abi)
+    attr = _RulesetAttr(handled, 0, 0)
     size = 8
     applied = ["fs"]
     if abi >= 4:
-        attr.handled_access_net = ACCESS_NET_BIND_TCP | ACCESS_NET_CONNECT_TCP
         size = 16
-        applied.append("net")
+        if net:
+            attr.handled_access_net = ACCESS_NET_BIND_TCP | ACCESS_NET_CONNECT_TCP
+            applied.append("net")
     if abi >= 6:
         attr.scoped = SCOPE_ABSTRACT_UNIX_SOCKET | SCOPE_SIGNAL
         size = 24
         applied.append("scope")
     rfd = syscall(SYS["landlock_create_ruleset"], ctypes.byref(attr), ctypes.c_size_t(size), ctypes.c_uint32(0))
+    file_bits = (ACCESS_FS["execute"] | ACCESS_FS["write_file"] | ACCESS_FS["read_file"] | ACCESS_FS["truncate"]
+                 | ACCESS_FS["ioctl_dev"])
     try:
-        read = ACCESS_FS["read_file"] | ACCESS_FS["read_dir"]
-        for path in dict.fromkeys(paths):
+        for path, access in rules:
             try:
                 fd = os.open(path, O_PATH | os.O_CLOEXEC)
             except OSError:
                 continue
             try:
-                allowed = read if os.path.isdir(path) else ACCESS_FS["read_file"]
+                allowed = access & handled
+                if not os.path.isdir(path):
+                    allowed &= file_bits
+                if not allowed:
+                    continue
                 rule = _PathBeneathAttr(allowed, fd)
                 syscall(SYS["landlock_add_rule"], ctypes.c_int(rfd), ctypes.c_int(RULE_PATH_BENEATH), ctypes.byref(rule), ctypes.c_uint32(0))
             finally:
