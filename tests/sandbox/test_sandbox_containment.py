@@ -420,3 +420,16 @@ def test_planner_profile_filesystem_confined(pool):
     r = run(pool, "import subprocess\nresult = subprocess.run(['sh', '-c', 'touch /tmp/owned; echo $?'], capture_output=True).stdout.decode()",
             profile="planner")
     assert r.result["result"].strip() != "0"
+
+
+def test_demo_model_passes_gate_and_builds(pool):
+    from tapas_mcp.planning.sandbox import check_code
+
+    demo = Path(__file__).resolve().parents[2] / "resources" / "demo" / "colour_tower"
+    if not demo.is_dir():
+        pytest.skip("demo not present")
+    parts = [{"stage": s, "code": (demo / f"{s}.py").read_text()} for s in ("domain", "initial_state", "goal")]
+    for p in parts:
+        assert check_code(p["code"], p["stage"]) == []
+    r = pool.run("build_model", {"parts": parts, "stage": "goal"}, profile="code", timeout_s=20)
+    assert r["ok"], r["issues"]

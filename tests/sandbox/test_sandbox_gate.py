@@ -107,6 +107,8 @@ def test_blocksworld_passes():
         ("from . import x", "relative"),
         ("import importlib", "importing 'importlib'"),
         ("x = up.sys.modules", "sys"),
+        ("import typing\ndef f(x: 'bad'):\n    pass\ntyping.get_type_hints(f)", "get_type_hints"),
+        ("from typing import ForwardRef", "ForwardRef"),
     ],
 )
 def test_payloads_rejected(code, needle):

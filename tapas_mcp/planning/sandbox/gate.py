@@ -85,6 +85,8 @@ FORBIDDEN_ATTRS: frozenset[str] = frozenset(
         "gi_frame", "gi_code", "cr_frame", "cr_code", "ag_frame", "ag_code", "f_back", "f_globals",
         "f_locals", "f_builtins", "f_code", "tb_frame", "tb_next", "co_code", "func_globals", "mro",
         "format", "format_map",
+        # typing helpers that eval() annotation strings
+        "get_type_hints", "ForwardRef", "evaluate_forward_ref", "get_annotations",
     }
 )
 
