@@ -224,23 +224,45 @@ def test_up_works_after_hardening(pool):
     assert r["actions"] == 1 and "FLAT_TYPING" in r["kind"]
 
 
+def _proc_children(pid: int) -> list[int]:
+    out: list[int] = []
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        out += [int(x) for x in Path(f"/proc/{pid}/task/{tid}/children").read_text().split()]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return "zombie" not in Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+
+
 def test_async_cancel_kills_job(pool):
+    zygotes = [st["pid"] for st in pool.zygote_status()]
+
     async def main():
         task = asyncio.create_task(pool.run_async("exec_unchecked", {"code": "import time\ntime.sleep(600)"},
                                                   profile="code", timeout_s=60))
-        await asyncio.sleep(0.5)
+        await asyncio.sleep(0.7)
+        running = [c for z in zygotes for c in _proc_children(z)]
         t = time.monotonic()
         task.cancel()
         with pytest.raises(asyncio.CancelledError):
             await task
-        return time.monotonic() - t
+        return running, time.monotonic() - t
 
-    assert asyncio.run(main()) < 0.5
-    deadline = time.monotonic() + 3  # the worker thread finishes once the zygote answers "cancelled"
-    while time.monotonic() < deadline:
-        if all(st.get("children") == [] for st in pool.zygote_status()) and pool._idle.qsize() >= 1:
-            break
-        time.sleep(0.05)
+    running, dt = asyncio.run(main())
+    assert len(running) == 1 and dt < 0.5  # the job was running; the await ended at once
+    t = time.monotonic()
+    while time.monotonic() - t < 3 and _alive(running[0]):
+        time.sleep(0.02)
+    killed_after = time.monotonic() - t
+    assert killed_after < 1.0, f"job still alive {killed_after:.2f}s after cancel"
+    t = time.monotonic()
+    while pool._idle.qsize() < len(zygotes) and time.monotonic() - t < 3:
+        time.sleep(0.02)  # the worker thread returns the zygote once it answered "cancelled"
+    assert pool._idle.qsize() == len(zygotes)
 
 
 def test_async_run(pool):
