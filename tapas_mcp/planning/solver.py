@@ -108,7 +108,7 @@ def _status(name: str) -> str:
     return "error"
 
 
-def _run(problem: Any, name: str, timeout_s: float) -> tuple[Any | None, float, str | None]:
+def _run(problem: Any, name: str, timeout_s: float, params: dict | None = None) -> tuple[Any | None, float, str | None]:
     """Run one engine; (UP result or None, seconds, exception text)."""
     from tapas_mcp.planning._up import make_engine
 
@@ -116,7 +116,7 @@ def _run(problem: Any, name: str, timeout_s: float) -> tuple[Any | None, float, 
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            with make_engine(problem, name) as engine:
+            with make_engine(problem, name, **(params or {})) as engine:
                 if name == "tamer":  # in-process C++: no timeout support (the worker's wall clock kills it)
                     res = engine.solve(problem)
                 else:
@@ -142,9 +142,12 @@ def _cost(problem: Any, metrics: dict, length: int) -> float | None:
     return float(length)
 
 
-def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0) -> SolveResult:
+def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, *,
+                  engine_params: dict | None = None) -> SolveResult:
     """Solve a UP problem (see the module docstring). Errors become data in the result.
 
+    ``engine_params`` (programmatic use only, e.g. benchmarks) are passed to the UP engine of an
+    explicitly named planner, e.g. ``{"fast_downward_search_config": "eager(single(hmax()))"}``.
     ``InvalidInput`` is raised only for an unknown planner name or a non-positive timeout.
     """
     from tapas_mcp.planning.validate import check_up_plan, from_up_plan
@@ -180,7 +183,8 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0) 
         remaining = timeout_s - (time.monotonic() - t_start)
         if i > 0 and remaining <= 0.5:
             break
-        res, elapsed, exc_text = _run(problem, name, max(remaining, 0.1) if i else timeout_s)
+        res, elapsed, exc_text = _run(problem, name, max(remaining, 0.1) if i else timeout_s,
+                                      engine_params if explicit else None)
         if res is None:
             status, tail, status_name = "error", exc_text or "", "EXCEPTION"
         else:

@@ -102,10 +102,10 @@ def test_fallback_when_first_numeric_planner_fails(nbw, monkeypatch):
 
     real = solver._run
 
-    def broken_enhsp(problem, name, timeout_s):
+    def broken_enhsp(problem, name, timeout_s, params=None):
         if name == "enhsp":
             return None, 0.01, "FileNotFoundError: java"
-        return real(problem, name, timeout_s)
+        return real(problem, name, timeout_s, params)
 
     monkeypatch.setattr(solver, "_run", broken_enhsp)
     res = solve_problem(nbw, timeout_s=30)
