@@ -59,11 +59,39 @@ def _build_model(payload: dict) -> dict:
     return job_build_model(payload)
 
 
+def _parse_pddl(payload: dict) -> dict:
+    """``{"domain", "problem"}`` -> ``{"summary", "domain", "problem", "notes", "names"}`` (tapas_mcp.planning.pddl_io)."""
+    from tapas_mcp.planning.pddl_io import job_parse_pddl
+
+    return job_parse_pddl(payload)
+
+
+def _solve(payload: dict) -> dict:
+    """``{"domain", "problem", "planner", "timeout_s"}`` -> ``SolveResult`` json (tapas_mcp.planning.solver)."""
+    from tapas_mcp.planning.solver import job_solve
+
+    return job_solve(payload)
+
+
+def _validate(payload: dict) -> dict:
+    """``{"domain", "problem", "plan"}`` -> ``ValidationResult`` json (tapas_mcp.planning.validate)."""
+    from tapas_mcp.planning.validate import job_validate
+
+    return job_validate(payload)
+
+
 JOBS: dict[str, Callable[[dict], dict]] = {
     "ping": _ping,
     "up_selftest": _up_selftest,
     "build_model": _build_model,
+    "parse_pddl": _parse_pddl,
+    "solve": _solve,
+    "validate": _validate,
 }
 
 #: modules the zygote imports before forking (handlers' implementation modules)
 PRELOAD: list[str] = ["tapas_mcp.planning.model"]
+# parse_pddl / solve / validate (helper B): our modules and the UP parts they import lazily
+PRELOAD += ["tapas_mcp.planning.pddl_io", "tapas_mcp.planning.solver", "tapas_mcp.planning.validate",
+            "tapas_mcp.planning._up", "pyparsing", "unified_planning.io", "unified_planning.engines.plan_validator",
+            "unified_planning.engines.sequential_simulator", "unified_planning.model.walkers"]

@@ -55,6 +55,7 @@ __all__ = [
     "load_pddl",
     "names_of",
     "write_pddl",
+    "job_parse_pddl",
 ]
 
 MAX_DEPTH = 40
@@ -923,3 +924,18 @@ def write_pddl(problem: Any) -> tuple[str, str]:
     silence(problem.environment)
     w = PDDLWriter(problem)
     return w.get_domain(), w.get_problem()
+
+
+def job_parse_pddl(payload: dict) -> dict:
+    """Sandbox job ``parse_pddl``: ``{"domain", "problem"?, "max_bytes"?}`` ->
+    ``{"summary": ModelSummary json, "domain", "problem", "notes", "names"}`` or ``{"error": ErrorInfo json}``."""
+    try:
+        parsed = load_pddl(payload["domain"], payload.get("problem"),
+                           max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
+    except PDDLError as exc:
+        return {"error": exc.to_info().model_dump(mode="json")}
+    from tapas_mcp.planning.model import summarize
+
+    norm = parsed.normalized
+    return {"summary": summarize(parsed.problem).model_dump(mode="json"), "domain": norm.domain,
+            "problem": norm.problem, "notes": list(norm.notes), "names": norm.names.to_dict()}

@@ -33,7 +33,7 @@ from typing import Any
 from tapas_mcp.errors import InvalidInput
 from tapas_mcp.results import ErrorInfo, SolveResult, ValidationResult
 
-__all__ = ["PLANNERS", "choose_planner", "solve_problem", "LOG_TAIL_CHARS"]
+__all__ = ["PLANNERS", "choose_planner", "solve_problem", "job_solve", "LOG_TAIL_CHARS"]
 
 log = logging.getLogger("tapas_mcp.planning.solver")
 
@@ -233,3 +233,21 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     result.planner_reason = reason
     result.total_time_s = round(time.monotonic() - t_start, 4)
     return result
+
+
+def job_solve(payload: dict) -> dict:
+    """Sandbox job ``solve``: ``{"domain", "problem", "planner"?, "timeout_s"?}`` -> ``SolveResult`` json,
+    or ``{"error": ErrorInfo json}`` for bad PDDL (code ``pddl_error``) or a bad planner name / timeout."""
+    from tapas_mcp.errors import TapasError
+    from tapas_mcp.planning.pddl_io import DEFAULT_MAX_BYTES, load_pddl
+
+    try:
+        parsed = load_pddl(payload["domain"], payload["problem"],
+                           max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
+        res = solve_problem(parsed.problem, payload.get("planner") or "auto",
+                            float(payload.get("timeout_s") or 60.0))
+    except TapasError as exc:
+        return {"error": exc.to_info().model_dump(mode="json")}
+    if parsed.normalized.notes:
+        res.message = (res.message or "") + " (PDDL normalised: " + "; ".join(parsed.normalized.notes) + ")"
+    return res.model_dump(mode="json")

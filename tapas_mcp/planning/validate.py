@@ -19,7 +19,7 @@ from tapas_mcp.errors import PDDLError
 from tapas_mcp.results import PlanStep, ValidationResult
 
 __all__ = ["parse_plan_text", "validate_plan", "validate", "validate_against_pddl", "to_up_plan", "from_up_plan",
-           "check_up_plan", "VALIDATOR_NAME"]
+           "check_up_plan", "job_validate", "VALIDATOR_NAME"]
 
 VALIDATOR_NAME = "unified-planning SequentialPlanValidator"
 
@@ -231,3 +231,23 @@ def validate_against_pddl(domain_text: str | bytes, problem_text: str | bytes, p
 
     problem = parse_pddl(domain_text, problem_text, max_bytes=max_bytes or DEFAULT_MAX_BYTES)
     return validate_plan(problem, plan)
+
+
+def job_validate(payload: dict) -> dict:
+    """Sandbox job ``validate``: ``{"domain", "problem", "plan": [PlanStep json] | str}`` ->
+    ``ValidationResult`` json, or ``{"error": ErrorInfo json}`` for bad PDDL."""
+    from tapas_mcp.planning.pddl_io import DEFAULT_MAX_BYTES, parse_pddl
+
+    try:
+        problem = parse_pddl(payload["domain"], payload["problem"],
+                             max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
+    except PDDLError as exc:
+        return {"error": exc.to_info().model_dump(mode="json")}
+    plan = payload.get("plan")
+    if not isinstance(plan, str):
+        try:
+            plan = [PlanStep.model_validate(s) for s in (plan or [])]
+        except Exception as exc:  # pydantic ValidationError
+            return ValidationResult(valid=False, validator=VALIDATOR_NAME,
+                                    reason=f"the plan is not a list of steps: {str(exc)[:300]}").model_dump(mode="json")
+    return validate_plan(problem, plan).model_dump(mode="json")

@@ -229,3 +229,19 @@ def test_nothing_reaches_stdout():
     assert proc.returncode == 0, proc.stderr.decode()[-2000:]
     assert "STATUSES solved solved solved solved solved solved" in proc.stderr.decode()
     assert proc.stdout == b"", proc.stdout[:500]
+
+
+# ----------------------------------------------------------------------------- job handlers
+def test_job_handlers_in_process():
+    from tapas_mcp.planning.jobs import JOBS
+    from test_pddl_io import CLASH_DOMAIN, CLASH_PROBLEM
+
+    r = JOBS["parse_pddl"]({"domain": CLASH_DOMAIN, "problem": CLASH_PROBLEM})
+    assert r["summary"]["name"] and any("up-p" in n for n in r["notes"]) and r["names"]["objects"] == {"open-o": "open"}
+    r = JOBS["solve"]({"domain": NUM_DOMAIN, "problem": NUM_PROBLEM, "planner": "auto", "timeout_s": 30})
+    assert r["status"] == "solved" and r["planner"] == "enhsp"
+    r = JOBS["solve"]({"domain": BW_DOMAIN, "problem": BW_PROBLEM, "planner": "nope"})
+    assert r["error"]["code"] == "invalid_input"
+    r = JOBS["validate"]({"domain": BW_DOMAIN, "problem": BW_PROBLEM, "plan": [{"index": 0, "action": "pickup", "args": ["b"]}]})
+    assert r["valid"] is False and r["unsatisfied_goals"] == ["on(a, b)", "on(b, c)"]
+    assert JOBS["parse_pddl"]({"domain": "(define"})["error"]["code"] == "pddl_error"
