@@ -1,0 +1,21 @@
+# Three blocks: a small green block sits on the large blue block; the red block is on the table.
+blue_block = Object("blue_block", Block)
+red_block = Object("red_block", Block)
+green_block = Object("green_block", Block)
+red = Object("red", Colour)
+green = Object("green", Colour)
+blue = Object("blue", Colour)
+problem.add_objects([blue_block, red_block, green_block, red, green, blue])
+
+problem.set_initial_value(has_colour(blue_block, blue), True)
+problem.set_initial_value(has_colour(red_block, red), True)
+problem.set_initial_value(has_colour(green_block, green), True)
+problem.set_initial_value(size(blue_block), 3)
+problem.set_initial_value(size(red_block), 2)
+problem.set_initial_value(size(green_block), 1)
+
+problem.set_initial_value(on(green_block, blue_block), True)
+problem.set_initial_value(on_table(blue_block), True)
+problem.set_initial_value(on_table(red_block), True)
+problem.set_initial_value(clear(green_block), True)
+problem.set_initial_value(clear(red_block), True)

@@ -1,0 +1,89 @@
+"""Command line: ``tapas-mcp [serve [--http ...]] | demo``.
+
+Run bare, ``tapas-mcp`` serves MCP over stdio (so client configs stay one line). In stdio mode
+nothing but protocol bytes reaches stdout: logs go to stderr, and the SDK diverts fd 1 to stderr
+while serving (C extensions and planners included); planner and sandbox processes never inherit
+the protocol stream.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+
+__all__ = ["main", "build_parser"]
+
+
+def _setup_logging(verbose: bool) -> None:
+    logging.basicConfig(
+        level=logging.DEBUG if verbose else logging.INFO if os.environ.get("TAPAS_LOG") == "info" else logging.WARNING,
+        stream=sys.stderr,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="tapas-mcp",
+        description="TAPAS-MCP: natural-language tasks -> verified symbolic plans (Unified Planning), as an MCP server.",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging (to stderr)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    serve = sub.add_parser("serve", help="run the MCP server (stdio by default)",
+                           description="Run the MCP server. Default transport: stdio.")
+    serve.add_argument("--http", action="store_true", help="serve streamable HTTP instead of stdio")
+    serve.add_argument("--host", default="127.0.0.1", help="HTTP bind address (default 127.0.0.1)")
+    serve.add_argument("--port", type=int, default=8765, help="HTTP port (default 8765)")
+    serve.add_argument("--token", default=None,
+                       help="bearer token required on every HTTP request (default: $TAPAS_HTTP_TOKEN); "
+                            "mandatory for non-loopback binds")
+    serve.add_argument("--home", default=None, help="data directory (default: $TAPAS_HOME or the user data dir)")
+
+    demo = sub.add_parser("demo", help="scripted MCP session: author, solve and validate the Figure 1 tower",
+                          description="Start the real server over stdio with a real MCP client, author a "
+                                      "colour+size blocksworld in client-authored mode, solve it with a numeric "
+                                      "planner, validate and print the plan.")
+    demo.add_argument("--home", default=None, help="data directory for the demo (default: a fresh temp dir)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _setup_logging(args.verbose)
+    command = args.command or "serve"
+    if command == "serve":
+        return _serve(args)
+    if command == "demo":
+        from tapas_mcp.cli.demo import run_demo
+
+        return run_demo(home=args.home)
+    parser.error(f"unknown command {command}")  # pragma: no cover
+    return 2
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from tapas_mcp.config import load_settings
+    from tapas_mcp.errors import TapasError
+    from tapas_mcp.server import build_server
+
+    try:
+        overrides = {"home": args.home} if getattr(args, "home", None) else {}
+        settings = load_settings(**overrides)
+        server = build_server(settings)
+        if getattr(args, "http", False):
+            from tapas_mcp.server.http import serve_http
+
+            token = args.token or os.environ.get("TAPAS_HTTP_TOKEN") or None
+            serve_http(server, args.host, args.port, token)
+        else:
+            server.run("stdio")
+    except TapasError as exc:
+        print(f"tapas-mcp: {exc.message}" + (f"\nhint: {exc.hint}" if exc.hint else ""), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # pragma: no cover
+        return 130
+    return 0

@@ -1,0 +1,116 @@
+"""``tapas-mcp demo``: a scripted MCP session against the real server over stdio.
+
+It starts ``python -m tapas_mcp serve`` as a subprocess with a real MCP client, submits the colour +
+size blocksworld of the TAPAS paper's Figure 1 in client-authored mode (no LLM, no API key, no
+network), solves it (numeric planner: sizes are numeric), validates the plan and prints each step
+with timings. The UP code it sends lives in ``resources/demo/colour_tower/``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import anyio
+
+__all__ = ["run_demo", "DEMO_DIR"]
+
+DEMO_DIR = Path(__file__).resolve().parents[2] / "resources" / "demo" / "colour_tower"
+
+
+def _structured(result) -> dict:
+    data = getattr(result, "structured_content", None)
+    if data is None:
+        text = "".join(getattr(c, "text", "") for c in result.content)
+        data = json.loads(text) if text.startswith("{") else {"text": text}
+    return data
+
+
+class DemoFailed(RuntimeError):
+    pass
+
+
+async def _session(home: str, out) -> dict:
+    from mcp import Client, StdioServerParameters
+
+    def say(msg: str = "") -> None:
+        print(msg, file=out, flush=True)
+
+    params = StdioServerParameters(
+        command=sys.executable, args=["-m", "tapas_mcp", "serve"], env={"TAPAS_HOME": home},
+    )
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    async with Client(params, read_timeout_seconds=300) as client:
+        timings["connect"] = time.perf_counter() - t0
+        tools = await client.list_tools()
+        say(f"connected to tapas-mcp over stdio in {timings['connect']:.2f} s; "
+            f"{len(tools.tools)} tools: {', '.join(t.name for t in tools.tools)}")
+        say("\nTask (TAPAS Figure 1): largest block at the bottom, red in the middle, green on top;"
+            " a block may only be stacked on a larger block.\n")
+
+        workspace = None
+        for stage, tool in (("domain", "generate_domain"), ("initial_state", "generate_initial_state"),
+                            ("goal", "generate_goal")):
+            code = (DEMO_DIR / f"{stage}.py").read_text(encoding="utf-8")
+            args = {"code": code, "reason": f"demo: {stage} of the colour/size tower"}
+            if workspace:
+                args["workspace"] = workspace
+            t = time.perf_counter()
+            res = await client.call_tool(tool, args)
+            timings[tool] = time.perf_counter() - t
+            data = _structured(res)
+            if res.is_error or not data.get("accepted"):
+                raise DemoFailed(f"{tool} failed: {json.dumps(data, indent=1)[:2000]}")
+            workspace = data["workspace"]
+            summ = data.get("summary") or {}
+            say(f"[{timings[tool]:5.2f} s] {tool:24s} accepted as version {data['version']}: "
+                f"{len(summ.get('fluents', []))} fluents, {len(summ.get('actions', []))} actions, "
+                f"{len(summ.get('objects', []))} objects, {len(summ.get('goals', []))} goals")
+
+        t = time.perf_counter()
+        res = await client.call_tool("solve", {"workspace": workspace})
+        timings["solve"] = time.perf_counter() - t
+        data = _structured(res)
+        if res.is_error:
+            raise DemoFailed(f"solve failed: {json.dumps(data, indent=1)[:2000]}")
+        result = data["result"]
+        say(f"[{timings['solve']:5.2f} s] solve: status={result['status']} planner={result.get('planner')} "
+            f"({result.get('planner_reason')})")
+        if result["status"] != "solved":
+            raise DemoFailed(f"the demo problem was not solved: {result.get('message')}")
+        for step in result["plan"]:
+            say(f"    {step['index'] + 1}. {step['action']}({', '.join(step['args'])})")
+        validation = result.get("validation") or {}
+        say(f"plan length {result['length']}, cost {result.get('cost')}, planner time "
+            f"{(result.get('planner_time_s') or 0):.2f} s; validated by {validation.get('validator')}: "
+            f"{'VALID' if validation.get('valid') else 'INVALID ' + str(validation.get('reason'))}")
+        if not validation.get("valid"):
+            raise DemoFailed("the plan did not validate")
+
+        hist = await client.read_resource(f"tapas://workspaces/{workspace}/plan")
+        say(f"\nresource tapas://workspaces/{workspace}/plan:\n" + "".join(getattr(c, "text", "") for c in hist.contents))
+    total = time.perf_counter() - t0
+    say(f"summary: workspace {workspace}, {len(result['plan'])} steps, valid plan, total {total:.2f} s "
+        f"(data in {home})")
+    return {"workspace": workspace, "timings": timings, "result": result}
+
+
+def run_demo(home: str | None = None, out=None) -> int:
+    out = out or sys.stdout
+    tmp = None
+    if home is None:
+        tmp = tempfile.TemporaryDirectory(prefix="tapas-demo-")
+        home = tmp.name
+    try:
+        anyio.run(_session, home, out)
+        return 0
+    except DemoFailed as exc:
+        print(f"demo failed: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if tmp is not None:
+            tmp.cleanup()

@@ -1,0 +1,1 @@
+"""Plain functions behind every MCP tool (testable without MCP)."""

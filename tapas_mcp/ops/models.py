@@ -1,0 +1,100 @@
+"""Result models of the operations behind the MCP tools (structured tool output)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from tapas_mcp.results import (
+    CodeIssue,
+    ErrorInfo,
+    ModelSummary,
+    SandboxReport,
+    SolveResult,
+    Stage,
+    ValidationResult,
+)
+
+__all__ = [
+    "AuthoringResult",
+    "DownstreamCheck",
+    "PDDLLoadResult",
+    "SolveOutcome",
+    "ValidateOutcome",
+    "WorkspaceView",
+    "ToolError",
+]
+
+
+class _Out(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class DownstreamCheck(_Out):
+    stage: Stage
+    ok: bool
+    issues: list[CodeIssue] = Field(default_factory=list)
+
+
+class AuthoringResult(_Out):
+    """Outcome of submitting the code of one stage (domain, initial state or goal)."""
+
+    workspace: str = Field(description="workspace id (pass it to the next calls)")
+    created_workspace: bool = False
+    stage: Stage
+    mode: Literal["client_code", "llm"] = Field(description="who wrote the code")
+    accepted: bool = Field(description="true: the code passed every check and is the stage's new version")
+    version: int | None = Field(default=None, description="the stage's current version after this call")
+    unchanged: bool = Field(default=False, description="the code equals the current version")
+    diff: str | None = Field(default=None, description="unified diff to the previous version")
+    issues: list[CodeIssue] = Field(default_factory=list, description="what to fix (when not accepted)")
+    summary: ModelSummary | None = None
+    downstream: list[DownstreamCheck] = Field(
+        default_factory=list, description="later stages re-checked against this version; fix those that fail"
+    )
+    next_step: str | None = Field(default=None, description="what to call next")
+    sandbox: SandboxReport | None = None
+    elapsed_s: float = 0.0
+
+
+class PDDLLoadResult(_Out):
+    workspace: str
+    created_workspace: bool = False
+    summary: ModelSummary
+    domain_version: int
+    problem_version: int | None = None
+    notes: list[str] = Field(default_factory=list, description="normalisations applied to the PDDL")
+    elapsed_s: float = 0.0
+
+
+class SolveOutcome(_Out):
+    workspace: str
+    created_workspace: bool = False
+    source: Literal["pddl", "code"] = Field(description="model the plan was computed from")
+    source_versions: dict[str, int] = Field(default_factory=dict)
+    result: SolveResult
+    plan_id: int | None = None
+
+
+class ValidateOutcome(_Out):
+    workspace: str | None = None
+    result: ValidationResult
+
+
+class WorkspaceView(_Out):
+    workspace: str
+    title: str | None = None
+    created_at: str
+    updated_at: str
+    versions: dict[str, int] = Field(default_factory=dict, description="current version of each artifact")
+    has_complete_model: bool = Field(description="domain, initial state and goal are all present and build")
+    last_plan_status: str | None = None
+    resources: list[str] = Field(default_factory=list, description="resource URIs with the full texts")
+
+
+class ToolError(_Out):
+    """Structured error content of a failed tool call (isError=true)."""
+
+    error: ErrorInfo
+    workspace: str | None = None

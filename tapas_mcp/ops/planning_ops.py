@@ -1,0 +1,128 @@
+"""Operations on planning models: load PDDL, solve, validate, inspect a workspace."""
+
+from __future__ import annotations
+
+import time
+
+from tapas_mcp.errors import InvalidInput, NotFound
+from tapas_mcp.ops.authoring import current_parts
+from tapas_mcp.ops.models import PDDLLoadResult, SolveOutcome, ValidateOutcome, WorkspaceView
+from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.planning import api
+from tapas_mcp.results import ModelBuild, PlanStep
+
+__all__ = ["load_pddl", "solve", "validate", "view", "model_pddl", "RESOURCE_NAMES"]
+
+RESOURCE_NAMES = ("domain.py", "initial_state.py", "goal.py", "domain.pddl", "problem.pddl", "plan", "history", "calls")
+
+
+async def load_pddl(rt: Runtime, domain: str, problem: str | None = None, *, workspace: str | None = None,
+                    reason: str | None = None) -> PDDLLoadResult:
+    if not isinstance(domain, str) or not domain.strip():
+        raise InvalidInput("the domain PDDL is empty", hint="send the text of a (define (domain ...)) file")
+    started = time.perf_counter()
+    parsed = await api.parse_pddl(rt.pool, rt.settings, domain, problem)  # raises PDDLError before any write
+    info, created = rt.store.ensure(workspace)
+    d = rt.store.commit(info.id, "domain_pddl", domain, author="client", reason=reason or "PDDL domain loaded")
+    p = None
+    if problem is not None:
+        p = rt.store.commit(info.id, "problem_pddl", problem, author="client", reason=reason or "PDDL problem loaded")
+    return PDDLLoadResult(
+        workspace=info.id, created_workspace=created, summary=parsed["summary"], domain_version=d.version,
+        problem_version=p.version if p else None, notes=list(parsed.get("notes") or []),
+        elapsed_s=time.perf_counter() - started,
+    )
+
+
+async def _code_model(rt: Runtime, ws: str) -> tuple[ModelBuild, dict[str, int]]:
+    parts = current_parts(rt, ws)
+    missing = [s for s in api.STAGES if s not in parts]
+    if missing:
+        raise NotFound(
+            f"workspace {ws} has no {missing[0]} code yet",
+            hint=f"submit it with generate_{missing[0]}, or solve PDDL text directly",
+        )
+    versions = rt.store.current_versions(ws)
+    src = {s: versions[s] for s in api.STAGES}
+    latest = rt.store.latest_build(ws)
+    if latest is not None and latest.sources == src and latest.build.get("stage") == "goal" and latest.build.get("ok"):
+        return ModelBuild.model_validate(latest.build), src
+    build = await api.build_model(rt.pool, rt.settings, [parts[s] for s in api.STAGES], "goal")
+    if build.ok:
+        rt.store.record_build(ws, build.model_dump(mode="json"), src)
+    return build, src
+
+
+async def model_pddl(rt: Runtime, ws: str) -> tuple[str, str, str, dict[str, int]]:
+    """(source, domain PDDL, problem PDDL, source versions) of a workspace's current model."""
+    versions = rt.store.current_versions(ws)
+    if "domain" in versions:
+        build, src = await _code_model(rt, ws)
+        if not build.ok:
+            first = build.issues[0] if build.issues else None
+            raise InvalidInput(
+                f"the workspace's model does not build: {first.message if first else 'unknown error'}",
+                hint="fix the code with generate_domain / generate_initial_state / generate_goal",
+                details={"issues": [i.model_dump(mode='json') for i in build.issues[:10]]},
+            )
+        return "code", build.domain_pddl or "", build.problem_pddl or "", src
+    if "domain_pddl" in versions and "problem_pddl" in versions:
+        d = rt.store.artifact(ws, "domain_pddl")
+        p = rt.store.artifact(ws, "problem_pddl")
+        return "pddl", d.text, p.text, {"domain_pddl": d.version, "problem_pddl": p.version}
+    raise NotFound(
+        f"workspace {ws} has no complete model",
+        hint="load PDDL (load_pddl or solve with domain_pddl+problem_pddl) or submit domain, initial state and goal code",
+    )
+
+
+async def solve(rt: Runtime, *, workspace: str | None = None, domain_pddl: str | None = None,
+                problem_pddl: str | None = None, planner: str = "auto", timeout_s: float | None = None) -> SolveOutcome:
+    if (domain_pddl is None) != (problem_pddl is None):
+        raise InvalidInput("give both domain_pddl and problem_pddl, or neither (to solve the workspace's model)")
+    if timeout_s is not None and not (0 < timeout_s <= 3600):
+        raise InvalidInput(f"timeout_s must be in (0, 3600], got {timeout_s}")
+    created = False
+    if domain_pddl is not None:
+        loaded = await load_pddl(rt, domain_pddl, problem_pddl, workspace=workspace)
+        workspace, created = loaded.workspace, loaded.created_workspace
+    elif workspace is None:
+        raise InvalidInput("nothing to solve", hint="pass a workspace id, or domain_pddl and problem_pddl")
+    else:
+        rt.store.get(workspace)
+    source, d, p, src = await model_pddl(rt, workspace)
+    result = await api.solve_pddl(rt.pool, rt.settings, d, p, planner=planner, timeout_s=timeout_s)
+    plan_id = rt.store.record_plan(workspace, result.model_dump(mode="json"), src, origin=source)
+    return SolveOutcome(workspace=workspace, created_workspace=created, source=source, source_versions=src,
+                        result=result, plan_id=plan_id)
+
+
+async def validate(rt: Runtime, plan: str | list[PlanStep], *, workspace: str | None = None,
+                   domain_pddl: str | None = None, problem_pddl: str | None = None) -> ValidateOutcome:
+    if domain_pddl is not None and problem_pddl is not None:
+        d, p = domain_pddl, problem_pddl
+    elif workspace is not None:
+        rt.store.get(workspace)
+        _, d, p, _ = await model_pddl(rt, workspace)
+    else:
+        raise InvalidInput("give a workspace, or domain_pddl and problem_pddl, to validate against")
+    result = await api.validate_pddl(rt.pool, rt.settings, d, p, plan)
+    return ValidateOutcome(workspace=workspace, result=result)
+
+
+def view(rt: Runtime, workspace: str) -> WorkspaceView:
+    info = rt.store.get(workspace)
+    versions = rt.store.current_versions(workspace)
+    latest = rt.store.latest_build(workspace)
+    complete = all(s in versions for s in api.STAGES) and bool(
+        latest and latest.build.get("ok") and latest.build.get("stage") == "goal"
+        and latest.sources == {s: versions[s] for s in api.STAGES}
+    ) or ("domain_pddl" in versions and "problem_pddl" in versions and "domain" not in versions)
+    plan = rt.store.latest_plan(workspace)
+    base = f"tapas://workspaces/{workspace}/"
+    return WorkspaceView(
+        workspace=workspace, title=info.title, created_at=info.created_at, updated_at=info.updated_at,
+        versions=versions, has_complete_model=complete,
+        last_plan_status=(plan.result.get("status") if plan else None),
+        resources=[base + n for n in RESOURCE_NAMES],
+    )

@@ -1,0 +1,159 @@
+"""Facade over the sandbox pool: every UP-heavy job runs in a limited child process.
+
+* ``build_model``: hostile UP code -> gate in this process (fast, LLM-readable feedback), then the
+  sandboxed run (profile ``code``: full OS lockdown) -> :class:`ModelBuild`.
+* ``parse_pddl``: untrusted PDDL -> parsed and summarised in a locked-down child.
+* ``solve_pddl`` / ``validate_pddl``: planners run in a child (profile ``planner``) with a wall-clock
+  kill, so a hung planner never hangs the server.
+
+All functions are ``async``; cancelling the awaiting task kills the job's process.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from tapas_mcp.config import Settings
+from tapas_mcp.errors import InvalidInput, JobFailed, JobTimeout, PDDLError
+from tapas_mcp.results import (
+    CodeIssue,
+    CodePart,
+    ErrorInfo,
+    ModelBuild,
+    ModelSummary,
+    PlanStep,
+    SolveResult,
+    Stage,
+    ValidationResult,
+)
+
+__all__ = ["STAGES", "build_model", "parse_pddl", "solve_pddl", "validate_pddl", "ParsedPDDL"]
+
+STAGES: tuple[Stage, ...] = ("domain", "initial_state", "goal")
+
+
+class ParsedPDDL(dict):
+    """``{"summary": ModelSummary, "domain": str, "problem": str|None, "notes": [str]}``."""
+
+
+def _check_size(text: str | None, limit: int, what: str) -> None:
+    if text is None:
+        return
+    size = len(text.encode("utf-8", "surrogatepass"))
+    if size > limit:
+        raise InvalidInput(f"{what} is {size} bytes; the limit is {limit}", hint=f"send at most {limit} bytes")
+
+
+async def build_model(pool, settings: Settings, parts: list[CodePart], stage: Stage) -> ModelBuild:
+    """Gate every part, then run them (domain -> ... -> ``stage``) in the sandbox."""
+    from tapas_mcp.planning.sandbox import check_code
+
+    started = time.perf_counter()
+    wanted = [p for p in parts if STAGES.index(p.stage) <= STAGES.index(stage)]
+    issues: list[CodeIssue] = []
+    for part in wanted:
+        _check_size(part.code, settings.max_code_bytes, f"the {part.stage} code")
+        issues.extend(check_code(part.code, part.stage))
+    if issues:
+        return ModelBuild(ok=False, stage=stage, issues=issues, elapsed_s=time.perf_counter() - started)
+    payload = {"parts": [p.model_dump(mode="json") for p in wanted], "stage": stage}
+    try:
+        raw = await pool.run_async(
+            "build_model", payload, profile="code", timeout_s=settings.sandbox_wall_s, cpu_s=settings.sandbox_cpu_s,
+            memory_mb=settings.sandbox_memory_mb,
+        )
+    except (JobTimeout, JobFailed) as exc:
+        issue = CodeIssue(
+            part="combined",
+            kind="limit",
+            message=exc.message,
+            hint="make the code finish quickly: no loops over huge ranges, no sleeping, no large data",
+        )
+        return ModelBuild(ok=False, stage=stage, issues=[issue], elapsed_s=time.perf_counter() - started)
+    build = ModelBuild.model_validate(raw)
+    build.sandbox = pool.report()
+    build.elapsed_s = time.perf_counter() - started
+    return build
+
+
+def _pddl_error(exc: JobFailed) -> PDDLError:
+    d = exc.details or {}
+    if d.get("exception_type") == "PDDLError" or d.get("code") == "pddl_error":
+        return PDDLError(d.get("message") or exc.message, hint=d.get("hint"))
+    return PDDLError(exc.message)
+
+
+async def parse_pddl(pool, settings: Settings, domain: str, problem: str | None) -> ParsedPDDL:
+    _check_size(domain, settings.max_pddl_bytes, "the domain PDDL")
+    _check_size(problem, settings.max_pddl_bytes, "the problem PDDL")
+    try:
+        raw = await pool.run_async(
+            "parse_pddl", {"domain": domain, "problem": problem}, profile="code",
+            timeout_s=settings.sandbox_wall_s, cpu_s=settings.sandbox_cpu_s, memory_mb=settings.sandbox_memory_mb,
+        )
+    except JobTimeout:
+        raise PDDLError(
+            f"parsing the PDDL took longer than {settings.sandbox_wall_s:g} s", hint="send a smaller problem"
+        ) from None
+    except JobFailed as exc:
+        raise _pddl_error(exc) from None
+    _raise_job_error(raw)
+    out = ParsedPDDL(raw)
+    out["summary"] = ModelSummary.model_validate(raw["summary"])
+    return out
+
+
+def _raise_job_error(raw: dict[str, Any]) -> None:
+    err = raw.get("error") if isinstance(raw, dict) else None
+    if err and not raw.get("status"):
+        info = ErrorInfo.model_validate(err)
+        cls = PDDLError if info.code == "pddl_error" else JobFailed
+        raise cls(info.message, code=info.code, hint=info.hint, details=info.details)
+
+
+async def solve_pddl(
+    pool, settings: Settings, domain: str, problem: str, planner: str = "auto", timeout_s: float | None = None
+) -> SolveResult:
+    _check_size(domain, settings.max_pddl_bytes, "the domain PDDL")
+    _check_size(problem, settings.max_pddl_bytes, "the problem PDDL")
+    timeout = float(timeout_s or settings.planner_timeout_s)
+    started = time.perf_counter()
+    try:
+        raw = await pool.run_async(
+            "solve", {"domain": domain, "problem": problem, "planner": planner, "timeout_s": timeout},
+            profile="planner", timeout_s=timeout + 15.0, memory_mb=settings.planner_memory_mb,
+        )
+    except JobTimeout:
+        return SolveResult(
+            status="timeout", planner=planner, message=f"no plan within {timeout:g} s (planner process killed)",
+            total_time_s=time.perf_counter() - started,
+        )
+    except JobFailed as exc:
+        if (exc.details or {}).get("code") == "pddl_error":
+            raise _pddl_error(exc) from None
+        return SolveResult(status="error", planner=planner, message=exc.message, error=exc.to_info(),
+                           total_time_s=time.perf_counter() - started)
+    _raise_job_error(raw)
+    result = SolveResult.model_validate(raw)
+    result.total_time_s = time.perf_counter() - started
+    return result
+
+
+async def validate_pddl(
+    pool, settings: Settings, domain: str, problem: str, plan: list[PlanStep] | str
+) -> ValidationResult:
+    _check_size(domain, settings.max_pddl_bytes, "the domain PDDL")
+    _check_size(problem, settings.max_pddl_bytes, "the problem PDDL")
+    plan_payload: Any = plan if isinstance(plan, str) else [s.model_dump(mode="json") for s in plan]
+    try:
+        raw = await pool.run_async(
+            "validate", {"domain": domain, "problem": problem, "plan": plan_payload}, profile="code",
+            timeout_s=settings.sandbox_wall_s, cpu_s=settings.sandbox_cpu_s, memory_mb=settings.sandbox_memory_mb,
+        )
+    except JobTimeout:
+        raise InvalidInput(f"validation took longer than {settings.sandbox_wall_s:g} s") from None
+    except JobFailed as exc:
+        raise _pddl_error(exc) from None
+    _raise_job_error(raw)
+    return ValidationResult.model_validate(raw)

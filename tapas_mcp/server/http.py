@@ -1,0 +1,80 @@
+"""Streamable-HTTP transport with explicit transport security.
+
+* Loopback binds (127.0.0.1, ::1, localhost): DNS-rebinding protection with an explicit Host and
+  Origin allowlist (bad Host -> 421, hostile Origin -> 403), body limit (413).
+* Any other bind address requires a bearer token (``TAPAS_HTTP_TOKEN`` or ``--token``): the server
+  refuses to start without one, and every request must carry ``Authorization: Bearer <token>``.
+"""
+
+from __future__ import annotations
+
+import hmac
+import ipaddress
+import logging
+
+from mcp.server import MCPServer
+from mcp.server.transport_security import TransportSecuritySettings
+
+from tapas_mcp.errors import ConfigError
+
+__all__ = ["is_loopback", "security_settings", "http_app", "serve_http"]
+
+log = logging.getLogger(__name__)
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def security_settings(host: str, port: int, extra_origins: list[str] | None = None) -> TransportSecuritySettings:
+    hosts = [f"127.0.0.1:{port}", f"localhost:{port}", f"[::1]:{port}"]
+    if not is_loopback(host):
+        hosts.append(f"{host}:{port}")
+    origins = [f"http://127.0.0.1:{port}", f"http://localhost:{port}", f"http://[::1]:{port}"]
+    origins += list(extra_origins or [])
+    return TransportSecuritySettings(enable_dns_rebinding_protection=True, allowed_hosts=hosts, allowed_origins=origins)
+
+
+class _BearerAuth:
+    """Minimal ASGI guard: constant-time bearer token check on every HTTP request."""
+
+    def __init__(self, app, token: str) -> None:
+        self.app = app
+        self.expected = f"Bearer {token}".encode()
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] == "http":
+            got = dict(scope.get("headers") or []).get(b"authorization", b"")
+            if not hmac.compare_digest(got, self.expected):
+                await send({"type": "http.response.start", "status": 401,
+                            "headers": [(b"content-type", b"application/json"), (b"www-authenticate", b"Bearer")]})
+                await send({"type": "http.response.body",
+                            "body": b'{"error":{"code":"unauthorized","message":"missing or wrong bearer token"}}'})
+                return
+        await self.app(scope, receive, send)
+
+
+def http_app(server: MCPServer, host: str, port: int, token: str | None = None, *,
+             max_body_bytes: int = 4 * 1024 * 1024):
+    if not is_loopback(host) and not token:
+        raise ConfigError(
+            f"refusing to serve HTTP on the non-loopback address {host} without a bearer token",
+            hint="set TAPAS_HTTP_TOKEN (or --token), or bind to 127.0.0.1",
+        )
+    app = server.streamable_http_app(
+        host=host, transport_security=security_settings(host, port), max_request_body_size=max_body_bytes,
+    )
+    return _BearerAuth(app, token) if token else app
+
+
+def serve_http(server: MCPServer, host: str, port: int, token: str | None = None) -> None:
+    import uvicorn
+
+    app = http_app(server, host, port, token)
+    log.info("serving MCP over streamable HTTP on http://%s:%d/mcp", host, port)
+    uvicorn.run(app, host=host, port=port, log_level="warning", lifespan="on")

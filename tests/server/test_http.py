@@ -1,0 +1,49 @@
+"""Streamable HTTP: Host/Origin allowlist, bearer token, refusal of unauthenticated public binds."""
+
+from __future__ import annotations
+
+import pytest
+from starlette.testclient import TestClient
+
+from tapas_mcp.errors import ConfigError
+from tapas_mcp.server import build_server
+from tapas_mcp.server.http import http_app, is_loopback
+
+INIT = {"jsonrpc": "2.0", "id": 1, "method": "initialize", "params": {
+    "protocolVersion": "2025-11-25", "capabilities": {}, "clientInfo": {"name": "t", "version": "0"}}}
+HEADERS = {"accept": "application/json, text/event-stream", "content-type": "application/json"}
+
+
+def test_loopback_detection():
+    assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.0.2.1") and not is_loopback("example.org")
+
+
+def test_public_bind_without_token_is_refused(settings):
+    with pytest.raises(ConfigError) as err:
+        http_app(build_server(settings), "0.0.0.0", 8765, token=None)
+    assert "TAPAS_HTTP_TOKEN" in (err.value.hint or "")
+
+
+def test_host_and_origin_are_checked(settings):
+    app = http_app(build_server(settings), "127.0.0.1", 8765)
+    with TestClient(app, base_url="http://127.0.0.1:8765") as c:
+        ok = c.post("/mcp", json=INIT, headers=HEADERS)
+        assert ok.status_code == 200, ok.text
+        bad_host = c.post("/mcp", json=INIT, headers={**HEADERS, "host": "evil.example:8765"})
+        assert bad_host.status_code == 421
+        bad_origin = c.post("/mcp", json=INIT, headers={**HEADERS, "origin": "http://evil.example"})
+        assert bad_origin.status_code == 403
+        good_origin = c.post("/mcp", json=INIT, headers={**HEADERS, "origin": "http://localhost:8765"})
+        assert good_origin.status_code == 200
+        big = c.post("/mcp", content=b"{" + b" " * (5 * 1024 * 1024) + b"}", headers=HEADERS)
+        assert big.status_code == 413
+
+
+def test_bearer_token_required_when_configured(settings):
+    app = http_app(build_server(settings), "127.0.0.1", 8765, token="s3cret-token")
+    with TestClient(app, base_url="http://127.0.0.1:8765") as c:
+        assert c.post("/mcp", json=INIT, headers=HEADERS).status_code == 401
+        assert c.post("/mcp", json=INIT, headers={**HEADERS, "authorization": "Bearer wrong"}).status_code == 401
+        r = c.post("/mcp", json=INIT, headers={**HEADERS, "authorization": "Bearer s3cret-token"})
+        assert r.status_code == 200

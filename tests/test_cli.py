@@ -1,0 +1,45 @@
+"""CLI entry points: --help everywhere, python -m works, bad settings fail cleanly."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from tapas_mcp.cli import build_parser
+from tapas_mcp.config import load_settings
+from tapas_mcp.errors import ConfigError
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["serve", "--help"], ["demo", "--help"]])
+def test_help(argv):
+    out = subprocess.run([sys.executable, "-m", "tapas_mcp", *argv], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0
+    assert "usage:" in out.stdout
+
+
+def test_bare_command_means_stdio_serve():
+    args = build_parser().parse_args([])
+    assert args.command is None  # main() maps this to "serve" over stdio
+
+
+def test_bad_setting_is_a_clear_error(tmp_path):
+    env = {**{k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")},
+           "TAPAS_HOME": str(tmp_path), "TAPAS_SANDBOX_MODE": "lax"}
+    out = subprocess.run([sys.executable, "-m", "tapas_mcp", "serve"], capture_output=True, text=True,
+                         timeout=60, env=env, stdin=subprocess.DEVNULL)
+    assert out.returncode == 2
+    assert "TAPAS_SANDBOX_MODE" in out.stderr and out.stdout == ""
+
+
+def test_settings_layering(tmp_path):
+    (tmp_path / "config.toml").write_text("sandbox_wall_s = 7.5\nmax_concurrency = 3\n")
+    s = load_settings(env={"TAPAS_HOME": str(tmp_path), "TAPAS_MAX_CONCURRENCY": "9"})
+    assert s.sandbox_wall_s == 7.5 and s.max_concurrency == 9 and s.home == tmp_path
+    with pytest.raises(ConfigError):
+        load_settings(env={"TAPAS_HOME": str(tmp_path), "TAPAS_SANDBOX_CPU_S": "-1"})
+    (tmp_path / "config.toml").write_text("no_such_key = 1\n")
+    with pytest.raises(ConfigError):
+        load_settings(env={"TAPAS_HOME": str(tmp_path)})
