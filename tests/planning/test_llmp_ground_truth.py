@@ -1,0 +1,77 @@
+"""Ground truth of the LLM+P benchmark: every one of the 7 x 20 problems parses, solves, and its plan
+(in the ORIGINAL PDDL names) validates against the original ground-truth domain and problem.
+
+Tyreworld plans are checked twice: against ``domain.pddl`` (what the planner got; stricter: the
+``(have <tool>)`` conditions) and against ``domain_validation.pddl`` (what LLM+P gave to VAL).
+
+Floortile (IPC 2011 instances, dead ends) is hard for Fast Downward's lama-first (p04 > 2 min;
+A*/LM-cut: p04 > 60 s): the benchmark runs Fast Downward with an eager best-first search ordered by
+h^max, ties broken by g + h^FF, which solves all 20 (p20, the largest, in ~45 s). Every other
+domain uses ``planner="auto"`` (lama-first). Timings per domain are printed at the end.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+from collections import defaultdict
+
+import pytest
+
+from tapas_mcp.planning.pddl_io import load_pddl
+from tapas_mcp.planning.solver import solve_problem
+from tapas_mcp.planning.validate import validate_against_pddl, validate_plan
+
+pytestmark = pytest.mark.slow
+
+DOMAINS = ["barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld"]
+CASES = [(d, i) for d in DOMAINS for i in range(1, 21)]
+
+#: domain -> (planner, engine params); default: auto (Fast Downward lama-first)
+PLANNER = {
+    "floortile": ("fast-downward", {"fast_downward_search_config": "eager(tiebreaking([hmax(),sum([g(),ff()])]))"}),
+}
+TIMEOUT_S = 120.0
+
+_TIMES: dict[str, list[float]] = defaultdict(list)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _report_times(request):
+    t0 = time.monotonic()
+    yield
+    lines = [f"LLM+P ground truth: {sum(len(v) for v in _TIMES.values())} problems in {time.monotonic() - t0:.1f} s"]
+    for d in DOMAINS:
+        if _TIMES.get(d):
+            ts = _TIMES[d]
+            lines.append(f"  {d:12s} {len(ts):2d} problems  {sum(ts):7.1f} s  (max {max(ts):5.1f} s)")
+    capman = request.config.pluginmanager.getplugin("capturemanager")
+    with capman.global_and_fixture_disabled() if capman else contextlib.nullcontext():
+        sys.stderr.write("\n" + "\n".join(lines) + "\n")
+
+
+@pytest.fixture(scope="module")
+def domains(llmp_dir):
+    return {d: (llmp_dir / d / "domain.pddl").read_text() for d in DOMAINS}
+
+
+@pytest.mark.parametrize("domain,num", CASES, ids=[f"{d}-p{i:02d}" for d, i in CASES])
+def test_ground_truth(domain, num, domains, llmp_dir):
+    t0 = time.monotonic()
+    problem_text = (llmp_dir / domain / "problems" / f"p{num:02d}.pddl").read_text()
+    parsed = load_pddl(domains[domain], problem_text)
+    planner, params = PLANNER.get(domain, ("auto", None))
+    res = solve_problem(parsed.problem, planner, timeout_s=TIMEOUT_S, engine_params=params)
+    assert res.status == "solved", (res.status, res.message, res.error)
+    assert res.validation is not None and res.validation.valid, res.validation
+    # the plan as text in the ORIGINAL names, against the ground truth parsed from the original files
+    plan_text = "\n".join(f"({s.action} {' '.join(s.args)})" for s in res.plan)
+    v = validate_plan(parsed.problem, plan_text)
+    assert v.valid, v
+    if domain == "tyreworld":
+        v2 = validate_against_pddl((llmp_dir / domain / "domain_validation.pddl").read_text(), problem_text, res.plan)
+        assert v2.valid, v2
+    if (domain, num) in {("blocksworld", 1), ("grippers", 1), ("grippers", 20)}:
+        assert res.plan == []  # README anomaly 3: the goal holds initially
+    _TIMES[domain].append(time.monotonic() - t0)
