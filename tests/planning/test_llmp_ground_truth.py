@@ -75,3 +75,20 @@ def test_ground_truth(domain, num, domains, llmp_dir):
     if (domain, num) in {("blocksworld", 1), ("grippers", 1), ("grippers", 20)}:
         assert res.plan == []  # README anomaly 3: the goal holds initially
     _TIMES[domain].append(time.monotonic() - t0)
+
+
+def test_tyreworld_two_domains(llmp_dir):
+    """Why plans are made on domain.pddl (constants declared) and checked on both: domain.pddl is
+    stricter. A plan that never fetches the wrench is accepted by domain_validation.pddl (which
+    dropped the (have <tool>) conditions) but rejected by domain.pddl."""
+    d = llmp_dir / "tyreworld"
+    dom, dom_val = (d / "domain.pddl").read_text(), (d / "domain_validation.pddl").read_text()
+    prob = (d / "problems" / "p01.pddl").read_text()
+    res = solve_problem(load_pddl(dom, prob).problem, timeout_s=60)
+    assert res.status == "solved"
+    texts = [s.text() for s in res.plan]
+    assert "fetch(wrench, boot)" in texts
+    lazy = [s for s in res.plan if "wrench" not in s.args]
+    assert validate_against_pddl(dom_val, prob, lazy).valid
+    strict = validate_against_pddl(dom, prob, lazy)
+    assert strict.valid is False and "have(wrench)" in strict.reason
