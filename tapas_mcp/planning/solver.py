@@ -33,7 +33,8 @@ from typing import Any
 from tapas_mcp.errors import InvalidInput
 from tapas_mcp.results import ErrorInfo, SolveResult, ValidationResult
 
-__all__ = ["PLANNERS", "choose_planner", "solve_problem", "job_solve", "LOG_TAIL_CHARS"]
+__all__ = ["PLANNERS", "MAX_GROUND_ACTIONS", "choose_planner", "grounding_estimate", "solve_problem", "job_solve",
+           "LOG_TAIL_CHARS"]
 
 log = logging.getLogger("tapas_mcp.planning.solver")
 
@@ -45,6 +46,8 @@ PLANNERS: dict[str, str] = {
     "tamer": "Tamer (numeric, temporal, classical; in-process, ignores timeouts)",
 }
 LOG_TAIL_CHARS = 1500
+#: refuse to hand a problem to a planner when its actions have more ground instances than this
+MAX_GROUND_ACTIONS = 20_000_000
 
 _OPTIMAL = {"fast-downward-opt"}  # optimal search (UP reports SATISFICING when there is no metric)
 _NUMERIC = {"INT_FLUENTS", "REAL_FLUENTS", "NUMERIC_FLUENTS", "BOUNDED_TYPES"}
@@ -89,6 +92,27 @@ def choose_planner(problem: Any, planner: str = "auto") -> tuple[list[str], str]
                 "numeric planning); Tamer as fallback")
     return (["fast-downward", "enhsp", "tamer"],
             "classical problem: Fast Downward (lama-first, satisficing)")
+
+
+def grounding_estimate(problem: Any) -> list[tuple[str, int]]:
+    """Upper bound of ground instances per action (product of the parameters' object counts),
+    largest first. Cheap: no grounding happens."""
+    counts: dict[Any, int] = {}
+    out = []
+    for a in problem.actions:
+        n = 1
+        for p in a.parameters:
+            t = p.type
+            if t.is_user_type():
+                if t not in counts:
+                    counts[t] = len(list(problem.objects(t)))
+                n *= counts[t]
+            elif t.is_bool_type():
+                n *= 2
+            elif t.is_int_type() and t.lower_bound is not None and t.upper_bound is not None:
+                n *= t.upper_bound - t.lower_bound + 1
+        out.append((a.name, n))
+    return sorted(out, key=lambda x: -x[1])
 
 
 def _log_tail(res: Any) -> str:
@@ -157,6 +181,19 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     t_start = time.monotonic()
     feats = _features(problem)
     candidates, reason = choose_planner(problem, planner)
+    est = grounding_estimate(problem)
+    total = sum(n for _, n in est)
+    if total > MAX_GROUND_ACTIONS:
+        from tapas_mcp.planning.pddl_io import names_of
+
+        worst = ", ".join(f"{names_of(problem).action(a)}: {n:.2g}" for a, n in est[:3])
+        msg = (f"the problem is too large to ground: about {total:.2g} ground actions (limit {MAX_GROUND_ACTIONS:.0g}; "
+               f"largest: {worst})")
+        return SolveResult(status="error", planner=candidates[0], planner_reason=reason, features=feats, message=msg,
+                           error=ErrorInfo(code="too_large", message=msg,
+                                           hint="use fewer action parameters or fewer objects per type (more specific "
+                                                "types)", details={"ground_actions": total}),
+                           total_time_s=round(time.monotonic() - t_start, 4))
     explicit = len(candidates) == 1 and planner not in ("auto", None, "")
 
     skipped: list[str] = []

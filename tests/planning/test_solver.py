@@ -245,3 +245,16 @@ def test_job_handlers_in_process():
     r = JOBS["validate"]({"domain": BW_DOMAIN, "problem": BW_PROBLEM, "plan": [{"index": 0, "action": "pickup", "args": ["b"]}]})
     assert r["valid"] is False and r["unsatisfied_goals"] == ["on(a, b)", "on(b, c)"]
     assert JOBS["parse_pddl"]({"domain": "(define"})["error"]["code"] == "pddl_error"
+
+
+def test_grounding_explosion_refused_fast():
+    import time
+
+    dom = """(define (domain boom) (:requirements :strips :typing) (:types t) (:predicates (p ?a - t))
+      (:action a8 :parameters (?a ?b ?c ?d ?e ?f ?g ?h - t) :precondition (p ?a) :effect (not (p ?h))))"""
+    objs = " ".join(f"o{i}" for i in range(100))
+    prob = f"(define (problem q) (:domain boom) (:objects {objs} - t) (:init (p o1)) (:goal (not (p o2))))"
+    t = time.monotonic()
+    res = solve_problem(parse_pddl(dom, prob), timeout_s=30)
+    assert res.status == "error" and res.error.code == "too_large" and "a8: 1e+16" in res.message
+    assert time.monotonic() - t < 5
