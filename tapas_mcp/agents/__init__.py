@@ -1,1 +1,42 @@
-"""Reserved layer: see README (filled by later issues)."""
+"""The TAPAS agents (paper §III): Domain, Initial State and Goal State Generators, the Critic,
+and tool-mediated adaptation between them.
+
+* :mod:`~tapas_mcp.agents.generators` - the generators and their loop (LLM -> code ->
+  deterministic checks with feedback -> critic σ ≥ τ -> commit via ``submit_stage``);
+* :mod:`~tapas_mcp.agents.critic` - rubric (correctness, coherence, completeness) -> σ, feedback;
+* :mod:`~tapas_mcp.agents.session` - one call's session: LLM access, limits, progress, questions to
+  the user, the agent-to-agent request channel, the per-workspace short-term memory;
+* :mod:`~tapas_mcp.agents.prompts` - system prompts from ``resources/prompts`` (data files).
+
+The MCP-free entry points are in :mod:`tapas_mcp.ops.llm_ops`.
+"""
+
+from tapas_mcp.agents.critic import Critic, parse_verdict
+from tapas_mcp.agents.generators import (
+    GENERATORS,
+    TOOL_SPECS,
+    DomainGenerator,
+    Generator,
+    GoalGenerator,
+    InitialStateGenerator,
+    extract_code,
+)
+from tapas_mcp.agents.models import (
+    AGENT_FOR_STAGE,
+    AdaptationRecord,
+    AgentFailure,
+    AgentOptions,
+    CriticVerdict,
+    NeedsInput,
+    Question,
+    StageOutcome,
+)
+from tapas_mcp.agents.prompts import system_prompt
+from tapas_mcp.agents.session import AgentMemory, AgentSession, PendingInput
+
+__all__ = [
+    "AGENT_FOR_STAGE", "AdaptationRecord", "AgentFailure", "AgentMemory", "AgentOptions", "AgentSession",
+    "Critic", "CriticVerdict", "DomainGenerator", "GENERATORS", "Generator", "GoalGenerator",
+    "InitialStateGenerator", "NeedsInput", "PendingInput", "Question", "StageOutcome", "TOOL_SPECS",
+    "extract_code", "parse_verdict", "system_prompt",
+]

@@ -1,0 +1,61 @@
+"""The Critic: an LLM call with a rubric (correctness, coherence, completeness) -> σ and feedback."""
+
+from __future__ import annotations
+
+import json
+import re
+from typing import TYPE_CHECKING
+
+from tapas_mcp.agents.models import CriticVerdict
+from tapas_mcp.agents.prompts import system_prompt
+from tapas_mcp.llm import Message
+
+if TYPE_CHECKING:  # pragma: no cover
+    from tapas_mcp.agents.session import AgentSession
+
+__all__ = ["Critic", "parse_verdict"]
+
+_JSON_OBJ = re.compile(r"\{.*\}", re.S)
+
+
+def parse_verdict(text: str) -> CriticVerdict:
+    """``{"score": σ, "feedback": "..."}`` from the critic's reply (fenced or bare JSON).
+
+    An unreadable reply scores 0 (so the generator refines) and says why in the feedback.
+    """
+    raw = (text or "").strip()
+    fenced = re.search(r"```(?:json)?\s*(.*?)```", raw, re.S)
+    if fenced:
+        raw = fenced.group(1).strip()
+    m = _JSON_OBJ.search(raw)
+    try:
+        data = json.loads(m.group(0) if m else raw)
+        score = float(data["score"])
+    except (ValueError, TypeError, KeyError, AttributeError):
+        return CriticVerdict(score=0.0, feedback=f"(the critic's reply was not the expected JSON: {text[:200]!r})",
+                             parsed=False)
+    if score != score:  # NaN
+        score = 0.0
+    return CriticVerdict(score=min(1.0, max(0.0, score)), feedback=str(data.get("feedback") or ""))
+
+
+class Critic:
+    """Reviews one stage's code against its task; see ``resources/prompts/critic.md``."""
+
+    agent = "critic"
+
+    def __init__(self, session: "AgentSession") -> None:
+        self.session = session
+
+    async def review(self, *, author: str, stage: str, task: str, code: str, context: str) -> CriticVerdict:
+        s = self.session
+        user = (
+            f"Part under review: the **{stage}** part, written by the {author}.\n\n"
+            f"Its task:\n{task.strip()}\n\n"
+            + (f"The other parts of the model (context):\n{context}\n\n" if context else "")
+            + f"The {stage} code to review:\n```python\n{code.strip()}\n```\n\n"
+            "Reply with the JSON object only."
+        )
+        resp = await s.llm(self.agent, [Message.system(system_prompt("critic", tau=s.options.tau)), Message.user(user)],
+                           json_reply=True)
+        return parse_verdict(resp.text)

@@ -1,0 +1,47 @@
+"""System prompts as data: ``resources/prompts/<agent>.md`` with the generic UP example inserted.
+
+Placeholders: ``{{COMMON}}`` (``common.md``: the UP conventions and the ONE generic example from
+``resources/examples``), ``{{EXAMPLE_DOMAIN}}`` / ``{{EXAMPLE_INITIAL_STATE}}`` /
+``{{EXAMPLE_GOAL}}`` (the example files) and ``{{TAU}}`` (the critic's acceptance threshold).
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+__all__ = ["PROMPT_DIR", "EXAMPLE_DIR", "system_prompt", "AGENT_PROMPTS"]
+
+_RESOURCES = Path(__file__).resolve().parents[2] / "resources"
+PROMPT_DIR = _RESOURCES / "prompts"
+EXAMPLE_DIR = _RESOURCES / "examples"
+
+#: agent name -> prompt file stem
+AGENT_PROMPTS = {
+    "domain_generator": "domain_generator",
+    "initial_state_generator": "initial_state_generator",
+    "goal_generator": "goal_generator",
+    "critic": "critic",
+}
+
+
+@functools.lru_cache(maxsize=32)
+def _read(path: str) -> str:
+    return Path(path).read_text(encoding="utf-8")
+
+
+def _example(name: str) -> str:
+    return _read(str(EXAMPLE_DIR / f"{name}.py")).strip()
+
+
+def system_prompt(agent: str, *, tau: float = 0.8) -> str:
+    """The system prompt of ``agent`` with every placeholder filled in."""
+    stem = AGENT_PROMPTS.get(agent, agent)
+    text = _read(str(PROMPT_DIR / f"{stem}.md"))
+    if "{{COMMON}}" in text:
+        text = text.replace("{{COMMON}}", _read(str(PROMPT_DIR / "common.md")))
+    for key, name in (("EXAMPLE_DOMAIN", "domain"), ("EXAMPLE_INITIAL_STATE", "initial_state"), ("EXAMPLE_GOAL", "goal")):
+        token = "{{" + key + "}}"
+        if token in text:
+            text = text.replace(token, _example(name))
+    return text.replace("{{TAU}}", f"{tau:g}").strip() + "\n"

@@ -1,0 +1,75 @@
+"""Fixtures for the agent tests: a real Runtime (store + sandbox) and scripted LLM agents.
+
+The scripted replies stand in for an LLM: they test the agents' *behaviour* (loops, tool calls,
+commits, questions), never model capability.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from tapas_mcp.config import load_settings
+from tapas_mcp.llm import ScriptedBackend
+from tapas_mcp.ops.llm_ops import LLMServices, attach_services
+from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.agents.models import AgentOptions
+
+
+class Agents:
+    """One ScriptedBackend per agent: ``Agents(domain_generator=[...], critic=[...])``."""
+
+    def __init__(self, **scripts) -> None:
+        self.backends = {name: ScriptedBackend(replies, model=f"scripted-{name}") for name, replies in scripts.items()}
+
+    def __call__(self, agent: str) -> ScriptedBackend:
+        if agent not in self.backends:
+            self.backends[agent] = ScriptedBackend([], model=f"scripted-{agent}")
+        return self.backends[agent]
+
+    def add(self, agent: str, *replies) -> None:
+        self(agent).add(*replies)
+
+    def calls(self, agent: str) -> int:
+        return self(agent).calls
+
+    def remaining(self) -> dict[str, int]:
+        return {k: b.remaining for k, b in self.backends.items() if b.remaining}
+
+
+def ok(score: float = 0.9, feedback: str = "ok") -> str:
+    """A critic reply."""
+    return '{"score": %s, "feedback": "%s"}' % (score, feedback)
+
+
+def py(code: str, text: str = "Here is the code.") -> str:
+    return f"{text}\n```python\n{code}\n```\n"
+
+
+@pytest.fixture()
+def anyio_backend():
+    return "asyncio"
+
+
+@pytest.fixture(scope="session")
+def settings(tmp_path_factory):
+    return load_settings(env={}, home=str(tmp_path_factory.mktemp("agents") / "home"), sandbox_workers=1)
+
+
+@pytest.fixture(scope="session")
+def rt(settings):
+    """One runtime for the module's tests (warm sandbox); every test works in new workspaces."""
+    runtime = Runtime.open(settings)
+    try:
+        yield runtime
+    finally:
+        runtime.close()
+
+
+@pytest.fixture()
+def attach(rt):
+    """``attach(agents, **options)`` -> LLMServices on the runtime with the scripted agents."""
+
+    def _attach(agents: Agents, **options) -> LLMServices:
+        return attach_services(rt, LLMServices(agents, options=AgentOptions(**options), env={}))
+
+    return _attach
