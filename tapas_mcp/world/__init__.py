@@ -1,1 +1,9 @@
-"""Reserved layer: see README (filled by later issues)."""
+"""Skill worlds (pybullet) run in their own processes; the server uses :class:`WorldManager`.
+
+Importing this package does not import pybullet (only the world processes do).
+"""
+
+from tapas_mcp.world.manager import WORLDS, WorldError, WorldManager
+from tapas_mcp.world.models import ERROR_CODES, SkillInfo, SkillResult, WorldState
+
+__all__ = ["WORLDS", "WorldError", "WorldManager", "ERROR_CODES", "SkillInfo", "SkillResult", "WorldState"]
