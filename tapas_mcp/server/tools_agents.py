@@ -1,0 +1,305 @@
+"""MCP tools of LLM mode: the adaptation tools, ``plan_task``, and :func:`llm_generate` (the LLM
+path of generate_domain / generate_initial_state / generate_goal, called by ``app.py``).
+
+``register(mcp, holder)`` adds the tools ``missing_or_incorrect_fluent``, ``action_modification``,
+``missing_objects`` and ``plan_task``. ``holder`` is the app's runtime holder (a dict with
+``"rt"`` while the server runs); the injection points for backends are, in order:
+``holder["llm_services"]`` (an :class:`~tapas_mcp.ops.llm_ops.LLMServices`),
+``holder["llm_backend_factory"]`` (``agent -> LLMBackend``; ``holder["llm_options"]`` optional
+:class:`~tapas_mcp.agents.models.AgentOptions`), else the environment (``TAPAS_LLM_*``).
+
+Questions to the user: MCP elicitation (push style, works on handshake-era connections whose client
+declared the elicitation capability); otherwise (no capability, ``NoBackChannelError`` on
+2026-07-28 connections, declined) the result is ``needs_input`` with the questions, stored in the
+workspace state, and a follow-up call with ``answers`` resumes.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import weakref
+from collections.abc import Awaitable, Callable, MutableMapping
+from typing import Annotated, Any
+
+import anyio
+from mcp.server.mcpserver import Context
+from mcp_types import CallToolResult, TextContent, ToolAnnotations
+from pydantic import BaseModel, Field, create_model
+
+from tapas_mcp.agents.models import Question
+from tapas_mcp.errors import TapasError
+from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops.llm_ops import AdaptationResult, LLMAuthoringResult, LLMServices, PlanTaskResult
+from tapas_mcp.ops.models import ToolError
+from tapas_mcp.ops.runtime import Runtime
+
+__all__ = ["register", "llm_generate", "make_elicitor", "services_from_holder", "TOOL_NAMES"]
+
+log = logging.getLogger("tapas_mcp.server.agents")
+
+TOOL_NAMES = ("missing_or_incorrect_fluent", "action_modification", "missing_objects", "plan_task")
+
+_HOLDERS: "weakref.WeakKeyDictionary[Any, MutableMapping[str, Any]]" = weakref.WeakKeyDictionary()
+
+_LLM_WRITE = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=False, open_world_hint=True)
+
+
+# --------------------------------------------------------------------------------------------
+# plumbing
+
+
+def services_from_holder(holder: MutableMapping[str, Any] | None, rt: Runtime) -> LLMServices:
+    """The LLM services for ``rt``: the holder's injection points first, else the environment."""
+    if holder is not None:
+        svc = holder.get("llm_services")
+        if svc is None and holder.get("llm_backend_factory") is not None:
+            svc = holder["llm_services"] = LLMServices(holder["llm_backend_factory"], options=holder.get("llm_options"))
+        if svc is not None:
+            if llm_ops._REGISTRY.get(id(rt)) is not svc:
+                llm_ops.attach_services(rt, svc)
+            return svc
+    return llm_ops.services_for(rt)
+
+
+def _rt(ctx: Context | None, holder: MutableMapping[str, Any] | None) -> Runtime:
+    if ctx is not None:
+        try:
+            return ctx.request_context.lifespan_context.rt
+        except (AttributeError, ValueError):
+            pass
+    if holder is not None and "rt" in holder:
+        return holder["rt"]
+    raise TapasError("the server is not running", code="internal_error")
+
+
+def _progress_fn(ctx: Context | None) -> Callable[[str], Awaitable[None]] | None:
+    if ctx is None:
+        return None
+    count = {"n": 0}
+
+    async def progress(message: str) -> None:
+        count["n"] += 1
+        try:
+            await ctx.report_progress(min(0.95, count["n"] * 0.02), 1.0, message)
+        except Exception:  # no progress token / closed stream
+            log.debug("progress not delivered", exc_info=True)
+
+    return progress
+
+
+_PY_TYPES = {"string": str, "number": float, "integer": int, "boolean": bool}
+
+
+def make_elicitor(ctx: Context | None):
+    """An ``ElicitFn`` asking through MCP elicitation, or None when the client cannot be asked."""
+    if ctx is None:
+        return None
+
+    async def elicit(message: str, questions: list[Question]) -> dict[str, Any] | None:
+        try:
+            caps = ctx.client_capabilities
+        except Exception:
+            return None
+        if caps is None or caps.elicitation is None:
+            return None
+        names = {q.id: (q.id if not q.id.startswith("_") else "q" + q.id) for q in questions}
+        fields = {names[q.id]: (_PY_TYPES[q.type], Field(title=q.question, description=q.question)) for q in questions}
+        model: type[BaseModel] = create_model("TapasQuestions", **fields)  # type: ignore[call-overload]
+        text = message.strip() + "\n" + "\n".join(f"- {q.question}" for q in questions)
+        try:
+            result = await ctx.elicit(text, model)
+        except Exception as exc:  # NoBackChannelError (2026-07-28 connections), unsupported, bad reply
+            log.info("elicitation unavailable (%s): returning needs_input", type(exc).__name__)
+            return None
+        if getattr(result, "action", None) != "accept":
+            return None
+        data = result.data.model_dump()
+        return {q.id: data[names[q.id]] for q in questions}
+
+    return elicit
+
+
+def _json(model: BaseModel) -> str:
+    return model.model_dump_json(exclude_none=True)
+
+
+def _ok(model: BaseModel) -> CallToolResult:
+    return CallToolResult(content=[TextContent(type="text", text=_json(model))],
+                          structured_content=model.model_dump(mode="json"))
+
+
+def _fail(exc: TapasError, workspace: str | None) -> CallToolResult:
+    ws = workspace or (exc.details or {}).get("workspace")
+    err = ToolError(error=exc.to_info(), workspace=ws)
+    return CallToolResult(content=[TextContent(type="text", text=_json(err))],
+                          structured_content=err.model_dump(mode="json"), is_error=True)
+
+
+async def _run_tool(ctx: Context, holder, tool: str, workspace: str | None, args_summary: dict[str, Any],
+                    fn: Callable[[Runtime, LLMServices], Awaitable[BaseModel]]) -> CallToolResult:
+    """Keep-alive progress, structured errors, call log (same contract as the app's tools)."""
+    started = time.perf_counter()
+    outcome = "ok"
+    rt = None
+    result_ws = workspace
+    try:
+        rt = _rt(ctx, holder)
+        services = services_from_holder(holder, rt)
+        box: dict[str, Any] = {}
+        async with anyio.create_task_group() as tg:
+
+            async def keepalive() -> None:
+                tick = 0
+                while True:
+                    await anyio.sleep(5.0)
+                    tick += 1
+                    try:
+                        await ctx.report_progress(min(0.95, tick * 0.01), 1.0, f"{tool}: still working ({tick * 5} s)")
+                    except Exception:
+                        pass
+
+            async def work() -> None:
+                try:
+                    box["model"] = await rt.heavy(fn, rt, services)
+                except Exception as exc:
+                    box["error"] = exc
+                finally:
+                    tg.cancel_scope.cancel()
+
+            tg.start_soon(keepalive)
+            tg.start_soon(work)
+        if "error" in box:
+            raise box["error"]
+        model = box["model"]
+        result_ws = getattr(model, "workspace", None) or workspace
+        try:
+            await ctx.report_progress(1.0, 1.0, f"{tool}: done")
+        except Exception:
+            pass
+        return _ok(model)
+    except TapasError as exc:
+        outcome = exc.code
+        result_ws = result_ws or (exc.details or {}).get("workspace")
+        return _fail(exc, result_ws)
+    except Exception as exc:
+        log.exception("tool %s failed unexpectedly", tool)
+        outcome = "internal_error"
+        return _fail(TapasError(f"internal error in {tool}: {type(exc).__name__}", code="internal_error"), workspace)
+    finally:
+        if rt is not None and result_ws:
+            try:
+                rt.store.log_call(result_ws, tool, args_summary, outcome, time.perf_counter() - started)
+            except Exception:
+                log.debug("call log not written", exc_info=True)
+
+
+# --------------------------------------------------------------------------------------------
+# the LLM path of generate_* (called by app.py)
+
+
+async def llm_generate(ctx: Context | None, rt: Runtime, stage: str, description: str | None,
+                       workspace: str | None, answers: dict[str, Any] | None = None) -> LLMAuthoringResult:
+    """LLM mode of generate_<stage>: agents write the stage (asking the user when needed).
+
+    Raises :class:`TapasError` (``llm_not_configured`` without a backend; LLM errors with
+    ``details.llm_usage``); the caller turns it into a structured tool error.
+    """
+    holder = None
+    if ctx is not None:
+        try:
+            holder = _HOLDERS.get(ctx.mcp_server)
+        except (ValueError, TypeError):
+            holder = None
+    services = services_from_holder(holder, rt)
+    return await llm_ops.generate_stage(rt, stage, description, workspace=workspace, answers=answers,
+                                        progress=_progress_fn(ctx), elicit=make_elicitor(ctx), services=services)
+
+
+# --------------------------------------------------------------------------------------------
+# tools
+
+WorkspaceReq = Annotated[str, Field(description="workspace id from an earlier result", max_length=64)]
+WorkspaceOpt = Annotated[str | None, Field(description="workspace id; omit to create a new workspace", max_length=64)]
+Text = Annotated[str, Field(min_length=1, max_length=4000)]
+NLText = Annotated[str | None, Field(description="natural-language description", max_length=100_000)]
+AnswersArg = Annotated[
+    dict[str, str | int | float | bool] | None,
+    Field(description="answers to the questions of a `needs_input` result: {question id: value}"),
+]
+
+
+def register(mcp, holder: MutableMapping[str, Any] | None = None) -> None:
+    """Add the LLM-mode tools to ``mcp`` (an MCPServer built by ``build_server``)."""
+    holder = holder if holder is not None else {}
+    try:
+        _HOLDERS[mcp] = holder
+    except TypeError:  # pragma: no cover - unhashable server object
+        pass
+
+    def adapt(tool: str, workspace: str, arguments: dict[str, str], ctx: Context):
+        return _run_tool(
+            ctx, holder, tool, workspace, {k: v[:200] for k, v in arguments.items()},
+            lambda rt, svc: llm_ops.request_change(rt, tool, workspace, arguments, progress=_progress_fn(ctx),
+                                                   elicit=make_elicitor(ctx), services=svc),
+        )
+
+    @mcp.tool(annotations=_LLM_WRITE, title="Request a missing or incorrect fluent (Domain Generator)")
+    async def missing_or_incorrect_fluent(
+        ctx: Context, workspace: WorkspaceReq,
+        fluent_name: Annotated[str, Field(min_length=1, max_length=200, description="e.g. 'color'")],
+        fluent_description: Text,
+    ) -> Annotated[CallToolResult, AdaptationResult]:
+        """Ask the Domain Generator (LLM) to add or fix a fluent. It applies the change (a new domain
+        version with reason and diff; the existing initial state and goal are then regenerated against
+        it) or rejects a false positive with a reason. Needs a configured LLM backend; in
+        client-authored mode edit the domain code with generate_domain(code=...) instead."""
+        return await adapt("missing_or_incorrect_fluent", workspace,
+                           {"fluent_name": fluent_name, "fluent_description": fluent_description}, ctx)
+
+    @mcp.tool(annotations=_LLM_WRITE, title="Request an action modification (Domain Generator)")
+    async def action_modification(
+        ctx: Context, workspace: WorkspaceReq,
+        action_name: Annotated[str, Field(min_length=1, max_length=200, description="e.g. 'stack'")],
+        change_description: Text,
+    ) -> Annotated[CallToolResult, AdaptationResult]:
+        """Ask the Domain Generator (LLM) to change an action (preconditions, effects, parameters).
+        Applied as a new domain version (reason, diff; later stages regenerated) or rejected with a
+        reason. Needs a configured LLM backend."""
+        return await adapt("action_modification", workspace,
+                           {"action_name": action_name, "change_description": change_description}, ctx)
+
+    @mcp.tool(annotations=_LLM_WRITE, title="Request missing objects (Initial State Generator)")
+    async def missing_objects(
+        ctx: Context, workspace: WorkspaceReq,
+        object_type: Annotated[str, Field(min_length=1, max_length=200, description="a type of the domain")],
+        object_description: Text,
+    ) -> Annotated[CallToolResult, AdaptationResult]:
+        """Ask the Initial State Generator (LLM) to add objects the goal needs. Applied as a new
+        initial-state version (the goal is then regenerated) or rejected with a reason. Needs a
+        configured LLM backend."""
+        return await adapt("missing_objects", workspace,
+                           {"object_type": object_type, "object_description": object_description}, ctx)
+
+    @mcp.tool(annotations=_LLM_WRITE, title="Plan a task from natural language")
+    async def plan_task(
+        ctx: Context,
+        domain_description: NLText = None,
+        initial_state_description: NLText = None,
+        goal_description: NLText = None,
+        workspace: WorkspaceOpt = None,
+        answers: AnswersArg = None,
+    ) -> Annotated[CallToolResult, PlanTaskResult]:
+        """Natural-language domain, initial state and goal -> the agents formulate the UP model
+        (adapting the domain when the goal needs it, asking the user for missing facts), then the
+        problem is solved and the plan validated. When the result is `needs_input`, call again with
+        the same workspace and `answers`. Full code: the resources in `resources`. Needs a
+        configured LLM backend (else use generate_* with `code`, then solve)."""
+        return await _run_tool(
+            ctx, holder, "plan_task", workspace,
+            {"domain_chars": len(domain_description or ""), "init_chars": len(initial_state_description or ""),
+             "goal_chars": len(goal_description or ""), "answers": sorted(answers or {})},
+            lambda rt, svc: llm_ops.plan_task(rt, domain_description, initial_state_description, goal_description,
+                                              workspace=workspace, answers=answers, progress=_progress_fn(ctx),
+                                              elicit=make_elicitor(ctx), services=svc),
+        )
