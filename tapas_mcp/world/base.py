@@ -209,7 +209,7 @@ class BaseWorld:
         facts0 = set(self.facts())
         before = self.snapshot()
         shown_args = args if isinstance(args, dict) else {"_positional": list(args or [])}
-        moved_ok: set[str] = set()
+        moved_ok: set[str] = {getattr(self, "held", None)} - {None}  # a carried object moves with the hand
         error = hint = None
         if skill not in self.definitions or skill not in self.impl:
             success = False
@@ -220,8 +220,8 @@ class BaseWorld:
                 bound = self.bind(skill, args)
                 shown_args = bound
                 params = self.definitions[skill].parameters
-                if params:  # the skill's own object (first argument) moving is the point, not a side effect
-                    moved_ok = {str(bound[params[0].name])}
+                if params and params[0].type != "number":  # the skill's own object moving is the point
+                    moved_ok.add(str(bound[params[0].name]))
                 out = self.impl[skill](self, **bound)
                 if isinstance(out, tuple):
                     obs, moved_ok = out[0], moved_ok | set(out[1])
