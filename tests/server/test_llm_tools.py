@@ -1,0 +1,170 @@
+"""LLM-mode MCP tools through a real in-process mcp.Client (scripted LLM agents injected via the
+holder's backend factory): plan_task with elicitation (legacy connection) and with the needs_input
+fallback (modern connection), progress notifications, outer-client adaptation, no-backend errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from mcp import Client
+from mcp.server.mcpserver import Context
+from mcp_types import ElicitResult
+
+from tapas_mcp.llm import tool_reply
+from tapas_mcp.server import build_server
+from tapas_mcp.server.tools_agents import llm_generate, register
+from tests.agents.conftest import Agents, ok, py
+from tests.agents.scenarios import BW_INIT_NL, BW_NL, COLOUR_DOMAIN, COLOUR_INIT
+from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT
+from tests.server.conftest import data
+
+pytestmark = pytest.mark.anyio
+
+GOAL_NL = "place the blue block on the red block"
+QUESTIONS = [{"id": f"color_{b}", "question": f"What colour is block {b}?", "type": "string"} for b in ("b1", "b2", "b3")]
+ANSWERS = {"color_b1": "red", "color_b2": "green", "color_b3": "blue"}
+
+
+@pytest.fixture()
+def anyio_backend():
+    return "asyncio"
+
+
+def figure1_agents() -> Agents:
+    """Domain, init, goal; the goal needs colours -> fluent request -> the init generator asks."""
+    return Agents(
+        domain_generator=[py(BLOCKSWORLD_DOMAIN), py(COLOUR_DOMAIN)],
+        initial_state_generator=[py(BLOCKSWORLD_INIT), tool_reply("ask_user", questions=QUESTIONS)],
+        goal_generator=[tool_reply("missing_or_incorrect_fluent", fluent_name="color",
+                                   fluent_description="the colour of each block")],
+        critic=[ok(), ok(), ok()],
+    )
+
+
+def llm_server(settings, agents):
+    mcp = build_server(settings)
+    register(mcp, {"llm_backend_factory": agents})
+    return mcp
+
+
+async def test_tools_listed_with_schemas(settings):
+    async with Client(llm_server(settings, Agents())) as client:
+        tools = {t.name: t for t in (await client.list_tools()).tools}
+    for name in ("missing_or_incorrect_fluent", "action_modification", "missing_objects", "plan_task"):
+        assert tools[name].output_schema is not None and tools[name].description
+        assert "ctx" not in tools[name].input_schema["properties"]
+    assert set(tools["missing_or_incorrect_fluent"].input_schema["required"]) == {
+        "workspace", "fluent_name", "fluent_description"}
+
+
+async def test_plan_task_figure1_with_elicitation_legacy(settings):
+    agents = figure1_agents()
+    # after the user's answers: the init generator writes the colours, the goal generator the goal
+    agents.add("initial_state_generator", py(COLOUR_INIT))
+    agents.add("goal_generator", py("problem.add_goal(on(b3, b1))\n"))
+    agents.add("critic", ok(), ok())
+    asked = []
+
+    async def elicit(context, params):
+        asked.append(params)
+        return ElicitResult(action="accept", content=ANSWERS)
+
+    progress: list[str] = []
+
+    async def on_progress(p, total, message):
+        progress.append(message or "")
+
+    async with Client(llm_server(settings, agents), mode="legacy", elicitation_callback=elicit) as client:
+        res = await client.call_tool("plan_task", {"domain_description": BW_NL, "initial_state_description": BW_INIT_NL,
+                                                   "goal_description": GOAL_NL}, progress_callback=on_progress)
+        out = data(res)
+        assert not res.is_error, out
+        assert out["status"] == "solved" and out["solve"]["validation"]["valid"] is True
+        assert len(asked) == 1 and set(asked[0].requested_schema["properties"]) == set(ANSWERS)
+        assert "What colour is block b1?" in asked[0].message
+        assert out["versions"] == {"domain": 2, "initial_state": 2, "goal": 1}
+        assert [a["decision"] for a in out["adaptations"]] == ["applied"]
+        assert any("critic σ=" in m for m in progress) and any("requests missing_or_incorrect_fluent" in m
+                                                                for m in progress)
+        assert out["llm_usage"]["calls"] == 12 and out["llm_usage"]["agents"]["critic"]["calls"] == 5
+        assert len(res.content[0].text) < 40_000  # well under 10k tokens
+        hist = json.loads((await client.read_resource(
+            f"tapas://workspaces/{out['workspace']}/history")).contents[0].text)
+        assert any(h["kind"] == "domain" and h["version"] == 2 and h["author"] == "domain_generator"
+                   and "+color = Fluent" in (h["diff"] or "") for h in hist)
+    assert agents.remaining() == {}
+
+
+async def test_plan_task_needs_input_fallback_then_answers(settings):
+    agents = figure1_agents()
+    answered: list = []
+
+    async def elicit(context, params):  # present, but a 2026-07-28 connection has no back-channel
+        answered.append(params)
+        return ElicitResult(action="accept", content=ANSWERS)
+
+    async with Client(llm_server(settings, agents), elicitation_callback=elicit) as client:
+        res = await client.call_tool("plan_task", {"domain_description": BW_NL, "initial_state_description": BW_INIT_NL,
+                                                   "goal_description": GOAL_NL})
+        out = data(res)
+        assert not res.is_error and out["status"] == "needs_input", out
+        assert [q["id"] for q in out["questions"]] == list(ANSWERS) and answered == []
+        ws = out["workspace"]
+        agents.add("initial_state_generator", py(COLOUR_INIT))
+        agents.add("goal_generator", py("problem.add_goal(on(b3, b1))\n"))
+        agents.add("critic", ok(), ok())
+        res2 = await client.call_tool("plan_task", {"workspace": ws, "answers": ANSWERS})
+        out2 = data(res2)
+        assert out2["status"] == "solved" and out2["solve"]["validation"]["valid"] is True, out2
+        assert [s["stage"] for s in out2["stages"]] == ["initial_state", "goal"]
+    assert agents.remaining() == {}
+
+
+async def test_outer_client_fluent_request_and_rejection(settings):
+    agents = Agents(domain_generator=[py(BLOCKSWORLD_DOMAIN)], initial_state_generator=[py(BLOCKSWORLD_INIT)],
+                    critic=[ok(), ok()])
+    mcp = llm_server(settings, agents)
+
+    @mcp.tool()  # stands in for app.py's generate_* wiring of llm_generate
+    async def llm_stage(ctx: Context, stage: str, description: str, workspace: str | None = None) -> str:
+        rt = ctx.request_context.lifespan_context.rt
+        return (await llm_generate(ctx, rt, stage, description, workspace)).model_dump_json()
+
+    async with Client(mcp) as client:
+        d = json.loads((await client.call_tool("llm_stage", {"stage": "domain", "description": BW_NL})).content[0].text)
+        ws = d["workspace"]
+        assert d["accepted"] and d["mode"] == "llm"
+        i = json.loads((await client.call_tool("llm_stage", {"stage": "initial_state", "description": BW_INIT_NL,
+                                                            "workspace": ws})).content[0].text)
+        assert i["accepted"]
+        # a false positive from the client: rejected, domain unchanged
+        agents.add("domain_generator", tool_reply("reject_request", reason="`clear` already exists"))
+        r = data(await client.call_tool("missing_or_incorrect_fluent", {
+            "workspace": ws, "fluent_name": "clear", "fluent_description": "nothing on top of the block"}))
+        assert r["decision"] == "rejected" and "already exists" in r["reason"] and r["version"] == 1
+        # a justified one: applied, the existing initial state is regenerated against it
+        agents.add("domain_generator", py(COLOUR_DOMAIN))
+        agents.add("initial_state_generator", tool_reply("ask_user", questions=QUESTIONS))
+        agents.add("critic", ok())
+        r2 = data(await client.call_tool("missing_or_incorrect_fluent", {
+            "workspace": ws, "fluent_name": "color", "fluent_description": "block colours"}))
+        assert r2["decision"] == "needs_input" and r2["version"] == 2 and len(r2["questions"]) == 3
+        assert "+color = Fluent" in r2["diff"]
+    assert agents.remaining() == {}
+
+
+async def test_without_backend_tools_answer_llm_not_configured(settings, monkeypatch):
+    for var in ("TAPAS_LLM_PROVIDER", "TAPAS_LLM_MODEL"):
+        monkeypatch.delenv(var, raising=False)
+    mcp = build_server(settings)
+    register(mcp, {})
+    async with Client(mcp) as client:
+        res = await client.call_tool("plan_task", {"domain_description": "x", "initial_state_description": "y",
+                                                   "goal_description": "z"})
+        assert res.is_error
+        err = data(res)["error"]
+        assert err["code"] == "llm_not_configured" and "code" in err["hint"]
+        res2 = await client.call_tool("action_modification", {"workspace": "ws-aaaaaaaaaaaaaaaa", "action_name": "stack",
+                                                              "change_description": "x"})
+        assert res2.is_error and data(res2)["error"]["code"] == "llm_not_configured"
