@@ -1,0 +1,121 @@
+"""MCP tools of the skill worlds: ``execute_skill``, ``get_world_state``, ``reset_world``, ``list_skills``.
+
+Wire into the server with ``register(mcp, get_world_manager)``, where ``get_world_manager()``
+returns the server's :class:`tapas_mcp.world.WorldManager` (one per server; its world processes
+start lazily). A skill that fails in the world (``success: false`` with an error code such as
+``not_clear``) is a normal result the executor reasons about; only a world that cannot answer
+(crash, timeout, unknown world or scenario, bad arguments) is ``isError: true`` with a structured
+``ToolError``. With ``image=true`` a 320x240 PNG from the world camera is added as image content.
+"""
+
+from __future__ import annotations
+
+import base64
+import logging
+from collections.abc import Callable
+from typing import Annotated, Any, Literal
+
+import anyio
+from mcp_types import CallToolResult, ImageContent, TextContent, ToolAnnotations
+from pydantic import BaseModel, ConfigDict, Field
+
+from tapas_mcp.errors import TapasError
+from tapas_mcp.ops.models import ToolError
+from tapas_mcp.world.manager import WorldManager
+from tapas_mcp.world.models import ERROR_CODES, SkillInfo, SkillResult, WorldState
+
+__all__ = ["register", "SkillLibrary"]
+
+log = logging.getLogger("tapas_mcp.server.world")
+
+WorldArg = Annotated[Literal["tabletop", "kitchen"], Field(
+    description="which skill world: 'tabletop' (Franka Panda and blocks) or 'kitchen' (fridge, microwave, table, salmon, pie)")]
+ImageArg = Annotated[bool, Field(description="also return a 320x240 PNG of the world camera")]
+
+_READ_ONLY = ToolAnnotations(read_only_hint=True, destructive_hint=False, idempotent_hint=True, open_world_hint=False)
+_ACT = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=False, open_world_hint=False)
+_RESET = ToolAnnotations(read_only_hint=False, destructive_hint=True, idempotent_hint=True, open_world_hint=False)
+
+
+class SkillLibrary(BaseModel):
+    """The skills of one world (definitions from ``skills/<world>.json``) and its scenarios."""
+
+    model_config = ConfigDict(extra="forbid")
+    world: str
+    scenarios: list[str]
+    skills: list[SkillInfo]
+    error_codes: dict[str, str] = Field(description="what each error code of a skill result means")
+
+
+def _result(model: BaseModel, png: bytes | None) -> CallToolResult:
+    content: list[Any] = [TextContent(type="text", text=model.model_dump_json(exclude_none=True))]
+    if png:
+        content.append(ImageContent(type="image", data=base64.b64encode(png).decode("ascii"), mime_type="image/png"))
+    return CallToolResult(content=content, structured_content=model.model_dump(mode="json"))
+
+
+def _error(exc: TapasError) -> CallToolResult:
+    err = ToolError(error=exc.to_info(), workspace=None)
+    return CallToolResult(content=[TextContent(type="text", text=err.model_dump_json(exclude_none=True))],
+                          structured_content=err.model_dump(mode="json"), is_error=True)
+
+
+async def _run(tool: str, fn: Callable[[], tuple[BaseModel, bytes | None]]) -> CallToolResult:
+    try:
+        model, png = await anyio.to_thread.run_sync(fn)
+        return _result(model, png)
+    except TapasError as exc:
+        return _error(exc)
+    except Exception as exc:  # a bug must still answer as structured data
+        log.exception("tool %s failed unexpectedly", tool)
+        return _error(TapasError(f"internal error in {tool}: {type(exc).__name__}", code="internal_error"))
+
+
+def register(mcp: Any, get_world_manager: Callable[[], WorldManager]) -> None:
+    """Add the world tools to ``mcp`` (an ``MCPServer``)."""
+
+    @mcp.tool(annotations=_ACT, title="Execute one skill in a world")
+    async def execute_skill(
+        world: WorldArg,
+        skill: Annotated[str, Field(description="skill name, e.g. pick, place, walk_to, open (see list_skills)",
+                                    max_length=64)],
+        args: Annotated[dict[str, Any] | list[Any] | None, Field(
+            description="arguments by name ({'block': 'red', 'on': 'blue'}) or in order (['red', 'blue'])")] = None,
+        image: ImageArg = False,
+    ) -> Annotated[CallToolResult, SkillResult]:
+        """Run one skill in the world: it checks its preconditions, acts physically, checks the
+        outcome from geometry and returns success, an observation, an error code when it failed
+        (not_clear, not_holding, unreachable, grasp_failed, place_unstable, collision, not_near,
+        container_closed, unknown_object, bad_args, ...), side effects (other objects that moved),
+        the world's facts as PDDL-like atoms and metrics (sim steps, wall time)."""
+        return await _run("execute_skill", lambda: get_world_manager().execute(world, skill, args, image=image))
+
+    @mcp.tool(annotations=_READ_ONLY, title="Observe a world")
+    async def get_world_state(world: WorldArg, image: ImageArg = False) -> Annotated[CallToolResult, WorldState]:
+        """The world's facts (from geometry: on, on-table, clear, holding, is_open, inside, heated, ...),
+        its objects with poses and sizes, and the sim steps since the last reset."""
+        return await _run("get_world_state", lambda: get_world_manager().state(world, image=image))
+
+    @mcp.tool(annotations=_RESET, title="Reset a world to a scenario")
+    async def reset_world(
+        world: WorldArg,
+        scenario: Annotated[str | None, Field(
+            description="tabletop: three_blocks, sizes, colours, stacked, hard, cramped; kitchen: default, on_table; "
+                        "omit for the first one", max_length=64)] = None,
+        seed: Annotated[int, Field(description="seed of the world's RNG (same seed, same episode)", ge=0,
+                                   le=2**31 - 1)] = 0,
+        image: ImageArg = False,
+    ) -> Annotated[CallToolResult, WorldState]:
+        """Rebuild the world in a scenario with a seed; returns the initial state."""
+        return await _run("reset_world", lambda: get_world_manager().reset(world, scenario, seed, image=image))
+
+    @mcp.tool(annotations=_READ_ONLY, title="List the skills of a world")
+    async def list_skills(world: WorldArg) -> Annotated[CallToolResult, SkillLibrary]:
+        """Skill definitions of the world: name, typed parameters, a natural-language description,
+        symbolic preconditions and effects, the error codes each can return; plus the scenarios."""
+
+        def fn() -> tuple[BaseModel, None]:
+            skills, scenarios = get_world_manager().list_skills(world)
+            return SkillLibrary(world=world, scenarios=scenarios, skills=skills, error_codes=ERROR_CODES), None
+
+        return await _run("list_skills", fn)
