@@ -19,7 +19,7 @@ from tapas_mcp.world.base import DT, BaseWorld
 from tapas_mcp.world.models import ObjectState
 from tapas_mcp.world.skills import SkillFailure, skill
 
-__all__ = ["KitchenWorld", "OPEN_RAD", "CLOSED_RAD", "HEAT_S"]
+__all__ = ["KitchenWorld", "OPEN_RAD", "CLOSED_RAD", "HEAT_S", "PAPER_TASK_PLAN"]
 
 OPEN_RAD = 1.2
 CLOSED_RAD = 0.05
@@ -47,6 +47,14 @@ _ITEMS = {
     "salmon": {"shape": "box", "size": (0.18, 0.08, 0.04), "color": (0.98, 0.5, 0.45, 1), "mass": 0.3},
     "pie": {"shape": "cylinder", "size": (0.16, 0.16, 0.04), "color": (0.8, 0.6, 0.3, 1), "mass": 0.4},
 }
+#: A skill sequence for the paper's task (pie on the table; salmon heated and on the table), scenario "default".
+PAPER_TASK_PLAN: list[tuple[str, list]] = [
+    ("walk_to", ["fridge"]), ("open", ["fridge"]), ("grab", ["pie"]), ("walk_to", ["table"]),
+    ("put_on", ["pie", "table"]), ("walk_to", ["fridge"]), ("grab", ["salmon"]), ("close", ["fridge"]),
+    ("walk_to", ["microwave"]), ("open", ["microwave"]), ("put_in", ["salmon", "microwave"]),
+    ("close", ["microwave"]), ("switch_on", ["microwave"]), ("wait", [5]), ("switch_off", ["microwave"]),
+    ("open", ["microwave"]), ("grab", ["salmon"]), ("walk_to", ["table"]), ("put_on", ["salmon", "table"]),
+]
 # scenario -> item -> (where, x offset)
 _SCENARIOS = {
     "default": {"salmon": ("fridge", -0.12), "pie": ("fridge", 0.12)},

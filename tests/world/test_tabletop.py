@@ -122,6 +122,20 @@ def test_determinism_same_seed_same_facts(wm):
 
     a, b = episode(), episode()
     assert a == b
+    # and in a fresh world process
+    from tapas_mcp.world import WorldManager
+
+    fresh = WorldManager(quiet=True)
+    try:
+        fresh.reset(W, "three_blocks", 7)
+        run(fresh, W, [("pick", ["red"]), ("place", ["red", "blue"]), ("pick", ["green"]), ("place", ["green", "red"])])
+        state, _ = fresh.state(W)
+        assert (state.facts, [o.position for o in state.objects], state.sim_steps) == a
+    finally:
+        fresh.close()
+    # a different seed is a different episode (block positions differ)
+    s1, _ = wm.reset(W, "three_blocks", 8)
+    assert [o.position for o in s1.objects] != a[1]
 
 
 def test_list_skills_and_library():
