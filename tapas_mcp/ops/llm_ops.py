@@ -306,6 +306,7 @@ async def generate_stage(rt: Runtime, stage: str, description: str | None, *, wo
     ws = info.id
     call = _Call(rt, ws, progress=progress, elicit=elicit, services=services)
     mem = call.session.memory
+    failure: BaseException | None = None
     try:
         still = _apply_answers(mem, answers)
         if still:
@@ -327,9 +328,10 @@ async def generate_stage(rt: Runtime, stage: str, description: str | None, *, wo
             steps = [stage]
         out = await call.run(steps, origin=f"generate_{stage}")
     except BaseException as exc:
-        call.finish(exc)
+        failure = exc
         raise
-    call.finish()
+    finally:
+        call.finish(failure)
     if call.pending is not None:
         return _authoring(call, stage, created, started, status="needs_input", questions=call.pending.questions,
                           next_step=f"answer the questions and call generate_{stage} again with `answers` "
@@ -392,6 +394,7 @@ async def request_change(rt: Runtime, tool: str, workspace: str, arguments: Mapp
     call = _Call(rt, workspace, progress=progress, elicit=elicit, services=services)
     s = call.session
     rec = None
+    failure: BaseException | None = None
     try:
         if s.code(target) is None:
             raise InvalidInput(f"workspace {workspace} has no {target} to change",
@@ -403,13 +406,14 @@ async def request_change(rt: Runtime, tool: str, workspace: str, arguments: Mapp
             call.pending = PendingInput(agent=q.agent, stage=q.stage, questions=q.questions, then=later, origin=tool)
             s.memory.pending = call.pending
     except BaseException as exc:
-        call.finish(exc)
+        failure = exc
         raise
-    call.finish()
+    finally:
+        call.finish(failure)
     rec = rec or next((a for a in s.adaptations if a.requester == "client"), None)
     if call.pending is not None:
-        decision, next_step = "needs_input", ("the change was applied; answer the questions and call "
-                                              f"generate_{call.pending.stage} with `answers` and the workspace")
+        decision, next_step = "needs_input", ("the change was applied; answer the questions, then call plan_task "
+                                              f"(or generate_{call.pending.stage}) with the workspace and `answers`")
     else:
         decision = rec.decision if rec else "failed"
         next_step = "call solve with the workspace" if decision == "applied" else None
@@ -439,6 +443,7 @@ async def plan_task(rt: Runtime, domain_description: str | None, initial_state_d
     ws = info.id
     call = _Call(rt, ws, progress=progress, elicit=elicit, services=services)
     mem = call.session.memory
+    failure: BaseException | None = None
     try:
         still = _apply_answers(mem, answers)
         if still:
@@ -460,9 +465,10 @@ async def plan_task(rt: Runtime, domain_description: str | None, initial_state_d
             steps = [*api.STAGES, "solve"]
         out = await call.run(steps, origin="plan_task")
     except BaseException as exc:
-        call.finish(exc)
+        failure = exc
         raise
-    call.finish()
+    finally:
+        call.finish(failure)
     if call.pending is not None:
         return _plan_result(call, created, started, "needs_input", None, questions=call.pending.questions)
     if out["failed"] is not None:

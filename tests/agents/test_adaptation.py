@@ -230,3 +230,53 @@ def test_zz_report_usage():
     """Not a check: prints the LLM calls/tokens per scenario (scripted; token counts are estimates)."""
     for name, u in USAGE.items():
         print(f"USAGE {name}: {u['calls']} LLM calls, {u['tokens']} tokens (estimated)")
+
+
+async def test_only_downstream_agents_can_request_upstream_changes(rt, attach):
+    agents = Agents()
+    attach(agents)
+    ws = await _blocksworld(rt, agents)
+    assert agents("domain_generator").requests[0].tools == []  # the Domain Generator requests nothing
+    assert {t.name for t in agents("initial_state_generator").requests[0].tools} == {
+        "ask_user", "missing_or_incorrect_fluent", "action_modification"}
+    # an upstream agent answering a request may only apply or reject it
+    agents.add("goal_generator", tool_reply("action_modification", action_name="stack", change_description="x"))
+    agents.add("domain_generator", tool_reply("missing_objects", object_type="Block", object_description="b9"),
+               tool_reply("reject_request", reason="no change needed"))
+    agents.add("goal_generator", py("problem.add_goal(on(b2, b3))\n"))
+    agents.add("critic", ok())
+    res = await llm_ops.generate_stage(rt, "goal", "stack b2 on b3", workspace=ws)
+    assert [t.name for t in agents("domain_generator").requests[1].tools] == ["reject_request"]
+    wrong = agents("domain_generator").requests[2].messages[-1]
+    assert wrong.is_error and "unknown tool 'missing_objects'" in wrong.content
+    assert [a.decision for a in res.adaptations] == ["rejected"] and rt.store.current_versions(ws)["initial_state"] == 1
+
+
+async def test_incomplete_answers_ask_again_without_llm_calls(rt, attach):
+    agents = Agents()
+    attach(agents)
+    ws = await _blocksworld(rt, agents)
+    agents.add("goal_generator", tool_reply("missing_or_incorrect_fluent", fluent_name="color",
+                                            fluent_description="block colours"))
+    agents.add("domain_generator", py(COLOUR_DOMAIN))
+    agents.add("critic", ok())
+    agents.add("initial_state_generator", tool_reply("ask_user", questions=COLOUR_QUESTIONS))
+    first = await llm_ops.generate_stage(rt, "goal", "place the blue block on the red block", workspace=ws)
+    assert first.status == "needs_input"
+    again = await llm_ops.generate_stage(rt, "goal", None, workspace=ws, answers={"color_b1": "red"})
+    assert again.status == "needs_input" and [q.id for q in again.questions] == ["color_b2", "color_b3"]
+    assert again.llm_usage.calls == 0
+    assert llm_ops.load_memory(rt, ws).facts == {"color_b1": "red"}
+
+
+def test_agent_options_from_env_and_prompts_are_data():
+    from tapas_mcp.agents import AgentOptions, system_prompt
+
+    o = AgentOptions.from_env({"TAPAS_AGENT_TAU": "0.7", "TAPAS_AGENT_MAX_ITERATIONS": "5",
+                               "TAPAS_AGENT_RECURSION_LIMIT": "4"})
+    assert (o.tau, o.max_iterations, o.recursion_limit) == (0.7, 5, 4)
+    assert AgentOptions() == AgentOptions(tau=0.8, max_iterations=3, recursion_limit=10)
+    for agent in ("domain_generator", "initial_state_generator", "goal_generator"):
+        p = system_prompt(agent)
+        assert "{{" not in p and 'Problem("robot_delivery")' in p and "assum" in p.lower()
+    assert "0.65" in system_prompt("critic", tau=0.65)
