@@ -168,3 +168,20 @@ async def test_without_backend_tools_answer_llm_not_configured(settings, monkeyp
         res2 = await client.call_tool("action_modification", {"workspace": "ws-aaaaaaaaaaaaaaaa", "action_name": "stack",
                                                               "change_description": "x"})
         assert res2.is_error and data(res2)["error"]["code"] == "llm_not_configured"
+
+
+async def test_declined_elicitation_falls_back_to_needs_input(settings):
+    agents = figure1_agents()
+    declined = []
+
+    async def elicit(context, params):
+        declined.append(params.message)
+        return ElicitResult(action="decline")
+
+    async with Client(llm_server(settings, agents), mode="legacy", elicitation_callback=elicit) as client:
+        out = data(await client.call_tool("plan_task", {"domain_description": BW_NL,
+                                                        "initial_state_description": BW_INIT_NL,
+                                                        "goal_description": GOAL_NL}))
+    assert len(declined) == 1 and out["status"] == "needs_input" and len(out["questions"]) == 3
+    assert out["versions"] == {"domain": 2, "initial_state": 1}  # nothing assumed, nothing half-written
+    assert agents.remaining() == {}
