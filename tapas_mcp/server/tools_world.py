@@ -100,14 +100,20 @@ def register(mcp: Any, get_world_manager: Callable[[], WorldManager]) -> None:
     async def reset_world(
         world: WorldArg,
         scenario: Annotated[str | None, Field(
-            description="tabletop: three_blocks, sizes, colours, stacked, hard, cramped; kitchen: default, on_table; "
+            description="tabletop: three_blocks, sizes, colours, stacked, hard, cramped, custom; kitchen: default, on_table; "
                         "omit for the first one", max_length=64)] = None,
         seed: Annotated[int, Field(description="seed of the world's RNG (same seed, same episode)", ge=0,
                                    le=2**31 - 1)] = 0,
+        blocks: Annotated[list[dict[str, Any]] | None, Field(
+            description="tabletop scenario 'custom' only: blocks [{name, color, size (m), shape: cube|sphere, x, y, "
+                        "on: an earlier block}] (position chosen by the seed when x, y are omitted)",
+            max_length=40)] = None,
         image: ImageArg = False,
     ) -> Annotated[CallToolResult, WorldState]:
         """Rebuild the world in a scenario with a seed; returns the initial state."""
-        return await _run("reset_world", lambda: get_world_manager().reset(world, scenario, seed, image=image))
+        options = {"blocks": blocks} if blocks else None
+        return await _run("reset_world", lambda: get_world_manager().reset(world, scenario, seed, options=options,
+                                                                           image=image))
 
     @mcp.tool(annotations=_READ_ONLY, title="List the skills of a world")
     async def list_skills(world: WorldArg) -> Annotated[CallToolResult, SkillLibrary]:

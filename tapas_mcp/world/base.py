@@ -150,6 +150,16 @@ class BaseWorld:
         rgba = np.asarray(px, dtype=np.uint8).reshape(height, width, 4)
         return encode_png(np.ascontiguousarray(rgba[:, :, :3]))
 
+    def disturb(self, name: str, velocity: list[float], steps: int = 240) -> WorldState:
+        """Test / demo hook, not a skill: give object ``name`` a linear velocity (m/s) and let the world run."""
+        if name not in self.objects:
+            raise SkillFailure("unknown_object", f"no object {name!r}", hint=", ".join(self.objects))
+        if len(velocity) != 3 or not all(math.isfinite(float(v)) and abs(float(v)) <= 10 for v in velocity):
+            raise SkillFailure("bad_args", "velocity must be 3 finite numbers within +-10 m/s")
+        p.resetBaseVelocity(self.objects[name], [float(v) for v in velocity], [0, 0, 0], physicsClientId=self.cid)
+        self.step(max(1, min(int(steps), 4800)))
+        return self.state()
+
     # ------------------------------------------------------------------ skills
     def objects_of(self, typ: str) -> list[str]:
         """Names an argument of type ``typ`` may take (world specific)."""

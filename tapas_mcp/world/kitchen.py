@@ -147,7 +147,8 @@ class KitchenWorld(BaseWorld):
             half = [sx / 2, sy / 2, sz / 2]
             col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
             vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=spec["color"], physicsClientId=c)
-        x, y, z = self._spot(where, dx)
+        jitter = self.rng.uniform(-0.01, 0.01, size=2)  # seeded: a seed is an episode
+        x, y, z = self._spot(where, dx + float(jitter[0]), float(jitter[1]))
         body = p.createMultiBody(spec["mass"], col, vis, [x, y, z + sz / 2 + 0.002], physicsClientId=c)
         p.changeDynamics(body, -1, lateralFriction=0.9, physicsClientId=c)
         self.objects[name] = body

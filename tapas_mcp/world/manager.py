@@ -182,6 +182,11 @@ class WorldManager:
         state.restarted = self._take_restarted(world)
         return state, _png(res)
 
+    def disturb(self, world: str, obj: str, velocity: list[float], steps: int = 240) -> WorldState:
+        """Push an object (a disturbance for tests and demos, e.g. knock a tower over), then let it settle."""
+        res = self.request(world, "disturb", object=obj, velocity=list(velocity), steps=int(steps))
+        return WorldState.model_validate(res["state"])
+
     def facts(self, world: str) -> list[str]:
         """The world's current facts (PDDL-like atoms computed from geometry)."""
         return list(self.request(world, "facts")["facts"])

@@ -124,16 +124,33 @@ class TabletopWorld(BaseWorld):
         slots = [(x, y) for x in (0.4, 0.52, 0.64) for y in (-0.27, -0.13, 0.01, 0.15, 0.29)]
         order = self.rng.permutation(len(slots))
         k = 0
+        if len(specs) > 40:
+            raise SkillFailure("bad_args", "at most 40 blocks")
         for s in specs:
-            name = str(s["name"]).lower()
+            if not isinstance(s, dict) or not isinstance(s.get("name"), str) or not s["name"].strip():
+                raise SkillFailure("bad_args", "each block needs a name (string)",
+                                   hint="block fields: name, color, size (m), shape (cube|sphere), x, y, on, mass")
+            name = s["name"].strip().lower()
             if name in self.kinds:
                 raise SkillFailure("bad_args", f"duplicate object name {name!r}")
-            size = float(s.get("size") or 0.05)
+            try:
+                size = float(s.get("size") or 0.05)
+                for key in ("x", "y", "mass"):
+                    if s.get(key) is not None:
+                        float(s[key])
+            except (TypeError, ValueError):
+                raise SkillFailure("bad_args", f"block {name}: size, x, y and mass must be numbers") from None
+            if not 0.02 <= size <= 0.12:
+                raise SkillFailure("bad_args", f"block {name}: size must be within 0.02-0.12 m")
+            if s.get("on") is not None and str(s["on"]).lower() not in self.objects:
+                raise SkillFailure("bad_args", f"block {name}: 'on' names no earlier block ({s['on']!r})")
+            if s.get("shape", "cube") not in (None, "cube", "sphere"):
+                raise SkillFailure("bad_args", f"block {name}: shape must be cube or sphere")
             shape = s.get("shape") or "cube"
             color = s.get("color") or name
             rgba = COLORS.get(color, (0.7, 0.7, 0.7, 1))
             yaw = float(self.rng.uniform(-0.35, 0.35)) if shape == "cube" else 0.0
-            on = s.get("on")
+            on = str(s["on"]).lower() if s.get("on") else None
             if on:
                 below = self.objects[on]
                 bpos, born = p.getBasePositionAndOrientation(below, physicsClientId=c)

@@ -6,7 +6,7 @@ protocol and fd 1 is pointed at stderr. One request per line, one response per l
     {"id": 1, "op": "reset", "scenario": "sizes", "seed": 0}
     {"id": 1, "ok": true, "result": {...}}            or  {"id": 1, "ok": false, "error": {...}}
 
-Ops: ping, reset, skill, state, facts, render, skills (and, with TAPAS_WORLD_DEBUG_OPS=1, _crash/_hang).
+Ops: ping, reset, skill, state, facts, render, skills, disturb (and, with TAPAS_WORLD_DEBUG_OPS=1, _crash/_hang).
 """
 
 from __future__ import annotations
@@ -76,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
                 res = {"result": r.model_dump(mode="json"), "png": png(req.get("image"))}
             elif op == "state":
                 res = {"state": world.state().model_dump(mode="json"), "png": png(req.get("image"))}
+            elif op == "disturb":
+                res = {"state": world.disturb(str(req.get("object")), list(req.get("velocity") or []),
+                                              int(req.get("steps", 240))).model_dump(mode="json")}
             elif op == "facts":
                 res = {"facts": world.facts()}
             elif op == "render":

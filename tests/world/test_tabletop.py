@@ -143,3 +143,22 @@ def test_list_skills_and_library():
     import tapas_mcp.world.tabletop  # noqa: F401  (registers the functions)
 
     assert check_library("tabletop") == []
+
+
+def test_knocked_over_tower_shows_in_facts(wm):
+    wm.reset(W, "stacked", 0)
+    before = set(wm.facts(W))
+    assert {"(on red green)", "(on green blue)"} <= before
+    state = wm.disturb(W, "green", [0.0, 1.5, 0.0], steps=480)
+    assert "(on red green)" not in state.facts or "(on green blue)" not in state.facts
+
+
+def test_custom_scenario_is_validated(wm):
+    from tapas_mcp.world import WorldError
+
+    with pytest.raises(WorldError) as ei:
+        wm.reset(W, "custom", 0, options={"blocks": [{"name": "a", "on": "zzz"}]})
+    assert ei.value.code == "bad_args"
+    state, _ = wm.reset(W, "custom", 0, options={"blocks": [{"name": "A", "color": "pink", "size": 0.045},
+                                                          {"name": "b", "on": "a"}]})
+    assert "(on b a)" in state.facts and "(on-table a)" in state.facts
