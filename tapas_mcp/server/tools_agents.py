@@ -42,6 +42,8 @@ TOOL_NAMES = ("missing_or_incorrect_fluent", "action_modification", "missing_obj
 
 _HOLDERS: "weakref.WeakKeyDictionary[Any, MutableMapping[str, Any]]" = weakref.WeakKeyDictionary()
 
+_INJECTION_KEYS = ("llm_services", "llm_backend_factory", "llm_options")
+
 _LLM_WRITE = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=False, open_world_hint=True)
 
 
@@ -230,8 +232,20 @@ AnswersArg = Annotated[
 
 
 def register(mcp, holder: MutableMapping[str, Any] | None = None) -> None:
-    """Add the LLM-mode tools to ``mcp`` (an MCPServer built by ``build_server``)."""
+    """Add the LLM-mode tools to ``mcp`` (an MCPServer built by ``build_server``).
+
+    Calling it again for the same server (e.g. ``build_server`` already registered the tools with
+    its own holder) adds no tools: the injection keys of ``holder`` (``llm_services``,
+    ``llm_backend_factory``, ``llm_options``) are copied into the registered holder instead.
+    """
     holder = holder if holder is not None else {}
+    existing = _HOLDERS.get(mcp)
+    if existing is not None:
+        if existing is not holder:
+            if "llm_backend_factory" in holder or "llm_services" in holder:
+                existing.pop("llm_services", None)
+            existing.update({k: holder[k] for k in _INJECTION_KEYS if k in holder})
+        return
     try:
         _HOLDERS[mcp] = holder
     except TypeError:  # pragma: no cover - unhashable server object
