@@ -76,8 +76,24 @@ class LLMServices:
         if not self.configured:
             raise not_configured_error()
 
-    def backend(self, agent: str) -> LLMBackend:
-        """The metered backend of ``agent`` (``ConfigError`` when none is configured)."""
+    def uses_sampling(self, agent: str) -> bool:
+        """True when ``agent`` is configured for MCP client sampling (a per-call bridge is needed)."""
+        if self._factory is not None or _DEFAULT["factory"] is not None:
+            return False
+        try:
+            return load_llm_config(self._env).for_agent(agent).provider == "sampling"
+        except TapasError:
+            return False
+
+    def backend(self, agent: str, *, sampling_bridge: Any = None) -> LLMBackend:
+        """The metered backend of ``agent`` (``ConfigError`` when none is configured).
+
+        Provider ``sampling`` needs ``sampling_bridge`` (the current MCP request's); such backends
+        are built per call, all others once and reused.
+        """
+        if self.uses_sampling(agent):
+            raw = make_backend(load_llm_config(self._env), agent=agent, sampling_bridge=sampling_bridge)
+            return MeteredBackend(raw, self.meter, agent=agent)
         if agent not in self._backends:
             factory = self._factory or _DEFAULT["factory"]
             raw = factory(agent) if factory is not None else make_backend(load_llm_config(self._env), agent=agent)
@@ -212,7 +228,7 @@ class _Call:
     """One LLM-mode call: session + memory + usage, saved at the end whatever happens."""
 
     def __init__(self, rt: Runtime, ws: str, *, progress: ProgressFn | None, elicit: ElicitFn | None,
-                 services: LLMServices | None = None) -> None:
+                 services: LLMServices | None = None, sampling_bridge: Any = None) -> None:
         self.rt = rt
         self.ws = ws
         self.services = services or services_for(rt)
@@ -222,7 +238,8 @@ class _Call:
 
         def backend_for(agent: str) -> LLMBackend:
             if agent not in backends:
-                backends[agent] = MeteredBackend(self.services.backend(agent), self.call_meter, agent=agent)
+                backends[agent] = MeteredBackend(self.services.backend(agent, sampling_bridge=sampling_bridge),
+                                                 self.call_meter, agent=agent)
             return backends[agent]
 
         self.session = AgentSession(rt, ws, backend_for, self.services.options, memory=load_memory(rt, ws),
@@ -291,7 +308,8 @@ def _steps_for_resume(memory: AgentMemory) -> list[str]:
 
 async def generate_stage(rt: Runtime, stage: str, description: str | None, *, workspace: str | None = None,
                          answers: Mapping[str, Any] | None = None, progress: ProgressFn | None = None,
-                         elicit: ElicitFn | None = None, services: LLMServices | None = None) -> LLMAuthoringResult:
+                         elicit: ElicitFn | None = None, services: LLMServices | None = None,
+                         sampling_bridge: Any = None) -> LLMAuthoringResult:
     """LLM mode of generate_domain / generate_initial_state / generate_goal.
 
     With ``answers`` for a workspace that has pending questions, the interrupted chain resumes
@@ -304,7 +322,7 @@ async def generate_stage(rt: Runtime, stage: str, description: str | None, *, wo
     started = time.perf_counter()
     info, created = rt.store.ensure(workspace)
     ws = info.id
-    call = _Call(rt, ws, progress=progress, elicit=elicit, services=services)
+    call = _Call(rt, ws, progress=progress, elicit=elicit, services=services, sampling_bridge=sampling_bridge)
     mem = call.session.memory
     failure: BaseException | None = None
     try:
@@ -379,7 +397,7 @@ _ARGS = {
 
 async def request_change(rt: Runtime, tool: str, workspace: str, arguments: Mapping[str, str], *,
                          progress: ProgressFn | None = None, elicit: ElicitFn | None = None,
-                         services: LLMServices | None = None) -> AdaptationResult:
+                         services: LLMServices | None = None, sampling_bridge: Any = None) -> AdaptationResult:
     """The outer client's change request: the upstream agent applies or rejects it, and the later
     stages that exist are regenerated against the new version (same semantics as the agents' tools)."""
     if tool not in _ARGS:
@@ -391,7 +409,7 @@ async def request_change(rt: Runtime, tool: str, workspace: str, arguments: Mapp
     (services or services_for(rt)).require()
     rt.store.get(workspace)
     target = "initial_state" if tool == "missing_objects" else "domain"
-    call = _Call(rt, workspace, progress=progress, elicit=elicit, services=services)
+    call = _Call(rt, workspace, progress=progress, elicit=elicit, services=services, sampling_bridge=sampling_bridge)
     s = call.session
     rec = None
     failure: BaseException | None = None
@@ -432,7 +450,8 @@ MAX_PLAN_STEPS = 300
 async def plan_task(rt: Runtime, domain_description: str | None, initial_state_description: str | None,
                     goal_description: str | None, *, workspace: str | None = None,
                     answers: Mapping[str, Any] | None = None, progress: ProgressFn | None = None,
-                    elicit: ElicitFn | None = None, services: LLMServices | None = None) -> PlanTaskResult:
+                    elicit: ElicitFn | None = None, services: LLMServices | None = None,
+                    sampling_bridge: Any = None) -> PlanTaskResult:
     """Domain, initial state and goal from natural language, then solve and validate, in one call.
 
     A follow-up call with ``answers`` (and the workspace) resumes after questions to the user.
@@ -441,7 +460,7 @@ async def plan_task(rt: Runtime, domain_description: str | None, initial_state_d
     started = time.perf_counter()
     info, created = rt.store.ensure(workspace)
     ws = info.id
-    call = _Call(rt, ws, progress=progress, elicit=elicit, services=services)
+    call = _Call(rt, ws, progress=progress, elicit=elicit, services=services, sampling_bridge=sampling_bridge)
     mem = call.session.memory
     failure: BaseException | None = None
     try:

@@ -18,23 +18,27 @@ from __future__ import annotations
 
 import logging
 import time
+import warnings
 import weakref
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Annotated, Any
 
 import anyio
 from mcp.server.mcpserver import Context
-from mcp_types import CallToolResult, TextContent, ToolAnnotations
+from mcp.shared.exceptions import MCPDeprecationWarning
+from mcp_types import CallToolResult, ModelHint, ModelPreferences, SamplingMessage, TextContent, ToolAnnotations
 from pydantic import BaseModel, Field, create_model
 
 from tapas_mcp.agents.models import Question
 from tapas_mcp.errors import TapasError
+from tapas_mcp.llm import LLMUnavailable, SamplingRequest, SamplingResult
 from tapas_mcp.ops import llm_ops
 from tapas_mcp.ops.llm_ops import AdaptationResult, LLMAuthoringResult, LLMServices, PlanTaskResult
 from tapas_mcp.ops.models import ToolError
 from tapas_mcp.ops.runtime import Runtime
 
-__all__ = ["register", "llm_generate", "make_elicitor", "services_from_holder", "TOOL_NAMES"]
+__all__ = ["register", "llm_generate", "make_elicitor", "make_sampling_bridge", "services_from_holder", "TOOL_NAMES",
+           "AnswersArg"]
 
 log = logging.getLogger("tapas_mcp.server.agents")
 
@@ -120,6 +124,40 @@ def make_elicitor(ctx: Context | None):
         return {q.id: data[names[q.id]] for q in questions}
 
     return elicit
+
+
+def make_sampling_bridge(ctx: Context | None):
+    """A :class:`~tapas_mcp.llm.SamplingBridge` over this request's ``sampling/createMessage``
+    (provider ``sampling``; deprecated in the 2026-07-28 spec, works on handshake-era connections of
+    clients that declared sampling)."""
+    if ctx is None:
+        return None
+
+    async def bridge(req: SamplingRequest) -> SamplingResult:
+        try:
+            caps = ctx.client_capabilities
+        except Exception:
+            caps = None
+        if caps is None or caps.sampling is None:
+            raise LLMUnavailable("the connected MCP client does not offer sampling",
+                                 hint="configure an HTTP backend (TAPAS_LLM_PROVIDER=openai|azure|anthropic) or pass `code`")
+        msgs = [SamplingMessage(role=m.role, content=TextContent(type="text", text=m.text)) for m in req.messages]
+        prefs = ModelPreferences(hints=[ModelHint(name=req.model_hint)]) if req.model_hint else None
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", MCPDeprecationWarning)
+                res = await ctx.session.create_message(
+                    msgs, max_tokens=req.max_tokens, system_prompt=req.system_prompt, temperature=req.temperature,
+                    model_preferences=prefs, related_request_id=ctx.request_id)
+        except Exception as exc:  # NoBackChannelError on 2026-07-28 connections, client refusal
+            raise LLMUnavailable(f"MCP client sampling failed: {type(exc).__name__}: {exc}",
+                                 hint="sampling needs a handshake-era connection and a client that samples; "
+                                      "configure an HTTP backend or pass `code`") from None
+        content = res.content[0] if isinstance(res.content, list) else res.content
+        text = getattr(content, "text", "") or ""
+        return SamplingResult(text=text, model=res.model, stop_reason=res.stop_reason)
+
+    return bridge
 
 
 def _json(model: BaseModel) -> str:
@@ -215,7 +253,8 @@ async def llm_generate(ctx: Context | None, rt: Runtime, stage: str, description
             holder = None
     services = services_from_holder(holder, rt)
     return await llm_ops.generate_stage(rt, stage, description, workspace=workspace, answers=answers,
-                                        progress=_progress_fn(ctx), elicit=make_elicitor(ctx), services=services)
+                                        progress=_progress_fn(ctx), elicit=make_elicitor(ctx), services=services,
+                                        sampling_bridge=make_sampling_bridge(ctx))
 
 
 # --------------------------------------------------------------------------------------------
@@ -255,7 +294,8 @@ def register(mcp, holder: MutableMapping[str, Any] | None = None) -> None:
         return _run_tool(
             ctx, holder, tool, workspace, {k: v[:200] for k, v in arguments.items()},
             lambda rt, svc: llm_ops.request_change(rt, tool, workspace, arguments, progress=_progress_fn(ctx),
-                                                   elicit=make_elicitor(ctx), services=svc),
+                                                   elicit=make_elicitor(ctx), services=svc,
+                                                   sampling_bridge=make_sampling_bridge(ctx)),
         )
 
     @mcp.tool(annotations=_LLM_WRITE, title="Request a missing or incorrect fluent (Domain Generator)")
@@ -315,5 +355,6 @@ def register(mcp, holder: MutableMapping[str, Any] | None = None) -> None:
              "goal_chars": len(goal_description or ""), "answers": sorted(answers or {})},
             lambda rt, svc: llm_ops.plan_task(rt, domain_description, initial_state_description, goal_description,
                                               workspace=workspace, answers=answers, progress=_progress_fn(ctx),
-                                              elicit=make_elicitor(ctx), services=svc),
+                                              elicit=make_elicitor(ctx), services=svc,
+                                              sampling_bridge=make_sampling_bridge(ctx)),
         )

@@ -185,3 +185,34 @@ async def test_declined_elicitation_falls_back_to_needs_input(settings):
     assert len(declined) == 1 and out["status"] == "needs_input" and len(out["questions"]) == 3
     assert out["versions"] == {"domain": 2, "initial_state": 1}  # nothing assumed, nothing half-written
     assert agents.remaining() == {}
+
+
+async def test_sampling_provider_uses_the_clients_model_on_legacy_connections(settings):
+    from mcp_types import CreateMessageResult, TextContent
+
+    from tapas_mcp.ops.llm_ops import LLMServices
+
+    seen: list[str] = []
+
+    async def sample(context, params):  # the client's "model": scripted by the asking agent
+        system = params.system_prompt or ""
+        seen.append("critic" if "Critic" in system[:200] else "domain_generator")
+        text = ok() if seen[-1] == "critic" else py(BLOCKSWORLD_DOMAIN)
+        return CreateMessageResult(role="assistant", content=TextContent(type="text", text=text), model="client-llm")
+
+    mcp = build_server(settings)
+    register(mcp, {"llm_services": LLMServices(env={"TAPAS_LLM_PROVIDER": "sampling"})})
+
+    @mcp.tool()
+    async def llm_stage(ctx: Context, description: str) -> str:
+        rt = ctx.request_context.lifespan_context.rt
+        return (await llm_generate(ctx, rt, "domain", description, None)).model_dump_json()
+
+    async with Client(mcp, mode="legacy", sampling_callback=sample) as client:
+        out = json.loads((await client.call_tool("llm_stage", {"description": BW_NL})).content[0].text)
+        assert out["accepted"] and out["llm_usage"]["calls"] == 2 and seen == ["domain_generator", "critic"]
+    async with Client(mcp) as client:  # 2026-07-28: no back-channel, a clear structured error
+        res = await client.call_tool("plan_task", {"domain_description": BW_NL, "initial_state_description": "x",
+                                                   "goal_description": "y"})
+        err = data(res)["error"]
+        assert res.is_error and err["code"] == "llm_unavailable" and "sampling" in err["message"]
