@@ -1,0 +1,337 @@
+"""Solver-debugger (paper §IV-A): retrieve UP documentation for a failure, ask the LLM for a fix.
+
+Pure functions; the caller supplies the LLM backend and the retriever and decides what to do with
+the proposal (apply it as a new workspace version, re-run, loop up to a limit):
+
+* :func:`describe_failure` - a readable failure text (code issues, planner status, validation);
+* :func:`failure_query` - the retrieval query made from a failure (error messages first);
+* :func:`relaxed_unreachable_goals` - for an unsolvable classical problem, the goal atoms that
+  stay false under delete relaxation (so the LLM gets facts, not just "unsolvable");
+* :func:`propose_fix` - retrieve passages, prompt the LLM (``resources/prompts/debugger.*.md``),
+  and return a :class:`FixProposal` (the new code of one part, all parts with the fix applied, a
+  unified diff, the passages used and the rationale).
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import logging
+import re
+from pathlib import Path
+from string import Template
+from typing import Any, Iterable, Protocol
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from tapas_mcp.errors import InvalidInput
+from tapas_mcp.results import CodeIssue, CodePart, ErrorInfo, SolveResult, Stage, ValidationResult
+
+__all__ = [
+    "Failure",
+    "PassageUse",
+    "FixProposal",
+    "RetrieverLike",
+    "describe_failure",
+    "failure_query",
+    "relaxed_unreachable_goals",
+    "propose_fix",
+    "PROPOSE_FIX_TOOL",
+]
+
+log = logging.getLogger("tapas_mcp.agents.debugger")
+
+PROMPT_DIR = Path(__file__).resolve().parents[2] / "resources" / "prompts"
+STAGES: tuple[Stage, ...] = ("domain", "initial_state", "goal")
+MAX_PASSAGE_CHARS = 1600
+
+
+class RetrieverLike(Protocol):
+    """What the debugger needs from a retriever (:class:`tapas_mcp.rag.index.Retriever`)."""
+
+    def search(self, query: str, k: int = 3) -> list[Any]: ...
+
+
+class Failure(BaseModel):
+    """What went wrong: code issues, a planner result, a validation result, and analysis facts."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    issues: list[CodeIssue] = Field(default_factory=list)
+    solve: SolveResult | None = None
+    validation: ValidationResult | None = None
+    facts: list[str] = Field(default_factory=list, description="analysis, e.g. 'goal atom on(a, b) is unreachable (relaxed)'")
+    note: str | None = Field(default=None, description="free text, e.g. user feedback")
+
+
+class PassageUse(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    id: str
+    title: str
+    score: float
+    cited: bool = Field(description="the LLM said it used this passage")
+
+
+class FixProposal(BaseModel):
+    """The debugger's answer."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    ok: bool = Field(description="a usable code change was proposed")
+    stage: Stage | None = Field(default=None, description="the part that changes")
+    code: str | None = Field(default=None, description="the complete new code of that part")
+    parts: list[CodePart] = Field(default_factory=list, description="all parts with the fix applied")
+    diff: str = ""
+    rationale: str = ""
+    passages: list[PassageUse] = Field(default_factory=list)
+    query: str = Field(default="", description="the retrieval query")
+    error: ErrorInfo | None = None
+
+
+PROPOSE_FIX_TOOL: dict[str, Any] = {
+    "name": "propose_fix",
+    "description": "Propose the corrected code of one part (the complete new code of that part).",
+    "parameters": {
+        "type": "object",
+        "properties": {
+            "stage": {"type": "string", "enum": list(STAGES), "description": "the part to replace"},
+            "code": {"type": "string", "description": "the complete corrected code of that part"},
+            "rationale": {"type": "string", "description": "cause and fix in one or two sentences"},
+            "passages_used": {"type": "array", "items": {"type": "string"}, "description": "ids of the passages the fix is based on"},
+        },
+        "required": ["stage", "code", "rationale"],
+    },
+}
+
+
+# -- failure text and query -----------------------------------------------------------------
+
+
+def _issue_line(i: CodeIssue) -> str:
+    where = f"{i.part}" + (f" line {i.line}" if i.line else "")
+    s = f"[{i.kind}] {where}: {i.message}"
+    if i.source_line:
+        s += f"\n    source: {i.source_line}"
+    if i.hint:
+        s += f"\n    hint: {i.hint}"
+    return s
+
+
+def describe_failure(f: Failure) -> str:
+    """The failure as text for the prompt."""
+    lines: list[str] = []
+    for i in f.issues:
+        lines.append(_issue_line(i))
+    if f.solve is not None:
+        s = f.solve
+        lines.append(f"planner status: {s.status}" + (f" (planner {s.planner})" if s.planner else ""))
+        if s.message:
+            lines.append(f"planner message: {s.message}")
+        if s.error is not None:
+            lines.append(f"planner error [{s.error.code}]: {s.error.message}")
+        if s.features:
+            lines.append("problem features: " + ", ".join(s.features))
+        if s.validation is not None and f.validation is None:
+            f = f.model_copy(update={"validation": s.validation})
+    if f.validation is not None and f.validation.valid is False:
+        v = f.validation
+        lines.append(f"plan validation failed: {v.reason or 'invalid plan'}")
+        if v.failed_step is not None:
+            lines.append(f"first failing step: {v.failed_step}")
+        if v.unsatisfied_goals:
+            lines.append("unsatisfied goals: " + ", ".join(v.unsatisfied_goals))
+    lines.extend(f"fact: {x}" for x in f.facts)
+    if f.note:
+        lines.append(f"note: {f.note}")
+    return "\n".join(lines) or "no failure details were given"
+
+
+def failure_query(f: Failure, max_chars: int = 600) -> str:
+    """The retrieval query: the blocking error messages first (warnings last), then status text."""
+    from tapas_mcp.planning.model import is_warning
+
+    parts: list[str] = []
+    issues = sorted(f.issues, key=lambda i: is_warning(i))
+    for i in issues[:3]:
+        parts.append(i.message)
+    if f.solve is not None and f.solve.status != "solved":
+        s = f.solve
+        parts.append(f"planner {s.status}" + (f": {s.message}" if s.message else ""))
+        if s.error is not None:
+            parts.append(s.error.message)
+        if s.features:
+            parts.append("features " + " ".join(s.features))
+    v = f.validation or (f.solve.validation if f.solve is not None else None)
+    if v is not None and v.valid is False:
+        parts.append(f"plan validation failed: {v.reason or ''}")
+    parts.extend(f.facts[:2])
+    if f.note:
+        parts.append(f.note)
+    return " | ".join(p.strip() for p in parts if p and p.strip())[:max_chars]
+
+
+# -- relaxed reachability -------------------------------------------------------------------
+
+
+def _atoms_of_conjunction(expr: Any) -> tuple[list[Any], bool]:
+    """Positive fluent atoms of a conjunction; ``complete`` is False if anything else was ignored."""
+    out, complete = [], True
+    stack = [expr]
+    while stack:
+        e = stack.pop()
+        if e.is_and():
+            stack.extend(e.args)
+        elif e.is_fluent_exp():
+            out.append(e)
+        elif e.is_bool_constant():
+            if not e.bool_constant_value():
+                complete = False
+        else:
+            complete = False  # negations, disjunctions, comparisons: over-approximated as true
+    return out, complete
+
+
+def relaxed_unreachable_goals(problem: Any, *, max_actions: int = 20000) -> list[str] | None:
+    """Goal atoms not reachable even when delete effects are ignored (None: cannot analyse).
+
+    Grounds the problem with UP's grounder, then computes the delete-relaxed fixpoint from the
+    initial state (negative and non-atomic preconditions are treated as satisfiable, so the
+    answer is sound: a listed atom is truly unreachable). Only for problems with instantaneous
+    actions and boolean fluents.
+    """
+    try:
+        from unified_planning.engines import CompilationKind
+        from unified_planning.shortcuts import Compiler, get_environment
+
+        env = problem.environment if hasattr(problem, "environment") else get_environment()
+        env.credits_stream = None
+        kind = problem.kind
+        if kind.has_continuous_time() or kind.has_discrete_time() or kind.has_int_fluents() or kind.has_real_fluents():
+            return None
+        with Compiler(problem_kind=kind, compilation_kind=CompilationKind.GROUNDING) as grounder:
+            grounded = grounder.compile(problem, CompilationKind.GROUNDING).problem
+    except Exception as exc:  # noqa: BLE001 - analysis is best effort
+        log.debug("relaxed analysis unavailable: %s", exc)
+        return None
+    facts = {str(k) for k, v in grounded.initial_values.items() if v.is_bool_constant() and v.bool_constant_value()}
+    actions = []
+    for a in grounded.actions[:max_actions]:
+        if not hasattr(a, "preconditions"):
+            return None
+        pre: list[str] = []
+        for p in a.preconditions:
+            atoms, _ = _atoms_of_conjunction(p)
+            pre.extend(str(x) for x in atoms)
+        adds = [str(e.fluent) for e in a.effects if e.value.is_bool_constant() and e.value.bool_constant_value()]
+        actions.append((pre, adds))
+    changed = True
+    while changed:
+        changed = False
+        for pre, adds in actions:
+            if all(p in facts for p in pre):
+                new = [x for x in adds if x not in facts]
+                if new:
+                    facts.update(new)
+                    changed = True
+    missing: list[str] = []
+    for g in grounded.goals:
+        atoms, _ = _atoms_of_conjunction(g)
+        missing.extend(str(x) for x in atoms if str(x) not in facts)
+    return sorted(set(missing))
+
+
+# -- the LLM step ---------------------------------------------------------------------------
+
+
+def _template(name: str) -> str:
+    return (PROMPT_DIR / name).read_text(encoding="utf-8")
+
+
+def _numbered(code: str) -> str:
+    return "\n".join(f"{i:4d} | {line}" for i, line in enumerate(code.splitlines(), 1))
+
+
+def _parse_reply(resp: Any) -> dict | None:
+    for call in getattr(resp, "tool_calls", None) or []:
+        if call.name == PROPOSE_FIX_TOOL["name"]:
+            return dict(call.arguments)
+    text = getattr(resp, "text", "") or ""
+    m = re.search(r"```json\s*(\{.*?\})\s*```", text, re.S) or re.search(r"(\{.*\})", text, re.S)
+    if m:
+        try:
+            data = json.loads(m.group(1))
+            if isinstance(data, dict):
+                return data.get("arguments", data) if data.get("tool") else data
+        except ValueError:
+            pass
+    return None
+
+
+def _default_stage(f: Failure, parts: dict[str, CodePart]) -> Stage:
+    for i in f.issues:
+        if i.part in parts:
+            return i.part  # type: ignore[return-value]
+    return "domain"
+
+
+def propose_fix(
+    parts: Iterable[CodePart | dict],
+    failure: Failure,
+    llm: Any,
+    retriever: RetrieverLike | None,
+    *,
+    k: int = 3,
+    agent: str = "debugger",
+) -> FixProposal:
+    """Ask the LLM for one concrete code correction, grounded in retrieved passages.
+
+    ``parts``: the current code parts. ``retriever``: anything with ``search(query, k)`` returning
+    hits with ``id``, ``title``, ``text``, ``score`` (None: no retrieval). LLM errors and unusable
+    replies come back as ``ok=False`` with ``error`` set, never as exceptions.
+    """
+    from tapas_mcp.llm import LLMRequest, Message, ToolSpec
+
+    by_stage: dict[str, CodePart] = {}
+    for p in parts:
+        p = p if isinstance(p, CodePart) else CodePart.model_validate(p)
+        by_stage[p.stage] = p
+    if not by_stage:
+        raise InvalidInput("the debugger needs the code parts of the model")
+    query = failure_query(failure)
+    hits = list(retriever.search(query, k=k)) if (retriever is not None and query) else []
+    passages_txt = "\n\n".join(f"[{h.id}] {h.text[:MAX_PASSAGE_CHARS]}" for h in hits) or "(none retrieved)"
+    parts_txt = "\n\n".join(f"### part `{st}`\n```python\n{_numbered(by_stage[st].code)}\n```" for st in STAGES if st in by_stage)
+    user = Template(_template("debugger.user.md")).safe_substitute(failure=describe_failure(failure), parts=parts_txt, passages=passages_txt)
+    req = LLMRequest(
+        messages=[Message.system(_template("debugger.system.md")), Message.user(user)],
+        tools=[ToolSpec(**PROPOSE_FIX_TOOL)],
+        tool_choice=PROPOSE_FIX_TOOL["name"],
+        metadata={"agent": agent},
+    )
+    uses = [PassageUse(id=h.id, title=h.title, score=float(h.score), cited=False) for h in hits]
+    base = FixProposal(ok=False, passages=uses, query=query, parts=list(by_stage.values()))
+    try:
+        resp = llm.complete(req)
+    except Exception as exc:  # noqa: BLE001 - LLM failures are data
+        info = exc.to_info() if hasattr(exc, "to_info") else ErrorInfo(code="llm_error", message=f"{type(exc).__name__}: {exc}")
+        return base.model_copy(update={"error": info})
+    data = _parse_reply(resp)
+    code = (data or {}).get("code")
+    if not isinstance(code, str) or not code.strip():
+        return base.model_copy(update={"error": ErrorInfo(code="debugger_no_fix", message="the LLM did not propose code",
+                                                          hint="retry, or fix the code by hand", details={"reply": (resp.text or "")[:500]})})
+    code = re.sub(r"^```(?:python)?\s*\n|\n```\s*$", "", code.strip()) + "\n"
+    stage = data.get("stage") if data.get("stage") in STAGES else _default_stage(failure, by_stage)
+    old = by_stage.get(stage)
+    old_code = old.code if old is not None else ""
+    diff = "".join(difflib.unified_diff(old_code.splitlines(True), code.splitlines(True), f"a/{stage}.py", f"b/{stage}.py"))
+    if not diff:
+        return base.model_copy(update={"stage": stage, "code": code, "rationale": str(data.get("rationale") or ""),
+                                       "error": ErrorInfo(code="debugger_no_change", message="the proposed code is identical to the current code")})
+    cited = {str(x) for x in data.get("passages_used") or []}
+    for u in uses:
+        u.cited = u.id in cited
+    new_parts = [CodePart(stage=st, code=code if st == stage else by_stage[st].code) for st in STAGES if st in by_stage or st == stage]
+    return FixProposal(ok=True, stage=stage, code=code, parts=new_parts, diff=diff, rationale=str(data.get("rationale") or ""),
+                       passages=uses, query=query)
