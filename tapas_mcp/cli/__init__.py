@@ -73,7 +73,7 @@ def _serve(args: argparse.Namespace) -> int:
     try:
         overrides = {"home": args.home} if getattr(args, "home", None) else {}
         settings = load_settings(**overrides)
-        server = build_server(settings)
+        server = build_server(settings, warm=True)
         if getattr(args, "http", False):
             from tapas_mcp.server.http import serve_http
 

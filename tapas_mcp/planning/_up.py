@@ -12,7 +12,7 @@ import os
 import warnings
 from typing import Any
 
-__all__ = ["quiet_env", "silence", "make_engine", "ENGINE_NAMES"]
+__all__ = ["quiet_env", "silence", "make_engine", "ENGINE_NAMES", "ENGINE_PARAMS", "HMAX_SEARCH"]
 
 log = logging.getLogger("tapas_mcp.planning")
 
@@ -20,8 +20,18 @@ log = logging.getLogger("tapas_mcp.planning")
 ENGINE_NAMES = {
     "fast-downward": "fast-downward",
     "fast-downward-opt": "fast-downward-opt",
+    "fast-downward-hmax": "fast-downward",
     "enhsp": "enhsp",
     "tamer": "tamer",
+}
+
+#: Eager best-first search ordered by h^max, ties broken by g + h^FF. Unlike lama-first it copes
+#: with dead-end-heavy domains (all 20 LLM+P floortile problems, where lama-first needs > 2 min on p04).
+HMAX_SEARCH = "eager(tiebreaking([hmax(),sum([g(),ff()])]))"
+
+#: default UP engine parameters of our named planners (explicit engine_params override them)
+ENGINE_PARAMS: dict[str, dict] = {
+    "fast-downward-hmax": {"fast_downward_search_config": HMAX_SEARCH},
 }
 
 
@@ -52,6 +62,7 @@ def make_engine(problem: Any, name: str, **params: Any) -> Any:
     env = silence(problem.environment)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        params = {**ENGINE_PARAMS.get(name, {}), **(params or {})}
         engine = env.factory.OneshotPlanner(name=ENGINE_NAMES.get(name, name), params=params or None)
     if hasattr(engine, "_base_cmd"):
         _private_sas_file(engine)

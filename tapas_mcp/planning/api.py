@@ -108,16 +108,18 @@ def _raise_job_error(raw: dict[str, Any]) -> None:
     err = raw.get("error") if isinstance(raw, dict) else None
     if err and not raw.get("status"):
         info = ErrorInfo.model_validate(err)
-        cls = PDDLError if info.code == "pddl_error" else JobFailed
+        cls = {"pddl_error": PDDLError, "invalid_input": InvalidInput}.get(info.code, JobFailed)
         raise cls(info.message, code=info.code, hint=info.hint, details=info.details)
 
 
-async def solve_pddl(
-    pool, settings: Settings, domain: str, problem: str, planner: str = "auto", timeout_s: float | None = None
-) -> SolveResult:
-    _check_size(domain, settings.max_pddl_bytes, "the domain PDDL")
-    _check_size(problem, settings.max_pddl_bytes, "the problem PDDL")
-    timeout = float(timeout_s or settings.planner_timeout_s)
+#: ``planner="auto"``: when the first choice has not finished after this many seconds, a second
+#: Fast Downward configuration (h^max-ordered eager search, robust on dead-end-heavy domains) races
+#: it on the other core; the first valid plan wins and the loser's process is killed.
+PORTFOLIO_STAGGER_S = 3.0
+PORTFOLIO_SECOND = "fast-downward-hmax"
+
+
+async def _solve_job(pool, settings: Settings, domain: str, problem: str, planner: str, timeout: float) -> SolveResult:
     started = time.perf_counter()
     try:
         raw = await pool.run_async(
@@ -135,9 +137,68 @@ async def solve_pddl(
         return SolveResult(status="error", planner=planner, message=exc.message, error=exc.to_info(),
                            total_time_s=time.perf_counter() - started)
     _raise_job_error(raw)
-    result = SolveResult.model_validate(raw)
+    return SolveResult.model_validate(raw)
+
+
+async def solve_pddl(
+    pool, settings: Settings, domain: str, problem: str, planner: str = "auto", timeout_s: float | None = None,
+    *, stagger_s: float = PORTFOLIO_STAGGER_S,
+) -> SolveResult:
+    """Solve in a planner worker. ``planner="auto"`` runs a staggered two-configuration portfolio."""
+    _check_size(domain, settings.max_pddl_bytes, "the domain PDDL")
+    _check_size(problem, settings.max_pddl_bytes, "the problem PDDL")
+    timeout = float(timeout_s or settings.planner_timeout_s)
+    started = time.perf_counter()
+    if planner != "auto" or timeout <= stagger_s + 1.0:
+        result = await _solve_job(pool, settings, domain, problem, planner, timeout)
+        result.total_time_s = time.perf_counter() - started
+        return result
+    result = await _race(pool, settings, domain, problem, timeout, stagger_s)
     result.total_time_s = time.perf_counter() - started
     return result
+
+
+async def _race(pool, settings: Settings, domain: str, problem: str, timeout: float, stagger_s: float) -> SolveResult:
+    import asyncio
+
+    first = asyncio.ensure_future(_solve_job(pool, settings, domain, problem, "auto", timeout))
+    second: asyncio.Future | None = None
+    try:
+        done, _ = await asyncio.wait({first}, timeout=stagger_s)
+        if first in done:
+            return first.result()
+        primary_planner = "the first choice"
+        second = asyncio.ensure_future(
+            _solve_job(pool, settings, domain, problem, PORTFOLIO_SECOND, max(1.0, timeout - stagger_s)))
+        pending = {first, second}
+        while pending:
+            done, pending = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
+            for task in done:
+                res = task.result()
+                decisive = res.status == "solved" or (task is first and res.status == "unsolvable")
+                if not decisive:
+                    continue
+                other = second if task is first else first
+                other.cancel()
+                if task is second:
+                    res.planner_reason = (
+                        f"{PORTFOLIO_SECOND}: {primary_planner} (auto choice) had no plan after {stagger_s:g} s, so "
+                        f"{PORTFOLIO_SECOND} (h^max-ordered eager search, robust on dead-end-heavy domains) raced it "
+                        f"and found the plan first"
+                    )
+                else:
+                    res.planner_reason = (res.planner_reason or "") + (
+                        f"; won a staggered race against {PORTFOLIO_SECOND} (started after {stagger_s:g} s)")
+                return res
+        res = first.result()
+        alt = second.result()
+        res.message = (res.message or "") + f" ({PORTFOLIO_SECOND} also ran: {alt.status}" + (
+            f", {alt.message}" if alt.message else "") + ")"
+        return res
+    finally:
+        for task in (first, second):
+            if task is not None and not task.done():
+                task.cancel()
 
 
 async def validate_pddl(

@@ -42,6 +42,8 @@ log = logging.getLogger("tapas_mcp.planning.solver")
 PLANNERS: dict[str, str] = {
     "fast-downward": "Fast Downward, lama-first (satisficing; classical, action costs)",
     "fast-downward-opt": "Fast Downward, A* with LM-cut (optimal; classical, action costs)",
+    "fast-downward-hmax": "Fast Downward, eager best-first on h^max, ties by g+h^FF (satisficing; dead-end-heavy "
+                          "domains such as floortile)",
     "enhsp": "ENHSP (numeric and classical; Java)",
     "tamer": "Tamer (numeric, temporal, classical; in-process, ignores timeouts)",
 }
@@ -61,11 +63,11 @@ def _features(problem: Any) -> list[str]:
 
 def _supports(problem: Any, name: str) -> tuple[bool, list[str]]:
     """Does engine ``name`` support the problem's kind? (yes/no, unsupported features)."""
-    from tapas_mcp.planning._up import silence
+    from tapas_mcp.planning._up import ENGINE_NAMES, silence
 
     env = silence(problem.environment)
     try:
-        cls = env.factory.engine(name)
+        cls = env.factory.engine(ENGINE_NAMES.get(name, name))
     except Exception as exc:  # engine not installed
         return False, [f"engine not available: {exc}"]
     kind = problem.kind

@@ -187,8 +187,8 @@ BaseVersionArg = Annotated[
 ]
 PDDLArg = Annotated[str | None, Field(description="PDDL text", max_length=4_000_000)]
 PlannerArg = Annotated[
-    Literal["auto", "fast-downward", "fast-downward-opt", "enhsp", "tamer"],
-    Field(description="planner; 'auto' picks Fast Downward for classical and a numeric planner for numeric problems"),
+    Literal["auto", "fast-downward", "fast-downward-opt", "fast-downward-hmax", "enhsp", "tamer"],
+    Field(description="planner; 'auto' picks Fast Downward for classical problems (raced after 3 s by an h^max-ordered configuration) and ENHSP (Tamer as fallback) for numeric ones"),
 ]
 TimeoutArg = Annotated[float | None, Field(description="planner time limit in seconds", gt=0, le=3600)]
 
@@ -239,8 +239,12 @@ class _StrictMCPServer(MCPServer):
             raise
 
 
-def build_server(settings: Settings | None = None) -> MCPServer:
-    """Create the MCP server. The runtime (store, sandbox pool) lives in the lifespan."""
+def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCPServer:
+    """Create the MCP server. The runtime (store, sandbox pool) lives in the lifespan.
+
+    ``warm=True`` (the CLI's ``serve``) starts the sandbox zygotes while the client connects, so the
+    first tool call does not pay the ~1.5 s Unified Planning import.
+    """
 
     holder: dict[str, Runtime] = {}
 
@@ -248,6 +252,8 @@ def build_server(settings: Settings | None = None) -> MCPServer:
     async def lifespan(server: MCPServer) -> AsyncIterator[AppContext]:
         rt = Runtime.open(settings or load_settings())
         holder["rt"] = rt
+        if warm:
+            await anyio.to_thread.run_sync(rt.pool.warm)
         try:
             yield AppContext(rt=rt)
         finally:

@@ -1,13 +1,18 @@
 """Ground truth of the LLM+P benchmark: every one of the 7 x 20 problems parses, solves, and its plan
 (in the ORIGINAL PDDL names) validates against the original ground-truth domain and problem.
 
+Every problem goes through the product's own ``solve`` path (``tapas_mcp.ops.planning_ops.solve``:
+workspace store -> PDDL parsed in the sandbox -> planner worker forked from a warm zygote, wall-clock
+kill -> validation), with ``planner="auto"`` for every domain; the plan is then checked again, in
+this process, against the original files.
+
 Tyreworld plans are checked twice: against ``domain.pddl`` (what the planner got; stricter: the
 ``(have <tool>)`` conditions) and against ``domain_validation.pddl`` (what LLM+P gave to VAL).
 
 Floortile (IPC 2011 instances, dead ends) is hard for Fast Downward's lama-first (p04 > 2 min;
-A*/LM-cut: p04 > 60 s): the benchmark runs Fast Downward with an eager best-first search ordered by
-h^max, ties broken by g + h^FF, which solves all 20 (p20, the largest, in ~45 s). Every other
-domain uses ``planner="auto"`` (lama-first). Timings per domain are printed at the end.
+A*/LM-cut: p04 > 60 s). ``auto`` therefore races lama-first with an eager best-first search ordered
+by h^max (ties by g + h^FF, ``fast-downward-hmax``) once lama-first has run for 3 s; that solves all
+20 (p20, the largest, in ~45 s). Timings per domain are printed at the end.
 """
 
 from __future__ import annotations
@@ -19,6 +24,11 @@ from collections import defaultdict
 
 import pytest
 
+import asyncio
+
+from tapas_mcp.config import load_settings
+from tapas_mcp.ops import planning_ops
+from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning.pddl_io import load_pddl
 from tapas_mcp.planning.solver import solve_problem
 from tapas_mcp.planning.validate import validate_against_pddl, validate_plan
@@ -28,11 +38,7 @@ pytestmark = pytest.mark.slow
 DOMAINS = ["barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld"]
 CASES = [(d, i) for d in DOMAINS for i in range(1, 21)]
 
-#: domain -> (planner, engine params); default: auto (Fast Downward lama-first)
-PLANNER = {
-    "floortile": ("fast-downward", {"fast_downward_search_config": "eager(tiebreaking([hmax(),sum([g(),ff()])]))"}),
-}
-TIMEOUT_S = 120.0
+TIMEOUT_S = 150.0
 
 _TIMES: dict[str, list[float]] = defaultdict(list)
 
@@ -52,18 +58,27 @@ def _report_times(request):
 
 
 @pytest.fixture(scope="module")
+def runtime(tmp_path_factory):
+    rt = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("gt-home")), sandbox_workers=2))
+    yield rt
+    rt.close()
+
+
+@pytest.fixture(scope="module")
 def domains(llmp_dir):
     return {d: (llmp_dir / d / "domain.pddl").read_text() for d in DOMAINS}
 
 
 @pytest.mark.parametrize("domain,num", CASES, ids=[f"{d}-p{i:02d}" for d, i in CASES])
-def test_ground_truth(domain, num, domains, llmp_dir):
+def test_ground_truth(domain, num, domains, llmp_dir, runtime):
     t0 = time.monotonic()
     problem_text = (llmp_dir / domain / "problems" / f"p{num:02d}.pddl").read_text()
-    parsed = load_pddl(domains[domain], problem_text)
-    planner, params = PLANNER.get(domain, ("auto", None))
-    res = solve_problem(parsed.problem, planner, timeout_s=TIMEOUT_S, engine_params=params)
+    outcome = asyncio.run(planning_ops.solve(runtime, domain_pddl=domains[domain], problem_pddl=problem_text,
+                                             planner="auto", timeout_s=TIMEOUT_S))
+    res = outcome.result
     assert res.status == "solved", (res.status, res.message, res.error)
+    assert outcome.source == "pddl" and outcome.plan_id is not None
+    parsed = load_pddl(domains[domain], problem_text)
     assert res.validation is not None and res.validation.valid, res.validation
     # the plan as text in the ORIGINAL names, against the ground truth parsed from the original files
     plan_text = "\n".join(f"({s.action} {' '.join(s.args)})" for s in res.plan)
