@@ -34,7 +34,8 @@ LOWER = [-2.9671, -1.8326, -2.9671, -3.1416, -2.9671, -0.0873, -2.9671]
 UPPER = [2.9671, 1.8326, 2.9671, 0.0, 2.9671, 3.8223, 2.9671]
 TABLE_X, TABLE_Y = (-0.2, 1.0), (-0.7, 0.7)
 MAX_OPEN = 0.08  # gripper opening (m)
-FINGER_REACH = 0.052  # finger centre distance from the grasp axis when open (+ pad)
+FINGER_HALF_T = 0.006  # half the finger thickness along the opening direction
+RELEASE_GAP = 0.01  # how far each finger opens beyond the block's face to release it
 REACH_M = 0.82  # from the shoulder
 SHOULDER = np.array([0.0, 0.0, 0.333])
 Z_TOL = 0.012
@@ -346,17 +347,18 @@ class TabletopWorld(BaseWorld):
             clear = self._finger_clearance(name, pos, axis)
             if clear > best_clear + 1e-6:
                 best, best_clear = orn_c, clear
-        if best_clear < 0.006:
+        if best_clear < 0.004:
             raise SkillFailure("collision", f"the fingers would hit a neighbour of {name} "
                                f"(clearance {best_clear * 100:.1f} cm on both sides)",
                                hint="move the neighbouring blocks away first")
         return best
 
-    def _finger_clearance(self, name: str, pos: np.ndarray, axis: np.ndarray) -> float:
+    def _finger_clearance(self, name: str, pos: np.ndarray, axis: np.ndarray, opening: float = 0.04) -> float:
+        """Free space (m) between the fingers (open to ``opening`` each, ~12 mm thick) and any neighbour."""
         half = self.sizes[name] / 2
         clear = 1.0
         for sign in (1, -1):
-            finger = pos[:2] + sign * axis * (half + 0.018)
+            finger = pos[:2] + sign * axis * (opening + FINGER_HALF_T)
             for other in self.objects:
                 if other == name or other == self.held:
                     continue
@@ -365,7 +367,7 @@ class TabletopWorld(BaseWorld):
                     continue
                 dx = max(lo[0] - finger[0], 0, finger[0] - hi[0])
                 dy = max(lo[1] - finger[1], 0, finger[1] - hi[1])
-                clear = min(clear, math.hypot(dx, dy) - 0.012)
+                clear = min(clear, math.hypot(dx, dy) - FINGER_HALF_T)
         return clear
 
     def travel_z(self) -> float:
@@ -465,10 +467,35 @@ class TabletopWorld(BaseWorld):
         # a real arm is not exact: a small seeded placement error (deterministic for a seed)
         noise = self.rng.uniform(-PLACE_NOISE_M, PLACE_NOISE_M, size=2)
         spot = np.array([spot[0] + noise[0], spot[1] + noise[1], spot[2]])
-        release = np.array([spot[0], spot[1], support_top + size / 2 + 0.004]) + offset
-        orn = e_orn
-        down = p.getQuaternionFromEuler([math.pi, 0, p.getEulerFromQuaternion(e_orn)[2]])
-        if not self.reachable(release, down):
+        # fingers along the axis with the most clearance at the target (turn the hand 90 deg if needed)
+        e_yaw = p.getEulerFromQuaternion(e_orn)[2]
+        centre = np.array([spot[0], spot[1], support_top + size / 2])
+        best = None
+        for dyaw in ((0.0, math.pi / 2, -math.pi / 2) if self.shapes[block] in ("cube", "sphere") else (0.0,)):
+            cand = p.getQuaternionFromEuler([math.pi, 0, e_yaw + dyaw])
+            m = p.getMatrixFromQuaternion(cand)
+            clear = self._finger_clearance(block, centre, np.array([m[1], m[4]]), opening=size / 2 + RELEASE_GAP)
+            if best is None or clear > best[0] + 0.002:
+                best = (clear, dyaw, cand)
+        clear, dyaw, orn = best
+        for other in self.objects:  # the carried block itself must fit between the neighbours
+            if other in (block, on):
+                continue
+            lo, hi = self.aabb(self.objects[other])
+            if hi[2] < centre[2] - size / 2 + 0.008 or lo[2] > centre[2] + size / 2 + 0.09:
+                continue
+            dx = max(lo[0] - centre[0], 0, centre[0] - hi[0])
+            dy = max(lo[1] - centre[1], 0, centre[1] - hi[1])
+            if math.hypot(dx, dy) < size * 0.5 * math.sqrt(2) + 0.001:
+                raise SkillFailure("collision", f"{block} would hit {other} while being placed on {on}",
+                                   hint=f"move {other} away first")
+        if clear < 0.004:
+            raise SkillFailure("collision", f"the fingers would hit a neighbour of {on} while placing "
+                               f"(clearance {clear * 100:.1f} cm)", hint="clear the space around the target first")
+        cz, sz = math.cos(dyaw), math.sin(dyaw)
+        offset = np.array([cz * offset[0] - sz * offset[1], sz * offset[0] + cz * offset[1], offset[2]])
+        release = centre + [0, 0, 0.004] + offset
+        if not self.reachable(release, orn):
             raise SkillFailure("unreachable", f"the arm cannot reach above {on}")
         h = self.travel_z()
         self.move_to([e_pos[0], e_pos[1], max(h, e_pos[2])], orn, ignore={block})
@@ -477,7 +504,7 @@ class TabletopWorld(BaseWorld):
         self.move_to(release, orn, ignore={block, on} if on != "table" else {block})
         p.removeConstraint(self.weld, physicsClientId=self.cid)
         self.weld, self.held = None, None
-        self.set_fingers(0.04, 25)
+        self.set_fingers(min(0.04, size / 2 + RELEASE_GAP), 25)
         self.move_to(release + [0, 0, 0.07], orn, ignore={block}, check=False)
         tower = self._tower_below(on)
         before = {n: self.pose(n)[0] for n in tower}

@@ -162,3 +162,15 @@ def test_custom_scenario_is_validated(wm):
     state, _ = wm.reset(W, "custom", 0, options={"blocks": [{"name": "A", "color": "pink", "size": 0.045},
                                                           {"name": "b", "on": "a"}]})
     assert "(on b a)" in state.facts and "(on-table a)" in state.facts
+
+
+def test_place_next_to_a_tower_is_a_predicted_collision(wm):
+    blocks = [{"name": "red", "x": 0.45, "y": 0.25}, {"name": "b", "x": 0.5, "y": 0.0},
+              {"name": "c", "x": 0.5, "y": 0.057}, {"name": "d", "on": "c"}]
+    wm.reset(W, "custom", 0, options={"blocks": blocks})
+    run(wm, W, [("pick", ["red"])])
+    res, _ = wm.execute(W, "place", ["red", "b"])
+    assert res.error == "collision" and res.side_effects == []
+    assert "(holding red)" in res.facts  # nothing happened: the block is still in the hand
+    res = run(wm, W, [("put_down", ["red"])])
+    assert "(on-table red)" in res.facts
