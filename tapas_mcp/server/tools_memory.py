@@ -1,0 +1,179 @@
+"""MCP tools for procedural memory: ``store_memory``, ``recall_memory``, ``forget_memory`` and the
+``tapas://memory`` resource (a listing).
+
+Wiring (in :func:`tapas_mcp.server.app.build_server`, after the other tools)::
+
+    from tapas_mcp.server import tools_memory
+    tools_memory.register(mcp, lambda: holder.get("rt"))
+
+``get_runtime_extras()`` is called on every request and may return a
+:class:`~tapas_mcp.memory.store.MemoryStore`, an object/dict with a ``memory`` store, or anything
+with ``settings`` (the server's :class:`~tapas_mcp.ops.runtime.Runtime`) or a
+:class:`~tapas_mcp.config.Settings`; in the last two cases one store per data directory is opened
+lazily (``TAPAS_CHROMA_URL`` selects a Chroma server instead). Like the other adapters: typed,
+described parameters; pydantic results as structured content; every
+:class:`~tapas_mcp.errors.TapasError` becomes ``isError: true`` with a structured error.
+Embedding runs in a worker thread (never on the event loop).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from typing import Annotated, Any, Callable
+
+import anyio
+from mcp.server import MCPServer
+from mcp.server.mcpserver.exceptions import ResourceError
+from mcp_types import CallToolResult, TextContent, ToolAnnotations
+from pydantic import BaseModel, ConfigDict, Field
+
+from tapas_mcp.errors import TapasError
+from tapas_mcp.memory.store import MAX_DETAILS, MAX_SUMMARY, MemoryEntry, MemoryStore, ScoredMemory
+from tapas_mcp.ops.models import ToolError
+
+__all__ = ["register", "MemoryStored", "MemoryRecall", "MemoryForgotten", "resolve_store"]
+
+log = logging.getLogger("tapas_mcp.server.memory")
+
+_READ_ONLY = ToolAnnotations(read_only_hint=True, destructive_hint=False, idempotent_hint=True, open_world_hint=False)
+_APPEND = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=False, open_world_hint=False)
+_DELETE = ToolAnnotations(read_only_hint=False, destructive_hint=True, idempotent_hint=True, open_world_hint=False)
+
+
+class _Out(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class MemoryStored(_Out):
+    id: str = Field(description="memory id, for forget_memory")
+    entry: MemoryEntry
+    count: int = Field(description="memories stored now")
+    mode: str = Field(description="embedded (under TAPAS_HOME) or server (TAPAS_CHROMA_URL)")
+
+
+class MemoryRecall(_Out):
+    query: str
+    threshold: float = Field(description="agents retrieve only memories scoring at least this (TAPAS_MEMORY_THRESHOLD)")
+    memories: list[ScoredMemory] = Field(description="best first; above_threshold says whether an agent would retrieve it")
+    retrieved: int = Field(description="how many are above the threshold")
+
+
+class MemoryForgotten(_Out):
+    id: str
+    forgotten: MemoryEntry
+    count: int
+
+
+_STORES: dict[str, MemoryStore] = {}
+_LOCK = threading.Lock()
+
+
+def resolve_store(extras: Any) -> MemoryStore:
+    """The MemoryStore behind ``get_runtime_extras()`` (see the module docstring)."""
+    if isinstance(extras, MemoryStore):
+        return extras
+    if extras is None:
+        raise TapasError("the server is not running", code="not_running")
+    mem = extras.get("memory") if isinstance(extras, dict) else getattr(extras, "memory", None)
+    if isinstance(mem, MemoryStore):
+        return mem
+    settings = extras.get("settings") if isinstance(extras, dict) else getattr(extras, "settings", None)
+    if settings is None and hasattr(extras, "home"):
+        settings = extras
+    if settings is None:
+        raise TapasError("no memory store is configured", code="memory_unavailable")
+    from tapas_mcp.memory.chroma import chroma_url
+
+    key = chroma_url() or str(settings.home)
+    with _LOCK:
+        if key not in _STORES:
+            _STORES[key] = MemoryStore(settings)
+        return _STORES[key]
+
+
+def _ok(model: BaseModel) -> CallToolResult:
+    return CallToolResult(content=[TextContent(type="text", text=model.model_dump_json(exclude_none=True))],
+                          structured_content=model.model_dump(mode="json"))
+
+
+def _fail(exc: TapasError) -> CallToolResult:
+    err = ToolError(error=exc.to_info())
+    return CallToolResult(content=[TextContent(type="text", text=err.model_dump_json(exclude_none=True))],
+                          structured_content=err.model_dump(mode="json"), is_error=True)
+
+
+async def _run(tool: str, fn: Callable[[], BaseModel]) -> CallToolResult:
+    try:
+        return _ok(await anyio.to_thread.run_sync(fn))
+    except TapasError as exc:
+        return _fail(exc)
+    except Exception as exc:  # a bug must still answer as structured data
+        log.exception("tool %s failed unexpectedly", tool)
+        return _fail(TapasError(f"internal error in {tool}: {type(exc).__name__}", code="internal_error"))
+
+
+def register(mcp: MCPServer, get_runtime_extras: Callable[[], Any]) -> None:
+    """Add the memory tools and the ``tapas://memory`` resource to ``mcp``."""
+
+    def store() -> MemoryStore:
+        return resolve_store(get_runtime_extras())
+
+    @mcp.tool(annotations=_APPEND, title="Store a procedural memory")
+    async def store_memory(
+        summary: Annotated[str, Field(description="the generalisable correction in one sentence, e.g. 'for problems involving the fridge, append a goal to close the fridge'; its condition clause is what new tasks are matched against", min_length=1, max_length=MAX_SUMMARY)],
+        details: Annotated[str | None, Field(description="concrete content for the agent, e.g. the goal atom '(not (is_open fridge))'", max_length=MAX_DETAILS)] = None,
+        scope: Annotated[str | None, Field(description="the agent it is for (goal_generator, initial_state_generator, domain_generator, ...); omit for every agent", max_length=64)] = None,
+    ) -> Annotated[CallToolResult, MemoryStored]:
+        """Remember a correction (typically from user feedback) so that agents apply it to future
+        similar tasks. Stored with its embedding; survives restarts."""
+
+        def run() -> MemoryStored:
+            s = store()
+            mid = s.store(summary, details, scope)
+            return MemoryStored(id=mid, entry=s.get(mid), count=s.count(), mode=s.mode)
+
+        return await _run("store_memory", run)
+
+    @mcp.tool(annotations=_READ_ONLY, title="Show which memories a task would retrieve")
+    async def recall_memory(
+        query: Annotated[str, Field(description="a task description (as an agent would see it) or any text", min_length=1, max_length=20000)],
+        k: Annotated[int, Field(description="how many memories to show", ge=1, le=50)] = 5,
+        scope: Annotated[str | None, Field(description="only memories for this agent (and the global ones)", max_length=64)] = None,
+    ) -> Annotated[CallToolResult, MemoryRecall]:
+        """The k most similar memories with their cosine scores and whether each is above the
+        retrieval threshold (TAPAS_MEMORY_THRESHOLD). Read-only: nothing is applied."""
+
+        def run() -> MemoryRecall:
+            s = store()
+            hits = s.recall(query, k=k, scope=scope, include_below=True)
+            return MemoryRecall(query=query, threshold=s.threshold, memories=hits, retrieved=sum(h.above_threshold for h in hits))
+
+        return await _run("recall_memory", run)
+
+    @mcp.tool(annotations=_DELETE, title="Forget a memory")
+    async def forget_memory(
+        id: Annotated[str, Field(description="memory id from store_memory, recall_memory or tapas://memory", min_length=1, max_length=64)],  # noqa: A002
+    ) -> Annotated[CallToolResult, MemoryForgotten]:
+        """Delete a stored memory (for example one that agents keep applying wrongly)."""
+
+        def run() -> MemoryForgotten:
+            s = store()
+            entry = s.forget(id)
+            return MemoryForgotten(id=id, forgotten=entry, count=s.count())
+
+        return await _run("forget_memory", run)
+
+    @mcp.resource("tapas://memory", name="memory", mime_type="application/json",
+                  description="all stored procedural memories (id, summary, details, scope, created_at), oldest first")
+    async def list_memory() -> str:
+        def run() -> str:
+            s = store()
+            return json.dumps({"count": s.count(), "threshold": s.threshold, "mode": s.mode,
+                               "memories": [e.model_dump(mode="json") for e in s.list(limit=10000)]}, indent=1)
+
+        try:
+            return await anyio.to_thread.run_sync(run)
+        except TapasError as exc:
+            raise ResourceError(exc.message) from None
