@@ -87,7 +87,10 @@ def main(argv: list[str] | None = None) -> int:
             elif op == "skills":
                 res = {"skills": [s.model_dump(mode="json") for s in world.definitions.values()],
                        "scenarios": list(world.scenarios)}
-            elif op == "_crash" and debug_ops:
+            elif op == "_crash" and debug_ops:  # simulate a physics crash (SIGABRT), without a core file
+                import resource
+
+                resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
                 os.abort()
             elif op == "_hang" and debug_ops:
                 while True:
