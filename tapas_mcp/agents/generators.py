@@ -263,6 +263,9 @@ class Generator:
                     text, is_error = await self._tool(call, offered=[t.name for t in tools],
                                                       allow_more=turns <= opts.max_tool_turns)
                     messages.append(Message.tool_result(call.id, text, name=call.name, is_error=is_error))
+                if turns > opts.max_tool_turns + 2:
+                    raise AgentFailure(f"the {self.agent} kept calling tools after its budget of "
+                                       f"{opts.max_tool_turns} turns", hint="simplify the description or pass code")
                 if turns > opts.max_tool_turns:
                     messages.append(Message.user("Tool budget spent: write the complete code now, without tools."))
                 continue

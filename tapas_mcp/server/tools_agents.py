@@ -80,14 +80,18 @@ def _rt(ctx: Context | None, holder: MutableMapping[str, Any] | None) -> Runtime
 
 
 def _progress_fn(ctx: Context | None) -> Callable[[str], Awaitable[None]] | None:
+    """Progress notifications whose value grows with elapsed time (0.01 per second, capped at 0.95),
+    the same scale as the app's keep-alive ticks, so interleaved notifications stay increasing."""
     if ctx is None:
         return None
-    count = {"n": 0}
+    started = time.monotonic()
+    last = {"p": 0.0}
 
     async def progress(message: str) -> None:
-        count["n"] += 1
+        value = max(last["p"] + 1e-4, min(0.95, 0.01 * (time.monotonic() - started)))
+        last["p"] = value
         try:
-            await ctx.report_progress(min(0.95, count["n"] * 0.02), 1.0, message)
+            await ctx.report_progress(round(value, 4), 1.0, message)
         except Exception:  # no progress token / closed stream
             log.debug("progress not delivered", exc_info=True)
 
@@ -177,7 +181,7 @@ def _fail(exc: TapasError, workspace: str | None) -> CallToolResult:
 
 
 async def _run_tool(ctx: Context, holder, tool: str, workspace: str | None, args_summary: dict[str, Any],
-                    fn: Callable[[Runtime, LLMServices], Awaitable[BaseModel]]) -> CallToolResult:
+                    fn: Callable[[Runtime, LLMServices, Any], Awaitable[BaseModel]]) -> CallToolResult:
     """Keep-alive progress, structured errors, call log (same contract as the app's tools)."""
     started = time.perf_counter()
     outcome = "ok"
@@ -186,6 +190,7 @@ async def _run_tool(ctx: Context, holder, tool: str, workspace: str | None, args
     try:
         rt = _rt(ctx, holder)
         services = services_from_holder(holder, rt)
+        progress = _progress_fn(ctx)
         box: dict[str, Any] = {}
         async with anyio.create_task_group() as tg:
 
@@ -194,14 +199,11 @@ async def _run_tool(ctx: Context, holder, tool: str, workspace: str | None, args
                 while True:
                     await anyio.sleep(5.0)
                     tick += 1
-                    try:
-                        await ctx.report_progress(min(0.95, tick * 0.01), 1.0, f"{tool}: still working ({tick * 5} s)")
-                    except Exception:
-                        pass
+                    await progress(f"{tool}: still working ({tick * 5} s)")
 
             async def work() -> None:
                 try:
-                    box["model"] = await rt.heavy(fn, rt, services)
+                    box["model"] = await rt.heavy(fn, rt, services, progress)
                 except Exception as exc:
                     box["error"] = exc
                 finally:
@@ -293,7 +295,7 @@ def register(mcp, holder: MutableMapping[str, Any] | None = None) -> None:
     def adapt(tool: str, workspace: str, arguments: dict[str, str], ctx: Context):
         return _run_tool(
             ctx, holder, tool, workspace, {k: v[:200] for k, v in arguments.items()},
-            lambda rt, svc: llm_ops.request_change(rt, tool, workspace, arguments, progress=_progress_fn(ctx),
+            lambda rt, svc, progress: llm_ops.request_change(rt, tool, workspace, arguments, progress=progress,
                                                    elicit=make_elicitor(ctx), services=svc,
                                                    sampling_bridge=make_sampling_bridge(ctx)),
         )
@@ -353,8 +355,8 @@ def register(mcp, holder: MutableMapping[str, Any] | None = None) -> None:
             ctx, holder, "plan_task", workspace,
             {"domain_chars": len(domain_description or ""), "init_chars": len(initial_state_description or ""),
              "goal_chars": len(goal_description or ""), "answers": sorted(answers or {})},
-            lambda rt, svc: llm_ops.plan_task(rt, domain_description, initial_state_description, goal_description,
-                                              workspace=workspace, answers=answers, progress=_progress_fn(ctx),
-                                              elicit=make_elicitor(ctx), services=svc,
-                                              sampling_bridge=make_sampling_bridge(ctx)),
+            lambda rt, svc, progress: llm_ops.plan_task(rt, domain_description, initial_state_description,
+                                                        goal_description, workspace=workspace, answers=answers,
+                                                        progress=progress, elicit=make_elicitor(ctx), services=svc,
+                                                        sampling_bridge=make_sampling_bridge(ctx)),
         )

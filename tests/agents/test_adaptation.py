@@ -280,3 +280,19 @@ def test_agent_options_from_env_and_prompts_are_data():
         p = system_prompt(agent)
         assert "{{" not in p and 'Problem("robot_delivery")' in p and "assum" in p.lower()
     assert "0.65" in system_prompt("critic", tau=0.65)
+
+
+async def test_tool_turn_budget_is_a_hard_limit(rt, attach):
+    from tapas_mcp.errors import TapasError
+
+    agents = Agents()
+    attach(agents, max_tool_turns=1)
+    ws = await _blocksworld(rt, agents)
+    for _ in range(4):
+        agents.add("goal_generator", tool_reply("missing_objects", object_type="Block", object_description="more"))
+    agents.add("initial_state_generator", tool_reply("reject_request", reason="enough blocks"))
+    with pytest.raises(TapasError) as err:
+        await llm_ops.generate_stage(rt, "goal", "stack b2 on b3", workspace=ws)
+    assert err.value.code == "agent_failed" and err.value.details["versions"] == {"domain": 1, "initial_state": 1}
+    refused, nudge = agents("goal_generator").requests[2].messages[-2:]
+    assert refused.is_error and "tool budget spent" in refused.content and "without tools" in nudge.content

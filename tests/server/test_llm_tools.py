@@ -71,9 +71,11 @@ async def test_plan_task_figure1_with_elicitation_legacy(settings):
         return ElicitResult(action="accept", content=ANSWERS)
 
     progress: list[str] = []
+    values: list[float] = []
 
     async def on_progress(p, total, message):
         progress.append(message or "")
+        values.append(p)
 
     async with Client(llm_server(settings, agents), mode="legacy", elicitation_callback=elicit) as client:
         res = await client.call_tool("plan_task", {"domain_description": BW_NL, "initial_state_description": BW_INIT_NL,
@@ -85,6 +87,7 @@ async def test_plan_task_figure1_with_elicitation_legacy(settings):
         assert "What colour is block b1?" in asked[0].message
         assert out["versions"] == {"domain": 2, "initial_state": 2, "goal": 1}
         assert [a["decision"] for a in out["adaptations"]] == ["applied"]
+        assert values == sorted(values) and values[-1] == 1.0  # increasing, then done
         assert any("critic σ=" in m for m in progress) and any("requests missing_or_incorrect_fluent" in m
                                                                 for m in progress)
         assert out["llm_usage"]["calls"] == 12 and out["llm_usage"]["agents"]["critic"]["calls"] == 5
