@@ -200,13 +200,30 @@ class BaseWorld:
             else:
                 if not isinstance(value, str):
                     raise SkillFailure("bad_args", f"{pp.name} must be an object name (string), got {value!r}")
-                value = value.strip().lower()
+                value = self.canonical(value)
                 allowed = self.objects_of(pp.type)
                 if value not in allowed:
                     raise SkillFailure("unknown_object", f"no {pp.type} named {value!r} in this world",
                                        hint=f"{pp.type} objects: {', '.join(allowed) or 'none'}")
             bound[pp.name] = value
         return bound
+
+    #: other names of objects (e.g. VirtualHome's ``kitchentable``)
+    aliases: dict[str, str] = {}
+
+    def canonical(self, value: str) -> str:
+        """Normalise an object name: case, spaces, aliases, VirtualHome-style ids (``fridge_305``)."""
+        v = value.strip().lower().replace(" ", "_").replace("-", "_")
+        if v in self.kinds:
+            return v
+        if v in self.aliases:
+            return self.aliases[v]
+        base, _, suffix = v.rpartition("_")
+        if base and suffix.isdigit():
+            base = self.aliases.get(base, base)
+            if base in self.kinds:
+                return base
+        return v
 
     def signature(self, skill: str) -> str:
         info = self.definitions[skill]

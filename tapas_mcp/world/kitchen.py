@@ -67,6 +67,8 @@ class KitchenWorld(BaseWorld):
 
     name = "kitchen"
     scenarios = tuple(_SCENARIOS)
+    aliases = {"kitchentable": "table", "kitchen_table": "table", "kitchencounter": "counter",
+               "kitchen_counter": "counter", "oven": "microwave", "refrigerator": "fridge"}
 
     def build(self, scenario: str, options: dict) -> None:
         c = self.cid

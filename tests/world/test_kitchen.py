@@ -84,3 +84,10 @@ def test_kitchen_library():
     from tapas_mcp.world.skills import check_library
 
     assert check_library("kitchen") == []
+
+
+def test_virtualhome_style_names(wm):
+    wm.reset(W, "default", 0)
+    res = run(wm, W, [("walk_to", ["Fridge_305"]), ("open", ["fridge_305"]), ("grab", ["pie_12"]),
+                      ("walk_to", ["kitchentable"]), ("put_on", {"item": "pie", "surface": "kitchen table"})])
+    assert "(on pie table)" in res.facts
