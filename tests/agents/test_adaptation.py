@@ -41,10 +41,16 @@ async def _blocksworld(rt, agents, init=BLOCKSWORLD_INIT, domain=BLOCKSWORLD_DOM
     d = await llm_ops.generate_stage(rt, "domain", BW_NL)
     i = await llm_ops.generate_stage(rt, "initial_state", BW_INIT_NL, workspace=d.workspace)
     assert d.accepted and i.accepted, (d, i)
+    SETUP[d.workspace] = (d, i)
     return d.workspace
 
 
+SETUP: dict[str, tuple] = {}
+
+
 def _total(*results) -> dict:
+    """Calls/tokens of the results plus the blocksworld setup (domain + initial state) of their workspace."""
+    results = SETUP.get(results[0].workspace, ()) + results
     calls = sum(r.llm_usage.calls for r in results)
     tokens = sum(r.llm_usage.total_tokens for r in results)
     return {"calls": calls, "tokens": tokens}

@@ -92,6 +92,10 @@ async def test_plan_task_figure1_with_elicitation_legacy(settings):
                                                                 for m in progress)
         assert out["llm_usage"]["calls"] == 12 and out["llm_usage"]["agents"]["critic"]["calls"] == 5
         assert len(res.content[0].text) < 40_000  # well under 10k tokens
+        answered = agents("initial_state_generator").requests[-1].messages[-1]
+        assert answered.role == "tool" and '"color_b1": "red"' in answered.content  # the answers reached the LLM
+        print(f"USAGE figure1_elicitation (plan_task): {out['llm_usage']['calls']} LLM calls, "
+              f"{out['llm_usage']['total_tokens']} tokens (estimated)")
         hist = json.loads((await client.read_resource(
             f"tapas://workspaces/{out['workspace']}/history")).contents[0].text)
         assert any(h["kind"] == "domain" and h["version"] == 2 and h["author"] == "domain_generator"
@@ -121,6 +125,9 @@ async def test_plan_task_needs_input_fallback_then_answers(settings):
         out2 = data(res2)
         assert out2["status"] == "solved" and out2["solve"]["validation"]["valid"] is True, out2
         assert [s["stage"] for s in out2["stages"]] == ["initial_state", "goal"]
+        calls = out["llm_usage"]["calls"] + out2["llm_usage"]["calls"]
+        tokens = out["llm_usage"]["total_tokens"] + out2["llm_usage"]["total_tokens"]
+        print(f"USAGE figure1_needs_input (plan_task x2): {calls} LLM calls, {tokens} tokens (estimated)")
     assert agents.remaining() == {}
 
 
