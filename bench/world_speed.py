@@ -37,7 +37,8 @@ def main() -> int:
     out = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)  # pybullet writes to fd 1 from C
     from tapas_mcp.world import WorldManager
-    from tapas_mcp.world.kitchen import PAPER_TASK_PLAN as PAPER_PLAN, KitchenWorld
+    from tapas_mcp.world.kitchen import KitchenWorld
+    from tapas_mcp.world.tasks import PAPER_TASK_PLAN as PAPER_PLAN
     from tapas_mcp.world.tabletop import TabletopWorld
 
     png_dir = Path(a.png_dir)

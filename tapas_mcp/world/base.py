@@ -133,16 +133,18 @@ class BaseWorld:
                                    color=pr.get("color"), extra={k: v for k, v in pr.items() if k != "color"}))
         return out
 
-    def camera(self) -> tuple[list[float], list[float], float, float]:
-        """(eye, target, fov, far) of the default camera."""
+    def camera(self, view: str = "default") -> tuple[list[float], list[float], float, float]:
+        """(eye, target, fov, far) of a camera view (worlds add views such as 'top' or 'agent')."""
         return [1.2, 0.0, 0.8], [0.4, 0.0, 0.1], 50.0, 5.0
 
     def state(self) -> WorldState:
         return WorldState(world=self.name, scenario=self.scenario, seed=self.seed, facts=self.facts(),
                           objects=self.object_states(), sim_steps=self.steps, sim_time_s=round(self.steps * DT, 4))
 
-    def render_png(self, width: int = 320, height: int = 240) -> bytes:
-        eye, target, fov, far = self.camera()
+    def render_png(self, width: int = 320, height: int = 240, view: str = "default") -> bytes:
+        """PNG of a camera view (TinyRenderer, CPU)."""
+        width, height = max(16, min(int(width), 1280)), max(16, min(int(height), 960))
+        eye, target, fov, far = self.camera(view)
         view = p.computeViewMatrix(eye, target, [0, 0, 1], physicsClientId=self.cid)
         proj = p.computeProjectionMatrixFOV(fov, width / height, 0.05, far, physicsClientId=self.cid)
         _, _, px, _, _ = p.getCameraImage(width, height, view, proj, renderer=p.ER_TINY_RENDERER,

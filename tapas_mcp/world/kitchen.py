@@ -18,6 +18,7 @@ import pybullet_data
 from tapas_mcp.world.base import DT, BaseWorld
 from tapas_mcp.world.models import ObjectState
 from tapas_mcp.world.skills import SkillFailure, skill
+from tapas_mcp.world.tasks import PAPER_TASK_PLAN  # noqa: F401  (re-exported)
 
 __all__ = ["KitchenWorld", "OPEN_RAD", "CLOSED_RAD", "HEAT_S", "PAPER_TASK_PLAN"]
 
@@ -47,14 +48,6 @@ _ITEMS = {
     "salmon": {"shape": "box", "size": (0.18, 0.08, 0.04), "color": (0.98, 0.5, 0.45, 1), "mass": 0.3},
     "pie": {"shape": "cylinder", "size": (0.16, 0.16, 0.04), "color": (0.8, 0.6, 0.3, 1), "mass": 0.4},
 }
-#: A skill sequence for the paper's task (pie on the table; salmon heated and on the table), scenario "default".
-PAPER_TASK_PLAN: list[tuple[str, list]] = [
-    ("walk_to", ["fridge"]), ("open", ["fridge"]), ("grab", ["pie"]), ("walk_to", ["table"]),
-    ("put_on", ["pie", "table"]), ("walk_to", ["fridge"]), ("grab", ["salmon"]), ("close", ["fridge"]),
-    ("walk_to", ["microwave"]), ("open", ["microwave"]), ("put_in", ["salmon", "microwave"]),
-    ("close", ["microwave"]), ("switch_on", ["microwave"]), ("wait", [5]), ("switch_off", ["microwave"]),
-    ("open", ["microwave"]), ("grab", ["salmon"]), ("walk_to", ["table"]), ("put_on", ["salmon", "table"]),
-]
 # scenario -> item -> (where, x offset)
 _SCENARIOS = {
     "default": {"salmon": ("fridge", -0.12), "pie": ("fridge", 0.12)},
@@ -178,7 +171,13 @@ class KitchenWorld(BaseWorld):
             return sorted(n for n, k in self.kinds.items() if k in ("container", "surface"))
         return super().objects_of(typ)
 
-    def camera(self):
+    def camera(self, view: str = "default"):
+        if view == "agent":  # first person: from the agent's head along its heading
+            eye = [float(self.agent_xy[0]), float(self.agent_xy[1]), 1.55]
+            tgt = [eye[0] + 1.5 * math.cos(self.agent_yaw), eye[1] + 1.5 * math.sin(self.agent_yaw), 0.8]
+            return eye, tgt, 70.0, 8.0
+        if view == "top":
+            return [0.6, 1.0, 4.5], [0.6, 1.001, 0.0], 50.0, 8.0
         return [-0.9, -1.3, 2.6], [0.65, 1.0, 0.6], 55.0, 8.0
 
     # ------------------------------------------------------------------ geometry / facts

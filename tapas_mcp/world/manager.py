@@ -191,9 +191,10 @@ class WorldManager:
         """The world's current facts (PDDL-like atoms computed from geometry)."""
         return list(self.request(world, "facts")["facts"])
 
-    def render_png(self, world: str, width: int = 320, height: int = 240) -> bytes:
-        """A PNG of the world's default camera (TinyRenderer)."""
-        return base64.b64decode(self.request(world, "render", width=int(width), height=int(height))["png"])
+    def render_png(self, world: str, width: int = 320, height: int = 240, view: str = "default") -> bytes:
+        """A PNG from a camera (TinyRenderer). Views: default; tabletop 'top', 'front'; kitchen 'top',
+        'agent' (first person)."""
+        return base64.b64decode(self.request(world, "render", width=int(width), height=int(height), view=view)["png"])
 
     def list_skills(self, world: str) -> tuple[list[SkillInfo], list[str]]:
         """Skill definitions and scenario names of ``world``."""

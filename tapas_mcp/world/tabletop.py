@@ -189,7 +189,11 @@ class TabletopWorld(BaseWorld):
             return sorted(self.objects) + ["table"]
         return super().objects_of(typ)
 
-    def camera(self):
+    def camera(self, view: str = "default"):
+        if view == "top":
+            return [0.5, 0.0, 1.3], [0.5, 0.001, 0.0], 45.0, 5.0
+        if view == "front":
+            return [1.3, 0.0, 0.25], [0.45, 0.0, 0.1], 40.0, 5.0
         return [1.05, 0.42, 0.45], [0.5, 0.0, 0.1], 50.0, 5.0
 
     # ------------------------------------------------------------------ geometry / facts

@@ -82,8 +82,8 @@ def main(argv: list[str] | None = None) -> int:
             elif op == "facts":
                 res = {"facts": world.facts()}
             elif op == "render":
-                res = {"png": base64.b64encode(world.render_png(int(req.get("width", 320)),
-                                                                int(req.get("height", 240)))).decode("ascii")}
+                res = {"png": base64.b64encode(world.render_png(int(req.get("width", 320)), int(req.get("height", 240)),
+                                                                str(req.get("view", "default")))).decode("ascii")}
             elif op == "skills":
                 res = {"skills": [s.model_dump(mode="json") for s in world.definitions.values()],
                        "scenarios": list(world.scenarios)}

@@ -17,6 +17,12 @@ PAPER_PLAN = [
 ]
 
 
+def test_paper_plan_constant_matches():
+    from tapas_mcp.world import PAPER_TASK_PLAN
+
+    assert [(s, list(a.values()) if isinstance(a, dict) else a) for s, a in PAPER_PLAN] == PAPER_TASK_PLAN
+
+
 def test_paper_task(wm):
     state, _ = wm.reset(W, "default", 0)
     assert {"(inside salmon fridge)", "(inside pie fridge)", "(closed fridge)", "(closed microwave)"} <= set(state.facts)

@@ -79,3 +79,15 @@ def test_nothing_printed_to_parent_stdout():
     assert proc.returncode == 0, proc.stderr.decode()[-2000:]
     assert proc.stdout == b""
     assert b"done" in proc.stderr
+
+
+def test_camera_views(wm):
+    for world, view in (("tabletop", "top"), ("tabletop", "front"), ("kitchen", "agent"), ("kitchen", "top")):
+        png = wm.render_png(world, view=view)
+        assert png.startswith(b"\x89PNG")
+
+
+def test_server_side_import_does_not_load_pybullet():
+    code = "import sys, tapas_mcp.world, tapas_mcp.server.tools_world; assert 'pybullet' not in sys.modules"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr.decode()[-1000:]
