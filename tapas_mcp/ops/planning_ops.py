@@ -82,18 +82,29 @@ async def solve(rt: Runtime, *, workspace: str | None = None, domain_pddl: str |
         raise InvalidInput("give both domain_pddl and problem_pddl, or neither (to solve the workspace's model)")
     if timeout_s is not None and not (0 < timeout_s <= 3600):
         raise InvalidInput(f"timeout_s must be in (0, 3600], got {timeout_s}")
-    created = False
     if domain_pddl is not None:
-        loaded = await load_pddl(rt, domain_pddl, problem_pddl, workspace=workspace)
-        workspace, created = loaded.workspace, loaded.created_workspace
-    elif workspace is None:
+        # PDDL given here: solve first (the planner job parses it; bad PDDL raises before anything is
+        # written), then store the texts and the plan. One sandbox job instead of parse + solve.
+        if not domain_pddl.strip() or not problem_pddl.strip():
+            raise InvalidInput("domain_pddl and problem_pddl must not be empty")
+        if workspace is not None:
+            rt.store.get(workspace)
+        result = await api.solve_pddl(rt.pool, rt.settings, domain_pddl, problem_pddl, planner=planner,
+                                      timeout_s=timeout_s)
+        info, created = rt.store.ensure(workspace)
+        d = rt.store.commit(info.id, "domain_pddl", domain_pddl, author="client", reason="PDDL domain given to solve")
+        p = rt.store.commit(info.id, "problem_pddl", problem_pddl, author="client", reason="PDDL problem given to solve")
+        src = {"domain_pddl": d.version, "problem_pddl": p.version}
+        plan_id = rt.store.record_plan(info.id, result.model_dump(mode="json"), src, origin="pddl")
+        return SolveOutcome(workspace=info.id, created_workspace=created, source="pddl", source_versions=src,
+                            result=result, plan_id=plan_id)
+    if workspace is None:
         raise InvalidInput("nothing to solve", hint="pass a workspace id, or domain_pddl and problem_pddl")
-    else:
-        rt.store.get(workspace)
+    rt.store.get(workspace)
     source, d, p, src = await model_pddl(rt, workspace)
     result = await api.solve_pddl(rt.pool, rt.settings, d, p, planner=planner, timeout_s=timeout_s)
     plan_id = rt.store.record_plan(workspace, result.model_dump(mode="json"), src, origin=source)
-    return SolveOutcome(workspace=workspace, created_workspace=created, source=source, source_versions=src,
+    return SolveOutcome(workspace=workspace, created_workspace=False, source=source, source_versions=src,
                         result=result, plan_id=plan_id)
 
 
