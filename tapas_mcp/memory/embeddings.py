@@ -96,11 +96,13 @@ class MiniLMEmbeddingFunction(EmbeddingFunction[Documents]):
         return ["cosine", "ip", "l2"]
 
     def get_config(self) -> dict[str, Any]:
-        return {"model_path": self.model_path, "tokenizer_path": self.tokenizer_path, "threads": self.threads}
+        # No file paths: a collection config persisted on a Chroma server is shared by replicas
+        # on other machines, which resolve the model from their own installation.
+        return {"model": EMBEDDING_NAME, "dim": EMBEDDING_DIM}
 
     @staticmethod
     def build_from_config(config: dict[str, Any]) -> "MiniLMEmbeddingFunction":
-        return get_embedding_function(config.get("model_path"), config.get("tokenizer_path"))
+        return get_embedding_function()
 
     @staticmethod
     def validate_config(config: dict[str, Any]) -> None:

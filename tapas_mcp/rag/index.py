@@ -316,3 +316,18 @@ def build_index(
 def get_retriever(settings: Settings | None = None, *, path: str | Path | None = None) -> Retriever:
     """The index for ``settings.home`` (built at first use)."""
     return build_index(settings=settings, path=path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tapas_mcp.rag.index [--force]``: build the index under TAPAS_HOME, progress on stderr."""
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    t0 = time.perf_counter()
+    r = build_index(lambda f, m: print(f"[{f * 100:5.1f}%] {m}", file=sys.stderr), force="--force" in args)
+    print(f"RAG index: {len(r)} passages, fingerprint {r.fingerprint}, {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
