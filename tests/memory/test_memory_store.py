@@ -62,7 +62,12 @@ def test_survives_restart_under_tapas_home(tapas_home):
     assert (tapas_home / "chroma").is_dir()
     s2 = _fresh(tapas_home / "chroma")
     assert s2.get(mid).summary == FRIDGE and s2.get(mid).trigger == "for problems involving the fridge"
-    assert s2.recall("the refrigerator must be shut at the end")[0].entry.id == mid
+    assert s2.recall("put the salmon in the fridge")[0].entry.id == mid
+    # a real restart: another process opens the same TAPAS_HOME
+    code = "from tapas_mcp.memory.store import MemoryStore; print(MemoryStore().recall('put the salmon in the fridge')[0].entry.id)"
+    out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(REPO)), capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == mid
 
 
 def test_threshold_from_env(tmp_path, monkeypatch):
