@@ -63,6 +63,30 @@ class Failure(BaseModel):
     facts: list[str] = Field(default_factory=list, description="analysis, e.g. 'goal atom on(a, b) is unreachable (relaxed)'")
     note: str | None = Field(default=None, description="free text, e.g. user feedback")
 
+    @classmethod
+    def from_build(cls, build: Any) -> "Failure":
+        """From a :class:`~tapas_mcp.results.ModelBuild` (or its JSON): its blocking issues first, warnings after."""
+        from tapas_mcp.planning.model import is_warning
+        from tapas_mcp.results import ModelBuild
+
+        b = build if isinstance(build, ModelBuild) else ModelBuild.model_validate(build)
+        return cls(issues=sorted(b.issues, key=is_warning))
+
+    @classmethod
+    def from_solve(cls, result: Any, problem: Any = None) -> "Failure":
+        """From a :class:`~tapas_mcp.results.SolveResult`; with the UP ``problem`` an unsolvable
+        result gets the relaxed-reachability facts (:func:`relaxed_unreachable_goals`)."""
+        r = result if isinstance(result, SolveResult) else SolveResult.model_validate(result)
+        facts: list[str] = []
+        if problem is not None and r.status == "unsolvable":
+            missing = relaxed_unreachable_goals(problem)
+            if missing:
+                facts = [f"goal atom {a} is unreachable even ignoring delete effects (no action sequence can make it true)" for a in missing]
+            elif missing == []:
+                facts = ["every goal atom is reachable when delete effects are ignored: the goals conflict, or preconditions/deletes block them"]
+        v = r.validation if (r.validation is not None and r.validation.valid is False) else None
+        return cls(solve=r, validation=v, facts=facts)
+
 
 class PassageUse(BaseModel):
     model_config = ConfigDict(extra="forbid")

@@ -69,7 +69,7 @@ def test_missing_add_fluent_is_fixed(retriever):
         "cookbook:missing-add-fluent",
         lambda code: code.replace("problem.add_action(move)", "problem.add_fluent(hand_free, default_initial_value=False)\nproblem.add_action(move)"),
     )
-    prop = propose_fix(_parts(broken), Failure(issues=before.issues), llm, retriever)
+    prop = propose_fix(_parts(broken), Failure.from_build(before), llm, retriever)
     assert prop.ok, prop.error
     assert _build(prop.parts).ok
 
@@ -82,8 +82,8 @@ def test_unsolvable_gets_relaxed_facts_and_a_fix(retriever):
     assert _build(_parts(broken), ns).ok  # the model is well-formed ...
     unreachable = relaxed_unreachable_goals(ns["problem"])
     assert unreachable == ["package_at(letter, office)", "package_at(parcel, depot)"]  # ... but these goals cannot be reached
-    failure = Failure(solve=SolveResult(status="unsolvable", planner="fast-downward", message="no plan exists"),
-                      facts=[f"goal atom {a} is unreachable even ignoring delete effects" for a in unreachable])
+    failure = Failure.from_solve(SolveResult(status="unsolvable", planner="fast-downward", message="no plan exists"), ns["problem"])
+    assert len(failure.facts) == 2 and "package_at(letter, office)" in failure.facts[0]
     assert "unreachable" in failure_query(failure) and "planner status: unsolvable" in describe_failure(failure)
     llm = _fixer(
         "cookbook:unsolvable-goal-unreachable",
