@@ -34,7 +34,6 @@ from tapas_mcp.config import Settings, load_settings
 from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.ops import authoring, planning_ops
 from tapas_mcp.ops.models import (
-    AuthoringResult,
     PDDLLoadResult,
     SolveOutcome,
     ToolError,
@@ -42,6 +41,8 @@ from tapas_mcp.ops.models import (
     WorkspaceView,
 )
 from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.ops.llm_ops import LLMAuthoringResult
+from tapas_mcp.server import tools_agents
 
 __all__ = ["build_server", "AppContext"]
 
@@ -197,18 +198,6 @@ _WRITE = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempoten
 _COMPUTE = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=False, open_world_hint=False)
 
 
-def _llm_mode_unavailable(tool: str) -> TapasError:
-    return TapasError(
-        f"{tool} got a description but no code, and LLM mode is not available in this server build",
-        code="llm_not_configured",
-        hint=(
-            "client-authored mode works without any LLM: pass `code` with UP Python (see the resource "
-            "tapas://examples/domain.py). LLM mode (TAPAS_LLM_PROVIDER, TAPAS_LLM_MODEL, TAPAS_LLM_API_KEY, "
-            "TAPAS_LLM_BASE_URL) generates the code from `description`."
-        ),
-    )
-
-
 # --------------------------------------------------------------------------------------------
 
 
@@ -268,11 +257,15 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         lifespan=lifespan,
     )
 
-    async def _stage_tool(ctx: Context, stage: str, tool: str, workspace, code, description, reason, base_version):
+    async def _stage_tool(ctx: Context, stage: str, tool: str, workspace, code, description, reason, base_version,
+                          answers=None):
         if code is None:
-            if description is None:
+            if description is None and not answers:
                 return _fail(InvalidInput(f"{tool} needs `code` (UP Python) or `description`"), workspace)
-            return _fail(_llm_mode_unavailable(tool), workspace)
+            return await _call(
+                ctx, tool, workspace, {"description_chars": len(description or ""), "answers": sorted(answers or {})},
+                lambda rt: tools_agents.llm_generate(ctx, rt, stage, description, workspace, answers),
+            )
         return await _call(
             ctx, tool, workspace, {"code_chars": len(code), "reason": reason},
             lambda rt: authoring.submit_stage(rt, stage, code, workspace=workspace, reason=reason,
@@ -287,11 +280,13 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         workspace: WorkspaceArg = None,
         reason: ReasonArg = None,
         base_version: BaseVersionArg = None,
-    ) -> Annotated[CallToolResult, AuthoringResult]:
+        answers: tools_agents.AnswersArg = None,
+    ) -> Annotated[CallToolResult, LLMAuthoringResult]:
         """Set the workspace's domain: UP types, fluents and actions, ending in `problem = Problem(...)`
         with the fluents and actions added. The code is checked (AST gate, sandboxed run, structural
         checks); only code that passes becomes a new version (with a diff to the previous one)."""
-        return await _stage_tool(ctx, "domain", "generate_domain", workspace, code, description, reason, base_version)
+        return await _stage_tool(ctx, "domain", "generate_domain", workspace, code, description, reason, base_version,
+                                 answers)
 
     @mcp.tool(annotations=_WRITE, title="Generate / submit the initial state")
     async def generate_initial_state(
@@ -301,11 +296,12 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         description: DescArg = None,
         reason: ReasonArg = None,
         base_version: BaseVersionArg = None,
-    ) -> Annotated[CallToolResult, AuthoringResult]:
+        answers: tools_agents.AnswersArg = None,
+    ) -> Annotated[CallToolResult, LLMAuthoringResult]:
         """Set the initial state: UP code that runs after the domain code (same namespace) and adds
         objects (`problem.add_object`) and initial values (`problem.set_initial_value`)."""
         return await _stage_tool(ctx, "initial_state", "generate_initial_state", workspace, code, description,
-                                 reason, base_version)
+                                 reason, base_version, answers)
 
     @mcp.tool(annotations=_WRITE, title="Generate / submit the goal")
     async def generate_goal(
@@ -315,10 +311,12 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         description: DescArg = None,
         reason: ReasonArg = None,
         base_version: BaseVersionArg = None,
-    ) -> Annotated[CallToolResult, AuthoringResult]:
+        answers: tools_agents.AnswersArg = None,
+    ) -> Annotated[CallToolResult, LLMAuthoringResult]:
         """Set the goal: UP code that runs after the domain and initial-state code and calls
         `problem.add_goal(...)`."""
-        return await _stage_tool(ctx, "goal", "generate_goal", workspace, code, description, reason, base_version)
+        return await _stage_tool(ctx, "goal", "generate_goal", workspace, code, description, reason, base_version,
+                                 answers)
 
     @mcp.tool(annotations=_WRITE, title="Load PDDL into a workspace")
     async def load_pddl(
@@ -382,6 +380,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
 
         return await _call(ctx, "get_workspace", None, {}, run, heavy=False)
 
+    tools_agents.register(mcp, holder)
     _register_resources(mcp, holder)
     return mcp
 

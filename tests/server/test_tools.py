@@ -11,7 +11,7 @@ pytestmark = pytest.mark.anyio
 
 EXPECTED_TOOLS = {
     "generate_domain", "generate_initial_state", "generate_goal", "load_pddl", "solve", "validate_plan",
-    "get_workspace",
+    "get_workspace", "missing_or_incorrect_fluent", "action_modification", "missing_objects", "plan_task",
 }
 
 BW_DOMAIN = """
