@@ -33,15 +33,39 @@ class DemoFailed(RuntimeError):
     pass
 
 
+DOMAIN_NL = ("Blocks on a table and a robot hand. The hand can pick up a clear block from the table, put a held "
+             "block down on the table, stack a held block on a clear block, and unstack a clear block from the "
+             "block under it. The hand holds at most one block.")
+INIT_NL = ("Three blocks: a large blue block (size 3), a red block (size 2) and a small green block (size 1). "
+           "The green block is on the blue block; the blue and the red block are on the table. The hand is empty.")
+GOAL_NL = ("Build a tower with the largest block at the bottom, the red block in the middle and the green block on "
+           "top. A block may only be stacked on a larger block.")
+
+
+async def _llm_session(client, say) -> dict:
+    """LLM mode: the server's agents formulate the model from natural language (plan_task)."""
+    say("LLM mode (TAPAS_LLM_PROVIDER is set): the server's agents write the model from natural language.\n")
+    t = time.perf_counter()
+    args = {"domain_description": DOMAIN_NL, "initial_state_description": INIT_NL, "goal_description": GOAL_NL}
+    res = await client.call_tool("plan_task", args)
+    data = _structured(res)
+    if res.is_error:
+        raise DemoFailed(f"plan_task failed: {json.dumps(data, indent=1)[:2000]}")
+    say(f"[{time.perf_counter() - t:5.2f} s] plan_task: {json.dumps(data, indent=1)[:4000]}")
+    return data
+
+
 async def _session(home: str, out) -> dict:
     from mcp import Client, StdioServerParameters
 
     def say(msg: str = "") -> None:
         print(msg, file=out, flush=True)
 
-    params = StdioServerParameters(
-        command=sys.executable, args=["-m", "tapas_mcp", "serve"], env={"TAPAS_HOME": home},
-    )
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k.startswith("TAPAS_LLM_")}
+    env["TAPAS_HOME"] = home
+    params = StdioServerParameters(command=sys.executable, args=["-m", "tapas_mcp", "serve"], env=env)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     async with Client(params, read_timeout_seconds=300) as client:
@@ -51,6 +75,12 @@ async def _session(home: str, out) -> dict:
             f"{len(tools.tools)} tools: {', '.join(t.name for t in tools.tools)}")
         say("\nTask (TAPAS Figure 1): largest block at the bottom, red in the middle, green on top;"
             " a block may only be stacked on a larger block.\n")
+
+        from tapas_mcp.llm import configured
+
+        if configured():
+            data = await _llm_session(client, say)
+            return {"workspace": data.get("workspace"), "timings": timings, "result": data}
 
         workspace = None
         for stage, tool in (("domain", "generate_domain"), ("initial_state", "generate_initial_state"),
