@@ -518,12 +518,28 @@ class TabletopWorld(BaseWorld):
         drift = float(np.linalg.norm(pos[:2] - target_xy))
         moved = [n for n in tower if np.linalg.norm(self.pose(n)[0] - before[n]) > 0.01]
         supported = (block, on) in self.on_pairs() if on != "table" else self.on_table(block)
-        if moved or drift > 0.015 or not supported:
+        balanced = self._supported_by_contacts(block, on)
+        if moved or drift > 0.015 or not supported or not balanced:
             what = f"{block} did not stay on {on} (drift {drift * 100:.1f} cm)"
+            if supported and not balanced:
+                what = f"{block} is balanced on a point of {on} (its centre is not over the contact area); it will fall"
             if moved:
                 what += f"; the tower below moved: {', '.join(moved)}"
             raise SkillFailure("place_unstable", what, hint="the placement is not stable; choose another support")
         return f"Placed {block} on {on}; stable after settling.", {block}
+
+    def _supported_by_contacts(self, block: str, on: str) -> bool:
+        """Static stability: the block's centre lies over the area spanned by its contacts with the support."""
+        support = self.table if on == "table" else self.objects[on]
+        pts = [cp[5] for cp in p.getContactPoints(self.objects[block], support, physicsClientId=self.cid)]
+        if len(pts) < 3:
+            return False
+        xy = np.array([q[:2] for q in pts])
+        centre = self.pose(block)[0][:2]
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        if np.any(hi - lo < 0.2 * self.sizes[block]):
+            return False
+        return bool(np.all(centre > lo - 0.002) and np.all(centre < hi + 0.002))
 
     def _tower_below(self, on: str) -> list[str]:
         out, cur = [], on
