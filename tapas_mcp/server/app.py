@@ -13,11 +13,9 @@ from __future__ import annotations
 
 import json
 import logging
-import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
-from importlib import resources as importlib_resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -26,23 +24,24 @@ from mcp.server import MCPServer
 from mcp.server.mcpserver import Context
 from mcp.server.mcpserver.exceptions import ResourceError
 from mcp.server.mcpserver.exceptions import ToolError as MCPToolError
-from mcp_types import CallToolResult, TextContent, ToolAnnotations
+from mcp_types import CallToolResult, ToolAnnotations
 from pydantic import BaseModel, Field, ValidationError
 
 from tapas_mcp import __version__
 from tapas_mcp.config import Settings, load_settings
 from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.ops import authoring, planning_ops
+from tapas_mcp.ops.llm_ops import LLMAuthoringResult
 from tapas_mcp.ops.models import (
     PDDLLoadResult,
     SolveOutcome,
-    ToolError,
     ValidateOutcome,
     WorkspaceView,
 )
 from tapas_mcp.ops.runtime import Runtime
-from tapas_mcp.ops.llm_ops import LLMAuthoringResult
-from tapas_mcp.server import tools_agents
+from tapas_mcp.server import tools_agents, tools_memory, tools_world
+from tapas_mcp.server._adapter import fail as _fail
+from tapas_mcp.server._adapter import progress_for, run_tool
 
 __all__ = ["build_server", "AppContext"]
 
@@ -72,37 +71,8 @@ class AppContext:
 # adapter plumbing
 
 
-def _json(model: BaseModel) -> str:
-    return model.model_dump_json(exclude_none=True)
-
-
-def _ok(model: BaseModel) -> CallToolResult:
-    return CallToolResult(
-        content=[TextContent(type="text", text=_json(model))],
-        structured_content=model.model_dump(mode="json"),
-    )
-
-
-def _fail(exc: TapasError, workspace: str | None) -> CallToolResult:
-    err = ToolError(error=exc.to_info(), workspace=workspace)
-    return CallToolResult(
-        content=[TextContent(type="text", text=_json(err))],
-        structured_content=err.model_dump(mode="json"),
-        is_error=True,
-    )
-
-
 def _rt(ctx: Context) -> Runtime:
     return ctx.request_context.lifespan_context.rt
-
-
-async def _progress(ctx: Context | None, done: float, message: str) -> None:
-    if ctx is None:
-        return
-    try:
-        await ctx.report_progress(done, 1.0, message)
-    except Exception:  # a client without a progress token or a closed stream must not fail the call
-        log.debug("progress notification not delivered", exc_info=True)
 
 
 async def _call(
@@ -114,51 +84,9 @@ async def _call(
     *,
     heavy: bool = True,
 ) -> CallToolResult:
-    """Run one tool: concurrency limit, keep-alive progress, structured errors, call log."""
+    """Run one tool through the shared adapter (limit, keep-alive progress, structured errors, call log)."""
     rt = _rt(ctx)
-    started = time.perf_counter()
-    result_ws = workspace
-    outcome = "ok"
-    try:
-        box: dict[str, Any] = {}
-        async with anyio.create_task_group() as tg:
-
-            async def keepalive() -> None:
-                tick = 0
-                while True:
-                    await anyio.sleep(5.0)
-                    tick += 1
-                    await _progress(ctx, min(0.95, tick * 0.05), f"{tool}: still working ({tick * 5} s)")
-
-            async def work() -> None:
-                try:
-                    box["model"] = await (rt.heavy(fn, rt) if heavy else fn(rt))
-                except Exception as exc:  # re-raised below, outside the task group (no ExceptionGroup)
-                    box["error"] = exc
-                finally:
-                    tg.cancel_scope.cancel()
-
-            tg.start_soon(keepalive)
-            tg.start_soon(work)
-        if "error" in box:
-            raise box["error"]
-        model = box["model"]
-        result_ws = getattr(model, "workspace", None) or workspace
-        await _progress(ctx, 1.0, f"{tool}: done")
-        return _ok(model)
-    except TapasError as exc:
-        outcome = exc.code
-        return _fail(exc, workspace)
-    except Exception as exc:  # a bug must still answer as structured data
-        log.exception("tool %s failed unexpectedly", tool)
-        outcome = "internal_error"
-        return _fail(TapasError(f"internal error in {tool}: {type(exc).__name__}", code="internal_error"), workspace)
-    finally:
-        if result_ws:
-            try:
-                rt.store.log_call(result_ws, tool, args_summary, outcome, time.perf_counter() - started)
-            except Exception:
-                log.debug("call log not written for %s", result_ws, exc_info=True)
+    return await run_tool(rt, tool, workspace, args_summary, lambda: fn(rt), progress=progress_for(ctx), heavy=heavy)
 
 
 def _size(text: str | None) -> int | None:
@@ -235,7 +163,10 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
     first tool call does not pay the ~1.5 s Unified Planning import.
     """
 
+    from tapas_mcp.world import WorldManager
+
     holder: dict[str, Runtime] = {}
+    world_manager = WorldManager()  # cheap: world processes start on first use
 
     @asynccontextmanager
     async def lifespan(server: MCPServer) -> AsyncIterator[AppContext]:
@@ -247,7 +178,10 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
             yield AppContext(rt=rt)
         finally:
             holder.pop("rt", None)
-            rt.close()
+            try:
+                world_manager.close()
+            finally:
+                rt.close()
 
     mcp = _StrictMCPServer(
         name="tapas-mcp",
@@ -262,9 +196,11 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         if code is None:
             if description is None and not answers:
                 return _fail(InvalidInput(f"{tool} needs `code` (UP Python) or `description`"), workspace)
-            return await _call(
-                ctx, tool, workspace, {"description_chars": len(description or ""), "answers": sorted(answers or {})},
-                lambda rt: tools_agents.llm_generate(ctx, rt, stage, description, workspace, answers),
+            rt, progress = _rt(ctx), progress_for(ctx)  # one progress stream for keep-alive and agents
+            return await run_tool(
+                rt, tool, workspace, {"description_chars": len(description or ""), "answers": sorted(answers or {})},
+                lambda: tools_agents.llm_generate(ctx, rt, stage, description, workspace, answers, progress),
+                progress=progress,
             )
         return await _call(
             ctx, tool, workspace, {"code_chars": len(code), "reason": reason},
@@ -381,6 +317,8 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         return await _call(ctx, "get_workspace", None, {}, run, heavy=False)
 
     tools_agents.register(mcp, holder)
+    tools_world.register(mcp, lambda: world_manager)
+    tools_memory.register(mcp, lambda: holder.get("rt"))
     _register_resources(mcp, holder)
     return mcp
 

@@ -17,25 +17,35 @@ workspace state, and a follow-up call with ``answers`` resumes.
 from __future__ import annotations
 
 import logging
-import time
 import warnings
 import weakref
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Annotated, Any
 
-import anyio
 from mcp.server.mcpserver import Context
 from mcp.shared.exceptions import MCPDeprecationWarning
-from mcp_types import CallToolResult, ModelHint, ModelPreferences, SamplingMessage, TextContent, ToolAnnotations
+from mcp_types import (
+    CallToolResult,
+    ModelHint,
+    ModelPreferences,
+    SamplingMessage,
+    TextContent,
+    ToolAnnotations,
+)
 from pydantic import BaseModel, Field, create_model
 
 from tapas_mcp.agents.models import Question
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import LLMUnavailable, SamplingRequest, SamplingResult
 from tapas_mcp.ops import llm_ops
-from tapas_mcp.ops.llm_ops import AdaptationResult, LLMAuthoringResult, LLMServices, PlanTaskResult
-from tapas_mcp.ops.models import ToolError
+from tapas_mcp.ops.llm_ops import (
+    AdaptationResult,
+    LLMAuthoringResult,
+    LLMServices,
+    PlanTaskResult,
+)
 from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.server._adapter import Progress, fail, progress_for, run_tool
 
 __all__ = ["register", "llm_generate", "make_elicitor", "make_sampling_bridge", "services_from_holder", "TOOL_NAMES",
            "AnswersArg"]
@@ -77,25 +87,6 @@ def _rt(ctx: Context | None, holder: MutableMapping[str, Any] | None) -> Runtime
     if holder is not None and "rt" in holder:
         return holder["rt"]
     raise TapasError("the server is not running", code="internal_error")
-
-
-def _progress_fn(ctx: Context | None) -> Callable[[str], Awaitable[None]] | None:
-    """Progress notifications whose value grows with elapsed time (0.01 per second, capped at 0.95),
-    the same scale as the app's keep-alive ticks, so interleaved notifications stay increasing."""
-    if ctx is None:
-        return None
-    started = time.monotonic()
-    last = {"p": 0.0}
-
-    async def progress(message: str) -> None:
-        value = max(last["p"] + 1e-4, min(0.95, 0.01 * (time.monotonic() - started)))
-        last["p"] = value
-        try:
-            await ctx.report_progress(round(value, 4), 1.0, message)
-        except Exception:  # no progress token / closed stream
-            log.debug("progress not delivered", exc_info=True)
-
-    return progress
 
 
 _PY_TYPES = {"string": str, "number": float, "integer": int, "boolean": bool}
@@ -164,76 +155,16 @@ def make_sampling_bridge(ctx: Context | None):
     return bridge
 
 
-def _json(model: BaseModel) -> str:
-    return model.model_dump_json(exclude_none=True)
-
-
-def _ok(model: BaseModel) -> CallToolResult:
-    return CallToolResult(content=[TextContent(type="text", text=_json(model))],
-                          structured_content=model.model_dump(mode="json"))
-
-
-def _fail(exc: TapasError, workspace: str | None) -> CallToolResult:
-    ws = workspace or (exc.details or {}).get("workspace")
-    err = ToolError(error=exc.to_info(), workspace=ws)
-    return CallToolResult(content=[TextContent(type="text", text=_json(err))],
-                          structured_content=err.model_dump(mode="json"), is_error=True)
-
-
 async def _run_tool(ctx: Context, holder, tool: str, workspace: str | None, args_summary: dict[str, Any],
                     fn: Callable[[Runtime, LLMServices, Any], Awaitable[BaseModel]]) -> CallToolResult:
-    """Keep-alive progress, structured errors, call log (same contract as the app's tools)."""
-    started = time.perf_counter()
-    outcome = "ok"
-    rt = None
-    result_ws = workspace
+    """The shared adapter (limit, keep-alive, structured errors, call log) with the LLM services."""
     try:
         rt = _rt(ctx, holder)
         services = services_from_holder(holder, rt)
-        progress = _progress_fn(ctx)
-        box: dict[str, Any] = {}
-        async with anyio.create_task_group() as tg:
-
-            async def keepalive() -> None:
-                tick = 0
-                while True:
-                    await anyio.sleep(5.0)
-                    tick += 1
-                    await progress(f"{tool}: still working ({tick * 5} s)")
-
-            async def work() -> None:
-                try:
-                    box["model"] = await rt.heavy(fn, rt, services, progress)
-                except Exception as exc:
-                    box["error"] = exc
-                finally:
-                    tg.cancel_scope.cancel()
-
-            tg.start_soon(keepalive)
-            tg.start_soon(work)
-        if "error" in box:
-            raise box["error"]
-        model = box["model"]
-        result_ws = getattr(model, "workspace", None) or workspace
-        try:
-            await ctx.report_progress(1.0, 1.0, f"{tool}: done")
-        except Exception:
-            pass
-        return _ok(model)
     except TapasError as exc:
-        outcome = exc.code
-        result_ws = result_ws or (exc.details or {}).get("workspace")
-        return _fail(exc, result_ws)
-    except Exception as exc:
-        log.exception("tool %s failed unexpectedly", tool)
-        outcome = "internal_error"
-        return _fail(TapasError(f"internal error in {tool}: {type(exc).__name__}", code="internal_error"), workspace)
-    finally:
-        if rt is not None and result_ws:
-            try:
-                rt.store.log_call(result_ws, tool, args_summary, outcome, time.perf_counter() - started)
-            except Exception:
-                log.debug("call log not written", exc_info=True)
+        return fail(exc, workspace)
+    progress = progress_for(ctx)
+    return await run_tool(rt, tool, workspace, args_summary, lambda: fn(rt, services, progress), progress=progress)
 
 
 # --------------------------------------------------------------------------------------------
@@ -241,7 +172,8 @@ async def _run_tool(ctx: Context, holder, tool: str, workspace: str | None, args
 
 
 async def llm_generate(ctx: Context | None, rt: Runtime, stage: str, description: str | None,
-                       workspace: str | None, answers: dict[str, Any] | None = None) -> LLMAuthoringResult:
+                       workspace: str | None, answers: dict[str, Any] | None = None,
+                       progress: Progress | None = None) -> LLMAuthoringResult:
     """LLM mode of generate_<stage>: agents write the stage (asking the user when needed).
 
     Raises :class:`TapasError` (``llm_not_configured`` without a backend; LLM errors with
@@ -255,7 +187,8 @@ async def llm_generate(ctx: Context | None, rt: Runtime, stage: str, description
             holder = None
     services = services_from_holder(holder, rt)
     return await llm_ops.generate_stage(rt, stage, description, workspace=workspace, answers=answers,
-                                        progress=_progress_fn(ctx), elicit=make_elicitor(ctx), services=services,
+                                        progress=progress or progress_for(ctx), elicit=make_elicitor(ctx),
+                                        services=services,
                                         sampling_bridge=make_sampling_bridge(ctx))
 
 

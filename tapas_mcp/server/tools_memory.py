@@ -26,12 +26,18 @@ from typing import Annotated, Any, Callable
 import anyio
 from mcp.server import MCPServer
 from mcp.server.mcpserver.exceptions import ResourceError
-from mcp_types import CallToolResult, TextContent, ToolAnnotations
+from mcp_types import CallToolResult, ToolAnnotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.errors import TapasError
-from tapas_mcp.memory.store import MAX_DETAILS, MAX_SUMMARY, MemoryEntry, MemoryStore, ScoredMemory
-from tapas_mcp.ops.models import ToolError
+from tapas_mcp.memory.store import (
+    MAX_DETAILS,
+    MAX_SUMMARY,
+    MemoryEntry,
+    MemoryStore,
+    ScoredMemory,
+)
+from tapas_mcp.server._adapter import run_in_thread
 
 __all__ = ["register", "MemoryStored", "MemoryRecall", "MemoryForgotten", "resolve_store"]
 
@@ -93,25 +99,8 @@ def resolve_store(extras: Any) -> MemoryStore:
         return _STORES[key]
 
 
-def _ok(model: BaseModel) -> CallToolResult:
-    return CallToolResult(content=[TextContent(type="text", text=model.model_dump_json(exclude_none=True))],
-                          structured_content=model.model_dump(mode="json"))
-
-
-def _fail(exc: TapasError) -> CallToolResult:
-    err = ToolError(error=exc.to_info())
-    return CallToolResult(content=[TextContent(type="text", text=err.model_dump_json(exclude_none=True))],
-                          structured_content=err.model_dump(mode="json"), is_error=True)
-
-
 async def _run(tool: str, fn: Callable[[], BaseModel]) -> CallToolResult:
-    try:
-        return _ok(await anyio.to_thread.run_sync(fn))
-    except TapasError as exc:
-        return _fail(exc)
-    except Exception as exc:  # a bug must still answer as structured data
-        log.exception("tool %s failed unexpectedly", tool)
-        return _fail(TapasError(f"internal error in {tool}: {type(exc).__name__}", code="internal_error"))
+    return await run_in_thread(tool, fn)
 
 
 def register(mcp: MCPServer, get_runtime_extras: Callable[[], Any]) -> None:

@@ -15,12 +15,10 @@ import logging
 from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
-import anyio
-from mcp_types import CallToolResult, ImageContent, TextContent, ToolAnnotations
+from mcp_types import CallToolResult, ImageContent, ToolAnnotations
 from pydantic import BaseModel, ConfigDict, Field
 
-from tapas_mcp.errors import TapasError
-from tapas_mcp.ops.models import ToolError
+from tapas_mcp.server._adapter import ok, run_in_thread
 from tapas_mcp.world.manager import WorldManager
 from tapas_mcp.world.models import ERROR_CODES, SkillInfo, SkillResult, WorldState
 
@@ -48,27 +46,15 @@ class SkillLibrary(BaseModel):
 
 
 def _result(model: BaseModel, png: bytes | None) -> CallToolResult:
-    content: list[Any] = [TextContent(type="text", text=model.model_dump_json(exclude_none=True))]
+    result = ok(model)
     if png:
-        content.append(ImageContent(type="image", data=base64.b64encode(png).decode("ascii"), mime_type="image/png"))
-    return CallToolResult(content=content, structured_content=model.model_dump(mode="json"))
-
-
-def _error(exc: TapasError) -> CallToolResult:
-    err = ToolError(error=exc.to_info(), workspace=None)
-    return CallToolResult(content=[TextContent(type="text", text=err.model_dump_json(exclude_none=True))],
-                          structured_content=err.model_dump(mode="json"), is_error=True)
+        result.content.append(
+            ImageContent(type="image", data=base64.b64encode(png).decode("ascii"), mime_type="image/png"))
+    return result
 
 
 async def _run(tool: str, fn: Callable[[], tuple[BaseModel, bytes | None]]) -> CallToolResult:
-    try:
-        model, png = await anyio.to_thread.run_sync(fn)
-        return _result(model, png)
-    except TapasError as exc:
-        return _error(exc)
-    except Exception as exc:  # a bug must still answer as structured data
-        log.exception("tool %s failed unexpectedly", tool)
-        return _error(TapasError(f"internal error in {tool}: {type(exc).__name__}", code="internal_error"))
+    return await run_in_thread(tool, fn, lambda out: _result(*out))
 
 
 def register(mcp: Any, get_world_manager: Callable[[], WorldManager]) -> None:
