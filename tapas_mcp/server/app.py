@@ -30,7 +30,8 @@ from pydantic import BaseModel, Field, ValidationError
 from tapas_mcp import __version__
 from tapas_mcp.config import Settings, load_settings
 from tapas_mcp.errors import InvalidInput, TapasError
-from tapas_mcp.ops import authoring, planning_ops
+from tapas_mcp.ops import authoring, debug_ops, planning_ops
+from tapas_mcp.ops.debug_ops import DebugResult
 from tapas_mcp.ops.llm_ops import LLMAuthoringResult
 from tapas_mcp.ops.models import (
     PDDLLoadResult,
@@ -315,6 +316,23 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
             return planning_ops.view(rt, workspace)
 
         return await _call(ctx, "get_workspace", None, {}, run, heavy=False)
+
+    @mcp.tool(annotations=_COMPUTE, title="Debug a model (solver-debugger with UP documentation retrieval)")
+    async def debug(
+        ctx: Context,
+        workspace: WorkspaceReq,
+        max_rounds: Annotated[int, Field(description="fix attempts before giving up", ge=1, le=10)] = 3,
+    ) -> Annotated[CallToolResult, DebugResult]:
+        """Build, solve and validate the workspace's UP code; on a failure (code issues, unsolvable,
+        unsupported, invalid plan) retrieve UP documentation passages, let the LLM propose the corrected
+        code of one part, submit it through the usual checks (new version by 'debugger', with diff) and
+        retry. Returns every round (passages used, diff, accepted) and the final solve. Needs an LLM."""
+
+        async def run(rt: Runtime) -> DebugResult:
+            return await debug_ops.debug_workspace(
+                rt, workspace, max_rounds=max_rounds, services=tools_agents.services_from_holder(holder, rt))
+
+        return await _call(ctx, "debug", workspace, {"max_rounds": max_rounds}, run)
 
     tools_agents.register(mcp, holder)
     tools_world.register(mcp, lambda: world_manager)

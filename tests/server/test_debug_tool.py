@@ -1,0 +1,76 @@
+"""The `debug` tool over MCP: an unsolvable UP model is fixed by the debugger (scripted LLM) and re-solved."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from mcp import Client
+
+from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend, ToolCall
+from tapas_mcp.server import tools_agents
+from tests.server.conftest import data
+
+pytestmark = pytest.mark.anyio
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "resources" / "examples"
+BROKEN_LINE = "drop.add_effect(package_at(p, l), True)\n"
+
+
+@pytest.fixture()
+def anyio_backend():
+    return "asyncio"
+
+
+def _fixer(requests: list[LLMRequest]):
+    """Scripted debugger LLM: restores the missing add effect in the domain part it is shown."""
+
+    def reply(req: LLMRequest) -> LLMResponse:
+        requests.append(req)
+        prompt = req.messages[-1].content
+        block = prompt.split("### part `domain`\n```python\n", 1)[1].split("\n```", 1)[0]
+        code = "\n".join(ln.split(" | ", 1)[1] if " | " in ln else "" for ln in block.splitlines()) + "\n"
+        fixed = code.replace("drop.add_effect(carrying(r, p), False)",
+                             "drop.add_effect(carrying(r, p), False)\n" + BROKEN_LINE.rstrip("\n"))
+        args = {"stage": "domain", "code": fixed, "rationale": "drop must put the package at the location",
+                "passages_used": []}
+        return LLMResponse(tool_calls=[ToolCall(id="f1", name="propose_fix", arguments=args)])
+
+    return ScriptedBackend(reply)
+
+
+async def test_debug_fixes_an_unsolvable_model_and_keeps_history(server):
+    domain = (EXAMPLES / "domain.py").read_text()
+    assert BROKEN_LINE in domain
+    broken = domain.replace(BROKEN_LINE, "")
+    requests: list[LLMRequest] = []
+    tools_agents.register(server, {"llm_backend_factory": lambda agent: _fixer(requests)})
+    async with Client(server) as client:
+        ws = data(await client.call_tool("generate_domain", {"code": broken}))["workspace"]
+        for stage, tool in (("initial_state", "generate_initial_state"), ("goal", "generate_goal")):
+            r = data(await client.call_tool(tool, {"workspace": ws, "code": (EXAMPLES / f"{stage}.py").read_text()}))
+            assert r["accepted"], r
+        before = data(await client.call_tool("solve", {"workspace": ws}))["result"]
+        assert before["status"] == "unsolvable", before
+        res = await client.call_tool("debug", {"workspace": ws})
+        out = data(res)
+        assert not res.is_error, out
+        assert out["outcome"] == "fixed", out
+        assert out["solve"]["status"] == "solved" and out["solve"]["validation"]["valid"] is True
+        rnd = out["rounds"][0]
+        assert rnd["accepted"] and rnd["stage"] == "domain" and rnd["version"] == 2
+        assert "+" + BROKEN_LINE.strip() in rnd["diff"].replace("+    ", "+")
+        assert rnd["passages"], "the debugger retrieved no documentation"
+        assert "## Documentation passages" in requests[0].messages[-1].content
+        assert out["llm_usage"]["calls"] == 1
+        history = (await client.read_resource(f"tapas://workspaces/{ws}/history")).contents[0].text
+        assert '"author": "debugger"' in history
+
+
+async def test_debug_without_llm_is_a_clear_error(server, monkeypatch):
+    for key in ("TAPAS_LLM_PROVIDER", "TAPAS_LLM_MODEL"):
+        monkeypatch.delenv(key, raising=False)
+    async with Client(server) as client:
+        ws = data(await client.call_tool("generate_domain", {"code": (EXAMPLES / "domain.py").read_text()}))["workspace"]
+        r = await client.call_tool("debug", {"workspace": ws})
+        assert r.is_error and data(r)["error"]["code"] == "llm_not_configured"
