@@ -887,15 +887,8 @@ class WorkspaceStore:
 
     def latest_build(self, ws: str) -> BuildRecord | None:
         """The most recently recorded build, or None."""
-        validate_workspace_id(ws)
-        with self._tx(write=False) as conn:
-            self._require(conn, ws)
-            row = conn.execute(
-                "SELECT id, workspace_id, created_at, ok, data, sources FROM builds WHERE workspace_id = ? "
-                "ORDER BY id DESC LIMIT 1",
-                (ws,),
-            ).fetchone()
-        return None if row is None else self._build(row)
+        builds = self.builds(ws, limit=1)
+        return builds[0] if builds else None
 
     def builds(self, ws: str, limit: int = 20) -> list[BuildRecord]:
         """Recorded builds, newest first."""
