@@ -121,6 +121,8 @@ class StageOutcome(_M):
     fix_rounds: int = Field(default=0, description="validation failures fed back to the agent")
     issues: list[CodeIssue] = Field(default_factory=list)
     note: str | None = None
+    memories: list[str] = Field(default_factory=list,
+                                description="procedural memories retrieved for this task and given to the agent")
 
 
 class NeedsInput(TapasError):
