@@ -12,46 +12,19 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Literal
-
 import anyio
-from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.errors import InvalidInput, NotFound
-from tapas_mcp.llm.usage import UsageSnapshot
 from tapas_mcp.ops.authoring import current_parts, submit_stage
+from tapas_mcp.ops.models import DebugResult, DebugRound, SolveOutcome
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
-from tapas_mcp.results import CodeIssue, SolveResult
+from tapas_mcp.results import CodeIssue
 
-__all__ = ["DebugRound", "DebugResult", "debug_workspace", "retriever_for"]
+__all__ = ["DebugRound", "DebugResult", "debug_workspace", "retriever_for", "solve_with_debug"]
 
 _RETRIEVERS: dict[str, object] = {}
 _RETRIEVER_LOCK = threading.Lock()
-
-
-class DebugRound(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    failure: str = Field(description="what failed before this round")
-    stage: str | None = Field(default=None, description="the part the debugger changed")
-    passages: list[str] = Field(default_factory=list, description="ids of the retrieved passages (cited first)")
-    rationale: str = ""
-    diff: str = ""
-    accepted: bool = Field(default=False, description="the proposal passed the checks and is the new version")
-    version: int | None = None
-    issues: list[CodeIssue] = Field(default_factory=list, description="why a proposal was rejected")
-
-
-class DebugResult(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    workspace: str
-    outcome: Literal["fixed", "already_ok", "not_fixed"]
-    rounds: list[DebugRound] = Field(default_factory=list)
-    solve: SolveResult | None = Field(default=None, description="the last solve (after the last accepted fix)")
-    llm_usage: UsageSnapshot = Field(default_factory=UsageSnapshot)
-    elapsed_s: float = 0.0
 
 
 def retriever_for(rt: Runtime):
@@ -129,3 +102,44 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
         workspace=workspace, outcome="fixed" if failure is None else "not_fixed", rounds=rounds, solve=result,
         llm_usage=services.meter.snapshot().since(before), elapsed_s=time.perf_counter() - started,
     )
+
+
+#: planner outcomes that point at a modelling error (a timeout does not)
+_MODEL_FAILURES = {"unsolvable", "unsupported", "error"}
+
+
+async def solve_with_debug(rt: Runtime, *, workspace: str | None, services=None, **solve_args) -> SolveOutcome:
+    """``planning_ops.solve``; for a UP-code workspace whose model fails to build, is unsolvable /
+    unsupported / errors, or yields an invalid plan, run the solver-debugger (when an LLM is
+    configured) and return the repaired solve with the debugger's rounds in ``debug``."""
+    from tapas_mcp.ops import planning_ops
+    from tapas_mcp.ops.llm_ops import services_for
+
+    services = services or services_for(rt)
+    can_debug = (workspace is not None and solve_args.get("domain_pddl") is None and services.configured
+                 and "domain" in current_parts(rt, workspace))
+    try:
+        out = await planning_ops.solve(rt, workspace=workspace, **solve_args)
+    except InvalidInput:
+        if not can_debug:
+            raise
+        dbg = await debug_workspace(rt, workspace, services=services)
+        if dbg.solve is None:
+            raise
+        versions = rt.store.current_versions(workspace)
+        src = {s: versions[s] for s in api.STAGES if s in versions}
+        plan_id = rt.store.record_plan(workspace, dbg.solve.model_dump(mode="json"), src, origin="code")
+        return SolveOutcome(workspace=workspace, source="code", source_versions=src, result=dbg.solve,
+                            plan_id=plan_id, debug=dbg)
+    res = out.result
+    failed = res.status in _MODEL_FAILURES or (res.status == "solved" and res.validation is not None
+                                               and res.validation.valid is False)
+    if not (can_debug and out.source == "code" and failed):
+        return out
+    dbg = await debug_workspace(rt, workspace, services=services)
+    if dbg.outcome == "fixed" and dbg.solve is not None:
+        versions = rt.store.current_versions(workspace)
+        src = {s: versions[s] for s in api.STAGES}
+        plan_id = rt.store.record_plan(workspace, dbg.solve.model_dump(mode="json"), src, origin="code")
+        return out.model_copy(update={"result": dbg.solve, "source_versions": src, "plan_id": plan_id, "debug": dbg})
+    return out.model_copy(update={"debug": dbg})

@@ -6,6 +6,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from tapas_mcp.llm.usage import UsageSnapshot
 from tapas_mcp.results import (
     CodeIssue,
     ErrorInfo,
@@ -18,6 +19,8 @@ from tapas_mcp.results import (
 
 __all__ = [
     "AuthoringResult",
+    "DebugRound",
+    "DebugResult",
     "DownstreamCheck",
     "PDDLLoadResult",
     "SolveOutcome",
@@ -68,6 +71,26 @@ class PDDLLoadResult(_Out):
     elapsed_s: float = 0.0
 
 
+class DebugRound(_Out):
+    failure: str = Field(description="what failed before this round")
+    stage: str | None = Field(default=None, description="the part the debugger changed")
+    passages: list[str] = Field(default_factory=list, description="ids of the retrieved passages (cited first)")
+    rationale: str = ""
+    diff: str = ""
+    accepted: bool = Field(default=False, description="the proposal passed the checks and is the new version")
+    version: int | None = None
+    issues: list[CodeIssue] = Field(default_factory=list, description="why a proposal was rejected")
+
+
+class DebugResult(_Out):
+    workspace: str
+    outcome: Literal["fixed", "already_ok", "not_fixed"]
+    rounds: list[DebugRound] = Field(default_factory=list)
+    solve: SolveResult | None = Field(default=None, description="the last solve (after the last accepted fix)")
+    llm_usage: UsageSnapshot = Field(default_factory=UsageSnapshot)
+    elapsed_s: float = 0.0
+
+
 class SolveOutcome(_Out):
     workspace: str
     created_workspace: bool = False
@@ -75,6 +98,8 @@ class SolveOutcome(_Out):
     source_versions: dict[str, int] = Field(default_factory=dict)
     result: SolveResult
     plan_id: int | None = None
+    debug: DebugResult | None = Field(
+        default=None, description="the solver-debugger's rounds when solve invoked it after a modelling failure")
 
 
 class ValidateOutcome(_Out):

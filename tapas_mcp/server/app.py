@@ -278,16 +278,24 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         problem_pddl: PDDLArg = None,
         planner: PlannerArg = "auto",
         timeout_s: TimeoutArg = None,
+        debug: Annotated[bool, Field(description="on a modelling failure of a UP-code workspace (does not build, "
+                                                 "unsolvable, unsupported, invalid plan) run the solver-debugger "
+                                                 "(needs an LLM; skipped without one)")] = True,
     ) -> Annotated[CallToolResult, SolveOutcome]:
         """Compute a plan for the workspace's model (or for PDDL text given here, stored in a new or the
         given workspace) and validate it. Returns status (solved / unsolvable / timeout / unsupported /
-        error), which planner ran and why, the steps, cost, timings and the validation."""
+        error), which planner ran and why, the steps, cost, timings and the validation. For UP-code
+        workspaces a modelling failure invokes the solver-debugger (see `debug`) when an LLM is configured."""
         return await _call(
             ctx, "solve", workspace,
             {"domain_chars": _size(domain_pddl), "problem_chars": _size(problem_pddl), "planner": planner,
              "timeout_s": timeout_s},
-            lambda rt: planning_ops.solve(rt, workspace=workspace, domain_pddl=domain_pddl,
-                                          problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s),
+            lambda rt: (debug_ops.solve_with_debug(rt, workspace=workspace, domain_pddl=domain_pddl,
+                                                   problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s,
+                                                   services=tools_agents.services_from_holder(holder, rt))
+                        if debug else
+                        planning_ops.solve(rt, workspace=workspace, domain_pddl=domain_pddl,
+                                           problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s)),
         )
 
     @mcp.tool(annotations=_READ_ONLY, title="Validate a plan")

@@ -50,7 +50,7 @@ async def test_debug_fixes_an_unsolvable_model_and_keeps_history(server):
         for stage, tool in (("initial_state", "generate_initial_state"), ("goal", "generate_goal")):
             r = data(await client.call_tool(tool, {"workspace": ws, "code": (EXAMPLES / f"{stage}.py").read_text()}))
             assert r["accepted"], r
-        before = data(await client.call_tool("solve", {"workspace": ws}))["result"]
+        before = data(await client.call_tool("solve", {"workspace": ws, "debug": False}))["result"]
         assert before["status"] == "unsolvable", before
         res = await client.call_tool("debug", {"workspace": ws})
         out = data(res)
@@ -74,3 +74,22 @@ async def test_debug_without_llm_is_a_clear_error(server, monkeypatch):
         ws = data(await client.call_tool("generate_domain", {"code": (EXAMPLES / "domain.py").read_text()}))["workspace"]
         r = await client.call_tool("debug", {"workspace": ws})
         assert r.is_error and data(r)["error"]["code"] == "llm_not_configured"
+
+
+async def test_solve_invokes_the_debugger_on_a_modelling_failure_unless_told_not_to(server):
+    domain = (EXAMPLES / "domain.py").read_text()
+    requests: list[LLMRequest] = []
+    tools_agents.register(server, {"llm_backend_factory": lambda agent: _fixer(requests)})
+    async with Client(server) as client:
+        ws = data(await client.call_tool("generate_domain", {"code": domain.replace(BROKEN_LINE, "")}))["workspace"]
+        for stage, tool in (("initial_state", "generate_initial_state"), ("goal", "generate_goal")):
+            assert data(await client.call_tool(tool, {"workspace": ws,
+                                                      "code": (EXAMPLES / f"{stage}.py").read_text()}))["accepted"]
+        plain = data(await client.call_tool("solve", {"workspace": ws, "debug": False}))
+        assert plain["result"]["status"] == "unsolvable" and plain.get("debug") is None and not requests
+        auto = data(await client.call_tool("solve", {"workspace": ws}))
+        assert auto["result"]["status"] == "solved" and auto["result"]["validation"]["valid"] is True
+        assert auto["debug"]["outcome"] == "fixed" and auto["source_versions"]["domain"] == 2
+        assert len(requests) == 1
+        plan = (await client.read_resource(f"tapas://workspaces/{ws}/plan")).contents[0].text
+        assert "status: solved" in plan
