@@ -25,6 +25,7 @@ from typing import Any, Iterable, Protocol
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.errors import InvalidInput
+from tapas_mcp.planning.analysis import relaxed_unreachable_goals
 from tapas_mcp.results import CodeIssue, CodePart, ErrorInfo, SolveResult, Stage, ValidationResult
 
 __all__ = [
@@ -73,13 +74,14 @@ class Failure(BaseModel):
         return cls(issues=sorted(b.issues, key=is_warning))
 
     @classmethod
-    def from_solve(cls, result: Any, problem: Any = None) -> "Failure":
-        """From a :class:`~tapas_mcp.results.SolveResult`; with the UP ``problem`` an unsolvable
-        result gets the relaxed-reachability facts (:func:`relaxed_unreachable_goals`)."""
+    def from_solve(cls, result: Any, problem: Any = None, *, unreachable: list[str] | None = None) -> "Failure":
+        """From a :class:`~tapas_mcp.results.SolveResult`; an unsolvable result gets the
+        relaxed-reachability facts, computed from the UP ``problem`` (:func:`relaxed_unreachable_goals`)
+        or given as ``unreachable`` (e.g. by the sandbox job of the same name)."""
         r = result if isinstance(result, SolveResult) else SolveResult.model_validate(result)
         facts: list[str] = []
-        if problem is not None and r.status == "unsolvable":
-            missing = relaxed_unreachable_goals(problem)
+        if r.status == "unsolvable" and (problem is not None or unreachable is not None):
+            missing = unreachable if unreachable is not None else relaxed_unreachable_goals(problem)
             if missing:
                 facts = [f"goal atom {a} is unreachable even ignoring delete effects (no action sequence can make it true)" for a in missing]
             elif missing == []:
@@ -196,73 +198,6 @@ def failure_query(f: Failure, max_chars: int = 600) -> str:
 
 
 # -- relaxed reachability -------------------------------------------------------------------
-
-
-def _atoms_of_conjunction(expr: Any) -> tuple[list[Any], bool]:
-    """Positive fluent atoms of a conjunction; ``complete`` is False if anything else was ignored."""
-    out, complete = [], True
-    stack = [expr]
-    while stack:
-        e = stack.pop()
-        if e.is_and():
-            stack.extend(e.args)
-        elif e.is_fluent_exp():
-            out.append(e)
-        elif e.is_bool_constant():
-            if not e.bool_constant_value():
-                complete = False
-        else:
-            complete = False  # negations, disjunctions, comparisons: over-approximated as true
-    return out, complete
-
-
-def relaxed_unreachable_goals(problem: Any, *, max_actions: int = 20000) -> list[str] | None:
-    """Goal atoms not reachable even when delete effects are ignored (None: cannot analyse).
-
-    Grounds the problem with UP's grounder, then computes the delete-relaxed fixpoint from the
-    initial state (negative and non-atomic preconditions are treated as satisfiable, so the
-    answer is sound: a listed atom is truly unreachable). Only for problems with instantaneous
-    actions and boolean fluents.
-    """
-    try:
-        from unified_planning.engines import CompilationKind
-        from unified_planning.shortcuts import Compiler, get_environment
-
-        env = problem.environment if hasattr(problem, "environment") else get_environment()
-        env.credits_stream = None
-        kind = problem.kind
-        if kind.has_continuous_time() or kind.has_discrete_time() or kind.has_int_fluents() or kind.has_real_fluents():
-            return None
-        with Compiler(problem_kind=kind, compilation_kind=CompilationKind.GROUNDING) as grounder:
-            grounded = grounder.compile(problem, CompilationKind.GROUNDING).problem
-    except Exception as exc:  # noqa: BLE001 - analysis is best effort
-        log.debug("relaxed analysis unavailable: %s", exc)
-        return None
-    facts = {str(k) for k, v in grounded.initial_values.items() if v.is_bool_constant() and v.bool_constant_value()}
-    actions = []
-    for a in grounded.actions[:max_actions]:
-        if not hasattr(a, "preconditions"):
-            return None
-        pre: list[str] = []
-        for p in a.preconditions:
-            atoms, _ = _atoms_of_conjunction(p)
-            pre.extend(str(x) for x in atoms)
-        adds = [str(e.fluent) for e in a.effects if e.value.is_bool_constant() and e.value.bool_constant_value()]
-        actions.append((pre, adds))
-    changed = True
-    while changed:
-        changed = False
-        for pre, adds in actions:
-            if all(p in facts for p in pre):
-                new = [x for x in adds if x not in facts]
-                if new:
-                    facts.update(new)
-                    changed = True
-    missing: list[str] = []
-    for g in grounded.goals:
-        atoms, _ = _atoms_of_conjunction(g)
-        missing.extend(str(x) for x in atoms if str(x) not in facts)
-    return sorted(set(missing))
 
 
 # -- the LLM step ---------------------------------------------------------------------------

@@ -52,7 +52,11 @@ async def _diagnose(rt: Runtime, ws: str):
     result = await api.solve_pddl(rt.pool, rt.settings, build.domain_pddl or "", build.problem_pddl or "")
     if result.status == "solved" and result.validation is not None and result.validation.valid:
         return None, result
-    return Failure.from_solve(result), result
+    unreachable = None
+    if result.status == "unsolvable":  # facts, not just "unsolvable", for the LLM
+        unreachable = await api.unreachable_goals(rt.pool, rt.settings, build.domain_pddl or "",
+                                                  build.problem_pddl or "")
+    return Failure.from_solve(result, unreachable=unreachable), result
 
 
 async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, services=None) -> DebugResult:

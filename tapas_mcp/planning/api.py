@@ -28,7 +28,7 @@ from tapas_mcp.results import (
     ValidationResult,
 )
 
-__all__ = ["STAGES", "build_model", "parse_pddl", "solve_pddl", "validate_pddl", "ParsedPDDL"]
+__all__ = ["STAGES", "build_model", "parse_pddl", "solve_pddl", "validate_pddl", "unreachable_goals", "ParsedPDDL"]
 
 STAGES: tuple[Stage, ...] = ("domain", "initial_state", "goal")
 
@@ -218,3 +218,14 @@ async def validate_pddl(
         raise _pddl_error(exc) from None
     _raise_job_error(raw)
     return ValidationResult.model_validate(raw)
+
+
+async def unreachable_goals(pool, settings: Settings, domain: str, problem: str) -> list[str] | None:
+    """Goal atoms unreachable even ignoring delete effects (None: the analysis does not apply or failed)."""
+    try:
+        raw = await pool.run_async("unreachable_goals", {"domain": domain, "problem": problem}, profile="code",
+                                   timeout_s=settings.sandbox_wall_s, cpu_s=settings.sandbox_cpu_s,
+                                   memory_mb=settings.sandbox_memory_mb)
+    except (JobTimeout, JobFailed):
+        return None
+    return raw.get("unreachable") if isinstance(raw, dict) else None

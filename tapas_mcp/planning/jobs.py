@@ -80,6 +80,13 @@ def _validate(payload: dict) -> dict:
     return job_validate(payload)
 
 
+def _unreachable_goals(payload: dict) -> dict:
+    """``{"domain", "problem"}`` -> ``{"unreachable": [goal atoms] | None}`` (tapas_mcp.planning.analysis)."""
+    from tapas_mcp.planning.analysis import job_unreachable_goals
+
+    return job_unreachable_goals(payload)
+
+
 JOBS: dict[str, Callable[[dict], dict]] = {
     "ping": _ping,
     "up_selftest": _up_selftest,
@@ -87,6 +94,7 @@ JOBS: dict[str, Callable[[dict], dict]] = {
     "parse_pddl": _parse_pddl,
     "solve": _solve,
     "validate": _validate,
+    "unreachable_goals": _unreachable_goals,
 }
 
 #: modules the zygote imports before forking (handlers' implementation modules)
@@ -95,3 +103,5 @@ PRELOAD: list[str] = ["tapas_mcp.planning.model"]
 PRELOAD += ["tapas_mcp.planning.pddl_io", "tapas_mcp.planning.solver", "tapas_mcp.planning.validate",
             "tapas_mcp.planning._up", "pyparsing", "unified_planning.io", "unified_planning.engines.plan_validator",
             "unified_planning.engines.sequential_simulator", "unified_planning.model.walkers"]
+# unreachable_goals: the delete-relaxed reachability analysis and UP's grounder
+PRELOAD += ["tapas_mcp.planning.analysis", "unified_planning.engines.compilers.grounder"]

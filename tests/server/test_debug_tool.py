@@ -61,7 +61,10 @@ async def test_debug_fixes_an_unsolvable_model_and_keeps_history(server):
         assert rnd["accepted"] and rnd["stage"] == "domain" and rnd["version"] == 2
         assert "+" + BROKEN_LINE.strip() in rnd["diff"].replace("+    ", "+")
         assert rnd["passages"], "the debugger retrieved no documentation"
-        assert "## Documentation passages" in requests[0].messages[-1].content
+        prompt = requests[0].messages[-1].content
+        assert "## Documentation passages" in prompt
+        # the unsolvable model was analysed in the sandbox first: the LLM gets facts, not just "unsolvable"
+        assert "package_at(letter, office) is unreachable even ignoring delete effects" in prompt
         assert out["llm_usage"]["calls"] == 1
         history = (await client.read_resource(f"tapas://workspaces/{ws}/history")).contents[0].text
         assert '"author": "debugger"' in history
