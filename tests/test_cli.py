@@ -13,7 +13,7 @@ from tapas_mcp.config import load_settings
 from tapas_mcp.errors import ConfigError
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["serve", "--help"], ["demo", "--help"]])
+@pytest.mark.parametrize("argv", [["--help"], ["serve", "--help"], ["demo", "--help"], ["index", "--help"]])
 def test_help(argv):
     out = subprocess.run([sys.executable, "-m", "tapas_mcp", *argv], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0
@@ -43,3 +43,12 @@ def test_settings_layering(tmp_path):
     (tmp_path / "config.toml").write_text("no_such_key = 1\n")
     with pytest.raises(ConfigError):
         load_settings(env={"TAPAS_HOME": str(tmp_path)})
+
+
+def test_index_command_builds_the_retrieval_index(tmp_path):
+    env = {**{k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}, "TAPAS_HOME": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-m", "tapas_mcp", "index"], capture_output=True, text=True,
+                         timeout=600, env=env, stdin=subprocess.DEVNULL)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "%]" in out.stderr  # progress on stderr
+    assert (tmp_path / "rag").is_dir()

@@ -47,6 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
                                       "colour+size blocksworld in client-authored mode, solve it with a numeric "
                                       "planner, validate and print the plan.")
     demo.add_argument("--home", default=None, help="data directory for the demo (default: a fresh temp dir)")
+
+    index = sub.add_parser("index", help="build the UP documentation index for the debugger (else built at first use)",
+                           description="Build (or, with --force, rebuild) the retrieval index over the installed "
+                                       "Unified Planning documentation and the project's cookbook, under TAPAS_HOME. "
+                                       "Progress goes to stderr.")
+    index.add_argument("--force", action="store_true", help="rebuild even when the index is current")
     return parser
 
 
@@ -61,6 +67,10 @@ def main(argv: list[str] | None = None) -> int:
         from tapas_mcp.cli.demo import run_demo
 
         return run_demo(home=args.home)
+    if command == "index":
+        from tapas_mcp.rag.index import main as index_main
+
+        return index_main(["--force"] if args.force else [])
     parser.error(f"unknown command {command}")  # pragma: no cover
     return 2
 
