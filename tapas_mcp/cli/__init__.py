@@ -1,4 +1,4 @@
-"""Command line: ``tapas-mcp [serve [--http ...]] | demo``.
+"""Command line: ``tapas-mcp [serve [--http ...]] | demo | index | bench NAME``.
 
 Run bare, ``tapas-mcp`` serves MCP over stdio (so client configs stay one line). In stdio mode
 nothing but protocol bytes reaches stdout: logs go to stderr, and the SDK diverts fd 1 to stderr
@@ -53,6 +53,14 @@ def build_parser() -> argparse.ArgumentParser:
                                        "Unified Planning documentation and the project's cookbook, under TAPAS_HOME. "
                                        "Progress goes to stderr.")
     index.add_argument("--force", action="store_true", help="rebuild even when the index is current")
+
+    from tapas_mcp.bench import BENCHMARKS
+
+    bench = sub.add_parser("bench", help="run a benchmark (llmp, report, adapt, system, reliability)",
+                           description="Run a benchmark; 'tapas-mcp bench NAME --help' lists its options. "
+                                       + " ".join(f"{k}: {v[1]}." for k, v in BENCHMARKS.items()))
+    bench.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")
+    bench.add_argument("bench_args", nargs=argparse.REMAINDER, help="options of that benchmark")
     return parser
 
 
@@ -71,8 +79,26 @@ def main(argv: list[str] | None = None) -> int:
         from tapas_mcp.rag.index import main as index_main
 
         return index_main(["--force"] if args.force else [])
+    if command == "bench":
+        return _bench(args.name, args.bench_args)
     parser.error(f"unknown command {command}")  # pragma: no cover
     return 2
+
+
+def _bench(name: str, argv: list[str]) -> int:
+    import importlib
+
+    from tapas_mcp.bench import BENCHMARKS
+
+    module_name = f"tapas_mcp.bench.{BENCHMARKS[name][0]}"
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name != module_name:
+            raise
+        print(f"tapas-mcp bench {name}: not available in this version", file=sys.stderr)
+        return 2
+    return int(module.main(list(argv)) or 0)
 
 
 def _serve(args: argparse.Namespace) -> int:

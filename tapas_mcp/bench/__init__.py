@@ -1,0 +1,19 @@
+"""Benchmarks: ``tapas-mcp bench llmp|report|adapt|system|reliability``.
+
+The top layer beside ``server`` and ``cli``: benchmarks drive the product through its plain
+functions (``ops``) or over MCP, never the other way round. Each benchmark is a module here with
+``main(argv: list[str]) -> int``; :data:`BENCHMARKS` maps the subcommand to its module.
+"""
+
+from __future__ import annotations
+
+__all__ = ["BENCHMARKS"]
+
+#: subcommand -> (module under tapas_mcp.bench, one-line help)
+BENCHMARKS: dict[str, tuple[str, str]] = {
+    "llmp": ("llmp", "the paper's LLM+P protocol on the 7 domains (Table I), validated against ground truth"),
+    "report": ("report", "re-render the Markdown table and PNG chart of a benchmark from its JSON records"),
+    "adapt": ("adapt", "the paper's novel-constraint experiment (Table III): colour/size/battery goals"),
+    "system": ("system", "our own costs side by side: MCP vs direct solve, sandbox, stdio, memory, skills"),
+    "reliability": ("reliability", "hostile input, load, crash-restart and provider-fault figures"),
+}
