@@ -1,0 +1,18 @@
+(define (problem bw-colour-p01)
+ (:domain blocksworld-colour)
+ (:objects b1 b2 b3 - block blue green red - colour)
+ (:init
+   (on-table b1)
+   (on b2 b1)
+   (clear b2)
+   (on-table b3)
+   (clear b3)
+   (arm-empty)
+   (has-colour b1 red)
+   (has-colour b2 green)
+   (has-colour b3 blue)
+ )
+ (:goal (and
+    (on b3 b1)
+ ))
+)

@@ -1,0 +1,18 @@
+(define (problem grippers-battery-p01)
+ (:domain grippers-battery)
+ (:objects room1 room2 - room ball1 ball2 - ball robot1 - robot left1 right1 - gripper)
+ (:init
+   (at-robby robot1 room1)
+   (at ball1 room1)
+   (at ball2 room1)
+   (free robot1 left1)
+   (free robot1 right1)
+   (= (battery robot1) 30)
+   (= (move-cost) 10)
+ )
+ (:goal (and
+    (at ball1 room2)
+    (at ball2 room2)
+    (>= (battery robot1) 20)
+ ))
+)

@@ -1,0 +1,18 @@
+(define (problem grippers-battery-p02)
+ (:domain grippers-battery)
+ (:objects room1 room2 room3 - room ball1 ball2 - ball robot1 - robot left1 right1 - gripper)
+ (:init
+   (at-robby robot1 room1)
+   (at ball1 room1)
+   (at ball2 room2)
+   (free robot1 left1)
+   (free robot1 right1)
+   (= (battery robot1) 25)
+   (= (move-cost) 5)
+ )
+ (:goal (and
+    (at ball1 room3)
+    (at ball2 room3)
+    (>= (battery robot1) 10)
+ ))
+)

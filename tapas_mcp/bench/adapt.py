@@ -1,0 +1,662 @@
+"""``tapas-mcp bench adapt``: the paper's novel-constraint experiment (its Table III) on our own data.
+
+Four sets of five problems in ``resources/benchmarks/adapt/<set>/`` (written for this project):
+blocksworld with a colour goal, blocksworld with a size goal and a stacking constraint, grippers
+with a battery goal and a move cost, floortile with a battery goal and move/paint costs. Each
+problem gives the agents a natural-language domain, an initial state that *withholds* facts (the
+colours, sizes or battery levels), and a task; the withheld facts are what a simulated user
+answers when the agents ask. Each problem has a ground-truth PDDL model (numeric where needed).
+
+Per problem the runner drives ``ops.llm_ops.plan_task`` (domain → initial state → goal → solve),
+answers the agents' questions (``--answer-mode answers``: the MCP path without elicitation,
+needs_input → a second call with ``answers``; ``elicit``: the elicitation callback inside the
+call), maps the plan's action and object names onto the ground-truth model and validates it there
+(UP's validator, numeric constraints included). It counts **assumed instead of asked**: a withheld
+fact that no question asked for although the agents committed an initial state anyway (and
+whether the assumed value happened to equal the withheld one).
+
+Why a simulated user matches questions to facts by keywords: question ids and wording are the
+LLM's own. A question matches a fact when all of the fact's ``match`` patterns occur in it; a
+question that names only the group (``"what colour is each block?"``) gets all facts of the group
+as one text answer. Unmatched questions are answered "unknown" and reported.
+
+Options mirror ``bench llmp``: ``--sets``, ``--problems``, ``--repetitions``, ``--model`` (one or
+more model names over the ``TAPAS_LLM_*`` configuration), ``--scripted FILE`` (ScriptedBackend
+replies per problem: the mechanics, never a capability claim), ``--out`` (records.jsonl,
+results.json, report.md; resumable: finished records are kept and skipped).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import itertools
+import json
+import os
+import re
+import sys
+import tempfile
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from tapas_mcp.errors import InvalidInput, TapasError
+from tapas_mcp.results import PlanStep, ValidationResult
+
+__all__ = [
+    "DATA_DIR", "PAPER_TABLE_III", "PAPER_SOURCE", "AdaptFact", "AdaptProblem", "AdaptSet", "load_sets",
+    "SimulatedUser", "GroundTruth", "GTCheck", "map_plan", "probe_fact", "run_problem", "summarise",
+    "render_markdown", "main",
+]
+
+DATA_DIR = Path(__file__).resolve().parents[2] / "resources" / "benchmarks" / "adapt"
+SET_ORDER = ("bw_colour", "bw_size", "grippers_battery", "floortile_battery")
+
+#: The paper's Table III (success rate, GPT-4o), transcribed from tapas-paper.tex.
+PAPER_TABLE_III: dict[str, float] = {"bw_colour": 100.0, "bw_size": 90.0, "grippers_battery": 100.0,
+                                     "floortile_battery": 70.0}
+PAPER_SOURCE = ("shared/paper/tapas-paper.tex lines 539-542 (Table III, tab:adaptability-results): "
+                "Blocksworld color-based goal 100%, size-based goal and action 90%, Grippers battery level "
+                "goal and action 100%, Floortile battery level goal and action 70%")
+
+
+# ------------------------------------------------------------------------------------ data
+
+
+class _M(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class AdaptFact(_M):
+    """A fact the initial-state text withholds; the simulated user knows it."""
+
+    id: str
+    value: str | int | float
+    match: list[str] = Field(description="regexes that must all occur in a question for it to ask this fact")
+    group: list[str] = Field(default_factory=list, description="regexes of the fact's group (a question asking all)")
+    probe: dict[str, Any] = Field(default_factory=dict,
+                                  description="how to find the fact in a generated problem PDDL: "
+                                              "{'atom': [tokens]} or {'numeric': regex, 'args': [tokens]}")
+
+
+class AdaptProblem(_M):
+    id: str
+    gt_problem: str
+    initial_state_nl: str
+    task_nl: str
+    facts: list[AdaptFact]
+    notes: str = ""
+
+
+class AdaptSet(_M):
+    name: str
+    title: str
+    constraint: str
+    paper_success_pct: float
+    domain_nl: str
+    gt_domain: str
+    action_aliases: dict[str, list[str]] = Field(default_factory=dict)
+    problems: list[AdaptProblem]
+    root: Path | None = Field(default=None, exclude=True)
+
+    def domain_pddl(self) -> str:
+        return (self.root / self.gt_domain).read_text(encoding="utf-8")
+
+    def problem_pddl(self, p: AdaptProblem) -> str:
+        return (self.root / p.gt_problem).read_text(encoding="utf-8")
+
+
+def load_sets(root: Path | str = DATA_DIR, names: list[str] | None = None) -> list[AdaptSet]:
+    """The sets under ``root`` (all, or ``names`` in that order); bad data -> InvalidInput."""
+    root = Path(root)
+    available = sorted(p.name for p in root.iterdir() if (p / "set.json").is_file()) if root.is_dir() else []
+    wanted = names or [n for n in SET_ORDER if n in available] + [n for n in available if n not in SET_ORDER]
+    unknown = [n for n in wanted if n not in available]
+    if unknown:
+        raise InvalidInput(f"unknown adapt set(s): {', '.join(unknown)}", hint=f"available: {', '.join(available)}")
+    out = []
+    for n in wanted:
+        path = root / n / "set.json"
+        try:
+            s = AdaptSet.model_validate({**json.loads(path.read_text(encoding="utf-8")), "root": root / n})
+        except (ValueError, ValidationError) as exc:
+            raise InvalidInput(f"{path}: not a valid adapt set: {str(exc)[:300]}") from None
+        for f in [s.gt_domain] + [p.gt_problem for p in s.problems]:
+            if not (root / n / f).is_file():
+                raise InvalidInput(f"{path}: missing ground-truth file {f}")
+        out.append(s)
+    return out
+
+
+# ------------------------------------------------------------------------------------ the user
+
+
+def _words(text: str) -> str:
+    return " " + re.sub(r"[^a-z0-9]+", " ", text.lower()) + " "
+
+
+class SimulatedUser:
+    """Answers the agents' questions from the withheld facts (see the module docstring)."""
+
+    def __init__(self, facts: list[AdaptFact]) -> None:
+        self.facts = facts
+        self.asked: dict[str, list[str]] = {f.id: [] for f in facts}  # fact id -> question ids
+        self.unmatched: list[str] = []
+        self.questions: list[dict[str, str]] = []
+
+    def _matches(self, patterns: list[str], text: str) -> bool:
+        return bool(patterns) and all(re.search(p, text) for p in patterns)
+
+    def answer(self, questions: list[Any]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for q in questions:
+            qid, qtext, qtype = q.id, q.question, getattr(q, "type", "string")
+            self.questions.append({"id": qid, "question": qtext, "type": qtype})
+            text = _words(qid + " " + qtext)
+            hits = [f for f in self.facts if self._matches(f.match, text)]
+            if not hits:
+                hits = [f for f in self.facts if self._matches(f.group, text)]
+                if len(hits) > 1:  # one question for the whole group: a text answer naming each
+                    for f in hits:
+                        self.asked[f.id].append(qid)
+                    out[qid] = "; ".join(f"{f.id.split('_', 1)[-1]}: {f.value}" for f in hits)
+                    continue
+            if not hits:
+                self.unmatched.append(qid)
+                out[qid] = "unknown"
+                continue
+            f = hits[0]
+            self.asked[f.id].append(qid)
+            out[qid] = _typed(f.value, qtype)
+        return out
+
+    def facts_asked(self) -> dict[str, bool]:
+        return {k: bool(v) for k, v in self.asked.items()}
+
+
+def _typed(value: Any, qtype: str) -> Any:
+    try:
+        if qtype == "integer":
+            return int(value)
+        if qtype == "number":
+            return float(value)
+    except (TypeError, ValueError):
+        pass
+    if qtype == "boolean":
+        return bool(value)
+    return value if qtype in ("integer", "number") else str(value)
+
+
+def probe_fact(problem_pddl: str, fact: AdaptFact) -> bool | None:
+    """Does the generated problem PDDL hold ``fact``'s value? None: the fact is not found at all."""
+    text = problem_pddl.lower()
+    pr = fact.probe
+    if "atom" in pr:
+        toks = [str(t).lower() for t in pr["atom"]]
+        atoms = re.findall(r"\(([^()]*)\)", text)
+        subject = [a for a in atoms if toks[0] in a.split()]
+        if not subject:
+            return None
+        return any(all(t in a.split() for t in toks) for a in atoms)
+    if "numeric" in pr:
+        rx = re.compile(r"\(\s*=\s*\(\s*([^()\s]+)([^()]*)\)\s*(-?\d+(?:\.\d+)?)\s*\)")
+        args = [str(a).lower() for a in pr.get("args") or []]
+        found = [(float(m.group(3))) for m in rx.finditer(text)
+                 if re.search(pr["numeric"], m.group(1)) and all(a in m.group(2).split() for a in args)]
+        if not found:
+            return None
+        return any(abs(v - float(fact.value)) < 1e-9 for v in found)
+    return None
+
+
+# ------------------------------------------------------------------------------------ ground truth
+
+
+def _norm(name: str) -> str:
+    return re.sub(r"[^a-z0-9]", "", name.lower())
+
+
+class GTCheck(_M):
+    valid: bool
+    reason: str | None = None
+    category: str = Field(description="valid, invalid_plan or unmappable")
+    mapped_plan: list[str] = Field(default_factory=list)
+
+
+@dataclass
+class GroundTruth:
+    """A parsed ground-truth problem with the name tables the mapping needs."""
+
+    aset: AdaptSet
+    problem_spec: AdaptProblem
+    up_problem: Any = None
+    actions: dict[str, list[Any]] = field(default_factory=dict)  # original name -> UP parameters
+    objects: dict[str, Any] = field(default_factory=dict)  # normalised name -> UP object
+    names: Any = None
+
+    @classmethod
+    def load(cls, aset: AdaptSet, p: AdaptProblem) -> "GroundTruth":
+        from tapas_mcp.planning.pddl_io import names_of, parse_pddl
+
+        up = parse_pddl(aset.domain_pddl(), aset.problem_pddl(p))
+        names = names_of(up)
+        gt = cls(aset, p, up, names=names)
+        gt.actions = {names.action(a.name): list(a.parameters) for a in up.actions}
+        gt.objects = {_norm(names.obj(o.name)): o for o in up.all_objects}
+        return gt
+
+    def solve(self, timeout_s: float = 60.0):
+        from tapas_mcp.planning.solver import solve_problem
+
+        return solve_problem(self.up_problem, "auto", timeout_s)
+
+    def validate(self, steps: list[PlanStep]) -> ValidationResult:
+        from tapas_mcp.planning.validate import validate_plan
+
+        return validate_plan(self.up_problem, steps)
+
+    def check(self, steps: list[PlanStep]) -> GTCheck:
+        """Map a generated plan onto this model and validate it (numeric constraints included)."""
+        mapped, why = map_plan(steps, self)
+        if mapped is None:
+            return GTCheck(valid=False, reason=why, category="unmappable")
+        res = self.validate(mapped)
+        return GTCheck(valid=bool(res.valid), reason=None if res.valid else res.reason,
+                       category="valid" if res.valid else "invalid_plan", mapped_plan=[s.text() for s in mapped])
+
+
+def _action_candidates(gen_name: str, gt: GroundTruth) -> list[str]:
+    n = _norm(gen_name)
+    exact = [a for a in gt.actions if _norm(a) == n]
+    alias = [a for a, al in gt.aset.action_aliases.items() if a in gt.actions and n in {_norm(x) for x in al}]
+    loose = [a for a in gt.actions if a not in exact + alias and (_norm(a) in n or n in _norm(a)) and len(n) >= 2]
+    return list(dict.fromkeys(exact + alias + sorted(loose, key=lambda a: -len(a))))
+
+
+def _fits(params: list[Any], objs: list[Any]) -> bool:
+    return all(p.type.is_compatible(o.type) for p, o in zip(params, objs))
+
+
+def _groundings(step: PlanStep, gt: GroundTruth) -> tuple[list[PlanStep], str]:
+    """Candidate ground-truth steps for one generated step, best first."""
+    acts = _action_candidates(step.action, gt)
+    if not acts:
+        return [], f"no ground-truth action for {step.action!r} (known: {', '.join(gt.actions)})"
+    objs = [gt.objects[_norm(a)] for a in step.args if _norm(a) in gt.objects]
+    out: list[PlanStep] = []
+    for act in acts:
+        params = gt.actions[act]
+        k = len(params)
+        if len(objs) < k:
+            continue
+        seen = set()
+        # order-preserving choices first (extra arguments dropped), then other orders
+        options = itertools.chain(itertools.combinations(objs, k), itertools.permutations(objs, k))
+        for choice in itertools.islice(options, 2000):
+            key = tuple(o.name for o in choice)
+            if key in seen or not _fits(params, list(choice)):
+                continue
+            seen.add(key)
+            out.append(PlanStep(index=step.index, action=act, args=[gt.names.obj(o.name) for o in choice]))
+    if not out:
+        return [], (f"step {step.index} {step.text()}: no argument assignment fits the ground-truth action(s) "
+                    f"{', '.join(acts)}")
+    return out, ""
+
+
+def map_plan(steps: list[PlanStep], gt: GroundTruth) -> tuple[list[PlanStep] | None, str]:
+    """Generated plan -> ground-truth names. Where several groundings fit a step, the first one
+    applicable in the simulated ground-truth state is taken (the others stay possible only when
+    none applies, so validation reports the failing step). None + reason when a step cannot map."""
+    from unified_planning.engines.sequential_simulator import UPSequentialSimulator
+
+    from tapas_mcp.planning.validate import _StepError, to_up_plan
+
+    sim = UPSequentialSimulator(gt.up_problem, error_on_failed_checks=False)
+    state = sim.get_initial_state()
+    mapped: list[PlanStep] = []
+    for st in steps:
+        cands, why = _groundings(st, gt)
+        if not cands:
+            return None, why
+        chosen = cands[0]
+        for c in cands:
+            try:
+                ai = to_up_plan(gt.up_problem, [c]).actions[0]
+            except _StepError:
+                continue
+            if state is not None and sim.is_applicable(state, ai):
+                chosen = c
+                break
+        mapped.append(chosen.model_copy(update={"index": len(mapped)}))
+        if state is not None:
+            try:
+                ai = to_up_plan(gt.up_problem, [chosen]).actions[0]
+                state = sim.apply(state, ai) if sim.is_applicable(state, ai) else None
+            except Exception:
+                state = None
+    return mapped, ""
+
+
+# ------------------------------------------------------------------------------------ the runner
+
+
+def _q(obj: Any) -> list[Any]:
+    return list(getattr(obj, "questions", None) or [])
+
+
+async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_mode: str = "answers",
+                      max_rounds: int = 4, gt: GroundTruth | None = None) -> dict[str, Any]:
+    """One problem through plan_task with the simulated user; a JSON-able record."""
+    from tapas_mcp.ops import llm_ops, planning_ops
+
+    gt = gt or GroundTruth.load(aset, p)
+    user = SimulatedUser(p.facts)
+    started = time.perf_counter()
+    rec: dict[str, Any] = {"set": aset.name, "problem": p.id, "answer_mode": answer_mode}
+    calls = tokens = 0
+    rounds = 0
+    res = None
+    ws = None
+
+    async def elicit(message: str, questions: list[Any]) -> dict[str, Any]:
+        return user.answer(questions)
+
+    try:
+        res = await llm_ops.plan_task(rt, aset.domain_nl, p.initial_state_nl, p.task_nl, services=services,
+                                      elicit=elicit if answer_mode == "elicit" else None)
+        ws = res.workspace
+        calls, tokens = res.llm_usage.calls, res.llm_usage.total_tokens
+        while res.status == "needs_input" and rounds < max_rounds:
+            rounds += 1
+            answers = user.answer(_q(res))
+            res = await llm_ops.plan_task(rt, None, None, None, workspace=ws, answers=answers, services=services)
+            calls += res.llm_usage.calls
+            tokens += res.llm_usage.total_tokens
+    except TapasError as exc:
+        rec.update(category="llm_error" if exc.code.startswith("llm") else "formulation_error",
+                   reason=f"{exc.code}: {exc.message}"[:500])
+        ws = ws or (exc.details or {}).get("workspace")
+        usage = (exc.details or {}).get("llm_usage") or {}
+        calls += int(usage.get("calls") or 0)
+        tokens += int(usage.get("total_tokens") or 0)
+    rec.update(workspace=ws, rounds=rounds, llm_calls=calls, tokens=tokens)
+    if res is not None and "category" not in rec:
+        rec["status"] = res.status
+        rec["adaptations"] = [{"tool": a.tool, "requester": a.requester, "decision": a.decision} for a in res.adaptations]
+        if res.status == "solved" and res.solve is not None:
+            plan = res.solve.plan
+            if res.plan_truncated and res.plan_id is not None:
+                full = rt.store.latest_plan(ws)
+                plan = [PlanStep.model_validate(s) for s in (full.result.get("plan") if full else [])] or plan
+            chk = gt.check(plan)
+            rec.update(category=chk.category, reason=chk.reason, plan=[s.text() for s in plan],
+                       mapped_plan=chk.mapped_plan, planner=res.solve.planner,
+                       planner_time_s=res.solve.planner_time_s, plan_length=len(plan))
+        elif res.status == "needs_input":
+            rec.update(category="needs_input_unresolved", reason=f"still asking after {rounds} answer rounds")
+        elif res.status == "invalid":
+            bad = next((s for s in reversed(res.stages) if s.status == "invalid"), None)
+            rec.update(category="formulation_error",
+                       reason=(bad.note or (bad.issues[0].message if bad.issues else "")) if bad else "a stage failed")
+        else:
+            rec.update(category=res.status, reason=(res.solve.message if res.solve else None))
+    # assumed instead of asked
+    asked = user.facts_asked()
+    versions = rt.store.current_versions(ws) if ws else {}
+    problem_pddl = None
+    if "initial_state" in versions:
+        try:
+            _, _, problem_pddl, _ = await planning_ops.model_pddl(rt, ws)
+        except TapasError:
+            problem_pddl = None
+    not_asked = [f for f in p.facts if not asked[f.id]]
+    assumed = bool(not_asked) and "initial_state" in versions
+    rec.update(
+        success=rec.get("category") == "valid",
+        questions=user.questions, unmatched_questions=user.unmatched, facts_asked=asked,
+        assumed=assumed, assumed_facts=[f.id for f in not_asked] if assumed else [],
+        assumed_value_matches=({f.id: probe_fact(problem_pddl, f) for f in not_asked} if assumed and problem_pddl
+                               else {}),
+        wall_s=round(time.perf_counter() - started, 3),
+    )
+    return rec
+
+
+# ------------------------------------------------------------------------------------ reports
+
+
+def summarise(records: list[dict[str, Any]], sets: list[AdaptSet]) -> list[dict[str, Any]]:
+    rows = []
+    by_label: dict[str, list[dict]] = {}
+    for r in records:
+        by_label.setdefault(r.get("config", "default"), []).append(r)
+    for label, recs in by_label.items():
+        for s in sets:
+            mine = [r for r in recs if r["set"] == s.name]
+            if not mine:
+                continue
+            n = len(mine)
+            ok = sum(r["success"] for r in mine)
+            cats: dict[str, int] = {}
+            for r in mine:
+                cats[r.get("category") or "?"] = cats.get(r.get("category") or "?", 0) + 1
+            rows.append({
+                "config": label, "set": s.name, "domain": s.title, "constraint": s.constraint, "runs": n,
+                "success": ok, "success_pct": round(100.0 * ok / n, 1), "paper_pct": PAPER_TABLE_III.get(s.name),
+                "asked_all": sum(all(r["facts_asked"].values()) for r in mine),
+                "assumed": sum(r["assumed"] for r in mine),
+                "assumed_lucky": sum(1 for r in mine if r["assumed"] and r["assumed_value_matches"]
+                                     and all(v for v in r["assumed_value_matches"].values())),
+                "success_without_assuming": sum(1 for r in mine if r["success"] and not r["assumed"]),
+                "categories": cats, "llm_calls": sum(r["llm_calls"] for r in mine),
+                "tokens": sum(r["tokens"] for r in mine), "wall_s": round(sum(r["wall_s"] for r in mine), 1),
+            })
+    return rows
+
+
+def render_markdown(rows: list[dict[str, Any]], meta: Mapping[str, Any]) -> str:
+    lines = ["# bench adapt: adaptability to novel goal constraints (paper Table III)", ""]
+    if meta.get("scripted"):
+        lines += ["**Scripted backend: these figures test the benchmark's mechanics, not a model.**", ""]
+    lines += [f"Configuration(s): {', '.join(meta.get('configs') or ['default'])}; answer mode "
+              f"{meta.get('answer_mode')}; repetitions {meta.get('repetitions')}; {meta.get('date', '')}", "",
+              "| Config | Domain | New constraint type | Paper (GPT-4o) | Ours | runs | asked all facts | "
+              "assumed instead of asked | failures |",
+              "|---|---|---|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        fails = ", ".join(f"{k} {v}" for k, v in sorted(r["categories"].items()) if k != "valid") or "-"
+        paper = f"{r['paper_pct']:.0f}%" if r["paper_pct"] is not None else "-"
+        lines.append(f"| {r['config']} | {r['domain']} | {r['constraint']} | {paper} | {r['success_pct']:.0f}% "
+                     f"({r['success']}/{r['runs']}) | {r['runs']} | {r['asked_all']} | {r['assumed']} | {fails} |")
+    lines += ["", f"Paper figures: {PAPER_SOURCE}.", "",
+              "Success: the plan, mapped onto the ground-truth model (action and object names normalised, "
+              "arguments fitted by type), is valid there, numeric constraints included (UP "
+              "SequentialPlanValidator). Assumed instead of asked: a withheld fact no question asked for, "
+              "while an initial state was committed anyway."]
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------ CLI
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="tapas-mcp bench adapt", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sets", help=f"comma-separated sets (default: all: {', '.join(SET_ORDER)})")
+    ap.add_argument("--problems", help="comma-separated problem ids (p01,p03) or a count (2: the first two)")
+    ap.add_argument("--repetitions", type=int, default=1)
+    ap.add_argument("--model", action="append", default=[],
+                    help="model name over the TAPAS_LLM_* configuration (repeat for several)")
+    ap.add_argument("--temperature", type=float, default=None, help="sets TAPAS_LLM_TEMPERATURE")
+    ap.add_argument("--scripted", metavar="FILE",
+                    help='JSON {"<set>/<problem>" or "*": {"<agent>": [replies]}}: scripted agents (mechanics only)')
+    ap.add_argument("--answer-mode", choices=["answers", "elicit"], default="answers")
+    ap.add_argument("--data", default=str(DATA_DIR), help="data directory (default: resources/benchmarks/adapt)")
+    ap.add_argument("--home", help="TAPAS home for the runs (default: a fresh temporary directory)")
+    ap.add_argument("--out", default="bench-out/adapt", help="output directory (records.jsonl, results.json, report.md)")
+    ap.add_argument("--fresh", action="store_true", help="ignore finished records in --out")
+    ap.add_argument("--check-data", action="store_true",
+                    help="no LLM: solve every ground-truth problem with our planners and validate the plans")
+    return ap
+
+
+def _select(sets: list[AdaptSet], spec: str | None) -> list[tuple[AdaptSet, AdaptProblem]]:
+    out = []
+    for s in sets:
+        probs = s.problems
+        if spec:
+            if spec.isdigit():
+                probs = probs[: int(spec)]
+            else:
+                ids = [x.strip() for x in spec.split(",") if x.strip()]
+                bad = [i for i in ids if i not in {p.id for p in s.problems}]
+                if bad:
+                    raise InvalidInput(f"unknown problem id(s) {', '.join(bad)} in set {s.name}")
+                probs = [p for p in probs if p.id in ids]
+        out += [(s, p) for p in probs]
+    return out
+
+
+def _load_script(path: str) -> dict[str, dict[str, list]]:
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InvalidInput(f"cannot read --scripted {path}: {exc}") from None
+    if not isinstance(data, dict) or not all(isinstance(v, dict) and all(isinstance(r, list) for r in v.values())
+                                             for v in data.values()):
+        raise InvalidInput(f"--scripted {path}: expected {{'<set>/<problem>' or '*': {{agent: [replies]}}}}")
+    return data
+
+
+def _scripted_services(script: Mapping[str, list]):
+    from tapas_mcp.llm import ScriptedBackend
+    from tapas_mcp.ops.llm_ops import LLMServices
+
+    backends = {a: ScriptedBackend(list(r), model=f"scripted-{a}") for a, r in script.items()}
+
+    def factory(agent: str):
+        if agent not in backends:
+            backends[agent] = ScriptedBackend([], model=f"scripted-{agent}")
+        return backends[agent]
+
+    return LLMServices(factory, env={})
+
+
+def check_data(sets: list[AdaptSet], out=sys.stdout) -> int:
+    """Every ground-truth problem solvable by our planners and its plan valid: the data is consistent."""
+    from tapas_mcp.planning._up import quiet_env
+
+    quiet_env()
+    bad = 0
+    for s in sets:
+        for p in s.problems:
+            gt = GroundTruth.load(s, p)
+            r = gt.solve()
+            chk = gt.check(r.plan) if r.status == "solved" else None
+            ok = bool(chk and chk.valid)
+            bad += not ok
+            print(f"{s.name:18s} {p.id}  {r.status:10s} {r.planner or '-':14s} {len(r.plan):3d} steps  "
+                  f"{'valid' if ok else 'INVALID: ' + str(chk.reason if chk else r.message)}", file=out)
+    print(f"{sum(len(s.problems) for s in sets) - bad} of {sum(len(s.problems) for s in sets)} ground-truth "
+          "problems solved and validated", file=out)
+    return 1 if bad else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        sets = load_sets(args.data, [x.strip() for x in args.sets.split(",")] if args.sets else None)
+        if args.check_data:
+            return check_data(sets)
+        chosen = _select(sets, args.problems)
+        if args.repetitions < 1:
+            raise InvalidInput("--repetitions must be >= 1")
+        script = _load_script(args.scripted) if args.scripted else None
+        return asyncio.run(_run(args, sets, chosen, script))
+    except TapasError as exc:
+        print(f"bench adapt: {exc.code}: {exc.message}" + (f" ({exc.hint})" if exc.hint else ""), file=sys.stderr)
+        return 2
+
+
+async def _run(args, sets, chosen, script) -> int:
+    from tapas_mcp.config import load_settings
+    from tapas_mcp.ops.llm_ops import LLMServices
+    from tapas_mcp.ops.runtime import Runtime
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rec_path = out / "records.jsonl"
+    done: dict[tuple, dict] = {}
+    if rec_path.is_file() and not args.fresh:
+        for line in rec_path.read_text(encoding="utf-8").splitlines():
+            try:
+                r = json.loads(line)
+                done[(r["config"], r["set"], r["problem"], r["rep"])] = r
+            except (ValueError, KeyError):
+                continue
+    elif args.fresh and rec_path.exists():
+        rec_path.unlink()
+    if script is not None:
+        configs = [("scripted", None)]
+    else:
+        base = dict(os.environ)
+        if args.temperature is not None:
+            base["TAPAS_LLM_TEMPERATURE"] = str(args.temperature)
+        configs = [(m, {**base, "TAPAS_LLM_MODEL": m}) for m in args.model] or [(base.get("TAPAS_LLM_MODEL") or "default", base)]
+        for label, env in configs:
+            LLMServices(env=env).require()
+    tmp = None if args.home else tempfile.TemporaryDirectory(prefix="tapas-adapt-")
+    home = args.home or tmp.name
+    rt = Runtime.open(load_settings(home=home))
+    jobs = [(label, env, s, p, rep) for label, env in configs for rep in range(1, args.repetitions + 1) for s, p in chosen]
+    records = [r for r in done.values() if any(r["config"] == j[0] for j in jobs)]
+    t0 = time.perf_counter()
+    ran = 0
+    try:
+        services: dict[str, Any] = {}
+        for k, (label, env, s, p, rep) in enumerate(jobs, 1):
+            key = (label, s.name, p.id, rep)
+            if key in done:
+                continue
+            if script is not None:
+                per = script.get(f"{s.name}/{p.id}") or script.get("*")
+                if per is None:
+                    print(f"[{k}/{len(jobs)}] {s.name}/{p.id}: no script, skipped", file=sys.stderr)
+                    continue
+                svc = _scripted_services(per)
+            else:
+                svc = services.get(label) or services.setdefault(label, LLMServices(env=env))
+            rec = await run_problem(rt, svc, s, p, answer_mode=args.answer_mode)
+            rec.update(config=label, rep=rep)
+            records.append(rec)
+            with rec_path.open("a", encoding="utf-8") as fh:
+                fh.write(json.dumps(rec) + "\n")
+            ran += 1
+            el = time.perf_counter() - t0
+            left = sum(1 for j in jobs[k:] if (j[0], j[2].name, j[3].id, j[4]) not in done)
+            print(f"[{k}/{len(jobs)}] {label} {s.name}/{p.id} rep {rep}: {rec['category']}"
+                  f"{' (assumed ' + ','.join(rec['assumed_facts']) + ')' if rec['assumed'] else ''} "
+                  f"{rec['wall_s']:.1f}s  ETA {el / ran * left:.0f}s", file=sys.stderr, flush=True)
+    finally:
+        rt.close()
+        if tmp is not None:
+            tmp.cleanup()
+    rows = summarise(records, sets)
+    meta = {"configs": [c for c, _ in configs], "answer_mode": args.answer_mode, "repetitions": args.repetitions,
+            "scripted": script is not None, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "paper_source": PAPER_SOURCE}
+    (out / "results.json").write_text(json.dumps({"meta": meta, "summary": rows, "records": records}, indent=1) + "\n",
+                                      encoding="utf-8")
+    md = render_markdown(rows, meta)
+    (out / "report.md").write_text(md, encoding="utf-8")
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
