@@ -6,6 +6,8 @@ and tool-mediated adaptation between them.
 * :mod:`~tapas_mcp.agents.critic` - rubric (correctness, coherence, completeness) -> σ, feedback;
 * :mod:`~tapas_mcp.agents.session` - one call's session: LLM access, limits, progress, questions to
   the user, the agent-to-agent request channel, the per-workspace short-term memory;
+* :mod:`~tapas_mcp.agents.translator` - plan abstraction: plan steps -> numbered instructions
+  (deterministic template; the ``translator`` LLM with strict validation and template fallback);
 * :mod:`~tapas_mcp.agents.prompts` - system prompts from ``resources/prompts`` (data files).
 
 The MCP-free entry points are in :mod:`tapas_mcp.ops.llm_ops`.
@@ -33,10 +35,20 @@ from tapas_mcp.agents.models import (
 )
 from tapas_mcp.agents.prompts import system_prompt
 from tapas_mcp.agents.session import AgentMemory, AgentSession, PendingInput
+from tapas_mcp.agents.translator import (
+    ActionSignatures,
+    Instruction,
+    TranslationOutcome,
+    action_signatures,
+    template_instructions,
+    translate_steps,
+)
 
 __all__ = [
     "AGENT_FOR_STAGE", "AdaptationRecord", "AgentFailure", "AgentMemory", "AgentOptions", "AgentSession",
     "Critic", "CriticVerdict", "DomainGenerator", "GENERATORS", "Generator", "GoalGenerator",
     "InitialStateGenerator", "NeedsInput", "PendingInput", "Question", "StageOutcome", "TOOL_SPECS",
     "extract_code", "parse_verdict", "system_prompt",
+    "ActionSignatures", "Instruction", "TranslationOutcome", "action_signatures", "template_instructions",
+    "translate_steps",
 ]

@@ -1,0 +1,225 @@
+"""``translate_plan``: a workspace's solved plan -> numbered natural-language instructions.
+
+The plan is the workspace's latest recorded plan (or ``plan_id``); the action signatures come from
+the model it was computed from (the latest build's summary for UP code, the domain PDDL text for
+PDDL workspaces). With an LLM configured the ``translator`` agent writes the texts, else (or when
+its reply is unusable, or it cannot be reached) the deterministic template does.
+
+The translation is cached per plan id in the workspace state (key ``translations``), so that
+``execute_plan`` and repeated calls reuse it without another LLM call; a new plan gets a new
+translation. Only the newest :data:`MAX_CACHED` translations are kept.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Any, Literal
+
+from pydantic import Field
+
+from tapas_mcp.agents.translator import (
+    ActionSignatures,
+    Instruction,
+    action_signatures,
+    parse_pddl_signatures,
+    render_markdown,
+    translate_steps,
+)
+from tapas_mcp.errors import Conflict, InvalidInput, NotFound, TapasError
+from tapas_mcp.llm import MeteredBackend, UsageMeter, UsageSnapshot
+from tapas_mcp.ops.models import _Out
+from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.results import PlanStep
+from tapas_mcp.workspaces.models import PlanRecord
+
+__all__ = [
+    "MAX_CACHED",
+    "STATE_KEY",
+    "TranslatePlanResult",
+    "cached_translation",
+    "find_plan",
+    "plan_signatures",
+    "translate_plan",
+]
+
+STATE_KEY = "translations"
+MAX_CACHED = 5
+#: plans longer than this are translated by the template only (one LLM reply must hold them all)
+MAX_LLM_STEPS = 300
+
+
+class TranslatePlanResult(_Out):
+    """translate_plan: one instruction per plan step, and who wrote them."""
+
+    workspace: str
+    plan_id: int = Field(description="the recorded plan that was translated")
+    source: Literal["llm", "template"] = Field(description="llm: the translator agent wrote the texts; "
+                                                           "template: the deterministic template did")
+    instructions: list[Instruction] = Field(default_factory=list, description="one per plan step, in order")
+    warnings: list[str] = Field(default_factory=list, description="e.g. why the LLM's texts were not used")
+    cached: bool = Field(default=False, description="true: reused from an earlier call for the same plan")
+    markdown: str = Field(default="", description="the instructions as a numbered Markdown list")
+    usage: UsageSnapshot = Field(default_factory=UsageSnapshot, description="LLM calls and tokens of this call")
+    resources: list[str] = Field(default_factory=list)
+
+
+# ------------------------------------------------------------------------------- inputs
+
+
+def find_plan(rt: Runtime, workspace: str, plan_id: int | None = None) -> PlanRecord:
+    """The workspace's latest plan, or the one with ``plan_id`` (NotFound when there is none)."""
+    rt.store.get(workspace)  # not_found for an unknown workspace
+    if plan_id is None:
+        plan = rt.store.latest_plan(workspace)
+        if plan is None:
+            raise InvalidInput(f"workspace {workspace} has no plan yet", hint="call solve with the workspace first",
+                               details={"workspace": workspace})
+        return plan
+    if isinstance(plan_id, bool) or not isinstance(plan_id, int) or plan_id < 1:
+        raise InvalidInput(f"plan_id must be a positive integer, got {plan_id!r}")
+    for plan in rt.store.plans(workspace, limit=1000):
+        if plan.id == plan_id:
+            return plan
+    raise NotFound(f"workspace {workspace} has no plan {plan_id}",
+                   hint="omit plan_id for the latest plan; plan ids come from solve results",
+                   details={"workspace": workspace, "plan_id": plan_id})
+
+
+def _steps(plan: PlanRecord, workspace: str) -> list[PlanStep]:
+    res = plan.result
+    status = res.get("status")
+    if status != "solved":
+        raise InvalidInput(
+            f"plan {plan.id} of workspace {workspace} is not a solution (status {status!r})",
+            hint="fix the model and call solve again; only a solved plan can be translated",
+            details={"workspace": workspace, "plan_id": plan.id, "status": status})
+    steps = [PlanStep.model_validate(s) for s in res.get("plan") or []]
+    if not steps:
+        raise InvalidInput(
+            f"plan {plan.id} of workspace {workspace} has no steps (the goal already holds in the initial state)",
+            hint="nothing to execute; change the goal or the initial state and call solve again",
+            details={"workspace": workspace, "plan_id": plan.id, "status": status})
+    return steps
+
+
+def plan_signatures(rt: Runtime, workspace: str, plan: PlanRecord) -> ActionSignatures:
+    """Signatures of the model ``plan`` was computed from (best effort; ``{}`` when unknown)."""
+    if plan.origin == "pddl":
+        version = plan.sources.get("domain_pddl")
+        art = rt.store.artifact(workspace, "domain_pddl", version) if version else None
+        art = art or rt.store.artifact(workspace, "domain_pddl")
+        return parse_pddl_signatures(art.text) if art is not None and art.text else {}
+    builds = rt.store.builds(workspace, limit=20)
+    match = [b for b in builds if b.ok and b.sources == plan.sources] or [b for b in builds if b.ok]
+    for b in match:
+        sig = action_signatures(b.build.get("summary"))
+        if sig:
+            return sig
+        if b.build.get("domain_pddl"):
+            return parse_pddl_signatures(b.build["domain_pddl"])
+    return {}
+
+
+def _digest(steps: list[PlanStep]) -> str:
+    text = json.dumps([[s.action, *s.args] for s in steps], separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# ------------------------------------------------------------------------------- cache
+
+
+def cached_translation(rt: Runtime, workspace: str, plan_id: int) -> dict[str, Any] | None:
+    """The cached translation of ``plan_id`` (``{"source", "instructions", "warnings", "digest"}``)."""
+    entry = (rt.store.get_state(workspace).state.get(STATE_KEY) or {}).get(str(plan_id))
+    return entry if isinstance(entry, dict) else None
+
+
+def _store(rt: Runtime, workspace: str, plan_id: int, entry: dict[str, Any]) -> None:
+    """Write the cache entry (read-modify-write with optimistic concurrency; losing the race three
+    times is not an error: the cache is an optimisation). A template never replaces an LLM entry."""
+    for _ in range(3):
+        st = rt.store.get_state(workspace)
+        state = dict(st.state)
+        old = (state.get(STATE_KEY) or {}).get(str(plan_id))
+        if (isinstance(old, dict) and old.get("source") == "llm" and entry["source"] != "llm"
+                and old.get("digest") == entry["digest"]):
+            return
+        cache = {k: v for k, v in (state.get(STATE_KEY) or {}).items() if k != str(plan_id)}
+        cache[str(plan_id)] = entry
+        keep = sorted(cache, key=lambda k: int(k) if k.isdigit() else 0)[-MAX_CACHED:]
+        state[STATE_KEY] = {k: cache[k] for k in keep}
+        try:
+            rt.store.set_state(workspace, state, base_version=st.version)
+            return
+        except Conflict:
+            continue
+
+
+# ------------------------------------------------------------------------------- the operation
+
+
+async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = None, use_llm: bool | None = None,
+                         progress=None, services=None, task: str | None = None) -> TranslatePlanResult:
+    """Translate the workspace's latest plan (or ``plan_id``) into numbered instructions.
+
+    ``use_llm``: None -> the translator LLM when one is configured, else the template; True -> the
+    LLM (the template with a warning when none is configured or it fails); False -> the template.
+    Errors: unknown workspace or plan id (``not_found``); no plan, or a plan that is not solved or
+    has no steps (``invalid_input`` with a hint to call solve).
+    """
+    from tapas_mcp.ops.llm_ops import services_for
+
+    if use_llm is not None and not isinstance(use_llm, bool):
+        raise InvalidInput(f"use_llm must be true, false or null, got {use_llm!r}")
+    plan = find_plan(rt, workspace, plan_id)
+    steps = _steps(plan, workspace)
+    digest = _digest(steps)
+    services = services or services_for(rt)
+    want_llm = services.configured if use_llm is None else use_llm
+    resources = [f"tapas://workspaces/{workspace}/plan", f"tapas://workspaces/{workspace}/instructions"]
+
+    cached = cached_translation(rt, workspace, plan.id)
+    if cached and cached.get("digest") == digest and (use_llm is None or (cached.get("source") == "llm") == want_llm):
+        instructions = [Instruction.model_validate(i) for i in cached.get("instructions") or []]
+        if len(instructions) == len(steps):
+            return TranslatePlanResult(
+                workspace=workspace, plan_id=plan.id, source=cached["source"], instructions=instructions,
+                warnings=list(cached.get("warnings") or []), cached=True, markdown=render_markdown(instructions),
+                resources=resources)
+
+    signatures = plan_signatures(rt, workspace, plan)
+    warnings: list[str] = []
+    if not signatures:
+        warnings.append("no action signatures found for the plan's model: the template uses the plain "
+                        "'Action a, b' form")
+    meter = UsageMeter()
+    backend = None
+    if want_llm:
+        if not services.configured:
+            warnings.append("no LLM is configured (TAPAS_LLM_*): the instructions come from the deterministic template")
+        elif len(steps) > MAX_LLM_STEPS:
+            warnings.append(f"the plan has {len(steps)} steps (more than {MAX_LLM_STEPS}): "
+                            "the instructions come from the deterministic template")
+        else:
+            try:
+                backend = MeteredBackend(services.backend("translator"), meter, agent="translator")
+            except TapasError as exc:  # a misconfigured backend: say so, translate anyway
+                warnings.append(f"the translator LLM could not be set up ({exc.code}: {exc.message}); "
+                                "the instructions come from the deterministic template")
+    if backend is not None:
+        if task is None:
+            from tapas_mcp.ops.llm_ops import load_memory
+
+            task = load_memory(rt, workspace).descriptions.get("goal")
+        if progress is not None:
+            await progress(f"translator: {len(steps)} plan steps -> instructions")
+    outcome = await translate_steps(steps, actions=signatures, backend=backend, task=task,
+                                    max_tokens=getattr(services.options, "max_tokens", None))
+    warnings += outcome.warnings
+    _store(rt, workspace, plan.id, {"source": outcome.source, "digest": digest, "warnings": warnings,
+                                    "instructions": [i.model_dump(mode="json") for i in outcome.instructions]})
+    return TranslatePlanResult(
+        workspace=workspace, plan_id=plan.id, source=outcome.source, instructions=outcome.instructions,
+        warnings=warnings, markdown=render_markdown(outcome.instructions), usage=meter.snapshot(),
+        resources=resources)
