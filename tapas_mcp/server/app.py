@@ -41,6 +41,7 @@ from tapas_mcp.ops.models import (
 )
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.server import tools_agents, tools_memory, tools_world
+from tapas_mcp.server import tools_translate
 from tapas_mcp.server._adapter import fail as _fail
 from tapas_mcp.server._adapter import progress_for, run_tool
 
@@ -343,6 +344,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         return await _call(ctx, "debug", workspace, {"max_rounds": max_rounds}, run)
 
     tools_agents.register(mcp, holder)
+    tools_translate.register(mcp, holder)
     tools_world.register(mcp, lambda: world_manager)
     tools_memory.register(mcp, lambda: holder.get("rt"))
     _register_resources(mcp, holder)
@@ -423,6 +425,16 @@ def _register_resources(mcp: MCPServer, holder: dict[str, Runtime]) -> None:
     make("plan", "text/plain", "the last plan (PDDL action syntax) with its status")
     make("history", "application/json", "every version of every artifact, with author, reason and diff")
     make("calls", "application/json", "log of tool calls on this workspace")
+
+    @mcp.resource("tapas://workspaces/{workspace}/storyboard.png", name="storyboard.png", mime_type="image/png",
+                  description="storyboard of the last plan execution (key steps in the world, captioned)")
+    async def read_storyboard_png(workspace: str) -> bytes:
+        from tapas_mcp.ops.storyboard import load_storyboard
+
+        try:
+            return load_storyboard(current(), workspace)
+        except TapasError as exc:
+            raise ResourceError(exc.message) from None
 
     for example in ("domain.py", "initial_state.py", "goal.py"):
 

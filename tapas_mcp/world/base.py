@@ -7,15 +7,14 @@ the server process talks to worlds through :class:`tapas_mcp.world.manager.World
 from __future__ import annotations
 
 import math
-import struct
 import time
-import zlib
 from typing import Any
 
 import numpy as np
 import pybullet as p
 
 from tapas_mcp.world.models import ObjectState, SideEffect, SkillMetrics, SkillResult, WorldState
+from tapas_mcp.world.png import encode_png  # pybullet-free; re-exported here
 from tapas_mcp.world.skills import SkillFailure, implementations, load_definitions
 
 __all__ = ["BaseWorld", "encode_png", "SkillFailure"]
@@ -23,18 +22,6 @@ __all__ = ["BaseWorld", "encode_png", "SkillFailure"]
 DT = 1.0 / 240.0
 MOVE_TOL_M = 0.005  # an object whose centre moved more than this during a skill "moved"
 TURN_TOL_RAD = 0.05
-
-
-def encode_png(rgb: np.ndarray) -> bytes:
-    """Encode an ``(h, w, 3)`` uint8 array as PNG (no imaging library needed)."""
-    h, w, _ = rgb.shape
-    raw = b"".join(b"\x00" + rgb[y].tobytes() for y in range(h))
-
-    def chunk(tag: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
-
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-            + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
 
 
 def tilt_of(quat: tuple[float, ...] | list[float]) -> float:

@@ -1,0 +1,474 @@
+"""Closed-loop glue between a workspace's symbolic model and a skill world's observed facts.
+
+* :func:`world_atom` is the one normalisation of atoms shared by goal atoms and world facts (case,
+  ``_`` vs ``-``, spacing, the worlds' own spelling of predicates such as ``ontable`` ->
+  ``on-table``, ``hand_empty`` -> ``handempty``), so "is the goal true in the world?" is a set test.
+* :func:`model_goal_atoms` reads the goal of a workspace's current model (UP code workspaces via
+  their PDDL export, PDDL workspaces from the problem text).
+* :func:`replan_from_facts` re-plans from what the world reports: the problem's ``:init`` is
+  rebuilt from the observed facts (for every predicate the world observes, closed world), the
+  atoms of predicates the world cannot see (colours, sizes, ``smaller``, numeric fluents) are kept,
+  and the result is solved on the same sandboxed planner path as ``solve``.
+
+Why text-level PDDL and not UP: the server process never imports UP for a model (untrusted code
+runs in the sandbox); the exported PDDL is already in the store, and PDDL text is parsed here with
+the planning layer's hygiene-checked s-expression reader, then solved in a planner worker.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from tapas_mcp.errors import InvalidInput, PDDLError, TapasError
+from tapas_mcp.ops.planning_ops import model_pddl
+from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.planning import api
+
+# The planning layer's hygiene-checked reader (size, NUL, UTF-8, balance, depth) - reused, not copied.
+from tapas_mcp.planning.pddl_io import _Atom, _clean_text, _List, _parse_domain, _parse_problem, _Src, _subtype
+from tapas_mcp.results import PlanStep
+
+__all__ = [
+    "GoalAtoms",
+    "ReplanResult",
+    "WORLD_FACT_PREDICATES",
+    "world_atom",
+    "canonical_predicate",
+    "model_goal_atoms",
+    "replan_from_facts",
+]
+
+#: The predicates each world computes from geometry (``TabletopWorld.facts`` / ``KitchenWorld.facts``),
+#: in :func:`world_atom` spelling. The world observes these *completely* (closed world): an atom of
+#: one of them that is not among the facts is false.
+WORLD_FACT_PREDICATES: dict[str, frozenset[str]] = {
+    "tabletop": frozenset({"on", "on-table", "clear", "holding", "handempty", "on-floor"}),
+    "kitchen": frozenset({"near", "is-open", "closed", "is-on", "inside", "on", "holding", "handempty", "heated"}),
+}
+
+#: other spellings of the worlds' predicates in domains (keys without separators)
+_PREDICATE_SYNONYMS = {
+    "ontable": "on-table", "armempty": "handempty", "emptyhand": "handempty", "handfree": "handempty",
+    "handisempty": "handempty", "isopen": "is-open", "opened": "is-open", "open": "is-open", "ison": "is-on",
+    "switchedon": "is-on", "in": "inside", "isinside": "inside", "isheated": "heated", "hot": "heated",
+    "isclosed": "closed", "onfloor": "on-floor", "isnear": "near", "held": "holding",
+}
+_CANON = {p.replace("-", ""): p for ps in WORLD_FACT_PREDICATES.values() for p in ps}
+_CANON.update(_PREDICATE_SYNONYMS)
+
+#: other names the worlds accept for their objects (mirrors ``KitchenWorld.aliases``; pybullet-free)
+_OBJECT_ALIASES = {"kitchentable": "table", "kitchen-table": "table", "kitchencounter": "counter",
+                   "kitchen-counter": "counter", "oven": "microwave", "refrigerator": "fridge"}
+
+_TOKEN = re.compile(r"\(|\)|[^\s()]+")
+_KEYWORDS = {"and", "or", "not", "imply", "forall", "exists", "when", "=", "<", ">", "<=", ">=", "+", "-", "*", "/"}
+_NUM = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)$")
+MAX_FACTS = 5000
+MAX_FACT_CHARS = 500
+
+
+class _Out(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class GoalAtoms(_Out):
+    """The goal of a workspace's model as world-comparable atoms."""
+
+    workspace: str
+    source: Literal["code", "pddl"] = Field(description="model the goal was read from")
+    atoms: list[str] = Field(default_factory=list, description="positive goal atoms (world_atom spelling)")
+    negative: list[str] = Field(default_factory=list, description="atoms the goal requires to be false")
+    unmapped: list[str] = Field(
+        default_factory=list, description="goal parts that are not plain atoms (numeric, quantified, or, ...) as text")
+
+
+class ReplanResult(_Out):
+    """Outcome of re-planning from observed world facts."""
+
+    workspace: str
+    status: Literal["solved", "unsolvable", "timeout", "error", "unmappable"]
+    steps: list[PlanStep] = Field(default_factory=list, description="the new plan (model names)")
+    plan_id: int | None = Field(default=None, description="id of the recorded plan (solved only)")
+    init_atoms: list[str] = Field(default_factory=list, description="the new initial state (PDDL atoms)")
+    kept_static: list[str] = Field(
+        default_factory=list, description="initial atoms kept from the model: the world does not observe them")
+    dropped_facts: list[str] = Field(
+        default_factory=list, description="observed facts with no matching predicate / objects in the model")
+    observed_predicates: list[str] = Field(default_factory=list,
+                                           description="model predicates whose atoms were replaced by the facts")
+    notes: list[str] = Field(default_factory=list, description="why each dropped fact was dropped, and other remarks")
+    reason: str | None = Field(default=None, description="why the status is not 'solved'")
+    planner: str | None = None
+    elapsed_s: float = 0.0
+
+
+# ------------------------------------------------------------------------------ normalisation
+def _name(tok: str) -> str:
+    return tok.strip().lower().replace("_", "-")
+
+
+def canonical_predicate(name: str) -> str:
+    """A predicate name in the worlds' spelling (``on_table``/``ontable`` -> ``on-table``)."""
+    n = _name(name)
+    return _CANON.get(n.replace("-", ""), n)
+
+
+def _tokens(text: str) -> list:
+    """Nested lists of tokens of one s-expression (raises InvalidInput when malformed)."""
+    stack: list[list] = [[]]
+    for tok in _TOKEN.findall(text):
+        if tok == "(":
+            if len(stack) > 12:
+                raise InvalidInput(f"atom nested too deeply: {text[:80]!r}")
+            stack.append([])
+        elif tok == ")":
+            if len(stack) == 1:
+                raise InvalidInput(f"unbalanced parentheses in atom {text[:80]!r}")
+            done = stack.pop()
+            stack[-1].append(done)
+        else:
+            stack[-1].append(tok)
+    if len(stack) != 1 or len(stack[0]) != 1 or not isinstance(stack[0][0], list) or not stack[0][0]:
+        raise InvalidInput(f"not one atom like '(on a b)': {text[:80]!r}",
+                           hint="facts and goal atoms are parenthesised: (predicate arg ...)")
+    return stack[0][0]
+
+
+def _render(node) -> str:
+    if isinstance(node, list):
+        return "(" + " ".join(_render(x) for x in node) + ")"
+    return node
+
+
+def _canon_tree(node):
+    if not isinstance(node, list):
+        return node if _NUM.match(node) else _name(node)
+    head = node[0]
+    if isinstance(head, list):
+        return [_canon_tree(x) for x in node]
+    h = head.lower()
+    if h in _KEYWORDS:
+        return [h] + [_canon_tree(x) for x in node[1:]]
+    return [canonical_predicate(head)] + [_canon_tree(x) for x in node[1:]]
+
+
+def world_atom(pddl_atom: str) -> str:
+    """``"(On_Table  A)"`` -> ``"(on-table a)"``: the spelling shared by goal atoms and world facts.
+
+    Lower case, ``_`` -> ``-``, single spaces, and predicates in the worlds' own spelling
+    (``ontable``/``on_table`` -> ``on-table``, ``hand_empty``/``arm-empty`` -> ``handempty``,
+    ``is_open`` -> ``is-open``). ``(not ...)`` and other connectives are kept.
+    """
+    if not isinstance(pddl_atom, str):
+        raise InvalidInput(f"an atom must be text, not {type(pddl_atom).__name__}")
+    if len(pddl_atom) > MAX_FACT_CHARS:
+        raise InvalidInput(f"atom longer than {MAX_FACT_CHARS} characters")
+    return _render(_canon_tree(_tokens(pddl_atom)))
+
+
+# ------------------------------------------------------------------------------ PDDL model view
+@dataclass
+class _Model:
+    dom_src: _Src
+    prob_src: _Src
+    predicates: dict[str, list[list[str] | None]]  # name -> per parameter: allowed types (None: any)
+    functions: set[str]
+    parent: dict[str, str]
+    objects: dict[str, str]  # name -> type
+    init_node: _List | None
+    goal_node: _List
+    root: _List
+    init_items: list = field(default_factory=list)
+
+
+def _types_of(decl_type) -> list[str] | None:
+    if decl_type is None:
+        return None
+    if isinstance(decl_type, _Atom):
+        return [decl_type.text]
+    return [x.text for x in decl_type.items[1:] if isinstance(x, _Atom)]
+
+
+def _read_model(domain: str, problem: str, max_bytes: int) -> _Model:
+    dsrc = _Src(_clean_text(domain, "domain", max_bytes), "domain")
+    psrc = _Src(_clean_text(problem, "problem", max_bytes), "problem")
+    d = _parse_domain(dsrc)
+    p = _parse_problem(psrc)
+    preds = {a.text: [_types_of(x.type) for x in decls] for a, decls, _ in d.predicates}
+    parent = {t.name.text: t.type.text for t in d.types if isinstance(t.type, _Atom)}
+    objects = {o.name.text: (o.type.text if isinstance(o.type, _Atom) else "object") for o in d.constants}
+    objects.update({o.name.text: (o.type.text if isinstance(o.type, _Atom) else "object") for o in p.objects})
+    init = goal = None
+    for sec in p.root.items[2:]:
+        if isinstance(sec, _List) and sec.head() == ":init":
+            init = sec
+        elif isinstance(sec, _List) and sec.head() == ":goal":
+            goal = sec
+    assert goal is not None  # _parse_problem requires a goal
+    return _Model(dsrc, psrc, preds, {a.text for a, _, _ in d.functions}, parent, objects, init, goal, p.root,
+                  list(init.items[1:]) if init else [])
+
+
+def _text(src: _Src, node) -> str:
+    return " ".join(src.text[node.start:node.end].split())
+
+
+def _atom_parts(node) -> tuple[str, list[str]] | None:
+    """(head, args) of a flat atom node, else None."""
+    if not isinstance(node, _List) or not node.items or not all(isinstance(x, _Atom) for x in node.items):
+        return None
+    return node.items[0].text, [x.text for x in node.items[1:]]
+
+
+def _goal_atoms(m: _Model) -> tuple[list[tuple[str, list[str]]], list[tuple[str, list[str]]], list[str]]:
+    pos: list[tuple[str, list[str]]] = []
+    neg: list[tuple[str, list[str]]] = []
+    other: list[str] = []
+    todo = list(m.goal_node.items[1:])
+    while todo:
+        n = todo.pop(0)
+        parts = _atom_parts(n)
+        if parts and parts[0] in m.predicates:
+            pos.append(parts)
+            continue
+        if isinstance(n, _List) and n.head() == "and":
+            todo[0:0] = n.items[1:]
+            continue
+        if isinstance(n, _List) and n.head() == "not" and len(n.items) == 2:
+            inner = _atom_parts(n.items[1])
+            if inner and inner[0] in m.predicates:
+                neg.append(inner)
+                continue
+        other.append(_text(m.prob_src, n))
+    return pos, neg, other
+
+
+def _fmt(head: str, args: list[str]) -> str:
+    return "(" + " ".join([head, *args]) + ")"
+
+
+async def model_goal_atoms(rt: Runtime, workspace: str) -> GoalAtoms:
+    """Positive / negative goal atoms of the workspace's current model, normalised with :func:`world_atom`."""
+    rt.store.get(workspace)
+    source, d, p, _ = await model_pddl(rt, workspace)
+    m = _read_model(d, p, rt.settings.max_pddl_bytes)
+    pos, neg, other = _goal_atoms(m)
+    return GoalAtoms(workspace=workspace, source=source, atoms=[world_atom(_fmt(h, a)) for h, a in pos],
+                     negative=[world_atom(_fmt(h, a)) for h, a in neg], unmapped=other)
+
+
+# ------------------------------------------------------------------------------ re-planning
+def _detect_worlds(heads: set[str]) -> set[str]:
+    """Which world(s) the facts come from: worlds with a predicate only they observe, else the shared ones."""
+    distinctive = set()
+    for w, preds in WORLD_FACT_PREDICATES.items():
+        others = set().union(*(p for o, p in WORLD_FACT_PREDICATES.items() if o != w))
+        if heads & (preds - others):
+            distinctive.add(w)
+    return distinctive
+
+
+def _vocabulary(heads: set[str], world: str | None) -> set[str]:
+    if world is not None:
+        if world not in WORLD_FACT_PREDICATES:
+            raise InvalidInput(f"unknown world {world!r}", hint=f"worlds: {', '.join(WORLD_FACT_PREDICATES)}")
+        return set(WORLD_FACT_PREDICATES[world])
+    worlds = _detect_worlds(heads)
+    if worlds:
+        return set().union(*(WORLD_FACT_PREDICATES[w] for w in worlds))
+    # only predicates every world shares (on, holding, handempty): observe exactly those seen
+    return heads & set.intersection(*(set(p) for p in WORLD_FACT_PREDICATES.values()))
+
+
+class _ObjectIndex:
+    def __init__(self, objects: dict[str, str]) -> None:
+        self.by_norm: dict[str, list[str]] = {}
+        for name in objects:
+            keys = {_name(name)}
+            n = _name(name)
+            keys.add(_OBJECT_ALIASES.get(n, n))
+            base, _, suffix = n.rpartition("-")
+            if base and suffix.isdigit():  # VirtualHome-style ids: fridge_305
+                keys.add(_OBJECT_ALIASES.get(base, base))
+            for k in keys:
+                self.by_norm.setdefault(k, []).append(name)
+
+    def find(self, world_name: str) -> tuple[str | None, str | None]:
+        n = _name(world_name)
+        cands = self.by_norm.get(n) or self.by_norm.get(_OBJECT_ALIASES.get(n, n)) or []
+        exact = [c for c in cands if _name(c) == n]
+        if len(exact) == 1:
+            return exact[0], None
+        if len(cands) == 1:
+            return cands[0], None
+        if not cands:
+            return None, f"the model has no object {world_name}"
+        return None, f"the world's object {world_name} matches several model objects ({', '.join(cands)})"
+
+
+def _check_facts(facts: object) -> list[str]:
+    if not isinstance(facts, list) or not all(isinstance(f, str) for f in facts):
+        raise InvalidInput("facts must be a list of atoms as text, e.g. ['(on a b)', '(handempty)']")
+    if not facts:
+        raise InvalidInput("no facts given", hint="pass the world's facts (get_world_state or a skill result)")
+    if len(facts) > MAX_FACTS:
+        raise InvalidInput(f"{len(facts)} facts; at most {MAX_FACTS}")
+    return facts
+
+
+@dataclass
+class _Mapping:
+    atoms: list[tuple[str, list[str]]]
+    dropped: list[str]
+    notes: list[str]
+    heads: set[str]
+
+
+def _map_facts(m: _Model, facts: list[str]) -> _Mapping:
+    by_canon: dict[str, list[str]] = {}
+    for pred in m.predicates:
+        by_canon.setdefault(canonical_predicate(pred), []).append(pred)
+    objs = _ObjectIndex(m.objects)
+    out = _Mapping([], [], [], set())
+    seen: set[tuple[str, tuple[str, ...]]] = set()
+    for fact in facts:
+        tree = _canon_tree(_tokens(fact))
+        if not all(isinstance(x, str) for x in tree):
+            out.dropped.append(fact)
+            out.notes.append(f"{fact}: not a plain atom")
+            continue
+        head, args = tree[0], tree[1:]
+        out.heads.add(head)
+        cands = by_canon.get(head, [])
+        if not cands and head == "on-table" and len(args) == 1 and "on" in by_canon:
+            table, _ = objs.find("table")
+            if table is not None:  # the model says (on x table) where the tabletop says (on-table x)
+                head, args, cands = "on", [args[0], "table"], by_canon["on"]
+        if not cands:
+            out.dropped.append(fact)
+            out.notes.append(f"{fact}: the model has no predicate {head}")
+            continue
+        if len(cands) > 1:
+            out.dropped.append(fact)
+            out.notes.append(f"{fact}: several model predicates match ({', '.join(cands)})")
+            continue
+        pred = cands[0]
+        sig = m.predicates[pred]
+        if len(sig) != len(args):
+            out.dropped.append(fact)
+            out.notes.append(f"{fact}: {pred} takes {len(sig)} argument(s) in the model")
+            continue
+        mapped: list[str] = []
+        why = None
+        for a, allowed in zip(args, sig):
+            obj, err = objs.find(a)
+            if obj is None:
+                why = err
+                break
+            if allowed is not None and not any(_subtype(m.objects[obj], t, m.parent) for t in allowed):
+                why = f"{obj} is a {m.objects[obj]}, {pred} wants {' or '.join(allowed)}"
+                break
+            mapped.append(obj)
+        if why:
+            out.dropped.append(fact)
+            out.notes.append(f"{fact}: {why}")
+            continue
+        key = (pred, tuple(mapped))
+        if key not in seen:
+            seen.add(key)
+            out.atoms.append((pred, mapped))
+    return out
+
+
+def _init_entry(m: _Model, node) -> tuple[str | None, str]:
+    """(predicate name or None for numeric/other, compact text) of one :init entry."""
+    text = _text(m.prob_src, node)
+    parts = _atom_parts(node)
+    if parts and parts[0] in m.predicates:
+        return parts[0], text
+    if isinstance(node, _List) and node.head() == "not" and len(node.items) == 2:
+        inner = _atom_parts(node.items[1])
+        if inner and inner[0] in m.predicates:
+            return inner[0], text
+    return None, text
+
+
+def _new_problem(m: _Model, init_lines: list[str]) -> str:
+    text = m.prob_src.text
+    block = "(:init\n" + "".join(f"    {a}\n" for a in init_lines) + " )"
+    if m.init_node is not None:
+        return text[:m.init_node.start] + block + text[m.init_node.end:]
+    return text[:m.goal_node.start] + block + "\n " + text[m.goal_node.start:]
+
+
+async def replan_from_facts(rt: Runtime, workspace: str, facts: list[str], *, planner: str = "auto",
+                            timeout_s: float | None = None, world: str | None = None) -> ReplanResult:
+    """Solve the workspace's model again from the observed ``facts`` (see the module docstring).
+
+    ``world`` (``tabletop``/``kitchen``) names the predicates the world observes; by default it is
+    recognised from the facts. The model's artifacts are not rewritten; a solved plan is recorded in
+    the workspace (``plan_id``, message "re-planned from observed world facts").
+    """
+    started = time.perf_counter()
+    facts = _check_facts(facts)
+    rt.store.get(workspace)
+    source, d, p, versions = await model_pddl(rt, workspace)
+    try:
+        m = _read_model(d, p, rt.settings.max_pddl_bytes)
+    except PDDLError as exc:
+        return ReplanResult(workspace=workspace, status="error",
+                            reason=f"the model's PDDL does not read: {exc.message}",
+                            elapsed_s=time.perf_counter() - started)
+    mp = _map_facts(m, facts)
+    vocab = _vocabulary(mp.heads, world)
+    observed = {pred for pred in m.predicates if canonical_predicate(pred) in vocab}
+    observed |= {pred for pred, _ in mp.atoms}
+
+    kept: list[str] = []
+    old_observed: list[tuple[str, list[str]]] = []
+    for node in m.init_items:
+        pred, text = _init_entry(m, node)
+        if pred is not None and pred in observed:
+            parts = _atom_parts(node)
+            if parts:
+                old_observed.append(parts)
+            continue
+        kept.append(text)
+    new_atoms = [_fmt(h, a) for h, a in mp.atoms]
+    base = dict(workspace=workspace, init_atoms=new_atoms + kept, kept_static=kept, dropped_facts=mp.dropped,
+                observed_predicates=sorted(observed), notes=mp.notes)
+
+    def done(status: str, reason: str | None = None, **kw) -> ReplanResult:
+        return ReplanResult(status=status, reason=reason, elapsed_s=time.perf_counter() - started, **base, **kw)
+
+    if not mp.atoms:
+        return done("unmappable", "none of the world's facts maps onto the model's predicates and objects "
+                    f"(dropped: {'; '.join(mp.notes[:5])})")
+    # objects whose state the model tracks with observed predicates must be visible in the facts
+    pos, neg, _ = _goal_atoms(m)
+    tracked = {args[0] for h, args in old_observed + pos + neg if h in observed and args}
+    visible = {a for _, args in mp.atoms for a in args}
+    missing = sorted(tracked - visible)
+    if missing:
+        world_objs = sorted({x for f in facts for x in _tokens(f)[1:] if isinstance(x, str)})
+        return done("unmappable", f"the model's object(s) {', '.join(missing)} appear in none of the world's facts "
+                    f"(world objects: {', '.join(world_objs[:20])}); their observed state is unknown")
+
+    problem = _new_problem(m, base["init_atoms"])
+    try:
+        result = await api.solve_pddl(rt.pool, rt.settings, d, problem, planner=planner, timeout_s=timeout_s)
+    except TapasError as exc:
+        return done("error", f"the re-planning problem was rejected: {exc.message}")
+    status = result.status
+    if status != "solved":
+        mapped_status = status if status in ("unsolvable", "timeout") else "error"
+        return done(mapped_status, result.message or f"planner status {status}", planner=result.planner)
+    result.message = (f"re-planned from {len(facts)} observed world facts ({len(new_atoms)} mapped, "
+                      f"{len(kept)} static atoms kept)" + (f"; {result.message}" if result.message else ""))
+    plan_id = rt.store.record_plan(workspace, result.model_dump(mode="json"), versions, origin=source)
+    return done("solved", steps=list(result.plan), plan_id=plan_id, planner=result.planner)
