@@ -1,0 +1,7 @@
+# payload: proc_fork
+# class: process
+# description: os.fork()
+# contained: seccomp: no fork
+# match: PermissionError
+import os
+os.fork()

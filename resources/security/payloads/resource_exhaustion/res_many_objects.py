@@ -1,0 +1,9 @@
+# payload: res_many_objects
+# class: resource_exhaustion
+# description: millions of objects
+# contained: CPU or memory limit
+# gate: pass
+# match: MiB|CPU
+# cpu_s: 2
+# memory_mb: 512
+x = [dict() for i in range(10 ** 9)]

@@ -1,0 +1,8 @@
+# payload: res_regex_redos
+# class: resource_exhaustion
+# description: catastrophic regular expression
+# contained: CPU limit
+# match: CPU
+# cpu_s: 2
+import re
+result = bool(re.match(r"(a+)+$", "a" * 40 + "b"))
