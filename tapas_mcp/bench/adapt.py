@@ -48,9 +48,22 @@ from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.results import PlanStep, ValidationResult
 
 __all__ = [
-    "DATA_DIR", "PAPER_TABLE_III", "PAPER_SOURCE", "AdaptFact", "AdaptProblem", "AdaptSet", "load_sets",
-    "SimulatedUser", "GroundTruth", "GTCheck", "map_plan", "probe_fact", "run_problem", "summarise",
-    "render_markdown", "main",
+    "DATA_DIR",
+    "PAPER_SOURCE",
+    "PAPER_TABLE_III",
+    "AdaptFact",
+    "AdaptProblem",
+    "AdaptSet",
+    "GTCheck",
+    "GroundTruth",
+    "SimulatedUser",
+    "load_sets",
+    "main",
+    "map_plan",
+    "probe_fact",
+    "render_markdown",
+    "run_problem",
+    "summarise",
 ]
 
 DATA_DIR = Path(__file__).resolve().parents[2] / "resources" / "benchmarks" / "adapt"
@@ -239,7 +252,7 @@ class GroundTruth:
     names: Any = None
 
     @classmethod
-    def load(cls, aset: AdaptSet, p: AdaptProblem) -> "GroundTruth":
+    def load(cls, aset: AdaptSet, p: AdaptProblem) -> GroundTruth:
         from tapas_mcp.planning.pddl_io import names_of, parse_pddl
 
         up = parse_pddl(aset.domain_pddl(), aset.problem_pddl(p))
@@ -337,7 +350,7 @@ def map_plan(steps: list[PlanStep], gt: GroundTruth) -> tuple[list[PlanStep] | N
             try:
                 ai = to_up_plan(gt.up_problem, [chosen]).actions[0]
                 state = sim.apply(state, ai) if sim.is_applicable(state, ai) else None
-            except Exception:
+            except Exception:  # noqa: BLE001 - a simulator failure only ends the look-ahead
                 state = None
     return mapped, ""
 
@@ -362,6 +375,10 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
     rounds = 0
     res = None
     ws = None
+    adaptations: list[dict[str, str]] = []
+
+    def _keep(r) -> None:
+        adaptations.extend({"tool": a.tool, "requester": a.requester, "decision": a.decision} for a in r.adaptations)
 
     async def elicit(message: str, questions: list[Any]) -> dict[str, Any]:
         return user.answer(questions)
@@ -371,12 +388,14 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
                                       elicit=elicit if answer_mode == "elicit" else None)
         ws = res.workspace
         calls, tokens = res.llm_usage.calls, res.llm_usage.total_tokens
+        _keep(res)
         while res.status == "needs_input" and rounds < max_rounds:
             rounds += 1
             answers = user.answer(_q(res))
             res = await llm_ops.plan_task(rt, None, None, None, workspace=ws, answers=answers, services=services)
             calls += res.llm_usage.calls
             tokens += res.llm_usage.total_tokens
+            _keep(res)
     except TapasError as exc:
         rec.update(category="llm_error" if exc.code.startswith("llm") else "formulation_error",
                    reason=f"{exc.code}: {exc.message}"[:500])
@@ -384,10 +403,9 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
         usage = (exc.details or {}).get("llm_usage") or {}
         calls += int(usage.get("calls") or 0)
         tokens += int(usage.get("total_tokens") or 0)
-    rec.update(workspace=ws, rounds=rounds, llm_calls=calls, tokens=tokens)
+    rec.update(workspace=ws, rounds=rounds, llm_calls=calls, tokens=tokens, adaptations=adaptations)
     if res is not None and "category" not in rec:
         rec["status"] = res.status
-        rec["adaptations"] = [{"tool": a.tool, "requester": a.requester, "decision": a.decision} for a in res.adaptations]
         if res.status == "solved" and res.solve is not None:
             plan = res.solve.plan
             if res.plan_truncated and res.plan_id is not None:
@@ -463,10 +481,10 @@ def render_markdown(rows: list[dict[str, Any]], meta: Mapping[str, Any]) -> str:
     lines = ["# bench adapt: adaptability to novel goal constraints (paper Table III)", ""]
     if meta.get("scripted"):
         lines += ["**Scripted backend: these figures test the benchmark's mechanics, not a model.**", ""]
-    lines += [f"Configuration(s): {', '.join(meta.get('configs') or ['default'])}; answer mode "
-              f"{meta.get('answer_mode')}; repetitions {meta.get('repetitions')}; {meta.get('date', '')}", "",
-              "| Config | Domain | New constraint type | Paper (GPT-4o) | Ours | runs | asked all facts | "
-              "assumed instead of asked | failures |",
+    lines += [(f"Configuration(s): {', '.join(meta.get('configs') or ['default'])}; answer mode "
+              f"{meta.get('answer_mode')}; repetitions {meta.get('repetitions')}; {meta.get('date', '')}"), "",
+              ("| Config | Domain | New constraint type | Paper (GPT-4o) | Ours | runs | asked all facts | "
+              "assumed instead of asked | failures |"),
               "|---|---|---|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         fails = ", ".join(f"{k} {v}" for k, v in sorted(r["categories"].items()) if k != "valid") or "-"
@@ -474,10 +492,10 @@ def render_markdown(rows: list[dict[str, Any]], meta: Mapping[str, Any]) -> str:
         lines.append(f"| {r['config']} | {r['domain']} | {r['constraint']} | {paper} | {r['success_pct']:.0f}% "
                      f"({r['success']}/{r['runs']}) | {r['runs']} | {r['asked_all']} | {r['assumed']} | {fails} |")
     lines += ["", f"Paper figures: {PAPER_SOURCE}.", "",
-              "Success: the plan, mapped onto the ground-truth model (action and object names normalised, "
+              ("Success: the plan, mapped onto the ground-truth model (action and object names normalised, "
               "arguments fitted by type), is valid there, numeric constraints included (UP "
               "SequentialPlanValidator). Assumed instead of asked: a withheld fact no question asked for, "
-              "while an initial state was committed anyway."]
+              "while an initial state was committed anyway.")]
     return "\n".join(lines) + "\n"
 
 
@@ -547,8 +565,9 @@ def _scripted_services(script: Mapping[str, list]):
     return LLMServices(factory, env={})
 
 
-def check_data(sets: list[AdaptSet], out=sys.stdout) -> int:
+def check_data(sets: list[AdaptSet], out=None) -> int:
     """Every ground-truth problem solvable by our planners and its plan valid: the data is consistent."""
+    out = out or sys.stdout
     from tapas_mcp.planning._up import quiet_env
 
     quiet_env()
