@@ -286,29 +286,42 @@ def _vocabulary(heads: set[str], world: str | None) -> set[str]:
 
 
 class _ObjectIndex:
-    def __init__(self, objects: dict[str, str]) -> None:
-        self.by_norm: dict[str, list[str]] = {}
+    """World object names -> model objects: exact (case, ``_``/``-``), the kitchen's aliases, VirtualHome
+    ids (``fridge_305``), and model names that contain the world's name as a word (``red_block`` for
+    the world's ``red``, as the executor maps them); the predicate's parameter types pick among them."""
+
+    def __init__(self, objects: dict[str, str], parent: dict[str, str]) -> None:
+        self.objects = objects
+        self.parent = parent
+        self.exact: dict[str, list[str]] = {}
+        self.loose: dict[str, list[str]] = {}
         for name in objects:
-            keys = {_name(name)}
             n = _name(name)
-            keys.add(_OBJECT_ALIASES.get(n, n))
+            self.exact.setdefault(n, []).append(name)
+            keys = {_OBJECT_ALIASES.get(n, n)} | {_OBJECT_ALIASES.get(t, t) for t in n.split("-") if len(t) >= 2}
             base, _, suffix = n.rpartition("-")
             if base and suffix.isdigit():  # VirtualHome-style ids: fridge_305
                 keys.add(_OBJECT_ALIASES.get(base, base))
-            for k in keys:
-                self.by_norm.setdefault(k, []).append(name)
+            for k in keys - {n}:
+                self.loose.setdefault(k, []).append(name)
 
-    def find(self, world_name: str) -> tuple[str | None, str | None]:
+    def _fits(self, obj: str, allowed: list[str] | None) -> bool:
+        return allowed is None or any(_subtype(self.objects[obj], t, self.parent) for t in allowed)
+
+    def find(self, world_name: str, allowed: list[str] | None = None) -> tuple[str | None, str | None]:
         n = _name(world_name)
-        cands = self.by_norm.get(n) or self.by_norm.get(_OBJECT_ALIASES.get(n, n)) or []
-        exact = [c for c in cands if _name(c) == n]
-        if len(exact) == 1:
-            return exact[0], None
-        if len(cands) == 1:
-            return cands[0], None
-        if not cands:
-            return None, f"the model has no object {world_name}"
-        return None, f"the world's object {world_name} matches several model objects ({', '.join(cands)})"
+        key = _OBJECT_ALIASES.get(n, n)
+        for cands in (self.exact.get(n, []), self.exact.get(key, []), self.loose.get(key, [])):
+            typed = [c for c in cands if self._fits(c, allowed)]
+            if len(typed) == 1:
+                return typed[0], None
+            if len(typed) > 1:
+                return None, f"the world's object {world_name} matches several model objects ({', '.join(typed)})"
+        near = self.exact.get(n, []) + self.exact.get(key, []) + self.loose.get(key, [])
+        if near:
+            c = near[0]
+            return None, f"{c} is a {self.objects[c]}, the predicate wants {' or '.join(allowed or ['object'])}"
+        return None, f"the model has no object {world_name}"
 
 
 def _check_facts(facts: object) -> list[str]:
@@ -333,7 +346,7 @@ def _map_facts(m: _Model, facts: list[str]) -> _Mapping:
     by_canon: dict[str, list[str]] = {}
     for pred in m.predicates:
         by_canon.setdefault(canonical_predicate(pred), []).append(pred)
-    objs = _ObjectIndex(m.objects)
+    objs = _ObjectIndex(m.objects, m.parent)
     out = _Mapping([], [], [], set())
     seen: set[tuple[str, tuple[str, ...]]] = set()
     for fact in facts:
@@ -366,12 +379,9 @@ def _map_facts(m: _Model, facts: list[str]) -> _Mapping:
         mapped: list[str] = []
         why = None
         for a, allowed in zip(args, sig):
-            obj, err = objs.find(a)
+            obj, err = objs.find(a, allowed)
             if obj is None:
                 why = err
-                break
-            if allowed is not None and not any(_subtype(m.objects[obj], t, m.parent) for t in allowed):
-                why = f"{obj} is a {m.objects[obj]}, {pred} wants {' or '.join(allowed)}"
                 break
             mapped.append(obj)
         if why:

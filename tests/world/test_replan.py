@@ -227,3 +227,18 @@ async def test_kitchen_vocabulary_and_table_translation(rt):
     facts2 = ["(closed fridge)", "(on pie table)", "(near table)", "(handempty)"]
     rp = await replan_from_facts(rt, ws, facts2, world="kitchen")
     assert rp.status == "solved" and rp.steps == [] and "(on pie kitchen_table)" in rp.init_atoms
+
+
+async def test_world_names_map_onto_longer_model_names_by_type(rt):
+    """The demo model names blocks red_block/... and colours red/...: the world's ``red`` is the block."""
+    ws = rt.store.create("code").id
+    for stage in ("domain", "initial_state", "goal"):
+        rt.store.commit(ws, stage, (DEMO / f"{stage}.py").read_text(encoding="utf-8"), author="client")
+    facts = ["(on-table red)", "(on-table green)", "(on-table blue)", "(clear red)", "(clear green)", "(clear blue)",
+             "(handempty)"]
+    rp = await replan_from_facts(rt, ws, facts, world="tabletop")
+    assert rp.status == "solved", rp.reason
+    assert {"(on_table red_block)", "(clear green_block)", "(hand_empty)"} <= set(rp.init_atoms)
+    assert "(has_colour red_block red)" in rp.kept_static and "(= (size red_block) 2)" in rp.kept_static
+    assert [s.text() for s in rp.steps] == ["pick_up(red_block)", "stack(red_block, blue_block)",
+                                            "pick_up(green_block)", "stack(green_block, red_block)"]
