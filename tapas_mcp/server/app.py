@@ -23,6 +23,7 @@ import anyio
 from mcp.server import MCPServer
 from mcp.server.mcpserver import Context
 from mcp.server.mcpserver.exceptions import ResourceError
+from mcp.server.mcpserver.exceptions import ResourceNotFoundError
 from mcp.server.mcpserver.exceptions import ToolError as MCPToolError
 from mcp_types import CallToolResult, ToolAnnotations
 from pydantic import BaseModel, Field, ValidationError
@@ -359,8 +360,8 @@ def _resource_text(rt: Runtime, workspace: str, name: str) -> str:
     store = rt.store
     try:
         store.get(workspace)
-    except TapasError as exc:
-        raise ResourceError(exc.message) from None
+    except TapasError as exc:  # unknown or malformed id: -32602 (invalid params), not "internal error"
+        raise ResourceNotFoundError(exc.message) from None
     kinds = {"domain.py": "domain", "initial_state.py": "initial_state", "goal.py": "goal"}
     if name in kinds:
         art = store.artifact(workspace, kinds[name])
