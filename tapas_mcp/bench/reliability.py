@@ -1,0 +1,717 @@
+"""``tapas-mcp bench reliability``: load, crash-restart, provider-fault and soak figures (plus H5's
+hostile-input figures when :mod:`tapas_mcp.bench.hostile` is present).
+
+Everything here drives the real server as a separate process over streamable HTTP on 127.0.0.1,
+the way a client on the network would; the tests in ``tests/reliability`` call the same scenario
+functions with smaller parameters and assert on their results. Harness:
+
+* :class:`ServerProc` - the real ``python -m tapas_mcp serve --http`` in a subprocess on 127.0.0.1
+  with its own ``--home``; start, wait until it answers, SIGTERM / SIGKILL, its process tree.
+* raw HTTP (``http.client``, so Host / Origin / Authorization / body are exactly what we send) and a
+  tiny JSON-RPC session over it (SSE ``data:`` lines decoded).
+* a ``/proc`` scan for descendants (no psutil), RSS of a pid, and per-client blocksworld code.
+
+"""
+
+from __future__ import annotations
+
+import http.client
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[2]
+
+__all__ = [
+    "REPO", "ServerProc", "free_port", "raw_request", "RawSession", "descendants", "rss_kb", "pid_alive", "cmdline",
+    "tree_rss_kb", "wait_gone", "bw_names",
+    "bw_domain", "bw_init", "bw_goal", "INIT_BODY", "MCP_HEADERS", "structured",
+]
+
+INIT_BODY = {"jsonrpc": "2.0", "id": 1, "method": "initialize", "params": {
+    "protocolVersion": "2025-11-25", "capabilities": {}, "clientInfo": {"name": "h6", "version": "0"}}}
+MCP_HEADERS = {"accept": "application/json, text/event-stream", "content-type": "application/json"}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def server_env(home: Path, extra: dict[str, str] | None = None) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}
+    env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["TAPAS_HOME"] = str(home)
+    env.update(extra or {})
+    return env
+
+
+@dataclass
+class ServerProc:
+    """``python -m tapas_mcp serve --http`` on 127.0.0.1 (a fresh port unless given)."""
+
+    home: Path
+    env_extra: dict[str, str] = field(default_factory=dict)
+    args: tuple[str, ...] = ()
+    port: int = 0
+    token: str | None = None
+    proc: subprocess.Popen | None = None
+    stderr_path: Path | None = None
+
+    def start(self, timeout: float = 90.0) -> "ServerProc":
+        self.port = self.port or free_port()
+        self.home.mkdir(parents=True, exist_ok=True)
+        self.stderr_path = self.home.parent / f"server-{self.port}.stderr"
+        cmd = [sys.executable, "-m", "tapas_mcp", "serve", "--http", "--port", str(self.port),
+               "--home", str(self.home), *self.args]
+        with open(self.stderr_path, "ab") as err:
+            self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                                         env=server_env(self.home, self.env_extra), cwd=str(REPO))
+        self.wait_ready(timeout)
+        return self
+
+    def wait_ready(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited with {self.proc.returncode}: {self.stderr()[-2000:]}")
+            try:
+                status, _, _ = raw_request(self.port, "POST", "/mcp", json.dumps(INIT_BODY).encode(),
+                                           {**MCP_HEADERS, **self.auth()}, timeout=5)
+                if status == 200:
+                    return
+            except OSError:
+                pass
+            time.sleep(0.1)
+        raise RuntimeError(f"server did not answer within {timeout}s: {self.stderr()[-2000:]}")
+
+    def auth(self) -> dict[str, str]:
+        return {"authorization": f"Bearer {self.token}"} if self.token else {}
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}/mcp"
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def stderr(self) -> str:
+        try:
+            return self.stderr_path.read_text(errors="replace")
+        except (OSError, AttributeError):
+            return ""
+
+    def kill9(self) -> None:
+        if self.proc and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGKILL)
+            self.proc.wait(30)
+
+    def stop(self, timeout: float = 20.0) -> int | None:
+        if not self.proc or self.proc.poll() is not None:
+            return self.proc.returncode if self.proc else None
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.wait(30)
+
+    def __enter__(self) -> "ServerProc":
+        return self.start() if self.proc is None else self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+# ---------------------------------------------------------------------------------------------
+# raw HTTP
+
+
+def raw_request(port: int, method: str, path: str, body: bytes | None = None, headers: dict[str, str] | None = None,
+                *, timeout: float = 60.0, host: str = "127.0.0.1") -> tuple[int, dict[str, str], bytes]:
+    """One request on a fresh connection; headers exactly as given (``host`` overrides the Host header)."""
+    conn = http.client.HTTPConnection(host, port, timeout=timeout)
+    try:
+        hdrs = dict(headers or {})
+        skip_host = any(k.lower() == "host" for k in hdrs)
+        conn.putrequest(method, path, skip_host=skip_host, skip_accept_encoding=True)
+        if not skip_host:
+            conn.putheader("host", f"127.0.0.1:{port}")
+        for k, v in hdrs.items():
+            conn.putheader(k, v)
+        conn.putheader("content-length", str(len(body or b"")))
+        conn.endheaders(body or b"")
+        resp = conn.getresponse()
+        data = resp.read()
+        return resp.status, {k.lower(): v for k, v in resp.getheaders()}, data
+    finally:
+        conn.close()
+
+
+def _messages(content_type: str, data: bytes) -> list[dict]:
+    if "text/event-stream" in content_type:
+        out = []
+        for line in data.decode("utf-8", "replace").splitlines():
+            if line.startswith("data:") and line[5:].strip():
+                out.append(json.loads(line[5:]))
+        return out
+    if not data.strip():
+        return []
+    msg = json.loads(data)
+    return msg if isinstance(msg, list) else [msg]
+
+
+class RawSession:
+    """A handshake-era JSON-RPC session over raw HTTP (session id header kept)."""
+
+    def __init__(self, port: int, headers: dict[str, str] | None = None) -> None:
+        self.port = port
+        self.headers = {**MCP_HEADERS, **(headers or {})}
+        self.session_id: str | None = None
+        self._id = 1
+
+    def open(self) -> dict:
+        status, hdrs, data = raw_request(self.port, "POST", "/mcp", json.dumps(INIT_BODY).encode(), self.headers)
+        assert status == 200, (status, data[:500])
+        self.session_id = hdrs.get("mcp-session-id")
+        self.notify("notifications/initialized")
+        return _messages(hdrs.get("content-type", ""), data)[-1]
+
+    def _hdrs(self) -> dict[str, str]:
+        h = dict(self.headers)
+        if self.session_id:
+            h["mcp-session-id"] = self.session_id
+            h["mcp-protocol-version"] = "2025-11-25"
+        return h
+
+    def notify(self, method: str, params: dict | None = None) -> int:
+        msg = {"jsonrpc": "2.0", "method": method, **({"params": params} if params else {})}
+        return raw_request(self.port, "POST", "/mcp", json.dumps(msg).encode(), self._hdrs())[0]
+
+    def call(self, method: str, params: dict | None = None, *, timeout: float = 120.0) -> tuple[int, dict | None]:
+        self._id += 1
+        msg = {"jsonrpc": "2.0", "id": self._id, "method": method, "params": params or {}}
+        status, hdrs, data = raw_request(self.port, "POST", "/mcp", json.dumps(msg).encode(), self._hdrs(),
+                                         timeout=timeout)
+        if status != 200:
+            return status, None
+        replies = [m for m in _messages(hdrs.get("content-type", ""), data) if m.get("id") == self._id]
+        return status, (replies[-1] if replies else None)
+
+    def tool(self, name: str, arguments: dict, *, timeout: float = 120.0) -> dict:
+        status, msg = self.call("tools/call", {"name": name, "arguments": arguments}, timeout=timeout)
+        assert status == 200 and msg is not None, (status, msg)
+        assert "result" in msg, msg
+        return msg["result"]
+
+
+def structured(result: Any) -> dict:
+    """Structured content of an mcp.Client CallToolResult or of a raw JSON-RPC result dict."""
+    if isinstance(result, dict):
+        return result.get("structuredContent") or json.loads(result["content"][0]["text"])
+    if result.structured_content is not None:
+        return result.structured_content
+    return json.loads(result.content[0].text)
+
+
+# ---------------------------------------------------------------------------------------------
+# processes (/proc, no psutil)
+
+
+def _ppid_map() -> dict[int, int]:
+    out: dict[int, int] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+        except OSError:
+            continue
+        # pid (comm) state ppid ...; comm may contain spaces and parentheses
+        rest = stat[stat.rfind(")") + 2:].split()
+        if rest and rest[0] != "Z":
+            out[int(entry)] = int(rest[1])
+    return out
+
+
+def descendants(pid: int) -> set[int]:
+    """Live (non-zombie) descendants of ``pid``."""
+    ppids = _ppid_map()
+    children: dict[int, list[int]] = {}
+    for p, pp in ppids.items():
+        children.setdefault(pp, []).append(p)
+    seen: set[int] = set()
+    todo = list(children.get(pid, []))
+    while todo:
+        p = todo.pop()
+        if p not in seen:
+            seen.add(p)
+            todo.extend(children.get(p, []))
+    return seen
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat[stat.rfind(")") + 2:].split()[0] != "Z"
+
+
+def cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+    except OSError:
+        return ""
+
+
+def rss_kb(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    return 0
+
+
+def tree_rss_kb(pid: int) -> int:
+    total = 0
+    for p in {pid, *descendants(pid)}:
+        try:
+            total += rss_kb(p)
+        except OSError:
+            pass
+    return total
+
+
+def wait_gone(pids: set[int], timeout: float) -> set[int]:
+    """Wait until none of ``pids`` is alive; return those still alive at the deadline."""
+    deadline = time.monotonic() + timeout
+    alive = {p for p in pids if pid_alive(p)}
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.1)
+        alive = {p for p in alive if pid_alive(p)}
+    return alive
+
+
+# ---------------------------------------------------------------------------------------------
+# per-client planning tasks (blocksworld with the client's own object names)
+
+
+BW_DOMAIN = """\
+from unified_planning.shortcuts import *
+
+Block = UserType("Block")
+on = Fluent("on", BoolType(), x=Block, y=Block)
+ontable = Fluent("ontable", BoolType(), x=Block)
+clear = Fluent("clear", BoolType(), x=Block)
+holding = Fluent("holding", BoolType(), x=Block)
+handempty = Fluent("handempty", BoolType())
+
+pickup = InstantaneousAction("pickup", x=Block)
+x = pickup.parameter("x")
+pickup.add_precondition(clear(x))
+pickup.add_precondition(ontable(x))
+pickup.add_precondition(handempty)
+pickup.add_effect(holding(x), True)
+pickup.add_effect(clear(x), False)
+pickup.add_effect(ontable(x), False)
+pickup.add_effect(handempty, False)
+
+putdown = InstantaneousAction("putdown", x=Block)
+x = putdown.parameter("x")
+putdown.add_precondition(holding(x))
+putdown.add_effect(holding(x), False)
+putdown.add_effect(clear(x), True)
+putdown.add_effect(ontable(x), True)
+putdown.add_effect(handempty, True)
+
+stack = InstantaneousAction("stack", x=Block, y=Block)
+x, y = stack.parameter("x"), stack.parameter("y")
+stack.add_precondition(holding(x))
+stack.add_precondition(clear(y))
+stack.add_precondition(Not(Equals(x, y)))
+stack.add_effect(holding(x), False)
+stack.add_effect(clear(y), False)
+stack.add_effect(clear(x), True)
+stack.add_effect(handempty, True)
+stack.add_effect(on(x, y), True)
+
+unstack = InstantaneousAction("unstack", x=Block, y=Block)
+x, y = unstack.parameter("x"), unstack.parameter("y")
+unstack.add_precondition(on(x, y))
+unstack.add_precondition(clear(x))
+unstack.add_precondition(handempty)
+unstack.add_effect(holding(x), True)
+unstack.add_effect(clear(y), True)
+unstack.add_effect(clear(x), False)
+unstack.add_effect(handempty, False)
+unstack.add_effect(on(x, y), False)
+
+problem = Problem("blocksworld")
+for f in (on, ontable, clear, holding, handempty):
+    problem.add_fluent(f, default_initial_value=False)
+problem.add_actions([pickup, putdown, stack, unstack])
+"""
+
+
+def bw_domain() -> str:
+    return BW_DOMAIN
+
+
+def bw_names(tag: str) -> list[str]:
+    return [f"{tag}_b1", f"{tag}_b2", f"{tag}_b3"]
+
+
+def bw_init(tag: str) -> str:
+    b1, b2, b3 = bw_names(tag)
+    return (
+        f'{b1} = Object("{b1}", Block)\n{b2} = Object("{b2}", Block)\n{b3} = Object("{b3}", Block)\n'
+        f"problem.add_objects([{b1}, {b2}, {b3}])\n"
+        f"problem.set_initial_value(ontable({b1}), True)\nproblem.set_initial_value(on({b2}, {b1}), True)\n"
+        f"problem.set_initial_value(ontable({b3}), True)\nproblem.set_initial_value(clear({b2}), True)\n"
+        f"problem.set_initial_value(clear({b3}), True)\nproblem.set_initial_value(handempty, True)\n"
+    )
+
+
+def bw_goal(tag: str) -> str:
+    b1, b2, b3 = bw_names(tag)
+    return f"problem.add_goal(on({b2}, {b3}))\nproblem.add_goal(on({b1}, {b2}))\n"
+
+
+# =============================================================================================
+# scenarios (each returns a plain dict of figures; the tests assert on them)
+
+
+def _pct(values: list[float], q: float) -> float | None:
+    if not values:
+        return None
+    v = sorted(values)
+    k = min(len(v) - 1, max(0, int(round(q * (len(v) - 1)))))
+    return round(v[k], 4)
+
+
+def latency_table(samples: dict[str, list[float]]) -> dict[str, dict[str, Any]]:
+    return {tool: {"n": len(v), "p50_s": _pct(v, 0.5), "p95_s": _pct(v, 0.95), "max_s": round(max(v), 4) if v else None}
+            for tool, v in sorted(samples.items())}
+
+
+def _is_busy(data: dict) -> bool:
+    return (data.get("error") or {}).get("code") == "busy"
+
+
+async def _call_retrying_busy(client: Any, tool: str, args: dict, stats: dict, *, max_tries: int = 200) -> dict:
+    """Call ``tool``; a structured ``busy`` answer is counted and retried after a short pause."""
+    import anyio
+
+    for _ in range(max_tries):
+        t0 = time.perf_counter()
+        res = await client.call_tool(tool, args)
+        dt = time.perf_counter() - t0
+        data = structured(res)
+        if res.is_error and _is_busy(data):
+            stats["busy"] += 1
+            await anyio.sleep(0.2)
+            continue
+        stats["latency"].setdefault(tool, []).append(dt)
+        return {"is_error": bool(res.is_error), **data}
+    raise AssertionError(f"{tool}: still busy after {max_tries} tries")
+
+
+def _words(text: str) -> set[str]:
+    import re
+
+    return set(re.findall(r"[A-Za-z0-9_]+", text))
+
+
+async def _load_client(url: str, tag: str, all_tags: list[str], stats: dict, has_translate: bool) -> dict:
+    """formulate (client-authored code) -> solve -> translate_plan (or get_workspace) for one workspace."""
+    from mcp import Client
+
+    own = set(bw_names(tag))
+    others = {n for t in all_tags if t != tag for n in bw_names(t)}
+    problems: list[str] = []
+    async with Client(url) as client:
+        out = await _call_retrying_busy(client, "generate_domain", {"code": bw_domain(), "reason": tag}, stats)
+        ws = out.get("workspace")
+        if out["is_error"] or not out.get("accepted"):
+            return {"tag": tag, "workspace": ws, "problems": [f"domain: {out}"]}
+        for tool, code in (("generate_initial_state", bw_init(tag)), ("generate_goal", bw_goal(tag))):
+            out = await _call_retrying_busy(client, tool, {"workspace": ws, "code": code}, stats)
+            if out["is_error"] or not out.get("accepted") or out.get("workspace") != ws:
+                problems.append(f"{tool}: {str(out)[:300]}")
+        out = await _call_retrying_busy(client, "solve", {"workspace": ws}, stats)
+        result = out.get("result") or {}
+        if out.get("workspace") != ws or result.get("status") != "solved":
+            problems.append(f"solve: {str(out)[:300]}")
+        args = {a for step in result.get("plan", []) for a in step.get("args", [])}
+        if not args or not args <= own:
+            problems.append(f"plan of {tag} names objects {sorted(args - own)} that are not its own")
+        if not (result.get("validation") or {}).get("valid"):
+            problems.append(f"plan of {tag} not validated: {result.get('validation')}")
+        if has_translate:
+            out = await _call_retrying_busy(client, "translate_plan", {"workspace": ws}, stats)
+            if out["is_error"] or out.get("workspace", ws) != ws:
+                problems.append(f"translate_plan: {str(out)[:300]}")
+            text = json.dumps({k: v for k, v in out.items() if k != "workspace"})
+        else:
+            out = await _call_retrying_busy(client, "get_workspace", {"workspace": ws}, stats)
+            text = json.dumps(out)
+        leaked = _words(text) & others
+        if leaked:
+            problems.append(f"{'translate_plan' if has_translate else 'get_workspace'} of {tag} shows {sorted(leaked)}")
+        plan_res = await client.read_resource(f"tapas://workspaces/{ws}/plan")
+        plan_text = "".join(getattr(c, "text", "") for c in plan_res.contents)
+        if not (_words(plan_text) & own) or (_words(plan_text) & others):
+            problems.append(f"plan resource of {tag}: {plan_text[:200]!r}")
+    return {"tag": tag, "workspace": ws, "problems": problems, "plan_len": len(result.get("plan", []))}
+
+
+def run_load(workdir: Path, *, clients: int = 20, max_concurrency: int = 8, start_timeout: float = 90.0) -> dict:
+    """``clients`` concurrent MCP clients over streamable HTTP, one workspace each."""
+    import anyio
+
+    tags = [f"c{i:02d}" for i in range(clients)]
+    stats: dict[str, Any] = {"busy": 0, "latency": {}}
+    with ServerProc(Path(workdir) / "home", env_extra={"TAPAS_MAX_CONCURRENCY": str(max_concurrency)}) as srv:
+
+        async def main() -> tuple[list[dict], bool]:
+            from mcp import Client
+
+            async with Client(srv.url) as c:
+                names = {t.name for t in (await c.list_tools()).tools}
+            has_translate = "translate_plan" in names
+            results: list[dict] = [{} for _ in tags]
+
+            async def one(i: int) -> None:
+                try:
+                    results[i] = await _load_client(srv.url, tags[i], tags, stats, has_translate)
+                except Exception as exc:  # a client crash is a finding, not a harness error
+                    results[i] = {"tag": tags[i], "workspace": None, "problems": [f"client error: {exc!r}"]}
+
+            async with anyio.create_task_group() as tg:
+                for i in range(len(tags)):
+                    tg.start_soon(one, i)
+            return results, has_translate
+
+        t0 = time.perf_counter()
+        results, has_translate = anyio.run(main)
+        wall = time.perf_counter() - t0
+        alive = srv.proc.poll() is None
+    workspaces = [r.get("workspace") for r in results]
+    return {
+        "clients": clients, "max_concurrency": max_concurrency, "wall_s": round(wall, 2),
+        "busy_retries": stats["busy"], "translate_tool": "translate_plan" if has_translate else "get_workspace",
+        "distinct_workspaces": len({w for w in workspaces if w}),
+        "problems": [p for r in results for p in r.get("problems", [])],
+        "server_alive": alive, "latency": latency_table(stats["latency"]),
+    }
+
+
+def run_busy(workdir: Path, *, calls: int = 6, hold_s: int = 4) -> dict:
+    """max_concurrency=1 and ``calls`` concurrent heavy calls that each hold the slot ~``hold_s``:
+    the excess gets a structured ``busy`` error (no queue collapse) and the server keeps answering."""
+    import anyio
+    from mcp import Client
+
+    env = {"TAPAS_MAX_CONCURRENCY": "1", "TAPAS_SANDBOX_CPU_S": str(hold_s), "TAPAS_SANDBOX_WALL_S": str(hold_s + 2)}
+    with ServerProc(Path(workdir) / "home", env_extra=env) as srv:
+
+        async def main() -> dict:
+            outcomes: list[dict] = []
+            async with Client(srv.url) as c:
+                ws = structured(await c.call_tool("generate_domain", {"code": bw_domain()}))["workspace"]
+
+                async def one() -> None:
+                    async with Client(srv.url) as ci:
+                        t0 = time.perf_counter()
+                        res = await ci.call_tool("generate_domain",
+                                                 {"workspace": ws, "code": "while True:\n    pass\n"})
+                        outcomes.append({"is_error": bool(res.is_error), "data": structured(res),
+                                         "s": time.perf_counter() - t0})
+
+                async with anyio.create_task_group() as tg:
+                    for _ in range(calls):
+                        tg.start_soon(one)
+                after = await c.call_tool("get_workspace", {"workspace": ws})
+                heavy = await c.call_tool("solve", {"domain_pddl": _BW_PDDL_DOMAIN, "problem_pddl": _BW_PDDL_PROBLEM})
+                view = structured(after)
+            busy = [o for o in outcomes if o["is_error"] and _is_busy(o["data"])]
+            return {
+                "calls": calls, "busy": len(busy), "ran": calls - len(busy),
+                "busy_error": busy[0]["data"]["error"] if busy else None,
+                "busy_answer_s": _pct([o["s"] for o in busy], 0.5),
+                "domain_version_after": (view.get("versions") or {}).get("domain"),
+                "light_call_ok": not after.is_error,
+                "heavy_call_after": (structured(heavy).get("result") or {}).get("status"),
+            }
+
+        out = anyio.run(main)
+        out["server_alive"] = srv.proc.poll() is None
+    return out
+
+
+_BW_PDDL_DOMAIN = """(define (domain bw) (:requirements :strips)
+  (:predicates (on ?x ?y) (ontable ?x) (clear ?x) (handempty) (holding ?x))
+  (:action pick-up :parameters (?x) :precondition (and (clear ?x) (ontable ?x) (handempty))
+    :effect (and (not (ontable ?x)) (not (clear ?x)) (not (handempty)) (holding ?x)))
+  (:action put-down :parameters (?x) :precondition (holding ?x)
+    :effect (and (not (holding ?x)) (clear ?x) (handempty) (ontable ?x)))
+  (:action stack :parameters (?x ?y) :precondition (and (holding ?x) (clear ?y))
+    :effect (and (not (holding ?x)) (not (clear ?y)) (clear ?x) (handempty) (on ?x ?y)))
+  (:action unstack :parameters (?x ?y) :precondition (and (on ?x ?y) (clear ?x) (handempty))
+    :effect (and (holding ?x) (clear ?y) (not (clear ?x)) (not (handempty)) (not (on ?x ?y)))))"""
+_BW_PDDL_PROBLEM = """(define (problem p) (:domain bw) (:objects a b c)
+  (:init (ontable a) (ontable b) (on c a) (clear b) (clear c) (handempty))
+  (:goal (and (on a b) (on b c))))"""
+
+
+def bw_pddl_problem(n: int, seed: int = 0) -> str:
+    """A random blocksworld problem with ``n`` blocks (hard for an optimal planner from n ~ 12)."""
+    import random
+
+    rng = random.Random(seed)
+    blocks = [f"b{i}" for i in range(n)]
+
+    def towers() -> list[list[str]]:
+        order = blocks[:]
+        rng.shuffle(order)
+        out: list[list[str]] = []
+        for b in order:
+            if out and rng.random() < 0.7:
+                out[rng.randrange(len(out))].append(b)
+            else:
+                out.append([b])
+        return out
+
+    init, goal = [], []
+    for t in towers():
+        init.append(f"(ontable {t[0]})")
+        init += [f"(on {t[i]} {t[i - 1]})" for i in range(1, len(t))]
+        init.append(f"(clear {t[-1]})")
+    for t in towers():
+        goal += [f"(on {t[i]} {t[i - 1]})" for i in range(1, len(t))]
+    return (f"(define (problem bw{n}) (:domain bw) (:objects {' '.join(blocks)})\n (:init (handempty) {' '.join(init)})"
+            f"\n (:goal (and {' '.join(goal)})))")
+
+
+# ---------------------------------------------------------------------------------------------
+# kill -9 during writes
+
+
+def _db_rows(db: Path, ws: str) -> tuple[list[tuple[int, str, str]], str]:
+    import sqlite3
+
+    conn = sqlite3.connect(db, timeout=30)
+    try:
+        rows = conn.execute("SELECT version, sha256, text FROM artifacts WHERE workspace_id = ? AND kind = 'domain' "
+                            "ORDER BY version", (ws,)).fetchall()
+        check = conn.execute("PRAGMA integrity_check").fetchone()[0]
+    finally:
+        conn.close()
+    return rows, check
+
+
+def _sha(text: str) -> str:
+    import hashlib
+
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def run_crash(workdir: Path, *, cycles: int = 6, seed: int = 1, max_kill_after_s: float = 1.5) -> dict:
+    """Kill -9 the HTTP server at random moments while a client commits domain versions; after each
+    kill check the store (every confirmed version intact, versions contiguous, nothing half-written,
+    integrity_check ok), check the server's processes went with it, restart and continue."""
+    import random
+    import threading
+
+    rng = random.Random(seed)
+    home = Path(workdir) / "home"
+    confirmed: dict[int, str] = {}
+    per_cycle: list[dict] = []
+    failures: list[str] = []
+    ws: str | None = None
+    restart_s: list[float] = []
+    srv = ServerProc(home)
+    t0 = time.perf_counter()
+    srv.start()
+    restart_s.append(time.perf_counter() - t0)
+    try:
+        s = RawSession(srv.port)
+        s.open()
+        ws = structured(s.tool("generate_domain", {"code": bw_domain()}))["workspace"]
+        confirmed[1] = _sha(bw_domain())
+        for cycle in range(cycles):
+            stop = threading.Event()
+            sent = [0]
+            errors_seen: list[str] = []
+
+            def writer(port: int = srv.port) -> None:
+                sess = RawSession(port)
+                try:
+                    sess.open()
+                except Exception as exc:  # noqa: BLE001 - the kill may come early
+                    errors_seen.append(f"open: {exc!r}")
+                    return
+                while not stop.is_set():
+                    code = bw_domain() + f"\n# cycle {cycle} write {sent[0]} nonce {rng.random()!r}\n"
+                    sent[0] += 1
+                    try:
+                        res = sess.tool("generate_domain", {"workspace": ws, "code": code}, timeout=30)
+                    except Exception:  # noqa: BLE001 - the connection dies with the server
+                        return
+                    data = structured(res)
+                    if res.get("isError") or not data.get("accepted"):
+                        errors_seen.append(str(data)[:300])
+                        continue
+                    confirmed[int(data["version"])] = _sha(code)
+
+            th = threading.Thread(target=writer, daemon=True)
+            th.start()
+            time.sleep(rng.uniform(0.05, max_kill_after_s))
+            family = descendants(srv.pid)
+            srv.kill9()
+            stop.set()
+            th.join(30)
+            orphans = wait_gone(family, 15)
+            rows, check = _db_rows(home / "workspaces.sqlite3", ws)
+            versions = [r[0] for r in rows]
+            stored = {r[0]: r[1] for r in rows}
+            bad_hash = [r[0] for r in rows if _sha(r[2]) != r[1]]
+            lost = sorted(v for v, h in confirmed.items() if stored.get(v) != h)
+            gaps = versions != list(range(1, len(versions) + 1))
+            t1 = time.perf_counter()
+            srv = ServerProc(home)
+            srv.start()
+            restart_s.append(time.perf_counter() - t1)
+            s = RawSession(srv.port)
+            s.open()
+            view = structured(s.tool("get_workspace", {"workspace": ws}))
+            current = (view.get("versions") or {}).get("domain")
+            row = {"cycle": cycle, "writes_sent": sent[0], "confirmed_total": len(confirmed),
+                   "stored_versions": len(versions), "lost": lost, "bad_hash": bad_hash, "gaps": gaps,
+                   "integrity": check, "orphans": sorted(orphans), "current_after_restart": current,
+                   "write_errors": errors_seen[:3]}
+            per_cycle.append(row)
+            if lost or bad_hash or gaps or check != "ok" or orphans or current != (versions[-1] if versions else None) \
+                    or errors_seen:
+                failures.append(json.dumps(row))
+    finally:
+        srv.stop()
+    return {
+        "cycles": cycles, "confirmed_versions": len(confirmed), "cycles_with_zero_loss": sum(
+            1 for r in per_cycle if not r["lost"] and not r["bad_hash"] and not r["gaps"] and r["integrity"] == "ok"),
+        "restart_p50_s": _pct(restart_s, 0.5), "restart_max_s": round(max(restart_s), 2),
+        "failures": failures, "per_cycle": per_cycle,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:  # replaced below by the full benchmark
+    raise SystemExit("tapas-mcp bench reliability: work in progress")
