@@ -33,7 +33,9 @@ from tapas_mcp.agents.models import (
     Question,
     StageOutcome,
 )
+from tapas_mcp.agents.executor import ActionExecutor, DeterministicMapper, SkillCall, StepRecord, WorldView
 from tapas_mcp.agents.prompts import system_prompt
+from tapas_mcp.agents.validator import GoalCheck, Validator, Verdict, check_goal
 from tapas_mcp.agents.session import AgentMemory, AgentSession, PendingInput
 from tapas_mcp.agents.translator import (
     ActionSignatures,
@@ -51,4 +53,6 @@ __all__ = [
     "extract_code", "parse_verdict", "system_prompt",
     "ActionSignatures", "Instruction", "TranslationOutcome", "action_signatures", "template_instructions",
     "translate_steps",
+    "ActionExecutor", "DeterministicMapper", "SkillCall", "StepRecord", "WorldView",
+    "GoalCheck", "Validator", "Verdict", "check_goal",
 ]

@@ -424,10 +424,12 @@ class DeterministicMapper:
         """Calls that may remove the cause of a failure (then the failed call is retried)."""
         v = self.view
         args = failed.args or {}
-        target = next((str(a) for a in args.values() if isinstance(a, str) and a in v.kinds), None)
+        named = [str(a) for a in args.values() if isinstance(a, str) and a in v.kinds]
+        places = [a for a in named if v.kinds.get(a) not in _HOLDABLE]
+        target = places[-1] if places else (named[0] if named else None)
         if failed.error == "not_near" and v.skill("walk_to"):
             place = target
-            if failed.skill == "grab" and target:
+            if not places and target:  # an item: go where it is
                 inside = [c for i, c in _fact_args(facts, "inside") if i == target]
                 on = [s for i, s in _fact_args(facts, "on") if i == target]
                 place = (inside or on or [target])[0]
@@ -524,7 +526,7 @@ class ActionExecutor:
         budget = self.max_turns
         for skill, bound in plan.calls:
             res = None
-            for _ in range(2):  # the call, then once more after a repair
+            for tries in range(2):  # the call, then once more after a repair
                 if budget <= 0:
                     rec.status, rec.error = "failed", "turn_limit"
                     rec.reason = f"{self.max_turns} skill calls did not complete the step"
@@ -535,7 +537,7 @@ class ActionExecutor:
                 rec.turns += 1
                 if res.success:
                     break
-                fix = self.mapper.repair(res, current)
+                fix = self.mapper.repair(res, current) if tries == 0 else []
                 if not fix or budget < len(fix) + 1:
                     break
                 rec.thoughts.append(f"{skill} failed ({res.error}); repair: " + ", ".join(f"{s}({a})" for s, a in fix))

@@ -227,6 +227,9 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
     async def run_skill(skill: str, args: dict[str, Any]) -> SkillResult:
         nonlocal sim_steps, skill_wall, skills_run, skills_failed, facts
         res, _ = await anyio.to_thread.run_sync(lambda: wm.execute(world, skill, args))
+        if res.observation.startswith("(the world was restarted"):  # its state was lost: do not go on blindly
+            raise WorldError(f"the {world} world was restarted after a crash; its state was reset",
+                             code="world_crashed", hint="execute the plan again (the world is reset first)")
         skills_run += 1
         skills_failed += 0 if res.success else 1
         sim_steps += res.metrics.sim_steps

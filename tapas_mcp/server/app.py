@@ -43,6 +43,7 @@ from tapas_mcp.ops.models import (
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.server import tools_agents, tools_memory, tools_world
 from tapas_mcp.server import tools_translate
+from tapas_mcp.server import tools_execute
 from tapas_mcp.server._adapter import fail as _fail
 from tapas_mcp.server._adapter import progress_for, run_tool
 
@@ -347,6 +348,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
     tools_agents.register(mcp, holder)
     tools_translate.register(mcp, holder)
     tools_world.register(mcp, lambda: world_manager)
+    tools_execute.register(mcp, holder, lambda: world_manager)
     tools_memory.register(mcp, lambda: holder.get("rt"))
     _register_resources(mcp, holder)
     return mcp

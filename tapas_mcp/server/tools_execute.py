@@ -1,0 +1,99 @@
+"""MCP tool ``execute_plan``: a workspace's solved plan executed in a skill world, closed loop.
+
+Wire into the server with ``register(mcp, holder, get_world_manager)``: ``holder`` is the app's
+runtime holder (``holder["rt"]`` while the server runs; its LLM injection points are used as in
+:mod:`tapas_mcp.server.tools_agents`), ``get_world_manager()`` the server's
+:class:`~tapas_mcp.world.WorldManager`. The result is :class:`~tapas_mcp.ops.execution_ops.ExecutionResult`
+as structured content, plus the storyboard PNG as image content; every step is a progress
+notification. A goal that is not reached is a normal result (``status: failed`` / ``critical``);
+only bad input and a world that cannot answer are ``isError: true``.
+"""
+
+from __future__ import annotations
+
+import base64
+import logging
+from collections.abc import Callable, MutableMapping
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from mcp.server.mcpserver import Context
+from mcp_types import CallToolResult, ImageContent, ToolAnnotations
+from pydantic import Field
+
+from tapas_mcp.errors import TapasError
+from tapas_mcp.ops import execution_ops
+from tapas_mcp.ops.execution_ops import MAX_ATTEMPTS, MAX_REPLANS, ExecutionResult
+from tapas_mcp.server._adapter import fail, progress_for, run_tool
+from tapas_mcp.world.manager import WorldManager
+
+__all__ = ["register"]
+
+log = logging.getLogger("tapas_mcp.server.execute")
+
+_EXECUTE = ToolAnnotations(read_only_hint=False, destructive_hint=True, idempotent_hint=False, open_world_hint=False)
+MAX_IMAGE_BYTES = 4 * 1024 * 1024
+
+
+def register(mcp: Any, holder: MutableMapping[str, Any], get_world_manager: Callable[[], WorldManager]) -> None:
+    """Add ``execute_plan`` to ``mcp`` (an ``MCPServer``)."""
+
+    @mcp.tool(annotations=_EXECUTE, title="Execute a workspace's plan in a skill world")
+    async def execute_plan(
+        ctx: Context,
+        workspace: Annotated[str, Field(description="workspace id with a solved plan (from solve or plan_task)",
+                                        max_length=64)],
+        world: Annotated[Literal["tabletop", "kitchen"], Field(
+            description="skill world: 'tabletop' (Franka Panda and blocks) or 'kitchen' (fridge, microwave, table)")],
+        scenario: Annotated[str | None, Field(
+            description="world scenario (tabletop: three_blocks, sizes, colours, stacked, hard, cramped; kitchen: "
+                        "default, on_table); omit for the world's first", max_length=64)] = None,
+        seed: Annotated[int, Field(description="world seed (same seed, same episode)", ge=0, le=2**31 - 1)] = 0,
+        max_replans: Annotated[int, Field(
+            description="re-plannings from the observed world state allowed (after a failed step or a validator "
+                        "retry)", ge=0, le=MAX_REPLANS)] = 2,
+        max_attempts: Annotated[int, Field(description="validator rounds (executions of the plan)", ge=1,
+                                           le=MAX_ATTEMPTS)] = 2,
+        use_llm: Annotated[bool | None, Field(
+            description="executor/validator/translator LLM: omit = when configured; false = deterministic skill "
+                        "mapping and fact check only; true = require an LLM")] = None,
+        image: Annotated[bool, Field(description="return the storyboard PNG as image content")] = True,
+    ) -> Annotated[CallToolResult, ExecutionResult]:
+        """Execute the workspace's latest solved plan in a pybullet skill world (reset to the scenario
+        and seed first). The plan is translated into instructions; the Action Executor grounds each
+        in the world's skills (ReAct with an LLM, a deterministic mapper without: names and
+        arguments may differ from the domain's actions); a failed step triggers re-planning from the
+        observed facts; the Validator checks the goal against the facts computed from geometry and
+        ends, retries with feedback, or reports a critical failure. Returns the step log (skills,
+        results, error codes), re-plannings, the verdict, final facts, metrics and a storyboard image
+        (resource tapas://workspaces/{id}/storyboard.png)."""
+        try:
+            rt = holder["rt"]
+        except KeyError:
+            return fail(TapasError("the server is not running", code="internal_error"), workspace)
+        from tapas_mcp.server.tools_agents import services_from_holder
+
+        try:
+            services = services_from_holder(holder, rt)
+        except TapasError as exc:
+            return fail(exc, workspace)
+        progress = progress_for(ctx)
+
+        async def work() -> ExecutionResult:
+            return await execution_ops.execute_plan(
+                rt, get_world_manager(), workspace, world, scenario=scenario, seed=seed, max_replans=max_replans,
+                max_attempts=max_attempts, use_llm=use_llm, progress=progress, services=services)
+
+        result = await run_tool(rt, "execute_plan", workspace,
+                                {"world": world, "scenario": scenario, "seed": seed, "max_replans": max_replans,
+                                 "max_attempts": max_attempts, "use_llm": use_llm}, work, progress=progress)
+        if image and not result.is_error:
+            path = (result.structured_content or {}).get("storyboard_path")
+            try:
+                png = Path(path).read_bytes() if path else b""
+            except OSError:
+                png = b""
+            if png and len(png) <= MAX_IMAGE_BYTES:
+                result.content.append(ImageContent(type="image", data=base64.b64encode(png).decode("ascii"),
+                                                   mime_type="image/png"))
+        return result

@@ -1,0 +1,267 @@
+"""execute_plan end to end: real planner (sandbox), real pybullet worlds (child processes), the
+Action Executor (deterministic mapper, or scripted ReAct replies), the Validator, re-planning.
+
+The scripted replies stand in for an LLM: they test the loop's behaviour (tool calls, overruling,
+re-planning), never model capability.
+"""
+
+from __future__ import annotations
+
+import base64
+from pathlib import Path
+
+import anyio
+import pytest
+from mcp import Client
+from mcp.server import MCPServer
+
+from tapas_mcp.config import load_settings
+from tapas_mcp.errors import InvalidInput, NotFound
+from tapas_mcp.llm import ScriptedBackend, tool_reply
+from tapas_mcp.ops import execution_ops, planning_ops
+from tapas_mcp.ops.llm_ops import LLMServices, attach_services
+from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.world import COLOUR_TOWER_GOAL, SIZE_TOWER_GOAL
+from tapas_mcp.world.manager import WorldError
+
+pytestmark = pytest.mark.anyio
+
+# A generated-looking domain whose actions are not the skills: one action moves a block onto another.
+MOVES_DOMAIN = """(define (domain blocks-moves)
+ (:requirements :strips :typing)
+ (:types block)
+ (:predicates (on ?x - block ?y - block) (ontable ?x - block) (clear ?x - block))
+ (:action put_block_onto :parameters (?x - block ?y - block)
+   :precondition (and (clear ?x) (clear ?y) (ontable ?x)) :effect (and (on ?x ?y) (not (ontable ?x)) (not (clear ?y))))
+ (:action put_block_on_table :parameters (?x - block ?z - block)
+   :precondition (and (clear ?x) (on ?x ?z)) :effect (and (ontable ?x) (clear ?z) (not (on ?x ?z)))))"""
+
+SIZES_PROBLEM = """(define (problem sizes) (:domain blocks-moves)
+ (:objects red_block green_block blue_block - block)
+ (:init (ontable red_block) (ontable green_block) (ontable blue_block)
+        (clear red_block) (clear green_block) (clear blue_block))
+ (:goal (and (on green_block blue_block) (on red_block green_block) (ontable blue_block))))"""
+
+# The classic four operators (names as the PDDL spells them: pick-up, put-down, stack, unstack).
+BW_DOMAIN = """(define (domain blocksworld)
+ (:requirements :strips)
+ (:predicates (clear ?x) (on-table ?x) (arm-empty) (holding ?x) (on ?x ?y))
+ (:action pick-up :parameters (?ob) :precondition (and (clear ?ob) (on-table ?ob) (arm-empty))
+   :effect (and (holding ?ob) (not (clear ?ob)) (not (on-table ?ob)) (not (arm-empty))))
+ (:action put-down :parameters (?ob) :precondition (holding ?ob)
+   :effect (and (clear ?ob) (arm-empty) (on-table ?ob) (not (holding ?ob))))
+ (:action stack :parameters (?ob ?underob) :precondition (and (clear ?underob) (holding ?ob))
+   :effect (and (arm-empty) (clear ?ob) (on ?ob ?underob) (not (clear ?underob)) (not (holding ?ob))))
+ (:action unstack :parameters (?ob ?underob) :precondition (and (on ?ob ?underob) (clear ?ob) (arm-empty))
+   :effect (and (holding ?ob) (clear ?underob) (not (on ?ob ?underob)) (not (clear ?ob)) (not (arm-empty)))))"""
+
+
+def bw_problem(blocks: list[str], goal: list[str]) -> str:
+    init = " ".join(f"(on-table {b}) (clear {b})" for b in blocks)
+    return (f"(define (problem p) (:domain blocksworld) (:objects {' '.join(blocks)})\n"
+            f" (:init (arm-empty) {init})\n (:goal (and {' '.join(goal)})))")
+
+
+# The paper's kitchen task with VirtualHome-style names and no walking in the model (the executor
+# walks where a skill needs it) and a heat action the world has no skill for (-> wait).
+KITCHEN_DOMAIN = """(define (domain kitchen)
+ (:requirements :strips :typing :negative-preconditions)
+ (:types container surface item - object oven - container)
+ (:predicates (is_open ?c - container) (closed ?c - container) (inside ?i - item ?c - container)
+   (on ?i - item ?s - surface) (holding ?i - item) (handempty) (is_on ?o - oven) (heated ?i - item))
+ (:action open_door :parameters (?c - container) :precondition (closed ?c) :effect (and (is_open ?c) (not (closed ?c))))
+ (:action close_door :parameters (?c - container) :precondition (is_open ?c) :effect (and (closed ?c) (not (is_open ?c))))
+ (:action take_from :parameters (?i - item ?c - container)
+   :precondition (and (handempty) (inside ?i ?c) (is_open ?c)) :effect (and (holding ?i) (not (handempty)) (not (inside ?i ?c))))
+ (:action place_in :parameters (?i - item ?c - container)
+   :precondition (and (holding ?i) (is_open ?c)) :effect (and (inside ?i ?c) (handempty) (not (holding ?i))))
+ (:action place_on :parameters (?i - item ?s - surface)
+   :precondition (holding ?i) :effect (and (on ?i ?s) (handempty) (not (holding ?i))))
+ (:action turn_on :parameters (?o - oven) :precondition (closed ?o) :effect (is_on ?o))
+ (:action turn_off :parameters (?o - oven) :precondition (is_on ?o) :effect (not (is_on ?o)))
+ (:action heat_item :parameters (?i - item ?o - oven)
+   :precondition (and (inside ?i ?o) (closed ?o) (is_on ?o)) :effect (heated ?i)))"""
+
+KITCHEN_PROBLEM = """(define (problem paper-task) (:domain kitchen)
+ (:objects fridge_305 - container microwave_1 - oven kitchentable - surface salmon pie - item)
+ (:init (closed fridge_305) (closed microwave_1) (inside salmon fridge_305) (inside pie fridge_305) (handempty))
+ (:goal (and (on pie kitchentable) (on salmon kitchentable) (heated salmon) (not (is_open fridge_305)))))"""
+
+
+@pytest.fixture()
+def anyio_backend():
+    return "asyncio"
+
+
+@pytest.fixture(scope="module")
+def rt(tmp_path_factory):
+    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("exec") / "home"),
+                                         sandbox_workers=1))
+    try:
+        yield runtime
+    finally:
+        runtime.close()
+
+
+async def solved(rt, domain: str, problem: str) -> str:
+    out = await planning_ops.solve(rt, domain_pddl=domain, problem_pddl=problem)
+    assert out.result.status == "solved", out.result
+    return out.workspace
+
+
+async def test_size_tower_from_differently_named_actions(rt, wm):
+    ws = await solved(rt, MOVES_DOMAIN, SIZES_PROBLEM)
+    messages: list[str] = []
+
+    async def progress(m: str) -> None:
+        messages.append(m)
+
+    res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", seed=0, use_llm=False,
+                                           progress=progress)
+    assert res.status == "success", res.message
+    assert set(SIZE_TOWER_GOAL) <= set(res.final_facts)
+    assert [s.step for s in res.steps] == ["put_block_onto(green_block, blue_block)",
+                                           "put_block_onto(red_block, green_block)"]
+    # one plan action became two skills each
+    assert [[c.skill for c in s.calls] for s in res.steps] == [["pick", "place"], ["pick", "place"]]
+    assert res.steps[0].calls[1].args == {"block": "green", "on": "blue"}
+    assert res.goal.satisfied and all(a.holds for a in res.goal.atoms)
+    assert res.metrics.skills_run == 4 and res.metrics.sim_steps > 0
+    assert any("step 1/2" in m for m in messages) and any("validator" in m for m in messages)
+    png = Path(res.storyboard_path).read_bytes()
+    assert png.startswith(b"\x89PNG") and res.storyboard_uri.endswith(f"{ws}/storyboard.png")
+
+
+async def test_colour_tower_with_the_four_operators(rt, wm):
+    goal = ["(on blue yellow)", "(on green blue)", "(on red green)", "(on-table yellow)"]
+    ws = await solved(rt, BW_DOMAIN, bw_problem(["red", "green", "blue", "yellow"], goal))
+    res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="colours", seed=1, use_llm=False,
+                                           storyboard=False)
+    assert res.status == "success", res.message
+    assert set(COLOUR_TOWER_GOAL) <= set(res.final_facts)
+    assert {c.skill for s in res.steps for c in s.calls} <= {"pick_up", "stack"}
+    assert res.storyboard_path is None and res.metrics.frames == 0
+
+
+async def test_knocked_over_tower_triggers_replanning(rt, wm):
+    ws = await solved(rt, BW_DOMAIN, bw_problem(["red", "green", "blue"], SIZE_TOWER_GOAL))
+    knocked = []
+
+    async def knock(rec) -> None:
+        if rec.step == "stack(green, blue)" and not knocked:
+            knocked.append(await anyio.to_thread.run_sync(lambda: wm.disturb("tabletop", "green", [0, 0.8, 0])))
+
+    res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", seed=0, use_llm=False,
+                                           after_step=knock)
+    assert knocked and "(on green blue)" not in knocked[0].facts
+    assert res.replans, "the knocked-over tower must trigger re-planning"
+    assert res.replans[0].status == "solved" and res.replans[0].plan_id is not None
+    assert res.status == "success", res.message
+    assert set(SIZE_TOWER_GOAL) <= set(res.final_facts)
+    assert any(s.plan >= 1 for s in res.steps)  # steps of the new plan were executed
+
+
+async def test_validator_llm_success_is_overruled_by_the_facts(rt, wm):
+    """Scripted executor (ReAct) and validator: the validator claims success, the facts deny it."""
+    ws = await solved(rt, MOVES_DOMAIN, SIZES_PROBLEM.replace("(on red_block green_block) ", ""))
+    script = {
+        "executor": [
+            tool_reply("run_skill", text="put_block_onto means pick green, then place it on blue.",
+                       skill="pick", args={"block": "green"}),
+            tool_reply("run_skill", skill="place", args={"block": "green", "on": "blue"}),
+            tool_reply("step_done", summary="green is on blue"),
+        ],
+        "validator": ['{"verdict": "success", "feedback": "all steps done"}'],
+        "translator": [],  # no reply: the translation falls back to the template
+    }
+    backends = {k: ScriptedBackend(v, model=f"scripted-{k}") for k, v in script.items()}
+    services = attach_services(rt, LLMServices(lambda agent: backends[agent], env={}))
+
+    async def knock(rec) -> None:  # after the last step: the tower falls, the log still says done
+        await anyio.to_thread.run_sync(lambda: wm.disturb("tabletop", "green", [0, 0.8, 0]))
+
+    res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", seed=0, max_replans=0,
+                                           services=services, after_step=knock)
+    assert res.mapper == "llm" and res.steps[0].status == "done"
+    assert res.steps[0].thoughts[0].startswith("put_block_onto means")
+    assert res.verdict.llm_verdict == "success" and res.verdict.overruled
+    assert res.status == "failed" and "(on green blue)" in res.goal.missing
+    assert res.metrics.llm_usage.agents["executor"].calls == 3
+    assert res.metrics.llm_usage.agents["validator"].calls == 1
+    assert backends["executor"].remaining == 0 and backends["validator"].remaining == 0
+
+
+async def test_kitchen_paper_task(rt, wm):
+    ws = await solved(rt, KITCHEN_DOMAIN, KITCHEN_PROBLEM)
+    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, use_llm=False)
+    assert res.status == "success", res.message
+    facts = set(res.final_facts)
+    assert {"(on pie table)", "(on salmon table)", "(heated salmon)"} <= facts and "(is_open fridge)" not in facts
+    neg = [a for a in res.goal.atoms if a.negative]
+    assert neg and neg[0].world_atom == "(is-open fridge)" and neg[0].holds
+    skills = [c.skill for s in res.steps for c in s.calls if c.success]
+    assert "walk_to" in skills and "wait" in skills  # walking inserted by the executor; heat_item -> wait
+
+
+async def test_same_seed_same_final_facts(rt, wm):
+    ws = await solved(rt, MOVES_DOMAIN, SIZES_PROBLEM)
+    runs = [await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", seed=3, use_llm=False,
+                                             storyboard=False) for _ in range(2)]
+    assert runs[0].final_facts == runs[1].final_facts
+    assert runs[0].metrics.sim_steps == runs[1].metrics.sim_steps
+    assert [c.model_dump(exclude={"wall_s"}) for s in runs[0].steps for c in s.calls] == \
+        [c.model_dump(exclude={"wall_s"}) for s in runs[1].steps for c in s.calls]
+
+
+async def test_bad_input_is_a_structured_error(rt, wm):
+    ws = await solved(rt, MOVES_DOMAIN, SIZES_PROBLEM)
+    with pytest.raises(NotFound):
+        await execution_ops.execute_plan(rt, wm, "ws-aaaaaaaaaaaaaaaa", "tabletop", use_llm=False)
+    with pytest.raises(InvalidInput) as ei:
+        await execution_ops.execute_plan(rt, wm, ws, "moon", use_llm=False)
+    assert ei.value.code == "unknown_world"
+    with pytest.raises(InvalidInput):
+        await execution_ops.execute_plan(rt, wm, ws, "tabletop", max_replans=99, use_llm=False)
+    empty, _ = rt.store.ensure(None)
+    with pytest.raises(NotFound) as ei:
+        await execution_ops.execute_plan(rt, wm, empty.id, "tabletop", use_llm=False)
+    assert ei.value.code == "no_plan"
+    unsolvable = SIZES_PROBLEM.replace("(ontable blue_block))", "(on blue_block blue_block) (ontable blue_block))")
+    out = await planning_ops.solve(rt, domain_pddl=MOVES_DOMAIN, problem_pddl=unsolvable)
+    assert out.result.status != "solved"
+    with pytest.raises(InvalidInput) as ei:
+        await execution_ops.execute_plan(rt, wm, out.workspace, "tabletop", use_llm=False)
+    assert ei.value.code == "plan_not_solved"
+
+
+async def test_world_crash_mid_plan_reports_what_was_executed(rt, wm):
+    ws = await solved(rt, MOVES_DOMAIN, SIZES_PROBLEM)
+
+    async def crash(rec) -> None:
+        await anyio.to_thread.run_sync(lambda: wm.request("tabletop", "_crash"))
+
+    with pytest.raises(WorldError) as ei:
+        await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", use_llm=False, after_step=crash)
+    assert ei.value.code == "world_crashed"
+    assert ei.value.details["steps_executed"] == 1 and ei.value.details["executed"] == [
+        "put_block_onto(green_block, blue_block): done"]
+    assert ei.value.details["workspace"] == ws
+
+
+async def test_execute_plan_tool_over_mcp(rt, wm):
+    from tapas_mcp.server import tools_execute
+
+    ws = await solved(rt, MOVES_DOMAIN, SIZES_PROBLEM)
+    mcp = MCPServer(name="execute-test")
+    tools_execute.register(mcp, {"rt": rt}, lambda: wm)
+    async with Client(mcp) as client:
+        tools = {t.name: t for t in (await client.list_tools()).tools}
+        assert tools["execute_plan"].output_schema is not None and tools["execute_plan"].annotations is not None
+        res = await client.call_tool("execute_plan", {"workspace": ws, "world": "tabletop", "scenario": "sizes",
+                                                      "use_llm": False})
+        assert not res.is_error, res.content
+        assert res.structured_content["status"] == "success"
+        img = [c for c in res.content if c.type == "image"]
+        assert img and base64.b64decode(img[0].data).startswith(b"\x89PNG")
+        bad = await client.call_tool("execute_plan", {"workspace": "ws-aaaaaaaaaaaaaaaa", "world": "tabletop"})
+        assert bad.is_error and bad.structured_content["error"]["code"] == "not_found"
