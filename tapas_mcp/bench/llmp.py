@@ -1,0 +1,771 @@
+"""``tapas-mcp bench llmp``: the paper's protocol on the seven LLM+P domains (its Table I).
+
+Stage 1 (per configuration, domain, repetition): the Domain Generator writes the domain from
+``domain.nl`` (critic loop as in the product). Downstream feedback is allowed: unless
+``--probe none``, the Initial State and Goal Generators then formulate the domain's *in-context
+example* problem (``example/p_example.nl``, not one of the 20 test problems) and may ask the Domain
+Generator for changes (``missing_or_incorrect_fluent``, ``action_modification``); the domain
+version after that is the stage-1 domain.
+
+Stage 2 (per configuration, domain, problem, repetition): a fresh workspace gets the stage-1
+domain (or, with ``--gt-domain``, the ground-truth domain written as UP code), the agents
+formulate the initial state (from the whole ``pNN.nl``) and the goal (from its "Your goal is ..."
+part), with no user answers; the model is solved (``ops.planning_ops.solve``), the plan renamed
+into the ground-truth vocabulary (:mod:`tapas_mcp.bench.mapping`) and validated against the
+ground-truth domain and problem (tyreworld: against ``domain_validation.pddl``, as LLM+P gave VAL,
+and, recorded beside it, against the stricter ``domain.pddl``). Success = a valid plan there.
+
+Every record is a JSON file under ``--out/records/<config>/<domain>/`` written atomically when it
+is complete, so an interrupted run (Ctrl-C) resumes where it stopped; at the end the report
+(:mod:`tapas_mcp.bench.report`) is written: ``table.md``, ``records.json``, ``chart.png``.
+
+Data anomalies (``../shared/benchmarks/llmp/README.md``): storage p12 = p01 and tyreworld
+p02 = p09 are run and counted (the paper counts 20 problems) but flagged ``duplicate_of``;
+blocksworld p01 and grippers p01/p20 have goals that hold initially, so the empty plan is valid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import os
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tapas_mcp.bench._common import (
+    BenchError,
+    ModelConfig,
+    Progress,
+    RecordCache,
+    ScriptBook,
+    atomic_write_text,
+    expand_configs,
+    open_runtime,
+    parse_float_list,
+    parse_int_list,
+    parse_model_spec,
+    usage_totals,
+)
+
+__all__ = [
+    "CATEGORIES",
+    "DOMAINS",
+    "DUPLICATES",
+    "GOAL_HOLDS_INITIALLY",
+    "SCHEMA",
+    "Dataset",
+    "LLMPOptions",
+    "build_parser",
+    "default_data_dir",
+    "ground_truth_script",
+    "main",
+    "run_llmp",
+    "split_problem_text",
+]
+
+PROG = "tapas-mcp bench llmp"
+SCHEMA = "tapas-bench-llmp/1"
+DOMAINS = ("barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld")
+CATEGORIES = ("ok", "formulation_error", "unsolvable", "invalid_plan", "unmappable", "timeout", "llm_error")
+#: (domain, problem) -> the problem it duplicates (README anomalies 1 and 2)
+DUPLICATES = {("storage", 12): 1, ("tyreworld", 2): 9}
+#: problems whose goal holds in the initial state (README anomaly 3): the empty plan is valid
+GOAL_HOLDS_INITIALLY = frozenset({("blocksworld", 1), ("grippers", 1), ("grippers", 20)})
+
+_GOAL_SPLIT = re.compile(r"^\s*(your|the) goal is", re.IGNORECASE | re.MULTILINE)
+
+
+def default_data_dir() -> Path:
+    """``$TAPAS_LLMP_DATA``, else ``../shared/benchmarks/llmp`` beside the checkout."""
+    env = os.environ.get("TAPAS_LLMP_DATA")
+    if env:
+        return Path(env).expanduser()
+    import tapas_mcp
+
+    return (Path(tapas_mcp.__file__).resolve().parents[2] / "shared" / "benchmarks" / "llmp").resolve()
+
+
+def split_problem_text(text: str) -> tuple[str, str]:
+    """(initial-state text, goal text) of a ``pNN.nl``: the goal starts at "Your goal is".
+
+    The initial-state generator gets the whole text (objects named only in the goal stay
+    visible); the goal generator gets the goal part. Without the marker both get everything.
+    """
+    m = _GOAL_SPLIT.search(text)
+    if not m:
+        return text.strip(), text.strip()
+    return text.strip(), text[m.start():].strip()
+
+
+class Dataset:
+    """The LLM+P files of one data directory (see ``../shared/benchmarks/llmp/README.md``)."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        if not (self.root / "blocksworld" / "domain.nl").is_file():
+            raise BenchError(f"no LLM+P benchmark data under {self.root}",
+                             hint="pass --data DIR (the folder with barman/, blocksworld/, ...) or set TAPAS_LLMP_DATA")
+        self._cache: dict[Path, str] = {}
+
+    def _read(self, path: Path) -> str:
+        if path not in self._cache:
+            try:
+                self._cache[path] = path.read_text(encoding="utf-8")
+            except OSError as exc:
+                raise BenchError(f"cannot read benchmark file {path}: {exc}") from None
+        return self._cache[path]
+
+    def domain_nl(self, d: str) -> str:
+        return self._read(self.root / d / "domain.nl")
+
+    def domain_pddl(self, d: str) -> str:
+        return self._read(self.root / d / "domain.pddl")
+
+    def validation_domain_pddl(self, d: str) -> str | None:
+        p = self.root / d / "domain_validation.pddl"
+        return self._read(p) if p.is_file() else None
+
+    def problem_nl(self, d: str, n: int) -> str:
+        return self._read(self.root / d / "problems" / f"p{n:02d}.nl")
+
+    def problem_pddl(self, d: str, n: int) -> str:
+        return self._read(self.root / d / "problems" / f"p{n:02d}.pddl")
+
+    def example_nl(self, d: str) -> str:
+        return self._read(self.root / d / "example" / "p_example.nl")
+
+    def example_pddl(self, d: str) -> str:
+        return self._read(self.root / d / "example" / "p_example.pddl")
+
+    def problems(self, d: str) -> list[int]:
+        return sorted(int(p.stem[1:]) for p in (self.root / d / "problems").glob("p[0-9][0-9].pddl"))
+
+
+@dataclass
+class LLMPOptions:
+    domains: list[str] = field(default_factory=lambda: list(DOMAINS))
+    problems: list[int] = field(default_factory=lambda: list(range(1, 21)))
+    stage: str = "both"
+    repetitions: int = 2
+    configs: list[ModelConfig] = field(default_factory=list)
+    workers: int = 1
+    timeout_s: float = 60.0
+    record_timeout_s: float = 1800.0
+    out: Path = Path("bench-llmp")
+    data: Path | None = None
+    gt_domain: bool = False
+    probe: str = "example"
+    script: ScriptBook | None = None
+    retry: tuple[str, ...] = ()
+    report: bool = True
+    quiet: bool = False
+
+
+def _pid(n: int) -> str:
+    return f"p{n:02d}"
+
+
+# ------------------------------------------------------------------------------------ scripted LLM
+
+
+class _Tasks:
+    """workspace id -> task path (``(domain,)`` or ``(domain, "pNN")``) for the scripted backend."""
+
+    def __init__(self) -> None:
+        self.paths: dict[str, tuple[str, ...]] = {}
+
+
+def _scripted_factory(book: ScriptBook, tasks: _Tasks):
+    from tapas_mcp.llm import ScriptedBackend
+
+    def answer(request):
+        meta = request.metadata or {}
+        ws = str(meta.get("workspace") or "")
+        return book.reply(tasks.paths.get(ws, ()), str(meta.get("agent") or "?"), instance=ws)
+
+    backend = ScriptedBackend(answer, model="scripted")
+    return lambda agent: backend
+
+
+def ground_truth_script(data: Dataset, domains: list[str], problems: list[int], *, probe: bool = True) -> dict:
+    """A bench script whose replies are the ground truth written as UP code (for smoke tests:
+    it exercises the mechanics end to end; it says nothing about any model)."""
+    from tapas_mcp.bench.gt_code import ground_truth_code
+
+    def py(code: str) -> str:
+        return f"Here is the code.\n```python\n{code}```\n"
+
+    script: dict[str, Any] = {"*": {"critic": '{"score": 1.0, "feedback": "scripted: accepted"}'}}
+    for d in domains:
+        first = data.problem_pddl(d, problems[0])
+        entry: dict[str, Any] = {"domain_generator": py(ground_truth_code(data.domain_pddl(d), first, name=d).domain)}
+        if probe:
+            ex = ground_truth_code(data.domain_pddl(d), data.example_pddl(d), name=d)
+            entry["example"] = {"initial_state_generator": py(ex.initial_state), "goal_generator": py(ex.goal)}
+        for n in problems:
+            c = ground_truth_code(data.domain_pddl(d), data.problem_pddl(d, n), name=d)
+            entry[_pid(n)] = {"initial_state_generator": py(c.initial_state), "goal_generator": py(c.goal)}
+        script[d] = entry
+    return script
+
+
+# ------------------------------------------------------------------------------------ the runner
+
+
+def _adaptation_counts(adaptations: list[dict]) -> dict[str, int]:
+    out = {"applied": 0, "rejected": 0, "failed": 0, "refused_recursion_limit": 0}
+    for a in adaptations:
+        out[a.get("decision", "failed")] = out.get(a.get("decision", "failed"), 0) + 1
+    return out
+
+
+def _critic_iterations(stages: list[dict]) -> int:
+    return sum(int(s.get("iterations") or 0) for s in stages)
+
+
+class _Run:
+    """Accumulates what one record's LLM-mode calls did (usage, stages, adaptations)."""
+
+    def __init__(self) -> None:
+        self.usages: list[dict] = []
+        self.stages: list[dict] = []
+        self.adaptations: list[dict] = []
+        self.notes: list[str] = []
+
+    def add(self, result: Any) -> None:
+        self.usages.append(result.llm_usage.model_dump(mode="json"))
+        self.stages += [s.model_dump(mode="json", exclude={"diff"}) for s in result.stages]
+        self.adaptations += [a.model_dump(mode="json", exclude={"diff"}) for a in result.adaptations]
+        self.notes += list(result.notes)
+
+    def add_error(self, exc: BaseException) -> None:
+        u = (getattr(exc, "details", None) or {}).get("llm_usage")
+        if isinstance(u, dict):
+            self.usages.append(u)
+
+    def fields(self) -> dict[str, Any]:
+        usage = usage_totals(self.usages)
+        return {
+            "llm_calls": usage["calls"],
+            "tokens": usage["total_tokens"],
+            "llm_usage": usage,
+            "critic_iterations": _critic_iterations(self.stages),
+            "fix_rounds": sum(int(s.get("fix_rounds") or 0) for s in self.stages),
+            "upstream_requests": _adaptation_counts(self.adaptations),
+            "adaptations": [{k: a.get(k) for k in ("tool", "requester", "decision", "reason", "arguments")}
+                            for a in self.adaptations][:20],
+            "stages": [{k: s.get(k) for k in ("stage", "agent", "status", "version", "iterations", "critic_scores",
+                                              "fix_rounds", "note")} for s in self.stages][:30],
+            "agent_notes": self.notes[:20],
+        }
+
+
+def _classify_error(exc: BaseException) -> tuple[str, str]:
+    from tapas_mcp.errors import TapasError
+    from tapas_mcp.llm.exceptions import LLMError
+
+    if isinstance(exc, LLMError):
+        return "llm_error", f"{exc.code}: {exc.message}"
+    if isinstance(exc, TapasError):
+        return "formulation_error", f"{exc.code}: {exc.message}"
+    return "formulation_error", f"{type(exc).__name__}: {exc}"[:500]
+
+
+class _Runner:
+    def __init__(self, rt: Any, opts: LLMPOptions, data: Dataset) -> None:
+        self.rt = rt
+        self.opts = opts
+        self.data = data
+        self.cache = RecordCache(opts.out / "records")
+        self.tasks = _Tasks()
+        self.services: dict[str, Any] = {}
+        self._gt_info: dict[tuple[str, str, int], Any] = {}
+        self._gt_code: dict[str, str] = {}
+        self._sem = asyncio.Semaphore(max(1, opts.workers))
+        self.fingerprints: dict[str, str] = {}
+        self.describe: dict[str, dict] = {}
+
+    # ---------------------------------------------------------------- setup
+
+    def services_for(self, cfg: ModelConfig) -> Any:
+        from tapas_mcp.agents.models import AgentOptions
+        from tapas_mcp.ops.llm_ops import LLMServices
+
+        if cfg.name not in self.services:
+            if cfg.scripted:
+                factory = _scripted_factory(self.opts.script, self.tasks)
+                self.services[cfg.name] = LLMServices(factory, options=AgentOptions.from_env(), env={})
+            else:
+                env = cfg.env()
+                self.services[cfg.name] = LLMServices(None, options=AgentOptions.from_env(env), env=env)
+        return self.services[cfg.name]
+
+    def close(self) -> None:
+        for s in self.services.values():
+            s.close()
+
+    def prepare(self) -> None:
+        extra = {"gt_domain": self.opts.gt_domain, "probe": self.opts.probe}
+        for cfg in self.opts.configs:
+            self.describe[cfg.name] = cfg.describe()
+            self.fingerprints[cfg.name] = cfg.fingerprint(extra=extra)
+            if not cfg.scripted:
+                from tapas_mcp.errors import TapasError
+                from tapas_mcp.llm import make_backend
+                from tapas_mcp.llm.config import load_llm_config
+
+                try:  # fail before the first record on a wrong configuration (missing model, key ...)
+                    make_backend(load_llm_config(cfg.env()), agent="domain_generator").close()
+                except TapasError as exc:
+                    raise BenchError(f"configuration {cfg.name!r}: {exc.message}", hint=exc.hint) from None
+
+    def _cached(self, key: tuple[str, ...], cfg: ModelConfig) -> dict | None:
+        rec = self.cache.get(*key)
+        if rec is None:
+            return None
+        if rec.get("config_fingerprint") != self.fingerprints[cfg.name]:
+            raise BenchError(
+                f"{self.cache.path(*key)} was recorded for configuration {cfg.name!r} with other settings "
+                f"({rec.get('config_describe')}, gt_domain={rec.get('gt_domain')}, probe={rec.get('probe')})",
+                hint="use another --out directory, or another name= for this configuration")
+        if rec.get("category") in self.opts.retry:
+            return None
+        return rec
+
+    def _base(self, cfg: ModelConfig, domain: str, rep: int) -> dict[str, Any]:
+        return {"schema": SCHEMA, "config": cfg.name, "config_fingerprint": self.fingerprints[cfg.name],
+                "config_describe": self.describe[cfg.name], "scripted": cfg.scripted, "domain": domain,
+                "repetition": rep, "gt_domain": self.opts.gt_domain, "probe": self.opts.probe}
+
+    def _new_workspace(self, path: tuple[str, ...], title: str) -> str:
+        info, _ = self.rt.store.ensure(None)
+        self.tasks.paths[info.id] = path
+        return info.id
+
+    # ---------------------------------------------------------------- stage 1
+
+    def stage1_key(self, cfg: ModelConfig, domain: str, rep: int) -> tuple[str, ...]:
+        return (cfg.name, domain, f"domain-r{rep}")
+
+    async def stage1(self, cfg: ModelConfig, domain: str, rep: int, progress: Progress) -> dict:
+        key = self.stage1_key(cfg, domain, rep)
+        cached = self._cached(key, cfg)
+        if cached is not None:
+            progress.update(f"{cfg.name} {domain} domain r{rep}: {cached['category']}", cached=True)
+            return cached
+        async with self._sem:
+            rec = await self._stage1(cfg, domain, rep)
+        self.cache.put(rec, *key)
+        if rec.get("domain_code"):
+            atomic_write_text(self.cache.path(*key).with_suffix(".py"), rec["domain_code"])
+        progress.update(f"{cfg.name} {domain} domain r{rep}: {rec['category']} ({rec['wall_s']:.1f} s)")
+        return rec
+
+    async def _stage1(self, cfg: ModelConfig, domain: str, rep: int) -> dict:
+        from tapas_mcp.ops.llm_ops import generate_stage
+
+        services = self.services_for(cfg)
+        run = _Run()
+        rec = self._base(cfg, domain, rep) | {"kind": "domain", "problem": None}
+        t0 = time.perf_counter()
+        ws = self._new_workspace((domain,), f"{domain} domain")
+        category, reason, code = "ok", None, None
+        probe: dict[str, Any] = {"run": self.opts.probe != "none"}
+        try:
+            async with asyncio.timeout(self.opts.record_timeout_s):
+                res = await generate_stage(self.rt, "domain", self.data.domain_nl(domain), workspace=ws,
+                                           services=services)
+                run.add(res)
+                if not res.accepted:
+                    category, reason = "formulation_error", f"domain {res.status}: " + "; ".join(
+                        i.message for i in res.issues[:3])
+                elif self.opts.probe != "none":
+                    self.tasks.paths[ws] = (domain, "example")
+                    init_text, goal_text = split_problem_text(self.data.example_nl(domain))
+                    for stage, text in (("initial_state", init_text), ("goal", goal_text)):
+                        r = await generate_stage(self.rt, stage, text, workspace=ws, services=services)
+                        run.add(r)
+                        probe[stage] = r.status
+                        if not r.accepted:
+                            break
+        except TimeoutError:
+            category, reason = "timeout", f"stage 1 took longer than {self.opts.record_timeout_s:g} s"
+        except Exception as exc:  # noqa: BLE001 - every failure becomes a record
+            run.add_error(exc)
+            category, reason = _classify_error(exc)
+        art = self.rt.store.artifact(ws, "domain")
+        if art is not None:  # a domain passed the checks (perhaps changed on a downstream request)
+            code = art.text
+            if category != "ok":  # the probe failed after that: the domain still counts
+                probe["error"] = f"{category}: {reason}"
+                category, reason = "ok", None
+        rec |= {"success": category == "ok", "category": category, "reason": reason, "workspace": ws,
+                "domain_version": art.version if art is not None else None, "domain_code": code, "probe_result": probe,
+                "wall_s": round(time.perf_counter() - t0, 3), "planner_s": None, "finished_at": time.time()}
+        rec |= run.fields()
+        return rec
+
+    # ---------------------------------------------------------------- stage 2
+
+    def _gt_domain_code(self, domain: str) -> str:
+        if domain not in self._gt_code:
+            from tapas_mcp.bench.gt_code import ground_truth_code
+
+            first = self.data.problems(domain)[0]
+            self._gt_code[domain] = ground_truth_code(self.data.domain_pddl(domain),
+                                                      self.data.problem_pddl(domain, first), name=domain).domain
+        return self._gt_code[domain]
+
+    def _gt(self, domain: str, which: str, n: int) -> Any:
+        key = (domain, which, n)
+        if key not in self._gt_info:
+            from tapas_mcp.bench.mapping import ground_truth_info
+
+            self._gt_info[key] = ground_truth_info(self.data.domain_pddl(domain), self.data.problem_pddl(domain, n))
+        return self._gt_info[key]
+
+    def stage2_key(self, cfg: ModelConfig, domain: str, n: int, rep: int) -> tuple[str, ...]:
+        return (cfg.name, domain, f"{_pid(n)}-r{rep}")
+
+    async def stage2(self, cfg: ModelConfig, domain: str, n: int, rep: int, domain_rec: dict | None,
+                     progress: Progress) -> dict:
+        key = self.stage2_key(cfg, domain, n, rep)
+        cached = self._cached(key, cfg)
+        if cached is not None:
+            progress.update(f"{cfg.name} {domain} {_pid(n)} r{rep}: {cached['category']}", cached=True)
+            return cached
+        async with self._sem:
+            rec = await self._stage2(cfg, domain, n, rep, domain_rec)
+        self.cache.put(rec, *key)
+        progress.update(f"{cfg.name} {domain} {_pid(n)} r{rep}: {rec['category']} ({rec['wall_s']:.1f} s)")
+        return rec
+
+    async def _stage2(self, cfg: ModelConfig, domain: str, n: int, rep: int, domain_rec: dict | None) -> dict:
+        from tapas_mcp.agents.session import STATE_KEY, AgentMemory
+        from tapas_mcp.ops import planning_ops
+        from tapas_mcp.ops.authoring import submit_stage
+        from tapas_mcp.ops.llm_ops import generate_stage
+
+        rec = self._base(cfg, domain, rep) | {
+            "kind": "problem", "problem": n, "problem_id": _pid(n),
+            "duplicate_of": DUPLICATES.get((domain, n)), "goal_holds_initially": (domain, n) in GOAL_HOLDS_INITIALLY,
+            "domain_source": "ground_truth" if self.opts.gt_domain else "generated",
+        }
+        run = _Run()
+        t0 = time.perf_counter()
+        out: dict[str, Any] = {"category": "formulation_error", "reason": None, "planner_s": None, "planner": None,
+                               "plan_length": None, "solve_status": None, "mapping": None, "validation": None,
+                               "mapping_candidates_tried": 0}
+        if self.opts.gt_domain:
+            code = self._gt_domain_code(domain)
+        else:
+            code = (domain_rec or {}).get("domain_code")
+            rec["domain_record"] = f"{domain}/domain-r{(domain_rec or {}).get('repetition')}" if domain_rec else None
+        ws = self._new_workspace((domain, _pid(n)), f"{domain} {_pid(n)}")
+        rec["workspace"] = ws
+        try:
+            if not code:
+                out["reason"] = "stage 1 produced no domain for this configuration and repetition"
+                raise _Done
+            async with asyncio.timeout(self.opts.record_timeout_s):
+                sub = await submit_stage(self.rt, "domain", code, workspace=ws, author="domain_generator",
+                                         reason="ground-truth domain (--gt-domain)" if self.opts.gt_domain
+                                         else "the stage-1 generated domain")
+                if not sub.accepted:
+                    out["reason"] = "the domain does not build: " + "; ".join(i.message for i in sub.issues[:3])
+                    raise _Done
+                # the Domain Generator may be asked for changes: it needs its description
+                mem = AgentMemory(descriptions={"domain": self.data.domain_nl(domain)})
+                state = dict(self.rt.store.get_state(ws).state)
+                state[STATE_KEY] = mem.model_dump(mode="json")
+                self.rt.store.set_state(ws, state)
+                init_text, goal_text = split_problem_text(self.data.problem_nl(domain, n))
+                for stage, text in (("initial_state", init_text), ("goal", goal_text)):
+                    res = await generate_stage(self.rt, stage, text, workspace=ws, services=self.services_for(cfg))
+                    run.add(res)
+                    if res.status == "needs_input":
+                        out["reason"] = (f"the {stage} generator asked the user "
+                                         f"({', '.join(q.id for q in res.questions)}); the benchmark gives no answers")
+                        raise _Done
+                    if not res.accepted:
+                        out["reason"] = f"{stage} {res.status}: " + "; ".join(i.message for i in res.issues[:3])
+                        raise _Done
+                solved = await planning_ops.solve(self.rt, workspace=ws, timeout_s=self.opts.timeout_s)
+                r = solved.result
+                out.update(solve_status=r.status, planner=r.planner, planner_s=r.planner_time_s or r.total_time_s,
+                           plan_length=r.length if r.status == "solved" else None)
+                if r.status == "solved":
+                    await self._check(domain, n, r.plan, out)
+                elif r.status == "unsolvable":
+                    out.update(category="unsolvable", reason=r.message or "the planner proved the model unsolvable")
+                elif r.status == "timeout":
+                    out.update(category="timeout", reason=r.message or f"no plan within {self.opts.timeout_s:g} s")
+                else:
+                    out.update(category="formulation_error",
+                               reason=f"solve {r.status}: {r.message or (r.error.message if r.error else '')}"[:500])
+        except _Done:
+            pass
+        except TimeoutError:
+            out.update(category="timeout", reason=f"the record took longer than {self.opts.record_timeout_s:g} s")
+        except Exception as exc:  # noqa: BLE001 - every failure becomes a record
+            run.add_error(exc)
+            cat, why = _classify_error(exc)
+            out.update(category=cat, reason=why)
+        rec |= out
+        rec |= {"success": out["category"] == "ok", "wall_s": round(time.perf_counter() - t0, 3),
+                "finished_at": time.time()}
+        rec |= run.fields()
+        return rec
+
+    async def _check(self, domain: str, n: int, plan: list, out: dict[str, Any]) -> None:
+        """Rename the plan into the ground truth and validate it there (first valid candidate wins)."""
+        from tapas_mcp.bench.mapping import map_plan
+        from tapas_mcp.planning import api
+
+        candidates = map_plan(plan, self._gt(domain, "domain", n))
+        if not candidates[0].ok:
+            out.update(category="unmappable", reason=candidates[0].reason, mapping=candidates[0].describe())
+            return
+        problem = self.data.problem_pddl(domain, n)
+        vdomain = self.data.validation_domain_pddl(domain) or self.data.domain_pddl(domain)
+        first = None
+        for i, cand in enumerate(candidates, 1):
+            v = await api.validate_pddl(self.rt.pool, self.rt.settings, vdomain, problem, cand.steps)
+            out["mapping_candidates_tried"] = i
+            if first is None:
+                first = (cand, v)
+            if v.valid:
+                first = (cand, v)
+                break
+        cand, v = first
+        out["mapping"] = cand.describe()
+        out["validation"] = {"valid": bool(v.valid), "validator": v.validator, "reason": v.reason,
+                             "failed_step": v.failed_step,
+                             "domain": "domain_validation.pddl" if self.data.validation_domain_pddl(domain)
+                             else "domain.pddl"}
+        if self.data.validation_domain_pddl(domain) is not None:
+            strict = await api.validate_pddl(self.rt.pool, self.rt.settings, self.data.domain_pddl(domain), problem,
+                                             cand.steps)
+            out["validation"]["strict_domain_pddl_valid"] = bool(strict.valid)
+        if v.valid:
+            out.update(category="ok", reason=None)
+        else:
+            out.update(category="invalid_plan", reason=v.reason)
+
+
+class _Done(Exception):
+    """Stop a record early (its category and reason are already set)."""
+
+
+@contextlib.contextmanager
+def _no_procedural_memory():
+    """The paper ran without procedural memory (context memory cleared between runs): no agent
+    retrieves memories during the benchmark (``TAPAS_MEMORY_AGENTS=none``), restored afterwards."""
+    old = os.environ.get("TAPAS_MEMORY_AGENTS")
+    os.environ["TAPAS_MEMORY_AGENTS"] = "none"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("TAPAS_MEMORY_AGENTS", None)
+        else:
+            os.environ["TAPAS_MEMORY_AGENTS"] = old
+
+
+async def run_llmp(opts: LLMPOptions) -> tuple[list[dict], dict[str, Path]]:
+    """Run the benchmark; returns (records, report paths)."""
+    data = Dataset(opts.data or default_data_dir())
+    for d in opts.domains:
+        missing = [n for n in opts.problems if n not in data.problems(d)]
+        if missing:
+            raise BenchError(f"{d} has no problem(s) {', '.join(map(str, missing))}")
+    opts.out.mkdir(parents=True, exist_ok=True)
+    stage1 = opts.stage in ("1", "both") and not opts.gt_domain
+    stage2 = opts.stage in ("2", "both")
+    reps = range(1, opts.repetitions + 1)
+    total = (len(opts.configs) * len(opts.domains) * len(reps) if stage1 else 0) + (
+        len(opts.configs) * len(opts.domains) * len(opts.problems) * len(reps) if stage2 else 0)
+    progress = Progress(total, label="llmp ", enabled=not opts.quiet)
+    records: list[dict] = []
+    with _no_procedural_memory(), open_runtime(opts.out / "home") as rt:
+        runner = _Runner(rt, opts, data)
+        try:
+            runner.prepare()
+            domain_recs: dict[tuple[str, str, int], dict] = {}
+            if stage1:
+                jobs = [(c, d, r) for c in opts.configs for d in opts.domains for r in reps]
+                got = await asyncio.gather(*(runner.stage1(c, d, r, progress) for c, d, r in jobs))
+                for (c, d, r), rec in zip(jobs, got):
+                    domain_recs[(c.name, d, r)] = rec
+                records += got
+            if stage2:
+                if not opts.gt_domain and not stage1:
+                    for c in opts.configs:
+                        for d in opts.domains:
+                            for r in reps:
+                                rec = runner.cache.get(*runner.stage1_key(c, d, r))
+                                if rec is not None:
+                                    domain_recs[(c.name, d, r)] = rec
+                    lacking = sorted({f"{c.name}/{d}" for c in opts.configs for d in opts.domains
+                                      if not any((c.name, d, r) in domain_recs for r in reps)})
+                    if lacking:
+                        raise BenchError(f"--stage 2 needs the stage-1 domains, and {opts.out} has none for "
+                                         + ", ".join(lacking[:5]),
+                                         hint="run --stage 1 (or --stage both) first with the same --out, "
+                                              "or pass --gt-domain")
+
+                def domain_for(c: ModelConfig, d: str, r: int) -> dict | None:
+                    # the same repetition's domain; else the first repetition that has one
+                    rec = domain_recs.get((c.name, d, r))
+                    if rec and rec.get("domain_code"):
+                        return rec
+                    return next((domain_recs[(c.name, d, q)] for q in reps
+                                 if domain_recs.get((c.name, d, q), {}).get("domain_code")), rec)
+
+                jobs2 = [(c, d, n, r) for c in opts.configs for d in opts.domains for r in reps for n in opts.problems]
+                records += await asyncio.gather(*(runner.stage2(c, d, n, r, None if opts.gt_domain
+                                                                else domain_for(c, d, r), progress)
+                                                  for c, d, n, r in jobs2))
+        finally:
+            runner.close()
+    paths: dict[str, Path] = {}
+    if opts.report:
+        from tapas_mcp.bench.report import write_reports
+
+        paths = write_reports(RecordCache(opts.out / "records").all(), opts.out)
+    return records, paths
+
+
+# ------------------------------------------------------------------------------------ command line
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description="The TAPAS paper's LLM+P protocol (Table I): stage 1 generates each domain from its NL "
+                    "description, stage 2 formulates, solves and validates each problem against the ground "
+                    "truth. Records are cached under --out (reruns resume); the report (table.md, records.json, "
+                    "chart.png) is written at the end.",
+        epilog="Configure the LLM with TAPAS_LLM_* (see README) or --model. Example: "
+               "tapas-mcp bench llmp --model name=gpt4o,provider=openai,model=gpt-4o --domains blocksworld "
+               "--problems 1-5 --repetitions 1 --out runs/gpt4o",
+    )
+    p.add_argument("--domains", default=",".join(DOMAINS), help="comma-separated (default: all seven)")
+    p.add_argument("--problems", default="1-20", help="problem numbers, e.g. 1-5,7 (default 1-20)")
+    p.add_argument("--stage", choices=("1", "2", "both"), default="both",
+                   help="1: domain generation only; 2: problems with the cached stage-1 domains (or --gt-domain); "
+                        "both (default)")
+    p.add_argument("--repetitions", type=int, default=2, help="repetitions (default 2, as in the paper)")
+    p.add_argument("--temperature", default=None,
+                   help="temperature(s), comma-separated, e.g. 0,0.1,0.3: every configuration runs at each")
+    p.add_argument("--model", action="append", default=[], metavar="SPEC",
+                   help="a configuration, repeatable: name=...,provider=openai|azure|anthropic,model=...,"
+                        "temperature=...,base_url=...,api_version=...,deployment=...,api_key_env=VAR "
+                        "(default: one configuration from the TAPAS_LLM_* environment)")
+    p.add_argument("--workers", type=int, default=1, help="records run concurrently (default 1)")
+    p.add_argument("--timeout", type=float, default=60.0, help="planner time limit per problem, s (default 60)")
+    p.add_argument("--record-timeout", type=float, default=1800.0,
+                   help="wall-clock limit per record (LLM calls included), s (default 1800)")
+    p.add_argument("--out", default="bench-llmp", help="output directory: records cache and report (default ./bench-llmp)")
+    p.add_argument("--data", default=None, help="LLM+P data directory (default $TAPAS_LLMP_DATA or ../shared/benchmarks/llmp)")
+    p.add_argument("--gt-domain", action="store_true",
+                   help="stage 2 with the ground-truth domain written as UP code instead of a generated one")
+    p.add_argument("--probe", choices=("example", "none"), default="example",
+                   help="stage 1 downstream feedback: formulate the domain's in-context example problem so the "
+                        "initial-state and goal generators can request domain changes (default), or none")
+    p.add_argument("--scripted", default=None, metavar="FILE",
+                   help="scripted LLM replies from a JSON bench script (smoke tests: mechanics, not a claim)")
+    p.add_argument("--write-gt-script", default=None, metavar="FILE",
+                   help="write a bench script whose replies are the ground truth as UP code for the chosen "
+                        "domains/problems, then exit (for --scripted smoke runs)")
+    p.add_argument("--retry", default="", help="categories to recompute instead of reusing the cache, e.g. "
+                                               "llm_error,timeout")
+    p.add_argument("--no-report", action="store_true", help="skip the report at the end")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def _options(args: argparse.Namespace) -> LLMPOptions:
+    domains = [d.strip().lower() for d in args.domains.split(",") if d.strip()]
+    bad = [d for d in domains if d not in DOMAINS]
+    if bad or not domains:
+        raise BenchError(f"unknown domain(s): {', '.join(bad) or '(none given)'}", hint="domains: " + ", ".join(DOMAINS))
+    if args.repetitions < 1:
+        raise BenchError("--repetitions must be >= 1")
+    if args.workers < 1:
+        raise BenchError("--workers must be >= 1")
+    if not 0 < args.timeout <= 3600:
+        raise BenchError("--timeout must be in (0, 3600] seconds")
+    if args.record_timeout <= 0:
+        raise BenchError("--record-timeout must be > 0")
+    retry = tuple(c.strip() for c in args.retry.split(",") if c.strip())
+    if any(c not in CATEGORIES for c in retry):
+        raise BenchError(f"--retry: unknown category in {args.retry!r}", hint="categories: " + ", ".join(CATEGORIES))
+    if args.gt_domain and args.stage == "1":
+        raise BenchError("--gt-domain replaces stage 1: use it with --stage 2 or both")
+    temps = parse_float_list(args.temperature, what="temperature") if args.temperature else None
+    script = None
+    if args.scripted:
+        if args.model:
+            raise BenchError("--scripted and --model exclude each other")
+        script = ScriptBook.load(args.scripted)
+        configs = [ModelConfig(name="scripted", scripted=True)]
+        if temps:
+            raise BenchError("--temperature has no meaning with --scripted")
+    elif args.model:
+        configs = expand_configs([parse_model_spec(s) for s in args.model], temps)
+    else:
+        from tapas_mcp.llm.config import configured
+
+        if not configured():
+            raise BenchError(
+                "no LLM is configured, so there is nothing to evaluate. Configure one with TAPAS_LLM_PROVIDER "
+                "(openai | azure | anthropic), TAPAS_LLM_MODEL, TAPAS_LLM_BASE_URL (e.g. http://127.0.0.1:11434/v1 "
+                "for a local Ollama) and TAPAS_LLM_API_KEY (Azure also TAPAS_LLM_API_VERSION), or an [llm] section "
+                "in the config file, or pass --model name=...,provider=...,model=... (repeatable)",
+                hint="for a smoke run of the mechanics without any model: --scripted FILE "
+                     "(make one with --write-gt-script FILE)")
+        name = os.environ.get("TAPAS_LLM_MODEL") or os.environ.get("TAPAS_LLM_PROVIDER") or "env"
+        configs = expand_configs([ModelConfig(name=name)], temps)
+    return LLMPOptions(
+        domains=domains, problems=parse_int_list(args.problems, lo=1, hi=99, what="problem"), stage=args.stage,
+        repetitions=args.repetitions, configs=configs, workers=args.workers, timeout_s=args.timeout,
+        record_timeout_s=args.record_timeout, out=Path(args.out), data=Path(args.data) if args.data else None,
+        gt_domain=args.gt_domain, probe=args.probe, script=script, retry=retry, report=not args.no_report,
+        quiet=args.quiet,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.write_gt_script:
+            domains = [d.strip() for d in args.domains.split(",") if d.strip()]
+            data = Dataset(args.data or default_data_dir())
+            script = ground_truth_script(data, domains, parse_int_list(args.problems, lo=1, hi=99, what="problem"),
+                                         probe=args.probe != "none")
+            atomic_write_text(args.write_gt_script, json.dumps(script, indent=1) + "\n")
+            print(f"wrote {args.write_gt_script}", file=sys.stderr)
+            return 0
+        opts = _options(args)
+        records, paths = asyncio.run(run_llmp(opts))
+    except BenchError as exc:
+        return exc.report(PROG)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; finished records are kept under {args.out}: run the same command again "
+              "to resume", file=sys.stderr)
+        return 130
+    solved = sum(1 for r in records if r.get("kind") == "problem" and r.get("success"))
+    probs = sum(1 for r in records if r.get("kind") == "problem")
+    print(f"{PROG}: {len(records)} records ({solved}/{probs} problems solved)"
+          + "".join(f"\n  {k}: {v}" for k, v in paths.items()), file=sys.stderr)
+    if paths.get("table"):
+        print(Path(paths["table"]).read_text(encoding="utf-8"))
+    return 0

@@ -1,0 +1,293 @@
+"""``tapas-mcp bench report``: the Markdown table (shaped like the paper's Table I), the records
+JSON file and a PNG bar chart, from the records of ``bench llmp``.
+
+``--in`` takes a run directory (its ``records/`` cache is read, so a half-finished run can be
+reported) or a ``records.json`` file. The paper's reported percentages come from
+``resources/benchmarks/paper_table1.json`` (transcribed from the tex, with the source lines) and
+are shown beside ours for comparison; they are the paper's numbers, not ours.
+
+Our percentage per domain and configuration is the mean over repetitions of (problems solved /
+problems run) x 100, as in the paper. Duplicated problems (storage p12 = p01, tyreworld p02 = p09)
+are counted, as the paper counts 20 problems, and the table says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+from tapas_mcp.bench._common import (
+    BenchError,
+    RecordCache,
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    format_duration,
+    read_json,
+)
+
+__all__ = [
+    "PAPER_TABLE",
+    "load_paper_table",
+    "load_records",
+    "main",
+    "render_chart",
+    "render_markdown",
+    "summarize",
+    "write_reports",
+]
+
+PROG = "tapas-mcp bench report"
+PAPER_TABLE = Path(__file__).resolve().parents[2] / "resources" / "benchmarks" / "paper_table1.json"
+_DOMAIN_ORDER = ("barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld")
+_CATEGORIES = ("ok", "formulation_error", "unsolvable", "invalid_plan", "unmappable", "timeout", "llm_error")
+
+
+def load_paper_table(path: str | Path | None = None) -> dict[str, Any] | None:
+    """The paper's Table I as transcribed (``None`` when the file is not there: not installed editable)."""
+    p = Path(path) if path else PAPER_TABLE
+    return read_json(p) if p.is_file() else None
+
+
+def load_records(source: str | Path) -> list[dict]:
+    """Records from a run directory (``records/`` cache first, else ``records.json``) or a JSON file."""
+    src = Path(source)
+    if src.is_dir():
+        if (src / "records").is_dir():
+            recs = RecordCache(src / "records").all()
+        elif (src / "records.json").is_file():
+            recs = _records_of(read_json(src / "records.json"), src / "records.json")
+        else:
+            raise BenchError(f"{src} holds neither records/ nor records.json", hint="pass a bench llmp --out directory")
+    elif src.is_file():
+        recs = _records_of(read_json(src), src)
+    else:
+        raise BenchError(f"{src} does not exist")
+    recs = [r for r in recs if isinstance(r, dict) and r.get("kind") in ("domain", "problem")]
+    if not recs:
+        raise BenchError(f"no benchmark records in {src}")
+    return recs
+
+
+def _records_of(data: Any, where: Path) -> list[dict]:
+    if isinstance(data, dict) and isinstance(data.get("records"), list):
+        return data["records"]
+    if isinstance(data, list):
+        return data
+    raise BenchError(f"{where}: expected a list of records or {{'records': [...]}}")
+
+
+def _domain_key(d: str) -> tuple[int, str]:
+    return (_DOMAIN_ORDER.index(d) if d in _DOMAIN_ORDER else len(_DOMAIN_ORDER), d)
+
+
+def summarize(records: list[dict]) -> dict[str, Any]:
+    """Per configuration and domain: % solved (mean over repetitions), counts, categories, costs."""
+    configs: list[str] = []
+    domains: set[str] = set()
+    solved: dict[tuple[str, str, int], list[bool]] = defaultdict(list)
+    gen: dict[tuple[str, str], list[bool]] = defaultdict(list)
+    cats: dict[str, dict[str, int]] = defaultdict(lambda: dict.fromkeys(_CATEGORIES, 0))
+    cost: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
+    scripted: dict[str, bool] = {}
+    flags: dict[str, set[str]] = defaultdict(set)
+    for r in records:
+        c, d = r["config"], r["domain"]
+        if c not in configs:
+            configs.append(c)
+        scripted[c] = scripted.get(c, False) or bool(r.get("scripted"))
+        domains.add(d)
+        k = cost[c]
+        k["records"] += 1
+        k["llm_calls"] += r.get("llm_calls") or 0
+        k["tokens"] += r.get("tokens") or 0
+        k["wall_s"] += r.get("wall_s") or 0.0
+        k["planner_s"] += r.get("planner_s") or 0.0
+        k["critic_iterations"] += r.get("critic_iterations") or 0
+        up = r.get("upstream_requests") or {}
+        k["requests_applied"] += up.get("applied", 0)
+        k["requests_rejected"] += up.get("rejected", 0) + up.get("failed", 0) + up.get("refused_recursion_limit", 0)
+        if (r.get("llm_usage") or {}).get("estimated"):
+            k["tokens_estimated"] = 1
+        if r["kind"] == "domain":
+            gen[(c, d)].append(bool(r.get("success")))
+            continue
+        solved[(c, d, int(r.get("repetition") or 1))].append(bool(r.get("success")))
+        cats[c][r.get("category") or "formulation_error"] = cats[c].get(r.get("category") or "formulation_error", 0) + 1
+        k["problems"] += 1
+        if r.get("duplicate_of"):
+            flags[d].add(f"p{int(r['problem']):02d} = p{int(r['duplicate_of']):02d}")
+        if r.get("gt_domain"):
+            flags["_gt_domain"].add(c)
+    pct: dict[tuple[str, str], dict[str, Any]] = {}
+    for c in configs:
+        for d in domains:
+            reps = sorted(rep for (cc, dd, rep) in solved if cc == c and dd == d)
+            if not reps:
+                continue
+            per = [100.0 * sum(solved[(c, d, rep)]) / len(solved[(c, d, rep)]) for rep in reps]
+            pct[(c, d)] = {"percent": sum(per) / len(per), "repetitions": len(reps),
+                           "problems": max(len(solved[(c, d, rep)]) for rep in reps),
+                           "solved": sum(sum(solved[(c, d, rep)]) for rep in reps)}
+    return {"configs": configs, "domains": sorted(domains, key=_domain_key), "percent": pct, "generation": gen,
+            "categories": cats, "costs": cost, "scripted": scripted, "flags": flags}
+
+
+def _fmt_pct(v: float | None) -> str:
+    return "–" if v is None else f"{v:.0f}" if abs(v - round(v)) < 0.05 else f"{v:.1f}"
+
+
+def render_markdown(records: list[dict], paper: dict[str, Any] | None = None) -> str:
+    s = summarize(records)
+    configs, domains = s["configs"], s["domains"]
+    paper_cols = list((paper or {}).get("comparison_columns") or [])
+    rows = (paper or {}).get("rows") or {}
+    out = ["# LLM+P benchmark: problems solved (%)", ""]
+    if any(s["scripted"].values()):
+        out += [("> **Scripted run**: the replies came from a script (a smoke test of the mechanics). These "
+                 "numbers say nothing about any model."), ""]
+    head = ["Domain"] + [f"Gen. status ({c})" for c in configs if any(k[0] == c for k in s["generation"])]
+    head += [f"**{c}** (ours)" for c in configs] + [f"{p} (paper)" for p in paper_cols]
+    out.append("| " + " | ".join(head) + " |")
+    out.append("|" + "|".join(["---"] + [":---:"] * (len(head) - 1)) + "|")
+    sums: dict[str, list[float]] = defaultdict(list)
+    for d in domains:
+        cells = [d.capitalize()]
+        for c in configs:
+            if not any(k[0] == c for k in s["generation"]):
+                continue
+            g = s["generation"].get((c, d))
+            cells.append("–" if not g else f"{'✓' if all(g) else '✗' if not any(g) else '½'} ({sum(g)}/{len(g)})")
+        for c in configs:
+            e = s["percent"].get((c, d))
+            cells.append("–" if e is None else f"{_fmt_pct(e['percent'])} ({e['solved']}/{e['problems'] * e['repetitions']})")
+            if e is not None:
+                sums[c].append(e["percent"])
+        for p in paper_cols:
+            v = (rows.get(d) or {}).get("values", {}).get(p)
+            cells.append("–" if v is None else _fmt_pct(float(v)))
+            if v is not None:
+                sums["paper:" + p].append(float(v))
+        out.append("| " + " | ".join(cells) + " |")
+    mean = ["**Mean**"] + ["" for c in configs if any(k[0] == c for k in s["generation"])]
+    mean += [_fmt_pct(sum(sums[c]) / len(sums[c])) if sums[c] else "–" for c in configs]
+    mean += [_fmt_pct(sum(sums["paper:" + p]) / len(sums["paper:" + p])) if sums["paper:" + p] else "–"
+             for p in paper_cols]
+    out.append("| " + " | ".join(mean) + " |")
+    out.append("")
+    out.append("Ours: mean over repetitions of the % of the problems run that were solved, i.e. that have a plan "
+               "valid in the ground-truth domain and problem (tyreworld: `domain_validation.pddl`, as LLM+P); "
+               "(solved/records) in brackets. The mean row averages the domains shown.")
+    if paper:
+        out.append(f"Paper columns: {paper.get('source', 'the paper')}; {paper.get('metric', '')}. They are the "
+                   "paper's reported numbers, shown for comparison, not results of this run.")
+    dup = {d: sorted(v) for d, v in s["flags"].items() if not d.startswith("_")}
+    if dup:
+        out.append("Duplicates counted (as the paper counts 20 problems): "
+                   + "; ".join(f"{d}: {', '.join(v)}" for d, v in sorted(dup.items())) + ".")
+    if s["flags"].get("_gt_domain"):
+        out.append("Configurations run with the ground-truth domain (`--gt-domain`): "
+                   + ", ".join(sorted(s["flags"]["_gt_domain"])) + ".")
+    out += ["", "## Failure categories (problem records)", ""]
+    out.append("| Configuration | " + " | ".join(_CATEGORIES) + " |")
+    out.append("|---|" + "|".join([":---:"] * len(_CATEGORIES)) + "|")
+    for c in configs:
+        out.append(f"| {c} | " + " | ".join(str(s["categories"][c].get(k, 0)) for k in _CATEGORIES) + " |")
+    out += ["", "## Costs (all records: stage 1 and stage 2)", ""]
+    out.append("| Configuration | records | problems | LLM calls | tokens | critic iterations | upstream requests "
+               "applied / rejected | wall time | planner time |")
+    out.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for c in configs:
+        k = s["costs"][c]
+        tok = f"{int(k['tokens'])}" + (" (est.)" if k.get("tokens_estimated") else "")
+        out.append(f"| {c} | {int(k['records'])} | {int(k['problems'])} | {int(k['llm_calls'])} | {tok} | "
+                   f"{int(k['critic_iterations'])} | {int(k['requests_applied'])} / {int(k['requests_rejected'])} | "
+                   f"{format_duration(k['wall_s'])} | {k['planner_s']:.1f} s |")
+    out.append("")
+    return "\n".join(out)
+
+
+def render_chart(records: list[dict], path: str | Path, paper: dict[str, Any] | None = None) -> Path:
+    """Grouped bar chart (domains x configurations, paper columns hatched). matplotlib, Agg, lazy."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    s = summarize(records)
+    domains, configs = s["domains"], s["configs"]
+    paper_cols = list((paper or {}).get("comparison_columns") or [])
+    rows = (paper or {}).get("rows") or {}
+    series = [(f"{c} (ours)", [(s["percent"].get((c, d)) or {}).get("percent") for d in domains], False)
+              for c in configs]
+    series += [(f"{p} (paper)", [(rows.get(d) or {}).get("values", {}).get(p) for d in domains], True)
+               for p in paper_cols]
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.3 * len(domains) + 2), 4.2), dpi=110)
+    width = 0.8 / max(1, len(series))
+    for i, (label, vals, hatched) in enumerate(series):
+        xs = [j + (i - (len(series) - 1) / 2) * width for j in range(len(domains))]
+        ys = [v if v is not None else 0 for v in vals]
+        ax.bar(xs, ys, width * 0.95, label=label, hatch="//" if hatched else None, alpha=0.55 if hatched else 0.95,
+               edgecolor="black", linewidth=0.4)
+    ax.set_xticks(range(len(domains)))
+    ax.set_xticklabels([d.capitalize() for d in domains], rotation=20)
+    ax.set_ylim(0, 105)
+    ax.set_ylabel("problems solved (%)")
+    title = "LLM+P domains: problems solved"
+    if any(s["scripted"].values()):
+        title += " (SCRIPTED smoke run: no model claim)"
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.22))
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def write_reports(records: list[dict], out_dir: str | Path, *, paper: dict[str, Any] | None = None,
+                  chart: bool = True) -> dict[str, Path]:
+    """``table.md``, ``records.json`` and ``chart.png`` under ``out_dir``; returns their paths."""
+    out_dir = Path(out_dir)
+    paper = paper if paper is not None else load_paper_table()
+    records = sorted(records, key=lambda r: (str(r.get("config")), _domain_key(str(r.get("domain"))),
+                                             r.get("kind") != "domain", r.get("problem") or 0, r.get("repetition") or 0))
+    paths = {
+        "table": atomic_write_text(out_dir / "table.md", render_markdown(records, paper)),
+        "records": atomic_write_json(out_dir / "records.json", {"schema": "tapas-bench-llmp-records/1",
+                                                                 "records": records}),
+    }
+    if chart:
+        paths["chart"] = render_chart(records, out_dir / "chart.png", paper)
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog=PROG, description="Re-render the Markdown table (shaped like the paper's "
+                                "Table I), records.json and chart.png from benchmark records.")
+    p.add_argument("--in", dest="source", required=True, help="a bench llmp --out directory, or a records.json file")
+    p.add_argument("--out", default=None, help="where to write (default: the input directory)")
+    p.add_argument("--no-chart", action="store_true", help="skip the PNG chart")
+    p.add_argument("--paper", default=None, help="paper table JSON (default resources/benchmarks/paper_table1.json)")
+    args = p.parse_args(argv)
+    try:
+        records = load_records(args.source)
+        src = Path(args.source)
+        out = Path(args.out) if args.out else (src if src.is_dir() else src.parent)
+        paper = load_paper_table(args.paper)
+        paths = write_reports(records, out, paper=paper, chart=not args.no_chart)
+    except BenchError as exc:
+        return exc.report(PROG)
+    print(Path(paths["table"]).read_text(encoding="utf-8"))
+    print("\n".join(f"{k}: {v}" for k, v in paths.items()), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
+
