@@ -178,8 +178,8 @@ def _lookup(actions: ActionSignatures | None, action: str) -> list[tuple[str, st
 # ------------------------------------------------------------------------------- vocabulary
 
 _INTERNAL_TYPE_WORDS = {
-    "height", "numb", "num", "number", "level", "count", "counter", "int", "integer", "real", "step", "time",
-    "stage", "index", "idx", "amount", "quantity", "nat", "natural", "digit", "lvl",
+    "height", "numb", "num", "number", "level", "count", "counter", "int", "integer", "real", "time",
+    "timestep", "index", "idx", "amount", "quantity", "nat", "natural", "digit", "lvl",
 }
 #: object names that look like counters when the type says nothing: h0, n1, l2, level-3
 _INTERNAL_OBJECT = re.compile(r"^(?:[hnl]|lv|lvl|level|height|num|numb|count|cnt)[-_]?\d+$", re.IGNORECASE)

@@ -24,6 +24,7 @@ from tapas_mcp.agents.translator import (
     action_signatures,
     parse_pddl_signatures,
     render_markdown,
+    template_instructions,
     translate_steps,
 )
 from tapas_mcp.errors import Conflict, InvalidInput, NotFound, TapasError
@@ -86,7 +87,7 @@ def find_plan(rt: Runtime, workspace: str, plan_id: int | None = None) -> PlanRe
                    details={"workspace": workspace, "plan_id": plan_id})
 
 
-def _steps(plan: PlanRecord, workspace: str) -> list[PlanStep]:
+def solved_steps(plan: PlanRecord, workspace: str) -> list[PlanStep]:
     res = plan.result
     status = res.get("status")
     if status != "solved":
@@ -121,7 +122,7 @@ def plan_signatures(rt: Runtime, workspace: str, plan: PlanRecord) -> ActionSign
     return {}
 
 
-def _digest(steps: list[PlanStep]) -> str:
+def plan_digest(steps: list[PlanStep]) -> str:
     text = json.dumps([[s.action, *s.args] for s in steps], separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -133,6 +134,21 @@ def cached_translation(rt: Runtime, workspace: str, plan_id: int) -> dict[str, A
     """The cached translation of ``plan_id`` (``{"source", "instructions", "warnings", "digest"}``)."""
     entry = (rt.store.get_state(workspace).state.get(STATE_KEY) or {}).get(str(plan_id))
     return entry if isinstance(entry, dict) else None
+
+
+def cached_instructions(rt: Runtime, workspace: str, plan_id: int, steps: list[PlanStep]
+                        ) -> tuple[str, list[Instruction], list[str]] | None:
+    """(source, instructions, warnings) cached for ``plan_id`` when they still match ``steps``."""
+    entry = cached_translation(rt, workspace, plan_id)
+    if not entry or entry.get("digest") != plan_digest(steps) or entry.get("source") not in ("llm", "template"):
+        return None
+    try:
+        instructions = [Instruction.model_validate(i) for i in entry.get("instructions") or []]
+    except ValueError:
+        return None
+    if len(instructions) != len(steps):
+        return None
+    return entry["source"], instructions, [str(w) for w in entry.get("warnings") or []]
 
 
 def _store(rt: Runtime, workspace: str, plan_id: int, entry: dict[str, Any]) -> None:
@@ -173,20 +189,18 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
     if use_llm is not None and not isinstance(use_llm, bool):
         raise InvalidInput(f"use_llm must be true, false or null, got {use_llm!r}")
     plan = find_plan(rt, workspace, plan_id)
-    steps = _steps(plan, workspace)
-    digest = _digest(steps)
+    steps = solved_steps(plan, workspace)
+    digest = plan_digest(steps)
     services = services or services_for(rt)
     want_llm = services.configured if use_llm is None else use_llm
     resources = [f"tapas://workspaces/{workspace}/plan", f"tapas://workspaces/{workspace}/instructions"]
 
-    cached = cached_translation(rt, workspace, plan.id)
-    if cached and cached.get("digest") == digest and (use_llm is None or (cached.get("source") == "llm") == want_llm):
-        instructions = [Instruction.model_validate(i) for i in cached.get("instructions") or []]
-        if len(instructions) == len(steps):
-            return TranslatePlanResult(
-                workspace=workspace, plan_id=plan.id, source=cached["source"], instructions=instructions,
-                warnings=list(cached.get("warnings") or []), cached=True, markdown=render_markdown(instructions),
-                resources=resources)
+    cached = cached_instructions(rt, workspace, plan.id, steps)
+    if cached is not None and (use_llm is None or (cached[0] == "llm") == want_llm):
+        source, instructions, old_warnings = cached
+        return TranslatePlanResult(
+            workspace=workspace, plan_id=plan.id, source=source, instructions=instructions, warnings=old_warnings,
+            cached=True, markdown=render_markdown(instructions), resources=resources)
 
     signatures = plan_signatures(rt, workspace, plan)
     warnings: list[str] = []
@@ -223,3 +237,16 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
         workspace=workspace, plan_id=plan.id, source=outcome.source, instructions=outcome.instructions,
         warnings=warnings, markdown=render_markdown(outcome.instructions), usage=meter.snapshot(),
         resources=resources)
+
+
+def instructions_markdown(rt: Runtime, workspace: str) -> str:
+    """The latest plan's instructions as a numbered Markdown list: the cached translation when
+    there is one, else the template (reading never calls an LLM)."""
+    plan = find_plan(rt, workspace)
+    steps = solved_steps(plan, workspace)
+    header = f"# Instructions for plan {plan.id} of {workspace}\n\n"
+    cached = cached_instructions(rt, workspace, plan.id, steps)
+    if cached is not None:
+        return header + render_markdown(cached[1]) + f"\n_source: {cached[0]}_\n"
+    instructions = template_instructions(steps, plan_signatures(rt, workspace, plan))
+    return header + render_markdown(instructions) + "\n_source: template (call translate_plan for the LLM's texts)_\n"
