@@ -526,7 +526,7 @@ class ActionExecutor:
         budget = self.max_turns
         for skill, bound in plan.calls:
             res = None
-            for tries in range(2):  # the call, then once more after a repair
+            for tries in range(3):  # the call, and again after each of up to two repairs (chained causes)
                 if budget <= 0:
                     rec.status, rec.error = "failed", "turn_limit"
                     rec.reason = f"{self.max_turns} skill calls did not complete the step"
@@ -537,7 +537,7 @@ class ActionExecutor:
                 rec.turns += 1
                 if res.success:
                     break
-                fix = self.mapper.repair(res, current) if tries == 0 else []
+                fix = self.mapper.repair(res, current) if tries < 2 else []
                 if not fix or budget < len(fix) + 1:
                     break
                 rec.thoughts.append(f"{skill} failed ({res.error}); repair: " + ", ".join(f"{s}({a})" for s, a in fix))

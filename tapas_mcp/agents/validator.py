@@ -73,7 +73,8 @@ class Verdict(_M):
     feedback: str = ""
     source: Literal["facts", "llm", "facts+llm"] = "facts"
     llm_verdict: VerdictKind | None = Field(default=None, description="what the LLM said, if it was asked")
-    overruled: bool = Field(default=False, description="the LLM said success but the facts deny a goal atom")
+    overruled: bool = Field(default=False, description="the facts overruled the LLM (it said success while they deny "
+                                                       "a goal atom, or retry while every goal atom holds)")
     unverified: list[str] = Field(default_factory=list, description="goals neither the facts nor an LLM confirmed")
     llm_judged: dict[str, bool] = Field(default_factory=dict, description="the LLM's judgement of unmappable goals")
 
@@ -198,6 +199,9 @@ class Validator:
                            feedback=("the facts deny goal atoms the execution was meant to reach: "
                                      + ", ".join(check.missing) + (f". LLM: {feedback}" if feedback else "")),
                            unverified=still, llm_judged=judged)
+        if llm_v == "retry" and check.complete:  # every goal atom is checked and holds: nothing to retry for
+            return Verdict(verdict="success", source="facts+llm", llm_verdict="retry", overruled=True,
+                           feedback=f"every goal atom holds in the world facts (the LLM asked to retry: {feedback})")
         if llm_v == "success" and det.verdict == "critical":
             return det.model_copy(update={"source": "facts+llm", "llm_verdict": "success", "overruled": True})
         if llm_v == "success" and any(judged.get(u) is False for u in check.unverified):

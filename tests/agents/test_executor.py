@@ -1,0 +1,304 @@
+"""The Action Executor: the deterministic mapper and the ReAct loop (scripted replies), against a
+small symbolic stand-in for a world (no pybullet here; the physical runs are in
+tests/world/test_execute_plan.py).
+
+The scripted replies stand in for an LLM: they test the loop (tool calls, observations, limits,
+failure codes), never model capability.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from tapas_mcp.agents.executor import ActionExecutor, DeterministicMapper, WorldView, match_object
+from tapas_mcp.llm import LLMUnavailable, ScriptedBackend, tool_reply
+from tapas_mcp.world.models import SkillResult
+from tapas_mcp.world.skills import load_definitions
+
+pytestmark = pytest.mark.anyio
+
+TABLE_KINDS = {"red": "block", "green": "block", "blue": "block", "table": "table"}
+KITCHEN_KINDS = {"salmon": "item", "pie": "item", "fridge": "container", "microwave": "container",
+                 "table": "surface", "counter": "surface"}
+TABLE_FACTS = ["(clear blue)", "(clear green)", "(clear red)", "(handempty)", "(on-table blue)", "(on-table green)",
+               "(on-table red)"]
+
+
+@pytest.fixture()
+def anyio_backend():
+    return "asyncio"
+
+
+def view(world: str, only: set[str] | None = None) -> WorldView:
+    skills = [s for s in load_definitions(world).values() if only is None or s.name in only]
+    return WorldView(world=world, skills=skills, kinds=dict(TABLE_KINDS if world == "tabletop" else KITCHEN_KINDS))
+
+
+class FakeTabletop:
+    """Symbolic pick/place with the world's error codes (enough to test the executor's logic)."""
+
+    def __init__(self, facts=TABLE_FACTS) -> None:
+        self.facts = set(facts)
+        self.calls: list[tuple[str, dict]] = []
+
+    def _result(self, skill, args, ok, obs, error=None, before=None):
+        return SkillResult(world="tabletop", skill=skill, args=args, success=ok, observation=obs, error=error,
+                           facts=sorted(self.facts), added=sorted(self.facts - before), removed=sorted(before - self.facts))
+
+    async def __call__(self, skill: str, args: dict) -> SkillResult:
+        self.calls.append((skill, dict(args)))
+        before = set(self.facts)
+        f = self.facts
+        if skill in ("pick", "pick_up", "unstack"):
+            b = args.get("block")
+            if b not in TABLE_KINDS or b == "table":
+                return self._result(skill, args, False, f"no block named {b!r}", "unknown_object", before)
+            if "(handempty)" not in f:
+                return self._result(skill, args, False, "the hand is full", "hand_full", before)
+            if f"(clear {b})" not in f:
+                return self._result(skill, args, False, f"something is on {b}", "not_clear", before)
+            below = [x.split()[2].rstrip(")") for x in f if x.startswith(f"(on {b} ")]
+            f -= {f"(on-table {b})", f"(clear {b})", "(handempty)"} | {f"(on {b} {x})" for x in below}
+            f |= {f"(holding {b})"} | {f"(clear {x})" for x in below}
+            return self._result(skill, args, True, f"picked {b}", before=before)
+        if skill in ("place", "stack", "put_down"):
+            b, on = args.get("block"), args.get("on", "table")
+            if f"(holding {b})" not in f:
+                return self._result(skill, args, False, f"not holding {b}", "not_holding", before)
+            if on != "table" and f"(clear {on})" not in f:
+                return self._result(skill, args, False, f"{on} is not clear", "not_clear", before)
+            f -= {f"(holding {b})", f"(clear {on})"}
+            f |= {"(handempty)", f"(clear {b})", "(on-table " + b + ")" if on == "table" else f"(on {b} {on})"}
+            return self._result(skill, args, True, f"placed {b} on {on}", before=before)
+        return self._result(skill, args, False, f"no skill {skill!r}", "unknown_skill", before)
+
+
+class FakeKitchen:
+    """Only what the repairs need: acting needs (near x); grabbing from a closed container fails."""
+
+    def __init__(self) -> None:
+        self.facts = {"(closed fridge)", "(closed microwave)", "(handempty)", "(inside pie fridge)"}
+        self.calls: list[tuple[str, dict]] = []
+
+    async def __call__(self, skill: str, args: dict) -> SkillResult:
+        self.calls.append((skill, dict(args)))
+        f = self.facts
+
+        def res(ok, obs, error=None):
+            return SkillResult(world="kitchen", skill=skill, args=args, success=ok, observation=obs, error=error,
+                               facts=sorted(f))
+
+        if skill == "walk_to":
+            f -= {x for x in f if x.startswith("(near ")}
+            f.add(f"(near {args['target']})")
+            return res(True, f"at the {args['target']}")
+        target = args.get("container") or args.get("surface")
+        if skill == "grab":
+            inside = [x.split()[2].rstrip(")") for x in f if x.startswith(f"(inside {args['item']} ")]
+            target = inside[0] if inside else None
+        if target and f"(near {target})" not in f:
+            return res(False, f"the agent is not near the {target}", "not_near")
+        if skill == "open":
+            f.discard(f"(closed {target})")
+            f.add(f"(is_open {target})")
+            return res(True, "opened")
+        if skill == "grab":
+            if target and f"(is_open {target})" not in f:
+                return res(False, f"the {target} is closed", "container_closed")
+            f -= {f"(inside {args['item']} {target})", "(handempty)"}
+            f.add(f"(holding {args['item']})")
+            return res(True, "grabbed")
+        return res(True, "ok")
+
+
+# ------------------------------------------------------------------------------ object names
+
+
+@pytest.mark.parametrize("arg,expected", [
+    ("red", "red"), ("Red", "red"), ("blue_block", "blue"), ("block-blue", "blue"), ("Green Block", "green"),
+    ("fridge_305", "fridge"), ("kitchentable", "table"), ("h0", None), ("pos-0-1", None), ("b1", None), ("", None),
+])
+def test_match_object(arg, expected):
+    names = list(TABLE_KINDS) + ["fridge", "microwave", "salmon"]
+    assert match_object(arg, names) == expected
+
+
+# ------------------------------------------------------------------------------ the deterministic mapper
+
+
+@pytest.mark.parametrize("action,args,calls", [
+    ("put_block_onto", ["green_block", "blue_block"], [("pick", {"block": "green"}), ("place", {"block": "green", "on": "blue"})]),
+    ("move", ["green", "table", "blue"], [("pick", {"block": "green"}), ("place", {"block": "green", "on": "blue"})]),
+    ("moveToTable", ["red"], [("pick", {"block": "red"}), ("place", {"block": "red", "on": "table"})]),
+    ("pick-up", ["RED"], [("pick_up", {"block": "red"})]),
+    ("grasp", ["green"], [("pick", {"block": "green"})]),
+])
+def test_mapper_grounds_differently_named_steps(action, args, calls):
+    plan = DeterministicMapper(view("tabletop")).map(action, args, "", TABLE_FACTS)
+    assert plan is not None and plan.calls == calls
+
+
+def test_mapper_unstack_becomes_pick_without_an_unstack_skill():
+    facts = ["(on red green)", "(clear red)", "(handempty)", "(on-table green)"]
+    plan = DeterministicMapper(view("tabletop", {"pick", "place", "home"})).map("unstack", ["red", "green"], "", facts)
+    assert plan.calls == [("pick", {"block": "red"})]
+    # argument order of a domain's unstack(below, top) does not matter: the block on top is picked
+    plan = DeterministicMapper(view("tabletop", {"pick", "place"})).map("take_off", ["green", "red"], "", facts)
+    assert plan.calls == [("pick", {"block": "red"})]
+
+
+def test_mapper_places_the_held_block():
+    facts = ["(holding green)", "(clear blue)", "(on-table blue)"]
+    plan = DeterministicMapper(view("tabletop", {"pick", "place"})).map("put_on", ["blue", "green"], "", facts)
+    assert plan.calls == [("place", {"block": "green", "on": "blue"})]
+
+
+@pytest.mark.parametrize("action,args,calls", [
+    ("go", ["agent", "table", "fridge_305"], [("walk_to", {"target": "fridge"})]),
+    ("insert", ["salmon", "microwave_1"], [("grab", {"item": "salmon"}),
+                                           ("put_in", {"item": "salmon", "container": "microwave"})]),
+    ("turn_on", ["microwave_1"], [("switch_on", {"appliance": "microwave"})]),
+    ("heat_item", ["salmon", "microwave_1"], [("switch_on", {"appliance": "microwave"}), ("wait", {"seconds": 5.0})]),
+    ("wait", ["7"], [("wait", {"seconds": 7.0})]),
+    ("close_door", ["fridge"], [("close", {"container": "fridge"})]),
+])
+def test_mapper_kitchen(action, args, calls):
+    plan = DeterministicMapper(view("kitchen")).map(action, args, "", ["(handempty)"])
+    assert plan is not None and plan.calls == calls
+
+
+def test_mapper_uses_the_instruction_text_when_arguments_do_not_map():
+    plan = DeterministicMapper(view("tabletop")).map("act", ["b1", "b2"], "Stack the red block on the blue block.",
+                                                      TABLE_FACTS)
+    assert plan is not None and plan.calls[-1] == ("place", {"block": "red", "on": "blue"})
+
+
+def test_mapper_returns_none_for_what_it_cannot_ground():
+    m = DeterministicMapper(view("tabletop"))
+    assert m.map("teleport", ["red"], "", TABLE_FACTS) is None
+    assert m.map("move", ["b1", "b2", "b3"], "", TABLE_FACTS) is None
+
+
+# ------------------------------------------------------------------------------ executing without an LLM
+
+
+async def test_deterministic_step_runs_the_mapped_skills():
+    world = FakeTabletop()
+    ex = ActionExecutor(view("tabletop"), world)
+    rec = await ex.execute_step(0, "put_block_onto", ["green_block", "blue_block"], "Put green on blue.", TABLE_FACTS)
+    assert rec.status == "done" and rec.mapper == "deterministic"
+    assert [c.skill for c in rec.calls] == ["pick", "place"] and all(c.success for c in rec.calls)
+    assert "(on green blue)" in world.facts and rec.thoughts[0].startswith("mapped:")
+
+
+async def test_failures_surface_a_clear_code():
+    facts = ["(on red green)", "(clear red)", "(handempty)", "(on-table green)", "(on-table blue)", "(clear blue)"]
+    world = FakeTabletop(facts)
+    ex = ActionExecutor(view("tabletop"), world)
+    rec = await ex.execute_step(0, "pick_up", ["green"], "Pick up green.", facts)
+    assert rec.status == "failed" and rec.error == "not_clear" and "pick_up" in rec.reason
+    rec = await ex.execute_step(1, "teleport", ["red"], "Teleport red.", facts)
+    assert rec.status == "failed" and rec.error == "unmappable_step" and "skills:" in rec.reason
+
+
+async def test_deterministic_repairs_walk_and_open():
+    world = FakeKitchen()
+    ex = ActionExecutor(view("kitchen"), world)
+    rec = await ex.execute_step(0, "take_from", ["pie", "fridge_305"], "Take the pie from the fridge.",
+                                sorted(world.facts))
+    assert rec.status == "done", rec
+    # not near the fridge -> walk there; then the fridge is closed -> open it; then the grab works
+    assert [c[0] for c in world.calls] == ["grab", "walk_to", "grab", "open", "grab"]
+    assert [c.error for c in rec.calls] == ["not_near", None, "container_closed", None, None]
+    assert "repair" in rec.thoughts[1] and rec.calls[-1].success
+
+
+async def test_turn_limit_bounds_the_deterministic_step():
+    world = FakeKitchen()
+    ex = ActionExecutor(view("kitchen"), world, max_turns=2)
+    rec = await ex.execute_step(0, "take_from", ["pie", "fridge"], "Take the pie.", sorted(world.facts))
+    assert rec.status == "failed" and rec.error == "not_near" and len(world.calls) <= 2
+
+
+# ------------------------------------------------------------------------------ ReAct with scripted replies
+
+
+async def test_react_maps_a_differently_named_step():
+    world = FakeTabletop()
+    llm = ScriptedBackend([
+        tool_reply("run_skill", text="move(b, from, to) is a pick followed by a place.", skill="pick",
+                   args={"block": "green"}),
+        tool_reply("run_skill", text="Holding green; now place it on blue.", skill="place", args=["green", "blue"]),
+        tool_reply("step_done", summary="green is on blue"),
+    ])
+    ex = ActionExecutor(view("tabletop"), world, backend=llm)
+    rec = await ex.execute_step(0, "move", ["green_block", "table", "blue_block"],
+                                "Move green_block from table to blue_block.", TABLE_FACTS)
+    assert rec.status == "done" and rec.mapper == "llm" and rec.summary == "green is on blue"
+    assert [(c.skill, c.args) for c in rec.calls] == [("pick", {"block": "green"}),
+                                                      ("place", {"block": "green", "on": "blue"})]
+    assert rec.thoughts == ["move(b, from, to) is a pick followed by a place.", "Holding green; now place it on blue."]
+    first = llm.requests[0]
+    assert first.agent == "executor" and {t.name for t in first.tools} == {"run_skill", "step_done", "step_failed"}
+    user = first.messages[1].content
+    assert "Move green_block from table to blue_block." in user and "move(green_block, table, blue_block)" in user
+    assert "place(block: block, on: support)" in user and "(on-table red)" in user
+    obs = llm.requests[1].messages[-1]
+    assert obs.role == "tool" and '"success": true' in obs.content and "(holding green)" in obs.content
+
+
+async def test_react_failure_codes():
+    world = FakeTabletop()
+    llm = ScriptedBackend([tool_reply("run_skill", skill="fly", args={}), tool_reply("step_failed", reason="no such skill")])
+    rec = await ActionExecutor(view("tabletop"), world, backend=llm).execute_step(0, "fly", ["red"], "Fly.", TABLE_FACTS)
+    assert rec.status == "failed" and rec.error == "unknown_skill" and rec.reason == "no such skill"
+
+    llm = ScriptedBackend([tool_reply("run_skill", skill="place", args={"block": "red", "on": "blue"}),
+                           tool_reply("step_done", summary="done (it was not)")])
+    rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
+        0, "stack", ["red", "blue"], "Stack red on blue.", TABLE_FACTS)
+    assert rec.status == "failed" and rec.error == "not_holding" and "step_done was called" in rec.reason
+
+    llm = ScriptedBackend([tool_reply("run_skill", skill="pick", args={"block": "red"})] * 3)
+    rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm, max_turns=3).execute_step(
+        0, "pick", ["red"], "Pick red.", TABLE_FACTS)
+    assert rec.status == "failed" and rec.error == "turn_limit" and rec.turns == 3
+
+    llm = ScriptedBackend([tool_reply("step_failed", reason="cannot")])
+    rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
+        0, "pick", ["red"], "Pick red.", TABLE_FACTS)
+    assert rec.error == "step_failed" and not rec.calls
+
+
+async def test_react_nudges_once_then_gives_up_on_prose():
+    llm = ScriptedBackend(["I think I should pick red.", "Still thinking."])
+    rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
+        0, "pick", ["red"], "Pick red.", TABLE_FACTS)
+    assert rec.status == "failed" and rec.error == "turn_limit" and llm.calls == 2
+    assert "Call a tool" in llm.requests[1].messages[-1].content
+
+
+async def test_react_unknown_tool_is_answered_and_the_loop_goes_on():
+    llm = ScriptedBackend([tool_reply("teleport", block="red"), tool_reply("run_skill", skill="pick", args={"block": "red"}),
+                           tool_reply("step_done", summary="ok")])
+    rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
+        0, "pick", ["red"], "Pick red.", TABLE_FACTS)
+    assert rec.status == "done" and "unknown tool" in llm.requests[1].messages[-1].content
+
+
+async def test_llm_error_falls_back_to_the_mapper_and_says_so():
+    llm = ScriptedBackend([LLMUnavailable("provider down")])
+    world = FakeTabletop()
+    rec = await ActionExecutor(view("tabletop"), world, backend=llm).execute_step(
+        0, "put_block_onto", ["red", "green"], "Put red on green.", TABLE_FACTS)
+    assert rec.status == "done" and rec.mapper == "deterministic" and "(on red green)" in world.facts
+    assert "LLM failed" in rec.thoughts[0] and "after an LLM error" in rec.summary
+
+
+async def test_validator_feedback_and_earlier_steps_reach_the_prompt():
+    llm = ScriptedBackend([tool_reply("step_done", summary="nothing to do")] * 2)
+    ex = ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm)
+    await ex.execute_step(0, "noop", [], "Wait.", TABLE_FACTS)
+    await ex.execute_step(1, "noop", [], "Wait again.", TABLE_FACTS, feedback="green fell off blue: restack it")
+    user = llm.requests[1].messages[1].content
+    assert "green fell off blue: restack it" in user and "step 1 noop(): done" in user
