@@ -393,7 +393,7 @@ def template_instruction(step: PlanStep, signature: Sequence[tuple[str, str]] | 
                 role[i] = "in"
             elif (is_take and "from" not in used_preps) or (t == direct_type and not is_put):
                 role[i] = "from"
-            elif is_put and not {"on", "into"} & used_preps:
+            elif is_put and not compound and not {"on", "into"} & used_preps:
                 role[i] = "on"
             else:
                 role[i] = "at"
@@ -425,6 +425,10 @@ def template_instruction(step: PlanStep, signature: Sequence[tuple[str, str]] | 
         role[direct] = "()"  # the name's own object took the direct object's place
         direct = None
 
+    # the name's own object that no argument stands for gets an article: place-block -> "Place a block"
+    param_nouns = {" ".join(_words(t)) for _i, _n, t, _a in kept}
+    if compound and verb_out[1] == verb_words[1] and verb_words[1] not in param_nouns and len(verb_words) == 2:
+        verb_out.insert(1, "an" if verb_words[1][0] in "aeiou" else "a")
     parts = [" ".join(verb_out)]
     if direct is not None and direct not in placed:
         parts.append(_noun_phrase(params[direct][1], params[direct][2], name_words))
@@ -547,8 +551,9 @@ def _user_message(steps: Sequence[PlanStep], drafts: Sequence[Instruction], acti
     for s, d in zip(steps, drafts):
         omit = f"  omit: {', '.join(d.omitted)}" if d.omitted else ""
         lines.append(f"{s.index}. {s.text()}{omit}  draft: {d.text}")
-    lines += ["", (f"Reply with the JSON object only: {{\"instructions\": [{{\"index\": {steps[0].index if steps else 0}, "
-              "\"text\": \"...\"}, ...]}} with exactly one entry per step, in this order.")]
+    first = steps[0].index if steps else 0
+    example = json.dumps({"instructions": [{"index": first, "text": "..."}]})[:-2] + ", ...]}"
+    lines += ["", f"Reply with the JSON object only: {example} with exactly one entry per step, in this order."]
     return "\n".join(lines)
 
 

@@ -105,20 +105,34 @@ def solved_steps(plan: PlanRecord, workspace: str) -> list[PlanStep]:
 
 
 def plan_signatures(rt: Runtime, workspace: str, plan: PlanRecord) -> ActionSignatures:
-    """Signatures of the model ``plan`` was computed from (best effort; ``{}`` when unknown)."""
-    if plan.origin == "pddl":
+    """Signatures of the model ``plan`` was computed from (best effort; ``{}`` when unknown).
+
+    PDDL plans: the domain PDDL text of the version the plan used (its original names, as in the
+    plan). UP-code plans: the summary of the build from the plan's source versions, else of the
+    latest good build. Either falls back to the other source.
+    """
+
+    def from_pddl() -> ActionSignatures:
         version = plan.sources.get("domain_pddl")
         art = rt.store.artifact(workspace, "domain_pddl", version) if version else None
         art = art or rt.store.artifact(workspace, "domain_pddl")
         return parse_pddl_signatures(art.text) if art is not None and art.text else {}
-    builds = rt.store.builds(workspace, limit=20)
-    match = [b for b in builds if b.ok and b.sources == plan.sources] or [b for b in builds if b.ok]
-    for b in match:
-        sig = action_signatures(b.build.get("summary"))
+
+    def from_builds() -> ActionSignatures:
+        builds = [b for b in rt.store.builds(workspace, limit=20) if b.ok]
+        for b in [b for b in builds if b.sources == plan.sources] + builds:
+            sig = action_signatures(b.build.get("summary"))
+            if not sig and b.build.get("domain_pddl"):
+                sig = parse_pddl_signatures(b.build["domain_pddl"])
+            if sig:
+                return sig
+        return {}
+
+    order = (from_pddl, from_builds) if plan.origin == "pddl" else (from_builds, from_pddl)
+    for source in order:
+        sig = source()
         if sig:
             return sig
-        if b.build.get("domain_pddl"):
-            return parse_pddl_signatures(b.build["domain_pddl"])
     return {}
 
 

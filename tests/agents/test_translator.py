@@ -78,6 +78,19 @@ def test_paper_example_exact_sentence_and_omitted_height():
     assert ins.omitted == ["h0"] and ins.args == ["pos-0-1", "pos-0-2", "h0"] and ins.action == "move"
 
 
+def test_the_papers_whole_figure():
+    """Fig. 'A structured plan translated into natural language' (names with underscores, as printed)."""
+    steps = _steps(("move", ["pos-0-1", "pos-0-2", "h0"]), ("place_block", ["pos-0-2", "pos-0-3", "h0", "h1"]),
+                   ("remove_block", ["pos-0-2", "pos-0-3", "h0", "h1"]))
+    out = template_instructions(steps, parse_pddl_signatures(_domain("termes")))
+    assert [i.text for i in out] == [
+        "Move from position pos-0-1 to position pos-0-2.",
+        "Place a block at position pos-0-3 from position pos-0-2.",
+        "Remove a block at position pos-0-3 from position pos-0-2.",
+    ]
+    assert [i.omitted for i in out] == [["h0"], ["h0", "h1"], ["h0", "h1"]]
+
+
 async def test_termes_plan_omits_every_height_and_keeps_every_position(rt):
     steps = await _plan(rt, "termes", 1)
     out = template_instructions(steps, parse_pddl_signatures(_domain("termes")))
@@ -92,9 +105,9 @@ async def test_termes_plan_omits_every_height_and_keeps_every_position(rt):
     expected = {"move-up": "Move up from position {0} to position {2}.",
                 "move-down": "Move down from position {0} to position {2}.",
                 "move": "Move from position {0} to position {1}.",
-                "place-block": "Place block on position {1} from position {0}.",
-                "remove-block": "Remove block at position {1} from position {0}.",
-                "create-block": "Create block at position {0}.", "destroy-block": "Destroy block at position {0}."}
+                "place-block": "Place a block at position {1} from position {0}.",
+                "remove-block": "Remove a block at position {1} from position {0}.",
+                "create-block": "Create a block at position {0}.", "destroy-block": "Destroy a block at position {0}."}
     for s, ins in zip(steps, out):
         assert ins.text == expected[s.action].format(*s.args), s
     assert {"move-up", "place-block", "move"} <= {s.action for s in steps}
