@@ -22,6 +22,7 @@ status and, on failure, a stable error code.
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import re
@@ -241,7 +242,7 @@ _INTENT_WORDS: dict[str, set[str]] = {
 def _intent(action: str, text: str = "") -> str | None:
     toks = _tokens(action)
     joined = "".join(toks)
-    pairs = {a + b for a, b in zip(toks, toks[1:])}
+    pairs = {a + b for a, b in itertools.pairwise(toks)}
     words = set(toks) | pairs | {joined}
     for key in ("switch_on", "switch_off"):
         if words & _INTENT_WORDS[key] - {"on", "off"}:

@@ -49,6 +49,9 @@ def register(mcp: Any, holder: MutableMapping[str, Any], get_world_manager: Call
             description="world scenario (tabletop: three_blocks, sizes, colours, stacked, hard, cramped; kitchen: "
                         "default, on_table); omit for the world's first", max_length=64)] = None,
         seed: Annotated[int, Field(description="world seed (same seed, same episode)", ge=0, le=2**31 - 1)] = 0,
+        blocks: Annotated[list[dict[str, Any]] | None, Field(
+            description="tabletop scenario 'custom' only: blocks [{name, color, size (m), shape: cube|sphere, x, y, "
+                        "on: an earlier block}] (name them like the model's objects)", max_length=40)] = None,
         max_replans: Annotated[int, Field(
             description="re-plannings from the observed world state allowed (after a failed step or a validator "
                         "retry)", ge=0, le=MAX_REPLANS)] = 2,
@@ -81,11 +84,13 @@ def register(mcp: Any, holder: MutableMapping[str, Any], get_world_manager: Call
 
         async def work() -> ExecutionResult:
             return await execution_ops.execute_plan(
-                rt, get_world_manager(), workspace, world, scenario=scenario, seed=seed, max_replans=max_replans,
+                rt, get_world_manager(), workspace, world, scenario=scenario, seed=seed,
+                options={"blocks": blocks} if blocks else None, max_replans=max_replans,
                 max_attempts=max_attempts, use_llm=use_llm, progress=progress, services=services)
 
         result = await run_tool(rt, "execute_plan", workspace,
-                                {"world": world, "scenario": scenario, "seed": seed, "max_replans": max_replans,
+                                {"world": world, "scenario": scenario, "seed": seed, "blocks": len(blocks or []),
+                                 "max_replans": max_replans,
                                  "max_attempts": max_attempts, "use_llm": use_llm}, work, progress=progress)
         if image and not result.is_error:
             path = (result.structured_content or {}).get("storyboard_path")

@@ -10,7 +10,12 @@ from __future__ import annotations
 
 import pytest
 
-from tapas_mcp.agents.executor import ActionExecutor, DeterministicMapper, WorldView, match_object
+from tapas_mcp.agents.executor import (
+    ActionExecutor,
+    DeterministicMapper,
+    WorldView,
+    match_object,
+)
 from tapas_mcp.llm import LLMUnavailable, ScriptedBackend, tool_reply
 from tapas_mcp.world.models import SkillResult
 from tapas_mcp.world.skills import load_definitions

@@ -6,7 +6,13 @@ from __future__ import annotations
 import pytest
 
 from tapas_mcp.agents.executor import SkillCall, StepRecord, WorldView
-from tapas_mcp.agents.validator import Validator, check_goal, map_atom, parse_validator_reply, world_predicates
+from tapas_mcp.agents.validator import (
+    Validator,
+    check_goal,
+    map_atom,
+    parse_validator_reply,
+    world_predicates,
+)
 from tapas_mcp.llm import LLMUnavailable, ScriptedBackend
 from tapas_mcp.ops.replan import world_atom
 from tapas_mcp.world.skills import load_definitions
