@@ -47,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
                                       "colour+size blocksworld in client-authored mode, solve it with a numeric "
                                       "planner, validate and print the plan.")
     demo.add_argument("--home", default=None, help="data directory for the demo (default: a fresh temp dir)")
+    demo.add_argument("--storyboard", default=None, metavar="PATH",
+                      help="where to write the execution storyboard PNG (default: in --home, or "
+                           "<tmp>/tapas-demo-storyboard.png when the demo runs in a temp dir)")
 
     index = sub.add_parser("index", help="build the UP documentation index for the debugger (else built at first use)",
                            description="Build (or, with --force, rebuild) the retrieval index over the installed "
@@ -74,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     if command == "demo":
         from tapas_mcp.cli.demo import run_demo
 
-        return run_demo(home=args.home)
+        return run_demo(home=args.home, storyboard=args.storyboard)
     if command == "index":
         from tapas_mcp.rag.index import main as index_main
 

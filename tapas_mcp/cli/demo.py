@@ -4,11 +4,16 @@ It starts ``python -m tapas_mcp serve`` as a subprocess with a real MCP client, 
 size blocksworld of the TAPAS paper's Figure 1 in client-authored mode (no LLM, no API key, no
 network), solves it (numeric planner: sizes are numeric), validates the plan and prints each step
 with timings. The UP code it sends lives in ``resources/demo/colour_tower/``.
+
+Then it executes the plan in the pybullet tabletop world (``execute_plan``: a Franka Panda and three
+blocks named, coloured and sized like the model's objects, green on blue as in the model's initial
+state), prints every executed step and the validator's verdict, and saves the storyboard PNG.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import tempfile
 import time
@@ -16,7 +21,7 @@ from pathlib import Path
 
 import anyio
 
-__all__ = ["run_demo", "DEMO_DIR"]
+__all__ = ["run_demo", "DEMO_DIR", "DEMO_BLOCKS"]
 
 DEMO_DIR = Path(__file__).resolve().parents[2] / "resources" / "demo" / "colour_tower"
 
@@ -42,6 +47,64 @@ GOAL_NL = ("Build a tower with the largest block at the bottom, the red block in
            "top. A block may only be stacked on a larger block.")
 
 
+#: the tabletop world for the demo model: names, colours and sizes (blue 6 cm > red 5 cm > green 4 cm)
+#: match the model's objects and its size fluent; green starts on blue, as in the initial state.
+DEMO_BLOCKS = [
+    {"name": "blue_block", "color": "blue", "size": 0.06, "x": 0.5, "y": 0.0},
+    {"name": "green_block", "color": "green", "size": 0.04, "on": "blue_block"},
+    {"name": "red_block", "color": "red", "size": 0.05, "x": 0.5, "y": -0.18},
+]
+
+
+def _call_text(call: dict) -> str:
+    args = ", ".join(f"{k}={v}" for k, v in (call.get("args") or {}).items())
+    outcome = "ok" if call.get("success") else f"FAILED {call.get('error')}"
+    return f"{call.get('skill')}({args}) -> {outcome}"
+
+
+async def _execute(client, workspace: str, say, timings: dict) -> dict:
+    """execute_plan in the tabletop world; prints the step log, re-plannings and the verdict."""
+    say("\nExecuting the plan in the tabletop world (pybullet, headless; Franka Panda, blocks as in the model):")
+    t = time.perf_counter()
+    res = await client.call_tool("execute_plan", {"workspace": workspace, "world": "tabletop", "scenario": "custom",
+                                                  "blocks": DEMO_BLOCKS, "image": False})
+    timings["execute_plan"] = time.perf_counter() - t
+    data = _structured(res)
+    if res.is_error:
+        raise DemoFailed(f"execute_plan failed: {json.dumps(data, indent=1)[:2000]}")
+    for step in data.get("steps", []):
+        plan = f" (re-plan {step['plan']})" if step.get("plan") else ""
+        calls = "; ".join(_call_text(c) for c in step.get("calls", []))
+        say(f"    {step['index'] + 1}. {step['step']}{plan}: {step['status']} [{calls}]")
+    for rp in data.get("replans", []):
+        say(f"    re-planning {rp['number']} after {rp.get('after_step')}: {rp['status']} -> "
+            f"{', '.join(rp.get('steps') or []) or rp.get('detail')}")
+    verdict = data.get("verdict") or {}
+    goal = data.get("goal") or {}
+    m = data.get("metrics") or {}
+    say(f"[{timings['execute_plan']:5.2f} s] execute_plan: status={data['status']}; validator verdict: "
+        f"{verdict.get('verdict')} ({verdict.get('source')}): {verdict.get('feedback', '')[:300]}")
+    say(f"    goal atoms checked from geometry: {', '.join(a.get('goal', '') for a in goal.get('atoms', []))}; "
+        f"missing: {', '.join(goal.get('missing', [])) or 'none'}")
+    say(f"    {m.get('skills_run')} skills ({m.get('skills_failed')} failed), {m.get('sim_steps')} sim steps, "
+        f"{m.get('sim_steps_per_s')} sim steps/s inside the skills")
+    return data
+
+
+def _keep_storyboard(data: dict, home: str, target: str | None, temporary: bool) -> str | None:
+    """The storyboard's final path: in the demo home, or copied to ``target`` / the temp dir when the
+    home is a temporary directory that is removed at the end."""
+    src = data.get("storyboard_path")
+    if not src or not Path(src).is_file():
+        return None
+    if target is None and not temporary:
+        return src
+    dest = Path(target) if target else Path(tempfile.gettempdir()) / "tapas-demo-storyboard.png"
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, dest)
+    return str(dest)
+
+
 async def _llm_session(client, say) -> dict:
     """LLM mode: the server's agents formulate the model from natural language (plan_task)."""
     say("LLM mode (TAPAS_LLM_PROVIDER is set): the server's agents write the model from natural language.\n")
@@ -55,7 +118,7 @@ async def _llm_session(client, say) -> dict:
     return data
 
 
-async def _session(home: str, out) -> dict:
+async def _session(home: str, out, storyboard: str | None = None, temporary: bool = False) -> dict:
     from mcp import Client, StdioServerParameters
 
     def say(msg: str = "") -> None:
@@ -122,21 +185,35 @@ async def _session(home: str, out) -> dict:
             raise DemoFailed("the plan did not validate")
 
         hist = await client.read_resource(f"tapas://workspaces/{workspace}/plan")
-        say(f"\nresource tapas://workspaces/{workspace}/plan:\n" + "".join(getattr(c, "text", "") for c in hist.contents))
+        say(f"\nresource tapas://workspaces/{workspace}/plan:\n"
+            + "".join(getattr(c, "text", "") for c in hist.contents))
+
+        execution = await _execute(client, workspace, say, timings)
+        sb = _keep_storyboard(execution, home, storyboard, temporary)
+        if sb:
+            say(f"storyboard PNG ({execution.get('metrics', {}).get('frames')} frames): {sb}"
+                + (f"  (also resource {execution.get('storyboard_uri')})" if not temporary else ""))
+        else:
+            say("storyboard: not saved (" + "; ".join(execution.get("warnings", [])[:3]) + ")")
+        if execution["status"] != "success":
+            raise DemoFailed(f"the plan did not reach the goal in the world: {execution.get('message')}")
     total = time.perf_counter() - t0
-    say(f"summary: workspace {workspace}, {len(result['plan'])} steps, valid plan, total {total:.2f} s "
-        f"(data in {home})")
-    return {"workspace": workspace, "timings": timings, "result": result}
+    say(f"summary: workspace {workspace}, {len(result['plan'])} steps, valid plan, executed in the tabletop world "
+        f"({execution['status']}), total {total:.2f} s" + ("" if temporary else f" (data in {home})"))
+    return {"workspace": workspace, "timings": timings, "result": result, "execution": execution,
+            "storyboard": sb}
 
 
-def run_demo(home: str | None = None, out=None) -> int:
+def run_demo(home: str | None = None, out=None, storyboard: str | None = None) -> int:
+    """Run the demo; ``home``: data directory (default: a temporary one, removed at the end; the
+    storyboard is then copied to ``storyboard`` or ``<tmp>/tapas-demo-storyboard.png``)."""
     out = out or sys.stdout
     tmp = None
     if home is None:
         tmp = tempfile.TemporaryDirectory(prefix="tapas-demo-")
         home = tmp.name
     try:
-        anyio.run(_session, home, out)
+        anyio.run(_session, home, out, storyboard, tmp is not None)
         return 0
     except DemoFailed as exc:
         print(f"demo failed: {exc}", file=sys.stderr)
