@@ -242,3 +242,26 @@ async def test_world_names_map_onto_longer_model_names_by_type(rt):
     assert "(has_colour red_block red)" in rp.kept_static and "(= (size red_block) 2)" in rp.kept_static
     assert [s.text() for s in rp.steps] == ["pick_up(red_block)", "stack(red_block, blue_block)",
                                             "pick_up(green_block)", "stack(green_block, red_block)"]
+
+
+async def test_names_the_pddl_normaliser_renames_come_back_in_the_model_spelling(rt):
+    """Predicate ``open`` clashes with action ``open`` (UP has one namespace): the solver renames it
+    internally; the re-plan's init and steps keep the model's names."""
+    domain = """
+    (define (domain k2) (:requirements :strips :typing)
+      (:types item container)
+      (:predicates (open ?c - container) (in ?i - item ?c - container) (holding ?i - item) (handempty))
+      (:action open :parameters (?c - container) :precondition (handempty) :effect (open ?c))
+      (:action grab :parameters (?i - item ?c - container) :precondition (and (open ?c) (in ?i ?c) (handempty))
+        :effect (and (holding ?i) (not (in ?i ?c)) (not (handempty)))))
+    """
+    problem = """
+    (define (problem p2) (:domain k2) (:objects pie - item fridge - container)
+      (:init (in pie fridge) (handempty) (open fridge)) (:goal (holding pie)))
+    """
+    ws = _pddl_ws(rt, domain, problem)
+    rp = await replan_from_facts(rt, ws, ["(closed fridge)", "(inside pie fridge)", "(handempty)"], world="kitchen")
+    assert rp.status == "solved", rp.reason
+    assert "(open fridge)" not in rp.init_atoms  # the world says the fridge is closed
+    assert [s.text() for s in rp.steps] == ["open(fridge)", "grab(pie, fridge)"]
+    assert (await model_goal_atoms(rt, ws)).atoms == ["(holding pie)"]
