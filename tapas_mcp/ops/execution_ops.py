@@ -138,6 +138,12 @@ class _Frames:
         self.frames: list[tuple[str, bytes]] = []
         self.warnings: list[str] = []
 
+    def annotate(self, text: str) -> None:
+        """Append ``text`` to the last frame's caption (the state it shows is the one meant)."""
+        if self.frames:
+            caption, png = self.frames[-1]
+            self.frames[-1] = (caption + text, png)
+
     async def take(self, caption: str, *, key: bool = False) -> None:
         if not self.enabled or (len(self.frames) >= MAX_FRAMES and not key):
             return
@@ -269,6 +275,9 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
 
         return template_instructions(rp.steps)
 
+    def tag() -> str:
+        return f"re-plan {n_plan}: " if n_plan else ""
+
     final_verdict: Verdict | None = None
     check: GoalCheck | None = None
     unsolvable_reason: str | None = None
@@ -294,11 +303,11 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
                 if rec.status == "done":
                     await say(f"step {i + 1}/{len(instructions)} done: {rec.summary[:120]}")
                     if (i + 1) % frames.every == 0 or i + 1 == len(instructions):
-                        await frames.take(f"{i + 1}. {rec.step}")
+                        await frames.take(f"{tag()}{i + 1}. {rec.step}")
                     i += 1
                     continue
                 await say(f"step {i + 1}/{len(instructions)} failed: {rec.error}: {(rec.reason or '')[:160]}")
-                await frames.take(f"{i + 1}. FAILED {rec.step} ({rec.error})", key=True)
+                await frames.take(f"{tag()}{i + 1}. FAILED {rec.step} ({rec.error})", key=True)
                 if len(replans) >= max_replans:
                     break
                 new = await replan("step_failed", f"{rec.step} failed: {rec.error}: {rec.reason or ''}", rec.step)
@@ -323,6 +332,7 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
             final_verdict = verdict
             if verdict.verdict != "retry" or attempt >= max_attempts or len(replans) >= max_replans:
                 break
+            frames.annotate(f" -> validator: retry ({', '.join(check.missing)[:60]})")
             new = await replan("validator_retry", verdict.feedback, None)
             if new is None:
                 if replans[-1].status == "unsolvable":
@@ -359,7 +369,9 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
         try:
             from tapas_mcp.ops import storyboard as sb
 
-            png = sb.compose_storyboard(frames.frames, columns=4)
+            png = sb.compose_storyboard(frames.frames, columns=4,
+                                        title=f"execute_plan {workspace}: {world}/{state.scenario} seed {state.seed}"
+                                              f" - {status}")
             path = sb.save_storyboard(rt, workspace, png)
             sb_path = str(path)
             sb_uri = f"tapas://workspaces/{workspace}/storyboard.png"
