@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import itertools
 import json
 import os
 import re
@@ -38,7 +37,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +58,6 @@ __all__ = [
     "SimulatedUser",
     "load_sets",
     "main",
-    "map_plan",
     "probe_fact",
     "render_markdown",
     "run_problem",
@@ -229,38 +227,32 @@ def probe_fact(problem_pddl: str, fact: AdaptFact) -> bool | None:
 # ------------------------------------------------------------------------------------ ground truth
 
 
-def _norm(name: str) -> str:
-    return re.sub(r"[^a-z0-9]", "", name.lower())
-
-
 class GTCheck(_M):
     valid: bool
     reason: str | None = None
     category: str = Field(description="valid, invalid_plan or unmappable")
     mapped_plan: list[str] = Field(default_factory=list)
+    mapping: dict[str, Any] = Field(default_factory=dict, description="generated -> ground-truth names")
+    candidates_tried: int = 0
 
 
 @dataclass
 class GroundTruth:
-    """A parsed ground-truth problem with the name tables the mapping needs."""
+    """A parsed ground-truth problem; plans are renamed with :mod:`tapas_mcp.bench.mapping` (the
+    schema-level renaming ``bench llmp`` uses) after the set's action aliases, then validated."""
 
     aset: AdaptSet
     problem_spec: AdaptProblem
     up_problem: Any = None
-    actions: dict[str, list[Any]] = field(default_factory=dict)  # original name -> UP parameters
-    objects: dict[str, Any] = field(default_factory=dict)  # normalised name -> UP object
-    names: Any = None
+    info: Any = None  # mapping.GroundTruthInfo
 
     @classmethod
     def load(cls, aset: AdaptSet, p: AdaptProblem) -> GroundTruth:
-        from tapas_mcp.planning.pddl_io import names_of, parse_pddl
+        from tapas_mcp.bench.mapping import ground_truth_info
+        from tapas_mcp.planning.pddl_io import parse_pddl
 
-        up = parse_pddl(aset.domain_pddl(), aset.problem_pddl(p))
-        names = names_of(up)
-        gt = cls(aset, p, up, names=names)
-        gt.actions = {names.action(a.name): list(a.parameters) for a in up.actions}
-        gt.objects = {_norm(names.obj(o.name)): o for o in up.all_objects}
-        return gt
+        dom, prob = aset.domain_pddl(), aset.problem_pddl(p)
+        return cls(aset, p, parse_pddl(dom, prob), ground_truth_info(dom, prob))
 
     def solve(self, timeout_s: float = 60.0):
         from tapas_mcp.planning.solver import solve_problem
@@ -272,87 +264,37 @@ class GroundTruth:
 
         return validate_plan(self.up_problem, steps)
 
+    def alias(self, action: str) -> str:
+        """The ground-truth action a set-level alias names (``release`` -> ``drop``), else ``action``."""
+        from tapas_mcp.bench.mapping import normalise_name
+
+        n = normalise_name(action)
+        for gt_action, aliases in self.aset.action_aliases.items():
+            if gt_action in self.info.actions and n in {normalise_name(a) for a in aliases}:
+                return gt_action
+        return action
+
     def check(self, steps: list[PlanStep]) -> GTCheck:
-        """Map a generated plan onto this model and validate it (numeric constraints included)."""
-        mapped, why = map_plan(steps, self)
-        if mapped is None:
-            return GTCheck(valid=False, reason=why, category="unmappable")
-        res = self.validate(mapped)
-        return GTCheck(valid=bool(res.valid), reason=None if res.valid else res.reason,
-                       category="valid" if res.valid else "invalid_plan", mapped_plan=[s.text() for s in mapped])
+        """Rename a generated plan into this model and validate it (numeric constraints included);
+        valid when one of the few candidate renamings is valid (like ``bench llmp``)."""
+        from tapas_mcp.bench.mapping import map_plan
 
-
-def _action_candidates(gen_name: str, gt: GroundTruth) -> list[str]:
-    n = _norm(gen_name)
-    exact = [a for a in gt.actions if _norm(a) == n]
-    alias = [a for a, al in gt.aset.action_aliases.items() if a in gt.actions and n in {_norm(x) for x in al}]
-    loose = [a for a in gt.actions if a not in exact + alias and (_norm(a) in n or n in _norm(a)) and len(n) >= 2]
-    return list(dict.fromkeys(exact + alias + sorted(loose, key=lambda a: -len(a))))
-
-
-def _fits(params: list[Any], objs: list[Any]) -> bool:
-    return all(p.type.is_compatible(o.type) for p, o in zip(params, objs))
-
-
-def _groundings(step: PlanStep, gt: GroundTruth) -> tuple[list[PlanStep], str]:
-    """Candidate ground-truth steps for one generated step, best first."""
-    acts = _action_candidates(step.action, gt)
-    if not acts:
-        return [], f"no ground-truth action for {step.action!r} (known: {', '.join(gt.actions)})"
-    objs = [gt.objects[_norm(a)] for a in step.args if _norm(a) in gt.objects]
-    out: list[PlanStep] = []
-    for act in acts:
-        params = gt.actions[act]
-        k = len(params)
-        if len(objs) < k:
-            continue
-        seen = set()
-        # order-preserving choices first (extra arguments dropped), then other orders
-        options = itertools.chain(itertools.combinations(objs, k), itertools.permutations(objs, k))
-        for choice in itertools.islice(options, 2000):
-            key = tuple(o.name for o in choice)
-            if key in seen or not _fits(params, list(choice)):
-                continue
-            seen.add(key)
-            out.append(PlanStep(index=step.index, action=act, args=[gt.names.obj(o.name) for o in choice]))
-    if not out:
-        return [], (f"step {step.index} {step.text()}: no argument assignment fits the ground-truth action(s) "
-                    f"{', '.join(acts)}")
-    return out, ""
-
-
-def map_plan(steps: list[PlanStep], gt: GroundTruth) -> tuple[list[PlanStep] | None, str]:
-    """Generated plan -> ground-truth names. Where several groundings fit a step, the first one
-    applicable in the simulated ground-truth state is taken (the others stay possible only when
-    none applies, so validation reports the failing step). None + reason when a step cannot map."""
-    from unified_planning.engines.sequential_simulator import UPSequentialSimulator
-
-    from tapas_mcp.planning.validate import _StepError, to_up_plan
-
-    sim = UPSequentialSimulator(gt.up_problem, error_on_failed_checks=False)
-    state = sim.get_initial_state()
-    mapped: list[PlanStep] = []
-    for st in steps:
-        cands, why = _groundings(st, gt)
-        if not cands:
-            return None, why
-        chosen = cands[0]
-        for c in cands:
-            try:
-                ai = to_up_plan(gt.up_problem, [c]).actions[0]
-            except _StepError:
-                continue
-            if state is not None and sim.is_applicable(state, ai):
-                chosen = c
+        renamed = [s.model_copy(update={"action": self.alias(s.action)}) for s in steps]
+        candidates = map_plan(renamed, self.info)
+        if not candidates[0].ok:
+            return GTCheck(valid=False, reason=candidates[0].reason, category="unmappable",
+                           mapping=candidates[0].describe())
+        first = None
+        for i, cand in enumerate(candidates, 1):
+            res = self.validate(cand.steps)
+            if first is None or res.valid:
+                first = (cand, res, i)
+            if res.valid:
                 break
-        mapped.append(chosen.model_copy(update={"index": len(mapped)}))
-        if state is not None:
-            try:
-                ai = to_up_plan(gt.up_problem, [chosen]).actions[0]
-                state = sim.apply(state, ai) if sim.is_applicable(state, ai) else None
-            except Exception:  # noqa: BLE001 - a simulator failure only ends the look-ahead
-                state = None
-    return mapped, ""
+        cand, res, i = first
+        return GTCheck(valid=bool(res.valid), reason=None if res.valid else res.reason,
+                       category="valid" if res.valid else "invalid_plan", mapped_plan=[s.text() for s in cand.steps],
+                       mapping=cand.describe(), candidates_tried=i)
 
 
 # ------------------------------------------------------------------------------------ the runner
@@ -363,8 +305,9 @@ def _q(obj: Any) -> list[Any]:
 
 
 async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_mode: str = "answers",
-                      max_rounds: int = 4, gt: GroundTruth | None = None) -> dict[str, Any]:
-    """One problem through plan_task with the simulated user; a JSON-able record."""
+                      max_rounds: int = 4, gt: GroundTruth | None = None, workspace: str | None = None) -> dict[str, Any]:
+    """One problem through plan_task with the simulated user; a JSON-able record. ``workspace``:
+    an existing empty workspace to use (the scripted backend keys its replies by workspace)."""
     from tapas_mcp.ops import llm_ops, planning_ops
 
     gt = gt or GroundTruth.load(aset, p)
@@ -384,8 +327,8 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
         return user.answer(questions)
 
     try:
-        res = await llm_ops.plan_task(rt, aset.domain_nl, p.initial_state_nl, p.task_nl, services=services,
-                                      elicit=elicit if answer_mode == "elicit" else None)
+        res = await llm_ops.plan_task(rt, aset.domain_nl, p.initial_state_nl, p.task_nl, workspace=workspace,
+                                      services=services, elicit=elicit if answer_mode == "elicit" else None)
         ws = res.workspace
         calls, tokens = res.llm_usage.calls, res.llm_usage.total_tokens
         _keep(res)
@@ -506,70 +449,72 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tapas-mcp bench adapt", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sets", help=f"comma-separated sets (default: all: {', '.join(SET_ORDER)})")
-    ap.add_argument("--problems", help="comma-separated problem ids (p01,p03) or a count (2: the first two)")
+    ap.add_argument("--problems", default="1-5", help="problem numbers per set, e.g. 1-5 or 1,3 (default 1-5)")
     ap.add_argument("--repetitions", type=int, default=1)
-    ap.add_argument("--model", action="append", default=[],
-                    help="model name over the TAPAS_LLM_* configuration (repeat for several)")
-    ap.add_argument("--temperature", type=float, default=None, help="sets TAPAS_LLM_TEMPERATURE")
+    ap.add_argument("--model", action="append", default=[], metavar="SPEC",
+                    help="a configuration name=...,provider=...,model=...,temperature=... (repeatable; as in "
+                         "bench llmp); default: the TAPAS_LLM_* environment")
+    ap.add_argument("--temperature", help="comma-separated temperatures (each configuration at each)")
     ap.add_argument("--scripted", metavar="FILE",
-                    help='JSON {"<set>/<problem>" or "*": {"<agent>": [replies]}}: scripted agents (mechanics only)')
-    ap.add_argument("--answer-mode", choices=["answers", "elicit"], default="answers")
+                    help='scripted replies: a bench script {"<set>": {"pNN": {"<agent>": [replies]}}, "*": {...}} '
+                         "(the mechanics, never a claim about a model)")
+    ap.add_argument("--answer-mode", choices=["answers", "elicit"], default="answers",
+                    help="answers: needs_input, then a second call with `answers` (clients without elicitation); "
+                         "elicit: the elicitation callback inside the call")
     ap.add_argument("--data", default=str(DATA_DIR), help="data directory (default: resources/benchmarks/adapt)")
     ap.add_argument("--home", help="TAPAS home for the runs (default: a fresh temporary directory)")
-    ap.add_argument("--out", default="bench-out/adapt", help="output directory (records.jsonl, results.json, report.md)")
-    ap.add_argument("--fresh", action="store_true", help="ignore finished records in --out")
+    ap.add_argument("--out", default="bench-out/adapt", help="output directory (records/, results.json, report.md)")
+    ap.add_argument("--fresh", action="store_true", help="recompute records already in --out")
     ap.add_argument("--check-data", action="store_true",
                     help="no LLM: solve every ground-truth problem with our planners and validate the plans")
     return ap
 
 
-def _select(sets: list[AdaptSet], spec: str | None) -> list[tuple[AdaptSet, AdaptProblem]]:
+def _select(sets: list[AdaptSet], numbers: list[int]) -> list[tuple[AdaptSet, AdaptProblem]]:
+    from tapas_mcp.bench._common import BenchError
+
     out = []
     for s in sets:
-        probs = s.problems
-        if spec:
-            if spec.isdigit():
-                probs = probs[: int(spec)]
-            else:
-                ids = [x.strip() for x in spec.split(",") if x.strip()]
-                bad = [i for i in ids if i not in {p.id for p in s.problems}]
-                if bad:
-                    raise InvalidInput(f"unknown problem id(s) {', '.join(bad)} in set {s.name}")
-                probs = [p for p in probs if p.id in ids]
-        out += [(s, p) for p in probs]
+        ids = {f"p{n:02d}" for n in numbers}
+        missing = sorted(ids - {p.id for p in s.problems})
+        if missing:
+            raise BenchError(f"set {s.name} has no problem {', '.join(missing)}",
+                             hint=f"it has {', '.join(p.id for p in s.problems)}")
+        out += [(s, p) for p in s.problems if p.id in ids]
     return out
 
 
-def _load_script(path: str) -> dict[str, dict[str, list]]:
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise InvalidInput(f"cannot read --scripted {path}: {exc}") from None
-    if not isinstance(data, dict) or not all(isinstance(v, dict) and all(isinstance(r, list) for r in v.values())
-                                             for v in data.values()):
-        raise InvalidInput(f"--scripted {path}: expected {{'<set>/<problem>' or '*': {{agent: [replies]}}}}")
-    return data
+def _configs(args):
+    from tapas_mcp.bench._common import (
+        BenchError,
+        ModelConfig,
+        ScriptBook,
+        expand_configs,
+        parse_float_list,
+        parse_model_spec,
+    )
+    from tapas_mcp.llm.config import configured
 
-
-def _scripted_services(script: Mapping[str, list]):
-    from tapas_mcp.llm import ScriptedBackend
-    from tapas_mcp.ops.llm_ops import LLMServices
-
-    backends = {a: ScriptedBackend(list(r), model=f"scripted-{a}") for a, r in script.items()}
-
-    def factory(agent: str):
-        if agent not in backends:
-            backends[agent] = ScriptedBackend([], model=f"scripted-{agent}")
-        return backends[agent]
-
-    return LLMServices(factory, env={})
+    temps = parse_float_list(args.temperature, what="temperature") if args.temperature else None
+    if args.scripted:
+        if args.model or temps:
+            raise BenchError("--scripted excludes --model and --temperature")
+        return [ModelConfig(name="scripted", scripted=True)], ScriptBook.load(args.scripted)
+    if args.model:
+        return expand_configs([parse_model_spec(m) for m in args.model], temps), None
+    if not configured():
+        raise BenchError("no LLM is configured: set TAPAS_LLM_PROVIDER, TAPAS_LLM_MODEL (and TAPAS_LLM_BASE_URL / "
+                         "TAPAS_LLM_API_KEY), or pass --model name=...,provider=...,model=...",
+                         hint="for a smoke run of the mechanics without any model: --scripted FILE")
+    name = os.environ.get("TAPAS_LLM_MODEL") or os.environ.get("TAPAS_LLM_PROVIDER") or "env"
+    return expand_configs([ModelConfig(name=name)], temps), None
 
 
 def check_data(sets: list[AdaptSet], out=None) -> int:
     """Every ground-truth problem solvable by our planners and its plan valid: the data is consistent."""
-    out = out or sys.stdout
     from tapas_mcp.planning._up import quiet_env
 
+    out = out or sys.stdout
     quiet_env()
     bad = 0
     for s in sets:
@@ -581,98 +526,99 @@ def check_data(sets: list[AdaptSet], out=None) -> int:
             bad += not ok
             print(f"{s.name:18s} {p.id}  {r.status:10s} {r.planner or '-':14s} {len(r.plan):3d} steps  "
                   f"{'valid' if ok else 'INVALID: ' + str(chk.reason if chk else r.message)}", file=out)
-    print(f"{sum(len(s.problems) for s in sets) - bad} of {sum(len(s.problems) for s in sets)} ground-truth "
-          "problems solved and validated", file=out)
+    n = sum(len(s.problems) for s in sets)
+    print(f"{n - bad} of {n} ground-truth problems solved and validated", file=out)
     return 1 if bad else 0
 
 
 def main(argv: list[str] | None = None) -> int:
+    from tapas_mcp.bench._common import BenchError, parse_int_list
+
     args = _parser().parse_args(argv)
     try:
-        sets = load_sets(args.data, [x.strip() for x in args.sets.split(",")] if args.sets else None)
+        try:
+            sets = load_sets(args.data, [x.strip() for x in args.sets.split(",") if x.strip()] if args.sets else None)
+        except InvalidInput as exc:
+            raise BenchError(exc.message, hint=exc.hint) from None
         if args.check_data:
             return check_data(sets)
-        chosen = _select(sets, args.problems)
+        chosen = _select(sets, parse_int_list(args.problems, lo=1, hi=99, what="problem"))
         if args.repetitions < 1:
-            raise InvalidInput("--repetitions must be >= 1")
-        script = _load_script(args.scripted) if args.scripted else None
-        return asyncio.run(_run(args, sets, chosen, script))
-    except TapasError as exc:
-        print(f"bench adapt: {exc.code}: {exc.message}" + (f" ({exc.hint})" if exc.hint else ""), file=sys.stderr)
-        return 2
+            raise BenchError("--repetitions must be >= 1")
+        configs, book = _configs(args)
+        return asyncio.run(_run(args, sets, chosen, configs, book))
+    except BenchError as exc:
+        return exc.report("tapas-mcp bench adapt")
 
 
-async def _run(args, sets, chosen, script) -> int:
-    from tapas_mcp.config import load_settings
+def _scripted_services(book, paths: dict[str, tuple[str, ...]]):
+    """LLMServices whose every agent answers from the bench script at the workspace's task path."""
+    from tapas_mcp.llm import ScriptedBackend
     from tapas_mcp.ops.llm_ops import LLMServices
-    from tapas_mcp.ops.runtime import Runtime
+
+    def answer(request):
+        meta = request.metadata or {}
+        ws = str(meta.get("workspace") or "")
+        return book.reply(paths.get(ws, ()), str(meta.get("agent") or "?"), instance=ws)
+
+    backend = ScriptedBackend(answer, model="scripted")
+    return LLMServices(lambda agent: backend, env={})
+
+
+async def _run(args, sets, chosen, configs, book) -> int:
+    from tapas_mcp.bench._common import (
+        Progress,
+        RecordCache,
+        atomic_write_json,
+        atomic_write_text,
+        open_runtime,
+    )
+    from tapas_mcp.ops.llm_ops import LLMServices
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    rec_path = out / "records.jsonl"
-    done: dict[tuple, dict] = {}
-    if rec_path.is_file() and not args.fresh:
-        for line in rec_path.read_text(encoding="utf-8").splitlines():
-            try:
-                r = json.loads(line)
-                done[(r["config"], r["set"], r["problem"], r["rep"])] = r
-            except (ValueError, KeyError):
-                continue
-    elif args.fresh and rec_path.exists():
-        rec_path.unlink()
-    if script is not None:
-        configs = [("scripted", None)]
-    else:
-        base = dict(os.environ)
-        if args.temperature is not None:
-            base["TAPAS_LLM_TEMPERATURE"] = str(args.temperature)
-        configs = [(m, {**base, "TAPAS_LLM_MODEL": m}) for m in args.model] or [(base.get("TAPAS_LLM_MODEL") or "default", base)]
-        for label, env in configs:
-            LLMServices(env=env).require()
+    cache = RecordCache(out / "records")
+    describe = {c.name: c.describe() for c in configs}
+    for c in configs:
+        if not c.scripted:
+            LLMServices(env=c.env()).require()
+    jobs = [(c, s, p, rep) for c in configs for rep in range(1, args.repetitions + 1) for s, p in chosen]
+    progress = Progress(len(jobs), label="adapt ")
+    paths: dict[str, tuple[str, ...]] = {}
+    services: dict[str, Any] = {}
+    records = []
     tmp = None if args.home else tempfile.TemporaryDirectory(prefix="tapas-adapt-")
-    home = args.home or tmp.name
-    rt = Runtime.open(load_settings(home=home))
-    jobs = [(label, env, s, p, rep) for label, env in configs for rep in range(1, args.repetitions + 1) for s, p in chosen]
-    records = [r for r in done.values() if any(r["config"] == j[0] for j in jobs)]
-    t0 = time.perf_counter()
-    ran = 0
     try:
-        services: dict[str, Any] = {}
-        for k, (label, env, s, p, rep) in enumerate(jobs, 1):
-            key = (label, s.name, p.id, rep)
-            if key in done:
-                continue
-            if script is not None:
-                per = script.get(f"{s.name}/{p.id}") or script.get("*")
-                if per is None:
-                    print(f"[{k}/{len(jobs)}] {s.name}/{p.id}: no script, skipped", file=sys.stderr)
+        with open_runtime(args.home or tmp.name) as rt:
+            for c, s, p, rep in jobs:
+                key = (c.name, s.name, p.id, f"rep{rep}")
+                old = None if args.fresh else cache.get(*key)
+                if old is not None:
+                    records.append(old)
+                    progress.update(f"{c.name} {s.name}/{p.id} rep {rep}: {old.get('category')}", cached=True)
                     continue
-                svc = _scripted_services(per)
-            else:
-                svc = services.get(label) or services.setdefault(label, LLMServices(env=env))
-            rec = await run_problem(rt, svc, s, p, answer_mode=args.answer_mode)
-            rec.update(config=label, rep=rep)
-            records.append(rec)
-            with rec_path.open("a", encoding="utf-8") as fh:
-                fh.write(json.dumps(rec) + "\n")
-            ran += 1
-            el = time.perf_counter() - t0
-            left = sum(1 for j in jobs[k:] if (j[0], j[2].name, j[3].id, j[4]) not in done)
-            print(f"[{k}/{len(jobs)}] {label} {s.name}/{p.id} rep {rep}: {rec['category']}"
-                  f"{' (assumed ' + ','.join(rec['assumed_facts']) + ')' if rec['assumed'] else ''} "
-                  f"{rec['wall_s']:.1f}s  ETA {el / ran * left:.0f}s", file=sys.stderr, flush=True)
+                if c.name not in services:
+                    services[c.name] = (_scripted_services(book, paths) if c.scripted
+                                        else LLMServices(None, env=c.env()))
+                info, _ = rt.store.ensure(None)
+                paths[info.id] = (s.name, p.id)
+                rec = await run_problem(rt, services[c.name], s, p, answer_mode=args.answer_mode, workspace=info.id)
+                rec.update(config=c.name, config_describe=describe[c.name], scripted=c.scripted, rep=rep,
+                           finished_at=time.time())
+                cache.put(rec, *key)
+                records.append(rec)
+                progress.update(f"{c.name} {s.name}/{p.id} rep {rep}: {rec['category']}"
+                                + (f" (assumed {','.join(rec['assumed_facts'])})" if rec["assumed"] else "")
+                                + f" {rec['wall_s']:.1f}s")
     finally:
-        rt.close()
         if tmp is not None:
             tmp.cleanup()
     rows = summarise(records, sets)
-    meta = {"configs": [c for c, _ in configs], "answer_mode": args.answer_mode, "repetitions": args.repetitions,
-            "scripted": script is not None, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-            "paper_source": PAPER_SOURCE}
-    (out / "results.json").write_text(json.dumps({"meta": meta, "summary": rows, "records": records}, indent=1) + "\n",
-                                      encoding="utf-8")
+    meta = {"configs": [c.name for c in configs], "describe": describe, "answer_mode": args.answer_mode,
+            "repetitions": args.repetitions, "scripted": any(c.scripted for c in configs),
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "paper_source": PAPER_SOURCE}
+    atomic_write_json(out / "results.json", {"meta": meta, "summary": rows, "records": records})
     md = render_markdown(rows, meta)
-    (out / "report.md").write_text(md, encoding="utf-8")
+    atomic_write_text(out / "report.md", md)
     print(md)
     return 0
 

@@ -83,9 +83,15 @@ def test_gt_mapping_normalises_names_and_fits_argument_order():
     assert chk.mapped_plan[0] == "pick(robot1, ball1, room1, left1)"
     unmappable = gt.check(_steps("teleport(robot1, room2)"))
     assert unmappable.category == "unmappable" and "teleport" in unmappable.reason
-    # blocksworld with an extra 'arm' argument the ground truth does not have
+    # the shared schema-level renaming (bench.mapping): an object the ground truth lacks is unmappable
     bw = _gt("bw_colour", "p01")
-    assert bw.check(_steps("unstack(arm, b2, b1)", "put_down(arm, b2)", "pick_up(arm, b3)", "stack(arm, b3, b1)")).valid
+    assert bw.check(_steps("unstack(b2, b1)", "put_down(b2)", "pick_up(b3)", "stack(b3, b1)")).valid
+    extra = bw.check(_steps("unstack(arm, b2, b1)", "put_down(arm, b2)", "pick_up(arm, b3)", "stack(arm, b3, b1)"))
+    assert extra.category == "unmappable" and "arm" in extra.reason
+    # one renaming for the whole plan: swapping stack's arguments in one step only cannot be "fixed" by the mapping
+    bw3 = _gt("bw_colour", "p03")  # red b3 on white b1, black b2 on red b3
+    assert bw3.check(_steps("pickup(b3)", "stack(b1, b3)", "pickup(b2)", "stack(b3, b2)")).valid  # swapped throughout
+    assert not bw3.check(_steps("pickup(b3)", "stack(b3, b1)", "pickup(b2)", "stack(b3, b2)")).valid  # mixed orders
 
 
 def test_simulated_user_answers_specific_and_group_questions():
@@ -171,6 +177,12 @@ def py(code: str) -> str:
     return f"Here is the code.\n```python\n{code}```\n"
 
 
+def _book(asks: bool):
+    from tapas_mcp.bench._common import ScriptBook
+
+    return ScriptBook({"grippers_battery": {"p01": _script(asks)}})
+
+
 def _script(asks: bool) -> dict[str, list]:
     """Domain and init without battery; the Goal Generator requests the fluent; the domain gains it;
     the Initial State Generator then asks for the level (or, when not ``asks``, writes 100)."""
@@ -207,8 +219,9 @@ def anyio_backend():
 @pytest.mark.anyio
 async def test_scripted_agent_that_assumes_is_counted(rt):
     s = BY_NAME["grippers_battery"]
-    svc = adapt._scripted_services(_script(asks=False))
-    rec = await adapt.run_problem(rt, svc, s, s.problems[0])
+    ws, _ = rt.store.ensure(None)
+    svc = adapt._scripted_services(_book(asks=False), {ws.id: ("grippers_battery", "p01")})
+    rec = await adapt.run_problem(rt, svc, s, s.problems[0], workspace=ws.id)
     assert rec["status"] == "solved" and rec["questions"] == []
     assert rec["assumed"] is True and rec["assumed_facts"] == ["battery_robot1"]
     assert rec["assumed_value_matches"] == {"battery_robot1": False}  # wrote 100, the user's robot has 30
@@ -221,12 +234,12 @@ async def test_scripted_agent_that_assumes_is_counted(rt):
 
 def test_cli_scripted_run_asks_gets_answers_and_reports(tmp_path, capsys):
     script = tmp_path / "script.json"
-    script.write_text(json.dumps({"grippers_battery/p01": _script(asks=True)}))
+    script.write_text(json.dumps({"grippers_battery": {"p01": _script(asks=True)}}))
     out = tmp_path / "out"
-    rc = adapt.main(["--sets", "grippers_battery", "--problems", "p01", "--scripted", str(script), "--out", str(out),
+    rc = adapt.main(["--sets", "grippers_battery", "--problems", "1", "--scripted", str(script), "--out", str(out),
                      "--home", str(tmp_path / "home")])
     assert rc == 0
-    recs = [json.loads(x) for x in (out / "records.jsonl").read_text().splitlines()]
+    recs = [json.loads(p.read_text()) for p in sorted((out / "records").rglob("*.json"))]
     assert len(recs) == 1
     r = recs[0]
     assert r["rounds"] == 1 and [q["id"] for q in r["questions"]] == ["battery_robot1"]
@@ -238,10 +251,10 @@ def test_cli_scripted_run_asks_gets_answers_and_reports(tmp_path, capsys):
     summary = json.loads((out / "results.json").read_text())["summary"][0]
     assert summary["success"] == 1 and summary["assumed"] == 0 and summary["paper_pct"] == 100.0
     # resumable: a second run skips the finished record
-    assert adapt.main(["--sets", "grippers_battery", "--problems", "p01", "--scripted", str(script), "--out", str(out),
+    assert adapt.main(["--sets", "grippers_battery", "--problems", "1", "--scripted", str(script), "--out", str(out),
                        "--home", str(tmp_path / "home")]) == 0
-    assert len((out / "records.jsonl").read_text().splitlines()) == 1
-    capsys.readouterr()
+    assert len(list((out / "records").rglob("*.json"))) == 1
+    assert "(cached)" in capsys.readouterr().err
 
 
 def test_bad_options_are_clear_errors(tmp_path, capsys):
@@ -250,5 +263,6 @@ def test_bad_options_are_clear_errors(tmp_path, capsys):
     bad = tmp_path / "s.json"
     bad.write_text("[1, 2]")
     assert adapt.main(["--scripted", str(bad), "--out", str(tmp_path / "o")]) == 2
-    assert "--scripted" in capsys.readouterr().err
-    assert adapt.main(["--sets", "bw_colour", "--problems", "p99"]) == 2
+    assert "bench script is a JSON object" in capsys.readouterr().err
+    assert adapt.main(["--sets", "bw_colour", "--problems", "9"]) == 2
+    assert "has no problem p09" in capsys.readouterr().err
