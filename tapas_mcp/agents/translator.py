@@ -472,6 +472,7 @@ def render_markdown(instructions: Sequence[Instruction]) -> str:
 
 # ------------------------------------------------------------------------------- the LLM path
 
+_LIST_MARK = re.compile(r"^(?:\d+[.)]|[-*\u2022])\s+")
 _FENCED = re.compile(r"```(?:json)?\s*(.*?)```", re.DOTALL)
 
 
@@ -517,7 +518,11 @@ def parse_translation(reply: str, steps: Sequence[PlanStep], drafts: Sequence[In
             problems.append(f"entry {pos} (step {steps[pos].index}) has no text")
             texts.append("")
             continue
-        text = " ".join(text.split())
+        text = _LIST_MARK.sub("", " ".join(text.split()))  # "3. Move ..." -> "Move ..." (we number them)
+        if not text:
+            problems.append(f"entry {pos} (step {steps[pos].index}) has no text")
+            texts.append("")
+            continue
         if len(text) > MAX_TEXT_CHARS:
             problems.append(f"step {steps[pos].index}: the text is longer than {MAX_TEXT_CHARS} characters")
         draft = drafts[pos]

@@ -5,9 +5,11 @@ the model it was computed from (the latest build's summary for UP code, the doma
 PDDL workspaces). With an LLM configured the ``translator`` agent writes the texts, else (or when
 its reply is unusable, or it cannot be reached) the deterministic template does.
 
-The translation is cached per plan id in the workspace state (key ``translations``), so that
+An LLM translation is cached per plan id in the workspace state (key ``translations``), so that
 ``execute_plan`` and repeated calls reuse it without another LLM call; a new plan gets a new
-translation. Only the newest :data:`MAX_CACHED` translations are kept.
+translation. Only the newest :data:`MAX_CACHED` translations are kept, within
+:data:`CACHE_BUDGET_BYTES`. The template is not cached: it is deterministic and cheap. A failed
+LLM translation (template fallback) is not cached either, so the next call tries the LLM again.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ __all__ = [
 
 STATE_KEY = "translations"
 MAX_CACHED = 5
+CACHE_BUDGET_BYTES = 24_000
 #: plans longer than this are translated by the template only (one LLM reply must hold them all)
 MAX_LLM_STEPS = 300
 
@@ -145,45 +148,57 @@ def plan_digest(steps: list[PlanStep]) -> str:
 
 
 def cached_translation(rt: Runtime, workspace: str, plan_id: int) -> dict[str, Any] | None:
-    """The cached translation of ``plan_id`` (``{"source", "instructions", "warnings", "digest"}``)."""
+    """The raw cache entry of ``plan_id``: ``{"source": "llm", "digest", "warnings", "texts"}``.
+    Only LLM translations are cached: the template is deterministic and cheap to recompute."""
     entry = (rt.store.get_state(workspace).state.get(STATE_KEY) or {}).get(str(plan_id))
     return entry if isinstance(entry, dict) else None
 
 
-def cached_instructions(rt: Runtime, workspace: str, plan_id: int, steps: list[PlanStep]
+def cached_instructions(rt: Runtime, workspace: str, plan: PlanRecord, steps: list[PlanStep]
                         ) -> tuple[str, list[Instruction], list[str]] | None:
-    """(source, instructions, warnings) cached for ``plan_id`` when they still match ``steps``."""
-    entry = cached_translation(rt, workspace, plan_id)
+    """(source, instructions, warnings) cached for ``plan`` when the entry still matches ``steps``."""
+    entry = cached_translation(rt, workspace, plan.id)
     if not entry or entry.get("digest") != plan_digest(steps) or entry.get("source") not in ("llm", "template"):
         return None
-    try:
-        instructions = [Instruction.model_validate(i) for i in entry.get("instructions") or []]
-    except ValueError:
-        return None
-    if len(instructions) != len(steps):
-        return None
-    return entry["source"], instructions, [str(w) for w in entry.get("warnings") or []]
+    drafts = template_instructions(steps, plan_signatures(rt, workspace, plan))
+    if entry["source"] == "llm":
+        texts = entry.get("texts")
+        if not isinstance(texts, list) or len(texts) != len(steps) or not all(isinstance(t, str) and t for t in texts):
+            return None
+        drafts = [d.model_copy(update={"text": t}) for d, t in zip(drafts, texts)]
+    return entry["source"], drafts, [str(w) for w in entry.get("warnings") or []]
 
 
-def _store(rt: Runtime, workspace: str, plan_id: int, entry: dict[str, Any]) -> None:
-    """Write the cache entry (read-modify-write with optimistic concurrency; losing the race three
-    times is not an error: the cache is an optimisation). A template never replaces an LLM entry."""
+def _store(rt: Runtime, workspace: str, plan_id: int, entry: dict[str, Any]) -> bool:
+    """Write the cache entry; False when it was not written.
+
+    Read-modify-write with optimistic concurrency (losing the race three times is not an error:
+    the cache is an optimisation). The newest :data:`MAX_CACHED` entries are kept within
+    :data:`CACHE_BUDGET_BYTES` (the workspace state is small and shared with the agents' memory).
+    """
+    size = len(json.dumps(entry))
+    if size > CACHE_BUDGET_BYTES:
+        return False
     for _ in range(3):
         st = rt.store.get_state(workspace)
         state = dict(st.state)
-        old = (state.get(STATE_KEY) or {}).get(str(plan_id))
-        if (isinstance(old, dict) and old.get("source") == "llm" and entry["source"] != "llm"
-                and old.get("digest") == entry["digest"]):
-            return
-        cache = {k: v for k, v in (state.get(STATE_KEY) or {}).items() if k != str(plan_id)}
-        cache[str(plan_id)] = entry
-        keep = sorted(cache, key=lambda k: int(k) if k.isdigit() else 0)[-MAX_CACHED:]
-        state[STATE_KEY] = {k: cache[k] for k in keep}
+        cache = state.get(STATE_KEY) if isinstance(state.get(STATE_KEY), dict) else {}
+        others = sorted((k for k in cache if k != str(plan_id) and k.isdigit()), key=int, reverse=True)
+        kept, total = {str(plan_id): entry}, size
+        for k in others[:MAX_CACHED - 1]:
+            total += len(json.dumps(cache[k]))
+            if total > CACHE_BUDGET_BYTES:
+                break
+            kept[k] = cache[k]
+        state[STATE_KEY] = kept
         try:
             rt.store.set_state(workspace, state, base_version=st.version)
-            return
+            return True
         except Conflict:
             continue
+        except InvalidInput:  # the state as a whole would be too large: do without the cache
+            return False
+    return False
 
 
 # ------------------------------------------------------------------------------- the operation
@@ -195,6 +210,7 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
 
     ``use_llm``: None -> the translator LLM when one is configured, else the template; True -> the
     LLM (the template with a warning when none is configured or it fails); False -> the template.
+    A cached LLM translation of the same plan is reused whenever the LLM is wanted.
     Errors: unknown workspace or plan id (``not_found``); no plan, or a plan that is not solved or
     has no steps (``invalid_input`` with a hint to call solve).
     """
@@ -209,12 +225,13 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
     want_llm = services.configured if use_llm is None else use_llm
     resources = [f"tapas://workspaces/{workspace}/plan", f"tapas://workspaces/{workspace}/instructions"]
 
-    cached = cached_instructions(rt, workspace, plan.id, steps)
-    if cached is not None and (use_llm is None or (cached[0] == "llm") == want_llm):
-        source, instructions, old_warnings = cached
-        return TranslatePlanResult(
-            workspace=workspace, plan_id=plan.id, source=source, instructions=instructions, warnings=old_warnings,
-            cached=True, markdown=render_markdown(instructions), resources=resources)
+    if want_llm:
+        cached = cached_instructions(rt, workspace, plan, steps)
+        if cached is not None:
+            source, instructions, old_warnings = cached
+            return TranslatePlanResult(
+                workspace=workspace, plan_id=plan.id, source=source, instructions=instructions,
+                warnings=old_warnings, cached=True, markdown=render_markdown(instructions), resources=resources)
 
     signatures = plan_signatures(rt, workspace, plan)
     warnings: list[str] = []
@@ -245,8 +262,12 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
     outcome = await translate_steps(steps, actions=signatures, backend=backend, task=task,
                                     max_tokens=getattr(services.options, "max_tokens", None))
     warnings += outcome.warnings
-    _store(rt, workspace, plan.id, {"source": outcome.source, "digest": digest, "warnings": warnings,
-                                    "instructions": [i.model_dump(mode="json") for i in outcome.instructions]})
+    if outcome.source == "llm":
+        entry = {"source": "llm", "digest": digest, "warnings": list(warnings),
+                 "texts": [i.text for i in outcome.instructions]}
+        if not _store(rt, workspace, plan.id, entry):
+            warnings.append("the translation was not cached (too large for the workspace state): "
+                            "a repeated call translates again")
     return TranslatePlanResult(
         workspace=workspace, plan_id=plan.id, source=outcome.source, instructions=outcome.instructions,
         warnings=warnings, markdown=render_markdown(outcome.instructions), usage=meter.snapshot(),
@@ -259,7 +280,7 @@ def instructions_markdown(rt: Runtime, workspace: str) -> str:
     plan = find_plan(rt, workspace)
     steps = solved_steps(plan, workspace)
     header = f"# Instructions for plan {plan.id} of {workspace}\n\n"
-    cached = cached_instructions(rt, workspace, plan.id, steps)
+    cached = cached_instructions(rt, workspace, plan, steps)
     if cached is not None:
         return header + render_markdown(cached[1]) + f"\n_source: {cached[0]}_\n"
     instructions = template_instructions(steps, plan_signatures(rt, workspace, plan))

@@ -226,7 +226,8 @@ async def test_llm_good_reply_is_used_with_template_omissions():
 async def test_llm_fenced_reply_and_bare_list_are_accepted():
     fenced = "Sure:\n```json\n" + _reply(GOOD) + "\n```"
     bare = json.dumps([{"index": i, "text": t} for i, t in enumerate(GOOD)])
-    for reply in (fenced, bare):
+    numbered = _reply([f"{n}. {t}" for n, t in enumerate(GOOD, 1)])
+    for reply in (fenced, bare, numbered):
         out = await translate_steps(STEPS, actions=TERMES_SIG, backend=ScriptedBackend([reply]))
         assert out.source == "llm" and [i.text for i in out.instructions] == GOOD
 
@@ -317,8 +318,9 @@ async def test_ops_template_from_stored_pddl_and_cache_reuse(rt):
     assert len(res.instructions) == len(plan) and res.warnings == []
     assert all(i.omitted for i, s in zip(res.instructions, plan) if s.action == "move")
     assert res.markdown.startswith("1. ") and res.usage.calls == 0
-    again = await translate_ops.translate_plan(rt, ws, services=_no_llm())
-    assert again.cached and again.instructions == res.instructions
+    again = await translate_ops.translate_plan(rt, ws, services=_no_llm())  # deterministic, nothing cached
+    assert not again.cached and again.instructions == res.instructions
+    assert translate_ops.STATE_KEY not in rt.store.get_state(ws).state
     md = translate_ops.instructions_markdown(rt, ws)
     assert f"plan {pid}" in md and res.instructions[0].text in md
 
@@ -379,3 +381,23 @@ async def test_ops_errors(rt):
         await translate_ops.translate_plan(rt, ws, plan_id=10**6, services=_no_llm())
     with pytest.raises(InvalidInput):
         await translate_ops.translate_plan(rt, ws, plan_id=0, services=_no_llm())
+
+
+async def test_cache_is_bounded_and_a_too_large_translation_is_not_cached(rt, monkeypatch):
+    ws, pid, plan = await _pddl_ws(rt, "blocksworld", 2)
+    result = rt.store.plans(ws, limit=1)[0].result
+    ids = [pid] + [rt.store.record_plan(ws, result, origin="pddl") for _ in range(translate_ops.MAX_CACHED + 1)]
+    texts = [f"Do {s.action} with " + " and ".join(s.args) + "." for s in plan]
+    services, agents = _llm([_reply(texts) for _ in range(len(ids) + 2)])
+    for i in ids:
+        await translate_ops.translate_plan(rt, ws, plan_id=i, services=services)
+    cache = rt.store.get_state(ws).state[translate_ops.STATE_KEY]
+    assert sorted(map(int, cache)) == ids[-translate_ops.MAX_CACHED:]
+    assert agents.calls("translator") == len(ids)
+    # the newest entries are kept within the byte budget
+    monkeypatch.setattr(translate_ops, "CACHE_BUDGET_BYTES", 50)
+    fresh = rt.store.record_plan(ws, result, origin="pddl")
+    res = await translate_ops.translate_plan(rt, ws, services=services)
+    assert res.plan_id == fresh and res.source == "llm" and "not cached" in res.warnings[-1]
+    again = await translate_ops.translate_plan(rt, ws, services=services)
+    assert not again.cached and agents.calls("translator") == len(ids) + 2

@@ -58,7 +58,7 @@ async def test_tool_schema_and_template_translation_of_the_colour_tower(server, 
         assert [i["args"] for i in out["instructions"]] == [st["args"] for st in plan]
         assert "Stack red_block on blue_block." in out["markdown"]
         again = data(await client.call_tool("translate_plan", {"workspace": ws}))
-        assert again["cached"] is True and again["instructions"] == out["instructions"]
+        assert again["cached"] is False and again["instructions"] == out["instructions"]  # deterministic
         md = (await client.read_resource(f"tapas://workspaces/{ws}/instructions")).contents[0].text
         assert md.startswith("# Instructions for plan") and f"1. {_expected(plan[0])}" in md
         calls = json.loads((await client.read_resource(f"tapas://workspaces/{ws}/calls")).contents[0].text)
@@ -104,8 +104,12 @@ async def test_scripted_translator_llm_then_unreachable_llm_falls_back(settings,
         assert out["source"] == "llm" and out["warnings"] == [] and out["usage"]["calls"] == 1
         assert [i["text"] for i in out["instructions"]] == [
             "Carefully " + _expected(st).lower() for st in s["result"]["plan"]]
+        again = data(await client.call_tool("translate_plan", {"workspace": ws}))
+        assert again["cached"] is True and again["instructions"] == out["instructions"]
         forced = data(await client.call_tool("translate_plan", {"workspace": ws, "use_llm": False}))
         assert forced["source"] == "template" and agents.calls("translator") == 1
+        md = (await client.read_resource(f"tapas://workspaces/{ws}/instructions")).contents[0].text
+        assert "Carefully" in md and "_source: llm_" in md
         # the LLM goes down: a new plan is still translated (by the template) and the tool does not fail
         down["now"] = True
         s2 = data(await client.call_tool("solve", {"workspace": ws}))
