@@ -710,6 +710,7 @@ def _options(args: argparse.Namespace) -> LLMPOptions:
     if args.gt_domain and args.stage == "1":
         raise BenchError("--gt-domain replaces stage 1: use it with --stage 2 or both")
     temps = parse_float_list(args.temperature, what="temperature") if args.temperature else None
+    problems = parse_int_list(args.problems, lo=1, hi=99, what="problem")
     script = None
     if args.scripted:
         if args.model:
@@ -734,7 +735,7 @@ def _options(args: argparse.Namespace) -> LLMPOptions:
         name = os.environ.get("TAPAS_LLM_MODEL") or os.environ.get("TAPAS_LLM_PROVIDER") or "env"
         configs = expand_configs([ModelConfig(name=name)], temps)
     return LLMPOptions(
-        domains=domains, problems=parse_int_list(args.problems, lo=1, hi=99, what="problem"), stage=args.stage,
+        domains=domains, problems=problems, stage=args.stage,
         repetitions=args.repetitions, configs=configs, workers=args.workers, timeout_s=args.timeout,
         record_timeout_s=args.record_timeout, out=Path(args.out), data=Path(args.data) if args.data else None,
         gt_domain=args.gt_domain, probe=args.probe, script=script, retry=retry, report=not args.no_report,

@@ -1,0 +1,273 @@
+"""``tapas-mcp bench llmp`` / ``bench report`` end to end through the CLI, with a scripted LLM.
+
+The scripted replies are the ground truth written as UP code (or deliberate variants of it): these
+tests check the benchmark's *mechanics* (stages, agents, solve, mapping, ground-truth validation,
+categories, cache/resume, reports), never a model's capability.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tapas_mcp.bench._common import (
+    BenchError,
+    ModelConfig,
+    Progress,
+    RecordCache,
+    ScriptBook,
+    expand_configs,
+    parse_int_list,
+    parse_model_spec,
+)
+from tapas_mcp.bench.gt_code import ground_truth_code
+from tapas_mcp.bench.llmp import Dataset, ground_truth_script, split_problem_text
+from tapas_mcp.cli import main as cli_main
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _py(code: str) -> str:
+    return f"Here is the code.\n```python\n{code}```\n"
+
+
+def _clean_llm_env(monkeypatch, tmp_path):
+    for k in list(__import__("os").environ):
+        if k.startswith("TAPAS_LLM_") or k in ("TAPAS_CONFIG",):
+            monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("TAPAS_HOME", str(tmp_path / "no-config-home"))
+
+
+def _records(out) -> dict[str, dict]:
+    return {p.stem: json.loads(p.read_text()) for p in (out / "records" / "scripted" / "blocksworld").glob("*.json")}
+
+
+# ------------------------------------------------------------------------------------ end to end
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory, llmp_dir):
+    """One scripted run on blocksworld p01-p02 (1 repetition), run twice (the second must resume)."""
+    root = tmp_path_factory.mktemp("llmp")
+    script = root / "script.json"
+    out = root / "out"
+    assert cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "blocksworld", "--problems", "1-2",
+                     "--write-gt-script", str(script)]) == 0
+    argv = ["bench", "llmp", "--data", str(llmp_dir), "--domains", "blocksworld", "--problems", "1-2",
+            "--repetitions", "1", "--scripted", str(script), "--out", str(out), "--timeout", "30"]
+    rc1 = cli_main(argv)
+    first = {k: (out / "records" / "scripted" / "blocksworld" / f"{k}.json").read_bytes() for k in _records(out)}
+    # the second run gets a script with no replies at all: any LLM call would fail the record
+    empty = root / "empty.json"
+    empty.write_text("{}")
+    rc2 = cli_main([a if a != str(script) else str(empty) for a in argv])
+    return {"out": out, "rc": (rc1, rc2), "first": first, "argv": argv}
+
+
+def test_smoke_run_records(smoke):
+    assert smoke["rc"][0] == 0
+    recs = _records(smoke["out"])
+    assert set(recs) == {"domain-r1", "p01-r1", "p02-r1"}
+    dom = recs["domain-r1"]
+    assert dom["kind"] == "domain" and dom["success"] and "InstantaneousAction" in dom["domain_code"]
+    assert dom["probe_result"]["run"] and dom["probe_result"]["goal"] == "accepted"
+    p1, p2 = recs["p01-r1"], recs["p02-r1"]
+    for r in (p1, p2):
+        assert r["category"] == "ok" and r["success"] and r["scripted"]
+        assert r["validation"]["valid"] and r["validation"]["domain"] == "domain.pddl"
+        assert r["llm_calls"] == 4  # initial state + critic, goal + critic
+        assert r["tokens"] > 0 and r["critic_iterations"] == 2
+        assert r["upstream_requests"] == {"applied": 0, "rejected": 0, "failed": 0, "refused_recursion_limit": 0}
+        assert r["planner"] and r["wall_s"] > 0
+    assert p1["goal_holds_initially"] and p1["plan_length"] == 0  # README anomaly 3: empty plan is valid
+    assert p2["plan_length"] == 6 and p2["mapping"]["actions"]["unstack"] == "unstack(0,1)"
+
+
+def test_rerun_resumes_from_cache_without_llm_calls(smoke):
+    assert smoke["rc"][1] == 0
+    now = {k: (smoke["out"] / "records" / "scripted" / "blocksworld" / f"{k}.json").read_bytes()
+           for k in smoke["first"]}
+    assert now == smoke["first"]  # nothing recomputed (an LLM call would have turned them into llm_error)
+
+
+def test_reports_written(smoke):
+    out = smoke["out"]
+    table = (out / "table.md").read_text()
+    assert "| Blocksworld | ✓ (1/1) | 100 (2/2) | 100 | 95 | 90 |" in table
+    assert "Scripted run" in table and "GPT-4o (paper)" in table and "LLM+P (paper)" in table
+    assert (out / "chart.png").read_bytes().startswith(PNG)
+    data = json.loads((out / "records.json").read_text())
+    assert len(data["records"]) == 3
+
+
+def test_report_rerenders_from_json(smoke, tmp_path, capsys):
+    src = smoke["out"] / "records.json"
+    assert cli_main(["bench", "report", "--in", str(src), "--out", str(tmp_path)]) == 0
+    assert "| Blocksworld | ✓ (1/1) | 100 (2/2)" in (tmp_path / "table.md").read_text()
+    assert (tmp_path / "chart.png").read_bytes().startswith(PNG)
+    assert "Failure categories" in capsys.readouterr().out
+
+
+def test_cache_refuses_other_settings_under_the_same_name(smoke, capsys):
+    argv = smoke["argv"] + ["--probe", "none"]
+    assert cli_main(argv) == 2
+    assert "other settings" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def variants(tmp_path_factory, llmp_dir):
+    """Failure categories and fitted names end to end: a generated domain whose actions are renamed
+    (pickup -> Pick_Up) and whose stack parameters are swapped, then per problem one deliberate fault."""
+    data = Dataset(llmp_dir)
+    root = tmp_path_factory.mktemp("llmp-var")
+    script = ground_truth_script(data, ["blocksworld"], [2, 3, 4, 5])
+    dom = ground_truth_code(data.domain_pddl("blocksworld"), data.problem_pddl("blocksworld", 2)).domain
+    dom = dom.replace("InstantaneousAction('pickup'", "InstantaneousAction('Pick_Up'")
+    dom = dom.replace("InstantaneousAction('stack', {'ob': T_object, 'underob': T_object})",
+                      "InstantaneousAction('stack', {'underob': T_object, 'ob': T_object})")
+    assert "'Pick_Up'" in dom and "{'underob': T_object, 'ob': T_object}" in dom
+    bw = script["blocksworld"]
+    bw["domain_generator"] = _py(dom)
+    # p02: an initial state that contradicts the description -> a plan valid in the model, not in the truth
+    wrong = ground_truth_code(data.domain_pddl("blocksworld"), data.problem_pddl("blocksworld", 2)).initial_state
+    lines = [ln for ln in wrong.splitlines() if "set_initial_value" not in ln]
+    lines += ["problem.set_initial_value(f_arm_empty(), True)"]
+    lines += [f"problem.set_initial_value(f_{p}(o_{b}), True)" for b in ("b1", "b2", "b3") for p in ("on_table", "clear")]
+    bw["p02"]["initial_state_generator"] = _py("\n".join(lines) + "\n")
+    # p04: objects named differently from the ground truth -> unmappable
+    for k in ("initial_state_generator", "goal_generator"):
+        bw["p04"][k] = bw["p04"][k].replace("'b1'", "'block_one'")
+    # p05: the provider fails -> llm_error
+    bw["p05"]["goal_generator"] = {"raise": "llm_unavailable", "message": "scripted outage"}
+    path = root / "script.json"
+    path.write_text(json.dumps(script))
+    out = root / "out"
+    rc = cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "blocksworld", "--problems", "2-5",
+                   "--repetitions", "1", "--scripted", str(path), "--out", str(out), "--quiet", "--no-report"])
+    return rc, _records(out)
+
+
+def test_fitted_names_and_argument_order_validate(variants):
+    rc, recs = variants
+    assert rc == 0
+    r = recs["p03-r1"]
+    assert r["category"] == "ok", r["reason"]
+    assert r["mapping"]["actions"]["pick_up"] == "pickup(0)"  # the model's PDDL lower-cases Pick_Up
+    assert r["mapping"]["actions"]["stack"] == "stack(1,0)"  # identity failed in the ground truth, swap valid
+    assert r["mapping_candidates_tried"] >= 2
+
+
+def test_invalid_plan_category(variants):
+    r = variants[1]["p02-r1"]
+    assert r["category"] == "invalid_plan" and not r["success"]
+    assert r["solve_status"] == "solved" and r["validation"]["valid"] is False and r["reason"]
+
+
+def test_unmappable_category(variants):
+    r = variants[1]["p04-r1"]
+    assert r["category"] == "unmappable" and not r["success"]
+    assert "block_one" in r["reason"]
+
+
+def test_llm_error_category(variants):
+    r = variants[1]["p05-r1"]
+    assert r["category"] == "llm_error" and not r["success"]
+    assert "scripted outage" in r["reason"] and r["llm_calls"] >= 3  # init (+critic) ran, the goal call failed
+
+
+def test_gt_domain_stage2(tmp_path, llmp_dir):
+    data = Dataset(llmp_dir)
+    script = ground_truth_script(data, ["tyreworld"], [1], probe=False)
+    del script["tyreworld"]["domain_generator"]  # --gt-domain: no domain generation at all
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(script))
+    out = tmp_path / "out"
+    assert cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "tyreworld", "--problems", "1",
+                     "--repetitions", "1", "--stage", "2", "--gt-domain", "--scripted", str(path), "--out", str(out),
+                     "--quiet", "--no-report"]) == 0
+    rec = json.loads((out / "records" / "scripted" / "tyreworld" / "p01-r1.json").read_text())
+    assert rec["category"] == "ok", rec["reason"]
+    assert rec["domain_source"] == "ground_truth" and rec["llm_calls"] == 4
+    assert rec["validation"]["domain"] == "domain_validation.pddl"
+    assert rec["validation"]["strict_domain_pddl_valid"] is True
+    assert not (out / "records" / "scripted" / "tyreworld" / "domain-r1.json").exists()
+
+
+# ------------------------------------------------------------------------------------ errors, options
+
+
+def test_no_llm_configured_exits_2_with_instructions(tmp_path, monkeypatch, capsys, llmp_dir):
+    _clean_llm_env(monkeypatch, tmp_path)
+    rc = cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "blocksworld", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "no LLM is configured" in err and "TAPAS_LLM_PROVIDER" in err and "--scripted" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_stage2_without_stage1_domains_is_refused(tmp_path, capsys, llmp_dir):
+    path = tmp_path / "s.json"
+    path.write_text("{}")
+    rc = cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "grippers", "--stage", "2",
+                   "--scripted", str(path), "--out", str(tmp_path / "o"), "--quiet"])
+    assert rc == 2 and "run --stage 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--domains", "chess"], "unknown domain"),
+    (["--problems", "5-2"], "runs backwards"),
+    (["--model", "name=x,api_key=sk-123"], "not accepted on the command line"),
+    (["--model", "name=x,colour=red"], "unknown key"),
+    (["--retry", "bogus"], "unknown category"),
+])
+def test_bad_options(argv, msg, tmp_path, capsys):
+    assert cli_main(["bench", "llmp", "--out", str(tmp_path / "o"), *argv]) == 2
+    assert msg in capsys.readouterr().err
+
+
+def test_model_spec_maps_onto_llm_settings(monkeypatch):
+    monkeypatch.setenv("MY_KEY", "k-123")
+    cfg = parse_model_spec("name=mini,provider=openai,model=gpt-4o-mini,temperature=0.1,api_key_env=MY_KEY")
+    env = cfg.env({"TAPAS_LLM_PROVIDER": "azure", "TAPAS_LLM_BASE_URL": "https://x.openai.azure.com",
+                   "MY_KEY": "k-123"})
+    assert env["TAPAS_LLM_PROVIDER"] == "openai" and env["TAPAS_LLM_MODEL"] == "gpt-4o-mini"
+    assert env["TAPAS_LLM_TEMPERATURE"] == "0.1" and env["TAPAS_LLM_API_KEY"] == "k-123"
+    assert "TAPAS_LLM_BASE_URL" not in env  # another provider: the inherited endpoint does not apply
+    assert "k-123" not in json.dumps(cfg.describe({"MY_KEY": "k-123"}))
+    temps = expand_configs([cfg], [0.0, 0.3])
+    assert [c.name for c in temps] == ["mini@t0", "mini@t0.3"]
+    assert temps[1].env({"MY_KEY": "k"})["TAPAS_LLM_TEMPERATURE"] == "0.3"
+    assert temps[0].fingerprint({"MY_KEY": "k"}) != temps[1].fingerprint({"MY_KEY": "k"})
+    with pytest.raises(BenchError):
+        ModelConfig(name="x", api_key_env="UNSET_VAR_H3").env({})
+
+
+def test_small_helpers(tmp_path):
+    assert parse_int_list("1-3,7, 5") == [1, 2, 3, 5, 7]
+    with pytest.raises(BenchError):
+        parse_int_list("0-2")
+    cache = RecordCache(tmp_path)
+    cache.put({"a": 1}, "cfg/x", "dom", "p01-r1")
+    assert cache.get("cfg/x", "dom", "p01-r1") == {"a": 1}
+    assert not list(tmp_path.rglob("*.tmp"))
+    (cache.path("cfg/x", "dom", "p02-r1")).write_text("{torn")
+    assert cache.get("cfg/x", "dom", "p02-r1") is None  # unreadable -> recomputed
+    prog = Progress(4, enabled=False)
+    prog.update("a", cached=True)
+    line = prog.update("b")
+    assert "[2/4" in line and "ETA" in line
+    book = ScriptBook({"*": {"critic": "c"}, "d": {"agent": ["one", "two"], "p1": {"agent": "special"}}})
+    assert book.reply(("d", "p1"), "agent") == "special"
+    assert [book.reply(("d", "p2"), "agent", "w")  for _ in range(2)] == ["one", "two"]
+    assert book.reply(("d",), "critic") == "c"
+    from tapas_mcp.llm.exceptions import LLMScriptExhausted
+
+    with pytest.raises(LLMScriptExhausted):
+        book.reply(("d", "p2"), "agent", "w")
+
+
+def test_split_problem_text():
+    init, goal = split_problem_text("You have 3 blocks.\nb1 is clear.\nYour goal is to move the blocks.\nb2 on b3.\n")
+    assert init.startswith("You have 3 blocks") and "Your goal" in init
+    assert goal == "Your goal is to move the blocks.\nb2 on b3."
