@@ -340,6 +340,7 @@ class _Mapping:
     dropped: list[str]
     notes: list[str]
     heads: set[str]
+    other_arity: set[str] = field(default_factory=set)  # model predicates the world uses with another arity
 
 
 def _map_facts(m: _Model, facts: list[str]) -> _Mapping:
@@ -347,7 +348,7 @@ def _map_facts(m: _Model, facts: list[str]) -> _Mapping:
     for pred in m.predicates:
         by_canon.setdefault(canonical_predicate(pred), []).append(pred)
     objs = _ObjectIndex(m.objects, m.parent)
-    out = _Mapping([], [], [], set())
+    out = _Mapping([], [], [], set(), set())
     seen: set[tuple[str, tuple[str, ...]]] = set()
     for fact in facts:
         tree = _canon_tree(_tokens(fact))
@@ -375,6 +376,7 @@ def _map_facts(m: _Model, facts: list[str]) -> _Mapping:
         if len(sig) != len(args):
             out.dropped.append(fact)
             out.notes.append(f"{fact}: {pred} takes {len(sig)} argument(s) in the model")
+            out.other_arity.add(pred)
             continue
         mapped: list[str] = []
         why = None
@@ -436,11 +438,15 @@ async def replan_from_facts(rt: Runtime, workspace: str, facts: list[str], *, pl
                             elapsed_s=time.perf_counter() - started)
     mp = _map_facts(m, facts)
     vocab = _vocabulary(mp.heads, world)
-    observed = {pred for pred in m.predicates if canonical_predicate(pred) in vocab}
-    observed |= {pred for pred, _ in mp.atoms}
+    # a predicate the world reports with another arity means something else in the model: keep its atoms
+    mapped_preds = {pred for pred, _ in mp.atoms}
+    observed = {pred for pred in m.predicates if canonical_predicate(pred) in vocab
+                and (pred not in mp.other_arity or pred in mapped_preds)}
+    observed |= mapped_preds
 
     kept: list[str] = []
     old_observed: list[tuple[str, list[str]]] = []
+    kept_known: set[str] = set()  # objects whose state a kept atom of a differently-shaped world predicate gives
     for node in m.init_items:
         pred, text = _init_entry(m, node)
         if pred is not None and pred in observed:
@@ -449,6 +455,9 @@ async def replan_from_facts(rt: Runtime, workspace: str, facts: list[str], *, pl
                 old_observed.append(parts)
             continue
         kept.append(text)
+        parts = _atom_parts(node)
+        if pred in mp.other_arity and parts:
+            kept_known.update(parts[1])
     new_atoms = [_fmt(h, a) for h, a in mp.atoms]
     base = dict(workspace=workspace, init_atoms=new_atoms + kept, kept_static=kept, dropped_facts=mp.dropped,
                 observed_predicates=sorted(observed), notes=mp.notes)
@@ -462,7 +471,7 @@ async def replan_from_facts(rt: Runtime, workspace: str, facts: list[str], *, pl
     # objects whose state the model tracks with observed predicates must be visible in the facts
     pos, neg, _ = _goal_atoms(m)
     tracked = {args[0] for h, args in old_observed + pos + neg if h in observed and args}
-    visible = {a for _, args in mp.atoms for a in args}
+    visible = {a for _, args in mp.atoms for a in args} | kept_known
     missing = sorted(tracked - visible)
     if missing:
         world_objs = sorted({x for f in facts for x in _tokens(f)[1:] if isinstance(x, str)})

@@ -265,3 +265,23 @@ async def test_names_the_pddl_normaliser_renames_come_back_in_the_model_spelling
     assert "(open fridge)" not in rp.init_atoms  # the world says the fridge is closed
     assert [s.text() for s in rp.steps] == ["open(fridge)", "grab(pie, fridge)"]
     assert (await model_goal_atoms(rt, ws)).atoms == ["(holding pie)"]
+
+
+async def test_a_predicate_the_world_uses_with_another_arity_is_kept(rt):
+    domain = """
+    (define (domain two-arms) (:requirements :strips :typing)
+      (:types robot block)
+      (:predicates (holding ?r - robot ?b - block) (ontable ?b - block) (free ?r - robot))
+      (:action drop :parameters (?r - robot ?b - block) :precondition (holding ?r ?b)
+        :effect (and (ontable ?b) (free ?r) (not (holding ?r ?b)))))
+    """
+    problem = """
+    (define (problem p3) (:domain two-arms) (:objects r1 - robot red blue - block)
+      (:init (holding r1 red) (ontable blue)) (:goal (and (ontable red) (ontable blue))))
+    """
+    ws = _pddl_ws(rt, domain, problem)
+    rp = await replan_from_facts(rt, ws, ["(holding red)", "(on-table blue)", "(clear blue)"], world="tabletop")
+    assert rp.status == "solved", rp.reason
+    assert "(holding r1 red)" in rp.kept_static and "holding" not in rp.observed_predicates
+    assert "(holding red)" in rp.dropped_facts and any("takes 2 argument" in n for n in rp.notes)
+    assert [s.text() for s in rp.steps] == ["drop(r1, red)"]
