@@ -265,3 +265,17 @@ async def test_execute_plan_tool_over_mcp(rt, wm):
         assert img and base64.b64decode(img[0].data).startswith(b"\x89PNG")
         bad = await client.call_tool("execute_plan", {"workspace": "ws-aaaaaaaaaaaaaaaa", "world": "tabletop"})
         assert bad.is_error and bad.structured_content["error"]["code"] == "not_found"
+
+
+async def test_block_knocked_off_the_table_is_critical(rt, wm):
+    ws = await solved(rt, BW_DOMAIN, bw_problem(["red", "green", "blue"], SIZE_TOWER_GOAL))
+
+    async def knock(rec) -> None:
+        if rec.step == "stack(green, blue)":
+            await anyio.to_thread.run_sync(lambda: wm.disturb("tabletop", "green", [0, 4, 0], steps=1200))
+
+    res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", seed=0, use_llm=False,
+                                           after_step=knock, storyboard=False)
+    assert "(on-floor green)" in res.final_facts
+    assert res.status == "critical" and res.verdict.verdict == "critical"
+    assert "user" in res.message and res.attempts == 1
