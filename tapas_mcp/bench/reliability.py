@@ -30,9 +30,24 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[2]
 
 __all__ = [
-    "REPO", "ServerProc", "free_port", "raw_request", "RawSession", "descendants", "rss_kb", "pid_alive", "cmdline",
-    "tree_rss_kb", "wait_gone", "bw_names",
-    "bw_domain", "bw_init", "bw_goal", "INIT_BODY", "MCP_HEADERS", "structured",
+    "INIT_BODY",
+    "MCP_HEADERS",
+    "REPO",
+    "RawSession",
+    "ServerProc",
+    "bw_domain",
+    "bw_goal",
+    "bw_init",
+    "bw_names",
+    "cmdline",
+    "descendants",
+    "free_port",
+    "pid_alive",
+    "raw_request",
+    "rss_kb",
+    "structured",
+    "tree_rss_kb",
+    "wait_gone",
 ]
 
 INIT_BODY = {"jsonrpc": "2.0", "id": 1, "method": "initialize", "params": {
@@ -66,7 +81,7 @@ class ServerProc:
     proc: subprocess.Popen | None = None
     stderr_path: Path | None = None
 
-    def start(self, timeout: float = 90.0) -> "ServerProc":
+    def start(self, timeout: float = 90.0) -> ServerProc:
         self.port = self.port or free_port()
         self.home.mkdir(parents=True, exist_ok=True)
         self.stderr_path = self.home.parent / f"server-{self.port}.stderr"
@@ -125,7 +140,7 @@ class ServerProc:
             self.proc.kill()
             return self.proc.wait(30)
 
-    def __enter__(self) -> "ServerProc":
+    def __enter__(self) -> ServerProc:
         return self.start() if self.proc is None else self
 
     def __exit__(self, *exc: object) -> None:
@@ -713,5 +728,321 @@ def run_crash(workdir: Path, *, cycles: int = 6, seed: int = 1, max_kill_after_s
     }
 
 
-def main(argv: list[str] | None = None) -> int:  # replaced below by the full benchmark
-    raise SystemExit("tapas-mcp bench reliability: work in progress")
+# ---------------------------------------------------------------------------------------------
+# LLM provider faults (local fake provider from tests/llm/llm_fakes.py)
+
+
+def _fakes():
+    """tests/llm/llm_fakes.py (a repository checkout is needed for this scenario)."""
+    if str(REPO) not in sys.path:
+        sys.path.insert(0, str(REPO))
+    from tests.llm import llm_fakes
+
+    return llm_fakes
+
+
+FAULT_TIMEOUT_S = 1.0
+FAULT_RETRIES = 2
+
+
+def _good_reply(fk, rec) -> Any:
+    system = ""
+    msgs = (rec.body or {}).get("messages") or []
+    if msgs and msgs[0].get("role") == "system":
+        system = msgs[0].get("content") or ""
+    if "**Critic**" in system:
+        return fk.openai_text('{"score": 0.9, "feedback": "complete and coherent"}')
+    tag = os.urandom(6).hex()  # a fresh comment: a new version, not "unchanged"
+    return fk.openai_text("Here is the domain.\n```python\n" + bw_domain() + f"\n# llm {tag}\n```\n")
+
+
+def fault_cases(fk) -> dict[str, Any]:
+    """name -> (reply for attempt n (0-based), expected outcome: 'error' or 'ok')."""
+    trunc_code = "```python\nfrom unified_planning.shortcuts import *\nBlock = UserType(\"Blo"
+    return {
+        "read_timeout": (lambda n, rec: fk.Reply(200, {}, delay_s=FAULT_TIMEOUT_S + 3), "error"),
+        "http_429_retry_after": (lambda n, rec: fk.openai_error(429, "slow down", headers={"Retry-After": "1"}),
+                                 "error"),
+        "http_429_then_ok": (lambda n, rec: fk.openai_error(429, "slow down", headers={"Retry-After": "1"})
+                             if n == 0 else _good_reply(fk, rec), "ok"),
+        "http_500": (lambda n, rec: fk.openai_error(500, "internal"), "error"),
+        "http_503_then_ok": (lambda n, rec: fk.openai_error(503, "overloaded") if n < 2 else _good_reply(fk, rec),
+                             "ok"),
+        "malformed_json": (lambda n, rec: fk.Reply(200, '{"choices": [{"message": {"content": "x"'), "error"),
+        "not_json_html": (lambda n, rec: fk.Reply(200, "<html>gateway</html>", headers={}), "error"),
+        "empty_body": (lambda n, rec: fk.Reply(200, ""), "error"),
+        "truncated_tool_call": (lambda n, rec: fk.openai_tools([("c1", "submit", '{"code": "from unified_pla')],
+                                                              finish="length"), "error"),
+        "truncated_text": (lambda n, rec: fk.openai_text(trunc_code, finish="length"), "error"),
+        "never_ends": (lambda n, rec: fk.Reply(200, None, trickle_s=60), "error"),
+    }
+
+
+def run_faults(workdir: Path, *, only: list[str] | None = None) -> dict:
+    """generate_domain(description=...) in LLM mode against a faulty fake provider: bounded attempts
+    (counted at the fake), a structured error, and the workspace still at its last good version."""
+    import threading
+
+    fk = _fakes()
+    fake = fk.FakeServer()
+    cases = fault_cases(fk)
+    names = only or list(cases)
+    env = {"TAPAS_LLM_PROVIDER": "openai", "TAPAS_LLM_BASE_URL": fake.url + "/v1", "TAPAS_LLM_MODEL": "m1",
+           "TAPAS_LLM_API_KEY": fk.SECRET, "TAPAS_LLM_TIMEOUT_S": str(FAULT_TIMEOUT_S),
+           "TAPAS_LLM_MAX_RETRIES": str(FAULT_RETRIES), "TAPAS_LLM_RETRY_MAX_WAIT_S": "10"}
+    rows: list[dict] = []
+    try:
+        with ServerProc(Path(workdir) / "home", env_extra=env) as srv:
+            s = RawSession(srv.port)
+            s.open()
+            ws = structured(s.tool("generate_domain", {"code": bw_domain()}))["workspace"]
+            last_good = 1
+            for name in names:
+                reply_for, expect = cases[name]
+                counter = {"n": 0, "times": []}
+                lock = threading.Lock()
+
+                def answer(rec, reply_for=reply_for, counter=counter, lock=lock):
+                    with lock:
+                        n = counter["n"]
+                        counter["n"] += 1
+                        counter["times"].append(time.monotonic())
+                    return reply_for(n, rec)
+
+                fake.replies.clear()
+                fake.queue(*[answer] * 100)
+                t0 = time.perf_counter()
+                res = s.tool("generate_domain", {"workspace": ws, "reason": name,
+                                                 "description": f"blocks world, case {name}"}, timeout=180)
+                dt = time.perf_counter() - t0
+                data = structured(res)
+                view = structured(s.tool("get_workspace", {"workspace": ws}))
+                version = (view.get("versions") or {}).get("domain")
+                ok = bool(not res.get("isError") and data.get("accepted"))
+                new_version = ok and int(data["version"]) == last_good + 1
+                if ok:
+                    last_good = int(data["version"])
+                gaps = [round(b - a, 2) for a, b in zip(counter["times"], counter["times"][1:])]
+                code = (data.get("error") or {}).get("code")
+                if not ok and not code:  # a result that was not accepted: its own status says why
+                    code = data.get("status") or ("not_accepted" if data.get("accepted") is False else None)
+                rows.append({
+                    "case": name, "expected": expect, "outcome": "ok" if ok else "error", "code": code,
+                    "message": ((data.get("error") or {}).get("message") or "")[:200],
+                    "provider_requests": counter["n"], "gaps_s": gaps, "seconds": round(dt, 2),
+                    "domain_version": version, "last_good": last_good, "new_version": new_version,
+                    "key_leaked": fk.SECRET in json.dumps(res),
+                    "survived": (ok == (expect == "ok")) and version == last_good and fk.SECRET not in json.dumps(res),
+                })
+            alive = srv.proc.poll() is None
+            leaked_in_log = fk.SECRET in srv.stderr()
+    finally:
+        fake.close()
+    return {"cases": len(rows), "survived": sum(r["survived"] for r in rows), "server_alive": alive,
+            "key_in_server_log": leaked_in_log, "rows": rows,
+            "max_retries": FAULT_RETRIES, "timeout_s": FAULT_TIMEOUT_S}
+
+
+class _BlackHole:
+    """A listening socket whose accept queue is full: new connections hang in SYN (connect timeout)."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(0)
+        self.port = self.sock.getsockname()[1]
+        self.fillers = []
+        for _ in range(3):
+            c = socket.socket()
+            c.setblocking(False)
+            try:
+                c.connect(("127.0.0.1", self.port))
+            except BlockingIOError:
+                pass
+            self.fillers.append(c)
+        time.sleep(0.2)
+
+    def close(self) -> None:
+        for c in self.fillers:
+            c.close()
+        self.sock.close()
+
+
+def run_connect_faults(workdir: Path, *, cases: tuple[str, ...] = ("connect_timeout", "connect_refused")) -> dict:
+    """The provider address does not answer (full accept queue) or refuses (closed port)."""
+    import re
+
+    rows = []
+    for name in cases:
+        hole = _BlackHole() if name == "connect_timeout" else None
+        port = hole.port if hole else free_port()  # free_port(): nothing listens there
+        env = {"TAPAS_LLM_PROVIDER": "openai", "TAPAS_LLM_BASE_URL": f"http://127.0.0.1:{port}/v1",
+               "TAPAS_LLM_MODEL": "m1", "TAPAS_LLM_API_KEY": "sk-test-connect-0000",
+               "TAPAS_LLM_TIMEOUT_S": str(FAULT_TIMEOUT_S), "TAPAS_LLM_MAX_RETRIES": str(FAULT_RETRIES),
+               "TAPAS_LLM_RETRY_MAX_WAIT_S": "10"}
+        try:
+            with ServerProc(Path(workdir) / name / "home", env_extra=env) as srv:
+                s = RawSession(srv.port)
+                s.open()
+                ws = structured(s.tool("generate_domain", {"code": bw_domain()}))["workspace"]
+                t0 = time.perf_counter()
+                res = s.tool("generate_domain", {"workspace": ws, "description": "blocks"}, timeout=180)
+                dt = time.perf_counter() - t0
+                data = structured(res)
+                version = (structured(s.tool("get_workspace", {"workspace": ws})).get("versions") or {}).get("domain")
+                err = data.get("error") or {}
+                m = re.search(r"after (\d+) attempt", err.get("message") or "")
+                rows.append({"case": name, "expected": "error", "outcome": "error" if res.get("isError") else "ok",
+                             "code": err.get("code"), "message": (err.get("message") or "")[:200],
+                             "provider_requests": int(m.group(1)) if m else None, "seconds": round(dt, 2),
+                             "domain_version": version, "last_good": 1,
+                             "survived": bool(res.get("isError")) and version == 1 and srv.proc.poll() is None})
+        finally:
+            if hole:
+                hole.close()
+    return {"cases": len(rows), "survived": sum(r["survived"] for r in rows), "rows": rows}
+
+
+# ---------------------------------------------------------------------------------------------
+# cancellation and soak
+
+LOOP_CODE = "while True:\n    pass\n"
+_LONG = {"TAPAS_SANDBOX_CPU_S": "120", "TAPAS_SANDBOX_WALL_S": "120"}  # only a cancel can end a job early
+
+
+def _ppid(pid: int) -> int | None:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return int(stat[stat.rfind(")") + 2:].split()[1])
+
+
+def job_processes(srv: ServerProc, before: set[int]) -> set[int]:
+    """Descendants that appeared since ``before`` and are not direct children of the server
+    (a restarted zygote or a world process is a child; sandbox jobs and planners are grandchildren)."""
+    return {p for p in descendants(srv.pid) - before if _ppid(p) != srv.pid}
+
+
+def _wait_jobs(srv: ServerProc, before: set[int], timeout: float = 20.0, want: str | None = None) -> set[int]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        jobs = job_processes(srv, before)
+        if jobs and (want is None or any(want in cmdline(p) for p in jobs)):
+            time.sleep(0.2)
+            return job_processes(srv, before)
+        time.sleep(0.05)
+    return set()
+
+
+def _hard_solve_args() -> dict:
+    return {"domain_pddl": _BW_PDDL_DOMAIN, "problem_pddl": bw_pddl_problem(18, seed=3),
+            "planner": "fast-downward-opt", "timeout_s": 300}
+
+
+def _cancel_raw(srv: ServerProc, how: str, tool: str, args: dict, want: str | None) -> dict:
+    import threading
+
+    before = descendants(srv.pid)
+    sess = RawSession(srv.port)
+    sess.open()
+    box: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            box["reply"] = sess.call("tools/call", {"name": tool, "arguments": args}, timeout=200)
+        except Exception as exc:  # noqa: BLE001 - recorded
+            box["exc"] = repr(exc)
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    jobs = _wait_jobs(srv, before, want=want)
+    t0 = time.monotonic()
+    if how == "notifications/cancelled":
+        sess.notify("notifications/cancelled", {"requestId": sess._id, "reason": "test"})
+    else:  # DELETE the session
+        raw_request(srv.port, "DELETE", "/mcp", None, sess._hdrs())
+    left = wait_gone(jobs, 15)
+    gone_s = time.monotonic() - t0
+    th.join(30)
+    return {"jobs": len(jobs), "left": sorted(left), "gone_s": round(gone_s, 2),
+            "reply": str(box.get("reply") or box.get("exc"))[:160]}
+
+
+def _cancel_client(srv: ServerProc, mode: str, tool: str, args: dict, want: str | None) -> dict:
+    import anyio
+    from mcp import Client
+
+    async def main() -> dict:
+        before = descendants(srv.pid)
+        async with Client(srv.url, mode=mode) as c:
+            await c.list_tools()
+            found: dict[str, Any] = {}
+
+            async def watch(scope: anyio.CancelScope) -> None:
+                found["jobs"] = await anyio.to_thread.run_sync(lambda: _wait_jobs(srv, before, want=want))
+                scope.cancel()
+
+            with anyio.CancelScope() as scope:
+                async with anyio.create_task_group() as tg:
+                    tg.start_soon(watch, scope)
+                    await c.call_tool(tool, args)
+            t0 = time.monotonic()
+            left = await anyio.to_thread.run_sync(lambda: wait_gone(found.get("jobs", set()), 15))
+            gone_s = time.monotonic() - t0
+            alive = bool((await c.list_tools()).tools)  # the same client session still works
+        return {"jobs": len(found.get("jobs", ())), "left": sorted(left), "gone_s": round(gone_s, 2),
+                "client_alive": alive}
+
+    return anyio.run(main)
+
+
+def _cancel_by_client_death(srv: ServerProc, tool: str, args: dict, want: str | None) -> dict:
+    code = ("import anyio, json, sys\nfrom mcp import Client\n"
+            "async def m():\n"
+            f"    async with Client({srv.url!r}) as c:\n"
+            f"        await c.call_tool({tool!r}, json.loads(sys.argv[1]))\n"
+            "anyio.run(m)\n")
+    before = descendants(srv.pid)
+    proc = subprocess.Popen([sys.executable, "-c", code, json.dumps(args)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env=server_env(srv.home))
+    try:
+        jobs = _wait_jobs(srv, before, want=want)
+    finally:
+        proc.kill()
+        proc.wait(30)
+    t0 = time.monotonic()
+    left = wait_gone(jobs, 15)
+    return {"jobs": len(jobs), "left": sorted(left), "gone_s": round(time.monotonic() - t0, 2)}
+
+
+def run_cancel(workdir: Path, *, cases: list[str] | None = None) -> dict:
+    """A call that starts a sandbox job (an endless loop) or a planner (optimal search on a hard
+    problem) is cancelled in every way a client can: its jobs must be gone promptly, far inside the
+    120 s limits the server was given."""
+    rows: list[dict] = []
+    with ServerProc(Path(workdir) / "home", env_extra=_LONG) as srv:
+        s = RawSession(srv.port)
+        s.open()
+        ws = structured(s.tool("generate_domain", {"code": bw_domain()}))["workspace"]
+        loop = ("generate_domain", {"workspace": ws, "code": LOOP_CODE}, None)
+        plan = ("solve", _hard_solve_args(), "downward")
+        table = {
+            "sandbox/notifications-cancelled": lambda: _cancel_raw(srv, "notifications/cancelled", *loop),
+            "sandbox/session-delete": lambda: _cancel_raw(srv, "delete", *loop),
+            "sandbox/client-cancel-2026": lambda: _cancel_client(srv, "auto", *loop),
+            "sandbox/client-cancel-legacy": lambda: _cancel_client(srv, "legacy", *loop),
+            "sandbox/client-killed": lambda: _cancel_by_client_death(srv, *loop),
+            "planner/notifications-cancelled": lambda: _cancel_raw(srv, "notifications/cancelled", *plan),
+            "planner/client-cancel-2026": lambda: _cancel_client(srv, "auto", *plan),
+            "planner/client-killed": lambda: _cancel_by_client_death(srv, *plan),
+        }
+        for name in cases or list(table):
+            row = {"case": name, **table[name]()}
+            row["ok"] = row["jobs"] > 0 and not row["left"]
+            rows.append(row)
+        after = structured(s.tool("get_workspace", {"workspace": ws}))
+        version = (after.get("versions") or {}).get("domain")
+        alive = srv.proc.poll() is None
+    return {"cases": len(rows), "stopped": sum(r["ok"] for r in rows), "rows": rows,
+            "domain_version_after": version, "server_alive": alive}
