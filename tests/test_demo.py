@@ -46,3 +46,34 @@ def test_demo_in_a_temp_home_keeps_the_storyboard(tmp_path, monkeypatch):
     assert run_demo(out=out, storyboard=str(target)) == 0
     assert f"storyboard PNG (8 frames): {target}" in out.getvalue()
     assert target.read_bytes().startswith(b"\x89PNG")
+
+
+def test_llm_mode_world_names_map_onto_the_model(tmp_path):
+    """LLM mode names its objects itself; the demo's world then names blocks by colour. The executor
+    and validator map the model's names (here the demo's blue_block, ...) onto them."""
+    import anyio
+
+    from tapas_mcp.cli.demo import DEMO_DIR, LLM_BLOCKS
+    from tapas_mcp.config import load_settings
+    from tapas_mcp.ops import execution_ops, planning_ops
+    from tapas_mcp.ops.runtime import Runtime
+    from tapas_mcp.world import WorldManager
+
+    async def run():
+        rt = Runtime.open(load_settings(env={}, home=str(tmp_path / "home"), sandbox_workers=1))
+        wm = WorldManager(timeout_s=60, quiet=True)
+        try:
+            ws = rt.store.create("llm-mode names").id
+            for stage in ("domain", "initial_state", "goal"):
+                rt.store.commit(ws, stage, (DEMO_DIR / f"{stage}.py").read_text(encoding="utf-8"), author="client")
+            await planning_ops.solve(rt, workspace=ws)
+            return await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="custom",
+                                                    options={"blocks": LLM_BLOCKS}, use_llm=False)
+        finally:
+            wm.close()
+            rt.close()
+
+    res = anyio.run(run)
+    assert res.status == "success" and res.metrics.skills_failed == 0
+    assert res.steps[0].calls[0].args == {"block": "green", "below": "blue"}
+    assert {a.world_atom for a in res.goal.atoms} == {"(on-table blue)", "(on red blue)", "(on green red)"}

@@ -54,6 +54,10 @@ DEMO_BLOCKS = [
     {"name": "green_block", "color": "green", "size": 0.04, "on": "blue_block"},
     {"name": "red_block", "color": "red", "size": 0.05, "x": 0.5, "y": -0.18},
 ]
+#: LLM mode: the model's object names are the LLM's; blocks named by colour ("blue_block", "large blue
+#: block" ... map onto them: the executor and the re-planner match names by words and by type)
+LLM_BLOCKS = [{**b, "name": b["name"].removesuffix("_block"), **({"on": "blue"} if "on" in b else {})}
+              for b in DEMO_BLOCKS]
 
 
 def _call_text(call: dict) -> str:
@@ -62,12 +66,12 @@ def _call_text(call: dict) -> str:
     return f"{call.get('skill')}({args}) -> {outcome}"
 
 
-async def _execute(client, workspace: str, say, timings: dict) -> dict:
+async def _execute(client, workspace: str, say, timings: dict, blocks: list[dict] | None = None) -> dict:
     """execute_plan in the tabletop world; prints the step log, re-plannings and the verdict."""
     say("\nExecuting the plan in the tabletop world (pybullet, headless; Franka Panda, blocks as in the model):")
     t = time.perf_counter()
     res = await client.call_tool("execute_plan", {"workspace": workspace, "world": "tabletop", "scenario": "custom",
-                                                  "blocks": DEMO_BLOCKS, "image": False})
+                                                  "blocks": blocks or DEMO_BLOCKS, "image": False})
     timings["execute_plan"] = time.perf_counter() - t
     data = _structured(res)
     if res.is_error:
@@ -143,7 +147,13 @@ async def _session(home: str, out, storyboard: str | None = None, temporary: boo
 
         if configured():
             data = await _llm_session(client, say)
-            return {"workspace": data.get("workspace"), "timings": timings, "result": data}
+            out_data = {"workspace": data.get("workspace"), "timings": timings, "result": data}
+            if data.get("status") == "solved" and data.get("workspace"):
+                execution = await _execute(client, data["workspace"], say, timings, blocks=LLM_BLOCKS)
+                sb = _keep_storyboard(execution, home, storyboard, temporary)
+                say(f"storyboard PNG: {sb}" if sb else "storyboard: not saved")
+                out_data.update(execution=execution, storyboard=sb)
+            return out_data
 
         workspace = None
         for stage, tool in (("domain", "generate_domain"), ("initial_state", "generate_initial_state"),
