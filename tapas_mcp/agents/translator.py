@@ -211,6 +211,8 @@ _ON_VERBS = {"loosen", "tighten", "undo", "do", "screw", "unscrew", "fasten", "u
 _CHANGE_VERBS = {"change", "switch", "swap", "convert", "turn", "exchange"}
 _COMPOUNDS = {"pickup": "pick up", "putdown": "put down", "putaway": "put away", "goto": "go to",
               "moveto": "move to", "putin": "put in", "puton": "put on", "takeout": "take out"}
+_ARTICLE_VERBS = {"place", "put", "remove", "create", "destroy", "build", "make", "add", "delete", "drop", "take",
+                  "pick", "get", "fetch", "grab", "lift", "stack", "insert", "load", "unload"}
 _PARTICLES = {"up", "down", "away", "out", "in", "on", "off", "over", "back", "to", "from", "into"}
 
 _NAME_PREPS: tuple[tuple[re.Pattern[str], str], ...] = (
@@ -427,7 +429,8 @@ def template_instruction(step: PlanStep, signature: Sequence[tuple[str, str]] | 
 
     # the name's own object that no argument stands for gets an article: place-block -> "Place a block"
     param_nouns = {" ".join(_words(t)) for _i, _n, t, _a in kept}
-    if compound and verb_out[1] == verb_words[1] and verb_words[1] not in param_nouns and len(verb_words) == 2:
+    if (compound and head in _ARTICLE_VERBS and verb_out[1] == verb_words[1] and len(verb_words) == 2
+            and verb_words[1] not in param_nouns and not verb_words[1].endswith("ing")):
         verb_out.insert(1, "an" if verb_words[1][0] in "aeiou" else "a")
     parts = [" ".join(verb_out)]
     if direct is not None and direct not in placed:
@@ -449,6 +452,9 @@ def template_instruction(step: PlanStep, signature: Sequence[tuple[str, str]] | 
             groups[-1][1].append(np)
         else:
             groups.append((r, [np]))
+    if groups and len(verb_out) > 1 and verb_out[-1] in _PARTICLES and groups[0][0] in (
+            verb_out[-1], {"in": "into", "on": "onto"}.get(verb_out[-1])):
+        parts[0] = " ".join(verb_out[:-1])  # put_in(salmon, microwave) -> "Put salmon into ...", walk_to -> "Walk to"
     parts += [f"{prep} {_join(nps)}" for prep, nps in groups]
     if extras:
         parts.append("(" + ", ".join(extras) + ")")

@@ -11,6 +11,9 @@ import json
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import settings as hsettings
+from hypothesis import strategies as st
 
 from tapas_mcp.agents import translator as tr
 from tapas_mcp.agents.translator import (
@@ -401,3 +404,30 @@ async def test_cache_is_bounded_and_a_too_large_translation_is_not_cached(rt, mo
     assert res.plan_id == fresh and res.source == "llm" and "not cached" in res.warnings[-1]
     again = await translate_ops.translate_plan(rt, ws, services=services)
     assert not again.cached and agents.calls("translator") == len(ids) + 2
+
+
+def test_kitchen_like_names_drop_doubled_particles():
+    sig = parse_pddl_signatures("""(define (domain k) (:types item container agent location)
+      (:action put_in :parameters (?i - item ?c - container)) (:action walk_to :parameters (?a - agent ?l - location))
+      (:action walk-holding :parameters (?l - location ?i - item)) (:action switch_on :parameters (?c - container)))""")
+    out = template_instructions(_steps(("put_in", ["salmon", "microwave"]), ("walk_to", ["robot", "fridge"]),
+                                       ("walk-holding", ["table", "pie"]), ("switch_on", ["microwave"])), sig)
+    assert [i.text for i in out] == ["Put salmon into container microwave.", "Agent robot: walk to location fridge.",
+                                     "Walk holding pie to location table.", "Switch on container microwave."]
+
+
+_NAME = st.from_regex(r"[a-z][a-z0-9]{0,6}(?:[-_][a-z0-9]{1,6}){0,3}", fullmatch=True)
+_TYPES = st.sampled_from(["object", "position", "numb", "robot", "hand", "room", "container", "color", "level",
+                          "crate", "tile", "int[0,5]", "ingredient", "place", "storearea", "hub"])
+
+
+@hsettings(max_examples=150, deadline=None)
+@given(action=_NAME, params=st.lists(st.tuples(_NAME, _TYPES, _NAME), max_size=6))
+def test_template_property_every_kept_argument_is_in_the_sentence(action, params):
+    sig = {action: [(n, t) for n, t, _ in params]}
+    [ins] = template_instructions([PlanStep(index=0, action=action, args=[a for _, _, a in params])], sig)
+    assert ins.text and ins.text[0].isupper() and ins.text.endswith(".")
+    assert set(ins.omitted) <= set(ins.args)
+    for (_n, t, a) in params:
+        if not tr.is_internal(_n, t, a):
+            assert _mentions(ins.text, a) or a in ins.text, (action, params, ins.text)
