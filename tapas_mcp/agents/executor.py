@@ -338,6 +338,7 @@ class DeterministicMapper:
         if exact is not None:
             bound = self.bind(exact, objs, nums)
             if bound is not None:
+                bound = self._order(exact.name, bound, facts)
                 first = self._before(exact.name, bound, facts)
                 return _Plan(first + [(exact.name, bound)], f"{action} is the skill {exact.name}")
         intent = _intent(action, text)
@@ -396,6 +397,20 @@ class DeterministicMapper:
         if bound is None:
             return None
         return _Plan(self._before(sk.name, bound, facts) + [(sk.name, bound)], f"{action} -> {sk.name}({bound})")
+
+    @staticmethod
+    def _order(skill: str, bound: dict[str, Any], facts: list[str]) -> dict[str, Any]:
+        """A domain may order the two blocks the other way round (``stack(under, top)``,
+        ``unstack(below, top)``): the state tells which is which."""
+        a, b = bound.get("block"), bound.get("on", bound.get("below"))
+        if not (isinstance(a, str) and isinstance(b, str)) or b == "table":
+            return bound
+        key = "on" if "on" in bound else "below"
+        if skill == "unstack" and f"(on {a} {b})" not in facts and f"(on {b} {a})" in facts:
+            return {"block": b, key: a}
+        if skill in ("stack", "place") and f"(holding {a})" not in facts and f"(holding {b})" in facts:
+            return {"block": b, key: a}
+        return bound
 
     def _first_param(self, skill: str, value: str) -> dict[str, Any]:
         sk = self.view.skill(skill)
@@ -592,6 +607,11 @@ class ActionExecutor:
                 if name == "run_skill":
                     skill = str(a.get("skill") or "")
                     sargs = a.get("args") or {}
+                    if isinstance(sargs, str):  # some models send the arguments object as JSON text
+                        try:
+                            sargs = json.loads(sargs)
+                        except ValueError:
+                            sargs = {}
                     if not isinstance(sargs, (dict, list)):
                         sargs = {}
                     if isinstance(sargs, list):

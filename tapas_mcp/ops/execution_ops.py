@@ -193,6 +193,7 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
     backend: LLMBackend | None = None
     validator_backend: LLMBackend | None = None
     call_meter = UsageMeter()
+    max_tokens = None
     if use_llm is not False:
         from tapas_mcp.ops.llm_ops import services_for
 
@@ -202,7 +203,7 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
         if svc.configured:
             backend = MeteredBackend(svc.backend("executor"), call_meter, agent="executor")
             validator_backend = MeteredBackend(svc.backend("validator"), call_meter, agent="validator")
-    max_tokens = getattr(getattr(services, "options", None), "max_tokens", None)
+            max_tokens = getattr(svc.options, "max_tokens", None)
 
     # ---- world, goal, translation ----
     skills, _scenarios = await anyio.to_thread.run_sync(lambda: wm.list_skills(world))

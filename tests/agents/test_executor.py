@@ -152,6 +152,14 @@ def test_mapper_unstack_becomes_pick_without_an_unstack_skill():
     assert plan.calls == [("pick", {"block": "red"})]
 
 
+def test_mapper_fixes_a_domain_argument_order_from_the_state():
+    facts = ["(on red green)", "(clear red)", "(handempty)", "(on-table green)"]
+    plan = DeterministicMapper(view("tabletop")).map("unstack", ["green", "red"], "", facts)
+    assert plan.calls == [("unstack", {"block": "red", "below": "green"})]
+    plan = DeterministicMapper(view("tabletop")).map("stack", ["blue", "green"], "", ["(holding green)", "(clear blue)"])
+    assert plan.calls == [("stack", {"block": "green", "on": "blue"})]
+
+
 def test_mapper_places_the_held_block():
     facts = ["(holding green)", "(clear blue)", "(on-table blue)"]
     plan = DeterministicMapper(view("tabletop", {"pick", "place"})).map("put_on", ["blue", "green"], "", facts)
@@ -250,6 +258,14 @@ async def test_react_maps_a_differently_named_step():
     assert "place(block: block, on: support)" in user and "(on-table red)" in user
     obs = llm.requests[1].messages[-1]
     assert obs.role == "tool" and '"success": true' in obs.content and "(holding green)" in obs.content
+
+
+async def test_react_accepts_arguments_as_json_text():
+    llm = ScriptedBackend([tool_reply("run_skill", skill="pick", args='{"block": "red"}'),
+                           tool_reply("step_done", summary="holding red")])
+    rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
+        0, "pick", ["red"], "Pick red.", TABLE_FACTS)
+    assert rec.status == "done" and rec.calls[0].args == {"block": "red"}
 
 
 async def test_react_failure_codes():
