@@ -7,16 +7,14 @@
 RAG: every labelled failure case (error text -> expected passage id) is searched with the hybrid
 retriever (tapas_mcp.rag.index.Retriever); a hit is the expected id among the top k. The index is
 built in a temporary TAPAS home (the build time is reported too).
-Memory: N synthetic memories are stored in a fresh embedded MemoryStore; the latency of
-``recall(query, k=5)`` is measured over 50 queries (median, p95), embedding included.
+Memory: delegated to ``tapas-mcp bench system --only memory`` (tapas_mcp/bench/system.py): N synthetic
+memories in a fresh embedded MemoryStore, ``recall(query, k=5)`` over 50 queries (median, p95).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import random
-import statistics
 import sys
 import tempfile
 import time
@@ -62,40 +60,12 @@ def bench_rag(home: Path) -> dict:
     return res
 
 
-_SUBJECTS = ["fridge", "microwave", "block", "gripper", "tile", "crate", "truck", "robot", "door", "ball", "package", "hoist", "lamp", "drawer", "cup"]
-_VERBS = ["close", "open", "stack", "paint", "carry", "heat", "lift", "charge", "clean", "lock", "deliver", "sort"]
-
-
-def _synthetic(i: int, rnd: random.Random) -> str:
-    s, v, o = rnd.choice(_SUBJECTS), rnd.choice(_VERBS), rnd.choice(_SUBJECTS)
-    return f"for problems involving the {s} number {i}, {v} the {o} afterwards and keep the {s} safe"
-
-
 def bench_memory(sizes: list[int], home: Path) -> list[dict]:
-    from tapas_mcp.memory.store import MemoryStore
+    """Recall latency at N memories: the code lives in ``tapas_mcp.bench.system`` (``bench system``)."""
+    from tapas_mcp.bench.system import bench_memory as _bench
 
-    rnd = random.Random(7)
-    out = []
-    store = MemoryStore(path=home / "memory-bench", collection="bench")
-    have = 0
-    for n in sorted(sizes):
-        t0 = time.perf_counter()
-        batch = [(_synthetic(i, rnd), None, None) for i in range(have, n)]
-        for j in range(0, len(batch), 2000):
-            store.store_many(batch[j : j + 2000])
-        have = n
-        fill_s = time.perf_counter() - t0
-        queries = [f"put the {rnd.choice(_SUBJECTS)} next to the {rnd.choice(_SUBJECTS)} and {rnd.choice(_VERBS)} it" for _ in range(50)]
-        store.recall(queries[0], k=5)  # warm
-        lat = []
-        for q in queries:
-            t = time.perf_counter()
-            store.recall(q, k=5, include_below=True)
-            lat.append((time.perf_counter() - t) * 1000)
-        lat.sort()
-        out.append({"memories": store.count(), "fill_s": round(fill_s, 1), "recall_ms_median": round(statistics.median(lat), 1),
-                    "recall_ms_p95": round(lat[int(0.95 * len(lat)) - 1], 1)})
-    return out
+    return [{"memories": r["memories"], "fill_s": r["fill_s"], "recall_ms_median": r["p50_ms"],
+             "recall_ms_p95": r["p95_ms"]} for r in _bench(sizes, home=home)]
 
 
 def main(argv: list[str] | None = None) -> int:
