@@ -53,8 +53,8 @@ SECTIONS = ("solve", "sandbox", "stdio", "memory", "skills")
 
 
 def llmp_dir() -> Path:
-    """The LLM+P ground truth: ``TAPAS_LLMP_DIR`` or ``../shared/benchmarks/llmp`` beside the checkout."""
-    env = os.environ.get("TAPAS_LLMP_DIR")
+    """The LLM+P ground truth: ``TAPAS_LLMP_DATA`` (as ``bench llmp``) or ``../shared/benchmarks/llmp``."""
+    env = os.environ.get("TAPAS_LLMP_DATA")
     return Path(env) if env else REPO.parent / "shared" / "benchmarks" / "llmp"
 
 
@@ -132,7 +132,7 @@ def _problems(domains: list[str], limit: int | None) -> list[tuple[str, str, str
     if not root.is_dir():
         from tapas_mcp.errors import InvalidInput
 
-        raise InvalidInput(f"LLM+P ground truth not found at {root}", hint="set TAPAS_LLMP_DIR")
+        raise InvalidInput(f"LLM+P ground truth not found at {root}", hint="set TAPAS_LLMP_DATA")
     out = []
     for d in domains:
         dom = (root / d / "domain.pddl").read_text(encoding="utf-8")
@@ -578,7 +578,7 @@ def run(args: argparse.Namespace, log: Callable[[str], None]) -> dict[str, Any]:
     if any(n < 1 for n in args.memory or []):
         raise BenchError("--memory sizes must be >= 1")
     if "solve" in only and not llmp_dir().is_dir():
-        raise BenchError(f"LLM+P ground truth not found at {llmp_dir()}", hint="set TAPAS_LLMP_DIR")
+        raise BenchError(f"LLM+P ground truth not found at {llmp_dir()}", hint="set TAPAS_LLMP_DATA")
     report: dict[str, Any] = {"quick": q, "hardware": hardware(), "versions": versions(), "sections": {}, "errors": {}}
     t_all = time.perf_counter()
     plans: dict[str, Callable[[], Any]] = {
