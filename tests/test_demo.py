@@ -37,15 +37,24 @@ def test_demo_authors_solves_validates_and_executes(tmp_path, monkeypatch):
     assert "executed in the tabletop world (success)" in text
 
 
-def test_demo_in_a_temp_home_keeps_the_storyboard(tmp_path, monkeypatch):
-    for key in list(os.environ):
-        if key.startswith("TAPAS_"):
-            monkeypatch.delenv(key)
-    out = io.StringIO()
+def test_storyboard_survives_a_temporary_demo_home(tmp_path, monkeypatch):
+    """With no --home the demo's home is removed at the end: the storyboard is copied out first."""
+    from tapas_mcp.cli import build_parser
+    from tapas_mcp.cli.demo import _keep_storyboard
+
+    src = tmp_path / "home" / "storyboards" / "ws-x" / "storyboard.png"
+    src.parent.mkdir(parents=True)
+    src.write_bytes(b"\x89PNG\r\n\x1a\n...")
+    data = {"storyboard_path": str(src)}
+    assert _keep_storyboard(data, str(tmp_path / "home"), None, temporary=False) == str(src)
     target = tmp_path / "out" / "board.png"
-    assert run_demo(out=out, storyboard=str(target)) == 0
-    assert f"storyboard PNG (8 frames): {target}" in out.getvalue()
-    assert target.read_bytes().startswith(b"\x89PNG")
+    assert _keep_storyboard(data, str(tmp_path / "home"), str(target), temporary=True) == str(target)
+    assert target.read_bytes() == src.read_bytes()
+    monkeypatch.setattr("tempfile.tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    assert _keep_storyboard(data, "h", None, temporary=True) == str(tmp_path / "tmp" / "tapas-demo-storyboard.png")
+    assert _keep_storyboard({"storyboard_path": None}, "h", None, temporary=True) is None
+    assert build_parser().parse_args(["demo", "--storyboard", "x.png"]).storyboard == "x.png"
 
 
 def test_llm_mode_world_names_map_onto_the_model(tmp_path):
