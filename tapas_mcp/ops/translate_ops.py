@@ -139,6 +139,21 @@ def plan_signatures(rt: Runtime, workspace: str, plan: PlanRecord) -> ActionSign
     return {}
 
 
+def _goal_text(rt: Runtime, workspace: str, plan: PlanRecord) -> str | None:
+    """The model's goal as text for the translator (when no natural-language goal is known)."""
+    if plan.origin == "code":
+        for b in rt.store.builds(workspace, limit=5):
+            goals = ((b.build.get("summary") or {}) if b.ok else {}).get("goals")
+            if goals:
+                return "Goal conditions: " + "; ".join(map(str, goals))[:2000]
+        return None
+    version = plan.sources.get("problem_pddl")
+    art = rt.store.artifact(workspace, "problem_pddl", version) if version else None
+    text = art.text if art is not None and art.text else ""
+    i = text.lower().find("(:goal")
+    return ("Goal (PDDL): " + " ".join(text[i:i + 2000].split())) if i >= 0 else None
+
+
 def plan_digest(steps: list[PlanStep]) -> str:
     text = json.dumps([[s.action, *s.args] for s in steps], separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -205,7 +220,8 @@ def _store(rt: Runtime, workspace: str, plan_id: int, entry: dict[str, Any]) -> 
 
 
 async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = None, use_llm: bool | None = None,
-                         progress=None, services=None, task: str | None = None) -> TranslatePlanResult:
+                         progress=None, services=None, task: str | None = None,
+                         sampling_bridge: Any = None) -> TranslatePlanResult:
     """Translate the workspace's latest plan (or ``plan_id``) into numbered instructions.
 
     ``use_llm``: None -> the translator LLM when one is configured, else the template; True -> the
@@ -248,7 +264,8 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
                             "the instructions come from the deterministic template")
         else:
             try:
-                backend = MeteredBackend(services.backend("translator"), meter, agent="translator")
+                backend = MeteredBackend(services.backend("translator", sampling_bridge=sampling_bridge), meter,
+                                         agent="translator")
             except TapasError as exc:  # a misconfigured backend: say so, translate anyway
                 warnings.append(f"the translator LLM could not be set up ({exc.code}: {exc.message}); "
                                 "the instructions come from the deterministic template")
@@ -256,7 +273,7 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
         if task is None:
             from tapas_mcp.ops.llm_ops import load_memory
 
-            task = load_memory(rt, workspace).descriptions.get("goal")
+            task = load_memory(rt, workspace).descriptions.get("goal") or _goal_text(rt, workspace, plan)
         if progress is not None:
             await progress(f"translator: {len(steps)} plan steps -> instructions")
     outcome = await translate_steps(steps, actions=signatures, backend=backend, task=task,

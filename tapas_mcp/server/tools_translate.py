@@ -22,6 +22,7 @@ from tapas_mcp.ops import translate_ops
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.ops.translate_ops import TranslatePlanResult
 from tapas_mcp.server._adapter import fail, progress_for, run_tool
+from tapas_mcp.server.tools_agents import make_sampling_bridge, services_from_holder
 
 __all__ = ["TOOL_NAMES", "register"]
 
@@ -67,8 +68,6 @@ def register(mcp: Any, holder: MutableMapping[str, Any] | None = None) -> None:
         LLM when one is configured (its reply is checked: one text per step, object names kept), else
         by a deterministic template; `source` says which and `warnings` why. Cached per plan (repeated
         calls and execute_plan reuse it); also readable as tapas://workspaces/{id}/instructions."""
-        from tapas_mcp.server.tools_agents import services_from_holder
-
         try:
             rt = _rt(ctx, holder)
             services = services_from_holder(holder, rt)
@@ -78,7 +77,7 @@ def register(mcp: Any, holder: MutableMapping[str, Any] | None = None) -> None:
         return await run_tool(
             rt, "translate_plan", workspace, {"plan_id": plan_id, "use_llm": use_llm},
             lambda: translate_ops.translate_plan(rt, workspace, plan_id=plan_id, use_llm=use_llm, progress=progress,
-                                                 services=services),
+                                                 services=services, sampling_bridge=make_sampling_bridge(ctx)),
             progress=progress,
         )
 

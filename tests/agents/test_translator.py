@@ -335,6 +335,7 @@ async def test_ops_llm_when_configured_cached_per_plan_id(rt):
     res = await translate_ops.translate_plan(rt, ws, services=services)
     assert res.source == "llm" and [i.text for i in res.instructions] == texts
     assert res.usage.calls == 1 and "translator" in res.usage.agents
+    assert "Goal (PDDL): (:goal" in agents("translator").requests[0].messages[1].content
     # repeated call (e.g. execute_plan): the cache, no second LLM call
     again = await translate_ops.translate_plan(rt, ws, services=services)
     assert again.cached and again.source == "llm" and agents.calls("translator") == 1
