@@ -27,7 +27,7 @@ from pydantic import Field
 
 from tapas_mcp.agents.executor import ActionExecutor, StepRecord, WorldView
 from tapas_mcp.agents.validator import GoalCheck, Validator, Verdict, check_goal
-from tapas_mcp.errors import InvalidInput, NotFound, TapasError
+from tapas_mcp.errors import Busy, InvalidInput, NotFound, TapasError
 from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot
 from tapas_mcp.ops.models import _Out
 from tapas_mcp.ops.runtime import Runtime
@@ -160,6 +160,9 @@ class _Frames:
             self.frames.append((caption, png))
 
 
+_RUNNING: set[tuple[int, str]] = set()  # (world manager, world) with an execute_plan in progress
+
+
 async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str, world: str, *,
                        scenario: str | None = None, seed: int = 0, reset: bool = True,
                        options: dict[str, Any] | None = None, max_replans: int = 2, max_attempts: int = 2,
@@ -170,16 +173,33 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
 
     ``use_llm``: None = the executor and validator use an LLM when one is configured, False =
     deterministic mapper and fact check only, True = require an LLM. ``after_step`` (tests, demos)
-    is awaited after every step, e.g. to disturb the world.
+    is awaited after every step, e.g. to disturb the world. One execution per world at a time: a
+    second call while one runs answers ``busy`` (their skills would interleave in the same world).
     """
+    _check_args(world, seed, max_replans, max_attempts)
+    rt.store.get(workspace)  # NotFound for an unknown workspace
+    plan_rec = _plan_record(rt, workspace)
+    key = (id(world_manager), world)
+    if key in _RUNNING:
+        raise Busy(f"another execute_plan is running in the {world} world", hint="retry when it has finished")
+    _RUNNING.add(key)
+    try:
+        return await _execute(rt, world_manager, workspace, world, plan_rec, scenario=scenario, seed=seed, reset=reset,
+                              options=options, max_replans=max_replans, max_attempts=max_attempts,
+                              storyboard=storyboard, use_llm=use_llm, progress=progress, services=services,
+                              max_turns=max_turns, after_step=after_step)
+    finally:
+        _RUNNING.discard(key)
+
+
+async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, plan_rec: Any, *, scenario: str | None,
+                   seed: int, reset: bool, options: dict[str, Any] | None, max_replans: int, max_attempts: int,
+                   storyboard: bool, use_llm: bool | None, progress: ProgressFn | None, services: Any,
+                   max_turns: int, after_step: AfterStep | None) -> ExecutionResult:
     from tapas_mcp.ops import replan as replan_ops
     from tapas_mcp.ops import translate_ops
 
     started = time.perf_counter()
-    _check_args(world, seed, max_replans, max_attempts)
-    rt.store.get(workspace)  # NotFound for an unknown workspace
-    plan_rec = _plan_record(rt, workspace)
-    wm = world_manager
 
     async def say(msg: str) -> None:
         log.info("execute_plan[%s]: %s", workspace, msg)

@@ -16,7 +16,7 @@ from mcp import Client
 from mcp.server import MCPServer
 
 from tapas_mcp.config import load_settings
-from tapas_mcp.errors import InvalidInput, NotFound
+from tapas_mcp.errors import Busy, InvalidInput, NotFound
 from tapas_mcp.llm import ScriptedBackend, tool_reply
 from tapas_mcp.ops import execution_ops, planning_ops
 from tapas_mcp.ops.llm_ops import LLMServices, attach_services
@@ -279,3 +279,18 @@ async def test_block_knocked_off_the_table_is_critical(rt, wm):
     assert "(on-floor green)" in res.final_facts
     assert res.status == "critical" and res.verdict.verdict == "critical"
     assert "user" in res.message and res.attempts == 1
+
+
+async def test_one_execution_per_world_at_a_time(rt, wm):
+    ws = await solved(rt, MOVES_DOMAIN, SIZES_PROBLEM)
+    seen = []
+
+    async def second(rec) -> None:  # while the first execution runs, a second one in the same world
+        if not seen:
+            with pytest.raises(Busy) as ei:
+                await execution_ops.execute_plan(rt, wm, ws, "tabletop", use_llm=False)
+            seen.append(ei.value.code)
+
+    res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", use_llm=False,
+                                           storyboard=False, after_step=second)
+    assert seen == ["busy"] and res.status == "success"
