@@ -266,3 +266,26 @@ def test_bad_options_are_clear_errors(tmp_path, capsys):
     assert "bench script is a JSON object" in capsys.readouterr().err
     assert adapt.main(["--sets", "bw_colour", "--problems", "9"]) == 2
     assert "has no problem p09" in capsys.readouterr().err
+
+
+@pytest.mark.anyio
+async def test_elicit_mode_answers_inside_the_call(rt):
+    s = BY_NAME["grippers_battery"]
+    ws, _ = rt.store.ensure(None)
+    svc = adapt._scripted_services(_book(asks=True), {ws.id: ("grippers_battery", "p01")})
+    rec = await adapt.run_problem(rt, svc, s, s.problems[0], workspace=ws.id, answer_mode="elicit")
+    assert rec["rounds"] == 0 and rec["facts_asked"] == {"battery_robot1": True} and not rec["assumed"]
+    assert rec["success"] is True, rec
+
+
+def test_no_llm_configured_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    import os
+
+    for k in list(os.environ):
+        if k.startswith("TAPAS_LLM_"):
+            monkeypatch.delenv(k)
+    monkeypatch.setenv("TAPAS_CONFIG", str(tmp_path / "none.toml"))
+    assert adapt.main(["--sets", "bw_colour", "--problems", "1", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "no LLM is configured" in err and "--scripted" in err
+    assert not (tmp_path / "o").exists()
