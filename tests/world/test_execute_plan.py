@@ -16,7 +16,7 @@ from mcp import Client
 from mcp.server import MCPServer
 
 from tapas_mcp.config import load_settings
-from tapas_mcp.errors import Busy, InvalidInput, NotFound
+from tapas_mcp.errors import Busy, InvalidInput, NotFound, TapasError
 from tapas_mcp.llm import ScriptedBackend, tool_reply
 from tapas_mcp.ops import execution_ops, planning_ops
 from tapas_mcp.ops.llm_ops import LLMServices, attach_services
@@ -232,6 +232,9 @@ async def test_bad_input_is_a_structured_error(rt, wm):
     with pytest.raises(InvalidInput) as ei:
         await execution_ops.execute_plan(rt, wm, out.workspace, "tabletop", use_llm=False)
     assert ei.value.code == "plan_not_solved"
+    with pytest.raises(TapasError) as ei:  # an LLM required but none configured
+        await execution_ops.execute_plan(rt, wm, ws, "tabletop", use_llm=True, services=LLMServices(env={}))
+    assert ei.value.code == "llm_not_configured"
 
 
 async def test_world_crash_mid_plan_reports_what_was_executed(rt, wm):
