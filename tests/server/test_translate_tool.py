@@ -24,12 +24,12 @@ def anyio_backend():
     return "asyncio"
 
 
-async def _solved_tower(client, demo_code) -> tuple[str, dict]:
+async def _solved_tower(client, demo_code, *, debug: bool = True) -> tuple[str, dict]:
     ws = data(await client.call_tool("generate_domain", {"code": demo_code["domain"]}))["workspace"]
     for stage in ("initial_state", "goal"):
         r = data(await client.call_tool(f"generate_{stage}", {"workspace": ws, "code": demo_code[stage]}))
         assert r["accepted"], r
-    s = data(await client.call_tool("solve", {"workspace": ws}))
+    s = data(await client.call_tool("solve", {"workspace": ws, "debug": debug}))
     assert s["result"]["status"] == "solved", s
     return ws, s
 
@@ -117,3 +117,32 @@ async def test_scripted_translator_llm_then_unreachable_llm_falls_back(settings,
         out = data(res)
         assert not res.is_error and out["plan_id"] == s2["plan_id"] and out["source"] == "template"
         assert "llm_unavailable" in out["warnings"][0] and out["usage"]["errors"] == 1
+
+
+async def test_sampling_provider_translates_with_the_clients_model_and_falls_back_without_it(settings, demo_code):
+    from mcp_types import CreateMessageResult, TextContent
+
+    from tapas_mcp.ops.llm_ops import LLMServices
+
+    asked: list[str] = []
+
+    async def sample(context, params):  # the client's "model": improves the drafts it is shown
+        asked.append(params.system_prompt or "")
+        user = params.messages[-1].content.text
+        texts = [{"index": int(ln.split(".")[0]), "text": "Please " + ln.split("draft: ")[1].lower()}
+                 for ln in user.splitlines() if ln[:1].isdigit() and "draft:" in ln]
+        return CreateMessageResult(role="assistant", content=TextContent(type="text", text=json.dumps(texts)),
+                                   model="client-llm")
+
+    mcp = build_server(settings)
+    register(mcp, {"llm_services": LLMServices(env={"TAPAS_LLM_PROVIDER": "sampling"})})
+    async with Client(mcp, mode="legacy", sampling_callback=sample) as client:
+        ws, s = await _solved_tower(client, demo_code, debug=False)
+        out = data(await client.call_tool("translate_plan", {"workspace": ws}))
+        assert out["source"] == "llm" and len(asked) == 1 and "Plan Translator" in asked[0]
+        assert out["instructions"][0]["text"] == "Please " + _expected(s["result"]["plan"][0]).lower()
+    async with Client(mcp) as client:  # 2026-07-28 connection: no back-channel -> template, not an error
+        ws2, _ = await _solved_tower(client, demo_code, debug=False)
+        res = await client.call_tool("translate_plan", {"workspace": ws2})
+        out = data(res)
+        assert not res.is_error and out["source"] == "template" and "llm_unavailable" in out["warnings"][0]
