@@ -305,9 +305,13 @@ def _q(obj: Any) -> list[Any]:
 
 
 async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_mode: str = "answers",
-                      max_rounds: int = 4, gt: GroundTruth | None = None, workspace: str | None = None) -> dict[str, Any]:
+                      max_rounds: int = 4, gt: GroundTruth | None = None, workspace: str | None = None,
+                      record_timeout_s: float | None = None) -> dict[str, Any]:
     """One problem through plan_task with the simulated user; a JSON-able record. ``workspace``:
-    an existing empty workspace to use (the scripted backend keys its replies by workspace)."""
+    an existing empty workspace to use (the scripted backend keys its replies by workspace);
+    ``record_timeout_s``: wall-clock budget for the whole problem (category ``timeout``)."""
+    import anyio
+
     from tapas_mcp.ops import llm_ops, planning_ops
 
     gt = gt or GroundTruth.load(aset, p)
@@ -326,7 +330,8 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
     async def elicit(message: str, questions: list[Any]) -> dict[str, Any]:
         return user.answer(questions)
 
-    try:
+    async def drive() -> None:
+        nonlocal res, ws, calls, tokens, rounds
         res = await llm_ops.plan_task(rt, aset.domain_nl, p.initial_state_nl, p.task_nl, workspace=workspace,
                                       services=services, elicit=elicit if answer_mode == "elicit" else None)
         ws = res.workspace
@@ -339,6 +344,14 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
             calls += res.llm_usage.calls
             tokens += res.llm_usage.total_tokens
             _keep(res)
+
+    ws = workspace
+    try:
+        with anyio.fail_after(record_timeout_s):
+            await drive()
+    except TimeoutError:
+        rec.update(category="timeout", reason=f"no result within {record_timeout_s:g} s")
+        res = None
     except TapasError as exc:
         rec.update(category="llm_error" if exc.code.startswith("llm") else "formulation_error",
                    reason=f"{exc.code}: {exc.message}"[:500])
@@ -346,6 +359,10 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
         usage = (exc.details or {}).get("llm_usage") or {}
         calls += int(usage.get("calls") or 0)
         tokens += int(usage.get("total_tokens") or 0)
+        res = None
+    except Exception as exc:  # noqa: BLE001 - one broken problem is a record, not the end of the run
+        rec.update(category="error", reason=f"{type(exc).__name__}: {exc}"[:500])
+        res = None
     rec.update(workspace=ws, rounds=rounds, llm_calls=calls, tokens=tokens, adaptations=adaptations)
     if res is not None and "category" not in rec:
         rec["status"] = res.status
@@ -433,7 +450,8 @@ def render_markdown(rows: list[dict[str, Any]], meta: Mapping[str, Any]) -> str:
         fails = ", ".join(f"{k} {v}" for k, v in sorted(r["categories"].items()) if k != "valid") or "-"
         paper = f"{r['paper_pct']:.0f}%" if r["paper_pct"] is not None else "-"
         lines.append(f"| {r['config']} | {r['domain']} | {r['constraint']} | {paper} | {r['success_pct']:.0f}% "
-                     f"({r['success']}/{r['runs']}) | {r['runs']} | {r['asked_all']} | {r['assumed']} | {fails} |")
+                     f"({r['success']}/{r['runs']}) | {r['runs']} | {r['asked_all']} | {r['assumed']} | "
+                     f"{r['success_without_assuming']} | {fails} |")
     lines += ["", f"Paper figures: {PAPER_SOURCE}.", "",
               ("Success: the plan, mapped onto the ground-truth model (action and object names normalised, "
               "arguments fitted by type), is valid there, numeric constraints included (UP "
@@ -465,6 +483,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--home", help="TAPAS home for the runs (default: a fresh temporary directory)")
     ap.add_argument("--out", default="bench-out/adapt", help="output directory (records/, results.json, report.md)")
     ap.add_argument("--fresh", action="store_true", help="recompute records already in --out")
+    ap.add_argument("--record-timeout", type=float, default=1800.0,
+                    help="wall-clock budget per problem in seconds (then category timeout; default 1800)")
     ap.add_argument("--check-data", action="store_true",
                     help="no LLM: solve every ground-truth problem with our planners and validate the plans")
     return ap
@@ -545,6 +565,8 @@ def main(argv: list[str] | None = None) -> int:
         chosen = _select(sets, parse_int_list(args.problems, lo=1, hi=99, what="problem"))
         if args.repetitions < 1:
             raise BenchError("--repetitions must be >= 1")
+        if args.record_timeout <= 0:
+            raise BenchError("--record-timeout must be > 0")
         configs, book = _configs(args)
         return asyncio.run(_run(args, sets, chosen, configs, book))
     except BenchError as exc:
@@ -601,7 +623,8 @@ async def _run(args, sets, chosen, configs, book) -> int:
                                         else LLMServices(None, env=c.env()))
                 info, _ = rt.store.ensure(None)
                 paths[info.id] = (s.name, p.id)
-                rec = await run_problem(rt, services[c.name], s, p, answer_mode=args.answer_mode, workspace=info.id)
+                rec = await run_problem(rt, services[c.name], s, p, answer_mode=args.answer_mode, workspace=info.id,
+                                        record_timeout_s=args.record_timeout)
                 rec.update(config=c.name, config_describe=describe[c.name], scripted=c.scripted, rep=rep,
                            finished_at=time.time())
                 cache.put(rec, *key)

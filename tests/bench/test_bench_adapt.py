@@ -289,3 +289,25 @@ def test_no_llm_configured_is_a_clear_error(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     assert "no LLM is configured" in err and "--scripted" in err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.anyio
+async def test_record_timeout_and_llm_errors_become_records(rt):
+    import anyio
+
+    from tapas_mcp.bench._common import ScriptBook
+    from tapas_mcp.llm import ScriptedBackend
+    from tapas_mcp.ops.llm_ops import LLMServices
+
+    async def slow(request):
+        await anyio.sleep(30)
+        return "never"
+
+    s = BY_NAME["floortile_battery"]
+    rec = await adapt.run_problem(rt, LLMServices(lambda a: ScriptedBackend(slow), env={}), s, s.problems[0],
+                                  record_timeout_s=0.5)
+    assert rec["category"] == "timeout" and rec["success"] is False and rec["assumed"] is False
+    ws, _ = rt.store.ensure(None)
+    book = ScriptBook({"*": {"domain_generator": {"raise": "llm_unavailable", "message": "provider down"}}})
+    rec = await adapt.run_problem(rt, adapt._scripted_services(book, {}), s, s.problems[0], workspace=ws.id)
+    assert rec["category"] == "llm_error" and "provider down" in rec["reason"]
