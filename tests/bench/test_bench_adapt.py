@@ -233,8 +233,8 @@ async def test_scripted_agent_that_assumes_is_counted(rt):
 
 
 def test_cli_scripted_run_asks_gets_answers_and_reports(tmp_path, capsys):
-    script = tmp_path / "script.json"
-    script.write_text(json.dumps({"grippers_battery": {"p01": _script(asks=True)}}))
+    script = adapt.DATA_DIR / "smoke_script.json"  # the shipped smoke script is the asking scenario
+    assert json.loads(script.read_text())["grippers_battery"]["p01"] == _script(asks=True)
     out = tmp_path / "out"
     rc = adapt.main(["--sets", "grippers_battery", "--problems", "1", "--scripted", str(script), "--out", str(out),
                      "--home", str(tmp_path / "home")])
