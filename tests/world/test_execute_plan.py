@@ -104,6 +104,7 @@ def rt(tmp_path_factory):
 
 
 async def solved(rt, domain: str, problem: str) -> str:
+    """A new workspace with a solved plan (a new workspace per test: re-planning records plans in it)."""
     out = await planning_ops.solve(rt, domain_pddl=domain, problem_pddl=problem)
     assert out.result.status == "solved", out.result
     return out.workspace
@@ -152,7 +153,7 @@ async def test_knocked_over_tower_triggers_replanning(rt, wm):
             knocked.append(await anyio.to_thread.run_sync(lambda: wm.disturb("tabletop", "green", [0, 0.8, 0])))
 
     res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", seed=0, use_llm=False,
-                                           after_step=knock)
+                                           after_step=knock, storyboard=False)
     assert knocked and "(on green blue)" not in knocked[0].facts
     assert res.replans, "the knocked-over tower must trigger re-planning"
     assert res.replans[0].status == "solved" and res.replans[0].plan_id is not None
@@ -181,7 +182,7 @@ async def test_validator_llm_success_is_overruled_by_the_facts(rt, wm):
         await anyio.to_thread.run_sync(lambda: wm.disturb("tabletop", "green", [0, 0.8, 0]))
 
     res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", seed=0, max_replans=0,
-                                           services=services, after_step=knock)
+                                           services=services, after_step=knock, storyboard=False)
     assert res.mapper == "llm" and res.steps[0].status == "done"
     assert res.steps[0].thoughts[0].startswith("put_block_onto means")
     assert res.verdict.llm_verdict == "success" and res.verdict.overruled
@@ -244,7 +245,8 @@ async def test_world_crash_mid_plan_reports_what_was_executed(rt, wm):
         await anyio.to_thread.run_sync(lambda: wm.request("tabletop", "_crash"))
 
     with pytest.raises(WorldError) as ei:
-        await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", use_llm=False, after_step=crash)
+        await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", use_llm=False, after_step=crash,
+                                         storyboard=False)
     assert ei.value.code == "world_crashed"
     assert ei.value.details["steps_executed"] == 1 and ei.value.details["executed"] == [
         "put_block_onto(green_block, blue_block): done"]
