@@ -198,6 +198,18 @@ async def bench_solve(domains: list[str], limit: int | None, *, transport: str =
                              "direct_s": round(dt, 4), "direct_status": dstatus})
                 log(f"  solve [{i}/{len(cases)}] {dname} {pname}: mcp {mt:.3f} s ({r.get('status')}, {planner}) "
                     f"direct {dt:.3f} s ({dstatus})")
+    return summarise_solve(rows, transport)
+
+
+def summarise_solve(rows: list[dict[str, Any]], transport: str) -> dict[str, Any]:
+    """Figures of the solve section from its per-problem rows (problems solved by both paths).
+
+    The overhead is also split by which planner won inside the server: when the portfolio's second
+    configuration won, the MCP time includes the stagger (the first choice ran alone for
+    ``PORTFOLIO_STAGGER_S`` before the second started), which the direct call of the winner skips.
+    """
+    from tapas_mcp.planning.api import PORTFOLIO_SECOND, PORTFOLIO_STAGGER_S
+
     both = [r for r in rows if r["mcp_status"] == "solved" and r["direct_status"] == "solved"]
     m = [r["mcp_s"] for r in both]
     d = [r["direct_s"] for r in both]
@@ -208,6 +220,11 @@ async def bench_solve(domains: list[str], limit: int | None, *, transport: str =
         per_domain[dn] = {"problems": sum(r["domain"] == dn for r in rows), "solved_both": len(mine),
                           "mcp_total_s": round(sum(r["mcp_s"] for r in mine), 2),
                           "direct_total_s": round(sum(r["direct_s"] for r in mine), 2)}
+
+    def split(pred) -> dict[str, Any]:
+        o = [r["mcp_s"] - r["direct_s"] for r in both if pred(r)]
+        return {"n": len(o), "p50_ms": round(pct(o, .5) * 1e3, 1), "p95_ms": round(pct(o, .95) * 1e3, 1)}
+
     return {
         "transport": transport, "problems": len(rows), "solved_both": len(both),
         "mcp_solved": sum(r["mcp_status"] == "solved" for r in rows),
@@ -217,6 +234,9 @@ async def bench_solve(domains: list[str], limit: int | None, *, transport: str =
         "direct": {"p50_s": round(pct(d, .5), 4), "p95_s": round(pct(d, .95), 4), "total_s": round(sum(d), 2)},
         "overhead": {"p50_ms": round(pct(over, .5) * 1e3, 1), "p95_ms": round(pct(over, .95) * 1e3, 1),
                      "mean_ms": round(statistics.mean(over) * 1e3, 1) if over else 0.0},
+        "overhead_first_choice": split(lambda r: r["planner"] != PORTFOLIO_SECOND),
+        "overhead_portfolio_second": {**split(lambda r: r["planner"] == PORTFOLIO_SECOND),
+                                      "planner": PORTFOLIO_SECOND, "stagger_s": PORTFOLIO_STAGGER_S},
         "ratio_of_medians": _ratio(pct(m, .5), pct(d, .5)), "ratio_of_totals": _ratio(sum(m), sum(d)),
         "per_domain": per_domain, "rows": rows,
     }
@@ -449,6 +469,11 @@ def _lines(report: dict[str, Any]) -> list[str]:
                 (f"  overhead p50 {x['overhead']['p50_ms']:.0f} ms  p95 {x['overhead']['p95_ms']:.0f} ms  "
                 f"mean {x['overhead']['mean_ms']:.0f} ms;  ratio of medians {x['ratio_of_medians']}x, "
                 f"of totals {x['ratio_of_totals']}x")]
+        if "overhead_first_choice" in x:
+            a, b = x["overhead_first_choice"], x["overhead_portfolio_second"]
+            out.append(f"  overhead where the first choice won (n={a['n']}): p50 {a['p50_ms']:.0f} ms p95 "
+                       f"{a['p95_ms']:.0f} ms; where {b['planner']} won after the {b['stagger_s']:g} s stagger "
+                       f"(n={b['n']}): p50 {b['p50_ms']:.0f} ms p95 {b['p95_ms']:.0f} ms")
         for dn, dd in x["per_domain"].items():
             out.append(f"    {dn:12s} {dd['solved_both']}/{dd['problems']}  mcp {dd['mcp_total_s']:.1f} s  "
                        f"direct {dd['direct_total_s']:.1f} s")
