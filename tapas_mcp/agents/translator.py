@@ -414,16 +414,16 @@ def template_instruction(step: PlanStep, signature: Sequence[tuple[str, str]] | 
     # an argument whose type noun is a word of the action's name goes right there
     # (pour-shot-to-clean-shaker(shot4, ..., shaker1) -> "Pour shot4 to clean shaker1")
     verb_out = list(verb_words)
-    placed: set[int] = set()
+    placed: dict[int, int] = {}  # param position -> word position in the name
     for i, _n, t, a in kept:
-        if role.get(i) in ("subject", "from", "to", "with") or i in placed:
+        if role.get(i) in ("subject", "from", "to", "with"):
             continue
         tw = " ".join(_words(t))
         if tw and tw in verb_out[1:]:
-            verb_out[verb_out.index(tw, 1)] = _noun_phrase(t, a)
-            placed.add(i)
-    if direct is not None and direct not in placed and 1 in {verb_out.index(_noun_phrase(params[j][1], params[j][2]))
-                                                              for j in placed}:
+            pos = verb_out.index(tw, 1)
+            verb_out[pos] = _noun_phrase(t, a)
+            placed[i] = pos
+    if direct is not None and direct not in placed and 1 in placed.values():
         role[direct] = "()"  # the name's own object took the direct object's place
         direct = None
 

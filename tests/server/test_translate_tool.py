@@ -1,6 +1,7 @@
 """translate_plan over a real in-process MCP client: the demo's colour tower (client-authored code,
-solved by the numeric planner) -> instructions from the template, then from a scripted translator
-LLM (good and bad replies), the instructions resource, and structured errors."""
+solved by the numeric planner) -> instructions from the template; a PDDL blocksworld with a scripted
+translator LLM (good reply, LLM down) and with the MCP sampling provider; the instructions
+resource, and structured errors."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from tapas_mcp.server import build_server
 from tapas_mcp.server.tools_agents import register
 from tests.agents.conftest import Agents
 from tests.server.conftest import data
+from tests.server.test_tools import BW_DOMAIN, BW_PROBLEM
 
 pytestmark = pytest.mark.anyio
 
@@ -24,20 +26,27 @@ def anyio_backend():
     return "asyncio"
 
 
-async def _solved_tower(client, demo_code, *, debug: bool = True) -> tuple[str, dict]:
+async def _solved_tower(client, demo_code) -> tuple[str, dict]:
     ws = data(await client.call_tool("generate_domain", {"code": demo_code["domain"]}))["workspace"]
     for stage in ("initial_state", "goal"):
         r = data(await client.call_tool(f"generate_{stage}", {"workspace": ws, "code": demo_code[stage]}))
         assert r["accepted"], r
-    s = data(await client.call_tool("solve", {"workspace": ws, "debug": debug}))
+    s = data(await client.call_tool("solve", {"workspace": ws}))
     assert s["result"]["status"] == "solved", s
     return ws, s
 
 
+async def _solved_bw(client) -> tuple[str, dict]:
+    """A small PDDL blocksworld (Fast Downward: quicker than the tower's numeric planner)."""
+    s = data(await client.call_tool("solve", {"domain_pddl": BW_DOMAIN, "problem_pddl": BW_PROBLEM}))
+    assert s["result"]["status"] == "solved", s
+    return s["workspace"], s
+
+
 def _expected(step: dict) -> str:
     a, args = step["action"], step["args"]
-    return {"pick_up": "Pick up {0}.", "put_down": "Put down {0}.", "stack": "Stack {0} on {1}.",
-            "unstack": "Unstack {0} from {1}."}[a].format(*args)
+    return {"pick_up": "Pick up {0}.", "pick-up": "Pick up {0}.", "put_down": "Put down {0}.",
+            "stack": "Stack {0} on {1}.", "unstack": "Unstack {0} from {1}."}[a].format(*args)
 
 
 async def test_tool_schema_and_template_translation_of_the_colour_tower(server, demo_code):
@@ -84,7 +93,7 @@ async def test_structured_errors(server):
             await client.read_resource(f"tapas://workspaces/{ws}/instructions")
 
 
-async def test_scripted_translator_llm_then_unreachable_llm_falls_back(settings, demo_code):
+async def test_scripted_translator_llm_then_unreachable_llm_falls_back(settings):
     down = {"now": False}
 
     def reply(request):  # one text per step, built from the drafts the prompt lists
@@ -99,7 +108,7 @@ async def test_scripted_translator_llm_then_unreachable_llm_falls_back(settings,
     mcp = build_server(settings)
     register(mcp, {"llm_backend_factory": agents})
     async with Client(mcp) as client:
-        ws, s = await _solved_tower(client, demo_code)
+        ws, s = await _solved_bw(client)
         out = data(await client.call_tool("translate_plan", {"workspace": ws}))
         assert out["source"] == "llm" and out["warnings"] == [] and out["usage"]["calls"] == 1
         assert [i["text"] for i in out["instructions"]] == [
@@ -119,7 +128,7 @@ async def test_scripted_translator_llm_then_unreachable_llm_falls_back(settings,
         assert "llm_unavailable" in out["warnings"][0] and out["usage"]["errors"] == 1
 
 
-async def test_sampling_provider_translates_with_the_clients_model_and_falls_back_without_it(settings, demo_code):
+async def test_sampling_provider_translates_with_the_clients_model_and_falls_back_without_it(settings):
     from mcp_types import CreateMessageResult, TextContent
 
     from tapas_mcp.ops.llm_ops import LLMServices
@@ -137,12 +146,12 @@ async def test_sampling_provider_translates_with_the_clients_model_and_falls_bac
     mcp = build_server(settings)
     register(mcp, {"llm_services": LLMServices(env={"TAPAS_LLM_PROVIDER": "sampling"})})
     async with Client(mcp, mode="legacy", sampling_callback=sample) as client:
-        ws, s = await _solved_tower(client, demo_code, debug=False)
+        ws, s = await _solved_bw(client)
         out = data(await client.call_tool("translate_plan", {"workspace": ws}))
         assert out["source"] == "llm" and len(asked) == 1 and "Plan Translator" in asked[0]
         assert out["instructions"][0]["text"] == "Please " + _expected(s["result"]["plan"][0]).lower()
     async with Client(mcp) as client:  # 2026-07-28 connection: no back-channel -> template, not an error
-        ws2, _ = await _solved_tower(client, demo_code, debug=False)
+        ws2, _ = await _solved_bw(client)
         res = await client.call_tool("translate_plan", {"workspace": ws2})
         out = data(res)
         assert not res.is_error and out["source"] == "template" and "llm_unavailable" in out["warnings"][0]
