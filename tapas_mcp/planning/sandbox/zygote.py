@@ -321,6 +321,15 @@ class _Zygote:
         exited = False
         open_fds = {result_r, cap_r}
         exited_at = 0.0
+        # frames that arrived together with the job are already buffered and select() will not report
+        # them: a cancel sent right behind the job (a call cancelled while it waited for a worker) would
+        # otherwise be lost and the job would hold this worker until its wall-clock limit
+        while (m := self.reader.pop()) is not None:
+            if m.get("op") == "cancel" and m.get("id") == jid:
+                status = "cancelled"
+                self._kill_group(pid)
+            elif m.get("op") != "cancel":
+                self.pending.append(m)
         try:
             while True:
                 if exited and not open_fds:
