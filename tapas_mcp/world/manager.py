@@ -149,6 +149,12 @@ class WorldManager:
         """Send one request to ``world`` (starting it if needed) and return its result payload."""
         if world not in WORLDS:
             raise InvalidInput(f"unknown world {world!r}", hint=f"worlds: {', '.join(WORLDS)}")
+        try:  # free-form arguments come back in the result: a lone surrogate would make it unserialisable
+            json.dumps(fields, ensure_ascii=False, allow_nan=False).encode("utf-8")
+        except (UnicodeEncodeError, ValueError) as exc:
+            raise InvalidInput(f"the {op} request contains text that is not valid Unicode or a non-finite number",
+                               hint="send UTF-8 text without lone surrogates and finite numbers",
+                               details={"problem": type(exc).__name__}) from None
         with self._locks[world]:
             child = self._child(world)
             return self._send(world, child, {"op": op, **fields}, timeout_s or self.timeout_s)
