@@ -139,6 +139,16 @@ def plan_signatures(rt: Runtime, workspace: str, plan: PlanRecord) -> ActionSign
     return {}
 
 
+def _stale(rt: Runtime, workspace: str, plan: PlanRecord) -> list[str]:
+    """A warning when the model changed after ``plan`` was computed (the plan may no longer fit)."""
+    now = rt.store.current_versions(workspace)
+    changed = [f"{k} v{v} -> v{now[k]}" for k, v in sorted(plan.sources.items()) if k in now and now[k] != v]
+    if not changed:
+        return []
+    return [(f"plan {plan.id} was computed from an older model ({', '.join(changed)}): "
+            "call solve for a plan of the current model")]
+
+
 def _goal_text(rt: Runtime, workspace: str, plan: PlanRecord) -> str | None:
     """The model's goal as text for the translator (when no natural-language goal is known)."""
     if plan.origin == "code":
@@ -247,10 +257,11 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
             source, instructions, old_warnings = cached
             return TranslatePlanResult(
                 workspace=workspace, plan_id=plan.id, source=source, instructions=instructions,
-                warnings=old_warnings, cached=True, markdown=render_markdown(instructions), resources=resources)
+                warnings=_stale(rt, workspace, plan) + [w for w in old_warnings if not w.startswith("plan ")],
+                cached=True, markdown=render_markdown(instructions), resources=resources)
 
     signatures = plan_signatures(rt, workspace, plan)
-    warnings: list[str] = []
+    warnings: list[str] = _stale(rt, workspace, plan)
     if not signatures:
         warnings.append("no action signatures found for the plan's model: the template uses the plain "
                         "'Action a, b' form")

@@ -432,3 +432,11 @@ def test_template_property_every_kept_argument_is_in_the_sentence(action, params
     for (_n, t, a) in params:
         if not tr.is_internal(_n, t, a):
             assert _mentions(ins.text, a) or a in ins.text, (action, params, ins.text)
+
+
+async def test_a_plan_of_an_older_model_is_translated_with_a_warning(rt):
+    ws, pid, _ = await _pddl_ws(rt, "blocksworld", 2)
+    rt.store.commit(ws, "problem_pddl", _problem("blocksworld", 3), author="client", reason="another problem")
+    res = await translate_ops.translate_plan(rt, ws, services=_no_llm())
+    assert res.plan_id == pid and "older model (problem_pddl v1 -> v2)" in res.warnings[0]
+    assert "call solve" in res.warnings[0]
