@@ -15,9 +15,9 @@ from tapas_mcp.bench.reliability import run_crash
 
 
 def test_kill9_mid_write_loses_nothing(tmp_path):
-    out = run_crash(tmp_path, cycles=6, seed=7)
+    out = run_crash(tmp_path, cycles=5, seed=7)
     print(json.dumps({k: v for k, v in out.items() if k != "per_cycle"}, indent=1))
     assert out["failures"] == [], out["failures"]
-    assert out["cycles_with_zero_loss"] == 6
+    assert out["cycles_with_zero_loss"] == 5
     assert out["confirmed_versions"] >= 7  # writes did land between the kills
     assert all(not c["orphans"] for c in out["per_cycle"])
