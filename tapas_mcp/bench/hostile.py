@@ -542,7 +542,7 @@ def hostile_value(rng: random.Random, depth: int = 0) -> Any:
         return {hostile_value_key(rng): hostile_value(rng, depth + 1) for _ in range(rng.randrange(0, 4))}
     if r < 0.87:
         nest: Any = 0
-        for _ in range(rng.choice([50, 500, 5000])):
+        for _ in range(rng.choice([20, 60, 150])):  # the MCP client refuses to serialise ~250+ levels
             nest = [nest]
         return nest
     return rng.choice(["", " ", "auto", "tabletop", "kitchen", "pick", "domain", "(define (domain d))"])
@@ -665,13 +665,20 @@ def workspace_integrity(db_path: str | os.PathLike[str]) -> list[str]:
 
 
 async def _fuzz_session(client, tools: list, n_cases: int, rng: random.Random, skip: set[str]) -> dict:
+    import pydantic_core
+
     bad: list[dict] = []
     per_tool: dict[str, int] = {}
-    errors = 0
+    errors = unsendable = 0
     names = [t for t in tools if t.name not in skip]
     for i in range(n_cases):
         tool = names[i % len(names)]
         args = random_arguments(tool.input_schema, rng)
+        try:  # what the MCP client itself cannot serialise (lone surrogates in keys, >~250 levels) never leaves it
+            pydantic_core.to_jsonable_python(args)
+        except (ValueError, UnicodeError, RecursionError):
+            unsendable += 1
+            continue
         try:
             res = await client.call_tool(tool.name, args)
         except Exception as exc:  # noqa: BLE001 - a protocol-level failure is a finding
@@ -683,11 +690,24 @@ async def _fuzz_session(client, tools: list, n_cases: int, rng: random.Random, s
         problem = check_tool_result(res)
         if problem:
             bad.append({"tool": tool.name, "problem": problem, "args": _short(args)})
-    return {"per_tool": per_tool, "errors": errors, "bad": bad}
+    return {"per_tool": per_tool, "errors": errors, "unsendable": unsendable, "bad": bad}
+
+
+def _has_surrogate(value: Any) -> bool:
+    try:
+        json.dumps(value, ensure_ascii=False, default=repr).encode("utf-8")
+    except UnicodeEncodeError:
+        return True
+    except (ValueError, RecursionError):
+        return False
+    return False
 
 
 def _short(value: Any) -> str:
-    return json.dumps(value, default=repr, ensure_ascii=True)[:300]
+    try:
+        return json.dumps(value, default=repr, ensure_ascii=True)[:300]
+    except (ValueError, RecursionError):
+        return repr(value)[:300]
 
 
 def run_fuzz(n_cases: int, *, seed: int = 0, stdio_cases: int = 0, skip: Iterable[str] = (),
@@ -727,13 +747,15 @@ def run_fuzz(n_cases: int, *, seed: int = 0, stdio_cases: int = 0, skip: Iterabl
         shutil.rmtree(tmp, ignore_errors=True)
     inproc = out["in_process"]
     out["cases"] = sum(inproc["per_tool"].values()) + len([b for b in inproc["bad"] if "args" in b])
+    out["cases_stdio"] = (out.get("stdio") or {}).get("cases", 0)
     out["bad"] = len(inproc["bad"]) + len((out.get("stdio") or {}).get("bad", []))
     out["elapsed_s"] = round(time.perf_counter() - started, 2)
     return out
 
 
 def fuzz_stdio(n_cases: int, *, seed: int = 0, home: str | os.PathLike[str] | None = None,
-               skip: Iterable[str] = (), timeout_s: float = 120.0) -> dict:
+               skip: Iterable[str] = (), timeout_s: float = 120.0, lone_wait_s: float = 5.0,
+               probe_lone_surrogate: bool = False) -> dict:
     """Fuzz a real ``python -m tapas_mcp`` over stdio with raw JSON-RPC lines: ``n_cases`` tool calls
     with random arguments (serialised with ``allow_nan``: NaN/Infinity literals, lone surrogates as
     escapes) plus a few malformed lines. Every answer must be a JSON-RPC response; tool calls answer a
@@ -759,10 +781,10 @@ def fuzz_stdio(n_cases: int, *, seed: int = 0, home: str | os.PathLike[str] | No
         proc.stdin.write(line.encode("utf-8", "surrogatepass") + b"\n")
         proc.stdin.flush()
 
-    def wait_for(want_id: int) -> dict | None:
+    def wait_for(want_id: int, limit_s: float = timeout_s) -> dict | None:
         import select
 
-        deadline = time.monotonic() + timeout_s
+        deadline = time.monotonic() + limit_s
         while time.monotonic() < deadline:
             while b"\n" in buf:
                 i = buf.index(b"\n")
@@ -784,7 +806,8 @@ def fuzz_stdio(n_cases: int, *, seed: int = 0, home: str | os.PathLike[str] | No
                 buf.extend(chunk)
         return None
 
-    calls = 0
+    calls = dropped = 0
+    alive = False
     try:
         send(json.dumps({"jsonrpc": "2.0", "id": 1, "method": "initialize", "params": {
             "protocolVersion": "2025-11-25", "capabilities": {}, "clientInfo": {"name": "fuzz", "version": "0"}}}))
@@ -796,7 +819,13 @@ def fuzz_stdio(n_cases: int, *, seed: int = 0, home: str | os.PathLike[str] | No
         tools = [t for t in (listed or {}).get("result", {}).get("tools", []) if t["name"] not in set(skip)]
         next_id = 10
         malformed = ["{not json", "[]", "null", '{"jsonrpc": "2.0", "id": 5, "method": "tools/call", "params": 7}',
-                     '{"jsonrpc":"2.0","id":6,"method":"tools/call","params":{"name":"solve","arguments":[1,2]}}']
+                     '{"jsonrpc":"2.0","id":6,"method":"tools/call","params":{"name":"solve","arguments":[1,2]}}',
+                     ('{"jsonrpc":"2.0","id":7,"method":"tools/call","params":{"name":"get_workspace","arguments":'
+                      '{"workspace":' + "[" * 100_000 + "]" * 100_000 + '}}}'),
+                     ('{"jsonrpc":"2.0","id":8,"method":"tools/call","params":{"name":"get_workspace","arguments":'
+                      '{"workspace":"ws-\\ud800\\u0000"}}}'),
+                     ('{"jsonrpc":"2.0","id":9,"method":"tools/call","params":{"name":"debug","arguments":'
+                      '{"workspace":"ws-aaaaaaaaaaaaaaaa","max_rounds":1e999}}}')]
         for line in malformed:
             send(line)
         for i in range(n_cases):
@@ -805,9 +834,15 @@ def fuzz_stdio(n_cases: int, *, seed: int = 0, home: str | os.PathLike[str] | No
             next_id += 1
             text = json.dumps({"jsonrpc": "2.0", "id": next_id, "method": "tools/call",
                                "params": {"name": tool["name"], "arguments": args}}, allow_nan=True, default=repr)
+            lone = _has_surrogate(args)
             send(text)
-            msg = wait_for(next_id)
+            msg = wait_for(next_id, lone_wait_s if lone else timeout_s)
             calls += 1
+            if msg is None and lone:
+                # mcp's stdio transport drops a line pydantic cannot decode (a lone surrogate escape is
+                # valid JSON text but not valid Unicode) without any answer: a finding, counted apart
+                dropped += 1
+                continue
             if msg is None:
                 bad.append({"tool": tool["name"], "problem": "no answer", "args": _short(args)})
                 break
@@ -825,6 +860,12 @@ def fuzz_stdio(n_cases: int, *, seed: int = 0, home: str | os.PathLike[str] | No
                 except Exception as exc:  # noqa: BLE001
                     bad.append({"tool": tool["name"], "problem": f"not a ToolError: {exc!s:.200}",
                                 "args": _short(args)})
+        lone_answered = None
+        if probe_lone_surrogate:
+            next_id += 1
+            send(json.dumps({"jsonrpc": "2.0", "id": next_id, "method": "tools/call",
+                             "params": {"name": "get_workspace", "arguments": {"workspace": "ws-\ud800"}}}))
+            lone_answered = wait_for(next_id, max(lone_wait_s, 5.0)) is not None
         next_id += 1
         send(json.dumps({"jsonrpc": "2.0", "id": next_id, "method": "tools/call",
                          "params": {"name": "get_workspace", "arguments": {"workspace": "ws-aaaaaaaaaaaaaaaa"}}}))
@@ -848,7 +889,7 @@ def fuzz_stdio(n_cases: int, *, seed: int = 0, home: str | os.PathLike[str] | No
             shutil.rmtree(tmp, ignore_errors=True)
     stdout = b"\n".join(lines).decode("utf-8", "replace")
     leaks = Traps.leaks(stdout) + [f"{s} (stderr)" for s in Traps.leaks(stderr)]
-    return {"cases": calls, "malformed_lines": 5, "bad": bad, "alive_after": alive, "leaks": leaks,
+    return {"cases": calls, "dropped_lone_surrogate": dropped, "lone_surrogate_answered": lone_answered, "malformed_lines": len(malformed), "bad": bad, "alive_after": alive, "leaks": leaks,
             "exit_code": proc.returncode, "traceback_on_stdout": "Traceback" in stdout,
             "elapsed_s": round(time.perf_counter() - started, 2)}
 
