@@ -195,8 +195,10 @@ def _scripted_factory(book: ScriptBook, tasks: _Tasks):
 
 def ground_truth_script(data: Dataset, domains: list[str], problems: list[int], *, probe: bool = True) -> dict:
     """A bench script whose replies are the ground truth written as UP code (for smoke tests:
-    it exercises the mechanics end to end; it says nothing about any model)."""
+    it exercises the mechanics end to end; it says nothing about any model). A domain whose example
+    PDDL does not parse gets no probe replies (its probe then fails; the domain still counts)."""
     from tapas_mcp.bench.gt_code import ground_truth_code
+    from tapas_mcp.errors import PDDLError
 
     def py(code: str) -> str:
         return f"Here is the code.\n```python\n{code}```\n"
@@ -206,8 +208,12 @@ def ground_truth_script(data: Dataset, domains: list[str], problems: list[int], 
         first = data.problem_pddl(d, problems[0])
         entry: dict[str, Any] = {"domain_generator": py(ground_truth_code(data.domain_pddl(d), first, name=d).domain)}
         if probe:
-            ex = ground_truth_code(data.domain_pddl(d), data.example_pddl(d), name=d)
-            entry["example"] = {"initial_state_generator": py(ex.initial_state), "goal_generator": py(ex.goal)}
+            try:
+                ex = ground_truth_code(data.domain_pddl(d), data.example_pddl(d), name=d)
+            except PDDLError:  # floortile's example PDDL uses robot2 and black without declaring them
+                ex = None
+            if ex is not None:
+                entry["example"] = {"initial_state_generator": py(ex.initial_state), "goal_generator": py(ex.goal)}
         for n in problems:
             c = ground_truth_code(data.domain_pddl(d), data.problem_pddl(d, n), name=d)
             entry[_pid(n)] = {"initial_state_generator": py(c.initial_state), "goal_generator": py(c.goal)}
@@ -321,7 +327,10 @@ class _Runner:
                 from tapas_mcp.llm.config import load_llm_config
 
                 try:  # fail before the first record on a wrong configuration (missing model, key ...)
-                    make_backend(load_llm_config(cfg.env()), agent="domain_generator").close()
+                    backend = make_backend(load_llm_config(cfg.env()), agent="domain_generator")
+                    close = getattr(backend, "close", None)
+                    if close:
+                        close()
                 except TapasError as exc:
                     raise BenchError(f"configuration {cfg.name!r}: {exc.message}", hint=exc.hint) from None
 
@@ -470,8 +479,11 @@ class _Runner:
         ws = self._new_workspace((domain, _pid(n)), f"{domain} {_pid(n)}")
         rec["workspace"] = ws
         try:
-            if not code:
-                out["reason"] = "stage 1 produced no domain for this configuration and repetition"
+            if not code:  # the problem fails for the stage-1 reason (an LLM outage stays an llm_error)
+                cause = (domain_rec or {}).get("category")
+                out["category"] = cause if cause in ("llm_error", "timeout") else "formulation_error"
+                out["reason"] = ("stage 1 produced no domain for this configuration and repetition"
+                                 + (f" ({cause}: {(domain_rec or {}).get('reason')})" if cause else ""))
                 raise _Done
             async with asyncio.timeout(self.opts.record_timeout_s):
                 sub = await submit_stage(self.rt, "domain", code, workspace=ws, author="domain_generator",

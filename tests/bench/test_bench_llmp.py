@@ -144,7 +144,8 @@ def variants(tmp_path_factory, llmp_dir):
     path.write_text(json.dumps(script))
     out = root / "out"
     rc = cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "blocksworld", "--problems", "2-5",
-                   "--repetitions", "1", "--scripted", str(path), "--out", str(out), "--quiet", "--no-report"])
+                   "--repetitions", "1", "--scripted", str(path), "--out", str(out), "--quiet", "--no-report",
+                   "--workers", "2"])
     return rc, _records(out)
 
 
@@ -174,6 +175,21 @@ def test_llm_error_category(variants):
     r = variants[1]["p05-r1"]
     assert r["category"] == "llm_error" and not r["success"]
     assert "scripted outage" in r["reason"] and r["llm_calls"] >= 3  # init (+critic) ran, the goal call failed
+
+
+def test_stage1_llm_error_propagates_without_further_calls(tmp_path, llmp_dir):
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps({"grippers": {"domain_generator": {"raise": "llm_auth", "message": "bad key"}}}))
+    out = tmp_path / "out"
+    assert cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "grippers", "--problems", "1-2",
+                     "--repetitions", "1", "--scripted", str(path), "--out", str(out), "--quiet"]) == 0
+    recs = {p.stem: json.loads(p.read_text()) for p in (out / "records" / "scripted" / "grippers").glob("*.json")}
+    assert recs["domain-r1"]["category"] == "llm_error" and "bad key" in recs["domain-r1"]["reason"]
+    assert recs["domain-r1"]["domain_code"] is None
+    for k in ("p01-r1", "p02-r1"):
+        assert recs[k]["category"] == "llm_error" and recs[k]["llm_calls"] == 0
+        assert "stage 1 produced no domain" in recs[k]["reason"]
+    assert "| Grippers | ✗ (0/1) | 0 (0/2)" in (out / "table.md").read_text()
 
 
 def test_gt_domain_stage2(tmp_path, llmp_dir):
@@ -265,6 +281,24 @@ def test_small_helpers(tmp_path):
 
     with pytest.raises(LLMScriptExhausted):
         book.reply(("d", "p2"), "agent", "w")
+
+
+def test_interrupted_write_leaves_nothing_half_written(tmp_path, monkeypatch):
+    import os
+
+    from tapas_mcp.bench import _common
+
+    target = tmp_path / "r.json"
+    _common.atomic_write_json(target, {"v": 1})
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "replace", boom)
+    with pytest.raises(KeyboardInterrupt):
+        _common.atomic_write_json(target, {"v": 2})
+    assert json.loads(target.read_text()) == {"v": 1}  # the old version, whole
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]  # no temp file left
 
 
 def test_split_problem_text():
