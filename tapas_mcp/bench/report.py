@@ -267,17 +267,34 @@ def write_reports(records: list[dict], out_dir: str | Path, *, paper: dict[str, 
     return paths
 
 
+def _check_distinct(records: list[dict]) -> None:
+    """Merged runs must not hold the same record twice (a configuration name reused)."""
+    seen: dict[tuple, str] = {}
+    for r in records:
+        key = (r.get("config"), r.get("domain"), r.get("kind"), r.get("problem"), r.get("repetition"))
+        fp = str(r.get("config_fingerprint"))
+        if key in seen:
+            raise BenchError(f"the inputs both hold {key[0]} {key[1]} {key[2]} {key[3] or ''} r{key[4]}"
+                             + (" with different settings" if seen[key] != fp else ""),
+                             hint="merge runs of distinct configuration names")
+        seen[key] = fp
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog=PROG, description="Re-render the Markdown table (shaped like the paper's "
                                 "Table I), records.json and chart.png from benchmark records.")
-    p.add_argument("--in", dest="source", required=True, help="a bench llmp --out directory, or a records.json file")
-    p.add_argument("--out", default=None, help="where to write (default: the input directory)")
+    p.add_argument("--in", dest="source", required=True, action="append",
+                   help="a bench llmp --out directory, or a records.json file; repeat to put several runs "
+                        "(e.g. one per model) in one table")
+    p.add_argument("--out", default=None, help="where to write (default: the (first) input directory)")
     p.add_argument("--no-chart", action="store_true", help="skip the PNG chart")
     p.add_argument("--paper", default=None, help="paper table JSON (default resources/benchmarks/paper_table1.json)")
     args = p.parse_args(argv)
     try:
-        records = load_records(args.source)
-        src = Path(args.source)
+        records = [r for src in args.source for r in load_records(src)]
+        if len(args.source) > 1:
+            _check_distinct(records)
+        src = Path(args.source[0])
         out = Path(args.out) if args.out else (src if src.is_dir() else src.parent)
         paper = load_paper_table(args.paper)
         paths = write_reports(records, out, paper=paper, chart=not args.no_chart)

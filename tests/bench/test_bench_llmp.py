@@ -109,6 +109,18 @@ def test_report_rerenders_from_json(smoke, tmp_path, capsys):
     assert "Failure categories" in capsys.readouterr().out
 
 
+def test_report_merges_runs_and_refuses_overlaps(smoke, tmp_path, capsys):
+    data = json.loads((smoke["out"] / "records.json").read_text())
+    other = [dict(r, config="other") for r in data["records"]]
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    assert cli_main(["bench", "report", "--in", str(smoke["out"]), "--in", str(tmp_path / "other.json"),
+                     "--out", str(tmp_path / "merged"), "--no-chart"]) == 0
+    assert "**other** (ours)" in (tmp_path / "merged" / "table.md").read_text()
+    assert cli_main(["bench", "report", "--in", str(smoke["out"]), "--in", str(smoke["out"] / "records.json"),
+                     "--out", str(tmp_path / "dup")]) == 2
+    assert "both hold" in capsys.readouterr().err
+
+
 def test_cache_refuses_other_settings_under_the_same_name(smoke, capsys):
     argv = smoke["argv"] + ["--probe", "none"]
     assert cli_main(argv) == 2
