@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 
-from tapas_mcp.bench.reliability import run_busy, run_load
+from tapas_mcp.bench.reliability import main, run_load
 
 
 def test_twenty_clients_no_result_crosses_workspaces(tmp_path):
@@ -22,9 +22,13 @@ def test_twenty_clients_no_result_crosses_workspaces(tmp_path):
         assert out["latency"][tool]["n"] == 20, tool
 
 
-def test_concurrency_limit_answers_busy_instead_of_collapsing(tmp_path):
-    out = run_busy(tmp_path, calls=6, hold_s=4)
-    print(json.dumps(out, indent=1))
+def test_concurrency_limit_answers_busy_instead_of_collapsing(tmp_path, capsys):
+    """Through ``tapas-mcp bench reliability --only busy`` (so the benchmark's report path is covered)."""
+    assert main(["--only", "busy", "--out", str(tmp_path / "out")]) == 0
+    printed = capsys.readouterr().out
+    assert "busy: max_concurrency 1, 6 concurrent heavy calls" in printed and "result: all clean" in printed
+    assert "busy:" in (tmp_path / "out" / "reliability.md").read_text()
+    out = json.loads((tmp_path / "out" / "reliability.json").read_text())["busy"]
     assert out["server_alive"]
     assert out["ran"] >= 1 and out["busy"] >= 1, out
     err = out["busy_error"]
