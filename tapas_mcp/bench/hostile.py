@@ -929,3 +929,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         Path(a.json).write_text(json.dumps(figures, indent=1, default=str))
     return 0 if not p["not_contained"] or all(o["xfail"] for o in p["not_contained"]) else 1
+
+
+if __name__ == "__main__":  # python -m tapas_mcp.bench.hostile [--fuzz N --stdio N ...]
+    sys.exit(main())
