@@ -353,7 +353,7 @@ class _Runner:
                 "repetition": rep, "gt_domain": self.opts.gt_domain, "probe": self.opts.probe}
 
     def _new_workspace(self, path: tuple[str, ...], title: str) -> str:
-        info, _ = self.rt.store.ensure(None)
+        info, _ = self.rt.store.ensure(None, title=f"bench llmp: {title}")
         self.tasks.paths[info.id] = path
         return info.id
 
