@@ -477,6 +477,11 @@ def _lines(report: dict[str, Any]) -> list[str]:
         for dn, dd in x["per_domain"].items():
             out.append(f"    {dn:12s} {dd['solved_both']}/{dd['problems']}  mcp {dd['mcp_total_s']:.1f} s  "
                        f"direct {dd['direct_total_s']:.1f} s")
+        missed = [f"{r['domain']} {r['problem']} (mcp {r['mcp_status']}, direct {r['direct_status']}, "
+                  f"{r['mcp_s']:.0f} s)" for r in x["rows"] if "solved" not in (r["mcp_status"], r["direct_status"])
+                  or r["mcp_status"] != r["direct_status"]]
+        if missed:
+            out.append(f"  not solved by both within the timeout: {'; '.join(missed)}")
     if "sandbox" in s:
         x = s["sandbox"]
         out += ["", f"[sandbox] job {x['kind']}, mode {x['mode']}, layers {','.join(x['layers'])} (load {x.get('load_avg')})",
