@@ -29,7 +29,6 @@ the ground-truth PDDL with our reader.
 
 from __future__ import annotations
 
-import itertools
 import re
 from typing import Any
 
@@ -172,20 +171,35 @@ def _object_map(names: set[str], gt: GroundTruthInfo) -> tuple[dict[str, str], l
 # ------------------------------------------------------------------------------------ arguments
 
 
-def _assignments(m: int, n: int) -> list[tuple[int | None, ...]]:
-    """Every injective assignment of ``m`` generated arguments to ``n`` ground-truth slots
-    (``None``: slot left to be filled), best first (see :func:`_assignment_cost`)."""
-    out = []
-    k_max = min(m, n)
-    for k in range(k_max, -1, -1):  # k generated arguments used
-        for slots in itertools.combinations(range(n), k):
-            for args in itertools.permutations(range(m), k):
-                order: list[int | None] = [None] * n
-                for s, a in zip(slots, args):
-                    order[s] = a
-                out.append(tuple(order))
-                if len(out) > _MAX_ASSIGNMENTS:
-                    return out
+def _assignments(m: int, n: int, allowed: list[set[int]] | None = None,
+                 fillable: list[bool] | None = None) -> list[tuple[int | None, ...]]:
+    """The injective assignments of ``m`` generated arguments to ``n`` ground-truth slots, best
+    first (see :func:`_assignment_cost`). ``order[j]`` is the argument for slot j, or ``None`` (slot
+    filled by a constant). ``allowed[j]``: the arguments that may go to slot j (type pruning);
+    ``fillable[j]``: whether slot j may stay ``None``. Capped at ``_MAX_ASSIGNMENTS``."""
+    allowed = allowed if allowed is not None else [set(range(m)) for _ in range(n)]
+    fillable = fillable if fillable is not None else [True] * n
+    out: list[tuple[int | None, ...]] = []
+    order: list[int | None] = [None] * n
+    used: set[int] = set()
+
+    def rec(j: int) -> None:
+        if len(out) >= _MAX_ASSIGNMENTS:
+            return
+        if j == n:
+            out.append(tuple(order))
+            return
+        for i in sorted(allowed[j] - used):
+            order[j] = i
+            used.add(i)
+            rec(j + 1)
+            used.discard(i)
+        if fillable[j]:
+            order[j] = None
+            rec(j + 1)
+        order[j] = None
+
+    rec(0)
     return sorted(out, key=_assignment_cost)
 
 
@@ -228,20 +242,14 @@ def _action_options(action: str, uses: list[list[str]], gt: GroundTruthInfo,
         found_for_g = 0
         for types in alts:
             n = len(types)
-            fills: dict[int, str] = {}
-            fill_ok = True
-            for order in _assignments(m, n):
-                fills = {}
-                fill_ok = True
-                for j, x in enumerate(order):
-                    if x is None:
-                        f = _unique_fill(gt, types[j], fill_cache)
-                        if f is None:
-                            fill_ok = False
-                            break
-                        fills[j] = f
-                if not fill_ok:
-                    continue
+            same_n = [t for t in alts if len(t) == n]
+            # type pruning: argument i may go to slot j only if it fits slot j's type (in some
+            # alternative) in every step; slot j may stay empty only if one object has its type
+            allowed = [{i for i in range(m) if all(any(gt.fits(objmap.get(u[i], ""), t[j]) for t in same_n)
+                                                   for u in uses)} for j in range(n)]
+            fillable = [_unique_fill(gt, types[j], fill_cache) is not None for j in range(n)]
+            for order in _assignments(m, n, allowed, fillable):
+                fills = {j: _unique_fill(gt, types[j], fill_cache) for j, x in enumerate(order) if x is None}
                 good = True
                 for args in uses:
                     objs = [fills[j] if x is None else objmap.get(args[x]) for j, x in enumerate(order)]

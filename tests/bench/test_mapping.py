@@ -128,3 +128,15 @@ def test_ground_truth_code_passes_the_gate(domain, llmp_dir):
         assert "Object('wrench'" in code.domain and "Object('wrench'" not in code.initial_state
     if domain == "floortile":  # action costs kept
         assert "MinimizeActionCosts" in code.domain
+
+
+def test_long_signatures_stay_cheap_and_identity_first():
+    objs = {f"o{i}": "object" for i in range(9)}
+    gt = GroundTruthInfo(actions={"big": [["object"] * 8]}, objects=objs, parents={"object": None})
+    got = map_plan(steps("big o0 o1 o2 o3 o4 o5 o6 o7", "big o1 o2 o3 o4 o5 o6 o7 o8"), gt)
+    assert got[0].ok and texts(got[0])[0] == "big o0 o1 o2 o3 o4 o5 o6 o7"
+    typed = GroundTruthInfo(actions={"lift": [["hoist", "crate", "area", "area", "place"]]},
+                            objects={"h": "hoist", "c": "crate", "a1": "area", "a2": "area", "p": "place"},
+                            parents={"hoist": None, "crate": None, "area": None, "place": None})
+    got = map_plan(steps("lift p a1 a2 c h"), typed)  # reversed: types force hoist, crate, place back
+    assert texts(got[0]) == ["lift h c a1 a2 p"]
