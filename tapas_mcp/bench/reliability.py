@@ -666,6 +666,9 @@ def run_crash(workdir: Path, *, cycles: int = 6, seed: int = 1, max_kill_after_s
         s.open()
         ws = structured(s.tool("generate_domain", {"code": bw_domain()}))["workspace"]
         confirmed[1] = _sha(bw_domain())
+        # a world process (pybullet) too: the first kill must not orphan it either
+        world_started = not s.tool("reset_world", {"world": "tabletop"}, timeout=120).get("isError")
+        world_procs = sum("world" in cmdline(p) for p in descendants(srv.pid))
         for cycle in range(cycles):
             stop = threading.Event()
             sent = [0]
@@ -726,6 +729,7 @@ def run_crash(workdir: Path, *, cycles: int = 6, seed: int = 1, max_kill_after_s
     return {
         "cycles": cycles, "confirmed_versions": len(confirmed), "cycles_with_zero_loss": sum(
             1 for r in per_cycle if not r["lost"] and not r["bad_hash"] and not r["gaps"] and r["integrity"] == "ok"),
+        "world_started": world_started, "world_procs_first_kill": world_procs,
         "restart_p50_s": _pct(restart_s, 0.5), "restart_max_s": round(max(restart_s), 2),
         "failures": failures, "per_cycle": per_cycle,
     }
@@ -1161,6 +1165,7 @@ def run_soak(workdir: Path, *, duration_s: float = 60.0, clients: int = 3, seed:
 
         async def warm() -> None:
             async with Client(srv.url) as c:
+                await c.call_tool("reset_world", {"world": "tabletop"})  # SIGTERM at the end must take it down
                 await pipeline(c, "warm")
                 await c.call_tool("solve", {"domain_pddl": _BW_PDDL_DOMAIN, "problem_pddl": _BW_PDDL_PROBLEM})
 
@@ -1299,6 +1304,9 @@ def summary_lines(fig: dict) -> list[str]:
         lines.append(f"crash-restart: {c['cycles']} kill -9 cycles mid-write, {c['cycles_with_zero_loss']} with zero "
                      f"loss, {c['confirmed_versions']} confirmed versions all intact, {len(c['failures'])} failures, "
                      f"restart p50 {c['restart_p50_s']} s")
+        for r in (c.get("world_exit") or {}).get("rows", []):
+            lines.append(f"  world process after {r['how']}: {r['world_procs']} started, {len(r['left'])} left "
+                         f"(gone in {r['gone_s']} s)")
     if "faults" in fig:
         f = fig["faults"]
         lines.append(f"provider faults: {f['survived']}/{f['cases']} cases survived (bounded retries, structured "
@@ -1337,7 +1345,7 @@ def _clean(fig: dict) -> bool:
     if "busy" in fig:
         ok &= fig["busy"]["busy"] >= 1 and fig["busy"]["server_alive"]
     if "crash" in fig:
-        ok &= not fig["crash"]["failures"]
+        ok &= not fig["crash"]["failures"] and fig["crash"].get("world_exit", {}).get("ok", True)
     if "faults" in fig:
         ok &= fig["faults"]["survived"] == fig["faults"]["cases"]
     if "cancel" in fig:
@@ -1395,7 +1403,8 @@ def main(argv: list[str] | None = None) -> int:
             "hostile": lambda: _hostile(a.fuzz, a.stdio),
             "load": lambda: run_load(work / "load", clients=a.clients, max_concurrency=a.max_concurrency),
             "busy": lambda: run_busy(work / "busy"),
-            "crash": lambda: run_crash(work / "crash", cycles=a.crash_cycles, seed=a.seed),
+            "crash": lambda: {**run_crash(work / "crash", cycles=a.crash_cycles, seed=a.seed),
+                              "world_exit": run_world_exit(work / "world")},
             "faults": lambda: _faults(work / "faults"),
             "cancel": lambda: {**run_cancel(work / "cancel"), "queued": run_cancel_queued(work / "queued")},
             "soak": lambda: run_soak(work / "soak", duration_s=a.soak_s, clients=a.soak_clients, seed=a.seed),
@@ -1426,3 +1435,29 @@ def _faults(work: Path) -> dict:
     c = run_connect_faults(work / "connect")
     return {"cases": f["cases"] + c["cases"], "survived": f["survived"] + c["survived"], "rows": f["rows"] + c["rows"],
             "server_alive": f["server_alive"], "key_in_server_log": f["key_in_server_log"]}
+
+
+def run_world_exit(workdir: Path) -> dict:
+    """A world process (pybullet, started by reset_world) must end with the server: after SIGTERM and
+    after kill -9 (it reads the server's pipe, so the kill leaves it at EOF)."""
+    rows = []
+    for how in ("sigterm", "kill9"):
+        srv = ServerProc(Path(workdir) / how / "home").start()
+        try:
+            s = RawSession(srv.port)
+            s.open()
+            before = descendants(srv.pid)
+            res = s.tool("reset_world", {"world": "tabletop"}, timeout=120)
+            family = descendants(srv.pid)
+            worlds = sorted(p for p in family - before if "world" in cmdline(p))
+            if how == "sigterm":
+                srv.stop()
+            else:
+                srv.kill9()
+            t0 = time.monotonic()
+            left = sorted(wait_gone(family, 20))
+            rows.append({"how": how, "reset_ok": not res.get("isError"), "world_procs": len(worlds), "left": left,
+                         "gone_s": round(time.monotonic() - t0, 2)})
+        finally:
+            srv.stop()
+    return {"rows": rows, "ok": all(r["reset_ok"] and r["world_procs"] and not r["left"] for r in rows)}

@@ -20,4 +20,6 @@ def test_kill9_mid_write_loses_nothing(tmp_path):
     assert out["failures"] == [], out["failures"]
     assert out["cycles_with_zero_loss"] == 5
     assert out["confirmed_versions"] >= 7  # writes did land between the kills
-    assert all(not c["orphans"] for c in out["per_cycle"])
+    assert all(not c["orphans"] for c in out["per_cycle"])  # zygotes and the world process died with it
+    assert out["world_started"] and out["world_procs_first_kill"] == 1
+
