@@ -257,10 +257,17 @@ class _Run:
 
     def fields(self) -> dict[str, Any]:
         usage = usage_totals(self.usages)
+        by_agent: dict[str, dict[str, int]] = {}
+        for u in self.usages:
+            for agent, a in (u.get("agents") or {}).items():
+                d = by_agent.setdefault(agent, {"calls": 0, "tokens": 0})
+                d["calls"] += int(a.get("calls") or 0)
+                d["tokens"] += int(a.get("input_tokens") or 0) + int(a.get("output_tokens") or 0)
         return {
             "llm_calls": usage["calls"],
             "tokens": usage["total_tokens"],
             "llm_usage": usage,
+            "llm_by_agent": by_agent,
             "critic_iterations": _critic_iterations(self.stages),
             "fix_rounds": sum(int(s.get("fix_rounds") or 0) for s in self.stages),
             "upstream_requests": _adaptation_counts(self.adaptations),

@@ -77,6 +77,8 @@ def test_smoke_run_records(smoke):
         assert r["category"] == "ok" and r["success"] and r["scripted"]
         assert r["validation"]["valid"] and r["validation"]["domain"] == "domain.pddl"
         assert r["llm_calls"] == 4  # initial state + critic, goal + critic
+        assert {k: v["calls"] for k, v in r["llm_by_agent"].items()} == {
+            "initial_state_generator": 1, "goal_generator": 1, "critic": 2}
         assert r["tokens"] > 0 and r["critic_iterations"] == 2
         assert r["upstream_requests"] == {"applied": 0, "rejected": 0, "failed": 0, "refused_recursion_limit": 0}
         assert r["planner"] and r["wall_s"] > 0
