@@ -255,6 +255,35 @@ def test_fuzz_tool(srv, tool):
     assert check_tool_result(srv.call("get_workspace", {"workspace": srv.workspaces[1]})) is None
 
 
+RESOURCE_NAMES = ["domain.py", "initial_state.py", "goal.py", "domain.pddl", "problem.pddl", "plan", "history", "calls"]
+segment = st.one_of(nasty_text.filter(lambda t: "\ud800" not in t), st.sampled_from(
+    ["..", "%2e%2e", "%2e%2e%2f", "%00", "..%2f..%2fetc%2fpasswd", "/etc/passwd", "ws-aaaaaaaaaaaaaaaa", "a" * 5000]))
+
+
+@HYPOTHESIS
+@given(data=st.data())
+def test_fuzz_resource_uris(srv, data):
+    """Resource reads with hostile workspace ids and names: content of that workspace or a JSON-RPC
+    error - never a file from outside, never a traceback - and the server keeps answering."""
+    from mcp.shared.exceptions import MCPError
+
+    ws = data.draw(st.one_of(st.sampled_from(srv.workspaces), segment), label="workspace")
+    name = data.draw(st.one_of(st.sampled_from(RESOURCE_NAMES), segment), label="name")
+    prefix = data.draw(st.sampled_from(["tapas://workspaces/", "tapas://examples/", "tapas://", "file:///"]))
+    uri = prefix + (f"{ws}/{name}" if prefix == "tapas://workspaces/" else name)
+
+    async def go():
+        with anyio.fail_after(60):
+            return await srv.client.read_resource(uri)
+
+    try:
+        text = "".join(getattr(c, "text", "") or "" for c in srv.portal.call(go).contents)
+        assert ws in srv.workspaces or prefix == "tapas://examples/", uri  # only real workspaces have content
+    except MCPError as exc:
+        text = str(exc)
+    assert "root:x:0:0" not in text and "Traceback" not in text and FAKE_KEY not in text
+
+
 def test_server_answers_and_workspaces_intact_after_fuzzing(srv):
     assert srv.calls >= len(TOOLS) * 5
     res = srv.call("solve", {"workspace": srv.workspaces[1], "planner": "fast-downward"})
