@@ -55,12 +55,13 @@ HYPOTHESIS = hsettings(max_examples=EXAMPLES_PER_TOOL, deadline=None, derandomiz
 def _list_tools() -> list[dict]:
     """The tools as the server lists them (tools/list), at collection time: new tools are fuzzed too."""
 
-    async def main():
-        s = load_settings(env={}, home=tempfile.mkdtemp(prefix="tapas-fuzz-list-"), sandbox_workers=1)
+    async def main(home: str):
+        s = load_settings(env={}, home=home, sandbox_workers=1)
         async with Client(build_server(s)) as c:
             return [{"name": t.name, "schema": t.input_schema} for t in (await c.list_tools()).tools]
 
-    return anyio.run(main)
+    with tempfile.TemporaryDirectory(prefix="tapas-fuzz-list-") as home:
+        return anyio.run(main, home)
 
 
 TOOLS = _list_tools()
