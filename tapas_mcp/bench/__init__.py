@@ -1,4 +1,4 @@
-"""Benchmarks: ``tapas-mcp bench llmp|report|adapt|system|reliability``.
+"""Benchmarks: ``tapas-mcp bench llmp|report|adapt|system|reliability|hostile``.
 
 The top layer beside ``server`` and ``cli``: benchmarks drive the product through its plain
 functions (``ops``) or over MCP, never the other way round. Each benchmark is a module here with
@@ -16,4 +16,5 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "adapt": ("adapt", "the paper's novel-constraint experiment (Table III): colour/size/battery goals"),
     "system": ("system", "our own costs side by side: MCP vs direct solve, sandbox, stdio, memory, skills"),
     "reliability": ("reliability", "hostile input, load, crash-restart and provider-fault figures"),
+    "hostile": ("hostile", "the hostile-code corpus against live traps, and fuzzing of every MCP tool"),
 }
