@@ -20,6 +20,21 @@ def test_help(argv):
     assert "usage:" in out.stdout
 
 
+@pytest.mark.parametrize("name", ["llmp", "report", "adapt", "system", "reliability", "hostile"])
+def test_every_benchmark_has_help(name):
+    """`tapas-mcp bench NAME --help` reaches the benchmark's own parser (options are passed through)."""
+    out = subprocess.run([sys.executable, "-m", "tapas_mcp", "bench", name, "--help"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "usage:" in out.stdout and name in out.stdout
+
+
+def test_unknown_benchmark_is_a_usage_error():
+    out = subprocess.run([sys.executable, "-m", "tapas_mcp", "bench", "nope"], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and "invalid choice" in out.stderr
+
+
 def test_bare_command_means_stdio_serve():
     args = build_parser().parse_args([])
     assert args.command is None  # main() maps this to "serve" over stdio
