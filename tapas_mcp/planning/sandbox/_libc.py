@@ -7,7 +7,7 @@ import ctypes.util
 import os
 import platform
 
-__all__ = ["libc", "syscall", "prctl", "unshare", "MACHINE", "SYS"]
+__all__ = ["MACHINE", "SYS", "drop_capabilities", "libc", "mount", "prctl", "syscall", "unshare"]
 
 MACHINE = platform.machine()
 libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
@@ -15,6 +15,7 @@ libc.syscall.restype = ctypes.c_long
 libc.prctl.restype = ctypes.c_int
 libc.prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
 libc.unshare.argtypes = [ctypes.c_int]
+libc.mount.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_ulong, ctypes.c_char_p]
 
 #: x86_64 syscall numbers used by the sandbox (and denied by its seccomp filter)
 SYS = {
@@ -31,6 +32,10 @@ SYS = {
     "io_uring_register": 427, "open_tree": 428, "move_mount": 429, "fsopen": 430, "fsconfig": 431,
     "fsmount": 432, "fspick": 433, "pidfd_open": 434, "clone3": 435, "pidfd_getfd": 438,
     "landlock_create_ruleset": 444, "landlock_add_rule": 445, "landlock_restrict_self": 446,
+    # denied by the planner profile's filter too
+    "capset": 126, "syslog": 103, "vhangup": 153, "adjtimex": 159, "sethostname": 170, "setdomainname": 171,
+    "clock_settime": 227, "fanotify_mark": 301, "clock_adjtime": 305, "process_madvise": 440,
+    "mount_setattr": 442, "quotactl_fd": 443,
 }
 
 
@@ -55,3 +60,37 @@ def unshare(flags: int) -> None:
     if libc.unshare(flags) != 0:
         err = ctypes.get_errno()
         raise OSError(err, os.strerror(err))
+
+
+def mount(source: str | None, target: str, fstype: str | None, flags: int, data: str | None = None) -> None:
+    """mount(2); raises OSError on failure."""
+    def enc(v: str | None) -> bytes | None:
+        return None if v is None else v.encode()
+
+    if libc.mount(enc(source), enc(target), enc(fstype), flags, enc(data)) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err))
+
+
+class _CapHeader(ctypes.Structure):
+    _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
+
+
+class _CapData(ctypes.Structure):
+    _fields_ = [("effective", ctypes.c_uint32), ("permitted", ctypes.c_uint32), ("inheritable", ctypes.c_uint32)]
+
+
+def drop_capabilities() -> None:
+    """Empty the bounding set, then the effective/permitted/inheritable sets (ambient follows).
+
+    Root keeps its uid (file ownership) but no capability; with no_new_privs an exec cannot get any back.
+    """
+    try:
+        with open("/proc/sys/kernel/cap_last_cap") as fh:
+            last = int(fh.read())
+    except (OSError, ValueError):
+        last = 40
+    for cap in range(last + 1):
+        prctl(24, cap)  # PR_CAPBSET_DROP (needs CAP_SETPCAP: before capset)
+    data = (_CapData * 2)()
+    syscall(SYS["capset"], ctypes.byref(_CapHeader(0x20080522, 0)), data)  # _LINUX_CAPABILITY_VERSION_3

@@ -17,9 +17,15 @@ appended to ``layers`` under the given name:
 
 Profile ``planner`` (trusted planner code on untrusted PDDL; exec allowed):
 ``setsid``, ``fds``, ``cwd`` (writable by the job), ``rlimits`` (CPU, CORE=0; AS only if asked),
-``netns``, ``setuid`` and ``landlock`` (read/exec system + Python, write only the job dir) when
-available (never required; ``setuid`` is skipped when uid 65534
-could not execute the interpreter, e.g. a pyenv under a 0700 ``/root``), ``no_new_privs``.
+``netns``; as root also ``pidns`` (new PID + mount namespaces: the job is pid 1 of its own
+namespace, a waiter outside relays its exit status, see :func:`_enter_pidns`) and ``procfs`` (a
+fresh read-only /proc that lists only the job's processes — no other process's environ is
+reachable); ``setuid``, ``no_new_privs``, ``caps`` (still root when ``setuid`` was skipped: the
+uid stays, every capability is dropped, bounding set included), ``landlock`` (read/exec system + Python, write only the
+job dir, no device nodes) and ``seccomp`` (the planner filter: no AF_UNIX/other non-IP sockets,
+no kill(1), no mount/ptrace/...). All are best effort (never required; listed in ``missing``;
+``setuid`` is skipped when uid 65534 could not execute the interpreter, e.g. a pyenv under a 0700
+``/root``; ``pidns``/``procfs`` are missing when not root — the user-namespace path is unchanged).
 
 Modes: ``strict`` — any code-profile layer that fails raises :class:`LayerUnavailable`
 (reported as ``errors.SandboxUnavailable``); ``best_effort`` — failures are listed in ``missing``;
@@ -38,6 +44,10 @@ CODE_LAYERS = ("setsid", "fds", "cwd", "rlimits", "netns", "setuid", "no_new_pri
 NOBODY = 65534
 CLONE_NEWNET = 0x40000000
 CLONE_NEWUSER = 0x10000000
+CLONE_NEWNS = 0x00020000
+CLONE_NEWPID = 0x20000000
+MS_RDONLY, MS_NOSUID, MS_NODEV, MS_NOEXEC = 1, 2, 4, 8
+MS_REC, MS_PRIVATE = 0x4000, 1 << 18
 PR_SET_NO_NEW_PRIVS = 38
 PR_SET_PDEATHSIG = 1
 
@@ -97,6 +107,56 @@ def others_can_exec(path: str) -> bool:
     return bool(mode & stat.S_IXOTH and mode & stat.S_IROTH)
 
 
+def _enter_pidns(cwd: str, layers: list[str], missing: list[str]) -> None:
+    """After ``unshare(NEWNET|NEWNS|NEWPID)``: fork the job into the new PID namespace.
+
+    The calling process stays outside as a plain waiter: it closes every fd (the result / capture
+    pipes then end with the job), waits for the child and leaves with the same exit status or
+    signal; it never returns. The child is pid 1 of the new namespace: it dies with the waiter
+    (PR_SET_PDEATHSIG, and the zygote's SIGKILL to the process group reaches it from the parent
+    namespace; when it dies the kernel kills everything else in the namespace, setsid'ed or not),
+    makes every mount private and mounts a fresh, read-only proc on /proc, so /proc lists only the
+    job's own processes (Fast Downward still reads /proc/self/status). It returns into apply().
+    Kernel-sent SIGXCPU is ignored by a namespace init: the job stops at the hard CPU limit (SIGKILL,
+    one second later) instead of the soft one. Orphans of the job stay zombies until it ends.
+    """
+    import signal
+
+    from tapas_mcp.planning.sandbox import _libc
+
+    pid = os.fork()
+    if pid:
+        try:
+            os.closerange(0, 1 << 16)
+            while True:
+                try:
+                    _, status = os.waitpid(pid, 0)
+                    break
+                except InterruptedError:  # pragma: no cover
+                    continue
+            if os.WIFSIGNALED(status):
+                sig = os.WTERMSIG(status)
+                if sig not in (signal.SIGKILL, signal.SIGSTOP):
+                    signal.signal(sig, signal.SIG_DFL)
+                os.kill(os.getpid(), sig)
+                os._exit(128 + sig)  # pragma: no cover - an uncatchable signal would not return
+            os._exit(os.WEXITSTATUS(status) if os.WIFEXITED(status) else 70)
+        finally:
+            os._exit(70)
+    try:
+        _libc.prctl(PR_SET_PDEATHSIG, 9)
+    except OSError:  # pragma: no cover
+        pass
+    layers.append("pidns")
+    try:
+        _libc.mount(None, "/", None, MS_REC | MS_PRIVATE)
+        _libc.mount("proc", "/proc", "proc", MS_NOSUID | MS_NODEV | MS_NOEXEC | MS_RDONLY)
+        layers.append("procfs")
+    except OSError:
+        missing.append("procfs")
+    os.chdir(cwd)
+
+
 def _close_fds(keep: set[int]) -> None:
     try:
         fds = [int(x) for x in os.listdir("/proc/self/fd")]
@@ -124,7 +184,7 @@ def apply(
 ) -> tuple[list[str], list[str], int]:
     """Harden the calling process. Returns ``(layers, missing, result_fd)`` (the result fd may move).
 
-    ``disable`` (tests only) simulates unavailable layers among netns, setuid, landlock, seccomp.
+    ``disable`` (tests only) simulates unavailable layers among netns, pidns, setuid, caps, landlock, seccomp.
     """
     from tapas_mcp.planning.sandbox import _libc
 
@@ -190,17 +250,32 @@ def apply(
 
     is_root = os.geteuid() == 0
 
-    # network namespace
-    try:
-        if "netns" in disable:
-            raise OSError("disabled (simulated)")
-        _libc.unshare(CLONE_NEWNET if is_root else CLONE_NEWUSER | CLONE_NEWNET)
+    # network namespace (planner as root: together with new PID + mount namespaces, see _enter_pidns)
+    pidns = False
+    if not code and is_root:
+        try:
+            if "pidns" in disable:
+                raise OSError("disabled (simulated)")
+            _libc.unshare(CLONE_NEWNET | CLONE_NEWNS | CLONE_NEWPID)
+            pidns = True
+        except OSError:
+            pass
+    if pidns:
         layers.append("netns")
-    except OSError as exc:
-        if code:
-            failed("netns", exc)
-        else:
-            missing.append("netns")
+        _enter_pidns(cwd, layers, missing)  # returns in the new namespace's pid 1 only
+    else:
+        try:
+            if "netns" in disable:
+                raise OSError("disabled (simulated)")
+            _libc.unshare(CLONE_NEWNET if is_root else CLONE_NEWUSER | CLONE_NEWNET)
+            layers.append("netns")
+        except OSError as exc:
+            if code:
+                failed("netns", exc)
+            else:
+                missing.append("netns")
+        if not code:
+            missing += ["pidns", "procfs"]
 
     # unprivileged uid (planners re-exec the interpreter: skip when nobody could not run it)
     if is_root and not code and not others_can_exec(sys.executable):
@@ -233,6 +308,18 @@ def apply(
 
     from tapas_mcp.planning.sandbox import landlock, seccomp
 
+    if not code and os.geteuid() == 0:
+        # still root (setuid skipped): keep the uid, drop every capability (no DAC override, no
+        # CAP_SYS_ADMIN/PTRACE/RAWIO/SYSLOG ...); the job dir must then belong to root
+        try:
+            if "caps" in disable:
+                raise OSError("disabled (simulated)")
+            os.chown(cwd, 0, 0)
+            _libc.drop_capabilities()
+            layers.append("caps")
+        except OSError:
+            missing.append("caps")
+
     if not code:
         # planner: Landlock (best effort, never required) — read/exec the system and Python, write
         # only the job's own directory (TMPDIR points there) and /dev/null; TCP stays allowed only
@@ -248,7 +335,8 @@ def apply(
         # /proc is readable; see the known gap in docs/SANDBOX.md); /etc is not needed
         rules += [("/proc", landlock.READ)]
         rules += [("/sys/devices/system/cpu", landlock.READ), ("/sys/fs/cgroup", landlock.READ)]
-        rules += [(cwd, landlock.ALL), ("/dev/null", landlock.ALL), ("/dev/urandom", landlock.READ),
+        no_devices = landlock.ALL & ~(landlock.ACCESS_FS["make_char"] | landlock.ACCESS_FS["make_block"])
+        rules += [(cwd, no_devices), ("/dev/null", landlock.ALL), ("/dev/urandom", landlock.READ),
                   ("/dev/random", landlock.READ), ("/dev/zero", landlock.READ)]
         try:
             if "landlock" in disable:
@@ -257,6 +345,14 @@ def apply(
             layers.append("landlock")
         except OSError:
             missing.append("landlock")
+        # seccomp last: no AF_UNIX (pathname sockets outside), no kill(1), no mount/ptrace/... (module doc)
+        try:
+            if "seccomp" in disable:
+                raise OSError("disabled (simulated)")
+            seccomp.install_filter(os.getpid(), profile="planner")
+            layers.append("seccomp")
+        except OSError:
+            missing.append("seccomp")
         return layers, missing, result_fd
 
     try:
