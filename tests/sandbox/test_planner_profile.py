@@ -294,6 +294,16 @@ def test_wall_timeout_kills_every_process_of_the_job(pool, new_session):
     assert _leftover(marker) == [] and _leftover("600.4799") == []
 
 
+def test_job_leaving_the_process_group_still_killed_on_timeout(pool):
+    # the zygote's killpg misses it; killing the waiter fires its PDEATHSIG, and its namespace ends
+    marker = "600.4911"
+    e = failed(pool, f"import os, subprocess, time\nos.setsid()\nsubprocess.Popen(['sleep', '{marker}'])\ntime.sleep(600)",
+               timeout_s=1.5)
+    assert isinstance(e, errors.JobTimeout)
+    time.sleep(0.2)
+    assert _leftover(marker) == []
+
+
 def test_orphans_end_with_the_job(pool):
     marker = "600.4811"
     r = run(pool, f"import subprocess\nsubprocess.Popen(['sh', '-c', 'sleep {marker} &'])\nresult = 1")
