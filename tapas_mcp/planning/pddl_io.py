@@ -4,9 +4,11 @@ Untrusted PDDL goes through three steps:
 
 1. **Hygiene** (:func:`_clean_text`, :func:`_read_sexprs`): size cap, no NUL bytes, strict UTF-8
    (a BOM is stripped), balanced parentheses, nesting depth <= :data:`MAX_DEPTH`, and (after the
-   structure pass) at most ``max_objects`` objects + constants. All of this runs *before* UP's
-   pyparsing grammar, which is recursive (60 levels -> ``RecursionError``) and quadratic in the
-   number of objects (50k objects ~ 1 min).
+   structure pass) at most ``max_objects`` objects + constants and at most
+   :data:`MAX_DECLARATIONS` types, predicates, functions and actions each. All of this runs
+   *before* UP's pyparsing grammar, which is recursive (60 levels -> ``RecursionError``),
+   quadratic in the number of objects (50k objects ~ 1 min) and slow on huge declaration lists
+   (10k unused predicates > 20 s).
 2. **Normalisation** (:func:`normalize_pddl`): PDDL that is legal (or that a benchmark relies on)
    but that UP 1.3 rejects is rewritten, layout-preserving where possible (edits keep line numbers
    so UP's error positions still point at the user's lines), each rewrite explained in ``notes``:
@@ -45,6 +47,7 @@ from tapas_mcp.errors import PDDLError
 __all__ = [
     "MAX_DEPTH",
     "MAX_OBJECTS",
+    "MAX_DECLARATIONS",
     "DEFAULT_MAX_BYTES",
     "SUPPORTED_REQUIREMENTS",
     "NameMap",
@@ -60,6 +63,8 @@ __all__ = [
 
 MAX_DEPTH = 40
 MAX_OBJECTS = 10_000
+#: types, predicates, functions, actions: at most this many of each (the LLM+P domains have < 30)
+MAX_DECLARATIONS = 2_000
 DEFAULT_MAX_BYTES = 2_000_000
 
 #: the requirement flags UP 1.3's PDDL grammar accepts
@@ -582,6 +587,13 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
     if problem is not None:
         psrc = _Src(_clean_text(problem, "problem", max_bytes), "problem")
         prob = _parse_problem(psrc)
+
+    for what, items in (("types", dom.types), ("predicates", dom.predicates), ("functions", dom.functions),
+                        ("actions", dom.actions)):
+        if len(items) > MAX_DECLARATIONS:
+            raise PDDLError(f"too many {what}: {len(items)} declared in the domain, the limit is {MAX_DECLARATIONS}",
+                            hint="declare only what the actions use",
+                            details={what: len(items), "limit": MAX_DECLARATIONS})
 
     notes: list[str] = []
     names = NameMap()

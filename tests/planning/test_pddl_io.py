@@ -89,6 +89,23 @@ def test_deep_nesting_is_refused_fast():
     assert time.monotonic() - t < 1
 
 
+@pytest.mark.parametrize("what", ["predicates", "actions"])
+def test_too_many_declarations_refused(what):
+    from tapas_mcp.planning.pddl_io import MAX_DECLARATIONS
+
+    n = MAX_DECLARATIONS + 1
+    if what == "predicates":
+        dom = BW_DOMAIN.replace("(handempty))\n", "(handempty) " + " ".join(f"(q{i})" for i in range(n)) + ")\n", 1)
+    else:
+        extra = "".join(f"(:action a{i} :parameters () :precondition (handempty) :effect (not (handempty)))\n"
+                        for i in range(n))
+        dom = BW_DOMAIN.rstrip().removesuffix(")") + extra + ")"
+    e = _err(dom, BW_PROBLEM)
+    assert f"too many {what}" in e.message and e.details["limit"] == MAX_DECLARATIONS
+    # at the limit it is still accepted by our own checks (UP may be slow, but that is its business)
+    assert normalize_pddl(BW_DOMAIN, BW_PROBLEM).domain
+
+
 def test_many_objects_refused_fast():
     objs = " ".join(f"o{i}" for i in range(50_000))
     prob = BW_PROBLEM.replace("a b c - block", objs + " a b c - block")

@@ -149,12 +149,12 @@ def test_hostile_pddl(srv, case):
 
 
 def test_many_declared_predicates_end_within_the_limits(srv):
-    """10k declared (unused) predicates: UP's parser needs > 20 s on this machine; the sandbox's wall
-    clock turns it into a clear error instead of a hung call (or it parses when the machine is fast)."""
+    """10k declared (unused) predicates: UP's parser would need > 20 s; our own hygiene pass refuses
+    the domain at once (at most MAX_DECLARATIONS predicates) with a clear error."""
     dom = D.replace("(holding ?x))", "(holding ?x) " + " ".join(f"(q{i})" for i in range(10_000)) + ")")
     res = srv("load_pddl", {"domain_pddl": dom, "problem_pddl": P})
-    if res.is_error:
-        _check_error(srv, res, "pddl_error", "longer than")
+    assert res.is_error
+    _check_error(srv, res, "pddl_error", "too many predicates: 10005")
     ok = srv("solve", {"domain_pddl": D, "problem_pddl": P})
     assert _data(ok)["result"]["status"] == "solved"  # the server still answers
     assert workspace_integrity(srv.settings.db_path) == []
