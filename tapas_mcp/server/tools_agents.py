@@ -47,7 +47,8 @@ from tapas_mcp.ops.llm_ops import (
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.server._adapter import Progress, fail, progress_for, run_tool
 
-__all__ = ["register", "llm_generate", "make_elicitor", "make_sampling_bridge", "services_from_holder", "TOOL_NAMES",
+__all__ = ["register", "llm_generate", "make_elicitor", "make_sampling_bridge", "services_from_holder",
+           "runtime_of", "run_llm_tool", "TOOL_NAMES",
            "AnswersArg"]
 
 log = logging.getLogger("tapas_mcp.server.agents")
@@ -78,7 +79,8 @@ def services_from_holder(holder: MutableMapping[str, Any] | None, rt: Runtime) -
     return llm_ops.services_for(rt)
 
 
-def _rt(ctx: Context | None, holder: MutableMapping[str, Any] | None) -> Runtime:
+def runtime_of(ctx: Context | None, holder: MutableMapping[str, Any] | None) -> Runtime:
+    """The server's runtime: from the request's lifespan context, else the app's holder."""
     if ctx is not None:
         try:
             return ctx.request_context.lifespan_context.rt
@@ -155,11 +157,11 @@ def make_sampling_bridge(ctx: Context | None):
     return bridge
 
 
-async def _run_tool(ctx: Context, holder, tool: str, workspace: str | None, args_summary: dict[str, Any],
+async def run_llm_tool(ctx: Context, holder, tool: str, workspace: str | None, args_summary: dict[str, Any],
                     fn: Callable[[Runtime, LLMServices, Any], Awaitable[BaseModel]]) -> CallToolResult:
     """The shared adapter (limit, keep-alive, structured errors, call log) with the LLM services."""
     try:
-        rt = _rt(ctx, holder)
+        rt = runtime_of(ctx, holder)
         services = services_from_holder(holder, rt)
     except TapasError as exc:
         return fail(exc, workspace)
@@ -226,7 +228,7 @@ def register(mcp, holder: MutableMapping[str, Any] | None = None) -> None:
         pass
 
     def adapt(tool: str, workspace: str, arguments: dict[str, str], ctx: Context):
-        return _run_tool(
+        return run_llm_tool(
             ctx, holder, tool, workspace, {k: v[:200] for k, v in arguments.items()},
             lambda rt, svc, progress: llm_ops.request_change(rt, tool, workspace, arguments, progress=progress,
                                                    elicit=make_elicitor(ctx), services=svc,
@@ -284,7 +286,7 @@ def register(mcp, holder: MutableMapping[str, Any] | None = None) -> None:
         problem is solved and the plan validated. When the result is `needs_input`, call again with
         the same workspace and `answers`. Full code: the resources in `resources`. Needs a
         configured LLM backend (else use generate_* with `code`, then solve)."""
-        return await _run_tool(
+        return await run_llm_tool(
             ctx, holder, "plan_task", workspace,
             {"domain_chars": len(domain_description or ""), "init_chars": len(initial_state_description or ""),
              "goal_chars": len(goal_description or ""), "answers": sorted(answers or {})},

@@ -21,10 +21,9 @@ from mcp.server.mcpserver import Context
 from mcp_types import CallToolResult, ImageContent, ToolAnnotations
 from pydantic import Field
 
-from tapas_mcp.errors import TapasError
 from tapas_mcp.ops import execution_ops
 from tapas_mcp.ops.execution_ops import MAX_ATTEMPTS, MAX_REPLANS, ExecutionResult
-from tapas_mcp.server._adapter import fail, progress_for, run_tool
+from tapas_mcp.server.tools_agents import run_llm_tool
 from tapas_mcp.world.manager import WorldManager
 
 __all__ = ["register"]
@@ -70,28 +69,16 @@ def register(mcp: Any, holder: MutableMapping[str, Any], get_world_manager: Call
         ends, retries with feedback, or reports a critical failure. Returns the step log (skills,
         results, error codes), re-plannings, the verdict, final facts, metrics and a storyboard image
         (resource tapas://workspaces/{id}/storyboard.png)."""
-        try:
-            rt = holder["rt"]
-        except KeyError:
-            return fail(TapasError("the server is not running", code="internal_error"), workspace)
-        from tapas_mcp.server.tools_agents import services_from_holder
-
-        try:
-            services = services_from_holder(holder, rt)
-        except TapasError as exc:
-            return fail(exc, workspace)
-        progress = progress_for(ctx)
-
-        async def work() -> ExecutionResult:
-            return await execution_ops.execute_plan(
+        def work(rt, services, progress):
+            return execution_ops.execute_plan(
                 rt, get_world_manager(), workspace, world, scenario=scenario, seed=seed,
                 options={"blocks": blocks} if blocks else None, max_replans=max_replans,
                 max_attempts=max_attempts, use_llm=use_llm, progress=progress, services=services)
 
-        result = await run_tool(rt, "execute_plan", workspace,
-                                {"world": world, "scenario": scenario, "seed": seed, "blocks": len(blocks or []),
-                                 "max_replans": max_replans,
-                                 "max_attempts": max_attempts, "use_llm": use_llm}, work, progress=progress)
+        result = await run_llm_tool(ctx, holder, "execute_plan", workspace,
+                                    {"world": world, "scenario": scenario, "seed": seed, "blocks": len(blocks or []),
+                                     "max_replans": max_replans,
+                                     "max_attempts": max_attempts, "use_llm": use_llm}, work)
         if image and not result.is_error:
             path = (result.structured_content or {}).get("storyboard_path")
             try:

@@ -3,7 +3,7 @@
 ``register(mcp, holder)`` adds both; ``holder`` is the app's runtime holder (``holder["rt"]`` while
 the server runs, plus the LLM injection keys read by
 :func:`tapas_mcp.server.tools_agents.services_from_holder`). The tool is a thin adapter over
-:func:`tapas_mcp.ops.translate_ops.translate_plan`: the shared ``run_tool`` gives it the
+:func:`tapas_mcp.ops.translate_ops.translate_plan`: the shared ``run_llm_tool`` gives it the
 concurrency limit, keep-alive progress, structured errors and the workspace call log.
 """
 
@@ -19,10 +19,8 @@ from pydantic import Field
 
 from tapas_mcp.errors import TapasError
 from tapas_mcp.ops import translate_ops
-from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.ops.translate_ops import TranslatePlanResult
-from tapas_mcp.server._adapter import fail, progress_for, run_tool
-from tapas_mcp.server.tools_agents import make_sampling_bridge, services_from_holder
+from tapas_mcp.server.tools_agents import make_sampling_bridge, run_llm_tool
 
 __all__ = ["TOOL_NAMES", "register"]
 
@@ -38,17 +36,6 @@ PlanIdArg = Annotated[int | None, Field(description="a plan id from a solve resu
 UseLLMArg = Annotated[bool | None, Field(
     description="true: the translator LLM writes the texts (the template, with a warning, if it is not configured "
                 "or fails); false: the deterministic template; omit: the LLM when one is configured")]
-
-
-def _rt(ctx: Context | None, holder: MutableMapping[str, Any]) -> Runtime:
-    if ctx is not None:
-        try:
-            return ctx.request_context.lifespan_context.rt
-        except (AttributeError, ValueError):
-            pass
-    if "rt" in holder:
-        return holder["rt"]
-    raise TapasError("the server is not running", code="internal_error")
 
 
 def register(mcp: Any, holder: MutableMapping[str, Any] | None = None) -> None:
@@ -68,18 +55,11 @@ def register(mcp: Any, holder: MutableMapping[str, Any] | None = None) -> None:
         LLM when one is configured (its reply is checked: one text per step, object names kept), else
         by a deterministic template; `source` says which and `warnings` why. Cached per plan (repeated
         calls and execute_plan reuse it); also readable as tapas://workspaces/{id}/instructions."""
-        try:
-            rt = _rt(ctx, holder)
-            services = services_from_holder(holder, rt)
-        except TapasError as exc:
-            return fail(exc, workspace)
-        progress = progress_for(ctx)
-        return await run_tool(
-            rt, "translate_plan", workspace, {"plan_id": plan_id, "use_llm": use_llm},
-            lambda: translate_ops.translate_plan(rt, workspace, plan_id=plan_id, use_llm=use_llm, progress=progress,
-                                                 services=services, sampling_bridge=make_sampling_bridge(ctx)),
-            progress=progress,
-        )
+        return await run_llm_tool(
+            ctx, holder, "translate_plan", workspace, {"plan_id": plan_id, "use_llm": use_llm},
+            lambda rt, services, progress: translate_ops.translate_plan(
+                rt, workspace, plan_id=plan_id, use_llm=use_llm, progress=progress, services=services,
+                sampling_bridge=make_sampling_bridge(ctx)))
 
     @mcp.resource("tapas://workspaces/{workspace}/instructions", name="instructions", mime_type="text/markdown",
                   description="the latest plan as numbered natural-language instructions (Markdown)")
