@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from tapas_mcp import errors
+from tapas_mcp.bench.hostile import marked_processes
 from tapas_mcp.planning.sandbox import seccomp
 from tapas_mcp.planning.sandbox._libc import SYS
 
@@ -37,18 +38,6 @@ def failed(pool, code: str, **kw) -> errors.TapasError:
     with pytest.raises(errors.TapasError) as info:
         run(pool, code, **kw)
     return info.value
-
-
-def _leftover(marker: str) -> list[int]:
-    out = []
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                if marker in Path(f"/proc/{d}/cmdline").read_bytes().decode(errors="replace"):
-                    out.append(int(d))
-            except OSError:
-                pass
-    return out
 
 
 @pytest.fixture(autouse=True)
@@ -291,7 +280,7 @@ def test_wall_timeout_kills_every_process_of_the_job(pool, new_session):
     e = failed(pool, code, timeout_s=1.5)
     assert isinstance(e, errors.JobTimeout)
     time.sleep(0.2)
-    assert _leftover(marker) == [] and _leftover("600.4799") == []
+    assert marked_processes(marker) == [] and marked_processes("600.4799") == []
 
 
 def test_job_leaving_the_process_group_still_killed_on_timeout(pool):
@@ -301,7 +290,7 @@ def test_job_leaving_the_process_group_still_killed_on_timeout(pool):
                timeout_s=1.5)
     assert isinstance(e, errors.JobTimeout)
     time.sleep(0.2)
-    assert _leftover(marker) == []
+    assert marked_processes(marker) == []
 
 
 def test_orphans_end_with_the_job(pool):
@@ -309,7 +298,7 @@ def test_orphans_end_with_the_job(pool):
     r = run(pool, f"import subprocess\nsubprocess.Popen(['sh', '-c', 'sleep {marker} &'])\nresult = 1")
     assert r.result["result"] == 1
     time.sleep(0.2)
-    assert _leftover(marker) == []
+    assert marked_processes(marker) == []
 
 
 def test_cpu_limit_still_classified(pool):

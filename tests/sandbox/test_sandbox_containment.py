@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from tapas_mcp import errors
+from tapas_mcp.bench.hostile import marked_processes
 
 from conftest import FAKE_KEY
 
@@ -288,18 +289,6 @@ def test_zygote_killed_mid_job_is_retried_once(pool):
     assert r["result"] == "done"
 
 
-def _leftover(marker: str) -> list[int]:
-    out = []
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                if marker in Path(f"/proc/{d}/cmdline").read_bytes().decode(errors="replace"):
-                    out.append(int(d))
-            except OSError:
-                pass
-    return out
-
-
 def test_planner_profile_exec_allowed_and_group_killed(pool):
     r = run(pool, "import subprocess\nresult = subprocess.run(['/bin/echo', 'hi'], capture_output=True).stdout.decode()",
             profile="planner")
@@ -308,7 +297,7 @@ def test_planner_profile_exec_allowed_and_group_killed(pool):
     e = failed(pool, f"import subprocess, time\nsubprocess.Popen(['sleep', '{marker}'])\ntime.sleep(600)",
                profile="planner", timeout_s=1.5)
     assert isinstance(e, errors.JobTimeout)
-    assert _leftover(marker) == []
+    assert marked_processes(marker) == []
 
 
 def test_planner_profile_setsid_escapee_is_reaped(pool):
@@ -317,7 +306,7 @@ def test_planner_profile_setsid_escapee_is_reaped(pool):
             profile="planner")
     assert r.result["result"] == 1
     time.sleep(0.1)
-    assert _leftover(marker) == []
+    assert marked_processes(marker) == []
 
 
 def test_strict_mode_fails_closed(pool):
