@@ -2,7 +2,12 @@
 
 A generated domain's actions need not match the robot's skills (``put_block_onto(x, y)``,
 ``move(b, from, to)``, ``unstack(a, b)`` against ``pick`` / ``place``), so every step is grounded
-anew against the skill library and the world's current facts:
+anew against the skill library and the world's current facts. Deterministic first: the mapper
+below grounds every step it can ground unambiguously (no LLM call); the LLM is asked only when its
+grounding would be a guess (``_Plan.ambiguous``: arguments that name nothing in the world, objects or
+intent read from the text only, a choice the state does not settle) or when a mapped skill fails
+and the mapper's repairs do not fix it. ``StepRecord.grounded_by`` says which path did it
+(:data:`GROUNDED_BY`).
 
 * with an LLM, ReAct style: the model sees the skill library (names, typed parameters,
   descriptions), the instruction (text and plan step), the facts and earlier observations; it
@@ -39,6 +44,7 @@ from tapas_mcp.world.models import SkillInfo, SkillResult, WorldState
 
 __all__ = [
     "EXECUTOR_TOOLS",
+    "GROUNDED_BY",
     "STEP_ERROR_CODES",
     "ActionExecutor",
     "DeterministicMapper",
@@ -59,7 +65,17 @@ STEP_ERROR_CODES: dict[str, str] = {
     "turn_limit": "the executor used its turns for the step without finishing it",
     "step_failed": "the executor gave the step up (its reason is in `reason`)",
     "llm_error": "the executor's LLM failed (the step was then mapped deterministically)",
+    "effect_not_observed": "the skills ran but the step's effect is not among the world facts (e.g. not heated)",
 }
+
+#: which path grounded a step (``StepRecord.grounded_by``)
+GROUNDED_BY: dict[str, str] = {
+    "deterministic": "the deterministic mapper grounded the step and its skills did it (no LLM call)",
+    "llm": "the mapper could not ground the step unambiguously: the LLM executor (ReAct) did",
+    "llm_recovery": "the mapper grounded the step, a skill failed: the LLM executor (ReAct) took over",
+    "deterministic_fallback": "the LLM executor failed (an LLM error): the mapper grounded the step",
+}
+GroundedBy = Literal["deterministic", "llm", "llm_recovery", "deterministic_fallback"]
 
 #: names that exist in a world without being objects of its state list
 _FIXED_NAMES: dict[str, dict[str, str]] = {
@@ -110,7 +126,9 @@ class StepRecord(_M):
     attempt: int = Field(default=1, description="validator round (1 = first execution)")
     instruction: str
     step: str = Field(description="the plan step, e.g. stack(red, green)")
-    mapper: Literal["llm", "deterministic"] = "deterministic"
+    grounded_by: GroundedBy = Field(default="deterministic", description="which path grounded the step (GROUNDED_BY)")
+    grounding: str = Field(default="", description="why: the mapper's grounding, or why the LLM was asked")
+    llm_calls: int = Field(default=0, description="LLM executor calls for this step")
     thoughts: list[str] = Field(default_factory=list, description="the LLM's reasoning text per turn, or the mapper's choices")
     calls: list[SkillCall] = Field(default_factory=list)
     status: Literal["done", "failed"] = "done"
@@ -271,6 +289,12 @@ def _intent(action: str, text: str = "") -> str | None:
 class _Plan:
     calls: list[tuple[str, dict[str, Any]]]
     note: str
+    ambiguous: str | None = None  # why the grounding is a guess (then an LLM, if any, grounds the step)
+    expect: list[str] = field(default_factory=list)  # facts the step must leave (checked after its skills)
+
+
+#: argument names that stand for the robot itself (no skill argument)
+_SELF_NAMES = {"agent", "robot", "me", "self", "hand", "arm", "gripper", "person", "character", "human"}
 
 
 class DeterministicMapper:
@@ -330,36 +354,68 @@ class DeterministicMapper:
         return out
 
     # -- mapping
-    def map(self, action: str, args: list[Any], text: str, facts: list[str]) -> _Plan | None:
-        """Skill calls for one plan step in the current state, or None when none fits."""
+    def unmapped(self, args: Iterable[Any], internal: Iterable[str] = ()) -> list[str]:
+        """Step arguments that name nothing in the world (not a number, not internal, not the robot)."""
+        names, skip = self.view.names(), set(map(str, internal))
+        out = []
+        for a in args:
+            a = str(a)
+            if a in skip or match_object(a, names) is not None or set(_tokens(a)) & _SELF_NAMES:
+                continue
+            try:
+                float(a)
+            except ValueError:
+                out.append(a)
+        return out
+
+    def map(self, action: str, args: list[Any], text: str, facts: list[str],
+            internal: Iterable[str] = ()) -> _Plan | None:
+        """Skill calls for one plan step in the current state, or None when none fits. A plan whose
+        grounding is a guess says why in ``ambiguous`` (arguments that name nothing in the world,
+        objects or the intent read from the instruction text only, a choice the state does not settle)."""
+        plan = self._map(action, args, text, facts)
+        if plan is not None and plan.ambiguous is None:
+            unknown = self.unmapped(args, internal)
+            if unknown:
+                plan.ambiguous = f"argument(s) {', '.join(unknown)} name no object of the world"
+        return plan
+
+    def _map(self, action: str, args: list[Any], text: str, facts: list[str]) -> _Plan | None:
         v = self.view
         objs, nums = self.objects(args, text)
+        from_text = bool(objs) and not any(match_object(a, v.names()) for a in args)
+        guess = "the objects were read from the instruction text" if from_text else None
         exact = v.skill(_norm(action))
         if exact is not None:
             bound = self.bind(exact, objs, nums)
             if bound is not None:
                 bound = self._order(exact.name, bound, facts)
                 first = self._before(exact.name, bound, facts)
-                return _Plan(first + [(exact.name, bound)], f"{action} is the skill {exact.name}")
-        intent = _intent(action, text)
+                return _Plan(first + [(exact.name, bound)], f"{action} is the skill {exact.name}", guess)
+        intent = _intent(action)
         if intent is None:
-            return None
+            intent = _intent(action, text)
+            if intent is None:
+                return None
+            guess = guess or f"the action name {action!r} names no skill intent (read from the text)"
         held = [a[0] for a in _fact_args(facts, "holding")]
         holdable = [o for o in objs if v.kinds.get(o) in _HOLDABLE]
         pick_skill = "pick" if v.skill("pick") else ("grab" if v.skill("grab") else None)
         if intent == "pick" and pick_skill:
             target = next((o for o in holdable if f"(clear {o})" in facts), holdable[0] if holdable else None)
             if len(holdable) >= 2:  # unstack(a, b): the block on top
-                for a, b in _fact_args(facts, "on"):
-                    if a in holdable and b in holdable:
-                        target = a
-                        break
+                stacked = [a for a, b in _fact_args(facts, "on") if a in holdable and b in holdable]
+                if stacked:
+                    target = stacked[0]
+                else:
+                    guess = guess or f"{action}: which of {', '.join(holdable)} to take is not settled by the state"
             if target is None:
                 return None
-            return _Plan([(pick_skill, self._first_param(pick_skill, target))], f"{action} -> {pick_skill}({target})")
+            return _Plan([(pick_skill, self._first_param(pick_skill, target))], f"{action} -> {pick_skill}({target})",
+                         guess)
         if intent in ("place", "move", "insert"):
             if intent in ("move",) and not holdable and v.skill("walk_to") and objs:
-                return _Plan([("walk_to", {"target": objs[-1]})], f"{action} -> walk_to({objs[-1]})")
+                return _Plan([("walk_to", {"target": objs[-1]})], f"{action} -> walk_to({objs[-1]})", guess)
             item = next((h for h in held if h in objs), None) or (holdable[0] if holdable else (held[0] if held else None))
             if item is None:
                 return None
@@ -369,6 +425,9 @@ class DeterministicMapper:
             dest = dests[-1] if dests else ("table" if "table" in v.kinds and v.world == "tabletop" else None)
             if dest is None:
                 return None
+            if len(dests) > 1 and not all(self._is_at(item, d, facts) for d in dests[:-1]):
+                guess = guess or (f"{action}: the destination of {item} among {', '.join(dests)} is not settled "
+                                  "by the state")
             place = self._place_skill(dest)
             if place is None:
                 return None
@@ -378,16 +437,20 @@ class DeterministicMapper:
                 calls.append((pick_skill, self._first_param(pick_skill, item)))
                 note = f"{action} -> {pick_skill}({item}) then {place[0]}({item}, {dest})"
             calls.append((place[0], {place[1]: item, place[2]: dest}))
-            return _Plan(calls, note)
+            return _Plan(calls, note, guess)
         if intent == "walk" and v.skill("walk_to") and objs:
-            return _Plan([("walk_to", {"target": objs[-1]})], f"{action} -> walk_to({objs[-1]})")
+            if len(objs) > 2:
+                guess = guess or f"{action}: where to walk among {', '.join(objs)} is not settled"
+            return _Plan([("walk_to", {"target": objs[-1]})], f"{action} -> walk_to({objs[-1]})", guess)
         if intent == "heat" and v.skill("wait"):
             mw = next((o for o in objs if v.accepts("appliance", o)), None) or next(iter(v.of_type("appliance")), None)
             calls = []
             if mw and f"(is_on {mw})" not in facts and v.skill("switch_on"):
                 calls.append(("switch_on", {"appliance": mw}))
             calls.append(("wait", {"seconds": nums[0] if nums else 5.0}))
-            return _Plan(calls, f"{action} -> " + ", ".join(c[0] for c in calls))
+            items = [o for o in objs if v.kinds.get(o) in _HOLDABLE]
+            return _Plan(calls, f"{action} -> " + ", ".join(c[0] for c in calls), guess,
+                         expect=[f"(heated {i})" for i in items])
         skill_name = {"open": "open", "close": "close", "switch_on": "switch_on", "switch_off": "switch_off",
                       "wait": "wait", "home": "home"}.get(intent)
         sk = v.skill(skill_name) if skill_name else None
@@ -396,7 +459,13 @@ class DeterministicMapper:
         bound = self.bind(sk, objs, nums)
         if bound is None:
             return None
-        return _Plan(self._before(sk.name, bound, facts) + [(sk.name, bound)], f"{action} -> {sk.name}({bound})")
+        return _Plan(self._before(sk.name, bound, facts) + [(sk.name, bound)], f"{action} -> {sk.name}({bound})", guess)
+
+    @staticmethod
+    def _is_at(item: str, place: str, facts: list[str]) -> bool:
+        """The item is on / inside ``place`` now (the 'from' argument of a move)."""
+        return (f"(on {item} {place})" in facts or f"(inside {item} {place})" in facts
+                or (place == "table" and f"(on-table {item})" in facts))
 
     @staticmethod
     def _order(skill: str, bound: dict[str, Any], facts: list[str]) -> dict[str, Any]:
@@ -503,26 +572,54 @@ class ActionExecutor:
         self._last_facts: list[str] = []
 
     async def execute_step(self, index: int, action: str, args: list[str], text: str, facts: list[str], *,
-                           feedback: str | None = None, plan: int = 0, attempt: int = 1) -> StepRecord:
+                           feedback: str | None = None, plan: int = 0, attempt: int = 1,
+                           internal: Iterable[str] = ()) -> StepRecord:
+        """Run one instruction. Deterministic first: the mapper grounds the step; the LLM (ReAct) is
+        asked only when the grounding is a guess (``_Plan.ambiguous``) or a skill of the mapped
+        sequence fails (after the mapper's bounded repairs). ``internal``: arguments the translation
+        marked as internal (heights, counters), which need not name a world object."""
         step = f"{action}({', '.join(map(str, args))})"
-        rec = StepRecord(index=index, plan=plan, attempt=attempt, instruction=text, step=step,
-                         mapper="llm" if self.backend is not None else "deterministic")
-        if self.backend is not None:
-            try:
-                await self._react(rec, action, args, text, facts, feedback)
-            except TapasError as exc:  # an LLM failure: map deterministically, say so
-                log.warning("executor LLM failed on step %s: %s", index, exc)
-                rec.thoughts.append(f"(the LLM failed: {exc.code}: {exc.message[:200]}; mapping deterministically)")
-                rec.mapper = "deterministic"
-                await self._deterministic(rec, action, args, text, self._last_facts if rec.calls else facts)
-                if rec.status == "done":
-                    rec.summary += " (after an LLM error)"
+        rec = StepRecord(index=index, plan=plan, attempt=attempt, instruction=text, step=step)
+        mapped = self.mapper.map(action, args, text, facts, internal)
+        if self.backend is None or (mapped is not None and mapped.ambiguous is None):
+            await self._deterministic(rec, action, args, text, facts, mapped)
+            if self.backend is not None and rec.status == "failed":
+                tried = self._tried(rec)
+                rec.thoughts.append(f"(the mapped skills failed: {rec.error}; the LLM executor takes over)")
+                rec.grounded_by, rec.grounding = "llm_recovery", f"{rec.grounding}; failed: {rec.error}: {rec.reason}"
+                await self._react_guarded(rec, action, args, text, self._last_facts or facts, feedback, tried)
         else:
-            await self._deterministic(rec, action, args, text, facts)
+            rec.grounded_by = "llm"
+            rec.grounding = mapped.ambiguous if mapped is not None else "the mapper found no skill for the step"
+            await self._react_guarded(rec, action, args, text, facts, feedback, None)
         self.observations.append(f"step {index + 1} {step}: {rec.status}"
                                  + (f" ({rec.error}: {rec.reason})" if rec.status == "failed" else ""))
         del self.observations[:-8]
         return rec
+
+    @staticmethod
+    def _tried(rec: StepRecord) -> str:
+        calls = "; ".join(f"{c.skill}({', '.join(f'{k}={v}' for k, v in c.args.items())}) -> "
+                          + ("ok" if c.success else f"FAILED {c.error}: {c.observation[:200]}") for c in rec.calls)
+        return f"The deterministic mapper grounded this step ({rec.summary or rec.grounding}) and ran: {calls}"
+
+    async def _react_guarded(self, rec: StepRecord, action: str, args: list[str], text: str, facts: list[str],
+                             feedback: str | None, tried: str | None) -> None:
+        """The ReAct loop; on an LLM failure the mapper grounds the step (when it has not tried yet)."""
+        rec.status, rec.error, rec.reason, rec.summary = "done", None, None, ""
+        try:
+            await self._react(rec, action, args, text, facts, feedback, tried)
+        except TapasError as exc:  # an LLM failure: map deterministically, say so
+            log.warning("executor LLM failed on step %s: %s", rec.index, exc)
+            rec.thoughts.append(f"(the LLM failed: {exc.code}: {exc.message[:200]}; mapping deterministically)")
+            if tried is not None:  # the mapper's skills already failed: the step fails with their error
+                rec.status, rec.error = "failed", rec.calls[-1].error if rec.calls and rec.calls[-1].error else "llm_error"
+                rec.reason = f"the mapped skills failed and the LLM executor failed ({exc.code})"
+                return
+            rec.grounded_by = "deterministic_fallback"
+            await self._deterministic(rec, action, args, text, self._last_facts if rec.calls else facts)
+            if rec.status == "done":
+                rec.summary += " (after an LLM error)"
 
     async def _call(self, rec: StepRecord, skill: str, args: dict[str, Any]) -> SkillResult:
         res = await self.run_skill(skill, args)
@@ -530,14 +627,16 @@ class ActionExecutor:
         self._last_facts = list(res.facts)
         return res
 
-    async def _deterministic(self, rec: StepRecord, action: str, args: list[str], text: str, facts: list[str]) -> None:
-        plan = self.mapper.map(action, args, text, facts)
+    async def _deterministic(self, rec: StepRecord, action: str, args: list[str], text: str, facts: list[str],
+                             plan: _Plan | None = None) -> None:
+        plan = plan or self.mapper.map(action, args, text, facts)
         if plan is None:
             rec.status, rec.error = "failed", "unmappable_step"
             rec.reason = (f"no skill matches {rec.step!r} ({text!r}); skills: "
                           + ", ".join(s.name for s in self.view.skills) + "; objects: " + ", ".join(self.view.names()))
             return
-        rec.thoughts.append(f"mapped: {plan.note}")
+        rec.thoughts.append(f"mapped: {plan.note}" + (f" (a guess: {plan.ambiguous})" if plan.ambiguous else ""))
+        rec.grounding = rec.grounding or plan.note
         current = list(facts)
         budget = self.max_turns
         for skill, bound in plan.calls:
@@ -572,17 +671,24 @@ class ActionExecutor:
                 rec.status, rec.error = "failed", res.error or "step_failed"
                 rec.reason = f"{skill}({', '.join(f'{k}={v}' for k, v in bound.items())}): {res.observation}"
                 return
+        missing = [f for f in plan.expect if f not in current]
+        if missing:
+            rec.status, rec.error = "failed", "effect_not_observed"
+            rec.reason = f"{plan.note}: the skills ran but {', '.join(missing)} does not hold"
+            return
         rec.status = "done"
         rec.summary = plan.note
 
     async def _react(self, rec: StepRecord, action: str, args: list[str], text: str, facts: list[str],
-                     feedback: str | None) -> None:
+                     feedback: str | None, tried: str | None = None) -> None:
         assert self.backend is not None
         user = [f"Instruction {rec.index + 1}: {text}", f"Plan step: {rec.step}",
                 f"Skill library of the {self.view.world} world:\n{self.view.library_text()}",
                 "Current world facts: " + (" ".join(facts) or "(none)")]
         if self.observations:
             user.append("Earlier steps:\n" + "\n".join(f"- {o}" for o in self.observations))
+        if tried:
+            user.append(tried + "\nThe facts above are the state after that attempt; fix the cause or end the step.")
         if feedback:
             user.append(f"Feedback from the Validator on the previous attempt: {feedback}")
         user.append("Reason briefly, then call run_skill; end the step with step_done or step_failed.")
@@ -591,6 +697,7 @@ class ActionExecutor:
         for turn in range(self.max_turns):
             req = LLMRequest(messages=messages, tools=EXECUTOR_TOOLS, tool_choice="auto", max_tokens=self.max_tokens,
                              metadata={"agent": self.agent, "workspace": self.workspace})
+            rec.llm_calls += 1
             resp = await self.backend.acomplete(req)
             rec.turns = turn + 1
             if resp.text.strip():

@@ -70,6 +70,11 @@ class ExecutionMetrics(_Out):
     sim_steps_per_s: float = Field(default=0.0, description="sim_steps / skill_wall_s")
     wall_s: float = Field(default=0.0, description="the whole call")
     frames: int = 0
+    steps_run: int = Field(default=0, description="plan steps executed (over all plans and attempts)")
+    grounded_by: dict[str, int] = Field(default_factory=dict, description="steps per grounding path "
+                                        "(deterministic, llm, llm_recovery, deterministic_fallback)")
+    llm_calls_per_step: float = Field(default=0.0, description="executor and validator LLM calls / steps_run")
+    s_per_step: float = Field(default=0.0, description="wall_s / steps_run")
     llm_usage: UsageSnapshot = Field(default_factory=UsageSnapshot, description="executor and validator LLM calls")
     translation_usage: UsageSnapshot | None = None
 
@@ -316,7 +321,8 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
                 await say(f"step {i + 1}/{len(instructions)}" + (f" (plan {n_plan})" if n_plan else "")
                           + f": {ins.text}")
                 rec = await executor.execute_step(i, ins.action, list(ins.args), ins.text, list(facts),
-                                                  feedback=feedback, plan=n_plan, attempt=attempt)
+                                                  feedback=feedback, plan=n_plan, attempt=attempt,
+                                                  internal=list(ins.omitted))
                 steps.append(rec)
                 if after_step is not None:
                     await after_step(rec)
@@ -405,10 +411,18 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
         "failed": f"goal not reached: {final_verdict.feedback}",
         "critical": f"critical failure, the user must act: {final_verdict.feedback}",
     }[status]
+    usage = call_meter.snapshot()
+    wall = round(time.perf_counter() - started, 3)
+    grounded: dict[str, int] = {}
+    for s in steps:
+        grounded[s.grounded_by] = grounded.get(s.grounded_by, 0) + 1
     metrics = ExecutionMetrics(
+        steps_run=len(steps), grounded_by=grounded,
+        llm_calls_per_step=round(usage.calls / len(steps), 3) if steps else float(usage.calls),
+        s_per_step=round(wall / len(steps), 3) if steps else 0.0,
         skills_run=skills_run, skills_failed=skills_failed, sim_steps=sim_steps, skill_wall_s=round(skill_wall, 4),
         sim_steps_per_s=round(sim_steps / skill_wall, 1) if skill_wall > 0 else 0.0,
-        wall_s=round(time.perf_counter() - started, 3), frames=len(frames.frames), llm_usage=call_meter.snapshot(),
+        wall_s=wall, frames=len(frames.frames), llm_usage=usage,
         translation_usage=getattr(tr, "usage", None) if isinstance(getattr(tr, "usage", None), UsageSnapshot) else None,
     )
     return ExecutionResult(

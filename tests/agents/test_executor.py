@@ -199,7 +199,7 @@ async def test_deterministic_step_runs_the_mapped_skills():
     world = FakeTabletop()
     ex = ActionExecutor(view("tabletop"), world)
     rec = await ex.execute_step(0, "put_block_onto", ["green_block", "blue_block"], "Put green on blue.", TABLE_FACTS)
-    assert rec.status == "done" and rec.mapper == "deterministic"
+    assert rec.status == "done" and rec.grounded_by == "deterministic" and rec.llm_calls == 0
     assert [c.skill for c in rec.calls] == ["pick", "place"] and all(c.success for c in rec.calls)
     assert "(on green blue)" in world.facts and rec.thoughts[0].startswith("mapped:")
 
@@ -236,7 +236,9 @@ async def test_turn_limit_bounds_the_deterministic_step():
 # ------------------------------------------------------------------------------ ReAct with scripted replies
 
 
-async def test_react_maps_a_differently_named_step():
+async def test_react_grounds_a_step_the_mapper_can_only_guess():
+    """The step's arguments name nothing in the world (the mapper would read the objects from the
+    text: a guess), so the LLM grounds it."""
     world = FakeTabletop()
     llm = ScriptedBackend([
         tool_reply("run_skill", text="move(b, from, to) is a pick followed by a place.", skill="pick",
@@ -245,16 +247,16 @@ async def test_react_maps_a_differently_named_step():
         tool_reply("step_done", summary="green is on blue"),
     ])
     ex = ActionExecutor(view("tabletop"), world, backend=llm)
-    rec = await ex.execute_step(0, "move", ["green_block", "table", "blue_block"],
-                                "Move green_block from table to blue_block.", TABLE_FACTS)
-    assert rec.status == "done" and rec.mapper == "llm" and rec.summary == "green is on blue"
+    rec = await ex.execute_step(0, "move", ["b7", "b9"], "Move the green block onto the blue block.", TABLE_FACTS)
+    assert rec.status == "done" and rec.grounded_by == "llm" and rec.summary == "green is on blue"
+    assert rec.llm_calls == 3 and "read from the instruction text" in rec.grounding
     assert [(c.skill, c.args) for c in rec.calls] == [("pick", {"block": "green"}),
                                                       ("place", {"block": "green", "on": "blue"})]
     assert rec.thoughts == ["move(b, from, to) is a pick followed by a place.", "Holding green; now place it on blue."]
     first = llm.requests[0]
     assert first.agent == "executor" and {t.name for t in first.tools} == {"run_skill", "step_done", "step_failed"}
     user = first.messages[1].content
-    assert "Move green_block from table to blue_block." in user and "move(green_block, table, blue_block)" in user
+    assert "Move the green block onto the blue block." in user and "move(b7, b9)" in user
     assert "place(block: block, on: support)" in user and "(on-table red)" in user
     obs = llm.requests[1].messages[-1]
     assert obs.role == "tool" and '"success": true' in obs.content and "(holding green)" in obs.content
@@ -264,7 +266,7 @@ async def test_react_accepts_arguments_as_json_text():
     llm = ScriptedBackend([tool_reply("run_skill", skill="pick", args='{"block": "red"}'),
                            tool_reply("step_done", summary="holding red")])
     rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
-        0, "pick", ["red"], "Pick red.", TABLE_FACTS)
+        0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
     assert rec.status == "done" and rec.calls[0].args == {"block": "red"}
 
 
@@ -277,24 +279,24 @@ async def test_react_failure_codes():
     llm = ScriptedBackend([tool_reply("run_skill", skill="place", args={"block": "red", "on": "blue"}),
                            tool_reply("step_done", summary="done (it was not)")])
     rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
-        0, "stack", ["red", "blue"], "Stack red on blue.", TABLE_FACTS)
+        0, "frobnicate", ["red", "blue"], "Stack red on blue.", TABLE_FACTS)
     assert rec.status == "failed" and rec.error == "not_holding" and "step_done was called" in rec.reason
 
     llm = ScriptedBackend([tool_reply("run_skill", skill="pick", args={"block": "red"})] * 3)
     rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm, max_turns=3).execute_step(
-        0, "pick", ["red"], "Pick red.", TABLE_FACTS)
+        0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
     assert rec.status == "failed" and rec.error == "turn_limit" and rec.turns == 3
 
     llm = ScriptedBackend([tool_reply("step_failed", reason="cannot")])
     rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
-        0, "pick", ["red"], "Pick red.", TABLE_FACTS)
+        0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
     assert rec.error == "step_failed" and not rec.calls
 
 
 async def test_react_nudges_once_then_gives_up_on_prose():
     llm = ScriptedBackend(["I think I should pick red.", "Still thinking."])
     rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
-        0, "pick", ["red"], "Pick red.", TABLE_FACTS)
+        0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
     assert rec.status == "failed" and rec.error == "turn_limit" and llm.calls == 2
     assert "Call a tool" in llm.requests[1].messages[-1].content
 
@@ -303,16 +305,16 @@ async def test_react_unknown_tool_is_answered_and_the_loop_goes_on():
     llm = ScriptedBackend([tool_reply("teleport", block="red"), tool_reply("run_skill", skill="pick", args={"block": "red"}),
                            tool_reply("step_done", summary="ok")])
     rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
-        0, "pick", ["red"], "Pick red.", TABLE_FACTS)
+        0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
     assert rec.status == "done" and "unknown tool" in llm.requests[1].messages[-1].content
 
 
 async def test_llm_error_falls_back_to_the_mapper_and_says_so():
     llm = ScriptedBackend([LLMUnavailable("provider down")])
     world = FakeTabletop()
-    rec = await ActionExecutor(view("tabletop"), world, backend=llm).execute_step(
-        0, "put_block_onto", ["red", "green"], "Put red on green.", TABLE_FACTS)
-    assert rec.status == "done" and rec.mapper == "deterministic" and "(on red green)" in world.facts
+    rec = await ActionExecutor(view("tabletop"), world, backend=llm).execute_step(  # slot_9: a guess -> the LLM
+        0, "put_block_onto", ["red", "green", "slot_9"], "Put red on green.", TABLE_FACTS)
+    assert rec.status == "done" and rec.grounded_by == "deterministic_fallback" and "(on red green)" in world.facts
     assert "LLM failed" in rec.thoughts[0] and "after an LLM error" in rec.summary
 
 
@@ -323,3 +325,86 @@ async def test_validator_feedback_and_earlier_steps_reach_the_prompt():
     await ex.execute_step(1, "noop", [], "Wait again.", TABLE_FACTS, feedback="green fell off blue: restack it")
     user = llm.requests[1].messages[1].content
     assert "green fell off blue: restack it" in user and "step 1 noop(): done" in user
+
+
+# ------------------------------------------------------------------------------ deterministic first, LLM when needed
+
+
+async def test_with_an_llm_a_step_the_mapper_grounds_costs_no_llm_call():
+    llm = ScriptedBackend([])  # any LLM call would raise LLMScriptExhausted
+    world = FakeTabletop()
+    ex = ActionExecutor(view("tabletop"), world, backend=llm)
+    recs = [await ex.execute_step(0, "put_block_onto", ["green_block", "blue_block"], "Put green on blue.",
+                                  sorted(world.facts)),
+            await ex.execute_step(1, "move", ["red", "table", "green"], "Move red from the table onto green.",
+                                  sorted(world.facts))]
+    assert [r.status for r in recs] == ["done", "done"] and llm.calls == 0
+    assert [r.grounded_by for r in recs] == ["deterministic", "deterministic"] and all(r.llm_calls == 0 for r in recs)
+    assert {"(on green blue)", "(on red green)"} <= world.facts
+
+
+async def test_internal_arguments_do_not_make_a_step_ambiguous():
+    llm = ScriptedBackend([])
+    world = FakeTabletop()
+    rec = await ActionExecutor(view("tabletop"), world, backend=llm).execute_step(
+        0, "stack_at", ["green", "blue", "h1"], "Stack green on blue.", sorted(world.facts), internal=["h1"])
+    assert rec.grounded_by == "deterministic" and rec.status == "done" and llm.calls == 0
+
+
+@pytest.mark.parametrize("action,args,text,why", [
+    ("put_block_onto", ["green", "blue", "slot_3"], "Put green on blue.", "slot_3 name no object"),
+    ("act", ["b1", "b2"], "Stack the red block on the blue block.", "read from the instruction text"),
+    ("frobnicate", ["red"], "Pick up red.", "names no skill intent"),
+    ("take", ["red", "green"], "Take red and green.", "not settled by the state"),
+    ("move", ["green", "red", "blue"], "Move green from red to blue.", "not settled by the state"),
+])
+def test_the_mapper_says_when_its_grounding_is_a_guess(action, args, text, why):
+    plan = DeterministicMapper(view("tabletop")).map(action, args, text, TABLE_FACTS)
+    assert plan is not None and plan.ambiguous and why in plan.ambiguous, plan
+
+
+async def test_an_ambiguous_step_goes_to_the_llm():
+    llm = ScriptedBackend([tool_reply("run_skill", skill="pick", args={"block": "red"}),
+                           tool_reply("run_skill", skill="place", args={"block": "red", "on": "blue"}),
+                           tool_reply("step_done", summary="red on blue")])
+    world = FakeTabletop()
+    rec = await ActionExecutor(view("tabletop"), world, backend=llm).execute_step(
+        0, "act", ["b1", "b2"], "Stack the red block on the blue block.", TABLE_FACTS)
+    assert rec.grounded_by == "llm" and rec.status == "done" and llm.calls == 3 and rec.llm_calls == 3
+    assert "(on red blue)" in world.facts and "read from the instruction text" in rec.grounding
+
+
+async def test_a_failing_skill_hands_the_step_to_the_react_loop():
+    """pick_up(green) fails with not_clear (red is on it; the mapper has no repair for that): the
+    LLM sees what was tried and clears green first."""
+    facts = ["(on red green)", "(clear red)", "(handempty)", "(on-table green)", "(on-table blue)", "(clear blue)"]
+    world = FakeTabletop(facts)
+    llm = ScriptedBackend([
+        tool_reply("run_skill", text="red is on green: move it away first.", skill="pick", args={"block": "red"}),
+        tool_reply("run_skill", skill="place", args={"block": "red", "on": "table"}),
+        tool_reply("run_skill", skill="pick_up", args={"block": "green"}),
+        tool_reply("step_done", summary="holding green"),
+    ])
+    rec = await ActionExecutor(view("tabletop"), world, backend=llm).execute_step(
+        0, "pick_up", ["green"], "Pick up green.", facts)
+    assert rec.status == "done" and rec.grounded_by == "llm_recovery" and llm.calls == 4
+    assert [(c.skill, c.success) for c in rec.calls] == [("pick_up", False), ("pick", True), ("place", True),
+                                                         ("pick_up", True)]
+    user = llm.requests[0].messages[1].content
+    assert "The deterministic mapper grounded this step" in user and "FAILED not_clear" in user
+    assert "(holding green)" in world.facts and "not_clear" in rec.grounding
+
+
+async def test_a_repair_the_mapper_knows_needs_no_llm():
+    llm = ScriptedBackend([])
+    world = FakeKitchen()
+    rec = await ActionExecutor(view("kitchen"), world, backend=llm).execute_step(
+        0, "take_from", ["pie", "fridge_305"], "Take the pie from the fridge.", sorted(world.facts))
+    assert rec.status == "done" and rec.grounded_by == "deterministic" and llm.calls == 0
+
+
+async def test_a_heat_step_whose_effect_is_not_observed_fails():
+    world = FakeKitchen()  # its wait heats nothing
+    rec = await ActionExecutor(view("kitchen"), world).execute_step(
+        0, "heat_item", ["salmon", "microwave"], "Heat the salmon.", sorted(world.facts))
+    assert rec.status == "failed" and rec.error == "effect_not_observed" and "(heated salmon)" in rec.reason

@@ -17,7 +17,7 @@ from mcp.server import MCPServer
 
 from tapas_mcp.config import load_settings
 from tapas_mcp.errors import Busy, InvalidInput, NotFound, TapasError
-from tapas_mcp.llm import ScriptedBackend, tool_reply
+from tapas_mcp.llm import ScriptedBackend
 from tapas_mcp.ops import execution_ops, planning_ops
 from tapas_mcp.ops.llm_ops import LLMServices, attach_services
 from tapas_mcp.ops.runtime import Runtime
@@ -166,12 +166,7 @@ async def test_validator_llm_success_is_overruled_by_the_facts(rt, wm):
     """Scripted executor (ReAct) and validator: the validator claims success, the facts deny it."""
     ws = await solved(rt, MOVES_DOMAIN, SIZES_PROBLEM.replace("(on red_block green_block) ", ""))
     script = {
-        "executor": [
-            tool_reply("run_skill", text="put_block_onto means pick green, then place it on blue.",
-                       skill="pick", args={"block": "green"}),
-            tool_reply("run_skill", skill="place", args={"block": "green", "on": "blue"}),
-            tool_reply("step_done", summary="green is on blue"),
-        ],
+        "executor": [],  # the mapper grounds put_block_onto(green_block, blue_block): no executor call
         "validator": ['{"verdict": "success", "feedback": "all steps done"}'],
         "translator": [],  # no reply: the translation falls back to the template
     }
@@ -183,11 +178,10 @@ async def test_validator_llm_success_is_overruled_by_the_facts(rt, wm):
 
     res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", seed=0, max_replans=0,
                                            services=services, after_step=knock, storyboard=False)
-    assert res.mapper == "llm" and res.steps[0].status == "done"
-    assert res.steps[0].thoughts[0].startswith("put_block_onto means")
+    assert res.mapper == "llm" and res.steps[0].status == "done" and res.steps[0].grounded_by == "deterministic"
     assert res.verdict.llm_verdict == "success" and res.verdict.overruled
     assert res.status == "failed" and "(on green blue)" in res.goal.missing
-    assert res.metrics.llm_usage.agents["executor"].calls == 3
+    assert "executor" not in res.metrics.llm_usage.agents
     assert res.metrics.llm_usage.agents["validator"].calls == 1
     assert backends["executor"].remaining == 0 and backends["validator"].remaining == 0
 

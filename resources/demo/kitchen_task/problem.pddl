@@ -1,0 +1,5 @@
+(define (problem heat-salmon-serve-pie) (:domain kitchen-heating)
+ (:objects fridge - container microwave - appliance kitchen_table counter - surface salmon pie - food)
+ (:init (agent_at counter) (door_closed fridge) (door_closed microwave)
+        (inside salmon fridge) (inside pie fridge) (hand_free))
+ (:goal (and (on_surface pie kitchen_table) (on_surface salmon kitchen_table) (is_heated salmon))))

@@ -1,0 +1,89 @@
+"""Execution that is cheap and checked (issue 15), end to end in the real worlds: the paper's
+kitchen task as a generated model states it (resources/demo/kitchen_task: ``walk(from, to)``,
+``on_surface``, ``is_heated``, ``door_open``) and the demo's colour tower (UP code), each run with a
+scripted LLM that counts calls (any unexpected call raises: the scripts are empty or nearly so).
+
+Scripted replies stand in for an LLM: they test when the LLM is asked, never what a model answers.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tapas_mcp.config import load_settings
+from tapas_mcp.llm import ScriptedBackend
+from tapas_mcp.ops import execution_ops, planning_ops
+from tapas_mcp.ops.llm_ops import LLMServices, attach_services
+from tapas_mcp.ops.runtime import Runtime
+
+pytestmark = pytest.mark.anyio
+
+ROOT = Path(__file__).resolve().parents[2]
+KITCHEN = ROOT / "resources" / "demo" / "kitchen_task"
+DEMO = ROOT / "resources" / "demo" / "colour_tower"
+
+
+@pytest.fixture()
+def anyio_backend():
+    return "asyncio"
+
+
+@pytest.fixture(scope="module")
+def rt(tmp_path_factory):
+    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("k15") / "home"),
+                                         sandbox_workers=1))
+    try:
+        yield runtime
+    finally:
+        runtime.close()
+
+
+def counting(rt, validator: list | None = None) -> tuple[dict[str, ScriptedBackend], LLMServices]:
+    """Scripted LLMs per agent; the executor's script is empty (a call would raise)."""
+    backends = {"executor": ScriptedBackend([], model="scripted-executor"),
+                "validator": ScriptedBackend(list(validator or []), model="scripted-validator"),
+                "translator": ScriptedBackend([], model="scripted-translator")}  # -> the template translation
+    return backends, attach_services(rt, LLMServices(lambda agent: backends[agent], env={}))
+
+
+async def kitchen_workspace(rt) -> str:
+    out = await planning_ops.solve(rt, domain_pddl=(KITCHEN / "domain.pddl").read_text(encoding="utf-8"),
+                                   problem_pddl=(KITCHEN / "problem.pddl").read_text(encoding="utf-8"))
+    assert out.result.status == "solved", out.result
+    return out.workspace
+
+
+async def demo_workspace(rt) -> str:
+    ws = rt.store.create("demo tower").id
+    for stage in ("domain", "initial_state", "goal"):
+        rt.store.commit(ws, stage, (DEMO / f"{stage}.py").read_text(encoding="utf-8"), author="client")
+    out = await planning_ops.solve(rt, workspace=ws)
+    assert out.result.status == "solved", out.result
+    return ws
+
+
+async def test_kitchen_task_grounds_deterministically_with_an_llm_configured(rt, wm):
+    ws = await kitchen_workspace(rt)
+    backends, services = counting(rt, validator=['{"verdict": "success", "feedback": "ok", "unverified": {}}'])
+    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, services=services)
+    assert res.mapper == "llm" and len(res.steps) >= 18
+    assert all(s.status == "done" and s.grounded_by == "deterministic" for s in res.steps), [
+        (s.step, s.grounded_by, s.error) for s in res.steps]
+    assert backends["executor"].calls == 0
+    assert res.metrics.llm_calls_per_step <= 0.3
+    assert res.metrics.grounded_by == {"deterministic": len(res.steps)}
+    assert {"(on pie table)", "(on salmon table)", "(heated salmon)"} <= set(res.final_facts)
+
+
+async def test_demo_tower_grounds_deterministically_with_an_llm_configured(rt, wm):
+    from tapas_mcp.cli.demo import DEMO_BLOCKS
+
+    ws = await demo_workspace(rt)
+    backends, services = counting(rt, validator=['{"verdict": "success", "feedback": "ok", "unverified": {}}'])
+    res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="custom",
+                                           options={"blocks": DEMO_BLOCKS}, storyboard=False, services=services)
+    assert res.status == "success", res.message
+    assert all(s.grounded_by == "deterministic" for s in res.steps) and backends["executor"].calls == 0
+    assert res.metrics.llm_calls_per_step <= 0.3
