@@ -1,11 +1,13 @@
 """The Validator agent (paper §IV-C): after execution, is the goal reached?
 
 Deterministic check first (:func:`check_goal`): every goal atom that maps onto the world's
-vocabulary (predicates the world computes from geometry, objects the world has) must hold in the
-final facts — and every negative goal atom must not. Those facts are the truth: an LLM verdict of
-``success`` is overruled when the facts deny a mappable goal atom (the log may claim what the world
-does not show). Goals that do not map (numeric conditions, predicates the world has no geometry
-for) are judged by the LLM, or reported as unverified.
+vocabulary (objects by name; predicates by name, else by name tokens and argument kinds through
+``world.vocabulary``: ``on_surface(pie, table)`` is the kitchen's ``(on pie table)``) must hold in
+the final facts — and every negative goal atom must not. Those facts are the truth: an LLM verdict
+of ``success`` is overruled when the facts deny a mappable goal atom (the log may claim what the
+world does not show). The LLM is asked only when some goal cannot be observed (numeric conditions,
+predicates the world has no geometry for); it judges those, and what nobody judged stays
+``unverified`` (never counted as met). ``AtomCheck.judged_by`` says who judged each atom.
 
 Verdicts: ``success`` | ``retry`` (corrective feedback for another attempt) | ``critical`` (notify
 the user, stop). Without an LLM a missing atom is ``retry``; a goal object that fell off the table
@@ -26,13 +28,16 @@ from tapas_mcp.agents.executor import StepRecord, WorldView, match_object
 from tapas_mcp.agents.prompts import system_prompt
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import LLMBackend, LLMRequest, Message
+from tapas_mcp.world.vocabulary import match_predicate, world_spelling
 
 __all__ = [
     "AtomCheck",
     "GoalCheck",
+    "ModelPredicate",
     "Validator",
     "Verdict",
     "check_goal",
+    "ground_atom",
     "map_atom",
     "parse_validator_reply",
     "world_predicates",
@@ -47,11 +52,25 @@ class _M(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+JudgedBy = Literal["geometry", "llm", "unverified"]
+
+
+class ModelPredicate(_M):
+    """A predicate of the model as the goal check reads it: its own name (tokens matter) and the
+    types of its parameters."""
+
+    name: str
+    types: list[str] = Field(default_factory=list)
+
+
 class AtomCheck(_M):
     goal: str = Field(description="the goal atom in the model's names (normalised predicate)")
     world_atom: str | None = Field(default=None, description="the same atom in the world's names; null: unmappable")
     negative: bool = False
-    holds: bool | None = Field(default=None, description="null: not checkable from the facts")
+    holds: bool | None = Field(default=None, description="null: neither the facts nor the LLM judged it")
+    judged_by: JudgedBy = Field(default="unverified", description="geometry: checked against the world facts; "
+                                "llm: the world cannot observe it, the LLM validator judged it; unverified: nobody")
+    mapping: str = Field(default="", description="how the goal atom was mapped onto the world's vocabulary, or why not")
 
 
 class GoalCheck(_M):
@@ -67,6 +86,22 @@ class GoalCheck(_M):
         """Satisfied and nothing left unverified."""
         return self.satisfied and not self.unverified
 
+    @property
+    def observed(self) -> bool:
+        """At least one goal atom was checked against the world's geometry (or the goal has none)."""
+        return not self.atoms or any(a.judged_by == "geometry" for a in self.atoms)
+
+    def judged(self, verdict: Verdict) -> GoalCheck:
+        """This check with the LLM validator's judgement of the atoms the world cannot observe."""
+        atoms = []
+        for a in self.atoms:
+            key = ("not " if a.negative else "") + a.goal
+            if a.judged_by == "unverified" and key in verdict.llm_judged:
+                a = a.model_copy(update={"judged_by": "llm", "holds": verdict.llm_judged[key]})
+            atoms.append(a)
+        return self.model_copy(update={"atoms": atoms, "unverified": [u for u in self.unverified
+                                                                      if verdict.llm_judged.get(u) is not True]})
+
 
 class Verdict(_M):
     verdict: VerdictKind
@@ -74,7 +109,7 @@ class Verdict(_M):
     source: Literal["facts", "llm", "facts+llm"] = "facts"
     llm_verdict: VerdictKind | None = Field(default=None, description="what the LLM said, if it was asked")
     overruled: bool = Field(default=False, description="the facts overruled the LLM (it said success while they deny "
-                                                       "a goal atom, or retry while every goal atom holds)")
+                                                       "a goal atom, or while an object fell to the floor)")
     unverified: list[str] = Field(default_factory=list, description="goals neither the facts nor an LLM confirmed")
     llm_judged: dict[str, bool] = Field(default_factory=dict, description="the LLM's judgement of unmappable goals")
 
@@ -93,28 +128,52 @@ def world_predicates(view: WorldView, facts: Iterable[str] = ()) -> set[str]:
     return preds
 
 
-def map_atom(atom: str, view: WorldView, predicates: set[str]) -> str | None:
-    """``(on red_block blue_block)`` -> ``(on red blue)``; None when the predicate or an object has no
-    counterpart in the world."""
+def ground_atom(atom: str, view: WorldView, predicates: set[str],
+                model: ModelPredicate | None = None) -> tuple[str | None, str]:
+    """(the goal atom in the world's vocabulary, how it was mapped) or (None, why not).
+
+    Objects by name (:func:`match_object`); the predicate by name when the world has it, else by
+    name tokens and argument kinds (``world.vocabulary.match_predicate``: ``on_surface(pie, table)``
+    -> ``(on pie table)``, ``door_open(fridge)`` -> ``(is-open fridge)``), in the world's spelling
+    (the tabletop's ``(on x table)`` is ``(on-table x)``).
+    """
     m = _ATOM.match(atom.strip())
     if not m:
-        return None
+        return None, "not a plain atom"
     pred, rest = m.group(1), m.group(2).split()
-    if pred not in predicates:
-        return None
     names = view.names()
     mapped = [match_object(a, names) for a in rest]
-    if any(x is None for x in mapped):
-        return None
-    return "(" + " ".join([pred, *mapped]) + ")"  # type: ignore[list-item]
+    unknown = [a for a, x in zip(rest, mapped) if x is None]
+    if unknown:
+        return None, f"no world object for {', '.join(unknown)}"
+    objs: list[str] = [x for x in mapped if x is not None]
+    if pred in predicates:
+        wp, how = pred, "same predicate"
+    else:
+        wp, how = match_predicate(view.world, model.name if model else pred, len(objs),
+                                  fits=lambda i, kind: view.accepts(kind, objs[i]),
+                                  type_words=model.types if model else ())
+        if wp is None:
+            return None, how
+    wp, objs = world_spelling(view.world, wp, objs)
+    return "(" + " ".join([wp, *objs]) + ")", how
+
+
+def map_atom(atom: str, view: WorldView, predicates: set[str]) -> str | None:
+    """``(on red_block blue_block)`` -> ``(on red blue)``; None when the predicate or an object has no
+    counterpart in the world (see :func:`ground_atom`)."""
+    return ground_atom(atom, view, predicates)[0]
 
 
 def check_goal(view: WorldView, facts: Iterable[str], atoms: Iterable[str], negative: Iterable[str] = (),
-               unmapped: Iterable[str] = (), *, normalise: Callable[[str], str] | None = None) -> GoalCheck:
+               unmapped: Iterable[str] = (), *, normalise: Callable[[str], str] | None = None,
+               predicates: Mapping[str, ModelPredicate] | None = None) -> GoalCheck:
     """The deterministic check (see the module docstring).
 
     ``normalise`` is the spelling shared by goal atoms and facts (``ops.replan.world_atom``: the
     goal atoms come in it); facts, the world's predicates and mapped atoms are put in it too.
+    ``predicates``: the model's predicates by their normalised name (their own names and parameter
+    types help to match them to the world's, see :func:`ground_atom`).
     """
     norm = normalise or (lambda a: a)
     raw = list(facts)
@@ -125,16 +184,19 @@ def check_goal(view: WorldView, facts: Iterable[str], atoms: Iterable[str], nega
     unverified = [str(u) for u in unmapped]
     for neg, group in ((False, atoms), (True, negative)):
         for a in group:
-            w = map_atom(a, view, preds)
+            head = a.strip("() ").split(" ")[0]
+            w, how = ground_atom(a, view, preds, (predicates or {}).get(head))
             w = norm(w) if w is not None else None
             if w is None:
-                checks.append(AtomCheck(goal=a, negative=neg))
+                checks.append(AtomCheck(goal=a, negative=neg, mapping=how))
                 unverified.append(("not " if neg else "") + a)
                 continue
             holds = (w not in facts) if neg else (w in facts)
-            checks.append(AtomCheck(goal=a, world_atom=w, negative=neg, holds=holds))
+            checks.append(AtomCheck(goal=a, world_atom=w, negative=neg, holds=holds, judged_by="geometry", mapping=how))
             if not holds:
                 missing.append(("not " if neg else "") + w)
+    checks += [AtomCheck(goal=str(u), mapping="not a plain atom (numeric, quantified, disjunctive ...)")
+               for u in unmapped]
     return GoalCheck(atoms=checks, satisfied=not missing, missing=missing, unverified=unverified)
 
 
@@ -178,7 +240,7 @@ class Validator:
     async def review(self, check: GoalCheck, facts: list[str], steps: list[StepRecord], *, task: str | None = None,
                      can_retry: bool = True) -> Verdict:
         det = self._deterministic(check, facts)
-        if self.backend is None:
+        if self.backend is None or not check.unverified:  # the world observed every goal atom: the facts decide
             return det
         try:
             data = await self._ask(check, facts, steps, task)
@@ -199,9 +261,6 @@ class Validator:
                            feedback=("the facts deny goal atoms the execution was meant to reach: "
                                      + ", ".join(check.missing) + (f". LLM: {feedback}" if feedback else "")),
                            unverified=still, llm_judged=judged)
-        if llm_v == "retry" and check.complete:  # every goal atom is checked and holds: nothing to retry for
-            return Verdict(verdict="success", source="facts+llm", llm_verdict="retry", overruled=True,
-                           feedback=f"every goal atom holds in the world facts (the LLM asked to retry: {feedback})")
         if llm_v == "success" and det.verdict == "critical":
             return det.model_copy(update={"source": "facts+llm", "llm_verdict": "success", "overruled": True})
         if llm_v == "success" and any(judged.get(u) is False for u in check.unverified):

@@ -87,7 +87,9 @@ class ExecutionResult(_Out):
     scenario: str
     seed: int
     status: Literal["success", "failed", "critical", "partial"] = Field(
-        description="success: every goal holds; partial: the checkable goals hold, some goals are unverified; "
+        description="success: every goal holds (observed in the world, or judged by the LLM validator where the "
+                    "world cannot observe it); partial: the checkable goals hold, some goals are unverified (or "
+                    "none was observable and all rest on the LLM's judgement); "
                     "failed: the goal was not reached within the limits; critical: the validator stopped (notify the user)")
     plan_id: int | None = Field(default=None, description="the plan that was executed first")
     mapper: Literal["llm", "deterministic"] = "deterministic"
@@ -347,9 +349,10 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
             # ---- validate (facts read again: the world is the truth) ----
             facts = await anyio.to_thread.run_sync(lambda: wm.facts(world))
             check = check_goal(view, facts, goal_atoms.atoms, goal_atoms.negative, goal_atoms.unmapped,
-                               normalise=replan_ops.world_atom)
+                               normalise=replan_ops.world_atom, predicates=goal_atoms.predicates)
             await say("validator: reviewing the log and the final facts")
             verdict = await validator.review(check, facts, steps, can_retry=attempt < max_attempts)
+            check = check.judged(verdict)
             if unsolvable_reason and verdict.verdict == "retry":
                 verdict = verdict.model_copy(update={
                     "verdict": "critical",
@@ -383,8 +386,8 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
         raise
 
     assert check is not None and final_verdict is not None
-    if final_verdict.verdict == "success":
-        status = "partial" if final_verdict.unverified else "success"
+    if final_verdict.verdict == "success":  # never on goals the world did not observe alone
+        status = "partial" if final_verdict.unverified or not check.observed else "success"
     elif final_verdict.verdict == "critical":
         status = "critical"
     else:
@@ -407,7 +410,9 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
 
     message = {
         "success": f"goal reached in the {world} world ({len(steps)} step(s), {len(replans)} re-planning(s))",
-        "partial": "the checkable goal atoms hold; unverified: " + ", ".join(final_verdict.unverified),
+        "partial": ("the checkable goal atoms hold; unverified: " + ", ".join(final_verdict.unverified)
+                    if final_verdict.unverified else "no goal atom is observable in the world; the LLM validator "
+                    "judged them all"),
         "failed": f"goal not reached: {final_verdict.feedback}",
         "critical": f"critical failure, the user must act: {final_verdict.feedback}",
     }[status]

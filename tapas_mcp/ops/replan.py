@@ -24,6 +24,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from tapas_mcp.agents.validator import ModelPredicate
 from tapas_mcp.errors import InvalidInput, PDDLError, TapasError
 from tapas_mcp.ops.planning_ops import model_pddl
 from tapas_mcp.ops.runtime import Runtime
@@ -32,6 +33,7 @@ from tapas_mcp.planning import api
 # The planning layer's hygiene-checked reader (size, NUL, UTF-8, balance, depth) - reused, not copied.
 from tapas_mcp.planning.pddl_io import _Atom, _clean_text, _List, _parse_domain, _parse_problem, _Src, _subtype
 from tapas_mcp.results import PlanStep
+from tapas_mcp.world.vocabulary import WORLD_FACT_PREDICATES, canonical_predicate, match_predicate
 
 __all__ = [
     "GoalAtoms",
@@ -43,24 +45,8 @@ __all__ = [
     "replan_from_facts",
 ]
 
-#: The predicates each world computes from geometry (``TabletopWorld.facts`` / ``KitchenWorld.facts``),
-#: in :func:`world_atom` spelling. The world observes these *completely* (closed world): an atom of
-#: one of them that is not among the facts is false.
-WORLD_FACT_PREDICATES: dict[str, frozenset[str]] = {
-    "tabletop": frozenset({"on", "on-table", "clear", "holding", "handempty", "on-floor"}),
-    "kitchen": frozenset({"near", "is-open", "closed", "is-on", "inside", "on", "holding", "handempty", "heated"}),
-}
-
-#: other spellings of the worlds' predicates in domains (keys without separators)
-_PREDICATE_SYNONYMS = {
-    "ontable": "on-table", "armempty": "handempty", "emptyhand": "handempty", "handfree": "handempty",
-    "handisempty": "handempty", "isopen": "is-open", "opened": "is-open", "open": "is-open", "ison": "is-on",
-    "switchedon": "is-on", "in": "inside", "isinside": "inside", "isheated": "heated", "hot": "heated",
-    "isclosed": "closed", "onfloor": "on-floor", "isnear": "near", "held": "holding",
-}
-_CANON = {p.replace("-", ""): p for ps in WORLD_FACT_PREDICATES.values() for p in ps}
-_CANON.update(_PREDICATE_SYNONYMS)
-
+# The predicates each world computes from geometry (closed world), their spellings and synonyms:
+# world.vocabulary (pure data, shared with the goal check).
 #: other names the worlds accept for their objects (mirrors ``KitchenWorld.aliases``; pybullet-free)
 _OBJECT_ALIASES = {"kitchentable": "table", "kitchen-table": "table", "kitchencounter": "counter",
                    "kitchen-counter": "counter", "oven": "microwave", "refrigerator": "fridge"}
@@ -85,6 +71,8 @@ class GoalAtoms(_Out):
     negative: list[str] = Field(default_factory=list, description="atoms the goal requires to be false")
     unmapped: list[str] = Field(
         default_factory=list, description="goal parts that are not plain atoms (numeric, quantified, or, ...) as text")
+    predicates: dict[str, ModelPredicate] = Field(
+        default_factory=dict, description="the goal's predicates by normalised name: their own name and parameter types")
 
 
 class ReplanResult(_Out):
@@ -110,12 +98,6 @@ class ReplanResult(_Out):
 # ------------------------------------------------------------------------------ normalisation
 def _name(tok: str) -> str:
     return tok.strip().lower().replace("_", "-")
-
-
-def canonical_predicate(name: str) -> str:
-    """A predicate name in the worlds' spelling (``on_table``/``ontable`` -> ``on-table``)."""
-    n = _name(name)
-    return _CANON.get(n.replace("-", ""), n)
 
 
 def _tokens(text: str) -> list:
@@ -258,8 +240,10 @@ async def model_goal_atoms(rt: Runtime, workspace: str) -> GoalAtoms:
     source, d, p, _ = await model_pddl(rt, workspace)
     m = _read_model(d, p, rt.settings.max_pddl_bytes)
     pos, neg, other = _goal_atoms(m)
+    preds = {canonical_predicate(h): ModelPredicate(name=h, types=[t for ts in m.predicates[h] or [] for t in ts or []])
+             for h, _ in pos + neg}
     return GoalAtoms(workspace=workspace, source=source, atoms=[world_atom(_fmt(h, a)) for h, a in pos],
-                     negative=[world_atom(_fmt(h, a)) for h, a in neg], unmapped=other)
+                     negative=[world_atom(_fmt(h, a)) for h, a in neg], unmapped=other, predicates=preds)
 
 
 # ------------------------------------------------------------------------------ re-planning

@@ -7,8 +7,11 @@ import pytest
 
 from tapas_mcp.agents.executor import SkillCall, StepRecord, WorldView
 from tapas_mcp.agents.validator import (
+    ModelPredicate,
     Validator,
+    Verdict,
     check_goal,
+    ground_atom,
     map_atom,
     parse_validator_reply,
     world_predicates,
@@ -83,42 +86,115 @@ async def test_without_llm_the_facts_decide():
     assert r.verdict == "success" and r.unverified == ["(< (total-cost) 5)"]
 
 
+UNSEEN = "(has-colour red-block red)"  # the tabletop has no geometry for colours
+
+
+async def test_the_llm_is_not_asked_when_the_world_observes_every_goal_atom():
+    llm = ScriptedBackend([])  # a call would raise
+    for facts in (TOWER, FALLEN):
+        r = await Validator(llm).review(check_goal(TABLE, facts, GOAL, normalise=world_atom), facts, log())
+        assert r.source == "facts" and r.llm_verdict is None
+    assert llm.calls == 0
+
+
 async def test_llm_success_is_overruled_when_facts_deny_a_goal_atom():
     llm = ScriptedBackend(['{"verdict": "success", "feedback": "the log shows every step done"}'])
-    r = await Validator(llm).review(check_goal(TABLE, FALLEN, GOAL, normalise=world_atom), FALLEN, log())
+    check = check_goal(TABLE, FALLEN, GOAL + [world_atom(UNSEEN)], normalise=world_atom)
+    r = await Validator(llm).review(check, FALLEN, log())
     assert r.verdict == "retry" and r.overruled and r.llm_verdict == "success"
     assert "(on green blue)" in r.feedback
     req = llm.requests[0]
     assert req.agent == "validator" and req.response_format == "json"
     text = req.messages[1].content
     assert "DOES NOT HOLD" in text and "put_block_onto(green_block, blue_block)" in text and "(on red green)" in text
+    assert "(has-colour red-block red)" in text
 
 
-async def test_llm_verdicts_when_the_facts_agree_or_cannot_tell():
-    ok = check_goal(TABLE, TOWER, GOAL, normalise=world_atom)
-    r = await Validator(ScriptedBackend(['{"verdict": "success", "feedback": "done"}'])).review(ok, TOWER, log())
-    assert r.verdict == "success" and not r.overruled and r.source == "llm"
-    r = await Validator(ScriptedBackend(['{"verdict": "critical", "feedback": "the arm is damaged"}'])).review(
-        ok, TOWER, log())
-    assert r.verdict == "critical" and r.feedback == "the arm is damaged"
-    r = await Validator(ScriptedBackend(['{"verdict": "retry", "feedback": "do it again"}'])).review(ok, TOWER, log())
-    assert r.verdict == "success" and r.overruled and r.llm_verdict == "retry"  # all goal atoms verified
+async def test_llm_verdicts_on_what_the_world_cannot_observe():
     partial = check_goal(TABLE, TOWER, GOAL, unmapped=["(< (total-cost) 5)"], normalise=world_atom)
+    r = await Validator(ScriptedBackend(['{"verdict": "critical", "feedback": "the arm is damaged"}'])).review(
+        partial, TOWER, log())
+    assert r.verdict == "critical" and r.feedback == "the arm is damaged"
     r = await Validator(ScriptedBackend(
         ['```json\n{"verdict": "success", "feedback": "", "unverified": {"(< (total-cost) 5)": true}}\n```'])).review(
         partial, TOWER, log())
     assert r.verdict == "success" and r.unverified == [] and r.llm_judged == {"(< (total-cost) 5)": True}
+    assert r.source == "llm" and not r.overruled
     r = await Validator(ScriptedBackend(
         ['{"verdict": "success", "unverified": {"(< (total-cost) 5)": false}}'])).review(partial, TOWER, log())
     assert r.verdict == "retry" and r.unverified == ["(< (total-cost) 5)"]
+    r = await Validator(ScriptedBackend(['{"verdict": "success", "feedback": "looks done"}'])).review(
+        partial, TOWER, log())  # success without judging the unobservable goal: it stays unverified
+    assert r.verdict == "success" and r.unverified == ["(< (total-cost) 5)"]
 
 
 async def test_bad_or_failed_llm_leaves_the_facts_in_charge():
-    bad = check_goal(TABLE, FALLEN, GOAL, normalise=world_atom)
+    bad = check_goal(TABLE, FALLEN, GOAL + [world_atom(UNSEEN)], normalise=world_atom)
     r = await Validator(ScriptedBackend(["looks fine to me"])).review(bad, FALLEN, log())
     assert r.verdict == "retry" and "not the expected JSON" in r.feedback
     r = await Validator(ScriptedBackend([LLMUnavailable("down")])).review(bad, FALLEN, log())
     assert r.verdict == "retry" and "LLM failed" in r.feedback
+
+
+# ------------------------------------------------------------------------------ goals in world terms
+
+KITCHEN_MODEL = {"on-surface": ModelPredicate(name="on_surface", types=["food", "surface"]),
+                 "door-open": ModelPredicate(name="door_open", types=["container"]),
+                 "is-heated": ModelPredicate(name="is_heated", types=["food"])}
+
+
+@pytest.mark.parametrize("goal,world", [
+    ("(on_surface pie kitchen_table)", "(on pie table)"),
+    ("(onSurface salmon kitchen_table)", "(on salmon table)"),
+    ("(door_open fridge)", "(is-open fridge)"),
+    ("(is_heated salmon)", "(heated salmon)"),
+    ("(appliance_on microwave)", "(is-on microwave)"),
+    ("(inside pie fridge)", "(inside pie fridge)"),
+    ("(agent_at fridge)", "(near fridge)"),
+])
+def test_goal_predicates_map_by_name_tokens_and_argument_kinds(goal, world):
+    model = ModelPredicate(name=goal.strip("()").split()[0])  # its own spelling (world_atom lower-cases it)
+    w, how = ground_atom(world_atom(goal), KITCHEN, world_predicates(KITCHEN), model)
+    assert w is not None and world_atom(w) == world, how
+
+
+@pytest.mark.parametrize("goal,why", [
+    ("(on_surface fridge kitchen_table)", "no predicate"),  # a fridge is no item: the kinds do not fit
+    ("(is_delicious pie)", "no predicate"),
+    ("(on_surface pie moon)", "no world object for moon"),
+])
+def test_goal_atoms_without_a_world_counterpart_are_not_mapped(goal, why):
+    w, how = ground_atom(world_atom(goal), KITCHEN, world_predicates(KITCHEN))
+    assert w is None and why in how
+
+
+def test_tabletop_on_table_is_the_worlds_on_table():
+    assert map_atom("(on blue table)", TABLE, world_predicates(TABLE)) == "(on-table blue)"
+
+
+def test_kitchen_goals_checked_from_geometry_and_the_unobservable_reported():
+    facts = ["(on pie table)", "(on salmon table)", "(heated salmon)", "(is_open fridge)", "(handempty)"]
+    atoms = [world_atom(a) for a in ("(on_surface pie kitchen_table)", "(on_surface salmon kitchen_table)",
+                                     "(is_heated salmon)", "(is_delicious pie)")]
+    c = check_goal(KITCHEN, facts, atoms, [world_atom("(door_open fridge)")], normalise=world_atom,
+                   predicates=KITCHEN_MODEL)
+    by = {a.goal: a for a in c.atoms}
+    assert by["(on-surface pie kitchen-table)"].world_atom == "(on pie table)"
+    assert by["(on-surface pie kitchen-table)"].judged_by == "geometry" and by["(on-surface pie kitchen-table)"].holds
+    assert by["(heated salmon)"].holds and by["(door-open fridge)"].holds is False
+    assert by["(is-delicious pie)"].judged_by == "unverified" and by["(is-delicious pie)"].holds is None
+    assert c.missing == ["not (is-open fridge)"] and c.unverified == ["(is-delicious pie)"]
+
+
+def test_the_llm_judgement_is_recorded_per_atom():
+    check = check_goal(TABLE, TOWER, GOAL + [world_atom(UNSEEN)], normalise=world_atom)
+    v = Verdict(verdict="success", llm_judged={world_atom(UNSEEN): True})
+    judged = check.judged(v)
+    by = {a.goal: a for a in judged.atoms}
+    assert by[world_atom(UNSEEN)].judged_by == "llm" and by[world_atom(UNSEEN)].holds is True
+    assert judged.unverified == [] and judged.observed
+    only_unseen = check_goal(TABLE, TOWER, [world_atom(UNSEEN)], normalise=world_atom).judged(v)
+    assert not only_unseen.observed  # nothing the world saw: execute_plan reports partial, not success
 
 
 def test_parse_validator_reply():

@@ -162,11 +162,13 @@ async def test_knocked_over_tower_triggers_replanning(rt, wm):
     assert any(s.plan >= 1 for s in res.steps)  # steps of the new plan were executed
 
 
-async def test_validator_llm_success_is_overruled_by_the_facts(rt, wm):
-    """Scripted executor (ReAct) and validator: the validator claims success, the facts deny it."""
+async def test_with_an_llm_goals_the_world_observes_are_decided_by_the_facts(rt, wm):
+    """Scripted executor and validator: the mapper grounds the step (no executor call); the tower
+    falls after it; the world observes every goal atom, so the validator's LLM is not asked and the
+    facts decide (an LLM success claimed from the log is overruled: tests/agents/test_validator.py)."""
     ws = await solved(rt, MOVES_DOMAIN, SIZES_PROBLEM.replace("(on red_block green_block) ", ""))
     script = {
-        "executor": [],  # the mapper grounds put_block_onto(green_block, blue_block): no executor call
+        "executor": [],  # the mapper grounds put_block_onto(green_block, blue_block)
         "validator": ['{"verdict": "success", "feedback": "all steps done"}'],
         "translator": [],  # no reply: the translation falls back to the template
     }
@@ -179,11 +181,10 @@ async def test_validator_llm_success_is_overruled_by_the_facts(rt, wm):
     res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", seed=0, max_replans=0,
                                            services=services, after_step=knock, storyboard=False)
     assert res.mapper == "llm" and res.steps[0].status == "done" and res.steps[0].grounded_by == "deterministic"
-    assert res.verdict.llm_verdict == "success" and res.verdict.overruled
+    assert res.verdict.source == "facts" and res.verdict.llm_verdict is None
     assert res.status == "failed" and "(on green blue)" in res.goal.missing
-    assert "executor" not in res.metrics.llm_usage.agents
-    assert res.metrics.llm_usage.agents["validator"].calls == 1
-    assert backends["executor"].remaining == 0 and backends["validator"].remaining == 0
+    assert all(a.judged_by == "geometry" for a in res.goal.atoms)
+    assert res.metrics.llm_usage.calls == 0 and backends["validator"].remaining == 1
 
 
 async def test_kitchen_paper_task(rt, wm):

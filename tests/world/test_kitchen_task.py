@@ -66,12 +66,13 @@ async def demo_workspace(rt) -> str:
 
 async def test_kitchen_task_grounds_deterministically_with_an_llm_configured(rt, wm):
     ws = await kitchen_workspace(rt)
-    backends, services = counting(rt, validator=['{"verdict": "success", "feedback": "ok", "unverified": {}}'])
+    backends, services = counting(rt)  # the validator's script is empty too: every goal atom is observable
     res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, services=services)
+    assert res.status == "success", res.message
     assert res.mapper == "llm" and len(res.steps) >= 18
     assert all(s.status == "done" and s.grounded_by == "deterministic" for s in res.steps), [
         (s.step, s.grounded_by, s.error) for s in res.steps]
-    assert backends["executor"].calls == 0
+    assert backends["executor"].calls == 0 and backends["validator"].calls == 0
     assert res.metrics.llm_calls_per_step <= 0.3
     assert res.metrics.grounded_by == {"deterministic": len(res.steps)}
     assert {"(on pie table)", "(on salmon table)", "(heated salmon)"} <= set(res.final_facts)
@@ -81,9 +82,54 @@ async def test_demo_tower_grounds_deterministically_with_an_llm_configured(rt, w
     from tapas_mcp.cli.demo import DEMO_BLOCKS
 
     ws = await demo_workspace(rt)
-    backends, services = counting(rt, validator=['{"verdict": "success", "feedback": "ok", "unverified": {}}'])
+    backends, services = counting(rt)
     res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="custom",
                                            options={"blocks": DEMO_BLOCKS}, storyboard=False, services=services)
     assert res.status == "success", res.message
     assert all(s.grounded_by == "deterministic" for s in res.steps) and backends["executor"].calls == 0
     assert res.metrics.llm_calls_per_step <= 0.3
+
+
+async def test_kitchen_on_surface_goals_are_verified_from_geometry(rt, wm):
+    ws = await kitchen_workspace(rt)
+    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, use_llm=False)
+    assert res.status == "success", res.message
+    by = {a.goal: a for a in res.goal.atoms}
+    assert by["(on-surface pie kitchen-table)"].world_atom == "(on pie table)"
+    assert by["(on-surface salmon kitchen-table)"].world_atom == "(on salmon table)"
+    assert by["(heated salmon)"].world_atom == "(heated salmon)"
+    assert all(a.judged_by == "geometry" and a.holds for a in res.goal.atoms)
+    assert "name tokens" in by["(on-surface pie kitchen-table)"].mapping and res.goal.unverified == []
+
+
+def _with_unobservable_goal() -> tuple[str, str]:
+    """The kitchen model plus a goal the world has no geometry for: (fresh pie)."""
+    domain = (KITCHEN / "domain.pddl").read_text(encoding="utf-8").replace(
+        "(is_heated ?f - food))", "(is_heated ?f - food) (fresh ?f - food))")
+    problem = (KITCHEN / "problem.pddl").read_text(encoding="utf-8").replace(
+        "(hand_free))", "(hand_free) (fresh pie))").replace("(is_heated salmon))", "(is_heated salmon) (fresh pie))")
+    assert "(fresh ?f" in domain and problem.count("(fresh pie)") == 2
+    return domain, problem
+
+
+async def test_a_goal_the_world_cannot_see_is_unverified_and_never_success(rt, wm):
+    domain, problem = _with_unobservable_goal()
+    out = await planning_ops.solve(rt, domain_pddl=domain, problem_pddl=problem)
+    res = await execution_ops.execute_plan(rt, wm, out.workspace, "kitchen", seed=0, storyboard=False, use_llm=False)
+    assert res.status == "partial" and "(fresh pie)" in res.message
+    fresh = next(a for a in res.goal.atoms if a.goal == "(fresh pie)")
+    assert fresh.judged_by == "unverified" and fresh.holds is None and fresh.world_atom is None
+    assert res.goal.unverified == ["(fresh pie)"]
+    # with an LLM: the validator is asked about that goal only; a reply that does not judge it leaves it unverified
+    backends, services = counting(rt, validator=['{"verdict": "success", "feedback": "looks done"}'])
+    res = await execution_ops.execute_plan(rt, wm, out.workspace, "kitchen", seed=0, storyboard=False,
+                                           services=services)
+    assert res.status == "partial" and backends["validator"].calls == 1 and backends["executor"].calls == 0
+    assert "(fresh pie)" in backends["validator"].requests[0].messages[1].content
+    # the LLM judges it: recorded as judged by the LLM; the observable goals were checked from geometry
+    backends, services = counting(rt, validator=['{"verdict": "success", "unverified": {"(fresh pie)": true}}'])
+    res = await execution_ops.execute_plan(rt, wm, out.workspace, "kitchen", seed=0, storyboard=False,
+                                           services=services)
+    assert res.status == "success", res.message
+    judged = {a.goal: a.judged_by for a in res.goal.atoms}
+    assert judged["(fresh pie)"] == "llm" and judged["(heated salmon)"] == "geometry"
