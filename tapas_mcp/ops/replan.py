@@ -5,7 +5,8 @@
   ``on-table``, ``hand_empty`` -> ``handempty``), so "is the goal true in the world?" is a set test.
 * :func:`model_goal_atoms` reads the goal of a workspace's current model (UP code workspaces via
   their PDDL export, PDDL workspaces from the problem text).
-* :func:`replan_from_facts` re-plans from what the world reports: the problem's ``:init`` is
+* :func:`replan_from_facts` re-plans from what the world reports (facts mapped onto the model's own
+  predicates through ``world.vocabulary``: ``(on pie table)`` is ``(on_surface pie kitchen_table)``): the problem's ``:init`` is
   rebuilt from the observed facts (for every predicate the world observes, closed world), the
   atoms of predicates the world cannot see (colours, sizes, ``smaller``, numeric fluents) are kept,
   and the result is solved on the same sandboxed planner path as ``solve``.
@@ -325,14 +326,45 @@ class _Mapping:
     notes: list[str]
     heads: set[str]
     other_arity: set[str] = field(default_factory=set)  # model predicates the world uses with another arity
+    world_pred: dict[str, str] = field(default_factory=dict)  # model predicate -> the world's (vocabulary)
 
 
-def _map_facts(m: _Model, facts: list[str]) -> _Mapping:
+def _world_of(facts: list[str], world: str | None) -> str | None:
+    """The world the facts come from: the given one, else the one recognised from the facts."""
+    if world is not None:
+        return world
+    heads = set()
+    for f in facts:
+        try:
+            tree = _canon_tree(_tokens(f))
+        except InvalidInput:
+            continue
+        if tree and isinstance(tree[0], str):
+            heads.add(tree[0])
+    found = _detect_worlds(heads)
+    return next(iter(found)) if len(found) == 1 else None
+
+
+def _model_vocabulary(m: _Model, world: str | None) -> dict[str, list[str]]:
+    """World predicate -> the model predicates that stand for it: by spelling, else (for a model
+    predicate the world does not name) by name tokens and argument types (``on_surface`` -> ``on``)."""
     by_canon: dict[str, list[str]] = {}
-    for pred in m.predicates:
-        by_canon.setdefault(canonical_predicate(pred), []).append(pred)
+    known = WORLD_FACT_PREDICATES.get(world or "", frozenset())
+    for pred, sig in m.predicates.items():
+        canon = canonical_predicate(pred)
+        if world is not None and canon not in known:
+            types = [t for ts in sig or [] for t in ts or []]
+            wp, _ = match_predicate(world, pred, len(sig or []), type_words=types)
+            if wp is not None and wp != "near":  # the agent's place stays the model's: the executor walks
+                canon = wp
+        by_canon.setdefault(canon, []).append(pred)
+    return by_canon
+
+
+def _map_facts(m: _Model, facts: list[str], world: str | None = None) -> _Mapping:
+    by_canon = _model_vocabulary(m, _world_of(facts, world))
     objs = _ObjectIndex(m.objects, m.parent)
-    out = _Mapping([], [], [], set(), set())
+    out = _Mapping([], [], [], set(), set(), {p: w for w, ps in by_canon.items() for p in ps})
     seen: set[tuple[str, tuple[str, ...]]] = set()
     for fact in facts:
         tree = _canon_tree(_tokens(fact))
@@ -420,11 +452,11 @@ async def replan_from_facts(rt: Runtime, workspace: str, facts: list[str], *, pl
         return ReplanResult(workspace=workspace, status="error",
                             reason=f"the model's PDDL does not read: {exc.message}",
                             elapsed_s=time.perf_counter() - started)
-    mp = _map_facts(m, facts)
+    mp = _map_facts(m, facts, world)
     vocab = _vocabulary(mp.heads, world)
     # a predicate the world reports with another arity means something else in the model: keep its atoms
     mapped_preds = {pred for pred, _ in mp.atoms}
-    observed = {pred for pred in m.predicates if canonical_predicate(pred) in vocab
+    observed = {pred for pred in m.predicates if mp.world_pred.get(pred, canonical_predicate(pred)) in vocab
                 and (pred not in mp.other_arity or pred in mapped_preds)}
     observed |= mapped_preds
 

@@ -133,3 +133,22 @@ async def test_a_goal_the_world_cannot_see_is_unverified_and_never_success(rt, w
     assert res.status == "success", res.message
     judged = {a.goal: a.judged_by for a in res.goal.atoms}
     assert judged["(fresh pie)"] == "llm" and judged["(heated salmon)"] == "geometry"
+
+
+async def test_replanning_reads_the_worlds_facts_in_the_models_words(rt, wm):
+    """World facts map onto the model's own predicates (on -> on_surface, is_open -> door_open):
+    re-planning from the state after the pie is served plans only the salmon."""
+    from tapas_mcp.ops.replan import replan_from_facts
+
+    ws = await kitchen_workspace(rt)
+    facts = ["(handempty)", "(is_open fridge)", "(closed microwave)", "(inside salmon fridge)", "(near table)",
+             "(on pie table)"]
+    rp = await replan_from_facts(rt, ws, facts, world="kitchen")
+    assert rp.status == "solved", rp.reason
+    assert {"(on_surface pie kitchen_table)", "(door_open fridge)", "(inside salmon fridge)"} <= set(rp.init_atoms)
+    assert "(door_closed fridge)" not in rp.init_atoms and "(on_surface pie kitchen_table)" in rp.init_atoms
+    # the agent's place stays the model's (the executor walks where a skill needs it)
+    assert rp.dropped_facts == ["(near table)"] and rp.kept_static == ["(agent_at counter)"]
+    assert {"on_surface", "door_open", "door_closed", "hand_free"} <= set(rp.observed_predicates)
+    assert not any(s.action == "take_out" and s.args[0] == "pie" for s in rp.steps)
+    assert not any(s.action == "open_door" and s.args[0] == "fridge" for s in rp.steps)
