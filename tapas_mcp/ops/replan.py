@@ -6,8 +6,8 @@
 * :func:`model_goal_atoms` reads the goal of a workspace's current model (UP code workspaces via
   their PDDL export, PDDL workspaces from the problem text).
 * :func:`replan_from_facts` re-plans from what the world reports (facts mapped onto the model's own
-  predicates through ``world.vocabulary``: ``(on pie table)`` is ``(on_surface pie kitchen_table)``): the problem's ``:init`` is
-  rebuilt from the observed facts (for every predicate the world observes, closed world), the
+  predicates through ``world.vocabulary``: ``(on pie table)`` is ``(on_surface pie kitchen_table)``):
+  the problem's ``:init`` is rebuilt from the observed facts (for every predicate the world observes, closed world), the
   atoms of predicates the world cannot see (colours, sizes, ``smaller``, numeric fluents) are kept,
   and the result is solved on the same sandboxed planner path as ``solve``.
 
