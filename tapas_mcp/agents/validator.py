@@ -36,10 +36,12 @@ __all__ = [
     "ModelPredicate",
     "Validator",
     "Verdict",
+    "WorldChange",
     "check_goal",
     "ground_atom",
     "map_atom",
     "parse_validator_reply",
+    "side_effects",
     "world_predicates",
 ]
 
@@ -198,6 +200,92 @@ def check_goal(view: WorldView, facts: Iterable[str], atoms: Iterable[str], nega
     checks += [AtomCheck(goal=str(u), mapping="not a plain atom (numeric, quantified, disjunctive ...)")
                for u in unmapped]
     return GoalCheck(atoms=checks, satisfied=not missing, missing=missing, unverified=unverified)
+
+
+ChangeKind = Literal["door_open", "door_closed", "appliance_on", "appliance_off", "heated", "moved", "holding",
+                     "fell", "other"]
+
+
+class WorldChange(_M):
+    """A change of the world between the start and the end of an execution that the goal did not ask for."""
+
+    kind: ChangeKind
+    fact: str | None = Field(default=None, description="the world fact that changed (the world's spelling)")
+    change: Literal["added", "removed", "moved"]
+    object: str | None = None
+    text: str = Field(description="in words, e.g. 'the fridge was left open'")
+
+
+#: predicates whose changes follow from others (the agent's place, clear tops, an empty hand, a door's
+#: closed state) and are not reported on their own
+_DERIVED = {"near", "clear", "handempty", "closed"}
+_LOCATION = {"on", "inside", "on-table", "holding", "on-floor"}
+_MOVED_M = 0.03
+
+
+def _parts(atom: str) -> list[str]:
+    return atom.strip("() ").split()
+
+
+def side_effects(start: Iterable[str], end: Iterable[str], check: GoalCheck, *,
+                 normalise: Callable[[str], str] | None = None,
+                 start_positions: Mapping[str, Iterable[float]] | None = None,
+                 end_positions: Mapping[str, Iterable[float]] | None = None) -> list[WorldChange]:
+    """World facts that changed and are not in the goal: doors left open, appliances left on, items
+    heated or moved that the goal does not place, an item left in the hand; and (from the objects'
+    positions) items that moved with no fact to show it. Changes the goal implies are left out
+    (its atoms, and the old place of an object the goal places)."""
+    norm = normalise or (lambda a: a)
+    raw_start, raw_end = {norm(f): f for f in start}, {norm(f): f for f in end}
+    goal_pos = {a.world_atom for a in check.atoms if a.world_atom and not a.negative}
+    goal_neg = {a.world_atom for a in check.atoms if a.world_atom and a.negative}
+    placed = {_parts(a)[1] for a in goal_pos if len(_parts(a)) > 1 and _parts(a)[0] in _LOCATION}
+    out: list[WorldChange] = []
+    reported: set[str] = set()
+    for change, facts in (("added", sorted(set(raw_end) - set(raw_start))),
+                          ("removed", sorted(set(raw_start) - set(raw_end)))):
+        for f in facts:
+            p = _parts(f)
+            pred, obj = p[0], (p[1] if len(p) > 1 else None)
+            if pred in _DERIVED or (change == "added" and f in goal_pos) or (change == "removed" and f in goal_neg):
+                continue
+            if pred in _LOCATION and obj in placed and pred != "on-floor":
+                continue
+            fact = raw_end.get(f) or raw_start[f]
+            kind, text = _describe(pred, obj, p[2:], change)
+            out.append(WorldChange(kind=kind, fact=fact, change=change, object=obj, text=text))  # type: ignore[arg-type]
+            if obj:
+                reported.add(obj)
+    for name, before in (start_positions or {}).items():
+        after = (end_positions or {}).get(name)
+        if after is None or name in placed or name in reported:
+            continue
+        d = sum((a - b) ** 2 for a, b in zip(after, before)) ** 0.5
+        if d > _MOVED_M:
+            out.append(WorldChange(kind="moved", change="moved", object=name,
+                                   text=f"{name} moved {d:.2f} m (no fact changed)"))
+    return out
+
+
+def _describe(pred: str, obj: str | None, rest: list[str], change: str) -> tuple[str, str]:
+    where = rest[0] if rest else None
+    if pred == "is-open":
+        return ("door_open", f"the {obj}'s door was left open") if change == "added" else (
+            "door_closed", f"the {obj}'s door was closed (open at the start)")
+    if pred == "is-on":
+        return ("appliance_on", f"the {obj} was left on") if change == "added" else (
+            "appliance_off", f"the {obj} was switched off (on at the start)")
+    if pred == "heated" and change == "added":
+        return "heated", f"{obj} was heated (the goal does not ask for it)"
+    if pred == "holding" and change == "added":
+        return "holding", f"{obj} is still in the hand"
+    if pred == "on-floor" and change == "added":
+        return "fell", f"{obj} fell to the floor"
+    if pred in _LOCATION:
+        place = f" {'in' if pred == 'inside' else 'on'} {where}" if where else (" on the table" if pred == "on-table"
+                                                                              else "")
+        return "moved", f"{obj} is {'now' if change == 'added' else 'no longer'}{place}"
+    return "other", f"({' '.join([pred, *(x for x in [obj, *rest] if x)])}) {'now holds' if change == 'added' else 'no longer holds'}"
 
 
 def parse_validator_reply(text: str) -> dict[str, Any] | None:

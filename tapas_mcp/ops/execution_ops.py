@@ -26,7 +26,7 @@ import anyio
 from pydantic import Field
 
 from tapas_mcp.agents.executor import ActionExecutor, StepRecord, WorldView
-from tapas_mcp.agents.validator import GoalCheck, Validator, Verdict, check_goal
+from tapas_mcp.agents.validator import GoalCheck, Validator, Verdict, WorldChange, check_goal, side_effects
 from tapas_mcp.errors import Busy, InvalidInput, NotFound, TapasError
 from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot
 from tapas_mcp.ops.models import _Out
@@ -101,11 +101,19 @@ class ExecutionResult(_Out):
     verdicts: list[Verdict] = Field(default_factory=list, description="the validator's verdict per attempt")
     goal: GoalCheck | None = None
     final_facts: list[str] = Field(default_factory=list)
+    side_effects: list[WorldChange] = Field(
+        default_factory=list, description="world facts that changed and are not in the goal (doors left open, "
+                                          "appliances left on, items moved or heated that the goal does not ask for)")
     storyboard_path: str | None = None
     storyboard_uri: str | None = None
     metrics: ExecutionMetrics = Field(default_factory=ExecutionMetrics)
     warnings: list[str] = Field(default_factory=list)
     message: str = Field(default="", description="a one-line summary (for the user on critical)")
+
+
+def _positions(state: Any) -> dict[str, list[float]]:
+    """Where the movable objects (blocks, items) are."""
+    return {o.name: list(o.position) for o in state.objects if o.kind in ("block", "item")}
 
 
 def _step_text(s: PlanStep | Any) -> str:
@@ -380,12 +388,15 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
             instructions = new
             await say(f"attempt {attempt}: executing a new plan with {len(new)} step(s)")
         await frames.take(f"end: {final_verdict.verdict if final_verdict else 'stopped'}", key=True)
+        end_state, _ = await anyio.to_thread.run_sync(lambda: wm.state(world))
     except WorldError as exc:
         if exc.code in ("world_crashed", "world_timeout"):
             raise crash(exc) from None
         raise
 
     assert check is not None and final_verdict is not None
+    changes = side_effects(state.facts, end_state.facts, check, normalise=replan_ops.world_atom,
+                           start_positions=_positions(state), end_positions=_positions(end_state))
     if final_verdict.verdict == "success":  # never on goals the world did not observe alone
         status = "partial" if final_verdict.unverified or not check.observed else "success"
     elif final_verdict.verdict == "critical":
@@ -416,6 +427,8 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
         "failed": f"goal not reached: {final_verdict.feedback}",
         "critical": f"critical failure, the user must act: {final_verdict.feedback}",
     }[status]
+    if changes:
+        message += "; side effects: " + "; ".join(c.text for c in changes[:6]) + (" ..." if len(changes) > 6 else "")
     usage = call_meter.snapshot()
     wall = round(time.perf_counter() - started, 3)
     grounded: dict[str, int] = {}
@@ -434,6 +447,7 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
         workspace=workspace, world=world, scenario=state.scenario, seed=state.seed, status=status,
         plan_id=plan_rec.id, mapper="llm" if backend is not None else "deterministic",
         translation_source=getattr(tr, "source", None), steps=steps, replans=replans, attempts=attempt,
-        verdict=final_verdict, verdicts=verdicts, goal=check, final_facts=list(facts), storyboard_path=sb_path,
+        verdict=final_verdict, verdicts=verdicts, goal=check, final_facts=list(facts), side_effects=changes,
+        storyboard_path=sb_path,
         storyboard_uri=sb_uri, metrics=metrics, warnings=warnings, message=message,
     )

@@ -14,6 +14,7 @@ from tapas_mcp.agents.validator import (
     ground_atom,
     map_atom,
     parse_validator_reply,
+    side_effects,
     world_predicates,
 )
 from tapas_mcp.llm import LLMUnavailable, ScriptedBackend
@@ -201,3 +202,21 @@ def test_parse_validator_reply():
     assert parse_validator_reply('{"verdict": "retry", "feedback": "x"}')["verdict"] == "retry"
     assert parse_validator_reply('{"verdict": "maybe"}') is None
     assert parse_validator_reply("no json") is None
+
+
+def test_side_effects_are_the_changes_the_goal_did_not_ask_for():
+    start = ["(closed fridge)", "(closed microwave)", "(inside pie fridge)", "(inside salmon fridge)", "(handempty)"]
+    end = ["(is_open fridge)", "(closed microwave)", "(is_on microwave)", "(on pie table)", "(heated pie)",
+           "(holding salmon)", "(near table)"]
+    check = check_goal(KITCHEN, end, [world_atom("(on_surface pie kitchen_table)")], normalise=world_atom,
+                       predicates=KITCHEN_MODEL)
+    changes = side_effects(start, end, check, normalise=world_atom,
+                           start_positions={"pie": [0, 0, 0], "salmon": [0, 0, 0], "cup": [1, 1, 0]},
+                           end_positions={"pie": [2, 0, 0], "salmon": [0.5, 0, 0], "cup": [1, 1.2, 0]})
+    got = {(c.kind, c.fact or c.object) for c in changes}
+    assert got == {("door_open", "(is_open fridge)"), ("appliance_on", "(is_on microwave)"),
+                   ("heated", "(heated pie)"), ("holding", "(holding salmon)"),
+                   ("moved", "(inside salmon fridge)"), ("moved", "cup")}, got
+    # the pie's old place, the fridge's closed state, the hand, the agent's place: implied, not reported
+    assert not any(c.object == "pie" and c.kind == "moved" for c in changes)
+    assert side_effects(start, start, check, normalise=world_atom) == []

@@ -128,6 +128,7 @@ async def test_size_tower_from_differently_named_actions(rt, wm):
     assert res.steps[0].calls[1].args == {"block": "green", "on": "blue"}
     assert res.goal.satisfied and all(a.holds for a in res.goal.atoms)
     assert res.metrics.skills_run == 4 and res.metrics.sim_steps > 0
+    assert res.side_effects == []  # every change was the goal's
     assert any("step 1/2" in m for m in messages) and any("validator" in m for m in messages)
     png = Path(res.storyboard_path).read_bytes()
     assert png.startswith(b"\x89PNG") and res.storyboard_uri.endswith(f"{ws}/storyboard.png")

@@ -100,6 +100,11 @@ async def test_kitchen_on_surface_goals_are_verified_from_geometry(rt, wm):
     assert by["(heated salmon)"].world_atom == "(heated salmon)"
     assert all(a.judged_by == "geometry" and a.holds for a in res.goal.atoms)
     assert "name tokens" in by["(on-surface pie kitchen-table)"].mapping and res.goal.unverified == []
+    # the model never closes the doors nor switches the microwave off: reported, not hidden
+    kinds = {(c.kind, c.object) for c in res.side_effects}
+    assert {("door_open", "fridge"), ("door_open", "microwave"), ("appliance_on", "microwave")} <= kinds, kinds
+    assert not any(c.object in ("pie", "salmon") for c in res.side_effects)  # the goal moved them
+    assert "the fridge's door was left open" in res.message
 
 
 def _with_unobservable_goal() -> tuple[str, str]:
