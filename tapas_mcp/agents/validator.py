@@ -252,13 +252,16 @@ def side_effects(start: Iterable[str], end: Iterable[str], check: GoalCheck, *,
             if pred in _LOCATION and obj in placed and pred != "on-floor":
                 continue
             fact = raw_end.get(f) or raw_start[f]
-            kind, text = _describe(pred, obj, p[2:], change)
-            out.append(WorldChange(kind=kind, fact=fact, change=change, object=obj, text=text))  # type: ignore[arg-type]
+            raw = _parts(fact)  # the world's own spelling of the names
+            kind, text = _describe(pred, *(raw[1:2] or [None]), raw[2:], change)
+            out.append(WorldChange(kind=kind, fact=fact, change=change, object=(raw[1:2] or [None])[0],  # type: ignore[arg-type]
+                                   text=text))
             if obj:
                 reported.add(obj)
     for name, before in (start_positions or {}).items():
         after = (end_positions or {}).get(name)
-        if after is None or name in placed or name in reported:
+        key = _parts(norm(f"(x {name})"))[1]  # the atoms' spelling of the name
+        if after is None or key in placed or key in reported:
             continue
         d = sum((a - b) ** 2 for a, b in zip(after, before)) ** 0.5
         if d > _MOVED_M:

@@ -16,6 +16,8 @@ Sections (``--only`` picks some; ``--quick`` shrinks all of them to a CI-sized r
   embedding of the query included).
 * ``skills``  — the tabletop world in this process: idle sim steps/s, steps/s during skills,
   seconds per pick and per place (colour tower of 4 blocks over seeds).
+* ``execution`` — ``execute_plan`` LLM calls and seconds per step on the demo tower, the knocked
+  tower (re-plan) and the kitchen task, with an LLM and deterministic-only (``bench/execution.py``).
 
 Hardware (CPU model, cores, RAM), the load average before/after each section (the machine may be
 shared) and versions (Python, UP, planners, Java, pybullet, mcp) are printed with the figures;
@@ -42,6 +44,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from tapas_mcp.bench import execution
+
 __all__ = [
     "LLMP_DOMAINS", "SECTIONS", "bench_memory", "bench_sandbox", "bench_skills", "bench_solve", "bench_stdio",
     "hardware", "llmp_dir", "load_average", "main", "pct", "render_markdown", "versions",
@@ -49,7 +53,7 @@ __all__ = [
 
 REPO = Path(__file__).resolve().parents[2]
 LLMP_DOMAINS = ("barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld")
-SECTIONS = ("solve", "sandbox", "stdio", "memory", "skills")
+SECTIONS = ("solve", "sandbox", "stdio", "memory", "skills", "execution")
 
 
 def llmp_dir() -> Path:
@@ -516,6 +520,8 @@ def _lines(report: dict[str, Any]) -> list[str]:
                 f"4-block tower {x['tower4_s_mean']} s"),
                 (f"  render 320x240 {x['render_320x240_ms']} ms; kitchen paper task ({x['kitchen_task_skills']} skills) "
                 f"{x['kitchen_task_s']} s")]
+    if "execution" in s:
+        out += ["", *execution.lines(s["execution"])]
     for name, err in report.get("errors", {}).items():
         out += ["", f"[{name}] FAILED: {err}"]
     return out
@@ -620,6 +626,7 @@ def run(args: argparse.Namespace, log: Callable[[str], None]) -> dict[str, Any]:
         "memory": lambda: {"rows": bench_memory(args.memory or ([100, 300] if q else [1000, 10000]),
                                                 queries=10 if q else 50)},
         "skills": lambda: bench_skills(args.seeds or (1 if q else 5), png_dir=Path(args.out)),
+        "execution": lambda: asyncio.run(execution.bench_execution(args.seeds or (1 if q else 3), log=log)),
     }
     for name in only:
         log(f"[{name}] running (load {load_average()}) ...")

@@ -220,3 +220,16 @@ def test_side_effects_are_the_changes_the_goal_did_not_ask_for():
     # the pie's old place, the fridge's closed state, the hand, the agent's place: implied, not reported
     assert not any(c.object == "pie" and c.kind == "moved" for c in changes)
     assert side_effects(start, start, check, normalise=world_atom) == []
+
+
+def test_side_effects_match_names_in_any_spelling():
+    view = WorldView(world="tabletop", skills=TABLE.skills,
+                     kinds={"red_block": "block", "blue_block": "block", "table": "table"})
+    end = ["(on red_block blue_block)", "(on-table blue_block)", "(clear red_block)", "(handempty)"]
+    check = check_goal(view, end, [world_atom("(on red_block blue_block)")], normalise=world_atom)
+    start = ["(on-table red_block)", "(on-table blue_block)", "(clear red_block)", "(clear blue_block)", "(handempty)"]
+    assert side_effects(start, end, check, normalise=world_atom, start_positions={"red_block": [0, 0, 0]},
+                        end_positions={"red_block": [0, 0.2, 0.06]}) == []
+    moved = side_effects(start, start, check, normalise=world_atom, start_positions={"blue_block": [0, 0, 0]},
+                         end_positions={"blue_block": [0.1, 0, 0]})
+    assert [(c.kind, c.object) for c in moved] == [("moved", "blue_block")]
