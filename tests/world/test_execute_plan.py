@@ -17,7 +17,7 @@ from mcp.server import MCPServer
 
 from tapas_mcp.config import load_settings
 from tapas_mcp.errors import Busy, InvalidInput, NotFound, TapasError
-from tapas_mcp.llm import ScriptedBackend
+from tapas_mcp.llm import ScriptedBackend, tool_reply
 from tapas_mcp.ops import execution_ops, planning_ops
 from tapas_mcp.ops.llm_ops import LLMServices, attach_services
 from tapas_mcp.ops.runtime import Runtime
@@ -295,3 +295,31 @@ async def test_one_execution_per_world_at_a_time(rt, wm):
     res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", use_llm=False,
                                            storyboard=False, after_step=second)
     assert seen == ["busy"] and res.status == "success"
+
+
+async def test_a_failing_skill_in_the_world_hands_the_step_to_the_react_loop(rt, wm):
+    """The model thinks green is clear on the table; in the world it is in a tower (red on it, on
+    blue): pick-up(green) fails with not_on (no mapper repair for that), so the scripted LLM executor
+    takes the step over, clears green and picks it with the generic pick. The next step is grounded
+    deterministically again."""
+    ws = await solved(rt, BW_DOMAIN, bw_problem(["green", "yellow"], ["(on green yellow)"]))
+    script = {
+        "executor": [tool_reply("run_skill", text="red is on green: put it on the table first.", skill="pick",
+                                args={"block": "red"}),
+                     tool_reply("run_skill", skill="place", args={"block": "red", "on": "table"}),
+                     tool_reply("run_skill", skill="pick", args={"block": "green"}),
+                     tool_reply("step_done", summary="holding green")],
+        "validator": [], "translator": [],
+    }
+    backends = {k: ScriptedBackend(v, model=f"scripted-{k}") for k, v in script.items()}
+    services = attach_services(rt, LLMServices(lambda agent: backends[agent], env={}))
+    res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="stacked", seed=0, max_replans=0,
+                                           services=services, storyboard=False)
+    assert res.status == "success", res.message
+    assert [s.grounded_by for s in res.steps] == ["llm_recovery", "deterministic"]
+    assert [(c.skill, c.success) for c in res.steps[0].calls] == [("pick_up", False), ("pick", True),
+                                                                  ("place", True), ("pick", True)]
+    assert res.steps[0].calls[0].error == "not_on" and res.steps[0].llm_calls == 4
+    assert backends["executor"].calls == 4 and backends["executor"].remaining == 0
+    assert "FAILED not_on" in backends["executor"].requests[0].messages[1].content
+    assert any(c.object == "red" and c.kind == "moved" for c in res.side_effects)  # red was moved off green
