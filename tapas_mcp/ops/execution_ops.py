@@ -1,13 +1,15 @@
 """execute_plan: a workspace's solved plan, executed in a skill world, closed loop (paper §IV-C).
 
 reset the world (scenario, seed, options) -> translate the plan (``translate_ops.translate_plan``)
--> the Action Executor runs each instruction as a sub-goal (ReAct with an LLM, the deterministic
-mapper without) -> on a failed step, re-plan from the observed facts (``replan.replan_from_facts``)
-and continue with the new plan, bounded by ``max_replans`` -> the Validator checks the goal
-(``replan.model_goal_atoms``) against the world facts; ``retry`` re-plans and runs another attempt
-with its feedback (bounded by ``max_attempts`` and ``max_replans``), ``critical`` stops. Frames
-from the world camera (start, steps, failures, end) become one storyboard PNG
-(``storyboard.compose_storyboard``), saved in the workspace's data directory.
+-> the Action Executor runs each instruction as a sub-goal (the deterministic mapper first; the
+LLM, ReAct, for steps it cannot ground unambiguously and for failed skills) -> on a failed step,
+re-plan from the observed facts (``replan.replan_from_facts``) and continue with the new plan,
+bounded by ``max_replans`` -> the Validator checks the goal (``replan.model_goal_atoms``, mapped
+onto the world's vocabulary) against the world facts, and the side effects (changes the goal did
+not ask for) are listed; ``retry`` re-plans and runs another attempt with its feedback (bounded by
+``max_attempts`` and ``max_replans``), ``critical`` stops. Frames from the world camera (start,
+steps, failures, end) become one storyboard PNG (``storyboard.compose_storyboard``), saved in the
+workspace's data directory.
 
 Bad input (unknown workspace or world, no plan, an unsolved plan) raises a structured error before
 the world is touched. A world that crashes or hangs mid-plan raises ``world_crashed`` /
@@ -92,7 +94,9 @@ class ExecutionResult(_Out):
                     "none was observable and all rest on the LLM's judgement); "
                     "failed: the goal was not reached within the limits; critical: the validator stopped (notify the user)")
     plan_id: int | None = Field(default=None, description="the plan that was executed first")
-    mapper: Literal["llm", "deterministic"] = "deterministic"
+    mapper: Literal["llm", "deterministic"] = Field(
+        default="deterministic", description="llm: an LLM was configured (asked only for steps the mapper could "
+                                             "not ground or whose skills failed: steps[].grounded_by)")
     translation_source: str | None = None
     steps: list[StepRecord] = Field(default_factory=list)
     replans: list[ReplanRecord] = Field(default_factory=list)

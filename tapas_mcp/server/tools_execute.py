@@ -63,11 +63,13 @@ def register(mcp: Any, holder: MutableMapping[str, Any], get_world_manager: Call
     ) -> Annotated[CallToolResult, ExecutionResult]:
         """Execute the workspace's latest solved plan in a pybullet skill world (reset to the scenario
         and seed first). The plan is translated into instructions; the Action Executor grounds each
-        in the world's skills (ReAct with an LLM, a deterministic mapper without: names and
-        arguments may differ from the domain's actions); a failed step triggers re-planning from the
-        observed facts; the Validator checks the goal against the facts computed from geometry and
-        ends, retries with feedback, or reports a critical failure. Returns the step log (skills,
-        results, error codes), re-plannings, the verdict, final facts, metrics and a storyboard image
+        in the world's skills (a deterministic mapper first, the LLM (ReAct) only for guesses and
+        failed skills: names and arguments may differ from the domain's actions); a failed step
+        triggers re-planning from the observed facts; the Validator checks the goal against the facts
+        computed from geometry (an LLM judges only what the world cannot observe) and ends, retries
+        with feedback, or reports a critical failure. Returns the step log (skills, results, error
+        codes, grounded_by), re-plannings, the verdict, final facts, side effects (changes the goal
+        did not ask for), metrics and a storyboard image
         (resource tapas://workspaces/{id}/storyboard.png)."""
         def work(rt, services, progress):
             return execution_ops.execute_plan(
