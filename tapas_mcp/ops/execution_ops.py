@@ -124,12 +124,22 @@ def _step_text(s: PlanStep | Any) -> str:
     return f"{s.action}({', '.join(map(str, s.args))})"
 
 
-def _plan_record(rt: Runtime, ws: str):
-    plans = rt.store.plans(ws, limit=1)
+def _is_replan(rec: Any) -> bool:
+    from tapas_mcp.ops.replan import REPLAN_MESSAGE
+
+    return str((rec.result or {}).get("message") or "").startswith(REPLAN_MESSAGE)
+
+
+def _plan_record(rt: Runtime, ws: str, *, reset: bool = True):
+    """The plan to execute: the latest solved one. After a reset the world is in the model's initial
+    state, so a plan an earlier execution re-planned from its own observed state is skipped."""
+    plans = rt.store.plans(ws, limit=50)
     if not plans:
         raise NotFound(f"workspace {ws} has no plan", code="no_plan",
                        hint="solve the workspace first (solve), then execute its plan")
     rec = plans[0]
+    if reset:
+        rec = next((p for p in plans if not _is_replan(p)), rec)
     status = rec.status or rec.result.get("status")
     if status != "solved":
         raise InvalidInput(f"the latest plan of workspace {ws} is not solved (status {status!r})", code="plan_not_solved",
@@ -188,7 +198,8 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
                        storyboard: bool = True, use_llm: bool | None = None, progress: ProgressFn | None = None,
                        services: Any = None, max_turns: int = 6, after_step: AfterStep | None = None,
                        ) -> ExecutionResult:
-    """Execute the workspace's latest solved plan in ``world`` (see the module docstring).
+    """Execute the workspace's latest solved plan in ``world`` (see the module docstring; with
+    ``reset``, a plan recorded by an earlier execution's re-planning is not the one started from).
 
     ``use_llm``: None = the executor and validator use an LLM when one is configured, False =
     deterministic mapper and fact check only, True = require an LLM. ``after_step`` (tests, demos)
@@ -197,7 +208,7 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
     """
     _check_args(world, seed, max_replans, max_attempts)
     rt.store.get(workspace)  # NotFound for an unknown workspace
-    plan_rec = _plan_record(rt, workspace)
+    plan_rec = _plan_record(rt, workspace, reset=reset)
     key = (id(world_manager), world)
     if key in _RUNNING:
         raise Busy(f"another execute_plan is running in the {world} world", hint="retry when it has finished")

@@ -37,6 +37,7 @@ from tapas_mcp.results import PlanStep
 from tapas_mcp.world.vocabulary import WORLD_FACT_PREDICATES, canonical_predicate, match_predicate
 
 __all__ = [
+    "REPLAN_MESSAGE",
     "GoalAtoms",
     "ReplanResult",
     "WORLD_FACT_PREDICATES",
@@ -51,6 +52,9 @@ __all__ = [
 #: other names the worlds accept for their objects (mirrors ``KitchenWorld.aliases``; pybullet-free)
 _OBJECT_ALIASES = {"kitchentable": "table", "kitchen-table": "table", "kitchencounter": "counter",
                    "kitchen-counter": "counter", "oven": "microwave", "refrigerator": "fridge"}
+
+#: how the message of a plan recorded by :func:`replan_from_facts` starts
+REPLAN_MESSAGE = "re-planned from"
 
 _TOKEN = re.compile(r"\(|\)|[^\s()]+")
 _KEYWORDS = {"and", "or", "not", "imply", "forall", "exists", "when", "=", "<", ">", "<=", ">=", "+", "-", "*", "/"}
@@ -503,7 +507,7 @@ async def replan_from_facts(rt: Runtime, workspace: str, facts: list[str], *, pl
     if status != "solved":
         mapped_status = status if status in ("unsolvable", "timeout") else "error"
         return done(mapped_status, result.message or f"planner status {status}", planner=result.planner)
-    result.message = (f"re-planned from {len(facts)} observed world facts ({len(new_atoms)} mapped, "
+    result.message = (f"{REPLAN_MESSAGE} {len(facts)} observed world facts ({len(new_atoms)} mapped, "
                       f"{len(kept)} static atoms kept)" + (f"; {result.message}" if result.message else ""))
     plan_id = rt.store.record_plan(workspace, result.model_dump(mode="json"), versions, origin=source)
     return done("solved", steps=list(result.plan), plan_id=plan_id, planner=result.planner)

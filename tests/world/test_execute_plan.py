@@ -161,6 +161,13 @@ async def test_knocked_over_tower_triggers_replanning(rt, wm):
     assert res.status == "success", res.message
     assert set(SIZE_TOWER_GOAL) <= set(res.final_facts)
     assert any(s.plan >= 1 for s in res.steps)  # steps of the new plan were executed
+    # the re-planned plan is recorded in the workspace, but a new execution resets the world: it runs
+    # the plan for the model's initial state again, not the one planned from the knocked tower
+    again = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", seed=0, use_llm=False,
+                                             storyboard=False)
+    assert again.plan_id == res.plan_id != res.replans[0].plan_id
+    assert again.status == "success" and not again.replans and [s.step for s in again.steps] == [
+        s.step for s in res.steps if s.plan == 0]
 
 
 async def test_with_an_llm_goals_the_world_observes_are_decided_by_the_facts(rt, wm):
