@@ -16,6 +16,7 @@ the user, stop). Without an LLM a missing atom is ``retry``; a goal object that 
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import re
@@ -28,7 +29,7 @@ from tapas_mcp.agents.executor import StepRecord, WorldView, match_object
 from tapas_mcp.agents.prompts import system_prompt
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import LLMBackend, LLMRequest, Message
-from tapas_mcp.world.vocabulary import match_predicate, world_spelling
+from tapas_mcp.world.vocabulary import WORLD_PREDICATES, match_predicate, predicate_tokens, world_spelling
 
 __all__ = [
     "AtomCheck",
@@ -149,16 +150,48 @@ def ground_atom(atom: str, view: WorldView, predicates: set[str],
     if unknown:
         return None, f"no world object for {', '.join(unknown)}"
     objs: list[str] = [x for x in mapped if x is not None]
-    if pred in predicates:
+    if pred in predicates and view.world not in WORLD_PREDICATES:  # a world without a vocabulary: names only
         wp, how = pred, "same predicate"
     else:
-        wp, how = match_predicate(view.world, model.name if model else pred, len(objs),
-                                  fits=lambda i, kind: view.accepts(kind, objs[i]),
-                                  type_words=model.types if model else ())
+        name, types = (model.name, model.types) if model else (pred, [])
+        wp, how = match_predicate(view.world, name, len(objs), fits=lambda i, kind: view.accepts(kind, objs[i]),
+                                  type_words=types)
         if wp is None:
-            return None, how
+            found = _objects_in_name(view, name, objs, types)
+            if found is None:
+                return None, how
+            wp, objs, how = found
     wp, objs = world_spelling(view.world, wp, objs)
     return "(" + " ".join([wp, *objs]) + ")", how
+
+
+def _objects_in_name(view: WorldView, name: str, objs: list[str],
+                     types: list[str]) -> tuple[str, list[str], str] | None:
+    """A predicate that names some of its objects (``on_table(pie)``, ``microwave_on()``,
+    ``pie_on_table()``): the world atom with those objects put where their kinds fit, if exactly one
+    placement matches."""
+    toks = predicate_tokens(name)
+    named = [(i, o) for i, o in enumerate(match_object(t, view.names()) if len(t) >= 3 else None for t in toks)
+             if o is not None]
+    if not named or len(named) + len(objs) > 3:
+        return None
+    rest = "-".join(t for i, t in enumerate(toks) if i not in {j for j, _ in named}) or "x"
+    found: set[tuple[str, tuple[str, ...]]] = set()
+    items = [("arg", o) for o in objs] + [("name", o) for _, o in named]
+    for perm in itertools.permutations(range(len(items))):
+        args_order = [i for i in perm if items[i][0] == "arg"]
+        name_order = [i for i in perm if items[i][0] == "name"]
+        if args_order != sorted(args_order) or name_order != sorted(name_order):
+            continue  # the atom's arguments keep their order, and so do the objects of the name
+        order = tuple(items[i][1] for i in perm)
+        wp, _ = match_predicate(view.world, rest, len(order), fits=lambda i, kind, o=order: view.accepts(kind, o[i]),
+                                type_words=types)
+        if wp is not None:
+            found.add((wp, order))
+    if len(found) != 1:
+        return None
+    wp, order = found.pop()
+    return wp, list(order), f"{name} -> {wp} with {', '.join(o for _, o in named)} from its name"
 
 
 def map_atom(atom: str, view: WorldView, predicates: set[str]) -> str | None:

@@ -105,10 +105,11 @@ def match_predicate(world: str, name: str, arity: int, fits: Callable[[int, str]
         return len(kinds) == arity and all(fit(i, k) for i, k in enumerate(kinds))
 
     canon = canonical_predicate(name)
+    misfit = None
     if canon in preds:
         if kinds_fit(canon):
             return canon, "same predicate" if canon == name else f"{name} is the world's {canon} (spelling/synonym)"
-        return None, f"{name} is the world's {canon}, but its arguments do not fit {canon}{preds[canon]}"
+        misfit = f"{name} is the world's {canon}, but its arguments do not fit {canon}{preds[canon]}"
     toks = set(predicate_tokens(name))
     words = {w for t in type_words for w in predicate_tokens(t)}
     cands = []
@@ -118,10 +119,12 @@ def match_predicate(world: str, name: str, arity: int, fits: Callable[[int, str]
             continue
         extra = toks - content
         allowed = _FILLER | words | {w for k in kinds for w in predicate_tokens(k)}
-        if extra <= allowed and kinds_fit(wp):
+        if wp != canon and extra <= allowed and kinds_fit(wp):
             cands.append(wp)
     if len(cands) == 1:
         return cands[0], f"{name} -> {cands[0]} (name tokens, argument kinds)"
     if cands:
         return None, f"{name} matches several world predicates ({', '.join(sorted(cands))})"
+    if misfit:
+        return None, misfit
     return None, f"the {world} world has no predicate for {name} (it observes {', '.join(sorted(preds))})"

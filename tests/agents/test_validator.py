@@ -152,6 +152,11 @@ KITCHEN_MODEL = {"on-surface": ModelPredicate(name="on_surface", types=["food", 
     ("(appliance_on microwave)", "(is-on microwave)"),
     ("(inside pie fridge)", "(inside pie fridge)"),
     ("(agent_at fridge)", "(near fridge)"),
+    ("(on microwave)", "(is-on microwave)"),  # the kitchen's on takes an item and a surface: this is is_on
+    ("(on_table pie)", "(on pie table)"),  # objects named in the predicate go where their kinds fit
+    ("(microwave_on)", "(is-on microwave)"),
+    ("(pie_in_fridge)", "(inside pie fridge)"),
+    ("(fridge_closed)", "(closed fridge)"),
 ])
 def test_goal_predicates_map_by_name_tokens_and_argument_kinds(goal, world):
     model = ModelPredicate(name=goal.strip("()").split()[0])  # its own spelling (world_atom lower-cases it)
@@ -171,6 +176,9 @@ def test_goal_atoms_without_a_world_counterpart_are_not_mapped(goal, why):
 
 def test_tabletop_on_table_is_the_worlds_on_table():
     assert map_atom("(on blue table)", TABLE, world_predicates(TABLE)) == "(on-table blue)"
+    # objects in the name keep their order: red_on_blue is (on red blue), never (on blue red)
+    w, _ = ground_atom("(red-on-blue)", TABLE, world_predicates(TABLE), ModelPredicate(name="red_on_blue"))
+    assert w == "(on red blue)"
 
 
 def test_kitchen_goals_checked_from_geometry_and_the_unobservable_reported():
