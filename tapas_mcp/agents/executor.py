@@ -601,7 +601,8 @@ class ActionExecutor:
     def _tried(rec: StepRecord) -> str:
         calls = "; ".join(f"{c.skill}({', '.join(f'{k}={v}' for k, v in c.args.items())}) -> "
                           + ("ok" if c.success else f"FAILED {c.error}: {c.observation[:200]}") for c in rec.calls)
-        return f"The deterministic mapper grounded this step ({rec.summary or rec.grounding}) and ran: {calls}"
+        return (f"The deterministic mapper grounded this step ({rec.summary or rec.grounding}) and ran: {calls}"
+                + (f"; the step failed: {rec.error}: {rec.reason}" if rec.error else ""))
 
     async def _react_guarded(self, rec: StepRecord, action: str, args: list[str], text: str, facts: list[str],
                              feedback: str | None, tried: str | None) -> None:

@@ -408,3 +408,21 @@ async def test_a_heat_step_whose_effect_is_not_observed_fails():
     rec = await ActionExecutor(view("kitchen"), world).execute_step(
         0, "heat_item", ["salmon", "microwave"], "Heat the salmon.", sorted(world.facts))
     assert rec.status == "failed" and rec.error == "effect_not_observed" and "(heated salmon)" in rec.reason
+
+
+async def test_an_llm_error_during_recovery_fails_the_step_with_the_skills_error():
+    facts = ["(on red green)", "(clear red)", "(handempty)", "(on-table green)"]
+    llm = ScriptedBackend([LLMUnavailable("provider down")])
+    rec = await ActionExecutor(view("tabletop"), FakeTabletop(facts), backend=llm).execute_step(
+        0, "pick_up", ["green"], "Pick up green.", facts)
+    assert rec.status == "failed" and rec.error == "not_clear" and rec.grounded_by == "llm_recovery"
+    assert "the LLM executor failed" in rec.reason and llm.calls == 1
+
+
+async def test_an_effect_the_world_does_not_show_goes_to_the_llm():
+    world = FakeKitchen()
+    llm = ScriptedBackend([tool_reply("step_failed", reason="the salmon is not in the microwave")])
+    rec = await ActionExecutor(view("kitchen"), world, backend=llm).execute_step(
+        0, "heat_item", ["salmon", "microwave"], "Heat the salmon.", sorted(world.facts))
+    assert rec.grounded_by == "llm_recovery" and rec.status == "failed" and llm.calls == 1
+    assert "effect_not_observed" in llm.requests[0].messages[1].content
