@@ -45,7 +45,8 @@ _PREDICATE_SYNONYMS = {
     "ontable": "on-table", "armempty": "handempty", "emptyhand": "handempty", "handfree": "handempty",
     "handisempty": "handempty", "isopen": "is-open", "opened": "is-open", "open": "is-open", "ison": "is-on",
     "switchedon": "is-on", "in": "inside", "isinside": "inside", "isheated": "heated", "hot": "heated",
-    "isclosed": "closed", "onfloor": "on-floor", "isnear": "near", "held": "holding",
+    "isclosed": "closed", "onfloor": "on-floor", "isnear": "near", "held": "holding", "inhand": "holding",
+    "grasped": "holding", "isholding": "holding", "gripperempty": "handempty", "handsfree": "handempty",
 }
 _CANON = {p.replace("-", ""): p for ps in WORLD_FACT_PREDICATES.values() for p in ps}
 _CANON.update(_PREDICATE_SYNONYMS)
