@@ -463,8 +463,8 @@ class DeterministicMapper:
 
     @staticmethod
     def _is_at(item: str, place: str, facts: list[str]) -> bool:
-        """The item is on / inside ``place`` now (the 'from' argument of a move)."""
-        return (f"(on {item} {place})" in facts or f"(inside {item} {place})" in facts
+        """The item is on / inside ``place`` now, or in the hand (the 'from' argument of a move)."""
+        return (f"(on {item} {place})" in facts or f"(inside {item} {place})" in facts or f"(holding {item})" in facts
                 or (place == "table" and f"(on-table {item})" in facts))
 
     @staticmethod

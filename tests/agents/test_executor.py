@@ -166,6 +166,11 @@ def test_mapper_places_the_held_block():
     assert plan.calls == [("place", {"block": "green", "on": "blue"})]
 
 
+def test_mapper_move_from_to_with_the_item_in_the_hand_is_no_guess():
+    plan = DeterministicMapper(view("kitchen")).map("carry", ["pie", "fridge", "table"], "", ["(holding pie)"])
+    assert plan is not None and plan.ambiguous is None and plan.calls == [("put_on", {"item": "pie", "surface": "table"})]
+
+
 @pytest.mark.parametrize("action,args,calls", [
     ("go", ["agent", "table", "fridge_305"], [("walk_to", {"target": "fridge"})]),
     ("insert", ["salmon", "microwave_1"], [("grab", {"item": "salmon"}),
