@@ -354,14 +354,22 @@ def _model_vocabulary(m: _Model, world: str | None) -> dict[str, list[str]]:
     predicate the world does not name) by name tokens and argument types (``on_surface`` -> ``on``)."""
     by_canon: dict[str, list[str]] = {}
     known = WORLD_FACT_PREDICATES.get(world or "", frozenset())
+    by_tokens: dict[str, list[str]] = {}
     for pred, sig in m.predicates.items():
         canon = canonical_predicate(pred)
         if world is not None and canon not in known:
             types = [t for ts in sig or [] for t in ts or []]
             wp, _ = match_predicate(world, pred, len(sig or []), type_words=types)
             if wp is not None and wp != "near":  # the agent's place stays the model's: the executor walks
-                canon = wp
+                by_tokens.setdefault(wp, []).append(pred)
+                continue
         by_canon.setdefault(canon, []).append(pred)
+    for wp, preds in by_tokens.items():  # a predicate spelled like the world's comes first
+        if wp in by_canon:  # not observed then: its atoms stay the model's
+            for p in preds:
+                by_canon.setdefault(canonical_predicate(p), []).append(p)
+        else:
+            by_canon[wp] = preds
     return by_canon
 
 

@@ -157,3 +157,16 @@ async def test_replanning_reads_the_worlds_facts_in_the_models_words(rt, wm):
     assert {"on_surface", "door_open", "door_closed", "hand_free"} <= set(rp.observed_predicates)
     assert not any(s.action == "take_out" and s.args[0] == "pie" for s in rp.steps)
     assert not any(s.action == "open_door" and s.args[0] == "fridge" for s in rp.steps)
+
+
+def test_a_predicate_spelled_like_the_worlds_wins_over_a_token_match():
+    from tapas_mcp.ops.replan import _model_vocabulary, _read_model
+
+    domain = (KITCHEN / "domain.pddl").read_text(encoding="utf-8").replace(
+        "(hand_free)", "(hand_free) (on ?f - food ?s - surface)")
+    m = _read_model(domain, (KITCHEN / "problem.pddl").read_text(encoding="utf-8"), 1 << 20)
+    vocab = _model_vocabulary(m, "kitchen")
+    assert vocab["on"] == ["on"] and vocab["on-surface"] == ["on_surface"]
+    assert _model_vocabulary(_read_model((KITCHEN / "domain.pddl").read_text(encoding="utf-8"),
+                                         (KITCHEN / "problem.pddl").read_text(encoding="utf-8"), 1 << 20),
+                             "kitchen")["on"] == ["on_surface"]
