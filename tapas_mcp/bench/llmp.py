@@ -55,10 +55,11 @@ from tapas_mcp.bench._common import (
 
 __all__ = [
     "CATEGORIES",
+    "DATA_HELP",
     "DOMAINS",
-    "DUPLICATES",
-    "GOAL_HOLDS_INITIALLY",
     "SCHEMA",
+    "UPSTREAM_COMMIT",
+    "UPSTREAM_REPO",
     "Dataset",
     "LLMPOptions",
     "build_parser",
@@ -71,14 +72,20 @@ __all__ = [
 
 PROG = "tapas-mcp bench llmp"
 SCHEMA = "tapas-bench-llmp/1"
+#: the paper's seven domains (Table I), in its order: used to order reports, never to restrict --domains
 DOMAINS = ("barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld")
 CATEGORIES = ("ok", "formulation_error", "unsolvable", "invalid_plan", "unmappable", "timeout", "llm_error")
-#: (domain, problem) -> the problem it duplicates (README anomalies 1 and 2)
-DUPLICATES = {("storage", 12): 1, ("tyreworld", 2): 9}
-#: problems whose goal holds in the initial state (README anomaly 3): the empty plan is valid
-GOAL_HOLDS_INITIALLY = frozenset({("blocksworld", 1), ("grippers", 1), ("grippers", 20)})
+#: where the seven domains come from (LLM+P, Liu et al. 2023, arXiv:2304.11477)
+UPSTREAM_REPO = "https://github.com/Cranial-XIX/llm-pddl"
+UPSTREAM_COMMIT = "f5f897ccabfb19d5158e5a7ac4cb36517cd4c2e0"
+DATA_HELP = (f"the LLM+P benchmark data (LLM+P by Liu et al., 2023) comes from {UPSTREAM_REPO} "
+             f"(commit {UPSTREAM_COMMIT[:12]}, its domains/ folder): clone it and pass "
+             "--data <clone>/domains (or set TAPAS_LLMP_DATA); any folder of domains in that layout works "
+             "(<d>/domain.nl, domain.pddl, pNN.nl, pNN.pddl, p_example.nl, p_example.pddl), as does the "
+             "layout with problems/ and example/ sub-folders")
 
 _GOAL_SPLIT = re.compile(r"^\s*(your|the) goal is", re.IGNORECASE | re.MULTILINE)
+_PROBLEM_FILE = re.compile(r"^p(\d+)\.pddl$")
 
 
 def default_data_dir() -> Path:
@@ -104,14 +111,50 @@ def split_problem_text(text: str) -> tuple[str, str]:
 
 
 class Dataset:
-    """The LLM+P files of one data directory (see ``../shared/benchmarks/llmp/README.md``)."""
+    """The domains of one data folder in either LLM+P layout; domain names are the folder names.
+
+    * upstream (``Cranial-XIX/llm-pddl``, ``domains/``): ``<d>/{domain.nl, domain.pddl, pNN.nl,
+      pNN.pddl, p_example.nl, p_example.pddl}``;
+    * our shared copy: ``<d>/{domain.nl, domain.pddl}``, ``<d>/problems/pNN.*``,
+      ``<d>/example/p_example.*`` (and tyreworld's ``domain_validation.pddl``).
+
+    A folder counts as a domain when it holds ``domain.nl``, ``domain.pddl`` and at least one
+    ``pNN.pddl``. Duplicated problems and problems whose goal holds initially are computed from
+    the files (:meth:`duplicate_of`, :meth:`goal_holds_initially`), not listed.
+    """
 
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root)
-        if not (self.root / "blocksworld" / "domain.nl").is_file():
-            raise BenchError(f"no LLM+P benchmark data under {self.root}",
-                             hint="pass --data DIR (the folder with barman/, blocksworld/, ...) or set TAPAS_LLMP_DATA")
         self._cache: dict[Path, str] = {}
+        self._dups: dict[str, dict[int, int]] = {}
+        found = []
+        if self.root.is_dir():
+            for d in sorted(p for p in self.root.iterdir() if p.is_dir()):
+                if (d / "domain.nl").is_file() and (d / "domain.pddl").is_file() and self._problem_files(d.name):
+                    found.append(d.name)
+        if not found:
+            why = "does not exist" if not self.root.exists() else "holds no domain folder"
+            raise BenchError(f"no LLM+P benchmark data: {self.root} {why}", hint=DATA_HELP)
+        self._domains = found
+
+    def domain_names(self) -> list[str]:
+        """The domains found (the paper's seven first, in its order, then the others by name)."""
+        return sorted(self._domains, key=lambda d: (DOMAINS.index(d) if d in DOMAINS else len(DOMAINS), d))
+
+    def _dir(self, d: str) -> Path:
+        if d not in self._domains:
+            raise BenchError(f"unknown domain {d!r} in {self.root}", hint="domains: " + ", ".join(self.domain_names()))
+        return self.root / d
+
+    def _problem_files(self, d: str) -> dict[int, Path]:
+        base = self.root / d
+        folder = base / "problems" if (base / "problems").is_dir() else base
+        out = {}
+        for p in folder.glob("p*.pddl"):
+            m = _PROBLEM_FILE.match(p.name)
+            if m:
+                out[int(m.group(1))] = p
+        return out
 
     def _read(self, path: Path) -> str:
         if path not in self._cache:
@@ -121,36 +164,76 @@ class Dataset:
                 raise BenchError(f"cannot read benchmark file {path}: {exc}") from None
         return self._cache[path]
 
+    def _example(self, d: str, suffix: str) -> Path:
+        base = self._dir(d)
+        sub = base / "example" / f"p_example.{suffix}"
+        return sub if sub.is_file() else base / f"p_example.{suffix}"
+
     def domain_nl(self, d: str) -> str:
-        return self._read(self.root / d / "domain.nl")
+        return self._read(self._dir(d) / "domain.nl")
 
     def domain_pddl(self, d: str) -> str:
-        return self._read(self.root / d / "domain.pddl")
+        return self._read(self._dir(d) / "domain.pddl")
 
     def validation_domain_pddl(self, d: str) -> str | None:
-        p = self.root / d / "domain_validation.pddl"
+        p = self._dir(d) / "domain_validation.pddl"
         return self._read(p) if p.is_file() else None
 
-    def problem_nl(self, d: str, n: int) -> str:
-        return self._read(self.root / d / "problems" / f"p{n:02d}.nl")
-
     def problem_pddl(self, d: str, n: int) -> str:
-        return self._read(self.root / d / "problems" / f"p{n:02d}.pddl")
+        path = self._problem_files(self._dir(d).name).get(n)
+        if path is None:
+            raise BenchError(f"{d} has no problem p{n:02d}")
+        return self._read(path)
+
+    def problem_nl(self, d: str, n: int) -> str:
+        return self._read(self._problem_files(self._dir(d).name)[n].with_suffix(".nl"))
+
+    def has_example(self, d: str) -> bool:
+        return self._example(d, "nl").is_file()
 
     def example_nl(self, d: str) -> str:
-        return self._read(self.root / d / "example" / "p_example.nl")
+        return self._read(self._example(d, "nl"))
 
     def example_pddl(self, d: str) -> str:
-        return self._read(self.root / d / "example" / "p_example.pddl")
+        return self._read(self._example(d, "pddl"))
 
     def problems(self, d: str) -> list[int]:
-        return sorted(int(p.stem[1:]) for p in (self.root / d / "problems").glob("p[0-9][0-9].pddl"))
+        return sorted(self._problem_files(self._dir(d).name))
+
+    def duplicate_of(self, d: str, n: int) -> int | None:
+        """The lowest-numbered earlier problem with the same PDDL (the problem name aside) and NL."""
+        if d not in self._dups:
+            seen: dict[tuple[str, str], int] = {}
+            dups: dict[int, int] = {}
+            for k in self.problems(d):
+                pddl = re.sub(r"\(\s*problem\s+[^\s()]+\s*\)", "(problem)", self.problem_pddl(d, k).lower())
+                nl_path = self._problem_files(d)[k].with_suffix(".nl")
+                nl = self._read(nl_path) if nl_path.is_file() else ""
+                key = (" ".join(pddl.split()), " ".join(nl.split()))
+                if key in seen:
+                    dups[k] = seen[key]
+                else:
+                    seen[key] = k
+            self._dups[d] = dups
+        return self._dups[d].get(n)
+
+    def goal_holds_initially(self, d: str, n: int) -> bool:
+        """True when every goal atom is true initially and the goal is a plain conjunction of atoms."""
+        from tapas_mcp.bench.mapping import facts_from_pddl
+
+        text = self.problem_pddl(d, n)
+        facts = facts_from_pddl(self.domain_pddl(d), text)
+        goal_part = text.lower().split("(:goal", 1)[-1]
+        if re.search(r"\((not|or|imply|exists|forall|[<>]=?|=)\s", goal_part.split("(:metric")[0]):
+            return False
+        init = {tuple(a) for a in facts.init}
+        return all(tuple(a) in init for a in facts.goal)
 
 
 @dataclass
 class LLMPOptions:
-    domains: list[str] = field(default_factory=lambda: list(DOMAINS))
-    problems: list[int] = field(default_factory=lambda: list(range(1, 21)))
+    domains: list[str] | None = None  # None: every domain of the data folder
+    problems: list[int] | None = None  # None: every problem of each domain
     stage: str = "both"
     repetitions: int = 2
     configs: list[ModelConfig] = field(default_factory=list)
@@ -193,7 +276,7 @@ def _scripted_factory(book: ScriptBook, tasks: _Tasks):
     return lambda agent: backend
 
 
-def ground_truth_script(data: Dataset, domains: list[str], problems: list[int], *, probe: bool = True) -> dict:
+def ground_truth_script(data: Dataset, domains: list[str], problems: list[int] | None, *, probe: bool = True) -> dict:
     """A bench script whose replies are the ground truth written as UP code (for smoke tests:
     it exercises the mechanics end to end; it says nothing about any model). A domain whose example
     PDDL does not parse gets no probe replies (its probe then fails; the domain still counts)."""
@@ -205,16 +288,17 @@ def ground_truth_script(data: Dataset, domains: list[str], problems: list[int], 
 
     script: dict[str, Any] = {"*": {"critic": '{"score": 1.0, "feedback": "scripted: accepted"}'}}
     for d in domains:
-        first = data.problem_pddl(d, problems[0])
+        numbers = problems or data.problems(d)
+        first = data.problem_pddl(d, numbers[0])
         entry: dict[str, Any] = {"domain_generator": py(ground_truth_code(data.domain_pddl(d), first, name=d).domain)}
-        if probe:
+        if probe and data.has_example(d):
             try:
                 ex = ground_truth_code(data.domain_pddl(d), data.example_pddl(d), name=d)
             except PDDLError:  # floortile's example PDDL uses robot2 and black without declaring them
                 ex = None
             if ex is not None:
                 entry["example"] = {"initial_state_generator": py(ex.initial_state), "goal_generator": py(ex.goal)}
-        for n in problems:
+        for n in numbers:
             c = ground_truth_code(data.domain_pddl(d), data.problem_pddl(d, n), name=d)
             entry[_pid(n)] = {"initial_state_generator": py(c.initial_state), "goal_generator": py(c.goal)}
         script[d] = entry
@@ -401,6 +485,9 @@ class _Runner:
                 if not res.accepted:
                     category, reason = "formulation_error", f"domain {res.status}: " + "; ".join(
                         i.message for i in res.issues[:3])
+                elif self.opts.probe != "none" and not self.data.has_example(domain):
+                    probe["run"] = False
+                    probe["note"] = "the domain has no p_example files"
                 elif self.opts.probe != "none":
                     self.tasks.paths[ws] = (domain, "example")
                     init_text, goal_text = split_problem_text(self.data.example_nl(domain))
@@ -470,7 +557,8 @@ class _Runner:
 
         rec = self._base(cfg, domain, rep) | {
             "kind": "problem", "problem": n, "problem_id": _pid(n),
-            "duplicate_of": DUPLICATES.get((domain, n)), "goal_holds_initially": (domain, n) in GOAL_HOLDS_INITIALLY,
+            "duplicate_of": self.data.duplicate_of(domain, n),
+            "goal_holds_initially": self.data.goal_holds_initially(domain, n),
             "domain_source": "ground_truth" if self.opts.gt_domain else "generated",
         }
         run = _Run()
@@ -520,7 +608,7 @@ class _Runner:
                 out.update(solve_status=r.status, planner=r.planner, planner_s=r.planner_time_s or r.total_time_s,
                            plan_length=r.length if r.status == "solved" else None)
                 if r.status == "solved":
-                    await self._check(domain, n, r.plan, out)
+                    await self._check(domain, n, r.plan, out, ws)
                 elif r.status == "unsolvable":
                     out.update(category="unsolvable", reason=r.message or "the planner proved the model unsolvable")
                 elif r.status == "timeout":
@@ -542,14 +630,24 @@ class _Runner:
         rec |= run.fields()
         return rec
 
-    async def _check(self, domain: str, n: int, plan: list, out: dict[str, Any]) -> None:
-        """Rename the plan into the ground truth and validate it there (first valid candidate wins)."""
-        from tapas_mcp.bench.mapping import map_plan
+    async def _check(self, domain: str, n: int, plan: list, out: dict[str, Any], ws: str) -> None:
+        """Rename the plan into the ground truth and validate it there (first valid candidate wins).
+
+        Objects that match no ground-truth name are mapped by structure: the generated problem's
+        facts (its PDDL) against the ground truth's (:mod:`tapas_mcp.bench.mapping`)."""
+        from tapas_mcp.bench.mapping import facts_from_pddl, map_plan, unnamed_objects
+        from tapas_mcp.ops import planning_ops
         from tapas_mcp.planning import api
 
-        candidates = map_plan(plan, self._gt(domain, "domain", n))
+        gt = self._gt(domain, "domain", n)
+        generated = None
+        if unnamed_objects(plan, gt):
+            _, gen_domain, gen_problem, _ = await planning_ops.model_pddl(self.rt, ws)
+            generated = facts_from_pddl(gen_domain, gen_problem)
+        candidates = map_plan(plan, gt, generated=generated)
         if not candidates[0].ok:
-            out.update(category="unmappable", reason=candidates[0].reason, mapping=candidates[0].describe())
+            out.update(category="unmappable", reason=candidates[0].reason, mapping=candidates[0].describe(),
+                       failure={"category": "unmappable", "detail": candidates[0].reason})
             return
         problem = self.data.problem_pddl(domain, n)
         vdomain = self.data.validation_domain_pddl(domain) or self.data.domain_pddl(domain)
@@ -564,8 +662,9 @@ class _Runner:
                 break
         cand, v = first
         out["mapping"] = cand.describe()
+        out["mapped_plan"] = [s.text() for s in cand.steps][:200]
         out["validation"] = {"valid": bool(v.valid), "validator": v.validator, "reason": v.reason,
-                             "failed_step": v.failed_step,
+                             "failed_step": v.failed_step, "unsatisfied_goals": list(v.unsatisfied_goals)[:20],
                              "domain": "domain_validation.pddl" if self.data.validation_domain_pddl(domain)
                              else "domain.pddl"}
         if self.data.validation_domain_pddl(domain) is not None:
@@ -575,7 +674,12 @@ class _Runner:
         if v.valid:
             out.update(category="ok", reason=None)
         else:
-            out.update(category="invalid_plan", reason=v.reason)
+            failure: dict[str, Any] = {"category": "invalid_plan", "detail": v.reason}
+            if v.failed_step is not None and v.failed_step < len(cand.steps):
+                failure["first_failing_step"] = f"{v.failed_step}: {cand.steps[v.failed_step].text()}"
+            if v.unsatisfied_goals:
+                failure["unmet_goals"] = list(v.unsatisfied_goals)[:20]
+            out.update(category="invalid_plan", reason=v.reason, failure=failure)
 
 
 class _Done(Exception):
@@ -600,16 +704,20 @@ def _no_procedural_memory():
 async def run_llmp(opts: LLMPOptions) -> tuple[list[dict], dict[str, Path]]:
     """Run the benchmark; returns (records, report paths)."""
     data = Dataset(opts.data or default_data_dir())
+    opts.domains = check_domains(data, opts.domains)
+    numbers: dict[str, list[int]] = {}
     for d in opts.domains:
-        missing = [n for n in opts.problems if n not in data.problems(d)]
+        numbers[d] = list(opts.problems) if opts.problems else data.problems(d)
+        missing = [n for n in numbers[d] if n not in data.problems(d)]
         if missing:
-            raise BenchError(f"{d} has no problem(s) {', '.join(map(str, missing))}")
+            raise BenchError(f"{d} has no problem(s) {', '.join(map(str, missing))}",
+                             hint=f"it has {', '.join(map(str, data.problems(d)))}")
     opts.out.mkdir(parents=True, exist_ok=True)
     stage1 = opts.stage in ("1", "both") and not opts.gt_domain
     stage2 = opts.stage in ("2", "both")
     reps = range(1, opts.repetitions + 1)
     total = (len(opts.configs) * len(opts.domains) * len(reps) if stage1 else 0) + (
-        len(opts.configs) * len(opts.domains) * len(opts.problems) * len(reps) if stage2 else 0)
+        len(opts.configs) * sum(len(v) for v in numbers.values()) * len(reps) if stage2 else 0)
     progress = Progress(total, label="llmp ", enabled=not opts.quiet)
     records: list[dict] = []
     with _no_procedural_memory(), open_runtime(opts.out / "home") as rt:
@@ -647,7 +755,7 @@ async def run_llmp(opts: LLMPOptions) -> tuple[list[dict], dict[str, Path]]:
                     return next((domain_recs[(c.name, d, q)] for q in reps
                                  if domain_recs.get((c.name, d, q), {}).get("domain_code")), rec)
 
-                jobs2 = [(c, d, n, r) for c in opts.configs for d in opts.domains for r in reps for n in opts.problems]
+                jobs2 = [(c, d, n, r) for c in opts.configs for d in opts.domains for r in reps for n in numbers[d]]
                 records += await asyncio.gather(*(runner.stage2(c, d, n, r, None if opts.gt_domain
                                                                 else domain_for(c, d, r), progress)
                                                   for c, d, n, r in jobs2))
@@ -675,8 +783,9 @@ def build_parser() -> argparse.ArgumentParser:
                "tapas-mcp bench llmp --model name=gpt4o,provider=openai,model=gpt-4o --domains blocksworld "
                "--problems 1-5 --repetitions 1 --out runs/gpt4o",
     )
-    p.add_argument("--domains", default=",".join(DOMAINS), help="comma-separated (default: all seven)")
-    p.add_argument("--problems", default="1-20", help="problem numbers, e.g. 1-5,7 (default 1-20)")
+    p.add_argument("--domains", default=None,
+                   help="comma-separated domain folder names (default: every domain of the data folder)")
+    p.add_argument("--problems", default=None, help="problem numbers, e.g. 1-5,7 (default: all of each domain)")
     p.add_argument("--stage", choices=("1", "2", "both"), default="both",
                    help="1: domain generation only; 2: problems with the cached stage-1 domains (or --gt-domain); "
                         "both (default)")
@@ -691,8 +800,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=60.0, help="planner time limit per problem, s (default 60)")
     p.add_argument("--record-timeout", type=float, default=1800.0,
                    help="wall-clock limit per record (LLM calls included), s (default 1800)")
-    p.add_argument("--out", default="bench-llmp", help="output directory: records cache and report (default ./bench-llmp)")
-    p.add_argument("--data", default=None, help="LLM+P data directory (default $TAPAS_LLMP_DATA or ../shared/benchmarks/llmp)")
+    p.add_argument("--out", default=None,
+                   help="output directory: records cache and report (default: a new folder under the system's "
+                        "temporary directory, printed at the end; reuse it with --out to resume)")
+    p.add_argument("--data", default=None,
+                   help="a folder of domains in the LLM+P layout, e.g. a clone of "
+                        f"{UPSTREAM_REPO}'s domains/ (default $TAPAS_LLMP_DATA or ../shared/benchmarks/llmp)")
     p.add_argument("--gt-domain", action="store_true",
                    help="stage 2 with the ground-truth domain written as UP code instead of a generated one")
     p.add_argument("--probe", choices=("example", "none"), default="example",
@@ -710,11 +823,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _options(args: argparse.Namespace) -> LLMPOptions:
-    domains = [d.strip().lower() for d in args.domains.split(",") if d.strip()]
-    bad = [d for d in domains if d not in DOMAINS]
+def check_domains(data: Dataset, domains: list[str] | None) -> list[str]:
+    """``domains`` (default: all of ``data``), refused when one is not a domain folder there."""
+    if domains is None:
+        return data.domain_names()
+    bad = [d for d in domains if d not in data.domain_names()]
     if bad or not domains:
-        raise BenchError(f"unknown domain(s): {', '.join(bad) or '(none given)'}", hint="domains: " + ", ".join(DOMAINS))
+        raise BenchError(f"unknown domain(s): {', '.join(bad) or '(none given)'} (not a domain folder of {data.root})",
+                         hint="domains: " + ", ".join(data.domain_names()))
+    return domains
+
+
+def _domain_list(text: str | None) -> list[str] | None:
+    return None if text is None else [d.strip() for d in text.split(",") if d.strip()]
+
+
+def _options(args: argparse.Namespace) -> LLMPOptions:
+    data = Dataset(args.data or default_data_dir())
+    domains = check_domains(data, _domain_list(args.domains))
     if args.repetitions < 1:
         raise BenchError("--repetitions must be >= 1")
     if args.workers < 1:
@@ -729,7 +855,7 @@ def _options(args: argparse.Namespace) -> LLMPOptions:
     if args.gt_domain and args.stage == "1":
         raise BenchError("--gt-domain replaces stage 1: use it with --stage 2 or both")
     temps = parse_float_list(args.temperature, what="temperature") if args.temperature else None
-    problems = parse_int_list(args.problems, lo=1, hi=99, what="problem")
+    problems = parse_int_list(args.problems, lo=0, hi=999, what="problem") if args.problems else None
     script = None
     if args.scripted:
         if args.model:
@@ -756,10 +882,19 @@ def _options(args: argparse.Namespace) -> LLMPOptions:
     return LLMPOptions(
         domains=domains, problems=problems, stage=args.stage,
         repetitions=args.repetitions, configs=configs, workers=args.workers, timeout_s=args.timeout,
-        record_timeout_s=args.record_timeout, out=Path(args.out), data=Path(args.data) if args.data else None,
+        record_timeout_s=args.record_timeout, out=_out_dir(args.out), data=data.root,
         gt_domain=args.gt_domain, probe=args.probe, script=script, retry=retry, report=not args.no_report,
         quiet=args.quiet,
     )
+
+
+def _out_dir(out: str | None) -> Path:
+    """``--out``, or a new folder under the temporary directory (never the current folder)."""
+    if out:
+        return Path(out)
+    import tempfile
+
+    return Path(tempfile.mkdtemp(prefix="tapas-bench-llmp-"))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -767,24 +902,26 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.write_gt_script:
-            domains = [d.strip() for d in args.domains.split(",") if d.strip()]
             data = Dataset(args.data or default_data_dir())
-            script = ground_truth_script(data, domains, parse_int_list(args.problems, lo=1, hi=99, what="problem"),
-                                         probe=args.probe != "none")
+            domains = check_domains(data, _domain_list(args.domains))
+            numbers = parse_int_list(args.problems, lo=0, hi=999, what="problem") if args.problems else None
+            script = ground_truth_script(data, domains, numbers, probe=args.probe != "none")
             atomic_write_text(args.write_gt_script, json.dumps(script, indent=1) + "\n")
             print(f"wrote {args.write_gt_script}", file=sys.stderr)
             return 0
+        opts = None
         opts = _options(args)
         records, paths = asyncio.run(run_llmp(opts))
     except BenchError as exc:
         return exc.report(PROG)
     except KeyboardInterrupt:
-        print(f"{PROG}: interrupted; finished records are kept under {args.out}: run the same command again "
-              "to resume", file=sys.stderr)
+        where = opts.out if opts is not None else args.out
+        print(f"{PROG}: interrupted; finished records are kept under {where}: run the same command again "
+              f"(with --out {where}) to resume", file=sys.stderr)
         return 130
     solved = sum(1 for r in records if r.get("kind") == "problem" and r.get("success"))
     probs = sum(1 for r in records if r.get("kind") == "problem")
-    print(f"{PROG}: {len(records)} records ({solved}/{probs} problems solved)"
+    print(f"{PROG}: {len(records)} records ({solved}/{probs} problems solved) under {opts.out}"
           + "".join(f"\n  {k}: {v}" for k, v in paths.items()), file=sys.stderr)
     if paths.get("table"):
         print(Path(paths["table"]).read_text(encoding="utf-8"))

@@ -149,9 +149,18 @@ def variants(tmp_path_factory, llmp_dir):
     lines += ["problem.set_initial_value(f_arm_empty(), True)"]
     lines += [f"problem.set_initial_value(f_{p}(o_{b}), True)" for b in ("b1", "b2", "b3") for p in ("on_table", "clear")]
     bw["p02"]["initial_state_generator"] = _py("\n".join(lines) + "\n")
-    # p04: objects named differently from the ground truth -> unmappable
-    for k in ("initial_state_generator", "goal_generator"):
-        bw["p04"][k] = bw["p04"][k].replace("'b1'", "'block_one'")
+    # p03: one block named by the model itself -> mapped by its facts (and still validated)
+    bw["p03"]["initial_state_generator"] = bw["p03"]["initial_state_generator"].replace("'b2'", "'top_block'")
+    # p04: two blocks named by the model for the one ground-truth block left -> unmappable
+    init4 = bw["p04"]["initial_state_generator"].replace("'b1'", "'block_one'")
+    init4 = init4.replace("problem.add_objects([", "o_extra = Object('block_two', T_object)\nproblem.add_objects([o_extra, ")
+    init4 = init4.replace("problem.set_initial_value(f_clear(o_b3), True)",
+                          "problem.set_initial_value(f_clear(o_b3), True)\n"
+                          "problem.set_initial_value(f_clear(o_extra), True)\n"
+                          "problem.set_initial_value(f_on_table(o_extra), True)")
+    bw["p04"]["initial_state_generator"] = init4
+    bw["p04"]["goal_generator"] = bw["p04"]["goal_generator"].replace(
+        "```\n", "problem.add_goal(f_on(o_extra, o_b1))\n```\n", 1)
     # p05: the provider fails -> llm_error
     bw["p05"]["goal_generator"] = {"raise": "llm_unavailable", "message": "scripted outage"}
     path = root / "script.json"
@@ -171,6 +180,9 @@ def test_fitted_names_and_argument_order_validate(variants):
     assert r["mapping"]["actions"]["pick_up"] == "pickup(0)"  # the model's PDDL lower-cases Pick_Up
     assert r["mapping"]["actions"]["stack"] == "stack(1,0)"  # identity failed in the ground truth, swap valid
     assert r["mapping_candidates_tried"] >= 2
+    assert r["mapping"]["method"] == "structure" and r["mapping"]["objects"]["top_block"] == "b2"
+    assert r["mapping"]["objects_why"]["top_block"].startswith("structure: ")
+    assert r["mapping"]["objects_why"]["b1"] == "name"
 
 
 def test_invalid_plan_category(variants):
@@ -182,7 +194,8 @@ def test_invalid_plan_category(variants):
 def test_unmappable_category(variants):
     r = variants[1]["p04-r1"]
     assert r["category"] == "unmappable" and not r["success"]
-    assert "block_one" in r["reason"]
+    assert "block_one" in r["reason"] and "no injective assignment" in r["reason"]
+    assert r["failure"]["category"] == "unmappable"
 
 
 def test_llm_error_category(variants):

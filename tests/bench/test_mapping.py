@@ -8,6 +8,8 @@ import pytest
 from tapas_mcp.bench.gt_code import ground_truth_code
 from tapas_mcp.bench.mapping import (
     GroundTruthInfo,
+    ProblemFacts,
+    facts_from_pddl,
     ground_truth_info,
     map_plan,
     name_tokens,
@@ -140,3 +142,149 @@ def test_long_signatures_stay_cheap_and_identity_first():
                             parents={"hoist": None, "crate": None, "area": None, "place": None})
     got = map_plan(steps("lift p a1 a2 c h"), typed)  # reversed: types force hoist, crate, place back
     assert texts(got[0]) == ["lift h c a1 a2 p"]
+
+
+# ------------------------------------------------------------------------------------ structural mapping
+
+
+def _gt_files(llmp_dir, domain: str, n: int) -> tuple[str, str]:
+    d = llmp_dir / domain
+    return (d / "domain.pddl").read_text(), (d / "problems" / f"p{n:02d}.pddl").read_text()
+
+
+TYRE_GEN = """(define (problem t1) (:domain tyreworld)
+(:objects wrench jack pump - tool hub1 - hub nut1 - nut boot - container flat1 intact1 - wheel)
+(:init (in jack boot) (in pump boot) (in wrench boot) (unlocked boot) (closed boot) (intact intact1)
+ (in intact1 boot) (not-inflated intact1) (on flat1 hub1) (on-ground hub1) (tight nut1 hub1) (fastened hub1))
+(:goal (and (on intact1 hub1) (inflated intact1) (tight nut1 hub1) (in flat1 boot) (in wrench boot) (closed boot))))"""
+TYRE_PLAN = ("open boot", "fetch wrench boot", "fetch jack boot", "loosen nut1 hub1", "jack-up hub1", "undo nut1 hub1",
+             "remove-wheel flat1 hub1", "put-away flat1 boot", "fetch intact1 boot", "put-on-wheel intact1 hub1")
+
+
+def _validate(domain: str, problem: str, plan):
+    from tapas_mcp.planning.pddl_io import parse_pddl
+    from tapas_mcp.planning.validate import validate_plan
+
+    return validate_plan(parse_pddl(domain, problem), plan)
+
+
+def _valid(domain: str, problem: str, plan) -> bool:
+    return bool(_validate(domain, problem, plan).valid)
+
+
+def test_unnamed_objects_are_mapped_by_their_facts(llmp_dir):
+    dom, prob = _gt_files(llmp_dir, "tyreworld", 1)
+    gt = ground_truth_info(dom, prob)
+    got = map_plan(steps(*TYRE_PLAN), gt)  # names only: the model's own names match nothing
+    assert not got[0].ok and "flat1" in got[0].reason and "by structure" in got[0].reason
+    got = map_plan(steps(*TYRE_PLAN), gt, generated=facts_from_pddl(dom, TYRE_GEN))
+    m = got[0]
+    assert m.ok, m.reason
+    assert m.objects["flat1"] == "w1" and m.objects["intact1"] == "r1"  # the wheel on the hub / the one in the boot
+    assert m.objects["hub1"] == "the-hub1" and m.objects["nut1"] == "nuts1" and m.objects["boot"] == "boot"
+    d = m.describe()
+    assert d["method"] == "structure" and d["facts_matched"] == "18/18"
+    assert d["objects_why"]["boot"] == "name" and d["objects_why"]["flat1"].startswith("structure: 2/2")
+    assert texts(m)[6] == "remove-wheel w1 the-hub1"
+
+
+def test_renamed_predicates_with_reversed_arguments_are_inferred(llmp_dir):
+    dom, prob = _gt_files(llmp_dir, "tyreworld", 1)
+    gen = facts_from_pddl(dom, TYRE_GEN)
+    gen.init = [[f"is_{a[0]}", *a[1:][::-1]] for a in gen.init]
+    gen.goal = [[f"is_{a[0]}", *a[1:][::-1]] for a in gen.goal]
+    m = map_plan(steps(*TYRE_PLAN), ground_truth_info(dom, prob), generated=gen)[0]
+    assert m.ok and m.objects["flat1"] == "w1" and m.objects["intact1"] == "r1"
+    assert m.predicates["is_on"] == "on(1,0)" and m.facts_matched == "18/18"
+
+
+def test_nine_identical_hubs_map_consistently_and_validate(llmp_dir):
+    dom, prob = _gt_files(llmp_dir, "tyreworld", 9)
+    gt = ground_truth_info(dom, prob)
+    rename = {o: f"x_{o.replace('the-', '').replace('nuts', 'nut')}_{i}" for i, o in enumerate(sorted(gt.objects))
+              if o not in ("wrench", "jack", "pump", "boot")}
+    gen = gt.facts.model_copy(deep=True)
+    gen.objects = {rename.get(o, o): t for o, t in gen.objects.items()}
+    gen.init = [[a[0], *(rename.get(x, x) for x in a[1:])] for a in gen.init]
+    gen.goal = [[a[0], *(rename.get(x, x) for x in a[1:])] for a in gen.goal]
+    plan = ["open boot", "fetch wrench boot", "fetch jack boot"]
+    for k in range(1, 10):
+        h, nut = rename[f"the-hub{k}"], rename[f"nuts{k}"]
+        plan += [f"loosen {nut} {h}"]
+    m = map_plan(steps(*plan), gt, generated=gen)[0]
+    assert m.ok and m.facts_matched == f"{len(gen.init) + len(gen.goal)}/{len(gen.init) + len(gen.goal)}"
+    # each nut goes with its own hub (the facts say which nut is tight on which hub)
+    assert all(("tight", m.objects[rename[f"nuts{k}"]], m.objects[rename[f"the-hub{k}"]]) ==
+               ("tight", f"nuts{m.objects[rename[f'the-hub{k}']][-1]}", m.objects[rename[f"the-hub{k}"]])
+               for k in range(1, 10))
+    v = _validate(dom, prob, m.steps)  # a plan prefix: every step applicable, the goal not reached yet
+    assert v.failed_step is None and v.unsatisfied_goals
+
+
+def test_singleton_of_a_type_the_ground_truth_lacks_is_dropped():
+    gt = GroundTruthInfo(actions={"move": [["place", "place"]], "take": [["sample", "place"]]},
+                         objects={"a": "place", "b": "place", "s1": "sample"}, parents={"place": None, "sample": None},
+                         facts=ProblemFacts(objects={"a": "place", "b": "place", "s1": "sample"},
+                                            init=[["at-sample", "s1", "b"], ["link", "a", "b"]], goal=[["have", "s1"]]))
+    gen = ProblemFacts(objects={"rover1": "rover", "a": "place", "b": "place", "s1": "sample"},
+                       init=[["at", "rover1", "a"], ["at-sample", "s1", "b"], ["link", "a", "b"]],
+                       goal=[["have", "rover1", "s1"]])
+    m = map_plan(steps("move rover1 a b", "take rover1 s1 b"), gt, generated=gen)[0]
+    assert m.ok, m.reason
+    assert texts(m) == ["move a b", "take s1 b"]
+    assert "rover1" in m.dropped and "'rover'" in m.dropped["rover1"]
+    assert m.describe()["dropped"] == m.dropped
+    # two rovers are not a singleton: nothing is dropped, the plan is unmappable
+    gen.objects["rover2"] = "rover"
+    assert not map_plan(steps("move rover1 a b", "take rover1 s1 b"), gt, generated=gen)[0].ok
+
+
+def test_a_plan_invalid_under_every_assignment_is_never_accepted(llmp_dir):
+    """Brute force on tyreworld p01: every type-consistent injective assignment of the four unnamed
+    objects leaves this plan invalid (the wheel is put on before the old one comes off), and every
+    candidate the mapper proposes is one of them: invalid in the ground truth."""
+    from itertools import permutations
+
+    dom, prob = _gt_files(llmp_dir, "tyreworld", 1)
+    gt = ground_truth_info(dom, prob)
+    bad = [t for t in TYRE_PLAN if not t.startswith(("remove-wheel", "put-away flat1"))]
+    plan = steps(*bad)
+    wheels, hubs, nuts = ["r1", "w1"], ["the-hub1"], ["nuts1"]
+    for w in permutations(wheels):
+        sub = {"flat1": w[0], "intact1": w[1], "hub1": hubs[0], "nut1": nuts[0]}
+        renamed = [PlanStep(index=s.index, action=s.action, args=[sub.get(a, a) for a in s.args]) for s in plan]
+        assert not _valid(dom, prob, renamed)
+    cands = map_plan(plan, gt, generated=facts_from_pddl(dom, TYRE_GEN))
+    assert cands and all(c.ok for c in cands)
+    assert not any(_valid(dom, prob, c.steps) for c in cands)
+
+
+def test_no_fitting_object_left_is_unmappable_with_the_reason():
+    gt = GroundTruthInfo(actions={"go": [["room"]]}, objects={"r1": "room"}, parents={"room": None},
+                         facts=ProblemFacts(objects={"r1": "room"}, init=[["at", "r1"]]))
+    gen = ProblemFacts(objects={"kitchen": "room", "hall": "room"}, init=[["at", "kitchen"]])
+    m = map_plan(steps("go kitchen", "go hall"), gt, generated=gen)[0]
+    assert not m.ok and "no injective assignment: 2 unnamed object(s) (hall, kitchen)" in m.reason
+    gen.objects["hall"] = "corridor"  # a type of its own, one object: dropped; kitchen -> r1
+    m = map_plan(steps("go kitchen", "go hall"), gt, generated=gen)[0]
+    assert not m.ok and "different numbers of arguments" in m.reason  # "go" with 1 and then 0 arguments
+
+
+def test_facts_from_pddl_reads_objects_init_and_positive_goal():
+    dom = "(define (domain d) (:types block - object) (:constants t - block) (:predicates (on ?x ?y - block) (clear ?x)))"
+    prob = """(define (problem p) (:domain d) (:objects a b - block) ; comment (on b a)
+      (:init (on a b) (clear a) (= (height a) 3) (not (clear b)))
+      (:goal (and (on b a) (not (on a b)) (or (clear a) (clear b)))))"""
+    f = facts_from_pddl(dom, prob)
+    assert f.objects == {"t": "block", "a": "block", "b": "block"} and f.parents["block"] == "object"
+    assert f.predicates["on"] == ["block", "block"] and f.predicates["clear"] == ["object"]
+    assert f.init == [["on", "a", "b"], ["clear", "a"], ["height", "a"]]
+    assert f.goal == [["on", "b", "a"]]
+
+
+def test_mapping_speed_bench_prints_the_target(llmp_dir, capsys):
+    from tapas_mcp.bench.mapping import measure
+
+    rows = measure(str(llmp_dir), min_objects=80)
+    assert rows and all(r["ok"] and r["objects"] >= 80 for r in rows)
+    assert "target <= 1000 ms" in capsys.readouterr().out
