@@ -70,7 +70,8 @@ SET_ORDER = ("bw_colour", "bw_size", "grippers_battery", "floortile_battery")
 #: The paper's Table III (success rate, GPT-4o), transcribed from tapas-paper.tex.
 PAPER_TABLE_III: dict[str, float] = {"bw_colour": 100.0, "bw_size": 90.0, "grippers_battery": 100.0,
                                      "floortile_battery": 70.0}
-PAPER_SOURCE = ("shared/paper/tapas-paper.tex lines 539-542 (Table III, tab:adaptability-results): "
+PAPER_SOURCE = ('Table III of "Adaptive Domain Modeling with Language Models: A Multi-Agent Approach to Task '
+                'Planning" (Babu, Schillinger, Asfour, 2025, arXiv:2506.19592), GPT-4o: '
                 "Blocksworld color-based goal 100%, size-based goal and action 90%, Grippers battery level "
                 "goal and action 100%, Floortile battery level goal and action 70%")
 
@@ -444,8 +445,8 @@ def render_markdown(rows: list[dict[str, Any]], meta: Mapping[str, Any]) -> str:
     lines += [(f"Configuration(s): {', '.join(meta.get('configs') or ['default'])}; answer mode "
               f"{meta.get('answer_mode')}; repetitions {meta.get('repetitions')}; {meta.get('date', '')}"), "",
               ("| Config | Domain | New constraint type | Paper (GPT-4o) | Ours | runs | asked all facts | "
-              "assumed instead of asked | failures |"),
-              "|---|---|---|---:|---:|---:|---:|---:|---|"]
+              "assumed instead of asked | succeeded without assuming | failures |"),
+              "|---|---|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         fails = ", ".join(f"{k} {v}" for k, v in sorted(r["categories"].items()) if k != "valid") or "-"
         paper = f"{r['paper_pct']:.0f}%" if r["paper_pct"] is not None else "-"
@@ -481,7 +482,9 @@ def _parser() -> argparse.ArgumentParser:
                          "elicit: the elicitation callback inside the call")
     ap.add_argument("--data", default=str(DATA_DIR), help="data directory (default: resources/benchmarks/adapt)")
     ap.add_argument("--home", help="TAPAS home for the runs (default: a fresh temporary directory)")
-    ap.add_argument("--out", default="bench-out/adapt", help="output directory (records/, results.json, report.md)")
+    ap.add_argument("--out", default=None,
+                    help="output directory (records/, results.json, report.md; default: a new folder under the "
+                         "system's temporary directory, printed at the end; reuse it with --out to resume)")
     ap.add_argument("--fresh", action="store_true", help="recompute records already in --out")
     ap.add_argument("--record-timeout", type=float, default=1800.0,
                     help="wall-clock budget per problem in seconds (then category timeout; default 1800)")
@@ -597,7 +600,7 @@ async def _run(args, sets, chosen, configs, book) -> int:
     )
     from tapas_mcp.ops.llm_ops import LLMServices
 
-    out = Path(args.out)
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tapas-bench-adapt-"))
     cache = RecordCache(out / "records")
     describe = {c.name: c.describe() for c in configs}
     for c in configs:
@@ -643,6 +646,7 @@ async def _run(args, sets, chosen, configs, book) -> int:
     md = render_markdown(rows, meta)
     atomic_write_text(out / "report.md", md)
     print(md)
+    print(f"tapas-mcp bench adapt: records, results.json and report.md under {out}", file=sys.stderr)
     return 0
 
 

@@ -247,7 +247,9 @@ def test_cli_scripted_run_asks_gets_answers_and_reports(tmp_path, capsys):
     assert r["success"] is True and r["category"] == "valid", r
     assert any(a["decision"] == "applied" and a["tool"] == "missing_or_incorrect_fluent" for a in r["adaptations"])
     md = (out / "report.md").read_text()
-    assert "Scripted backend" in md and "| 100% |" in md and "lines 539-542" in md
+    assert "Scripted backend" in md and "| 100% |" in md and "arXiv:2506.19592" in md and "shared/" not in md
+    table = [ln for ln in md.splitlines() if ln.startswith("|")]
+    assert len(table) >= 3 and len({ln.count("|") for ln in table}) == 1  # header, rule and rows agree
     summary = json.loads((out / "results.json").read_text())["summary"][0]
     assert summary["success"] == 1 and summary["assumed"] == 0 and summary["paper_pct"] == 100.0
     # resumable: a second run skips the finished record
@@ -255,6 +257,21 @@ def test_cli_scripted_run_asks_gets_answers_and_reports(tmp_path, capsys):
                        "--home", str(tmp_path / "home")]) == 0
     assert len(list((out / "records").rglob("*.json"))) == 1
     assert "(cached)" in capsys.readouterr().err
+
+
+def test_default_output_is_not_the_current_folder(tmp_path, monkeypatch, capsys):
+    import tempfile
+
+    script = adapt.DATA_DIR / "smoke_script.json"
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.chdir(cwd)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    assert adapt.main(["--sets", "grippers_battery", "--problems", "1", "--scripted", str(script)]) == 0
+    assert list(cwd.iterdir()) == []
+    (out,) = (tmp_path / "tmp").glob("tapas-bench-adapt-*")
+    assert (out / "report.md").is_file() and str(out) in capsys.readouterr().err
 
 
 def test_bad_options_are_clear_errors(tmp_path, capsys):
