@@ -61,7 +61,9 @@ __all__ = [
     "UPSTREAM_COMMIT",
     "UPSTREAM_REPO",
     "Dataset",
+    "BenchUser",
     "LLMPOptions",
+    "USER_MODES",
     "build_parser",
     "default_data_dir",
     "ground_truth_script",
@@ -244,6 +246,7 @@ class LLMPOptions:
     data: Path | None = None
     gt_domain: bool = False
     probe: str = "example"
+    user: str = "defaults"
     script: ScriptBook | None = None
     retry: tuple[str, ...] = ()
     report: bool = True
@@ -303,6 +306,89 @@ def ground_truth_script(data: Dataset, domains: list[str], problems: list[int] |
             entry[_pid(n)] = {"initial_state_generator": py(c.initial_state), "goal_generator": py(c.goal)}
         script[d] = entry
     return script
+
+
+# ------------------------------------------------------------------------------------ the simulated user
+
+USER_MODES = ("defaults", "oracle", "none")
+#: answer rounds per stage before the record ends (an agent that keeps asking)
+MAX_USER_ROUNDS = 3
+_PDDL_ATOM = re.compile(r"\(\s*:?[\w-]+(?:\s+[^()\s]+)*\s*\)")
+
+
+class BenchUser:
+    """Answers the agents' questions (``needs_input``) so the record continues.
+
+    ``defaults``: every question gets :func:`default_answer` ("not stated in the task; use the
+    natural default ..."). ``oracle``: an LLM user-simulator (the configuration's backend, agent
+    ``user_simulator``, prompt ``resources/prompts/user_simulator.md``) that sees the ground-truth
+    problem PDDL and the task text and answers only the questions asked, in words; an answer that
+    still contains PDDL atoms is rewritten to words (``(on a b)`` -> ``on a b``) and flagged.
+    ``none``: no answers (the record ends as ``formulation_error``).
+    """
+
+    def __init__(self, mode: str) -> None:
+        if mode not in USER_MODES:
+            raise BenchError(f"--user must be one of {', '.join(USER_MODES)}")
+        self.mode = mode
+
+    async def answer(self, questions: list[Any], *, services: Any, workspace: str, gt_problem: str,
+                     task_text: str) -> tuple[dict[str, Any], dict[str, Any]]:
+        """(answers by question id, what to record about this round)."""
+        asked = [{"id": q.id, "question": q.question, "type": q.type} for q in questions]
+        if self.mode == "defaults":
+            text = default_answer()
+            return {q.id: text for q in questions}, {"questions": asked, "answers": {q.id: text for q in questions},
+                                                      "by": "defaults"}
+        from tapas_mcp.agents.prompts import system_prompt
+        from tapas_mcp.llm.types import LLMRequest, Message
+
+        prompt = (f"The task text the assistant was given:\n{task_text.strip()}\n\n"
+                  f"The true problem (ground-truth PDDL, for you only):\n{gt_problem.strip()}\n\n"
+                  "The assistant's questions (JSON):\n" + json.dumps(asked, indent=1))
+        req = LLMRequest(messages=[Message.system(system_prompt("user_simulator")), Message.user(prompt)],
+                         response_format="json", metadata={"agent": "user_simulator", "workspace": workspace})
+        backend = services.backend("user_simulator")
+        reply = await asyncio.to_thread(backend.complete, req)
+        got = _json_object(reply.text)
+        answers: dict[str, Any] = {}
+        notes = []
+        for q in questions:
+            if q.id not in got:
+                answers[q.id] = default_answer()
+                notes.append(f"{q.id}: not answered by the simulator (default given)")
+                continue
+            value = got[q.id]
+            if isinstance(value, str) and _PDDL_ATOM.search(value):
+                value = _PDDL_ATOM.sub(lambda m: m.group(0).strip("() ").replace(":", ""), value)
+                notes.append(f"{q.id}: PDDL in the answer rewritten to words")
+            answers[q.id] = value if isinstance(value, (str, int, float, bool)) else json.dumps(value)
+        info = {"questions": asked, "answers": answers, "by": "oracle",
+                "llm_tokens": reply.usage.total_tokens}
+        if notes:
+            info["notes"] = notes
+        return answers, info
+
+
+def default_answer() -> str:
+    """The ``--user defaults`` answer (``resources/prompts/user_defaults.md``)."""
+    from tapas_mcp.agents.prompts import system_prompt
+
+    return system_prompt("user_defaults").strip()
+
+
+def _json_object(text: str) -> dict[str, Any]:
+    """The first JSON object in a reply (``{}`` when there is none)."""
+    start = text.find("{")
+    while start != -1:
+        try:
+            obj, _ = json.JSONDecoder().raw_decode(text[start:])
+            if isinstance(obj, dict):
+                return obj
+        except ValueError:
+            pass
+        start = text.find("{", start + 1)
+    return {}
 
 
 # ------------------------------------------------------------------------------------ the runner
@@ -387,6 +473,7 @@ class _Runner:
         self._sem = asyncio.Semaphore(max(1, opts.workers))
         self.fingerprints: dict[str, str] = {}
         self.describe: dict[str, dict] = {}
+        self.user = BenchUser(opts.user)
 
     # ---------------------------------------------------------------- setup
 
@@ -408,7 +495,7 @@ class _Runner:
             s.close()
 
     def prepare(self) -> None:
-        extra = {"gt_domain": self.opts.gt_domain, "probe": self.opts.probe}
+        extra = {"gt_domain": self.opts.gt_domain, "probe": self.opts.probe, "user": self.opts.user}
         for cfg in self.opts.configs:
             self.describe[cfg.name] = cfg.describe()
             self.fingerprints[cfg.name] = cfg.fingerprint(extra=extra)
@@ -441,7 +528,7 @@ class _Runner:
     def _base(self, cfg: ModelConfig, domain: str, rep: int) -> dict[str, Any]:
         return {"schema": SCHEMA, "config": cfg.name, "config_fingerprint": self.fingerprints[cfg.name],
                 "config_describe": self.describe[cfg.name], "scripted": cfg.scripted, "domain": domain,
-                "repetition": rep, "gt_domain": self.opts.gt_domain, "probe": self.opts.probe}
+                "repetition": rep, "gt_domain": self.opts.gt_domain, "probe": self.opts.probe, "user": self.opts.user}
 
     def _new_workspace(self, path: tuple[str, ...], title: str) -> str:
         info, _ = self.rt.store.ensure(None, title=f"bench llmp: {title}")
@@ -477,6 +564,7 @@ class _Runner:
         ws = self._new_workspace((domain,), f"{domain} domain")
         category, reason, code = "ok", None, None
         probe: dict[str, Any] = {"run": self.opts.probe != "none"}
+        dialogue: list[dict[str, Any]] = []
         try:
             async with asyncio.timeout(self.opts.record_timeout_s):
                 res = await generate_stage(self.rt, "domain", self.data.domain_nl(domain), workspace=ws,
@@ -492,8 +580,8 @@ class _Runner:
                     self.tasks.paths[ws] = (domain, "example")
                     init_text, goal_text = split_problem_text(self.data.example_nl(domain))
                     for stage, text in (("initial_state", init_text), ("goal", goal_text)):
-                        r = await generate_stage(self.rt, stage, text, workspace=ws, services=services)
-                        run.add(r)
+                        r = await self._generate(stage, text, ws, services, run, self.data.example_pddl(domain),
+                                                 dialogue)
                         probe[stage] = r.status
                         if not r.accepted:
                             break
@@ -508,11 +596,33 @@ class _Runner:
             if category != "ok":  # the probe failed after that: the domain still counts
                 probe["error"] = f"{category}: {reason}"
                 category, reason = "ok", None
+        rec |= {"user_dialogue": dialogue, "asked_user": bool(dialogue)}
         rec |= {"success": category == "ok", "category": category, "reason": reason, "workspace": ws,
                 "domain_version": art.version if art is not None else None, "domain_code": code, "probe_result": probe,
                 "wall_s": round(time.perf_counter() - t0, 3), "planner_s": None, "finished_at": time.time()}
         rec |= run.fields()
         return rec
+
+    async def _generate(self, stage: str, text: str, ws: str, services: Any, run: _Run, gt_problem: str,
+                        dialogue: list[dict[str, Any]]) -> Any:
+        """One stage through the agents; questions to the user are answered by the simulated user
+        (``--user``) and the stage resumes with ``answers``, at most :data:`MAX_USER_ROUNDS` times."""
+        from tapas_mcp.ops.llm_ops import generate_stage
+
+        res = await generate_stage(self.rt, stage, text, workspace=ws, services=services)
+        run.add(res)
+        rounds = 0
+        while res.status == "needs_input" and self.opts.user != "none" and rounds < MAX_USER_ROUNDS:
+            rounds += 1
+            answers, info = await self.user.answer(res.questions, services=services, workspace=ws,
+                                                   gt_problem=gt_problem, task_text=text)
+            dialogue.append({"stage": stage, "round": rounds, **info})
+            res = await generate_stage(self.rt, stage, None, workspace=ws, answers=answers, services=services)
+            run.add(res)
+        if res.status == "needs_input":  # --user none, or still asking: the questions stay on record
+            dialogue.append({"stage": stage, "round": rounds + 1, "by": "unanswered", "answers": {},
+                             "questions": [{"id": q.id, "question": q.question, "type": q.type} for q in res.questions]})
+        return res
 
     # ---------------------------------------------------------------- stage 2
 
@@ -553,7 +663,6 @@ class _Runner:
         from tapas_mcp.agents.session import STATE_KEY, AgentMemory
         from tapas_mcp.ops import planning_ops
         from tapas_mcp.ops.authoring import submit_stage
-        from tapas_mcp.ops.llm_ops import generate_stage
 
         rec = self._base(cfg, domain, rep) | {
             "kind": "problem", "problem": n, "problem_id": _pid(n),
@@ -562,6 +671,7 @@ class _Runner:
             "domain_source": "ground_truth" if self.opts.gt_domain else "generated",
         }
         run = _Run()
+        dialogue: list[dict[str, Any]] = []
         t0 = time.perf_counter()
         out: dict[str, Any] = {"category": "formulation_error", "reason": None, "planner_s": None, "planner": None,
                                "plan_length": None, "solve_status": None, "mapping": None, "validation": None,
@@ -594,11 +704,13 @@ class _Runner:
                 self.rt.store.set_state(ws, state)
                 init_text, goal_text = split_problem_text(self.data.problem_nl(domain, n))
                 for stage, text in (("initial_state", init_text), ("goal", goal_text)):
-                    res = await generate_stage(self.rt, stage, text, workspace=ws, services=self.services_for(cfg))
-                    run.add(res)
+                    res = await self._generate(stage, text, ws, self.services_for(cfg), run,
+                                               self.data.problem_pddl(domain, n), dialogue)
                     if res.status == "needs_input":
                         out["reason"] = (f"the {stage} generator asked the user "
-                                         f"({', '.join(q.id for q in res.questions)}); the benchmark gives no answers")
+                                         f"({', '.join(q.id for q in res.questions)}); "
+                                         + ("the benchmark gives no answers (--user none)" if self.opts.user == "none"
+                                            else f"still asking after {MAX_USER_ROUNDS} answered rounds"))
                         raise _Done
                     if not res.accepted:
                         out["reason"] = f"{stage} {res.status}: " + "; ".join(i.message for i in res.issues[:3])
@@ -625,6 +737,9 @@ class _Runner:
             cat, why = _classify_error(exc)
             out.update(category=cat, reason=why)
         rec |= out
+        rec |= {"user_dialogue": dialogue, "asked_user": bool(dialogue)}
+        if out["category"] != "ok" and "failure" not in out:
+            rec["failure"] = {"category": out["category"], "detail": out.get("reason")}
         rec |= {"success": out["category"] == "ok", "wall_s": round(time.perf_counter() - t0, 3),
                 "finished_at": time.time()}
         rec |= run.fields()
@@ -811,6 +926,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--probe", choices=("example", "none"), default="example",
                    help="stage 1 downstream feedback: formulate the domain's in-context example problem so the "
                         "initial-state and goal generators can request domain changes (default), or none")
+    p.add_argument("--user", choices=USER_MODES, default="defaults",
+                   help="who answers the agents' questions: defaults (every question: 'not stated in the task; use "
+                        "the natural default ...'), oracle (an LLM user-simulator of the configuration that sees the "
+                        "ground-truth problem and answers only what was asked, in words), none (no answers: the "
+                        "record ends). Default: defaults")
     p.add_argument("--scripted", default=None, metavar="FILE",
                    help="scripted LLM replies from a JSON bench script (smoke tests: mechanics, not a claim)")
     p.add_argument("--write-gt-script", default=None, metavar="FILE",
@@ -883,7 +1003,7 @@ def _options(args: argparse.Namespace) -> LLMPOptions:
         domains=domains, problems=problems, stage=args.stage,
         repetitions=args.repetitions, configs=configs, workers=args.workers, timeout_s=args.timeout,
         record_timeout_s=args.record_timeout, out=_out_dir(args.out), data=data.root,
-        gt_domain=args.gt_domain, probe=args.probe, script=script, retry=retry, report=not args.no_report,
+        gt_domain=args.gt_domain, probe=args.probe, user=args.user, script=script, retry=retry, report=not args.no_report,
         quiet=args.quiet,
     )
 

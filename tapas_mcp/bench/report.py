@@ -30,7 +30,9 @@ from tapas_mcp.bench._common import (
 )
 
 __all__ = [
+    "LLMP_PAPER",
     "PAPER_TABLE",
+    "TAPAS_PAPER",
     "load_paper_table",
     "load_records",
     "main",
@@ -43,6 +45,11 @@ __all__ = [
 PROG = "tapas-mcp bench report"
 PAPER_TABLE = Path(__file__).resolve().parents[2] / "resources" / "benchmarks" / "paper_table1.json"
 _DOMAIN_ORDER = ("barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld")
+#: the papers, cited by title and arXiv id (never by a local path)
+TAPAS_PAPER = ('"Adaptive Domain Modeling with Language Models: A Multi-Agent Approach to Task Planning" '
+               "(Babu, Schillinger, Asfour, 2025, arXiv:2506.19592)")
+LLMP_PAPER = ('"LLM+P: Empowering Large Language Models with Optimal Planning Proficiency" '
+              "(Liu et al., 2023, arXiv:2304.11477)")
 _CATEGORIES = ("ok", "formulation_error", "unsolvable", "invalid_plan", "unmappable", "timeout", "llm_error")
 
 
@@ -94,6 +101,8 @@ def summarize(records: list[dict]) -> dict[str, Any]:
     cost: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
     scripted: dict[str, bool] = {}
     flags: dict[str, set[str]] = defaultdict(set)
+    asked: dict[tuple[str, str], list[int]] = defaultdict(lambda: [0, 0])  # (config, domain) -> [asked, problems]
+    failures: list[dict] = []
     for r in records:
         c, d = r["config"], r["domain"]
         if c not in configs:
@@ -116,6 +125,10 @@ def summarize(records: list[dict]) -> dict[str, Any]:
             gen[(c, d)].append(bool(r.get("success")))
             continue
         solved[(c, d, int(r.get("repetition") or 1))].append(bool(r.get("success")))
+        asked[(c, d)][0] += bool(r.get("asked_user"))
+        asked[(c, d)][1] += 1
+        if not r.get("success"):
+            failures.append(r)
         cats[c][r.get("category") or "formulation_error"] = cats[c].get(r.get("category") or "formulation_error", 0) + 1
         k["problems"] += 1
         if r.get("duplicate_of"):
@@ -133,7 +146,8 @@ def summarize(records: list[dict]) -> dict[str, Any]:
                            "problems": max(len(solved[(c, d, rep)]) for rep in reps),
                            "solved": sum(sum(solved[(c, d, rep)]) for rep in reps)}
     return {"configs": configs, "domains": sorted(domains, key=_domain_key), "percent": pct, "generation": gen,
-            "categories": cats, "costs": cost, "scripted": scripted, "flags": flags}
+            "categories": cats, "costs": cost, "scripted": scripted, "flags": flags, "asked": asked,
+            "failures": failures}
 
 
 def _fmt_pct(v: float | None) -> str:
@@ -182,8 +196,9 @@ def render_markdown(records: list[dict], paper: dict[str, Any] | None = None) ->
                "valid in the ground-truth domain and problem (tyreworld: `domain_validation.pddl`, as LLM+P); "
                "(solved/records) in brackets. The mean row averages the domains shown.")
     if paper:
-        out.append(f"Paper columns: {paper.get('source', 'the paper')}; {paper.get('metric', '')}. They are the "
-                   "paper's reported numbers, shown for comparison, not results of this run.")
+        out.append(f"Paper columns: Table I of {TAPAS_PAPER}; {paper.get('metric', '')}; LLM+P is "
+                   f"{LLMP_PAPER}. They are the papers' reported numbers, shown for comparison, not results of "
+                   "this run.")
     dup = {d: sorted(v) for d, v in s["flags"].items() if not d.startswith("_")}
     if dup:
         out.append("Duplicates counted (as the paper counts 20 problems): "
@@ -196,6 +211,32 @@ def render_markdown(records: list[dict], paper: dict[str, Any] | None = None) ->
     out.append("|---|" + "|".join([":---:"] * len(_CATEGORIES)) + "|")
     for c in configs:
         out.append(f"| {c} | " + " | ".join(str(s["categories"][c].get(k, 0)) for k in _CATEGORIES) + " |")
+    out += ["", "## Questions to the user (problem records in which an agent asked)", ""]
+    users = sorted({str(r.get("user") or "none") for r in records if r.get("kind") == "problem"})
+    out.append("Answered by the simulated user: " + (", ".join(f"`--user {u}`" for u in users) or "-")
+               + " (defaults: 'not stated, use the natural default'; oracle: an LLM that sees the ground truth; "
+                 "none: the record ends).")
+    out.append("")
+    out.append("| Domain | " + " | ".join(configs) + " |")
+    out.append("|---|" + "|".join([":---:"] * len(configs)) + "|")
+    for d in domains:
+        cells = []
+        for c in configs:
+            a = s["asked"].get((c, d))
+            cells.append("–" if not a else f"{a[0]}/{a[1]}")
+        out.append(f"| {d.capitalize()} | " + " | ".join(cells) + " |")
+    out += ["", "## Failed problem records", ""]
+    if not s["failures"]:
+        out.append("None.")
+    else:
+        out.append("| Configuration | Domain | Problem | Rep. | Category | First failing step / unmet goals / reason "
+                   "(ground-truth terms) |")
+        out.append("|---|---|---|---:|---|---|")
+        for r in s["failures"][:200]:
+            out.append(f"| {r['config']} | {r['domain']} | p{int(r.get('problem') or 0):02d} | "
+                       f"{r.get('repetition') or 1} | {r.get('category')} | {_failure_text(r)} |")
+        if len(s["failures"]) > 200:
+            out.append(f"\n({len(s['failures']) - 200} more in records.json)")
     out += ["", "## Costs (all records: stage 1 and stage 2)", ""]
     out.append("| Configuration | records | problems | LLM calls | tokens | critic iterations | upstream requests "
                "applied / rejected | wall time | planner time |")
@@ -208,6 +249,21 @@ def render_markdown(records: list[dict], paper: dict[str, Any] | None = None) ->
                    f"{format_duration(k['wall_s'])} | {k['planner_s']:.1f} s |")
     out.append("")
     return "\n".join(out)
+
+
+def _failure_text(r: dict) -> str:
+    """The first failing step or the unmet goals (in ground-truth names), else the reason."""
+    f = r.get("failure") or {}
+    parts = []
+    if f.get("first_failing_step"):
+        parts.append(f"step {f['first_failing_step']}")
+    if f.get("unmet_goals"):
+        goals = f["unmet_goals"]
+        parts.append("unmet goals: " + ", ".join(goals[:5]) + (" ..." if len(goals) > 5 else ""))
+    if not parts:
+        parts.append(str(f.get("detail") or r.get("reason") or "-"))
+    text = "; ".join(parts).replace("|", "\\|").replace("\n", " ")
+    return text[:300] + ("..." if len(text) > 300 else "")
 
 
 def render_chart(records: list[dict], path: str | Path, paper: dict[str, Any] | None = None) -> Path:

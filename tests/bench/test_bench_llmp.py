@@ -332,3 +332,133 @@ def test_split_problem_text():
     init, goal = split_problem_text("You have 3 blocks.\nb1 is clear.\nYour goal is to move the blocks.\nb2 on b3.\n")
     assert init.startswith("You have 3 blocks") and "Your goal" in init
     assert goal == "Your goal is to move the blocks.\nb2 on b3."
+
+
+# ------------------------------------------------------------------------------------ data folders
+
+
+def test_computed_anomalies_match_the_data_readme(llmp_dir):
+    data = Dataset(llmp_dir)
+    assert data.domain_names() == ["barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld"]
+    dups = {(d, n): data.duplicate_of(d, n) for d in data.domain_names() for n in data.problems(d)
+            if data.duplicate_of(d, n)}
+    assert dups == {("storage", 12): 1, ("tyreworld", 9): 2}  # README anomalies 1 and 2 (the later one is flagged)
+    holds = {(d, n) for d in data.domain_names() for n in data.problems(d) if data.goal_holds_initially(d, n)}
+    assert holds == {("blocksworld", 1), ("grippers", 1), ("grippers", 20)}  # README anomaly 3
+
+
+def test_upstream_flat_layout_is_read(tmp_path, llmp_dir):
+    """``domains/<d>/{domain.*, pNN.*, p_example.*}`` as in Cranial-XIX/llm-pddl."""
+    flat = tmp_path / "domains" / "blocksworld"
+    flat.mkdir(parents=True)
+    src = llmp_dir / "blocksworld"
+    for f in ("domain.nl", "domain.pddl"):
+        (flat / f).write_bytes((src / f).read_bytes())
+    for n in (1, 2):
+        for ext in ("nl", "pddl"):
+            (flat / f"p{n:02d}.{ext}").write_bytes((src / "problems" / f"p{n:02d}.{ext}").read_bytes())
+    for ext in ("nl", "pddl"):
+        (flat / f"p_example.{ext}").write_bytes((src / "example" / f"p_example.{ext}").read_bytes())
+    (tmp_path / "domains" / "notes").mkdir()  # not a domain folder: ignored
+    data = Dataset(tmp_path / "domains")
+    assert data.domain_names() == ["blocksworld"] and data.problems("blocksworld") == [1, 2]
+    assert data.has_example("blocksworld") and "b1" in data.example_pddl("blocksworld")
+    assert data.problem_nl("blocksworld", 2) == (src / "problems" / "p02.nl").read_text()
+    assert data.goal_holds_initially("blocksworld", 1) and not data.goal_holds_initially("blocksworld", 2)
+
+
+def test_missing_data_names_the_upstream_repository(tmp_path, capsys):
+    assert cli_main(["bench", "llmp", "--data", str(tmp_path / "nowhere"), "--scripted", str(tmp_path / "s.json")]) == 2
+    err = capsys.readouterr().err
+    assert "no LLM+P benchmark data" in err and "github.com/Cranial-XIX/llm-pddl" in err
+    assert "f5f897ccabfb" in err and "--data" in err
+
+
+# ------------------------------------------------------------------------------------ replays
+
+REPLAY = __import__("pathlib").Path(__file__).parent / "replay"
+
+
+def _replay(tmp, script: str, data, domain: str, problems: str, *extra: str) -> dict[str, dict]:
+    out = tmp / f"out-{script}-{'-'.join(extra) or 'default'}"
+    assert cli_main(["bench", "llmp", "--data", str(data), "--domains", domain, "--problems", problems,
+                     "--repetitions", "1", "--probe", "none", "--scripted", str(REPLAY / f"{script}.json"),
+                     "--out", str(out), "--quiet", *extra]) == 0
+    recs = {p.stem: json.loads(p.read_text()) for p in (out / "records" / "scripted" / domain).glob("p*.json")}
+    recs["_table"] = (out / "table.md").read_text() if (out / "table.md").exists() else ""
+    return recs
+
+
+@pytest.fixture(scope="module")
+def replays(tmp_path_factory, llmp_dir):
+    """Model-like formulations (tests/bench/replay/*.json) replayed through the CLI: each judged by
+    the ground truth. The replies were written from the NL texts, naming objects as a model does."""
+    tmp = tmp_path_factory.mktemp("replay")
+    outside = tmp / "data"
+    outside.mkdir()
+    import shutil
+
+    shutil.copytree(REPLAY / "rovers-lite", outside / "rovers-lite")  # the upstream flat layout
+    return {
+        "tyre": _replay(tmp, "tyreworld_unnamed", llmp_dir, "tyreworld", "1"),
+        "grip": _replay(tmp, "grippers_left_right", llmp_dir, "grippers", "3"),
+        "ask_defaults": _replay(tmp, "ask_first", llmp_dir, "blocksworld", "2"),
+        "ask_oracle": _replay(tmp, "ask_first", llmp_dir, "blocksworld", "2", "--user", "oracle"),
+        "ask_none": _replay(tmp, "ask_first", llmp_dir, "blocksworld", "2", "--user", "none"),
+        "rover": _replay(tmp, "rovers_singleton", outside, "rovers-lite", "1-4"),
+    }
+
+
+def test_replay_unnamed_tyreworld_objects_map_by_structure(replays):
+    r = replays["tyre"]["p01-r1"]
+    assert r["category"] == "ok", r["reason"]
+    m = r["mapping"]
+    assert m["method"] == "structure"
+    assert m["objects"] == {"flat1": "w1", "intact1": "r1", "hub1": "the-hub1", "nut1": "nuts1"}
+    assert m["objects_why"]["intact1"].startswith("structure: 5/5") and m["objects_why"]["boot"] == "name"
+    assert r["validation"]["valid"] and r["validation"]["strict_domain_pddl_valid"]
+    assert "remove-wheel(w1, the-hub1)" in r["mapped_plan"]
+
+
+def test_replay_grippers_left_right(replays):
+    r = replays["grip"]["p03-r1"]
+    assert r["category"] == "ok", r["reason"]
+    objs = r["mapping"]["objects"]
+    used = {k: v for k, v in objs.items() if k.startswith("robot1_")}
+    assert used and set(used.values()) <= {"lgripper1", "rgripper1"}  # robot1's own grippers, either way round
+    assert len(set(used.values())) == len(used)
+    assert r["mapping"]["predicates"]["has_gripper"] == "free(0,1)"  # the only robot-gripper relation
+
+
+def test_replay_ask_first_then_code_with_each_user(replays):
+    for key, by in (("ask_defaults", "defaults"), ("ask_oracle", "oracle")):
+        r = replays[key]["p02-r1"]
+        assert r["category"] == "ok", (key, r["reason"])
+        assert r["asked_user"] and r["user"] == by
+        (turn,) = r["user_dialogue"]
+        assert turn["stage"] == "initial_state" and turn["by"] == by
+        assert [q["id"] for q in turn["questions"]] == ["b2_b3_clear"]
+        assert r["llm_by_agent"]["initial_state_generator"]["calls"] == 2  # asked, then wrote the code
+        assert "| Blocksworld | 1/1 |" in replays[key]["_table"]  # the report counts problems with questions
+    assert replays["ask_defaults"]["p02-r1"]["user_dialogue"][0]["answers"]["b2_b3_clear"].startswith(
+        "not stated in the task; use the natural default")
+    assert "only b1 is clear" in replays["ask_oracle"]["p02-r1"]["user_dialogue"][0]["answers"]["b2_b3_clear"]
+    r = replays["ask_none"]["p02-r1"]
+    assert r["category"] == "formulation_error" and "--user none" in r["reason"] and r["asked_user"] is True
+    assert r["user_dialogue"][0]["by"] == "unanswered" and r["user_dialogue"][0]["answers"] == {}
+
+
+def test_replay_outside_domain_with_a_singleton_rover(replays):
+    recs = replays["rover"]
+    for k in ("p01-r1", "p04-r1"):
+        r = recs[k]
+        assert r["category"] == "ok", r["reason"]
+        assert "rover1" in r["mapping"]["dropped"] and "'rover'" in r["mapping"]["dropped"]["rover1"]
+        assert all("rover1" not in step for step in r["mapped_plan"])
+    assert recs["p04-r1"]["duplicate_of"] == 1 and recs["p01-r1"]["duplicate_of"] is None
+    assert recs["p02-r1"]["goal_holds_initially"] and recs["p02-r1"]["plan_length"] == 0 and recs["p02-r1"]["success"]
+    bad = recs["p03-r1"]  # the model left "back at wp1" out of its goal: the ground truth says no
+    assert bad["category"] == "invalid_plan" and not bad["success"]
+    assert bad["failure"]["unmet_goals"] == ["at(wp1)"]
+    assert "| scripted | rovers-lite | p03 | 1 | invalid_plan | unmet goals: at(wp1) |" in recs["_table"]
+    assert "| Rovers-lite | ✓ (1/1) | 75 (3/4) |" in recs["_table"]

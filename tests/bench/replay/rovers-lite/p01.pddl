@@ -1,0 +1,7 @@
+(define (problem rovers-lite-1)
+(:domain rovers-lite)
+(:objects wp1 wp2 wp3 wp4 - waypoint rock1 soil1 - sample)
+(:init (at wp1)
+ (link wp1 wp2) (link wp2 wp1) (link wp2 wp3) (link wp3 wp2) (link wp3 wp4) (link wp4 wp3)
+ (sample-at rock1 wp3) (sample-at soil1 wp4))
+(:goal (and (analysed rock1) (analysed soil1) (at wp2))))

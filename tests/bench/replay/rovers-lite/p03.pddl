@@ -1,0 +1,5 @@
+(define (problem rovers-lite-3)
+(:domain rovers-lite)
+(:objects wp1 wp2 wp3 - waypoint rock1 - sample)
+(:init (at wp1) (link wp1 wp2) (link wp2 wp1) (link wp2 wp3) (link wp3 wp2) (sample-at rock1 wp3))
+(:goal (and (analysed rock1) (at wp1))))

@@ -1,0 +1,5 @@
+(define (problem rovers-lite-example)
+(:domain rovers-lite)
+(:objects wp1 wp2 - waypoint rock1 - sample)
+(:init (at wp2) (link wp1 wp2) (link wp2 wp1) (sample-at rock1 wp1))
+(:goal (and (at wp2))))
