@@ -1,27 +1,31 @@
-"""``tapas-mcp bench llmp``: the paper's protocol on the seven LLM+P domains (its Table I).
+"""``tapas-mcp bench llmp``: the paper's protocol (its Table I) on the LLM+P domains, or on any
+folder of domains in the LLM+P layout (:class:`Dataset`; domain names are the folder names).
 
 Stage 1 (per configuration, domain, repetition): the Domain Generator writes the domain from
 ``domain.nl`` (critic loop as in the product). Downstream feedback is allowed: unless
 ``--probe none``, the Initial State and Goal Generators then formulate the domain's *in-context
-example* problem (``example/p_example.nl``, not one of the 20 test problems) and may ask the Domain
+example* problem (``p_example.nl``, not one of the test problems) and may ask the Domain
 Generator for changes (``missing_or_incorrect_fluent``, ``action_modification``); the domain
 version after that is the stage-1 domain.
 
 Stage 2 (per configuration, domain, problem, repetition): a fresh workspace gets the stage-1
 domain (or, with ``--gt-domain``, the ground-truth domain written as UP code), the agents
 formulate the initial state (from the whole ``pNN.nl``) and the goal (from its "Your goal is ..."
-part), with no user answers; the model is solved (``ops.planning_ops.solve``), the plan renamed
-into the ground-truth vocabulary (:mod:`tapas_mcp.bench.mapping`) and validated against the
-ground-truth domain and problem (tyreworld: against ``domain_validation.pddl``, as LLM+P gave VAL,
-and, recorded beside it, against the stricter ``domain.pddl``). Success = a valid plan there.
+part); when they ask the user, the simulated user (:class:`BenchUser`, ``--user``) answers and the
+stage resumes. The model is solved (``ops.planning_ops.solve``), the plan renamed into the
+ground-truth vocabulary (:mod:`tapas_mcp.bench.mapping`: by name, else by the generated problem's
+facts) and validated against the ground-truth domain and problem (tyreworld: against
+``domain_validation.pddl``, as LLM+P gave VAL, and, recorded beside it, against the stricter
+``domain.pddl``). Success = a valid plan there.
 
 Every record is a JSON file under ``--out/records/<config>/<domain>/`` written atomically when it
 is complete, so an interrupted run (Ctrl-C) resumes where it stopped; at the end the report
 (:mod:`tapas_mcp.bench.report`) is written: ``table.md``, ``records.json``, ``chart.png``.
 
-Data anomalies (``../shared/benchmarks/llmp/README.md``): storage p12 = p01 and tyreworld
-p02 = p09 are run and counted (the paper counts 20 problems) but flagged ``duplicate_of``;
-blocksworld p01 and grippers p01/p20 have goals that hold initially, so the empty plan is valid.
+Data anomalies are computed, not listed (:meth:`Dataset.duplicate_of`,
+:meth:`Dataset.goal_holds_initially`): duplicated problems (storage p12 = p01, tyreworld p09 = p02
+in our copy) are run and counted (the paper counts 20) but flagged ``duplicate_of``; problems whose
+goal holds initially (blocksworld p01, grippers p01/p20) have the empty plan as a valid plan.
 """
 
 from __future__ import annotations

@@ -468,21 +468,18 @@ def _typed_names(items: list) -> list[tuple[str, str]]:
     """``a b - t c`` -> [(a, t), (b, t), (c, object)] (``either``: its first type)."""
     out: list[tuple[str, str]] = []
     pending: list[str] = []
-    i = 0
-    while i < len(items):
-        it = items[i]
-        if it == "-" and i + 1 < len(items):
-            t = items[i + 1]
-            if isinstance(t, list):
-                t = t[1] if len(t) > 1 and isinstance(t[1], str) else "object"
-            out += [(n, str(t)) for n in pending]
-            pending = []
-            i += 2
+    tokens = iter(items)
+    for tok in tokens:
+        if tok != "-":
+            if isinstance(tok, str):
+                pending.append(tok)
             continue
-        if isinstance(it, str):
-            pending.append(it)
-        i += 1
-    return out + [(n, "object") for n in pending]
+        typ = next(tokens, "object")
+        if isinstance(typ, list):  # (either a b)
+            typ = typ[1] if len(typ) > 1 and isinstance(typ[1], str) else "object"
+        out.extend((name, str(typ)) for name in pending)
+        pending = []
+    return out + [(name, "object") for name in pending]
 
 
 def _sections(tree: list, kind: str) -> dict[str, list]:
@@ -641,7 +638,6 @@ class _Structure:
                 key = f"{a[0]}/{len(args)}"
                 self.facts_by_pred.setdefault(key, []).append(_Fact(section, key, args))
         self.pred_map: dict[str, tuple[str, tuple[int, ...]] | None] = {}
-        self.pred_options: dict[str, list[tuple[float, str, tuple[int, ...]]]] = {}
 
     # -- types ------------------------------------------------------------------------
     def _allowed_types(self, gen_type: str, gt_types: set[str]) -> set[str] | None:
@@ -744,7 +740,6 @@ class _Structure:
                     ident = 0.01 if perm == tuple(range(k)) else 0.0
                     opts.append((2.0 * frac + nscore + ident, q, perm))
             opts.sort(key=lambda o: (-o[0], o[1], o[2]))
-            self.pred_options[key] = opts
             best = (opts[0][1], opts[0][2]) if opts else None
             if self.pred_map.get(key, "unset") != best:
                 changed = True
@@ -999,8 +994,7 @@ def ground_truth_info(domain_pddl: str, problem_pddl: str) -> GroundTruthInfo:
 # ------------------------------------------------------------------------------------ speed bench
 
 
-def _renamed_case(gt: GroundTruthInfo, domain_pddl: str, problem_pddl: str, *, predicates: bool,
-                  seed: int = 0) -> tuple[list[PlanStep], ProblemFacts, dict[str, str]]:
+def _renamed_case(gt: GroundTruthInfo, *, predicates: bool, seed: int = 0) -> tuple[list[PlanStep], ProblemFacts, dict[str, str]]:
     """A model-like formulation of a ground-truth problem for timing: every object renamed to a
     name that shares nothing with the original (and, with ``predicates``, every predicate renamed
     ``is_<name>`` with binary arguments reversed); a pseudo-plan that uses every object once
@@ -1056,7 +1050,7 @@ def measure(data_dir: str | None = None, *, min_objects: int = 20, out: Any = No
                 continue
             gt = ground_truth_info(dom, prob)
             for preds in (False, True):
-                steps, gen, truth = _renamed_case(gt, dom, prob, predicates=preds)
+                steps, gen, truth = _renamed_case(gt, predicates=preds)
                 t0 = time.perf_counter()
                 got = map_plan(steps, gt, generated=gen)
                 dt = time.perf_counter() - t0
