@@ -832,8 +832,14 @@ class _Structure:
                        if k[1] in self.used_preds)
 
         self.used_preds = {pm[0] for pm in self.pred_map.values() if pm}
-        dist = {v: {g: distance(v, g) for g in domains[v]} for v in self.variables}
-        aff = {v: {g: _affinity(v, self.low[g]) for g in domains[v]} for v in self.variables}
+        memo: dict[tuple[str, str], tuple[int, int]] = {}
+
+        def rank(v: str, g: str) -> tuple[int, int]:
+            """(fact-profile distance, -name affinity), computed on first use."""
+            r = memo.get((v, g))
+            if r is None:
+                r = memo[(v, g)] = (distance(v, g), -_affinity(v, self.low[g]))
+            return r
         # static order: the most constrained first, then the variables most connected to those chosen
         order: list[str] = []
         left = set(self.variables)
@@ -858,9 +864,14 @@ class _Structure:
         total = len(self.facts)
         complete = True
 
+        def out_of_budget() -> bool:
+            """The budget counts once a first full assignment exists (10x before: a dead end)."""
+            scale = 1 if best["assign"] is not None else 10
+            return counters["nodes"] >= nodes * scale or time.perf_counter() > deadline + (scale - 1) * seconds / 2
+
         def rec(depth: int) -> None:
             nonlocal complete
-            if counters["nodes"] >= nodes or time.perf_counter() > deadline:
+            if out_of_budget():
                 complete = False
                 return
             counters["nodes"] += 1
@@ -877,7 +888,7 @@ class _Structure:
                 if g in used:
                     continue
                 hits = sum(1 for s in support.values() if g in s)
-                scored.append((-hits, dist[v][g], -aff[v][g], g))
+                scored.append((-hits, *rank(v, g), g))
             scored.sort()
             if len(scored) > SEARCH_BRANCH:
                 complete = False
@@ -902,7 +913,7 @@ class _Structure:
                     state[i] = 0
                 used.discard(g)
                 del assign[v]
-                if counters["nodes"] >= nodes or time.perf_counter() > deadline:
+                if out_of_budget():
                     complete = False
                     return
 
