@@ -869,7 +869,7 @@ class _Structure:
             scale = 1 if best["assign"] is not None else 10
             return counters["nodes"] >= nodes * scale or time.perf_counter() > deadline + (scale - 1) * seconds / 2
 
-        def rec(depth: int) -> None:
+        def rec(depth: int, disc: int) -> None:
             nonlocal complete
             if out_of_budget():
                 complete = False
@@ -893,7 +893,10 @@ class _Structure:
             if len(scored) > SEARCH_BRANCH:
                 complete = False
                 scored = scored[:SEARCH_BRANCH]
-            for *_, g in scored:
+            for k, (*_, g) in enumerate(scored):
+                if k > disc:  # limited discrepancy: at most `disc` second-best choices on this path
+                    complete = False
+                    break
                 assign[v] = g
                 used.add(g)
                 changed = []
@@ -907,7 +910,7 @@ class _Structure:
                         state[i] = 1
                         counters["sat"] += 1
                         changed.append(i)
-                rec(depth + 1)
+                rec(depth + 1, disc - (k > 0))
                 for i in changed:
                     counters["sat" if state[i] == 1 else "bad"] -= 1
                     state[i] = 0
@@ -919,7 +922,11 @@ class _Structure:
 
         if any(not domains[v] for v in self.variables):
             return None, 0, True
-        rec(0)
+        for disc in (0, 1, 2, len(order)):  # greedy first, then paths with more and more deviations
+            complete = True
+            rec(0, disc)
+            if best["score"] == total or out_of_budget():
+                break
         return best["assign"], max(best["score"], 0), complete
 
     def solve(self) -> tuple[dict[str, str] | None, dict[str, Any]]:
