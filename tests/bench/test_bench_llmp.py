@@ -462,3 +462,31 @@ def test_replay_outside_domain_with_a_singleton_rover(replays):
     assert bad["failure"]["unmet_goals"] == ["at(wp1)"]
     assert "| scripted | rovers-lite | p03 | 1 | invalid_plan | unmet goals: at(wp1) |" in recs["_table"]
     assert "| Rovers-lite | ✓ (1/1) | 75 (3/4) |" in recs["_table"]
+
+
+def test_oracle_user_answers_in_words_only_what_was_asked():
+    import asyncio
+
+    from tapas_mcp.agents.models import Question
+    from tapas_mcp.bench.llmp import BenchUser, default_answer
+    from tapas_mcp.llm import ScriptedBackend
+
+    backend = ScriptedBackend(['Sure: {"colour_r1": "(robot-has robot1 white)", "extra": "not asked"}'])
+
+    class Services:
+        def backend(self, agent):
+            assert agent == "user_simulator"
+            return backend
+
+    qs = [Question(id="colour_r1", question="Which colour does robot1 start with?"),
+          Question(id="height", question="How high is the start cell?", type="integer")]
+    answers, info = asyncio.run(BenchUser("oracle").answer(qs, services=Services(), workspace="w1",
+                                                           gt_problem="(define (problem x) (:init (robot-has robot1 white)))",
+                                                           task_text="Paint the tiles."))
+    assert answers == {"colour_r1": "robot-has robot1 white", "height": default_answer()}  # only what was asked
+    assert info["by"] == "oracle" and any("PDDL" in n for n in info["notes"])
+    req = backend.requests[0]
+    assert req.metadata == {"agent": "user_simulator", "workspace": "w1"}
+    assert "robot-has robot1 white" in req.messages[1].content and "never write pddl" in req.messages[0].content.lower()
+    with pytest.raises(BenchError):
+        BenchUser("psychic")
