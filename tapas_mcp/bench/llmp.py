@@ -85,7 +85,7 @@ CATEGORIES = ("ok", "formulation_error", "unsolvable", "invalid_plan", "unmappab
 UPSTREAM_REPO = "https://github.com/Cranial-XIX/llm-pddl"
 UPSTREAM_COMMIT = "f5f897ccabfb19d5158e5a7ac4cb36517cd4c2e0"
 DATA_HELP = (f"the LLM+P benchmark data (LLM+P by Liu et al., 2023) comes from {UPSTREAM_REPO} "
-             f"(commit {UPSTREAM_COMMIT[:12]}, its domains/ folder): clone it and pass "
+             f"(commit {UPSTREAM_COMMIT}, its domains/ folder): clone it and pass "
              "--data <clone>/domains (or set TAPAS_LLMP_DATA); any folder of domains in that layout works "
              "(<d>/domain.nl, domain.pddl, pNN.nl, pNN.pddl, p_example.nl, p_example.pddl), as does the "
              "layout with problems/ and example/ sub-folders")
