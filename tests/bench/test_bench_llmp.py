@@ -394,19 +394,23 @@ def replays(tmp_path_factory, llmp_dir):
     """Model-like formulations (tests/bench/replay/*.json) replayed through the CLI: each judged by
     the ground truth. The replies were written from the NL texts, naming objects as a model does."""
     tmp = tmp_path_factory.mktemp("replay")
-    outside = tmp / "data"
-    outside.mkdir()
-    import shutil
-
-    shutil.copytree(REPLAY / "rovers-lite", outside / "rovers-lite")  # the upstream flat layout
     return {
         "tyre": _replay(tmp, "tyreworld_unnamed", llmp_dir, "tyreworld", "1"),
         "grip": _replay(tmp, "grippers_left_right", llmp_dir, "grippers", "3"),
         "ask_defaults": _replay(tmp, "ask_first", llmp_dir, "blocksworld", "2"),
         "ask_oracle": _replay(tmp, "ask_first", llmp_dir, "blocksworld", "2", "--user", "oracle"),
         "ask_none": _replay(tmp, "ask_first", llmp_dir, "blocksworld", "2", "--user", "none"),
-        "rover": _replay(tmp, "rovers_singleton", outside, "rovers-lite", "1-4"),
     }
+
+
+@pytest.fixture(scope="module")
+def rover_replay(tmp_path_factory):
+    """A domain outside the seven, in the upstream flat layout (needs no LLM+P data)."""
+    import shutil
+
+    tmp = tmp_path_factory.mktemp("replay-rover")
+    shutil.copytree(REPLAY / "rovers-lite", tmp / "data" / "rovers-lite")
+    return _replay(tmp, "rovers_singleton", tmp / "data", "rovers-lite", "1-4")
 
 
 def test_replay_unnamed_tyreworld_objects_map_by_structure(replays):
@@ -448,8 +452,8 @@ def test_replay_ask_first_then_code_with_each_user(replays):
     assert r["user_dialogue"][0]["by"] == "unanswered" and r["user_dialogue"][0]["answers"] == {}
 
 
-def test_replay_outside_domain_with_a_singleton_rover(replays):
-    recs = replays["rover"]
+def test_replay_outside_domain_with_a_singleton_rover(rover_replay):
+    recs = rover_replay
     for k in ("p01-r1", "p04-r1"):
         r = recs[k]
         assert r["category"] == "ok", r["reason"]
