@@ -935,8 +935,10 @@ class _Structure:
         assign, complete = None, True
         deadline = time.perf_counter() + _SEARCH_S
         for _ in range(3):
-            assign, _score, complete = self.search(seconds=max(0.05, deadline - time.perf_counter()))
-            if assign is None or time.perf_counter() > deadline or not self.choose_predicates(assign):
+            assign, score, complete = self.search(seconds=max(0.05, deadline - time.perf_counter()))
+            if assign is None or score == len(self.facts) or time.perf_counter() > deadline:
+                break  # every fact holds: no other predicate mapping can do better
+            if not self.choose_predicates(assign):
                 break
         if assign is None:
             empty = [v for v in self.variables if not any(g not in set(self.fixed.values()) and self._type_ok(v, g)
