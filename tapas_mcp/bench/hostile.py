@@ -603,12 +603,12 @@ def check_tool_result(result: Any) -> str | None:
     if "Traceback (most recent call last)" in text or 'File "/' in text:
         return f"traceback in the result: {text[:200]}"
     if result.is_error:
-        sc = result.structured_content
-        if sc is None:
-            try:
-                sc = json.loads(text)
-            except ValueError:
-                return f"unstructured error: {text[:200]}"
+        if result.structured_content is not None:  # a rejected submission: the tool's own result model
+            return None if "error" not in result.structured_content else "a ToolError posing as structured content"
+        try:
+            sc = json.loads(text)
+        except ValueError:
+            return f"unstructured error: {text[:200]}"
         try:
             err = ToolError.model_validate(sc)
         except Exception as exc:  # noqa: BLE001
@@ -871,7 +871,7 @@ def fuzz_stdio(n_cases: int, *, seed: int = 0, home: str | os.PathLike[str] | No
                          "params": {"name": "get_workspace", "arguments": {"workspace": "ws-aaaaaaaaaaaaaaaa"}}}))
         last = wait_for(next_id)
         alive = bool(last and last.get("result", {}).get("isError")
-                     and last["result"]["structuredContent"]["error"]["code"] == "not_found")
+                     and json.loads(last["result"]["content"][0]["text"])["error"]["code"] == "not_found")
     finally:
         try:
             proc.stdin.close()

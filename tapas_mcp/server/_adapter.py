@@ -1,7 +1,10 @@
 """Shared plumbing of every MCP tool adapter (private to the server package).
 
-* :func:`ok` / :func:`fail` - a pydantic model as structured content, or a
-  :class:`~tapas_mcp.errors.TapasError` as ``isError: true`` with a structured ``ToolError``;
+* :func:`ok` / :func:`fail` - the result shapes every client can read (docs/CONTRACTS.md, "Tool
+  results"): a pydantic model as structured content that conforms to the tool's ``outputSchema``
+  (``isError: true`` when it reports a rejected submission, see :func:`is_rejection`), or a
+  :class:`~tapas_mcp.errors.TapasError` as ``isError: true`` with *no* structured content and the
+  ``ToolError`` JSON (``{"error": {code, message, hint, details}, "workspace"}``) as text;
 * :func:`run_tool` - concurrency limit, keep-alive progress (clients cut silent calls at ~60 s),
   structured errors (never a traceback), and the workspace call log.
 """
@@ -18,10 +21,10 @@ from mcp_types import CallToolResult, TextContent
 from pydantic import BaseModel
 
 from tapas_mcp.errors import TapasError
-from tapas_mcp.ops.models import ToolError
+from tapas_mcp.ops.models import AuthoringResult, ToolError
 from tapas_mcp.ops.runtime import Runtime
 
-__all__ = ["ok", "fail", "run_tool", "run_in_thread", "Progress", "progress_for", "KEEPALIVE_S"]
+__all__ = ["ok", "fail", "is_rejection", "run_tool", "run_in_thread", "Progress", "progress_for", "KEEPALIVE_S"]
 
 log = logging.getLogger("tapas_mcp.server")
 
@@ -60,15 +63,30 @@ def _json(model: BaseModel) -> str:
     return model.model_dump_json(exclude_none=True)
 
 
+def is_rejection(model: BaseModel) -> bool:
+    """True for a result that reports a refused submission: code (the client's, or the agents' from a
+    description) that did not pass the checks, or a stage submitted before the one it builds on.
+    Nothing changed and the caller can fix it, so it is ``isError: true`` (the spec's "execution
+    errors the model can fix"); its structured content is still the tool's result model. A question
+    for the user (``needs_input``) is not a rejection, nor is an answer such as "unsolvable", "invalid
+    plan" or a change request the Domain Generator turned down."""
+    if isinstance(model, AuthoringResult):
+        return not model.accepted and getattr(model, "status", None) != "needs_input"
+    return type(model).__name__ == "PlanTaskResult" and getattr(model, "status", None) == "invalid"
+
+
 def ok(model: BaseModel) -> CallToolResult:
+    """A result model as structured content (it conforms to the tool's ``outputSchema``) and as JSON text."""
     return CallToolResult(content=[TextContent(type="text", text=_json(model))],
-                          structured_content=model.model_dump(mode="json"))
+                          structured_content=model.model_dump(mode="json"), is_error=is_rejection(model))
 
 
 def fail(exc: TapasError, workspace: str | None) -> CallToolResult:
+    """A :class:`TapasError` as ``isError: true``: the ``ToolError`` JSON as text, no structured content
+    (an error is not the tool's result model, and strict clients validate structured content against
+    the ``outputSchema`` whether or not ``isError`` is set)."""
     err = ToolError(error=exc.to_info(), workspace=workspace or (exc.details or {}).get("workspace"))
-    return CallToolResult(content=[TextContent(type="text", text=_json(err))],
-                          structured_content=err.model_dump(mode="json"), is_error=True)
+    return CallToolResult(content=[TextContent(type="text", text=_json(err))], is_error=True)
 
 
 async def run_tool(

@@ -8,6 +8,7 @@ re-planning), never model capability.
 from __future__ import annotations
 
 import base64
+import json
 from pathlib import Path
 
 import anyio
@@ -272,7 +273,8 @@ async def test_execute_plan_tool_over_mcp(rt, wm):
         img = [c for c in res.content if c.type == "image"]
         assert img and base64.b64decode(img[0].data).startswith(b"\x89PNG")
         bad = await client.call_tool("execute_plan", {"workspace": "ws-aaaaaaaaaaaaaaaa", "world": "tabletop"})
-        assert bad.is_error and bad.structured_content["error"]["code"] == "not_found"
+        assert bad.is_error and bad.structured_content is None
+        assert json.loads(bad.content[0].text)["error"]["code"] == "not_found"
 
 
 async def test_block_knocked_off_the_table_is_critical(rt, wm):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import json
 
 import pytest
 from mcp import Client
@@ -45,4 +46,4 @@ async def test_world_tools(server):
         res = await client.call_tool("list_skills", {"world": "kitchen"})
         assert "walk_to" in {s["name"] for s in res.structured_content["skills"]}
         res = await client.call_tool("reset_world", {"world": "kitchen", "scenario": "moon"})
-        assert res.is_error and res.structured_content["error"]["code"] == "bad_args"
+        assert res.is_error and res.structured_content is None and json.loads(res.content[0].text)["error"]["code"] == "bad_args"
