@@ -4,8 +4,11 @@ This is the only package that imports ``mcp``. Every tool:
 
 * takes described, typed parameters (pydantic validates them; unknown arguments are rejected);
 * returns a pydantic model as structured content (so the tool advertises an ``outputSchema``);
-* turns every :class:`~tapas_mcp.errors.TapasError` into ``isError: true`` with a structured
-  :class:`~tapas_mcp.ops.models.ToolError` (code, message, hint) — never a crash, never a traceback;
+* answers in the shapes every client can read (``_adapter.ok`` / ``fail``, docs/CONTRACTS.md):
+  structured content always conforms to the tool's ``outputSchema``; every
+  :class:`~tapas_mcp.errors.TapasError` is ``isError: true`` with the
+  :class:`~tapas_mcp.ops.models.ToolError` JSON (code, message, hint) as text and no structured
+  content — never a crash, never a traceback;
 * keeps long calls alive with progress notifications (clients cut silent calls at ~60 s).
 """
 
@@ -25,7 +28,8 @@ from mcp.server.mcpserver import Context
 from mcp.server.mcpserver.exceptions import ResourceError
 from mcp.server.mcpserver.exceptions import ResourceNotFoundError
 from mcp.server.mcpserver.exceptions import ToolError as MCPToolError
-from mcp_types import CallToolResult, ToolAnnotations
+from mcp.shared.exceptions import MCPError
+from mcp_types import INVALID_PARAMS, CallToolResult, ToolAnnotations
 from pydantic import BaseModel, Field, ValidationError
 
 from tapas_mcp import __version__
@@ -44,6 +48,7 @@ from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.server import tools_agents, tools_memory, tools_world
 from tapas_mcp.server import tools_translate
 from tapas_mcp.server import tools_execute
+from tapas_mcp.server import prompts
 from tapas_mcp.server._adapter import fail as _fail
 from tapas_mcp.server._adapter import progress_for, run_tool
 
@@ -158,6 +163,23 @@ class _StrictMCPServer(MCPServer):
                 return _fail(InvalidInput(f"invalid arguments for {name}: {text}",
                                           hint="see the tool's input schema", details={"errors": problems}), None)
             raise
+
+
+    async def get_prompt(self, name: str, arguments: dict[str, Any] | None = None, context=None):
+        """A bad prompt name or argument is invalid params (-32602) with the reason, not an internal error."""
+        prompt = self._prompt_manager.get_prompt(name)
+        if prompt is None:
+            known = ", ".join(sorted(p.name for p in self._prompt_manager.list_prompts()))
+            raise MCPError(code=INVALID_PARAMS, message=f"unknown prompt {name!r}; prompts: {known}")
+        known_args = {a.name for a in prompt.arguments or []}
+        unknown = sorted(set(arguments or {}) - known_args)
+        if unknown:
+            raise MCPError(code=INVALID_PARAMS, message=f"prompt {name} does not take the argument(s) "
+                           f"{', '.join(unknown)}; known: {', '.join(sorted(known_args))}")
+        try:
+            return await super().get_prompt(name, arguments, context)
+        except ValueError as exc:
+            raise MCPError(code=INVALID_PARAMS, message=str(exc)) from None
 
 
 def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCPServer:
@@ -351,6 +373,8 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
     tools_execute.register(mcp, holder, lambda: world_manager)
     tools_memory.register(mcp, lambda: holder.get("rt"))
     _register_resources(mcp, holder)
+    prompts.register(mcp, RESOURCE_ROOT / "prompts" / "mcp", RESOURCE_ROOT / "examples",
+                     lambda: [w.id for w in holder["rt"].store.list(limit=100)] if "rt" in holder else [])
     return mcp
 
 
