@@ -50,6 +50,7 @@ from tapas_mcp.server import tools_translate
 from tapas_mcp.server import tools_execute
 from tapas_mcp.server import prompts
 from tapas_mcp.server._adapter import fail as _fail
+from tapas_mcp.server._schemas import compact_server
 from tapas_mcp.server._adapter import progress_for, run_tool
 
 __all__ = ["build_server", "AppContext"]
@@ -375,6 +376,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
     _register_resources(mcp, holder)
     prompts.register(mcp, RESOURCE_ROOT / "prompts" / "mcp", RESOURCE_ROOT / "examples",
                      lambda: [w.id for w in holder["rt"].store.list(limit=100)] if "rt" in holder else [])
+    compact_server(mcp)
     return mcp
 
 

@@ -199,7 +199,7 @@ async def llm_generate(ctx: Context | None, rt: Runtime, stage: str, description
 
 WorkspaceReq = Annotated[str, Field(description="workspace id from an earlier result", max_length=64)]
 WorkspaceOpt = Annotated[str | None, Field(description="workspace id; omit to create a new workspace", max_length=64)]
-Text = Annotated[str, Field(min_length=1, max_length=4000)]
+Text = Annotated[str, Field(description="the change needed, in natural language", min_length=1, max_length=4000)]
 NLText = Annotated[str | None, Field(description="natural-language description", max_length=100_000)]
 AnswersArg = Annotated[
     dict[str, str | int | float | bool] | None,

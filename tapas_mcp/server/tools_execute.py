@@ -15,7 +15,7 @@ import base64
 import logging
 from collections.abc import Callable, MutableMapping
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from mcp.server.mcpserver import Context
 from mcp_types import CallToolResult, ImageContent, ToolAnnotations
@@ -24,6 +24,7 @@ from pydantic import Field
 from tapas_mcp.ops import execution_ops
 from tapas_mcp.ops.execution_ops import MAX_ATTEMPTS, MAX_REPLANS, ExecutionResult
 from tapas_mcp.server.tools_agents import run_llm_tool
+from tapas_mcp.server.tools_world import BlocksArg, ScenarioArg, SeedArg, WorldArg
 from tapas_mcp.world.manager import WorldManager
 
 __all__ = ["register"]
@@ -42,15 +43,10 @@ def register(mcp: Any, holder: MutableMapping[str, Any], get_world_manager: Call
         ctx: Context,
         workspace: Annotated[str, Field(description="workspace id with a solved plan (from solve or plan_task)",
                                         max_length=64)],
-        world: Annotated[Literal["tabletop", "kitchen"], Field(
-            description="skill world: 'tabletop' (Franka Panda and blocks) or 'kitchen' (fridge, microwave, table)")],
-        scenario: Annotated[str | None, Field(
-            description="world scenario (tabletop: three_blocks, sizes, colours, stacked, hard, cramped; kitchen: "
-                        "default, on_table); omit for the world's first", max_length=64)] = None,
-        seed: Annotated[int, Field(description="world seed (same seed, same episode)", ge=0, le=2**31 - 1)] = 0,
-        blocks: Annotated[list[dict[str, Any]] | None, Field(
-            description="tabletop scenario 'custom' only: blocks [{name, color, size (m), shape: cube|sphere, x, y, "
-                        "on: an earlier block}] (name them like the model's objects)", max_length=40)] = None,
+        world: WorldArg,
+        scenario: ScenarioArg = None,
+        seed: SeedArg = 0,
+        blocks: BlocksArg = None,
         max_replans: Annotated[int, Field(
             description="re-plannings from the observed world state allowed (after a failed step or a validator "
                         "retry)", ge=0, le=MAX_REPLANS)] = 2,
@@ -62,15 +58,14 @@ def register(mcp: Any, holder: MutableMapping[str, Any], get_world_manager: Call
         image: Annotated[bool, Field(description="return the storyboard PNG as image content")] = True,
     ) -> Annotated[CallToolResult, ExecutionResult]:
         """Execute the workspace's latest solved plan in a pybullet skill world (reset to the scenario
-        and seed first). The plan is translated into instructions; the Action Executor grounds each
-        in the world's skills (a deterministic mapper first, the LLM (ReAct) only for guesses and
-        failed skills: names and arguments may differ from the domain's actions); a failed step
-        triggers re-planning from the observed facts; the Validator checks the goal against the facts
-        computed from geometry (an LLM judges only what the world cannot observe) and ends, retries
-        with feedback, or reports a critical failure. Returns the step log (skills, results, error
-        codes, grounded_by), re-plannings, the verdict, final facts, side effects (changes the goal
-        did not ask for), metrics and a storyboard image
-        (resource tapas://workspaces/{id}/storyboard.png)."""
+        and seed first). The Action Executor grounds each instruction of the plan in the world's skills
+        (a deterministic mapper first, the LLM (ReAct) only for guesses and failed skills; names and
+        arguments may differ from the domain's); a failed step re-plans from the observed facts; the
+        Validator checks the goal against facts computed from geometry (an LLM judges only what the
+        world cannot observe): end, retry with feedback, or critical. Returns the step log (skills,
+        results, error codes, grounded_by), re-plannings, verdict, final facts, side effects (changes
+        the goal did not ask for), metrics and a storyboard image (also
+        tapas://workspaces/{id}/storyboard.png)."""
         def work(rt, services, progress):
             return execution_ops.execute_plan(
                 rt, get_world_manager(), workspace, world, scenario=scenario, seed=seed,

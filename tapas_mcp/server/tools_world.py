@@ -22,12 +22,20 @@ from tapas_mcp.server._adapter import ok, run_in_thread
 from tapas_mcp.world.manager import WorldManager
 from tapas_mcp.world.models import ERROR_CODES, SkillInfo, SkillResult, WorldState
 
-__all__ = ["register", "SkillLibrary"]
+__all__ = ["register", "SkillLibrary", "WorldArg", "ScenarioArg", "SeedArg", "BlocksArg"]
 
 log = logging.getLogger("tapas_mcp.server.world")
 
 WorldArg = Annotated[Literal["tabletop", "kitchen"], Field(
-    description="which skill world: 'tabletop' (Franka Panda and blocks) or 'kitchen' (fridge, microwave, table, salmon, pie)")]
+    description="skill world: tabletop (Franka Panda arm, blocks) or kitchen (fridge, microwave, table, salmon, pie)")]
+ScenarioArg = Annotated[str | None, Field(
+    description="tabletop: three_blocks, sizes, colours, stacked, hard, cramped, custom; kitchen: default, on_table; "
+                "omit for the first", max_length=64)]
+SeedArg = Annotated[int, Field(description="seed of the world's RNG (same seed, same episode)", ge=0, le=2**31 - 1)]
+BlocksArg = Annotated[list[dict[str, Any]] | None, Field(
+    description="scenario 'custom' only: blocks [{name, color, size (m), shape: cube|sphere, x, y, on: an earlier "
+                "block}] (x, y from the seed when omitted; name them like the model's objects)", max_length=40)]
+SkillArgValue = str | int | float | bool  # an object name or a number (e.g. wait's seconds)
 ImageArg = Annotated[bool, Field(description="also return a 320x240 PNG of the world camera")]
 
 _READ_ONLY = ToolAnnotations(read_only_hint=True, destructive_hint=False, idempotent_hint=True, open_world_hint=False)
@@ -65,7 +73,7 @@ def register(mcp: Any, get_world_manager: Callable[[], WorldManager]) -> None:
         world: WorldArg,
         skill: Annotated[str, Field(description="skill name, e.g. pick, place, walk_to, open (see list_skills)",
                                     max_length=64)],
-        args: Annotated[dict[str, Any] | list[Any] | None, Field(
+        args: Annotated[dict[str, SkillArgValue] | list[SkillArgValue] | None, Field(
             description="arguments by name ({'block': 'red', 'on': 'blue'}) or in order (['red', 'blue'])")] = None,
         image: ImageArg = False,
     ) -> Annotated[CallToolResult, SkillResult]:
@@ -85,15 +93,9 @@ def register(mcp: Any, get_world_manager: Callable[[], WorldManager]) -> None:
     @mcp.tool(annotations=_RESET, title="Reset a world to a scenario")
     async def reset_world(
         world: WorldArg,
-        scenario: Annotated[str | None, Field(
-            description="tabletop: three_blocks, sizes, colours, stacked, hard, cramped, custom; kitchen: default, on_table; "
-                        "omit for the first one", max_length=64)] = None,
-        seed: Annotated[int, Field(description="seed of the world's RNG (same seed, same episode)", ge=0,
-                                   le=2**31 - 1)] = 0,
-        blocks: Annotated[list[dict[str, Any]] | None, Field(
-            description="tabletop scenario 'custom' only: blocks [{name, color, size (m), shape: cube|sphere, x, y, "
-                        "on: an earlier block}] (position chosen by the seed when x, y are omitted)",
-            max_length=40)] = None,
+        scenario: ScenarioArg = None,
+        seed: SeedArg = 0,
+        blocks: BlocksArg = None,
         image: ImageArg = False,
     ) -> Annotated[CallToolResult, WorldState]:
         """Rebuild the world in a scenario with a seed; returns the initial state."""

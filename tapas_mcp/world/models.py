@@ -50,7 +50,7 @@ class SkillParam(_M):
     type: str = Field(description="object kind the argument must name (block, support, item, container, ...) or 'number'")
     description: str = ""
     optional: bool = False
-    default: Any = None
+    default: str | int | float | bool | None = None
 
 
 class SkillInfo(_M):

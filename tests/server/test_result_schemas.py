@@ -181,3 +181,35 @@ async def test_every_tool_result_validates_against_its_output_schema(server, dem
 
     missing = {name: {"ok", "error"} - c.seen[name] for name in listed if {"ok", "error"} - c.seen[name]}
     assert not missing, f"result shapes not checked: {missing}"
+
+
+async def test_tools_list_is_compact_portable_and_described(server):
+    async with Client(server) as client:
+        tools = (await client.list_tools()).tools
+    wire = json.dumps([t.model_dump(mode="json", by_alias=True, exclude_none=True) for t in tools],
+                      separators=(",", ":"))
+    assert len(wire) <= 60_000, f"tools/list is {len(wire)} bytes"
+    assert '"title":"' not in json.dumps([t.output_schema for t in tools], separators=(",", ":")).replace(
+        '"title":{', "")  # no auto-generated titles (a property named `title` is kept)
+
+    def bare(node, path):  # a schema that constrains nothing is unportable (the Inspector warns)
+        if isinstance(node, dict):
+            if node == {} or (set(node) <= {"description", "default"} and path[-1] != "properties"):
+                raise AssertionError(f"unconstrained schema at {'.'.join(path)}")
+            for key, sub in node.items():
+                if key in ("properties", "$defs"):
+                    for name, s in sub.items():
+                        bare(s, path + [key, name])
+                elif key in ("items", "additionalProperties", "anyOf", "not"):
+                    bare(sub, path + [key])
+        elif isinstance(node, list):
+            for i, sub in enumerate(node):
+                bare(sub, path + [str(i)])
+
+    for t in tools:
+        assert len(t.description) >= 60 and "\n        " not in t.description, t.name
+        for name, prop in t.input_schema["properties"].items():
+            assert prop.get("description"), f"{t.name}.{name} has no description"
+        bare(t.input_schema, [t.name, "inputSchema"])
+        bare(t.output_schema, [t.name, "outputSchema"])
+        assert "properties" in t.output_schema and t.output_schema["type"] == "object"
