@@ -117,7 +117,13 @@ def _serve(args: argparse.Namespace) -> int:
             from tapas_mcp.server.http import serve_http
 
             token = args.token or os.environ.get("TAPAS_HTTP_TOKEN") or None
-            serve_http(server, args.host, args.port, token)
+
+            def announce(url: str) -> None:  # stderr: the URL a client config needs
+                print(f"tapas-mcp: serving MCP (streamable HTTP) at {url}"
+                      + ("  (every request needs 'Authorization: Bearer <token>')" if token else ""),
+                      file=sys.stderr, flush=True)
+
+            serve_http(server, args.host, args.port, token, announce=announce)
         else:
             server.run("stdio")
     except TapasError as exc:

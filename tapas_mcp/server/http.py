@@ -11,13 +11,14 @@ from __future__ import annotations
 import hmac
 import ipaddress
 import logging
+from collections.abc import Callable
 
 from mcp.server import MCPServer
 from mcp.server.transport_security import TransportSecuritySettings
 
 from tapas_mcp.errors import ConfigError
 
-__all__ = ["is_loopback", "security_settings", "http_app", "serve_http"]
+__all__ = ["is_loopback", "security_settings", "http_app", "mcp_url", "serve_http"]
 
 log = logging.getLogger(__name__)
 
@@ -72,9 +73,27 @@ def http_app(server: MCPServer, host: str, port: int, token: str | None = None, 
     return _BearerAuth(app, token) if token else app
 
 
-def serve_http(server: MCPServer, host: str, port: int, token: str | None = None) -> None:
+def mcp_url(host: str, port: int) -> str:
+    """The endpoint URL clients connect to (IPv6 literals in brackets)."""
+    if ":" in host and not host.startswith("["):
+        host = f"[{host}]"
+    return f"http://{host}:{port}/mcp"
+
+
+def serve_http(server: MCPServer, host: str, port: int, token: str | None = None, *,
+               announce: Callable[[str], None] | None = None) -> None:
+    """Serve until interrupted; ``announce(url)`` runs once the socket listens (the CLI prints it)."""
     import uvicorn
 
     app = http_app(server, host, port, token)
-    log.info("serving MCP over streamable HTTP on http://%s:%d/mcp", host, port)
-    uvicorn.run(app, host=host, port=port, log_level="warning", lifespan="on")
+    url = mcp_url(host, port)
+
+    class _Server(uvicorn.Server):
+        async def startup(self, sockets=None) -> None:
+            await super().startup(sockets)
+            if self.started:
+                log.info("serving MCP over streamable HTTP on %s", url)
+                if announce is not None:
+                    announce(url)
+
+    _Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="on")).run()

@@ -47,3 +47,38 @@ def test_bearer_token_required_when_configured(settings):
         assert c.post("/mcp", json=INIT, headers={**HEADERS, "authorization": "Bearer wrong"}).status_code == 401
         r = c.post("/mcp", json=INIT, headers={**HEADERS, "authorization": "Bearer s3cret-token"})
         assert r.status_code == 200
+
+
+def test_serve_http_prints_its_url_and_answers_there(tmp_path):
+    import os
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    import httpx
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "TAPAS_HOME": str(tmp_path / "home")}
+    proc = subprocess.Popen([sys.executable, "-m", "tapas_mcp", "serve", "--http", "--port", str(port)],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    try:
+        deadline, line = time.monotonic() + 120, b""
+        while time.monotonic() < deadline and b"serving MCP" not in line:
+            line = proc.stderr.readline()
+            if not line and proc.poll() is not None:
+                break
+        url = f"http://127.0.0.1:{port}/mcp"
+        assert line.decode().strip() == f"tapas-mcp: serving MCP (streamable HTTP) at {url}", line
+        r = httpx.post(url, json=INIT, headers=HEADERS, timeout=30)
+        assert r.status_code == 200 and "tapas-mcp" in r.text
+    finally:
+        proc.terminate()
+        try:
+            out, _ = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+    assert out == b"", out  # the URL goes to stderr; stdout stays empty
