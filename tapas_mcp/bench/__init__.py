@@ -1,4 +1,4 @@
-"""Benchmarks: ``tapas-mcp bench llmp|mapping|report|adapt|system|reliability|hostile``.
+"""Benchmarks: ``tapas-mcp bench llmp|mapping|report|adapt|startup|system|reliability|hostile``.
 
 The top layer beside ``server`` and ``cli``: benchmarks drive the product through its plain
 functions (``ops``) or over MCP, never the other way round. Each benchmark is a module here with
@@ -15,6 +15,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "mapping": ("mapping", "the structural plan mapper's time per problem (target <= 1 s for 40-object problems)"),
     "report": ("report", "re-render the Markdown table and PNG chart of a benchmark from its JSON records"),
     "adapt": ("adapt", "the paper's novel-constraint experiment (Table III): colour/size/battery goals"),
+    "startup": ("startup", "how soon the server answers initialize, side by side with a bare MCPServer"),
     "system": ("system", "our own costs side by side: MCP vs direct solve, sandbox, stdio, memory, skills"),
     "reliability": ("reliability", "hostile input, load, crash-restart and provider-fault figures"),
     "hostile": ("hostile", "the hostile-code corpus against live traps, and fuzzing of every MCP tool"),

@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from tapas_mcp.bench import BENCHMARKS
 
-    bench = sub.add_parser("bench", help="run a benchmark (llmp, report, adapt, system, reliability, hostile)",
+    bench = sub.add_parser("bench", help="run a benchmark (llmp, report, adapt, startup, system, reliability, hostile)",
                            description="Run a benchmark; 'tapas-mcp bench NAME --help' lists its options. "
                                        + " ".join(f"{k}: {v[1]}." for k, v in BENCHMARKS.items()))
     bench.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")
@@ -112,7 +112,7 @@ def _serve(args: argparse.Namespace) -> int:
     try:
         overrides = {"home": args.home} if getattr(args, "home", None) else {}
         settings = load_settings(**overrides)
-        server = build_server(settings, warm=True)
+        server = build_server(settings, warm=True, lazy_tools=not getattr(args, "http", False))
         if getattr(args, "http", False):
             from tapas_mcp.server.http import serve_http
 

@@ -6,11 +6,27 @@
   ``TAPAS_CHROMA_URL``), telemetry off, cosine collections;
 * :mod:`~tapas_mcp.memory.store` - :class:`MemoryStore` (store / recall / forget / list);
 * :mod:`~tapas_mcp.memory.apply` - :func:`apply_memories` (threshold + LLM accept/decline).
+
+The names below are loaded on first use (PEP 562): importing the package (as the MCP server does at
+start-up) does not import chromadb or numpy.
 """
 
-from tapas_mcp.memory.apply import MemoryApplication, MemoryDecision, apply_memories
-from tapas_mcp.memory.embeddings import MiniLMEmbeddingFunction, cosine, get_embedding_function
-from tapas_mcp.memory.store import DEFAULT_THRESHOLD, MemoryEntry, MemoryStore, ScoredMemory, memory_threshold
+import importlib
+
+_SOURCES = {
+    "MemoryApplication": "apply", "MemoryDecision": "apply", "apply_memories": "apply",
+    "MiniLMEmbeddingFunction": "embeddings", "cosine": "embeddings", "get_embedding_function": "embeddings",
+    "DEFAULT_THRESHOLD": "store", "MemoryEntry": "store", "MemoryStore": "store", "ScoredMemory": "store",
+    "memory_threshold": "store",
+}
+
+
+def __getattr__(name: str):
+    module = _SOURCES.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
+
 
 __all__ = [
     "MiniLMEmbeddingFunction",

@@ -24,9 +24,36 @@ class Runtime:
     store: "WorkspaceStore"  # noqa: F821 - imported lazily
     pool: "SandboxPool"  # noqa: F821
     _limiter: threading.BoundedSemaphore = field(init=False, repr=False)
+    _warming: threading.Thread | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._limiter = threading.BoundedSemaphore(self.settings.max_concurrency)
+
+    def warm_in_background(self, after: threading.Event | None = None) -> None:
+        """Start the sandbox zygotes in a background thread (server start-up: the client's handshake
+        does not wait for the ~1.5 s Unified Planning import), once ``after`` is set (e.g. the
+        server's tools are registered); :meth:`heavy` calls wait for it."""
+
+        def warm() -> None:
+            try:
+                if after is not None:
+                    after.wait()
+                self.pool.warm()
+            except Exception:  # the zygotes then start on first use
+                log.warning("sandbox warm-up failed", exc_info=True)
+
+        self._warming = threading.Thread(target=warm, name="tapas-sandbox-warm", daemon=True)
+        self._warming.start()
+
+    @property
+    def warming(self) -> bool:
+        """True while a background warm-up (:meth:`warm_in_background`) is still running."""
+        return self._warming is not None and self._warming.is_alive()
+
+    async def ready(self) -> None:
+        """Wait (cancellably) until a background warm-up has finished."""
+        while self.warming:
+            await anyio.sleep(0.02)
 
     @classmethod
     def open(cls, settings: Settings | None = None) -> "Runtime":
@@ -41,6 +68,8 @@ class Runtime:
         return cls(settings=settings, store=store, pool=pool)
 
     def close(self) -> None:
+        if self._warming is not None:  # no zygote may start after the pool closed
+            self._warming.join(timeout=60)
         try:
             self.pool.close()
         finally:
@@ -48,6 +77,7 @@ class Runtime:
 
     async def heavy(self, fn, *args, **kwargs):
         """Run a heavy coroutine under the concurrency limit; answer Busy instead of queueing forever."""
+        await self.ready()
         acquired = False
         with anyio.move_on_after(2.0):
             while not (acquired := self._limiter.acquire(blocking=False)):

@@ -105,6 +105,8 @@ async def run_tool(
     outcome = "ok"
 
     async def guarded() -> BaseModel:
+        if heavy and progress is not None and getattr(rt, "warming", False):
+            await progress(f"{tool}: waiting for the sandbox to start (first call after start-up)")
         return await (rt.heavy(work) if heavy else work())
 
     try:

@@ -16,42 +16,27 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import AsyncIterator, Awaitable, Callable
+import threading
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
 import anyio
 from mcp.server import MCPServer
-from mcp.server.mcpserver import Context
 from mcp.server.mcpserver.exceptions import ResourceError
 from mcp.server.mcpserver.exceptions import ResourceNotFoundError
 from mcp.server.mcpserver.exceptions import ToolError as MCPToolError
 from mcp.shared.exceptions import MCPError
-from mcp_types import INVALID_PARAMS, CallToolResult, ToolAnnotations
-from pydantic import BaseModel, Field, ValidationError
+from mcp_types import INTERNAL_ERROR, INVALID_PARAMS
+from pydantic import ValidationError
 
 from tapas_mcp import __version__
 from tapas_mcp.config import Settings, load_settings
 from tapas_mcp.errors import InvalidInput, TapasError
-from tapas_mcp.ops import authoring, debug_ops, planning_ops
-from tapas_mcp.ops.debug_ops import DebugResult
-from tapas_mcp.ops.llm_ops import LLMAuthoringResult
-from tapas_mcp.ops.models import (
-    PDDLLoadResult,
-    SolveOutcome,
-    ValidateOutcome,
-    WorkspaceView,
-)
 from tapas_mcp.ops.runtime import Runtime
-from tapas_mcp.server import tools_agents, tools_memory, tools_world
-from tapas_mcp.server import tools_translate
-from tapas_mcp.server import tools_execute
 from tapas_mcp.server import prompts
-from tapas_mcp.server._adapter import fail as _fail
-from tapas_mcp.server._schemas import compact_server
-from tapas_mcp.server._adapter import progress_for, run_tool
 
 __all__ = ["build_server", "AppContext"]
 
@@ -78,71 +63,62 @@ class AppContext:
 
 
 # --------------------------------------------------------------------------------------------
-# adapter plumbing
-
-
-def _rt(ctx: Context) -> Runtime:
-    return ctx.request_context.lifespan_context.rt
-
-
-async def _call(
-    ctx: Context,
-    tool: str,
-    workspace: str | None,
-    args_summary: dict[str, Any],
-    fn: Callable[[Runtime], Awaitable[BaseModel]],
-    *,
-    heavy: bool = True,
-) -> CallToolResult:
-    """Run one tool through the shared adapter (limit, keep-alive progress, structured errors, call log)."""
-    rt = _rt(ctx)
-    return await run_tool(rt, tool, workspace, args_summary, lambda: fn(rt), progress=progress_for(ctx), heavy=heavy)
-
-
-def _size(text: str | None) -> int | None:
-    return None if text is None else len(text)
-
-
-# --------------------------------------------------------------------------------------------
-# parameter types (descriptions are part of the tool schemas)
-
-WorkspaceArg = Annotated[
-    str | None,
-    Field(description="workspace id from an earlier result; omit to create a new workspace", max_length=64),
-]
-WorkspaceReq = Annotated[str, Field(description="workspace id from an earlier result", max_length=64)]
-CodeArg = Annotated[
-    str | None,
-    Field(description="UP Python code written by the client (client-authored mode)", max_length=400_000),
-]
-DescArg = Annotated[
-    str | None,
-    Field(description="natural-language description (LLM mode: needs a configured LLM backend)", max_length=100_000),
-]
-ReasonArg = Annotated[str | None, Field(description="why this version (kept in the history)", max_length=2000)]
-BaseVersionArg = Annotated[
-    int | None,
-    Field(description="optimistic concurrency: the version you edited; a newer current version is a conflict", ge=1),
-]
-PDDLArg = Annotated[str | None, Field(description="PDDL text", max_length=4_000_000)]
-PlannerArg = Annotated[
-    Literal["auto", "fast-downward", "fast-downward-opt", "fast-downward-hmax", "enhsp", "tamer"],
-    Field(description="planner; 'auto' picks Fast Downward for classical problems (raced after 3 s by an h^max-ordered configuration) and ENHSP (Tamer as fallback) for numeric ones"),
-]
-TimeoutArg = Annotated[float | None, Field(description="planner time limit in seconds", gt=0, le=3600)]
-
-_READ_ONLY = ToolAnnotations(read_only_hint=True, destructive_hint=False, idempotent_hint=True, open_world_hint=False)
-_WRITE = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=True, open_world_hint=False)
-_COMPUTE = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=False, open_world_hint=False)
-
-
-# --------------------------------------------------------------------------------------------
 
 
 class _StrictMCPServer(MCPServer):
-    """MCPServer whose tools reject unknown arguments and report argument errors as structured data."""
+    """MCPServer whose tools reject unknown arguments and report argument errors as structured data.
+
+    Its tools may be registered in a background thread started by the lifespan (:func:`build_server`
+    with ``lazy_tools``): ``tools/list`` and ``tools/call`` wait for them, everything else
+    (``initialize``, prompts, resources) does not.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._tools_ready = threading.Event()
+        self._tools_ready.set()
+        self._tools_error: BaseException | None = None
+        self._pending_tools: Any = None
+
+    def defer_tools(self, register: Any) -> threading.Event:
+        """Register the tools later, with ``register()`` in a thread started by :meth:`start_tools`;
+        returns the event set once they are registered (or failed)."""
+        self._tools_ready.clear()
+        self._pending_tools = register
+        return self._tools_ready
+
+    def start_tools(self) -> None:
+        """Start the deferred registration (idempotent; the lifespan calls it, before the first message)."""
+        register, self._pending_tools = self._pending_tools, None
+        if register is None:
+            return
+
+        def run() -> None:
+            try:
+                register()
+            except BaseException as exc:  # reported to every tools/* request instead of hanging them
+                log.exception("registering the tools failed")
+                self._tools_error = exc
+            finally:
+                self._tools_ready.set()
+
+        threading.Thread(target=run, name="tapas-register-tools", daemon=True).start()
+
+    async def _tools(self) -> None:
+        while not self._tools_ready.is_set():
+            await anyio.sleep(0.01)
+        if self._tools_error is not None:
+            raise MCPError(code=INTERNAL_ERROR, message=f"the server could not start its tools: "
+                           f"{type(self._tools_error).__name__}: {self._tools_error}")
+
+    async def list_tools(self):
+        await self._tools()
+        return await super().list_tools()
 
     async def call_tool(self, name: str, arguments: dict[str, Any], context=None):
+        from tapas_mcp.server._adapter import fail as _fail
+
+        await self._tools()
         tool = self._tool_manager.get_tool(name)
         if tool is not None and isinstance(arguments, dict):
             known = set((tool.parameters or {}).get("properties", {}))
@@ -183,24 +159,28 @@ class _StrictMCPServer(MCPServer):
             raise MCPError(code=INVALID_PARAMS, message=str(exc)) from None
 
 
-def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCPServer:
+def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_tools: bool = False) -> MCPServer:
     """Create the MCP server. The runtime (store, sandbox pool) lives in the lifespan.
 
-    ``warm=True`` (the CLI's ``serve``) starts the sandbox zygotes while the client connects, so the
-    first tool call does not pay the ~1.5 s Unified Planning import.
+    ``warm=True`` (the CLI's ``serve``) starts the sandbox zygotes in the background while the client
+    connects, so the first tool call pays little or nothing of the ~1.5 s Unified Planning import.
+    ``lazy_tools=True`` (``serve`` over stdio) imports and registers the tools in a background
+    thread: ``initialize`` is answered about as fast as by a bare ``MCPServer``; ``tools/list`` and
+    ``tools/call`` wait for the tools, the zygotes start after them (bench: ``tapas-mcp bench startup``).
     """
 
     from tapas_mcp.world import WorldManager
 
-    holder: dict[str, Runtime] = {}
+    holder: dict[str, Any] = {}
     world_manager = WorldManager()  # cheap: world processes start on first use
 
     @asynccontextmanager
     async def lifespan(server: MCPServer) -> AsyncIterator[AppContext]:
         rt = Runtime.open(settings or load_settings())
         holder["rt"] = rt
-        if warm:
-            await anyio.to_thread.run_sync(rt.pool.warm)
+        mcp.start_tools()  # deferred tools (lazy_tools): imported while the client's handshake is answered
+        if warm:  # in the background: the handshake does not wait, the first heavy call does
+            rt.warm_in_background(after=tools_ready)
         try:
             yield AppContext(rt=rt)
         finally:
@@ -217,166 +197,27 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         version=__version__,
         lifespan=lifespan,
     )
-
-    async def _stage_tool(ctx: Context, stage: str, tool: str, workspace, code, description, reason, base_version,
-                          answers=None):
-        if code is None:
-            if description is None and not answers:
-                return _fail(InvalidInput(f"{tool} needs `code` (UP Python) or `description`"), workspace)
-            rt, progress = _rt(ctx), progress_for(ctx)  # one progress stream for keep-alive and agents
-            return await run_tool(
-                rt, tool, workspace, {"description_chars": len(description or ""), "answers": sorted(answers or {})},
-                lambda: tools_agents.llm_generate(ctx, rt, stage, description, workspace, answers, progress),
-                progress=progress,
-            )
-        return await _call(
-            ctx, tool, workspace, {"code_chars": len(code), "reason": reason},
-            lambda rt: authoring.submit_stage(rt, stage, code, workspace=workspace, reason=reason,
-                                              base_version=base_version),
-        )
-
-    @mcp.tool(annotations=_WRITE, title="Generate / submit the planning domain")
-    async def generate_domain(
-        ctx: Context,
-        code: CodeArg = None,
-        description: DescArg = None,
-        workspace: WorkspaceArg = None,
-        reason: ReasonArg = None,
-        base_version: BaseVersionArg = None,
-        answers: tools_agents.AnswersArg = None,
-    ) -> Annotated[CallToolResult, LLMAuthoringResult]:
-        """Set the workspace's domain: UP types, fluents and actions, ending in `problem = Problem(...)`
-        with the fluents and actions added. The code is checked (AST gate, sandboxed run, structural
-        checks); only code that passes becomes a new version (with a diff to the previous one)."""
-        return await _stage_tool(ctx, "domain", "generate_domain", workspace, code, description, reason, base_version,
-                                 answers)
-
-    @mcp.tool(annotations=_WRITE, title="Generate / submit the initial state")
-    async def generate_initial_state(
-        ctx: Context,
-        workspace: WorkspaceArg = None,
-        code: CodeArg = None,
-        description: DescArg = None,
-        reason: ReasonArg = None,
-        base_version: BaseVersionArg = None,
-        answers: tools_agents.AnswersArg = None,
-    ) -> Annotated[CallToolResult, LLMAuthoringResult]:
-        """Set the initial state: UP code that runs after the domain code (same namespace) and adds
-        objects (`problem.add_object`) and initial values (`problem.set_initial_value`)."""
-        return await _stage_tool(ctx, "initial_state", "generate_initial_state", workspace, code, description,
-                                 reason, base_version, answers)
-
-    @mcp.tool(annotations=_WRITE, title="Generate / submit the goal")
-    async def generate_goal(
-        ctx: Context,
-        workspace: WorkspaceArg = None,
-        code: CodeArg = None,
-        description: DescArg = None,
-        reason: ReasonArg = None,
-        base_version: BaseVersionArg = None,
-        answers: tools_agents.AnswersArg = None,
-    ) -> Annotated[CallToolResult, LLMAuthoringResult]:
-        """Set the goal: UP code that runs after the domain and initial-state code and calls
-        `problem.add_goal(...)`."""
-        return await _stage_tool(ctx, "goal", "generate_goal", workspace, code, description, reason, base_version,
-                                 answers)
-
-    @mcp.tool(annotations=_WRITE, title="Load PDDL into a workspace")
-    async def load_pddl(
-        ctx: Context,
-        domain_pddl: Annotated[str, Field(description="PDDL domain text", max_length=4_000_000)],
-        problem_pddl: PDDLArg = None,
-        workspace: WorkspaceArg = None,
-    ) -> Annotated[CallToolResult, PDDLLoadResult]:
-        """Parse PDDL (domain and optionally problem) in a sandbox, summarise it and store it in a
-        workspace. Known dialect quirks (`either` types, name clashes, undeclared constants) are
-        normalised and reported in `notes`."""
-        return await _call(
-            ctx, "load_pddl", workspace, {"domain_chars": len(domain_pddl), "problem_chars": _size(problem_pddl)},
-            lambda rt: planning_ops.load_pddl(rt, domain_pddl, problem_pddl, workspace=workspace),
-        )
-
-    @mcp.tool(annotations=_COMPUTE, title="Solve and validate")
-    async def solve(
-        ctx: Context,
-        workspace: WorkspaceArg = None,
-        domain_pddl: PDDLArg = None,
-        problem_pddl: PDDLArg = None,
-        planner: PlannerArg = "auto",
-        timeout_s: TimeoutArg = None,
-        debug: Annotated[bool, Field(description="on a modelling failure of a UP-code workspace (does not build, "
-                                                 "unsolvable, unsupported, invalid plan) run the solver-debugger "
-                                                 "(needs an LLM; skipped without one)")] = True,
-    ) -> Annotated[CallToolResult, SolveOutcome]:
-        """Compute a plan for the workspace's model (or for PDDL text given here, stored in a new or the
-        given workspace) and validate it. Returns status (solved / unsolvable / timeout / unsupported /
-        error), which planner ran and why, the steps, cost, timings and the validation. For UP-code
-        workspaces a modelling failure invokes the solver-debugger (see `debug`) when an LLM is configured."""
-        return await _call(
-            ctx, "solve", workspace,
-            {"domain_chars": _size(domain_pddl), "problem_chars": _size(problem_pddl), "planner": planner,
-             "timeout_s": timeout_s},
-            lambda rt: (debug_ops.solve_with_debug(rt, workspace=workspace, domain_pddl=domain_pddl,
-                                                   problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s,
-                                                   services=tools_agents.services_from_holder(holder, rt))
-                        if debug else
-                        planning_ops.solve(rt, workspace=workspace, domain_pddl=domain_pddl,
-                                           problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s)),
-        )
-
-    @mcp.tool(annotations=_READ_ONLY, title="Validate a plan")
-    async def validate_plan(
-        ctx: Context,
-        plan: Annotated[str, Field(description="the plan, one action per line: '(move a b)' or 'move(a, b)'",
-                                   max_length=1_000_000)],
-        workspace: WorkspaceArg = None,
-        domain_pddl: PDDLArg = None,
-        problem_pddl: PDDLArg = None,
-    ) -> Annotated[CallToolResult, ValidateOutcome]:
-        """Check a plan against the workspace's model or against PDDL ground truth: applicability of
-        every step, the first failing step and the unsatisfied goals."""
-        return await _call(
-            ctx, "validate_plan", workspace, {"plan_chars": len(plan)},
-            lambda rt: planning_ops.validate(rt, plan, workspace=workspace, domain_pddl=domain_pddl,
-                                             problem_pddl=problem_pddl),
-        )
-
-    @mcp.tool(annotations=_READ_ONLY, title="Show a workspace")
-    async def get_workspace(ctx: Context, workspace: WorkspaceReq) -> Annotated[CallToolResult, WorkspaceView]:
-        """Versions of every artifact, whether the model is complete, the last plan's status and the
-        resource URIs with the full texts."""
-
-        async def run(rt: Runtime) -> WorkspaceView:
-            return planning_ops.view(rt, workspace)
-
-        return await _call(ctx, "get_workspace", None, {}, run, heavy=False)
-
-    @mcp.tool(annotations=_COMPUTE, title="Debug a model (solver-debugger with UP documentation retrieval)")
-    async def debug(
-        ctx: Context,
-        workspace: WorkspaceReq,
-        max_rounds: Annotated[int, Field(description="fix attempts before giving up", ge=1, le=10)] = 3,
-    ) -> Annotated[CallToolResult, DebugResult]:
-        """Build, solve and validate the workspace's UP code; on a failure (code issues, unsolvable,
-        unsupported, invalid plan) retrieve UP documentation passages, let the LLM propose the corrected
-        code of one part, submit it through the usual checks (new version by 'debugger', with diff) and
-        retry. Returns every round (passages used, diff, accepted) and the final solve. Needs an LLM."""
-
-        async def run(rt: Runtime) -> DebugResult:
-            return await debug_ops.debug_workspace(
-                rt, workspace, max_rounds=max_rounds, services=tools_agents.services_from_holder(holder, rt))
-
-        return await _call(ctx, "debug", workspace, {"max_rounds": max_rounds}, run)
-
-    tools_agents.register(mcp, holder)
-    tools_translate.register(mcp, holder)
-    tools_world.register(mcp, lambda: world_manager)
-    tools_execute.register(mcp, holder, lambda: world_manager)
-    tools_memory.register(mcp, lambda: holder.get("rt"))
     _register_resources(mcp, holder)
     prompts.register(mcp, RESOURCE_ROOT / "prompts" / "mcp", RESOURCE_ROOT / "examples",
                      lambda: [w.id for w in holder["rt"].store.list(limit=100)] if "rt" in holder else [])
-    compact_server(mcp)
+
+    def register_tools() -> None:
+        from tapas_mcp.server import tools_agents, tools_execute, tools_memory, tools_model, tools_translate, tools_world
+        from tapas_mcp.server._schemas import compact_server
+
+        tools_model.register(mcp, holder)
+        tools_agents.register(mcp, holder)
+        tools_translate.register(mcp, holder)
+        tools_world.register(mcp, lambda: world_manager)
+        tools_execute.register(mcp, holder, lambda: world_manager)
+        tools_memory.register(mcp, lambda: holder.get("rt"))
+        compact_server(mcp)
+
+    if lazy_tools:
+        tools_ready = mcp.defer_tools(register_tools)
+    else:
+        register_tools()
+        tools_ready = None
     return mcp
 
 

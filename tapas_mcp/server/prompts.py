@@ -30,11 +30,7 @@ from typing import Any, get_args
 from mcp.server.mcpserver.prompts.base import Prompt, PromptArgument, UserMessage
 from mcp_types import Completion, PromptReference, ResourceTemplateReference
 
-from tapas_mcp.server.tools_world import WorldArg
-
 __all__ = ["PromptSpec", "load_prompts", "render", "register"]
-
-WORLDS: tuple[str, ...] = get_args(get_args(WorldArg)[0])
 _OPTIONAL = "optional - "
 _MAX_ARG_CHARS = 20_000
 _MAX_COMPLETIONS = 100  # the spec's cap per completion response
@@ -136,7 +132,9 @@ def register(mcp: Any, prompt_dir: Path, example_dir: Path, list_workspaces: Cal
         if argument.name == "workspace":
             values = [w for w in list_workspaces() if w.startswith(prefix)]
         elif argument.name == "world":
-            values = [w for w in WORLDS if w.startswith(prefix)]
+            from tapas_mcp.server.tools_world import WorldArg
+
+            values = [w for w in get_args(get_args(WorldArg)[0]) if w.startswith(prefix)]
         else:
             return None
         return Completion(values=values[:_MAX_COMPLETIONS], total=len(values),
