@@ -20,7 +20,7 @@ def test_help(argv):
     assert "usage:" in out.stdout
 
 
-@pytest.mark.parametrize("name", ["llmp", "report", "adapt", "system", "reliability", "hostile"])
+@pytest.mark.parametrize("name", ["llmp", "report", "adapt", "startup", "system", "reliability", "hostile"])
 def test_every_benchmark_has_help(name):
     """`tapas-mcp bench NAME --help` reaches the benchmark's own parser (options are passed through)."""
     out = subprocess.run([sys.executable, "-m", "tapas_mcp", "bench", name, "--help"], capture_output=True,

@@ -120,7 +120,11 @@ class _StrictMCPServer(MCPServer):
 
         await self._tools()
         tool = self._tool_manager.get_tool(name)
-        if tool is not None and isinstance(arguments, dict):
+        if tool is None:
+            names = sorted(t.name for t in self._tool_manager.list_tools())
+            return _fail(InvalidInput(f"there is no tool {name!r}", hint=f"tools: {', '.join(names)}",
+                                      details={"tool": name}), None)
+        if isinstance(arguments, dict):
             known = set((tool.parameters or {}).get("properties", {}))
             unknown = sorted(set(arguments) - known)
             if unknown:
@@ -140,7 +144,6 @@ class _StrictMCPServer(MCPServer):
                 return _fail(InvalidInput(f"invalid arguments for {name}: {text}",
                                           hint="see the tool's input schema", details={"errors": problems}), None)
             raise
-
 
     async def get_prompt(self, name: str, arguments: dict[str, Any] | None = None, context=None):
         """A bad prompt name or argument is invalid params (-32602) with the reason, not an internal error."""

@@ -83,6 +83,10 @@ async def test_every_tool_result_validates_against_its_output_schema(server, dem
             err = await c.call(name, {"bogus_argument": 1}, expect="invalid_input")
             assert "bogus_argument" in err["error"]["message"]
 
+        unknown = await client.call_tool("no_such_tool", {})
+        assert unknown.is_error and unknown.structured_content is None
+        assert ToolError.model_validate_json(unknown.content[0].text).error.code == "invalid_input"
+
         # client-authored mode
         ws = (await c.call("generate_domain", {"code": BLOCKSWORLD_DOMAIN}, expect="ok"))["workspace"]
         rejected = await c.call("generate_domain", {"code": "import os\nos.system('id')\n"}, expect="rejected")
