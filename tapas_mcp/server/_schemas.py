@@ -9,13 +9,17 @@ once, after every tool is registered:
 * input schemas keep every description and every non-null default; an optional argument is
   published without its ``null`` branch (omit it instead; the server still accepts null), which
   is also what single-type schema dialects (e.g. Gemini function declarations) can express;
+* tool annotations leave out the hints that equal the spec's defaults (readOnlyHint false,
+  destructiveHint true, idempotentHint false, openWorldHint true);
+* ``anyOf`` of integer and number keeps number (it covers integers);
 * tool descriptions (docstrings) lose their indentation and line breaks inside paragraphs;
-* output schemas keep the result's own field descriptions and required fields and the full
-  structure (properties and their types) of every model; nested models lose their per-field
-  descriptions and ``required`` lists (a result carries every field of its models anyway), and
-  the bookkeeping and flat record models in :data:`OPAQUE_MODELS` (LLM usage, per-generation
-  logs, sandbox layers, metrics, the parts of a model summary) are published as plain objects
-  with a short description (the fields, for the flat records).
+* output schemas drop value constraints (lengths, patterns, bounds); they keep the result's own
+  field descriptions and required fields and the full structure (properties and their types) of
+  every model; nested models lose their per-field descriptions and ``required`` lists (a result
+  carries every field of its models anyway), and the bookkeeping and flat record models in
+  :data:`OPAQUE_MODELS` (LLM usage, per-generation logs, sandbox layers, metrics, the parts of a
+  model summary, side effects, goal-atom checks) are published as plain objects with a short
+  description (the fields, for the flat records).
 
 Only what is published changes: results are still built and validated from the pydantic models,
 and every result validates against the compact schema (tests/server/test_result_schemas.py).
@@ -26,7 +30,7 @@ from __future__ import annotations
 import inspect
 from typing import Any
 
-__all__ = ["OPAQUE_MODELS", "compact_input", "compact_output", "compact_server"]
+__all__ = ["OPAQUE_MODELS", "compact_annotations", "compact_input", "compact_output", "compact_server"]
 
 #: model name -> what it is; published as a plain object described by this and its field names
 OPAQUE_MODELS = {
@@ -39,6 +43,8 @@ OPAQUE_MODELS = {
     "ObjectState": "one world object",
     "ExecutionMetrics": "steps and times",
     "SkillMetrics": "steps and times",
+    "WorldChange": "{kind, fact, change, object, text}: a change the goal did not ask for",
+    "AtomCheck": "{goal, world_atom, negative, holds, judged_by, mapping}: one goal atom checked",
     # the parts of a ModelSummary: flat records of names, type names and expressions
     "TypeInfo": "{name, parent}",
     "FluentInfo": "{name, type, params: [{name, type}], default}",
@@ -88,8 +94,33 @@ def _without_null(schema: dict[str, Any]) -> dict[str, Any]:
     return {"anyOf": rest, **out}
 
 
+def _number_covers_integer(node: Any) -> Any:
+    """``anyOf`` with both ``{"type": "integer"}`` and ``{"type": "number"}``: the integer branch adds nothing."""
+    if isinstance(node, list):
+        return [_number_covers_integer(x) for x in node]
+    if not isinstance(node, dict):
+        return node
+    node = {k: _number_covers_integer(v) for k, v in node.items()}
+    branches = node.get("anyOf")
+    if isinstance(branches, list) and {"type": "number"} in branches and {"type": "integer"} in branches:
+        node["anyOf"] = [b for b in branches if b != {"type": "integer"}]
+    return node
+
+
+#: the spec's defaults of the tool annotation hints: a hint equal to its default says nothing
+_HINT_DEFAULTS = {"read_only_hint": False, "destructive_hint": True, "idempotent_hint": False, "open_world_hint": True}
+
+
+def compact_annotations(annotations: Any) -> Any:
+    """``annotations`` without the hints that equal the spec's defaults (same meaning, fewer bytes)."""
+    if annotations is None:
+        return None
+    return annotations.model_copy(update={k: None for k, default in _HINT_DEFAULTS.items()
+                                          if getattr(annotations, k, None) is default})
+
+
 def compact_input(schema: dict[str, Any]) -> dict[str, Any]:
-    schema = _strip(schema, frozenset({"title"}))
+    schema = _number_covers_integer(_strip(schema, frozenset({"title"})))
     required = set(schema.get("required", []))
     props = schema.get("properties") or {}
     schema["properties"] = {name: (sub if name in required else _without_null(sub)) for name, sub in props.items()}
@@ -113,10 +144,13 @@ def _merge_enums(node: Any) -> Any:
 
 
 def compact_output(schema: dict[str, Any]) -> dict[str, Any]:
-    noise = frozenset({"title", "default", "additionalProperties"})
+    # an output's value constraints (lengths, patterns, bounds) tell a client nothing it can act on
+    noise = frozenset({"title", "default", "additionalProperties", "pattern", "maxLength", "minLength",
+                       "maxItems", "minItems", "minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum"})
     defs = schema.get("$defs") or {}
     # the root's own description is the model's docstring: the tool's description says what it returns
-    root = _merge_enums(_strip({k: v for k, v in schema.items() if k not in ("$defs", "description")}, noise))
+    own = {k: v for k, v in schema.items() if k not in ("$defs", "description")}
+    root = _number_covers_integer(_merge_enums(_strip(own, noise)))
     kept: dict[str, Any] = {}
     for name, sub in defs.items():
         if name in OPAQUE_MODELS:
@@ -143,5 +177,6 @@ def compact_server(mcp: Any) -> None:
             paragraphs = inspect.cleandoc(tool.description).split("\n\n")
             tool.description = "\n\n".join(" ".join(p.split()) for p in paragraphs)
         tool.parameters = compact_input(tool.parameters)
+        tool.annotations = compact_annotations(tool.annotations)
         if tool.fn_metadata.output_schema is not None:
             tool.fn_metadata.output_schema = compact_output(tool.fn_metadata.output_schema)
