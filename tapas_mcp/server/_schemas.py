@@ -94,17 +94,36 @@ def _without_null(schema: dict[str, Any]) -> dict[str, Any]:
     return {"anyOf": rest, **out}
 
 
-def _number_covers_integer(node: Any) -> Any:
-    """``anyOf`` with both ``{"type": "integer"}`` and ``{"type": "number"}``: the integer branch adds nothing."""
+def _bottom_up(node: Any, rewrite: Any) -> Any:
+    """``rewrite(d)`` applied to every dict of ``node``, innermost first."""
     if isinstance(node, list):
-        return [_number_covers_integer(x) for x in node]
+        return [_bottom_up(x, rewrite) for x in node]
     if not isinstance(node, dict):
         return node
-    node = {k: _number_covers_integer(v) for k, v in node.items()}
+    return rewrite({k: _bottom_up(v, rewrite) for k, v in node.items()})
+
+
+def _number_covers_integer(node: dict[str, Any]) -> dict[str, Any]:
+    """``anyOf`` with both ``{"type": "integer"}`` and ``{"type": "number"}``: the integer branch adds nothing."""
     branches = node.get("anyOf")
     if isinstance(branches, list) and {"type": "number"} in branches and {"type": "integer"} in branches:
         node["anyOf"] = [b for b in branches if b != {"type": "integer"}]
     return node
+
+
+def _merge_enums(node: dict[str, Any]) -> dict[str, Any]:
+    """``anyOf`` of string enums/consts -> one enum (pydantic writes ``Literal[...] | Literal[...]`` so)."""
+    branches = node.get("anyOf")
+    if (isinstance(branches, list) and branches
+            and all(isinstance(b, dict) and set(b) <= {"enum", "const", "type"} and b.get("type") == "string"
+                    and ("enum" in b or "const" in b) for b in branches)):
+        values = [v for b in branches for v in (b["enum"] if "enum" in b else [b["const"]])]
+        node = {**{k: v for k, v in node.items() if k != "anyOf"}, "enum": values, "type": "string"}
+    return node
+
+
+def _simplify(node: Any) -> Any:
+    return _bottom_up(node, lambda d: _number_covers_integer(_merge_enums(d)))
 
 
 #: the spec's defaults of the tool annotation hints: a hint equal to its default says nothing
@@ -120,27 +139,11 @@ def compact_annotations(annotations: Any) -> Any:
 
 
 def compact_input(schema: dict[str, Any]) -> dict[str, Any]:
-    schema = _number_covers_integer(_strip(schema, frozenset({"title"})))
+    schema = _simplify(_strip(schema, frozenset({"title"})))
     required = set(schema.get("required", []))
     props = schema.get("properties") or {}
     schema["properties"] = {name: (sub if name in required else _without_null(sub)) for name, sub in props.items()}
     return schema
-
-
-def _merge_enums(node: Any) -> Any:
-    """``anyOf`` of string enums/consts -> one enum (pydantic writes ``Literal[...] | Literal[...]`` so)."""
-    if isinstance(node, list):
-        return [_merge_enums(x) for x in node]
-    if not isinstance(node, dict):
-        return node
-    node = {k: _merge_enums(v) for k, v in node.items()}
-    branches = node.get("anyOf")
-    if (isinstance(branches, list) and branches
-            and all(isinstance(b, dict) and set(b) <= {"enum", "const", "type"} and b.get("type") == "string"
-                    and ("enum" in b or "const" in b) for b in branches)):
-        values = [v for b in branches for v in (b["enum"] if "enum" in b else [b["const"]])]
-        node = {**{k: v for k, v in node.items() if k != "anyOf"}, "enum": values, "type": "string"}
-    return node
 
 
 def compact_output(schema: dict[str, Any]) -> dict[str, Any]:
@@ -150,13 +153,13 @@ def compact_output(schema: dict[str, Any]) -> dict[str, Any]:
     defs = schema.get("$defs") or {}
     # the root's own description is the model's docstring: the tool's description says what it returns
     own = {k: v for k, v in schema.items() if k not in ("$defs", "description")}
-    root = _number_covers_integer(_merge_enums(_strip(own, noise)))
+    root = _simplify(_strip(own, noise))
     kept: dict[str, Any] = {}
     for name, sub in defs.items():
         if name in OPAQUE_MODELS:
             kept[name] = {"type": "object", "description": OPAQUE_MODELS[name]}
         else:
-            kept[name] = _merge_enums(_strip(sub, noise | {"description", "required"}))
+            kept[name] = _simplify(_strip(sub, noise | {"description", "required"}))
     reachable: set[str] = set()
     todo = _refs(root, set())
     while todo:
