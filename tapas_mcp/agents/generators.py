@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import threading
 import re
 from typing import TYPE_CHECKING, Any
@@ -186,11 +185,11 @@ class Generator:
         return outcome
 
     async def memories_for(self, description: str | None) -> tuple[list[str], str]:
-        """Procedural memories for this task (``TAPAS_MEMORY_AGENTS`` lists the agents that use them,
+        """Procedural memories for this task (setting ``memory_agents`` lists the agents that use them,
         default: the goal generator): retrieved by cosine similarity above the threshold and given to
         the agent, which applies the relevant ones and ignores the others. A memory failure never
         stops generation (logged, no memories)."""
-        if not description or self.agent not in _memory_agents():
+        if not description or self.agent not in self.s.rt.settings.memory.agents:
             return [], ""
         try:
             app = await anyio.to_thread.run_sync(_recall, self.s.rt.settings, description, self.agent)
@@ -380,11 +379,6 @@ class Generator:
 
 _MEMORY_STORES: dict[str, object] = {}
 _MEMORY_LOCK = threading.Lock()
-
-
-def _memory_agents() -> set[str]:
-    raw = os.environ.get("TAPAS_MEMORY_AGENTS", "goal_generator")
-    return {a.strip() for a in raw.split(",") if a.strip() and a.strip() != "none"}
 
 
 def _recall(settings, task: str, agent: str):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -63,21 +62,18 @@ class AgentOptions:
             raise ConfigError("recursion_limit must be >= 0", code="llm_config_invalid")
 
     @classmethod
+    def from_settings(cls, agent: Any) -> "AgentOptions":
+        """From the ``agent`` section of the settings (:class:`tapas_mcp.config.AgentSettings`)."""
+        return cls(tau=agent.tau, max_iterations=agent.max_iterations, max_fix_attempts=agent.max_fix_attempts,
+                   recursion_limit=agent.recursion_limit, max_tool_turns=agent.max_tool_turns)
+
+    @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None) -> "AgentOptions":
-        """``TAPAS_AGENT_TAU``, ``TAPAS_AGENT_MAX_ITERATIONS``, ``TAPAS_AGENT_MAX_FIX_ATTEMPTS``,
-        ``TAPAS_AGENT_RECURSION_LIMIT``, ``TAPAS_AGENT_MAX_TOOL_TURNS``."""
-        e = os.environ if env is None else env
-        kw: dict[str, Any] = {}
-        for name, conv in (("tau", float), ("max_iterations", int), ("max_fix_attempts", int),
-                           ("recursion_limit", int), ("max_tool_turns", int)):
-            raw = e.get(f"TAPAS_AGENT_{name.upper()}")
-            if raw not in (None, ""):
-                try:
-                    kw[name] = conv(raw)
-                except ValueError:
-                    raise ConfigError(f"TAPAS_AGENT_{name.upper()}={raw!r} is not a number",
-                                      code="llm_config_invalid") from None
-        return cls(**kw)
+        """``TAPAS_AGENT_*`` (and ``agent_*`` in the config file) through
+        :func:`tapas_mcp.config.load_settings` on ``env`` (default: the process environment)."""
+        from tapas_mcp.config import load_settings
+
+        return cls.from_settings(load_settings(env).agent)
 
 
 class Question(_M):

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import json
 import os
 import re
@@ -582,21 +581,6 @@ class _Done(Exception):
     """Stop a record early (its category and reason are already set)."""
 
 
-@contextlib.contextmanager
-def _no_procedural_memory():
-    """The paper ran without procedural memory (context memory cleared between runs): no agent
-    retrieves memories during the benchmark (``TAPAS_MEMORY_AGENTS=none``), restored afterwards."""
-    old = os.environ.get("TAPAS_MEMORY_AGENTS")
-    os.environ["TAPAS_MEMORY_AGENTS"] = "none"
-    try:
-        yield
-    finally:
-        if old is None:
-            os.environ.pop("TAPAS_MEMORY_AGENTS", None)
-        else:
-            os.environ["TAPAS_MEMORY_AGENTS"] = old
-
-
 async def run_llmp(opts: LLMPOptions) -> tuple[list[dict], dict[str, Path]]:
     """Run the benchmark; returns (records, report paths)."""
     data = Dataset(opts.data or default_data_dir())
@@ -612,7 +596,9 @@ async def run_llmp(opts: LLMPOptions) -> tuple[list[dict], dict[str, Path]]:
         len(opts.configs) * len(opts.domains) * len(opts.problems) * len(reps) if stage2 else 0)
     progress = Progress(total, label="llmp ", enabled=not opts.quiet)
     records: list[dict] = []
-    with _no_procedural_memory(), open_runtime(opts.out / "home") as rt:
+    # the paper ran without procedural memory (context memory cleared between runs): no agent
+    # retrieves memories during the benchmark
+    with open_runtime(opts.out / "home", memory_agents="none") as rt:
         runner = _Runner(rt, opts, data)
         try:
             runner.prepare()

@@ -1,4 +1,4 @@
-"""Command line: ``tapas-mcp [serve [--http ...]] | demo | index | bench NAME``.
+"""Command line: ``tapas-mcp [serve [--http ...]] | config | demo | index | bench NAME``.
 
 Run bare, ``tapas-mcp`` serves MCP over stdio (so client configs stay one line). In stdio mode
 nothing but protocol bytes reaches stdout: logs go to stderr, and the SDK diverts fd 1 to stderr
@@ -10,15 +10,27 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 
 __all__ = ["main", "build_parser"]
 
 
+def _log_level() -> str:
+    """The ``log`` setting (``TAPAS_LOG``), or ``warning`` while the settings do not load (the
+    command that needs them reports why)."""
+    from tapas_mcp.config import load_settings
+    from tapas_mcp.errors import TapasError
+
+    try:
+        return load_settings().log
+    except TapasError:
+        return "warning"
+
+
 def _setup_logging(verbose: bool) -> None:
+    level = "debug" if verbose else _log_level()
     logging.basicConfig(
-        level=logging.DEBUG if verbose else logging.INFO if os.environ.get("TAPAS_LOG") == "info" else logging.WARNING,
+        level={"debug": logging.DEBUG, "info": logging.INFO}.get(level, logging.WARNING),
         stream=sys.stderr,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
@@ -35,12 +47,19 @@ def build_parser() -> argparse.ArgumentParser:
     serve = sub.add_parser("serve", help="run the MCP server (stdio by default)",
                            description="Run the MCP server. Default transport: stdio.")
     serve.add_argument("--http", action="store_true", help="serve streamable HTTP instead of stdio")
-    serve.add_argument("--host", default="127.0.0.1", help="HTTP bind address (default 127.0.0.1)")
-    serve.add_argument("--port", type=int, default=8765, help="HTTP port (default 8765)")
+    serve.add_argument("--host", default=None, help="HTTP bind address (default: setting http_host, 127.0.0.1)")
+    serve.add_argument("--port", type=int, default=None, help="HTTP port (default: setting http_port, 8765)")
     serve.add_argument("--token", default=None,
-                       help="bearer token required on every HTTP request (default: $TAPAS_HTTP_TOKEN); "
-                            "mandatory for non-loopback binds")
+                       help="bearer token required on every HTTP request (default: setting http_token, "
+                            "$TAPAS_HTTP_TOKEN); mandatory for non-loopback binds")
     serve.add_argument("--home", default=None, help="data directory (default: $TAPAS_HOME or the user data dir)")
+
+    config = sub.add_parser("config", help="print the effective settings and where each came from",
+                            description="Print every setting with its effective value and its source "
+                                        "(default, file, env, override); secrets are shown as ***. "
+                                        "Exit 2 when the configuration is invalid.")
+    config.add_argument("--home", default=None, help="data directory (default: $TAPAS_HOME or the user data dir)")
+    config.add_argument("--json", action="store_true", help="print JSON (a list of {key, value, source, env, doc})")
 
     demo = sub.add_parser("demo", help="scripted MCP session: author, solve and validate the Figure 1 tower",
                           description="Start the real server over stdio with a real MCP client, author a "
@@ -74,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     command = args.command or "serve"
     if command == "serve":
         return _serve(args)
+    if command == "config":
+        return _config(args)
     if command == "demo":
         from tapas_mcp.cli.demo import run_demo
 
@@ -104,6 +125,31 @@ def _bench(name: str, argv: list[str]) -> int:
     return int(module.main(list(argv)) or 0)
 
 
+def _config(args: argparse.Namespace) -> int:
+    import json
+
+    from tapas_mcp.config import describe_settings, load_settings
+    from tapas_mcp.errors import TapasError
+
+    try:
+        settings = load_settings(**({"home": args.home} if args.home else {}))
+    except TapasError as exc:
+        print(f"tapas-mcp: {exc.message}" + (f"\nhint: {exc.hint}" if exc.hint else ""), file=sys.stderr)
+        return 2
+    rows = describe_settings(settings)
+    if args.json:
+        print(json.dumps({"config_file": str(settings.config_file), "config_file_found": settings.config_file.is_file(),
+                          "settings": rows}, indent=1))
+        return 0
+    found = "found" if settings.config_file and settings.config_file.is_file() else "not found"
+    print(f"# config file: {settings.config_file} ({found})")
+    width = max(len(r["key"]) for r in rows)
+    for r in rows:
+        value = "unset" if r["value"] is None else json.dumps(r["value"]) if isinstance(r["value"], str) else r["value"]
+        print(f"{r['key']:<{width}}  {str(value):<28}  {r['source']:<8}  {r['env']}")
+    return 0
+
+
 def _serve(args: argparse.Namespace) -> int:
     from tapas_mcp.config import load_settings
     from tapas_mcp.errors import TapasError
@@ -116,8 +162,9 @@ def _serve(args: argparse.Namespace) -> int:
         if getattr(args, "http", False):
             from tapas_mcp.server.http import serve_http
 
-            token = args.token or os.environ.get("TAPAS_HTTP_TOKEN") or None
-            serve_http(server, args.host, args.port, token)
+            http = settings.http
+            token = args.token or (http.token.get_secret_value() if http.token else None) or None
+            serve_http(server, args.host or http.host, args.port or http.port, token)
         else:
             server.run("stdio")
     except TapasError as exc:

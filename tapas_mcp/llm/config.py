@@ -45,41 +45,18 @@ provider does not inherit the global base URL, key, model, API version, deployme
 from __future__ import annotations
 
 import logging
-import os
-import tomllib
-from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Mapping
 
-from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError
-
-from tapas_mcp.config import _default_home
+from tapas_mcp.config import LLM_FIELDS, PROVIDERS, LLMConfig, Provider, Settings, _agent_key, load_llm_section, load_settings
 from tapas_mcp.errors import ConfigError
 from tapas_mcp.llm.types import LLMBackend
 
 __all__ = ["Provider", "LLMConfig", "load_llm_config", "make_backend", "configured", "not_configured_error", "ENV_FIELDS"]
 
-Provider = Literal["openai", "azure", "anthropic", "sampling", "scripted"]
 log = logging.getLogger("tapas_mcp.llm")
 
-PROVIDERS = ("openai", "azure", "anthropic", "sampling", "scripted")
-
-ENV_FIELDS: dict[str, str] = {
-    "provider": "PROVIDER",
-    "base_url": "BASE_URL",
-    "model": "MODEL",
-    "api_key": "API_KEY",
-    "api_version": "API_VERSION",
-    "deployment": "DEPLOYMENT",
-    "temperature": "TEMPERATURE",
-    "max_tokens": "MAX_TOKENS",
-    "timeout_s": "TIMEOUT_S",
-    "max_retries": "MAX_RETRIES",
-    "retry_max_wait_s": "RETRY_MAX_WAIT_S",
-    "tool_mode": "TOOL_MODE",
-    "script": "SCRIPT",
-}
-_CONNECTION_FIELDS = ("base_url", "model", "api_key", "api_version", "deployment", "script")
-_SUFFIXES = sorted(ENV_FIELDS.items(), key=lambda kv: -len(kv[1]))
+ENV_FIELDS: dict[str, str] = {f: f.upper() for f in LLM_FIELDS}  # field -> TAPAS_LLM_<suffix>
+__all__ += ["PROVIDERS"]
 
 NOT_CONFIGURED_MESSAGE = (
     "No LLM backend is configured, so natural-language (LLM) mode is unavailable. "
@@ -90,138 +67,16 @@ NOT_CONFIGURED_MESSAGE = (
 )
 
 
-def _agent_key(agent: str) -> str:
-    return "".join(ch if ch.isalnum() else "_" for ch in agent.strip()).lower()
-
-
-class LLMConfig(BaseModel):
-    """Resolved LLM settings. ``agents`` holds raw per-agent overrides; :meth:`for_agent` applies them."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    provider: Provider | None = None
-    base_url: str | None = None
-    model: str | None = None
-    api_key: SecretStr | None = None
-    api_version: str | None = None
-    deployment: str | None = None
-    temperature: float = Field(default=0.0, ge=0.0, le=2.0)
-    max_tokens: int | None = Field(default=None, gt=0)
-    timeout_s: float = Field(default=120.0, gt=0)
-    max_retries: int = Field(default=3, ge=0, le=20)
-    retry_max_wait_s: float = Field(default=60.0, ge=0)
-    tool_mode: Literal["auto", "native", "text"] = "auto"
-    script: str | None = None
-    agents: dict[str, dict[str, Any]] = Field(default_factory=dict, description="per-agent overrides (same keys)")
-
-    @property
-    def configured(self) -> bool:
-        return self.provider is not None
-
-    def for_agent(self, agent: str | None) -> "LLMConfig":
-        """This config with ``agent``'s overrides applied (``None``: unchanged)."""
-        if not agent:
-            return self
-        over = self.agents.get(_agent_key(agent))
-        if not over:
-            return self
-        data = self.model_dump(exclude={"agents"})
-        if self.api_key is not None:
-            data["api_key"] = self.api_key.get_secret_value()
-        new_provider = str(over.get("provider") or "").strip().lower() or None
-        if new_provider and new_provider != self.provider:
-            # another provider: the global endpoint, key and model do not carry over
-            for k in _CONNECTION_FIELDS:
-                data.pop(k, None)
-            over = {**over, "provider": new_provider}
-        data.update(over)
-        return _validate(data, f"agent {agent!r}")
-
-    def describe(self) -> dict[str, Any]:
-        """A summary safe to report (never the key)."""
-        return {
-            "provider": self.provider,
-            "model": self.model,
-            "base_url": self.base_url,
-            "api_key_set": self.api_key is not None,
-            "temperature": self.temperature,
-            "tool_mode": self.tool_mode,
-            "agents": sorted(self.agents),
-        }
-
-
-def _validate(data: dict[str, Any], where: str) -> LLMConfig:
-    try:
-        return LLMConfig.model_validate(data)
-    except ValidationError as exc:
-        problems = []
-        for e in exc.errors():
-            field = ".".join(str(p) for p in e["loc"])
-            env = ENV_FIELDS.get(str(e["loc"][0]), str(e["loc"][0]).upper()) if e["loc"] else "?"
-            bad = "(hidden)" if field == "api_key" else repr(e.get("input"))
-            problems.append(f"{field} (TAPAS_LLM_{env}) = {bad}: {e['msg']}")
-        raise ConfigError(
-            f"invalid LLM configuration for {where}: " + "; ".join(problems),
-            code="llm_config_invalid",
-            hint=f"providers: {', '.join(PROVIDERS)}; tool modes: auto, native, text",
-        ) from None
-
-
-def _config_file(env: Mapping[str, str]) -> Path:
-    if env.get("TAPAS_CONFIG"):
-        return Path(os.path.expanduser(env["TAPAS_CONFIG"]))
-    home = Path(os.path.expanduser(env["TAPAS_HOME"])) if env.get("TAPAS_HOME") else _default_home()
-    return home / "config.toml"
-
-
-def _file_section(env: Mapping[str, str]) -> dict[str, Any]:
-    path = _config_file(env)
-    if not path.is_file():
-        return {}
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"cannot read config file {path}: {exc}", code="llm_config_invalid") from None
-    section = data.get("llm", {})
-    if not isinstance(section, dict):
-        raise ConfigError(f"{path}: [llm] must be a table", code="llm_config_invalid")
-    return section
-
-
-def load_llm_config(env: Mapping[str, str] | None = None, file_data: Mapping[str, Any] | None = None) -> LLMConfig:
-    """Build the config from ``env`` (default ``os.environ``) and the config file's ``[llm]``
-    section (or ``file_data``, the contents of such a section, when given)."""
-    env = dict(os.environ if env is None else env)
-    section = dict(_file_section(env) if file_data is None else file_data)
-    data: dict[str, Any] = {k: v for k, v in section.items() if k != "agents"}
-    agents: dict[str, dict[str, Any]] = {}
-    file_agents = section.get("agents", {})
-    if not isinstance(file_agents, dict) or not all(isinstance(v, dict) for v in file_agents.values()):
-        raise ConfigError("[llm.agents.<agent>] entries must be tables", code="llm_config_invalid")
-    for name, over in file_agents.items():
-        agents.setdefault(_agent_key(name), {}).update(over)
-    exact = {suffix: field for field, suffix in ENV_FIELDS.items()}
-    for key, value in env.items():
-        if not key.startswith("TAPAS_LLM_") or value == "":
-            continue
-        rest = key[len("TAPAS_LLM_") :]
-        if rest in exact:
-            data[exact[rest]] = value
-            continue
-        for field, suffix in _SUFFIXES:
-            if rest.endswith("_" + suffix) and len(rest) > len(suffix) + 1:
-                agent = _agent_key(rest[: -len(suffix) - 1])
-                agents.setdefault(agent, {})[field] = value
-                break
-        else:
-            log.warning("ignoring unknown variable %s (known: TAPAS_LLM_{%s}[, per agent TAPAS_LLM_<AGENT>_...])",
-                        key, ",".join(ENV_FIELDS.values()))
-    if isinstance(data.get("provider"), str):
-        data["provider"] = data["provider"].strip().lower()
-    cfg = _validate({**data, "agents": agents}, "TAPAS_LLM_*")
-    for name in agents:  # fail early on a bad override
-        cfg.for_agent(name)
-    return cfg
+def load_llm_config(env: Mapping[str, str] | None = None, file_data: Mapping[str, Any] | None = None,
+                    *, settings: Settings | None = None) -> LLMConfig:
+    """The LLM section of ``settings``; without it, of :func:`tapas_mcp.config.load_settings` on
+    ``env`` (default: the process environment) and its config file, or, when ``file_data`` (the
+    contents of an ``[llm]`` section) is given, of that section and ``env``'s ``TAPAS_LLM_*``."""
+    if settings is not None:
+        return settings.llm
+    if file_data is not None:
+        return load_llm_section(env, file_data)
+    return load_settings(env).llm
 
 
 def not_configured_error(agent: str | None = None) -> ConfigError:
@@ -239,9 +94,8 @@ def configured(env: Mapping[str, str] | None = None, agent: str | None = None) -
     invalid counts as configured: :func:`make_backend` then reports what is wrong."""
     try:
         return load_llm_config(env).for_agent(agent).configured
-    except ConfigError:
-        e = dict(os.environ if env is None else env)
-        return bool(e.get("TAPAS_LLM_PROVIDER"))
+    except ConfigError as exc:
+        return exc.code == "llm_config_invalid"
 
 
 def _require(cfg: LLMConfig, field: str, why: str, agent: str | None = None) -> Any:

@@ -1,6 +1,6 @@
 """chromadb clients for TAPAS: embedded (under ``TAPAS_HOME``) or a Chroma server by URL.
 
-* ``TAPAS_CHROMA_URL`` (e.g. ``http://127.0.0.1:8000``) selects :class:`chromadb.HttpClient`, so
+* setting ``chroma_url`` (``TAPAS_CHROMA_URL``, e.g. ``http://127.0.0.1:8000``) selects :class:`chromadb.HttpClient`, so
   several server replicas share one memory; otherwise a :class:`chromadb.PersistentClient` under
   ``<TAPAS_HOME>/chroma``.
 * Telemetry is always off, and every collection is opened with our offline embedding function
@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
 
+from tapas_mcp.config import Settings, load_settings
 from tapas_mcp.errors import ConfigError
 
 __all__ = ["chroma_settings", "make_client", "open_collection", "chroma_url"]
@@ -32,14 +33,15 @@ def chroma_settings():
     return ChromaSettings(anonymized_telemetry=False, allow_reset=False)
 
 
-def chroma_url(env: dict[str, str] | None = None) -> str | None:
-    """The Chroma server URL from ``TAPAS_CHROMA_URL`` (None: embedded mode)."""
-    value = (os.environ if env is None else env).get("TAPAS_CHROMA_URL", "").strip()
+def chroma_url(settings: Settings | None = None) -> str | None:
+    """The Chroma server URL, setting ``chroma_url`` (None: embedded mode)."""
+    value = ((settings or load_settings()).chroma.url or "").strip()
     return value or None
 
 
-def make_client(*, path: str | Path | None = None, url: str | None = None):
-    """A (cached, per path/URL) chromadb client: ``HttpClient`` for ``url``, else ``PersistentClient(path)``."""
+def make_client(*, path: str | Path | None = None, url: str | None = None, token: Any = None):
+    """A (cached, per path/URL) chromadb client: ``HttpClient`` for ``url`` (``token``: a bearer
+    token, str or SecretStr; default the setting ``chroma_token``), else ``PersistentClient(path)``."""
     import chromadb
 
     if url:
@@ -50,9 +52,10 @@ def make_client(*, path: str | Path | None = None, url: str | None = None):
         with _LOCK:
             if key not in _CLIENTS:
                 headers = {}
-                token = os.environ.get("TAPAS_CHROMA_TOKEN")
-                if token:
-                    headers["Authorization"] = f"Bearer {token}"
+                secret = token if token is not None else load_settings().chroma.token
+                value = secret.get_secret_value() if hasattr(secret, "get_secret_value") else secret
+                if value:
+                    headers["Authorization"] = f"Bearer {value}"
                 _CLIENTS[key] = chromadb.HttpClient(
                     host=u.hostname,
                     port=u.port or (443 if u.scheme == "https" else 8000),

@@ -22,8 +22,9 @@ Durability and concurrency: the embedded store is a chromadb ``PersistentClient`
 ``fcntl`` file lock, so threads and processes sharing the directory do not lose entries. With
 ``TAPAS_CHROMA_URL`` the store talks to a Chroma server instead (replicas share memory).
 
-Environment: ``TAPAS_MEMORY_THRESHOLD`` (default 0.5) - the minimum score for a memory to be
-retrieved for an agent; ``TAPAS_MEMORY_COLLECTION`` (default ``tapas_memory``).
+Settings (:class:`tapas_mcp.config.MemorySettings`): ``memory_threshold`` (default 0.3) - the
+minimum score for a memory to be retrieved for an agent; ``memory_collection`` (default
+``tapas_memory``).
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import logging
-import os
 import re
 import threading
 import time
@@ -41,8 +41,8 @@ from typing import Any, Iterator
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tapas_mcp.config import Settings, load_settings
-from tapas_mcp.errors import ConfigError, InvalidInput, NotFound
+from tapas_mcp.config import MemorySettings, Settings, load_settings
+from tapas_mcp.errors import InvalidInput, NotFound
 from tapas_mcp.memory.chroma import chroma_url, make_client, open_collection
 
 __all__ = [
@@ -59,7 +59,7 @@ __all__ = [
 
 log = logging.getLogger("tapas_mcp.memory")
 
-DEFAULT_THRESHOLD = 0.3
+DEFAULT_THRESHOLD = MemorySettings().threshold
 _CLAUSES = re.compile(r"[.;!?\n]+|,|\b(?:and then|then|and|after that|afterwards)\b", re.I)
 _TRIGGER = re.compile(r"^\s*((?:for|when|whenever|if|in)\b[^,.;:]{3,200}?)\s*[,;:]", re.I)
 MAX_SUMMARY = 2000
@@ -67,17 +67,9 @@ MAX_DETAILS = 20000
 
 
 def memory_threshold(env: dict[str, str] | None = None) -> float:
-    """``TAPAS_MEMORY_THRESHOLD`` as a float in [-1, 1] (default :data:`DEFAULT_THRESHOLD`)."""
-    raw = (os.environ if env is None else env).get("TAPAS_MEMORY_THRESHOLD", "").strip()
-    if not raw:
-        return DEFAULT_THRESHOLD
-    try:
-        value = float(raw)
-    except ValueError:
-        raise ConfigError(f"TAPAS_MEMORY_THRESHOLD must be a number in [-1, 1], not {raw!r}") from None
-    if not -1.0 <= value <= 1.0:
-        raise ConfigError(f"TAPAS_MEMORY_THRESHOLD must be in [-1, 1] (a cosine similarity), not {value}")
-    return value
+    """Setting ``memory_threshold`` (``TAPAS_MEMORY_THRESHOLD`` or the config file; a cosine in
+    [-1, 1], default :data:`DEFAULT_THRESHOLD`) of :func:`load_settings` on ``env``."""
+    return load_settings(env).memory.threshold
 
 
 class MemoryEntry(BaseModel):
@@ -134,8 +126,9 @@ def _entry(mid: str, doc: str | None, md: dict | None) -> MemoryEntry:
 class MemoryStore:
     """Procedural memory over a chromadb collection (cosine, offline embeddings).
 
-    ``MemoryStore(settings)`` uses ``TAPAS_CHROMA_URL`` when set, else ``<home>/chroma``;
-    ``path=`` / ``url=`` override both. ``threshold=None`` reads ``TAPAS_MEMORY_THRESHOLD``.
+    ``MemoryStore(settings)`` (default :func:`load_settings`) uses the setting ``chroma_url`` when
+    set, else ``<home>/chroma``; ``path=`` / ``url=`` override both. ``collection`` / ``threshold``
+    default to the settings ``memory_collection`` / ``memory_threshold``.
     """
 
     def __init__(
@@ -148,16 +141,18 @@ class MemoryStore:
         threshold: float | None = None,
         embedding_function: Any = None,
     ) -> None:
-        self.url = url if url is not None else (None if path is not None else chroma_url())
+        from tapas_mcp.memory.embeddings import get_embedding_function
+
+        s = settings or load_settings()
+        self.url = url if url is not None else (None if path is not None else chroma_url(s))
         if self.url:
             self.path = None
         else:
-            home = (settings or load_settings()).home if path is None else None
-            self.path = Path(path) if path is not None else Path(home) / "chroma"
-        self.collection_name = collection or os.environ.get("TAPAS_MEMORY_COLLECTION") or "tapas_memory"
-        self.threshold = memory_threshold() if threshold is None else float(threshold)
-        self._ef = embedding_function
-        self._client = make_client(path=self.path, url=self.url)
+            self.path = Path(path) if path is not None else Path(s.home) / "chroma"
+        self.collection_name = collection or s.memory.collection
+        self.threshold = s.memory.threshold if threshold is None else float(threshold)
+        self._ef = embedding_function or get_embedding_function(settings=s)
+        self._client = make_client(path=self.path, url=self.url, token=s.chroma.token)
         self._coll = open_collection(self._client, self.collection_name, self._ef)
         self._tlock = threading.Lock()
 

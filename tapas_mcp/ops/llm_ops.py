@@ -25,6 +25,7 @@ from tapas_mcp.agents.models import (
     StageOutcome,
 )
 from tapas_mcp.agents.session import STATE_KEY, AgentMemory, AgentSession, ElicitFn, PendingInput, ProgressFn
+from tapas_mcp.config import Settings
 from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot, configured, load_llm_config
 from tapas_mcp.llm import make_backend, not_configured_error
@@ -60,16 +61,19 @@ class LLMServices:
     """Backends per agent (built once, reused), usage accounting and loop options."""
 
     def __init__(self, backend_factory: BackendFactory | None = None, *, options: AgentOptions | None = None,
-                 env: Mapping[str, str] | None = None) -> None:
+                 env: Mapping[str, str] | None = None, settings: Settings | None = None) -> None:
         self._factory = backend_factory
         self._env = env
-        self.options = options or AgentOptions.from_env(env)
+        self._settings = settings if env is None else None  # ``env``: a test's or a benchmark's variables
+        self.options = options or (AgentOptions.from_settings(settings.agent) if self._settings is not None
+                                   else AgentOptions.from_env(env))
         self.meter = UsageMeter()
         self._backends: dict[str, LLMBackend] = {}
 
     @property
     def configured(self) -> bool:
-        return self._factory is not None or _DEFAULT["factory"] is not None or configured(self._env)
+        return self._factory is not None or _DEFAULT["factory"] is not None or (
+            self._settings.llm.configured if self._settings is not None else configured(self._env))
 
     def require(self) -> None:
         """Raise ``llm_not_configured`` (says client-authored mode exists) when no backend can be built."""
@@ -81,7 +85,7 @@ class LLMServices:
         if self._factory is not None or _DEFAULT["factory"] is not None:
             return False
         try:
-            return load_llm_config(self._env).for_agent(agent).provider == "sampling"
+            return load_llm_config(self._env, settings=self._settings).for_agent(agent).provider == "sampling"
         except TapasError:
             return False
 
@@ -92,11 +96,13 @@ class LLMServices:
         are built per call, all others once and reused.
         """
         if self.uses_sampling(agent):
-            raw = make_backend(load_llm_config(self._env), agent=agent, sampling_bridge=sampling_bridge)
+            raw = make_backend(load_llm_config(self._env, settings=self._settings), agent=agent,
+                               sampling_bridge=sampling_bridge)
             return MeteredBackend(raw, self.meter, agent=agent)
         if agent not in self._backends:
             factory = self._factory or _DEFAULT["factory"]
-            raw = factory(agent) if factory is not None else make_backend(load_llm_config(self._env), agent=agent)
+            raw = factory(agent) if factory is not None else make_backend(
+                load_llm_config(self._env, settings=self._settings), agent=agent)
             self._backends[agent] = MeteredBackend(raw, self.meter, agent=agent)
         return self._backends[agent]
 
@@ -129,9 +135,9 @@ def attach_services(rt: Runtime, services: LLMServices) -> LLMServices:
 
 
 def services_for(rt: Runtime) -> LLMServices:
-    """The services attached to ``rt`` (created from the environment on first use)."""
+    """The services attached to ``rt`` (created from its settings on first use)."""
     found = _REGISTRY.get(id(rt))
-    return found if found is not None else attach_services(rt, LLMServices())
+    return found if found is not None else attach_services(rt, LLMServices(settings=rt.settings))
 
 
 # ------------------------------------------------------------------------------------ results

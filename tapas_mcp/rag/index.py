@@ -30,7 +30,7 @@ import time
 import numpy as np
 from collections import Counter
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -125,6 +125,7 @@ class Retriever:
         self.collection = collection
         self.fingerprint = fingerprint
         self.bm25 = _BM25([tokenize(p.title + " " + p.text) for p in passages])
+        self.ef: Any = None  # the embedding function of the index (set by build_index)
 
     def __len__(self) -> int:
         return len(self.passages)
@@ -139,7 +140,7 @@ class Retriever:
         n = min(CANDIDATES, len(self.passages))
         where = {"source": source} if source else None
         res = self.collection.query(
-            query_embeddings=get_embedding_function().encode([query[:4000]]),
+            query_embeddings=(self.ef or get_embedding_function()).encode([query[:4000]]),
             n_results=n,
             where=where,
             include=["distances"],
@@ -264,7 +265,7 @@ def build_index(
         for old in existing:
             if old.startswith(COLLECTION_PREFIX) and (old != name or force):
                 client.delete_collection(old)
-        ef = get_embedding_function()
+        ef = get_embedding_function(settings=settings)
         coll = client.get_or_create_collection(
             name=name, embedding_function=ef, metadata={"hnsw:space": "cosine", "up_version": up_version(), "fingerprint": fp}
         )
@@ -310,6 +311,7 @@ def build_index(
         else:
             report(1.0, f"index up to date ({have} passages)")
         r = _CACHE[key] = Retriever(passages, coll, fp)
+        r.ef = ef
         return r
 
 

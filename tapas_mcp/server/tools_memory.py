@@ -92,7 +92,7 @@ def resolve_store(extras: Any) -> MemoryStore:
         raise TapasError("no memory store is configured", code="memory_unavailable")
     from tapas_mcp.memory.chroma import chroma_url
 
-    key = chroma_url() or str(settings.home)
+    key = chroma_url(settings) or str(settings.home)
     with _LOCK:
         if key not in _STORES:
             _STORES[key] = MemoryStore(settings)
