@@ -5,7 +5,8 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-__all__ = ["relaxed_unreachable_goals", "job_unreachable_goals"]
+__all__ = ["relaxed_unreachable_goals", "job_unreachable_goals", "goals_hold_initially", "InitialState",
+           "unsolvable_hint"]
 
 log = logging.getLogger("tapas_mcp.planning.analysis")
 
@@ -26,6 +27,60 @@ def _atoms_of_conjunction(expr: Any) -> tuple[list[Any], bool]:
         else:
             complete = False  # negations, disjunctions, comparisons: over-approximated as true
     return out, complete
+
+
+class InitialState:
+    """A UP state over explicit initial values + fluent defaults (without grounding the problem:
+    ``problem.initial_values`` enumerates every ground fluent)."""
+
+    class Undefined(Exception):
+        pass
+
+    def __init__(self, problem: Any) -> None:
+        self.explicit = problem.explicit_initial_values
+        self.defaults = problem.fluents_defaults
+
+    def get_value(self, fe: Any) -> Any:
+        if fe in self.explicit:
+            return self.explicit[fe]
+        d = self.defaults.get(fe.fluent())
+        if d is None:
+            raise InitialState.Undefined(str(fe))
+        return d
+
+
+def goals_hold_initially(problem: Any, goals: list[Any] | None = None) -> bool | None:
+    """True when every goal (default: the problem's) already holds in the initial state, so the
+    empty plan solves the problem; None when there are no goals or they cannot be evaluated."""
+    goals = list(problem.goals) if goals is None else list(goals)
+    if not goals:
+        return None
+    try:
+        from unified_planning.model.walkers import StateEvaluator
+
+        state, ev = InitialState(problem), StateEvaluator(problem)
+        return all(ev.evaluate(g, state).is_true() for g in goals)
+    except InitialState.Undefined:
+        return None
+    except Exception as exc:  # noqa: BLE001 - best effort check
+        log.debug("goal evaluation skipped: %r", exc)
+        return None
+
+
+def unsolvable_hint(unreachable: list[str] | None) -> str:
+    """What to look at for an unsolvable problem, from :func:`relaxed_unreachable_goals`."""
+    if unreachable:
+        return ("goal atom(s) unreachable even when delete effects are ignored (no action sequence can make "
+                f"them true from the initial state): {', '.join(unreachable[:20])}"
+                + (f" and {len(unreachable) - 20} more" if len(unreachable) > 20 else "")
+                + "; check the initial state and the effects and preconditions of the actions that should "
+                  "achieve them (a missing object, fact or action effect)")
+    if unreachable == []:
+        return ("every goal atom is reachable when delete effects are ignored: the goals conflict with each "
+                "other, or preconditions and delete effects block them (check negative preconditions and "
+                "effects that undo earlier goals)")
+    return ("the relaxed reachability analysis does not apply to this problem (numeric or temporal): check that "
+            "the initial state, the actions' preconditions and effects and the goal fit together")
 
 
 def relaxed_unreachable_goals(problem: Any, *, max_actions: int = 20000) -> list[str] | None:

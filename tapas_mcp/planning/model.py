@@ -52,6 +52,7 @@ from unified_planning.io import PDDLWriter
 from unified_planning.model import Problem as _UPProblem
 from unified_planning.model.fluent import get_all_fluent_exp
 
+from tapas_mcp.planning.analysis import goals_hold_initially
 from tapas_mcp.results import (
     ActionInfo,
     CodeIssue,
@@ -534,25 +535,6 @@ def _declared_object(problem: Any, o: Any) -> str | None:
     return None
 
 
-class _InitState:
-    """A UP State over explicit initial values + fluent defaults (without touching the problem)."""
-
-    class Undefined(Exception):
-        pass
-
-    def __init__(self, problem: Any) -> None:
-        self.explicit = problem.explicit_initial_values
-        self.defaults = problem.fluents_defaults
-
-    def get_value(self, fe: Any) -> Any:
-        if fe in self.explicit:
-            return self.explicit[fe]
-        d = self.defaults.get(fe.fluent())
-        if d is None:
-            raise _InitState.Undefined(str(fe))
-        return d
-
-
 class _Uses:
     """Where undeclared fluents/objects are used; reported once per element."""
 
@@ -763,17 +745,10 @@ def _check(problem: Any, stage: Stage) -> tuple[list[CodeIssue], tuple[str, str]
 
 def _check_goal_satisfied(problem: Any, goals: list[Any], out: _Issues) -> None:
     """Warn when every goal already holds in the initial state (the plan would be empty)."""
-    try:
-        state = _InitState(problem)
-        ev = unified_planning.model.walkers.StateEvaluator(problem)
-        if all(ev.evaluate(g, state).is_true() for g in goals):
-            out.add("goal satisfied", "goal",
-                    "all goals already hold in the initial state, so the plan is empty",
-                    hint="check that the goal describes the desired final state, not the current one", warning=True)
-    except _InitState.Undefined:
-        return
-    except Exception as exc:  # noqa: BLE001 - best effort check
-        log.debug("goal evaluation skipped: %r", exc)
+    if goals_hold_initially(problem, goals):
+        out.add("goal satisfied", "goal",
+                "all goals already hold in the initial state, so the plan is empty",
+                hint="check that the goal describes the desired final state, not the current one", warning=True)
 
 
 def check_problem(problem: Any, stage: Stage) -> list[CodeIssue]:

@@ -252,6 +252,7 @@ class _ProblemPDDL:
     objects_node: _List | None = None
     init: list = field(default_factory=list)
     formulas: list = field(default_factory=list)  # goal, constraints, metric
+    domain_name: _Atom | None = None  # (:domain NAME)
 
 
 def _typed_list(src: _Src, items: list, what: str, variables: bool) -> list[_Decl]:
@@ -399,7 +400,11 @@ def _parse_problem(src: _Src) -> _ProblemPDDL:
                     raise src.err("(either ...) is not allowed for objects: give each object one type", o.type.start)
         elif h == ":init":
             p.init = sec.items[1:]
-        elif h in (":domain", ":requirements"):
+        elif h == ":domain":
+            if len(sec.items) != 2 or not isinstance(sec.items[1], _Atom):
+                raise src.err("expected (:domain NAME)", sec.start)
+            p.domain_name = sec.items[1]
+        elif h == ":requirements":
             pass
         else:
             p.formulas.extend(sec.items[1:])
@@ -597,6 +602,10 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
 
     notes: list[str] = []
     names = NameMap()
+    if prob is not None and prob.domain_name is not None and prob.domain_name.text != dom.name:
+        notes.append(f"the problem is written for the domain {prob.domain_name.text!r} (its (:domain ...)), "
+                     f"but the domain given is {dom.name!r}; it was read against {dom.name!r} - check that the "
+                     "problem belongs to this domain")
     n_obj = len(dom.constants) + (len(prob.objects) if prob else 0)
     if n_obj > max_objects:
         raise PDDLError(f"too many objects: {n_obj} (constants + objects), the limit is {max_objects}",
@@ -671,11 +680,12 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
             obj_types[o.name.text] = t
         for t in itertools.chain(_type_atoms(prob.objects)):
             if t.text not in type_names:
-                raise psrc.err(f"type {t.text!r} is not declared in the domain's :types", t.start)
+                raise psrc.err(f"type {t.text!r} is not declared in the domain's :types", t.start,
+                               hint=_type_hint(t.text, type_names))
     for t in itertools.chain(_type_atoms(dom.constants), *(_type_atoms(ds) for _, ds, _ in dom.predicates),
                              *(_type_atoms(a.params) for a in dom.actions)):
         if t.text not in type_names:
-            raise dsrc.err(f"type {t.text!r} is not declared in :types", t.start)
+            raise dsrc.err(f"type {t.text!r} is not declared in :types", t.start, hint=_type_hint(t.text, type_names))
 
 
     # ---- formula atoms of the domain
@@ -896,8 +906,136 @@ def _up_error(exc: BaseException, norm: NormalizedPDDL) -> PDDLError:
                          + (f": {exc.msg}" if exc.msg else ""),
                          details={"file": label, "line": exc.lineno, "col": exc.col})
     msg = str(exc).strip().splitlines()[0][:300] if str(exc).strip() else type(exc).__name__
-    return PDDLError(norm.names.display(f"PDDL rejected by the parser: {msg}"),
-                     details={"exception": type(exc).__name__})
+    inner = re.match(r"^(\w+(?:Error|Exception))\((['\"])(.*)\2\)$", msg)  # UP wraps its errors: SyntaxError("UPTypeError('...')")
+    kind, text = (inner.group(1), inner.group(3)) if inner else (type(exc).__name__, msg)
+    mapped = _explain_up_message(text, norm)
+    if mapped is not None:
+        code, message, hint, details = mapped
+        # UP raises SyntaxError for undeclared names too: name the UP class only when it says more
+        return PDDLError(norm.names.display(message), code=code, hint=norm.names.display(hint),
+                         details={**({"exception": kind} if inner else {}), "up_message": norm.names.display(text),
+                                  **details})
+    return PDDLError(norm.names.display(f"PDDL rejected by the parser: {text}"),
+                     hint="check the expression named in the message against the domain's declarations",
+                     details={"exception": kind})
+
+
+def _declarations(norm: NormalizedPDDL) -> tuple[_Domain | None, _ProblemPDDL | None]:
+    """The domain and problem structure of the normalised texts (None when they do not re-parse)."""
+    try:
+        dom = _parse_domain(_Src(norm.domain, "domain"))
+        prob = _parse_problem(_Src(norm.problem, "problem")) if norm.problem is not None else None
+        return dom, prob
+    except PDDLError:
+        return None, None
+
+
+def _signature(name: _Atom, decls: list[_Decl]) -> str:
+    args = " ".join(f"{d.name.text} - {d.type.text}" if isinstance(d.type, _Atom) else d.name.text for d in decls)
+    return f"({name.text}{' ' + args if args else ''})"
+
+
+def _which_file(norm: NormalizedPDDL, line: int, col: int, needle: str) -> str | None:
+    for label, text in (("domain", norm.domain), ("problem", norm.problem)):
+        if text is None:
+            continue
+        lines = text.splitlines()
+        if 0 < line <= len(lines) and needle in lines[line - 1][max(0, col - 2):]:
+            return label
+    return None
+
+
+def _type_hint(name: str, known: Any) -> str:
+    types = sorted(str(t) for t in known)
+    return (f"declare it in (:types ... {name} - object){_near(name, types)}; declared types: "
+            + (", ".join(types[:30]) or "none"))
+
+
+def _near(name: str, known: list[str]) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _explain_up_message(text: str, norm: NormalizedPDDL) -> tuple[str, str, str, dict] | None:
+    """(code, message, hint, details) for UP parser messages we understand, else None."""
+    dom, prob = _declarations(norm)
+    if dom is None:
+        return None
+    preds = {p[0].text: _signature(p[0], p[1]) for p in (*dom.predicates, *dom.functions)}
+    objects = {d.name.text: (d.type.text if isinstance(d.type, _Atom) else "object")
+               for d in (*dom.constants, *(prob.objects if prob else []))}
+
+    def where(line: int, col: int, needle: str) -> tuple[str, dict]:
+        label = _which_file(norm, line, col, needle)
+        return (f"{label} PDDL (line {line}, col {col})" if label else f"PDDL (line {line}, col {col})",
+                {"file": label, "line": line, "col": col} if label else {"line": line, "col": col})
+
+    m = re.match(r"Not able to handle: \(([^\s()]+)([^)]*)\) found at line: (\d+), col (\d+)", text)
+    if m:
+        head, expr = m.group(1), f"({m.group(1)}{m.group(2)})"
+        loc, det = where(int(m.group(3)), int(m.group(4)), "(" + head)
+        if head not in preds:
+            return ("pddl_undeclared_name",
+                    f"{loc}: {expr} uses {head!r}, which is not a declared predicate or function{_near(head, list(preds))}",
+                    f"declare it in the domain's (:predicates ...) or (:functions ...), e.g. ({head} ?x - <type> ...), "
+                    f"or use a declared one: {', '.join(sorted(preds)) or 'none'}",
+                    {**det, "name": head, "kind": "predicate"})
+        return ("pddl_unsupported", f"{loc}: the parser cannot handle {expr}",
+                f"declared as {preds[head]}; check the number and kind of its arguments", {**det, "name": head})
+    m = re.match(r"Found invalid expression: ([^\s]+?)\.? From line: (\d+), col (\d+)", text)
+    if m and _NAME_RE.match(m.group(1)):
+        name = m.group(1)
+        loc, det = where(int(m.group(2)), int(m.group(3)), name)
+        in_domain = det.get("file") == "domain"
+        return ("pddl_undeclared_name",
+                f"{loc}: {name!r} is not a declared object" + (", constant or parameter" if in_domain else " or constant")
+                + _near(name, list(objects)),
+                (f"make it a parameter (?{name}) of the action, or declare it in the domain's (:constants {name} - <type>)"
+                 if in_domain else
+                 f"declare it in the problem's (:objects {name} - <type>), or use a declared object: "
+                 + (", ".join(sorted(objects)[:30]) or "none")),
+                {**det, "name": name, "kind": "object"})
+    m = re.match(r"Undefined name found: ([^\s]+?)\.?$", text)
+    if m:
+        name = m.group(1)
+        owner = next((a for a in dom.actions if f"?{name}" in norm.domain[a.node.start:a.node.end]
+                      and all(d.name.text != f"?{name}" for d in a.params)), None)
+        if owner is not None or f"?{name}" in norm.domain:
+            return ("pddl_undeclared_name",
+                    f"domain PDDL: the variable ?{name}" + (f" in action {owner.name.text}" if owner else "")
+                    + " is not one of the action's :parameters (nor bound by forall / exists)",
+                    f"add ?{name} - <type> to the :parameters" + (f" of {owner.name.text}" if owner else "")
+                    + ", or use one of its parameters"
+                    + (f": {', '.join(d.name.text for d in owner.params)}" if owner and owner.params else ""),
+                    {"file": "domain", "name": f"?{name}", "kind": "variable"})
+        return ("pddl_undeclared_name", f"PDDL: {name!r} is not declared",
+                "declare it (as an object, constant, predicate or parameter) or fix the spelling",
+                {"name": name})
+    m = re.match(r"The expression '([^'(]+)\(([^']*)\)' is not well-formed", text)
+    if m:
+        head, args = m.group(1), [a.strip() for a in m.group(2).split(",") if a.strip()]
+        typed = ", ".join(f"{a} - {objects[a]}" for a in args if a in objects)
+        if not typed:  # parameters: name the action that uses the expression with them
+            for act in dom.actions:
+                params = {d.name.text[1:]: d.type.text for d in act.params if isinstance(d.type, _Atom)}
+                if set(args) <= set(params) and f"({head} " in norm.domain[act.node.start:act.node.end]:
+                    typed = f"in action {act.name.text}: " + ", ".join(f"?{a} - {params[a]}" for a in args)
+                    break
+        return ("pddl_type_error",
+                f"PDDL: an argument of {head}({', '.join(args)}) has the wrong type"
+                + (f" ({typed})" if typed else ""),
+                f"{head} is declared as {preds.get(head, '(' + head + ' ...)')}: pass arguments of those types "
+                "(or make the argument's type a subtype in :types)",
+                {"name": head, "args": args})
+    m = re.match(r"In FluentExp, fluent: ([^\s]+) has arity (\d+) but (\d+) parameters were passed", text)
+    if m:
+        head = m.group(1)
+        return ("pddl_arity_error",
+                f"PDDL: {head} takes {m.group(2)} argument(s), but an expression gives it {m.group(3)}",
+                f"{head} is declared as {preds.get(head, '(' + head + ' ...)')}", {"name": head})
+    return None
 
 
 def load_pddl(domain: str | bytes, problem: str | bytes | None = None, *, max_bytes: int = DEFAULT_MAX_BYTES,
@@ -948,6 +1086,12 @@ def job_parse_pddl(payload: dict) -> dict:
         return {"error": exc.to_info().model_dump(mode="json")}
     from tapas_mcp.planning.model import summarize
 
+    from tapas_mcp.planning.analysis import goals_hold_initially
+
     norm = parsed.normalized
+    notes = list(norm.notes)
+    if payload.get("problem") is not None and goals_hold_initially(parsed.problem):
+        notes.append("the goal already holds in the initial state, so the empty plan solves the problem "
+                     "(check that the goal describes the desired final state, not the current one)")
     return {"summary": summarize(parsed.problem).model_dump(mode="json"), "domain": norm.domain,
-            "problem": norm.problem, "notes": list(norm.notes), "names": norm.names.to_dict()}
+            "problem": norm.problem, "notes": notes, "names": norm.names.to_dict()}

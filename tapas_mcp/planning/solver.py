@@ -287,6 +287,30 @@ def job_solve(payload: dict) -> dict:
                             float(payload.get("timeout_s") or 60.0))
     except TapasError as exc:
         return {"error": exc.to_info().model_dump(mode="json")}
+    explain_result(res, parsed.problem)
     if parsed.normalized.notes:
-        res.message = (res.message or "") + " (PDDL normalised: " + "; ".join(parsed.normalized.notes) + ")"
+        res.message = (res.message or "") + " (PDDL notes: " + "; ".join(parsed.normalized.notes) + ")"
     return res.model_dump(mode="json")
+
+
+def explain_result(res: SolveResult, problem: Any) -> SolveResult:
+    """Say why: an unsolvable result gets the goal atoms that are unreachable even ignoring delete
+    effects (message, ``error.hint``, ``error.details.unreachable_goals``); an empty plan says that
+    the goal already holds initially."""
+    from tapas_mcp.planning.analysis import relaxed_unreachable_goals, unsolvable_hint
+
+    if res.status == "unsolvable":
+        from tapas_mcp.planning.pddl_io import names_of
+
+        unreachable = relaxed_unreachable_goals(problem)
+        if unreachable:
+            unreachable = [names_of(problem).display(a) for a in unreachable]
+        if unreachable:
+            res.message = (res.message or "no plan") + "; unreachable goal atom(s): " + ", ".join(unreachable[:20])
+        res.error = ErrorInfo(code="unsolvable", message=res.message or "the problem has no plan",
+                              hint=unsolvable_hint(unreachable),
+                              details={"unreachable_goals": unreachable} if unreachable is not None else {})
+    elif res.status == "solved" and not res.plan:
+        res.message = ((res.message or "plan found") + "; the goal already holds in the initial state, so the empty "
+                       "plan solves it (check that the goal describes the desired final state, not the current one)")
+    return res

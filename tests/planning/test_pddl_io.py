@@ -160,7 +160,7 @@ def test_undeclared_type_and_up_errors_are_pddl_errors():
     e = _err(BW_DOMAIN, BW_PROBLEM.replace("- block)", "- brick)"))
     assert "brick" in e.message and e.details["file"] == "problem"
     e = _err(BW_DOMAIN, BW_PROBLEM.replace("(handempty))", "(handempty) (flying a))"))
-    assert e.code == "pddl_error"
+    assert e.code == "pddl_undeclared_name" and isinstance(e, PDDLError) and e.details["name"] == "flying"
 
 
 # ----------------------------------------------------------------------------------- normalising
