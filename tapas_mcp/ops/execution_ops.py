@@ -222,6 +222,35 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
         _RUNNING.discard(key)
 
 
+def _same_plan(a: list, b: list) -> bool:
+    """Two instruction lists with the same actions and arguments in the same order."""
+    def key(ins: Any) -> tuple:
+        return (getattr(ins, "action", None), tuple(getattr(ins, "args", ()) or ()))
+
+    return len(a) == len(b) and all(key(x) == key(y) for x, y in zip(a, b))
+
+
+def _nothing_ran(verdict: Verdict, check: GoalCheck, steps: list[StepRecord], skills_run: int, world: str) -> Verdict:
+    """No success when no skill ran, a step failed and the goal could not be checked from the facts
+    (e.g. every step was ``unmappable_step``): nothing was done, so nothing was achieved. And no
+    retry after an ``unmappable_step``: another attempt would meet the same action again."""
+    last = steps[-1] if steps else None
+    if verdict.verdict == "retry" and last is not None and last.error == "unmappable_step":
+        return verdict.model_copy(update={
+            "verdict": "critical",
+            "feedback": (f"{last.step}: no skill of the {world} world performs this action (unmappable_step), so "
+                         f"another attempt cannot reach the goal; {verdict.feedback}")})
+    if verdict.verdict != "success" or skills_run or check.complete or all(s.status == "done" for s in steps):
+        return verdict
+    errors = sorted({s.error or "failed" for s in steps if s.status != "done"})
+    return verdict.model_copy(update={
+        "verdict": "critical", "overruled": verdict.source != "facts",
+        "feedback": (f"no skill ran in the {world} world: every executed step failed ({', '.join(errors)}), so the "
+                     "goal was not achieved by this execution"
+                     + (f"; unverified goals: {', '.join(check.unverified)}" if check.unverified else "")
+                     + " - map the plan's actions onto the world's skills (list_skills) or adapt the domain")})
+
+
 async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, plan_rec: Any, *, scenario: str | None,
                    seed: int, reset: bool, options: dict[str, Any] | None, max_replans: int, max_attempts: int,
                    storyboard: bool, use_llm: bool | None, progress: ProgressFn | None, services: Any,
@@ -280,6 +309,7 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
     skills_run = skills_failed = 0
     n_plan = 0
     attempt = 1
+    skills_run_at_plan = 0  # skills_run when the current instruction list started
 
     async def run_skill(skill: str, args: dict[str, Any]) -> SkillResult:
         nonlocal sim_steps, skill_wall, skills_run, skills_failed, facts
@@ -362,12 +392,21 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
                 await frames.take(f"{tag()}{i + 1}. FAILED {rec.step} ({rec.error})", key=True)
                 if len(replans) >= max_replans:
                     break
+                if rec.error == "unmappable_step":  # a re-plan from the same facts gives the same actions
+                    warnings.append(f"no re-planning after {rec.step}: no skill of the {world} world performs it "
+                                    "(unmappable_step); re-planning cannot change the model's actions")
+                    break
+                ran_before = skills_run_at_plan
                 new = await replan("step_failed", f"{rec.step} failed: {rec.error}: {rec.reason or ''}", rec.step)
                 if new is None:
                     if replans[-1].status == "unsolvable":
                         unsolvable_reason = replans[-1].detail or "no plan reaches the goal from the observed state"
                     break
+                if _same_plan(new, instructions[i:]) and skills_run == ran_before:
+                    replans[-1].detail = "the same plan as the one that just failed, and nothing changed: not run again"
+                    break
                 instructions, i = new, 0
+                skills_run_at_plan = skills_run
                 await say(f"new plan with {len(new)} step(s)")
             # ---- validate (facts read again: the world is the truth) ----
             facts = await anyio.to_thread.run_sync(lambda: wm.facts(world))
@@ -375,6 +414,7 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
                                normalise=replan_ops.world_atom, predicates=goal_atoms.predicates)
             await say("validator: reviewing the log and the final facts")
             verdict = await validator.review(check, facts, steps, can_retry=attempt < max_attempts)
+            verdict = _nothing_ran(verdict, check, steps, skills_run, world)  # facts only, before the LLM's judgement
             check = check.judged(verdict)
             if unsolvable_reason and verdict.verdict == "retry":
                 verdict = verdict.model_copy(update={
@@ -398,6 +438,10 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
                 warnings.append("re-planning found the goal already true in the model while the facts deny it "
                                 "(the model and the world disagree)")
                 break
+            if _same_plan(new, instructions) and skills_run == skills_run_at_plan:
+                replans[-1].detail = "the same plan as the one just executed, and no skill ran: not run again"
+                break
+            skills_run_at_plan = skills_run
             attempt += 1
             feedback = verdict.feedback
             instructions = new

@@ -2,7 +2,7 @@
 
 numpy + zlib only (PNG codec in :mod:`tapas_mcp.world.png`, captions with the small built-in 5x7
 bitmap font below) so the server process stays light: no imaging library, no matplotlib, no
-pybullet. Captions are upper-cased ASCII; a caption containing "fail" gets a red band.
+pybullet. Captions are upper-cased ASCII; a caption containing "fail" or "critical" gets a red band.
 Files live under ``<TAPAS_HOME>/storyboards/<workspace>/`` and are served as the MCP resource
 ``tapas://workspaces/{id}/storyboard.png``.
 """
@@ -121,6 +121,12 @@ def render_text(img: np.ndarray, x: int, y: int, text: str, *, scale: int = 2,
         region[mask[:mh, :mw]] = color
 
 
+def _is_failure(caption: str) -> bool:
+    """Red band: a failed step, or an execution that ended critical (e.g. no skill ran)."""
+    low = caption.lower()
+    return "fail" in low or "critical" in low
+
+
 def compose_storyboard(frames: list[tuple[str, bytes]], *, columns: int = 4, title: str | None = None) -> bytes:
     """Compose ``(caption, png)`` frames into one PNG grid, captions in a band under each frame.
 
@@ -173,7 +179,7 @@ def compose_storyboard(frames: list[tuple[str, bytes]], *, columns: int = 4, tit
         oy, ox = y0 + (cell_h - ih) // 2, x0 + (cell_w - iw) // 2
         canvas[oy:oy + ih, ox:ox + iw] = im
         by = y0 + cell_h
-        canvas[by:by + band_h, x0:x0 + cell_w] = _BAND_FAIL if "fail" in caption.lower() else _BAND
+        canvas[by:by + band_h, x0:x0 + cell_w] = _BAND_FAIL if _is_failure(caption) else _BAND
         for li, line in enumerate(lines):
             render_text(canvas[:, :x0 + cell_w], x0 + pad, by + pad + li * line_h, line, scale=scale)
     return encode_png(canvas)
