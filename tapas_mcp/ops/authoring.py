@@ -46,24 +46,27 @@ async def submit_stage(
     reason: str | None = None,
     author: str = "client",
     base_version: int | None = None,
+    title: str | None = None,
 ) -> AuthoringResult:
     if stage not in api.STAGES:
         raise InvalidInput(f"unknown stage {stage!r}", hint="one of: domain, initial_state, goal")
     if not isinstance(code, str) or not code.strip():
         raise InvalidInput(f"the {stage} code is empty", hint="send UP Python code (see resource tapas://examples/domain.py)")
     started = time.perf_counter()
-    info, created = rt.store.ensure(workspace)
-    ws = info.id
-    parts = current_parts(rt, ws)
     idx = api.STAGES.index(stage)
+    parts = current_parts(rt, workspace) if workspace is not None else {}
     missing = [s for s in api.STAGES[:idx] if s not in parts]
-    if missing:
-        return AuthoringResult(
-            workspace=ws, created_workspace=created, stage=stage, mode="client_code", accepted=False,
-            issues=[],
-            next_step=f"first submit the {missing[0]} code (generate_{missing[0]})",
-            elapsed_s=time.perf_counter() - started,
+    if missing:  # refused before anything is created: a goal without a domain has nothing to run in
+        if workspace is not None:
+            rt.store.get(workspace)  # an unknown id is not_found, not "missing domain"
+        where = f"workspace {workspace} has" if workspace is not None else "a new workspace would have"
+        raise InvalidInput(
+            f"the {stage} code runs after the {' and '.join(missing)} code, and {where} none",
+            hint=f"first submit the {missing[0]} code with generate_{missing[0]}, then pass its `workspace` here",
+            details={"missing": missing},
         )
+    info, created = rt.store.ensure(workspace, title)
+    ws = info.id
     parts[stage] = CodePart(stage=stage, code=code)
     ordered = [parts[s] for s in api.STAGES if s in parts]
     build = await api.build_model(rt.pool, rt.settings, ordered, stage)
@@ -102,6 +105,7 @@ async def submit_stage(
     return AuthoringResult(
         workspace=ws, created_workspace=created, stage=stage, mode="client_code", accepted=True,
         version=art.version, unchanged=art.unchanged, diff=art.diff or None,
+        issues=build.issues,  # warnings only (e.g. "all goals already hold in the initial state")
         summary=last_ok.summary, downstream=downstream, next_step=next_step, sandbox=build.sandbox,
         elapsed_s=time.perf_counter() - started,
     )

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import time
 
+from pydantic import BaseModel, ConfigDict, Field
+
 from tapas_mcp.errors import InvalidInput, NotFound
 from tapas_mcp.ops.authoring import current_parts
 from tapas_mcp.ops.models import PDDLLoadResult, SolveOutcome, ValidateOutcome, WorkspaceView
@@ -11,18 +13,55 @@ from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
 from tapas_mcp.results import ModelBuild, PlanStep
 
-__all__ = ["load_pddl", "solve", "validate", "view", "model_pddl", "RESOURCE_NAMES"]
+__all__ = ["load_pddl", "solve", "validate", "view", "model_pddl", "PlanStepIn", "RESOURCE_NAMES"]
 
 RESOURCE_NAMES = ("domain.py", "initial_state.py", "goal.py", "domain.pddl", "problem.pddl", "plan", "history", "calls")
 
 
+class PlanStepIn(BaseModel):
+    """One plan step as ``solve`` returns it (``index`` is optional: the position in the list counts)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    action: str = Field(description="action name", max_length=500)
+    args: list[str] = Field(default_factory=list, description="object names", max_length=100)
+    index: int | None = Field(default=None, description="ignored: the step's position in the list counts", ge=0)
+
+
+def _plan_input(plan: str | list) -> str | list[PlanStep]:
+    """The plan as text (one action per line) or as steps: strings in a list are plan lines, step
+    objects (``{"action", "args"}``, e.g. the ``plan`` of a ``solve`` result) are steps."""
+    if isinstance(plan, str):
+        return plan
+    if not isinstance(plan, (list, tuple)):
+        raise InvalidInput("plan must be text (one action per line) or a list of steps",
+                           hint="pass the `plan` list of a solve result, or lines like '(move a b)'")
+    items = [PlanStepIn.model_validate(s) if isinstance(s, dict) else s for s in plan]
+    if all(isinstance(s, (PlanStepIn, PlanStep)) for s in items):
+        return [PlanStep(index=i, action=s.action, args=list(s.args)) for i, s in enumerate(items)]
+    lines = []
+    for s in items:
+        if isinstance(s, str):
+            if "\n" in s.strip():
+                raise InvalidInput("a plan list holds one step per item; a string item contains several lines",
+                                   hint="split it into one item per action, or pass the whole plan as one text")
+            lines.append(s)
+        elif isinstance(s, (PlanStepIn, PlanStep)):
+            lines.append("(" + " ".join([s.action, *s.args]) + ")")
+        else:
+            raise InvalidInput(f"a plan step must be a string or an object with action and args, not {type(s).__name__}")
+    return "\n".join(lines)
+
+
 async def load_pddl(rt: Runtime, domain: str, problem: str | None = None, *, workspace: str | None = None,
-                    reason: str | None = None) -> PDDLLoadResult:
+                    reason: str | None = None, title: str | None = None) -> PDDLLoadResult:
     if not isinstance(domain, str) or not domain.strip():
         raise InvalidInput("the domain PDDL is empty", hint="send the text of a (define (domain ...)) file")
     started = time.perf_counter()
+    if workspace is not None:
+        rt.store.get(workspace)
     parsed = await api.parse_pddl(rt.pool, rt.settings, domain, problem)  # raises PDDLError before any write
-    info, created = rt.store.ensure(workspace)
+    info, created = rt.store.ensure(workspace, title)
     d = rt.store.commit(info.id, "domain_pddl", domain, author="client", reason=reason or "PDDL domain loaded")
     p = None
     if problem is not None:
@@ -77,7 +116,8 @@ async def model_pddl(rt: Runtime, ws: str) -> tuple[str, str, str, dict[str, int
 
 
 async def solve(rt: Runtime, *, workspace: str | None = None, domain_pddl: str | None = None,
-                problem_pddl: str | None = None, planner: str = "auto", timeout_s: float | None = None) -> SolveOutcome:
+                problem_pddl: str | None = None, planner: str = "auto", timeout_s: float | None = None,
+                title: str | None = None) -> SolveOutcome:
     if (domain_pddl is None) != (problem_pddl is None):
         raise InvalidInput("give both domain_pddl and problem_pddl, or neither (to solve the workspace's model)")
     if timeout_s is not None and not (0 < timeout_s <= 3600):
@@ -91,7 +131,7 @@ async def solve(rt: Runtime, *, workspace: str | None = None, domain_pddl: str |
             rt.store.get(workspace)
         result = await api.solve_pddl(rt.pool, rt.settings, domain_pddl, problem_pddl, planner=planner,
                                       timeout_s=timeout_s)
-        info, created = rt.store.ensure(workspace)
+        info, created = rt.store.ensure(workspace, title)
         d = rt.store.commit(info.id, "domain_pddl", domain_pddl, author="client", reason="PDDL domain given to solve")
         p = rt.store.commit(info.id, "problem_pddl", problem_pddl, author="client", reason="PDDL problem given to solve")
         src = {"domain_pddl": d.version, "problem_pddl": p.version}
@@ -101,6 +141,8 @@ async def solve(rt: Runtime, *, workspace: str | None = None, domain_pddl: str |
     if workspace is None:
         raise InvalidInput("nothing to solve", hint="pass a workspace id, or domain_pddl and problem_pddl")
     rt.store.get(workspace)
+    if title is not None:
+        rt.store.ensure(workspace, title)
     source, d, p, src = await model_pddl(rt, workspace)
     result = await api.solve_pddl(rt.pool, rt.settings, d, p, planner=planner, timeout_s=timeout_s)
     plan_id = rt.store.record_plan(workspace, result.model_dump(mode="json"), src, origin=source)
@@ -108,8 +150,10 @@ async def solve(rt: Runtime, *, workspace: str | None = None, domain_pddl: str |
                         result=result, plan_id=plan_id)
 
 
-async def validate(rt: Runtime, plan: str | list[PlanStep], *, workspace: str | None = None,
+async def validate(rt: Runtime, plan: str | list, *, workspace: str | None = None,
                    domain_pddl: str | None = None, problem_pddl: str | None = None) -> ValidateOutcome:
+    """Validate ``plan``: text, or a list of steps (``solve``'s ``plan``) and/or plan lines."""
+    plan = _plan_input(plan)
     if domain_pddl is not None and problem_pddl is not None:
         d, p = domain_pddl, problem_pddl
     elif workspace is not None:
@@ -135,5 +179,23 @@ def view(rt: Runtime, workspace: str) -> WorkspaceView:
         workspace=workspace, title=info.title, created_at=info.created_at, updated_at=info.updated_at,
         versions=versions, has_complete_model=complete,
         last_plan_status=(plan.result.get("status") if plan else None),
-        resources=[base + n for n in RESOURCE_NAMES],
+        resources=[base + n for n in readable_resources(rt, workspace, versions, latest, plan)],
     )
+
+
+def readable_resources(rt: Runtime, workspace: str, versions: dict[str, int] | None = None, latest=None,
+                       plan=None) -> list[str]:
+    """The names of :data:`RESOURCE_NAMES` that can be read for ``workspace`` now (a PDDL
+    workspace has no ``domain.py``; the PDDL of a code workspace exists once its code built)."""
+    versions = rt.store.current_versions(workspace) if versions is None else versions
+    latest = rt.store.latest_build(workspace) if latest is None else latest
+    plan = rt.store.latest_plan(workspace) if plan is None else plan
+    names = [f"{s}.py" for s in api.STAGES if s in versions]
+    if "domain" in versions:
+        build = latest.build if latest is not None else {}
+        names += [f"{k}.pddl" for k in ("domain", "problem") if build.get(f"{k}_pddl")]
+    else:
+        names += [f"{k}.pddl" for k in ("domain", "problem") if f"{k}_pddl" in versions]
+    if plan is not None:
+        names.append("plan")
+    return names + ["history", "calls"]

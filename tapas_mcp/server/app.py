@@ -124,6 +124,8 @@ PlannerArg = Annotated[
     Field(description="planner; 'auto' picks Fast Downward for classical problems (raced after 3 s by an h^max-ordered configuration) and ENHSP (Tamer as fallback) for numeric ones"),
 ]
 TimeoutArg = Annotated[float | None, Field(description="planner time limit in seconds", gt=0, le=3600)]
+TitleArg = Annotated[str | None, Field(description="title of the workspace (names a new one; renames the given one)",
+                                       max_length=200)]
 
 _READ_ONLY = ToolAnnotations(read_only_hint=True, destructive_hint=False, idempotent_hint=True, open_world_hint=False)
 _WRITE = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=True, open_world_hint=False)
@@ -196,20 +198,24 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
     )
 
     async def _stage_tool(ctx: Context, stage: str, tool: str, workspace, code, description, reason, base_version,
-                          answers=None):
+                          answers=None, title=None):
         if code is None:
             if description is None and not answers:
                 return _fail(InvalidInput(f"{tool} needs `code` (UP Python) or `description`"), workspace)
             rt, progress = _rt(ctx), progress_for(ctx)  # one progress stream for keep-alive and agents
-            return await run_tool(
+            res = await run_tool(
                 rt, tool, workspace, {"description_chars": len(description or ""), "answers": sorted(answers or {})},
                 lambda: tools_agents.llm_generate(ctx, rt, stage, description, workspace, answers, progress),
                 progress=progress,
             )
+            ws = (res.structured_content or {}).get("workspace") if not res.is_error else None
+            if title is not None and isinstance(ws, str):
+                rt.store.ensure(ws, title)
+            return res
         return await _call(
             ctx, tool, workspace, {"code_chars": len(code), "reason": reason},
             lambda rt: authoring.submit_stage(rt, stage, code, workspace=workspace, reason=reason,
-                                              base_version=base_version),
+                                              base_version=base_version, title=title),
         )
 
     @mcp.tool(annotations=_WRITE, title="Generate / submit the planning domain")
@@ -221,12 +227,13 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         reason: ReasonArg = None,
         base_version: BaseVersionArg = None,
         answers: tools_agents.AnswersArg = None,
+        title: TitleArg = None,
     ) -> Annotated[CallToolResult, LLMAuthoringResult]:
         """Set the workspace's domain: UP types, fluents and actions, ending in `problem = Problem(...)`
         with the fluents and actions added. The code is checked (AST gate, sandboxed run, structural
         checks); only code that passes becomes a new version (with a diff to the previous one)."""
         return await _stage_tool(ctx, "domain", "generate_domain", workspace, code, description, reason, base_version,
-                                 answers)
+                                 answers, title)
 
     @mcp.tool(annotations=_WRITE, title="Generate / submit the initial state")
     async def generate_initial_state(
@@ -264,13 +271,14 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         domain_pddl: Annotated[str, Field(description="PDDL domain text", max_length=4_000_000)],
         problem_pddl: PDDLArg = None,
         workspace: WorkspaceArg = None,
+        title: TitleArg = None,
     ) -> Annotated[CallToolResult, PDDLLoadResult]:
         """Parse PDDL (domain and optionally problem) in a sandbox, summarise it and store it in a
         workspace. Known dialect quirks (`either` types, name clashes, undeclared constants) are
         normalised and reported in `notes`."""
         return await _call(
             ctx, "load_pddl", workspace, {"domain_chars": len(domain_pddl), "problem_chars": _size(problem_pddl)},
-            lambda rt: planning_ops.load_pddl(rt, domain_pddl, problem_pddl, workspace=workspace),
+            lambda rt: planning_ops.load_pddl(rt, domain_pddl, problem_pddl, workspace=workspace, title=title),
         )
 
     @mcp.tool(annotations=_COMPUTE, title="Solve and validate")
@@ -284,6 +292,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         debug: Annotated[bool, Field(description="on a modelling failure of a UP-code workspace (does not build, "
                                                  "unsolvable, unsupported, invalid plan) run the solver-debugger "
                                                  "(needs an LLM; skipped without one)")] = True,
+        title: TitleArg = None,
     ) -> Annotated[CallToolResult, SolveOutcome]:
         """Compute a plan for the workspace's model (or for PDDL text given here, stored in a new or the
         given workspace) and validate it. Returns status (solved / unsolvable / timeout / unsupported /
@@ -295,17 +304,20 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
              "timeout_s": timeout_s},
             lambda rt: (debug_ops.solve_with_debug(rt, workspace=workspace, domain_pddl=domain_pddl,
                                                    problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s,
-                                                   services=tools_agents.services_from_holder(holder, rt))
+                                                   services=tools_agents.services_from_holder(holder, rt), title=title)
                         if debug else
                         planning_ops.solve(rt, workspace=workspace, domain_pddl=domain_pddl,
-                                           problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s)),
+                                           problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s,
+                                           title=title)),
         )
 
     @mcp.tool(annotations=_READ_ONLY, title="Validate a plan")
     async def validate_plan(
         ctx: Context,
-        plan: Annotated[str, Field(description="the plan, one action per line: '(move a b)' or 'move(a, b)'",
-                                   max_length=1_000_000)],
+        plan: Annotated[str | list[planning_ops.PlanStepIn | Annotated[str, Field(max_length=10_000)]],
+                        Field(description="the plan: text with one action per line ('(move a b)' or 'move(a, b)'), "
+                                          "or a list of steps - the `plan` of a solve result - or of such lines",
+                              max_length=1_000_000)],
         workspace: WorkspaceArg = None,
         domain_pddl: PDDLArg = None,
         problem_pddl: PDDLArg = None,
@@ -313,7 +325,8 @@ def build_server(settings: Settings | None = None, *, warm: bool = False) -> MCP
         """Check a plan against the workspace's model or against PDDL ground truth: applicability of
         every step, the first failing step and the unsatisfied goals."""
         return await _call(
-            ctx, "validate_plan", workspace, {"plan_chars": len(plan)},
+            ctx, "validate_plan", workspace, {"plan_chars": len(plan) if isinstance(plan, str) else None,
+                                              "plan_steps": None if isinstance(plan, str) else len(plan)},
             lambda rt: planning_ops.validate(rt, plan, workspace=workspace, domain_pddl=domain_pddl,
                                              problem_pddl=problem_pddl),
         )

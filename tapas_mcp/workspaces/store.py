@@ -658,11 +658,15 @@ class WorkspaceStore:
     def ensure(self, ws: str | None, title: str | None = None) -> tuple[WorkspaceInfo, bool]:
         """``(info, created)``: the existing workspace ``ws``, or a new one when ``ws`` is None.
 
-        An unknown id raises NotFound (ids are never chosen by the caller, so they stay unguessable).
+        ``title`` names the new workspace, or renames ``ws`` when it differs. An unknown id raises
+        NotFound (ids are never chosen by the caller, so they stay unguessable).
         """
         if ws is None:
             return self.create(title), True
-        return self.get(ws), False
+        info = self.get(ws)
+        if title is not None and title != info.title:
+            info = self.update(ws, title=title)
+        return info, False
 
     def update(self, ws: str, *, title: str | None = None, source: str | None = None) -> WorkspaceInfo:
         """Change the title and/or source of a workspace (None leaves a field as it is)."""
