@@ -515,7 +515,7 @@ def _flatten_file(data: dict[str, Any], path: Path) -> tuple[dict[str, Any], dic
 
 
 _WARNED: set[str] = set()
-_OTHER_VARS = {"TAPAS_CONFIG", "TAPAS_LLMP_DATA", "TAPAS_WORLD_DEBUG_OPS"}
+_OTHER_VARS = {"TAPAS_CONFIG", "TAPAS_LLMP_DATA"}
 
 
 def load_settings(env: Mapping[str, str] | None = None, **overrides: Any) -> Settings:

@@ -69,9 +69,8 @@ class WorldManager:
         env = dict(os.environ)
         env["PYTHONPATH"] = str(_PKG_ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         env["PYTHONUNBUFFERED"] = "1"
-        if self.debug_ops:
-            env["TAPAS_WORLD_DEBUG_OPS"] = "1"
-        args = [sys.executable, "-m", "tapas_mcp.world.worker", world] + (["--gui"] if self.gui else [])
+        args = ([sys.executable, "-m", "tapas_mcp.world.worker", world] + (["--gui"] if self.gui else [])
+                + (["--debug-ops"] if self.debug_ops else []))
         proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                 stderr=subprocess.DEVNULL if self.quiet else None, env=env, text=True,
                                 encoding="utf-8", bufsize=1, close_fds=True)

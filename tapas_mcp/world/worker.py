@@ -6,7 +6,7 @@ protocol and fd 1 is pointed at stderr. One request per line, one response per l
     {"id": 1, "op": "reset", "scenario": "sizes", "seed": 0}
     {"id": 1, "ok": true, "result": {...}}            or  {"id": 1, "ok": false, "error": {...}}
 
-Ops: ping, reset, skill, state, facts, render, skills, disturb (and, with TAPAS_WORLD_DEBUG_OPS=1, _crash/_hang).
+Ops: ping, reset, skill, state, facts, render, skills, disturb (and, with --debug-ops, _crash/_hang).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     name = argv[0] if argv else "tabletop"
     gui = "--gui" in argv
-    debug_ops = os.environ.get("TAPAS_WORLD_DEBUG_OPS") == "1"
+    debug_ops = "--debug-ops" in argv  # the manager's debug_ops (tests), never a user setting
     import importlib
 
     from tapas_mcp.world.skills import SkillFailure
