@@ -985,6 +985,10 @@ def _explain_up_message(text: str, norm: NormalizedPDDL) -> tuple[str, str, str,
         return ("pddl_unsupported", f"{loc}: the parser cannot handle {expr}",
                 f"declared as {preds[head]}; check the number and kind of its arguments", {**det, "name": head})
     m = re.match(r"Found invalid expression: ([^\s]+?)\.? From line: (\d+), col (\d+)", text)
+    if m and _NAME_RE.match(m.group(1)) and m.group(1) in ("nan", "inf", "infinity"):
+        loc, det = where(int(m.group(2)), int(m.group(3)), m.group(1))
+        return ("pddl_error", f"{loc}: {m.group(1)!r} is not a finite number (nor a declared object)",
+                "numeric values must be finite numbers, e.g. 0, 2.5 or -1", {**det, "name": m.group(1)})
     if m and _NAME_RE.match(m.group(1)):
         name = m.group(1)
         loc, det = where(int(m.group(2)), int(m.group(3)), name)
