@@ -91,8 +91,9 @@ async def test_every_tool_result_validates_against_its_output_schema(server, dem
         ws = (await c.call("generate_domain", {"code": BLOCKSWORLD_DOMAIN}, expect="ok"))["workspace"]
         rejected = await c.call("generate_domain", {"code": "import os\nos.system('id')\n"}, expect="rejected")
         assert rejected["accepted"] is False and rejected["issues"], rejected
-        early = await c.call("generate_goal", {"code": BLOCKSWORLD_GOAL}, expect="rejected")
-        assert early["accepted"] is False and "generate_domain" in early["next_step"]
+        # a goal before its domain is refused before any workspace is created (not a rejected submission)
+        early = await c.call("generate_goal", {"code": BLOCKSWORLD_GOAL}, expect="invalid_input")
+        assert early["error"]["details"]["missing"], early
         await c.call("generate_initial_state", {"workspace": ws, "code": BLOCKSWORLD_INIT}, expect="ok")
         await c.call("generate_initial_state", {"workspace": UNKNOWN_WS, "code": BLOCKSWORLD_INIT}, expect="not_found")
         await c.call("generate_goal", {"workspace": ws, "code": BLOCKSWORLD_GOAL}, expect="ok")
