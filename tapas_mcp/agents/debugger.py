@@ -18,12 +18,12 @@ import difflib
 import json
 import logging
 import re
-from pathlib import Path
 from string import Template
 from typing import Any, Iterable, Protocol
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from tapas_mcp import _data
 from tapas_mcp.errors import InvalidInput
 from tapas_mcp.planning.analysis import relaxed_unreachable_goals
 from tapas_mcp.results import CodeIssue, CodePart, ErrorInfo, SolveResult, Stage, ValidationResult
@@ -42,7 +42,7 @@ __all__ = [
 
 log = logging.getLogger("tapas_mcp.agents.debugger")
 
-PROMPT_DIR = Path(__file__).resolve().parents[2] / "resources" / "prompts"
+PROMPT_DIR = _data.resources("prompts")
 STAGES: tuple[Stage, ...] = ("domain", "initial_state", "goal")
 MAX_PASSAGE_CHARS = 1600
 

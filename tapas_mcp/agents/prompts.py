@@ -10,9 +10,11 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
+from tapas_mcp import _data
+
 __all__ = ["PROMPT_DIR", "EXAMPLE_DIR", "system_prompt", "AGENT_PROMPTS"]
 
-_RESOURCES = Path(__file__).resolve().parents[2] / "resources"
+_RESOURCES = _data.resources()
 PROMPT_DIR = _RESOURCES / "prompts"
 EXAMPLE_DIR = _RESOURCES / "examples"
 

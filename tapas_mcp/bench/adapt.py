@@ -43,6 +43,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from tapas_mcp import _data
 from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.results import PlanStep, ValidationResult
 
@@ -64,7 +65,7 @@ __all__ = [
     "summarise",
 ]
 
-DATA_DIR = Path(__file__).resolve().parents[2] / "resources" / "benchmarks" / "adapt"
+DATA_DIR = _data.resources("benchmarks", "adapt")
 SET_ORDER = ("bw_colour", "bw_size", "grippers_battery", "floortile_battery")
 
 #: The paper's Table III (success rate, GPT-4o), transcribed from tapas-paper.tex.

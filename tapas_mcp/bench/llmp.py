@@ -98,9 +98,9 @@ def default_data_dir() -> Path:
     env = os.environ.get("TAPAS_LLMP_DATA")
     if env:
         return Path(env).expanduser()
-    import tapas_mcp
+    from tapas_mcp import _data
 
-    return (Path(tapas_mcp.__file__).resolve().parents[2] / "shared" / "benchmarks" / "llmp").resolve()
+    return (_data.import_root().parent / "shared" / "benchmarks" / "llmp").resolve()
 
 
 def split_problem_text(text: str) -> tuple[str, str]:

@@ -19,6 +19,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
+from tapas_mcp import _data
 from tapas_mcp.bench._common import (
     BenchError,
     RecordCache,
@@ -43,7 +44,7 @@ __all__ = [
 ]
 
 PROG = "tapas-mcp bench report"
-PAPER_TABLE = Path(__file__).resolve().parents[2] / "resources" / "benchmarks" / "paper_table1.json"
+PAPER_TABLE = _data.resources("benchmarks", "paper_table1.json")
 _DOMAIN_ORDER = ("barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld")
 #: the papers, cited by title and arXiv id (never by a local path)
 TAPAS_PAPER = ('"Adaptive Domain Modeling with Language Models: A Multi-Agent Approach to Task Planning" '

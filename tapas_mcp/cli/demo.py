@@ -21,9 +21,11 @@ from pathlib import Path
 
 import anyio
 
+from tapas_mcp import _data
+
 __all__ = ["run_demo", "DEMO_DIR", "DEMO_BLOCKS"]
 
-DEMO_DIR = Path(__file__).resolve().parents[2] / "resources" / "demo" / "colour_tower"
+DEMO_DIR = _data.resources("demo", "colour_tower")
 
 
 def _structured(result) -> dict:

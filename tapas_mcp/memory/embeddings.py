@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from chromadb.api.types import Documents, EmbeddingFunction, Embeddings
 
+from tapas_mcp import _data
 from tapas_mcp.config import Settings, load_settings
 from tapas_mcp.errors import ConfigError
 
@@ -44,7 +45,7 @@ EMBEDDING_DIM = 384
 MAX_TOKENS = 256  # sentence-transformers' max_seq_length for all-MiniLM-L6-v2
 BATCH = 64
 
-_RESOURCES = Path(__file__).resolve().parents[2] / "resources" / "embeddings" / "all-MiniLM-L6-v2"
+_RESOURCES = _data.resources("embeddings", "all-MiniLM-L6-v2")
 
 
 def default_model_path(settings: Settings | None = None) -> Path:

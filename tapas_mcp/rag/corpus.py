@@ -18,9 +18,11 @@ from typing import Iterable, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from tapas_mcp import _data
+
 __all__ = ["Passage", "api_passages", "cookbook_passages", "corpus", "corpus_fingerprint", "up_version", "CORPUS_DIR", "API_MODULES"]
 
-CORPUS_DIR = Path(__file__).resolve().parents[2] / "resources" / "corpus"
+CORPUS_DIR = _data.resources("corpus")
 MAX_TEXT = 2400
 
 #: modules whose public classes and functions form the API corpus

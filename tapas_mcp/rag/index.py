@@ -34,6 +34,7 @@ from typing import Any, Callable
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from tapas_mcp import _data
 from tapas_mcp.config import Settings, load_settings
 from tapas_mcp.rag.corpus import Passage, corpus, corpus_fingerprint, up_version
 
@@ -181,7 +182,7 @@ def embed_text(p: Passage) -> str:
     return p.text[:limit]
 
 
-SHIPPED_VECTORS = Path(__file__).resolve().parents[2] / "resources" / "corpus" / "vectors.npz"
+SHIPPED_VECTORS = _data.resources("corpus", "vectors.npz")
 VECTORS_FILE = "vectors.npz"
 
 

@@ -20,7 +20,6 @@ import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import anyio
@@ -32,6 +31,7 @@ from mcp.shared.exceptions import MCPError
 from mcp_types import INTERNAL_ERROR, INVALID_PARAMS
 from pydantic import ValidationError
 
+from tapas_mcp import _data
 from tapas_mcp import __version__
 from tapas_mcp.config import Settings, load_settings
 from tapas_mcp.errors import InvalidInput, TapasError
@@ -54,7 +54,7 @@ Full texts (code, PDDL, plan, history with diffs) are resources under tapas://wo
 A generic UP example is at tapas://examples/domain.py (and initial_state.py, goal.py).
 """
 
-RESOURCE_ROOT = Path(__file__).resolve().parents[2] / "resources"
+RESOURCE_ROOT = _data.resources()
 
 
 @dataclass

@@ -19,9 +19,9 @@ import subprocess
 import sys
 import threading
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
+from tapas_mcp import _data
 from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.world.models import SkillInfo, SkillResult, WorldState
 
@@ -30,7 +30,7 @@ __all__ = ["WORLDS", "WorldError", "WorldManager"]
 log = logging.getLogger(__name__)
 
 WORLDS = ("tabletop", "kitchen")
-_PKG_ROOT = Path(__file__).resolve().parents[2]
+_PKG_ROOT = _data.import_root()
 
 
 class WorldError(TapasError):

@@ -9,15 +9,15 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from functools import lru_cache
-from pathlib import Path
 from typing import Any
 
+from tapas_mcp import _data
 from tapas_mcp.world.models import SkillInfo
 
 __all__ = ["SKILLS_DIR", "SkillFailure", "skill", "implementations", "load_definitions", "check_library"]
 
 #: Top-level directory with one JSON file of skill definitions per world.
-SKILLS_DIR = Path(__file__).resolve().parents[2] / "skills"
+SKILLS_DIR = _data.skills()
 
 _IMPL: dict[str, dict[str, Callable[..., Any]]] = {}
 

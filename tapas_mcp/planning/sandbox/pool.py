@@ -17,10 +17,9 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Literal
 
-from tapas_mcp import errors
+from tapas_mcp import _data, errors
 from tapas_mcp.config import Settings
 from tapas_mcp.planning.sandbox.protocol import FrameReader, ProtocolError, write_frame
 from tapas_mcp.results import SandboxReport
@@ -30,7 +29,7 @@ __all__ = ["SandboxPool", "JobOutcome", "zygote_env", "zygote_command"]
 log = logging.getLogger(__name__)
 
 Profile = Literal["code", "planner"]
-_ROOT = str(Path(__file__).resolve().parents[3])  # the directory containing the tapas_mcp package
+_ROOT = str(_data.import_root())  # the directory containing the tapas_mcp package
 _START_TIMEOUT_S = 60.0
 _GRACE_S = 10.0
 _SIGNAMES = {s.value: s.name for s in signal.Signals}
