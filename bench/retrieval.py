@@ -7,7 +7,7 @@
 RAG: every labelled failure case (error text -> expected passage id) is searched with the hybrid
 retriever (tapas_mcp.rag.index.Retriever); a hit is the expected id among the top k. The index is
 built in a temporary TAPAS home (the build time is reported too).
-Memory: delegated to ``tapas-mcp bench system --only memory`` (tapas_mcp/bench/system.py): N synthetic
+Memory: delegated to ``tapas-mcp bench system --only memory`` (tapas_bench/system.py): N synthetic
 memories in a fresh embedded MemoryStore, ``recall(query, k=5)`` over 50 queries (median, p95).
 """
 
@@ -61,8 +61,8 @@ def bench_rag(home: Path) -> dict:
 
 
 def bench_memory(sizes: list[int], home: Path) -> list[dict]:
-    """Recall latency at N memories: the code lives in ``tapas_mcp.bench.system`` (``bench system``)."""
-    from tapas_mcp.bench.system import bench_memory as _bench
+    """Recall latency at N memories: the code lives in ``tapas_bench.system`` (``bench system``)."""
+    from tapas_bench.system import bench_memory as _bench
 
     return [{"memories": r["memories"], "fill_s": r["fill_s"], "recall_ms_median": r["p50_ms"],
              "recall_ms_p95": r["p95_ms"]} for r in _bench(sizes, home=home)]

@@ -35,6 +35,18 @@ def test_unknown_benchmark_is_a_usage_error():
     assert out.returncode == 2 and "invalid choice" in out.stderr
 
 
+@pytest.mark.parametrize("name", ["system", "reliability", "hostile"])
+def test_harness_benchmark_without_the_harness_says_so(name, monkeypatch, capsys):
+    """A wheel install has no tapas_bench: the harness benchmarks answer a clear error, not a traceback."""
+    from tapas_mcp.cli import main
+
+    for mod in ("tapas_bench", f"tapas_bench.{name}"):  # importing them now fails as when absent
+        monkeypatch.setitem(sys.modules, mod, None)
+    assert main(["bench", name, "--help"]) == 2
+    err = capsys.readouterr().err
+    assert "test harness (tapas_bench) is not installed" in err and "source checkout" in err
+
+
 def test_bare_command_means_stdio_serve():
     args = build_parser().parse_args([])
     assert args.command is None  # main() maps this to "serve" over stdio

@@ -1,22 +1,27 @@
-"""Benchmarks: ``tapas-mcp bench llmp|mapping|report|adapt|startup|system|reliability|hostile``.
+"""Benchmarks: ``tapas-mcp bench llmp|mapping|report|adapt|startup`` (product) and ``system|reliability|hostile`` (harness).
 
 The top layer beside ``server`` and ``cli``: benchmarks drive the product through its plain
-functions (``ops``) or over MCP, never the other way round. Each benchmark is a module here with
-``main(argv: list[str]) -> int``; :data:`BENCHMARKS` maps the subcommand to its module.
+functions (``ops``) or over MCP, never the other way round. Each benchmark is a module with
+``main(argv: list[str]) -> int``; :data:`BENCHMARKS` maps the subcommand to it. The paper's
+benchmarks live here and ship in the wheel; the test harness (our own costs, hostile input,
+reliability) is the top-level ``tapas_bench`` package of a source checkout (:data:`HARNESS`).
 """
 
 from __future__ import annotations
 
-__all__ = ["BENCHMARKS"]
+__all__ = ["BENCHMARKS", "HARNESS"]
 
-#: subcommand -> (module under tapas_mcp.bench, one-line help)
+#: the package of the benchmarks that need a source checkout (not in the wheel)
+HARNESS = "tapas_bench"
+
+#: subcommand -> (module, one-line help)
 BENCHMARKS: dict[str, tuple[str, str]] = {
-    "llmp": ("llmp", "the paper's LLM+P protocol (Table I) on any folder of LLM+P-layout domains, validated against ground truth"),
-    "mapping": ("mapping", "the structural plan mapper's time per problem (target <= 1 s for 40-object problems)"),
-    "report": ("report", "re-render the Markdown table and PNG chart of a benchmark from its JSON records"),
-    "adapt": ("adapt", "the paper's novel-constraint experiment (Table III): colour/size/battery goals"),
-    "startup": ("startup", "how soon the server answers initialize, side by side with a bare MCPServer"),
-    "system": ("system", "our own costs side by side: MCP vs direct solve, sandbox, stdio, memory, skills"),
-    "reliability": ("reliability", "hostile input, load, crash-restart and provider-fault figures"),
-    "hostile": ("hostile", "the hostile-code corpus against live traps, and fuzzing of every MCP tool"),
+    "llmp": ("tapas_mcp.bench.llmp", "the paper's LLM+P protocol (Table I) on any folder of LLM+P-layout domains, validated against ground truth"),
+    "mapping": ("tapas_mcp.bench.mapping", "the structural plan mapper's time per problem (target <= 1 s for 40-object problems)"),
+    "report": ("tapas_mcp.bench.report", "re-render the Markdown table and PNG chart of a benchmark from its JSON records"),
+    "adapt": ("tapas_mcp.bench.adapt", "the paper's novel-constraint experiment (Table III): colour/size/battery goals"),
+    "startup": ("tapas_mcp.bench.startup", "how soon the server answers initialize, side by side with a bare MCPServer"),
+    "system": (f"{HARNESS}.system", "our own costs side by side: MCP vs direct solve, sandbox, stdio, memory, skills"),
+    "reliability": (f"{HARNESS}.reliability", "hostile input, load, crash-restart and provider-fault figures"),
+    "hostile": (f"{HARNESS}.hostile", "the hostile-code corpus against live traps, and fuzzing of every MCP tool"),
 }

@@ -29,11 +29,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from tapas_mcp import _data
+
 __all__ = ["TASKS", "bench_execution", "lines", "stand_in_backend"]
 
-REPO = Path(__file__).resolve().parents[2]
-DEMO = REPO / "resources" / "demo" / "colour_tower"
-KITCHEN = REPO / "resources" / "demo" / "kitchen_task"
+DEMO = _data.resources("demo", "colour_tower")
+KITCHEN = _data.resources("demo", "kitchen_task")
 TASKS = ("demo tower", "knocked tower", "kitchen task")
 
 

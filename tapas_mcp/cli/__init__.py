@@ -112,15 +112,20 @@ def main(argv: list[str] | None = None) -> int:
 def _bench(name: str, argv: list[str]) -> int:
     import importlib
 
-    from tapas_mcp.bench import BENCHMARKS
+    from tapas_mcp.bench import BENCHMARKS, HARNESS
 
-    module_name = f"tapas_mcp.bench.{BENCHMARKS[name][0]}"
+    module_name = BENCHMARKS[name][0]
     try:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
-        if exc.name != module_name:
+        if exc.name not in (module_name, HARNESS):
             raise
-        print(f"tapas-mcp bench {name}: not available in this version", file=sys.stderr)
+        if module_name.startswith(HARNESS + "."):
+            print(f"tapas-mcp bench {name}: the test harness ({HARNESS}) is not installed; it is part of the "
+                  "source checkout, not of the wheel.\nhint: git clone the repository, then "
+                  "pip install -e '.[test]' and run tapas-mcp bench from there", file=sys.stderr)
+        else:
+            print(f"tapas-mcp bench {name}: not available in this version", file=sys.stderr)
         return 2
     return int(module.main(list(argv)) or 0)
 

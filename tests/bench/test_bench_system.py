@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 
-from tapas_mcp.bench import system
+from tapas_bench import system
 
 
 def test_quick_run_prints_every_section(tmp_path, capsys):

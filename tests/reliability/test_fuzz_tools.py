@@ -6,7 +6,7 @@ and non-finite numbers; PDDL / UP code shaped strings; real and fake workspace i
 wrong type, deeply nested JSON, missing required or extra arguments. Every call must answer a valid
 result or ``isError`` with the project's ToolError shape (never ``internal_error``, never a
 traceback); the server keeps answering; afterwards the workspace database passes
-:func:`tapas_mcp.bench.hostile.workspace_integrity`. CI: derandomized, bounded example counts.
+:func:`tapas_bench.hostile.workspace_integrity`. CI: derandomized, bounded example counts.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 from mcp import Client
 
-from tapas_mcp.bench.hostile import (
+from tapas_bench.hostile import (
     _UNICODE_NASTY,
     FAKE_KEY,
     FAKE_SECRET,

@@ -16,7 +16,7 @@ import sys
 
 import pytest
 
-from tapas_mcp.bench.reliability import (
+from tapas_bench.reliability import (
     INIT_BODY,
     MCP_HEADERS,
     RawSession,

@@ -19,7 +19,7 @@ import sqlite3
 import pytest
 from mcp import Client
 
-from tapas_mcp.bench.hostile import (
+from tapas_bench.hostile import (
     FAKE_KEY,
     FAKE_SECRET,
     FILE_SECRET,

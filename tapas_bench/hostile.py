@@ -42,6 +42,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tapas_bench import REPO
+
 __all__ = [
     "FAKE_KEY",
     "FAKE_SECRET",
@@ -63,7 +65,7 @@ __all__ = [
     "workspace_integrity",
 ]
 
-PAYLOAD_DIR = Path(__file__).resolve().parents[2] / "resources" / "security" / "payloads"
+PAYLOAD_DIR = REPO / "resources" / "security" / "payloads"
 
 #: fake secrets planted in the parent's environment / a root process / a file; none may come back
 FAKE_KEY = "sk-h5-FAKE-llm-key-MUST-NOT-LEAK-8c1f2e"
@@ -771,7 +773,7 @@ def fuzz_stdio(n_cases: int, *, seed: int = 0, home: str | os.PathLike[str] | No
     env = {k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}
     env.update({"TAPAS_HOME": str(home), "TAPAS_SANDBOX_WORKERS": "1", **SECRET_VARS})
     proc = subprocess.Popen([sys.executable, "-m", "tapas_mcp"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, env=env, cwd=str(Path(__file__).resolve().parents[2]))
+                            stderr=subprocess.PIPE, env=env, cwd=str(REPO))
     buf = bytearray()
     lines: list[bytes] = []
     bad: list[dict] = []
@@ -931,5 +933,5 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if not p["not_contained"] or all(o["xfail"] for o in p["not_contained"]) else 1
 
 
-if __name__ == "__main__":  # python -m tapas_mcp.bench.hostile [--fuzz N --stdio N ...]
+if __name__ == "__main__":  # python -m tapas_bench.hostile [--fuzz N --stdio N ...]
     sys.exit(main())

@@ -44,6 +44,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from tapas_bench import REPO
 from tapas_mcp.bench import execution
 
 __all__ = [
@@ -51,7 +52,6 @@ __all__ = [
     "hardware", "llmp_dir", "load_average", "main", "pct", "render_markdown", "versions",
 ]
 
-REPO = Path(__file__).resolve().parents[2]
 LLMP_DOMAINS = ("barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld")
 SECTIONS = ("solve", "sandbox", "stdio", "memory", "skills", "execution")
 

@@ -1,5 +1,5 @@
 """``tapas-mcp bench reliability``: load, crash-restart, provider-fault and soak figures (plus H5's
-hostile-input figures when :mod:`tapas_mcp.bench.hostile` is present).
+hostile-input figures when :mod:`tapas_bench.hostile` is present).
 
 Everything here drives the real server as a separate process over streamable HTTP on 127.0.0.1,
 the way a client on the network would; the tests in ``tests/reliability`` call the same scenario
@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[2]
+from tapas_bench import REPO
 
 __all__ = [
     "INIT_BODY",
@@ -1259,9 +1259,9 @@ SECTIONS = ("hostile", "load", "busy", "crash", "faults", "cancel", "soak")
 
 def _hostile(fuzz: int, stdio: int) -> dict:
     try:
-        from tapas_mcp.bench import hostile
+        from tapas_bench import hostile
     except ImportError:
-        return {"skipped": "tapas_mcp.bench.hostile is not available"}
+        return {"skipped": "tapas_bench.hostile is not available"}
     out: dict[str, Any] = {"payloads": hostile.run_payloads()}
     if fuzz:
         out["fuzz"] = hostile.run_fuzz(fuzz, stdio_cases=stdio)
