@@ -12,9 +12,11 @@ Ops: ping, reset, skill, state, facts, render, skills, disturb (and, with --debu
 from __future__ import annotations
 
 import base64
+import importlib
 import json
 import os
 import sys
+import tempfile
 import time
 import traceback
 
@@ -33,18 +35,37 @@ def _protocol_stream():
     return os.fdopen(proto_fd, "w", buffering=1, encoding="utf-8")
 
 
+def _import_world(mod_name: str):
+    """Import a world module without pybullet's ``pybullet build time: ...`` line (C, fd 2, on import).
+
+    Everything else written to fd 2 meanwhile is passed on.
+    """
+    with tempfile.TemporaryFile() as captured:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        os.dup2(captured.fileno(), 2)
+        try:
+            return importlib.import_module(mod_name)
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            captured.seek(0)
+            rest = [line for line in captured.read().decode("utf-8", "replace").splitlines(keepends=True)
+                    if not line.startswith("pybullet build time:")]
+            sys.stderr.write("".join(rest))
+
+
 def main(argv: list[str] | None = None) -> int:
     out = _protocol_stream()
     argv = sys.argv[1:] if argv is None else argv
     name = argv[0] if argv else "tabletop"
     gui = "--gui" in argv
     debug_ops = "--debug-ops" in argv  # the manager's debug_ops (tests), never a user setting
-    import importlib
-
     from tapas_mcp.world.skills import SkillFailure
 
     mod_name, cls_name = WORLD_CLASSES[name]
-    cls = getattr(importlib.import_module(mod_name), cls_name)
+    cls = getattr(_import_world(mod_name), cls_name)
     world = cls(gui=gui)
     world.reset(None, 0)
 
