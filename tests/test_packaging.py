@@ -73,7 +73,8 @@ def test_wheel_carries_resources_and_skills_byte_for_byte(wheel):
     expected = _shipped_sources()
     assert len(expected) > 50  # prompts, examples, corpus, embeddings, demo, benchmark data, skills
     missing = sorted(set(expected) - names)
-    assert not missing, f"not in the wheel: {missing[:20]}"
+    assert not missing, (f"not in the wheel: {missing[:20]}; map its resources/ directory in pyproject.toml "
+                         "[tool.hatch.build.targets.wheel.force-include] (or list it in HARNESS_ONLY here)")
     changed = [n for n, src in expected.items() if _digest(wheel.read(n)) != _digest(src.read_bytes())]
     assert not changed, changed
     data_in_wheel = {n for n in names if n.startswith(("tapas_mcp/resources/", "tapas_mcp/skills/"))}

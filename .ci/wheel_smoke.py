@@ -1,0 +1,207 @@
+"""CI: the product as a user installs it. Builds the wheel, installs it into a fresh venv outside the
+source tree and runs it from an unrelated folder (no checkout on its path):
+
+* ``tapas-mcp demo`` (client-authored model, numeric planner, the tabletop world) and no pybullet banner;
+* ``tapas-mcp bench adapt --check-data`` (benchmark data inside the wheel), and ``bench llmp`` with
+  scripted replies plus ``bench report`` when ``../shared/benchmarks/llmp`` is beside the checkout;
+* ``tapas-mcp index`` (the debugger's corpus and shipped vectors);
+* over MCP stdio against the installed server: ``store_memory`` / ``recall_memory`` (offline embeddings,
+  tokenizer from the wheel), the kitchen world (``reset_world``, ``execute_skill``), the example
+  resource, and LLM mode (``generate_domain`` from a description: prompts from the wheel) against a
+  local fake OpenAI-compatible provider whose replies are scripted (wiring, not capability);
+* ``tapas-mcp bench system`` says that the harness is not installed.
+
+Run by ``.ci/run`` with the checkout's interpreter: ``python .ci/wheel_smoke.py [--keep DIR]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+FAILURES: list[str] = []
+
+
+def check(ok: bool, what: str, detail: str = "") -> None:
+    print(f"wheel-smoke: {'PASS' if ok else 'FAIL'} {what}" + (f" ({detail})" if detail and not ok else ""), flush=True)
+    if not ok:
+        FAILURES.append(what)
+
+
+def run(cmd: list[str], *, cwd: Path, env: dict[str, str], timeout: float) -> subprocess.CompletedProcess:
+    t = time.perf_counter()
+    out = subprocess.run(cmd, cwd=str(cwd), env=env, capture_output=True, text=True, timeout=timeout)
+    shown = " ".join(Path(c).name if i == 0 else c for i, c in enumerate(cmd))
+    print(f"wheel-smoke: {shown[:160]} -> rc {out.returncode} in {time.perf_counter() - t:.1f} s", flush=True)
+    return out
+
+
+def user_env(home: Path) -> dict[str, str]:
+    """The environment of a user who installed the wheel: no TAPAS_* settings, no PYTHONPATH."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("TAPAS_", "PYTHON", "VIRTUAL_ENV"))}
+    env["TAPAS_HOME"] = str(home)
+    return env
+
+
+def build_and_install(root: Path, reuse: Path | None = None) -> Path:
+    dist, venv = root / "dist", reuse or root / "venv"
+    out = run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(dist), str(REPO)], cwd=root,
+              env=dict(os.environ), timeout=900)
+    if out.returncode:
+        sys.exit(f"wheel-smoke: building the wheel failed:\n{out.stderr[-4000:]}")
+    (wheel,) = dist.glob("tapas_mcp-*.whl")
+    if reuse:  # a venv from an earlier run: only the wheel is replaced (dependencies as they are)
+        cmd = [str(venv / "bin" / "pip"), "install", "-q", "--force-reinstall", "--no-deps", str(wheel)]
+    else:
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+        cmd = [str(venv / "bin" / "pip"), "install", "-q", str(wheel)]
+    out = run(cmd, cwd=root, env=user_env(root), timeout=2400)
+    if out.returncode:
+        sys.exit(f"wheel-smoke: installing the wheel failed:\n{out.stderr[-4000:]}")
+    return venv
+
+
+def check_layout(venv: Path, work: Path, env: dict[str, str]) -> None:
+    code = ("import json, importlib.util as u; from tapas_mcp import _data; print(json.dumps({"
+            "'resources': str(_data.resources()), 'skills': str(_data.skills()), 'checkout': str(_data.checkout_root()), "
+            "'harness': bool(u.find_spec('tapas_bench')), 'tests': bool(u.find_spec('tests'))}))")
+    out = run([str(venv / "bin" / "python"), "-c", code], cwd=work, env=env, timeout=120)
+    info = json.loads(out.stdout or "{}")
+    inside = str(venv.resolve())
+    check(info.get("resources", "").startswith(inside) and info.get("skills", "").startswith(inside),
+          "the installed package reads its data from inside the venv", json.dumps(info))
+    check(info.get("checkout") == "None" and not info.get("harness") and not info.get("tests"),
+          "no checkout, harness or tests reachable from the installed package", json.dumps(info))
+
+
+def check_cli(venv: Path, work: Path, env: dict[str, str]) -> None:
+    exe = str(venv / "bin" / "tapas-mcp")
+    out = run([exe, "demo"], cwd=work, env=env, timeout=900)
+    check(out.returncode == 0 and "valid plan, executed in the tabletop world (success)" in out.stdout,
+          "tapas-mcp demo", out.stdout[-1500:] + out.stderr[-1500:])
+    check("pybullet build time" not in out.stderr + out.stdout, "the demo prints no pybullet banner")
+    out = run([exe, "bench", "adapt", "--check-data"], cwd=work, env=env, timeout=900)
+    check(out.returncode == 0, "tapas-mcp bench adapt --check-data", out.stdout[-1500:] + out.stderr[-1500:])
+    llmp = REPO.parent / "shared" / "benchmarks" / "llmp"  # CI copies it beside the clone; not in the wheel
+    if llmp.is_dir():
+        benv, gt, runs = {**env, "TAPAS_LLMP_DATA": str(llmp)}, work / "gt.json", work / "llmp-smoke"
+        sel = ["--domains", "blocksworld", "--problems", "1"]
+        ok = run([exe, "bench", "llmp", *sel, "--write-gt-script", str(gt)], cwd=work, env=benv, timeout=600)
+        out = run([exe, "bench", "llmp", *sel, "--scripted", str(gt), "--out", str(runs)], cwd=work, env=benv,
+                  timeout=900) if ok.returncode == 0 else ok
+        check(out.returncode == 0, "tapas-mcp bench llmp (scripted replies: mechanics only)", out.stderr[-1500:])
+        out = run([exe, "bench", "report", "--in", str(runs), "--out", str(work / "report")], cwd=work, env=env,
+                  timeout=300)
+        check(out.returncode == 0 and "(paper)" in out.stdout, "tapas-mcp bench report (paper columns from the wheel)",
+              out.stdout[-800:] + out.stderr[-800:])
+    else:
+        print(f"wheel-smoke: skipped bench llmp/report: no LLM+P data at {llmp}", flush=True)
+    out = run([exe, "index"], cwd=work, env=env, timeout=600)
+    check(out.returncode == 0, "tapas-mcp index", out.stderr[-1500:])
+    out = run([exe, "bench", "system", "--help"], cwd=work, env=env, timeout=120)
+    check(out.returncode == 2 and "test harness (tapas_bench) is not installed" in out.stderr,
+          "tapas-mcp bench system names the missing harness", out.stderr[-1500:])
+
+
+def _fake_provider():
+    sys.path.insert(0, str(REPO))
+    from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN
+    from tests.llm import llm_fakes as fk
+
+    def reply(rec):
+        msgs = (rec.body or {}).get("messages") or []
+        system = msgs[0].get("content") or "" if msgs and msgs[0].get("role") == "system" else ""
+        if "**Critic**" in system:
+            return fk.openai_text('{"score": 0.9, "feedback": "complete and coherent"}')
+        return fk.openai_text("Here is the domain.\n```python\n" + BLOCKSWORLD_DOMAIN + "\n```\n")
+
+    fake = fk.FakeServer()
+    fake.queue(*[reply] * 40)
+    return fake, fk.SECRET
+
+
+async def _mcp_session(venv: Path, work: Path, env: dict[str, str]) -> None:
+    from mcp import Client, StdioServerParameters
+
+    def data(res) -> dict:
+        sc = getattr(res, "structured_content", None)
+        return sc if sc is not None else {"text": "".join(getattr(c, "text", "") for c in res.content)}
+
+    fake, key = _fake_provider()
+    env = {**env, "TAPAS_LLM_PROVIDER": "openai", "TAPAS_LLM_BASE_URL": fake.url + "/v1", "TAPAS_LLM_MODEL": "m1",
+           "TAPAS_LLM_API_KEY": key, "TAPAS_LLM_MAX_RETRIES": "0"}
+    params = StdioServerParameters(command=str(venv / "bin" / "tapas-mcp"), args=["serve"], env=env, cwd=str(work))
+    try:
+        async with Client(params, read_timeout_seconds=600) as client:
+            res = await client.call_tool("store_memory", {
+                "summary": "for problems involving the fridge, close the fridge afterwards"})
+            check(not res.is_error and data(res).get("count") == 1, "store_memory", json.dumps(data(res))[:800])
+            res = await client.call_tool("recall_memory", {
+                "query": "When the task uses the refrigerator, shut its door at the end"})
+            hits = data(res).get("memories") or []
+            check(not res.is_error and data(res).get("retrieved") == 1
+                  and "fridge" in ((hits[0].get("entry") or {}).get("summary") or ""),
+                  "recall_memory finds it by meaning", json.dumps(data(res))[:800])
+            res = await client.call_tool("reset_world", {"world": "kitchen"})
+            check(not res.is_error, "kitchen: reset_world", json.dumps(data(res))[:800])
+            for skill, args in (("walk_to", {"target": "fridge"}), ("open", {"container": "fridge"})):
+                res = await client.call_tool("execute_skill", {"world": "kitchen", "skill": skill, "args": args})
+                check(not res.is_error and data(res).get("success") is True, f"kitchen: execute_skill {skill}",
+                      json.dumps(data(res))[:800])
+            check("(is_open fridge)" in (data(res).get("facts") or []), "kitchen: the fridge is open",
+                  json.dumps(data(res))[:800])
+            res = await client.call_tool("list_skills", {"world": "tabletop"})
+            check(not res.is_error and len(data(res).get("skills") or []) >= 4, "tabletop: list_skills")
+            example = await client.read_resource("tapas://examples/domain.py")
+            check("Problem(" in "".join(getattr(c, "text", "") for c in example.contents), "resource tapas://examples/domain.py")
+            res = await client.call_tool("generate_domain", {
+                "description": "Blocks on a table and a robot hand that picks up, puts down, stacks and unstacks."})
+            d = data(res)
+            check(not res.is_error and d.get("accepted") is True and len(fake.requests) >= 2,
+                  "LLM mode: generate_domain from a description (fake provider, prompts from the wheel)",
+                  json.dumps(d)[:1500])
+            system = ((fake.requests[0].body or {}).get("messages") or [{}])[0].get("content", "") if fake.requests else ""
+            check("Domain Generator" in system, "LLM mode: the agent's system prompt came from the wheel", system[:300])
+    finally:
+        fake.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--keep", default=None, help="work in this directory and keep it (default: a temp dir, removed)")
+    ap.add_argument("--reuse-venv", default=None, metavar="DIR",
+                    help="development only: reinstall the wheel into this venv instead of a fresh one")
+    args = ap.parse_args(argv)
+    root = Path(args.keep or tempfile.mkdtemp(prefix="tapas-wheel-smoke-")).resolve()
+    if root == REPO or REPO in root.parents:
+        sys.exit("wheel-smoke: the work directory must be outside the source tree")
+    root.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    try:
+        venv = build_and_install(root, Path(args.reuse_venv).resolve() if args.reuse_venv else None)
+        work = root / "elsewhere"
+        work.mkdir(exist_ok=True)
+        env = user_env(root / "home")
+        check_layout(venv, work, env)
+        check_cli(venv, work, env)
+        import anyio
+
+        anyio.run(_mcp_session, venv, work, env)
+    finally:
+        if not args.keep:
+            shutil.rmtree(root, ignore_errors=True)
+    print(f"wheel-smoke: {'FAILED: ' + ', '.join(FAILURES) if FAILURES else 'all checks passed'} "
+          f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    return 1 if FAILURES else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
