@@ -226,7 +226,7 @@ class Generator:
         scores: list[float] = []
         feedback = None
         fix_rounds = 0
-        code: str | None = None
+        best: tuple[float, str, str] | None = None  # (σ, code, feedback) of the best valid answer so far
         status = "accepted"
         note = None
         for iteration in range(1, opts.max_iterations + 1):
@@ -234,15 +234,22 @@ class Generator:
             fix_rounds += fixes
             if not build.ok:
                 await self.s.progress(f"{self.agent}: no valid code after {opts.max_fix_attempts} fix rounds")
-                return StageOutcome(stage=self.stage, agent=self.agent, status="invalid", version=self.s.version(self.stage),
-                                    critic_scores=scores, iterations=iteration, fix_rounds=fix_rounds,
-                                    issues=build.issues[:10],
-                                    note=f"the {self.agent} did not produce code that passes the checks; "
-                                         "nothing was committed"), None
+                if best is None:
+                    return StageOutcome(stage=self.stage, agent=self.agent, status="invalid",
+                                        version=self.s.version(self.stage), critic_scores=scores,
+                                        iterations=iteration, fix_rounds=fix_rounds, issues=build.issues[:10],
+                                        note=f"the {self.agent} did not produce code that passes the checks; "
+                                             "nothing was committed"), None
+                status = "accepted_below_threshold"
+                note = (f"the revision of iteration {iteration} did not pass the checks: proceeding with the best "
+                        f"valid answer (critic σ={best[0]:.2f} < τ={opts.tau:g})")
+                self.s.note(f"{self.agent}: {note}")
+                break
             verdict = await self.critic.review(author=self.agent, stage=self.stage, task=task, code=code,
                                                context=self.context_text())
             scores.append(verdict.score)
-            feedback = verdict.feedback
+            if best is None or verdict.score >= best[0]:
+                best = (verdict.score, code, verdict.feedback)
             ok = verdict.score >= opts.tau
             await self.s.progress(f"{self.agent}: iteration {iteration}/{opts.max_iterations}, critic σ="
                                   f"{verdict.score:.2f} (τ={opts.tau:g}){' accepted' if ok else ''}")
@@ -251,12 +258,14 @@ class Generator:
             if iteration == opts.max_iterations:
                 status = "accepted_below_threshold"
                 note = (f"iteration limit {opts.max_iterations} reached with critic σ={verdict.score:.2f} < "
-                        f"τ={opts.tau:g}: proceeding with the latest valid answer")
+                        f"τ={opts.tau:g}: proceeding with the best valid answer (σ={best[0]:.2f})")
                 self.s.note(f"{self.agent}: {note}")
                 break
             messages.append(Message.user(
                 f"A critic reviewed your code: score σ={verdict.score:.2f}, below the threshold τ={opts.tau:g}.\n"
                 f"Feedback: {verdict.feedback}\nRevise the {self.stage} part and reply with the complete code."))
+        assert best is not None
+        _, code, feedback = best
         from tapas_mcp.ops.authoring import submit_stage
 
         res = await submit_stage(self.s.rt, self.stage, code, workspace=self.s.workspace,

@@ -38,8 +38,8 @@ def retriever_for(rt: Runtime):
         return _RETRIEVERS[key]
 
 
-async def _diagnose(rt: Runtime, ws: str):
-    """(failure or None, last SolveResult or None)."""
+async def _diagnose(rt: Runtime, ws: str, planner: str, timeout_s: float | None):
+    """(failure or None, last SolveResult or None), solving with ``planner`` and ``timeout_s``."""
     from tapas_mcp.agents.debugger import Failure
 
     parts = current_parts(rt, ws)
@@ -49,7 +49,8 @@ async def _diagnose(rt: Runtime, ws: str):
         return Failure.from_build(build), None
     if not all(s in parts for s in api.STAGES):
         return None, None
-    result = await api.solve_pddl(rt.pool, rt.settings, build.domain_pddl or "", build.problem_pddl or "")
+    result = await api.solve_pddl(rt.pool, rt.settings, build.domain_pddl or "", build.problem_pddl or "",
+                                  planner=planner, timeout_s=timeout_s)
     if result.status == "solved" and result.validation is not None and result.validation.valid:
         return None, result
     unreachable = None
@@ -59,7 +60,9 @@ async def _diagnose(rt: Runtime, ws: str):
     return Failure.from_solve(result, unreachable=unreachable), result
 
 
-async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, services=None) -> DebugResult:
+async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, services=None,
+                          planner: str = "auto", timeout_s: float | None = None) -> DebugResult:
+    """Debug rounds on ``workspace``; every diagnosis solves with ``planner`` and ``timeout_s``."""
     from tapas_mcp.agents.debugger import describe_failure, propose_fix
     from tapas_mcp.ops.llm_ops import services_for
 
@@ -75,7 +78,7 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
     before = services.meter.snapshot()
     retriever = await anyio.to_thread.run_sync(retriever_for, rt)
     rounds: list[DebugRound] = []
-    failure, result = await _diagnose(rt, workspace)
+    failure, result = await _diagnose(rt, workspace, planner, timeout_s)
     if failure is None:
         return DebugResult(workspace=workspace, outcome="already_ok", solve=result,
                            elapsed_s=time.perf_counter() - started)
@@ -99,7 +102,7 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
 
             failure = Failure(issues=sub.issues)
             continue
-        failure, result = await _diagnose(rt, workspace)
+        failure, result = await _diagnose(rt, workspace, planner, timeout_s)
         if failure is None:
             break
     return DebugResult(
@@ -122,12 +125,13 @@ async def solve_with_debug(rt: Runtime, *, workspace: str | None, services=None,
     services = services or services_for(rt)
     can_debug = (workspace is not None and solve_args.get("domain_pddl") is None and services.configured
                  and "domain" in current_parts(rt, workspace))
+    limits = {"planner": solve_args.get("planner", "auto"), "timeout_s": solve_args.get("timeout_s")}
     try:
         out = await planning_ops.solve(rt, workspace=workspace, **solve_args)
     except InvalidInput:
         if not can_debug:
             raise
-        dbg = await debug_workspace(rt, workspace, services=services)
+        dbg = await debug_workspace(rt, workspace, services=services, **limits)
         if dbg.solve is None:
             raise
         versions = rt.store.current_versions(workspace)
@@ -140,7 +144,7 @@ async def solve_with_debug(rt: Runtime, *, workspace: str | None, services=None,
                                                and res.validation.valid is False)
     if not (can_debug and out.source == "code" and failed):
         return out
-    dbg = await debug_workspace(rt, workspace, services=services)
+    dbg = await debug_workspace(rt, workspace, services=services, **limits)
     if dbg.outcome == "fixed" and dbg.solve is not None:
         versions = rt.store.current_versions(workspace)
         src = {s: versions[s] for s in api.STAGES}

@@ -96,3 +96,29 @@ async def test_solve_invokes_the_debugger_on_a_modelling_failure_unless_told_not
         assert len(requests) == 1
         plan = (await client.read_resource(f"tapas://workspaces/{ws}/plan")).contents[0].text
         assert "status: solved" in plan
+
+
+async def test_the_debugger_diagnoses_with_the_requested_planner_and_limits(server, monkeypatch):
+    from tapas_mcp.planning import api
+
+    domain = (EXAMPLES / "domain.py").read_text()
+    requests: list[LLMRequest] = []
+    tools_agents.register(server, {"llm_backend_factory": lambda agent: _fixer(requests)})
+    real = api.solve_pddl
+    asked: list[tuple[str, float | None]] = []
+
+    async def recording(pool, settings, domain, problem, planner="auto", timeout_s=None, **kw):
+        asked.append((planner, timeout_s))
+        return await real(pool, settings, domain, problem, planner=planner, timeout_s=timeout_s, **kw)
+
+    monkeypatch.setattr(api, "solve_pddl", recording)
+    async with Client(server) as client:
+        ws = data(await client.call_tool("generate_domain", {"code": domain.replace(BROKEN_LINE, "")}))["workspace"]
+        for stage, tool in (("initial_state", "generate_initial_state"), ("goal", "generate_goal")):
+            assert data(await client.call_tool(tool, {"workspace": ws,
+                                                      "code": (EXAMPLES / f"{stage}.py").read_text()}))["accepted"]
+        out = data(await client.call_tool("solve", {"workspace": ws, "planner": "fast-downward-opt",
+                                                    "timeout_s": 17}))
+    assert out["debug"]["outcome"] == "fixed" and out["result"]["status"] == "solved", out
+    assert len(asked) >= 3 and set(asked) == {("fast-downward-opt", 17)}  # solve, diagnosis, re-diagnosis
+    assert "fast-downward-opt" in out["result"]["planner"]
