@@ -69,6 +69,19 @@ class AgentMemory(BaseModel):
         lines = [f"- {self.questions.get(k, k)} -> {v!r}  (answer id `{k}`)" for k, v in self.facts.items()]
         return "Facts the user gave (use them; do not ask again):\n" + "\n".join(lines)
 
+    def rebase(self, base: "AgentMemory", theirs: "AgentMemory") -> "AgentMemory":
+        """This call's changes since ``base`` applied on top of ``theirs`` (a concurrent writer's)."""
+        merged = theirs.model_copy(deep=True)
+        for name in ("descriptions", "facts", "questions"):
+            old = getattr(base, name)
+            getattr(merged, name).update({k: v for k, v in getattr(self, name).items()
+                                          if k not in old or old[k] != v})
+        merged.events += [e for e in self.events if e not in base.events]
+        del merged.events[:-MAX_EVENTS]
+        if self.pending != base.pending:
+            merged.pending = self.pending
+        return merged
+
     def recent_text(self, n: int = 12) -> str:
         if not self.events:
             return ""

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import time
 
-from tapas_mcp.errors import InvalidInput
+from tapas_mcp.errors import Conflict, InvalidInput
 from tapas_mcp.ops.models import AuthoringResult, DownstreamCheck
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
 from tapas_mcp.results import CodePart, Stage
 
-__all__ = ["submit_stage", "current_parts"]
+__all__ = ["submit_stage", "current_parts", "snapshot"]
 
 _NEXT = {
     "domain": "write the initial state (objects and initial values) with generate_initial_state",
@@ -28,13 +28,19 @@ _NEXT = {
 }
 
 
+def snapshot(rt: Runtime, workspace: str) -> tuple[dict[str, CodePart], dict[str, int]]:
+    """The current code parts and their versions, read in one transaction."""
+    cur = rt.store.current(workspace)
+    parts = {s: CodePart(stage=s, code=cur[s].text) for s in api.STAGES if s in cur}
+    return parts, {s: cur[s].version for s in parts}
+
+
 def current_parts(rt: Runtime, workspace: str) -> dict[str, CodePart]:
-    parts: dict[str, CodePart] = {}
-    for stage in api.STAGES:
-        art = rt.store.artifact(workspace, stage)
-        if art is not None:
-            parts[stage] = CodePart(stage=stage, code=art.text)
-    return parts
+    return snapshot(rt, workspace)[0]
+
+
+#: rebuilds when an upstream stage changed between the build and the commit
+MAX_COMMIT_ATTEMPTS = 3
 
 
 async def submit_stage(
@@ -48,6 +54,12 @@ async def submit_stage(
     base_version: int | None = None,
     title: str | None = None,
 ) -> AuthoringResult:
+    """Check ``code`` against the current upstream stages and commit it (see the module docstring).
+
+    The commit is conditional on the upstream versions the build used; when one moved meanwhile
+    (a concurrent commit) the code is rebuilt against the new upstream, up to
+    ``MAX_COMMIT_ATTEMPTS`` times, then a ``conflict`` error is raised.
+    """
     if stage not in api.STAGES:
         raise InvalidInput(f"unknown stage {stage!r}", hint="one of: domain, initial_state, goal")
     if not isinstance(code, str) or not code.strip():
@@ -67,22 +79,31 @@ async def submit_stage(
         )
     info, created = rt.store.ensure(workspace, title)
     ws = info.id
-    parts[stage] = CodePart(stage=stage, code=code)
-    ordered = [parts[s] for s in api.STAGES if s in parts]
-    build = await api.build_model(rt.pool, rt.settings, ordered, stage)
-    if not build.ok:
-        return AuthoringResult(
-            workspace=ws, created_workspace=created, stage=stage, mode="client_code", accepted=False,
-            version=(cur.version if (cur := rt.store.artifact(ws, stage)) else None),
-            issues=build.issues, sandbox=build.sandbox, elapsed_s=time.perf_counter() - started,
-            next_step=f"fix the issues and submit the {stage} code again",
-        )
-    art = rt.store.commit(
-        ws, stage, code, author=author, reason=reason or f"{stage} code submitted by the client",
-        base_version=base_version,
-    )
-    versions = rt.store.current_versions(ws)
-    rt.store.record_build(ws, build.model_dump(mode="json"), {s: versions[s] for s in api.STAGES[: idx + 1] if s in versions})
+    for attempt in range(1, MAX_COMMIT_ATTEMPTS + 1):
+        parts, versions = snapshot(rt, ws)  # code and versions of one moment
+        parts[stage] = CodePart(stage=stage, code=code)
+        ordered = [parts[s] for s in api.STAGES if s in parts]
+        build = await api.build_model(rt.pool, rt.settings, ordered, stage)
+        if not build.ok:
+            return AuthoringResult(
+                workspace=ws, created_workspace=created, stage=stage, mode="client_code", accepted=False,
+                version=versions.get(stage), issues=build.issues, sandbox=build.sandbox,
+                elapsed_s=time.perf_counter() - started,
+                next_step=f"fix the issues and submit the {stage} code again",
+            )
+        upstream = {s: versions[s] for s in api.STAGES[:idx]}
+        try:
+            art = rt.store.commit(ws, stage, code, author=author,
+                                  reason=reason or f"{stage} code submitted by the client",
+                                  base_version=base_version, requires=upstream)
+        except Conflict as exc:
+            if "requires" not in (exc.details or {}) or attempt == MAX_COMMIT_ATTEMPTS:
+                raise
+            continue  # an upstream stage changed while we built: rebuild against it
+        break
+    versions = {**versions, stage: art.version}
+    built = {s: versions[s] for s in api.STAGES[: idx + 1]}
+    rt.store.record_build(ws, build.model_dump(mode="json"), built)
     downstream: list[DownstreamCheck] = []
     last_ok = build
     for later in api.STAGES[idx + 1 :]:
@@ -93,8 +114,8 @@ async def submit_stage(
         if not later_build.ok:
             break
         last_ok = later_build
-        rt.store.record_build(ws, later_build.model_dump(mode="json"),
-                              {s: versions[s] for s in api.STAGES if s in versions})
+        built[later] = versions[later]
+        rt.store.record_build(ws, later_build.model_dump(mode="json"), dict(built))
     failing = next((d for d in downstream if not d.ok), None)
     if failing is not None:
         next_step = f"the {failing.stage} code no longer fits this {stage}: fix it with generate_{failing.stage}"

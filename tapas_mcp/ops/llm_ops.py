@@ -30,7 +30,7 @@ from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot, configured, load_llm_config
 from tapas_mcp.llm import make_backend, not_configured_error
 from tapas_mcp.ops.models import AuthoringResult, _Out
-from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.ops.runtime import Runtime, update_state
 from tapas_mcp.planning import api
 from tapas_mcp.results import SolveResult
 
@@ -207,10 +207,15 @@ def load_memory(rt: Runtime, ws: str) -> AgentMemory:
     return AgentMemory.model_validate(raw) if isinstance(raw, dict) else AgentMemory()
 
 
-def _save_memory(rt: Runtime, ws: str, memory: AgentMemory) -> None:
-    state = dict(rt.store.get_state(ws).state)
-    state[STATE_KEY] = memory.model_dump(mode="json")
-    rt.store.set_state(ws, state)
+def _save_memory(rt: Runtime, ws: str, memory: AgentMemory, base: AgentMemory) -> None:
+    """Write ``memory`` (loaded as ``base``) under the state's version: a concurrent writer's
+    changes to the other keys are kept, and its changes to the agents' memory are merged."""
+
+    def change(raw: Any) -> dict[str, Any]:
+        theirs = AgentMemory.model_validate(raw) if isinstance(raw, dict) else AgentMemory()
+        return (memory if theirs == base else memory.rebase(base, theirs)).model_dump(mode="json")
+
+    update_state(rt.store, ws, STATE_KEY, change)
 
 
 def _resources(ws: str) -> list[str]:
@@ -248,7 +253,9 @@ class _Call:
                                                  self.call_meter, agent=agent)
             return backends[agent]
 
-        self.session = AgentSession(rt, ws, backend_for, self.services.options, memory=load_memory(rt, ws),
+        memory = load_memory(rt, ws)
+        self.base_memory = memory.model_copy(deep=True)
+        self.session = AgentSession(rt, ws, backend_for, self.services.options, memory=memory,
                                     progress=progress, elicit=elicit)
         self.pending: PendingInput | None = None
 
@@ -282,7 +289,7 @@ class _Call:
 
     def finish(self, exc: BaseException | None = None) -> None:
         try:
-            _save_memory(self.rt, self.ws, self.session.memory)
+            _save_memory(self.rt, self.ws, self.session.memory, self.base_memory)
         except TapasError:
             pass
         if isinstance(exc, TapasError):

@@ -7,7 +7,7 @@ import time
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.errors import InvalidInput, NotFound
-from tapas_mcp.ops.authoring import current_parts
+from tapas_mcp.ops.authoring import snapshot
 from tapas_mcp.ops.models import PDDLLoadResult, SolveOutcome, ValidateOutcome, WorkspaceView
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
@@ -74,14 +74,13 @@ async def load_pddl(rt: Runtime, domain: str, problem: str | None = None, *, wor
 
 
 async def _code_model(rt: Runtime, ws: str) -> tuple[ModelBuild, dict[str, int]]:
-    parts = current_parts(rt, ws)
+    parts, versions = snapshot(rt, ws)  # code and versions of one moment
     missing = [s for s in api.STAGES if s not in parts]
     if missing:
         raise NotFound(
             f"workspace {ws} has no {missing[0]} code yet",
             hint=f"submit it with generate_{missing[0]}, or solve PDDL text directly",
         )
-    versions = rt.store.current_versions(ws)
     src = {s: versions[s] for s in api.STAGES}
     latest = rt.store.latest_build(ws)
     if latest is not None and latest.sources == src and latest.build.get("stage") == "goal" and latest.build.get("ok"):

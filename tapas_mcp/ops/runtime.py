@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import anyio
 
 from tapas_mcp.config import Settings, load_settings
-from tapas_mcp.errors import Busy
+from tapas_mcp.errors import Busy, Conflict
 
-__all__ = ["Runtime"]
+__all__ = ["Runtime", "update_state"]
 
 log = logging.getLogger(__name__)
 
@@ -91,3 +93,23 @@ class Runtime:
             return await fn(*args, **kwargs)
         finally:
             self._limiter.release()
+
+
+STATE_ATTEMPTS = 5
+
+
+def update_state(store, ws: str, key: str, change: Callable[[Any], Any]) -> None:
+    """Replace ``state[key]`` with ``change(current value or None)`` under the state's version:
+    a concurrent writer makes it re-read and re-apply (the other keys are kept), up to
+    ``STATE_ATTEMPTS`` times, then ``Conflict`` is raised."""
+    for attempt in range(STATE_ATTEMPTS):
+        st = store.get_state(ws)
+        state = dict(st.state)
+        state[key] = change(state.get(key))
+        try:
+            store.set_state(ws, state, base_version=st.version)
+            return
+        except Conflict:
+            if attempt == STATE_ATTEMPTS - 1:
+                raise Conflict(f"the state of workspace {ws} kept changing while {key!r} was written",
+                               hint="retry the call") from None

@@ -705,11 +705,14 @@ class WorkspaceStore:
         author: str = "client",
         reason: str = "",
         base_version: int | None = None,
+        requires: Mapping[str, int] | None = None,
     ) -> ArtifactVersion:
         """Commit a new version of artifact ``kind``; returns it (text included).
 
         ``base_version`` (optional) is the version the change was based on (0 = "no version yet");
         if it is not the current version, :class:`Conflict` is raised and nothing is written.
+        ``requires`` (optional) ``{other kind: version}``: the versions of other artifacts the text
+        was built against; checked in the same transaction (a newer one is a :class:`Conflict`).
         Committing text identical to the current version writes nothing and returns the current
         version with ``unchanged=True``.  The first commit of a workspace without a ``source``
         sets it ('code' for UP code kinds, 'pddl' for PDDL kinds).
@@ -748,6 +751,16 @@ class WorkspaceStore:
                     hint=f"re-read {kind} version {current} and base the change on it",
                     details={"workspace_id": ws, "kind": kind, "current_version": current, "base_version": base_version},
                 )
+            if requires:
+                now_versions = self._versions(conn, ws)
+                moved = {k: now_versions.get(k, 0) for k, v in requires.items() if now_versions.get(k, 0) != v}
+                if moved:
+                    raise Conflict(
+                        f"{kind} of workspace {ws} was built against {dict(requires)}, but "
+                        + ", ".join(f"{k} is now at version {v}" for k, v in moved.items()),
+                        hint="rebuild it against the current versions",
+                        details={"workspace_id": ws, "kind": kind, "requires": dict(requires), "current": moved},
+                    )
             if head is not None and head[2] == digest and head[1] == text:
                 row = conn.execute(
                     f"SELECT {self._ART_COLS} FROM artifacts WHERE workspace_id = ? AND kind = ? AND version = ?",
