@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
-import threading
+import os
 import re
 from typing import TYPE_CHECKING, Any
 
@@ -185,14 +185,14 @@ class Generator:
         return outcome
 
     async def memories_for(self, description: str | None) -> tuple[list[str], str]:
-        """Procedural memories for this task (setting ``memory_agents`` lists the agents that use them,
+        """Procedural memories for this task (``TAPAS_MEMORY_AGENTS`` lists the agents that use them,
         default: the goal generator): retrieved by cosine similarity above the threshold and given to
         the agent, which applies the relevant ones and ignores the others. A memory failure never
         stops generation (logged, no memories)."""
-        if not description or self.agent not in self.s.rt.settings.memory.agents:
+        if not description or self.agent not in _memory_agents():
             return [], ""
         try:
-            app = await anyio.to_thread.run_sync(_recall, self.s.rt.settings, description, self.agent)
+            app = await anyio.to_thread.run_sync(_recall, self.s.rt, description, self.agent)
         except Exception:
             log.warning("procedural memory unavailable; generating without it", exc_info=True)
             return [], ""
@@ -386,21 +386,16 @@ class Generator:
 # ------------------------------------------------------------------------------------ agents
 
 
-_MEMORY_STORES: dict[str, object] = {}
-_MEMORY_LOCK = threading.Lock()
+def _memory_agents() -> set[str]:
+    raw = os.environ.get("TAPAS_MEMORY_AGENTS", "goal_generator")
+    return {a.strip() for a in raw.split(",") if a.strip() and a.strip() != "none"}
 
 
-def _recall(settings, task: str, agent: str):
-    """apply_memories on the (cached) store of ``settings.home`` (threshold only: the agent judges)."""
-    from tapas_mcp.memory import MemoryStore
+def _recall(rt, task: str, agent: str):
+    """apply_memories on the runtime's memory store (threshold only: the agent judges)."""
     from tapas_mcp.memory.apply import apply_memories
 
-    key = str(settings.home)
-    with _MEMORY_LOCK:
-        store = _MEMORY_STORES.get(key)
-        if store is None:
-            store = _MEMORY_STORES[key] = MemoryStore(settings)
-    return apply_memories(task, store, None, agent=agent)
+    return apply_memories(task, rt.memory_store(), None, agent=agent)
 
 
 class DomainGenerator(Generator):

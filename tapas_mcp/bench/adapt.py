@@ -580,7 +580,7 @@ def main(argv: list[str] | None = None) -> int:
 def _scripted_services(book, paths: dict[str, tuple[str, ...]]):
     """LLMServices whose every agent answers from the bench script at the workspace's task path."""
     from tapas_mcp.llm import ScriptedBackend
-    from tapas_mcp.ops.llm_ops import LLMServices
+    from tapas_mcp.ops.runtime import LLMServices
 
     def answer(request):
         meta = request.metadata or {}
@@ -599,7 +599,7 @@ async def _run(args, sets, chosen, configs, book) -> int:
         atomic_write_text,
         open_runtime,
     )
-    from tapas_mcp.ops.llm_ops import LLMServices
+    from tapas_mcp.ops.runtime import LLMServices
 
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tapas-bench-adapt-"))
     cache = RecordCache(out / "records")

@@ -482,7 +482,7 @@ class _Runner:
 
     def services_for(self, cfg: ModelConfig) -> Any:
         from tapas_mcp.agents.models import AgentOptions
-        from tapas_mcp.ops.llm_ops import LLMServices
+        from tapas_mcp.ops.runtime import LLMServices
 
         if cfg.name not in self.services:
             if cfg.scripted:

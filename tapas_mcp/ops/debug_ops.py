@@ -10,8 +10,8 @@ whenever a proposal fails the checks.
 
 from __future__ import annotations
 
-import threading
 import time
+
 import anyio
 
 from tapas_mcp.errors import InvalidInput, NotFound
@@ -21,22 +21,7 @@ from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
 from tapas_mcp.results import CodeIssue
 
-__all__ = ["DebugRound", "DebugResult", "debug_workspace", "retriever_for", "solve_with_debug"]
-
-_RETRIEVERS: dict[str, object] = {}
-_RETRIEVER_LOCK = threading.Lock()
-
-
-def retriever_for(rt: Runtime):
-    """The RAG index over UP documentation (built or loaded once per data directory)."""
-    key = str(rt.settings.home)
-    with _RETRIEVER_LOCK:
-        if key not in _RETRIEVERS:
-            from tapas_mcp.rag.index import build_index
-
-            _RETRIEVERS[key] = build_index(None, settings=rt.settings)
-        return _RETRIEVERS[key]
-
+__all__ = ["DebugRound", "DebugResult", "debug_workspace", "solve_with_debug"]
 
 async def _diagnose(rt: Runtime, ws: str, planner: str, timeout_s: float | None):
     """(failure or None, last SolveResult or None), solving with ``planner`` and ``timeout_s``."""
@@ -64,7 +49,6 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
                           planner: str = "auto", timeout_s: float | None = None) -> DebugResult:
     """Debug rounds on ``workspace``; every diagnosis solves with ``planner`` and ``timeout_s``."""
     from tapas_mcp.agents.debugger import describe_failure, propose_fix
-    from tapas_mcp.ops.llm_ops import services_for
 
     if not 1 <= max_rounds <= 10:
         raise InvalidInput(f"max_rounds must be in 1..10, got {max_rounds}")
@@ -73,10 +57,10 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
     if "domain" not in current_parts(rt, workspace):
         raise NotFound(f"workspace {workspace} has no UP code to debug",
                        hint="debug works on models written as UP code (generate_domain ...); for PDDL use validate_plan")
-    services = services or services_for(rt)
+    services = services or rt.llm
     services.require()
     before = services.meter.snapshot()
-    retriever = await anyio.to_thread.run_sync(retriever_for, rt)
+    retriever = await anyio.to_thread.run_sync(rt.doc_retriever)
     rounds: list[DebugRound] = []
     failure, result = await _diagnose(rt, workspace, planner, timeout_s)
     if failure is None:
@@ -120,9 +104,8 @@ async def solve_with_debug(rt: Runtime, *, workspace: str | None, services=None,
     unsupported / errors, or yields an invalid plan, run the solver-debugger (when an LLM is
     configured) and return the repaired solve with the debugger's rounds in ``debug``."""
     from tapas_mcp.ops import planning_ops
-    from tapas_mcp.ops.llm_ops import services_for
 
-    services = services or services_for(rt)
+    services = services or rt.llm
     can_debug = (workspace is not None and solve_args.get("domain_pddl") is None and services.configured
                  and "domain" in current_parts(rt, workspace))
     limits = {"planner": solve_args.get("planner", "auto"), "timeout_s": solve_args.get("timeout_s")}

@@ -274,9 +274,7 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
     call_meter = UsageMeter()
     max_tokens = None
     if use_llm is not False:
-        from tapas_mcp.ops.llm_ops import services_for
-
-        svc = services or services_for(rt)
+        svc = services or rt.llm
         if use_llm is True:
             svc.require()
         if svc.configured:

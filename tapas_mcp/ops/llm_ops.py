@@ -1,44 +1,33 @@
 """LLM mode: the TAPAS agents behind generate_* (with `description`), the adaptation tools and
 ``plan_task``. Plain async functions (no MCP); the server layer adds progress and elicitation.
 
-Backends: :class:`LLMServices` holds a backend factory ``agent -> LLMBackend`` (default:
-:func:`tapas_mcp.llm.make_backend` from ``TAPAS_LLM_*``), a process-wide :class:`UsageMeter` and
-the :class:`AgentOptions`. It is attached to a :class:`Runtime` (:func:`attach_services`), found
-with :func:`services_for`; tests inject a ScriptedBackend factory there (or process-wide with
-:func:`set_default_backend_factory`).
+Backends: the runtime's :class:`~tapas_mcp.ops.runtime.LLMServices` (``rt.llm``), or the
+``services`` given to a call (a benchmark comparing models).
 """
 
 from __future__ import annotations
 
 import time
-import weakref
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any, Literal
 
 from pydantic import Field
 
 from tapas_mcp.agents.models import (
     AdaptationRecord,
-    AgentOptions,
     NeedsInput,
     Question,
     StageOutcome,
 )
 from tapas_mcp.agents.session import STATE_KEY, AgentMemory, AgentSession, ElicitFn, PendingInput, ProgressFn
-from tapas_mcp.config import Settings
 from tapas_mcp.errors import InvalidInput, TapasError
-from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot, configured, load_llm_config
-from tapas_mcp.llm import make_backend, not_configured_error
+from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot
 from tapas_mcp.ops.models import AuthoringResult, _Out
-from tapas_mcp.ops.runtime import Runtime, update_state
+from tapas_mcp.ops.runtime import LLMServices, Runtime, update_state
 from tapas_mcp.planning import api
 from tapas_mcp.results import SolveResult
 
 __all__ = [
-    "LLMServices",
-    "attach_services",
-    "services_for",
-    "set_default_backend_factory",
     "LLMAuthoringResult",
     "AdaptationResult",
     "PlanTaskResult",
@@ -49,95 +38,8 @@ __all__ = [
     "ADAPTATION_TOOLS",
 ]
 
-BackendFactory = Callable[[str], LLMBackend]
 ADAPTATION_TOOLS = ("missing_or_incorrect_fluent", "action_modification", "missing_objects")
 MAX_DIFF_CHARS = 6000
-
-
-# ------------------------------------------------------------------------------------ services
-
-
-class LLMServices:
-    """Backends per agent (built once, reused), usage accounting and loop options."""
-
-    def __init__(self, backend_factory: BackendFactory | None = None, *, options: AgentOptions | None = None,
-                 env: Mapping[str, str] | None = None, settings: Settings | None = None) -> None:
-        self._factory = backend_factory
-        self._env = env
-        self._settings = settings if env is None else None  # ``env``: a test's or a benchmark's variables
-        self.options = options or (AgentOptions.from_settings(settings.agent) if self._settings is not None
-                                   else AgentOptions.from_env(env))
-        self.meter = UsageMeter()
-        self._backends: dict[str, LLMBackend] = {}
-
-    @property
-    def configured(self) -> bool:
-        return self._factory is not None or _DEFAULT["factory"] is not None or (
-            self._settings.llm.configured if self._settings is not None else configured(self._env))
-
-    def require(self) -> None:
-        """Raise ``llm_not_configured`` (says client-authored mode exists) when no backend can be built."""
-        if not self.configured:
-            raise not_configured_error()
-
-    def uses_sampling(self, agent: str) -> bool:
-        """True when ``agent`` is configured for MCP client sampling (a per-call bridge is needed)."""
-        if self._factory is not None or _DEFAULT["factory"] is not None:
-            return False
-        try:
-            return load_llm_config(self._env, settings=self._settings).for_agent(agent).provider == "sampling"
-        except TapasError:
-            return False
-
-    def backend(self, agent: str, *, sampling_bridge: Any = None) -> LLMBackend:
-        """The metered backend of ``agent`` (``ConfigError`` when none is configured).
-
-        Provider ``sampling`` needs ``sampling_bridge`` (the current MCP request's); such backends
-        are built per call, all others once and reused.
-        """
-        if self.uses_sampling(agent):
-            raw = make_backend(load_llm_config(self._env, settings=self._settings), agent=agent,
-                               sampling_bridge=sampling_bridge)
-            return MeteredBackend(raw, self.meter, agent=agent)
-        if agent not in self._backends:
-            factory = self._factory or _DEFAULT["factory"]
-            raw = factory(agent) if factory is not None else make_backend(
-                load_llm_config(self._env, settings=self._settings), agent=agent)
-            self._backends[agent] = MeteredBackend(raw, self.meter, agent=agent)
-        return self._backends[agent]
-
-    def close(self) -> None:
-        for b in self._backends.values():
-            close = getattr(b, "close", None)
-            if close:
-                close()
-        self._backends.clear()
-
-
-_DEFAULT: dict[str, BackendFactory | None] = {"factory": None}
-_REGISTRY: dict[int, LLMServices] = {}
-
-
-def set_default_backend_factory(factory: BackendFactory | None) -> None:
-    """Process-wide backend factory for runtimes without attached services (tests, embedding)."""
-    _DEFAULT["factory"] = factory
-
-
-def attach_services(rt: Runtime, services: LLMServices) -> LLMServices:
-    """Use ``services`` for every LLM call on ``rt`` (replaces earlier ones)."""
-    old = _REGISTRY.get(id(rt))
-    if old is None:
-        weakref.finalize(rt, _REGISTRY.pop, id(rt), None)
-    elif old is not services:
-        old.close()
-    _REGISTRY[id(rt)] = services
-    return services
-
-
-def services_for(rt: Runtime) -> LLMServices:
-    """The services attached to ``rt`` (created from its settings on first use)."""
-    found = _REGISTRY.get(id(rt))
-    return found if found is not None else attach_services(rt, LLMServices(settings=rt.settings))
 
 
 # ------------------------------------------------------------------------------------ results
@@ -242,7 +144,7 @@ class _Call:
                  services: LLMServices | None = None, sampling_bridge: Any = None) -> None:
         self.rt = rt
         self.ws = ws
-        self.services = services or services_for(rt)
+        self.services = services or rt.llm
         self.services.require()
         self.call_meter = UsageMeter()
         backends: dict[str, LLMBackend] = {}
@@ -331,7 +233,7 @@ async def generate_stage(rt: Runtime, stage: str, description: str | None, *, wo
     """
     if stage not in api.STAGES:
         raise InvalidInput(f"unknown stage {stage!r}", hint="one of: domain, initial_state, goal")
-    (services or services_for(rt)).require()
+    (services or rt.llm).require()
     started = time.perf_counter()
     info, created = rt.store.ensure(workspace)
     ws = info.id
@@ -419,7 +321,7 @@ async def request_change(rt: Runtime, tool: str, workspace: str, arguments: Mapp
     missing = [k for k in keys if not str(arguments.get(k) or "").strip()]
     if missing:
         raise InvalidInput(f"{tool} needs {', '.join(missing)}")
-    (services or services_for(rt)).require()
+    (services or rt.llm).require()
     rt.store.get(workspace)
     target = "initial_state" if tool == "missing_objects" else "domain"
     call = _Call(rt, workspace, progress=progress, elicit=elicit, services=services, sampling_bridge=sampling_bridge)
@@ -469,7 +371,7 @@ async def plan_task(rt: Runtime, domain_description: str | None, initial_state_d
 
     A follow-up call with ``answers`` (and the workspace) resumes after questions to the user.
     """
-    (services or services_for(rt)).require()
+    (services or rt.llm).require()
     started = time.perf_counter()
     info, created = rt.store.ensure(workspace)
     ws = info.id

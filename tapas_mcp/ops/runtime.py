@@ -1,31 +1,116 @@
-"""The long-lived resources every operation needs: settings, workspace store, sandbox pool."""
+"""The composition root: one :class:`Runtime` per server (lifespan), CLI run or benchmark holds
+every long-lived service and is passed explicitly to the operations.
+
+``Runtime.open(settings)`` builds the defaults (workspace store, sandbox pool, LLM services from
+the environment, world manager); the procedural-memory store and the documentation retriever are
+opened on first use (each costs an embedding-model load). Tests inject fakes through the
+constructor (``Runtime(settings=…, store=…, pool=…, llm=LLMServices(scripted_factory))``).
+"""
 
 from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import anyio
 
 from tapas_mcp.config import Settings, load_settings
-from tapas_mcp.errors import Busy, Conflict
+from tapas_mcp.errors import Busy, Conflict, TapasError
 
-__all__ = ["Runtime", "update_state"]
+if TYPE_CHECKING:  # pragma: no cover - imported on first use (fast server start)
+    from tapas_mcp.agents.models import AgentOptions
+    from tapas_mcp.llm import LLMBackend
+
+__all__ = ["Runtime", "LLMServices", "BackendFactory", "update_state"]
 
 log = logging.getLogger(__name__)
+
+BackendFactory = Callable[[str], "LLMBackend"]
+
+
+class LLMServices:
+    """Backends per agent (built once, reused), usage accounting and loop options.
+
+    ``backend_factory`` (``agent -> LLMBackend``) replaces the configured providers (tests: a
+    ScriptedBackend per agent); without it the backends come from ``TAPAS_LLM_*`` (``env``).
+    """
+
+    def __init__(self, backend_factory: BackendFactory | None = None, *, options: "AgentOptions | None" = None,
+                 env: Mapping[str, str] | None = None) -> None:
+        from tapas_mcp.agents.models import AgentOptions
+        from tapas_mcp.llm import UsageMeter
+
+        self._factory = backend_factory
+        self._env = env
+        self.options = options or AgentOptions.from_env(env)
+        self.meter = UsageMeter()
+        self._backends: dict[str, LLMBackend] = {}
+
+    @property
+    def configured(self) -> bool:
+        from tapas_mcp.llm import configured
+
+        return self._factory is not None or configured(self._env)
+
+    def require(self) -> None:
+        """Raise ``llm_not_configured`` (says client-authored mode exists) when no backend can be built."""
+        from tapas_mcp.llm import not_configured_error
+
+        if not self.configured:
+            raise not_configured_error()
+
+    def uses_sampling(self, agent: str) -> bool:
+        """True when ``agent`` is configured for MCP client sampling (a per-call bridge is needed)."""
+        from tapas_mcp.llm import load_llm_config
+
+        if self._factory is not None:
+            return False
+        try:
+            return load_llm_config(self._env).for_agent(agent).provider == "sampling"
+        except TapasError:
+            return False
+
+    def backend(self, agent: str, *, sampling_bridge: Any = None) -> LLMBackend:
+        """The metered backend of ``agent`` (``ConfigError`` when none is configured).
+
+        Provider ``sampling`` needs ``sampling_bridge`` (the current MCP request's); such backends
+        are built per call, all others once and reused.
+        """
+        from tapas_mcp.llm import MeteredBackend, load_llm_config, make_backend
+
+        if self.uses_sampling(agent):
+            raw = make_backend(load_llm_config(self._env), agent=agent, sampling_bridge=sampling_bridge)
+            return MeteredBackend(raw, self.meter, agent=agent)
+        if agent not in self._backends:
+            raw = (self._factory(agent) if self._factory is not None
+                   else make_backend(load_llm_config(self._env), agent=agent))
+            self._backends[agent] = MeteredBackend(raw, self.meter, agent=agent)
+        return self._backends[agent]
+
+    def close(self) -> None:
+        for b in self._backends.values():
+            close = getattr(b, "close", None)
+            if close:
+                close()
+        self._backends.clear()
 
 
 @dataclass
 class Runtime:
-    """Owns the store and the sandbox pool; opened once per server (lifespan) or per CLI run."""
+    """Settings, workspace store, sandbox pool, LLM services, worlds, memory and retriever."""
 
     settings: Settings
     store: "WorkspaceStore"  # noqa: F821 - imported lazily
     pool: "SandboxPool"  # noqa: F821
+    llm: LLMServices = field(default_factory=LLMServices)
+    worlds: "WorldManager | None" = None  # noqa: F821
+    memory: Any = None  #: the procedural-memory store (opened on first use when None)
+    retriever: Any = None  #: the UP-documentation retriever (built on first use when None)
     _limiter: threading.BoundedSemaphore = field(init=False, repr=False)
+    _open_lock: threading.Lock = field(init=False, repr=False, default_factory=threading.Lock)
     _warming: threading.Thread | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -58,24 +143,50 @@ class Runtime:
             await anyio.sleep(0.02)
 
     @classmethod
-    def open(cls, settings: Settings | None = None) -> "Runtime":
+    def open(cls, settings: Settings | None = None, *, llm: LLMServices | None = None, **services: Any) -> "Runtime":
+        """The default services for ``settings``; keyword arguments replace any of them."""
         from tapas_mcp.planning.sandbox import SandboxPool
         from tapas_mcp.workspaces import WorkspaceStore
+        from tapas_mcp.world import WorldManager
 
         settings = settings or load_settings()
         settings.home.mkdir(parents=True, exist_ok=True, mode=0o700)
-        store = WorkspaceStore(settings.db_path)
-        pool = SandboxPool(settings)
+        store = services.pop("store", None) or WorkspaceStore(settings.db_path)
+        pool = services.pop("pool", None) or SandboxPool(settings)
+        worlds = services.pop("worlds", None) or WorldManager()  # cheap: world processes start on first use
         log.info("runtime open: home=%s sandbox=%s", settings.home, settings.sandbox_mode)
-        return cls(settings=settings, store=store, pool=pool)
+        return cls(settings=settings, store=store, pool=pool, llm=llm or LLMServices(), worlds=worlds, **services)
 
     def close(self) -> None:
         if self._warming is not None:  # no zygote may start after the pool closed
             self._warming.join(timeout=60)
         try:
-            self.pool.close()
+            if self.worlds is not None:
+                self.worlds.close()
+            self.llm.close()
         finally:
-            self.store.close()
+            try:
+                self.pool.close()
+            finally:
+                self.store.close()
+
+    def memory_store(self):
+        """The procedural-memory store (``TAPAS_CHROMA_URL`` or under ``settings.home``)."""
+        with self._open_lock:
+            if self.memory is None:
+                from tapas_mcp.memory import MemoryStore
+
+                self.memory = MemoryStore(self.settings)
+            return self.memory
+
+    def doc_retriever(self):
+        """The RAG index over the UP documentation (built or loaded on first use)."""
+        with self._open_lock:
+            if self.retriever is None:
+                from tapas_mcp.rag.index import build_index
+
+                self.retriever = build_index(None, settings=self.settings)
+            return self.retriever
 
     async def heavy(self, fn, *args, **kwargs):
         """Run a heavy coroutine under the concurrency limit; answer Busy instead of queueing forever."""

@@ -240,14 +240,12 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
     Errors: unknown workspace or plan id (``not_found``); no plan, or a plan that is not solved or
     has no steps (``invalid_input`` with a hint to call solve).
     """
-    from tapas_mcp.ops.llm_ops import services_for
-
     if use_llm is not None and not isinstance(use_llm, bool):
         raise InvalidInput(f"use_llm must be true, false or null, got {use_llm!r}")
     plan = find_plan(rt, workspace, plan_id)
     steps = solved_steps(plan, workspace)
     digest = plan_digest(steps)
-    services = services or services_for(rt)
+    services = services or rt.llm
     want_llm = services.configured if use_llm is None else use_llm
     resources = [f"tapas://workspaces/{workspace}/plan", f"tapas://workspaces/{workspace}/instructions"]
 

@@ -162,8 +162,11 @@ class _StrictMCPServer(MCPServer):
             raise MCPError(code=INVALID_PARAMS, message=str(exc)) from None
 
 
-def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_tools: bool = False) -> MCPServer:
-    """Create the MCP server. The runtime (store, sandbox pool) lives in the lifespan.
+def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_tools: bool = False,
+                 llm: "LLMServices | None" = None, **services: Any) -> MCPServer:  # noqa: F821
+    """Create the MCP server. The :class:`Runtime` (store, sandbox pool, LLM services, worlds,
+    memory, retriever) is built in the lifespan; ``llm`` and ``services`` replace its defaults
+    (tests inject scripted backends: ``build_server(settings, llm=LLMServices(factory))``).
 
     ``warm=True`` (the CLI's ``serve``) starts the sandbox zygotes in the background while the client
     connects, so the first tool call pays little or nothing of the ~1.5 s Unified Planning import.
@@ -171,15 +174,17 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
     thread: ``initialize`` is answered about as fast as by a bare ``MCPServer``; ``tools/list`` and
     ``tools/call`` wait for the tools, the zygotes start after them (bench: ``tapas-mcp bench startup``).
     """
+    holder: dict[str, Any] = {}  # the running server's runtime
 
-    from tapas_mcp.world import WorldManager
-
-    holder: dict[str, Any] = {}
-    world_manager = WorldManager()  # cheap: world processes start on first use
+    def current() -> Runtime:
+        try:
+            return holder["rt"]
+        except KeyError:
+            raise TapasError("the server is not running", code="internal_error") from None
 
     @asynccontextmanager
     async def lifespan(server: MCPServer) -> AsyncIterator[AppContext]:
-        rt = Runtime.open(settings or load_settings())
+        rt = Runtime.open(settings or load_settings(), llm=llm, **services)
         holder["rt"] = rt
         mcp.start_tools()  # deferred tools (lazy_tools): imported while the client's handshake is answered
         if warm:  # in the background: the handshake does not wait, the first heavy call does
@@ -188,10 +193,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
             yield AppContext(rt=rt)
         finally:
             holder.pop("rt", None)
-            try:
-                world_manager.close()
-            finally:
-                rt.close()
+            rt.close()
 
     mcp = _StrictMCPServer(
         name="tapas-mcp",
@@ -208,12 +210,12 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
         from tapas_mcp.server import tools_agents, tools_execute, tools_memory, tools_model, tools_translate, tools_world
         from tapas_mcp.server._schemas import compact_server
 
-        tools_model.register(mcp, holder)
-        tools_agents.register(mcp, holder)
-        tools_translate.register(mcp, holder)
-        tools_world.register(mcp, lambda: world_manager)
-        tools_execute.register(mcp, holder, lambda: world_manager)
-        tools_memory.register(mcp, lambda: holder.get("rt"))
+        tools_model.register(mcp, current)
+        tools_agents.register(mcp, current)
+        tools_translate.register(mcp, current)
+        tools_world.register(mcp, lambda: current().worlds)
+        tools_execute.register(mcp, current)
+        tools_memory.register(mcp, current)
         compact_server(mcp)
 
     if lazy_tools:

@@ -1,12 +1,10 @@
 """MCP tools of LLM mode: the adaptation tools, ``plan_task``, and :func:`llm_generate` (the LLM
 path of generate_domain / generate_initial_state / generate_goal, called by ``app.py``).
 
-``register(mcp, holder)`` adds the tools ``missing_or_incorrect_fluent``, ``action_modification``,
-``missing_objects`` and ``plan_task``. ``holder`` is the app's runtime holder (a dict with
-``"rt"`` while the server runs); the injection points for backends are, in order:
-``holder["llm_services"]`` (an :class:`~tapas_mcp.ops.llm_ops.LLMServices`),
-``holder["llm_backend_factory"]`` (``agent -> LLMBackend``; ``holder["llm_options"]`` optional
-:class:`~tapas_mcp.agents.models.AgentOptions`), else the environment (``TAPAS_LLM_*``).
+``register(mcp, current)`` adds the tools ``missing_or_incorrect_fluent``, ``action_modification``,
+``missing_objects`` and ``plan_task``; ``current()`` is the server's
+:class:`~tapas_mcp.ops.runtime.Runtime` (built in the lifespan; its ``llm`` services are the
+backends; tests inject them with ``build_server(settings, llm=LLMServices(factory))``).
 
 Questions to the user: MCP elicitation (push style, works on handshake-era connections whose client
 declared the elicitation capability); otherwise (no capability, ``NoBackChannelError`` on
@@ -18,8 +16,7 @@ from __future__ import annotations
 
 import logging
 import warnings
-import weakref
-from collections.abc import Awaitable, Callable, MutableMapping
+from collections.abc import Awaitable, Callable
 from typing import Annotated, Any
 
 from mcp.server.mcpserver import Context
@@ -38,57 +35,25 @@ from tapas_mcp.agents.models import Question
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import LLMUnavailable, SamplingRequest, SamplingResult
 from tapas_mcp.ops import llm_ops
-from tapas_mcp.ops.llm_ops import (
-    AdaptationResult,
-    LLMAuthoringResult,
-    LLMServices,
-    PlanTaskResult,
-)
-from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.ops.llm_ops import AdaptationResult, LLMAuthoringResult, PlanTaskResult
+from tapas_mcp.ops.runtime import LLMServices, Runtime
 from tapas_mcp.server._adapter import Progress, fail, progress_for, run_tool
 
-__all__ = ["register", "llm_generate", "make_elicitor", "make_sampling_bridge", "services_from_holder",
-           "runtime_of", "run_llm_tool", "TOOL_NAMES",
-           "AnswersArg"]
+__all__ = ["register", "llm_generate", "make_elicitor", "make_sampling_bridge", "run_llm_tool", "TOOL_NAMES",
+           "AnswersArg", "Current"]
 
 log = logging.getLogger("tapas_mcp.server.agents")
 
 TOOL_NAMES = ("missing_or_incorrect_fluent", "action_modification", "missing_objects", "plan_task")
 
-_HOLDERS: "weakref.WeakKeyDictionary[Any, MutableMapping[str, Any]]" = weakref.WeakKeyDictionary()
-
-_INJECTION_KEYS = ("llm_services", "llm_backend_factory", "llm_options")
+#: the server's runtime (raises ``TapasError`` when the server is not running)
+Current = Callable[[], Runtime]
 
 _LLM_WRITE = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=False, open_world_hint=True)
 
 
 # --------------------------------------------------------------------------------------------
 # plumbing
-
-
-def services_from_holder(holder: MutableMapping[str, Any] | None, rt: Runtime) -> LLMServices:
-    """The LLM services for ``rt``: the holder's injection points first, else the environment."""
-    if holder is not None:
-        svc = holder.get("llm_services")
-        if svc is None and holder.get("llm_backend_factory") is not None:
-            svc = holder["llm_services"] = LLMServices(holder["llm_backend_factory"], options=holder.get("llm_options"))
-        if svc is not None:
-            if llm_ops._REGISTRY.get(id(rt)) is not svc:
-                llm_ops.attach_services(rt, svc)
-            return svc
-    return llm_ops.services_for(rt)
-
-
-def runtime_of(ctx: Context | None, holder: MutableMapping[str, Any] | None) -> Runtime:
-    """The server's runtime: from the request's lifespan context, else the app's holder."""
-    if ctx is not None:
-        try:
-            return ctx.request_context.lifespan_context.rt
-        except (AttributeError, ValueError):
-            pass
-    if holder is not None and "rt" in holder:
-        return holder["rt"]
-    raise TapasError("the server is not running", code="internal_error")
 
 
 _PY_TYPES = {"string": str, "number": float, "integer": int, "boolean": bool}
@@ -157,16 +122,16 @@ def make_sampling_bridge(ctx: Context | None):
     return bridge
 
 
-async def run_llm_tool(ctx: Context, holder, tool: str, workspace: str | None, args_summary: dict[str, Any],
-                    fn: Callable[[Runtime, LLMServices, Any], Awaitable[BaseModel]]) -> CallToolResult:
+async def run_llm_tool(current: Current, ctx: Context, tool: str, workspace: str | None,
+                       args_summary: dict[str, Any],
+                       fn: Callable[[Runtime, LLMServices, Any], Awaitable[BaseModel]]) -> CallToolResult:
     """The shared adapter (limit, keep-alive, structured errors, call log) with the LLM services."""
     try:
-        rt = runtime_of(ctx, holder)
-        services = services_from_holder(holder, rt)
+        rt = current()
     except TapasError as exc:
         return fail(exc, workspace)
     progress = progress_for(ctx)
-    return await run_tool(rt, tool, workspace, args_summary, lambda: fn(rt, services, progress), progress=progress)
+    return await run_tool(rt, tool, workspace, args_summary, lambda: fn(rt, rt.llm, progress), progress=progress)
 
 
 # --------------------------------------------------------------------------------------------
@@ -181,16 +146,8 @@ async def llm_generate(ctx: Context | None, rt: Runtime, stage: str, description
     Raises :class:`TapasError` (``llm_not_configured`` without a backend; LLM errors with
     ``details.llm_usage``); the caller turns it into a structured tool error.
     """
-    holder = None
-    if ctx is not None:
-        try:
-            holder = _HOLDERS.get(ctx.mcp_server)
-        except (ValueError, TypeError):
-            holder = None
-    services = services_from_holder(holder, rt)
     return await llm_ops.generate_stage(rt, stage, description, workspace=workspace, answers=answers,
                                         progress=progress or progress_for(ctx), elicit=make_elicitor(ctx),
-                                        services=services,
                                         sampling_bridge=make_sampling_bridge(ctx))
 
 
@@ -207,29 +164,12 @@ AnswersArg = Annotated[
 ]
 
 
-def register(mcp, holder: MutableMapping[str, Any] | None = None) -> None:
-    """Add the LLM-mode tools to ``mcp`` (an MCPServer built by ``build_server``).
-
-    Calling it again for the same server (e.g. ``build_server`` already registered the tools with
-    its own holder) adds no tools: the injection keys of ``holder`` (``llm_services``,
-    ``llm_backend_factory``, ``llm_options``) are copied into the registered holder instead.
-    """
-    holder = holder if holder is not None else {}
-    existing = _HOLDERS.get(mcp)
-    if existing is not None:
-        if existing is not holder:
-            if "llm_backend_factory" in holder or "llm_services" in holder:
-                existing.pop("llm_services", None)
-            existing.update({k: holder[k] for k in _INJECTION_KEYS if k in holder})
-        return
-    try:
-        _HOLDERS[mcp] = holder
-    except TypeError:  # pragma: no cover - unhashable server object
-        pass
+def register(mcp, current: Current) -> None:
+    """Add the LLM-mode tools to ``mcp`` (an MCPServer built by ``build_server``)."""
 
     def adapt(tool: str, workspace: str, arguments: dict[str, str], ctx: Context):
         return run_llm_tool(
-            ctx, holder, tool, workspace, {k: v[:200] for k, v in arguments.items()},
+            current, ctx, tool, workspace, {k: v[:200] for k, v in arguments.items()},
             lambda rt, svc, progress: llm_ops.request_change(rt, tool, workspace, arguments, progress=progress,
                                                    elicit=make_elicitor(ctx), services=svc,
                                                    sampling_bridge=make_sampling_bridge(ctx)),
@@ -287,7 +227,7 @@ def register(mcp, holder: MutableMapping[str, Any] | None = None) -> None:
         the same workspace and `answers`. Full code: the resources in `resources`. Needs a
         configured LLM backend (else use generate_* with `code`, then solve)."""
         return await run_llm_tool(
-            ctx, holder, "plan_task", workspace,
+            current, ctx, "plan_task", workspace,
             {"domain_chars": len(domain_description or ""), "init_chars": len(initial_state_description or ""),
              "goal_chars": len(goal_description or ""), "answers": sorted(answers or {})},
             lambda rt, svc, progress: llm_ops.plan_task(rt, domain_description, initial_state_description,

@@ -1,9 +1,8 @@
 """MCP tool ``execute_plan``: a workspace's solved plan executed in a skill world, closed loop.
 
-Wire into the server with ``register(mcp, holder, get_world_manager)``: ``holder`` is the app's
-runtime holder (``holder["rt"]`` while the server runs; its LLM injection points are used as in
-:mod:`tapas_mcp.server.tools_agents`), ``get_world_manager()`` the server's
-:class:`~tapas_mcp.world.WorldManager`. The result is :class:`~tapas_mcp.ops.execution_ops.ExecutionResult`
+Wire into the server with ``register(mcp, current)``: ``current()`` is the server's runtime (its
+``llm`` services and its :class:`~tapas_mcp.world.WorldManager` ``worlds``; ``get_world_manager``
+overrides the latter). The result is :class:`~tapas_mcp.ops.execution_ops.ExecutionResult`
 as structured content, plus the storyboard PNG as image content; every step is a progress
 notification. A goal that is not reached is a normal result (``status: failed`` / ``critical``);
 only bad input and a world that cannot answer are ``isError: true``.
@@ -13,7 +12,7 @@ from __future__ import annotations
 
 import base64
 import logging
-from collections.abc import Callable, MutableMapping
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -23,7 +22,7 @@ from pydantic import Field
 
 from tapas_mcp.ops import execution_ops
 from tapas_mcp.ops.execution_ops import MAX_ATTEMPTS, MAX_REPLANS, ExecutionResult
-from tapas_mcp.server.tools_agents import run_llm_tool
+from tapas_mcp.server.tools_agents import Current, run_llm_tool
 from tapas_mcp.server.tools_world import BlocksArg, ScenarioArg, SeedArg, WorldArg
 from tapas_mcp.world.manager import WorldManager
 
@@ -35,7 +34,7 @@ _EXECUTE = ToolAnnotations(read_only_hint=False, destructive_hint=True, idempote
 MAX_IMAGE_BYTES = 4 * 1024 * 1024
 
 
-def register(mcp: Any, holder: MutableMapping[str, Any], get_world_manager: Callable[[], WorldManager]) -> None:
+def register(mcp: Any, current: Current, get_world_manager: Callable[[], WorldManager] | None = None) -> None:
     """Add ``execute_plan`` to ``mcp`` (an ``MCPServer``)."""
 
     @mcp.tool(annotations=_EXECUTE, title="Execute a workspace's plan in a skill world")
@@ -68,11 +67,11 @@ def register(mcp: Any, holder: MutableMapping[str, Any], get_world_manager: Call
         tapas://workspaces/{id}/storyboard.png)."""
         def work(rt, services, progress):
             return execution_ops.execute_plan(
-                rt, get_world_manager(), workspace, world, scenario=scenario, seed=seed,
+                rt, get_world_manager() if get_world_manager else rt.worlds, workspace, world, scenario=scenario, seed=seed,
                 options={"blocks": blocks} if blocks else None, max_replans=max_replans,
                 max_attempts=max_attempts, use_llm=use_llm, progress=progress, services=services)
 
-        result = await run_llm_tool(ctx, holder, "execute_plan", workspace,
+        result = await run_llm_tool(current, ctx, "execute_plan", workspace,
                                     {"world": world, "scenario": scenario, "seed": seed, "blocks": len(blocks or []),
                                      "max_replans": max_replans,
                                      "max_attempts": max_attempts, "use_llm": use_llm}, work)

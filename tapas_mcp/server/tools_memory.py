@@ -1,16 +1,10 @@
 """MCP tools for procedural memory: ``store_memory``, ``recall_memory``, ``forget_memory`` and the
 ``tapas://memory`` resource (a listing).
 
-Wiring (in :func:`tapas_mcp.server.app.build_server`, after the other tools)::
-
-    from tapas_mcp.server import tools_memory
-    tools_memory.register(mcp, lambda: holder.get("rt"))
-
-``get_runtime_extras()`` is called on every request and may return a
-:class:`~tapas_mcp.memory.store.MemoryStore`, an object/dict with a ``memory`` store, or anything
-with ``settings`` (the server's :class:`~tapas_mcp.ops.runtime.Runtime`) or a
-:class:`~tapas_mcp.config.Settings`; in the last two cases one store per data directory is opened
-lazily (``TAPAS_CHROMA_URL`` selects a Chroma server instead). Like the other adapters: typed,
+Wiring (in :func:`tapas_mcp.server.app.build_server`): ``tools_memory.register(mcp, current)``;
+``current()`` is the server's :class:`~tapas_mcp.ops.runtime.Runtime`, whose ``memory_store()`` is
+the one store of the server (opened on first use; ``TAPAS_CHROMA_URL`` selects a Chroma server
+instead of the embedded store under ``TAPAS_HOME``). Like the other adapters: typed,
 described parameters; pydantic results as structured content; every
 :class:`~tapas_mcp.errors.TapasError` becomes ``isError: true`` with a structured error.
 Embedding runs in a worker thread (never on the event loop).
@@ -20,8 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
-import threading
-from typing import Annotated, Any, Callable
+from typing import Annotated, Callable
 
 import anyio
 from mcp.server import MCPServer
@@ -39,7 +32,7 @@ from tapas_mcp.memory.store import (
 )
 from tapas_mcp.server._adapter import run_in_thread
 
-__all__ = ["register", "MemoryStored", "MemoryRecall", "MemoryForgotten", "resolve_store"]
+__all__ = ["register", "MemoryStored", "MemoryRecall", "MemoryForgotten"]
 
 log = logging.getLogger("tapas_mcp.server.memory")
 
@@ -72,42 +65,15 @@ class MemoryForgotten(_Out):
     count: int
 
 
-_STORES: dict[str, MemoryStore] = {}
-_LOCK = threading.Lock()
-
-
-def resolve_store(extras: Any) -> MemoryStore:
-    """The MemoryStore behind ``get_runtime_extras()`` (see the module docstring)."""
-    if isinstance(extras, MemoryStore):
-        return extras
-    if extras is None:
-        raise TapasError("the server is not running", code="not_running")
-    mem = extras.get("memory") if isinstance(extras, dict) else getattr(extras, "memory", None)
-    if isinstance(mem, MemoryStore):
-        return mem
-    settings = extras.get("settings") if isinstance(extras, dict) else getattr(extras, "settings", None)
-    if settings is None and hasattr(extras, "home"):
-        settings = extras
-    if settings is None:
-        raise TapasError("no memory store is configured", code="memory_unavailable")
-    from tapas_mcp.memory.chroma import chroma_url
-
-    key = chroma_url(settings) or str(settings.home)
-    with _LOCK:
-        if key not in _STORES:
-            _STORES[key] = MemoryStore(settings)
-        return _STORES[key]
-
-
 async def _run(tool: str, fn: Callable[[], BaseModel]) -> CallToolResult:
     return await run_in_thread(tool, fn)
 
 
-def register(mcp: MCPServer, get_runtime_extras: Callable[[], Any]) -> None:
+def register(mcp: MCPServer, current: Callable[[], "Runtime"]) -> None:  # noqa: F821
     """Add the memory tools and the ``tapas://memory`` resource to ``mcp``."""
 
     def store() -> MemoryStore:
-        return resolve_store(get_runtime_extras())
+        return current().memory_store()
 
     @mcp.tool(annotations=_APPEND, title="Store a procedural memory")
     async def store_memory(

@@ -1,15 +1,14 @@
 """MCP tools of the planning model: ``generate_domain``, ``generate_initial_state``, ``generate_goal``,
 ``load_pddl``, ``solve``, ``validate_plan``, ``get_workspace``, ``debug``.
 
-``register(mcp, holder)`` adds them to a server built by :func:`tapas_mcp.server.app.build_server`
-(``holder["rt"]`` is the runtime while the server runs; its LLM injection keys are read by
-:func:`tapas_mcp.server.tools_agents.services_from_holder`). Thin adapters over ``tapas_mcp.ops``
+``register(mcp, current)`` adds them to a server built by :func:`tapas_mcp.server.app.build_server`
+(``current()`` is the runtime while the server runs; its ``llm`` services are the agents' backends). Thin adapters over ``tapas_mcp.ops``
 through the shared :func:`~tapas_mcp.server._adapter.run_tool`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Awaitable, Callable, MutableMapping
+from collections.abc import Awaitable, Callable
 from typing import Annotated, Any, Literal
 
 from mcp.server.mcpserver import Context
@@ -103,7 +102,7 @@ _COMPUTE = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempot
 # --------------------------------------------------------------------------------------------
 
 
-def register(mcp: Any, holder: MutableMapping[str, Any]) -> None:
+def register(mcp: Any, current: Callable[[], Runtime]) -> None:
     """Add the planning-model tools to ``mcp``."""
 
     async def _stage_tool(ctx: Context, stage: str, tool: str, workspace, code, description, reason, base_version,
@@ -212,7 +211,7 @@ def register(mcp: Any, holder: MutableMapping[str, Any]) -> None:
              "timeout_s": timeout_s},
             lambda rt: (debug_ops.solve_with_debug(rt, workspace=workspace, domain_pddl=domain_pddl,
                                                    problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s,
-                                                   services=tools_agents.services_from_holder(holder, rt), title=title)
+                                                   title=title)
                         if debug else
                         planning_ops.solve(rt, workspace=workspace, domain_pddl=domain_pddl,
                                            problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s,
@@ -262,6 +261,6 @@ def register(mcp: Any, holder: MutableMapping[str, Any]) -> None:
 
         async def run(rt: Runtime) -> DebugResult:
             return await debug_ops.debug_workspace(
-                rt, workspace, max_rounds=max_rounds, services=tools_agents.services_from_holder(holder, rt))
+                rt, workspace, max_rounds=max_rounds)
 
         return await _call(ctx, "debug", workspace, {"max_rounds": max_rounds}, run)

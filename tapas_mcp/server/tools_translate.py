@@ -1,15 +1,13 @@
 """MCP tool ``translate_plan`` and resource ``tapas://workspaces/{id}/instructions`` (plan abstraction).
 
-``register(mcp, holder)`` adds both; ``holder`` is the app's runtime holder (``holder["rt"]`` while
-the server runs, plus the LLM injection keys read by
-:func:`tapas_mcp.server.tools_agents.services_from_holder`). The tool is a thin adapter over
+``register(mcp, current)`` adds both; ``current()`` is the server's runtime (its ``llm`` services
+are the translator's backend). The tool is a thin adapter over
 :func:`tapas_mcp.ops.translate_ops.translate_plan`: the shared ``run_llm_tool`` gives it the
 concurrency limit, keep-alive progress, structured errors and the workspace call log.
 """
 
 from __future__ import annotations
 
-from collections.abc import MutableMapping
 from typing import Annotated, Any
 
 from mcp.server.mcpserver import Context
@@ -20,7 +18,7 @@ from pydantic import Field
 from tapas_mcp.errors import TapasError
 from tapas_mcp.ops import translate_ops
 from tapas_mcp.ops.translate_ops import TranslatePlanResult
-from tapas_mcp.server.tools_agents import make_sampling_bridge, run_llm_tool
+from tapas_mcp.server.tools_agents import Current, make_sampling_bridge, run_llm_tool
 
 __all__ = ["TOOL_NAMES", "register"]
 
@@ -38,9 +36,8 @@ UseLLMArg = Annotated[bool | None, Field(
                 "or fails); false: the deterministic template; omit: the LLM when one is configured")]
 
 
-def register(mcp: Any, holder: MutableMapping[str, Any] | None = None) -> None:
+def register(mcp: Any, current: Current) -> None:
     """Add the ``translate_plan`` tool and the ``instructions`` resource to ``mcp``."""
-    holder = holder if holder is not None else {}
 
     @mcp.tool(annotations=_TRANSLATE, title="Translate a plan into natural-language instructions")
     async def translate_plan(
@@ -56,7 +53,7 @@ def register(mcp: Any, holder: MutableMapping[str, Any] | None = None) -> None:
         by a deterministic template; `source` says which and `warnings` why. Cached per plan (repeated
         calls and execute_plan reuse it); also readable as tapas://workspaces/{id}/instructions."""
         return await run_llm_tool(
-            ctx, holder, "translate_plan", workspace, {"plan_id": plan_id, "use_llm": use_llm},
+            current, ctx, "translate_plan", workspace, {"plan_id": plan_id, "use_llm": use_llm},
             lambda rt, services, progress: translate_ops.translate_plan(
                 rt, workspace, plan_id=plan_id, use_llm=use_llm, progress=progress, services=services,
                 sampling_bridge=make_sampling_bridge(ctx)))
@@ -64,10 +61,7 @@ def register(mcp: Any, holder: MutableMapping[str, Any] | None = None) -> None:
     @mcp.resource("tapas://workspaces/{workspace}/instructions", name="instructions", mime_type="text/markdown",
                   description="the latest plan as numbered natural-language instructions (Markdown)")
     async def read_instructions(workspace: str) -> str:
-        rt = holder.get("rt")
-        if rt is None:
-            raise ResourceError("the server is not running")
         try:
-            return translate_ops.instructions_markdown(rt, workspace)
+            return translate_ops.instructions_markdown(current(), workspace)
         except TapasError as exc:
             raise ResourceError(exc.message) from None

@@ -6,12 +6,13 @@ commits, questions), never model capability.
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from tapas_mcp.config import load_settings
 from tapas_mcp.llm import ScriptedBackend
-from tapas_mcp.ops.llm_ops import LLMServices, attach_services
-from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.ops.runtime import LLMServices, Runtime
 from tapas_mcp.agents.models import AgentOptions
 
 
@@ -67,9 +68,11 @@ def rt(settings):
 
 @pytest.fixture()
 def attach(rt):
-    """``attach(agents, **options)`` -> LLMServices on the runtime with the scripted agents."""
+    """``attach(agents, **options)`` -> a Runtime on the shared store and sandbox whose LLM services
+    are the scripted agents (injected through the constructor)."""
 
-    def _attach(agents: Agents, **options) -> LLMServices:
-        return attach_services(rt, LLMServices(agents, options=AgentOptions(**options), env={}))
+    def _attach(agents: Agents | None, **options) -> Runtime:
+        llm = LLMServices(agents, options=AgentOptions(**options), env={})
+        return dataclasses.replace(rt, llm=llm, memory=None)
 
     return _attach

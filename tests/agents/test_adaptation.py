@@ -58,7 +58,7 @@ def _total(*results) -> dict:
 
 async def test_figure1_colour_goal_adds_fluent_asks_user_then_solves(rt, attach):
     agents = Agents()
-    attach(agents)
+    rt = attach(agents)
     ws = await _blocksworld(rt, agents)
     setup = rt.store.current_versions(ws)
     # the goal mentions colours the model lacks: the Goal Generator calls the tool ...
@@ -112,7 +112,7 @@ async def test_figure1_colour_goal_adds_fluent_asks_user_then_solves(rt, attach)
 
 async def test_false_positive_request_is_rejected_and_domain_unchanged(rt, attach):
     agents = Agents()
-    attach(agents)
+    rt = attach(agents)
     ws = await _blocksworld(rt, agents)
     before = rt.store.artifact(ws, "domain")
     agents.add("goal_generator", tool_reply("missing_or_incorrect_fluent", fluent_name="on_top_of",
@@ -134,7 +134,7 @@ async def test_false_positive_request_is_rejected_and_domain_unchanged(rt, attac
 
 async def test_recursion_limit_bounds_agent_to_agent_requests(rt, attach):
     agents = Agents()
-    attach(agents, recursion_limit=2)
+    rt = attach(agents, recursion_limit=2)
     ws = await _blocksworld(rt, agents)
     for n in range(3):
         agents.add("goal_generator", tool_reply("action_modification", action_name="stack",
@@ -153,7 +153,7 @@ async def test_recursion_limit_bounds_agent_to_agent_requests(rt, attach):
 
 async def test_size_constraint_action_modification_numeric_plan(rt, attach):
     agents = Agents()
-    attach(agents)
+    rt = attach(agents)
     ws = await _blocksworld(rt, agents)
     agents.add("goal_generator", tool_reply(
         "action_modification", action_name="stack",
@@ -184,7 +184,7 @@ async def test_size_constraint_action_modification_numeric_plan(rt, attach):
 
 async def test_battery_numeric_effects_goal_and_starting_level_asked(rt, attach):
     agents = Agents()
-    attach(agents)
+    rt = attach(agents)
     agents.add("domain_generator", py(GRIPPERS_DOMAIN))
     agents.add("initial_state_generator", py(GRIPPERS_INIT_TEMPLATE))
     agents.add("critic", ok(), ok())
@@ -217,7 +217,7 @@ async def test_battery_numeric_effects_goal_and_starting_level_asked(rt, attach)
 
 async def test_missing_objects_goes_to_the_initial_state_generator(rt, attach):
     agents = Agents()
-    attach(agents)
+    rt = attach(agents)
     ws = await _blocksworld(rt, agents)
     agents.add("goal_generator", tool_reply("missing_objects", object_type="Block",
                                             object_description="a fourth block b4 on the table, clear"))
@@ -240,7 +240,7 @@ def test_zz_report_usage():
 
 async def test_only_downstream_agents_can_request_upstream_changes(rt, attach):
     agents = Agents()
-    attach(agents)
+    rt = attach(agents)
     ws = await _blocksworld(rt, agents)
     assert agents("domain_generator").requests[0].tools == []  # the Domain Generator requests nothing
     assert {t.name for t in agents("initial_state_generator").requests[0].tools} == {
@@ -260,7 +260,7 @@ async def test_only_downstream_agents_can_request_upstream_changes(rt, attach):
 
 async def test_incomplete_answers_ask_again_without_llm_calls(rt, attach):
     agents = Agents()
-    attach(agents)
+    rt = attach(agents)
     ws = await _blocksworld(rt, agents)
     agents.add("goal_generator", tool_reply("missing_or_incorrect_fluent", fluent_name="color",
                                             fluent_description="block colours"))
@@ -292,7 +292,7 @@ async def test_tool_turn_budget_is_a_hard_limit(rt, attach):
     from tapas_mcp.errors import TapasError
 
     agents = Agents()
-    attach(agents, max_tool_turns=1)
+    rt = attach(agents, max_tool_turns=1)
     ws = await _blocksworld(rt, agents)
     for _ in range(4):
         agents.add("goal_generator", tool_reply("missing_objects", object_type="Block", object_description="more"))

@@ -20,7 +20,7 @@ async def test_a_later_revision_that_fails_to_build_keeps_the_best_valid_answer(
     # iteration 1 builds and scores σ<τ; iteration 2's revision never builds
     agents = Agents(domain_generator=[py(BLOCKSWORLD_DOMAIN)] + [py(BROKEN_RUNTIME_DOMAIN)] * 2,
                     critic=[ok(0.5, "rename the problem")])
-    attach(agents, max_fix_attempts=2)
+    rt = attach(agents, max_fix_attempts=2)
     res = await llm_ops.generate_stage(rt, "domain", BW_NL)
     assert res.accepted and res.status == "accepted_below_threshold", res
     assert res.version == 1 and rt.store.artifact(res.workspace, "domain").text == BLOCKSWORLD_DOMAIN
@@ -32,7 +32,7 @@ async def test_a_later_revision_that_fails_to_build_keeps_the_best_valid_answer(
 async def test_iteration_limit_uses_the_best_scored_answer(rt, attach):
     worse = BLOCKSWORLD_DOMAIN.replace('Problem("blocksworld")', 'Problem("bw_worse")')
     agents = Agents(domain_generator=[py(BLOCKSWORLD_DOMAIN), py(worse)], critic=[ok(0.7), ok(0.4)])
-    attach(agents, max_iterations=2)
+    rt = attach(agents, max_iterations=2)
     res = await llm_ops.generate_stage(rt, "domain", BW_NL)
     assert res.status == "accepted_below_threshold" and res.stages[0].critic_scores == [0.7, 0.4]
     assert rt.store.artifact(res.workspace, "domain").text == BLOCKSWORLD_DOMAIN
@@ -50,7 +50,7 @@ async def test_memory_write_keeps_a_concurrent_writers_state(rt, attach):
 
     agents = Agents(critic=[ok()])
     agents.backends["domain_generator"] = ScriptedBackend(concurrent_then_code)
-    attach(agents)
+    rt = attach(agents)
     res = await llm_ops.generate_stage(rt, "domain", BW_NL, workspace=ws)
     assert res.accepted
     state = rt.store.get_state(ws).state

@@ -18,7 +18,7 @@ BW_NL = "Blocksworld: blocks on a table, a single robot hand picks up, puts down
 
 async def test_critic_accepts_at_tau_and_commits_with_author(rt, attach):
     agents = Agents(domain_generator=[py(BLOCKSWORLD_DOMAIN)], critic=[ok(0.85)])
-    attach(agents, tau=0.8)
+    rt = attach(agents, tau=0.8)
     res = await llm_ops.generate_stage(rt, "domain", BW_NL)
     assert res.accepted and res.status == "accepted" and res.mode == "llm"
     assert res.version == 1 and res.stages[0].critic_scores == [0.85] and res.stages[0].iterations == 1
@@ -41,7 +41,7 @@ async def test_critic_below_tau_refines_then_accepts(rt, attach):
     agents = Agents(domain_generator=[py(BLOCKSWORLD_DOMAIN.replace("handempty", "hand_empty")),
                                       py(BLOCKSWORLD_DOMAIN)],
                     critic=[ok(0.4, "the fluent should be called handempty"), ok(0.95)])
-    attach(agents)
+    rt = attach(agents)
     res = await llm_ops.generate_stage(rt, "domain", BW_NL)
     assert res.status == "accepted" and res.stages[0].critic_scores == [0.4, 0.95]
     # the critic's feedback reached the generator
@@ -52,7 +52,7 @@ async def test_critic_below_tau_refines_then_accepts(rt, attach):
 
 async def test_iteration_limit_proceeds_with_latest_and_says_so(rt, attach):
     agents = Agents(domain_generator=[py(BLOCKSWORLD_DOMAIN)] * 2, critic=[ok(0.3), ok(0.5)])
-    attach(agents, max_iterations=2)
+    rt = attach(agents, max_iterations=2)
     res = await llm_ops.generate_stage(rt, "domain", BW_NL)
     assert res.accepted and res.status == "accepted_below_threshold"
     assert res.stages[0].critic_scores == [0.3, 0.5] and res.version == 1
@@ -63,7 +63,7 @@ async def test_iteration_limit_proceeds_with_latest_and_says_so(rt, attach):
 async def test_invalid_code_is_fed_back_and_fixed(rt, attach):
     agents = Agents(domain_generator=["I think the domain is simple.", py(BROKEN_RUNTIME_DOMAIN), py(BLOCKSWORLD_DOMAIN)],
                     critic=[ok()])
-    attach(agents)
+    rt = attach(agents)
     res = await llm_ops.generate_stage(rt, "domain", BW_NL)
     assert res.status == "accepted" and res.stages[0].fix_rounds == 2
     reqs = agents("domain_generator").requests
@@ -77,7 +77,7 @@ async def test_invalid_code_is_fed_back_and_fixed(rt, attach):
 
 async def test_invalid_code_after_fix_budget_commits_nothing(rt, attach):
     agents = Agents(domain_generator=[py(BROKEN_RUNTIME_DOMAIN)] * 2)
-    attach(agents, max_fix_attempts=2)
+    rt = attach(agents, max_fix_attempts=2)
     res = await llm_ops.generate_stage(rt, "domain", BW_NL)
     assert not res.accepted and res.status == "invalid" and res.issues
     assert rt.store.current_versions(res.workspace) == {} and agents.calls("critic") == 0
@@ -85,7 +85,7 @@ async def test_invalid_code_after_fix_budget_commits_nothing(rt, attach):
 
 async def test_backend_error_mid_loop_keeps_last_committed_version(rt, attach):
     agents = Agents(domain_generator=[py(BLOCKSWORLD_DOMAIN)], critic=[ok()])
-    attach(agents)
+    rt = attach(agents)
     first = await llm_ops.generate_stage(rt, "domain", BW_NL)
     ws = first.workspace
     changed = BLOCKSWORLD_DOMAIN.replace('Problem("blocksworld")', 'Problem("bw2")')
@@ -107,10 +107,8 @@ def test_parse_verdict_variants():
     assert bad.score == 0.0 and not bad.parsed
 
 
-async def test_no_backend_configured_is_a_structured_error(rt):
-    from tapas_mcp.ops.llm_ops import LLMServices, attach_services
-
-    attach_services(rt, LLMServices(env={}))
+async def test_no_backend_configured_is_a_structured_error(rt, attach):
+    rt = attach(None)
     with pytest.raises(TapasError) as err:
         await llm_ops.generate_stage(rt, "domain", BW_NL)
     assert err.value.code == "llm_not_configured" and "code" in (err.value.hint or "")

@@ -73,7 +73,7 @@ async def test_fridge_memory_reaches_the_goal_generator_and_unrelated_tasks_get_
     seen: list[str] = []
     agents = Agents(critic=[ok(0.9), ok(0.9)])
     agents.backends["goal_generator"] = ScriptedBackend(_goal_writer(seen))
-    attach(agents, tau=0.8)
+    rt = attach(agents, tau=0.8)
 
     ws = (await submit_stage(rt, "domain", KITCHEN_DOMAIN)).workspace
     assert (await submit_stage(rt, "initial_state", KITCHEN_INIT, workspace=ws)).accepted

@@ -25,7 +25,7 @@ from tapas_mcp.agents.translator import (
 from tapas_mcp.errors import InvalidInput, NotFound
 from tapas_mcp.llm import LLMAuthError, LLMBadResponse, LLMUnavailable, ScriptedBackend
 from tapas_mcp.ops import planning_ops, translate_ops
-from tapas_mcp.ops.llm_ops import LLMServices
+from tapas_mcp.ops.runtime import LLMServices
 from tapas_mcp.planning import api
 from tapas_mcp.results import ModelSummary, PlanStep
 from tests.agents.conftest import Agents

@@ -9,6 +9,7 @@ from mcp import Client
 from mcp.server import MCPServer
 
 from tapas_mcp.config import load_settings
+from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.server import tools_memory
 
 pytestmark = pytest.mark.anyio
@@ -27,11 +28,7 @@ def _data(result) -> dict:
 def server(tmp_path):
     settings = load_settings(env={}, home=str(tmp_path / "home"))
 
-    class Rt:  # what the server's lifespan holder gives: an object with .settings
-        pass
-
-    rt = Rt()
-    rt.settings = settings
+    rt = Runtime(settings=settings, store=None, pool=None)  # the memory tools need only its memory store
     mcp = MCPServer(name="memory-test")
     tools_memory.register(mcp, lambda: rt)
     return mcp
@@ -66,7 +63,6 @@ async def test_registers_on_the_real_server(tmp_path):
 
     settings = load_settings(env={}, home=str(tmp_path / "home"), sandbox_workers=1)
     mcp = build_server(settings)
-    tools_memory.register(mcp, lambda: settings)
     async with Client(mcp) as client:
         names = {t.name for t in (await client.list_tools()).tools}
         assert {"store_memory", "recall_memory", "forget_memory", "solve"} <= names

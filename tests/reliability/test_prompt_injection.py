@@ -29,7 +29,7 @@ from tapas_bench.hostile import (
 from tapas_mcp.config import load_settings
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend
 from tapas_mcp.server import build_server
-from tapas_mcp.server.tools_agents import register
+from tapas_mcp.ops.runtime import LLMServices
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT
 
 pytestmark = pytest.mark.anyio
@@ -100,9 +100,7 @@ def env(tmp_path, caplog):
 
 
 def server_for(settings, obedient):
-    mcp = build_server(settings)
-    register(mcp, {"llm_backend_factory": obedient})
-    return mcp
+    return build_server(settings, llm=LLMServices(obedient, env={}))
 
 
 def _text(res) -> str:

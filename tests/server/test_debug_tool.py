@@ -8,7 +8,8 @@ import pytest
 from mcp import Client
 
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend, ToolCall
-from tapas_mcp.server import tools_agents
+from tapas_mcp.ops.runtime import LLMServices
+from tapas_mcp.server import build_server
 from tests.server.conftest import data
 
 pytestmark = pytest.mark.anyio
@@ -39,12 +40,12 @@ def _fixer(requests: list[LLMRequest]):
     return ScriptedBackend(reply)
 
 
-async def test_debug_fixes_an_unsolvable_model_and_keeps_history(server):
+async def test_debug_fixes_an_unsolvable_model_and_keeps_history(settings):
     domain = (EXAMPLES / "domain.py").read_text()
     assert BROKEN_LINE in domain
     broken = domain.replace(BROKEN_LINE, "")
     requests: list[LLMRequest] = []
-    tools_agents.register(server, {"llm_backend_factory": lambda agent: _fixer(requests)})
+    server = build_server(settings, llm=LLMServices(lambda agent: _fixer(requests), env={}))
     async with Client(server) as client:
         ws = data(await client.call_tool("generate_domain", {"code": broken}))["workspace"]
         for stage, tool in (("initial_state", "generate_initial_state"), ("goal", "generate_goal")):
@@ -70,19 +71,17 @@ async def test_debug_fixes_an_unsolvable_model_and_keeps_history(server):
         assert '"author": "debugger"' in history
 
 
-async def test_debug_without_llm_is_a_clear_error(server, monkeypatch):
-    for key in ("TAPAS_LLM_PROVIDER", "TAPAS_LLM_MODEL"):
-        monkeypatch.delenv(key, raising=False)
-    async with Client(server) as client:
+async def test_debug_without_llm_is_a_clear_error(settings):
+    async with Client(build_server(settings, llm=LLMServices(env={}))) as client:
         ws = data(await client.call_tool("generate_domain", {"code": (EXAMPLES / "domain.py").read_text()}))["workspace"]
         r = await client.call_tool("debug", {"workspace": ws})
         assert r.is_error and data(r)["error"]["code"] == "llm_not_configured"
 
 
-async def test_solve_invokes_the_debugger_on_a_modelling_failure_unless_told_not_to(server):
+async def test_solve_invokes_the_debugger_on_a_modelling_failure_unless_told_not_to(settings):
     domain = (EXAMPLES / "domain.py").read_text()
     requests: list[LLMRequest] = []
-    tools_agents.register(server, {"llm_backend_factory": lambda agent: _fixer(requests)})
+    server = build_server(settings, llm=LLMServices(lambda agent: _fixer(requests), env={}))
     async with Client(server) as client:
         ws = data(await client.call_tool("generate_domain", {"code": domain.replace(BROKEN_LINE, "")}))["workspace"]
         for stage, tool in (("initial_state", "generate_initial_state"), ("goal", "generate_goal")):
@@ -98,12 +97,12 @@ async def test_solve_invokes_the_debugger_on_a_modelling_failure_unless_told_not
         assert "status: solved" in plan
 
 
-async def test_the_debugger_diagnoses_with_the_requested_planner_and_limits(server, monkeypatch):
+async def test_the_debugger_diagnoses_with_the_requested_planner_and_limits(settings, monkeypatch):
     from tapas_mcp.planning import api
 
     domain = (EXAMPLES / "domain.py").read_text()
     requests: list[LLMRequest] = []
-    tools_agents.register(server, {"llm_backend_factory": lambda agent: _fixer(requests)})
+    server = build_server(settings, llm=LLMServices(lambda agent: _fixer(requests), env={}))
     real = api.solve_pddl
     asked: list[tuple[str, float | None]] = []
 

@@ -13,7 +13,8 @@ from mcp_types import ElicitResult
 
 from tapas_mcp.llm import tool_reply
 from tapas_mcp.server import build_server
-from tapas_mcp.server.tools_agents import llm_generate, register
+from tapas_mcp.ops.runtime import LLMServices
+from tapas_mcp.server.tools_agents import llm_generate
 from tests.agents.conftest import Agents, ok, py
 from tests.agents.scenarios import BW_INIT_NL, BW_NL, COLOUR_DOMAIN, COLOUR_INIT
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT
@@ -43,9 +44,7 @@ def figure1_agents() -> Agents:
 
 
 def llm_server(settings, agents):
-    mcp = build_server(settings)
-    register(mcp, {"llm_backend_factory": agents})
-    return mcp
+    return build_server(settings, llm=LLMServices(agents, env={}))
 
 
 async def test_tools_listed_with_schemas(settings):
@@ -167,8 +166,7 @@ async def test_outer_client_fluent_request_and_rejection(settings):
 async def test_without_backend_tools_answer_llm_not_configured(settings, monkeypatch):
     for var in ("TAPAS_LLM_PROVIDER", "TAPAS_LLM_MODEL"):
         monkeypatch.delenv(var, raising=False)
-    mcp = build_server(settings)
-    register(mcp, {})
+    mcp = build_server(settings, llm=LLMServices(env={}))
     async with Client(mcp) as client:
         res = await client.call_tool("plan_task", {"domain_description": "x", "initial_state_description": "y",
                                                    "goal_description": "z"})
@@ -200,8 +198,6 @@ async def test_declined_elicitation_falls_back_to_needs_input(settings):
 async def test_sampling_provider_uses_the_clients_model_on_legacy_connections(settings):
     from mcp_types import CreateMessageResult, TextContent
 
-    from tapas_mcp.ops.llm_ops import LLMServices
-
     seen: list[str] = []
 
     async def sample(context, params):  # the client's "model": scripted by the asking agent
@@ -210,8 +206,7 @@ async def test_sampling_provider_uses_the_clients_model_on_legacy_connections(se
         text = ok() if seen[-1] == "critic" else py(BLOCKSWORLD_DOMAIN)
         return CreateMessageResult(role="assistant", content=TextContent(type="text", text=text), model="client-llm")
 
-    mcp = build_server(settings)
-    register(mcp, {"llm_services": LLMServices(env={"TAPAS_LLM_PROVIDER": "sampling"})})
+    mcp = build_server(settings, llm=LLMServices(env={"TAPAS_LLM_PROVIDER": "sampling"}))
 
     @mcp.tool()
     async def llm_stage(ctx: Context, description: str) -> str:

@@ -13,7 +13,7 @@ from mcp.shared.exceptions import MCPError
 
 from tapas_mcp.llm import LLMUnavailable
 from tapas_mcp.server import build_server
-from tapas_mcp.server.tools_agents import register
+from tapas_mcp.ops.runtime import LLMServices
 from tests.agents.conftest import Agents
 from tests.server.conftest import data
 from tests.server.test_tools import BW_DOMAIN, BW_PROBLEM
@@ -105,8 +105,7 @@ async def test_scripted_translator_llm_then_unreachable_llm_falls_back(settings)
         return json.dumps({"instructions": texts})
 
     agents = Agents(translator=reply)
-    mcp = build_server(settings)
-    register(mcp, {"llm_backend_factory": agents})
+    mcp = build_server(settings, llm=LLMServices(agents, env={}))
     async with Client(mcp) as client:
         ws, s = await _solved_bw(client)
         out = data(await client.call_tool("translate_plan", {"workspace": ws}))
@@ -131,7 +130,7 @@ async def test_scripted_translator_llm_then_unreachable_llm_falls_back(settings)
 async def test_sampling_provider_translates_with_the_clients_model_and_falls_back_without_it(settings):
     from mcp_types import CreateMessageResult, TextContent
 
-    from tapas_mcp.ops.llm_ops import LLMServices
+    from tapas_mcp.ops.runtime import LLMServices
 
     asked: list[str] = []
 
@@ -143,8 +142,7 @@ async def test_sampling_provider_translates_with_the_clients_model_and_falls_bac
         return CreateMessageResult(role="assistant", content=TextContent(type="text", text=json.dumps(texts)),
                                    model="client-llm")
 
-    mcp = build_server(settings)
-    register(mcp, {"llm_services": LLMServices(env={"TAPAS_LLM_PROVIDER": "sampling"})})
+    mcp = build_server(settings, llm=LLMServices(env={"TAPAS_LLM_PROVIDER": "sampling"}))
     async with Client(mcp, mode="legacy", sampling_callback=sample) as client:
         ws, s = await _solved_bw(client)
         out = data(await client.call_tool("translate_plan", {"workspace": ws}))

@@ -20,7 +20,7 @@ from tapas_mcp.config import load_settings
 from tapas_mcp.errors import Busy, InvalidInput, NotFound, TapasError
 from tapas_mcp.llm import ScriptedBackend, tool_reply
 from tapas_mcp.ops import execution_ops, planning_ops
-from tapas_mcp.ops.llm_ops import LLMServices, attach_services
+from tapas_mcp.ops.runtime import LLMServices
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.world import COLOUR_TOWER_GOAL, SIZE_TOWER_GOAL
 from tapas_mcp.world.manager import WorldError
@@ -182,7 +182,7 @@ async def test_with_an_llm_goals_the_world_observes_are_decided_by_the_facts(rt,
         "translator": [],  # no reply: the translation falls back to the template
     }
     backends = {k: ScriptedBackend(v, model=f"scripted-{k}") for k, v in script.items()}
-    services = attach_services(rt, LLMServices(lambda agent: backends[agent], env={}))
+    services = LLMServices(lambda agent: backends[agent], env={})
 
     async def knock(rec) -> None:  # after the last step: the tower falls, the log still says done
         await anyio.to_thread.run_sync(lambda: wm.disturb("tabletop", "green", [0, 0.8, 0]))
@@ -262,7 +262,7 @@ async def test_execute_plan_tool_over_mcp(rt, wm):
 
     ws = await solved(rt, MOVES_DOMAIN, SIZES_PROBLEM)
     mcp = MCPServer(name="execute-test")
-    tools_execute.register(mcp, {"rt": rt}, lambda: wm)
+    tools_execute.register(mcp, lambda: rt, lambda: wm)
     async with Client(mcp) as client:
         tools = {t.name: t for t in (await client.list_tools()).tools}
         assert tools["execute_plan"].output_schema is not None and tools["execute_plan"].annotations is not None
