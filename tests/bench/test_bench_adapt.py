@@ -314,7 +314,7 @@ async def test_record_timeout_and_llm_errors_become_records(rt):
 
     from tapas_mcp.bench._common import ScriptBook
     from tapas_mcp.llm import ScriptedBackend
-    from tapas_mcp.ops.llm_ops import LLMServices
+    from tapas_mcp.ops.runtime import LLMServices
 
     async def slow(request):
         await anyio.sleep(30)
