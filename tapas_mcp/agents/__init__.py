@@ -5,12 +5,16 @@ and tool-mediated adaptation between them.
   deterministic checks with feedback -> critic σ ≥ τ -> commit via ``submit_stage``);
 * :mod:`~tapas_mcp.agents.critic` - rubric (correctness, coherence, completeness) -> σ, feedback;
 * :mod:`~tapas_mcp.agents.session` - one call's session: LLM access, limits, progress, questions to
-  the user, the agent-to-agent request channel, the per-workspace short-term memory;
+  the user, the agent-to-agent request channel, the per-workspace short-term memory, the replay of
+  suspended conversations;
+* :mod:`~tapas_mcp.agents.models` - ``Stage``, the ``ModelWorkspace`` protocol the agents work
+  through (the ops layer implements it), the tools' argument models, outcomes, ``Conversation``;
 * :mod:`~tapas_mcp.agents.translator` - plan abstraction: plan steps -> numbered instructions
   (deterministic template; the ``translator`` LLM with strict validation and template fallback);
 * :mod:`~tapas_mcp.agents.prompts` - system prompts from ``resources/prompts`` (data files).
 
-The MCP-free entry points are in :mod:`tapas_mcp.ops.llm_ops`.
+This package imports no ``tapas_mcp.ops``, ``tapas_mcp.server`` or ``mcp`` module; the entry points
+are in :mod:`tapas_mcp.ops.llm_ops`.
 """
 
 from tapas_mcp.agents.critic import Critic, parse_verdict
@@ -24,19 +28,25 @@ from tapas_mcp.agents.generators import (
     extract_code,
 )
 from tapas_mcp.agents.models import (
+    ADAPTATION_REQUESTS,
     AGENT_FOR_STAGE,
     AdaptationRecord,
     AgentFailure,
     AgentOptions,
+    Commit,
+    Conversation,
     CriticVerdict,
+    ModelWorkspace,
     NeedsInput,
+    PendingInput,
     Question,
+    Stage,
     StageOutcome,
 )
 from tapas_mcp.agents.executor import ActionExecutor, DeterministicMapper, SkillCall, StepRecord, WorldView
 from tapas_mcp.agents.prompts import system_prompt
 from tapas_mcp.agents.validator import GoalCheck, Validator, Verdict, check_goal
-from tapas_mcp.agents.session import AgentMemory, AgentSession, PendingInput
+from tapas_mcp.agents.session import AgentMemory, AgentSession
 from tapas_mcp.agents.translator import (
     ActionSignatures,
     Instruction,
@@ -47,9 +57,10 @@ from tapas_mcp.agents.translator import (
 )
 
 __all__ = [
-    "AGENT_FOR_STAGE", "AdaptationRecord", "AgentFailure", "AgentMemory", "AgentOptions", "AgentSession",
-    "Critic", "CriticVerdict", "DomainGenerator", "GENERATORS", "Generator", "GoalGenerator",
-    "InitialStateGenerator", "NeedsInput", "PendingInput", "Question", "StageOutcome", "TOOL_SPECS",
+    "ADAPTATION_REQUESTS", "AGENT_FOR_STAGE", "AdaptationRecord", "AgentFailure", "AgentMemory", "AgentOptions",
+    "AgentSession", "Commit", "Conversation", "Critic", "CriticVerdict", "DomainGenerator", "GENERATORS",
+    "Generator", "GoalGenerator", "InitialStateGenerator", "ModelWorkspace", "NeedsInput", "PendingInput",
+    "Question", "Stage", "StageOutcome", "TOOL_SPECS",
     "extract_code", "parse_verdict", "system_prompt",
     "ActionSignatures", "Instruction", "TranslationOutcome", "action_signatures", "template_instructions",
     "translate_steps",

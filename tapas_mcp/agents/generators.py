@@ -2,10 +2,15 @@
 
 Every generation runs: LLM (tool calls are executed and answered) -> code -> deterministic checks
 (gate + sandboxed build, issues fed back up to ``max_fix_attempts`` times) -> Critic (σ ≥ τ
-accepts; else the feedback is fed back, up to ``max_iterations``; then the latest valid answer is
-used and the outcome says so) -> commit through :func:`tapas_mcp.ops.authoring.submit_stage`
-(author = the agent, reason, diff, downstream re-check). Nothing is committed before that, so an
-error mid-loop leaves the workspace at its last committed version.
+accepts; else the feedback is fed back, up to ``max_iterations``; a revision that never passes the
+checks, or the iteration limit, ends with the best valid answer so far and the outcome says so) ->
+commit through the session's :class:`~tapas_mcp.agents.models.ModelWorkspace` (author = the agent,
+reason, diff, downstream re-check). Nothing is committed before that, so an error mid-loop leaves
+the workspace at its last committed version.
+
+The loop state is a :class:`~tapas_mcp.agents.models.Conversation`: when a tool call must wait for
+the user (``NeedsInput``), the conversation is handed up with the exception and continues, in a
+later call, with the answer as that tool call's result.
 """
 
 from __future__ import annotations
@@ -14,23 +19,28 @@ import json
 import logging
 import os
 import re
+from collections.abc import Awaitable, Callable
 from typing import TYPE_CHECKING, Any
 
-import anyio
+from pydantic import ValidationError
 
 from tapas_mcp.agents.critic import Critic
 from tapas_mcp.agents.models import (
-    AGENT_FOR_STAGE,
+    ADAPTATION_REQUESTS,
     AdaptationRecord,
     AgentFailure,
+    AskUser,
+    Conversation,
     NeedsInput,
     Question,
+    RejectRequest,
+    Stage,
     StageOutcome,
+    tool_spec,
 )
 from tapas_mcp.agents.prompts import system_prompt
 from tapas_mcp.llm import Message, ToolCall, ToolSpec
-from tapas_mcp.planning import api
-from tapas_mcp.results import CodeIssue, CodePart, ModelBuild
+from tapas_mcp.results import CodeIssue, ModelBuild
 
 log = logging.getLogger("tapas_mcp.agents")
 
@@ -50,61 +60,10 @@ __all__ = [
 
 # ------------------------------------------------------------------------------------ tools
 
-_STR = {"type": "string"}
 TOOL_SPECS: dict[str, ToolSpec] = {
-    "missing_or_incorrect_fluent": ToolSpec(
-        name="missing_or_incorrect_fluent",
-        description="Request the addition or modification of a fluent in the domain (the Domain Generator "
-                    "applies it or rejects it with a reason). Use it instead of assuming.",
-        parameters={"type": "object", "properties": {"fluent_name": _STR, "fluent_description": _STR},
-                    "required": ["fluent_name", "fluent_description"]},
-    ),
-    "action_modification": ToolSpec(
-        name="action_modification",
-        description="Request a modification of an existing domain action (preconditions, effects, parameters).",
-        parameters={"type": "object", "properties": {"action_name": _STR, "change_description": _STR},
-                    "required": ["action_name", "change_description"]},
-    ),
-    "missing_objects": ToolSpec(
-        name="missing_objects",
-        description="Request the addition of objects the goal needs to the initial state.",
-        parameters={"type": "object", "properties": {"object_type": _STR, "object_description": _STR},
-                    "required": ["object_type", "object_description"]},
-    ),
-    "ask_user": ToolSpec(
-        name="ask_user",
-        description="Ask the user for facts the description does not give (never assume them).",
-        parameters={
-            "type": "object",
-            "properties": {
-                "questions": {
-                    "type": "array",
-                    "items": {
-                        "type": "object",
-                        "properties": {
-                            "id": {"type": "string", "description": "answer key, a Python identifier"},
-                            "question": _STR,
-                            "type": {"type": "string", "enum": ["string", "number", "integer", "boolean"]},
-                        },
-                        "required": ["id", "question"],
-                    },
-                },
-                "why": _STR,
-            },
-            "required": ["questions"],
-        },
-    ),
-    "reject_request": ToolSpec(
-        name="reject_request",
-        description="Reject the change request (a false positive): nothing changes; give the reason.",
-        parameters={"type": "object", "properties": {"reason": _STR}, "required": ["reason"]},
-    ),
-}
-
-_ARG_NAMES = {
-    "missing_or_incorrect_fluent": ("fluent_name", "fluent_description"),
-    "action_modification": ("action_name", "change_description"),
-    "missing_objects": ("object_type", "object_description"),
+    **{name: tool_spec(name, model) for name, (model, _) in ADAPTATION_REQUESTS.items()},
+    "ask_user": tool_spec("ask_user", AskUser),
+    "reject_request": tool_spec("reject_request", RejectRequest),
 }
 
 # ------------------------------------------------------------------------------------ helpers
@@ -144,19 +103,27 @@ class _Rejected(Exception):
         self.reason = reason
 
 
+def _memory_agents() -> set[str]:
+    raw = os.environ.get("TAPAS_MEMORY_AGENTS", "goal_generator")
+    return {a.strip() for a in raw.split(",") if a.strip() and a.strip() != "none"}
+
+
 # ------------------------------------------------------------------------------------ base
 
 
 class Generator:
     """Base class: one agent writing one stage."""
 
-    agent: str = ""
-    stage: str = ""
+    stage: Stage
     tool_names: tuple[str, ...] = ()
 
     def __init__(self, session: "AgentSession") -> None:
         self.s = session
         self.critic = Critic(session)
+
+    @property
+    def agent(self) -> str:
+        return self.stage.agent
 
     # -- to override ---------------------------------------------------------------------
     def task_text(self, description: str | None) -> str:
@@ -164,25 +131,57 @@ class Generator:
 
     def context_text(self) -> str:
         """The upstream parts this agent works from."""
-        return ""
+        return "".join(_block(f"The {s.value.replace('_', ' ')} code", self.s.code(s)) for s in self.stage.upstream)
 
-    # -- the loop ------------------------------------------------------------------------
-    def _tools(self, adapting: bool) -> list[ToolSpec]:
-        names = list(self.tool_names) + (["reject_request"] if adapting else [])
-        return [TOOL_SPECS[n] for n in names]
-
+    # -- the two entry points --------------------------------------------------------------
     async def generate(self, description: str | None, *, instruction: str | None = None) -> StageOutcome:
         """(Re)write this stage from its description (and an optional instruction), then commit."""
-        current = self.s.code(self.stage)
-        if not description and not current:
-            raise AgentFailure(f"the {self.agent} has no description to work from",
-                               hint=f"pass a natural-language description for the {self.stage}")
-        memories, memory_block = await self.memories_for(description)
-        user = self._user_message(description, current, instruction, extra=memory_block)
+
+        async def first_message() -> tuple[str, list[str]]:
+            current = self.s.code(self.stage)
+            if not description and not current:
+                raise AgentFailure(f"the {self.agent} has no description to work from",
+                                   hint=f"pass a natural-language description for the {self.stage.value}")
+            memories, memory_block = await self.memories_for(description)
+            return self._user_message(description, current, instruction, extra=memory_block), memories
+
         reason = instruction or f"generated by the {self.agent} from the description"
-        outcome, _ = await self._run(user, reason=reason, task=self.task_text(description))
-        outcome.memories = memories
+        outcome, _ = await self._run(first_message, reason=reason, task=self.task_text(description))
         return outcome
+
+    async def adapt(self, tool: str, arguments: dict[str, str], requester: str) -> AdaptationRecord:
+        """Apply (new version with reason and diff) or reject a downstream agent's request."""
+        before = self.s.version(self.stage)
+
+        def record(decision: str, reason: str, version: int | None = before, diff: str | None = None):
+            return AdaptationRecord(tool=tool, requester=requester, target=self.stage.value, arguments=arguments,
+                                    decision=decision, reason=reason, version=version, diff=diff)
+
+        if self.s.code(self.stage) is None:
+            return record("failed", f"there is no {self.stage.value} yet to change", None)
+        call = ", ".join(f"{k}={v!r}" for k, v in arguments.items())
+        description = self.s.memory.descriptions.get(self.stage.value)
+
+        async def first_message() -> tuple[str, list[str]]:
+            request = (f"The {requester} calls `{tool}({call})`.\n"
+                       "Decide: if justified, reply with the COMPLETE updated code of your part (change only what "
+                       "the request needs); if it is a false positive, call `reject_request` with the reason.\n")
+            return self._user_message(description, self.s.code(self.stage), None, extra=request), []
+
+        reason = f"{requester}: {tool}({call})"
+        task = self.task_text(description) + f"\nChange requested by the {requester}: {tool}: " + ": ".join(
+            arguments.values())
+        try:
+            outcome, _ = await self._run(first_message, reason=reason, task=task, adapting=True)
+        except _Rejected as rej:
+            await self.s.progress(f"{self.agent}: rejected {tool}: {rej.reason}")
+            return record("rejected", rej.reason)
+        self.s.add_outcome(outcome)
+        if outcome.status == "invalid":
+            return record("failed", outcome.note or "no valid code")
+        if outcome.status == "unchanged":
+            return record("rejected", f"the {self.agent} returned the {self.stage.value} unchanged")
+        return record("applied", reason, outcome.version, outcome.diff)
 
     async def memories_for(self, description: str | None) -> tuple[list[str], str]:
         """Procedural memories for this task (``TAPAS_MEMORY_AGENTS`` lists the agents that use them,
@@ -192,140 +191,153 @@ class Generator:
         if not description or self.agent not in _memory_agents():
             return [], ""
         try:
-            app = await anyio.to_thread.run_sync(_recall, self.s.rt, description, self.agent)
+            summaries, block = await self.s.workspace.recall(description, self.agent)
         except Exception:
             log.warning("procedural memory unavailable; generating without it", exc_info=True)
             return [], ""
-        if not app.accepted:
-            return [], ""
-        self.s.memory.event(f"{self.agent}: {len(app.accepted)} memories retrieved")
-        block = app.instructions + ("\nThese come from earlier tasks: apply each one that concerns this task "
-                                    "(add the goals or constraints it asks for) and ignore those that do not.\n")
-        return [d.summary for d in app.accepted], block
+        if summaries:
+            self.s.memory.event(f"{self.agent}: {len(summaries)} memories retrieved")
+        return summaries, block
 
     def _user_message(self, description: str | None, current: str | None, instruction: str | None,
                       extra: str = "") -> str:
         mem = self.s.memory
+        stage = self.stage.value
         pieces = [
             self.context_text(),
-            f"Task ({self.stage} description):\n{description.strip()}\n" if description else "",
-            _block(f"The current {self.stage} code (version {self.s.version(self.stage)}); revise it", current),
+            f"Task ({stage} description):\n{description.strip()}\n" if description else "",
+            _block(f"The current {stage} code (version {self.s.version(self.stage)}); revise it", current),
             mem.facts_text(),
             mem.recent_text(),
             f"Instruction: {instruction}\n" if instruction else "",
             extra,
-            f"Write the complete {self.stage} part now (or call a tool first if the model lacks something).",
+            f"Write the complete {stage} part now (or call a tool first if the model lacks something).",
         ]
         return "\n".join(p for p in pieces if p)
 
-    async def _run(self, user: str, *, reason: str, task: str, adapting: bool = False) -> tuple[StageOutcome, str | None]:
-        """Generation + validation + critic loop; commits the result. Raises _Rejected (adapting only)."""
-        opts = self.s.options
-        messages = [Message.system(system_prompt(self.agent, tau=opts.tau)), Message.user(user)]
-        tools = self._tools(adapting)
-        scores: list[float] = []
-        feedback = None
-        fix_rounds = 0
-        best: tuple[float, str, str] | None = None  # (σ, code, feedback) of the best valid answer so far
-        status = "accepted"
-        note = None
-        for iteration in range(1, opts.max_iterations + 1):
-            code, build, fixes = await self._produce(messages, tools, iteration)
-            fix_rounds += fixes
-            if not build.ok:
-                await self.s.progress(f"{self.agent}: no valid code after {opts.max_fix_attempts} fix rounds")
-                if best is None:
-                    return StageOutcome(stage=self.stage, agent=self.agent, status="invalid",
-                                        version=self.s.version(self.stage), critic_scores=scores,
-                                        iterations=iteration, fix_rounds=fix_rounds, issues=build.issues[:10],
-                                        note=f"the {self.agent} did not produce code that passes the checks; "
-                                             "nothing was committed"), None
-                status = "accepted_below_threshold"
-                note = (f"the revision of iteration {iteration} did not pass the checks: proceeding with the best "
-                        f"valid answer (critic σ={best[0]:.2f} < τ={opts.tau:g})")
-                self.s.note(f"{self.agent}: {note}")
-                break
-            verdict = await self.critic.review(author=self.agent, stage=self.stage, task=task, code=code,
-                                               context=self.context_text())
-            scores.append(verdict.score)
-            if best is None or verdict.score >= best[0]:
-                best = (verdict.score, code, verdict.feedback)
-            ok = verdict.score >= opts.tau
-            await self.s.progress(f"{self.agent}: iteration {iteration}/{opts.max_iterations}, critic σ="
-                                  f"{verdict.score:.2f} (τ={opts.tau:g}){' accepted' if ok else ''}")
-            if ok:
-                break
-            if iteration == opts.max_iterations:
-                status = "accepted_below_threshold"
-                note = (f"iteration limit {opts.max_iterations} reached with critic σ={verdict.score:.2f} < "
-                        f"τ={opts.tau:g}: proceeding with the best valid answer (σ={best[0]:.2f})")
-                self.s.note(f"{self.agent}: {note}")
-                break
-            messages.append(Message.user(
-                f"A critic reviewed your code: score σ={verdict.score:.2f}, below the threshold τ={opts.tau:g}.\n"
-                f"Feedback: {verdict.feedback}\nRevise the {self.stage} part and reply with the complete code."))
-        assert best is not None
-        _, code, feedback = best
-        from tapas_mcp.ops.authoring import submit_stage
+    # -- the loop ------------------------------------------------------------------------
+    def _tools(self, adapting: bool) -> list[ToolSpec]:
+        names = list(self.tool_names) + (["reject_request"] if adapting else [])
+        return [TOOL_SPECS[n] for n in names]
 
-        res = await submit_stage(self.s.rt, self.stage, code, workspace=self.s.workspace,
-                                 reason=reason[:1900], author=self.agent)
-        if not res.accepted:  # the model changed under us (e.g. a concurrent commit)
-            return StageOutcome(stage=self.stage, agent=self.agent, status="invalid", version=res.version,
-                                critic_scores=scores, iterations=len(scores), fix_rounds=fix_rounds,
-                                issues=res.issues[:10], note=res.next_step), None
-        self.s.memory.event(f"{self.agent} committed {self.stage} v{res.version}: {reason[:120]}")
-        if res.downstream and not all(d.ok for d in res.downstream):
-            bad = next(d for d in res.downstream if not d.ok)
-            self.s.note(f"after {self.stage} v{res.version} the existing {bad.stage} no longer builds")
-        return StageOutcome(
-            stage=self.stage, agent=self.agent, status="unchanged" if res.unchanged else status, version=res.version,
-            diff=res.diff, critic_scores=scores, critic_feedback=feedback, iterations=len(scores),
-            fix_rounds=fix_rounds, note=note,
-        ), code
+    async def _run(self, first_message: Callable[[], Awaitable[tuple[str, list[str]]]], *, reason: str, task: str,
+                   adapting: bool = False) -> tuple[StageOutcome, str | None]:
+        """One generation (replayed when it completed before a suspension; continued when it was
+        suspended); commits the result. Raises _Rejected (adapting only) and NeedsInput."""
+        s = self.s
+        run, recorded, conv = s.enter_run()
+        if recorded is not None:
+            if "rejected" in recorded:
+                raise _Rejected(recorded["rejected"])
+            return s.replayed(StageOutcome.model_validate(recorded["outcome"])), recorded.get("code")
+        if conv is None:
+            user, memories = await first_message()
+            conv = Conversation(run=run, agent=self.agent, stage=self.stage.value, adapting=adapting, reason=reason,
+                                task=task, messages=[Message.user(user)], memories=memories)
+        try:
+            outcome, code = await self._converse(conv)
+        except _Rejected as rej:
+            s.journal[str(run)] = {"rejected": rej.reason}
+            raise
+        except NeedsInput as q:
+            q.frames.insert(0, conv)
+            raise
+        outcome.memories = conv.memories
+        s.journal[str(run)] = {"outcome": outcome.model_dump(mode="json"), "code": code}
+        return outcome, code
 
-    async def _produce(self, messages: list[Message], tools: list[ToolSpec], iteration: int
-                       ) -> tuple[str, ModelBuild, int]:
-        """LLM turns until a reply carries code that builds (or the fix budget is spent)."""
-        opts = self.s.options
-        fixes = 0
-        turns = 0
+    async def _converse(self, conv: Conversation) -> tuple[StageOutcome, str | None]:
+        """LLM turns, tool calls, checks and critic rounds until the best valid answer is committed."""
+        s, opts = self.s, self.s.options
+        tools = self._tools(conv.adapting)
+        system = Message.system(system_prompt(self.agent, tau=opts.tau))
+        status, note = "accepted", None
+
+        def outcome(status: str, **kw: Any) -> StageOutcome:
+            return StageOutcome(stage=self.stage.value, agent=self.agent, status=status, critic_scores=conv.scores,
+                                iterations=len(conv.scores), fix_rounds=conv.fix_rounds, **kw)
+
         while True:
-            resp = await self.s.llm(self.agent, messages, tools=tools)
-            messages.append(resp.to_message())
+            if conv.pending:
+                await self._answer(conv, tools)
+                continue
+            resp = await s.llm(self.agent, [system, *conv.messages], tools=tools)
+            conv.messages.append(resp.to_message())
             if resp.tool_calls:
-                turns += 1
-                for call in resp.tool_calls:
-                    text, is_error = await self._tool(call, offered=[t.name for t in tools],
-                                                      allow_more=turns <= opts.max_tool_turns)
-                    messages.append(Message.tool_result(call.id, text, name=call.name, is_error=is_error))
-                if turns > opts.max_tool_turns + 2:
-                    raise AgentFailure(f"the {self.agent} kept calling tools after its budget of "
-                                       f"{opts.max_tool_turns} turns", hint="simplify the description or pass code")
-                if turns > opts.max_tool_turns:
-                    messages.append(Message.user("Tool budget spent: write the complete code now, without tools."))
+                conv.turns += 1
+                conv.pending = list(resp.tool_calls)
                 continue
             code = extract_code(resp.text)
             if code is None:
-                build = ModelBuild(ok=False, stage=self.stage, issues=[CodeIssue(
-                    part=self.stage, kind="output", message="the reply contains no ```python code block")])
+                build = ModelBuild(ok=False, stage=self.stage.value, issues=[CodeIssue(
+                    part=self.stage.value, kind="output", message="the reply contains no ```python code block")])
             else:
-                build = await self._validate(code)
-            if build.ok:
-                return code, build, fixes
-            fixes += 1
-            await self.s.progress(f"{self.agent}: iteration {iteration}, check failed ({fixes}/{opts.max_fix_attempts})")
-            if fixes >= opts.max_fix_attempts:
-                return code or "", build, fixes
-            messages.append(Message.user(
-                f"Your {self.stage} code failed the checks:\n{format_issues(build.issues)}\n"
-                "Fix it and reply with the complete code in one ```python block."))
+                build = await s.workspace.check(self.stage, code)
+            if not build.ok:
+                conv.fixes += 1
+                conv.fix_rounds += 1
+                await s.progress(f"{self.agent}: iteration {conv.iteration}, check failed "
+                                 f"({conv.fixes}/{opts.max_fix_attempts})")
+                if conv.fixes < opts.max_fix_attempts:
+                    conv.messages.append(Message.user(
+                        f"Your {self.stage.value} code failed the checks:\n{format_issues(build.issues)}\n"
+                        "Fix it and reply with the complete code in one ```python block."))
+                    continue
+                await s.progress(f"{self.agent}: no valid code after {opts.max_fix_attempts} fix rounds")
+                if conv.best is None:
+                    return outcome("invalid", version=s.version(self.stage), issues=build.issues[:10],
+                                   note=f"the {self.agent} did not produce code that passes the checks; "
+                                        "nothing was committed"), None
+                status = "accepted_below_threshold"
+                note = (f"the revision of iteration {conv.iteration} did not pass the checks: proceeding with the "
+                        f"best valid answer (critic σ={conv.best[0]:.2f} < τ={opts.tau:g})")
+                s.note(f"{self.agent}: {note}")
+                break
+            conv.fixes = 0
+            verdict = await self.critic.review(author=self.agent, stage=self.stage.value, task=conv.task, code=code,
+                                               context=self.context_text())
+            conv.scores.append(verdict.score)
+            if conv.best is None or verdict.score >= conv.best[0]:
+                conv.best = (verdict.score, code, verdict.feedback)
+            ok = verdict.score >= opts.tau
+            await s.progress(f"{self.agent}: iteration {conv.iteration}/{opts.max_iterations}, critic σ="
+                             f"{verdict.score:.2f} (τ={opts.tau:g}){' accepted' if ok else ''}")
+            if ok:
+                break
+            if conv.iteration == opts.max_iterations:
+                status = "accepted_below_threshold"
+                note = (f"iteration limit {opts.max_iterations} reached with critic σ={verdict.score:.2f} < "
+                        f"τ={opts.tau:g}: proceeding with the best valid answer (σ={conv.best[0]:.2f})")
+                s.note(f"{self.agent}: {note}")
+                break
+            conv.iteration += 1
+            conv.messages.append(Message.user(
+                f"A critic reviewed your code: score σ={verdict.score:.2f}, below the threshold τ={opts.tau:g}.\n"
+                f"Feedback: {verdict.feedback}\nRevise the {self.stage.value} part and reply with the complete code."))
+        _, code, feedback = conv.best
+        res = await s.workspace.commit(self.stage, code, author=self.agent, reason=conv.reason[:1900])
+        if not res.accepted:  # the model changed under us and the code no longer fits
+            return outcome("invalid", version=res.version, issues=res.issues[:10], note=res.note), None
+        s.memory.event(f"{self.agent} committed {self.stage.value} v{res.version}: {conv.reason[:120]}")
+        if res.broken_downstream:
+            s.note(f"after {self.stage.value} v{res.version} the existing {res.broken_downstream} no longer builds")
+        return outcome("unchanged" if res.unchanged else status, version=res.version, diff=res.diff,
+                       critic_feedback=feedback, note=note), code
 
-    async def _validate(self, code: str) -> ModelBuild:
-        parts = [CodePart(stage=s, code=c) for s in api.STAGES[: api.STAGES.index(self.stage)]
-                 if (c := self.s.code(s)) is not None]
-        parts.append(CodePart(stage=self.stage, code=code))
-        return await api.build_model(self.s.rt.pool, self.s.rt.settings, parts, self.stage)
+    async def _answer(self, conv: Conversation, tools: list[ToolSpec]) -> None:
+        """Answer the pending tool calls of the last turn, in order (a NeedsInput leaves the rest pending)."""
+        opts = self.s.options
+        offered = [t.name for t in tools]
+        while conv.pending:
+            call = conv.pending[0]
+            text, is_error = await self._tool(call, offered=offered, allow_more=conv.turns <= opts.max_tool_turns)
+            conv.messages.append(Message.tool_result(call.id, text, name=call.name, is_error=is_error))
+            conv.pending.pop(0)
+        if conv.turns > opts.max_tool_turns + 2:
+            raise AgentFailure(f"the {self.agent} kept calling tools after its budget of "
+                               f"{opts.max_tool_turns} turns", hint="simplify the description or pass code")
+        if conv.turns > opts.max_tool_turns:
+            conv.messages.append(Message.user("Tool budget spent: write the complete code now, without tools."))
 
     async def _tool(self, call: ToolCall, *, offered: list[str], allow_more: bool) -> tuple[str, bool]:
         """Execute one tool call of this agent's LLM; returns (result text, is_error)."""
@@ -339,68 +351,22 @@ class Generator:
             return "tool budget spent: no more tool calls in this generation", True
         if name == "ask_user":
             return await self._ask_user(args), False
-        keys = _ARG_NAMES[name]
-        missing = [k for k in keys if not str(args.get(k) or "").strip()]
-        if missing:
-            return f"{name} needs the argument(s) {', '.join(missing)}", True
-        rec, text = await self.s.request(name, self.agent, {k: str(args[k]) for k in keys})
+        try:
+            rec, text = await self.s.request(name, self.agent, args)
+        except ValidationError as exc:
+            fields = sorted({str(e["loc"][0]) for e in exc.errors() if e["loc"]})
+            return f"{name} needs the argument(s) {', '.join(fields)}", True
         return text, rec.decision not in ("applied", "rejected")
 
     async def _ask_user(self, args: dict[str, Any]) -> str:
         raise NotImplementedError  # only the Initial State Generator asks
 
-    # -- upstream role: handle a downstream request --------------------------------------
-    async def adapt(self, tool: str, arguments: dict[str, str], requester: str) -> AdaptationRecord:
-        """Apply (new version with reason and diff) or reject a downstream agent's request."""
-        current = self.s.code(self.stage)
-        before = self.s.version(self.stage)
-        if current is None:
-            return AdaptationRecord(tool=tool, requester=requester, target=self.stage, arguments=arguments,
-                                    decision="failed", reason=f"there is no {self.stage} yet to change")
-        k1, k2 = _ARG_NAMES[tool]
-        request = (f"The {requester} calls `{tool}({k1}={arguments[k1]!r}, {k2}={arguments[k2]!r})`.\n"
-                   "Decide: if justified, reply with the COMPLETE updated code of your part (change only what "
-                   "the request needs); if it is a false positive, call `reject_request` with the reason.\n")
-        user = self._user_message(self.s.memory.descriptions.get(self.stage), current, None, extra=request)
-        reason = f"{requester}: {tool}({k1}={arguments[k1]!r}, {k2}={arguments[k2]!r})"
-        task = (self.task_text(self.s.memory.descriptions.get(self.stage))
-                + f"\nChange requested by the {requester}: {tool}: {arguments[k1]}: {arguments[k2]}")
-        try:
-            outcome, _ = await self._run(user, reason=reason, task=task, adapting=True)
-        except _Rejected as rej:
-            await self.s.progress(f"{self.agent}: rejected {tool}: {rej.reason}")
-            return AdaptationRecord(tool=tool, requester=requester, target=self.stage, arguments=arguments,
-                                    decision="rejected", reason=rej.reason, version=before)
-        self.s.outcomes.append(outcome)
-        if outcome.status == "invalid":
-            return AdaptationRecord(tool=tool, requester=requester, target=self.stage, arguments=arguments,
-                                    decision="failed", reason=outcome.note or "no valid code", version=before)
-        if outcome.status == "unchanged":
-            return AdaptationRecord(tool=tool, requester=requester, target=self.stage, arguments=arguments,
-                                    decision="rejected", reason=f"the {self.agent} returned the {self.stage} unchanged",
-                                    version=before)
-        return AdaptationRecord(tool=tool, requester=requester, target=self.stage, arguments=arguments,
-                                decision="applied", reason=reason, version=outcome.version, diff=outcome.diff)
-
 
 # ------------------------------------------------------------------------------------ agents
 
 
-def _memory_agents() -> set[str]:
-    raw = os.environ.get("TAPAS_MEMORY_AGENTS", "goal_generator")
-    return {a.strip() for a in raw.split(",") if a.strip() and a.strip() != "none"}
-
-
-def _recall(rt, task: str, agent: str):
-    """apply_memories on the runtime's memory store (threshold only: the agent judges)."""
-    from tapas_mcp.memory.apply import apply_memories
-
-    return apply_memories(task, rt.memory_store(), None, agent=agent)
-
-
 class DomainGenerator(Generator):
-    agent = "domain_generator"
-    stage = "domain"
+    stage = Stage.DOMAIN
     tool_names = ()
 
     def task_text(self, description: str | None) -> str:
@@ -408,16 +374,12 @@ class DomainGenerator(Generator):
 
 
 class InitialStateGenerator(Generator):
-    agent = "initial_state_generator"
-    stage = "initial_state"
+    stage = Stage.INITIAL_STATE
     tool_names = ("ask_user", "missing_or_incorrect_fluent", "action_modification")
 
     def task_text(self, description: str | None) -> str:
         facts = self.s.memory.facts_text()
         return f"Write the initial state for: {description or '(see the current code)'}" + (f"\n{facts}" if facts else "")
-
-    def context_text(self) -> str:
-        return _block("The domain code", self.s.code("domain"))
 
     async def _ask_user(self, args: dict[str, Any]) -> str:
         mem = self.s.memory
@@ -445,7 +407,7 @@ class InitialStateGenerator(Generator):
                 await self.s.progress(f"{self.agent}: asking the user ({len(todo)} question(s))")
                 got = await self.s.elicit(why or "The planner needs a few facts to model the initial state.", todo)
             if not got or any(q.id not in got for q in todo):
-                raise NeedsInput(self.agent, self.stage, todo, why)
+                raise NeedsInput(self.agent, self.stage.value, todo, why)
             for q in todo:
                 mem.facts[q.id] = got[q.id]
                 mem.questions[q.id] = q.question
@@ -455,21 +417,11 @@ class InitialStateGenerator(Generator):
 
 
 class GoalGenerator(Generator):
-    agent = "goal_generator"
-    stage = "goal"
+    stage = Stage.GOAL
     tool_names = ("missing_or_incorrect_fluent", "action_modification", "missing_objects")
 
     def task_text(self, description: str | None) -> str:
         return f"Write the goal for: {description or '(see the current code)'}"
 
-    def context_text(self) -> str:
-        return _block("The domain code", self.s.code("domain")) + _block("The initial state code",
-                                                                           self.s.code("initial_state"))
 
-
-GENERATORS: dict[str, type[Generator]] = {
-    "domain": DomainGenerator,
-    "initial_state": InitialStateGenerator,
-    "goal": GoalGenerator,
-}
-assert all(GENERATORS[s].agent == AGENT_FOR_STAGE[s] for s in GENERATORS)
+GENERATORS: dict[Stage, type[Generator]] = {g.stage: g for g in (DomainGenerator, InitialStateGenerator, GoalGenerator)}

@@ -4,34 +4,112 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from enum import Enum
+from typing import Any, Literal, Protocol
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.errors import ConfigError, TapasError
-from tapas_mcp.results import CodeIssue, Stage
+from tapas_mcp.llm import Message, ToolCall, ToolSpec
+from tapas_mcp.results import CodeIssue, ModelBuild
+from tapas_mcp.results import Stage as StageName
 
 __all__ = [
     "AgentOptions",
+    "Stage",
+    "ModelWorkspace",
+    "Commit",
     "Question",
     "CriticVerdict",
     "AdaptationRecord",
     "StageOutcome",
+    "Conversation",
+    "PendingInput",
     "NeedsInput",
     "AgentFailure",
     "AGENT_FOR_STAGE",
+    "ADAPTATION_REQUESTS",
+    "FluentRequest",
+    "ActionRequest",
+    "ObjectsRequest",
+    "AskUser",
+    "RejectRequest",
+    "tool_spec",
 ]
 
+
+class Stage(str, Enum):
+    """The three parts of a model, in build order, with the agent that writes each."""
+
+    DOMAIN = "domain"
+    INITIAL_STATE = "initial_state"
+    GOAL = "goal"
+
+    @property
+    def agent(self) -> str:
+        return {"domain": "domain_generator", "initial_state": "initial_state_generator",
+                "goal": "goal_generator"}[self.value]
+
+    @property
+    def upstream(self) -> tuple["Stage", ...]:
+        """The stages this one is built on (its code runs after theirs)."""
+        order = list(Stage)
+        return tuple(order[: order.index(self)])
+
+    @property
+    def downstream(self) -> tuple["Stage", ...]:
+        order = list(Stage)
+        return tuple(order[order.index(self) + 1:])
+
+    @property
+    def next_tool(self) -> str:
+        """The MCP tool that comes after this stage is written."""
+        return {"domain": "generate_initial_state", "initial_state": "generate_goal", "goal": "solve"}[self.value]
+
+    @classmethod
+    def of_agent(cls, agent: str) -> "Stage | None":
+        return next((s for s in cls if s.agent == agent), None)
+
+
 #: the generator agent that writes each stage
-AGENT_FOR_STAGE: dict[str, str] = {
-    "domain": "domain_generator",
-    "initial_state": "initial_state_generator",
-    "goal": "goal_generator",
-}
+AGENT_FOR_STAGE: dict[str, str] = {s.value: s.agent for s in Stage}
 
 
 class _M(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+class Commit(_M):
+    """What :meth:`ModelWorkspace.commit` did."""
+
+    accepted: bool
+    version: int | None = None
+    unchanged: bool = False
+    diff: str | None = None
+    issues: list[CodeIssue] = Field(default_factory=list)
+    note: str | None = Field(default=None, description="why it was not accepted / what to do next")
+    broken_downstream: StageName | None = Field(default=None, description="a later stage that no longer builds")
+
+
+class ModelWorkspace(Protocol):
+    """What the agents need from a workspace (the ops layer implements it)."""
+
+    id: str
+
+    def code(self, stage: Stage) -> str | None: ...
+
+    def version(self, stage: Stage) -> int | None: ...
+
+    def versions(self) -> dict[str, int]: ...
+
+    async def check(self, stage: Stage, code: str) -> ModelBuild:
+        """Build the current upstream stages plus ``code`` (nothing is written)."""
+
+    async def commit(self, stage: Stage, code: str, *, author: str, reason: str) -> Commit:
+        """Check again and commit as a new version built against the current upstream versions."""
+
+    async def recall(self, task: str, agent: str) -> tuple[list[str], str]:
+        """Procedural memories for ``task``: (summaries, the instruction block for the prompt)."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +154,82 @@ class AgentOptions:
         return cls.from_settings(load_settings(env).agent)
 
 
+# ------------------------------------------------------------------------------ the agents' tools
+# One pydantic model per tool: the LLM tool schema and the MCP tools that mirror the requests
+# (tapas_mcp.server.tools_agents) are derived from these.
+
+_NAME = {"min_length": 1, "max_length": 200}
+_TEXT = {"min_length": 1, "max_length": 4000}
+
+
+class FluentRequest(_M):
+    """Request the addition or modification of a fluent in the domain (the Domain Generator
+    applies it or rejects it with a reason). Use it instead of assuming."""
+
+    fluent_name: str = Field(description="e.g. 'color'", **_NAME)
+    fluent_description: str = Field(description="what the fluent means and why it is needed", **_TEXT)
+
+
+class ActionRequest(_M):
+    """Request a modification of an existing domain action (preconditions, effects, parameters)."""
+
+    action_name: str = Field(description="e.g. 'stack'", **_NAME)
+    change_description: str = Field(description="the change and why", **_TEXT)
+
+
+class ObjectsRequest(_M):
+    """Request the addition of objects the goal needs to the initial state."""
+
+    object_type: str = Field(description="a type of the domain", **_NAME)
+    object_description: str = Field(description="the objects and their initial facts", **_TEXT)
+
+
+class _AskedQuestion(_M):
+    model_config = ConfigDict(extra="ignore")
+    id: str = Field(default="", description="answer key, a Python identifier")
+    question: str = ""
+    type: Literal["string", "number", "integer", "boolean"] = "string"
+
+
+class AskUser(_M):
+    """Ask the user for facts the description does not give (never assume them)."""
+
+    model_config = ConfigDict(extra="ignore")
+    questions: list[_AskedQuestion] = Field(min_length=1)
+    why: str = ""
+
+
+class RejectRequest(_M):
+    """Reject the change request (a false positive): nothing changes; give the reason."""
+
+    reason: str = Field(default="no reason given")
+
+
+#: adaptation tool -> (its argument model, the stage it changes)
+ADAPTATION_REQUESTS: dict[str, tuple[type[_M], Stage]] = {
+    "missing_or_incorrect_fluent": (FluentRequest, Stage.DOMAIN),
+    "action_modification": (ActionRequest, Stage.DOMAIN),
+    "missing_objects": (ObjectsRequest, Stage.INITIAL_STATE),
+}
+
+
+def tool_spec(name: str, model: type[BaseModel]) -> ToolSpec:
+    """The LLM tool of ``model`` (description = its docstring; parameters = its JSON schema)."""
+    schema = model.model_json_schema()
+    defs = schema.pop("$defs", {})
+
+    def inline(node: Any) -> Any:
+        if isinstance(node, dict):
+            if "$ref" in node:
+                return inline(defs[node["$ref"].rsplit("/", 1)[-1]])
+            return {k: inline(v) for k, v in node.items() if k != "title"}  # (no field is named "title")
+        return [inline(v) for v in node] if isinstance(node, list) else node
+
+    schema = inline(schema)
+    schema.pop("description", None)
+    return ToolSpec(name=name, description=" ".join((model.__doc__ or "").split()), parameters=schema)
+
+
 class Question(_M):
     """A question the Initial State Generator asks the user instead of assuming a fact."""
 
@@ -95,7 +249,7 @@ class AdaptationRecord(_M):
 
     tool: Literal["missing_or_incorrect_fluent", "action_modification", "missing_objects"]
     requester: str = Field(description="goal_generator, initial_state_generator or client")
-    target: Stage
+    target: StageName
     arguments: dict[str, str] = Field(default_factory=dict)
     decision: Literal["applied", "rejected", "failed", "refused_recursion_limit"]
     reason: str = ""
@@ -106,7 +260,7 @@ class AdaptationRecord(_M):
 class StageOutcome(_M):
     """What one generator did in this call."""
 
-    stage: Stage
+    stage: StageName
     agent: str
     status: Literal["accepted", "accepted_below_threshold", "invalid", "rejected", "unchanged"]
     version: int | None = None
@@ -121,12 +275,51 @@ class StageOutcome(_M):
                                 description="procedural memories retrieved for this task and given to the agent")
 
 
+class Conversation(_M):
+    """One generation in progress: the agent's messages (without the system prompt, which is
+    rebuilt) and its loop counters, so that it can be suspended and continued in a later call."""
+
+    run: int = Field(description="the generation's number within the step (replay order)")
+    agent: str
+    stage: StageName
+    adapting: bool = False
+    reason: str = ""
+    task: str = ""
+    messages: list[Message] = Field(default_factory=list)
+    pending: list[ToolCall] = Field(default_factory=list, description="tool calls of the last turn not answered yet")
+    iteration: int = 1
+    fixes: int = 0
+    fix_rounds: int = 0
+    turns: int = 0
+    scores: list[float] = Field(default_factory=list)
+    best: tuple[float, str, str] | None = Field(default=None, description="(σ, code, feedback) of the best valid answer")
+    memories: list[str] = Field(default_factory=list, description="procedural memories given to the agent")
+
+
+class PendingInput(_M):
+    """Questions waiting for the user and the suspended work: the top-level steps of the call, the
+    generations that completed in the interrupted step (replayed, not re-run) and the stack of
+    conversations waiting for the answer (outermost first)."""
+
+    token: str = Field(description="names this suspension (MRTR request state / resume)")
+    agent: str
+    stage: StageName
+    questions: list[Question]
+    origin: str = Field(default="", description="the tool call that was interrupted")
+    steps: list[dict[str, Any]] = Field(default_factory=list, description="the call's steps, from the interrupted one")
+    requests: int = Field(default=0, description="agent-to-agent requests made before the interrupted step")
+    journal: dict[str, dict[str, Any]] = Field(default_factory=dict, description="run -> result of completed generations")
+    frames: list[Conversation] = Field(default_factory=list)
+    versions: dict[str, int] = Field(default_factory=dict, description="the model's versions when it was suspended")
+
+
 class NeedsInput(TapasError):
-    """Raised through the agent chain when the user must answer questions and cannot be asked now."""
+    """Raised through the agent chain when the user must answer questions and cannot be asked now;
+    every generation it unwinds adds its conversation to ``frames`` (outermost first)."""
 
     code = "needs_input"
 
-    def __init__(self, agent: str, stage: Stage, questions: list[Question], why: str = "") -> None:
+    def __init__(self, agent: str, stage: StageName, questions: list[Question], why: str = "") -> None:
         super().__init__(
             f"{agent} needs {len(questions)} fact(s) from the user" + (f": {why}" if why else ""),
             hint="call again with `answers` ({question id: value})",
@@ -135,6 +328,7 @@ class NeedsInput(TapasError):
         self.agent = agent
         self.stage = stage
         self.questions = questions
+        self.frames: list[Conversation] = []
 
 
 class AgentFailure(TapasError):

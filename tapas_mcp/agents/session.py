@@ -1,31 +1,43 @@
-"""One agent session: the LLM access, limits, progress, questions to the user, and the
-agent-to-agent request channel (tool-mediated adaptation) for one tool call on one workspace.
+"""One agent session: the LLM access, limits, progress, questions to the user, the agent-to-agent
+request channel (tool-mediated adaptation) and the replay of suspended work, for one tool call on
+one workspace.
+
+The session knows the workspace only through :class:`~tapas_mcp.agents.models.ModelWorkspace`
+and the generator classes it is given (``agents``), so nothing here imports the ops layer or the
+generators module.
 
 Short-term context memory (``AgentMemory``) lives in the workspace's JSON state under the key
 ``"agents"``: the NL description of each stage, the facts the user answered, the pending
-questions, and a capped list of recent events (requests, decisions, commits).
+questions with the suspended conversations, and a capped list of recent events.
+
+Resuming (``begin_step(pending)``): the interrupted top-level step is executed again; every
+generation (``Generator._run``) is numbered in execution order, and a generation that completed
+before the suspension returns its recorded result without an LLM call, while a suspended one
+continues its own conversation (the answer becomes the result of its pending tool call).
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Mapping
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.agents.models import (
-    AGENT_FOR_STAGE,
+    ADAPTATION_REQUESTS,
     AdaptationRecord,
     AgentOptions,
+    Conversation,
+    ModelWorkspace,
+    PendingInput,
     Question,
+    Stage,
     StageOutcome,
 )
 from tapas_mcp.llm import LLMBackend, LLMRequest, LLMResponse, Message, ToolSpec
-from tapas_mcp.planning import api
 
-__all__ = ["AgentSession", "AgentMemory", "PendingInput", "STATE_KEY", "MAX_EVENTS",
-           "ProgressFn", "ElicitFn", "BackendFor"]
+__all__ = ["AgentSession", "AgentMemory", "STATE_KEY", "MAX_EVENTS", "ProgressFn", "ElicitFn", "BackendFor"]
 
 log = logging.getLogger(__name__)
 
@@ -33,20 +45,9 @@ STATE_KEY = "agents"
 MAX_EVENTS = 30
 
 ProgressFn = Callable[[str], Awaitable[None]]
-#: ask the user: (message, questions) -> {id: value}, or None when the client cannot / would not answer
+#: ask the user: (message, questions) -> {id: value}, or None when the client cannot / would not answer now
 ElicitFn = Callable[[str, list[Question]], Awaitable["dict[str, Any] | None"]]
 BackendFor = Callable[[str], LLMBackend]
-
-
-class PendingInput(BaseModel):
-    """Questions waiting for the user, and what to run once they are answered."""
-
-    model_config = ConfigDict(extra="forbid")
-    agent: str
-    stage: str
-    questions: list[Question]
-    then: list[str] = Field(default_factory=list, description="stages (and 'solve') to run after the answer")
-    origin: str = Field(default="", description="the tool call that was interrupted")
 
 
 class AgentMemory(BaseModel):
@@ -93,32 +94,38 @@ class AgentSession:
 
     def __init__(
         self,
-        rt,
-        workspace: str,
+        workspace: ModelWorkspace,
         backend_for: BackendFor,
         options: AgentOptions | None = None,
         *,
+        agents: Mapping[Stage, Callable[["AgentSession"], Any]],
         memory: AgentMemory | None = None,
         progress: ProgressFn | None = None,
         elicit: ElicitFn | None = None,
     ) -> None:
-        self.rt = rt
         self.workspace = workspace
         self.backend_for = backend_for
         self.options = options or AgentOptions()
         self.memory = memory or AgentMemory()
         self._progress = progress
         self.elicit = elicit
+        self._agents = agents
         self.requests = 0
         self.adaptations: list[AdaptationRecord] = []
         self.outcomes: list[StageOutcome] = []
         self.notes: list[str] = []
-        self._generators: dict[str, Any] = {}
+        self._generators: dict[Stage, Any] = {}
+        # replay of one top-level step (see the module docstring)
+        self.journal: dict[str, dict[str, Any]] = {}
+        self.step_requests = 0
+        self._runs = 0
+        self._frames: dict[int, Conversation] = {}
+        self._replayed: set[int] = set()
 
     # ---------------------------------------------------------------- plumbing
 
     async def progress(self, message: str) -> None:
-        log.info("agents[%s]: %s", self.workspace, message)
+        log.info("agents[%s]: %s", self.workspace.id, message)
         if self._progress is not None:
             try:
                 await self._progress(message)
@@ -135,79 +142,107 @@ class AgentSession:
         req = LLMRequest(
             messages=messages, tools=list(tools or []), tool_choice="auto" if tools else None,
             max_tokens=self.options.max_tokens, response_format="json" if json_reply else None,
-            metadata={"agent": agent, "workspace": self.workspace},
+            metadata={"agent": agent, "workspace": self.workspace.id},
         )
         return await self.backend_for(agent).acomplete(req)
 
-    def generator(self, stage: str):
-        from tapas_mcp.agents.generators import GENERATORS
-
+    def generator(self, stage: Stage | str):
+        stage = Stage(stage)
         if stage not in self._generators:
-            self._generators[stage] = GENERATORS[stage](self)
+            self._generators[stage] = self._agents[stage](self)
         return self._generators[stage]
 
-    def code(self, stage: str) -> str | None:
-        art = self.rt.store.artifact(self.workspace, stage)
-        return art.text if art is not None else None
+    def code(self, stage: Stage | str) -> str | None:
+        return self.workspace.code(Stage(stage))
 
-    def version(self, stage: str) -> int | None:
-        return self.rt.store.current_versions(self.workspace).get(stage)
+    def version(self, stage: Stage | str) -> int | None:
+        return self.workspace.version(Stage(stage))
+
+    # ---------------------------------------------------------------- replay
+
+    def begin_step(self, pending: PendingInput | None = None) -> None:
+        """Start a top-level step; with ``pending``, replay its recorded generations and continue its
+        suspended conversations."""
+        self._runs = 0
+        self.journal = dict(pending.journal) if pending else {}
+        self._frames = {f.run: f for f in pending.frames} if pending else {}
+        if pending is not None:
+            self.requests = pending.requests
+        self.step_requests = self.requests
+
+    def enter_run(self) -> tuple[int, dict[str, Any] | None, Conversation | None]:
+        """Number the next generation: (run, its recorded result or None, its suspended conversation or None)."""
+        self._runs += 1
+        run = self._runs
+        return run, self.journal.get(str(run)), self._frames.pop(run, None)
+
+    def replayed(self, outcome: StageOutcome) -> StageOutcome:
+        self._replayed.add(id(outcome))
+        return outcome
+
+    def add_outcome(self, outcome: StageOutcome) -> None:
+        if id(outcome) not in self._replayed:
+            self.outcomes.append(outcome)
 
     # ---------------------------------------------------------------- the agent chain
 
-    async def run_stage(self, stage: str, description: str | None, *, instruction: str | None = None) -> StageOutcome:
+    async def run_stage(self, stage: Stage | str, description: str | None, *,
+                        instruction: str | None = None) -> StageOutcome:
         """Let the stage's generator (re)write its part; the outcome is appended to ``outcomes``."""
+        stage = Stage(stage)
         if description:
-            self.memory.descriptions[stage] = description
-        outcome = await self.generator(stage).generate(self.memory.descriptions.get(stage), instruction=instruction)
-        self.outcomes.append(outcome)
+            self.memory.descriptions[stage.value] = description
+        outcome = await self.generator(stage).generate(self.memory.descriptions.get(stage.value),
+                                                       instruction=instruction)
+        self.add_outcome(outcome)
         return outcome
 
-    async def request(self, tool: str, requester: str, arguments: dict[str, str]) -> tuple[AdaptationRecord, str]:
+    async def request(self, tool: str, requester: str, arguments: Mapping[str, Any]) -> tuple[AdaptationRecord, str]:
         """A downstream agent (or the client) asks the upstream agent for a change.
 
         Returns the record and the text the requesting LLM receives as the tool result. The target
         agent applies or rejects the request; when applied, the stages between the target and the
         requester are regenerated against the new version (for the client: every later stage that
-        exists). Bounded by ``options.recursion_limit`` requests per session.
+        exists). Bounded by ``options.recursion_limit`` requests per session. Raises
+        ``ValidationError`` for missing arguments.
         """
-        target = "initial_state" if tool == "missing_objects" else "domain"
+        model, target = ADAPTATION_REQUESTS[tool]
+        args = {k: str(v) for k, v in model.model_validate(dict(arguments)).model_dump().items()}
         if self.requests >= self.options.recursion_limit:
-            rec = AdaptationRecord(tool=tool, requester=requester, target=target, arguments=arguments,
+            rec = AdaptationRecord(tool=tool, requester=requester, target=target.value, arguments=args,
                                    decision="refused_recursion_limit",
                                    reason=f"recursion limit reached ({self.options.recursion_limit} agent-to-agent "
                                           "requests in this call)",
                                    version=self.version(target))
             self.adaptations.append(rec)
-            self.note(f"{requester} -> {tool}{arguments}: refused, recursion limit {self.options.recursion_limit}")
-            return rec, (f"refused: {rec.reason}. No further changes to the {target} are possible in this call; "
-                         f"write your part with the current model.")
+            self.note(f"{requester} -> {tool}{args}: refused, recursion limit {self.options.recursion_limit}")
+            return rec, (f"refused: {rec.reason}. No further changes to the {target.value} are possible in this "
+                         "call; write your part with the current model.")
         self.requests += 1
-        await self.progress(f"{requester} requests {tool}({', '.join(f'{k}={v!r}' for k, v in arguments.items())})"
-                            f" from the {AGENT_FOR_STAGE[target]}")
-        rec = await self.generator(target).adapt(tool, arguments, requester)
+        await self.progress(f"{requester} requests {tool}({', '.join(f'{k}={v!r}' for k, v in args.items())})"
+                            f" from the {target.agent}")
+        rec = await self.generator(target).adapt(tool, args, requester)
         self.adaptations.append(rec)
-        self.memory.event(f"{requester} -> {tool}{arguments}: {rec.decision}"
-                          + (f" ({rec.reason})" if rec.reason else ""))
+        self.memory.event(f"{requester} -> {tool}{args}: {rec.decision}" + (f" ({rec.reason})" if rec.reason else ""))
         if rec.decision != "applied":
             verdict = "rejected" if rec.decision == "rejected" else "failed"
-            return rec, (f"{verdict} by the {AGENT_FOR_STAGE[target]}: {rec.reason or 'no reason given'}. "
-                         f"The {target} is unchanged (version {rec.version}); work with it.")
-        parts = [f"applied by the {AGENT_FOR_STAGE[target]}: the {target} is now version {rec.version}."]
-        t_idx = api.STAGES.index(target)
-        r_stage = next((s for s, a in AGENT_FOR_STAGE.items() if a == requester), None)
-        end = api.STAGES.index(r_stage) if r_stage else len(api.STAGES)
-        for later in api.STAGES[t_idx + 1 : end]:
+            return rec, (f"{verdict} by the {target.agent}: {rec.reason or 'no reason given'}. "
+                         f"The {target.value} is unchanged (version {rec.version}); work with it.")
+        parts = [f"applied by the {target.agent}: the {target.value} is now version {rec.version}."]
+        mine = Stage.of_agent(requester)
+        between = [s for s in target.downstream if mine is None or s in mine.upstream]
+        for later in between:
             if self.code(later) is None:
                 continue
             out = await self.run_stage(
                 later, None,
-                instruction=(f"The {target} changed ({tool}: {arguments}). Update your part so that it uses the "
-                             f"new {target} correctly; keep what still holds."),
+                instruction=(f"The {target.value} changed ({tool}: {args}). Update your part so that it uses the "
+                             f"new {target.value} correctly; keep what still holds."),
             )
-            parts.append(f"the {later} was regenerated against it: {out.status} (version {out.version}).")
-        for st in api.STAGES[: end]:
+            parts.append(f"the {later.value} was regenerated against it: {out.status} (version {out.version}).")
+        for st in (target, *between):
             code = self.code(st)
-            if code is not None and api.STAGES.index(st) >= t_idx:
-                parts.append(f"Current {st} code:\n```python\n{code.strip()}\n```")
+            if code is not None:
+                parts.append(f"Current {st.value} code:\n```python\n{code.strip()}\n```")
         return rec, "\n".join(parts)
+

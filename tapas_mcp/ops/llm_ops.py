@@ -1,36 +1,54 @@
 """LLM mode: the TAPAS agents behind generate_* (with `description`), the adaptation tools and
-``plan_task``. Plain async functions (no MCP); the server layer adds progress and elicitation.
+``plan_task``. Plain async functions (no MCP); the server layer adds progress and the ways of
+asking the user.
 
 Backends: the runtime's :class:`~tapas_mcp.ops.runtime.LLMServices` (``rt.llm``), or the
-``services`` given to a call (a benchmark comparing models).
+``services`` given to a call (a benchmark comparing models). The agents reach the workspace through
+:class:`OpsWorkspace` (their :class:`~tapas_mcp.agents.models.ModelWorkspace`).
+
+Questions: when an agent must ask and the user cannot be asked now, the call ends with
+``needs_input``; the questions, the suspended conversations and the remaining steps are stored in
+the workspace state (one atomic, versioned write) under a ``resume`` token. A later call with
+``answers`` (optionally naming the token) continues the same conversations: the answers become the
+result of the pending ``ask_user`` call, completed generations are not repeated, and a pending
+change request is applied or rejected.
 """
 
 from __future__ import annotations
 
+import secrets
 import time
 from collections.abc import Mapping
 from typing import Any, Literal
 
-from pydantic import Field
+import anyio
+from pydantic import Field, ValidationError
 
+from tapas_mcp.agents.generators import GENERATORS
 from tapas_mcp.agents.models import (
+    ADAPTATION_REQUESTS,
     AdaptationRecord,
+    Commit,
     NeedsInput,
+    PendingInput,
     Question,
+    Stage,
     StageOutcome,
 )
-from tapas_mcp.agents.session import STATE_KEY, AgentMemory, AgentSession, ElicitFn, PendingInput, ProgressFn
-from tapas_mcp.errors import InvalidInput, TapasError
+from tapas_mcp.agents.session import STATE_KEY, AgentMemory, AgentSession, ElicitFn, ProgressFn
+from tapas_mcp.errors import Conflict, InvalidInput, TapasError
 from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot
+from tapas_mcp.ops.authoring import snapshot, submit_stage
 from tapas_mcp.ops.models import AuthoringResult, _Out
 from tapas_mcp.ops.runtime import LLMServices, Runtime, update_state
 from tapas_mcp.planning import api
-from tapas_mcp.results import SolveResult
+from tapas_mcp.results import CodePart, ModelBuild, ModelSummary, SolveResult
 
 __all__ = [
     "LLMAuthoringResult",
     "AdaptationResult",
     "PlanTaskResult",
+    "OpsWorkspace",
     "generate_stage",
     "request_change",
     "plan_task",
@@ -38,9 +56,12 @@ __all__ = [
     "ADAPTATION_TOOLS",
 ]
 
-ADAPTATION_TOOLS = ("missing_or_incorrect_fluent", "action_modification", "missing_objects")
+ADAPTATION_TOOLS = tuple(ADAPTATION_REQUESTS)
 MAX_DIFF_CHARS = 6000
+MAX_PLAN_STEPS = 300
 
+_RESUME = Field(default=None, description="names the suspended conversation (needs_input); pass it back with "
+                                          "`answers`")
 
 # ------------------------------------------------------------------------------------ results
 
@@ -51,9 +72,11 @@ class LLMAuthoringResult(AuthoringResult):
     mode: Literal["client_code", "llm"] = "llm"
     status: Literal["accepted", "accepted_below_threshold", "unchanged", "needs_input", "invalid", "not_run"] = Field(
         default="accepted",
-        description="accepted_below_threshold: the critic's iteration limit was reached, the latest valid answer "
-                    "was used; needs_input: answer `questions` and call again with `answers`")
+        description="accepted_below_threshold: the critic's iteration limit was reached (or a revision failed the "
+                    "checks), the best valid answer was used; needs_input: answer `questions` and call again with "
+                    "`answers`")
     questions: list[Question] = Field(default_factory=list, description="facts the agents need from the user")
+    resume: str | None = _RESUME
     stages: list[StageOutcome] = Field(default_factory=list, description="every generation in this call, in order")
     adaptations: list[AdaptationRecord] = Field(default_factory=list, description="tool-mediated change requests")
     notes: list[str] = Field(default_factory=list)
@@ -74,6 +97,7 @@ class AdaptationResult(_Out):
     stages: list[StageOutcome] = Field(default_factory=list, description="the change and the regenerated later stages")
     adaptations: list[AdaptationRecord] = Field(default_factory=list)
     questions: list[Question] = Field(default_factory=list)
+    resume: str | None = _RESUME
     notes: list[str] = Field(default_factory=list)
     next_step: str | None = None
     llm_usage: UsageSnapshot = Field(default_factory=UsageSnapshot)
@@ -90,6 +114,7 @@ class PlanTaskResult(_Out):
     stages: list[StageOutcome] = Field(default_factory=list)
     adaptations: list[AdaptationRecord] = Field(default_factory=list)
     questions: list[Question] = Field(default_factory=list)
+    resume: str | None = _RESUME
     solve: SolveResult | None = None
     plan_truncated: bool = False
     plan_id: int | None = None
@@ -98,6 +123,49 @@ class PlanTaskResult(_Out):
     llm_usage: UsageSnapshot = Field(default_factory=UsageSnapshot)
     resources: list[str] = Field(default_factory=list)
     elapsed_s: float = 0.0
+
+
+# ------------------------------------------------------------------------------------ the agents' workspace
+
+
+class OpsWorkspace:
+    """:class:`~tapas_mcp.agents.models.ModelWorkspace` over a runtime's store, sandbox and memory."""
+
+    def __init__(self, rt: Runtime, workspace: str) -> None:
+        self.rt = rt
+        self.id = workspace
+
+    def code(self, stage: Stage) -> str | None:
+        art = self.rt.store.artifact(self.id, stage.value)
+        return art.text if art is not None else None
+
+    def versions(self) -> dict[str, int]:
+        return self.rt.store.current_versions(self.id)
+
+    def version(self, stage: Stage) -> int | None:
+        return self.versions().get(stage.value)
+
+    async def check(self, stage: Stage, code: str) -> ModelBuild:
+        parts, _ = snapshot(self.rt, self.id)
+        ordered = [parts[s.value] for s in stage.upstream if s.value in parts]
+        return await api.build_model(self.rt.pool, self.rt.settings, [*ordered, CodePart(stage=stage.value, code=code)],
+                                     stage.value)
+
+    async def commit(self, stage: Stage, code: str, *, author: str, reason: str) -> Commit:
+        res = await submit_stage(self.rt, stage.value, code, workspace=self.id, reason=reason, author=author)
+        return Commit(accepted=res.accepted, version=res.version, unchanged=res.unchanged, diff=res.diff,
+                      issues=res.issues, note=res.next_step,
+                      broken_downstream=next((d.stage for d in res.downstream if not d.ok), None))
+
+    async def recall(self, task: str, agent: str) -> tuple[list[str], str]:
+        from tapas_mcp.memory.apply import apply_memories
+
+        app = await anyio.to_thread.run_sync(lambda: apply_memories(task, self.rt.memory_store(), None, agent=agent))
+        if not app.accepted:
+            return [], ""
+        block = app.instructions + ("\nThese come from earlier tasks: apply each one that concerns this task "
+                                    "(add the goals or constraints it asks for) and ignore those that do not.\n")
+        return [d.summary for d in app.accepted], block
 
 
 # ------------------------------------------------------------------------------------ memory
@@ -138,7 +206,11 @@ def _trim(outcomes: list[StageOutcome]) -> list[StageOutcome]:
 
 
 class _Call:
-    """One LLM-mode call: session + memory + usage, saved at the end whatever happens."""
+    """One LLM-mode call: session + memory + usage, saved at the end whatever happens.
+
+    A call runs ``steps`` (``{"stage": s}``, ``{"request": tool, "arguments": {...}}``, ``{"solve": true}``);
+    a ``NeedsInput`` stores them, from the interrupted one, with the suspended work as ``pending``.
+    """
 
     def __init__(self, rt: Runtime, ws: str, *, progress: ProgressFn | None, elicit: ElicitFn | None,
                  services: LLMServices | None = None, sampling_bridge: Any = None) -> None:
@@ -157,37 +229,80 @@ class _Call:
 
         memory = load_memory(rt, ws)
         self.base_memory = memory.model_copy(deep=True)
-        self.session = AgentSession(rt, ws, backend_for, self.services.options, memory=memory,
-                                    progress=progress, elicit=elicit)
+        self.session = AgentSession(OpsWorkspace(rt, ws), backend_for, self.services.options, agents=GENERATORS,
+                                    memory=memory, progress=progress, elicit=elicit)
         self.pending: PendingInput | None = None
+        self.solved: Any = None
+        self.failed: StageOutcome | None = None
+
+    @property
+    def memory(self) -> AgentMemory:
+        return self.session.memory
 
     @property
     def usage(self) -> UsageSnapshot:
         return self.call_meter.snapshot()
 
-    async def run(self, steps: list[str], origin: str) -> dict[str, Any]:
-        """Run stages (and 'solve') in order; a NeedsInput stores the pending questions."""
-        out: dict[str, Any] = {"solve": None, "failed": None}
+    def resume(self, answers: Mapping[str, Any] | None, token: str | None) -> tuple[PendingInput | None, list[Question]]:
+        """Record ``answers``; returns (the pending work to continue, or None; questions still unanswered).
+
+        A ``token`` that does not name this workspace's pending work, and pending work whose model
+        changed since it was suspended, are errors (the stale work is discarded)."""
+        mem = self.memory
+        pending = mem.pending
+        if token is not None and (pending is None or pending.token != token):
+            raise InvalidInput(f"the resume token does not name the pending questions of workspace {self.ws}",
+                               hint="it is stale (already answered or replaced) or from another workspace; "
+                                    "call again without it", details={"resume": token})
+        if answers:
+            if not isinstance(answers, Mapping):
+                raise InvalidInput("answers must be an object {question id: value}")
+            asked = {q.id: q for q in (pending.questions if pending else [])}
+            for k, v in answers.items():
+                mem.facts[str(k)] = v
+                if k in asked:
+                    mem.questions[str(k)] = asked[k].question
+        if pending is None or not (answers or token):
+            return None, []
+        still = [q for q in pending.questions if q.id not in mem.facts]
+        if still:
+            self.pending = pending  # still waiting (the result names it)
+            return None, still
+        now = self.rt.store.current_versions(self.ws)
+        if any(now.get(k) != v for k, v in pending.versions.items()):
+            mem.pending = None
+            raise Conflict(f"workspace {self.ws} changed since the questions were asked ({pending.versions} -> {now}); "
+                           "the suspended work was discarded", hint="call again to start over (the answers are kept)")
+        mem.pending = None
+        self.session.note(f"resuming {pending.origin} after the user's answers")
+        return pending, []
+
+    async def run(self, steps: list[dict[str, Any]], origin: str, pending: PendingInput | None = None) -> None:
+        """Run ``steps`` in order (the first one continuing ``pending``); a NeedsInput stores them."""
         s = self.session
-        try:
-            for i, step in enumerate(steps):
-                if step == "solve":
+        for i, step in enumerate(steps):
+            s.begin_step(pending if i == 0 else None)
+            try:
+                if "solve" in step:
                     from tapas_mcp.ops import planning_ops
 
                     await s.progress("solver: computing and validating a plan")
-                    out["solve"] = await planning_ops.solve(self.rt, workspace=self.ws)
-                    continue
-                outcome = await s.run_stage(step, None)
-                if outcome.status == "invalid":
-                    out["failed"] = outcome
-                    break
-        except NeedsInput as q:
-            after = [] if step == q.stage else [step]
-            self.pending = PendingInput(agent=q.agent, stage=q.stage, questions=q.questions,
-                                        then=after + steps[i + 1:], origin=origin)
-            s.memory.pending = self.pending
-            s.memory.event(f"{q.agent} asked the user: {', '.join(x.id for x in q.questions)}")
-        return out
+                    self.solved = await planning_ops.solve(self.rt, workspace=self.ws)
+                elif "request" in step:
+                    await s.request(step["request"], "client", step["arguments"])
+                else:
+                    outcome = await s.run_stage(step["stage"], None)
+                    if outcome.status == "invalid":
+                        self.failed = outcome
+                        return
+            except NeedsInput as q:
+                self.pending = PendingInput(
+                    token=secrets.token_urlsafe(12), agent=q.agent, stage=q.stage, questions=q.questions,
+                    origin=origin, steps=steps[i:], requests=s.step_requests, journal=s.journal, frames=q.frames,
+                    versions=self.rt.store.current_versions(self.ws))
+                s.memory.pending = self.pending
+                s.memory.event(f"{q.agent} asked the user: {', '.join(x.id for x in q.questions)}")
+                return
 
     def finish(self, exc: BaseException | None = None) -> None:
         try:
@@ -200,192 +315,171 @@ class _Call:
                            "versions": self.rt.store.current_versions(self.ws)}
 
 
-def _apply_answers(memory: AgentMemory, answers: Mapping[str, Any] | None) -> list[Question]:
-    """Record answers as facts; returns the pending questions still unanswered."""
-    if answers:
-        if not isinstance(answers, Mapping):
-            raise InvalidInput("answers must be an object {question id: value}")
-        pending_q = {q.id: q for q in (memory.pending.questions if memory.pending else [])}
-        for k, v in answers.items():
-            memory.facts[str(k)] = v
-            if k in pending_q:
-                memory.questions[str(k)] = pending_q[k].question
-    if memory.pending is None:
-        return []
-    return [q for q in memory.pending.questions if q.id not in memory.facts]
-
-
-def _steps_for_resume(memory: AgentMemory) -> list[str]:
-    p = memory.pending
-    memory.pending = None
-    return [p.stage, *p.then] if p else []
-
-
-async def generate_stage(rt: Runtime, stage: str, description: str | None, *, workspace: str | None = None,
-                         answers: Mapping[str, Any] | None = None, progress: ProgressFn | None = None,
-                         elicit: ElicitFn | None = None, services: LLMServices | None = None,
-                         sampling_bridge: Any = None) -> LLMAuthoringResult:
-    """LLM mode of generate_domain / generate_initial_state / generate_goal.
-
-    With ``answers`` for a workspace that has pending questions, the interrupted chain resumes
-    (the pending stage, then what came after it). Otherwise the stage's generator writes the
-    stage from ``description`` (or from its stored description and current code).
-    """
-    if stage not in api.STAGES:
-        raise InvalidInput(f"unknown stage {stage!r}", hint="one of: domain, initial_state, goal")
-    (services or rt.llm).require()
-    started = time.perf_counter()
-    info, created = rt.store.ensure(workspace)
-    ws = info.id
-    call = _Call(rt, ws, progress=progress, elicit=elicit, services=services, sampling_bridge=sampling_bridge)
-    mem = call.session.memory
+async def _guarded(call: _Call, body):
+    """Run ``body()``; the memory is saved whatever happens (errors carry usage and versions)."""
     failure: BaseException | None = None
     try:
-        still = _apply_answers(mem, answers)
-        if still:
-            return _authoring(call, stage, created, started, status="needs_input", questions=still,
-                              next_step="answer the remaining questions (call again with `answers`)")
-        versions = rt.store.current_versions(ws)
-        if mem.pending is not None and answers:
-            steps = _steps_for_resume(mem)
-            call.session.note(f"resuming after the user's answers: {', '.join(steps)}")
-        else:
-            missing = [s for s in api.STAGES[: api.STAGES.index(stage)] if s not in versions]
-            if missing:
-                return _authoring(call, stage, created, started, status="not_run",
-                                  next_step=f"first create the {missing[0]} (generate_{missing[0]})")
-            if description:
-                mem.descriptions[stage] = description
-            elif stage not in mem.descriptions and stage not in versions:
-                raise InvalidInput(f"no description for the {stage}", hint="pass `description` (natural language)")
-            steps = [stage]
-        out = await call.run(steps, origin=f"generate_{stage}")
+        return await body()
     except BaseException as exc:
         failure = exc
         raise
     finally:
         call.finish(failure)
-    if call.pending is not None:
-        return _authoring(call, stage, created, started, status="needs_input", questions=call.pending.questions,
+
+
+async def generate_stage(rt: Runtime, stage: str, description: str | None, *, workspace: str | None = None,
+                         answers: Mapping[str, Any] | None = None, resume: str | None = None,
+                         progress: ProgressFn | None = None, elicit: ElicitFn | None = None,
+                         services: LLMServices | None = None, sampling_bridge: Any = None) -> LLMAuthoringResult:
+    """LLM mode of generate_domain / generate_initial_state / generate_goal.
+
+    With ``answers`` for a workspace that has pending questions, the suspended work continues (see
+    the module docstring). Otherwise the stage's generator writes the stage from ``description``
+    (or from its stored description and current code).
+    """
+    if stage not in api.STAGES:
+        raise InvalidInput(f"unknown stage {stage!r}", hint="one of: domain, initial_state, goal")
+    st = Stage(stage)
+    (services or rt.llm).require()
+    started = time.perf_counter()
+    info, created = rt.store.ensure(workspace)
+    call = _Call(rt, info.id, progress=progress, elicit=elicit, services=services, sampling_bridge=sampling_bridge)
+
+    def result(**kw: Any) -> LLMAuthoringResult:
+        return _authoring(call, st, created, started, **kw)
+
+    async def body() -> LLMAuthoringResult:
+        pending, still = call.resume(answers, resume)
+        if still:
+            return result(status="needs_input", questions=still,
+                          next_step="answer the remaining questions (call again with `answers`)")
+        if pending is not None:
+            await call.run(pending.steps, pending.origin, pending)
+        else:
+            versions = rt.store.current_versions(call.ws)
+            missing = [s for s in st.upstream if s.value not in versions]
+            if missing:
+                return result(status="not_run", next_step=f"first create the {missing[0].value} "
+                                                          f"(generate_{missing[0].value})")
+            if description:
+                call.memory.descriptions[stage] = description
+            elif stage not in call.memory.descriptions and stage not in versions:
+                raise InvalidInput(f"no description for the {stage}", hint="pass `description` (natural language)")
+            await call.run([{"stage": stage}], f"generate_{stage}")
+        if call.pending is not None:
+            return result(status="needs_input", questions=call.pending.questions,
                           next_step=f"answer the questions and call generate_{stage} again with `answers` "
                                     "({id: value}) and the same workspace")
-    failed: StageOutcome | None = out["failed"]
-    return _authoring(call, stage, created, started, status="invalid" if failed else None,
-                      issues=failed.issues if failed else [])
+        return result(status="invalid" if call.failed else None, issues=call.failed.issues if call.failed else [])
+
+    return await _guarded(call, body)
 
 
-def _authoring(call: _Call, stage: str, created: bool, started: float, *, status: str | None,
+def _authoring(call: _Call, stage: Stage, created: bool, started: float, *, status: str | None = None,
                questions: list[Question] | None = None, next_step: str | None = None, issues=None) -> LLMAuthoringResult:
     s = call.session
     rt, ws = call.rt, call.ws
-    mine = [o for o in s.outcomes if o.stage == stage]
+    mine = [o for o in s.outcomes if o.stage == stage.value]
     last = mine[-1] if mine else None
     versions = rt.store.current_versions(ws)
     if status is None:
         status = last.status if last else "not_run"
     summary = None
     latest = rt.store.latest_build(ws)
-    if latest is not None and latest.ok and status not in ("needs_input", "not_run"):
-        from tapas_mcp.results import ModelSummary
-
-        summary = ModelSummary.model_validate(latest.build["summary"]) if latest.build.get("summary") else None
+    if latest is not None and latest.ok and status not in ("needs_input", "not_run") and latest.build.get("summary"):
+        summary = ModelSummary.model_validate(latest.build["summary"])
     if next_step is None:
-        nxt = {"domain": "generate_initial_state", "initial_state": "generate_goal", "goal": "solve"}[stage]
-        next_step = (f"fix the description or pass code: the {stage} did not pass the checks" if status == "invalid"
-                     else f"call {nxt} with the workspace")
+        next_step = (f"fix the description or pass code: the {stage.value} did not pass the checks"
+                     if status == "invalid" else f"call {stage.next_tool} with the workspace")
     accepted = status in ("accepted", "accepted_below_threshold", "unchanged")
     return LLMAuthoringResult(
-        workspace=ws, created_workspace=created, stage=stage, accepted=accepted, version=versions.get(stage),
+        workspace=ws, created_workspace=created, stage=stage.value, accepted=accepted, version=versions.get(stage.value),
         unchanged=status == "unchanged", diff=(last.diff[:MAX_DIFF_CHARS] if last and last.diff else None),
         issues=list(issues or []), summary=summary, next_step=next_step, status=status,
-        questions=list(questions or []), stages=_trim(s.outcomes), adaptations=s.adaptations, notes=s.notes,
+        questions=list(questions or []), resume=call.pending.token if call.pending else None,
+        stages=_trim(s.outcomes), adaptations=s.adaptations, notes=s.notes,
         llm_usage=call.usage, resources=_resources(ws), elapsed_s=time.perf_counter() - started,
     )
 
 
-_ARGS = {
-    "missing_or_incorrect_fluent": ("fluent_name", "fluent_description"),
-    "action_modification": ("action_name", "change_description"),
-    "missing_objects": ("object_type", "object_description"),
-}
-
-
 async def request_change(rt: Runtime, tool: str, workspace: str, arguments: Mapping[str, str], *,
+                         answers: Mapping[str, Any] | None = None, resume: str | None = None,
                          progress: ProgressFn | None = None, elicit: ElicitFn | None = None,
                          services: LLMServices | None = None, sampling_bridge: Any = None) -> AdaptationResult:
     """The outer client's change request: the upstream agent applies or rejects it, and the later
-    stages that exist are regenerated against the new version (same semantics as the agents' tools)."""
-    if tool not in _ARGS:
-        raise InvalidInput(f"unknown adaptation tool {tool!r}", hint=f"one of {', '.join(_ARGS)}")
-    keys = _ARGS[tool]
-    missing = [k for k in keys if not str(arguments.get(k) or "").strip()]
-    if missing:
-        raise InvalidInput(f"{tool} needs {', '.join(missing)}")
+    stages that exist are regenerated against the new version (same semantics as the agents' tools).
+    When an agent must ask first, the request is stored with its conversation and applied (or
+    rejected) by the call that brings the answers (this one with ``resume``, or any LLM-mode call
+    with ``answers``)."""
+    if tool not in ADAPTATION_REQUESTS:
+        raise InvalidInput(f"unknown adaptation tool {tool!r}", hint=f"one of {', '.join(ADAPTATION_REQUESTS)}")
+    model, target = ADAPTATION_REQUESTS[tool]
+    try:
+        args = model.model_validate(dict(arguments)).model_dump()
+    except ValidationError as exc:
+        raise InvalidInput(f"{tool} needs {', '.join(sorted({str(e['loc'][0]) for e in exc.errors() if e['loc']}))}"
+                           ) from None
     (services or rt.llm).require()
     rt.store.get(workspace)
-    target = "initial_state" if tool == "missing_objects" else "domain"
     call = _Call(rt, workspace, progress=progress, elicit=elicit, services=services, sampling_bridge=sampling_bridge)
     s = call.session
-    rec = None
-    failure: BaseException | None = None
-    try:
+
+    async def body() -> None:
+        pending, still = call.resume(answers, resume) if resume else (None, [])
+        if pending is not None:
+            await call.run(pending.steps, pending.origin, pending)
+            return
+        if still:
+            return
         if s.code(target) is None:
-            raise InvalidInput(f"workspace {workspace} has no {target} to change",
-                               hint=f"create it first with generate_{target}")
-        try:
-            rec, _ = await s.request(tool, "client", {k: str(arguments[k]) for k in keys})
-        except NeedsInput as q:
-            later = [st for st in api.STAGES[api.STAGES.index(q.stage) + 1:] if s.code(st) is not None]
-            call.pending = PendingInput(agent=q.agent, stage=q.stage, questions=q.questions, then=later, origin=tool)
-            s.memory.pending = call.pending
-    except BaseException as exc:
-        failure = exc
-        raise
-    finally:
-        call.finish(failure)
-    rec = rec or next((a for a in s.adaptations if a.requester == "client"), None)
+            raise InvalidInput(f"workspace {workspace} has no {target.value} to change",
+                               hint=f"create it first with generate_{target.value}")
+        await call.run([{"request": tool, "arguments": args}], tool)
+
+    await _guarded(call, body)
+    rec = next((a for a in s.adaptations if a.requester == "client"), None)
+    questions = [q for q in call.pending.questions if q.id not in call.memory.facts] if call.pending else []
     if call.pending is not None:
-        decision, next_step = "needs_input", ("the change was applied; answer the questions, then call plan_task "
-                                              f"(or generate_{call.pending.stage}) with the workspace and `answers`")
+        decision = "needs_input"
+        then = f"call plan_task (or generate_{call.pending.stage}) with the workspace and `answers`"
+        next_step = (f"the change was applied; answer the questions, then {then}" if rec is not None else
+                     f"the {target.agent} asks first; the change is applied or rejected once you answer: {then}")
     else:
         decision = rec.decision if rec else "failed"
         next_step = "call solve with the workspace" if decision == "applied" else None
     return AdaptationResult(
-        workspace=workspace, tool=tool, target=target, decision=decision, reason=rec.reason if rec else "",
-        version=rt.store.current_versions(workspace).get(target),
+        workspace=workspace, tool=tool, target=target.value, decision=decision, reason=rec.reason if rec else "",
+        version=rt.store.current_versions(workspace).get(target.value),
         diff=(rec.diff[:MAX_DIFF_CHARS] if rec and rec.diff else None), stages=_trim(s.outcomes),
-        adaptations=s.adaptations, questions=call.pending.questions if call.pending else [], notes=s.notes,
-        next_step=next_step, llm_usage=call.usage, resources=_resources(workspace),
+        adaptations=s.adaptations, questions=questions, resume=call.pending.token if call.pending else None,
+        notes=s.notes, next_step=next_step, llm_usage=call.usage, resources=_resources(workspace),
     )
-
-
-MAX_PLAN_STEPS = 300
 
 
 async def plan_task(rt: Runtime, domain_description: str | None, initial_state_description: str | None,
                     goal_description: str | None, *, workspace: str | None = None,
-                    answers: Mapping[str, Any] | None = None, progress: ProgressFn | None = None,
-                    elicit: ElicitFn | None = None, services: LLMServices | None = None,
-                    sampling_bridge: Any = None) -> PlanTaskResult:
+                    answers: Mapping[str, Any] | None = None, resume: str | None = None,
+                    progress: ProgressFn | None = None, elicit: ElicitFn | None = None,
+                    services: LLMServices | None = None, sampling_bridge: Any = None) -> PlanTaskResult:
     """Domain, initial state and goal from natural language, then solve and validate, in one call.
 
-    A follow-up call with ``answers`` (and the workspace) resumes after questions to the user.
+    A follow-up call with ``answers`` (and the workspace) continues after questions to the user.
     """
     (services or rt.llm).require()
     started = time.perf_counter()
     info, created = rt.store.ensure(workspace)
-    ws = info.id
-    call = _Call(rt, ws, progress=progress, elicit=elicit, services=services, sampling_bridge=sampling_bridge)
-    mem = call.session.memory
-    failure: BaseException | None = None
-    try:
-        still = _apply_answers(mem, answers)
+    call = _Call(rt, info.id, progress=progress, elicit=elicit, services=services, sampling_bridge=sampling_bridge)
+    mem = call.memory
+
+    async def body() -> PlanTaskResult:
+        pending, still = call.resume(answers, resume)
         if still:
-            return _plan_result(call, created, started, "needs_input", None, questions=still)
-        if mem.pending is not None and answers:
-            steps = _steps_for_resume(mem)
-            if "solve" not in steps:
-                steps.append("solve")
+            return _plan_result(call, created, started, "needs_input", questions=still)
+        if pending is not None:
+            steps = list(pending.steps)
+            if not any("solve" in st for st in steps):
+                steps.append({"solve": True})
+            await call.run(steps, pending.origin, pending)
         else:
             given = {"domain": domain_description, "initial_state": initial_state_description,
                      "goal": goal_description}
@@ -396,24 +490,20 @@ async def plan_task(rt: Runtime, domain_description: str | None, initial_state_d
             if lacking:
                 raise InvalidInput(f"plan_task needs a description of the {lacking[0]}",
                                    hint="pass domain_description, initial_state_description and goal_description")
-            steps = [*api.STAGES, "solve"]
-        out = await call.run(steps, origin="plan_task")
-    except BaseException as exc:
-        failure = exc
-        raise
-    finally:
-        call.finish(failure)
-    if call.pending is not None:
-        return _plan_result(call, created, started, "needs_input", None, questions=call.pending.questions)
-    if out["failed"] is not None:
-        return _plan_result(call, created, started, "invalid", None)
-    solved = out["solve"]
-    return _plan_result(call, created, started, solved.result.status if solved else "invalid", solved)
+            await call.run([*({"stage": st.value} for st in Stage), {"solve": True}], "plan_task")
+        if call.pending is not None:
+            return _plan_result(call, created, started, "needs_input", questions=call.pending.questions)
+        if call.failed is not None or call.solved is None:
+            return _plan_result(call, created, started, "invalid")
+        return _plan_result(call, created, started, call.solved.result.status)
+
+    return await _guarded(call, body)
 
 
-def _plan_result(call: _Call, created: bool, started: float, status: str, solved, *,
+def _plan_result(call: _Call, created: bool, started: float, status: str, *,
                  questions: list[Question] | None = None) -> PlanTaskResult:
     s = call.session
+    solved = call.solved if status not in ("needs_input", "invalid") else None
     result = solved.result if solved else None
     truncated = False
     if result is not None and len(result.plan) > MAX_PLAN_STEPS:
@@ -426,7 +516,8 @@ def _plan_result(call: _Call, created: bool, started: float, status: str, solved
     }.get(status, "see the solve result; inspect the model via the resources")
     return PlanTaskResult(
         workspace=call.ws, created_workspace=created, status=status, versions=call.rt.store.current_versions(call.ws),
-        stages=_trim(s.outcomes), adaptations=s.adaptations, questions=list(questions or []), solve=result,
+        stages=_trim(s.outcomes), adaptations=s.adaptations, questions=list(questions or []),
+        resume=call.pending.token if call.pending else None, solve=result,
         plan_truncated=truncated, plan_id=solved.plan_id if solved else None, notes=s.notes, next_step=next_step,
         llm_usage=call.usage, resources=_resources(call.ws), elapsed_s=time.perf_counter() - started,
     )

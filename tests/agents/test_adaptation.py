@@ -87,10 +87,15 @@ async def test_figure1_colour_goal_adds_fluent_asks_user_then_solves(rt, attach)
     offered = {t.name for t in agents("goal_generator").requests[0].tools}
     assert offered == {"missing_or_incorrect_fluent", "action_modification", "missing_objects"}
     mem = llm_ops.load_memory(rt, ws)
-    assert mem.pending.stage == "initial_state" and mem.pending.then == ["goal"]
+    assert mem.pending.stage == "initial_state" and mem.pending.steps == [{"stage": "goal"}]
+    # both conversations wait: the goal generator's (for its request) and the init generator's (for the user)
+    assert [(f.agent, f.pending[0].name) for f in mem.pending.frames] == [
+        ("goal_generator", "missing_or_incorrect_fluent"), ("initial_state_generator", "ask_user")]
+    assert first.resume == mem.pending.token
     # the init generator was told why it had to regenerate
     regen_prompt = agents("initial_state_generator").requests[-1].messages[1].content
     assert "The domain changed" in regen_prompt and "color" in regen_prompt
+    calls_before = {a: agents.calls(a) for a in ("domain_generator", "initial_state_generator", "goal_generator")}
 
     # the follow-up call with the answers resumes: initial state, then the goal
     agents.add("initial_state_generator", py(COLOUR_INIT))
@@ -101,8 +106,19 @@ async def test_figure1_colour_goal_adds_fluent_asks_user_then_solves(rt, attach)
     assert second.status == "accepted" and second.accepted, second
     assert [o.stage for o in second.stages] == ["initial_state", "goal"]
     assert rt.store.current_versions(ws) == {"domain": 2, "initial_state": 2, "goal": 1}
-    init_prompt = agents("initial_state_generator").requests[-1].messages[1].content
-    assert "color_b1" in init_prompt and "'red'" in init_prompt  # the answers, not an assumption
+    # the same conversations continued: the init generator's next request carries its own ask_user call
+    # and the answers as that call's result (the answers, not an assumption) ...
+    init_req = agents("initial_state_generator").requests[-1].messages
+    asked, answered = init_req[-2:]
+    assert asked.tool_calls[0].name == "ask_user" and answered.tool_call_id == asked.tool_calls[0].id
+    assert '"color_b1": "red"' in answered.content and "The domain changed" in init_req[1].content
+    # ... and the goal generator's its fluent request and the (applied) result of it
+    goal_req = agents("goal_generator").requests[-1].messages
+    assert goal_req[-2].tool_calls[0].name == "missing_or_incorrect_fluent"
+    assert goal_req[-1].role == "tool" and "applied by the domain_generator" in goal_req[-1].content
+    # no earlier stage was regenerated: one more init reply and one more goal reply, no domain call
+    assert {a: agents.calls(a) - n for a, n in calls_before.items()} == {
+        "domain_generator": 0, "initial_state_generator": 1, "goal_generator": 1}
     assert llm_ops.load_memory(rt, ws).pending is None
     solved = await planning_ops.solve(rt, workspace=ws)
     assert solved.result.status == "solved" and solved.result.validation.valid is True
