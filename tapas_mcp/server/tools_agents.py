@@ -1,19 +1,27 @@
-"""MCP tools of LLM mode: the adaptation tools, ``plan_task``, and :func:`llm_generate` (the LLM
+"""MCP tools of LLM mode: the adaptation tools, ``plan_task``, and :func:`generate_tool` (the LLM
 path of generate_domain / generate_initial_state / generate_goal, called by ``app.py``).
 
 ``register(mcp, current)`` adds the tools ``missing_or_incorrect_fluent``, ``action_modification``,
 ``missing_objects`` and ``plan_task``; ``current()`` is the server's
 :class:`~tapas_mcp.ops.runtime.Runtime` (built in the lifespan; its ``llm`` services are the
-backends; tests inject them with ``build_server(settings, llm=LLMServices(factory))``).
+backends; tests inject them with ``build_server(settings, llm=LLMServices(factory))``). The three
+adaptation tools take their arguments from the same pydantic models as the agents' LLM tools.
 
-Questions to the user: MCP elicitation (push style, works on handshake-era connections whose client
-declared the elicitation capability); otherwise (no capability, ``NoBackChannelError`` on
-2026-07-28 connections, declined) the result is ``needs_input`` with the questions, stored in the
-workspace state, and a follow-up call with ``answers`` resumes.
+Questions to the user, in both protocol eras (:class:`_Asking`):
+
+* 2025-11-25 connections whose client declared elicitation: push elicitation (``ctx.elicit``);
+  the agent's ``ask_user`` call gets the answer and the conversation goes on in the same call;
+* 2026-07-28 connections whose client declared elicitation: the agents suspend (the conversation
+  is stored in the workspace), and the tool returns an input-required result (MRTR) carrying the
+  elicitation form and a request state naming the workspace and the suspension; the client's
+  retry brings the answers, the same conversation continues and the same tool call finishes;
+* otherwise (or declined): the result is ``needs_input`` with the questions and a ``resume``
+  token, and a later call with ``answers`` continues.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import warnings
 from collections.abc import Awaitable, Callable
@@ -23,6 +31,10 @@ from mcp.server.mcpserver import Context
 from mcp.shared.exceptions import MCPDeprecationWarning
 from mcp_types import (
     CallToolResult,
+    ElicitRequest,
+    ElicitRequestFormParams,
+    ElicitResult,
+    InputRequiredResult,
     ModelHint,
     ModelPreferences,
     SamplingMessage,
@@ -31,20 +43,21 @@ from mcp_types import (
 )
 from pydantic import BaseModel, Field, create_model
 
-from tapas_mcp.agents.models import Question
-from tapas_mcp.errors import TapasError
+from tapas_mcp.agents.models import ADAPTATION_REQUESTS, Question
+from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.llm import LLMUnavailable, SamplingRequest, SamplingResult
 from tapas_mcp.ops import llm_ops
 from tapas_mcp.ops.llm_ops import AdaptationResult, LLMAuthoringResult, PlanTaskResult
 from tapas_mcp.ops.runtime import LLMServices, Runtime
 from tapas_mcp.server._adapter import Progress, fail, progress_for, run_tool
 
-__all__ = ["register", "llm_generate", "make_elicitor", "make_sampling_bridge", "run_llm_tool", "TOOL_NAMES",
-           "AnswersArg", "Current"]
+__all__ = ["register", "generate_tool", "make_elicitor", "make_sampling_bridge", "run_llm_tool", "TOOL_NAMES",
+           "AnswersArg", "Current", "MODERN_PROTOCOL"]
 
 log = logging.getLogger("tapas_mcp.server.agents")
 
-TOOL_NAMES = ("missing_or_incorrect_fluent", "action_modification", "missing_objects", "plan_task")
+ADAPTATION_TOOLS = tuple(ADAPTATION_REQUESTS)
+TOOL_NAMES = (*ADAPTATION_TOOLS, "plan_task")
 
 #: the server's runtime (raises ``TapasError`` when the server is not running)
 Current = Callable[[], Runtime]
@@ -57,6 +70,17 @@ _LLM_WRITE = ToolAnnotations(read_only_hint=False, destructive_hint=False, idemp
 
 
 _PY_TYPES = {"string": str, "number": float, "integer": int, "boolean": bool}
+#: the first protocol revision without server-to-client requests (questions travel as MRTR)
+MODERN_PROTOCOL = "2026-07-28"
+
+
+def _form_names(questions: list[Question]) -> dict[str, str]:
+    """question id -> form field name (leading underscores are not valid elicitation field names)."""
+    return {q.id: (q.id if not q.id.startswith("_") else "q" + q.id) for q in questions}
+
+
+def _form_text(message: str, questions: list[Question]) -> str:
+    return message.strip() + "\n" + "\n".join(f"- {q.question}" for q in questions)
 
 
 def make_elicitor(ctx: Context | None):
@@ -71,12 +95,11 @@ def make_elicitor(ctx: Context | None):
             return None
         if caps is None or caps.elicitation is None:
             return None
-        names = {q.id: (q.id if not q.id.startswith("_") else "q" + q.id) for q in questions}
+        names = _form_names(questions)
         fields = {names[q.id]: (_PY_TYPES[q.type], Field(title=q.question, description=q.question)) for q in questions}
         model: type[BaseModel] = create_model("TapasQuestions", **fields)  # type: ignore[call-overload]
-        text = message.strip() + "\n" + "\n".join(f"- {q.question}" for q in questions)
         try:
-            result = await ctx.elicit(text, model)
+            result = await ctx.elicit(_form_text(message, questions), model)
         except Exception as exc:  # NoBackChannelError (2026-07-28 connections), unsupported, bad reply
             log.info("elicitation unavailable (%s): returning needs_input", type(exc).__name__)
             return None
@@ -135,20 +158,85 @@ async def run_llm_tool(current: Current, ctx: Context, tool: str, workspace: str
 
 
 # --------------------------------------------------------------------------------------------
-# the LLM path of generate_* (called by app.py)
+# asking the user in both protocol eras
 
 
-async def llm_generate(ctx: Context | None, rt: Runtime, stage: str, description: str | None,
-                       workspace: str | None, answers: dict[str, Any] | None = None,
-                       progress: Progress | None = None) -> LLMAuthoringResult:
-    """LLM mode of generate_<stage>: agents write the stage (asking the user when needed).
+class _Asking:
+    """How this request can ask the user, and what a retry of an input-required result brought."""
 
-    Raises :class:`TapasError` (``llm_not_configured`` without a backend; LLM errors with
-    ``details.llm_usage``); the caller turns it into a structured tool error.
-    """
-    return await llm_ops.generate_stage(rt, stage, description, workspace=workspace, answers=answers,
-                                        progress=progress or progress_for(ctx), elicit=make_elicitor(ctx),
-                                        sampling_bridge=make_sampling_bridge(ctx))
+    def __init__(self, ctx: Context, workspace: str | None, answers: dict[str, Any] | None) -> None:
+        self.ctx = ctx
+        self.modern = (ctx.protocol_version or "") >= MODERN_PROTOCOL
+        try:
+            caps = ctx.client_capabilities
+        except Exception:
+            caps = None
+        self.can_elicit = caps is not None and caps.elicitation is not None
+        self.workspace, self.answers, self.resume, self.declined = workspace, answers, None, False
+        raw = ctx.request_state if self.modern else None  # sealed and verified by the SDK
+        if raw:
+            state = json.loads(raw)
+            if workspace is not None and workspace != state["workspace"]:
+                raise InvalidInput("the request state names another workspace",
+                                   hint="retry with the arguments of the original call")
+            self.workspace, self.resume = state["workspace"], state["resume"]
+            reply = (ctx.input_responses or {}).get("answers")
+            if isinstance(reply, ElicitResult) and reply.action == "accept" and reply.content is not None:
+                self.answers = {qid: reply.content.get(name) for qid, name in state["names"].items()
+                                if reply.content.get(name) is not None} | dict(answers or {})
+            else:  # declined, cancelled or no reply: answer needs_input, do not ask again
+                self.declined = True
+
+    @property
+    def elicit(self):
+        """Push elicitation on handshake-era connections; on modern ones the agents suspend instead."""
+        return None if self.modern else make_elicitor(self.ctx)
+
+    def input_required(self, model: Any) -> InputRequiredResult | None:
+        """The MRTR form for ``model``'s questions, when this client can answer one now."""
+        if not (self.modern and self.can_elicit and not self.declined and model.questions
+                and getattr(model, "resume", None)):
+            return None
+        names = _form_names(model.questions)
+        schema = {"type": "object", "required": list(names.values()), "properties": {
+            names[q.id]: {"type": q.type, "title": q.question, "description": q.question} for q in model.questions}}
+        form = ElicitRequestFormParams(message=_form_text("The planner needs a few facts:", model.questions),
+                                       requested_schema=schema)
+        state = {"workspace": model.workspace, "resume": model.resume, "names": names}
+        return InputRequiredResult(input_requests={"answers": ElicitRequest(params=form)},
+                                   request_state=json.dumps(state))
+
+
+async def run_asking(current: Current, ctx: Context, tool: str, workspace: str | None, answers: dict[str, Any] | None,
+                     args_summary: dict[str, Any], fn: Callable[..., Awaitable[BaseModel]]
+                     ) -> CallToolResult | InputRequiredResult:
+    """:func:`run_llm_tool` for an operation that may ask the user: ``fn(rt, services, progress,
+    workspace=, answers=, resume=, elicit=, sampling_bridge=)``; see the module docstring."""
+    try:
+        asking = _Asking(ctx, workspace, answers)
+    except TapasError as exc:
+        return fail(exc, workspace)
+    box: dict[str, BaseModel] = {}
+
+    async def work(rt: Runtime, services: LLMServices, progress: Any) -> BaseModel:
+        box["model"] = await fn(rt, services, progress, workspace=asking.workspace, answers=asking.answers,
+                                resume=asking.resume, elicit=asking.elicit, sampling_bridge=make_sampling_bridge(ctx))
+        return box["model"]
+
+    result = await run_llm_tool(current, ctx, tool, asking.workspace,
+                                {**args_summary, "answers": sorted(asking.answers or {})}, work)
+    if not result.is_error and "model" in box:
+        return asking.input_required(box["model"]) or result
+    return result
+
+
+async def generate_tool(current: Current, ctx: Context, stage: str, tool: str, description: str | None,
+                        workspace: str | None, answers: dict[str, Any] | None) -> CallToolResult | InputRequiredResult:
+    """LLM mode of generate_<stage>: agents write the stage (asking the user when needed)."""
+    return await run_asking(
+        current, ctx, tool, workspace, answers, {"description_chars": len(description or "")},
+        lambda rt, svc, progress, **kw: llm_ops.generate_stage(rt, stage, description, progress=progress,
+                                                               services=svc, **kw))
 
 
 # --------------------------------------------------------------------------------------------
@@ -156,7 +244,6 @@ async def llm_generate(ctx: Context | None, rt: Runtime, stage: str, description
 
 WorkspaceReq = Annotated[str, Field(description="workspace id from an earlier result", max_length=64)]
 WorkspaceOpt = Annotated[str | None, Field(description="workspace id; omit to create a new workspace", max_length=64)]
-Text = Annotated[str, Field(description="the change needed, in natural language", min_length=1, max_length=4000)]
 NLText = Annotated[str | None, Field(description="natural-language description", max_length=100_000)]
 AnswersArg = Annotated[
     dict[str, str | int | float | bool] | None,
@@ -164,22 +251,27 @@ AnswersArg = Annotated[
 ]
 
 
+def _field(model: type[BaseModel], name: str) -> Any:
+    """An MCP parameter declared by the agents' argument model (description and limits included)."""
+    return Annotated[str, model.model_fields[name]]
+
+
+_Fluent, _Action, _Objects = (ADAPTATION_REQUESTS[t][0] for t in ADAPTATION_TOOLS)
+
+
 def register(mcp, current: Current) -> None:
     """Add the LLM-mode tools to ``mcp`` (an MCPServer built by ``build_server``)."""
 
     def adapt(tool: str, workspace: str, arguments: dict[str, str], ctx: Context):
-        return run_llm_tool(
-            current, ctx, tool, workspace, {k: v[:200] for k, v in arguments.items()},
-            lambda rt, svc, progress: llm_ops.request_change(rt, tool, workspace, arguments, progress=progress,
-                                                   elicit=make_elicitor(ctx), services=svc,
-                                                   sampling_bridge=make_sampling_bridge(ctx)),
-        )
+        return run_asking(
+            current, ctx, tool, workspace, None, {k: v[:200] for k, v in arguments.items()},
+            lambda rt, svc, progress, workspace, **kw: llm_ops.request_change(
+                rt, tool, workspace, arguments, progress=progress, services=svc, **kw))
 
     @mcp.tool(annotations=_LLM_WRITE, title="Request a missing or incorrect fluent (Domain Generator)")
     async def missing_or_incorrect_fluent(
-        ctx: Context, workspace: WorkspaceReq,
-        fluent_name: Annotated[str, Field(min_length=1, max_length=200, description="e.g. 'color'")],
-        fluent_description: Text,
+        ctx: Context, workspace: WorkspaceReq, fluent_name: _field(_Fluent, "fluent_name"),
+        fluent_description: _field(_Fluent, "fluent_description"),
     ) -> Annotated[CallToolResult, AdaptationResult]:
         """Ask the Domain Generator (LLM) to add or fix a fluent. It applies the change (a new domain
         version with reason and diff; the existing initial state and goal are then regenerated against
@@ -190,9 +282,8 @@ def register(mcp, current: Current) -> None:
 
     @mcp.tool(annotations=_LLM_WRITE, title="Request an action modification (Domain Generator)")
     async def action_modification(
-        ctx: Context, workspace: WorkspaceReq,
-        action_name: Annotated[str, Field(min_length=1, max_length=200, description="e.g. 'stack'")],
-        change_description: Text,
+        ctx: Context, workspace: WorkspaceReq, action_name: _field(_Action, "action_name"),
+        change_description: _field(_Action, "change_description"),
     ) -> Annotated[CallToolResult, AdaptationResult]:
         """Ask the Domain Generator (LLM) to change an action (preconditions, effects, parameters).
         Applied as a new domain version (reason, diff; later stages regenerated) or rejected with a
@@ -202,9 +293,8 @@ def register(mcp, current: Current) -> None:
 
     @mcp.tool(annotations=_LLM_WRITE, title="Request missing objects (Initial State Generator)")
     async def missing_objects(
-        ctx: Context, workspace: WorkspaceReq,
-        object_type: Annotated[str, Field(min_length=1, max_length=200, description="a type of the domain")],
-        object_description: Text,
+        ctx: Context, workspace: WorkspaceReq, object_type: _field(_Objects, "object_type"),
+        object_description: _field(_Objects, "object_description"),
     ) -> Annotated[CallToolResult, AdaptationResult]:
         """Ask the Initial State Generator (LLM) to add objects the goal needs. Applied as a new
         initial-state version (the goal is then regenerated) or rejected with a reason. Needs a
@@ -223,15 +313,13 @@ def register(mcp, current: Current) -> None:
     ) -> Annotated[CallToolResult, PlanTaskResult]:
         """Natural-language domain, initial state and goal -> the agents formulate the UP model
         (adapting the domain when the goal needs it, asking the user for missing facts), then the
-        problem is solved and the plan validated. When the result is `needs_input`, call again with
-        the same workspace and `answers`. Full code: the resources in `resources`. Needs a
-        configured LLM backend (else use generate_* with `code`, then solve)."""
-        return await run_llm_tool(
-            current, ctx, "plan_task", workspace,
+        problem is solved and the plan validated. Questions reach the user through elicitation when
+        the client offers it; otherwise the result is `needs_input`: call again with the same
+        workspace and `answers`. Full code: the resources in `resources`. Needs a configured LLM
+        backend (else use generate_* with `code`, then solve)."""
+        return await run_asking(
+            current, ctx, "plan_task", workspace, answers,
             {"domain_chars": len(domain_description or ""), "init_chars": len(initial_state_description or ""),
-             "goal_chars": len(goal_description or ""), "answers": sorted(answers or {})},
-            lambda rt, svc, progress: llm_ops.plan_task(rt, domain_description, initial_state_description,
-                                                        goal_description, workspace=workspace, answers=answers,
-                                                        progress=progress, elicit=make_elicitor(ctx), services=svc,
-                                                        sampling_bridge=make_sampling_bridge(ctx)),
-        )
+             "goal_chars": len(goal_description or "")},
+            lambda rt, svc, progress, **kw: llm_ops.plan_task(rt, domain_description, initial_state_description,
+                                                              goal_description, progress=progress, services=svc, **kw))

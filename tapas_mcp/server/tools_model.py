@@ -110,15 +110,11 @@ def register(mcp: Any, current: Callable[[], Runtime]) -> None:
         if code is None:
             if description is None and not answers:
                 return _fail(InvalidInput(f"{tool} needs `code` (UP Python) or `description`"), workspace)
-            rt, progress = _rt(ctx), progress_for(ctx)  # one progress stream for keep-alive and agents
-            res = await run_tool(
-                rt, tool, workspace, {"description_chars": len(description or ""), "answers": sorted(answers or {})},
-                lambda: tools_agents.llm_generate(ctx, rt, stage, description, workspace, answers, progress),
-                progress=progress,
-            )
-            ws = (res.structured_content or {}).get("workspace") if not res.is_error else None
+            res = await tools_agents.generate_tool(current, ctx, stage, tool, description, workspace, answers)
+            ws = (res.structured_content or {}).get("workspace") if isinstance(res, CallToolResult) and not res.is_error \
+                else None
             if title is not None and isinstance(ws, str):
-                rt.store.ensure(ws, title)
+                current().store.ensure(ws, title)
             return res
         return await _call(
             ctx, tool, workspace, {"code_chars": len(code), "reason": reason},

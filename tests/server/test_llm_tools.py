@@ -1,6 +1,7 @@
-"""LLM-mode MCP tools through a real in-process mcp.Client (scripted LLM agents injected via the
-holder's backend factory): plan_task with elicitation (legacy connection) and with the needs_input
-fallback (modern connection), progress notifications, outer-client adaptation, no-backend errors."""
+"""LLM-mode MCP tools through a real in-process mcp.Client (scripted LLM agents injected through
+``build_server(settings, llm=...)``): questions in both protocol eras (push elicitation on legacy
+connections, MRTR input-required results on 2026-07-28 ones, the needs_input fallback for clients
+that cannot elicit), progress notifications, outer-client adaptation, no-backend errors."""
 
 from __future__ import annotations
 
@@ -8,13 +9,11 @@ import json
 
 import pytest
 from mcp import Client
-from mcp.server.mcpserver import Context
 from mcp_types import ElicitResult
 
 from tapas_mcp.llm import tool_reply
 from tapas_mcp.server import build_server
 from tapas_mcp.ops.runtime import LLMServices
-from tapas_mcp.server.tools_agents import llm_generate
 from tests.agents.conftest import Agents, ok, py
 from tests.agents.scenarios import BW_INIT_NL, BW_NL, COLOUR_DOMAIN, COLOUR_INIT
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT
@@ -102,20 +101,75 @@ async def test_plan_task_figure1_with_elicitation_legacy(settings):
     assert agents.remaining() == {}
 
 
-async def test_plan_task_needs_input_fallback_then_answers(settings):
+def answered_agents() -> Agents:
     agents = figure1_agents()
-    answered: list = []
+    agents.add("initial_state_generator", py(COLOUR_INIT))
+    agents.add("goal_generator", py("problem.add_goal(on(b3, b1))\n"))
+    agents.add("critic", ok(), ok())
+    return agents
 
-    async def elicit(context, params):  # present, but a 2026-07-28 connection has no back-channel
-        answered.append(params)
+
+def assert_same_conversations_continued(agents: Agents) -> None:
+    """After the answer: the init generator's request carries its own ask_user call and the answers as its
+    result, the goal generator's its fluent request and its result; no stage was regenerated."""
+    init = agents("initial_state_generator").requests[-1].messages
+    assert init[-2].tool_calls[0].name == "ask_user" and init[-1].tool_call_id == init[-2].tool_calls[0].id
+    assert '"color_b1": "red"' in init[-1].content
+    goal = agents("goal_generator").requests[-1].messages
+    assert goal[-2].tool_calls[0].name == "missing_or_incorrect_fluent" and "applied by" in goal[-1].content
+    assert {a: agents.calls(a) for a in ("domain_generator", "initial_state_generator", "goal_generator", "critic")} == {
+        "domain_generator": 2, "initial_state_generator": 3, "goal_generator": 2, "critic": 5}
+
+
+async def test_plan_task_modern_client_answers_inline_mrtr_and_the_call_finishes(settings):
+    agents = answered_agents()
+    asked = []
+
+    async def elicit(context, params):
+        asked.append(params)
         return ElicitResult(action="accept", content=ANSWERS)
 
+    async with Client(llm_server(settings, agents), elicitation_callback=elicit) as client:  # mode="auto"
+        assert client.protocol_version == "2026-07-28"
+        res = await client.call_tool("plan_task", {"domain_description": BW_NL, "initial_state_description": BW_INIT_NL,
+                                                   "goal_description": GOAL_NL})
+        out = data(res)
+        assert not res.is_error and out["status"] == "solved", out
+        assert out["solve"]["validation"]["valid"] is True and out["versions"] == {
+            "domain": 2, "initial_state": 2, "goal": 1}
+        assert len(asked) == 1 and set(asked[0].requested_schema["properties"]) == set(ANSWERS)
+        assert "What colour is block b1?" in asked[0].message
+        # the retry continued the suspended conversations: only the init and goal generations ran
+        assert [s["stage"] for s in out["stages"]] == ["initial_state", "goal"]
+        assert [a["decision"] for a in out["adaptations"]] == ["applied"]
+        print(f"USAGE figure1_mrtr (plan_task, one call): {sum(b.calls for b in agents.backends.values())} LLM calls")
+    assert_same_conversations_continued(agents)
+    assert agents.remaining() == {}
+
+
+async def test_plan_task_modern_client_that_declines_gets_needs_input(settings):
+    agents = figure1_agents()
+
+    async def elicit(context, params):
+        return ElicitResult(action="decline")
+
     async with Client(llm_server(settings, agents), elicitation_callback=elicit) as client:
+        out = data(await client.call_tool("plan_task", {"domain_description": BW_NL,
+                                                        "initial_state_description": BW_INIT_NL,
+                                                        "goal_description": GOAL_NL}))
+    assert out["status"] == "needs_input" and [q["id"] for q in out["questions"]] == list(ANSWERS) and out["resume"]
+    assert agents.remaining() == {}
+
+
+@pytest.mark.parametrize("mode", ["auto", "legacy"])
+async def test_plan_task_needs_input_without_elicitation_then_answers(settings, mode):
+    agents = figure1_agents()
+    async with Client(llm_server(settings, agents), mode=mode) as client:  # no elicitation callback
         res = await client.call_tool("plan_task", {"domain_description": BW_NL, "initial_state_description": BW_INIT_NL,
                                                    "goal_description": GOAL_NL})
         out = data(res)
         assert not res.is_error and out["status"] == "needs_input", out
-        assert [q["id"] for q in out["questions"]] == list(ANSWERS) and answered == []
+        assert [q["id"] for q in out["questions"]] == list(ANSWERS) and out["resume"]
         ws = out["workspace"]
         agents.add("initial_state_generator", py(COLOUR_INIT))
         agents.add("goal_generator", py("problem.add_goal(on(b3, b1))\n"))
@@ -126,26 +180,19 @@ async def test_plan_task_needs_input_fallback_then_answers(settings):
         assert [s["stage"] for s in out2["stages"]] == ["initial_state", "goal"]
         calls = out["llm_usage"]["calls"] + out2["llm_usage"]["calls"]
         tokens = out["llm_usage"]["total_tokens"] + out2["llm_usage"]["total_tokens"]
-        print(f"USAGE figure1_needs_input (plan_task x2): {calls} LLM calls, {tokens} tokens (estimated)")
+        print(f"USAGE figure1_needs_input (plan_task x2, {mode}): {calls} LLM calls, {tokens} tokens (estimated)")
+    assert_same_conversations_continued(agents)
     assert agents.remaining() == {}
 
 
 async def test_outer_client_fluent_request_and_rejection(settings):
     agents = Agents(domain_generator=[py(BLOCKSWORLD_DOMAIN)], initial_state_generator=[py(BLOCKSWORLD_INIT)],
                     critic=[ok(), ok()])
-    mcp = llm_server(settings, agents)
-
-    @mcp.tool()  # stands in for app.py's generate_* wiring of llm_generate
-    async def llm_stage(ctx: Context, stage: str, description: str, workspace: str | None = None) -> str:
-        rt = ctx.request_context.lifespan_context.rt
-        return (await llm_generate(ctx, rt, stage, description, workspace)).model_dump_json()
-
-    async with Client(mcp) as client:
-        d = json.loads((await client.call_tool("llm_stage", {"stage": "domain", "description": BW_NL})).content[0].text)
+    async with Client(llm_server(settings, agents)) as client:
+        d = data(await client.call_tool("generate_domain", {"description": BW_NL}))
         ws = d["workspace"]
         assert d["accepted"] and d["mode"] == "llm"
-        i = json.loads((await client.call_tool("llm_stage", {"stage": "initial_state", "description": BW_INIT_NL,
-                                                            "workspace": ws})).content[0].text)
+        i = data(await client.call_tool("generate_initial_state", {"description": BW_INIT_NL, "workspace": ws}))
         assert i["accepted"]
         # a false positive from the client: rejected, domain unchanged
         agents.add("domain_generator", tool_reply("reject_request", reason="`clear` already exists"))
@@ -207,14 +254,8 @@ async def test_sampling_provider_uses_the_clients_model_on_legacy_connections(se
         return CreateMessageResult(role="assistant", content=TextContent(type="text", text=text), model="client-llm")
 
     mcp = build_server(settings, llm=LLMServices(env={"TAPAS_LLM_PROVIDER": "sampling"}))
-
-    @mcp.tool()
-    async def llm_stage(ctx: Context, description: str) -> str:
-        rt = ctx.request_context.lifespan_context.rt
-        return (await llm_generate(ctx, rt, "domain", description, None)).model_dump_json()
-
     async with Client(mcp, mode="legacy", sampling_callback=sample) as client:
-        out = json.loads((await client.call_tool("llm_stage", {"description": BW_NL})).content[0].text)
+        out = data(await client.call_tool("generate_domain", {"description": BW_NL}))
         assert out["accepted"] and out["llm_usage"]["calls"] == 2 and seen == ["domain_generator", "critic"]
     async with Client(mcp) as client:  # 2026-07-28: no back-channel, a clear structured error
         res = await client.call_tool("plan_task", {"domain_description": BW_NL, "initial_state_description": "x",
