@@ -307,8 +307,11 @@ class _Call:
     def finish(self, exc: BaseException | None = None) -> None:
         try:
             _save_memory(self.rt, self.ws, self.session.memory, self.base_memory)
-        except TapasError:
-            pass
+        except TapasError as err:
+            if self.pending is not None and exc is None:  # never name a suspension that was not stored
+                raise TapasError(f"the agents' questions could not be stored: {err.message}",
+                                 code="internal_error", hint="retry the call, or pass the missing facts in the "
+                                                             "descriptions") from None
         if isinstance(exc, TapasError):
             exc.details = {**(exc.details or {}), "workspace": self.ws,
                            "llm_usage": self.usage.model_dump(mode="json"),

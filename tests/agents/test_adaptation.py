@@ -7,6 +7,8 @@ instead of assumptions, rejection of false positives, the recursion limit.
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from tapas_mcp.llm import tool_reply
@@ -92,6 +94,8 @@ async def test_figure1_colour_goal_adds_fluent_asks_user_then_solves(rt, attach)
     assert [(f.agent, f.pending[0].name) for f in mem.pending.frames] == [
         ("goal_generator", "missing_or_incorrect_fluent"), ("initial_state_generator", "ask_user")]
     assert first.resume == mem.pending.token
+    size = len(json.dumps(rt.store.get_state(ws).state))
+    assert size < 32_000, size  # the suspended conversations fit the workspace state (64 kB) with room
     # the init generator was told why it had to regenerate
     regen_prompt = agents("initial_state_generator").requests[-1].messages[1].content
     assert "The domain changed" in regen_prompt and "color" in regen_prompt

@@ -262,3 +262,29 @@ async def test_sampling_provider_uses_the_clients_model_on_legacy_connections(se
                                                    "goal_description": "y"})
         err = data(res)["error"]
         assert res.is_error and err["code"] == "llm_unavailable" and "sampling" in err["message"]
+
+
+async def test_adaptation_tool_whose_target_asks_first_is_applied_in_one_modern_call(settings):
+    from tests.agents.test_resume import B4_INIT, WHERE
+
+    agents = Agents(domain_generator=[py(BLOCKSWORLD_DOMAIN)], critic=[ok(), ok()],
+                    initial_state_generator=[py(BLOCKSWORLD_INIT), tool_reply("ask_user", questions=WHERE),
+                                             py(B4_INIT)])
+    asked = []
+
+    async def elicit(context, params):
+        asked.append(params.message)
+        return ElicitResult(action="accept", content={"b4_place": "on the table"})
+
+    async with Client(llm_server(settings, agents), elicitation_callback=elicit) as client:
+        ws = data(await client.call_tool("generate_domain", {"description": BW_NL}))["workspace"]
+        assert data(await client.call_tool("generate_initial_state", {"description": BW_INIT_NL,
+                                                                      "workspace": ws}))["accepted"]
+        agents.add("critic", ok())
+        out = data(await client.call_tool("missing_objects", {"workspace": ws, "object_type": "Block",
+                                                              "object_description": "a fourth block b4"}))
+    assert out["decision"] == "applied" and out["version"] == 2 and len(asked) == 1, out
+    assert "+b4 = Object" in out["diff"] and out["questions"] == [] and out["resume"] is None
+    msgs = agents("initial_state_generator").requests[-1].messages
+    assert "missing_objects" in msgs[1].content and "on the table" in msgs[-1].content
+    assert agents.remaining() == {}
