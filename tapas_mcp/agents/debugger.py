@@ -9,7 +9,8 @@ the proposal (apply it as a new workspace version, re-run, loop up to a limit):
   stay false under delete relaxation (so the LLM gets facts, not just "unsolvable");
 * :func:`propose_fix` - retrieve passages, prompt the LLM (``resources/prompts/debugger.*.md``),
   and return a :class:`FixProposal` (the new code of one part, all parts with the fix applied, a
-  unified diff, the passages used and the rationale).
+  unified diff, the passages used and the rationale); async and cancellable (the retrieval runs
+  in a worker thread, the LLM call is the backend's ``acomplete``).
 """
 
 from __future__ import annotations
@@ -18,12 +19,12 @@ import difflib
 import json
 import logging
 import re
-from string import Template
 from typing import Any, Iterable, Protocol
 
+import anyio
 from pydantic import BaseModel, ConfigDict, Field
 
-from tapas_mcp import _data
+from tapas_mcp.agents.prompts import render
 from tapas_mcp.errors import InvalidInput
 from tapas_mcp.planning.analysis import relaxed_unreachable_goals
 from tapas_mcp.results import CodeIssue, CodePart, ErrorInfo, SolveResult, Stage, ValidationResult
@@ -42,7 +43,6 @@ __all__ = [
 
 log = logging.getLogger("tapas_mcp.agents.debugger")
 
-PROMPT_DIR = _data.resources("prompts")
 STAGES: tuple[Stage, ...] = ("domain", "initial_state", "goal")
 MAX_PASSAGE_CHARS = 1600
 
@@ -203,10 +203,6 @@ def failure_query(f: Failure, max_chars: int = 600) -> str:
 # -- the LLM step ---------------------------------------------------------------------------
 
 
-def _template(name: str) -> str:
-    return (PROMPT_DIR / name).read_text(encoding="utf-8")
-
-
 def _numbered(code: str) -> str:
     return "\n".join(f"{i:4d} | {line}" for i, line in enumerate(code.splitlines(), 1))
 
@@ -234,7 +230,7 @@ def _default_stage(f: Failure, parts: dict[str, CodePart]) -> Stage:
     return "domain"
 
 
-def propose_fix(
+async def propose_fix(
     parts: Iterable[CodePart | dict],
     failure: Failure,
     llm: Any,
@@ -258,12 +254,13 @@ def propose_fix(
     if not by_stage:
         raise InvalidInput("the debugger needs the code parts of the model")
     query = failure_query(failure)
-    hits = list(retriever.search(query, k=k)) if (retriever is not None and query) else []
+    hits = (list(await anyio.to_thread.run_sync(lambda: retriever.search(query, k=k)))
+            if (retriever is not None and query) else [])
     passages_txt = "\n\n".join(f"[{h.id}] {h.text[:MAX_PASSAGE_CHARS]}" for h in hits) or "(none retrieved)"
     parts_txt = "\n\n".join(f"### part `{st}`\n```python\n{_numbered(by_stage[st].code)}\n```" for st in STAGES if st in by_stage)
-    user = Template(_template("debugger.user.md")).safe_substitute(failure=describe_failure(failure), parts=parts_txt, passages=passages_txt)
+    user = render("debugger.user", FAILURE=describe_failure(failure), PARTS=parts_txt, PASSAGES=passages_txt)
     req = LLMRequest(
-        messages=[Message.system(_template("debugger.system.md")), Message.user(user)],
+        messages=[Message.system(render("debugger.system")), Message.user(user)],
         tools=[ToolSpec(**PROPOSE_FIX_TOOL)],
         tool_choice=PROPOSE_FIX_TOOL["name"],
         metadata={"agent": agent},
@@ -271,7 +268,7 @@ def propose_fix(
     uses = [PassageUse(id=h.id, title=h.title, score=float(h.score), cited=False) for h in hits]
     base = FixProposal(ok=False, passages=uses, query=query, parts=list(by_stage.values()))
     try:
-        resp = llm.complete(req)
+        resp = await llm.acomplete(req)
     except Exception as exc:  # noqa: BLE001 - LLM failures are data
         info = exc.to_info() if hasattr(exc, "to_info") else ErrorInfo(code="llm_error", message=f"{type(exc).__name__}: {exc}")
         return base.model_copy(update={"error": info})

@@ -1,8 +1,9 @@
-"""System prompts as data: ``resources/prompts/<agent>.md`` with the generic UP example inserted.
+"""Prompts as data: ``resources/prompts/<name>.md``, one placeholder syntax for every agent: ``{{NAME}}``.
 
-Placeholders: ``{{COMMON}}`` (``common.md``: the UP conventions and the ONE generic example from
-``resources/examples``), ``{{EXAMPLE_DOMAIN}}`` / ``{{EXAMPLE_INITIAL_STATE}}`` /
-``{{EXAMPLE_GOAL}}`` (the example files) and ``{{TAU}}`` (the critic's acceptance threshold).
+:func:`system_prompt` fills ``{{COMMON}}`` (``common.md``: the UP conventions and the ONE generic
+example from ``resources/examples``), ``{{EXAMPLE_DOMAIN}}`` / ``{{EXAMPLE_INITIAL_STATE}}`` /
+``{{EXAMPLE_GOAL}}`` (the example files) and ``{{TAU}}`` (the critic's acceptance threshold);
+:func:`render` fills any template with the given values (e.g. the debugger's user message).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 
 from tapas_mcp import _data
 
-__all__ = ["PROMPT_DIR", "EXAMPLE_DIR", "system_prompt", "AGENT_PROMPTS"]
+__all__ = ["PROMPT_DIR", "EXAMPLE_DIR", "system_prompt", "render", "AGENT_PROMPTS"]
 
 _RESOURCES = _data.resources()
 PROMPT_DIR = _RESOURCES / "prompts"
@@ -47,3 +48,11 @@ def system_prompt(agent: str, *, tau: float = 0.8) -> str:
         if token in text:
             text = text.replace(token, _example(name))
     return text.replace("{{TAU}}", f"{tau:g}").strip() + "\n"
+
+
+def render(name: str, **values: object) -> str:
+    """``resources/prompts/<name>.md`` with every ``{{KEY}}`` replaced by ``values[KEY]``."""
+    text = _read(str(PROMPT_DIR / f"{name}.md"))
+    for key, value in values.items():
+        text = text.replace("{{" + key + "}}", str(value))
+    return text

@@ -69,7 +69,7 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
     llm = services.backend("debugger")
     for _ in range(max_rounds):
         parts = list(current_parts(rt, workspace).values())
-        prop = await anyio.to_thread.run_sync(lambda: propose_fix(parts, failure, llm, retriever))
+        prop = await propose_fix(parts, failure, llm, retriever)
         rnd = DebugRound(failure=describe_failure(failure)[:2000], stage=prop.stage,
                          passages=[p.id for p in sorted(prop.passages, key=lambda p: not p.cited)],
                          rationale=prop.rationale, diff=prop.diff)

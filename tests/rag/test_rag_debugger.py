@@ -17,6 +17,11 @@ INIT = (EXAMPLES / "initial_state.py").read_text()
 GOAL = (EXAMPLES / "goal.py").read_text()
 
 
+@pytest.fixture()
+def anyio_backend():
+    return "asyncio"
+
+
 def _parts(domain: str) -> list[CodePart]:
     return [CodePart(stage="domain", code=domain), CodePart(stage="initial_state", code=INIT), CodePart(stage="goal", code=GOAL)]
 
@@ -47,12 +52,13 @@ def _build(parts, ns=None):
     return exec_parts(parts, "goal", namespace=ns)
 
 
-def test_parameter_by_index_is_fixed_from_the_cookbook(retriever):
+@pytest.mark.anyio
+async def test_parameter_by_index_is_fixed_from_the_cookbook(retriever):
     broken = DOMAIN.replace('move.parameter("r")', "move.parameter(0)")
     before = _build(_parts(broken))
     assert not before.ok and "has no parameter '0'" in before.issues[0].message
     llm = _fixer("cookbook:param-by-index", lambda code: code.replace("move.parameter(0)", 'move.parameter("r")'))
-    prop = propose_fix(_parts(broken), Failure(issues=before.issues), llm, retriever)
+    prop = await propose_fix(_parts(broken), Failure(issues=before.issues), llm, retriever)
     assert prop.ok and prop.stage == "domain", prop.error
     assert "-r, frm, to = move.parameter(0)" in prop.diff and '+r, frm, to = move.parameter("r")' in prop.diff
     cited = [p.id for p in prop.passages if p.cited]
@@ -61,7 +67,8 @@ def test_parameter_by_index_is_fixed_from_the_cookbook(retriever):
     assert after.ok and not blocking_issues(after.issues)
 
 
-def test_missing_add_fluent_is_fixed(retriever):
+@pytest.mark.anyio
+async def test_missing_add_fluent_is_fixed(retriever):
     broken = DOMAIN.replace("problem.add_fluent(hand_free, default_initial_value=False)\n", "")
     before = _build(_parts(broken))
     assert not before.ok and any("never added to the problem" in i.message for i in before.issues)
@@ -69,12 +76,13 @@ def test_missing_add_fluent_is_fixed(retriever):
         "cookbook:missing-add-fluent",
         lambda code: code.replace("problem.add_action(move)", "problem.add_fluent(hand_free, default_initial_value=False)\nproblem.add_action(move)"),
     )
-    prop = propose_fix(_parts(broken), Failure.from_build(before), llm, retriever)
+    prop = await propose_fix(_parts(broken), Failure.from_build(before), llm, retriever)
     assert prop.ok, prop.error
     assert _build(prop.parts).ok
 
 
-def test_unsolvable_gets_relaxed_facts_and_a_fix(retriever):
+@pytest.mark.anyio
+async def test_unsolvable_gets_relaxed_facts_and_a_fix(retriever):
     from tapas_mcp.planning.solver import solve_problem
 
     broken = DOMAIN.replace("drop.add_effect(package_at(p, l), True)\n", "")
@@ -89,7 +97,7 @@ def test_unsolvable_gets_relaxed_facts_and_a_fix(retriever):
         "cookbook:unsolvable-goal-unreachable",
         lambda code: code.replace("drop.add_effect(carrying(r, p), False)", "drop.add_effect(carrying(r, p), False)\ndrop.add_effect(package_at(p, l), True)"),
     )
-    prop = propose_fix(_parts(broken), failure, llm, retriever)
+    prop = await propose_fix(_parts(broken), failure, llm, retriever)
     assert prop.ok, prop.error
     ns2: dict = {}
     assert _build(prop.parts, ns2).ok
@@ -98,14 +106,15 @@ def test_unsolvable_gets_relaxed_facts_and_a_fix(retriever):
     assert res.status == "solved" and res.validation is not None and res.validation.valid
 
 
-def test_validation_failure_query_and_llm_failures_are_data(retriever):
+@pytest.mark.anyio
+async def test_validation_failure_query_and_llm_failures_are_data(retriever):
     f = Failure(validation=ValidationResult(valid=False, validator="up", reason="step 2 drop(rob, letter, office) is not applicable", failed_step=2))
     assert "plan validation failed" in failure_query(f)
     hits = retriever.search(failure_query(f), k=3)
     assert "cookbook:plan-validation-failed" in [h.id for h in hits]
-    boom = propose_fix(_parts(DOMAIN), f, ScriptedBackend([RuntimeError("down")]), retriever)
+    boom = await propose_fix(_parts(DOMAIN), f, ScriptedBackend([RuntimeError("down")]), retriever)
     assert not boom.ok and "down" in boom.error.message and boom.passages
-    silent = propose_fix(_parts(DOMAIN), f, ScriptedBackend(["no idea"]), retriever)
+    silent = await propose_fix(_parts(DOMAIN), f, ScriptedBackend(["no idea"]), retriever)
     assert not silent.ok and silent.error.code == "debugger_no_fix"
-    same = propose_fix(_parts(DOMAIN), f, ScriptedBackend([{"tool_calls": [{"name": "propose_fix", "arguments": {"stage": "domain", "code": DOMAIN, "rationale": "x"}}]}]), None)
+    same = await propose_fix(_parts(DOMAIN), f, ScriptedBackend([{"tool_calls": [{"name": "propose_fix", "arguments": {"stage": "domain", "code": DOMAIN, "rationale": "x"}}]}]), None)
     assert not same.ok and same.error.code == "debugger_no_change" and same.passages == []
