@@ -273,9 +273,27 @@ class _Call:
             mem.pending = None
             raise Conflict(f"workspace {self.ws} changed since the questions were asked ({pending.versions} -> {now}); "
                            "the suspended work was discarded", hint="call again to start over (the answers are kept)")
+        self._claim(pending.token)
         mem.pending = None
         self.session.note(f"resuming {pending.origin} after the user's answers")
         return pending, []
+
+    def _claim(self, token: str) -> None:
+        """Take the pending work out of the workspace state atomically, so that two calls cannot
+        continue the same conversations."""
+        claimed: dict[str, Any] = {}
+
+        def change(raw: Any) -> Any:
+            now = AgentMemory.model_validate(raw) if isinstance(raw, dict) else AgentMemory()
+            if now.pending is None or now.pending.token != token:
+                raise InvalidInput(f"the pending questions of workspace {self.ws} are already being answered",
+                                   hint="wait for that call's result", details={"resume": token})
+            now.pending = None
+            claimed["memory"] = now
+            return now.model_dump(mode="json")
+
+        update_state(self.rt.store, self.ws, STATE_KEY, change)
+        self.base_memory = claimed["memory"]
 
     async def run(self, steps: list[dict[str, Any]], origin: str, pending: PendingInput | None = None) -> None:
         """Run ``steps`` in order (the first one continuing ``pending``); a NeedsInput stores them."""

@@ -98,3 +98,18 @@ async def test_a_foreign_token_is_refused_and_a_changed_model_discards_the_suspe
     mem = llm_ops.load_memory(rt, ws)
     assert mem.pending is None and mem.facts["b4_place"] == "on the table"
     assert agents.remaining() == {}
+
+
+async def test_two_calls_cannot_continue_the_same_conversations(rt, attach):
+    agents = Agents()
+    rt = attach(agents)
+    ws = await _bw_with_goal(rt, agents)
+    await _ask_first(rt, agents, ws)
+    late = llm_ops._Call(rt, ws, progress=None, elicit=None)  # loaded the pending work, not yet resumed
+    agents.add("initial_state_generator", tool_reply("reject_request", reason="not needed"))
+    res = await llm_ops.generate_stage(rt, "goal", None, workspace=ws, answers={"b4_place": "on the table"})
+    assert [a.decision for a in res.adaptations] == ["rejected"]
+    with pytest.raises(TapasError) as err:
+        late.resume({"b4_place": "on the table"}, None)
+    assert err.value.code == "invalid_input" and "already being answered" in err.value.message
+    assert agents.remaining() == {}
