@@ -1,5 +1,5 @@
-"""Questions in both protocol eras over real stdio (`python -m tapas_mcp serve`, the scripted LLM
-provider from script files): a 2026-07-28 client with an elicitation callback gets the Initial State
+"""Questions in both protocol eras over real stdio and HTTP (`python -m tapas_mcp serve [--http]`,
+the scripted LLM provider from script files): a 2026-07-28 client with an elicitation callback gets the Initial State
 Generator's question inline (MRTR) and plan_task finishes in one call; a 2025-11-25 client without
 elicitation gets needs_input and finishes with `answers`. Scripted replies: wiring, not capability."""
 
@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import json
 import os
+import socket
+import subprocess
 import sys
+import time
 
 import pytest
 from mcp import Client, StdioServerParameters
@@ -37,28 +40,32 @@ def anyio_backend():
     return "asyncio"
 
 
-def _server(tmp_path) -> StdioServerParameters:
+def _env(tmp_path, runs: int = 1) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}
     env.update({"TAPAS_HOME": str(tmp_path / "home"), "TAPAS_SANDBOX_WORKERS": "1",
                 "TAPAS_LLM_PROVIDER": "scripted", "TAPAS_LLM_MODEL": "scripted"})
     for agent, replies in SCRIPTS.items():
         path = tmp_path / f"{agent}.json"
-        path.write_text(json.dumps(replies))
+        path.write_text(json.dumps(replies * runs))
         env[f"TAPAS_LLM_{agent.upper()}_SCRIPT"] = str(path)
-    return StdioServerParameters(command=sys.executable, args=["-m", "tapas_mcp", "serve"], env=env)
+    return env
+
+
+def _server(tmp_path) -> StdioServerParameters:
+    return StdioServerParameters(command=sys.executable, args=["-m", "tapas_mcp", "serve"], env=_env(tmp_path))
 
 
 PLAN = {"domain_description": BW_NL, "initial_state_description": BW_INIT_NL, "goal_description": GOAL_NL}
 
 
-async def test_modern_client_answers_inline_and_plan_task_finishes_in_one_call(tmp_path):
+async def _modern(target) -> None:
     asked = []
 
     async def elicit(context, params):
         asked.append(params.message)
         return ElicitResult(action="accept", content=ANSWERS)
 
-    async with Client(_server(tmp_path), elicitation_callback=elicit) as client:
+    async with Client(target, elicitation_callback=elicit) as client:
         assert client.protocol_version == "2026-07-28"
         out = data(await client.call_tool("plan_task", PLAN))
     assert out["status"] == "solved" and out["solve"]["validation"]["valid"] is True, out
@@ -66,8 +73,8 @@ async def test_modern_client_answers_inline_and_plan_task_finishes_in_one_call(t
     assert [s["stage"] for s in out["stages"]] == ["initial_state", "goal"]  # the retry continued, nothing redone
 
 
-async def test_legacy_client_without_elicitation_gets_needs_input_then_answers(tmp_path):
-    async with Client(_server(tmp_path), mode="legacy") as client:
+async def _legacy(target) -> None:
+    async with Client(target, mode="legacy") as client:
         first = data(await client.call_tool("plan_task", PLAN))
         assert first["status"] == "needs_input" and [q["id"] for q in first["questions"]] == list(ANSWERS)
         out = data(await client.call_tool("plan_task", {"workspace": first["workspace"], "answers": ANSWERS,
@@ -75,3 +82,34 @@ async def test_legacy_client_without_elicitation_gets_needs_input_then_answers(t
     assert out["status"] == "solved" and out["solve"]["validation"]["valid"] is True, out
     assert [s["stage"] for s in out["stages"]] == ["initial_state", "goal"]
     assert first["llm_usage"]["calls"] + out["llm_usage"]["calls"] == 12
+
+
+async def test_stdio_modern_client_answers_inline_and_plan_task_finishes_in_one_call(tmp_path):
+    await _modern(_server(tmp_path))
+
+
+async def test_stdio_legacy_client_without_elicitation_gets_needs_input_then_answers(tmp_path):
+    await _legacy(_server(tmp_path))
+
+
+async def test_http_both_eras(tmp_path):
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "tapas_mcp", "serve", "--http", "--port", str(port)],
+                            env=_env(tmp_path, runs=2), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline and proc.poll() is None, "the HTTP server did not start"
+                time.sleep(0.2)
+        url = f"http://127.0.0.1:{port}/mcp"
+        await _modern(url)
+        await _legacy(url)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
