@@ -116,8 +116,7 @@ async def bench_execution(seeds: int = 1, *, tasks: tuple[str, ...] = TASKS, hom
                           log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Rows (task x mode) of LLM calls and seconds per step; ``llm`` says which LLM the llm rows used."""
     from tapas_mcp.config import load_settings
-    from tapas_mcp.ops.llm_ops import LLMServices, attach_services, services_for
-    from tapas_mcp.ops.runtime import Runtime
+    from tapas_mcp.ops.runtime import LLMServices, Runtime
     from tapas_mcp.world import WorldManager
 
     tmp = None
@@ -127,12 +126,12 @@ async def bench_execution(seeds: int = 1, *, tasks: tuple[str, ...] = TASKS, hom
     rt = Runtime.open(load_settings(home=home, sandbox_workers=1))
     wm = WorldManager(timeout_s=120, quiet=True)
     try:
-        real = services_for(rt)
+        real = rt.llm
         if real.configured:
             services, llm = real, "configured"
         else:
             stand_in = stand_in_backend()
-            services, llm = attach_services(rt, LLMServices(lambda agent: stand_in, env={})), "stand-in"
+            services, llm = LLMServices(lambda agent: stand_in, env={}), "stand-in"
         rows = []
         warm: set[str] = set()
         for task in tasks:

@@ -321,7 +321,7 @@ async def test_a_failing_skill_in_the_world_hands_the_step_to_the_react_loop(rt,
         "validator": [], "translator": [],
     }
     backends = {k: ScriptedBackend(v, model=f"scripted-{k}") for k, v in script.items()}
-    services = attach_services(rt, LLMServices(lambda agent: backends[agent], env={}))
+    services = LLMServices(lambda agent: backends[agent], env={})
     res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="stacked", seed=0, max_replans=0,
                                            services=services, storyboard=False)
     assert res.status == "success", res.message

@@ -15,7 +15,7 @@ import pytest
 from tapas_mcp.config import load_settings
 from tapas_mcp.llm import ScriptedBackend
 from tapas_mcp.ops import execution_ops, planning_ops
-from tapas_mcp.ops.llm_ops import LLMServices, attach_services
+from tapas_mcp.ops.runtime import LLMServices
 from tapas_mcp.ops.runtime import Runtime
 
 pytestmark = pytest.mark.anyio
@@ -45,7 +45,7 @@ def counting(rt, validator: list | None = None) -> tuple[dict[str, ScriptedBacke
     backends = {"executor": ScriptedBackend([], model="scripted-executor"),
                 "validator": ScriptedBackend(list(validator or []), model="scripted-validator"),
                 "translator": ScriptedBackend([], model="scripted-translator")}  # -> the template translation
-    return backends, attach_services(rt, LLMServices(lambda agent: backends[agent], env={}))
+    return backends, LLMServices(lambda agent: backends[agent], env={})
 
 
 async def kitchen_workspace(rt) -> str:
