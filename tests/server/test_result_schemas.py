@@ -19,7 +19,8 @@ from mcp import Client
 from tapas_mcp.cli.demo import DEMO_BLOCKS
 from tapas_mcp.llm import tool_reply
 from tapas_mcp.ops.models import ToolError
-from tapas_mcp.server import tools_agents
+from tapas_mcp.ops.runtime import LLMServices
+from tapas_mcp.server import build_server
 from tests.agents.conftest import Agents, ok, py
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_GOAL, BLOCKSWORLD_INIT
 from tests.server.test_tools import BW_DOMAIN, BW_PROBLEM
@@ -71,7 +72,7 @@ class Checked:
         return err.model_dump()
 
 
-async def test_every_tool_result_validates_against_its_output_schema(server, demo_code, monkeypatch):
+async def test_every_tool_result_validates_against_its_output_schema(server, settings, demo_code, monkeypatch):
     for key in ("TAPAS_LLM_PROVIDER", "TAPAS_LLM_MODEL", "TAPAS_LLM_API_KEY"):
         monkeypatch.delenv(key, raising=False)
     async with Client(server) as client:
@@ -168,21 +169,23 @@ async def test_every_tool_result_validates_against_its_output_schema(server, dem
             goal_generator=[py(BLOCKSWORLD_GOAL)],
             critic=[ok()] * 4,
         )
-        tools_agents.register(server, {"llm_backend_factory": agents})
-        gen = await c.call("generate_domain", {"description": "blocks on a table"}, expect="ok")
-        assert gen["mode"] == "llm" and gen["accepted"]
-        for name, args in (("missing_or_incorrect_fluent", {"workspace": ws, "fluent_name": "on",
-                                                            "fluent_description": "a block on another"}),
-                           ("action_modification", {"workspace": ws, "action_name": "stack",
-                                                    "change_description": "the target must be clear"}),
-                           ("missing_objects", {"workspace": ws, "object_type": "Block",
-                                                "object_description": "a fourth block"})):
-            out = await c.call(name, args, expect="ok")
-            assert out["decision"] == "rejected", out
-        planned = await c.call("plan_task", {"domain_description": "blocks", "initial_state_description": "three",
-                                             "goal_description": "b2 on b3"}, expect="ok")
-        assert planned["status"] == "solved", planned
-        assert (await c.call("debug", {"workspace": ws}, expect="ok"))["outcome"] == "already_ok"
+        # the same home, served by a runtime whose LLM services are the scripted agents
+        async with Client(build_server(settings, llm=LLMServices(agents, env={}))) as llm_client:
+            c.client = llm_client
+            gen = await c.call("generate_domain", {"description": "blocks on a table"}, expect="ok")
+            assert gen["mode"] == "llm" and gen["accepted"]
+            for name, args in (("missing_or_incorrect_fluent", {"workspace": ws, "fluent_name": "on",
+                                                                "fluent_description": "a block on another"}),
+                               ("action_modification", {"workspace": ws, "action_name": "stack",
+                                                        "change_description": "the target must be clear"}),
+                               ("missing_objects", {"workspace": ws, "object_type": "Block",
+                                                    "object_description": "a fourth block"})):
+                out = await c.call(name, args, expect="ok")
+                assert out["decision"] == "rejected", out
+            planned = await c.call("plan_task", {"domain_description": "blocks", "initial_state_description": "three",
+                                                 "goal_description": "b2 on b3"}, expect="ok")
+            assert planned["status"] == "solved", planned
+            assert (await c.call("debug", {"workspace": ws}, expect="ok"))["outcome"] == "already_ok"
 
     missing = {name: {"ok", "error"} - c.seen[name] for name in listed if {"ok", "error"} - c.seen[name]}
     assert not missing, f"result shapes not checked: {missing}"
