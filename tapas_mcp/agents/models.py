@@ -167,7 +167,7 @@ class FluentRequest(_M):
     applies it or rejects it with a reason). Use it instead of assuming."""
 
     fluent_name: str = Field(description="e.g. 'color'", **_NAME)
-    fluent_description: str = Field(description="what the fluent means and why it is needed", **_TEXT)
+    fluent_description: str = Field(description="what it means, why it is needed", **_TEXT)
 
 
 class ActionRequest(_M):
@@ -181,7 +181,7 @@ class ObjectsRequest(_M):
     """Request the addition of objects the goal needs to the initial state."""
 
     object_type: str = Field(description="a type of the domain", **_NAME)
-    object_description: str = Field(description="the objects and their initial facts", **_TEXT)
+    object_description: str = Field(description="the objects and their facts", **_TEXT)
 
 
 class _AskedQuestion(_M):

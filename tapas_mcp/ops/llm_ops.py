@@ -60,8 +60,7 @@ ADAPTATION_TOOLS = tuple(ADAPTATION_REQUESTS)
 MAX_DIFF_CHARS = 6000
 MAX_PLAN_STEPS = 300
 
-_RESUME = Field(default=None, description="names the suspended conversation (needs_input); pass it back with "
-                                          "`answers`")
+_RESUME = Field(default=None)  # needs_input: names the suspended work (pass it back with `answers`)
 
 # ------------------------------------------------------------------------------------ results
 
@@ -72,9 +71,8 @@ class LLMAuthoringResult(AuthoringResult):
     mode: Literal["client_code", "llm"] = "llm"
     status: Literal["accepted", "accepted_below_threshold", "unchanged", "needs_input", "invalid", "not_run"] = Field(
         default="accepted",
-        description="accepted_below_threshold: the critic's iteration limit was reached (or a revision failed the "
-                    "checks), the best valid answer was used; needs_input: answer `questions` and call again with "
-                    "`answers`")
+        description="accepted_below_threshold: the critic's iteration limit was reached, the best valid answer "
+                    "was used; needs_input: answer `questions` and call again with `answers`")
     questions: list[Question] = Field(default_factory=list, description="facts the agents need from the user")
     resume: str | None = _RESUME
     stages: list[StageOutcome] = Field(default_factory=list, description="every generation in this call, in order")

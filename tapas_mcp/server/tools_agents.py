@@ -245,9 +245,8 @@ async def generate_tool(current: Current, ctx: Context, stage: str, tool: str, d
 WorkspaceReq = Annotated[str, Field(description="workspace id from an earlier result", max_length=64)]
 WorkspaceOpt = Annotated[str | None, Field(description="workspace id; omit to create a new workspace", max_length=64)]
 NLText = Annotated[str | None, Field(description="natural-language description", max_length=100_000)]
-ResumeArg = Annotated[str | None, Field(
-    description="the `resume` token of a `needs_input` result (optional; checks that the answers are for "
-                "those questions)", max_length=64)]
+ResumeArg = Annotated[str | None, Field(description="`resume` of the needs_input result (optional)",
+                                        max_length=64)]
 AnswersArg = Annotated[
     dict[str, str | int | float | bool] | None,
     Field(description="answers to the questions of a `needs_input` result: {question id: value}"),
@@ -317,10 +316,9 @@ def register(mcp, current: Current) -> None:
     ) -> Annotated[CallToolResult, PlanTaskResult]:
         """Natural-language domain, initial state and goal -> the agents formulate the UP model
         (adapting the domain when the goal needs it, asking the user for missing facts), then the
-        problem is solved and the plan validated. Questions reach the user through elicitation when
-        the client offers it; otherwise the result is `needs_input`: call again with the same
-        workspace and `answers`. Full code: the resources in `resources`. Needs a configured LLM
-        backend (else use generate_* with `code`, then solve)."""
+        problem is solved and the plan validated. When the result is `needs_input`, call again with
+        the same workspace and `answers`. Full code: the resources in `resources`. Needs a
+        configured LLM backend (else use generate_* with `code`, then solve)."""
         token = resume
         return await run_asking(
             current, ctx, "plan_task", workspace, answers,
