@@ -132,7 +132,6 @@ def test_bad_values_are_clear_errors(tmp_path, env, words):
 
 def test_settings_reach_the_modules_that_read_the_environment_before(tmp_path, monkeypatch):
     from tapas_mcp.memory.store import MemoryStore
-    from tapas_mcp.ops.llm_ops import services_for
     from tapas_mcp.ops.runtime import Runtime
 
     for var in [v for v in os.environ if v.startswith("TAPAS_")]:
@@ -143,7 +142,7 @@ def test_settings_reach_the_modules_that_read_the_environment_before(tmp_path, m
     s = load_settings(env={"TAPAS_HOME": str(tmp_path)})
     rt = Runtime.open(s)
     try:
-        services = services_for(rt)  # the LLM services of a runtime come from its settings, not os.environ
+        services = rt.llm  # the LLM services of a runtime come from its settings, not os.environ
         assert (services.options.tau, services.options.max_iterations) == (0.9, 5) and services.configured
     finally:
         rt.close()

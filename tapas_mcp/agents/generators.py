@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import re
 from collections.abc import Awaitable, Callable
 from typing import TYPE_CHECKING, Any
@@ -103,11 +102,6 @@ class _Rejected(Exception):
         self.reason = reason
 
 
-def _memory_agents() -> set[str]:
-    raw = os.environ.get("TAPAS_MEMORY_AGENTS", "goal_generator")
-    return {a.strip() for a in raw.split(",") if a.strip() and a.strip() != "none"}
-
-
 # ------------------------------------------------------------------------------------ base
 
 
@@ -184,11 +178,11 @@ class Generator:
         return record("applied", reason, outcome.version, outcome.diff)
 
     async def memories_for(self, description: str | None) -> tuple[list[str], str]:
-        """Procedural memories for this task (``TAPAS_MEMORY_AGENTS`` lists the agents that use them,
-        default: the goal generator): retrieved by cosine similarity above the threshold and given to
-        the agent, which applies the relevant ones and ignores the others. A memory failure never
-        stops generation (logged, no memories)."""
-        if not description or self.agent not in _memory_agents():
+        """Procedural memories for this task (the workspace decides which agents use them; setting
+        ``memory_agents``, default: the goal generator): retrieved by cosine similarity above the
+        threshold and given to the agent, which applies the relevant ones and ignores the others. A
+        memory failure never stops generation (logged, no memories)."""
+        if not description:
             return [], ""
         try:
             summaries, block = await self.s.workspace.recall(description, self.agent)

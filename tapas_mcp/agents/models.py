@@ -109,7 +109,7 @@ class ModelWorkspace(Protocol):
         """Check again and commit as a new version built against the current upstream versions."""
 
     async def recall(self, task: str, agent: str) -> tuple[list[str], str]:
-        """Procedural memories for ``task``: (summaries, the instruction block for the prompt)."""
+        """Procedural memories for ``task`` when ``agent`` uses them: (summaries, the prompt block)."""
 
 
 @dataclass(frozen=True)

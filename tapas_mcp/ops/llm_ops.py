@@ -158,6 +158,8 @@ class OpsWorkspace:
     async def recall(self, task: str, agent: str) -> tuple[list[str], str]:
         from tapas_mcp.memory.apply import apply_memories
 
+        if agent not in self.rt.settings.memory.agents:
+            return [], ""
         app = await anyio.to_thread.run_sync(lambda: apply_memories(task, self.rt.memory_store(), None, agent=agent))
         if not app.accepted:
             return [], ""

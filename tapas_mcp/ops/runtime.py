@@ -35,17 +35,20 @@ class LLMServices:
     """Backends per agent (built once, reused), usage accounting and loop options.
 
     ``backend_factory`` (``agent -> LLMBackend``) replaces the configured providers (tests: a
-    ScriptedBackend per agent); without it the backends come from ``TAPAS_LLM_*`` (``env``).
+    ScriptedBackend per agent); without it the backends come from the ``llm`` section of
+    ``settings`` (or, given ``env``, of the settings loaded from those variables).
     """
 
     def __init__(self, backend_factory: BackendFactory | None = None, *, options: "AgentOptions | None" = None,
-                 env: Mapping[str, str] | None = None) -> None:
+                 env: Mapping[str, str] | None = None, settings: Settings | None = None) -> None:
         from tapas_mcp.agents.models import AgentOptions
         from tapas_mcp.llm import UsageMeter
 
         self._factory = backend_factory
         self._env = env
-        self.options = options or AgentOptions.from_env(env)
+        self._settings = settings if env is None else None  # ``env``: a test's or a benchmark's variables
+        self.options = options or (AgentOptions.from_settings(settings.agent) if self._settings is not None
+                                   else AgentOptions.from_env(env))
         self.meter = UsageMeter()
         self._backends: dict[str, LLMBackend] = {}
 
@@ -53,7 +56,8 @@ class LLMServices:
     def configured(self) -> bool:
         from tapas_mcp.llm import configured
 
-        return self._factory is not None or configured(self._env)
+        return self._factory is not None or (
+            self._settings.llm.configured if self._settings is not None else configured(self._env))
 
     def require(self) -> None:
         """Raise ``llm_not_configured`` (says client-authored mode exists) when no backend can be built."""
@@ -69,7 +73,7 @@ class LLMServices:
         if self._factory is not None:
             return False
         try:
-            return load_llm_config(self._env).for_agent(agent).provider == "sampling"
+            return load_llm_config(self._env, settings=self._settings).for_agent(agent).provider == "sampling"
         except TapasError:
             return False
 
@@ -82,11 +86,12 @@ class LLMServices:
         from tapas_mcp.llm import MeteredBackend, load_llm_config, make_backend
 
         if self.uses_sampling(agent):
-            raw = make_backend(load_llm_config(self._env), agent=agent, sampling_bridge=sampling_bridge)
+            raw = make_backend(load_llm_config(self._env, settings=self._settings), agent=agent,
+                               sampling_bridge=sampling_bridge)
             return MeteredBackend(raw, self.meter, agent=agent)
         if agent not in self._backends:
             raw = (self._factory(agent) if self._factory is not None
-                   else make_backend(load_llm_config(self._env), agent=agent))
+                   else make_backend(load_llm_config(self._env, settings=self._settings), agent=agent))
             self._backends[agent] = MeteredBackend(raw, self.meter, agent=agent)
         return self._backends[agent]
 
@@ -155,7 +160,8 @@ class Runtime:
         pool = services.pop("pool", None) or SandboxPool(settings)
         worlds = services.pop("worlds", None) or WorldManager()  # cheap: world processes start on first use
         log.info("runtime open: home=%s sandbox=%s", settings.home, settings.sandbox_mode)
-        return cls(settings=settings, store=store, pool=pool, llm=llm or LLMServices(), worlds=worlds, **services)
+        return cls(settings=settings, store=store, pool=pool, llm=llm or LLMServices(settings=settings), worlds=worlds,
+                   **services)
 
     def close(self) -> None:
         if self._warming is not None:  # no zygote may start after the pool closed
