@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from typing import Any, Literal
 
 import anyio
-from pydantic import Field, ValidationError
+from pydantic import Field, PrivateAttr, ValidationError
 
 from tapas_mcp.agents.generators import GENERATORS
 from tapas_mcp.agents.models import (
@@ -62,11 +62,30 @@ MAX_PLAN_STEPS = 300
 
 _RESUME = Field(default=None)  # needs_input: names the suspended work (pass it back with `answers`)
 
+
+class _Resumable(_Out):
+    """A result whose token of the suspended work is kept out of the published schema (tools/list
+    stays small); the MCP layer reads it for the MRTR request state."""
+
+    _resume: str | None = PrivateAttr(default=None)
+
+    @property
+    def resume(self) -> str | None:
+        return self._resume
+
+    def resuming(self, token: str | None) -> "_Resumable":
+        self._resume = token
+        return self
+
 # ------------------------------------------------------------------------------------ results
 
 
 class LLMAuthoringResult(AuthoringResult):
     """An AuthoringResult of LLM mode: what the agents did, questions for the user, LLM usage."""
+
+    _resume: str | None = PrivateAttr(default=None)
+    resume = _Resumable.resume
+    resuming = _Resumable.resuming
 
     mode: Literal["client_code", "llm"] = "llm"
     status: Literal["accepted", "accepted_below_threshold", "unchanged", "needs_input", "invalid", "not_run"] = Field(
@@ -74,7 +93,6 @@ class LLMAuthoringResult(AuthoringResult):
         description="accepted_below_threshold: the critic's iteration limit was reached, the best valid answer "
                     "was used; needs_input: answer `questions` and call again with `answers`")
     questions: list[Question] = Field(default_factory=list, description="facts the agents need from the user")
-    resume: str | None = _RESUME
     stages: list[StageOutcome] = Field(default_factory=list, description="every generation in this call, in order")
     adaptations: list[AdaptationRecord] = Field(default_factory=list, description="tool-mediated change requests")
     notes: list[str] = Field(default_factory=list)
@@ -82,7 +100,7 @@ class LLMAuthoringResult(AuthoringResult):
     resources: list[str] = Field(default_factory=list, description="URIs with the full code")
 
 
-class AdaptationResult(_Out):
+class AdaptationResult(_Resumable):
     """Outcome of a change request (missing_or_incorrect_fluent, action_modification, missing_objects)."""
 
     workspace: str
@@ -95,7 +113,6 @@ class AdaptationResult(_Out):
     stages: list[StageOutcome] = Field(default_factory=list, description="the change and the regenerated later stages")
     adaptations: list[AdaptationRecord] = Field(default_factory=list)
     questions: list[Question] = Field(default_factory=list)
-    resume: str | None = _RESUME
     notes: list[str] = Field(default_factory=list)
     next_step: str | None = None
     llm_usage: UsageSnapshot = Field(default_factory=UsageSnapshot)
@@ -417,10 +434,10 @@ def _authoring(call: _Call, stage: Stage, created: bool, started: float, *, stat
         workspace=ws, created_workspace=created, stage=stage.value, accepted=accepted, version=versions.get(stage.value),
         unchanged=status == "unchanged", diff=(last.diff[:MAX_DIFF_CHARS] if last and last.diff else None),
         issues=list(issues or []), summary=summary, next_step=next_step, status=status,
-        questions=list(questions or []), resume=call.pending.token if call.pending else None,
+        questions=list(questions or []),
         stages=_trim(s.outcomes), adaptations=s.adaptations, notes=s.notes,
         llm_usage=call.usage, resources=_resources(ws), elapsed_s=time.perf_counter() - started,
-    )
+    ).resuming(call.pending.token if call.pending else None)
 
 
 async def request_change(rt: Runtime, tool: str, workspace: str, arguments: Mapping[str, str], *,
@@ -472,9 +489,9 @@ async def request_change(rt: Runtime, tool: str, workspace: str, arguments: Mapp
         workspace=workspace, tool=tool, target=target.value, decision=decision, reason=rec.reason if rec else "",
         version=rt.store.current_versions(workspace).get(target.value),
         diff=(rec.diff[:MAX_DIFF_CHARS] if rec and rec.diff else None), stages=_trim(s.outcomes),
-        adaptations=s.adaptations, questions=questions, resume=call.pending.token if call.pending else None,
+        adaptations=s.adaptations, questions=questions,
         notes=s.notes, next_step=next_step, llm_usage=call.usage, resources=_resources(workspace),
-    )
+    ).resuming(call.pending.token if call.pending else None)
 
 
 async def plan_task(rt: Runtime, domain_description: str | None, initial_state_description: str | None,

@@ -245,8 +245,7 @@ async def generate_tool(current: Current, ctx: Context, stage: str, tool: str, d
 WorkspaceReq = Annotated[str, Field(description="workspace id from an earlier result", max_length=64)]
 WorkspaceOpt = Annotated[str | None, Field(description="workspace id; omit to create a new workspace", max_length=64)]
 NLText = Annotated[str | None, Field(description="natural-language description", max_length=100_000)]
-ResumeArg = Annotated[str | None, Field(description="`resume` of the needs_input result (optional)",
-                                        max_length=64)]
+ResumeArg = Annotated[str | None, Field(description="from a needs_input result", max_length=64)]
 AnswersArg = Annotated[
     dict[str, str | int | float | bool] | None,
     Field(description="answers to the questions of a `needs_input` result: {question id: value}"),
@@ -275,10 +274,9 @@ def register(mcp, current: Current) -> None:
         ctx: Context, workspace: WorkspaceReq, fluent_name: _field(_Fluent, "fluent_name"),
         fluent_description: _field(_Fluent, "fluent_description"),
     ) -> Annotated[CallToolResult, AdaptationResult]:
-        """Ask the Domain Generator (LLM) to add or fix a fluent. It applies the change (a new domain
-        version with reason and diff; the existing initial state and goal are then regenerated against
-        it) or rejects a false positive with a reason. Needs a configured LLM backend; in
-        client-authored mode edit the domain code with generate_domain(code=...) instead."""
+        """Ask the Domain Generator (LLM) to add or fix a fluent: a new domain version (reason, diff;
+        the existing later stages regenerated) or a rejection with a reason. Needs an LLM backend
+        (else edit the domain with generate_domain(code=...))."""
         return await adapt("missing_or_incorrect_fluent", workspace,
                            {"fluent_name": fluent_name, "fluent_description": fluent_description}, ctx)
 
@@ -287,9 +285,8 @@ def register(mcp, current: Current) -> None:
         ctx: Context, workspace: WorkspaceReq, action_name: _field(_Action, "action_name"),
         change_description: _field(_Action, "change_description"),
     ) -> Annotated[CallToolResult, AdaptationResult]:
-        """Ask the Domain Generator (LLM) to change an action (preconditions, effects, parameters).
-        Applied as a new domain version (reason, diff; later stages regenerated) or rejected with a
-        reason. Needs a configured LLM backend."""
+        """Ask the Domain Generator (LLM) to change an action (preconditions, effects, parameters): a
+        new domain version (later stages regenerated) or a rejection with a reason. Needs an LLM."""
         return await adapt("action_modification", workspace,
                            {"action_name": action_name, "change_description": change_description}, ctx)
 
@@ -298,9 +295,8 @@ def register(mcp, current: Current) -> None:
         ctx: Context, workspace: WorkspaceReq, object_type: _field(_Objects, "object_type"),
         object_description: _field(_Objects, "object_description"),
     ) -> Annotated[CallToolResult, AdaptationResult]:
-        """Ask the Initial State Generator (LLM) to add objects the goal needs. Applied as a new
-        initial-state version (the goal is then regenerated) or rejected with a reason. Needs a
-        configured LLM backend."""
+        """Ask the Initial State Generator (LLM) to add objects the goal needs: a new initial-state
+        version (the goal regenerated) or a rejection with a reason. Needs an LLM."""
         return await adapt("missing_objects", workspace,
                            {"object_type": object_type, "object_description": object_description}, ctx)
 
@@ -315,10 +311,9 @@ def register(mcp, current: Current) -> None:
         resume: ResumeArg = None,
     ) -> Annotated[CallToolResult, PlanTaskResult]:
         """Natural-language domain, initial state and goal -> the agents formulate the UP model
-        (adapting the domain when the goal needs it, asking the user for missing facts), then the
-        problem is solved and the plan validated. When the result is `needs_input`, call again with
-        the same workspace and `answers`. Full code: the resources in `resources`. Needs a
-        configured LLM backend (else use generate_* with `code`, then solve)."""
+        (adapting the domain, asking the user for missing facts), solve it and validate the plan.
+        On `needs_input`, call again with the workspace and `answers`. Full code: `resources`.
+        Needs an LLM backend (else generate_* with `code`, then solve)."""
         token = resume
         return await run_asking(
             current, ctx, "plan_task", workspace, answers,

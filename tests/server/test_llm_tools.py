@@ -284,7 +284,7 @@ async def test_adaptation_tool_whose_target_asks_first_is_applied_in_one_modern_
         out = data(await client.call_tool("missing_objects", {"workspace": ws, "object_type": "Block",
                                                               "object_description": "a fourth block b4"}))
     assert out["decision"] == "applied" and out["version"] == 2 and len(asked) == 1, out
-    assert "+b4 = Object" in out["diff"] and out["questions"] == [] and out["resume"] is None
+    assert "+b4 = Object" in out["diff"] and out["questions"] == []
     msgs = agents("initial_state_generator").requests[-1].messages
     assert "missing_objects" in msgs[1].content and "on the table" in msgs[-1].content
     assert agents.remaining() == {}
