@@ -8,6 +8,7 @@ categories, cache/resume, reports), never a model's capability.
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 
@@ -265,7 +266,9 @@ def test_stage2_without_stage1_domains_is_refused(tmp_path, capsys, llmp_dir):
     (["--retry", "bogus"], "unknown category"),
 ])
 def test_bad_options(argv, msg, tmp_path, capsys):
-    assert cli_main(["bench", "llmp", "--out", str(tmp_path / "o"), *argv]) == 2
+    # the replay's outside domain as data: option errors are checked without the LLM+P copy in ../shared
+    shutil.copytree(REPLAY / "rovers-lite", tmp_path / "data" / "rovers-lite")
+    assert cli_main(["bench", "llmp", "--data", str(tmp_path / "data"), "--out", str(tmp_path / "o"), *argv]) == 2
     assert msg in capsys.readouterr().err
 
 
@@ -406,7 +409,6 @@ def replays(tmp_path_factory, llmp_dir):
 @pytest.fixture(scope="module")
 def rover_replay(tmp_path_factory):
     """A domain outside the seven, in the upstream flat layout (needs no LLM+P data)."""
-    import shutil
 
     tmp = tmp_path_factory.mktemp("replay-rover")
     shutil.copytree(REPLAY / "rovers-lite", tmp / "data" / "rovers-lite")

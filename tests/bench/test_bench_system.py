@@ -11,7 +11,7 @@ import json
 from tapas_bench import system
 
 
-def test_quick_run_prints_every_section(tmp_path, capsys):
+def test_quick_run_prints_every_section(tmp_path, capsys, llmp_dir):  # solves LLM+P problems: skipped without the data
     out = tmp_path / "out"
     rc = system.main(["--quick", "--out", str(out)])
     printed = capsys.readouterr().out
