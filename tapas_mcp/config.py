@@ -108,6 +108,9 @@ class AgentSettings:
     max_fix_attempts: int = _opt(3, "validation-feedback rounds per critic round", check=_at_least(1))
     recursion_limit: int = _opt(10, "agent-to-agent requests (adaptations) in one call", check=_at_least(0))
     max_tool_turns: int = _opt(8, "LLM turns with tool calls per generation", check=_at_least(1))
+    ask: Literal["needed", "always", "never"] = _opt("needed", "ask policy: only facts with no default that change "
+                                                     "the plan, every unstated fact, or never (record an assumption)")
+    intent_check: int = _opt(1, "plan-intent check in plan_task (0: off)", check=_between(0, 1))
 
 
 @dataclass(frozen=True)

@@ -34,8 +34,16 @@ __all__ = [
     "ObjectsRequest",
     "AskUser",
     "RejectRequest",
+    "RecordAssumption",
+    "Assumption",
+    "MemoryVerdict",
+    "ASK_POLICIES",
     "tool_spec",
 ]
+
+#: ``TAPAS_AGENT_ASK``: ask only for facts with no default that change the plan (needed), for every
+#: unstated fact (always), or never (the agents choose and record an assumption)
+ASK_POLICIES = ("needed", "always", "never")
 
 
 class Stage(str, Enum):
@@ -108,8 +116,13 @@ class ModelWorkspace(Protocol):
     async def commit(self, stage: Stage, code: str, *, author: str, reason: str) -> Commit:
         """Check again and commit as a new version built against the current upstream versions."""
 
-    async def recall(self, task: str, agent: str) -> tuple[list[str], str]:
-        """Procedural memories for ``task`` when ``agent`` uses them: (summaries, the prompt block)."""
+    async def recall(self, task: str, agent: str, judge: Any = None) -> tuple[list["MemoryVerdict"], str]:
+        """Procedural memories for ``task`` (the whole task: every part's description and what the
+        model names), candidates above a low threshold judged by ``judge`` (an LLM backend):
+        (a verdict per recalled memory, the instruction block of the applied ones for the prompt)."""
+
+    async def final_state(self, plan: list[Any]) -> list[str]:
+        """The facts that hold after simulating ``plan`` (PlanSteps) in the current model (sandboxed)."""
 
 
 @dataclass(frozen=True)
@@ -129,6 +142,8 @@ class AgentOptions:
     recursion_limit: int = 10
     max_tool_turns: int = 8
     max_tokens: int | None = None
+    ask: Literal["needed", "always", "never"] = "needed"
+    intent_check: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.tau <= 1.0:
@@ -138,12 +153,16 @@ class AgentOptions:
                 raise ConfigError(f"{name} must be >= 1", code="llm_config_invalid")
         if self.recursion_limit < 0:
             raise ConfigError("recursion_limit must be >= 0", code="llm_config_invalid")
+        if self.ask not in ASK_POLICIES:
+            raise ConfigError(f"ask must be one of {', '.join(ASK_POLICIES)}, not {self.ask!r}",
+                              code="llm_config_invalid")
 
     @classmethod
     def from_settings(cls, agent: Any) -> "AgentOptions":
         """From the ``agent`` section of the settings (:class:`tapas_mcp.config.AgentSettings`)."""
         return cls(tau=agent.tau, max_iterations=agent.max_iterations, max_fix_attempts=agent.max_fix_attempts,
-                   recursion_limit=agent.recursion_limit, max_tool_turns=agent.max_tool_turns)
+                   recursion_limit=agent.recursion_limit, max_tool_turns=agent.max_tool_turns,
+                   ask=agent.ask, intent_check=bool(agent.intent_check))
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None) -> "AgentOptions":
@@ -197,6 +216,37 @@ class AskUser(_M):
     model_config = ConfigDict(extra="ignore")
     questions: list[_AskedQuestion] = Field(min_length=1)
     why: str = ""
+
+
+class RecordAssumption(_M):
+    """Record a fact you assumed instead of asking (the user sees every assumption and can
+    correct it): what you assumed, for which objects, in which part."""
+
+    model_config = ConfigDict(extra="ignore")
+    what: str = Field(description="the assumed fact, e.g. 'robot1 starts red'", **_TEXT)
+    objects: list[str] = Field(default_factory=list, description="the objects it concerns (empty: all)")
+    part: StageName | None = Field(default=None, description="domain, initial_state or goal (default: yours)")
+
+
+class Assumption(_M):
+    """A fact the formulation assumes that the description does not state."""
+
+    what: str
+    objects: list[str] = Field(default_factory=list, description="the objects it concerns (empty: all of its kind)")
+    part: StageName
+    agent: str = ""
+    kind: Literal["closed_world", "lowest_value", "chosen"] = Field(
+        default="chosen", description="closed_world: unstated Boolean facts are false; lowest_value: an unstated "
+                                      "counter/level starts at its default; chosen: the agent chose a value")
+
+
+class MemoryVerdict(_M):
+    """A procedural memory recalled for the task, and whether the agent applies it."""
+
+    summary: str
+    score: float
+    applied: bool
+    reason: str = ""
 
 
 class RejectRequest(_M):
@@ -273,6 +323,9 @@ class StageOutcome(_M):
     note: str | None = None
     memories: list[str] = Field(default_factory=list,
                                 description="procedural memories retrieved for this task and given to the agent")
+    memory_verdicts: list[MemoryVerdict] = Field(default_factory=list,
+                                                 description="every memory recalled, applied or declined, with a reason")
+    assumptions: list[Assumption] = Field(default_factory=list, description="what this part assumes")
 
 
 class Conversation(_M):
@@ -294,6 +347,8 @@ class Conversation(_M):
     scores: list[float] = Field(default_factory=list)
     best: tuple[float, str, str] | None = Field(default=None, description="(σ, code, feedback) of the best valid answer")
     memories: list[str] = Field(default_factory=list, description="procedural memories given to the agent")
+    memory_verdicts: list[MemoryVerdict] = Field(default_factory=list)
+    assumptions: list[Assumption] = Field(default_factory=list, description="recorded through record_assumption")
 
 
 class PendingInput(_M):

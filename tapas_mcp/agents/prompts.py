@@ -2,7 +2,8 @@
 
 :func:`system_prompt` fills ``{{COMMON}}`` (``common.md``: the UP conventions and the ONE generic
 example from ``resources/examples``), ``{{EXAMPLE_DOMAIN}}`` / ``{{EXAMPLE_INITIAL_STATE}}`` /
-``{{EXAMPLE_GOAL}}`` (the example files) and ``{{TAU}}`` (the critic's acceptance threshold);
+``{{EXAMPLE_GOAL}}`` (the example files), ``{{ASK_POLICY}}`` (``ask_policy.<needed|always|never>.md``)
+and ``{{TAU}}`` (the critic's acceptance threshold);
 :func:`render` fills any template with the given values (e.g. the debugger's user message).
 """
 
@@ -25,6 +26,7 @@ AGENT_PROMPTS = {
     "initial_state_generator": "initial_state_generator",
     "goal_generator": "goal_generator",
     "critic": "critic",
+    "intent_checker": "intent_checker",
 }
 
 
@@ -37,10 +39,12 @@ def _example(name: str) -> str:
     return _read(str(EXAMPLE_DIR / f"{name}.py")).strip()
 
 
-def system_prompt(agent: str, *, tau: float = 0.8) -> str:
-    """The system prompt of ``agent`` with every placeholder filled in."""
+def system_prompt(agent: str, *, tau: float = 0.8, ask: str = "needed") -> str:
+    """The system prompt of ``agent`` with every placeholder filled in (``ask``: the ask policy)."""
     stem = AGENT_PROMPTS.get(agent, agent)
     text = _read(str(PROMPT_DIR / f"{stem}.md"))
+    if "{{ASK_POLICY}}" in text:
+        text = text.replace("{{ASK_POLICY}}", _read(str(PROMPT_DIR / f"ask_policy.{ask}.md")).strip())
     if "{{COMMON}}" in text:
         text = text.replace("{{COMMON}}", _read(str(PROMPT_DIR / "common.md")))
     for key, name in (("EXAMPLE_DOMAIN", "domain"), ("EXAMPLE_INITIAL_STATE", "initial_state"), ("EXAMPLE_GOAL", "goal")):

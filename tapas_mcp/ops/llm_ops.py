@@ -25,10 +25,13 @@ import anyio
 from pydantic import Field, PrivateAttr, ValidationError
 
 from tapas_mcp.agents.generators import GENERATORS
+from tapas_mcp.agents.intent import IntentCheck, IntentChecker, IntentRound, revision_instruction
 from tapas_mcp.agents.models import (
     ADAPTATION_REQUESTS,
     AdaptationRecord,
+    Assumption,
     Commit,
+    MemoryVerdict,
     NeedsInput,
     PendingInput,
     Question,
@@ -37,12 +40,13 @@ from tapas_mcp.agents.models import (
 )
 from tapas_mcp.agents.session import STATE_KEY, AgentMemory, AgentSession, ElicitFn, ProgressFn
 from tapas_mcp.errors import Conflict, InvalidInput, TapasError
-from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot
+from tapas_mcp.llm import LLMBackend, LLMError, MeteredBackend, UsageMeter, UsageSnapshot
 from tapas_mcp.ops.authoring import snapshot, submit_stage
 from tapas_mcp.ops.models import AuthoringResult, _Out
 from tapas_mcp.ops.runtime import LLMServices, Runtime, update_state
 from tapas_mcp.planning import api
-from tapas_mcp.results import CodePart, ModelBuild, ModelSummary, SolveResult
+from tapas_mcp.agents.translator import action_signatures, template_instructions
+from tapas_mcp.results import CodePart, ModelBuild, ModelSummary, PlanStep, SolveResult
 
 __all__ = [
     "LLMAuthoringResult",
@@ -60,6 +64,10 @@ ADAPTATION_TOOLS = tuple(ADAPTATION_REQUESTS)
 MAX_DIFF_CHARS = 6000
 MAX_PLAN_STEPS = 300
 
+#: recall floor when the LLM judges the candidates (the store's threshold applies without a judge)
+RECALL_FLOOR = 0.15
+_ASSUMPTIONS = Field(default_factory=list, description="facts assumed, not stated")
+_MEMORIES = Field(default_factory=list, description="memories recalled, applied or declined")
 _RESUME = Field(default=None)  # needs_input: names the suspended work (pass it back with `answers`)
 
 
@@ -131,6 +139,9 @@ class PlanTaskResult(_Out):
     questions: list[Question] = Field(default_factory=list)
     resume: str | None = _RESUME
     solve: SolveResult | None = None
+    intent_check: IntentCheck | None = Field(default=None, description="the plan checked against the text")
+    assumptions: list[Assumption] = _ASSUMPTIONS
+    memories: list[MemoryVerdict] = _MEMORIES
     plan_truncated: bool = False
     plan_id: int | None = None
     notes: list[str] = Field(default_factory=list)
@@ -172,17 +183,29 @@ class OpsWorkspace:
                       issues=res.issues, note=res.next_step,
                       broken_downstream=next((d.stage for d in res.downstream if not d.ok), None))
 
-    async def recall(self, task: str, agent: str) -> tuple[list[str], str]:
+    async def recall(self, task: str, agent: str, judge: Any = None) -> tuple[list[MemoryVerdict], str]:
         from tapas_mcp.memory.apply import apply_memories
 
         if agent not in self.rt.settings.memory.agents:
             return [], ""
-        app = await anyio.to_thread.run_sync(lambda: apply_memories(task, self.rt.memory_store(), None, agent=agent))
+        store = self.rt.memory_store()
+        floor = min(store.threshold, RECALL_FLOOR) if judge is not None else None
+        app = await anyio.to_thread.run_sync(
+            lambda: apply_memories(task, store, judge, agent=agent, threshold=floor))
+        verdicts = [MemoryVerdict(summary=d.summary, score=round(d.score, 3), applied=d.accepted, reason=d.reason)
+                    for d in app.retrieved]
         if not app.accepted:
-            return [], ""
+            return verdicts, ""
         block = app.instructions + ("\nThese come from earlier tasks: apply each one that concerns this task "
                                     "(add the goals or constraints it asks for) and ignore those that do not.\n")
-        return [d.summary for d in app.accepted], block
+        return verdicts, block
+
+    async def final_state(self, plan: list[Any]) -> list[str]:
+        from tapas_mcp.ops.planning_ops import model_pddl
+
+        _, d, p, _ = await model_pddl(self.rt, self.id)
+        steps = [s if isinstance(s, PlanStep) else PlanStep.model_validate(s) for s in plan]
+        return list((await api.simulate_plan(self.rt.pool, self.rt.settings, d, p, steps))["facts"])
 
 
 # ------------------------------------------------------------------------------------ memory
@@ -251,6 +274,7 @@ class _Call:
         self.pending: PendingInput | None = None
         self.solved: Any = None
         self.failed: StageOutcome | None = None
+        self.intent: IntentCheck | None = None
 
     @property
     def memory(self) -> AgentMemory:
@@ -323,6 +347,8 @@ class _Call:
 
                     await s.progress("solver: computing and validating a plan")
                     self.solved = await planning_ops.solve(self.rt, workspace=self.ws)
+                    if s.options.intent_check:
+                        await self.check_intent()
                 elif "request" in step:
                     await s.request(step["request"], "client", step["arguments"])
                 else:
@@ -338,6 +364,61 @@ class _Call:
                 s.memory.pending = self.pending
                 s.memory.event(f"{q.agent} asked the user: {', '.join(x.id for x in q.questions)}")
                 return
+
+    async def check_intent(self) -> None:
+        """The plan against the user's text: simulate, check; a violation goes back to the Goal
+        Generator and the task is solved again, bounded by the recursion limit (each revision
+        counts as one agent-to-agent request)."""
+        from tapas_mcp.ops import planning_ops
+
+        s, opts = self.session, self.session.options
+        checker = IntentChecker(s)
+        check = IntentCheck(verdict="not_run")
+        self.intent = check
+        while True:
+            res = self.solved.result
+            if res.status != "solved" or not (res.validation and res.validation.valid):
+                check.note = f"no valid plan to check (solve: {res.status})"
+                if check.rounds:
+                    check.verdict = "violated"
+                return
+            latest = self.rt.store.latest_build(self.ws)
+            summary = latest.build.get("summary") if latest is not None else None
+            await s.progress(f"intent checker: simulating the plan ({len(res.plan)} steps) and checking it")
+            facts = await s.workspace.final_state(res.plan)
+            try:
+                verdict = await checker.check(
+                    descriptions={st.value: self.memory.descriptions.get(st.value, "") for st in Stage},
+                    instructions=template_instructions(res.plan, action_signatures(summary)), final_state=facts,
+                    goals=list((summary or {}).get("goals") or []))
+            except LLMError as exc:  # the plan is valid and stored: report that it went unchecked
+                check.verdict = "not_run"
+                check.note = f"the intent checker failed ({exc.code}: {exc.message[:200]}); the plan was not checked"
+                s.note(f"intent check: {check.note}")
+                return
+            check.rounds += 1
+            check.history.append(IntentRound(goal_version=s.version(Stage.GOAL), plan_length=len(res.plan),
+                                             score=verdict.score, violated=verdict.violated,
+                                             feedback=verdict.feedback, final_state=facts[:200]))
+            check.violated = verdict.violated or ([] if verdict.ok(opts.tau) else [verdict.feedback or "score below τ"])
+            if verdict.ok(opts.tau):
+                check.verdict = "revised" if check.revisions else "satisfied"
+                return
+            if s.requests >= opts.recursion_limit:
+                check.verdict = "violated"
+                check.note = (f"recursion limit {opts.recursion_limit} reached after {check.revisions} goal "
+                              f"revision(s): the plan still violates {len(check.violated)} requirement(s)")
+                s.note(f"intent check: {check.note}")
+                return
+            s.requests += 1
+            check.revisions += 1
+            await s.progress(f"intent checker: {len(check.violated)} violated requirement(s); revising the goal")
+            out = await s.run_stage(Stage.GOAL, None, instruction=revision_instruction(verdict, check.rounds))
+            if out.status == "invalid":
+                check.verdict = "violated"
+                check.note = "the revised goal did not pass the checks; the last committed goal is kept"
+                return
+            self.solved = await planning_ops.solve(self.rt, workspace=self.ws)
 
     def finish(self, exc: BaseException | None = None) -> None:
         try:
@@ -555,7 +636,7 @@ def _plan_result(call: _Call, created: bool, started: float, status: str, *,
     return PlanTaskResult(
         workspace=call.ws, created_workspace=created, status=status, versions=call.rt.store.current_versions(call.ws),
         stages=_trim(s.outcomes), adaptations=s.adaptations, questions=list(questions or []),
-        resume=call.pending.token if call.pending else None, solve=result,
-        plan_truncated=truncated, plan_id=solved.plan_id if solved else None, notes=s.notes, next_step=next_step,
+        resume=call.pending.token if call.pending else None, solve=result, intent_check=call.intent,
+        assumptions=s.all_assumptions(), memories=s.all_memory_verdicts(), plan_truncated=truncated, plan_id=solved.plan_id if solved else None, notes=s.notes, next_step=next_step,
         llm_usage=call.usage, resources=_resources(call.ws), elapsed_s=time.perf_counter() - started,
     )

@@ -28,7 +28,8 @@ from tapas_mcp.results import (
     ValidationResult,
 )
 
-__all__ = ["STAGES", "build_model", "parse_pddl", "solve_pddl", "validate_pddl", "unreachable_goals", "ParsedPDDL"]
+__all__ = ["STAGES", "build_model", "parse_pddl", "solve_pddl", "validate_pddl", "unreachable_goals", "simulate_plan",
+           "ParsedPDDL"]
 
 STAGES: tuple[Stage, ...] = ("domain", "initial_state", "goal")
 
@@ -229,3 +230,19 @@ async def unreachable_goals(pool, settings: Settings, domain: str, problem: str)
     except (JobTimeout, JobFailed):
         return None
     return raw.get("unreachable") if isinstance(raw, dict) else None
+
+
+async def simulate_plan(pool, settings: Settings, domain: str, problem: str, plan: list[PlanStep]) -> dict:
+    """The facts that hold after ``plan`` (UP's sequential simulator, in the sandbox):
+    ``{"facts": [...], "applied": n, "step_error": str | None, "truncated": bool}``."""
+    try:
+        raw = await pool.run_async("simulate", {"domain": domain, "problem": problem,
+                                                "plan": [s.model_dump(mode="json") for s in plan]},
+                                   profile="code", timeout_s=settings.sandbox_wall_s, cpu_s=settings.sandbox_cpu_s,
+                                   memory_mb=settings.sandbox_memory_mb)
+    except JobTimeout:
+        raise InvalidInput(f"simulating the plan took longer than {settings.sandbox_wall_s:g} s") from None
+    except JobFailed as exc:
+        raise _pddl_error(exc) from None
+    _raise_job_error(raw)
+    return raw

@@ -87,6 +87,13 @@ def _unreachable_goals(payload: dict) -> dict:
     return job_unreachable_goals(payload)
 
 
+def _simulate(payload: dict) -> dict:
+    """``{"domain", "problem", "plan"}`` -> ``{"facts", "applied", "step_error", "truncated"}`` (tapas_mcp.planning.simulate)."""
+    from tapas_mcp.planning.simulate import job_simulate
+
+    return job_simulate(payload)
+
+
 JOBS: dict[str, Callable[[dict], dict]] = {
     "ping": _ping,
     "up_selftest": _up_selftest,
@@ -95,6 +102,7 @@ JOBS: dict[str, Callable[[dict], dict]] = {
     "solve": _solve,
     "validate": _validate,
     "unreachable_goals": _unreachable_goals,
+    "simulate": _simulate,
 }
 
 #: modules the zygote imports before forking (handlers' implementation modules)
@@ -105,3 +113,5 @@ PRELOAD += ["tapas_mcp.planning.pddl_io", "tapas_mcp.planning.solver", "tapas_mc
             "unified_planning.engines.sequential_simulator", "unified_planning.model.walkers"]
 # unreachable_goals: the delete-relaxed reachability analysis and UP's grounder
 PRELOAD += ["tapas_mcp.planning.analysis", "unified_planning.engines.compilers.grounder"]
+# simulate: the final state of a plan (the plan-intent check)
+PRELOAD += ["tapas_mcp.planning.simulate"]

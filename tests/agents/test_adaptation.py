@@ -87,7 +87,7 @@ async def test_figure1_colour_goal_adds_fluent_asks_user_then_solves(rt, attach)
     assert '+color = Fluent("color", BoolType(), b=Block, c=Color)' in hist[-1].diff
     # the Goal Generator was offered the three adaptation tools; the pending questions are in state
     offered = {t.name for t in agents("goal_generator").requests[0].tools}
-    assert offered == {"missing_or_incorrect_fluent", "action_modification", "missing_objects"}
+    assert offered == {"missing_or_incorrect_fluent", "action_modification", "missing_objects", "record_assumption"}
     mem = llm_ops.load_memory(rt, ws)
     assert mem.pending.stage == "initial_state" and mem.pending.steps == [{"stage": "goal"}]
     # both conversations wait: the goal generator's (for its request) and the init generator's (for the user)
@@ -262,9 +262,10 @@ async def test_only_downstream_agents_can_request_upstream_changes(rt, attach):
     agents = Agents()
     rt = attach(agents)
     ws = await _blocksworld(rt, agents)
-    assert agents("domain_generator").requests[0].tools == []  # the Domain Generator requests nothing
+    # the Domain Generator requests nothing (it may only record an assumption)
+    assert [t.name for t in agents("domain_generator").requests[0].tools] == ["record_assumption"]
     assert {t.name for t in agents("initial_state_generator").requests[0].tools} == {
-        "ask_user", "missing_or_incorrect_fluent", "action_modification"}
+        "ask_user", "record_assumption", "missing_or_incorrect_fluent", "action_modification"}
     # an upstream agent answering a request may only apply or reject it
     agents.add("goal_generator", tool_reply("action_modification", action_name="stack", change_description="x"))
     agents.add("domain_generator", tool_reply("missing_objects", object_type="Block", object_description="b9"),
@@ -272,7 +273,7 @@ async def test_only_downstream_agents_can_request_upstream_changes(rt, attach):
     agents.add("goal_generator", py("problem.add_goal(on(b2, b3))\n"))
     agents.add("critic", ok())
     res = await llm_ops.generate_stage(rt, "goal", "stack b2 on b3", workspace=ws)
-    assert [t.name for t in agents("domain_generator").requests[1].tools] == ["reject_request"]
+    assert [t.name for t in agents("domain_generator").requests[1].tools] == ["record_assumption", "reject_request"]
     wrong = agents("domain_generator").requests[2].messages[-1]
     assert wrong.is_error and "unknown tool 'missing_objects'" in wrong.content
     assert [a.decision for a in res.adaptations] == ["rejected"] and rt.store.current_versions(ws)["initial_state"] == 1

@@ -4,6 +4,9 @@ unrelated task gets nothing. The goal generator's replies are scripted (behaviou
 
 from __future__ import annotations
 
+import json
+import re
+
 import pytest
 
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend
@@ -53,6 +56,16 @@ problem.set_initial_value(inside(pie, fridge), True)
 MEMORY = "For problems involving the fridge, append a goal to close the fridge afterwards."
 
 
+def judge(req: LLMRequest) -> LLMResponse:
+    """The scripted memory judge: a fridge memory applies when the task has a fridge."""
+    task = req.messages[-1].content.split("Retrieved memories:")[0]
+    ids = re.findall(r"id=(\S+) score=\S+: (.*)", req.messages[-1].content)
+    decisions = [{"id": i, "accept": "fridge" in summary and "fridge" in task,
+                  "reason": "the task has a fridge" if "fridge" in task else "no fridge in this task"}
+                 for i, summary in ids]
+    return LLMResponse(text=json.dumps({"decisions": decisions}))
+
+
 def _goal_writer(seen: list[str]):
     def reply(req: LLMRequest) -> LLMResponse:
         prompt = req.messages[-1].content
@@ -73,6 +86,7 @@ async def test_fridge_memory_reaches_the_goal_generator_and_unrelated_tasks_get_
     seen: list[str] = []
     agents = Agents(critic=[ok(0.9), ok(0.9)])
     agents.backends["goal_generator"] = ScriptedBackend(_goal_writer(seen))
+    agents.backends["memory_judge"] = ScriptedBackend(judge)
     rt = attach(agents, tau=0.8)
 
     ws = (await submit_stage(rt, "domain", KITCHEN_DOMAIN)).workspace
@@ -88,4 +102,5 @@ async def test_fridge_memory_reaches_the_goal_generator_and_unrelated_tasks_get_
     assert (await submit_stage(rt, "initial_state", BLOCKSWORLD_INIT, workspace=ws2)).accepted
     res2 = await llm_ops.generate_stage(rt, "goal", "stack block b1 on block b2", workspace=ws2)
     assert res2.stages[-1].memories == []
+    assert all(not v.applied for v in res2.memories)  # recalled below the store's threshold at most: declined
     assert MEMORY not in seen[-1] and "procedural memory" not in seen[-1]

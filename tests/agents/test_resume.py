@@ -58,7 +58,7 @@ async def test_a_change_request_whose_target_asks_first_is_applied_after_the_ans
     assert "The client calls `missing_objects(object_type='Block'" in msgs[1].content
     assert msgs[-2].tool_calls[0].name == "ask_user" and "on the table" in msgs[-1].content
     assert [t.name for t in agents("initial_state_generator").requests[-1].tools] == [
-        "ask_user", "missing_or_incorrect_fluent", "action_modification", "reject_request"]
+        "ask_user", "record_assumption", "missing_or_incorrect_fluent", "action_modification", "reject_request"]
     hist = max((h for h in rt.store.history(ws) if h.kind == "initial_state"), key=lambda h: h.version)
     assert hist.author == "initial_state_generator" and hist.reason.startswith("client: missing_objects(")
     assert agents.remaining() == {} and llm_ops.load_memory(rt, ws).pending is None
