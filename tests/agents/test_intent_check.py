@@ -1,0 +1,121 @@
+"""Issue 14, the plan-intent check in plan_task: the plan (as numbered instructions) and the final state
+computed by simulating it in the model are checked against the user's text; a violated requirement
+goes back to the Goal Generator and the task is solved again, bounded by the recursion limit.
+
+The generators' and the checker's replies are scripted; the scripted checker judges only from the
+final state it is *shown*, so what it decides depends on the simulation (never on a scripted fact)."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend
+from tests.agents.conftest import Agents, ok, py
+from tests.agents.test_memory_in_goal_generator import KITCHEN_DOMAIN, KITCHEN_INIT
+from tapas_mcp.ops import llm_ops
+
+pytestmark = pytest.mark.anyio
+
+TASK = ("A kitchen: containers that open and close, items taken out of them and put on the table.",
+        "The pie is inside the closed fridge.",
+        "Put the pie on the kitchen table. The fridge must be closed again at the end.")
+GOAL_OPEN = "problem.add_goal(on_table(pie))\n"
+GOAL_CLOSED = GOAL_OPEN + "problem.add_goal(Not(is_open(fridge)))\n"
+USAGE: dict[str, int] = {}
+
+
+def fridge_checker(seen: list[str]):
+    """Flags the fridge when the simulated final state (the block it is shown) says it is open."""
+
+    def reply(req: LLMRequest) -> LLMResponse:
+        prompt = req.messages[-1].content
+        seen.append(prompt)
+        state = prompt.split("The final state after simulating the plan in the model:")[1].split("The model's goal")[0]
+        if "is_open(fridge)" in state:
+            return LLMResponse(text=json.dumps({"score": 0.3, "violated": ["the fridge must be closed at the end"],
+                                                "feedback": "add the goal Not(is_open(fridge))"}))
+        return LLMResponse(text=json.dumps({"score": 0.95, "violated": [], "feedback": "ok"}))
+
+    return reply
+
+
+def _agents(goals: list[str], seen: list[str]) -> Agents:
+    agents = Agents(domain_generator=[py(KITCHEN_DOMAIN)], initial_state_generator=[py(KITCHEN_INIT)],
+                    goal_generator=[py(g) for g in goals], critic=[ok()] * (2 + len(goals)))
+    agents.backends["intent_checker"] = ScriptedBackend(fridge_checker(seen))
+    return agents
+
+
+def _facts(prompt: str) -> set[str]:
+    block = prompt.split("The final state after simulating the plan in the model:")[1].split("The model's goal")[0]
+    return set(re.findall(r"^- (.+)$", block, re.M))
+
+
+async def test_a_goal_missing_an_end_condition_is_flagged_revised_and_the_new_plan_satisfies_it(rt, attach):
+    seen: list[str] = []
+    agents = _agents([GOAL_OPEN, GOAL_CLOSED], seen)
+    rt = attach(agents)
+    res = await llm_ops.plan_task(rt, *TASK)
+    assert res.status == "solved", res.notes
+    ic = res.intent_check
+    assert (ic.verdict, ic.rounds, ic.revisions, ic.violated) == ("revised", 2, 1, [])
+    assert ic.history[0].violated == ["the fridge must be closed at the end"]
+    assert ic.history[0].goal_version == 1 and ic.history[1].goal_version == 2
+    # the final states are the simulation's: open after the first plan, closed after the second
+    assert _facts(seen[0]) == {"is_open(fridge)", "on_table(pie)"} == set(ic.history[0].final_state)
+    assert _facts(seen[1]) == {"on_table(pie)"} == set(ic.history[1].final_state)
+    # the checker saw the plan as numbered instructions and the text; the Goal Generator got the feedback
+    assert re.search(r"^1\. .*open", seen[0], re.M | re.I) and "closed again at the end" in seen[0]
+    revision = agents("goal_generator").requests[1].messages[-1].content
+    assert "the fridge must be closed at the end" in revision and "Not(is_open(fridge))" in revision
+    assert "close_c" in [s.action for s in res.solve.plan] and res.solve.validation.valid
+    assert [o.stage for o in res.stages] == ["domain", "initial_state", "goal", "goal"]
+    assert agents.remaining() == {}
+    USAGE["revised"] = res.llm_usage.calls
+
+
+async def test_a_correct_formulation_passes_without_a_revision(rt, attach):
+    seen: list[str] = []
+    agents = _agents([GOAL_CLOSED], seen)
+    rt = attach(agents)
+    res = await llm_ops.plan_task(rt, *TASK)
+    assert res.status == "solved"
+    assert (res.intent_check.verdict, res.intent_check.rounds, res.intent_check.revisions) == ("satisfied", 1, 0)
+    assert agents.calls("goal_generator") == 1 and agents.calls("intent_checker") == 1
+    USAGE["correct_with_check"] = res.llm_usage.calls
+
+    agents = _agents([GOAL_CLOSED], seen)
+    res_off = await llm_ops.plan_task(attach(agents, intent_check=False), *TASK)
+    assert res_off.status == "solved" and res_off.intent_check is None and agents.calls("intent_checker") == 0
+    USAGE["correct_without_check"] = res_off.llm_usage.calls
+    assert USAGE["correct_with_check"] == USAGE["correct_without_check"] + 1
+
+
+async def test_the_loop_stops_at_the_recursion_limit_with_a_clear_verdict(rt, attach):
+    seen: list[str] = []
+    agents = _agents([GOAL_OPEN, GOAL_OPEN], seen)  # the Goal Generator never adds the condition
+    rt = attach(agents, recursion_limit=1)
+    res = await llm_ops.plan_task(rt, *TASK)
+    assert res.status == "solved"  # the plan is valid for the model; the check says it is not what was meant
+    ic = res.intent_check
+    assert (ic.verdict, ic.rounds, ic.revisions) == ("violated", 2, 1)
+    assert ic.violated == ["the fridge must be closed at the end"]
+    assert "recursion limit 1" in ic.note and any("intent check" in n for n in res.notes)
+    assert agents.calls("goal_generator") == 2 and agents.remaining() == {}
+    USAGE["limit"] = res.llm_usage.calls
+
+
+async def test_an_unreadable_checker_reply_never_passes(rt, attach):
+    agents = _agents([GOAL_CLOSED], [])
+    agents.backends["intent_checker"] = ScriptedBackend(["the plan looks fine to me", "still no JSON"])
+    res = await llm_ops.plan_task(attach(agents, recursion_limit=0), *TASK)
+    assert res.intent_check.verdict == "violated" and res.intent_check.rounds == 1
+
+
+def test_zz_report_usage():
+    """Not a check: LLM calls per scripted scenario, with and without the intent check."""
+    for name, calls in USAGE.items():
+        print(f"USAGE intent {name}: {calls} LLM calls")
