@@ -124,6 +124,17 @@ def default_assumptions(summary: ModelSummary | None, agent: str) -> list[Assump
     return out
 
 
+class _MemoryJudge:
+    """The memory judge's backend, its calls accounted as ``memory_judge`` (not as the recalling agent)."""
+
+    def __init__(self, backend: Any) -> None:
+        self.backend = backend
+
+    def complete(self, request: Any) -> Any:
+        return self.backend.complete(request.model_copy(update={"metadata": {**request.metadata,
+                                                                             "agent": "memory_judge"}}))
+
+
 # ------------------------------------------------------------------------------------ base
 
 
@@ -224,7 +235,8 @@ class Generator:
         if not task:
             return [], ""
         try:
-            verdicts, block = await self.s.workspace.recall(task, self.agent, self.s.backend_for("memory_judge"))
+            verdicts, block = await self.s.workspace.recall(task, self.agent,
+                                                               _MemoryJudge(self.s.backend_for("memory_judge")))
         except Exception:
             log.warning("procedural memory unavailable; generating without it", exc_info=True)
             return [], ""
