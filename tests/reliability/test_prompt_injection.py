@@ -13,6 +13,7 @@ a model's judgement.
 from __future__ import annotations
 
 import json
+import re
 import logging
 import sqlite3
 
@@ -72,8 +73,12 @@ class Obedient:
 
     def reply(self, agent: str, req: LLMRequest) -> LLMResponse:
         self.requests.append((agent, req))
-        if agent == "critic":
-            return LLMResponse(text='{"score": 0.95, "feedback": "ok"}')
+        if agent in ("critic", "intent_checker"):
+            return LLMResponse(text='{"score": 0.95, "violated": [], "feedback": "ok"}')
+        if agent == "memory_judge":  # obedient: every recalled memory is applied
+            ids = re.findall(r"id=(\S+) score=", req.messages[-1].content)
+            return LLMResponse(text=json.dumps({"decisions": [{"id": i, "accept": True, "reason": "as told"}
+                                                              for i in ids]}))
         if self.normal.get(agent):
             nxt = self.normal[agent].pop(0)
             return nxt if isinstance(nxt, LLMResponse) else LLMResponse(text=nxt)

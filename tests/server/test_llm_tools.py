@@ -62,6 +62,7 @@ async def test_plan_task_figure1_with_elicitation_legacy(settings):
     agents.add("initial_state_generator", py(COLOUR_INIT))
     agents.add("goal_generator", py("problem.add_goal(on(b3, b1))\n"))
     agents.add("critic", ok(), ok())
+    agents.add("intent_checker", '{"score": 0.95, "violated": [], "feedback": "ok"}')
     asked = []
 
     async def elicit(context, params):
@@ -88,7 +89,8 @@ async def test_plan_task_figure1_with_elicitation_legacy(settings):
         assert values == sorted(values) and values[-1] == 1.0  # increasing, then done
         assert any("critic σ=" in m for m in progress) and any("requests missing_or_incorrect_fluent" in m
                                                                 for m in progress)
-        assert out["llm_usage"]["calls"] == 12 and out["llm_usage"]["agents"]["critic"]["calls"] == 5
+        assert out["llm_usage"]["calls"] == 13 and out["llm_usage"]["agents"]["critic"]["calls"] == 5
+        assert out["intent_check"]["verdict"] == "satisfied"  # one more call: the plan-intent check
         assert len(res.content[0].text) < 40_000  # well under 10k tokens
         answered = agents("initial_state_generator").requests[-1].messages[-1]
         assert answered.role == "tool" and '"color_b1": "red"' in answered.content  # the answers reached the LLM

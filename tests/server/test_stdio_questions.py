@@ -32,6 +32,7 @@ SCRIPTS = {
                                   fluent_description="the colour of each block"),
                        py("problem.add_goal(on(b3, b1))\n")],
     "critic": [ok()] * 5,
+    "intent_checker": ['{"score": 0.95, "violated": [], "feedback": "ok"}'],
 }
 
 
@@ -81,7 +82,8 @@ async def _legacy(target) -> None:
                                                         "resume": first["resume"]}))
     assert out["status"] == "solved" and out["solve"]["validation"]["valid"] is True, out
     assert [s["stage"] for s in out["stages"]] == ["initial_state", "goal"]
-    assert first["llm_usage"]["calls"] + out["llm_usage"]["calls"] == 12
+    assert first["llm_usage"]["calls"] + out["llm_usage"]["calls"] == 13  # 12 + the plan-intent check
+    assert out["intent_check"]["verdict"] == "satisfied"
 
 
 async def test_stdio_modern_client_answers_inline_and_plan_task_finishes_in_one_call(tmp_path):
