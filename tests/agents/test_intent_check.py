@@ -119,3 +119,25 @@ def test_zz_report_usage():
     """Not a check: LLM calls per scripted scenario, with and without the intent check."""
     for name, calls in USAGE.items():
         print(f"USAGE intent {name}: {calls} LLM calls")
+
+
+async def test_the_final_state_is_the_simulators_and_an_inapplicable_step_stops_it(rt):
+    from tapas_mcp.agents.prompts import system_prompt
+    from tapas_mcp.planning import api
+    from tapas_mcp.results import PlanStep
+
+    domain = """(define (domain k) (:requirements :strips :typing) (:types item box)
+      (:predicates (open ?b - box) (in ?i - item ?b - box) (out ?i - item))
+      (:action open :parameters (?b - box) :precondition (not (open ?b)) :effect (open ?b))
+      (:action take :parameters (?i - item ?b - box) :precondition (and (open ?b) (in ?i ?b))
+        :effect (and (not (in ?i ?b)) (out ?i))))"""
+    problem = """(define (problem p) (:domain k) (:objects pie - item fridge - box)
+      (:init (in pie fridge)) (:goal (out pie)))"""
+    plan = [PlanStep(index=0, action="open", args=["fridge"]), PlanStep(index=1, action="take", args=["pie", "fridge"])]
+    done = await api.simulate_plan(rt.pool, rt.settings, domain, problem, plan)
+    assert set(done["facts"]) == {"open(fridge)", "out(pie)"} and done["applied"] == 2 and not done["step_error"]
+    stuck = await api.simulate_plan(rt.pool, rt.settings, domain, problem, plan[1:])
+    assert stuck["facts"] == ["in(pie, fridge)"] and stuck["applied"] == 0 and "not applicable" in stuck["step_error"]
+    # the policies are data: `always` keeps the old never-assume rule, `never` has no ask_user
+    assert "NEVER assume" in system_prompt("initial_state_generator", ask="always")
+    assert "`ask_user` is unavailable" in system_prompt("initial_state_generator", ask="never")
