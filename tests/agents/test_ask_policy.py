@@ -118,7 +118,7 @@ async def test_unstated_boolean_facts_ask_nothing_and_list_closed_world_assumpti
                                                             "b2 and b3 are clear; the hand is empty.", workspace=ws)
     assert res.accepted and res.status == "accepted" and not res.questions
     assert agents.calls("initial_state_generator") == 1
-    cw = {a.what.split()[0]: a for a in res.assumptions if a.kind == "closed_world"}
+    cw = {a.what.split()[0]: a for a in res.stages[-1].assumptions if a.kind == "closed_world"}
     assert set(cw) == {"on", "ontable", "clear", "holding", "handempty"}
     assert "holds for none initially" in cw["holding"].what  # nobody said a block is held: none is
     assert "set true for 1" in cw["on"].what and cw["on"].part == "initial_state"

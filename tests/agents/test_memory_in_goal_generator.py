@@ -102,5 +102,5 @@ async def test_fridge_memory_reaches_the_goal_generator_and_unrelated_tasks_get_
     assert (await submit_stage(rt, "initial_state", BLOCKSWORLD_INIT, workspace=ws2)).accepted
     res2 = await llm_ops.generate_stage(rt, "goal", "stack block b1 on block b2", workspace=ws2)
     assert res2.stages[-1].memories == []
-    assert all(not v.applied for v in res2.memories)  # recalled below the store's threshold at most: declined
+    assert all(not v.applied for v in res2.stages[-1].memory_verdicts)  # recalled below the store's threshold at most: declined
     assert MEMORY not in seen[-1] and "procedural memory" not in seen[-1]
