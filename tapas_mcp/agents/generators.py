@@ -277,9 +277,7 @@ class Generator:
         if recorded is not None:
             if "rejected" in recorded:
                 raise _Rejected(recorded["rejected"])
-            outcome = s.replayed(StageOutcome.model_validate(recorded["outcome"]))
-            s.collect(outcome)
-            return outcome, recorded.get("code")
+            return s.replayed(StageOutcome.model_validate(recorded["outcome"])), recorded.get("code")
         if conv is None:
             user, verdicts = await first_message()
             conv = Conversation(run=run, agent=self.agent, stage=self.stage.value, adapting=adapting, reason=reason,
@@ -297,7 +295,6 @@ class Generator:
         outcome.memory_verdicts = conv.memory_verdicts
         outcome.assumptions = [*conv.assumptions, *(self.default_assumptions(code) if code else [])]
         s.journal[str(run)] = {"outcome": outcome.model_dump(mode="json"), "code": code}
-        s.collect(outcome)
         return outcome, code
 
     def default_assumptions(self, code: str) -> list[Assumption]:

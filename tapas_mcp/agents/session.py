@@ -28,9 +28,7 @@ from tapas_mcp.agents.models import (
     ADAPTATION_REQUESTS,
     AdaptationRecord,
     AgentOptions,
-    Assumption,
     Conversation,
-    MemoryVerdict,
     ModelWorkspace,
     PendingInput,
     Question,
@@ -116,9 +114,6 @@ class AgentSession:
         self.adaptations: list[AdaptationRecord] = []
         self.outcomes: list[StageOutcome] = []
         self.notes: list[str] = []
-        #: what the formulation assumes and the memories recalled, per part (latest generation wins)
-        self.assumptions: dict[str, list[Assumption]] = {}
-        self.memory_verdicts: dict[str, list[MemoryVerdict]] = {}
         self._generators: dict[Stage, Any] = {}
         # replay of one top-level step (see the module docstring)
         self.journal: dict[str, dict[str, Any]] = {}
@@ -184,23 +179,6 @@ class AgentSession:
     def replayed(self, outcome: StageOutcome) -> StageOutcome:
         self._replayed.add(id(outcome))
         return outcome
-
-    def collect(self, outcome: StageOutcome) -> None:
-        """Keep the assumptions and memory verdicts of a generation (replayed ones too), by part."""
-        if outcome.status == "invalid":
-            return
-        # the defaults are recomputed from each new version; chosen values are kept across revisions
-        kept = [a for a in self.assumptions.get(outcome.stage, []) if a.kind == "chosen"]
-        new = [a for a in outcome.assumptions if a not in kept]
-        self.assumptions[outcome.stage] = kept + new
-        if outcome.memory_verdicts or outcome.stage not in self.memory_verdicts:
-            self.memory_verdicts[outcome.stage] = list(outcome.memory_verdicts)
-
-    def all_assumptions(self) -> list[Assumption]:
-        return [a for st in Stage for a in self.assumptions.get(st.value, [])]
-
-    def all_memory_verdicts(self) -> list[MemoryVerdict]:
-        return [v for st in Stage for v in self.memory_verdicts.get(st.value, [])]
 
     def add_outcome(self, outcome: StageOutcome) -> None:
         if id(outcome) not in self._replayed:

@@ -29,7 +29,6 @@ from tapas_mcp.agents.intent import IntentCheck, IntentChecker, IntentRound, rev
 from tapas_mcp.agents.models import (
     ADAPTATION_REQUESTS,
     AdaptationRecord,
-    Assumption,
     Commit,
     MemoryVerdict,
     NeedsInput,
@@ -66,8 +65,6 @@ MAX_PLAN_STEPS = 300
 
 #: recall floor when the LLM judges the candidates (the store's threshold applies without a judge)
 RECALL_FLOOR = 0.15
-_ASSUMPTIONS = Field(default_factory=list, description="facts assumed, not stated")
-_MEMORIES = Field(default_factory=list, description="memories recalled, applied or declined")
 _RESUME = Field(default=None)  # needs_input: names the suspended work (pass it back with `answers`)
 
 
@@ -139,9 +136,7 @@ class PlanTaskResult(_Out):
     questions: list[Question] = Field(default_factory=list)
     resume: str | None = _RESUME
     solve: SolveResult | None = None
-    intent_check: IntentCheck | None = Field(default=None, description="the plan checked against the text")
-    assumptions: list[Assumption] = _ASSUMPTIONS
-    memories: list[MemoryVerdict] = _MEMORIES
+    intent_check: IntentCheck | None = None  # the plan checked against the text (agents.intent)
     plan_truncated: bool = False
     plan_id: int | None = None
     notes: list[str] = Field(default_factory=list)
@@ -637,6 +632,6 @@ def _plan_result(call: _Call, created: bool, started: float, status: str, *,
         workspace=call.ws, created_workspace=created, status=status, versions=call.rt.store.current_versions(call.ws),
         stages=_trim(s.outcomes), adaptations=s.adaptations, questions=list(questions or []),
         resume=call.pending.token if call.pending else None, solve=result, intent_check=call.intent,
-        assumptions=s.all_assumptions(), memories=s.all_memory_verdicts(), plan_truncated=truncated, plan_id=solved.plan_id if solved else None, notes=s.notes, next_step=next_step,
+        plan_truncated=truncated, plan_id=solved.plan_id if solved else None, notes=s.notes, next_step=next_step,
         llm_usage=call.usage, resources=_resources(call.ws), elapsed_s=time.perf_counter() - started,
     )

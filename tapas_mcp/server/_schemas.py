@@ -37,8 +37,6 @@ OPAQUE_MODELS = {
     "UsageSnapshot": "LLM calls and tokens",
     "StageOutcome": "one agent generation",
     "AdaptationRecord": "one change request",
-    "Assumption": "{what, objects, part, agent, kind}",
-    "MemoryVerdict": "{summary, score, applied, reason}",
     "IntentCheck": "{verdict, violated, rounds, revisions, history, note}",
     "SandboxReport": "sandbox layers",
     "DebugResult": "as the debug tool returns it",

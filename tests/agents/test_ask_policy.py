@@ -82,8 +82,8 @@ async def test_a_colour_the_text_never_gives_is_asked_once_with_policy_needed(rt
         "repaint", "move"]
     assert done.intent_check.verdict == "satisfied"
     # the colour is the user's fact, not an assumption; the closed-world defaults are listed
-    assert not [a for a in done.assumptions if a.kind == "chosen"]
-    assert {a.what.split()[0] for a in done.assumptions if a.kind == "closed_world"} == {"at", "painted"}
+    assert not [a for o in done.stages for a in o.assumptions if a.kind == "chosen"]
+    assert {a.what.split()[0] for o in done.stages for a in o.assumptions if a.kind == "closed_world"} == {"at", "painted"}
     assert agents.remaining() == {}
 
 
@@ -103,7 +103,7 @@ async def test_policy_never_offers_no_ask_user_and_records_the_choice(rt, attach
     assert "policy: never ask" in _system(agents, "initial_state_generator")
     refused = isg[1].messages[-1]
     assert refused.is_error and "ask_user is unavailable" in refused.content
-    chosen = [a for a in res.assumptions if a.kind == "chosen"]
+    chosen = [a for o in res.stages for a in o.assumptions if a.kind == "chosen"]
     assert [(a.what, a.objects, a.part, a.agent) for a in chosen] == [
         ("robot r1 starts red (the text gives no colour)", ["r1"], "initial_state", "initial_state_generator")]
     assert res.intent_check is None  # TAPAS_AGENT_INTENT_CHECK=0

@@ -71,7 +71,7 @@ async def test_the_fridge_in_the_initial_state_text_brings_the_fridge_closed_goa
     res = await llm_ops.plan_task(dataclasses.replace(attach(agents, intent_check=False), memory=store), *TASK)
     assert res.status == "solved", res.notes
 
-    verdicts = {v.summary: v for v in res.memories}
+    verdicts = {v.summary: v for o in res.stages for v in o.memory_verdicts}
     assert verdicts[FRIDGE].applied and verdicts[FRIDGE].score >= store.threshold
     assert verdicts[FRIDGE].reason == "the pie is taken out of the fridge"
     assert not verdicts[MAGNET].applied and verdicts[MAGNET].reason == "the task has no fridge magnet"
