@@ -37,6 +37,7 @@ OPAQUE_MODELS = {
     "UsageSnapshot": "LLM calls and tokens",
     "StageOutcome": "one agent generation",
     "AdaptationRecord": "one change request",
+    "IntentCheck": "{verdict, violated, rounds, revisions, history, note}",
     "SandboxReport": "sandbox layers",
     "DebugResult": "as the debug tool returns it",
     "ReplanRecord": "one re-planning",
