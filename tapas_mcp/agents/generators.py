@@ -37,9 +37,10 @@ from tapas_mcp.agents.models import (
     RejectRequest,
     Stage,
     StageOutcome,
-    tool_spec,
+
 )
 from tapas_mcp.agents.prompts import system_prompt
+from tapas_mcp.agents.turns import tool_spec
 from tapas_mcp.llm import Message, ToolCall, ToolSpec
 from tapas_mcp.results import CodeIssue, ModelBuild, ModelSummary
 

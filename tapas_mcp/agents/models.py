@@ -10,7 +10,7 @@ from typing import Any, Literal, Protocol
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.errors import ConfigError, TapasError
-from tapas_mcp.llm import Message, ToolCall, ToolSpec
+from tapas_mcp.llm import Message, ToolCall
 from tapas_mcp.results import CodeIssue, ModelBuild
 from tapas_mcp.results import Stage as StageName
 
@@ -38,7 +38,6 @@ __all__ = [
     "Assumption",
     "MemoryVerdict",
     "ASK_POLICIES",
-    "tool_spec",
 ]
 
 #: ``TAPAS_AGENT_ASK``: ask only for facts with no default that change the plan (needed), for every
@@ -261,23 +260,6 @@ ADAPTATION_REQUESTS: dict[str, tuple[type[_M], Stage]] = {
     "action_modification": (ActionRequest, Stage.DOMAIN),
     "missing_objects": (ObjectsRequest, Stage.INITIAL_STATE),
 }
-
-
-def tool_spec(name: str, model: type[BaseModel]) -> ToolSpec:
-    """The LLM tool of ``model`` (description = its docstring; parameters = its JSON schema)."""
-    schema = model.model_json_schema()
-    defs = schema.pop("$defs", {})
-
-    def inline(node: Any) -> Any:
-        if isinstance(node, dict):
-            if "$ref" in node:
-                return inline(defs[node["$ref"].rsplit("/", 1)[-1]])
-            return {k: inline(v) for k, v in node.items() if k != "title"}  # (no field is named "title")
-        return [inline(v) for v in node] if isinstance(node, list) else node
-
-    schema = inline(schema)
-    schema.pop("description", None)
-    return ToolSpec(name=name, description=" ".join((model.__doc__ or "").split()), parameters=schema)
 
 
 class Question(_M):
