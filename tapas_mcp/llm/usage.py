@@ -56,6 +56,17 @@ class UsageSnapshot(AgentUsage):
 
     agents: dict[str, AgentUsage] = Field(default_factory=dict)
 
+    def plus(self, other: "UsageSnapshot") -> "UsageSnapshot":
+        """The usage of both (e.g. the rounds of one call that was suspended and continued)."""
+        agents = {k: v.model_copy() for k, v in self.agents.items()}
+        for name, a in other.agents.items():
+            agents.setdefault(name, AgentUsage())._add(a)
+        total = UsageSnapshot()
+        total._add(self)
+        total._add(other)
+        total.agents = dict(sorted(agents.items()))
+        return total
+
     def since(self, earlier: "UsageSnapshot") -> "UsageSnapshot":
         """The usage between ``earlier`` and this snapshot (agents with no new call are dropped)."""
         base = AgentUsage._minus(self, earlier)

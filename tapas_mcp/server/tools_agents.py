@@ -45,7 +45,7 @@ from pydantic import BaseModel, Field, create_model
 
 from tapas_mcp.agents.models import ADAPTATION_REQUESTS, Question
 from tapas_mcp.errors import InvalidInput, TapasError
-from tapas_mcp.llm import LLMUnavailable, SamplingRequest, SamplingResult
+from tapas_mcp.llm import LLMUnavailable, SamplingRequest, SamplingResult, UsageSnapshot
 from tapas_mcp.ops import llm_ops
 from tapas_mcp.ops.llm_ops import AdaptationResult, LLMAuthoringResult, PlanTaskResult
 from tapas_mcp.ops.runtime import LLMServices, Runtime
@@ -173,6 +173,8 @@ class _Asking:
             caps = None
         self.can_elicit = caps is not None and caps.elicitation is not None
         self.workspace, self.answers, self.resume, self.declined = workspace, answers, None, False
+        #: the LLM usage of the earlier rounds of this call (MRTR retries): the result reports all rounds
+        self.earlier: UsageSnapshot | None = None
         raw = ctx.request_state if self.modern else None  # sealed and verified by the SDK
         if raw:
             state = json.loads(raw)
@@ -180,6 +182,8 @@ class _Asking:
                 raise InvalidInput("the request state names another workspace",
                                    hint="retry with the arguments of the original call")
             self.workspace, self.resume = state["workspace"], state["resume"]
+            if state.get("usage"):
+                self.earlier = UsageSnapshot.model_validate(state["usage"])
             reply = (ctx.input_responses or {}).get("answers")
             if isinstance(reply, ElicitResult) and reply.action == "accept" and reply.content is not None:
                 self.answers = {qid: reply.content.get(name) for qid, name in state["names"].items()
@@ -202,7 +206,8 @@ class _Asking:
             names[q.id]: {"type": q.type, "title": q.question, "description": q.question} for q in model.questions}}
         form = ElicitRequestFormParams(message=_form_text("The planner needs a few facts:", model.questions),
                                        requested_schema=schema)
-        state = {"workspace": model.workspace, "resume": model.resume, "names": names}
+        state = {"workspace": model.workspace, "resume": model.resume, "names": names,
+                 "usage": model.llm_usage.model_dump(mode="json")}
         return InputRequiredResult(input_requests={"answers": ElicitRequest(params=form)},
                                    request_state=json.dumps(state))
 
@@ -219,9 +224,18 @@ async def run_asking(current: Current, ctx: Context, tool: str, workspace: str |
     box: dict[str, BaseModel] = {}
 
     async def work(rt: Runtime, services: LLMServices, progress: Any) -> BaseModel:
-        box["model"] = await fn(rt, services, progress, workspace=asking.workspace, answers=asking.answers,
-                                resume=asking.resume, elicit=asking.elicit, sampling_bridge=make_sampling_bridge(ctx))
-        return box["model"]
+        try:
+            model = await fn(rt, services, progress, workspace=asking.workspace, answers=asking.answers,
+                             resume=asking.resume, elicit=asking.elicit, sampling_bridge=make_sampling_bridge(ctx))
+        except TapasError as exc:
+            if asking.earlier is not None and isinstance((exc.details or {}).get("llm_usage"), dict):
+                this = UsageSnapshot.model_validate(exc.details["llm_usage"])
+                exc.details["llm_usage"] = asking.earlier.plus(this).model_dump(mode="json")
+            raise
+        if asking.earlier is not None:  # one tool call from the client's view: report every round
+            model.llm_usage = asking.earlier.plus(model.llm_usage)
+        box["model"] = model
+        return model
 
     result = await run_llm_tool(current, ctx, tool, asking.workspace,
                                 {**args_summary, "answers": sorted(asking.answers or {})}, work)

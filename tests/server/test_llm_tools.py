@@ -144,7 +144,15 @@ async def test_plan_task_modern_client_answers_inline_mrtr_and_the_call_finishes
         # the retry continued the suspended conversations: only the init and goal generations ran
         assert [s["stage"] for s in out["stages"]] == ["initial_state", "goal"]
         assert [a["decision"] for a in out["adaptations"]] == ["applied"]
-        print(f"USAGE figure1_mrtr (plan_task, one call): {sum(b.calls for b in agents.backends.values())} LLM calls")
+        made = sum(b.calls for b in agents.backends.values())
+        # one tool call from the client's view: its usage counts the rounds before and after the answer
+        # (the intent checker has no scripted reply: its one call fails, the check reports not_run)
+        assert out["llm_usage"]["calls"] == made == 13 and out["llm_usage"]["errors"] == 1, out["llm_usage"]
+        assert out["llm_usage"]["agents"]["domain_generator"]["calls"] == agents.calls("domain_generator")
+        assert out["llm_usage"]["agents"]["critic"]["calls"] == agents.calls("critic") == 5
+        assert out["llm_usage"]["total_tokens"] > 0
+        print(f"USAGE figure1_mrtr (plan_task, one call): {made} LLM calls, "
+              f"{out['llm_usage']['total_tokens']} tokens (estimated)")
     assert_same_conversations_continued(agents)
     assert agents.remaining() == {}
 
