@@ -184,9 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     if root == REPO or REPO in root.parents:
         sys.exit("wheel-smoke: the work directory must be outside the source tree")
     root.mkdir(parents=True, exist_ok=True)
-    # mkdtemp makes it 0700; sandboxed jobs run as nobody and import from the venv inside (a venv in a
-    # directory other users cannot enter fails: "cannot import name 'landlock'"), so open it like /opt
-    root.chmod(0o755)
+    # mkdtemp makes it 0700 and it stays so: sandboxed jobs run as nobody, who cannot enter it, so this
+    # also checks that they need nothing from the install location after the uid change
     t0 = time.perf_counter()
     try:
         venv = build_and_install(root, Path(args.reuse_venv).resolve() if args.reuse_venv else None)

@@ -186,7 +186,9 @@ def apply(
 
     ``disable`` (tests only) simulates unavailable layers among netns, pidns, setuid, caps, landlock, seccomp.
     """
-    from tapas_mcp.planning.sandbox import _libc
+    # imported before the uid changes: uid 65534 may not be able to read the install location
+    # (a venv under a 0700 home); the zygote has imported them already, this only binds the names
+    from tapas_mcp.planning.sandbox import _libc, landlock, seccomp
 
     layers: list[str] = []
     missing: list[str] = []
@@ -305,8 +307,6 @@ def apply(
         layers.append("no_new_privs")
     except OSError as exc:
         failed("no_new_privs", exc) if code else missing.append("no_new_privs")
-
-    from tapas_mcp.planning.sandbox import landlock, seccomp
 
     if not code and os.geteuid() == 0:
         # still root (setuid skipped): keep the uid, drop every capability (no DAC override, no
