@@ -79,7 +79,9 @@ _OUTCOME_RE = re.compile(r"[A-Za-z0-9_.:-]{1,64}")
 
 DEFAULT_MAX_TEXT_BYTES = 2_000_000
 DEFAULT_MAX_JSON_BYTES = 8_000_000
-DEFAULT_MAX_STATE_BYTES = 64_000
+#: the agents' state lives here: short-term memory, suspended conversations (messages with code, one
+#: per generation waiting for the user), cached translations; a real model's conversations are large
+DEFAULT_MAX_STATE_BYTES = 4_000_000
 DEFAULT_MAX_ARGS_BYTES = 4_096
 DEFAULT_MAX_DIFF_BYTES = 1_000_000
 MAX_TITLE_CHARS = 200

@@ -95,7 +95,7 @@ async def test_figure1_colour_goal_adds_fluent_asks_user_then_solves(rt, attach)
         ("goal_generator", "missing_or_incorrect_fluent"), ("initial_state_generator", "ask_user")]
     assert first.resume == mem.pending.token
     size = len(json.dumps(rt.store.get_state(ws).state))
-    assert size < 32_000, size  # the suspended conversations fit the workspace state (64 kB) with room
+    assert size < 32_000, size  # scripted conversations are small (the state holds up to 4 MB for real ones)
     # the init generator was told why it had to regenerate
     regen_prompt = agents("initial_state_generator").requests[-1].messages[1].content
     assert "The domain changed" in regen_prompt and "color" in regen_prompt

@@ -515,11 +515,15 @@ def test_state(store):
     s2 = store.set_state(ws.id, {"x": 2})
     assert s2.version == 2 and store.get(ws.id).state_version == 2
     assert store.get_state(ws.id).state == {"x": 2}
+    # room for suspended real-model conversations (several generations of code, each with its turns)
+    big = {"frames": [{"messages": ["x" * 8_000] * 20}] * 6}  # ~1 MB
+    assert store.set_state(ws.id, big).version == 3 and store.get_state(ws.id).state == big
     with pytest.raises(errors.InvalidInput, match="too large"):
-        store.set_state(ws.id, {"x": "y" * 70_000})
+        store.set_state(ws.id, {"x": "y" * 4_100_000})
+    s2 = store.set_state(ws.id, {"x": 2})
     with pytest.raises(errors.InvalidInput):
         store.set_state(ws.id, "not a dict")
-    assert store.get_state(ws.id).version == 2
+    assert store.get_state(ws.id).version == 4
 
 
 # ---------------------------------------------------------------------------- atomicity
