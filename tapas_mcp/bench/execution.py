@@ -123,8 +123,8 @@ async def bench_execution(seeds: int = 1, *, tasks: tuple[str, ...] = TASKS, hom
     if home is None:
         tmp = tempfile.TemporaryDirectory(prefix="tapas-bench-exec-")
         home = str(Path(tmp.name) / "home")
-    rt = Runtime.open(load_settings(home=home, sandbox_workers=1))
-    wm = WorldManager(timeout_s=120, quiet=True)
+    rt = Runtime.open(load_settings(home=home, sandbox_workers=1), worlds=WorldManager(timeout_s=120, quiet=True))
+    wm = rt.worlds  # the runtime's (it closes them)
     try:
         real = rt.llm
         if real.configured:
@@ -149,7 +149,6 @@ async def bench_execution(seeds: int = 1, *, tasks: tuple[str, ...] = TASKS, hom
                     log(f"[execution] {task} / {mode}: {time.perf_counter() - t:.1f} s")
         return {"llm": llm, "seeds": seeds, "rows": rows}
     finally:
-        wm.close()
         rt.close()
         if tmp is not None:
             tmp.cleanup()
