@@ -38,16 +38,25 @@ async def _diagnose(rt: Runtime, ws: str, planner: str, timeout_s: float | None)
                                   planner=planner, timeout_s=timeout_s)
     if result.status == "solved" and result.validation is not None and result.validation.valid:
         return None, result
-    unreachable = None
-    if result.status == "unsolvable":  # facts, not just "unsolvable", for the LLM
+    unreachable = _unreachable(result)
+    if result.status == "unsolvable" and unreachable is None:  # facts, not just "unsolvable", for the LLM
         unreachable = await api.unreachable_goals(rt.pool, rt.settings, build.domain_pddl or "",
                                                   build.problem_pddl or "")
     return Failure.from_solve(result, unreachable=unreachable), result
 
 
+def _unreachable(result) -> list[str] | None:
+    """The unreachable goal atoms the solve already computed for an unsolvable result (None: not known)."""
+    details = (result.error.details or {}) if result.error is not None else {}
+    found = details.get("unreachable_goals")
+    return list(found) if isinstance(found, list) else None
+
+
 async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, services=None,
-                          planner: str = "auto", timeout_s: float | None = None) -> DebugResult:
-    """Debug rounds on ``workspace``; every diagnosis solves with ``planner`` and ``timeout_s``."""
+                          planner: str = "auto", timeout_s: float | None = None, failed=None) -> DebugResult:
+    """Debug rounds on ``workspace``; every diagnosis solves with ``planner`` and ``timeout_s``.
+    ``failed``: the failed SolveResult of the current model, when the caller has just solved it
+    (the first diagnosis then reuses it instead of solving again)."""
     from tapas_mcp.agents.debugger import describe_failure, propose_fix
 
     if not 1 <= max_rounds <= 10:
@@ -62,7 +71,12 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
     before = services.meter.snapshot()
     retriever = await anyio.to_thread.run_sync(rt.doc_retriever)
     rounds: list[DebugRound] = []
-    failure, result = await _diagnose(rt, workspace, planner, timeout_s)
+    if failed is not None:
+        from tapas_mcp.agents.debugger import Failure
+
+        failure, result = Failure.from_solve(failed, unreachable=_unreachable(failed)), failed
+    else:
+        failure, result = await _diagnose(rt, workspace, planner, timeout_s)
     if failure is None:
         return DebugResult(workspace=workspace, outcome="already_ok", solve=result,
                            elapsed_s=time.perf_counter() - started)
@@ -127,7 +141,7 @@ async def solve_with_debug(rt: Runtime, *, workspace: str | None, services=None,
                                                and res.validation.valid is False)
     if not (can_debug and out.source == "code" and failed):
         return out
-    dbg = await debug_workspace(rt, workspace, services=services, **limits)
+    dbg = await debug_workspace(rt, workspace, services=services, failed=res, **limits)
     if dbg.outcome == "fixed" and dbg.solve is not None:
         versions = rt.store.current_versions(workspace)
         src = {s: versions[s] for s in api.STAGES}

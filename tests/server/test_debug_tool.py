@@ -111,6 +111,14 @@ async def test_the_debugger_diagnoses_with_the_requested_planner_and_limits(sett
         return await real(pool, settings, domain, problem, planner=planner, timeout_s=timeout_s, **kw)
 
     monkeypatch.setattr(api, "solve_pddl", recording)
+    analysed: list[str] = []
+
+    async def analysis(*args, **kw):
+        analysed.append("unreachable_goals")
+        return await real_unreachable(*args, **kw)
+
+    real_unreachable = api.unreachable_goals
+    monkeypatch.setattr(api, "unreachable_goals", analysis)
     async with Client(server) as client:
         ws = data(await client.call_tool("generate_domain", {"code": domain.replace(BROKEN_LINE, "")}))["workspace"]
         for stage, tool in (("initial_state", "generate_initial_state"), ("goal", "generate_goal")):
@@ -119,5 +127,6 @@ async def test_the_debugger_diagnoses_with_the_requested_planner_and_limits(sett
         out = data(await client.call_tool("solve", {"workspace": ws, "planner": "fast-downward-opt",
                                                     "timeout_s": 17}))
     assert out["debug"]["outcome"] == "fixed" and out["result"]["status"] == "solved", out
-    assert len(asked) >= 3 and set(asked) == {("fast-downward-opt", 17)}  # solve, diagnosis, re-diagnosis
+    # the failed solve is the first diagnosis (not solved again, its unreachable goals reused): solve, re-diagnosis
+    assert asked == [("fast-downward-opt", 17)] * 2 and analysed == []
     assert "fast-downward-opt" in out["result"]["planner"]
