@@ -33,23 +33,26 @@ import logging
 import re
 from collections.abc import Awaitable, Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, field_validator
 
 from tapas_mcp.agents.prompts import system_prompt
+from tapas_mcp.agents.turns import CONTINUE, AgentLLM, Tool, Toolbox, ToolResult, Transcript, converse
 from tapas_mcp.errors import TapasError
-from tapas_mcp.llm import LLMBackend, LLMRequest, Message, ToolSpec
+from tapas_mcp.llm import LLMBackend, LLMResponse, Message
 from tapas_mcp.world.models import SkillInfo, SkillResult, WorldState
 
 __all__ = [
-    "EXECUTOR_TOOLS",
     "GROUNDED_BY",
     "STEP_ERROR_CODES",
     "ActionExecutor",
     "DeterministicMapper",
     "RunSkill",
+    "RunSkillArgs",
     "SkillCall",
+    "StepDone",
+    "StepFailed",
     "StepRecord",
     "WorldView",
     "match_object",
@@ -532,19 +535,35 @@ class DeterministicMapper:
 
 # ------------------------------------------------------------------------------------ the agent
 
-EXECUTOR_TOOLS: list[ToolSpec] = [
-    ToolSpec(name="run_skill", description="Run one skill of the robot in the world; returns the observation "
-             "(success, what happened, an error code when it failed, facts that changed).",
-             parameters={"type": "object", "properties": {
-                 "skill": {"type": "string", "description": "a skill name from the library"},
-                 "args": {"type": "object", "description": "arguments by parameter name, e.g. {\"block\": \"red\"}"}},
-                 "required": ["skill"]}),
-    ToolSpec(name="step_done", description="The instruction is carried out: end this step.",
-             parameters={"type": "object", "properties": {"summary": {"type": "string"}}, "required": ["summary"]}),
-    ToolSpec(name="step_failed", description="The instruction cannot be carried out with the available skills: "
-             "end this step as failed.",
-             parameters={"type": "object", "properties": {"reason": {"type": "string"}}, "required": ["reason"]}),
-]
+class RunSkillArgs(BaseModel):
+    """Run one skill of the robot in the world; returns the observation (success, what happened, an
+    error code when it failed, facts that changed)."""
+
+    skill: str = Field(description="a skill name from the library")
+    args: Annotated[dict[str, Any] | list[Any], WithJsonSchema({  # a list: by position (mapped in the handler)
+        "type": "object", "description": 'arguments by parameter name, e.g. {"block": "red"}'})] = Field(
+        default_factory=dict)
+
+    @field_validator("args", mode="before")
+    @classmethod
+    def _json_text(cls, v: Any) -> Any:  # some models send the arguments object as JSON text
+        if isinstance(v, str):
+            return json.loads(v) if v.strip() else {}
+        return v or {}
+
+
+class StepDone(BaseModel):
+    """The instruction is carried out: end this step."""
+
+    model_config = ConfigDict(json_schema_extra={"required": ["summary"]})  # asked for; a call without it still ends
+    summary: str = ""
+
+
+class StepFailed(BaseModel):
+    """The instruction cannot be carried out with the available skills: end this step as failed."""
+
+    model_config = ConfigDict(json_schema_extra={"required": ["reason"]})
+    reason: str = ""
 
 
 def _observation(res: SkillResult) -> str:
@@ -563,10 +582,8 @@ class ActionExecutor:
                  max_turns: int = 6, max_tokens: int | None = None, workspace: str | None = None) -> None:
         self.view = view
         self.run_skill = run_skill
-        self.backend = backend
         self.max_turns = max(1, int(max_turns))
-        self.max_tokens = max_tokens
-        self.workspace = workspace
+        self.llm = AgentLLM(backend, self.agent, workspace, max_tokens) if backend is not None else None
         self.mapper = DeterministicMapper(view)
         self.observations: list[str] = []  # short history across steps (latest last)
         self._last_facts: list[str] = []
@@ -581,9 +598,9 @@ class ActionExecutor:
         step = f"{action}({', '.join(map(str, args))})"
         rec = StepRecord(index=index, plan=plan, attempt=attempt, instruction=text, step=step)
         mapped = self.mapper.map(action, args, text, facts, internal)
-        if self.backend is None or (mapped is not None and mapped.ambiguous is None):
+        if self.llm is None or (mapped is not None and mapped.ambiguous is None):
             await self._deterministic(rec, action, args, text, facts, mapped)
-            if self.backend is not None and rec.status == "failed":
+            if self.llm is not None and rec.status == "failed":
                 tried = self._tried(rec)
                 rec.thoughts.append(f"(the mapped skills failed: {rec.error}; the LLM executor takes over)")
                 rec.grounded_by, rec.grounding = "llm_recovery", f"{rec.grounding}; failed: {rec.error}: {rec.reason}"
@@ -682,7 +699,7 @@ class ActionExecutor:
 
     async def _react(self, rec: StepRecord, action: str, args: list[str], text: str, facts: list[str],
                      feedback: str | None, tried: str | None = None) -> None:
-        assert self.backend is not None
+        assert self.llm is not None
         user = [f"Instruction {rec.index + 1}: {text}", f"Plan step: {rec.step}",
                 f"Skill library of the {self.view.world} world:\n{self.view.library_text()}",
                 "Current world facts: " + (" ".join(facts) or "(none)")]
@@ -693,56 +710,63 @@ class ActionExecutor:
         if feedback:
             user.append(f"Feedback from the Validator on the previous attempt: {feedback}")
         user.append("Reason briefly, then call run_skill; end the step with step_done or step_failed.")
-        messages = [Message.system(system_prompt("executor")), Message.user("\n\n".join(user))]
-        nudged = False
-        for turn in range(self.max_turns):
-            req = LLMRequest(messages=messages, tools=EXECUTOR_TOOLS, tool_choice="auto", max_tokens=self.max_tokens,
-                             metadata={"agent": self.agent, "workspace": self.workspace})
-            rec.llm_calls += 1
-            resp = await self.backend.acomplete(req)
-            rec.turns = turn + 1
-            if resp.text.strip():
-                rec.thoughts.append(resp.text.strip()[:2000])
-            messages.append(resp.to_message())
-            if not resp.tool_calls:
-                if nudged:
-                    break
-                nudged = True
-                messages.append(Message.user("Call a tool: run_skill to act, step_done or step_failed to end the step."))
-                continue
-            for call in resp.tool_calls:
-                name, a = call.name, call.arguments or {}
-                if name == "run_skill":
-                    skill = str(a.get("skill") or "")
-                    sargs = a.get("args") or {}
-                    if isinstance(sargs, str):  # some models send the arguments object as JSON text
-                        try:
-                            sargs = json.loads(sargs)
-                        except ValueError:
-                            sargs = {}
-                    if not isinstance(sargs, (dict, list)):
-                        sargs = {}
-                    if isinstance(sargs, list):
-                        sk = self.view.skill(skill)
-                        sargs = {p.name: v for p, v in zip(sk.parameters, sargs)} if sk else {"_": sargs}
-                    res = await self._call(rec, skill, dict(sargs))
-                    messages.append(Message.tool_result(call.id, _observation(res), name=name, is_error=not res.success))
-                elif name == "step_done":
-                    last = rec.calls[-1] if rec.calls else None
-                    if last is not None and not last.success:
-                        rec.status, rec.error = "failed", last.error or "step_failed"
-                        rec.reason = (f"step_done was called but the last skill failed: {last.skill}: "
-                                      f"{last.observation}")
-                    else:
-                        rec.status, rec.summary = "done", str(a.get("summary") or "")[:500]
-                    return
-                elif name == "step_failed":
-                    rec.status, rec.error = "failed", (rec.calls[-1].error if rec.calls and rec.calls[-1].error
-                                                       else "step_failed")
-                    rec.reason = str(a.get("reason") or "the executor gave up")[:500]
-                    return
-                else:
-                    messages.append(Message.tool_result(call.id, f"unknown tool {name!r}: use run_skill, step_done "
-                                                                 "or step_failed", name=name, is_error=True))
+        transcript = Transcript(messages=[Message.user("\n\n".join(user))])
+        nudged = ended = False
+
+        def llm_calls() -> int:
+            return sum(m.role == "assistant" for m in transcript.messages)
+
+        async def budget() -> Any:  # after each turn of tool calls: the turn limit ends the step
+            return CONTINUE if llm_calls() < self.max_turns else self._turn_limit(rec)
+
+        async def prose(_resp: LLMResponse) -> Any:  # a reply without a tool call: nudge once, then give up
+            nonlocal nudged
+            if nudged or llm_calls() >= self.max_turns:
+                return self._turn_limit(rec)
+            nudged = True
+            transcript.messages.append(
+                Message.user("Call a tool: run_skill to act, step_done or step_failed to end the step."))
+            return CONTINUE
+
+        try:
+            await converse(self.llm, Message.system(system_prompt("executor")), transcript,
+                           Toolbox.of(self._tools(rec)), on_reply=prose, after_tools=budget)
+            ended = True
+        finally:  # the LLM's part of the record: its calls (one that failed or was cancelled too), its reasoning
+            replies = [m for m in transcript.messages if m.role == "assistant"]
+            rec.llm_calls = rec.turns = len(replies) + (0 if ended or transcript.pending else 1)
+            rec.thoughts += [m.content.strip()[:2000] for m in replies if m.content.strip()]
+
+    def _tools(self, rec: StepRecord) -> list[Tool]:
+        """run_skill, step_done and step_failed for the step ``rec`` (the two last end the loop)."""
+
+        async def run(a: RunSkillArgs) -> ToolResult:
+            sargs = a.args
+            if isinstance(sargs, list):  # by position: the skill's parameters in order
+                sk = self.view.skill(a.skill)
+                sargs = {p.name: v for p, v in zip(sk.parameters, sargs)} if sk else {"_": sargs}
+            res = await self._call(rec, a.skill, dict(sargs))
+            return ToolResult(_observation(res), is_error=not res.success)
+
+        async def done(a: StepDone) -> ToolResult:
+            last = rec.calls[-1] if rec.calls else None
+            if last is not None and not last.success:
+                rec.status, rec.error = "failed", last.error or "step_failed"
+                rec.reason = f"step_done was called but the last skill failed: {last.skill}: {last.observation}"
+            else:
+                rec.status, rec.summary = "done", a.summary[:500]
+            return ToolResult("the step ended", stop=True)
+
+        async def failed(a: StepFailed) -> ToolResult:
+            rec.status, rec.error = "failed", (rec.calls[-1].error if rec.calls and rec.calls[-1].error
+                                               else "step_failed")
+            rec.reason = (a.reason or "the executor gave up")[:500]
+            return ToolResult("the step ended", stop=True)
+
+        return [Tool("run_skill", RunSkillArgs, run), Tool("step_done", StepDone, done),
+                Tool("step_failed", StepFailed, failed)]
+
+    def _turn_limit(self, rec: StepRecord) -> None:
+        """Fail the step on the turn limit (returns None: that ends the conversation)."""
         rec.status, rec.error = "failed", "turn_limit"
         rec.reason = f"no step_done / step_failed within {self.max_turns} turns"

@@ -8,14 +8,19 @@ failure codes), never model capability.
 
 from __future__ import annotations
 
+import anyio
 import pytest
 
 from tapas_mcp.agents.executor import (
     ActionExecutor,
     DeterministicMapper,
+    RunSkillArgs,
+    StepDone,
+    StepFailed,
     WorldView,
     match_object,
 )
+from tapas_mcp.agents.turns import tool_spec
 from tapas_mcp.llm import LLMUnavailable, ScriptedBackend, tool_reply
 from tapas_mcp.world.models import SkillResult
 from tapas_mcp.world.skills import load_definitions
@@ -431,3 +436,80 @@ async def test_an_effect_the_world_does_not_show_goes_to_the_llm():
         0, "heat_item", ["salmon", "microwave"], "Heat the salmon.", sorted(world.facts))
     assert rec.grounded_by == "llm_recovery" and rec.status == "failed" and llm.calls == 1
     assert "effect_not_observed" in llm.requests[0].messages[1].content
+
+
+# ------------------------------------------------------------------------------ the ReAct loop on agents/turns.py
+
+
+async def test_the_tools_offered_are_the_argument_models_specs():
+    llm = ScriptedBackend([tool_reply("step_done", summary="ok")])
+    await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm, max_tokens=321, workspace="ws9").execute_step(
+        0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
+    req = llm.requests[0]
+    assert req.tools == [tool_spec("run_skill", RunSkillArgs), tool_spec("step_done", StepDone),
+                         tool_spec("step_failed", StepFailed)]
+    run = req.tools[0].parameters
+    assert run["required"] == ["skill"] and run["properties"]["args"]["type"] == "object"
+    assert req.tools[1].parameters["required"] == ["summary"] and req.tools[2].parameters["required"] == ["reason"]
+    assert req.metadata == {"agent": "executor", "workspace": "ws9"} and req.max_tokens == 321
+    assert req.tool_choice == "auto"
+
+
+async def test_invalid_run_skill_arguments_are_a_tool_error_and_the_step_goes_on():
+    world = FakeTabletop()
+    llm = ScriptedBackend([tool_reply("run_skill", args={"block": "red"}),  # no skill
+                           tool_reply("run_skill", skill="pick", args="{not json"),
+                           tool_reply("run_skill", skill="pick", args={"block": "red"}),
+                           tool_reply("step_done", summary="holding red")])
+    rec = await ActionExecutor(view("tabletop"), world, backend=llm).execute_step(
+        0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
+    assert rec.status == "done" and rec.llm_calls == 4 and world.calls == [("pick", {"block": "red"})]
+    first, second = llm.requests[1].messages[-1], llm.requests[2].messages[-1]
+    assert first.role == "tool" and first.is_error and "run_skill needs the argument(s) skill" in first.content
+    assert second.is_error and "args" in second.content
+
+
+async def test_step_done_or_failed_without_their_argument_still_end_the_step():
+    llm = ScriptedBackend([tool_reply("step_failed")])
+    rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
+        0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
+    assert rec.status == "failed" and rec.reason == "the executor gave up" and llm.calls == 1
+
+
+async def test_a_later_call_of_a_turn_that_ended_the_step_does_not_run():
+    world = FakeTabletop()
+    llm = ScriptedBackend([{"text": "", "tool_calls": [{"name": "step_failed", "arguments": {"reason": "no"}},
+                                                       {"name": "run_skill", "arguments": {"skill": "pick"}}]}])
+    rec = await ActionExecutor(view("tabletop"), world, backend=llm).execute_step(
+        0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
+    assert rec.status == "failed" and rec.reason == "no" and world.calls == []
+
+
+async def test_an_llm_error_mid_step_counts_the_failed_call():
+    llm = ScriptedBackend([tool_reply("run_skill", text="pick it", skill="pick", args={"block": "red"}),
+                           LLMUnavailable("provider down")])
+    rec = await ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm).execute_step(
+        0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
+    assert rec.llm_calls == 2 and rec.thoughts[0] == "pick it" and "LLM failed" in rec.thoughts[1]
+
+
+async def test_cancelling_a_step_cancels_the_llm_call_in_flight():
+    started, cancelled = anyio.Event(), []
+
+    class Hanging:
+        provider = model = "hanging"
+
+        async def acomplete(self, request):
+            started.set()
+            try:
+                await anyio.sleep_forever()
+            except anyio.get_cancelled_exc_class():
+                cancelled.append(request.agent)
+                raise
+
+    ex = ActionExecutor(view("tabletop"), FakeTabletop(), backend=Hanging())
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(ex.execute_step, 0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
+        await started.wait()
+        tg.cancel_scope.cancel()
+    assert cancelled == ["executor"] and ex.observations == []  # the step was not recorded as run
