@@ -28,7 +28,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.agents.prompts import system_prompt
-from tapas_mcp.llm import LLMBackend, LLMBadResponse, LLMError, LLMRequest, Message
+from tapas_mcp.agents.turns import CONTINUE, AgentLLM, Transcript, converse
+from tapas_mcp.llm import LLMBackend, LLMBadResponse, LLMError, LLMResponse, Message
 from tapas_mcp.results import ModelSummary, PlanStep
 
 __all__ = [
@@ -581,36 +582,44 @@ async def translate_steps(steps: Sequence[PlanStep], *, actions: ActionSignature
     drafts = template_instructions(steps, actions)
     if backend is None or not steps:
         return TranslationOutcome(instructions=drafts, source="template")
-    messages = [Message.system(system_prompt(AGENT)), Message.user(_user_message(steps, drafts, actions, task))]
-    problems: list[str] = []
+    transcript = Transcript(messages=[Message.user(_user_message(steps, drafts, actions, task))])
     rejected: list[str] = []  # the first reply's problems, reported when the retry is used
-    for attempt in range(2):
-        req = LLMRequest(messages=messages, response_format="json", max_tokens=max_tokens,
-                         metadata={"agent": AGENT})
+
+    def again(reply_text: str, problems: list[str]) -> Any:
+        """One retry with the problems as feedback; after a second rejection, the template."""
+        if rejected:
+            return TranslationOutcome(instructions=drafts, source="template", warnings=[
+                "the translator's reply was rejected twice (" + "; ".join(_first(problems)) + "); "
+                "the instructions come from the deterministic template"])
+        rejected.extend(problems)
+        transcript.messages += [Message.assistant(reply_text[:8000] or "(unreadable)"), Message.user(
+            "Your reply cannot be used:\n- " + "\n- ".join(_first(problems))
+            + "\nReply again with the corrected JSON object only.")]
+        return CONTINUE
+
+    async def judge(resp: LLMResponse) -> Any:
+        texts, problems = parse_translation(resp.text, steps, drafts)
+        if problems:
+            transcript.messages.pop()  # the reply goes back in (cut to size) with the feedback
+            return again(resp.text, problems)
+        warnings = ([(f"the translator's first reply was rejected ({'; '.join(_first(rejected))}); "
+                      "its corrected reply was used")] if rejected else [])
+        return TranslationOutcome(instructions=[d.model_copy(update={"text": t}) for d, t in zip(drafts, texts)],
+                                  source="llm", warnings=warnings)
+
+    llm = AgentLLM(backend, AGENT, max_tokens=max_tokens)
+    while True:
         try:
-            resp = await backend.acomplete(req)
+            return await converse(llm, Message.system(system_prompt(AGENT)), transcript, None, on_reply=judge,
+                                  json_reply=True)
         except LLMBadResponse as exc:  # the provider answered with something unreadable: retry
-            problems, reply_text = [f"the reply could not be read ({exc.message})"], ""
+            out = again("", [f"the reply could not be read ({exc.message})"])
+            if out is not CONTINUE:
+                return out
         except LLMError as exc:  # unreachable, auth, model not found ...: no point in retrying
             return TranslationOutcome(instructions=drafts, source="template", warnings=[
                 (f"the translator LLM could not be used ({exc.code}: {exc.message}); "
-                "the instructions come from the deterministic template")])
-        else:
-            reply_text = resp.text
-            texts, problems = parse_translation(reply_text, steps, drafts)
-            if not problems:
-                out = [d.model_copy(update={"text": t}) for d, t in zip(drafts, texts)]
-                warnings = ([(f"the translator's first reply was rejected ({'; '.join(_first(rejected))}); "
-                             "its corrected reply was used")] if rejected else [])
-                return TranslationOutcome(instructions=out, source="llm", warnings=warnings)
-        if attempt == 0:
-            rejected = problems
-            messages = [*messages, Message.assistant(reply_text[:8000] or "(unreadable)"), Message.user(
-                "Your reply cannot be used:\n- " + "\n- ".join(_first(problems))
-                + "\nReply again with the corrected JSON object only.")]
-    return TranslationOutcome(instructions=drafts, source="template", warnings=[
-        "the translator's reply was rejected twice (" + "; ".join(_first(problems)) + "); "
-        "the instructions come from the deterministic template"])
+                 "the instructions come from the deterministic template")])
 
 
 def _first(problems: Sequence[str], n: int = 5) -> list[str]:

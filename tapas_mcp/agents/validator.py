@@ -27,8 +27,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.agents.executor import StepRecord, WorldView, match_object
 from tapas_mcp.agents.prompts import system_prompt
+from tapas_mcp.agents.turns import AgentLLM, ask
 from tapas_mcp.errors import TapasError
-from tapas_mcp.llm import LLMBackend, LLMRequest, Message
+from tapas_mcp.llm import LLMBackend
 from tapas_mcp.world.vocabulary import WORLD_PREDICATES, match_predicate, predicate_tokens, world_spelling
 
 __all__ = [
@@ -357,14 +358,12 @@ class Validator:
 
     def __init__(self, backend: LLMBackend | None = None, *, max_tokens: int | None = None,
                  workspace: str | None = None) -> None:
-        self.backend = backend
-        self.max_tokens = max_tokens
-        self.workspace = workspace
+        self.llm = AgentLLM(backend, self.agent, workspace, max_tokens) if backend is not None else None
 
     async def review(self, check: GoalCheck, facts: list[str], steps: list[StepRecord], *, task: str | None = None,
                      can_retry: bool = True) -> Verdict:
         det = self._deterministic(check, facts)
-        if self.backend is None or not check.unverified:  # the world observed every goal atom: the facts decide
+        if self.llm is None or not check.unverified:  # the world observed every goal atom: the facts decide
             return det
         try:
             data = await self._ask(check, facts, steps, task)
@@ -409,7 +408,7 @@ class Validator:
                        unverified=check.unverified)
 
     async def _ask(self, check: GoalCheck, facts: list[str], steps: list[StepRecord], task: str | None):
-        assert self.backend is not None
+        assert self.llm is not None
         det = "\n".join(f"- {c.goal} -> {c.world_atom}: " + ("holds" if c.holds else "DOES NOT HOLD")
                         + (" (negative goal)" if c.negative else "") for c in check.atoms if c.world_atom)
         user = ((f"Task: {task}\n\n" if task else "")
@@ -417,8 +416,4 @@ class Validator:
                 + "Goals that could not be checked automatically: " + (", ".join(check.unverified) or "none") + "\n\n"
                 + "Final world facts: " + " ".join(facts) + "\n\n"
                 + "Execution log:\n" + (_log_text(steps) or "(no steps)") + "\n\nReply with the JSON object only.")
-        req = LLMRequest(messages=[Message.system(system_prompt("validator")), Message.user(user)],
-                         response_format="json", max_tokens=self.max_tokens,
-                         metadata={"agent": self.agent, "workspace": self.workspace})
-        resp = await self.backend.acomplete(req)
-        return parse_validator_reply(resp.text)
+        return await ask(self.llm, system_prompt("validator"), user, parse_validator_reply)

@@ -8,7 +8,6 @@ failure codes), never model capability.
 
 from __future__ import annotations
 
-import anyio
 import pytest
 
 from tapas_mcp.agents.executor import (
@@ -24,6 +23,7 @@ from tapas_mcp.agents.turns import tool_spec
 from tapas_mcp.llm import LLMUnavailable, ScriptedBackend, tool_reply
 from tapas_mcp.world.models import SkillResult
 from tapas_mcp.world.skills import load_definitions
+from tests.agents.hanging import cancel_in_flight
 
 pytestmark = pytest.mark.anyio
 
@@ -494,22 +494,11 @@ async def test_an_llm_error_mid_step_counts_the_failed_call():
 
 
 async def test_cancelling_a_step_cancels_the_llm_call_in_flight():
-    started, cancelled = anyio.Event(), []
+    executors = []
 
-    class Hanging:
-        provider = model = "hanging"
+    async def step(backend):
+        executors.append(ActionExecutor(view("tabletop"), FakeTabletop(), backend=backend))
+        await executors[0].execute_step(0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
 
-        async def acomplete(self, request):
-            started.set()
-            try:
-                await anyio.sleep_forever()
-            except anyio.get_cancelled_exc_class():
-                cancelled.append(request.agent)
-                raise
-
-    ex = ActionExecutor(view("tabletop"), FakeTabletop(), backend=Hanging())
-    async with anyio.create_task_group() as tg:
-        tg.start_soon(ex.execute_step, 0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
-        await started.wait()
-        tg.cancel_scope.cancel()
-    assert cancelled == ["executor"] and ex.observations == []  # the step was not recorded as run
+    assert await cancel_in_flight(step) == ["executor"]
+    assert executors[0].observations == []  # the step was not recorded as run

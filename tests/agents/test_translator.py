@@ -29,6 +29,7 @@ from tapas_mcp.ops.runtime import LLMServices
 from tapas_mcp.planning import api
 from tapas_mcp.results import ModelSummary, PlanStep
 from tests.agents.conftest import Agents
+from tests.agents.hanging import cancel_in_flight
 
 pytestmark = pytest.mark.anyio
 
@@ -288,6 +289,34 @@ async def test_bad_response_error_counts_as_a_malformed_reply():
     backend = ScriptedBackend([LLMBadResponse("truncated JSON"), _reply(GOOD)])
     out = await translate_steps(STEPS, actions=TERMES_SIG, backend=backend)
     assert out.source == "llm" and backend.calls == 2
+
+
+async def test_an_unreadable_first_reply_is_retried_with_the_reason_as_feedback():
+    backend = ScriptedBackend([LLMBadResponse("truncated JSON"), _reply(GOOD)])
+    out = await translate_steps(STEPS, actions=TERMES_SIG, backend=backend, max_tokens=99)
+    assert out.source == "llm" and "first reply was rejected" in out.warnings[0]
+    retry = backend.requests[1]
+    assert [m.role for m in retry.messages] == ["system", "user", "assistant", "user"]
+    assert retry.messages[2].content == "(unreadable)" and "could not be read (truncated JSON)" in retry.messages[3].content
+    assert retry.metadata["agent"] == "translator" and retry.max_tokens == 99 and retry.tools == []
+
+
+@pytest.mark.parametrize("second,warning", [(LLMBadResponse("again"), "rejected twice"),
+                                            (LLMUnavailable("gone"), "could not be used")])
+async def test_a_failing_retry_gives_the_template_never_an_error(second, warning):
+    backend = ScriptedBackend(["not json", second])
+    out = await translate_steps(STEPS, actions=TERMES_SIG, backend=backend)
+    assert out.source == "template" and backend.calls == 2 and warning in out.warnings[0]
+
+
+async def test_the_rejected_reply_is_sent_back_cut_to_size():
+    backend = ScriptedBackend(["x" * 9000, "still not json"])
+    out = await translate_steps(STEPS, actions=TERMES_SIG, backend=backend)
+    assert out.source == "template" and backend.requests[1].messages[2].content == "x" * 8000
+
+
+async def test_cancelling_a_translation_cancels_the_llm_call_in_flight():
+    assert await cancel_in_flight(lambda b: translate_steps(STEPS, actions=TERMES_SIG, backend=b)) == ["translator"]
 
 
 async def test_no_backend_or_no_steps_is_the_template():

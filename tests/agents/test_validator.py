@@ -20,6 +20,7 @@ from tapas_mcp.agents.validator import (
 from tapas_mcp.llm import LLMUnavailable, ScriptedBackend
 from tapas_mcp.ops.replan import world_atom
 from tapas_mcp.world.skills import load_definitions
+from tests.agents.hanging import cancel_in_flight
 
 pytestmark = pytest.mark.anyio
 
@@ -135,6 +136,22 @@ async def test_bad_or_failed_llm_leaves_the_facts_in_charge():
     assert r.verdict == "retry" and "not the expected JSON" in r.feedback
     r = await Validator(ScriptedBackend([LLMUnavailable("down")])).review(bad, FALLEN, log())
     assert r.verdict == "retry" and "LLM failed" in r.feedback
+
+
+async def test_the_validator_asks_once_with_its_metadata():
+    llm = ScriptedBackend(['{"verdict": "retry", "feedback": "restack"}'])
+    check = check_goal(TABLE, FALLEN, GOAL + [world_atom(UNSEEN)], normalise=world_atom)
+    r = await Validator(llm, max_tokens=55, workspace="ws3").review(check, FALLEN, log(), task="stack them")
+    assert r.verdict == "retry" and r.llm_verdict == "retry" and llm.calls == 1
+    req = llm.requests[0]
+    assert req.metadata == {"agent": "validator", "workspace": "ws3"} and req.max_tokens == 55
+    assert req.tools == [] and req.tool_choice is None and [m.role for m in req.messages] == ["system", "user"]
+    assert req.messages[1].content.startswith("Task: stack them")
+
+
+async def test_cancelling_a_review_cancels_the_llm_call_in_flight():
+    check = check_goal(TABLE, FALLEN, GOAL + [world_atom(UNSEEN)], normalise=world_atom)
+    assert await cancel_in_flight(lambda backend: Validator(backend).review(check, FALLEN, log())) == ["validator"]
 
 
 # ------------------------------------------------------------------------------ goals in world terms
