@@ -713,24 +713,23 @@ class ActionExecutor:
         transcript = Transcript(messages=[Message.user("\n\n".join(user))])
         nudged = ended = False
 
-        def llm_calls() -> int:
-            return sum(m.role == "assistant" for m in transcript.messages)
-
-        async def budget() -> Any:  # after each turn of tool calls: the turn limit ends the step
-            return CONTINUE if llm_calls() < self.max_turns else self._turn_limit(rec)
-
-        async def prose(_resp: LLMResponse) -> Any:  # a reply without a tool call: nudge once, then give up
+        async def go_on(nudge: bool = False) -> Any:
+            """After each turn; with ``nudge`` after a reply without a tool call (nudged once, then given
+            up): the turn limit (``max_turns`` LLM calls) fails the step."""
             nonlocal nudged
-            if nudged or llm_calls() >= self.max_turns:
-                return self._turn_limit(rec)
-            nudged = True
-            transcript.messages.append(
-                Message.user("Call a tool: run_skill to act, step_done or step_failed to end the step."))
+            if (nudge and nudged) or sum(m.role == "assistant" for m in transcript.messages) >= self.max_turns:
+                rec.status, rec.error = "failed", "turn_limit"
+                rec.reason = f"no step_done / step_failed within {self.max_turns} turns"
+                return None
+            if nudge:
+                nudged = True
+                transcript.messages.append(
+                    Message.user("Call a tool: run_skill to act, step_done or step_failed to end the step."))
             return CONTINUE
 
         try:
             await converse(self.llm, Message.system(system_prompt("executor")), transcript,
-                           Toolbox.of(self._tools(rec)), on_reply=prose, after_tools=budget)
+                           Toolbox.of(self._tools(rec)), on_reply=lambda _: go_on(nudge=True), after_tools=go_on)
             ended = True
         finally:  # the LLM's part of the record: its calls (one that failed or was cancelled too), its reasoning
             replies = [m for m in transcript.messages if m.role == "assistant"]
@@ -765,8 +764,3 @@ class ActionExecutor:
 
         return [Tool("run_skill", RunSkillArgs, run), Tool("step_done", StepDone, done),
                 Tool("step_failed", StepFailed, failed)]
-
-    def _turn_limit(self, rec: StepRecord) -> None:
-        """Fail the step on the turn limit (returns None: that ends the conversation)."""
-        rec.status, rec.error = "failed", "turn_limit"
-        rec.reason = f"no step_done / step_failed within {self.max_turns} turns"

@@ -585,12 +585,14 @@ async def translate_steps(steps: Sequence[PlanStep], *, actions: ActionSignature
     transcript = Transcript(messages=[Message.user(_user_message(steps, drafts, actions, task))])
     rejected: list[str] = []  # the first reply's problems, reported when the retry is used
 
+    def template(why: str) -> TranslationOutcome:
+        return TranslationOutcome(instructions=drafts, source="template",
+                                  warnings=[f"{why}; the instructions come from the deterministic template"])
+
     def again(reply_text: str, problems: list[str]) -> Any:
         """One retry with the problems as feedback; after a second rejection, the template."""
         if rejected:
-            return TranslationOutcome(instructions=drafts, source="template", warnings=[
-                "the translator's reply was rejected twice (" + "; ".join(_first(problems)) + "); "
-                "the instructions come from the deterministic template"])
+            return template("the translator's reply was rejected twice (" + "; ".join(_first(problems)) + ")")
         rejected.extend(problems)
         transcript.messages += [Message.assistant(reply_text[:8000] or "(unreadable)"), Message.user(
             "Your reply cannot be used:\n- " + "\n- ".join(_first(problems))
@@ -613,13 +615,10 @@ async def translate_steps(steps: Sequence[PlanStep], *, actions: ActionSignature
             return await converse(llm, Message.system(system_prompt(AGENT)), transcript, None, on_reply=judge,
                                   json_reply=True)
         except LLMBadResponse as exc:  # the provider answered with something unreadable: retry
-            out = again("", [f"the reply could not be read ({exc.message})"])
-            if out is not CONTINUE:
+            if (out := again("", [f"the reply could not be read ({exc.message})"])) is not CONTINUE:
                 return out
         except LLMError as exc:  # unreachable, auth, model not found ...: no point in retrying
-            return TranslationOutcome(instructions=drafts, source="template", warnings=[
-                (f"the translator LLM could not be used ({exc.code}: {exc.message}); "
-                 "the instructions come from the deterministic template")])
+            return template(f"the translator LLM could not be used ({exc.code}: {exc.message})")
 
 
 def _first(problems: Sequence[str], n: int = 5) -> list[str]:
