@@ -548,7 +548,7 @@ class RunSkillArgs(BaseModel):
     @classmethod
     def _json_text(cls, v: Any) -> Any:  # some models send the arguments object as JSON text
         if isinstance(v, str):
-            return json.loads(v) if v.strip() else {}
+            v = json.loads(v) if v.strip() else None
         return v or {}
 
 

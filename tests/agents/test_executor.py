@@ -9,6 +9,7 @@ failure codes), never model capability.
 from __future__ import annotations
 
 import pytest
+from pydantic import ValidationError
 
 from tapas_mcp.agents.executor import (
     ActionExecutor,
@@ -453,6 +454,18 @@ async def test_the_tools_offered_are_the_argument_models_specs():
     assert req.tools[1].parameters["required"] == ["summary"] and req.tools[2].parameters["required"] == ["reason"]
     assert req.metadata == {"agent": "executor", "workspace": "ws9"} and req.max_tokens == 321
     assert req.tool_choice == "auto"
+
+
+@pytest.mark.parametrize("args,parsed", [
+    ({"block": "red"}, {"block": "red"}), ('{"block": "red"}', {"block": "red"}), (["red", "blue"], ["red", "blue"]),
+    ('["red"]', ["red"]), (None, {}), ("", {}), ("null", {}), ("{not json", None), (7, None),
+])
+def test_run_skill_arguments_accept_an_object_json_text_or_a_list(args, parsed):
+    if parsed is None:
+        with pytest.raises(ValidationError):
+            RunSkillArgs.model_validate({"skill": "pick", "args": args})
+    else:
+        assert RunSkillArgs.model_validate({"skill": "pick", "args": args}).args == parsed
 
 
 async def test_invalid_run_skill_arguments_are_a_tool_error_and_the_step_goes_on():
