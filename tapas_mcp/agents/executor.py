@@ -37,7 +37,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, field_validator
 
-from tapas_mcp.agents.prompts import system_prompt
+from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.turns import CONTINUE, AgentLLM, Tool, Toolbox, ToolResult, Transcript, converse
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import LLMBackend, LLMResponse, Message
@@ -615,14 +615,14 @@ class ActionExecutor:
         return rec
 
     @staticmethod
-    def _tried(rec: StepRecord) -> str:
+    def _tried(rec: StepRecord) -> tuple[str, str, str]:
+        """What the mapper did before the LLM took over: its grounding, the calls it ran, the failure."""
         calls = "; ".join(f"{c.skill}({', '.join(f'{k}={v}' for k, v in c.args.items())}) -> "
                           + ("ok" if c.success else f"FAILED {c.error}: {c.observation[:200]}") for c in rec.calls)
-        return (f"The deterministic mapper grounded this step ({rec.summary or rec.grounding}) and ran: {calls}"
-                + (f"; the step failed: {rec.error}: {rec.reason}" if rec.error else ""))
+        return rec.summary or rec.grounding, calls, f"{rec.error}: {rec.reason}"
 
     async def _react_guarded(self, rec: StepRecord, action: str, args: list[str], text: str, facts: list[str],
-                             feedback: str | None, tried: str | None) -> None:
+                             feedback: str | None, tried: tuple[str, str, str] | None) -> None:
         """The ReAct loop; on an LLM failure the mapper grounds the step (when it has not tried yet)."""
         rec.status, rec.error, rec.reason, rec.summary = "done", None, None, ""
         try:
@@ -698,19 +698,14 @@ class ActionExecutor:
         rec.summary = plan.note
 
     async def _react(self, rec: StepRecord, action: str, args: list[str], text: str, facts: list[str],
-                     feedback: str | None, tried: str | None = None) -> None:
+                     feedback: str | None, tried: tuple[str, str, str] | None = None) -> None:
         assert self.llm is not None
-        user = [f"Instruction {rec.index + 1}: {text}", f"Plan step: {rec.step}",
-                f"Skill library of the {self.view.world} world:\n{self.view.library_text()}",
-                "Current world facts: " + (" ".join(facts) or "(none)")]
-        if self.observations:
-            user.append("Earlier steps:\n" + "\n".join(f"- {o}" for o in self.observations))
-        if tried:
-            user.append(tried + "\nThe facts above are the state after that attempt; fix the cause or end the step.")
-        if feedback:
-            user.append(f"Feedback from the Validator on the previous attempt: {feedback}")
-        user.append("Reason briefly, then call run_skill; end the step with step_done or step_failed.")
-        transcript = Transcript(messages=[Message.user("\n\n".join(user))])
+        mapped, ran, failed = tried or ("", "", "")
+        user = render("executor.user", NUMBER=rec.index + 1, TEXT=text, STEP=rec.step, WORLD=self.view.world,
+                      LIBRARY=self.view.library_text(), FACTS=" ".join(facts) or "(none)",
+                      EARLIER="\n".join(f"- {o}" for o in self.observations), MAPPED=mapped, RAN=ran, FAILED=failed,
+                      FEEDBACK=feedback)
+        transcript = Transcript(messages=[Message.user(user)])
         nudged = ended = False
 
         async def go_on(nudge: bool = False) -> Any:
@@ -723,8 +718,7 @@ class ActionExecutor:
                 return None
             if nudge:
                 nudged = True
-                transcript.messages.append(
-                    Message.user("Call a tool: run_skill to act, step_done or step_failed to end the step."))
+                transcript.messages.append(Message.user(render("executor.nudge")))
             return CONTINUE
 
         try:

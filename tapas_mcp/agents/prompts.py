@@ -10,6 +10,7 @@ and ``{{TAU}}`` (the critic's acceptance threshold);
 from __future__ import annotations
 
 import functools
+import re
 from pathlib import Path
 
 from tapas_mcp import _data
@@ -55,8 +56,14 @@ def system_prompt(agent: str, *, tau: float = 0.8, ask: str = "needed") -> str:
 
 
 def render(name: str, **values: object) -> str:
-    """``resources/prompts/<name>.md`` with every ``{{KEY}}`` replaced by ``values[KEY]``."""
-    text = _read(str(PROMPT_DIR / f"{name}.md"))
-    for key, value in values.items():
-        text = text.replace("{{" + key + "}}", str(value))
-    return text
+    """``resources/prompts/<name>.md`` with every ``{{KEY}}`` replaced by ``values[KEY]``; a paragraph
+    whose placeholders are all given as ``""`` or None is left out (an optional section)."""
+    paragraphs = []
+    for text in _read(str(PROMPT_DIR / f"{name}.md")).split("\n\n"):
+        keys = re.findall(r"\{\{(\w+)\}\}", text)
+        if keys and all(k in values and values[k] in ("", None) for k in keys):
+            continue
+        for key, value in values.items():
+            text = text.replace("{{" + key + "}}", str(value))
+        paragraphs.append(text)
+    return "\n\n".join(paragraphs)

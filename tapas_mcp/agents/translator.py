@@ -27,7 +27,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tapas_mcp.agents.prompts import system_prompt
+from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.turns import CONTINUE, AgentLLM, Transcript, converse
 from tapas_mcp.llm import LLMBackend, LLMBadResponse, LLMError, LLMResponse, Message
 from tapas_mcp.results import ModelSummary, PlanStep
@@ -547,31 +547,17 @@ def parse_translation(reply: str, steps: Sequence[PlanStep], drafts: Sequence[In
 
 def _user_message(steps: Sequence[PlanStep], drafts: Sequence[Instruction], actions: ActionSignatures | None,
                   task: str | None) -> str:
-    lines = []
-    if task:
-        lines += ["The task the plan solves:", task.strip()[:4000], ""]
-    used = {s.action for s in steps}
-    sigs = []
-    for name in sorted(used):
-        sig = _lookup(actions, name)
-        if sig is not None:
-            sigs.append(f"- {name}(" + ", ".join(f"{p}: {t}" for p, t in sig) + ")")
-    if sigs:
-        lines += ["Action signatures (parameter: type):", *sigs, ""]
-    lines.append(f"The plan ({len(steps)} steps). For each: the step, the internal parameters to leave out, "
-                 "and a draft sentence you may improve:")
-    for s, d in zip(steps, drafts):
-        omit = f"  omit: {', '.join(d.omitted)}" if d.omitted else ""
-        lines.append(f"{s.index}. {s.text()}{omit}  draft: {d.text}")
-    first = steps[0].index if steps else 0
-    example = json.dumps({"instructions": [{"index": first, "text": "..."}]})[:-2] + ", ...]}"
-    lines += ["", f"Reply with the JSON object only: {example} with exactly one entry per step, in this order."]
-    return "\n".join(lines)
+    sigs = [f"- {name}(" + ", ".join(f"{p}: {t}" for p, t in sig) + ")"
+            for name in sorted({s.action for s in steps}) if (sig := _lookup(actions, name)) is not None]
+    return render("translator.user", TASK=(task or "").strip()[:4000], COUNT=len(steps), SIGNATURES="\n".join(sigs),
+                  STEPS="\n".join(f"{s.index}. {s.text()}" + (f"  omit: {', '.join(d.omitted)}" if d.omitted else "")
+                                  + f"  draft: {d.text}" for s, d in zip(steps, drafts)),
+                  FIRST=steps[0].index if steps else 0)
 
 
 async def translate_steps(steps: Sequence[PlanStep], *, actions: ActionSignatures | None = None,
                           backend: LLMBackend | None = None, task: str | None = None,
-                          max_tokens: int | None = None) -> TranslationOutcome:
+                          max_tokens: int | None = None, workspace: str | None = None) -> TranslationOutcome:
     """Instructions for ``steps``: the LLM's texts when ``backend`` is given and its reply passes
     :func:`parse_translation` (one retry with the problems as feedback), else the template.
 
@@ -595,8 +581,7 @@ async def translate_steps(steps: Sequence[PlanStep], *, actions: ActionSignature
             return template("the translator's reply was rejected twice (" + "; ".join(_first(problems)) + ")")
         rejected.extend(problems)
         transcript.messages += [Message.assistant(reply_text[:8000] or "(unreadable)"), Message.user(
-            "Your reply cannot be used:\n- " + "\n- ".join(_first(problems))
-            + "\nReply again with the corrected JSON object only.")]
+            render("translator.retry", PROBLEMS="\n".join(f"- {p}" for p in _first(problems))))]
         return CONTINUE
 
     async def judge(resp: LLMResponse) -> Any:
@@ -609,7 +594,7 @@ async def translate_steps(steps: Sequence[PlanStep], *, actions: ActionSignature
         return TranslationOutcome(instructions=[d.model_copy(update={"text": t}) for d, t in zip(drafts, texts)],
                                   source="llm", warnings=warnings)
 
-    llm = AgentLLM(backend, AGENT, max_tokens=max_tokens)
+    llm = AgentLLM(backend, AGENT, workspace, max_tokens)
     while True:
         try:
             return await converse(llm, Message.system(system_prompt(AGENT)), transcript, None, on_reply=judge,

@@ -26,7 +26,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.agents.executor import StepRecord, WorldView, match_object
-from tapas_mcp.agents.prompts import system_prompt
+from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.turns import AgentLLM, ask
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import LLMBackend
@@ -411,9 +411,7 @@ class Validator:
         assert self.llm is not None
         det = "\n".join(f"- {c.goal} -> {c.world_atom}: " + ("holds" if c.holds else "DOES NOT HOLD")
                         + (" (negative goal)" if c.negative else "") for c in check.atoms if c.world_atom)
-        user = ((f"Task: {task}\n\n" if task else "")
-                + "Goal atoms checked against the world facts:\n" + (det or "(none mappable)") + "\n\n"
-                + "Goals that could not be checked automatically: " + (", ".join(check.unverified) or "none") + "\n\n"
-                + "Final world facts: " + " ".join(facts) + "\n\n"
-                + "Execution log:\n" + (_log_text(steps) or "(no steps)") + "\n\nReply with the JSON object only.")
+        user = render("validator.user", TASK=task, CHECKED=det or "(none mappable)",
+                      UNVERIFIED=", ".join(check.unverified) or "none", FACTS=" ".join(facts) or "(none)",
+                      LOG=_log_text(steps) or "(no steps)")
         return await ask(self.llm, system_prompt("validator"), user, parse_validator_reply)
