@@ -285,7 +285,7 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
             task = load_memory(rt, workspace).descriptions.get("goal") or _goal_text(rt, workspace, plan)
         if progress is not None:
             await progress(f"translator: {len(steps)} plan steps -> instructions")
-    outcome = await translate_steps(steps, actions=signatures, backend=backend, task=task,
+    outcome = await translate_steps(steps, actions=signatures, backend=backend, task=task, workspace=workspace,
                                     max_tokens=getattr(services.options, "max_tokens", None))
     warnings += outcome.warnings
     if outcome.source == "llm":
