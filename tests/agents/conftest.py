@@ -7,12 +7,14 @@ commits, questions), never model capability.
 from __future__ import annotations
 
 import dataclasses
+import shutil
 
 import pytest
 
 from tapas_mcp.config import load_settings
 from tapas_mcp.llm import ScriptedBackend
 from tapas_mcp.ops.runtime import LLMServices, Runtime
+from tapas_mcp.agents import prompts
 from tapas_mcp.agents.models import AgentOptions
 
 
@@ -44,6 +46,16 @@ def ok(score: float = 0.9, feedback: str = "ok") -> str:
 
 def py(code: str, text: str = "Here is the code.") -> str:
     return f"{text}\n```python\n{code}\n```\n"
+
+
+@pytest.fixture()
+def edit_prompt(tmp_path, monkeypatch):
+    """``edit_prompt(name, text)``: the agents read ``resources/prompts`` from a copy in which
+    ``<name>.md`` says ``text`` (to show that a message comes from its prompt file)."""
+    copy = tmp_path / "prompts"
+    shutil.copytree(prompts.PROMPT_DIR, copy)
+    monkeypatch.setattr(prompts, "PROMPT_DIR", copy)
+    return lambda name, text: (copy / f"{name}.md").write_text(text, encoding="utf-8")
 
 
 @pytest.fixture()

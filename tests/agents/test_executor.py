@@ -336,6 +336,22 @@ async def test_validator_feedback_and_earlier_steps_reach_the_prompt():
     await ex.execute_step(1, "noop", [], "Wait again.", TABLE_FACTS, feedback="green fell off blue: restack it")
     user = llm.requests[1].messages[1].content
     assert "green fell off blue: restack it" in user and "step 1 noop(): done" in user
+    first = llm.requests[0].messages[1].content  # no feedback, no earlier steps: their sections are left out
+    assert "Feedback" not in first and "Earlier steps" not in first and "deterministic mapper" not in first
+
+
+async def test_the_executors_messages_are_its_prompt_files(edit_prompt):
+    edit_prompt("executor.user", "Do {{NUMBER}}: {{TEXT}} as {{STEP}} in {{WORLD}}.\n\nBefore: {{EARLIER}}")
+    edit_prompt("executor.nudge", "Use a tool, please.")
+    llm = ScriptedBackend(["I think I should pick red.", tool_reply("step_done", summary="ok"),
+                           tool_reply("step_done", summary="ok")])
+    ex = ActionExecutor(view("tabletop"), FakeTabletop(), backend=llm)
+    await ex.execute_step(0, "frobnicate", ["red"], "Pick red.", TABLE_FACTS)
+    await ex.execute_step(1, "noop", [], "Wait.", TABLE_FACTS)
+    assert llm.requests[0].messages[1].content == "Do 1: Pick red. as frobnicate(red) in tabletop."
+    assert llm.requests[1].messages[-1].content == "Use a tool, please."
+    assert llm.requests[2].messages[1].content == ("Do 2: Wait. as noop() in tabletop.\n\n"
+                                                   "Before: - step 1 frobnicate(red): done")
 
 
 # ------------------------------------------------------------------------------ deterministic first, LLM when needed

@@ -227,6 +227,20 @@ async def test_llm_good_reply_is_used_with_template_omissions():
     assert "move(from: position, to: position, h: numb)" in user
 
 
+async def test_the_translators_messages_are_its_prompt_files_and_carry_the_workspace(edit_prompt):
+    edit_prompt("translator.user", "Task: {{TASK}}\n\n{{COUNT}} steps from {{FIRST}}:\n{{STEPS}}")
+    edit_prompt("translator.retry", "Try again:\n{{PROBLEMS}}")
+    backend = ScriptedBackend(["not json", _reply(GOOD)])
+    out = await translate_steps(STEPS, actions=TERMES_SIG, backend=backend, workspace="ws-7")
+    assert out.source == "llm" and backend.calls == 2
+    first, retry = backend.requests
+    assert first.messages[1].content == ("2 steps from 0:\n0. create-block(pos-0-0)  draft: Create a block at "
+                                         "position pos-0-0.\n1. move(pos-0-0, pos-0-1, n0)  omit: n0  draft: "
+                                         + template_instructions(STEPS, TERMES_SIG)[1].text)
+    assert retry.messages[-1].content.startswith("Try again:\n- the reply is not JSON")
+    assert first.metadata == retry.metadata == {"agent": "translator", "workspace": "ws-7"}
+
+
 async def test_llm_fenced_reply_and_bare_list_are_accepted():
     fenced = "Sure:\n```json\n" + _reply(GOOD) + "\n```"
     bare = json.dumps([{"index": i, "text": t} for i, t in enumerate(GOOD)])
@@ -364,7 +378,8 @@ async def test_ops_llm_when_configured_cached_per_plan_id(rt):
     res = await translate_ops.translate_plan(rt, ws, services=services)
     assert res.source == "llm" and [i.text for i in res.instructions] == texts
     assert res.usage.calls == 1 and "translator" in res.usage.agents
-    assert "Goal (PDDL): (:goal" in agents("translator").requests[0].messages[1].content
+    req = agents("translator").requests[0]
+    assert "Goal (PDDL): (:goal" in req.messages[1].content and req.metadata["workspace"] == ws
     # repeated call (e.g. execute_plan): the cache, no second LLM call
     again = await translate_ops.translate_plan(rt, ws, services=services)
     assert again.cached and again.source == "llm" and agents.calls("translator") == 1

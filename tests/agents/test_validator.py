@@ -109,7 +109,17 @@ async def test_llm_success_is_overruled_when_facts_deny_a_goal_atom():
     assert req.agent == "validator" and req.response_format == "json"
     text = req.messages[1].content
     assert "DOES NOT HOLD" in text and "put_block_onto(green_block, blue_block)" in text and "(on red green)" in text
-    assert "(has-colour red-block red)" in text
+    assert "(has-colour red-block red)" in text and "Task:" not in text  # no task: its section is left out
+
+
+async def test_the_validators_user_message_is_its_prompt_file(edit_prompt):
+    edit_prompt("validator.user", "Judge {{TASK}}.\n\nUnchecked: {{UNVERIFIED}}.")
+    llm = ScriptedBackend(['{"verdict": "retry"}'] * 2)
+    check = check_goal(TABLE, FALLEN, GOAL + [world_atom(UNSEEN)], normalise=world_atom)
+    for task in ("the tower", None):
+        await Validator(llm).review(check, FALLEN, log(), task=task)
+    unchecked = f"Unchecked: {', '.join(check.unverified)}."
+    assert [r.messages[1].content for r in llm.requests] == [f"Judge the tower.\n\n{unchecked}", unchecked]
 
 
 async def test_llm_verdicts_on_what_the_world_cannot_observe():
