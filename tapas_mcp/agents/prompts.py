@@ -4,7 +4,8 @@
 example from ``resources/examples``), ``{{EXAMPLE_DOMAIN}}`` / ``{{EXAMPLE_INITIAL_STATE}}`` /
 ``{{EXAMPLE_GOAL}}`` (the example files), ``{{ASK_POLICY}}`` (``ask_policy.<needed|always|never>.md``)
 and ``{{TAU}}`` (the critic's acceptance threshold);
-:func:`render` fills any template with the given values (e.g. the debugger's user message).
+:func:`render` fills any template with the given values (e.g. the user messages of the debugger,
+executor, validator and translator).
 """
 
 from __future__ import annotations
