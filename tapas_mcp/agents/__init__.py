@@ -20,7 +20,6 @@ are in :mod:`tapas_mcp.ops.llm_ops`.
 from tapas_mcp.agents.critic import Critic, parse_verdict
 from tapas_mcp.agents.generators import (
     GENERATORS,
-    TOOL_SPECS,
     DomainGenerator,
     Generator,
     GoalGenerator,
@@ -60,7 +59,7 @@ __all__ = [
     "ADAPTATION_REQUESTS", "AGENT_FOR_STAGE", "AdaptationRecord", "AgentFailure", "AgentMemory", "AgentOptions",
     "AgentSession", "Commit", "Conversation", "Critic", "CriticVerdict", "DomainGenerator", "GENERATORS",
     "Generator", "GoalGenerator", "InitialStateGenerator", "ModelWorkspace", "NeedsInput", "PendingInput",
-    "Question", "Stage", "StageOutcome", "TOOL_SPECS",
+    "Question", "Stage", "StageOutcome",
     "extract_code", "parse_verdict", "system_prompt",
     "ActionSignatures", "Instruction", "TranslationOutcome", "action_signatures", "template_instructions",
     "translate_steps",

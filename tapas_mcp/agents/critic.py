@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 from tapas_mcp.agents.models import CriticVerdict
 from tapas_mcp.agents.prompts import system_prompt
-from tapas_mcp.llm import Message
+from tapas_mcp.agents.turns import ask
 
 if TYPE_CHECKING:  # pragma: no cover
     from tapas_mcp.agents.session import AgentSession
@@ -56,6 +56,4 @@ class Critic:
             + f"The {stage} code to review:\n```python\n{code.strip()}\n```\n\n"
             "Reply with the JSON object only."
         )
-        resp = await s.llm(self.agent, [Message.system(system_prompt("critic", tau=s.options.tau)), Message.user(user)],
-                           json_reply=True)
-        return parse_verdict(resp.text)
+        return await ask(s.llm(self.agent), system_prompt("critic", tau=s.options.tau), user, parse_verdict)

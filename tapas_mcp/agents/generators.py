@@ -15,13 +15,14 @@ later call, with the answer as that tool call's result.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import re
 from collections.abc import Awaitable, Callable
 from typing import TYPE_CHECKING, Any
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ConfigDict
 
 from tapas_mcp.agents.critic import Critic
 from tapas_mcp.agents.models import (
@@ -37,11 +38,10 @@ from tapas_mcp.agents.models import (
     RejectRequest,
     Stage,
     StageOutcome,
-
 )
 from tapas_mcp.agents.prompts import system_prompt
-from tapas_mcp.agents.turns import tool_spec
-from tapas_mcp.llm import Message, ToolCall, ToolSpec
+from tapas_mcp.agents.turns import CONTINUE, Tool, Toolbox, ToolResult, converse
+from tapas_mcp.llm import LLMResponse, Message
 from tapas_mcp.results import CodeIssue, ModelBuild, ModelSummary
 
 log = logging.getLogger("tapas_mcp.agents")
@@ -55,19 +55,9 @@ __all__ = [
     "InitialStateGenerator",
     "GoalGenerator",
     "GENERATORS",
-    "TOOL_SPECS",
     "extract_code",
     "format_issues",
 ]
-
-# ------------------------------------------------------------------------------------ tools
-
-TOOL_SPECS: dict[str, ToolSpec] = {
-    **{name: tool_spec(name, model) for name, (model, _) in ADAPTATION_REQUESTS.items()},
-    "ask_user": tool_spec("ask_user", AskUser),
-    "reject_request": tool_spec("reject_request", RejectRequest),
-    "record_assumption": tool_spec("record_assumption", RecordAssumption),
-}
 
 # ------------------------------------------------------------------------------------ helpers
 
@@ -98,6 +88,10 @@ def format_issues(issues: list[CodeIssue], limit: int = 8) -> str:
 
 def _block(title: str, code: str | None) -> str:
     return f"{title}:\n```python\n{code.strip()}\n```\n" if code else ""
+
+
+class _AnyArgs(BaseModel):
+    model_config = ConfigDict(extra="allow")
 
 
 class _Rejected(Exception):
@@ -263,12 +257,6 @@ class Generator:
         return "\n".join(p for p in pieces if p)
 
     # -- the loop ------------------------------------------------------------------------
-    def _tools(self, adapting: bool) -> list[ToolSpec]:
-        names = list(self.tool_names) + (["reject_request"] if adapting else [])
-        if self.s.options.ask == "never":  # nobody to ask: the agent chooses and records an assumption
-            names = [n for n in names if n != "ask_user"]
-        return [TOOL_SPECS[n] for n in names]
-
     async def _run(self, first_message: Callable[[], Awaitable[tuple[str, list[str]]]], *, reason: str, task: str,
                    adapting: bool = False) -> tuple[StageOutcome, str | None]:
         """One generation (replayed when it completed before a suspension; continued when it was
@@ -284,8 +272,11 @@ class Generator:
             conv = Conversation(run=run, agent=self.agent, stage=self.stage.value, adapting=adapting, reason=reason,
                                 task=task, messages=[Message.user(user)], memory_verdicts=verdicts,
                                 memories=[v.summary for v in verdicts if v.applied])
+        system = Message.system(system_prompt(self.agent, tau=s.options.tau, ask=s.options.ask))
         try:
-            outcome, code = await self._converse(conv)
+            outcome, code = await converse(s.llm(self.agent), system, conv, self._toolbox(conv),
+                                           on_reply=functools.partial(self._reply, conv),
+                                           after_tools=functools.partial(self._budget, conv))
         except _Rejected as rej:
             s.journal[str(run)] = {"rejected": rej.reason}
             raise
@@ -303,135 +294,155 @@ class Generator:
         closed-world and lowest-value defaults)."""
         return []
 
-    async def _converse(self, conv: Conversation) -> tuple[StageOutcome, str | None]:
-        """LLM turns, tool calls, checks and critic rounds until the best valid answer is committed."""
-        s, opts = self.s, self.s.options
-        tools = self._tools(conv.adapting)
-        system = Message.system(system_prompt(self.agent, tau=opts.tau, ask=opts.ask))
-        status, note = "accepted", None
-
-        def outcome(status: str, **kw: Any) -> StageOutcome:
-            return StageOutcome(stage=self.stage.value, agent=self.agent, status=status, critic_scores=conv.scores,
-                                iterations=len(conv.scores), fix_rounds=conv.fix_rounds, **kw)
-
-        while True:
-            if conv.pending:
-                await self._answer(conv, tools)
-                continue
-            resp = await s.llm(self.agent, [system, *conv.messages], tools=tools)
-            conv.messages.append(resp.to_message())
-            if resp.tool_calls:
-                conv.turns += 1
-                conv.pending = list(resp.tool_calls)
-                continue
-            code = extract_code(resp.text)
-            if code is None:
-                build = ModelBuild(ok=False, stage=self.stage.value, issues=[CodeIssue(
-                    part=self.stage.value, kind="output", message="the reply contains no ```python code block")])
-            else:
-                build = await s.workspace.check(self.stage, code)
-                if build.ok:
-                    self._summaries[code] = build.summary
-            if not build.ok:
-                conv.fixes += 1
-                conv.fix_rounds += 1
-                await s.progress(f"{self.agent}: iteration {conv.iteration}, check failed "
-                                 f"({conv.fixes}/{opts.max_fix_attempts})")
-                if conv.fixes < opts.max_fix_attempts:
-                    conv.messages.append(Message.user(
-                        f"Your {self.stage.value} code failed the checks:\n{format_issues(build.issues)}\n"
-                        "Fix it and reply with the complete code in one ```python block."))
-                    continue
-                await s.progress(f"{self.agent}: no valid code after {opts.max_fix_attempts} fix rounds")
-                if conv.best is None:
-                    return outcome("invalid", version=s.version(self.stage), issues=build.issues[:10],
-                                   note=f"the {self.agent} did not produce code that passes the checks; "
-                                        "nothing was committed"), None
-                status = "accepted_below_threshold"
-                note = (f"the revision of iteration {conv.iteration} did not pass the checks: proceeding with the "
-                        f"best valid answer (critic σ={conv.best[0]:.2f} < τ={opts.tau:g})")
-                s.note(f"{self.agent}: {note}")
-                break
-            conv.fixes = 0
-            verdict = await self.critic.review(author=self.agent, stage=self.stage.value, task=conv.task, code=code,
-                                               context=self.context_text())
-            conv.scores.append(verdict.score)
-            if conv.best is None or verdict.score >= conv.best[0]:
-                conv.best = (verdict.score, code, verdict.feedback)
-            ok = verdict.score >= opts.tau
-            await s.progress(f"{self.agent}: iteration {conv.iteration}/{opts.max_iterations}, critic σ="
-                             f"{verdict.score:.2f} (τ={opts.tau:g}){' accepted' if ok else ''}")
-            if ok:
-                break
-            if conv.iteration == opts.max_iterations:
-                status = "accepted_below_threshold"
-                note = (f"iteration limit {opts.max_iterations} reached with critic σ={verdict.score:.2f} < "
-                        f"τ={opts.tau:g}: proceeding with the best valid answer (σ={conv.best[0]:.2f})")
-                s.note(f"{self.agent}: {note}")
-                break
-            conv.iteration += 1
-            conv.messages.append(Message.user(
-                f"A critic reviewed your code: score σ={verdict.score:.2f}, below the threshold τ={opts.tau:g}.\n"
-                f"Feedback: {verdict.feedback}\nRevise the {self.stage.value} part and reply with the complete code."))
-        _, code, feedback = conv.best
-        res = await s.workspace.commit(self.stage, code, author=self.agent, reason=conv.reason[:1900])
-        if not res.accepted:  # the model changed under us and the code no longer fits
-            return outcome("invalid", version=res.version, issues=res.issues[:10], note=res.note), None
-        s.memory.event(f"{self.agent} committed {self.stage.value} v{res.version}: {conv.reason[:120]}")
-        if res.broken_downstream:
-            s.note(f"after {self.stage.value} v{res.version} the existing {res.broken_downstream} no longer builds")
-        return outcome("unchanged" if res.unchanged else status, version=res.version, diff=res.diff,
-                       critic_feedback=feedback, note=note), code
-
-    async def _answer(self, conv: Conversation, tools: list[ToolSpec]) -> None:
-        """Answer the pending tool calls of the last turn, in order (a NeedsInput leaves the rest pending)."""
+    def _toolbox(self, conv: Conversation) -> Toolbox:
+        """The tools of this conversation: ``tool_names`` (+ ``reject_request`` when adapting); with
+        the ask policy ``never`` a call of ``ask_user`` (not offered) is answered with what to do instead."""
         opts = self.s.options
-        offered = [t.name for t in tools]
-        while conv.pending:
-            call = conv.pending[0]
-            text, is_error = await self._tool(call, offered=offered, allow_more=conv.turns <= opts.max_tool_turns,
-                                              conv=conv)
-            conv.messages.append(Message.tool_result(call.id, text, name=call.name, is_error=is_error))
-            conv.pending.pop(0)
+
+        def budgeted(handler: Callable[[Any], Awaitable[Any]]) -> Callable[[Any], Awaitable[Any]]:
+            async def run(args: Any) -> Any:
+                if conv.turns > opts.max_tool_turns:
+                    return ToolResult("tool budget spent: no more tool calls in this generation", is_error=True)
+                return await handler(args)
+            return run
+
+        def request(name: str) -> Callable[[Any], Awaitable[ToolResult]]:
+            async def run(args: Any) -> ToolResult:
+                rec, text = await self.s.request(name, self.agent, args.model_dump())
+                return ToolResult(text, is_error=rec.decision not in ("applied", "rejected"))
+            return run
+
+        async def reject(args: RejectRequest) -> ToolResult:
+            raise _Rejected(args.reason or "no reason given")
+
+        async def record(args: RecordAssumption) -> str:
+            conv.assumptions.append(Assumption(what=args.what, objects=args.objects, part=args.part or self.stage.value,
+                                               agent=self.agent))
+            return "recorded; the user will see it with the result"
+
+        async def unavailable(args: Any) -> ToolResult:
+            return ToolResult("ask_user is unavailable (ask policy `never`: nobody can answer). Choose the most "
+                              "plausible value, call record_assumption with it, and continue.", is_error=True)
+
+        tools = {name: Tool(name, model, budgeted(request(name))) for name, (model, _) in ADAPTATION_REQUESTS.items()}
+        tools.update(ask_user=Tool("ask_user", AskUser, budgeted(self._ask_user)),
+                     record_assumption=Tool("record_assumption", RecordAssumption, record),
+                     reject_request=Tool("reject_request", RejectRequest, reject))
+        names = [*self.tool_names, *(["reject_request"] if conv.adapting else [])]
+        if opts.ask == "never":  # nobody to ask: the agent chooses and records an assumption
+            names = [n for n in names if n != "ask_user"]
+            tools["ask_user"] = Tool("ask_user", _AnyArgs, unavailable, offered=False)
+            return Toolbox.of([*(tools[n] for n in names), tools["ask_user"]])
+        return Toolbox.of(tools[n] for n in names)
+
+    async def _budget(self, conv: Conversation) -> Any:
+        """After each answered tool turn: past the budget the agent is told to write the code; two
+        turns later it fails."""
+        opts = self.s.options
         if conv.turns > opts.max_tool_turns + 2:
             raise AgentFailure(f"the {self.agent} kept calling tools after its budget of "
                                f"{opts.max_tool_turns} turns", hint="simplify the description or pass code")
         if conv.turns > opts.max_tool_turns:
             conv.messages.append(Message.user("Tool budget spent: write the complete code now, without tools."))
+        return CONTINUE
 
-    async def _tool(self, call: ToolCall, *, offered: list[str], allow_more: bool,
-                    conv: Conversation) -> tuple[str, bool]:
-        """Execute one tool call of this agent's LLM; returns (result text, is_error)."""
-        name = call.name
-        args: dict[str, Any] = call.arguments or {}
-        if name == "reject_request" and name in offered:
-            raise _Rejected(str(args.get("reason") or "no reason given"))
-        if name == "ask_user" and self.s.options.ask == "never":
-            return ("ask_user is unavailable (ask policy `never`: nobody can answer). Choose the most plausible "
-                    "value, call record_assumption with it, and continue."), True
-        if name == "record_assumption" and name in offered:
-            try:
-                rec = RecordAssumption.model_validate(args)
-            except ValidationError:
-                return "record_assumption needs `what` (the assumed fact); optional `objects`, `part`", True
-            conv.assumptions.append(Assumption(what=rec.what, objects=rec.objects, part=rec.part or self.stage.value,
-                                               agent=self.agent))
-            return "recorded; the user will see it with the result", False
-        if name not in offered:
-            return f"unknown tool {name!r}; available: {', '.join(offered) or 'none'}", True
-        if not allow_more:
-            return "tool budget spent: no more tool calls in this generation", True
-        if name == "ask_user":
-            return await self._ask_user(args), False
-        try:
-            rec, text = await self.s.request(name, self.agent, args)
-        except ValidationError as exc:
-            fields = sorted({str(e["loc"][0]) for e in exc.errors() if e["loc"]})
-            return f"{name} needs the argument(s) {', '.join(fields)}", True
-        return text, rec.decision not in ("applied", "rejected")
+    def _outcome(self, conv: Conversation, status: str, **kw: Any) -> StageOutcome:
+        return StageOutcome(stage=self.stage.value, agent=self.agent, status=status, critic_scores=conv.scores,
+                            iterations=len(conv.scores), fix_rounds=conv.fix_rounds, **kw)
 
-    async def _ask_user(self, args: dict[str, Any]) -> str:
-        raise NotImplementedError  # only the Initial State Generator asks
+    async def _reply(self, conv: Conversation, resp: LLMResponse) -> Any:
+        """A reply without tool calls: its code is checked (issues fed back) and reviewed by the critic
+        (feedback fed back) until the best valid answer is committed: (outcome, code) or CONTINUE."""
+        s, opts = self.s, self.s.options
+        code = extract_code(resp.text)
+        if code is None:
+            build = ModelBuild(ok=False, stage=self.stage.value, issues=[CodeIssue(
+                part=self.stage.value, kind="output", message="the reply contains no ```python code block")])
+        else:
+            build = await s.workspace.check(self.stage, code)
+            if build.ok:
+                self._summaries[code] = build.summary
+        if not build.ok:
+            conv.fixes += 1
+            conv.fix_rounds += 1
+            await s.progress(f"{self.agent}: iteration {conv.iteration}, check failed "
+                             f"({conv.fixes}/{opts.max_fix_attempts})")
+            if conv.fixes < opts.max_fix_attempts:
+                conv.messages.append(Message.user(
+                    f"Your {self.stage.value} code failed the checks:\n{format_issues(build.issues)}\n"
+                    "Fix it and reply with the complete code in one ```python block."))
+                return CONTINUE
+            await s.progress(f"{self.agent}: no valid code after {opts.max_fix_attempts} fix rounds")
+            if conv.best is None:
+                return self._outcome(conv, "invalid", version=s.version(self.stage), issues=build.issues[:10],
+                                     note=f"the {self.agent} did not produce code that passes the checks; "
+                                          "nothing was committed"), None
+            return await self._commit(conv, f"the revision of iteration {conv.iteration} did not pass the checks: "
+                                            f"proceeding with the best valid answer (critic σ={conv.best[0]:.2f} "
+                                            f"< τ={opts.tau:g})")
+        conv.fixes = 0
+        verdict = await self.critic.review(author=self.agent, stage=self.stage.value, task=conv.task, code=code,
+                                           context=self.context_text())
+        conv.scores.append(verdict.score)
+        if conv.best is None or verdict.score >= conv.best[0]:
+            conv.best = (verdict.score, code, verdict.feedback)
+        ok = verdict.score >= opts.tau
+        await s.progress(f"{self.agent}: iteration {conv.iteration}/{opts.max_iterations}, critic σ="
+                         f"{verdict.score:.2f} (τ={opts.tau:g}){' accepted' if ok else ''}")
+        if ok:
+            return await self._commit(conv)
+        if conv.iteration == opts.max_iterations:
+            return await self._commit(conv, f"iteration limit {opts.max_iterations} reached with critic "
+                                            f"σ={verdict.score:.2f} < τ={opts.tau:g}: proceeding with the best valid "
+                                            f"answer (σ={conv.best[0]:.2f})")
+        conv.iteration += 1
+        conv.messages.append(Message.user(
+            f"A critic reviewed your code: score σ={verdict.score:.2f}, below the threshold τ={opts.tau:g}.\n"
+            f"Feedback: {verdict.feedback}\nRevise the {self.stage.value} part and reply with the complete code."))
+        return CONTINUE
+
+    async def _commit(self, conv: Conversation, below: str | None = None) -> tuple[StageOutcome, str | None]:
+        """Commit the best valid answer (``below``: why it is accepted below the threshold)."""
+        s = self.s
+        if below:
+            s.note(f"{self.agent}: {below}")
+        _, code, feedback = conv.best
+        res = await s.workspace.commit(self.stage, code, author=self.agent, reason=conv.reason[:1900])
+        if not res.accepted:  # the model changed under us and the code no longer fits
+            return self._outcome(conv, "invalid", version=res.version, issues=res.issues[:10], note=res.note), None
+        s.memory.event(f"{self.agent} committed {self.stage.value} v{res.version}: {conv.reason[:120]}")
+        if res.broken_downstream:
+            s.note(f"after {self.stage.value} v{res.version} the existing {res.broken_downstream} no longer builds")
+        status = "unchanged" if res.unchanged else ("accepted_below_threshold" if below else "accepted")
+        return self._outcome(conv, status, version=res.version, diff=res.diff, critic_feedback=feedback,
+                             note=below), code
+
+    async def _ask_user(self, args: AskUser) -> str:
+        """Facts the user already gave are answered from memory; the rest are elicited, or the
+        conversation is suspended (``NeedsInput``; this call stays pending)."""
+        mem = self.s.memory
+        questions: list[Question] = []
+        for i, q in enumerate(args.questions):
+            qid = re.sub(r"\W", "_", q.id or f"q{i + 1}")[:64] or f"q{i + 1}"
+            if qid[0].isdigit():
+                qid = "q_" + qid
+            questions.append(Question(id=qid, question=q.question or qid, type=q.type))
+        known = {q.id: mem.facts[q.id] for q in questions if q.id in mem.facts}
+        todo = [q for q in questions if q.id not in mem.facts]
+        answers: dict[str, Any] = dict(known)
+        if todo:
+            got = None
+            if self.s.elicit is not None:
+                await self.s.progress(f"{self.agent}: asking the user ({len(todo)} question(s))")
+                got = await self.s.elicit(args.why or "The planner needs a few facts to model the initial state.", todo)
+            if not got or any(q.id not in got for q in todo):
+                raise NeedsInput(self.agent, self.stage.value, todo, args.why)
+            for q in todo:
+                mem.facts[q.id] = got[q.id]
+                mem.questions[q.id] = q.question
+                answers[q.id] = got[q.id]
+            mem.event(f"the user answered {', '.join(q.id for q in todo)}")
+        return "The user answered:\n" + json.dumps(answers, indent=1)
 
 
 # ------------------------------------------------------------------------------------ agents
@@ -455,40 +466,6 @@ class InitialStateGenerator(Generator):
     def task_text(self, description: str | None) -> str:
         facts = self.s.memory.facts_text()
         return f"Write the initial state for: {description or '(see the current code)'}" + (f"\n{facts}" if facts else "")
-
-    async def _ask_user(self, args: dict[str, Any]) -> str:
-        mem = self.s.memory
-        raw = args.get("questions") or []
-        if isinstance(raw, dict):
-            raw = [raw]
-        questions: list[Question] = []
-        for i, q in enumerate(raw if isinstance(raw, list) else []):
-            if not isinstance(q, dict):
-                continue
-            qid = re.sub(r"\W", "_", str(q.get("id") or f"q{i + 1}"))[:64] or f"q{i + 1}"
-            if qid[0].isdigit():
-                qid = "q_" + qid
-            qtype = q.get("type") if q.get("type") in ("string", "number", "integer", "boolean") else "string"
-            questions.append(Question(id=qid, question=str(q.get("question") or qid), type=qtype))
-        if not questions:
-            return "ask_user needs a non-empty list `questions` of {id, question, type}"
-        known = {q.id: mem.facts[q.id] for q in questions if q.id in mem.facts}
-        todo = [q for q in questions if q.id not in mem.facts]
-        answers: dict[str, Any] = dict(known)
-        if todo:
-            why = str(args.get("why") or "")
-            got = None
-            if self.s.elicit is not None:
-                await self.s.progress(f"{self.agent}: asking the user ({len(todo)} question(s))")
-                got = await self.s.elicit(why or "The planner needs a few facts to model the initial state.", todo)
-            if not got or any(q.id not in got for q in todo):
-                raise NeedsInput(self.agent, self.stage.value, todo, why)
-            for q in todo:
-                mem.facts[q.id] = got[q.id]
-                mem.questions[q.id] = q.question
-                answers[q.id] = got[q.id]
-            mem.event(f"the user answered {', '.join(q.id for q in todo)}")
-        return "The user answered:\n" + json.dumps(answers, indent=1)
 
 
 class GoalGenerator(Generator):

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from tapas_mcp.agents.critic import parse_verdict
 from tapas_mcp.agents.prompts import system_prompt
 from tapas_mcp.agents.translator import Instruction
-from tapas_mcp.llm import Message
+from tapas_mcp.agents.turns import ask
 
 if TYPE_CHECKING:  # pragma: no cover
     from tapas_mcp.agents.session import AgentSession
@@ -95,9 +95,7 @@ class IntentChecker:
                 f"The final state after simulating the plan in the model:\n{state}\n\n"
                 f"The model's goal conditions:\n" + ("\n".join(f"- {g}" for g in goals) or "(none)") +
                 "\n\nReply with the JSON object only.")
-        resp = await s.llm(self.agent, [Message.system(system_prompt(self.agent, tau=s.options.tau)),
-                                        Message.user(user)], json_reply=True)
-        return parse_intent(resp.text)
+        return await ask(s.llm(self.agent), system_prompt(self.agent, tau=s.options.tau), user, parse_intent)
 
 
 def revision_instruction(verdict: IntentVerdict, rounds: int) -> str:

@@ -7,10 +7,10 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Literal, Protocol
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from tapas_mcp.agents.turns import Transcript
 from tapas_mcp.errors import ConfigError, TapasError
-from tapas_mcp.llm import Message, ToolCall
 from tapas_mcp.results import CodeIssue, ModelBuild
 from tapas_mcp.results import Stage as StageName
 
@@ -202,19 +202,33 @@ class ObjectsRequest(_M):
     object_description: str = Field(description="the objects and their facts", **_TEXT)
 
 
+_QTYPES = ("string", "number", "integer", "boolean")
+
+
 class _AskedQuestion(_M):
-    model_config = ConfigDict(extra="ignore")
+    model_config = ConfigDict(extra="ignore", coerce_numbers_to_str=True)
     id: str = Field(default="", description="answer key, a Python identifier")
     question: str = ""
     type: Literal["string", "number", "integer", "boolean"] = "string"
+
+    @field_validator("type", mode="before")
+    @classmethod
+    def _known_type(cls, v: Any) -> Any:  # an unknown type is asked as text
+        return v if v in _QTYPES else "string"
 
 
 class AskUser(_M):
     """Ask the user for facts the description does not give (never assume them)."""
 
-    model_config = ConfigDict(extra="ignore")
+    model_config = ConfigDict(extra="ignore", coerce_numbers_to_str=True)
     questions: list[_AskedQuestion] = Field(min_length=1)
     why: str = ""
+
+    @field_validator("questions", mode="before")
+    @classmethod
+    def _listed(cls, v: Any) -> Any:  # one question as an object; entries that are not objects dropped
+        v = [v] if isinstance(v, dict) else v
+        return [q for q in v if isinstance(q, dict)] if isinstance(v, list) else v
 
 
 class RecordAssumption(_M):
@@ -310,22 +324,21 @@ class StageOutcome(_M):
     assumptions: list[Assumption] = Field(default_factory=list, description="what this part assumes")
 
 
-class Conversation(_M):
-    """One generation in progress: the agent's messages (without the system prompt, which is
-    rebuilt) and its loop counters, so that it can be suspended and continued in a later call."""
+class Conversation(Transcript):
+    """One generation in progress: its transcript (messages without the system prompt, which is
+    rebuilt; the pending tool calls; the tool turns) and its loop counters, so that it can be
+    suspended and continued in a later call."""
 
+    model_config = ConfigDict(extra="forbid")
     run: int = Field(description="the generation's number within the step (replay order)")
     agent: str
     stage: StageName
     adapting: bool = False
     reason: str = ""
     task: str = ""
-    messages: list[Message] = Field(default_factory=list)
-    pending: list[ToolCall] = Field(default_factory=list, description="tool calls of the last turn not answered yet")
     iteration: int = 1
     fixes: int = 0
     fix_rounds: int = 0
-    turns: int = 0
     scores: list[float] = Field(default_factory=list)
     best: tuple[float, str, str] | None = Field(default=None, description="(σ, code, feedback) of the best valid answer")
     memories: list[str] = Field(default_factory=list, description="procedural memories given to the agent")

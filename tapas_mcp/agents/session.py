@@ -35,7 +35,8 @@ from tapas_mcp.agents.models import (
     Stage,
     StageOutcome,
 )
-from tapas_mcp.llm import LLMBackend, LLMRequest, LLMResponse, Message, ToolSpec
+from tapas_mcp.agents.turns import AgentLLM
+from tapas_mcp.llm import LLMBackend
 
 __all__ = ["AgentSession", "AgentMemory", "STATE_KEY", "MAX_EVENTS", "ProgressFn", "ElicitFn", "BackendFor"]
 
@@ -136,15 +137,9 @@ class AgentSession:
         self.notes.append(text)
         self.memory.event(text)
 
-    async def llm(self, agent: str, messages: list[Message], *, tools: list[ToolSpec] | None = None,
-                  json_reply: bool = False) -> LLMResponse:
-        """One LLM call on behalf of ``agent`` (accounted under that agent's name)."""
-        req = LLMRequest(
-            messages=messages, tools=list(tools or []), tool_choice="auto" if tools else None,
-            max_tokens=self.options.max_tokens, response_format="json" if json_reply else None,
-            metadata={"agent": agent, "workspace": self.workspace.id},
-        )
-        return await self.backend_for(agent).acomplete(req)
+    def llm(self, agent: str) -> AgentLLM:
+        """The LLM of ``agent`` in this session (its calls accounted under its name)."""
+        return AgentLLM(self.backend_for(agent), agent, self.workspace.id, self.options.max_tokens)
 
     def generator(self, stage: Stage | str):
         stage = Stage(stage)

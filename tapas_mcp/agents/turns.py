@@ -100,12 +100,15 @@ Handler = Callable[[Any], Awaitable["ToolResult | str"]]
 
 @dataclass(frozen=True)
 class Tool:
-    """An agent tool: ``name``, its argument model ``args`` and ``handler(parsed_args)``."""
+    """An agent tool: ``name``, its argument model ``args`` and ``handler(parsed_args)``; a tool
+    not ``offered`` is left out of the LLM's tools but still answers a call by its name (e.g. to
+    say why it is unavailable)."""
 
     name: str
     args: type[BaseModel]
     handler: Handler
     description: str | None = None
+    offered: bool = True
 
     @property
     def spec(self) -> ToolSpec:
@@ -132,17 +135,17 @@ class Toolbox:
 
     @property
     def specs(self) -> list[ToolSpec]:
-        return [t.spec for t in self.tools.values()]
+        return [t.spec for t in self.tools.values() if t.offered]
 
     @property
     def names(self) -> list[str]:
-        return list(self.tools)
+        return [t.name for t in self.tools.values() if t.offered]
 
     async def call(self, call: ToolCall) -> ToolResult:
         """Run ``call``: an unknown tool or invalid arguments are answered as tool errors."""
         tool = self.tools.get(call.name)
         if tool is None:
-            return ToolResult(f"unknown tool {call.name!r}; available: {', '.join(self.tools) or 'none'}",
+            return ToolResult(f"unknown tool {call.name!r}; available: {', '.join(self.names) or 'none'}",
                               is_error=True)
         try:
             args = tool.args.model_validate(call.arguments or {})
