@@ -10,7 +10,8 @@ the proposal (apply it as a new workspace version, re-run, loop up to a limit):
 * :func:`propose_fix` - retrieve passages, prompt the LLM (``resources/prompts/debugger.*.md``),
   and return a :class:`FixProposal` (the new code of one part, all parts with the fix applied, a
   unified diff, the passages used and the rationale); async and cancellable (the retrieval runs
-  in a worker thread, the LLM call is the backend's ``acomplete``).
+  in a worker thread, the LLM call goes through :func:`~tapas_mcp.agents.turns.converse` with the
+  ``propose_fix`` tool, whose schema is derived from :class:`ProposeFix`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,9 @@ import anyio
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.agents.prompts import render
+from tapas_mcp.agents.turns import AgentLLM, Tool, Toolbox, ToolResult, Transcript, converse
 from tapas_mcp.errors import InvalidInput
+from tapas_mcp.llm import Message
 from tapas_mcp.planning.analysis import relaxed_unreachable_goals
 from tapas_mcp.results import CodeIssue, CodePart, ErrorInfo, SolveResult, Stage, ValidationResult
 
@@ -38,7 +41,7 @@ __all__ = [
     "failure_query",
     "relaxed_unreachable_goals",
     "propose_fix",
-    "PROPOSE_FIX_TOOL",
+    "ProposeFix",
 ]
 
 log = logging.getLogger("tapas_mcp.agents.debugger")
@@ -115,20 +118,13 @@ class FixProposal(BaseModel):
     error: ErrorInfo | None = None
 
 
-PROPOSE_FIX_TOOL: dict[str, Any] = {
-    "name": "propose_fix",
-    "description": "Propose the corrected code of one part (the complete new code of that part).",
-    "parameters": {
-        "type": "object",
-        "properties": {
-            "stage": {"type": "string", "enum": list(STAGES), "description": "the part to replace"},
-            "code": {"type": "string", "description": "the complete corrected code of that part"},
-            "rationale": {"type": "string", "description": "cause and fix in one or two sentences"},
-            "passages_used": {"type": "array", "items": {"type": "string"}, "description": "ids of the passages the fix is based on"},
-        },
-        "required": ["stage", "code", "rationale"],
-    },
-}
+class ProposeFix(BaseModel):
+    """Propose the corrected code of one part (the complete new code of that part)."""
+
+    stage: Stage = Field(description="the part to replace")
+    code: str = Field(description="the complete corrected code of that part")
+    rationale: str = Field(description="cause and fix in one or two sentences")
+    passages_used: list[str] = Field(default_factory=list, description="ids of the passages the fix is based on")
 
 
 # -- failure text and query -----------------------------------------------------------------
@@ -207,11 +203,8 @@ def _numbered(code: str) -> str:
     return "\n".join(f"{i:4d} | {line}" for i, line in enumerate(code.splitlines(), 1))
 
 
-def _parse_reply(resp: Any) -> dict | None:
-    for call in getattr(resp, "tool_calls", None) or []:
-        if call.name == PROPOSE_FIX_TOOL["name"]:
-            return dict(call.arguments)
-    text = getattr(resp, "text", "") or ""
+def _json_in(text: str) -> dict | None:
+    """The fix of a reply given as JSON text instead of a tool call."""
     m = re.search(r"```json\s*(\{.*?\})\s*```", text, re.S) or re.search(r"(\{.*\})", text, re.S)
     if m:
         try:
@@ -241,12 +234,11 @@ async def propose_fix(
 ) -> FixProposal:
     """Ask the LLM for one concrete code correction, grounded in retrieved passages.
 
-    ``parts``: the current code parts. ``retriever``: anything with ``search(query, k)`` returning
+    ``parts``: the current code parts. ``llm``: an :class:`~tapas_mcp.agents.turns.AgentLLM` (or a
+    backend, then accounted as ``agent``). ``retriever``: anything with ``search(query, k)`` returning
     hits with ``id``, ``title``, ``text``, ``score`` (None: no retrieval). LLM errors and unusable
     replies come back as ``ok=False`` with ``error`` set, never as exceptions.
     """
-    from tapas_mcp.llm import LLMRequest, Message, ToolSpec
-
     by_stage: dict[str, CodePart] = {}
     for p in parts:
         p = p if isinstance(p, CodePart) else CodePart.model_validate(p)
@@ -259,24 +251,34 @@ async def propose_fix(
     passages_txt = "\n\n".join(f"[{h.id}] {h.text[:MAX_PASSAGE_CHARS]}" for h in hits) or "(none retrieved)"
     parts_txt = "\n\n".join(f"### part `{st}`\n```python\n{_numbered(by_stage[st].code)}\n```" for st in STAGES if st in by_stage)
     user = render("debugger.user", FAILURE=describe_failure(failure), PARTS=parts_txt, PASSAGES=passages_txt)
-    req = LLMRequest(
-        messages=[Message.system(render("debugger.system")), Message.user(user)],
-        tools=[ToolSpec(**PROPOSE_FIX_TOOL)],
-        tool_choice=PROPOSE_FIX_TOOL["name"],
-        metadata={"agent": agent},
-    )
     uses = [PassageUse(id=h.id, title=h.title, score=float(h.score), cited=False) for h in hits]
     base = FixProposal(ok=False, passages=uses, query=query, parts=list(by_stage.values()))
+    transcript = Transcript(messages=[Message.user(user)])
+
+    async def fix(args: ProposeFix) -> ToolResult:
+        return ToolResult("received", stop=True, value=(args.model_dump(), ""))
+
+    async def text_reply(resp: Any) -> tuple[dict | None, str]:
+        return _json_in(resp.text or ""), resp.text or ""
+
+    async def unusable_call() -> tuple[dict | None, str]:  # not a valid propose_fix: its raw arguments
+        call = next(m for m in reversed(transcript.messages) if m.tool_calls)
+        raw = next((c.arguments for c in call.tool_calls if c.name == "propose_fix"), None)
+        return (dict(raw) if raw is not None else _json_in(call.content)), call.content
+
+    if not isinstance(llm, AgentLLM):
+        llm = AgentLLM(llm, agent)
     try:
-        resp = await llm.acomplete(req)
+        data, reply = await converse(llm, Message.system(render("debugger.system")), transcript,
+                                     Toolbox.of([Tool("propose_fix", ProposeFix, fix)]), tool_choice="propose_fix",
+                                     on_reply=text_reply, after_tools=unusable_call)
     except Exception as exc:  # noqa: BLE001 - LLM failures are data
         info = exc.to_info() if hasattr(exc, "to_info") else ErrorInfo(code="llm_error", message=f"{type(exc).__name__}: {exc}")
         return base.model_copy(update={"error": info})
-    data = _parse_reply(resp)
     code = (data or {}).get("code")
     if not isinstance(code, str) or not code.strip():
         return base.model_copy(update={"error": ErrorInfo(code="debugger_no_fix", message="the LLM did not propose code",
-                                                          hint="retry, or fix the code by hand", details={"reply": (resp.text or "")[:500]})})
+                                                          hint="retry, or fix the code by hand", details={"reply": reply[:500]})})
     code = re.sub(r"^```(?:python)?\s*\n|\n```\s*$", "", code.strip()) + "\n"
     stage = data.get("stage") if data.get("stage") in STAGES else _default_stage(failure, by_stage)
     old = by_stage.get(stage)

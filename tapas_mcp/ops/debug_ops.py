@@ -58,6 +58,7 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
     ``failed``: the failed SolveResult of the current model, when the caller has just solved it
     (the first diagnosis then reuses it instead of solving again)."""
     from tapas_mcp.agents.debugger import describe_failure, propose_fix
+    from tapas_mcp.agents.turns import AgentLLM
 
     if not 1 <= max_rounds <= 10:
         raise InvalidInput(f"max_rounds must be in 1..10, got {max_rounds}")
@@ -80,7 +81,7 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
     if failure is None:
         return DebugResult(workspace=workspace, outcome="already_ok", solve=result,
                            elapsed_s=time.perf_counter() - started)
-    llm = services.backend("debugger")
+    llm = AgentLLM(services.backend("debugger"), "debugger", workspace)
     for _ in range(max_rounds):
         parts = list(current_parts(rt, workspace).values())
         prop = await propose_fix(parts, failure, llm, retriever)
