@@ -1,6 +1,8 @@
 """The TAPAS agents (paper §III): Domain, Initial State and Goal State Generators, the Critic,
 and tool-mediated adaptation between them.
 
+* :mod:`~tapas_mcp.agents.turns` - the one turn loop every agent runs on (``AgentLLM``, ``Tool``,
+  ``Toolbox``, ``Transcript``, ``converse``, ``ask``);
 * :mod:`~tapas_mcp.agents.generators` - the generators and their loop (LLM -> code ->
   deterministic checks with feedback -> critic σ ≥ τ -> commit via ``submit_stage``);
 * :mod:`~tapas_mcp.agents.critic` - rubric (correctness, coherence, completeness) -> σ, feedback;

@@ -178,3 +178,23 @@ async def test_cancelling_the_task_cancels_the_llm_call():
             await started.wait()
             tg.cancel_scope.cancel()
     assert not scope.cancelled_caught  # cancelled promptly, not by the 5 s guard
+
+
+async def test_a_tool_not_offered_answers_but_is_not_listed():
+    async def refuse(args: Done) -> ToolResult:
+        return ToolResult("not available here: do it yourself", is_error=True)
+
+    box = Toolbox.of([*_box([]).tools.values(), Tool("ask", Done, refuse, offered=False)])
+    assert box.names == ["add", "done"] and [s.name for s in box.specs] == ["add", "done"]
+    llm, backend = _llm([{"text": "", "tool_calls": [{"name": "ask", "arguments": {}},
+                                                     {"name": "nope", "arguments": {}}]}, "end"])
+    t = Transcript(messages=[Message.user("go")])
+
+    async def reply(resp):
+        return resp.text
+
+    assert await converse(llm, Message.system("s"), t, box, on_reply=reply) == "end"
+    refused, unknown = [m for m in t.messages if m.role == "tool"]
+    assert refused.is_error and refused.content == "not available here: do it yourself"
+    assert unknown.content == "unknown tool 'nope'; available: add, done"
+    assert [x.name for x in backend.requests[0].tools] == ["add", "done"]
