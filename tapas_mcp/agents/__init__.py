@@ -1,6 +1,8 @@
 """The TAPAS agents (paper §III): Domain, Initial State and Goal State Generators, the Critic,
 and tool-mediated adaptation between them.
 
+* :mod:`~tapas_mcp.agents.turns` - the one turn loop every agent runs on (``AgentLLM``, ``Tool``,
+  ``Toolbox``, ``Transcript``, ``converse``, ``ask``);
 * :mod:`~tapas_mcp.agents.generators` - the generators and their loop (LLM -> code ->
   deterministic checks with feedback -> critic σ ≥ τ -> commit via ``submit_stage``);
 * :mod:`~tapas_mcp.agents.critic` - rubric (correctness, coherence, completeness) -> σ, feedback;
@@ -20,7 +22,6 @@ are in :mod:`tapas_mcp.ops.llm_ops`.
 from tapas_mcp.agents.critic import Critic, parse_verdict
 from tapas_mcp.agents.generators import (
     GENERATORS,
-    TOOL_SPECS,
     DomainGenerator,
     Generator,
     GoalGenerator,
@@ -60,7 +61,7 @@ __all__ = [
     "ADAPTATION_REQUESTS", "AGENT_FOR_STAGE", "AdaptationRecord", "AgentFailure", "AgentMemory", "AgentOptions",
     "AgentSession", "Commit", "Conversation", "Critic", "CriticVerdict", "DomainGenerator", "GENERATORS",
     "Generator", "GoalGenerator", "InitialStateGenerator", "ModelWorkspace", "NeedsInput", "PendingInput",
-    "Question", "Stage", "StageOutcome", "TOOL_SPECS",
+    "Question", "Stage", "StageOutcome",
     "extract_code", "parse_verdict", "system_prompt",
     "ActionSignatures", "Instruction", "TranslationOutcome", "action_signatures", "template_instructions",
     "translate_steps",
