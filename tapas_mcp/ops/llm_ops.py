@@ -19,13 +19,14 @@ from __future__ import annotations
 import secrets
 import time
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import anyio
 from pydantic import Field, PrivateAttr, ValidationError
 
 from tapas_mcp.agents.generators import GENERATORS
-from tapas_mcp.agents.intent import IntentCheck, IntentChecker, IntentRound, revision_instruction
+from tapas_mcp.agents.intent import IntentCheck, IntentChecker, IntentRound, IntentVerdict, revision_instruction
 from tapas_mcp.agents.models import (
     ADAPTATION_REQUESTS,
     AdaptationRecord,
@@ -55,6 +56,8 @@ __all__ = [
     "generate_stage",
     "request_change",
     "plan_task",
+    "check_plan_intent",
+    "IntentRun",
     "load_memory",
     "ADAPTATION_TOOLS",
 ]
@@ -65,6 +68,8 @@ MAX_PLAN_STEPS = 300
 
 #: recall floor when the LLM judges the candidates (the store's threshold applies without a judge)
 RECALL_FLOOR = 0.15
+#: the step journal's entry of a plan-intent check whose goal revision is suspended (see _Call.check_intent)
+INTENT_KEY = "intent_check"
 _RESUME = Field(default=None)  # needs_input: names the suspended work (pass it back with `answers`)
 
 
@@ -270,6 +275,7 @@ class _Call:
         self.solved: Any = None
         self.failed: StageOutcome | None = None
         self.intent: IntentCheck | None = None
+        self.solve_timeout: float | None = None
 
     @property
     def memory(self) -> AgentMemory:
@@ -337,11 +343,12 @@ class _Call:
         for i, step in enumerate(steps):
             s.begin_step(pending if i == 0 else None)
             try:
-                if "solve" in step:
-                    from tapas_mcp.ops import planning_ops
-
-                    await s.progress("solver: computing and validating a plan")
-                    self.solved = await planning_ops.solve(self.rt, workspace=self.ws)
+                if "solve" in step or "check" in step:
+                    # "solve": solve, then check; "check": check the given plan (check_plan_intent). A step
+                    # resumed inside a goal revision continues the check (its state is in the journal)
+                    if INTENT_KEY not in s.journal and ("solve" in step or self.solved is None):
+                        await s.progress("solver: computing and validating a plan")
+                        self.solved = await self._solve()
                     if s.options.intent_check:
                         await self.check_intent()
                 elif "request" in step:
@@ -360,60 +367,81 @@ class _Call:
                 s.memory.event(f"{q.agent} asked the user: {', '.join(x.id for x in q.questions)}")
                 return
 
+    async def _solve(self) -> Any:
+        from tapas_mcp.ops import planning_ops
+
+        return await planning_ops.solve(self.rt, workspace=self.ws, timeout_s=self.solve_timeout)
+
     async def check_intent(self) -> None:
         """The plan against the user's text: simulate, check; a violation goes back to the Goal
         Generator and the task is solved again, bounded by the recursion limit (each revision
-        counts as one agent-to-agent request)."""
-        from tapas_mcp.ops import planning_ops
+        counts as one agent-to-agent request).
 
+        Before each revision the check's state (counts, history, the verdicts that caused the
+        revisions) is written to the step's journal: when the Goal Generator asks the user during a
+        revision, the resumed step replays the revisions (their generations are in the journal, the
+        suspended one continues its conversation) instead of solving and checking again."""
         s, opts = self.session, self.session.options
         checker = IntentChecker(s)
-        check = IntentCheck(verdict="not_run")
+        saved = s.journal.get(INTENT_KEY)
+        check = IntentCheck.model_validate(saved["check"]) if saved else IntentCheck(verdict="not_run")
+        verdicts = [IntentVerdict.model_validate(v) for v in saved["verdicts"]] if saved else []
+        replay = list(enumerate(verdicts, 1))
         self.intent = check
         while True:
-            res = self.solved.result
-            if res.status != "solved" or not (res.validation and res.validation.valid):
-                check.note = f"no valid plan to check (solve: {res.status})"
-                if check.rounds:
+            if replay:  # a revision made (or suspended) before the user's answers
+                rounds, verdict = replay.pop(0)
+            else:
+                res = self.solved.result
+                if res.status != "solved" or not (res.validation and res.validation.valid):
+                    check.note = f"no valid plan to check (solve: {res.status})"
+                    if check.rounds:
+                        check.verdict = "violated"
+                    return
+                latest = self.rt.store.latest_build(self.ws)
+                summary = latest.build.get("summary") if latest is not None else None
+                await s.progress(f"intent checker: simulating the plan ({len(res.plan)} steps) and checking it")
+                facts = await s.workspace.final_state(res.plan)
+                try:
+                    verdict = await checker.check(
+                        descriptions={st.value: self.memory.descriptions.get(st.value, "") for st in Stage},
+                        instructions=template_instructions(res.plan, action_signatures(summary)), final_state=facts,
+                        goals=list((summary or {}).get("goals") or []))
+                except LLMError as exc:  # the plan is valid and stored: report that it went unchecked
+                    check.verdict = "not_run"
+                    check.note = f"the intent checker failed ({exc.code}: {exc.message[:200]}); the plan was not checked"
+                    s.note(f"intent check: {check.note}")
+                    return
+                check.rounds += 1
+                rounds = check.rounds
+                check.history.append(IntentRound(goal_version=s.version(Stage.GOAL), plan_length=len(res.plan),
+                                                 score=verdict.score, violated=verdict.violated,
+                                                 feedback=verdict.feedback, final_state=facts[:200]))
+                check.violated = verdict.violated or ([] if verdict.ok(opts.tau) else [verdict.feedback or "score below τ"])
+                if verdict.ok(opts.tau):
+                    check.verdict = "revised" if check.revisions else "satisfied"
+                    return
+                if s.requests >= opts.recursion_limit:
                     check.verdict = "violated"
-                return
-            latest = self.rt.store.latest_build(self.ws)
-            summary = latest.build.get("summary") if latest is not None else None
-            await s.progress(f"intent checker: simulating the plan ({len(res.plan)} steps) and checking it")
-            facts = await s.workspace.final_state(res.plan)
-            try:
-                verdict = await checker.check(
-                    descriptions={st.value: self.memory.descriptions.get(st.value, "") for st in Stage},
-                    instructions=template_instructions(res.plan, action_signatures(summary)), final_state=facts,
-                    goals=list((summary or {}).get("goals") or []))
-            except LLMError as exc:  # the plan is valid and stored: report that it went unchecked
-                check.verdict = "not_run"
-                check.note = f"the intent checker failed ({exc.code}: {exc.message[:200]}); the plan was not checked"
-                s.note(f"intent check: {check.note}")
-                return
-            check.rounds += 1
-            check.history.append(IntentRound(goal_version=s.version(Stage.GOAL), plan_length=len(res.plan),
-                                             score=verdict.score, violated=verdict.violated,
-                                             feedback=verdict.feedback, final_state=facts[:200]))
-            check.violated = verdict.violated or ([] if verdict.ok(opts.tau) else [verdict.feedback or "score below τ"])
-            if verdict.ok(opts.tau):
-                check.verdict = "revised" if check.revisions else "satisfied"
-                return
-            if s.requests >= opts.recursion_limit:
-                check.verdict = "violated"
-                check.note = (f"recursion limit {opts.recursion_limit} reached after {check.revisions} goal "
-                              f"revision(s): the plan still violates {len(check.violated)} requirement(s)")
-                s.note(f"intent check: {check.note}")
-                return
+                    check.note = (f"recursion limit {opts.recursion_limit} reached after {check.revisions} goal "
+                                  f"revision(s): the plan still violates {len(check.violated)} requirement(s)")
+                    s.note(f"intent check: {check.note}")
+                    return
+                check.revisions += 1
+                verdicts.append(verdict)
+                s.journal[INTENT_KEY] = {"check": check.model_dump(mode="json"),
+                                         "verdicts": [v.model_dump(mode="json") for v in verdicts]}
+                await s.progress(f"intent checker: {len(check.violated)} violated requirement(s); revising the goal")
             s.requests += 1
-            check.revisions += 1
-            await s.progress(f"intent checker: {len(check.violated)} violated requirement(s); revising the goal")
-            out = await s.run_stage(Stage.GOAL, None, instruction=revision_instruction(verdict, check.rounds))
+            out = await s.run_stage(Stage.GOAL, None, instruction=revision_instruction(verdict, rounds))
             if out.status == "invalid":
                 check.verdict = "violated"
                 check.note = "the revised goal did not pass the checks; the last committed goal is kept"
+                if self.solved is None:  # resumed: the plan of the last committed goal
+                    self.solved = await self._solve()
                 return
-            self.solved = await planning_ops.solve(self.rt, workspace=self.ws)
+            if not replay:  # the plan of a replayed revision was checked before the suspension
+                self.solved = await self._solve()
 
     def finish(self, exc: BaseException | None = None) -> None:
         try:
@@ -635,3 +663,67 @@ def _plan_result(call: _Call, created: bool, started: float, status: str, *,
         plan_truncated=truncated, plan_id=solved.plan_id if solved else None, notes=s.notes, next_step=next_step,
         llm_usage=call.usage, resources=_resources(call.ws), elapsed_s=time.perf_counter() - started,
     )
+
+
+# ------------------------------------------------------------------------------------ the check alone
+
+
+@dataclass
+class IntentRun:
+    """:func:`check_plan_intent`'s outcome (a plain object for the benchmarks, not a published result).
+
+    ``status``: ``checked`` (see ``intent_check``), ``off`` (the agents' option ``intent_check`` is
+    off: nothing ran), ``needs_input`` (a goal revision asks the user: call again with ``answers``)."""
+
+    workspace: str
+    status: Literal["checked", "off", "needs_input"]
+    intent_check: IntentCheck | None
+    solved: Any  # ops.planning_ops.SolveOutcome: the plan after the check (the revised one when revised)
+    questions: list[Question] = field(default_factory=list)
+    stages: list[StageOutcome] = field(default_factory=list)
+    adaptations: list[AdaptationRecord] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    llm_usage: UsageSnapshot = field(default_factory=UsageSnapshot)
+
+
+async def check_plan_intent(rt: Runtime, workspace: str, *, solved: Any = None,
+                            answers: Mapping[str, Any] | None = None, services: LLMServices | None = None,
+                            progress: ProgressFn | None = None, elicit: ElicitFn | None = None,
+                            timeout_s: float | None = None) -> IntentRun:
+    """plan_task's plan-intent check on a plan solved elsewhere (``solved``: a
+    ``planning_ops.solve`` outcome of the workspace's current model), with the same loop: a
+    violation goes back to the Goal Generator, the task is solved again (``timeout_s`` per solve),
+    bounded by the recursion limit. When a revision must ask the user, the result is
+    ``needs_input``; the call with ``answers`` continues that revision (the check is not repeated).
+    The agents' memory is saved whatever happens."""
+    (services or rt.llm).require()
+    rt.store.get(workspace)
+    call = _Call(rt, workspace, progress=progress, elicit=elicit, services=services)
+    call.solve_timeout = timeout_s
+
+    def result(status: str, questions: list[Question] | None = None) -> IntentRun:
+        s = call.session
+        return IntentRun(workspace=workspace, status=status, intent_check=call.intent, solved=call.solved,
+                         questions=list(questions or []), stages=_trim(s.outcomes), adaptations=s.adaptations,
+                         notes=s.notes, llm_usage=call.usage)
+
+    async def body() -> IntentRun:
+        pending, still = call.resume(answers, None) if answers else (None, [])
+        if still:
+            return result("needs_input", still)
+        if pending is not None:
+            await call.run(pending.steps, pending.origin, pending)
+        elif not call.session.options.intent_check:
+            call.solved = solved
+            return result("off")
+        else:
+            if solved is None:
+                raise InvalidInput("check_plan_intent needs the solve outcome to check (or answers to pending "
+                                   "questions)")
+            call.solved = solved
+            await call.run([{"check": True}], "check_plan_intent")
+        if call.pending is not None:
+            return result("needs_input", call.pending.questions)
+        return result("checked")
+
+    return await _guarded(call, body)

@@ -141,3 +141,59 @@ async def test_the_final_state_is_the_simulators_and_an_inapplicable_step_stops_
     # the policies are data: `always` keeps the old never-assume rule, `never` has no ask_user
     assert "NEVER assume" in system_prompt("initial_state_generator", ask="always")
     assert "`ask_user` is unavailable" in system_prompt("initial_state_generator", ask="never")
+
+
+async def test_a_revision_that_asks_the_user_resumes_without_repeating_the_check(rt, attach):
+    """During the revision the Goal Generator requests an object and the Initial State Generator asks
+    the user: the answer continues that revision; the checker call that found the violation is not
+    made again (2 checker calls in all; re-running the solve step would make 3)."""
+    from tapas_mcp.llm import tool_reply
+
+    seen: list[str] = []
+    request = tool_reply("missing_objects", object_type="Container", object_description="the freezer beside the fridge")
+    ask = tool_reply("ask_user", questions=[{"id": "freezer_open", "question": "Is the freezer open at the start?",
+                                              "type": "string"}], why="the freezer's door is not described")
+    freezer = KITCHEN_INIT + 'freezer = Object("freezer", Container)\nproblem.add_object(freezer)\n'
+    agents = Agents(domain_generator=[py(KITCHEN_DOMAIN)], initial_state_generator=[py(KITCHEN_INIT), ask, py(freezer)],
+                    goal_generator=[py(GOAL_OPEN), request, py(GOAL_CLOSED)], critic=[ok()] * 8)
+    agents.backends["intent_checker"] = ScriptedBackend(fridge_checker(seen))
+    rt = attach(agents)
+    first = await llm_ops.plan_task(rt, *TASK)
+    assert first.status == "needs_input" and [q.id for q in first.questions] == ["freezer_open"], first.notes
+    assert agents.calls("intent_checker") == 1 and agents.calls("goal_generator") == 2
+    res = await llm_ops.plan_task(rt, None, None, None, workspace=first.workspace, answers={"freezer_open": "closed"})
+    assert res.status == "solved", res.notes
+    assert agents.calls("intent_checker") == 2 and agents.calls("goal_generator") == 3
+    assert agents.calls("initial_state_generator") == 3
+    ic = res.intent_check
+    assert (ic.verdict, ic.rounds, ic.revisions) == ("revised", 2, 1)
+    assert ic.history[0].violated == ["the fridge must be closed at the end"] and ic.history[1].goal_version == 2
+    assert "close_c" in [s.action for s in res.solve.plan] and res.solve.validation.valid
+    assert [(a.tool, a.requester, a.decision) for a in res.adaptations] == [
+        ("missing_objects", "goal_generator", "applied")]
+    # the continued conversation is the revision's: it still holds the checker's feedback
+    msgs = agents("goal_generator").requests[-1].messages
+    assert "the fridge must be closed at the end" in msgs[1].content and "freezer" in msgs[-1].content
+    assert rt.store.current_versions(first.workspace) == {"domain": 1, "initial_state": 2, "goal": 2}
+    assert llm_ops.load_memory(rt, first.workspace).pending is None
+
+
+async def test_check_plan_intent_checks_a_plan_solved_elsewhere_and_respects_the_option(rt, attach):
+    from tapas_mcp.ops import planning_ops
+
+    seen: list[str] = []
+    agents = _agents([GOAL_OPEN, GOAL_CLOSED], seen)
+    rt = attach(agents, intent_check=False)
+    ws = None
+    for st, text in zip(("domain", "initial_state", "goal"), TASK):
+        r = await llm_ops.generate_stage(rt, st, text, workspace=ws)
+        ws = r.workspace
+    solved = await planning_ops.solve(rt, workspace=ws)
+    off = await llm_ops.check_plan_intent(rt, ws, solved=solved)
+    assert off.status == "off" and off.intent_check is None and off.solved is solved
+    assert agents.calls("intent_checker") == 0 and off.llm_usage.calls == 0
+    on = await llm_ops.check_plan_intent(attach(agents), ws, solved=solved)
+    assert on.status == "checked" and on.intent_check.verdict == "revised" and on.intent_check.revisions == 1
+    assert "close_c" in [s.action for s in on.solved.result.plan] and on.solved.plan_id != solved.plan_id
+    assert [o.stage for o in on.stages] == ["goal"] and on.llm_usage.calls == 4  # check, goal + critic, check
+    assert agents.calls("intent_checker") == 2 and agents.remaining() == {}
