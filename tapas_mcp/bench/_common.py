@@ -12,7 +12,11 @@ Stable API (other benchmark modules import these; change only additively):
 * :class:`ScriptBook` — a JSON script of scripted-LLM replies keyed by task path and agent (for
   smoke tests: the mechanics, never a claim about a model);
 * :func:`parse_int_list` (``1-5,7``), :func:`parse_float_list`, :func:`open_runtime`,
-  :func:`usage_totals`, :func:`machine_info`, :class:`BenchError` (exit code 2 with a message).
+  :func:`usage_totals`, :func:`machine_info`, :class:`BenchError` (exit code 2 with a message);
+* what a record says about a formulation (issue 14): :func:`formulation_fields` (assumptions and
+  memories applied/declined of every generation), :func:`intent_fields` (the plan-intent check),
+  :func:`by_agent` and :func:`without_check` (LLM calls and tokens with and without the check),
+  :func:`formulation_counts` and :func:`median` for the reports.
 """
 
 from __future__ import annotations
@@ -43,7 +47,13 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_json",
     "atomic_write_text",
+    "by_agent",
     "expand_configs",
+    "formulation_counts",
+    "formulation_fields",
+    "intent_fields",
+    "median",
+    "without_check",
     "format_duration",
     "machine_info",
     "open_runtime",
@@ -507,3 +517,98 @@ def machine_info() -> dict[str, Any]:
         with contextlib.suppress(metadata.PackageNotFoundError):
             info[dist] = metadata.version(dist)
     return info
+
+
+# ------------------------------------------------------------------------------------ formulation facts (issue 14)
+
+INTENT_VERDICTS = ("satisfied", "revised", "violated", "not_run")
+#: the agent whose calls the "without the check" figures leave out
+INTENT_AGENT = "intent_checker"
+
+
+def formulation_fields(stages: list[Mapping[str, Any]]) -> dict[str, Any]:
+    """``assumptions`` (every generation's ``stages[].assumptions``, repeats dropped) and
+    ``memories`` (``stages[].memory_verdicts`` split into applied and declined, with the reason)."""
+    assumptions: list[dict[str, Any]] = []
+    seen: set[tuple] = set()
+    memories: dict[str, list[dict[str, Any]]] = {"applied": [], "declined": []}
+    for st in stages:
+        for a in st.get("assumptions") or []:
+            key = (a.get("part"), a.get("what"), tuple(a.get("objects") or []))
+            if key not in seen:
+                seen.add(key)
+                assumptions.append({k: a.get(k) for k in ("part", "what", "objects", "kind", "agent")})
+        for m in st.get("memory_verdicts") or []:
+            memories["applied" if m.get("applied") else "declined"].append(
+                {"summary": m.get("summary"), "score": m.get("score"), "reason": m.get("reason"),
+                 "stage": st.get("stage")})
+    return {"assumptions": assumptions[:50], "memories": {k: v[:20] for k, v in memories.items()}}
+
+
+def intent_fields(check: Any, why: str | None = None) -> dict[str, Any]:
+    """A record's ``intent_check``: verdict, rounds, revisions, the requirements still violated, the
+    note and each round's score; ``check`` None -> verdict ``not_run`` with ``why``."""
+    if check is None:
+        return {"verdict": "not_run", "rounds": 0, "revisions": 0, "violated": [], "note": why, "scores": []}
+    d = check.model_dump(mode="json") if hasattr(check, "model_dump") else dict(check)
+    return {"verdict": d.get("verdict"), "rounds": d.get("rounds", 0), "revisions": d.get("revisions", 0),
+            "violated": list(d.get("violated") or [])[:20], "note": d.get("note"),
+            "scores": [h.get("score") for h in d.get("history") or []],
+            "violated_by_round": [list(h.get("violated") or [])[:10] for h in d.get("history") or []]}
+
+
+def by_agent(usages: list[Mapping[str, Any] | None]) -> dict[str, dict[str, int]]:
+    """LLM calls and tokens per agent, summed over UsageSnapshot-shaped dicts."""
+    out: dict[str, dict[str, int]] = {}
+    for u in usages:
+        for agent, a in ((u or {}).get("agents") or {}).items():
+            d = out.setdefault(agent, {"calls": 0, "tokens": 0})
+            d["calls"] += int(a.get("calls") or 0)
+            d["tokens"] += int(a.get("input_tokens") or 0) + int(a.get("output_tokens") or 0)
+    return out
+
+
+def without_check(calls: int, tokens: int, agents: Mapping[str, Mapping[str, int]],
+                  check_cost: Mapping[str, int] | None = None) -> dict[str, Any]:
+    """LLM calls and tokens of a record without the plan-intent check: ``check_cost`` (everything
+    the check's own call made: the checker and the goal revisions it caused) when known, else the
+    ``intent_checker`` agent's calls only; ``excludes`` says which."""
+    if check_cost is not None:
+        return {"llm_calls": calls - int(check_cost.get("calls") or 0),
+                "tokens": tokens - int(check_cost.get("tokens") or 0),
+                "excludes": "intent_checker calls and the goal revisions they caused"}
+    mine = agents.get(INTENT_AGENT) or {}
+    return {"llm_calls": calls - int(mine.get("calls") or 0), "tokens": tokens - int(mine.get("tokens") or 0),
+            "excludes": "intent_checker calls only"}
+
+
+def median(values: list[float]) -> float | None:
+    vals = sorted(v for v in values if v is not None)
+    if not vals:
+        return None
+    mid = len(vals) // 2
+    return float(vals[mid]) if len(vals) % 2 else (vals[mid - 1] + vals[mid]) / 2.0
+
+
+def formulation_counts(records: list[Mapping[str, Any]]) -> dict[str, Any]:
+    """Per group of problem records: how many list assumptions, the intent verdicts, the memories
+    applied and declined, and the median LLM calls and tokens with and without the check."""
+    verdicts = dict.fromkeys(INTENT_VERDICTS, 0)
+    for r in records:
+        v = (r.get("intent_check") or {}).get("verdict") or "not_run"
+        verdicts[v if v in verdicts else "not_run"] += 1
+    no_check = [r.get("without_check") or {} for r in records]
+    excludes = sorted({w.get("excludes") for w in no_check if w.get("excludes")})
+    return {
+        "problems": len(records),
+        "with_assumptions": sum(1 for r in records if r.get("assumptions")),
+        "assumptions": sum(len(r.get("assumptions") or []) for r in records),
+        "intent": verdicts,
+        "memories_applied": sum(len((r.get("memories") or {}).get("applied") or []) for r in records),
+        "memories_declined": sum(len((r.get("memories") or {}).get("declined") or []) for r in records),
+        "median_llm_calls": median([r.get("llm_calls") or 0 for r in records]),
+        "median_tokens": median([r.get("tokens") or 0 for r in records]),
+        "median_llm_calls_without_check": median([w.get("llm_calls") for w in no_check if "llm_calls" in w]),
+        "median_tokens_without_check": median([w.get("tokens") for w in no_check if "tokens" in w]),
+        "without_check_excludes": "; ".join(excludes) or None,
+    }

@@ -12,11 +12,20 @@ Stage 2 (per configuration, domain, problem, repetition): a fresh workspace gets
 domain (or, with ``--gt-domain``, the ground-truth domain written as UP code), the agents
 formulate the initial state (from the whole ``pNN.nl``) and the goal (from its "Your goal is ..."
 part); when they ask the user, the simulated user (:class:`BenchUser`, ``--user``) answers and the
-stage resumes. The model is solved (``ops.planning_ops.solve``), the plan renamed into the
-ground-truth vocabulary (:mod:`tapas_mcp.bench.mapping`: by name, else by the generated problem's
+stage resumes. The model is solved (``ops.planning_ops.solve``) and, as in ``plan_task``, the
+plan-intent check runs (``ops.llm_ops.check_plan_intent``: a violated requirement of the text goes
+back to the Goal Generator and the task is solved again; off with ``TAPAS_AGENT_INTENT_CHECK=0``;
+a revision's questions are answered by the simulated user too). The plan after the check (the
+revised one when revised) is renamed into the ground-truth vocabulary (:mod:`tapas_mcp.bench.mapping`: by name, else by the generated problem's
 facts) and validated against the ground-truth domain and problem (tyreworld: against
 ``domain_validation.pddl``, as LLM+P gave VAL, and, recorded beside it, against the stricter
 ``domain.pddl``). Success = a valid plan there.
+
+Each problem record also carries ``assumptions`` (every generation's), ``memories`` (applied and
+declined, with the reason), ``intent_check`` (verdict, rounds, revisions, violated requirements,
+note; ``not_run`` with the reason when it did not run), ``llm_by_agent``, ``intent_check_cost``
+(the LLM calls and tokens of the check's own calls: the checker and the goal revisions it caused)
+and ``without_check`` (the record's calls and tokens minus that cost).
 
 Every record is a JSON file under ``--out/records/<config>/<domain>/`` written atomically when it
 is complete, so an interrupted run (Ctrl-C) resumes where it stopped; at the end the report
@@ -48,12 +57,16 @@ from tapas_mcp.bench._common import (
     RecordCache,
     ScriptBook,
     atomic_write_text,
+    by_agent,
     expand_configs,
+    formulation_fields,
+    intent_fields,
     open_runtime,
     parse_float_list,
     parse_int_list,
     parse_model_spec,
     usage_totals,
+    without_check,
 )
 
 __all__ = [
@@ -292,7 +305,9 @@ def ground_truth_script(data: Dataset, domains: list[str], problems: list[int] |
     def py(code: str) -> str:
         return f"Here is the code.\n```python\n{code}```\n"
 
-    script: dict[str, Any] = {"*": {"critic": '{"score": 1.0, "feedback": "scripted: accepted"}'}}
+    script: dict[str, Any] = {"*": {"critic": '{"score": 1.0, "feedback": "scripted: accepted"}',
+                                    "intent_checker": '{"score": 1.0, "violated": [], "feedback": "scripted: no '
+                                                      'requirement checked"}'}}
     for d in domains:
         numbers = problems or data.problems(d)
         first = data.problem_pddl(d, numbers[0])
@@ -409,16 +424,20 @@ def _critic_iterations(stages: list[dict]) -> int:
 
 
 class _Run:
-    """Accumulates what one record's LLM-mode calls did (usage, stages, adaptations)."""
+    """Accumulates what one record's LLM-mode calls did (usage, stages, adaptations); the usage of
+    the plan-intent check's calls also on its own (``check=True``)."""
 
     def __init__(self) -> None:
         self.usages: list[dict] = []
+        self.check_usages: list[dict] = []
         self.stages: list[dict] = []
         self.adaptations: list[dict] = []
         self.notes: list[str] = []
 
-    def add(self, result: Any) -> None:
+    def add(self, result: Any, *, check: bool = False) -> None:
         self.usages.append(result.llm_usage.model_dump(mode="json"))
+        if check:
+            self.check_usages.append(self.usages[-1])
         self.stages += [s.model_dump(mode="json", exclude={"diff"}) for s in result.stages]
         self.adaptations += [a.model_dump(mode="json", exclude={"diff"}) for a in result.adaptations]
         self.notes += list(result.notes)
@@ -430,17 +449,17 @@ class _Run:
 
     def fields(self) -> dict[str, Any]:
         usage = usage_totals(self.usages)
-        by_agent: dict[str, dict[str, int]] = {}
-        for u in self.usages:
-            for agent, a in (u.get("agents") or {}).items():
-                d = by_agent.setdefault(agent, {"calls": 0, "tokens": 0})
-                d["calls"] += int(a.get("calls") or 0)
-                d["tokens"] += int(a.get("input_tokens") or 0) + int(a.get("output_tokens") or 0)
+        agents = by_agent(self.usages)
+        check = usage_totals(self.check_usages)
+        check_cost = {"calls": check["calls"], "tokens": check["total_tokens"]}
         return {
             "llm_calls": usage["calls"],
             "tokens": usage["total_tokens"],
             "llm_usage": usage,
-            "llm_by_agent": by_agent,
+            "llm_by_agent": agents,
+            "intent_check_cost": check_cost,
+            "without_check": without_check(usage["calls"], usage["total_tokens"], agents, check_cost),
+            **formulation_fields(self.stages),
             "critic_iterations": _critic_iterations(self.stages),
             "fix_rounds": sum(int(s.get("fix_rounds") or 0) for s in self.stages),
             "upstream_requests": _adaptation_counts(self.adaptations),
@@ -498,8 +517,9 @@ class _Runner:
             s.close()
 
     def prepare(self) -> None:
-        extra = {"gt_domain": self.opts.gt_domain, "probe": self.opts.probe, "user": self.opts.user}
         for cfg in self.opts.configs:
+            extra = {"gt_domain": self.opts.gt_domain, "probe": self.opts.probe, "user": self.opts.user,
+                     "intent_check": self.services_for(cfg).options.intent_check}
             self.describe[cfg.name] = cfg.describe()
             self.fingerprints[cfg.name] = cfg.fingerprint(extra=extra)
             if not cfg.scripted:
@@ -608,24 +628,54 @@ class _Runner:
 
     async def _generate(self, stage: str, text: str, ws: str, services: Any, run: _Run, gt_problem: str,
                         dialogue: list[dict[str, Any]]) -> Any:
-        """One stage through the agents; questions to the user are answered by the simulated user
-        (``--user``) and the stage resumes with ``answers``, at most :data:`MAX_USER_ROUNDS` times."""
+        """One stage through the agents, the simulated user answering (:meth:`_answered`)."""
         from tapas_mcp.ops.llm_ops import generate_stage
 
-        res = await generate_stage(self.rt, stage, text, workspace=ws, services=services)
-        run.add(res)
+        return await self._answered(
+            stage, lambda: generate_stage(self.rt, stage, text, workspace=ws, services=services),
+            lambda answers: generate_stage(self.rt, stage, None, workspace=ws, answers=answers, services=services),
+            text=text, ws=ws, services=services, run=run, gt_problem=gt_problem, dialogue=dialogue)
+
+    async def _answered(self, what: str, first: Any, again: Any, *, text: str, ws: str, services: Any, run: _Run,
+                        gt_problem: str, dialogue: list[dict[str, Any]], check: bool = False) -> Any:
+        """``first()``; while it needs input, the simulated user (``--user``) answers and
+        ``again(answers)`` continues, at most :data:`MAX_USER_ROUNDS` times."""
+        res = await first()
+        run.add(res, check=check)
         rounds = 0
         while res.status == "needs_input" and self.opts.user != "none" and rounds < MAX_USER_ROUNDS:
             rounds += 1
             answers, info = await self.user.answer(res.questions, services=services, workspace=ws,
                                                    gt_problem=gt_problem, task_text=text)
-            dialogue.append({"stage": stage, "round": rounds, **info})
-            res = await generate_stage(self.rt, stage, None, workspace=ws, answers=answers, services=services)
-            run.add(res)
+            dialogue.append({"stage": what, "round": rounds, **info})
+            res = await again(answers)
+            run.add(res, check=check)
         if res.status == "needs_input":  # --user none, or still asking: the questions stay on record
-            dialogue.append({"stage": stage, "round": rounds + 1, "by": "unanswered", "answers": {},
+            dialogue.append({"stage": what, "round": rounds + 1, "by": "unanswered", "answers": {},
                              "questions": [{"id": q.id, "question": q.question, "type": q.type} for q in res.questions]})
         return res
+
+    async def _intent(self, ws: str, services: Any, solved: Any, run: _Run, domain: str, n: int,
+                      dialogue: list[dict[str, Any]]) -> tuple[Any, dict[str, Any]]:
+        """The plan-intent check (as in plan_task) on the solved plan: (the plan after the check,
+        the record's ``intent_check``). A revision that asks the user is answered like a stage."""
+        from tapas_mcp.ops.llm_ops import check_plan_intent
+
+        if not services.options.intent_check:
+            return solved, intent_fields(None, "turned off (TAPAS_AGENT_INTENT_CHECK=0)")
+        text = self.data.problem_nl(domain, n)
+        res = await self._answered(
+            "intent_check",
+            lambda: check_plan_intent(self.rt, ws, solved=solved, services=services, timeout_s=self.opts.timeout_s),
+            lambda answers: check_plan_intent(self.rt, ws, answers=answers, services=services,
+                                              timeout_s=self.opts.timeout_s),
+            text=text, ws=ws, services=services, run=run, gt_problem=self.data.problem_pddl(domain, n),
+            dialogue=dialogue, check=True)
+        info = intent_fields(res.intent_check)
+        if res.status == "needs_input":  # the revision stays suspended: the last committed goal's plan is judged
+            info.update(verdict="violated", note="a goal revision asked the user and got no answer; the plan of "
+                                                 "the last committed goal is judged")
+        return res.solved or solved, info
 
     # ---------------------------------------------------------------- stage 2
 
@@ -678,7 +728,10 @@ class _Runner:
         t0 = time.perf_counter()
         out: dict[str, Any] = {"category": "formulation_error", "reason": None, "planner_s": None, "planner": None,
                                "plan_length": None, "solve_status": None, "mapping": None, "validation": None,
-                               "mapping_candidates_tried": 0}
+                               "mapping_candidates_tried": 0,
+                               "intent_check": intent_fields(None, "no plan was found to check"
+                                                             if self.services_for(cfg).options.intent_check
+                                                             else "turned off (TAPAS_AGENT_INTENT_CHECK=0)")}
         if self.opts.gt_domain:
             code = self._gt_domain_code(domain)
         else:
@@ -719,6 +772,8 @@ class _Runner:
                         out["reason"] = f"{stage} {res.status}: " + "; ".join(i.message for i in res.issues[:3])
                         raise _Done
                 solved = await planning_ops.solve(self.rt, workspace=ws, timeout_s=self.opts.timeout_s)
+                solved, out["intent_check"] = await self._intent(ws, self.services_for(cfg), solved, run, domain, n,
+                                                                 dialogue)
                 r = solved.result
                 out.update(solve_status=r.status, planner=r.planner, planner_s=r.planner_time_s or r.total_time_s,
                            plan_length=r.length if r.status == "solved" else None)

@@ -7,7 +7,11 @@ reported) or a ``records.json`` file. The paper's reported percentages come from
 are shown beside ours for comparison; they are the paper's numbers, not ours.
 
 Our percentage per domain and configuration is the mean over repetitions of (problems solved /
-problems run) x 100, as in the paper. Duplicated problems (storage p12 = p01, tyreworld p02 = p09)
+problems run) x 100, as in the paper. Per configuration and domain the report also counts the
+problems whose formulation lists assumptions, the plan-intent check's verdicts
+(satisfied/revised/violated/not_run), the memories applied and declined, and the median LLM calls
+and tokens per problem with and without the check, against the target (<= 6 calls and <= 30k tokens
+per problem at the median, the check included; scripted runs are shown as mechanics only). Duplicated problems (storage p12 = p01, tyreworld p02 = p09)
 are counted, as the paper counts 20 problems, and the table says so.
 """
 
@@ -27,6 +31,7 @@ from tapas_mcp.bench._common import (
     atomic_write_json,
     atomic_write_text,
     format_duration,
+    formulation_counts,
     read_json,
 )
 
@@ -46,6 +51,9 @@ __all__ = [
 PROG = "tapas-mcp bench report"
 PAPER_TABLE = _data.resources("benchmarks", "paper_table1.json")
 _DOMAIN_ORDER = ("barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld")
+#: issue 14's cost target per LLM+P problem at the median (the plan-intent check included)
+TARGET_CALLS = 6
+TARGET_TOKENS = 30_000
 #: the papers, cited by title and arXiv id (never by a local path)
 TAPAS_PAPER = ('"Adaptive Domain Modeling with Language Models: A Multi-Agent Approach to Task Planning" '
                "(Babu, Schillinger, Asfour, 2025, arXiv:2506.19592)")
@@ -104,6 +112,7 @@ def summarize(records: list[dict]) -> dict[str, Any]:
     flags: dict[str, set[str]] = defaultdict(set)
     asked: dict[tuple[str, str], list[int]] = defaultdict(lambda: [0, 0])  # (config, domain) -> [asked, problems]
     failures: list[dict] = []
+    problems: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in records:
         c, d = r["config"], r["domain"]
         if c not in configs:
@@ -126,6 +135,7 @@ def summarize(records: list[dict]) -> dict[str, Any]:
             gen[(c, d)].append(bool(r.get("success")))
             continue
         solved[(c, d, int(r.get("repetition") or 1))].append(bool(r.get("success")))
+        problems[(c, d)].append(r)
         asked[(c, d)][0] += bool(r.get("asked_user"))
         asked[(c, d)][1] += 1
         if not r.get("success"):
@@ -148,7 +158,7 @@ def summarize(records: list[dict]) -> dict[str, Any]:
                            "solved": sum(sum(solved[(c, d, rep)]) for rep in reps)}
     return {"configs": configs, "domains": sorted(domains, key=_domain_key), "percent": pct, "generation": gen,
             "categories": cats, "costs": cost, "scripted": scripted, "flags": flags, "asked": asked,
-            "failures": failures}
+            "failures": failures, "formulation": {k: formulation_counts(v) for k, v in problems.items()}}
 
 
 def _fmt_pct(v: float | None) -> str:
@@ -226,6 +236,7 @@ def render_markdown(records: list[dict], paper: dict[str, Any] | None = None) ->
             a = s["asked"].get((c, d))
             cells.append("–" if not a else f"{a[0]}/{a[1]}")
         out.append(f"| {d.capitalize()} | " + " | ".join(cells) + " |")
+    out += _formulation_tables(s)
     out += ["", "## Failed problem records", ""]
     if not s["failures"]:
         out.append("None.")
@@ -250,6 +261,54 @@ def render_markdown(records: list[dict], paper: dict[str, Any] | None = None) ->
                    f"{format_duration(k['wall_s'])} | {k['planner_s']:.1f} s |")
     out.append("")
     return "\n".join(out)
+
+
+def _num(v: float | None) -> str:
+    return "–" if v is None else f"{v:.0f}" if abs(v - round(v)) < 0.05 else f"{v:.1f}"
+
+
+def _formulation_tables(s: dict[str, Any]) -> list[str]:
+    """Assumptions, the plan-intent check and memories; the median cost per problem vs the target."""
+    keys = [(c, d) for c in s["configs"] for d in s["domains"] if (c, d) in s["formulation"]]
+    out = ["", "## Assumptions, plan-intent check and memories (problem records)", "",
+           "| Configuration | Domain | problems | with assumptions | intent satisfied / revised / violated / not_run "
+           "| memories applied / declined |", "|---|---|---:|---:|:---:|:---:|"]
+    for c, d in keys:
+        f = s["formulation"][(c, d)]
+        v = f["intent"]
+        out.append(f"| {c} | {d.capitalize()} | {f['problems']} | {f['with_assumptions']} | {v['satisfied']} / "
+                   f"{v['revised']} / {v['violated']} / {v['not_run']} | {f['memories_applied']} / "
+                   f"{f['memories_declined']} |")
+    out += ["", "Revised: a requirement of the text was violated, the Goal Generator revised the goal and the "
+                "plan judged is the revised one; not_run: the check was off (`TAPAS_AGENT_INTENT_CHECK=0`), no plan "
+                "was found, or the checker failed (the records' `intent_check.note` says which).",
+            "", "## LLM cost per problem (median over problem records)", "",
+            f"| Configuration | Domain | problems | LLM calls | tokens | LLM calls without the check | tokens without "
+            f"the check | target (≤ {TARGET_CALLS} calls, ≤ {TARGET_TOKENS // 1000}k tokens, check included) |",
+            "|---|---|---:|---:|---:|---:|---:|:---:|"]
+    excludes: set[str] = set()
+    for c, d in keys:
+        f = s["formulation"][(c, d)]
+        if f["without_check_excludes"]:
+            excludes.update(f["without_check_excludes"].split("; "))
+        if s["scripted"].get(c):
+            target = "– (scripted: mechanics only)"
+        elif f["median_llm_calls"] is None:
+            target = "–"
+        else:
+            met = f["median_llm_calls"] <= TARGET_CALLS and (f["median_tokens"] or 0) <= TARGET_TOKENS
+            target = "met" if met else "not met"
+        out.append(f"| {c} | {d.capitalize()} | {f['problems']} | {_num(f['median_llm_calls'])} | "
+                   f"{_num(f['median_tokens'])} | {_num(f['median_llm_calls_without_check'])} | "
+                   f"{_num(f['median_tokens_without_check'])} | {target} |")
+    out.append("")
+    out.append("Without the check: the record's calls and tokens minus "
+               + (" / ".join(sorted(excludes)) if excludes else "the check's calls") + ".")
+    if any(s["scripted"].get(c) for c in s["configs"]):
+        out.append("Scripted configurations: the calls count the benchmark's mechanics and the tokens are the "
+                   "scripted backend's estimates; neither is a model's cost, and the target is judged on real-model "
+                   "runs only.")
+    return out
 
 
 def _failure_text(r: dict) -> str:

@@ -77,9 +77,15 @@ def test_smoke_run_records(smoke):
     for r in (p1, p2):
         assert r["category"] == "ok" and r["success"] and r["scripted"]
         assert r["validation"]["valid"] and r["validation"]["domain"] == "domain.pddl"
-        assert r["llm_calls"] == 4  # initial state + critic, goal + critic
+        assert r["llm_calls"] == 5  # initial state + critic, goal + critic, the plan-intent check
         assert {k: v["calls"] for k, v in r["llm_by_agent"].items()} == {
-            "initial_state_generator": 1, "goal_generator": 1, "critic": 2}
+            "initial_state_generator": 1, "goal_generator": 1, "critic": 2, "intent_checker": 1}
+        ic = r["intent_check"]
+        assert (ic["verdict"], ic["rounds"], ic["revisions"], ic["violated"]) == ("satisfied", 1, 0, [])
+        assert r["intent_check_cost"] == {"calls": 1, "tokens": r["llm_by_agent"]["intent_checker"]["tokens"]}
+        assert r["without_check"]["llm_calls"] == 4
+        assert r["without_check"]["tokens"] == r["tokens"] - r["intent_check_cost"]["tokens"]
+        assert r["memories"] == {"applied": [], "declined": []}  # the paper's protocol: no procedural memory
         assert r["tokens"] > 0 and r["critic_iterations"] == 2
         assert r["upstream_requests"] == {"applied": 0, "rejected": 0, "failed": 0, "refused_recursion_limit": 0}
         assert r["planner"] and r["wall_s"] > 0
@@ -232,7 +238,7 @@ def test_gt_domain_stage2(tmp_path, llmp_dir):
                      "--quiet", "--no-report"]) == 0
     rec = json.loads((out / "records" / "scripted" / "tyreworld" / "p01-r1.json").read_text())
     assert rec["category"] == "ok", rec["reason"]
-    assert rec["domain_source"] == "ground_truth" and rec["llm_calls"] == 4
+    assert rec["domain_source"] == "ground_truth" and rec["llm_calls"] == 5  # 4 + the intent check
     assert rec["validation"]["domain"] == "domain_validation.pddl"
     assert rec["validation"]["strict_domain_pddl_valid"] is True
     assert not (out / "records" / "scripted" / "tyreworld" / "domain-r1.json").exists()
@@ -408,11 +414,16 @@ def replays(tmp_path_factory, llmp_dir):
 
 @pytest.fixture(scope="module")
 def rover_replay(tmp_path_factory):
-    """A domain outside the seven, in the upstream flat layout (needs no LLM+P data)."""
+    """A domain outside the seven, in the upstream flat layout (needs no LLM+P data); run with the
+    plan-intent check (the default) and with TAPAS_AGENT_INTENT_CHECK=0."""
 
     tmp = tmp_path_factory.mktemp("replay-rover")
     shutil.copytree(REPLAY / "rovers-lite", tmp / "data" / "rovers-lite")
-    return _replay(tmp, "rovers_singleton", tmp / "data", "rovers-lite", "1-4")
+    on = _replay(tmp, "rovers_singleton", tmp / "data", "rovers-lite", "1-4")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("TAPAS_AGENT_INTENT_CHECK", "0")
+        off = _replay(tmp, "rovers_singleton", tmp / "data", "rovers-lite", "1-4", "--workers", "1")
+    return {"on": on, "off": off}
 
 
 def test_replay_unnamed_tyreworld_objects_map_by_structure(replays):
@@ -455,19 +466,53 @@ def test_replay_ask_first_then_code_with_each_user(replays):
 
 
 def test_replay_outside_domain_with_a_singleton_rover(rover_replay):
-    recs = rover_replay
-    for k in ("p01-r1", "p04-r1"):
-        r = recs[k]
-        assert r["category"] == "ok", r["reason"]
-        assert "rover1" in r["mapping"]["dropped"] and "'rover'" in r["mapping"]["dropped"]["rover1"]
-        assert all("rover1" not in step for step in r["mapped_plan"])
-    assert recs["p04-r1"]["duplicate_of"] == 1 and recs["p01-r1"]["duplicate_of"] is None
-    assert recs["p02-r1"]["goal_holds_initially"] and recs["p02-r1"]["plan_length"] == 0 and recs["p02-r1"]["success"]
-    bad = recs["p03-r1"]  # the model left "back at wp1" out of its goal: the ground truth says no
+    for recs in rover_replay.values():
+        for k in ("p01-r1", "p04-r1"):
+            r = recs[k]
+            assert r["category"] == "ok", r["reason"]
+            assert "rover1" in r["mapping"]["dropped"] and "'rover'" in r["mapping"]["dropped"]["rover1"]
+            assert all("rover1" not in step for step in r["mapped_plan"])
+        assert recs["p04-r1"]["duplicate_of"] == 1 and recs["p01-r1"]["duplicate_of"] is None
+        assert recs["p02-r1"]["goal_holds_initially"] and recs["p02-r1"]["plan_length"] == 0
+        assert recs["p02-r1"]["success"]
+    recs = rover_replay["off"]
+    bad = recs["p03-r1"]  # without the check, "back at wp1" stays out of the goal: the ground truth says no
     assert bad["category"] == "invalid_plan" and not bad["success"]
     assert bad["failure"]["unmet_goals"] == ["at(wp1)"]
     assert "| scripted | rovers-lite | p03 | 1 | invalid_plan | unmet goals: at(wp1) |" in recs["_table"]
     assert "| Rovers-lite | ✓ (1/1) | 75 (3/4) |" in recs["_table"]
+
+
+def test_replay_intent_check_revises_the_goal_and_the_revised_plan_is_judged(rover_replay):
+    r = rover_replay["on"]["p03-r1"]
+    assert r["category"] == "ok" and r["success"], r["reason"]  # the ground truth judges the revised plan
+    ic = r["intent_check"]
+    assert (ic["verdict"], ic["rounds"], ic["revisions"], ic["violated"]) == ("revised", 2, 1, [])
+    assert ic["violated_by_round"] == [["the rover should be back at wp1"], []] and ic["scores"] == [0.2, 1.0]
+    assert "navigate(wp2, wp1)" in r["mapped_plan"]  # the revised plan comes home
+    assert [s["stage"] for s in r["stages"]] == ["initial_state", "goal", "goal"]
+    # the check's own calls: the checker twice and the revision (goal + critic)
+    assert r["intent_check_cost"]["calls"] == 4 and r["llm_by_agent"]["intent_checker"]["calls"] == 2
+    assert r["without_check"]["llm_calls"] == r["llm_calls"] - 4 == 4
+    assert r["without_check"]["excludes"] == "intent_checker calls and the goal revisions they caused"
+    for k in ("p01-r1", "p02-r1", "p04-r1"):
+        assert rover_replay["on"][k]["intent_check"]["verdict"] == "satisfied"
+    table = rover_replay["on"]["_table"]
+    assert "| Rovers-lite | ✓ (1/1) | 100 (4/4) |" in table
+    assert "| scripted | Rovers-lite | 4 | 4 | 3 / 1 / 0 / 0 | 0 / 0 |" in table  # every init lists assumptions
+    assert "| scripted | Rovers-lite | 4 | 5 | " in table and "– (scripted: mechanics only) |" in table
+
+
+def test_replay_with_the_check_off_records_not_run(rover_replay):
+    recs = {k: r for k, r in rover_replay["off"].items() if k.startswith("p")}
+    assert len(recs) == 4
+    for r in recs.values():
+        ic = r["intent_check"]
+        assert ic["verdict"] == "not_run" and ic["note"] == "turned off (TAPAS_AGENT_INTENT_CHECK=0)"
+        assert "intent_checker" not in r["llm_by_agent"] and r["intent_check_cost"]["calls"] == 0
+        assert r["without_check"]["llm_calls"] == r["llm_calls"] == 4
+    assert "| scripted | Rovers-lite | 4 | 4 | 0 / 0 / 0 / 4 | 0 / 0 |" in rover_replay["off"]["_table"]
+    assert "| scripted | Rovers-lite | 4 | 4 | " in rover_replay["off"]["_table"]
 
 
 def test_oracle_user_answers_in_words_only_what_was_asked():
