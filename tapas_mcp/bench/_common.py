@@ -49,6 +49,7 @@ __all__ = [
     "atomic_write_text",
     "by_agent",
     "expand_configs",
+    "fmt_num",
     "formulation_counts",
     "formulation_fields",
     "intent_fields",
@@ -580,6 +581,11 @@ def without_check(calls: int, tokens: int, agents: Mapping[str, Mapping[str, int
     mine = agents.get(INTENT_AGENT) or {}
     return {"llm_calls": calls - int(mine.get("calls") or 0), "tokens": tokens - int(mine.get("tokens") or 0),
             "excludes": "intent_checker calls only"}
+
+
+def fmt_num(v: float | None) -> str:
+    """A figure for a table: ``–`` for none, whole numbers without decimals, else one decimal."""
+    return "–" if v is None else f"{v:.0f}" if abs(v - round(v)) < 0.05 else f"{v:.1f}"
 
 
 def median(values: list[float]) -> float | None:

@@ -11,7 +11,10 @@ Per problem the runner drives ``ops.llm_ops.plan_task`` (domain → initial stat
 answers the agents' questions (``--answer-mode answers``: the MCP path without elicitation,
 needs_input → a second call with ``answers``; ``elicit``: the elicitation callback inside the
 call), maps the plan's action and object names onto the ground-truth model and validates it there
-(UP's validator, numeric constraints included). It counts **assumed instead of asked**: a withheld
+(UP's validator, numeric constraints included); plan_task's plan-intent check runs inside (off with
+``TAPAS_AGENT_INTENT_CHECK=0``). Each record carries the formulation's ``assumptions``, the
+``memories`` applied and declined, ``intent_check`` (verdict, rounds, revisions, violated
+requirements, note), ``llm_by_agent`` and ``without_check``. It counts **assumed instead of asked**: a withheld
 fact that no question asked for although the agents committed an initial state anyway (and
 whether the assumed value happened to equal the withheld one).
 
@@ -314,6 +317,7 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
     ``record_timeout_s``: wall-clock budget for the whole problem (category ``timeout``)."""
     import anyio
 
+    from tapas_mcp.bench._common import by_agent, formulation_fields, intent_fields, without_check
     from tapas_mcp.ops import llm_ops, planning_ops
 
     gt = gt or GroundTruth.load(aset, p)
@@ -325,9 +329,13 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
     res = None
     ws = None
     adaptations: list[dict[str, str]] = []
+    stages: list[dict[str, Any]] = []
+    usages: list[dict[str, Any]] = []
 
     def _keep(r) -> None:
         adaptations.extend({"tool": a.tool, "requester": a.requester, "decision": a.decision} for a in r.adaptations)
+        stages.extend(o.model_dump(mode="json", exclude={"diff"}) for o in r.stages)
+        usages.append(r.llm_usage.model_dump(mode="json"))
 
     async def elicit(message: str, questions: list[Any]) -> dict[str, Any]:
         return user.answer(questions)
@@ -361,11 +369,22 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
         usage = (exc.details or {}).get("llm_usage") or {}
         calls += int(usage.get("calls") or 0)
         tokens += int(usage.get("total_tokens") or 0)
+        usages.append(usage)
         res = None
     except Exception as exc:  # noqa: BLE001 - one broken problem is a record, not the end of the run
         rec.update(category="error", reason=f"{type(exc).__name__}: {exc}"[:500])
         res = None
-    rec.update(workspace=ws, rounds=rounds, llm_calls=calls, tokens=tokens, adaptations=adaptations)
+    agents = by_agent(usages)
+    if res is not None and res.intent_check is not None:
+        intent = intent_fields(res.intent_check)
+        if res.status == "needs_input":
+            intent.update(verdict="violated", note="a goal revision still waits for the user's answers")
+    else:
+        intent = intent_fields(None, "turned off (TAPAS_AGENT_INTENT_CHECK=0)" if not services.options.intent_check
+                               else "no plan was found to check")
+    rec.update(workspace=ws, rounds=rounds, llm_calls=calls, tokens=tokens, adaptations=adaptations,
+               llm_by_agent=agents, without_check=without_check(calls, tokens, agents), intent_check=intent,
+               **formulation_fields(stages))
     if res is not None and "category" not in rec:
         rec["status"] = res.status
         if res.status == "solved" and res.solve is not None:
@@ -411,6 +430,8 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
 
 
 def summarise(records: list[dict[str, Any]], sets: list[AdaptSet]) -> list[dict[str, Any]]:
+    from tapas_mcp.bench._common import formulation_counts
+
     rows = []
     by_label: dict[str, list[dict]] = {}
     for r in records:
@@ -435,11 +456,14 @@ def summarise(records: list[dict[str, Any]], sets: list[AdaptSet]) -> list[dict[
                 "success_without_assuming": sum(1 for r in mine if r["success"] and not r["assumed"]),
                 "categories": cats, "llm_calls": sum(r["llm_calls"] for r in mine),
                 "tokens": sum(r["tokens"] for r in mine), "wall_s": round(sum(r["wall_s"] for r in mine), 1),
+                **formulation_counts(mine),
             })
     return rows
 
 
 def render_markdown(rows: list[dict[str, Any]], meta: Mapping[str, Any]) -> str:
+    from tapas_mcp.bench._common import fmt_num
+
     lines = ["# bench adapt: adaptability to novel goal constraints (paper Table III)", ""]
     if meta.get("scripted"):
         lines += ["**Scripted backend: these figures test the benchmark's mechanics, not a model.**", ""]
@@ -454,6 +478,25 @@ def render_markdown(rows: list[dict[str, Any]], meta: Mapping[str, Any]) -> str:
         lines.append(f"| {r['config']} | {r['domain']} | {r['constraint']} | {paper} | {r['success_pct']:.0f}% "
                      f"({r['success']}/{r['runs']}) | {r['runs']} | {r['asked_all']} | {r['assumed']} | "
                      f"{r['success_without_assuming']} | {fails} |")
+    lines += ["", "Formulations, the plan-intent check and cost per problem (medians over the runs):", "",
+              ("| Config | Domain | runs | with assumptions | intent satisfied / revised / violated / not_run | "
+               "memories applied / declined | LLM calls | tokens | LLM calls without the check | tokens without "
+               "the check |"),
+              "|---|---|---:|---:|:---:|:---:|---:|---:|---:|---:|"]
+    for r in rows:
+        v = r.get("intent") or {}
+        lines.append(f"| {r['config']} | {r['domain']} | {r['runs']} | {r.get('with_assumptions', 0)} | "
+                     f"{v.get('satisfied', 0)} / {v.get('revised', 0)} / {v.get('violated', 0)} / {v.get('not_run', 0)} "
+                     f"| {r.get('memories_applied', 0)} / {r.get('memories_declined', 0)} | "
+                     f"{fmt_num(r.get('median_llm_calls'))} | {fmt_num(r.get('median_tokens'))} | "
+                     f"{fmt_num(r.get('median_llm_calls_without_check'))} | {fmt_num(r.get('median_tokens_without_check'))} |")
+    lines += ["", ("Without the check: the calls and tokens minus the `intent_checker` agent's (plan_task runs the "
+                   "check inside its call, so the goal revisions it caused are not separated and stay counted). "
+                   "Not_run: the check was off (`TAPAS_AGENT_INTENT_CHECK=0`), no plan was found, or the checker "
+                   "failed (the records' `intent_check.note` says which).")]
+    if meta.get("scripted"):
+        lines.append("Scripted: the calls count the mechanics; the tokens are the scripted backend's estimates, "
+                     "not a model's cost.")
     lines += ["", f"Paper figures: {PAPER_SOURCE}.", "",
               ("Success: the plan, mapped onto the ground-truth model (action and object names normalised, "
               "arguments fitted by type), is valid there, numeric constraints included (UP "

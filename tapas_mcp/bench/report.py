@@ -30,6 +30,7 @@ from tapas_mcp.bench._common import (
     atomic_write_bytes,
     atomic_write_json,
     atomic_write_text,
+    fmt_num,
     format_duration,
     formulation_counts,
     read_json,
@@ -161,10 +162,6 @@ def summarize(records: list[dict]) -> dict[str, Any]:
             "failures": failures, "formulation": {k: formulation_counts(v) for k, v in problems.items()}}
 
 
-def _fmt_pct(v: float | None) -> str:
-    return "–" if v is None else f"{v:.0f}" if abs(v - round(v)) < 0.05 else f"{v:.1f}"
-
-
 def render_markdown(records: list[dict], paper: dict[str, Any] | None = None) -> str:
     s = summarize(records)
     configs, domains = s["configs"], s["domains"]
@@ -188,18 +185,18 @@ def render_markdown(records: list[dict], paper: dict[str, Any] | None = None) ->
             cells.append("–" if not g else f"{'✓' if all(g) else '✗' if not any(g) else '½'} ({sum(g)}/{len(g)})")
         for c in configs:
             e = s["percent"].get((c, d))
-            cells.append("–" if e is None else f"{_fmt_pct(e['percent'])} ({e['solved']}/{e['problems'] * e['repetitions']})")
+            cells.append("–" if e is None else f"{fmt_num(e['percent'])} ({e['solved']}/{e['problems'] * e['repetitions']})")
             if e is not None:
                 sums[c].append(e["percent"])
         for p in paper_cols:
             v = (rows.get(d) or {}).get("values", {}).get(p)
-            cells.append("–" if v is None else _fmt_pct(float(v)))
+            cells.append("–" if v is None else fmt_num(float(v)))
             if v is not None:
                 sums["paper:" + p].append(float(v))
         out.append("| " + " | ".join(cells) + " |")
     mean = ["**Mean**"] + ["" for c in configs if any(k[0] == c for k in s["generation"])]
-    mean += [_fmt_pct(sum(sums[c]) / len(sums[c])) if sums[c] else "–" for c in configs]
-    mean += [_fmt_pct(sum(sums["paper:" + p]) / len(sums["paper:" + p])) if sums["paper:" + p] else "–"
+    mean += [fmt_num(sum(sums[c]) / len(sums[c])) if sums[c] else "–" for c in configs]
+    mean += [fmt_num(sum(sums["paper:" + p]) / len(sums["paper:" + p])) if sums["paper:" + p] else "–"
              for p in paper_cols]
     out.append("| " + " | ".join(mean) + " |")
     out.append("")
@@ -263,10 +260,6 @@ def render_markdown(records: list[dict], paper: dict[str, Any] | None = None) ->
     return "\n".join(out)
 
 
-def _num(v: float | None) -> str:
-    return "–" if v is None else f"{v:.0f}" if abs(v - round(v)) < 0.05 else f"{v:.1f}"
-
-
 def _formulation_tables(s: dict[str, Any]) -> list[str]:
     """Assumptions, the plan-intent check and memories; the median cost per problem vs the target."""
     keys = [(c, d) for c in s["configs"] for d in s["domains"] if (c, d) in s["formulation"]]
@@ -298,9 +291,9 @@ def _formulation_tables(s: dict[str, Any]) -> list[str]:
         else:
             met = f["median_llm_calls"] <= TARGET_CALLS and (f["median_tokens"] or 0) <= TARGET_TOKENS
             target = "met" if met else "not met"
-        out.append(f"| {c} | {d.capitalize()} | {f['problems']} | {_num(f['median_llm_calls'])} | "
-                   f"{_num(f['median_tokens'])} | {_num(f['median_llm_calls_without_check'])} | "
-                   f"{_num(f['median_tokens_without_check'])} | {target} |")
+        out.append(f"| {c} | {d.capitalize()} | {f['problems']} | {fmt_num(f['median_llm_calls'])} | "
+                   f"{fmt_num(f['median_tokens'])} | {fmt_num(f['median_llm_calls_without_check'])} | "
+                   f"{fmt_num(f['median_tokens_without_check'])} | {target} |")
     out.append("")
     out.append("Without the check: the record's calls and tokens minus "
                + (" / ".join(sorted(excludes)) if excludes else "the check's calls") + ".")

@@ -230,6 +230,8 @@ async def test_scripted_agent_that_assumes_is_counted(rt):
     assert rec["success"] is chk.valid and rec["category"] == chk.category
     if not chk.valid:  # what ENHSP returns here: a 3-move plan, 0 units left < 20
         assert "battery" in rec["reason"]
+    # this script has no intent-checker reply: the check fails, the record says so and goes on
+    assert rec["intent_check"]["verdict"] == "not_run" and "the intent checker failed" in rec["intent_check"]["note"]
 
 
 def test_cli_scripted_run_asks_gets_answers_and_reports(tmp_path, capsys):
@@ -246,7 +248,18 @@ def test_cli_scripted_run_asks_gets_answers_and_reports(tmp_path, capsys):
     assert r["facts_asked"] == {"battery_robot1": True} and r["assumed"] is False
     assert r["success"] is True and r["category"] == "valid", r
     assert any(a["decision"] == "applied" and a["tool"] == "missing_or_incorrect_fluent" for a in r["adaptations"])
+    # issue 14: the formulation's assumptions, plan_task's intent check and the memories are on record
+    ic = r["intent_check"]
+    assert (ic["verdict"], ic["rounds"], ic["revisions"], ic["violated"]) == ("satisfied", 1, 0, []), ic
+    assert r["llm_by_agent"]["intent_checker"]["calls"] == 1
+    assert r["without_check"] == {"llm_calls": r["llm_calls"] - 1,
+                                  "tokens": r["tokens"] - r["llm_by_agent"]["intent_checker"]["tokens"],
+                                  "excludes": "intent_checker calls only"}
+    assert r["assumptions"] and {a["part"] for a in r["assumptions"]} <= {"domain", "initial_state", "goal"}
+    assert any(a["kind"] == "closed_world" and a["part"] == "initial_state" for a in r["assumptions"])
+    assert r["memories"] == {"applied": [], "declined": []}
     md = (out / "report.md").read_text()
+    assert "| scripted | Grippers | 1 | 1 | 1 / 0 / 0 / 0 | 0 / 0 |" in md, md
     assert "Scripted backend" in md and "| 100% |" in md and "arXiv:2506.19592" in md and "shared/" not in md
     table = [ln for ln in md.splitlines() if ln.startswith("|")]
     assert len(table) >= 3 and len({ln.count("|") for ln in table}) == 1  # header, rule and rows agree
@@ -328,3 +341,43 @@ async def test_record_timeout_and_llm_errors_become_records(rt):
     book = ScriptBook({"*": {"domain_generator": {"raise": "llm_unavailable", "message": "provider down"}}})
     rec = await adapt.run_problem(rt, adapt._scripted_services(book, {}), s, s.problems[0], workspace=ws.id)
     assert rec["category"] == "llm_error" and "provider down" in rec["reason"]
+
+
+@pytest.mark.anyio
+async def test_records_carry_memories_applied_and_declined_and_the_check_off_says_not_run(tmp_path):
+    """A fresh home with two memories: the scripted judge applies the battery one and declines the
+    other with a reason; the record lists both and the report counts them. The check is off here."""
+    import dataclasses
+
+    from tapas_mcp.agents.models import AgentOptions
+    from tapas_mcp.bench._common import ScriptBook
+    from tapas_mcp.memory import MemoryStore
+
+    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path / "home"), sandbox_workers=1))
+    try:
+        store = MemoryStore(runtime.settings)
+        keep = store.store("When a robot runs on a battery, keep at least 20 units of charge when the task ends.")
+        skip = store.store("When a robot carries balls between rooms, count the balls in each room at the end.")
+        decisions = {"decisions": [{"id": keep, "accept": True, "reason": "the task has a battery"},
+                                   {"id": skip, "accept": False, "reason": "no counting is asked for"}]}
+        script = {"grippers_battery": {"p01": _script(asks=False)}, "*": {"memory_judge": json.dumps(decisions)}}
+        s = BY_NAME["grippers_battery"]
+        ws, _ = runtime.store.ensure(None)
+        svc = adapt._scripted_services(ScriptBook(script), {ws.id: ("grippers_battery", "p01")})
+        svc.options = dataclasses.replace(svc.options, intent_check=False)
+        rec = await adapt.run_problem(runtime, svc, s, s.problems[0], workspace=ws.id)
+    finally:
+        runtime.close()
+    assert rec["status"] == "solved", rec
+    assert rec["intent_check"] == {"verdict": "not_run", "rounds": 0, "revisions": 0, "violated": [],
+                                   "note": "turned off (TAPAS_AGENT_INTENT_CHECK=0)", "scores": []}
+    assert "intent_checker" not in rec["llm_by_agent"] and rec["without_check"]["llm_calls"] == rec["llm_calls"]
+    applied, declined = rec["memories"]["applied"], rec["memories"]["declined"]
+    assert applied and {m["reason"] for m in applied} == {"the task has a battery"}
+    assert declined and {m["reason"] for m in declined} == {"no counting is asked for"}
+    assert all("battery" in m["summary"] for m in applied) and all("count" in m["summary"] for m in declined)
+    row = adapt.summarise([dict(rec, config="scripted")], [s])[0]
+    assert row["intent"] == {"satisfied": 0, "revised": 0, "violated": 0, "not_run": 1}
+    assert (row["memories_applied"], row["memories_declined"]) == (len(applied), len(declined))
+    md = adapt.render_markdown([row], {"scripted": True})
+    assert f"| 0 / 0 / 0 / 1 | {len(applied)} / {len(declined)} |" in md

@@ -541,3 +541,34 @@ def test_oracle_user_answers_in_words_only_what_was_asked():
     assert "robot-has robot1 white" in req.messages[1].content and "never write pddl" in req.messages[0].content.lower()
     with pytest.raises(BenchError):
         BenchUser("psychic")
+
+
+def test_replay_a_revision_that_asks_is_answered_by_the_simulated_user(tmp_path):
+    """rovers p03 again; during the goal revision the Goal Generator requests an object and the Initial
+    State Generator asks the user: the simulated user answers, the revision continues (the checker is
+    not called again for the old plan), and the revised plan is judged."""
+    from tapas_mcp.llm import tool_reply
+
+    shutil.copytree(REPLAY / "rovers-lite", tmp_path / "data" / "rovers-lite")
+    script = json.loads((REPLAY / "rovers_singleton.json").read_text())
+    p03 = script["rovers-lite"]["p03"]
+    init = p03["initial_state_generator"]
+    ask = tool_reply("ask_user", questions=[{"id": "rock2_where", "question": "Where is the second rock?",
+                                              "type": "string"}], why="a second sample was requested")
+    request = tool_reply("missing_objects", object_type="Sample", object_description="a second rock sample")
+    p03["initial_state_generator"] = [init, ask, init]
+    p03["goal_generator"] = [p03["goal_generator"][0], request, p03["goal_generator"][1]]
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(script))
+    out = tmp_path / "out"
+    assert cli_main(["bench", "llmp", "--data", str(tmp_path / "data"), "--domains", "rovers-lite", "--problems", "3",
+                     "--repetitions", "1", "--probe", "none", "--scripted", str(path), "--out", str(out),
+                     "--quiet"]) == 0
+    r = json.loads((out / "records" / "scripted" / "rovers-lite" / "p03-r1.json").read_text())
+    assert r["category"] == "ok", r["reason"]
+    assert (r["intent_check"]["verdict"], r["intent_check"]["rounds"], r["intent_check"]["revisions"]) == (
+        "revised", 2, 1)
+    (turn,) = r["user_dialogue"]
+    assert turn["stage"] == "intent_check" and turn["by"] == "defaults" and turn["questions"][0]["id"] == "rock2_where"
+    assert r["llm_by_agent"]["intent_checker"]["calls"] == 2 and r["llm_by_agent"]["goal_generator"]["calls"] == 3
+    assert [a["tool"] for a in r["adaptations"]] == ["missing_objects"]
