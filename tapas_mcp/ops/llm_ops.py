@@ -378,70 +378,82 @@ class _Call:
         counts as one agent-to-agent request).
 
         Before each revision the check's state (counts, history, the verdicts that caused the
-        revisions) is written to the step's journal: when the Goal Generator asks the user during a
-        revision, the resumed step replays the revisions (their generations are in the journal, the
+        revisions) is written to the step's journal: when the Goal Generator's revision must ask
+        the user, the resumed step replays the revisions (their generations are in the journal, the
         suspended one continues its conversation) instead of solving and checking again."""
-        s, opts = self.session, self.session.options
-        checker = IntentChecker(s)
+        s = self.session
         saved = s.journal.get(INTENT_KEY)
         check = IntentCheck.model_validate(saved["check"]) if saved else IntentCheck(verdict="not_run")
         verdicts = [IntentVerdict.model_validate(v) for v in saved["verdicts"]] if saved else []
-        replay = list(enumerate(verdicts, 1))
         self.intent = check
-        while True:
-            if replay:  # a revision made (or suspended) before the user's answers
-                rounds, verdict = replay.pop(0)
-            else:
-                res = self.solved.result
-                if res.status != "solved" or not (res.validation and res.validation.valid):
-                    check.note = f"no valid plan to check (solve: {res.status})"
-                    if check.rounds:
-                        check.verdict = "violated"
-                    return
-                latest = self.rt.store.latest_build(self.ws)
-                summary = latest.build.get("summary") if latest is not None else None
-                await s.progress(f"intent checker: simulating the plan ({len(res.plan)} steps) and checking it")
-                facts = await s.workspace.final_state(res.plan)
-                try:
-                    verdict = await checker.check(
-                        descriptions={st.value: self.memory.descriptions.get(st.value, "") for st in Stage},
-                        instructions=template_instructions(res.plan, action_signatures(summary)), final_state=facts,
-                        goals=list((summary or {}).get("goals") or []))
-                except LLMError as exc:  # the plan is valid and stored: report that it went unchecked
-                    check.verdict = "not_run"
-                    check.note = f"the intent checker failed ({exc.code}: {exc.message[:200]}); the plan was not checked"
-                    s.note(f"intent check: {check.note}")
-                    return
-                check.rounds += 1
-                rounds = check.rounds
-                check.history.append(IntentRound(goal_version=s.version(Stage.GOAL), plan_length=len(res.plan),
-                                                 score=verdict.score, violated=verdict.violated,
-                                                 feedback=verdict.feedback, final_state=facts[:200]))
-                check.violated = verdict.violated or ([] if verdict.ok(opts.tau) else [verdict.feedback or "score below τ"])
-                if verdict.ok(opts.tau):
-                    check.verdict = "revised" if check.revisions else "satisfied"
-                    return
-                if s.requests >= opts.recursion_limit:
-                    check.verdict = "violated"
-                    check.note = (f"recursion limit {opts.recursion_limit} reached after {check.revisions} goal "
-                                  f"revision(s): the plan still violates {len(check.violated)} requirement(s)")
-                    s.note(f"intent check: {check.note}")
-                    return
-                check.revisions += 1
-                verdicts.append(verdict)
-                s.journal[INTENT_KEY] = {"check": check.model_dump(mode="json"),
-                                         "verdicts": [v.model_dump(mode="json") for v in verdicts]}
-                await s.progress(f"intent checker: {len(check.violated)} violated requirement(s); revising the goal")
-            s.requests += 1
-            out = await s.run_stage(Stage.GOAL, None, instruction=revision_instruction(verdict, rounds))
-            if out.status == "invalid":
-                check.verdict = "violated"
-                check.note = "the revised goal did not pass the checks; the last committed goal is kept"
-                if self.solved is None:  # resumed: the plan of the last committed goal
-                    self.solved = await self._solve()
+        for rounds, verdict in enumerate(verdicts, 1):  # revisions made (the last one suspended) before the answers
+            if not await self._revise(check, verdict, rounds, solve=rounds == len(verdicts)):
                 return
-            if not replay:  # the plan of a replayed revision was checked before the suspension
+        checker = IntentChecker(s)
+        while (verdict := await self._check_round(checker, check)) is not None:
+            check.revisions += 1
+            verdicts.append(verdict)
+            s.journal[INTENT_KEY] = {"check": check.model_dump(mode="json"),
+                                     "verdicts": [v.model_dump(mode="json") for v in verdicts]}
+            await s.progress(f"intent checker: {len(check.violated)} violated requirement(s); revising the goal")
+            if not await self._revise(check, verdict, check.rounds, solve=True):
+                return
+
+    async def _check_round(self, checker: IntentChecker, check: IntentCheck) -> IntentVerdict | None:
+        """One check of the current plan: the verdict when the goal must be revised, else None (the
+        check's verdict and note are set)."""
+        s, opts = self.session, self.session.options
+        res = self.solved.result
+        if res.status != "solved" or not (res.validation and res.validation.valid):
+            check.note = f"no valid plan to check (solve: {res.status})"
+            if check.rounds:
+                check.verdict = "violated"
+            return None
+        latest = self.rt.store.latest_build(self.ws)
+        summary = latest.build.get("summary") if latest is not None else None
+        await s.progress(f"intent checker: simulating the plan ({len(res.plan)} steps) and checking it")
+        facts = await s.workspace.final_state(res.plan)
+        try:
+            verdict = await checker.check(
+                descriptions={st.value: self.memory.descriptions.get(st.value, "") for st in Stage},
+                instructions=template_instructions(res.plan, action_signatures(summary)), final_state=facts,
+                goals=list((summary or {}).get("goals") or []))
+        except LLMError as exc:  # the plan is valid and stored: report that it went unchecked
+            check.verdict = "not_run"
+            check.note = f"the intent checker failed ({exc.code}: {exc.message[:200]}); the plan was not checked"
+            s.note(f"intent check: {check.note}")
+            return None
+        check.rounds += 1
+        check.history.append(IntentRound(goal_version=s.version(Stage.GOAL), plan_length=len(res.plan),
+                                         score=verdict.score, violated=verdict.violated,
+                                         feedback=verdict.feedback, final_state=facts[:200]))
+        check.violated = verdict.violated or ([] if verdict.ok(opts.tau) else [verdict.feedback or "score below τ"])
+        if verdict.ok(opts.tau):
+            check.verdict = "revised" if check.revisions else "satisfied"
+            return None
+        if s.requests >= opts.recursion_limit:
+            check.verdict = "violated"
+            check.note = (f"recursion limit {opts.recursion_limit} reached after {check.revisions} goal "
+                          f"revision(s): the plan still violates {len(check.violated)} requirement(s)")
+            s.note(f"intent check: {check.note}")
+            return None
+        return verdict
+
+    async def _revise(self, check: IntentCheck, verdict: IntentVerdict, rounds: int, *, solve: bool) -> bool:
+        """The Goal Generator revises after ``verdict``; then (``solve``) the task is solved again.
+        False when the revised goal fails its checks (the last committed goal is kept)."""
+        s = self.session
+        s.requests += 1
+        out = await s.run_stage(Stage.GOAL, None, instruction=revision_instruction(verdict, rounds))
+        if out.status == "invalid":
+            check.verdict = "violated"
+            check.note = "the revised goal did not pass the checks; the last committed goal is kept"
+            if self.solved is None:  # resumed: the plan of the last committed goal
                 self.solved = await self._solve()
+            return False
+        if solve:
+            self.solved = await self._solve()
+        return True
 
     def finish(self, exc: BaseException | None = None) -> None:
         try:
