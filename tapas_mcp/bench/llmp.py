@@ -772,6 +772,8 @@ class _Runner:
                         out["reason"] = f"{stage} {res.status}: " + "; ".join(i.message for i in res.issues[:3])
                         raise _Done
                 solved = await planning_ops.solve(self.rt, workspace=ws, timeout_s=self.opts.timeout_s)
+                if self.services_for(cfg).options.intent_check:  # until it finishes (an error ends the record)
+                    out["intent_check"] = intent_fields(None, "the check did not finish: see category and reason")
                 solved, out["intent_check"] = await self._intent(ws, self.services_for(cfg), solved, run, domain, n,
                                                                  dialogue)
                 r = solved.result

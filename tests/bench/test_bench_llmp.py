@@ -572,3 +572,20 @@ def test_replay_a_revision_that_asks_is_answered_by_the_simulated_user(tmp_path)
     assert turn["stage"] == "intent_check" and turn["by"] == "defaults" and turn["questions"][0]["id"] == "rock2_where"
     assert r["llm_by_agent"]["intent_checker"]["calls"] == 2 and r["llm_by_agent"]["goal_generator"]["calls"] == 3
     assert [a["tool"] for a in r["adaptations"]] == ["missing_objects"]
+
+
+def test_replay_an_llm_outage_during_the_revision_is_an_llm_error_record(tmp_path):
+    shutil.copytree(REPLAY / "rovers-lite", tmp_path / "data" / "rovers-lite")
+    script = json.loads((REPLAY / "rovers_singleton.json").read_text())
+    p03 = script["rovers-lite"]["p03"]
+    p03["goal_generator"] = [p03["goal_generator"][0], {"raise": "llm_unavailable", "message": "scripted outage"}]
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(script))
+    out = tmp_path / "out"
+    assert cli_main(["bench", "llmp", "--data", str(tmp_path / "data"), "--domains", "rovers-lite", "--problems", "3",
+                     "--repetitions", "1", "--probe", "none", "--scripted", str(path), "--out", str(out),
+                     "--quiet", "--no-report"]) == 0
+    r = json.loads((out / "records" / "scripted" / "rovers-lite" / "p03-r1.json").read_text())
+    assert r["category"] == "llm_error" and "scripted outage" in r["reason"]
+    assert r["intent_check"]["verdict"] == "not_run" and "did not finish" in r["intent_check"]["note"]
+    assert r["llm_by_agent"]["intent_checker"]["calls"] == 1  # the usage of the failed call is kept
