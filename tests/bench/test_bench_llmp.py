@@ -589,3 +589,28 @@ def test_replay_an_llm_outage_during_the_revision_is_an_llm_error_record(tmp_pat
     assert r["category"] == "llm_error" and "scripted outage" in r["reason"]
     assert r["intent_check"]["verdict"] == "not_run" and "did not finish" in r["intent_check"]["note"]
     assert r["llm_by_agent"]["intent_checker"]["calls"] == 1  # the usage of the failed call is kept
+
+
+def test_report_judges_the_cost_target_on_real_model_records_only():
+    from tapas_mcp.bench.report import render_markdown
+
+    def rec(config, domain, n, calls, tokens, verdict, scripted=False):
+        return {"config": config, "domain": domain, "kind": "problem", "problem": n, "repetition": 1,
+                "success": True, "category": "ok", "scripted": scripted, "llm_calls": calls, "tokens": tokens,
+                "intent_check": {"verdict": verdict}, "assumptions": [{"what": "x"}] if n == 1 else [],
+                "memories": {"applied": [{"summary": "m"}], "declined": []},
+                "without_check": {"llm_calls": calls - 1, "tokens": tokens - 1000, "excludes": "intent_checker calls only"}}
+
+    records = [rec("real", "blocksworld", 1, 5, 20_000, "satisfied"), rec("real", "blocksworld", 2, 6, 30_000, "revised"),
+               rec("real", "blocksworld", 3, 7, 31_000, "satisfied"),
+               rec("real", "grippers", 1, 6, 40_000, "violated"), rec("real", "grippers", 2, 6, 20_000, "not_run"),
+               rec("real", "grippers", 3, 8, 35_000, "satisfied"),
+               {**rec("old", "grippers", 1, 4, 9_000, "satisfied"), "intent_check": None, "without_check": None}]
+    md = render_markdown(records)
+    assert "| real | Blocksworld | 3 | 6 | 30000 | 5 | 29000 | met |" in md  # medians 6 calls, 30k tokens
+    assert "| real | Grippers | 3 | 6 | 35000 | 5 | 34000 | not met |" in md  # 35k tokens > 30k
+    assert "| real | Blocksworld | 3 | 1 | 2 / 1 / 0 / 0 | 3 / 0 |" in md
+    assert "| real | Grippers | 3 | 1 | 1 / 0 / 1 / 1 | 3 / 0 |" in md
+    assert "| old | Grippers | 1 | 1 | 0 / 0 / 0 / 1 | 1 / 0 |" in md  # a record from before the check
+    assert "| old | Grippers | 1 | 4 | 9000 | – | – | met |" in md
+    assert "minus intent_checker calls only." in md and "Scripted configurations" not in md
