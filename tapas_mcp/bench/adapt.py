@@ -14,7 +14,7 @@ call), maps the plan's action and object names onto the ground-truth model and v
 (UP's validator, numeric constraints included); plan_task's plan-intent check runs inside (off with
 ``TAPAS_AGENT_INTENT_CHECK=0``). Each record carries the formulation's ``assumptions``, the
 ``memories`` applied and declined, ``intent_check`` (verdict, rounds, revisions, violated
-requirements, note), ``llm_by_agent`` and ``without_check``. It counts **assumed instead of asked**: a withheld
+requirements, note), ``llm_by_agent``, ``intent_check_cost`` and ``without_check``. It counts **assumed instead of asked**: a withheld
 fact that no question asked for although the agents committed an initial state anyway (and
 whether the assumed value happened to equal the withheld one).
 
@@ -331,11 +331,15 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
     adaptations: list[dict[str, str]] = []
     stages: list[dict[str, Any]] = []
     usages: list[dict[str, Any]] = []
+    check_cost = {"calls": 0, "tokens": 0}  # the plan-intent check's share (plan_task measures it)
 
     def _keep(r) -> None:
         adaptations.extend({"tool": a.tool, "requester": a.requester, "decision": a.decision} for a in r.adaptations)
         stages.extend(o.model_dump(mode="json", exclude={"diff"}) for o in r.stages)
         usages.append(r.llm_usage.model_dump(mode="json"))
+        if r.intent_usage is not None:
+            check_cost["calls"] += r.intent_usage.calls
+            check_cost["tokens"] += r.intent_usage.total_tokens
 
     async def elicit(message: str, questions: list[Any]) -> dict[str, Any]:
         return user.answer(questions)
@@ -383,7 +387,8 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
         intent = intent_fields(None, "turned off (TAPAS_AGENT_INTENT_CHECK=0)" if not services.options.intent_check
                                else "no plan was found to check")
     rec.update(workspace=ws, rounds=rounds, llm_calls=calls, tokens=tokens, adaptations=adaptations,
-               llm_by_agent=agents, without_check=without_check(calls, tokens, agents), intent_check=intent,
+               llm_by_agent=agents, intent_check_cost=check_cost,
+               without_check=without_check(calls, tokens, agents, check_cost), intent_check=intent,
                **formulation_fields(stages))
     if res is not None and "category" not in rec:
         rec["status"] = res.status
@@ -490,8 +495,8 @@ def render_markdown(rows: list[dict[str, Any]], meta: Mapping[str, Any]) -> str:
                      f"| {r.get('memories_applied', 0)} / {r.get('memories_declined', 0)} | "
                      f"{fmt_num(r.get('median_llm_calls'))} | {fmt_num(r.get('median_tokens'))} | "
                      f"{fmt_num(r.get('median_llm_calls_without_check'))} | {fmt_num(r.get('median_tokens_without_check'))} |")
-    lines += ["", ("Without the check: the calls and tokens minus the `intent_checker` agent's (plan_task runs the "
-                   "check inside its call, so the goal revisions it caused are not separated and stay counted). "
+    lines += ["", ("Without the check: the calls and tokens minus the plan-intent check's own calls (the "
+                   "`intent_checker` and the goal revisions it caused, as plan_task measures them). "
                    "Not_run: the check was off (`TAPAS_AGENT_INTENT_CHECK=0`), no plan was found, or the checker "
                    "failed (the records' `intent_check.note` says which).")]
     if meta.get("scripted"):

@@ -132,6 +132,14 @@ class AdaptationResult(_Resumable):
 class PlanTaskResult(_Out):
     """plan_task: formulated (three stages), solved and validated, or what is missing."""
 
+    # the LLM usage of the plan-intent check (the checker and the goal revisions it caused), for the
+    # benchmarks; kept out of the published schema (tools/list stays small)
+    _intent_usage: UsageSnapshot | None = PrivateAttr(default=None)
+
+    @property
+    def intent_usage(self) -> UsageSnapshot | None:
+        return self._intent_usage
+
     workspace: str
     created_workspace: bool = False
     status: Literal["solved", "unsolvable", "timeout", "unsupported", "error", "needs_input", "invalid"]
@@ -276,6 +284,7 @@ class _Call:
         self.failed: StageOutcome | None = None
         self.intent: IntentCheck | None = None
         self.solve_timeout: float | None = None
+        self.check_usage: UsageSnapshot | None = None  # what the plan-intent check's LLM calls used
 
     @property
     def memory(self) -> AgentMemory:
@@ -350,7 +359,11 @@ class _Call:
                         await s.progress("solver: computing and validating a plan")
                         self.solved = await self._solve()
                     if s.options.intent_check:
-                        await self.check_intent()
+                        before = self.call_meter.snapshot()
+                        try:
+                            await self.check_intent()
+                        finally:
+                            self.check_usage = self.call_meter.snapshot().since(before)
                 elif "request" in step:
                     await s.request(step["request"], "client", step["arguments"])
                 else:
@@ -668,13 +681,15 @@ def _plan_result(call: _Call, created: bool, started: float, status: str, *,
         "invalid": "a stage did not pass the checks: see `stages`; refine the descriptions or pass code",
         "solved": None,
     }.get(status, "see the solve result; inspect the model via the resources")
-    return PlanTaskResult(
+    out = PlanTaskResult(
         workspace=call.ws, created_workspace=created, status=status, versions=call.rt.store.current_versions(call.ws),
         stages=_trim(s.outcomes), adaptations=s.adaptations, questions=list(questions or []),
         resume=call.pending.token if call.pending else None, solve=result, intent_check=call.intent,
         plan_truncated=truncated, plan_id=solved.plan_id if solved else None, notes=s.notes, next_step=next_step,
         llm_usage=call.usage, resources=_resources(call.ws), elapsed_s=time.perf_counter() - started,
     )
+    out._intent_usage = call.check_usage
+    return out
 
 
 # ------------------------------------------------------------------------------------ the check alone

@@ -197,3 +197,16 @@ async def test_check_plan_intent_checks_a_plan_solved_elsewhere_and_respects_the
     assert "close_c" in [s.action for s in on.solved.result.plan] and on.solved.plan_id != solved.plan_id
     assert [o.stage for o in on.stages] == ["goal"] and on.llm_usage.calls == 4  # check, goal + critic, check
     assert agents.calls("intent_checker") == 2 and agents.remaining() == {}
+
+
+async def test_plan_task_measures_what_the_check_cost(rt, attach):
+    """Not published (tools/list stays small): the usage of the check's calls, for the benchmarks."""
+    agents = _agents([GOAL_OPEN, GOAL_CLOSED], [])
+    res = await llm_ops.plan_task(attach(agents), *TASK)
+    u = res.intent_usage
+    assert res.intent_check.verdict == "revised"
+    assert u.calls == 4 and set(u.agents) == {"intent_checker", "goal_generator", "critic"}  # check, revise, check
+    assert u.agents["intent_checker"].calls == 2 and res.llm_usage.calls == u.calls + 6
+    assert "intent_usage" not in res.model_dump() and "_intent_usage" not in type(res).model_json_schema()["properties"]
+    off = await llm_ops.plan_task(attach(_agents([GOAL_CLOSED], []), intent_check=False), *TASK)
+    assert off.intent_usage is None

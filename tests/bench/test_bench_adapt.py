@@ -252,9 +252,10 @@ def test_cli_scripted_run_asks_gets_answers_and_reports(tmp_path, capsys):
     ic = r["intent_check"]
     assert (ic["verdict"], ic["rounds"], ic["revisions"], ic["violated"]) == ("satisfied", 1, 0, []), ic
     assert r["llm_by_agent"]["intent_checker"]["calls"] == 1
+    assert r["intent_check_cost"] == {"calls": 1, "tokens": r["llm_by_agent"]["intent_checker"]["tokens"]}
     assert r["without_check"] == {"llm_calls": r["llm_calls"] - 1,
                                   "tokens": r["tokens"] - r["llm_by_agent"]["intent_checker"]["tokens"],
-                                  "excludes": "intent_checker calls only"}
+                                  "excludes": "intent_checker calls and the goal revisions they caused"}
     assert r["assumptions"] and {a["part"] for a in r["assumptions"]} <= {"domain", "initial_state", "goal"}
     assert any(a["kind"] == "closed_world" and a["part"] == "initial_state" for a in r["assumptions"])
     assert r["memories"] == {"applied": [], "declined": []}
@@ -372,6 +373,7 @@ async def test_records_carry_memories_applied_and_declined_and_the_check_off_say
     assert rec["intent_check"] == {"verdict": "not_run", "rounds": 0, "revisions": 0, "violated": [],
                                    "note": "turned off (TAPAS_AGENT_INTENT_CHECK=0)", "scores": []}
     assert "intent_checker" not in rec["llm_by_agent"] and rec["without_check"]["llm_calls"] == rec["llm_calls"]
+    assert rec["intent_check_cost"] == {"calls": 0, "tokens": 0}
     applied, declined = rec["memories"]["applied"], rec["memories"]["declined"]
     assert applied and {m["reason"] for m in applied} == {"the task has a battery"}
     assert declined and {m["reason"] for m in declined} == {"no counting is asked for"}
