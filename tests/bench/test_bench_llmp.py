@@ -77,9 +77,15 @@ def test_smoke_run_records(smoke):
     for r in (p1, p2):
         assert r["category"] == "ok" and r["success"] and r["scripted"]
         assert r["validation"]["valid"] and r["validation"]["domain"] == "domain.pddl"
-        assert r["llm_calls"] == 4  # initial state + critic, goal + critic
+        assert r["llm_calls"] == 5  # initial state + critic, goal + critic, the plan-intent check
         assert {k: v["calls"] for k, v in r["llm_by_agent"].items()} == {
-            "initial_state_generator": 1, "goal_generator": 1, "critic": 2}
+            "initial_state_generator": 1, "goal_generator": 1, "critic": 2, "intent_checker": 1}
+        ic = r["intent_check"]
+        assert (ic["verdict"], ic["rounds"], ic["revisions"], ic["violated"]) == ("satisfied", 1, 0, [])
+        assert r["intent_check_cost"] == {"calls": 1, "tokens": r["llm_by_agent"]["intent_checker"]["tokens"]}
+        assert r["without_check"]["llm_calls"] == 4
+        assert r["without_check"]["tokens"] == r["tokens"] - r["intent_check_cost"]["tokens"]
+        assert r["memories"] == {"applied": [], "declined": []}  # the paper's protocol: no procedural memory
         assert r["tokens"] > 0 and r["critic_iterations"] == 2
         assert r["upstream_requests"] == {"applied": 0, "rejected": 0, "failed": 0, "refused_recursion_limit": 0}
         assert r["planner"] and r["wall_s"] > 0
@@ -232,7 +238,7 @@ def test_gt_domain_stage2(tmp_path, llmp_dir):
                      "--quiet", "--no-report"]) == 0
     rec = json.loads((out / "records" / "scripted" / "tyreworld" / "p01-r1.json").read_text())
     assert rec["category"] == "ok", rec["reason"]
-    assert rec["domain_source"] == "ground_truth" and rec["llm_calls"] == 4
+    assert rec["domain_source"] == "ground_truth" and rec["llm_calls"] == 5  # 4 + the intent check
     assert rec["validation"]["domain"] == "domain_validation.pddl"
     assert rec["validation"]["strict_domain_pddl_valid"] is True
     assert not (out / "records" / "scripted" / "tyreworld" / "domain-r1.json").exists()
@@ -408,11 +414,16 @@ def replays(tmp_path_factory, llmp_dir):
 
 @pytest.fixture(scope="module")
 def rover_replay(tmp_path_factory):
-    """A domain outside the seven, in the upstream flat layout (needs no LLM+P data)."""
+    """A domain outside the seven, in the upstream flat layout (needs no LLM+P data); run with the
+    plan-intent check (the default) and with TAPAS_AGENT_INTENT_CHECK=0."""
 
     tmp = tmp_path_factory.mktemp("replay-rover")
     shutil.copytree(REPLAY / "rovers-lite", tmp / "data" / "rovers-lite")
-    return _replay(tmp, "rovers_singleton", tmp / "data", "rovers-lite", "1-4")
+    on = _replay(tmp, "rovers_singleton", tmp / "data", "rovers-lite", "1-4")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("TAPAS_AGENT_INTENT_CHECK", "0")
+        off = _replay(tmp, "rovers_singleton", tmp / "data", "rovers-lite", "1-4", "--workers", "1")
+    return {"on": on, "off": off}
 
 
 def test_replay_unnamed_tyreworld_objects_map_by_structure(replays):
@@ -455,19 +466,53 @@ def test_replay_ask_first_then_code_with_each_user(replays):
 
 
 def test_replay_outside_domain_with_a_singleton_rover(rover_replay):
-    recs = rover_replay
-    for k in ("p01-r1", "p04-r1"):
-        r = recs[k]
-        assert r["category"] == "ok", r["reason"]
-        assert "rover1" in r["mapping"]["dropped"] and "'rover'" in r["mapping"]["dropped"]["rover1"]
-        assert all("rover1" not in step for step in r["mapped_plan"])
-    assert recs["p04-r1"]["duplicate_of"] == 1 and recs["p01-r1"]["duplicate_of"] is None
-    assert recs["p02-r1"]["goal_holds_initially"] and recs["p02-r1"]["plan_length"] == 0 and recs["p02-r1"]["success"]
-    bad = recs["p03-r1"]  # the model left "back at wp1" out of its goal: the ground truth says no
+    for recs in rover_replay.values():
+        for k in ("p01-r1", "p04-r1"):
+            r = recs[k]
+            assert r["category"] == "ok", r["reason"]
+            assert "rover1" in r["mapping"]["dropped"] and "'rover'" in r["mapping"]["dropped"]["rover1"]
+            assert all("rover1" not in step for step in r["mapped_plan"])
+        assert recs["p04-r1"]["duplicate_of"] == 1 and recs["p01-r1"]["duplicate_of"] is None
+        assert recs["p02-r1"]["goal_holds_initially"] and recs["p02-r1"]["plan_length"] == 0
+        assert recs["p02-r1"]["success"]
+    recs = rover_replay["off"]
+    bad = recs["p03-r1"]  # without the check, "back at wp1" stays out of the goal: the ground truth says no
     assert bad["category"] == "invalid_plan" and not bad["success"]
     assert bad["failure"]["unmet_goals"] == ["at(wp1)"]
     assert "| scripted | rovers-lite | p03 | 1 | invalid_plan | unmet goals: at(wp1) |" in recs["_table"]
     assert "| Rovers-lite | ✓ (1/1) | 75 (3/4) |" in recs["_table"]
+
+
+def test_replay_intent_check_revises_the_goal_and_the_revised_plan_is_judged(rover_replay):
+    r = rover_replay["on"]["p03-r1"]
+    assert r["category"] == "ok" and r["success"], r["reason"]  # the ground truth judges the revised plan
+    ic = r["intent_check"]
+    assert (ic["verdict"], ic["rounds"], ic["revisions"], ic["violated"]) == ("revised", 2, 1, [])
+    assert ic["violated_by_round"] == [["the rover should be back at wp1"], []] and ic["scores"] == [0.2, 1.0]
+    assert "navigate(wp2, wp1)" in r["mapped_plan"]  # the revised plan comes home
+    assert [s["stage"] for s in r["stages"]] == ["initial_state", "goal", "goal"]
+    # the check's own calls: the checker twice and the revision (goal + critic)
+    assert r["intent_check_cost"]["calls"] == 4 and r["llm_by_agent"]["intent_checker"]["calls"] == 2
+    assert r["without_check"]["llm_calls"] == r["llm_calls"] - 4 == 4
+    assert r["without_check"]["excludes"] == "intent_checker calls and the goal revisions they caused"
+    for k in ("p01-r1", "p02-r1", "p04-r1"):
+        assert rover_replay["on"][k]["intent_check"]["verdict"] == "satisfied"
+    table = rover_replay["on"]["_table"]
+    assert "| Rovers-lite | ✓ (1/1) | 100 (4/4) |" in table
+    assert "| scripted | Rovers-lite | 4 | 4 | 3 / 1 / 0 / 0 | 0 / 0 |" in table  # every init lists assumptions
+    assert "| scripted | Rovers-lite | 4 | 5 | " in table and "– (scripted: mechanics only) |" in table
+
+
+def test_replay_with_the_check_off_records_not_run(rover_replay):
+    recs = {k: r for k, r in rover_replay["off"].items() if k.startswith("p")}
+    assert len(recs) == 4
+    for r in recs.values():
+        ic = r["intent_check"]
+        assert ic["verdict"] == "not_run" and ic["note"] == "turned off (TAPAS_AGENT_INTENT_CHECK=0)"
+        assert "intent_checker" not in r["llm_by_agent"] and r["intent_check_cost"]["calls"] == 0
+        assert r["without_check"]["llm_calls"] == r["llm_calls"] == 4
+    assert "| scripted | Rovers-lite | 4 | 4 | 0 / 0 / 0 / 4 | 0 / 0 |" in rover_replay["off"]["_table"]
+    assert "| scripted | Rovers-lite | 4 | 4 | " in rover_replay["off"]["_table"]
 
 
 def test_oracle_user_answers_in_words_only_what_was_asked():
@@ -496,3 +541,76 @@ def test_oracle_user_answers_in_words_only_what_was_asked():
     assert "robot-has robot1 white" in req.messages[1].content and "never write pddl" in req.messages[0].content.lower()
     with pytest.raises(BenchError):
         BenchUser("psychic")
+
+
+def test_replay_a_revision_that_asks_is_answered_by_the_simulated_user(tmp_path):
+    """rovers p03 again; during the goal revision the Goal Generator requests an object and the Initial
+    State Generator asks the user: the simulated user answers, the revision continues (the checker is
+    not called again for the old plan), and the revised plan is judged."""
+    from tapas_mcp.llm import tool_reply
+
+    shutil.copytree(REPLAY / "rovers-lite", tmp_path / "data" / "rovers-lite")
+    script = json.loads((REPLAY / "rovers_singleton.json").read_text())
+    p03 = script["rovers-lite"]["p03"]
+    init = p03["initial_state_generator"]
+    ask = tool_reply("ask_user", questions=[{"id": "rock2_where", "question": "Where is the second rock?",
+                                              "type": "string"}], why="a second sample was requested")
+    request = tool_reply("missing_objects", object_type="Sample", object_description="a second rock sample")
+    p03["initial_state_generator"] = [init, ask, init]
+    p03["goal_generator"] = [p03["goal_generator"][0], request, p03["goal_generator"][1]]
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(script))
+    out = tmp_path / "out"
+    assert cli_main(["bench", "llmp", "--data", str(tmp_path / "data"), "--domains", "rovers-lite", "--problems", "3",
+                     "--repetitions", "1", "--probe", "none", "--scripted", str(path), "--out", str(out),
+                     "--quiet"]) == 0
+    r = json.loads((out / "records" / "scripted" / "rovers-lite" / "p03-r1.json").read_text())
+    assert r["category"] == "ok", r["reason"]
+    assert (r["intent_check"]["verdict"], r["intent_check"]["rounds"], r["intent_check"]["revisions"]) == (
+        "revised", 2, 1)
+    (turn,) = r["user_dialogue"]
+    assert turn["stage"] == "intent_check" and turn["by"] == "defaults" and turn["questions"][0]["id"] == "rock2_where"
+    assert r["llm_by_agent"]["intent_checker"]["calls"] == 2 and r["llm_by_agent"]["goal_generator"]["calls"] == 3
+    assert [a["tool"] for a in r["adaptations"]] == ["missing_objects"]
+
+
+def test_replay_an_llm_outage_during_the_revision_is_an_llm_error_record(tmp_path):
+    shutil.copytree(REPLAY / "rovers-lite", tmp_path / "data" / "rovers-lite")
+    script = json.loads((REPLAY / "rovers_singleton.json").read_text())
+    p03 = script["rovers-lite"]["p03"]
+    p03["goal_generator"] = [p03["goal_generator"][0], {"raise": "llm_unavailable", "message": "scripted outage"}]
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(script))
+    out = tmp_path / "out"
+    assert cli_main(["bench", "llmp", "--data", str(tmp_path / "data"), "--domains", "rovers-lite", "--problems", "3",
+                     "--repetitions", "1", "--probe", "none", "--scripted", str(path), "--out", str(out),
+                     "--quiet", "--no-report"]) == 0
+    r = json.loads((out / "records" / "scripted" / "rovers-lite" / "p03-r1.json").read_text())
+    assert r["category"] == "llm_error" and "scripted outage" in r["reason"]
+    assert r["intent_check"]["verdict"] == "not_run" and "did not finish" in r["intent_check"]["note"]
+    assert r["llm_by_agent"]["intent_checker"]["calls"] == 1  # the usage of the failed call is kept
+
+
+def test_report_judges_the_cost_target_on_real_model_records_only():
+    from tapas_mcp.bench.report import render_markdown
+
+    def rec(config, domain, n, calls, tokens, verdict, scripted=False):
+        return {"config": config, "domain": domain, "kind": "problem", "problem": n, "repetition": 1,
+                "success": True, "category": "ok", "scripted": scripted, "llm_calls": calls, "tokens": tokens,
+                "intent_check": {"verdict": verdict}, "assumptions": [{"what": "x"}] if n == 1 else [],
+                "memories": {"applied": [{"summary": "m"}], "declined": []},
+                "without_check": {"llm_calls": calls - 1, "tokens": tokens - 1000, "excludes": "intent_checker calls only"}}
+
+    records = [rec("real", "blocksworld", 1, 5, 20_000, "satisfied"), rec("real", "blocksworld", 2, 6, 30_000, "revised"),
+               rec("real", "blocksworld", 3, 7, 31_000, "satisfied"),
+               rec("real", "grippers", 1, 6, 40_000, "violated"), rec("real", "grippers", 2, 6, 20_000, "not_run"),
+               rec("real", "grippers", 3, 8, 35_000, "satisfied"),
+               {**rec("old", "grippers", 1, 4, 9_000, "satisfied"), "intent_check": None, "without_check": None}]
+    md = render_markdown(records)
+    assert "| real | Blocksworld | 3 | 6 | 30000 | 5 | 29000 | met |" in md  # medians 6 calls, 30k tokens
+    assert "| real | Grippers | 3 | 6 | 35000 | 5 | 34000 | not met |" in md  # 35k tokens > 30k
+    assert "| real | Blocksworld | 3 | 1 | 2 / 1 / 0 / 0 | 3 / 0 |" in md
+    assert "| real | Grippers | 3 | 1 | 1 / 0 / 1 / 1 | 3 / 0 |" in md
+    assert "| old | Grippers | 1 | 1 | 0 / 0 / 0 / 1 | 1 / 0 |" in md  # a record from before the check
+    assert "| old | Grippers | 1 | 4 | 9000 | – | – | met |" in md
+    assert "minus intent_checker calls only." in md and "Scripted configurations" not in md
