@@ -7,7 +7,7 @@ import re
 from typing import TYPE_CHECKING
 
 from tapas_mcp.agents.models import CriticVerdict
-from tapas_mcp.agents.prompts import system_prompt
+from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.turns import ask
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -49,11 +49,6 @@ class Critic:
 
     async def review(self, *, author: str, stage: str, task: str, code: str, context: str) -> CriticVerdict:
         s = self.session
-        user = (
-            f"Part under review: the **{stage}** part, written by the {author}.\n\n"
-            f"Its task:\n{task.strip()}\n\n"
-            + (f"The other parts of the model (context):\n{context}\n\n" if context else "")
-            + f"The {stage} code to review:\n```python\n{code.strip()}\n```\n\n"
-            "Reply with the JSON object only."
-        )
+        user = render("critic.user", STAGE=stage, AUTHOR=author, TASK=task.strip(), CONTEXT=context.strip(),
+                      CODE=code.strip())
         return await ask(s.llm(self.agent), system_prompt("critic", tau=s.options.tau), user, parse_verdict)

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.agents.critic import parse_verdict
-from tapas_mcp.agents.prompts import system_prompt
+from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.translator import Instruction
 from tapas_mcp.agents.turns import ask
 
@@ -91,19 +91,12 @@ class IntentChecker:
         task = "\n".join(f"- {k.replace('_', ' ')}: {v.strip()}" for k, v in descriptions.items() if v)
         plan = "\n".join(f"{i.index + 1}. {i.text}" for i in instructions) or "(empty plan: the goal holds initially)"
         state = "\n".join(f"- {f}" for f in final_state) or "(no fact holds)"
-        user = (f"The user's task:\n{task}\n\nThe plan:\n{plan}\n\n"
-                f"The final state after simulating the plan in the model:\n{state}\n\n"
-                f"The model's goal conditions:\n" + ("\n".join(f"- {g}" for g in goals) or "(none)") +
-                "\n\nReply with the JSON object only.")
+        user = render("intent_checker.user", TASK=task, PLAN=plan, STATE=state,
+                      GOALS="\n".join(f"- {g}" for g in goals) or "(none)")
         return await ask(s.llm(self.agent), system_prompt(self.agent, tau=s.options.tau), user, parse_intent)
 
 
 def revision_instruction(verdict: IntentVerdict, rounds: int) -> str:
     """The feedback the Goal Generator receives after a violated check."""
-    listed = "\n".join(f"- {v}" for v in verdict.violated) or "- (see the feedback)"
-    return (f"An intent check (round {rounds}) simulated the plan the planner found for your goal and compared "
-            f"the final state with the user's text. The text states requirements the plan violates:\n{listed}\n"
-            f"Feedback: {verdict.feedback}\nRevise the goal so that every plan reaching it satisfies them "
-            "(keep the conditions that still hold).")
-
-
+    return render("intent_checker.revision", ROUND=rounds, FEEDBACK=verdict.feedback,
+                  VIOLATED="\n".join(f"- {v}" for v in verdict.violated) or "- (see the feedback)")

@@ -4,8 +4,8 @@
 example from ``resources/examples``), ``{{EXAMPLE_DOMAIN}}`` / ``{{EXAMPLE_INITIAL_STATE}}`` /
 ``{{EXAMPLE_GOAL}}`` (the example files), ``{{ASK_POLICY}}`` (``ask_policy.<needed|always|never>.md``)
 and ``{{TAU}}`` (the critic's acceptance threshold);
-:func:`render` fills any template with the given values (e.g. the user messages of the debugger,
-executor, validator and translator).
+:func:`render` fills any template (or one section of it) with the given values: the user messages of
+every agent and the feedback and tool results the generators receive.
 """
 
 from __future__ import annotations
@@ -56,15 +56,19 @@ def system_prompt(agent: str, *, tau: float = 0.8, ask: str = "needed") -> str:
     return text.replace("{{TAU}}", f"{tau:g}").strip() + "\n"
 
 
-def render(name: str, **values: object) -> str:
-    """``resources/prompts/<name>.md`` with every ``{{KEY}}`` replaced by ``values[KEY]``; a paragraph
-    whose placeholders are all given as ``""`` or None is left out (an optional section)."""
+def render(name: str, section: str | None = None, /, **values: object) -> str:
+    """``resources/prompts/<name>.md`` (or its ``section``: the text after a line ``<!-- section -->``) with
+    every ``{{KEY}}`` replaced by ``values[KEY]``; a paragraph is left out (an optional section) when its
+    placeholders are all given as ``""`` or None, or one of them is given as None."""
+    text = _read(str(PROMPT_DIR / f"{name}.md"))
+    if section is not None:
+        parts = re.split(r"^<!-- ([\w.]+) -->\n", text, flags=re.M)
+        text = dict(zip(parts[1::2], parts[2::2]))[section]
     paragraphs = []
-    for text in _read(str(PROMPT_DIR / f"{name}.md")).split("\n\n"):
+    for text in text.split("\n\n"):
         keys = re.findall(r"\{\{(\w+)\}\}", text)
-        if keys and all(k in values and values[k] in ("", None) for k in keys):
+        given = [values[k] for k in keys if k in values]
+        if keys and (None in given or len(given) == len(keys) and all(v == "" for v in given)):
             continue
-        for key, value in values.items():
-            text = text.replace("{{" + key + "}}", str(value))
-        paragraphs.append(text)
-    return "\n\n".join(paragraphs)
+        paragraphs.append(re.sub(r"\{\{(\w+)\}\}", lambda m: str(values.get(m.group(1), m.group(0))), text))
+    return "\n\n".join(paragraphs).strip()

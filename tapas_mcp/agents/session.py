@@ -35,6 +35,7 @@ from tapas_mcp.agents.models import (
     Stage,
     StageOutcome,
 )
+from tapas_mcp.agents.prompts import render
 from tapas_mcp.agents.turns import AgentLLM
 from tapas_mcp.llm import LLMBackend
 
@@ -211,8 +212,7 @@ class AgentSession:
                                    version=self.version(target))
             self.adaptations.append(rec)
             self.note(f"{requester} -> {tool}{args}: refused, recursion limit {self.options.recursion_limit}")
-            return rec, (f"refused: {rec.reason}. No further changes to the {target.value} are possible in this "
-                         "call; write your part with the current model.")
+            return rec, render("generator.tools", "refused", REASON=rec.reason, TARGET=target.value)
         self.requests += 1
         await self.progress(f"{requester} requests {tool}({', '.join(f'{k}={v!r}' for k, v in args.items())})"
                             f" from the {target.agent}")
@@ -220,24 +220,22 @@ class AgentSession:
         self.adaptations.append(rec)
         self.memory.event(f"{requester} -> {tool}{args}: {rec.decision}" + (f" ({rec.reason})" if rec.reason else ""))
         if rec.decision != "applied":
-            verdict = "rejected" if rec.decision == "rejected" else "failed"
-            return rec, (f"{verdict} by the {target.agent}: {rec.reason or 'no reason given'}. "
-                         f"The {target.value} is unchanged (version {rec.version}); work with it.")
-        parts = [f"applied by the {target.agent}: the {target.value} is now version {rec.version}."]
+            return rec, render("generator.tools", "not_applied", VERDICT="rejected" if rec.decision == "rejected"
+                               else "failed", AGENT=target.agent, REASON=rec.reason or "no reason given",
+                               TARGET=target.value, VERSION=rec.version)
+        parts = [render("generator.tools", "applied", AGENT=target.agent, TARGET=target.value, VERSION=rec.version)]
         mine = Stage.of_agent(requester)
         between = [s for s in target.downstream if mine is None or s in mine.upstream]
         for later in between:
             if self.code(later) is None:
                 continue
-            out = await self.run_stage(
-                later, None,
-                instruction=(f"The {target.value} changed ({tool}: {args}). Update your part so that it uses the "
-                             f"new {target.value} correctly; keep what still holds."),
-            )
-            parts.append(f"the {later.value} was regenerated against it: {out.status} (version {out.version}).")
+            out = await self.run_stage(later, None, instruction=render(
+                "generator.feedback", "upstream_changed", UPSTREAM=target.value, TOOL=tool, ARGUMENTS=args))
+            parts.append(render("generator.tools", "regenerated", STAGE=later.value, STATUS=out.status,
+                                VERSION=out.version))
         for st in (target, *between):
             code = self.code(st)
             if code is not None:
-                parts.append(f"Current {st.value} code:\n```python\n{code.strip()}\n```")
+                parts.append(render("generator.tools", "code", STAGE=st.value, CODE=code.strip()))
         return rec, "\n".join(parts)
 

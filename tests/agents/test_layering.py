@@ -38,9 +38,9 @@ def _runtime_imports(path: Path) -> set[str]:
 
 def test_no_import_cycle_inside_the_agents_package():
     graph = {p.stem: _runtime_imports(p) for p in AGENTS.glob("*.py") if p.stem != "__init__"}
-    # turns (the turn loop) is the bottom of the package, models only builds on it
-    assert graph["turns"] == set() and graph["models"] <= {"turns"}
-    assert graph["session"] <= {"models", "turns"} and "generators" in graph
+    # turns (the turn loop) and prompts (the prompt files) are the bottom of the package, models only builds on turns
+    assert graph["turns"] == set() and graph["prompts"] == set() and graph["models"] <= {"turns"}
+    assert graph["session"] <= {"models", "turns", "prompts"} and "generators" in graph
     state: dict[str, int] = {}
 
     def cyclic(node: str) -> bool:  # depth-first search: 1 = on the stack, 2 = done
