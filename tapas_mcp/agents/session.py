@@ -67,10 +67,8 @@ class AgentMemory(BaseModel):
         del self.events[:-MAX_EVENTS]
 
     def facts_text(self) -> str:
-        if not self.facts:
-            return ""
-        lines = [f"- {self.questions.get(k, k)} -> {v!r}  (answer id `{k}`)" for k, v in self.facts.items()]
-        return "Facts the user gave (use them; do not ask again):\n" + "\n".join(lines)
+        """The answers the user gave, one line each ("" when none)."""
+        return "\n".join(f"- {self.questions.get(k, k)} -> {v!r}  (answer id `{k}`)" for k, v in self.facts.items())
 
     def rebase(self, base: "AgentMemory", theirs: "AgentMemory") -> "AgentMemory":
         """This call's changes since ``base`` applied on top of ``theirs`` (a concurrent writer's)."""
@@ -86,9 +84,8 @@ class AgentMemory(BaseModel):
         return merged
 
     def recent_text(self, n: int = 12) -> str:
-        if not self.events:
-            return ""
-        return "Recent context (latest last):\n" + "\n".join(f"- {e}" for e in self.events[-n:])
+        """The latest ``n`` events, one line each, latest last ("" when none)."""
+        return "\n".join(f"- {e}" for e in self.events[-n:])
 
 
 class AgentSession:
