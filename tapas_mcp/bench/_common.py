@@ -28,6 +28,7 @@ import math
 import os
 import platform
 import re
+import statistics
 import sys
 import tempfile
 import threading
@@ -588,12 +589,10 @@ def fmt_num(v: float | None) -> str:
     return "–" if v is None else f"{v:.0f}" if abs(v - round(v)) < 0.05 else f"{v:.1f}"
 
 
-def median(values: list[float]) -> float | None:
-    vals = sorted(v for v in values if v is not None)
-    if not vals:
-        return None
-    mid = len(vals) // 2
-    return float(vals[mid]) if len(vals) % 2 else (vals[mid - 1] + vals[mid]) / 2.0
+def median(values: list[float | None]) -> float | None:
+    """The median of the values that are not None (None when there are none)."""
+    vals = [v for v in values if v is not None]
+    return float(statistics.median(vals)) if vals else None
 
 
 def formulation_counts(records: list[Mapping[str, Any]]) -> dict[str, Any]:
