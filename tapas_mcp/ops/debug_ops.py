@@ -57,7 +57,7 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
     """Debug rounds on ``workspace``; every diagnosis solves with ``planner`` and ``timeout_s``.
     ``failed``: the failed SolveResult of the current model, when the caller has just solved it
     (the first diagnosis then reuses it instead of solving again)."""
-    from tapas_mcp.agents.debugger import describe_failure, propose_fix
+    from tapas_mcp.agents.debugger import Failure, describe_failure, propose_fix
     from tapas_mcp.agents.turns import AgentLLM
 
     if not 1 <= max_rounds <= 10:
@@ -73,8 +73,6 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
     retriever = await anyio.to_thread.run_sync(rt.doc_retriever)
     rounds: list[DebugRound] = []
     if failed is not None:
-        from tapas_mcp.agents.debugger import Failure
-
         failure, result = Failure.from_solve(failed, unreachable=_unreachable(failed)), failed
     else:
         failure, result = await _diagnose(rt, workspace, planner, timeout_s)
@@ -97,8 +95,6 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
                                  reason=f"debugger: {prop.rationale[:300]}")
         rnd.accepted, rnd.version, rnd.issues = sub.accepted, sub.version, sub.issues
         if not sub.accepted:
-            from tapas_mcp.agents.debugger import Failure
-
             failure = Failure(issues=sub.issues)
             continue
         failure, result = await _diagnose(rt, workspace, planner, timeout_s)
