@@ -52,9 +52,41 @@ def test_storyboard_survives_a_temporary_demo_home(tmp_path, monkeypatch):
     assert target.read_bytes() == src.read_bytes()
     monkeypatch.setattr("tempfile.tempdir", str(tmp_path / "tmp"))
     (tmp_path / "tmp").mkdir()
-    assert _keep_storyboard(data, "h", None, temporary=True) == str(tmp_path / "tmp" / "tapas-demo-storyboard.png")
+    first = Path(_keep_storyboard(data, "h", None, temporary=True))
+    second = Path(_keep_storyboard(data, "h", None, temporary=True))
+    assert first.parent == tmp_path / "tmp" and first.name.startswith("tapas-demo-storyboard-")
+    assert first != second and first.read_bytes() == second.read_bytes() == src.read_bytes()
     assert _keep_storyboard({"storyboard_path": None}, "h", None, temporary=True) is None
     assert build_parser().parse_args(["demo", "--storyboard", "x.png"]).storyboard == "x.png"
+
+
+def test_storyboard_is_never_written_through_a_symbolic_link(tmp_path, monkeypatch):
+    """A link planted in the temp directory (the old fixed name) or given as --storyboard is not followed."""
+    import pytest
+
+    from tapas_mcp.cli.demo import DemoFailed, _keep_storyboard
+
+    src = tmp_path / "home" / "storyboard.png"
+    src.parent.mkdir()
+    src.write_bytes(b"\x89PNG\r\n\x1a\nboard")
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    shared_tmp = tmp_path / "tmp"
+    shared_tmp.mkdir()
+    (shared_tmp / "tapas-demo-storyboard.png").symlink_to(victim)
+    monkeypatch.setattr("tempfile.tempdir", str(shared_tmp))
+    out = Path(_keep_storyboard({"storyboard_path": str(src)}, "h", None, temporary=True))
+    assert not out.is_symlink() and out.read_bytes() == src.read_bytes()
+    link = tmp_path / "board.png"
+    link.symlink_to(victim)
+    with pytest.raises(DemoFailed, match="symbolic link"):
+        _keep_storyboard({"storyboard_path": str(src)}, "h", str(link), temporary=True)
+    assert victim.read_text() == "precious" and link.is_symlink()
+    regular = tmp_path / "board2.png"
+    regular.write_text("old")
+    assert _keep_storyboard({"storyboard_path": str(src)}, "h", str(regular), temporary=True) == str(regular)
+    assert regular.read_bytes() == src.read_bytes()
+    assert [p.name for p in tmp_path.glob(".tapas-storyboard-*")] == []
 
 
 def test_llm_mode_world_names_map_onto_the_model(tmp_path):

@@ -68,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--home", default=None, help="data directory for the demo (default: a fresh temp dir)")
     demo.add_argument("--storyboard", default=None, metavar="PATH",
                       help="where to write the execution storyboard PNG (default: in --home, or "
-                           "<tmp>/tapas-demo-storyboard.png when the demo runs in a temp dir)")
+                           "a new <tmp>/tapas-demo-storyboard-*.png when the demo runs in a temp dir; a symbolic link is refused)")
 
     index = sub.add_parser("index", help="build the UP documentation index for the debugger (else built at first use)",
                            description="Build (or, with --force, rebuild) the retrieval index over the installed "

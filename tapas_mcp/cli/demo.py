@@ -13,7 +13,7 @@ state), prints every executed step and the validator's verdict, and saves the st
 from __future__ import annotations
 
 import json
-import shutil
+import os
 import sys
 import tempfile
 import time
@@ -98,17 +98,39 @@ async def _execute(client, workspace: str, say, timings: dict, blocks: list[dict
 
 
 def _keep_storyboard(data: dict, home: str, target: str | None, temporary: bool) -> str | None:
-    """The storyboard's final path: in the demo home, or copied to ``target`` / the temp dir when the
-    home is a temporary directory that is removed at the end."""
+    """The storyboard's final path: in the demo home, or copied out when the home is a temporary
+    directory that is removed at the end.
+
+    The copy never follows a symbolic link: with no ``target`` it goes to a new file that
+    :func:`tempfile.mkstemp` creates (``<tmp>/tapas-demo-storyboard-XXXX.png``: a fixed name in a shared
+    temp directory could be a link planted by another user); an explicit ``target`` that is a link is
+    refused (:class:`DemoFailed`) and is otherwise written through a fresh file renamed into place.
+    """
     src = data.get("storyboard_path")
     if not src or not Path(src).is_file():
         return None
     if target is None and not temporary:
         return src
-    dest = Path(target) if target else Path(tempfile.gettempdir()) / "tapas-demo-storyboard.png"
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, dest)
-    return str(dest)
+    png = Path(src).read_bytes()
+    if target is None:
+        fd, dest = tempfile.mkstemp(prefix="tapas-demo-storyboard-", suffix=".png")
+        with os.fdopen(fd, "wb") as f:
+            f.write(png)
+        return dest
+    dest_path = Path(target)
+    if dest_path.is_symlink():
+        raise DemoFailed(f"--storyboard {target} is a symbolic link: not written through it "
+                         "(give the path of a regular file or of a new one)")
+    dest_path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tapas-storyboard-", suffix=".png", dir=dest_path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(png)
+        os.replace(tmp, dest_path)  # replaces a name, never writes through a link planted meanwhile
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return str(dest_path)
 
 
 async def _llm_session(client, say) -> dict:
@@ -218,7 +240,7 @@ async def _session(home: str, out, storyboard: str | None = None, temporary: boo
 
 def run_demo(home: str | None = None, out=None, storyboard: str | None = None) -> int:
     """Run the demo; ``home``: data directory (default: a temporary one, removed at the end; the
-    storyboard is then copied to ``storyboard`` or ``<tmp>/tapas-demo-storyboard.png``)."""
+    storyboard is then copied to ``storyboard`` or a new ``<tmp>/tapas-demo-storyboard-*.png``)."""
     out = out or sys.stdout
     tmp = None
     if home is None:
