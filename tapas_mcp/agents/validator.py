@@ -68,7 +68,7 @@ class ModelPredicate(_M):
 
 
 class AtomCheck(_M):
-    goal: str = Field(description="the goal atom in the model's names (normalised predicate)")
+    goal: str = Field(description="the goal atom in the model's own spelling; a negative goal as (not (...))")
     world_atom: str | None = Field(default=None, description="the same atom in the world's names; null: unmappable")
     negative: bool = False
     holds: bool | None = Field(default=None, description="null: neither the facts nor the LLM judged it")
@@ -99,9 +99,8 @@ class GoalCheck(_M):
         """This check with the LLM validator's judgement of the atoms the world cannot observe."""
         atoms = []
         for a in self.atoms:
-            key = ("not " if a.negative else "") + a.goal
-            if a.judged_by == "unverified" and key in verdict.llm_judged:
-                a = a.model_copy(update={"judged_by": "llm", "holds": verdict.llm_judged[key]})
+            if a.judged_by == "unverified" and a.goal in verdict.llm_judged:
+                a = a.model_copy(update={"judged_by": "llm", "holds": verdict.llm_judged[a.goal]})
             atoms.append(a)
         return self.model_copy(update={"atoms": atoms, "unverified": [u for u in self.unverified
                                                                       if verdict.llm_judged.get(u) is not True]})
@@ -203,13 +202,16 @@ def map_atom(atom: str, view: WorldView, predicates: set[str]) -> str | None:
 
 def check_goal(view: WorldView, facts: Iterable[str], atoms: Iterable[str], negative: Iterable[str] = (),
                unmapped: Iterable[str] = (), *, normalise: Callable[[str], str] | None = None,
-               predicates: Mapping[str, ModelPredicate] | None = None) -> GoalCheck:
+               predicates: Mapping[str, ModelPredicate] | None = None,
+               spelling: Mapping[str, str] | None = None) -> GoalCheck:
     """The deterministic check (see the module docstring).
 
     ``normalise`` is the spelling shared by goal atoms and facts (``ops.replan.world_atom``: the
     goal atoms come in it); facts, the world's predicates and mapped atoms are put in it too.
     ``predicates``: the model's predicates by their normalised name (their own names and parameter
-    types help to match them to the world's, see :func:`ground_atom`).
+    types help to match them to the world's, see :func:`ground_atom`). ``spelling``: each goal atom
+    (as given) in the model's own spelling, shown as :attr:`AtomCheck.goal` and in ``unverified``
+    (a negative one as ``(not (...))``).
     """
     norm = normalise or (lambda a: a)
     raw = list(facts)
@@ -221,14 +223,17 @@ def check_goal(view: WorldView, facts: Iterable[str], atoms: Iterable[str], nega
     for neg, group in ((False, atoms), (True, negative)):
         for a in group:
             head = a.strip("() ").split(" ")[0]
+            shown = (spelling or {}).get(a, a)
+            shown = f"(not {shown})" if neg else shown
             w, how = ground_atom(a, view, preds, (predicates or {}).get(head))
             w = norm(w) if w is not None else None
             if w is None:
-                checks.append(AtomCheck(goal=a, negative=neg, mapping=how))
-                unverified.append(("not " if neg else "") + a)
+                checks.append(AtomCheck(goal=shown, negative=neg, mapping=how))
+                unverified.append(shown)
                 continue
             holds = (w not in facts) if neg else (w in facts)
-            checks.append(AtomCheck(goal=a, world_atom=w, negative=neg, holds=holds, judged_by="geometry", mapping=how))
+            checks.append(AtomCheck(goal=shown, world_atom=w, negative=neg, holds=holds, judged_by="geometry",
+                                    mapping=how))
             if not holds:
                 missing.append(("not " if neg else "") + w)
     checks += [AtomCheck(goal=str(u), mapping="not a plain atom (numeric, quantified, disjunctive ...)")

@@ -409,7 +409,8 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
             # ---- validate (facts read again: the world is the truth) ----
             facts = await anyio.to_thread.run_sync(lambda: wm.facts(world))
             check = check_goal(view, facts, goal_atoms.atoms, goal_atoms.negative, goal_atoms.unmapped,
-                               normalise=replan_ops.world_atom, predicates=goal_atoms.predicates)
+                               normalise=replan_ops.world_atom, predicates=goal_atoms.predicates,
+                               spelling=goal_atoms.spelling)
             await say("validator: reviewing the log and the final facts")
             verdict = await validator.review(check, facts, steps, can_retry=attempt < max_attempts)
             verdict = _nothing_ran(verdict, check, steps, skills_run, world)  # facts only, before the LLM's judgement

@@ -78,6 +78,8 @@ class GoalAtoms(_Out):
         default_factory=list, description="goal parts that are not plain atoms (numeric, quantified, or, ...) as text")
     predicates: dict[str, ModelPredicate] = Field(
         default_factory=dict, description="the goal's predicates by normalised name: their own name and parameter types")
+    spelling: dict[str, str] = Field(
+        default_factory=dict, description="each atom (world_atom spelling) as the model writes it")
 
 
 class ReplanResult(_Out):
@@ -247,8 +249,10 @@ async def model_goal_atoms(rt: Runtime, workspace: str) -> GoalAtoms:
     pos, neg, other = _goal_atoms(m)
     preds = {canonical_predicate(h): ModelPredicate(name=h, types=[t for ts in m.predicates[h] or [] for t in ts or []])
              for h, _ in pos + neg}
+    spelling = {world_atom(_fmt(h, a)): _fmt(h, a) for h, a in pos + neg}
     return GoalAtoms(workspace=workspace, source=source, atoms=[world_atom(_fmt(h, a)) for h, a in pos],
-                     negative=[world_atom(_fmt(h, a)) for h, a in neg], unmapped=other, predicates=preds)
+                     negative=[world_atom(_fmt(h, a)) for h, a in neg], unmapped=other, predicates=preds,
+                     spelling=spelling)
 
 
 # ------------------------------------------------------------------------------ re-planning

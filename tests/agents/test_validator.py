@@ -217,7 +217,7 @@ def test_kitchen_goals_checked_from_geometry_and_the_unobservable_reported():
     by = {a.goal: a for a in c.atoms}
     assert by["(on-surface pie kitchen-table)"].world_atom == "(on pie table)"
     assert by["(on-surface pie kitchen-table)"].judged_by == "geometry" and by["(on-surface pie kitchen-table)"].holds
-    assert by["(heated salmon)"].holds and by["(door-open fridge)"].holds is False
+    assert by["(heated salmon)"].holds and by["(not (door-open fridge))"].holds is False
     assert by["(is-delicious pie)"].judged_by == "unverified" and by["(is-delicious pie)"].holds is None
     assert c.missing == ["not (is-open fridge)"] and c.unverified == ["(is-delicious pie)"]
 

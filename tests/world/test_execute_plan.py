@@ -128,6 +128,9 @@ async def test_size_tower_from_differently_named_actions(rt, wm):
     assert [[c.skill for c in s.calls] for s in res.steps] == [["pick", "place"], ["pick", "place"]]
     assert res.steps[0].calls[1].args == {"block": "green", "on": "blue"}
     assert res.goal.satisfied and all(a.holds for a in res.goal.atoms)
+    assert [(a.goal, a.world_atom) for a in res.goal.atoms] == [  # the model's spelling, the world's atom
+        ("(on green_block blue_block)", "(on green blue)"), ("(on red_block green_block)", "(on red green)"),
+        ("(ontable blue_block)", "(on-table blue)")]
     assert res.metrics.skills_run == 4 and res.metrics.sim_steps > 0
     assert res.side_effects == []  # every change was the goal's
     assert any("step 1/2" in m for m in messages) and any("validator" in m for m in messages)
@@ -204,6 +207,10 @@ async def test_kitchen_paper_task(rt, wm):
     assert {"(on pie table)", "(on salmon table)", "(heated salmon)"} <= facts and "(is_open fridge)" not in facts
     neg = [a for a in res.goal.atoms if a.negative]
     assert neg and neg[0].world_atom == "(is-open fridge)" and neg[0].holds
+    # goal atoms in the model's own spelling (underscores kept), a negative one with its (not ...)
+    assert neg[0].goal == "(not (is_open fridge_305))"
+    assert {a.goal for a in res.goal.atoms if not a.negative} == {
+        "(on pie kitchentable)", "(on salmon kitchentable)", "(heated salmon)"}
     skills = [c.skill for s in res.steps for c in s.calls if c.success]
     assert "walk_to" in skills and "wait" in skills  # walking inserted by the executor; heat_item -> wait
 

@@ -95,11 +95,11 @@ async def test_kitchen_on_surface_goals_are_verified_from_geometry(rt, wm):
     res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, use_llm=False)
     assert res.status == "success", res.message
     by = {a.goal: a for a in res.goal.atoms}
-    assert by["(on-surface pie kitchen-table)"].world_atom == "(on pie table)"
-    assert by["(on-surface salmon kitchen-table)"].world_atom == "(on salmon table)"
-    assert by["(heated salmon)"].world_atom == "(heated salmon)"
+    assert by["(on_surface pie kitchen_table)"].world_atom == "(on pie table)"
+    assert by["(on_surface salmon kitchen_table)"].world_atom == "(on salmon table)"
+    assert by["(is_heated salmon)"].world_atom == "(heated salmon)"
     assert all(a.judged_by == "geometry" and a.holds for a in res.goal.atoms)
-    assert "name tokens" in by["(on-surface pie kitchen-table)"].mapping and res.goal.unverified == []
+    assert "name tokens" in by["(on_surface pie kitchen_table)"].mapping and res.goal.unverified == []
     # the model never closes the doors nor switches the microwave off: reported, not hidden
     kinds = {(c.kind, c.object) for c in res.side_effects}
     assert {("door_open", "fridge"), ("door_open", "microwave"), ("appliance_on", "microwave")} <= kinds, kinds
@@ -137,7 +137,7 @@ async def test_a_goal_the_world_cannot_see_is_unverified_and_never_success(rt, w
                                            services=services)
     assert res.status == "success", res.message
     judged = {a.goal: a.judged_by for a in res.goal.atoms}
-    assert judged["(fresh pie)"] == "llm" and judged["(heated salmon)"] == "geometry"
+    assert judged["(fresh pie)"] == "llm" and judged["(is_heated salmon)"] == "geometry"
 
 
 async def test_replanning_reads_the_worlds_facts_in_the_models_words(rt, wm):
