@@ -107,13 +107,20 @@ _PROBLEM_FILE = re.compile(r"^p(\d+)\.pddl$")
 
 
 def default_data_dir() -> Path:
-    """``$TAPAS_LLMP_DATA``, else ``../shared/benchmarks/llmp`` beside the checkout."""
+    """``$TAPAS_LLMP_DATA``, else ``../shared/benchmarks/llmp`` beside the checkout.
+
+    An installed wheel has no checkout (and does not ship the LLM+P data): there is no default then,
+    and the error says to pass ``--data`` (not a path made up from the install folder)."""
     env = os.environ.get("TAPAS_LLMP_DATA")
     if env:
         return Path(env).expanduser()
     from tapas_mcp import _data
 
-    return (_data.import_root().parent / "shared" / "benchmarks" / "llmp").resolve()
+    checkout = _data.checkout_root()
+    if checkout is None:
+        raise BenchError("no LLM+P benchmark data: this is an installed package, not a checkout, so there is "
+                         "no default folder; pass --data DIR or set TAPAS_LLMP_DATA", hint=DATA_HELP)
+    return (checkout.parent / "shared" / "benchmarks" / "llmp").resolve()
 
 
 def split_problem_text(text: str) -> tuple[str, str]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -614,3 +615,19 @@ def test_report_judges_the_cost_target_on_real_model_records_only():
     assert "| old | Grippers | 1 | 1 | 0 / 0 / 0 / 1 | 1 / 0 |" in md  # a record from before the check
     assert "| old | Grippers | 1 | 4 | 9000 | – | – | met |" in md
     assert "minus intent_checker calls only." in md and "Scripted configurations" not in md
+
+
+def test_an_installed_package_has_no_default_data_folder(monkeypatch, capsys):
+    """A wheel install has no checkout beside it: no made-up <venv>/lib/python3.x/shared/... path, but
+    an error that says to pass --data (exit 2)."""
+    from tapas_mcp import _data
+    from tapas_mcp.bench import llmp
+
+    monkeypatch.delenv("TAPAS_LLMP_DATA", raising=False)
+    assert llmp.default_data_dir() == (_data.checkout_root().parent / "shared" / "benchmarks" / "llmp").resolve()
+    monkeypatch.setattr(_data, "checkout_root", lambda: None)
+    assert llmp.main(["--write-gt-script", "gt.json"]) == 2
+    err = capsys.readouterr().err
+    assert "installed package" in err and "--data" in err and "site-packages" not in err
+    monkeypatch.setenv("TAPAS_LLMP_DATA", "/somewhere/llmp")
+    assert llmp.default_data_dir() == Path("/somewhere/llmp")
