@@ -92,7 +92,9 @@ PROG = "tapas-mcp bench llmp"
 SCHEMA = "tapas-bench-llmp/1"
 #: the paper's seven domains (Table I), in its order: used to order reports, never to restrict --domains
 DOMAINS = ("barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld")
-CATEGORIES = ("ok", "formulation_error", "unsolvable", "invalid_plan", "unmappable", "timeout", "llm_error")
+CATEGORIES = ("ok", "formulation_error", "unsolvable", "invalid_plan", "unmappable", "budget", "timeout", "llm_error")
+#: generated plan steps kept in a record (for --rejudge)
+MAX_RECORDED_STEPS = 5000
 #: where the seven domains come from (LLM+P, Liu et al. 2023, arXiv:2304.11477)
 UPSTREAM_REPO = "https://github.com/Cranial-XIX/llm-pddl"
 UPSTREAM_COMMIT = "f5f897ccabfb19d5158e5a7ac4cb36517cd4c2e0"
@@ -691,9 +693,10 @@ class _Runner:
     def _gt(self, domain: str, which: str, n: int) -> Any:
         key = (domain, which, n)
         if key not in self._gt_info:
-            from tapas_mcp.bench.mapping import ground_truth_info
+            from tapas_mcp.bench.judge import GroundTruth
 
-            self._gt_info[key] = ground_truth_info(self.data.domain_pddl(domain), self.data.problem_pddl(domain, n))
+            self._gt_info[key] = GroundTruth(self.data.domain_pddl(domain), self.data.problem_pddl(domain, n),
+                                             self.data.validation_domain_pddl(domain))
         return self._gt_info[key]
 
     def stage2_key(self, cfg: ModelConfig, domain: str, n: int, rep: int) -> tuple[str, ...]:
@@ -806,55 +809,26 @@ class _Runner:
         return rec
 
     async def _check(self, domain: str, n: int, plan: list, out: dict[str, Any], ws: str) -> None:
-        """Rename the plan into the ground truth and validate it there (first valid candidate wins).
+        """Judge the plan against the ground truth (:mod:`tapas_mcp.bench.judge`: names, then the
+        generated problem's facts for objects no name matches, then step correspondence)."""
+        out["plan"] = [{"action": s.action, "args": list(s.args)} for s in plan][:MAX_RECORDED_STEPS]
+        out.update(await self.judge(domain, n, plan, ws))
 
-        Objects that match no ground-truth name are mapped by structure: the generated problem's
-        facts (its PDDL) against the ground truth's (:mod:`tapas_mcp.bench.mapping`)."""
-        from tapas_mcp.bench.mapping import facts_from_pddl, map_plan, unnamed_objects
+    async def judge(self, domain: str, n: int, plan: list, ws: str | None) -> dict[str, Any]:
+        """The judge's record fields for ``plan`` of workspace ``ws`` (its model: the facts)."""
+        from tapas_mcp.bench.judge import judge_plan
         from tapas_mcp.ops import planning_ops
         from tapas_mcp.planning import api
 
-        gt = self._gt(domain, "domain", n)
-        generated = None
-        if unnamed_objects(plan, gt):
+        async def validate(d: str, p: str, steps: list) -> Any:
+            return await api.validate_pddl(self.rt.pool, self.rt.settings, d, p, steps)
+
+        async def generated() -> tuple[str, str]:
             _, gen_domain, gen_problem, _ = await planning_ops.model_pddl(self.rt, ws)
-            generated = facts_from_pddl(gen_domain, gen_problem)
-        candidates = map_plan(plan, gt, generated=generated)
-        if not candidates[0].ok:
-            out.update(category="unmappable", reason=candidates[0].reason, mapping=candidates[0].describe(),
-                       failure={"category": "unmappable", "detail": candidates[0].reason})
-            return
-        problem = self.data.problem_pddl(domain, n)
-        vdomain = self.data.validation_domain_pddl(domain) or self.data.domain_pddl(domain)
-        first = None
-        for i, cand in enumerate(candidates, 1):
-            v = await api.validate_pddl(self.rt.pool, self.rt.settings, vdomain, problem, cand.steps)
-            out["mapping_candidates_tried"] = i
-            if first is None:
-                first = (cand, v)
-            if v.valid:
-                first = (cand, v)
-                break
-        cand, v = first
-        out["mapping"] = cand.describe()
-        out["mapped_plan"] = [s.text() for s in cand.steps][:200]
-        out["validation"] = {"valid": bool(v.valid), "validator": v.validator, "reason": v.reason,
-                             "failed_step": v.failed_step, "unsatisfied_goals": list(v.unsatisfied_goals)[:20],
-                             "domain": "domain_validation.pddl" if self.data.validation_domain_pddl(domain)
-                             else "domain.pddl"}
-        if self.data.validation_domain_pddl(domain) is not None:
-            strict = await api.validate_pddl(self.rt.pool, self.rt.settings, self.data.domain_pddl(domain), problem,
-                                             cand.steps)
-            out["validation"]["strict_domain_pddl_valid"] = bool(strict.valid)
-        if v.valid:
-            out.update(category="ok", reason=None)
-        else:
-            failure: dict[str, Any] = {"category": "invalid_plan", "detail": v.reason}
-            if v.failed_step is not None and v.failed_step < len(cand.steps):
-                failure["first_failing_step"] = f"{v.failed_step}: {cand.steps[v.failed_step].text()}"
-            if v.unsatisfied_goals:
-                failure["unmet_goals"] = list(v.unsatisfied_goals)[:20]
-            out.update(category="invalid_plan", reason=v.reason, failure=failure)
+            return gen_domain, gen_problem
+
+        return await judge_plan(plan, self._gt(domain, "domain", n), validate=validate,
+                                generated_pddl=generated if ws else None)
 
 
 class _Done(Exception):

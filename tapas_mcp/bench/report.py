@@ -60,7 +60,7 @@ TAPAS_PAPER = ('"Adaptive Domain Modeling with Language Models: A Multi-Agent Ap
                "(Babu, Schillinger, Asfour, 2025, arXiv:2506.19592)")
 LLMP_PAPER = ('"LLM+P: Empowering Large Language Models with Optimal Planning Proficiency" '
               "(Liu et al., 2023, arXiv:2304.11477)")
-_CATEGORIES = ("ok", "formulation_error", "unsolvable", "invalid_plan", "unmappable", "timeout", "llm_error")
+_CATEGORIES = ("ok", "formulation_error", "unsolvable", "invalid_plan", "unmappable", "budget", "timeout", "llm_error")
 
 
 def load_paper_table(path: str | Path | None = None) -> dict[str, Any] | None:
