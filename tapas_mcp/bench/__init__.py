@@ -1,4 +1,4 @@
-"""Benchmarks: ``tapas-mcp bench llmp|mapping|report|adapt|startup`` (product) and ``system|reliability|hostile`` (harness).
+"""Benchmarks: ``tapas-mcp bench llmp|mapping|judge|report|adapt|startup`` (product) and ``system|reliability|hostile`` (harness).
 
 The top layer beside ``server`` and ``cli``: benchmarks drive the product through its plain
 functions (``ops``) or over MCP, never the other way round. Each benchmark is a module with
@@ -18,6 +18,7 @@ HARNESS = "tapas_bench"
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "llmp": ("tapas_mcp.bench.llmp", "the paper's LLM+P protocol (Table I) on any folder of LLM+P-layout domains, validated against ground truth"),
     "mapping": ("tapas_mcp.bench.mapping", "the structural plan mapper's time per problem (target <= 1 s for 40-object problems)"),
+    "judge": ("tapas_mcp.bench.judge", "judge one plan of any model against an LLM+P-layout ground truth: names -> structure -> steps (no LLM)"),
     "report": ("tapas_mcp.bench.report", "re-render the Markdown table and PNG chart of a benchmark from its JSON records"),
     "adapt": ("tapas_mcp.bench.adapt", "the paper's novel-constraint experiment (Table III): colour/size/battery goals"),
     "startup": ("tapas_mcp.bench.startup", "how soon the server answers initialize, side by side with a bare MCPServer"),

@@ -271,6 +271,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from tapas_mcp.bench._common import BenchError
     from tapas_mcp.bench.llmp import default_data_dir
+    from tapas_mcp.errors import TapasError
 
     ap = argparse.ArgumentParser(prog=PROG, description=main.__doc__ + " Verdicts: " + ", ".join(VERDICTS) + ".")
     ap.add_argument("--data", default=None, help="LLM+P-layout data directory (as bench llmp --data)")
@@ -286,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
         got = asyncio.run(_judge_files(args))
     except BenchError as exc:
         return exc.report(PROG)
+    except TapasError as exc:  # e.g. the validator refused the files: nothing was judged
+        return BenchError(f"{exc.code}: {exc.message}", hint=exc.hint).report(PROG)
     if args.json:
         print(json.dumps(got, indent=1))
     else:
