@@ -84,6 +84,7 @@ __all__ = [
     "default_data_dir",
     "ground_truth_script",
     "main",
+    "rejudge",
     "run_llmp",
     "split_problem_text",
 ]
@@ -484,6 +485,40 @@ def _classify_error(exc: BaseException) -> tuple[str, str]:
     return "formulation_error", f"{type(exc).__name__}: {exc}"[:500]
 
 
+class _Judge:
+    """The judge's record fields for a plan of this run (ground truths parsed once per problem)."""
+
+    def __init__(self, rt: Any, data: Dataset) -> None:
+        self.rt = rt
+        self.data = data
+        self._gt_info: dict[tuple[str, str, int], Any] = {}
+
+    def _gt(self, domain: str, which: str, n: int) -> Any:
+        key = (domain, which, n)
+        if key not in self._gt_info:
+            from tapas_mcp.bench.judge import GroundTruth
+
+            self._gt_info[key] = GroundTruth(self.data.domain_pddl(domain), self.data.problem_pddl(domain, n),
+                                             self.data.validation_domain_pddl(domain))
+        return self._gt_info[key]
+
+    async def judge(self, domain: str, n: int, plan: list, ws: str | None) -> dict[str, Any]:
+        """The judge's record fields for ``plan`` of workspace ``ws`` (its model: the facts)."""
+        from tapas_mcp.bench.judge import judge_plan
+        from tapas_mcp.ops import planning_ops
+        from tapas_mcp.planning import api
+
+        async def validate(d: str, p: str, steps: list) -> Any:
+            return await api.validate_pddl(self.rt.pool, self.rt.settings, d, p, steps)
+
+        async def generated() -> tuple[str, str]:
+            _, gen_domain, gen_problem, _ = await planning_ops.model_pddl(self.rt, ws)
+            return gen_domain, gen_problem
+
+        return await judge_plan(plan, self._gt(domain, "domain", n), validate=validate,
+                                generated_pddl=generated if ws else None)
+
+
 class _Runner:
     def __init__(self, rt: Any, opts: LLMPOptions, data: Dataset) -> None:
         self.rt = rt
@@ -492,7 +527,7 @@ class _Runner:
         self.cache = RecordCache(opts.out / "records")
         self.tasks = _Tasks()
         self.services: dict[str, Any] = {}
-        self._gt_info: dict[tuple[str, str, int], Any] = {}
+        self.judge = _Judge(rt, data)
         self._gt_code: dict[str, str] = {}
         self._sem = asyncio.Semaphore(max(1, opts.workers))
         self.fingerprints: dict[str, str] = {}
@@ -690,15 +725,6 @@ class _Runner:
                                                       self.data.problem_pddl(domain, first), name=domain).domain
         return self._gt_code[domain]
 
-    def _gt(self, domain: str, which: str, n: int) -> Any:
-        key = (domain, which, n)
-        if key not in self._gt_info:
-            from tapas_mcp.bench.judge import GroundTruth
-
-            self._gt_info[key] = GroundTruth(self.data.domain_pddl(domain), self.data.problem_pddl(domain, n),
-                                             self.data.validation_domain_pddl(domain))
-        return self._gt_info[key]
-
     def stage2_key(self, cfg: ModelConfig, domain: str, n: int, rep: int) -> tuple[str, ...]:
         return (cfg.name, domain, f"{_pid(n)}-r{rep}")
 
@@ -812,23 +838,7 @@ class _Runner:
         """Judge the plan against the ground truth (:mod:`tapas_mcp.bench.judge`: names, then the
         generated problem's facts for objects no name matches, then step correspondence)."""
         out["plan"] = [{"action": s.action, "args": list(s.args)} for s in plan][:MAX_RECORDED_STEPS]
-        out.update(await self.judge(domain, n, plan, ws))
-
-    async def judge(self, domain: str, n: int, plan: list, ws: str | None) -> dict[str, Any]:
-        """The judge's record fields for ``plan`` of workspace ``ws`` (its model: the facts)."""
-        from tapas_mcp.bench.judge import judge_plan
-        from tapas_mcp.ops import planning_ops
-        from tapas_mcp.planning import api
-
-        async def validate(d: str, p: str, steps: list) -> Any:
-            return await api.validate_pddl(self.rt.pool, self.rt.settings, d, p, steps)
-
-        async def generated() -> tuple[str, str]:
-            _, gen_domain, gen_problem, _ = await planning_ops.model_pddl(self.rt, ws)
-            return gen_domain, gen_problem
-
-        return await judge_plan(plan, self._gt(domain, "domain", n), validate=validate,
-                                generated_pddl=generated if ws else None)
+        out.update(await self.judge.judge(domain, n, plan, ws))
 
 
 class _Done(Exception):
@@ -905,6 +915,88 @@ async def run_llmp(opts: LLMPOptions) -> tuple[list[dict], dict[str, Path]]:
     return records, paths
 
 
+#: the fields the judge writes into a record (replaced as a whole when a record is re-judged)
+_JUDGE_FIELDS = ("category", "reason", "method", "mapping", "mapped_plan", "validation", "mapping_candidates_tried",
+                 "failure", "steps")
+
+
+async def rejudge(out: Path, data: Dataset, *, quiet: bool = False) -> tuple[dict[str, int], dict[str, Path]]:
+    """Re-judge the problem records under ``out/records`` with today's judge (no LLM call, no
+    planner run) and rewrite the report. Returns (counts, report paths); a record whose plan
+    cannot be found is left as it was (counted ``kept``)."""
+    from tapas_mcp.bench._common import atomic_write_json
+    from tapas_mcp.bench.report import write_reports
+    from tapas_mcp.errors import TapasError
+    from tapas_mcp.results import PlanStep
+
+    root = out / "records"
+    if not root.is_dir():
+        raise BenchError(f"{out} has no records/ folder: nothing to re-judge",
+                         hint="pass the --out directory of an earlier bench llmp run")
+    counts = {"rejudged": 0, "changed": 0, "kept": 0}
+    with open_runtime(out / "home", memory_agents="none") as rt:
+        judge = _Judge(rt, data)
+        for path in sorted(root.rglob("*.json")):
+            try:
+                rec = json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                continue
+            if not isinstance(rec, dict) or rec.get("kind") != "problem" or rec.get("solve_status") != "solved":
+                continue
+            domain, n, ws = rec.get("domain"), rec.get("problem"), rec.get("workspace")
+            where = f"{rec.get('config')} {domain} {_pid(n) if isinstance(n, int) else n} r{rec.get('repetition')}"
+            if domain not in data.domain_names() or n not in data.problems(domain):
+                counts["kept"] += 1
+                if not quiet:
+                    print(f"{PROG} --rejudge: {where}: not in {data.root}: kept", file=sys.stderr)
+                continue
+            raw = rec.get("plan")
+            if raw is None and ws:
+                try:  # a record written before the plan was kept: the run's workspace has it
+                    found = rt.store.latest_plan(ws)
+                    raw = (found.result.get("plan") if found is not None else None)
+                except TapasError:
+                    raw = None
+            if not isinstance(raw, list):
+                counts["kept"] += 1
+                if not quiet:
+                    print(f"{PROG} --rejudge: {where}: no plan in the record or under {out / 'home'}: kept",
+                          file=sys.stderr)
+                continue
+            plan = [PlanStep(index=i, action=str(s["action"]), args=[str(a) for a in s.get("args") or []])
+                    for i, s in enumerate(raw)]
+            has_ws = bool(ws)
+            if has_ws:
+                try:
+                    rt.store.get(ws)
+                except TapasError:
+                    has_ws = False
+            try:
+                got = await judge.judge(domain, n, plan, ws if has_ws else None)
+            except TapasError as exc:
+                counts["kept"] += 1
+                if not quiet:
+                    print(f"{PROG} --rejudge: {where}: not judged ({exc.code}: {exc.message}): kept", file=sys.stderr)
+                continue
+            before = rec.get("category")
+            for k in _JUDGE_FIELDS:
+                rec.pop(k, None)
+            rec |= got
+            rec["plan"] = [{"action": s.action, "args": list(s.args)} for s in plan][:MAX_RECORDED_STEPS]
+            if rec["category"] != "ok" and "failure" not in rec:
+                rec["failure"] = {"category": rec["category"], "detail": rec.get("reason")}
+            rec["success"] = rec["category"] == "ok"
+            rec["rejudged"] = {"from": before, "at": time.time()}
+            atomic_write_json(path, rec)
+            counts["rejudged"] += 1
+            counts["changed"] += before != rec["category"]
+            if not quiet:
+                print(f"{PROG} --rejudge: {where}: {before} -> {rec['category']}"
+                      + (f" ({rec['method']})" if rec.get("method") else ""), file=sys.stderr)
+    paths = write_reports(RecordCache(root).all(), out)
+    return counts, paths
+
+
 # ------------------------------------------------------------------------------------ command line
 
 
@@ -959,6 +1051,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "domains/problems, then exit (for --scripted smoke runs)")
     p.add_argument("--retry", default="", help="categories to recompute instead of reusing the cache, e.g. "
                                                "llm_error,timeout")
+    p.add_argument("--rejudge", action="store_true",
+                   help="re-judge the records of an earlier run (--out) with today's judge: no LLM calls, no "
+                        "planner runs; the report is rewritten")
     p.add_argument("--no-report", action="store_true", help="skip the report at the end")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -1049,6 +1144,15 @@ def main(argv: list[str] | None = None) -> int:
             script = ground_truth_script(data, domains, numbers, probe=args.probe != "none")
             atomic_write_text(args.write_gt_script, json.dumps(script, indent=1) + "\n")
             print(f"wrote {args.write_gt_script}", file=sys.stderr)
+            return 0
+        if args.rejudge:
+            if not args.out:
+                raise BenchError("--rejudge needs --out: the directory of the run to re-judge")
+            counts, paths = asyncio.run(rejudge(Path(args.out), Dataset(args.data or default_data_dir()),
+                                                quiet=args.quiet))
+            print(f"{PROG} --rejudge: {counts['rejudged']} records re-judged ({counts['changed']} changed, "
+                  f"{counts['kept']} kept) under {args.out}" + "".join(f"\n  {k}: {v}" for k, v in paths.items()),
+                  file=sys.stderr)
             return 0
         opts = None
         opts = _options(args)
