@@ -1094,7 +1094,9 @@ def measure(data_dir: str | None = None, *, min_objects: int = 20, out: Any = No
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``tapas-mcp bench mapping``: the structural mapper's time per problem (target <= 1 s at 40 objects)."""
+    """``tapas-mcp bench mapping``: the structural mapper's time per problem (target <= 1 s at 40 objects)
+    and the step correspondence's time per judgement of an ~80-step barman and ~100-step termes
+    plan (target <= 2 s p95)."""
     import argparse
 
     from tapas_mcp.bench._common import BenchError
@@ -1102,9 +1104,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="tapas-mcp bench mapping", description=main.__doc__)
     ap.add_argument("--data", default=None, help="LLM+P data directory (as bench llmp --data)")
     ap.add_argument("--min-objects", type=int, default=20, help="only problems with at least this many objects")
+    ap.add_argument("--only", choices=("structure", "steps"), default=None,
+                    help="only the structural mapper's figures, or only the step correspondence's (default: both)")
+    ap.add_argument("--repeat", type=int, default=5, help="judgements per step-correspondence case (default 5)")
     args = ap.parse_args(argv)
     try:
-        measure(args.data, min_objects=args.min_objects)
+        if args.only != "steps":
+            measure(args.data, min_objects=args.min_objects)
+        if args.only != "structure":
+            from tapas_mcp.bench import steps
+
+            steps.measure(args.data, repeat=max(1, args.repeat))
     except BenchError as exc:
         return exc.report("tapas-mcp bench mapping")
     return 0

@@ -211,3 +211,19 @@ def test_brute_force_judge_accepts_exactly_when_some_completion_is_valid(llmp_di
         assert got["steps"]["verdict"] == "invalid_plan"  # the search was complete: not a budget
     assert (rows == [["unstack", "b1"], ["putdown", "b1"], ["unstack", "b3"], ["stack", "b3"], ["grab", "b2"],
                      ["stack", "b2"]]) == bool(valid)
+
+
+def test_measure_judges_the_reshaped_cases(llmp_dir):
+    import io
+
+    from tapas_mcp.bench.steps import measure
+
+    buf = io.StringIO()
+    rows = measure(str(llmp_dir), repeat=1, out=buf)
+    got = {(r["domain"], r["variant"]): (r["verdict"], r["method"]) for r in rows}
+    assert got == {("barman", "reshaped"): ("ok", "steps"), ("barman", "swapped"): ("ok", "steps"),
+                   ("barman", "invalid"): ("invalid_plan", "steps"), ("termes", "reshaped"): ("ok", "steps"),
+                   ("termes", "invalid"): ("invalid_plan", "steps")}
+    assert {r["steps"] for r in rows if r["variant"] == "reshaped"} == {81, 108}
+    assert all(r["nodes"] >= r["steps"] // 2 for r in rows)
+    assert "p95" in buf.getvalue() and "target <= 2000 ms" in buf.getvalue()
