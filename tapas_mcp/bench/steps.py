@@ -11,10 +11,11 @@ order. Here each generated *step* is matched to a ground-truth step instead:
 * **actions**: the ground-truth actions whose names match (normalised equal first, then sharing
   the name's tokens: ``move`` -> ``move``, ``move-up``, ``move-down``); when no name matches, every
   ground-truth action (``structure``: the state decides which one applies);
-* **arguments**: the step's mapped objects fill parameters of fitting types in any order (the
-  assignments placing the most arguments only, identity and the fewest inversions first); the
-  arguments no parameter can take are dropped; the parameters left over are filled with the
-  objects for which the step is applicable in the current ground-truth state.
+* **arguments**: the step's mapped objects fill parameters of fitting types in any order (only
+  the actions and assignments that place the most of them, among the actions of the same kind of
+  match; identity and the fewest inversions first); the arguments no parameter can take are
+  dropped; the parameters left over are filled with the objects for which the step is applicable
+  in the current ground-truth state.
 
 The search is depth-first over the steps, best choice first; a successor state already seen at
 the same depth is pruned (its subtree failed). It is bounded in nodes and seconds: when a bound
@@ -238,6 +239,10 @@ def step_action_candidates(action: str, gt_actions: list[str]) -> list[tuple[str
     return out or [(g, "structure") for g in sorted(gt_actions)]
 
 
+def _placed(orders: list[tuple[int | None, ...]]) -> int:
+    return sum(x is not None for x in orders[0]) if orders else 0
+
+
 class _Search:
     def __init__(self, model: GroundModel, steps: list[PlanStep], objmap: dict[str, str], dropped: set[str],
                  nodes: int, seconds: float) -> None:
@@ -250,6 +255,7 @@ class _Search:
         self.nodes = self.pruned = 0
         self.seen: set[tuple[int, frozenset[Fact]]] = set()
         self.budget = False
+        self.truncated = False
         self.best_depth = -1
         self.best_state: frozenset[Fact] | None = None
         self.path: list[tuple[str, tuple[str, ...], dict[str, Any]]] = []
@@ -279,50 +285,74 @@ class _Search:
         for f in state:
             index.setdefault(f[0], []).append(f)
         done: set[tuple[str, tuple[str, ...]]] = set()
-        for g, how in self.actions[step.action]:
-            for s in self.model.schemas[g]:
-                for order in self._assignments(s, objs):
-                    partial = {j: objs[x] for j, x in enumerate(order) if x is not None}
-                    for n, args in enumerate(self.model.groundings(s, partial, state, index)):
-                        if n >= _MAX_FILLS:
-                            break
-                        if (g, args) in done:
-                            continue
-                        done.add((g, args))
-                        used = {x for x in order if x is not None}
-                        info = {"action_match": how,
-                                "filled": {s.params[j]: args[j] for j, x in enumerate(order) if x is None},
-                                "reordered": [x for x in order if x is not None] != sorted(used),
-                                "dropped": [kept[k] for k in range(len(kept)) if k not in used]
-                                           + [a for a in step.args if a in self.dropped]}
-                        yield s, args, info
+        options = [(g, how, s, self._assignments(s, objs)) for g, how in self.actions[step.action]
+                   for s in self.model.schemas[g]]
+        # per kind of match (exact, tokens, structure), only the actions that place the most of the
+        # step's objects: an argument is dropped only when no such action has a place for it
+        most: dict[str, int] = {}
+        for _, how, _, orders in options:
+            most[how] = max(most.get(how, 0), _placed(orders))
+        options = [o for o in options if _placed(o[3]) == most[o[1]]]
+        if options and options[0][1] == "structure":  # no name matches: the fewest parameters filled first
+            options.sort(key=lambda o: len(o[2].params) - _placed(o[3]))
+        for g, how, s, orders in options:
+            for order in orders:
+                partial = {j: objs[x] for j, x in enumerate(order) if x is not None}
+                for n, args in enumerate(self.model.groundings(s, partial, state, index)):
+                    if n >= _MAX_FILLS:
+                        self.truncated = True  # more completions than tried: a failure is not a proof
+                        break
+                    if (g, args) in done:
+                        continue
+                    done.add((g, args))
+                    used = {x for x in order if x is not None}
+                    info = {"action_match": how,
+                            "filled": {s.params[j]: args[j] for j, x in enumerate(order) if x is None},
+                            "reordered": [x for x in order if x is not None] != sorted(used),
+                            "dropped": [kept[k] for k in range(len(kept)) if k not in used]
+                                       + [a for a in step.args if a in self.dropped]}
+                    yield s, args, info
 
-    def run(self, i: int, state: frozenset[Fact]) -> bool:
-        if i > self.best_depth:
-            self.best_depth, self.best_state = i, state
-        if i == len(self.gen):
-            if not self.model.goal_unmet(state):
-                self.found = list(self.path)
-                return True
-            return False
-        for s, args, info in self.candidates(i, state):
+    def run(self) -> None:
+        """Depth-first, iteratively (plans of thousands of steps need no deep recursion)."""
+        init = self.model.init
+        self.best_depth, self.best_state = 0, init
+        if not self.gen:
+            if not self.model.goal_unmet(init):
+                self.found = []
+            return
+        iters = [self.candidates(0, init)]
+        states = [init]
+        while iters:
+            i = len(iters) - 1
+            nxt_step = next(iters[-1], None)
+            if nxt_step is None:
+                iters.pop()
+                states.pop()
+                if self.path:
+                    self.path.pop()
+                continue
             if self.nodes >= self.max_nodes or time.perf_counter() > self.deadline:
                 self.budget = True
-                return False
+                return
+            s, args, info = nxt_step
             self.nodes += 1
-            nxt = self.model.apply(s, args, state)
+            nxt = self.model.apply(s, args, states[-1])
             key = (i + 1, nxt)
             if key in self.seen:
                 self.pruned += 1
                 continue
             self.seen.add(key)
+            if i + 1 > self.best_depth:
+                self.best_depth, self.best_state = i + 1, nxt
+            if i + 1 == len(self.gen):
+                if not self.model.goal_unmet(nxt):
+                    self.found = [*self.path, (s.name, args, info)]
+                    return
+                continue
             self.path.append((s.name, args, info))
-            if self.run(i + 1, nxt):
-                return True
-            self.path.pop()
-            if self.budget:
-                return False
-        return False
+            iters.append(self.candidates(i + 1, nxt))
+            states.append(nxt)
 
 
 def correspond(model: GroundModel, steps: list[PlanStep], objmap: dict[str, str], *,
@@ -331,8 +361,6 @@ def correspond(model: GroundModel, steps: list[PlanStep], objmap: dict[str, str]
     """Match ``steps`` (generated names) step by step onto ground-truth steps (see the module
     docstring). ``objmap``: generated object -> ground-truth object (by name or structure);
     ``dropped``: generated objects that have no ground-truth counterpart (left out)."""
-    import sys
-
     t0 = time.perf_counter()
     dropped = set(dropped or ())
     missing = sorted({a for s in steps for a in s.args if a not in objmap and a not in dropped})
@@ -340,12 +368,7 @@ def correspond(model: GroundModel, steps: list[PlanStep], objmap: dict[str, str]
         return StepJudgement(verdict="unmappable",
                              reason=f"plan object(s) with no ground-truth object: {', '.join(missing[:6])}")
     search = _Search(model, steps, objmap, dropped, nodes, seconds)
-    limit = sys.getrecursionlimit()
-    sys.setrecursionlimit(max(limit, 4 * len(steps) + 200))
-    try:
-        search.run(0, model.init)
-    finally:
-        sys.setrecursionlimit(limit)
+    search.run()
     base = {"nodes": search.nodes, "pruned": search.pruned, "seconds": time.perf_counter() - t0,
             "deepest": max(search.best_depth, 0)}
     if search.found is not None:
@@ -357,6 +380,9 @@ def correspond(model: GroundModel, steps: list[PlanStep], objmap: dict[str, str]
     if search.budget:
         return StepJudgement(verdict="budget", reason=f"the step search hit its bound ({search.nodes} nodes, "
                                                       f"{base['seconds']:.2f} s) before deciding", **base)
+    if search.truncated:
+        return StepJudgement(verdict="budget", reason=f"a step had more than {_MAX_FILLS} completions in one state "
+                                                      "and only those were tried: not decided", **base)
     d = search.best_depth
     if d == len(steps):
         unmet = model.goal_unmet(search.best_state or model.init)

@@ -146,11 +146,10 @@ def _completions(gen: PlanStep, gt: GroundTruth) -> list[str]:
     the most of them, every object of a fitting type in the parameters left over."""
     info = gt.info
     names = [g for g in info.actions if normalise_name(g) == normalise_name(gen.action)] or list(info.actions)
-    out = []
+    placements = []  # (action, types, order) for every assignment, with how many objects it places
     for g in names:
         for types in info.actions[g]:
             n, m = len(types), len(gen.args)
-            placed: list[tuple[int | None, ...]] = []
             for k in range(min(m, n), -1, -1):
                 for args in itertools.permutations(range(m), k):
                     for slots in itertools.permutations(range(n), k):
@@ -158,13 +157,15 @@ def _completions(gen: PlanStep, gt: GroundTruth) -> list[str]:
                             order: list[int | None] = [None] * n
                             for a, j in zip(args, slots):
                                 order[j] = a
-                            placed.append(tuple(order))
-                if placed:
-                    break
-            for order in set(placed):
-                pools = [[gen.args[x]] if x is not None else [o for o in info.objects if info.fits(o, types[j])]
-                         for j, x in enumerate(order)]
-                out += [f"{g}({', '.join(c)})" for c in itertools.product(*pools)]
+                            placements.append((k, g, tuple(types), tuple(order)))
+    most = max(p[0] for p in placements)
+    out = []
+    for k, g, types, order in set(placements):
+        if k < most:  # the rule: only the actions and orders placing the most of the step's objects
+            continue
+        pools = [[gen.args[x]] if x is not None else [o for o in info.objects if info.fits(o, types[j])]
+                 for j, x in enumerate(order)]
+        out += [f"{g}({', '.join(c)})" for c in itertools.product(*pools)]
     return sorted(set(out))
 
 
