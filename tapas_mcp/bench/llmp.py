@@ -16,10 +16,13 @@ stage resumes. The model is solved (``ops.planning_ops.solve``) and, as in ``pla
 plan-intent check runs (``ops.llm_ops.check_plan_intent``: a violated requirement of the text goes
 back to the Goal Generator and the task is solved again; off with ``TAPAS_AGENT_INTENT_CHECK=0``;
 a revision's questions are answered by the simulated user too). The plan after the check (the
-revised one when revised) is renamed into the ground-truth vocabulary (:mod:`tapas_mcp.bench.mapping`: by name, else by the generated problem's
-facts) and validated against the ground-truth domain and problem (tyreworld: against
+revised one when revised) is judged (:mod:`tapas_mcp.bench.judge`): renamed into the ground-truth
+vocabulary (:mod:`tapas_mcp.bench.mapping`: by name, else by the generated problem's facts) or,
+when its actions have another shape, matched step by step (:mod:`tapas_mcp.bench.steps`), and
+validated against the ground-truth domain and problem (tyreworld: against
 ``domain_validation.pddl``, as LLM+P gave VAL, and, recorded beside it, against the stricter
-``domain.pddl``). Success = a valid plan there.
+``domain.pddl``). Success = a valid plan there. ``--rejudge --out DIR`` judges the records of an
+earlier run again (no LLM call) and rewrites the report.
 
 Each problem record also carries ``assumptions`` (every generation's), ``memories`` (applied and
 declined, with the reason), ``intent_check`` (verdict, rounds, revisions, violated requirements,
