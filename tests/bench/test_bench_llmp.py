@@ -188,6 +188,9 @@ def test_fitted_names_and_argument_order_validate(variants):
     assert r["mapping"]["actions"]["stack"] == "stack(1,0)"  # identity failed in the ground truth, swap valid
     assert r["mapping_candidates_tried"] >= 2
     assert r["mapping"]["method"] == "structure" and r["mapping"]["objects"]["top_block"] == "b2"
+    assert r["method"] == "structure" and "steps" not in r  # a renaming validated: no step search
+    # the generated plan is kept (for --rejudge), in the model's own names
+    assert len(r["plan"]) == r["plan_length"] and any("top_block" in s["args"] for s in r["plan"])
     assert r["mapping"]["objects_why"]["top_block"].startswith("structure: ")
     assert r["mapping"]["objects_why"]["b1"] == "name"
 
@@ -196,6 +199,7 @@ def test_invalid_plan_category(variants):
     r = variants[1]["p02-r1"]
     assert r["category"] == "invalid_plan" and not r["success"]
     assert r["solve_status"] == "solved" and r["validation"]["valid"] is False and r["reason"]
+    assert r["steps"]["verdict"] == "invalid_plan"  # the step search found no valid completion either
 
 
 def test_unmappable_category(variants):
