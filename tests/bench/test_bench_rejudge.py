@@ -68,3 +68,27 @@ def test_rejudge_needs_an_existing_run(tmp_path, llmp_dir, capsys):
     assert "--rejudge needs --out" in capsys.readouterr().err
     assert main(["--rejudge", "--out", str(tmp_path / "none"), "--data", str(llmp_dir)]) == 2
     assert "no records/ folder" in capsys.readouterr().err
+
+
+def test_rejudge_an_older_record_reads_the_plan_from_the_runs_workspace(tmp_path, llmp_dir, capsys):
+    from tapas_mcp.cli import main as cli_main
+
+    script, out = tmp_path / "script.json", tmp_path / "out"
+    common = ["--data", str(llmp_dir), "--domains", "blocksworld", "--problems", "2"]
+    assert cli_main(["bench", "llmp", *common, "--write-gt-script", str(script)]) == 0
+    assert cli_main(["bench", "llmp", *common, "--repetitions", "1", "--scripted", str(script), "--out", str(out),
+                     "--timeout", "30", "--quiet"]) == 0
+    path = out / "records" / "scripted" / "blocksworld" / "p02-r1.json"
+    rec = json.loads(path.read_text())
+    assert rec["category"] == "ok" and rec["plan"]
+    # as written before records kept the plan, and judged otherwise back then
+    plan = rec.pop("plan")
+    rec.update(category="unmappable", success=False, reason="old judge")
+    path.write_text(json.dumps(rec))
+    capsys.readouterr()
+    assert cli_main(["bench", "llmp", "--rejudge", "--out", str(out), "--data", str(llmp_dir)]) == 0
+    assert "1 records re-judged (1 changed, 0 kept)" in capsys.readouterr().err
+    again = json.loads(path.read_text())
+    assert again["category"] == "ok" and again["success"] and again["method"] == "names"
+    assert again["plan"] == plan and again["rejudged"]["from"] == "unmappable"
+    assert "| scripted |" in (out / "table.md").read_text()
