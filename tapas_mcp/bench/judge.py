@@ -119,10 +119,11 @@ async def judge_plan(plan: list[PlanStep], gt: GroundTruth, *, validate: Validat
         steps = None
         out["steps"] = {"method": "steps", "verdict": "not_run", "reason": f"not simulated: {exc}"}
     if steps is not None:
-        out["steps"] = steps.describe()
+        out["steps"] = steps.describe(per_step=False)
     if steps is not None and steps.verdict == "ok":
         v = await validate(gt.vdomain, gt.problem, steps.steps)
-        mapping = {**first.describe(), **steps.describe(), "objects": {k: w for k, w in first.objects.items() if k != w}}
+        mapping = {**{k: w for k, w in first.describe().items() if k != "actions"}, **steps.describe(),
+                   "objects": {k: w for k, w in first.objects.items() if k != w}}
         if v.valid:
             return await _verdict_ok(out, gt, steps.steps, v, "steps", mapping, validate)
         # the simulation and the validator disagree: the validator decides

@@ -210,14 +210,17 @@ class StepJudgement(BaseModel):
     deepest: int = Field(default=0, description="steps matched on the longest path the search found")
     unmet_goals: list[str] = Field(default_factory=list)
 
-    def describe(self) -> dict[str, Any]:
+    def describe(self, *, per_step: bool = True) -> dict[str, Any]:
+        """JSON-ready summary; ``per_step``: with the steps that were changed (filled, reordered,
+        arguments dropped, or matched by tokens/structure), each with its index."""
         out: dict[str, Any] = {"method": "steps", "verdict": self.verdict, "nodes": self.nodes, "pruned": self.pruned,
                                "seconds": round(self.seconds, 4)}
         changed = [p for p in self.per_step if p.get("filled") or p.get("reordered") or p.get("dropped")
                    or p.get("action_match") != "exact"]
         if self.per_step:
             out["steps_changed"] = f"{len(changed)}/{len(self.per_step)}"
-            out["per_step"] = self.per_step[:200]
+            if per_step:
+                out["per_step"] = changed[:200]
         if self.reason:
             out["reason"] = self.reason
         return out

@@ -85,8 +85,10 @@ def test_same_typed_arguments_swapped_in_some_steps(barman):
     assert got["category"] == "ok", got["reason"]
     assert got["method"] == "steps" and got["mapping_candidates_tried"] >= 1
     assert got["mapped_plan"] == _texts(plan)
+    # per_step lists the changed steps: exactly the shakes written the other way round
     shakes = [p for p in got["mapping"]["per_step"] if p["generated"].startswith("shake")]
-    assert [p["reordered"] for p in shakes][:2] == [False, True]
+    flipped = [i for i, s in enumerate(plan) if s.action == "shake"][1::2]
+    assert [p["step"] for p in shakes] == flipped and all(p["reordered"] and not p["filled"] for p in shakes)
 
 
 def test_one_generated_action_stands_for_three(llmp_dir):
