@@ -16,10 +16,13 @@ stage resumes. The model is solved (``ops.planning_ops.solve``) and, as in ``pla
 plan-intent check runs (``ops.llm_ops.check_plan_intent``: a violated requirement of the text goes
 back to the Goal Generator and the task is solved again; off with ``TAPAS_AGENT_INTENT_CHECK=0``;
 a revision's questions are answered by the simulated user too). The plan after the check (the
-revised one when revised) is renamed into the ground-truth vocabulary (:mod:`tapas_mcp.bench.mapping`: by name, else by the generated problem's
-facts) and validated against the ground-truth domain and problem (tyreworld: against
+revised one when revised) is judged (:mod:`tapas_mcp.bench.judge`): renamed into the ground-truth
+vocabulary (:mod:`tapas_mcp.bench.mapping`: by name, else by the generated problem's facts) or,
+when its actions have another shape, matched step by step (:mod:`tapas_mcp.bench.steps`), and
+validated against the ground-truth domain and problem (tyreworld: against
 ``domain_validation.pddl``, as LLM+P gave VAL, and, recorded beside it, against the stricter
-``domain.pddl``). Success = a valid plan there.
+``domain.pddl``). Success = a valid plan there. ``--rejudge --out DIR`` judges the records of an
+earlier run again (no LLM call) and rewrites the report.
 
 Each problem record also carries ``assumptions`` (every generation's), ``memories`` (applied and
 declined, with the reason), ``intent_check`` (verdict, rounds, revisions, violated requirements,
@@ -84,6 +87,7 @@ __all__ = [
     "default_data_dir",
     "ground_truth_script",
     "main",
+    "rejudge",
     "run_llmp",
     "split_problem_text",
 ]
@@ -92,7 +96,9 @@ PROG = "tapas-mcp bench llmp"
 SCHEMA = "tapas-bench-llmp/1"
 #: the paper's seven domains (Table I), in its order: used to order reports, never to restrict --domains
 DOMAINS = ("barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld")
-CATEGORIES = ("ok", "formulation_error", "unsolvable", "invalid_plan", "unmappable", "timeout", "llm_error")
+CATEGORIES = ("ok", "formulation_error", "unsolvable", "invalid_plan", "unmappable", "budget", "timeout", "llm_error")
+#: generated plan steps kept in a record (for --rejudge)
+MAX_RECORDED_STEPS = 5000
 #: where the seven domains come from (LLM+P, Liu et al. 2023, arXiv:2304.11477)
 UPSTREAM_REPO = "https://github.com/Cranial-XIX/llm-pddl"
 UPSTREAM_COMMIT = "f5f897ccabfb19d5158e5a7ac4cb36517cd4c2e0"
@@ -489,6 +495,40 @@ def _classify_error(exc: BaseException) -> tuple[str, str]:
     return "formulation_error", f"{type(exc).__name__}: {exc}"[:500]
 
 
+class _Judge:
+    """The judge's record fields for a plan of this run (ground truths parsed once per problem)."""
+
+    def __init__(self, rt: Any, data: Dataset) -> None:
+        self.rt = rt
+        self.data = data
+        self._gt_info: dict[tuple[str, str, int], Any] = {}
+
+    def _gt(self, domain: str, which: str, n: int) -> Any:
+        key = (domain, which, n)
+        if key not in self._gt_info:
+            from tapas_mcp.bench.judge import GroundTruth
+
+            self._gt_info[key] = GroundTruth(self.data.domain_pddl(domain), self.data.problem_pddl(domain, n),
+                                             self.data.validation_domain_pddl(domain))
+        return self._gt_info[key]
+
+    async def judge(self, domain: str, n: int, plan: list, ws: str | None) -> dict[str, Any]:
+        """The judge's record fields for ``plan`` of workspace ``ws`` (its model: the facts)."""
+        from tapas_mcp.bench.judge import judge_plan
+        from tapas_mcp.ops import planning_ops
+        from tapas_mcp.planning import api
+
+        async def validate(d: str, p: str, steps: list) -> Any:
+            return await api.validate_pddl(self.rt.pool, self.rt.settings, d, p, steps)
+
+        async def generated() -> tuple[str, str]:
+            _, gen_domain, gen_problem, _ = await planning_ops.model_pddl(self.rt, ws)
+            return gen_domain, gen_problem
+
+        return await judge_plan(plan, self._gt(domain, "domain", n), validate=validate,
+                                generated_pddl=generated if ws else None)
+
+
 class _Runner:
     def __init__(self, rt: Any, opts: LLMPOptions, data: Dataset) -> None:
         self.rt = rt
@@ -497,7 +537,7 @@ class _Runner:
         self.cache = RecordCache(opts.out / "records")
         self.tasks = _Tasks()
         self.services: dict[str, Any] = {}
-        self._gt_info: dict[tuple[str, str, int], Any] = {}
+        self.judge = _Judge(rt, data)
         self._gt_code: dict[str, str] = {}
         self._sem = asyncio.Semaphore(max(1, opts.workers))
         self.fingerprints: dict[str, str] = {}
@@ -695,14 +735,6 @@ class _Runner:
                                                       self.data.problem_pddl(domain, first), name=domain).domain
         return self._gt_code[domain]
 
-    def _gt(self, domain: str, which: str, n: int) -> Any:
-        key = (domain, which, n)
-        if key not in self._gt_info:
-            from tapas_mcp.bench.mapping import ground_truth_info
-
-            self._gt_info[key] = ground_truth_info(self.data.domain_pddl(domain), self.data.problem_pddl(domain, n))
-        return self._gt_info[key]
-
     def stage2_key(self, cfg: ModelConfig, domain: str, n: int, rep: int) -> tuple[str, ...]:
         return (cfg.name, domain, f"{_pid(n)}-r{rep}")
 
@@ -813,55 +845,10 @@ class _Runner:
         return rec
 
     async def _check(self, domain: str, n: int, plan: list, out: dict[str, Any], ws: str) -> None:
-        """Rename the plan into the ground truth and validate it there (first valid candidate wins).
-
-        Objects that match no ground-truth name are mapped by structure: the generated problem's
-        facts (its PDDL) against the ground truth's (:mod:`tapas_mcp.bench.mapping`)."""
-        from tapas_mcp.bench.mapping import facts_from_pddl, map_plan, unnamed_objects
-        from tapas_mcp.ops import planning_ops
-        from tapas_mcp.planning import api
-
-        gt = self._gt(domain, "domain", n)
-        generated = None
-        if unnamed_objects(plan, gt):
-            _, gen_domain, gen_problem, _ = await planning_ops.model_pddl(self.rt, ws)
-            generated = facts_from_pddl(gen_domain, gen_problem)
-        candidates = map_plan(plan, gt, generated=generated)
-        if not candidates[0].ok:
-            out.update(category="unmappable", reason=candidates[0].reason, mapping=candidates[0].describe(),
-                       failure={"category": "unmappable", "detail": candidates[0].reason})
-            return
-        problem = self.data.problem_pddl(domain, n)
-        vdomain = self.data.validation_domain_pddl(domain) or self.data.domain_pddl(domain)
-        first = None
-        for i, cand in enumerate(candidates, 1):
-            v = await api.validate_pddl(self.rt.pool, self.rt.settings, vdomain, problem, cand.steps)
-            out["mapping_candidates_tried"] = i
-            if first is None:
-                first = (cand, v)
-            if v.valid:
-                first = (cand, v)
-                break
-        cand, v = first
-        out["mapping"] = cand.describe()
-        out["mapped_plan"] = [s.text() for s in cand.steps][:200]
-        out["validation"] = {"valid": bool(v.valid), "validator": v.validator, "reason": v.reason,
-                             "failed_step": v.failed_step, "unsatisfied_goals": list(v.unsatisfied_goals)[:20],
-                             "domain": "domain_validation.pddl" if self.data.validation_domain_pddl(domain)
-                             else "domain.pddl"}
-        if self.data.validation_domain_pddl(domain) is not None:
-            strict = await api.validate_pddl(self.rt.pool, self.rt.settings, self.data.domain_pddl(domain), problem,
-                                             cand.steps)
-            out["validation"]["strict_domain_pddl_valid"] = bool(strict.valid)
-        if v.valid:
-            out.update(category="ok", reason=None)
-        else:
-            failure: dict[str, Any] = {"category": "invalid_plan", "detail": v.reason}
-            if v.failed_step is not None and v.failed_step < len(cand.steps):
-                failure["first_failing_step"] = f"{v.failed_step}: {cand.steps[v.failed_step].text()}"
-            if v.unsatisfied_goals:
-                failure["unmet_goals"] = list(v.unsatisfied_goals)[:20]
-            out.update(category="invalid_plan", reason=v.reason, failure=failure)
+        """Judge the plan against the ground truth (:mod:`tapas_mcp.bench.judge`: names, then the
+        generated problem's facts for objects no name matches, then step correspondence)."""
+        out["plan"] = [{"action": s.action, "args": list(s.args)} for s in plan][:MAX_RECORDED_STEPS]
+        out.update(await self.judge.judge(domain, n, plan, ws))
 
 
 class _Done(Exception):
@@ -938,6 +925,88 @@ async def run_llmp(opts: LLMPOptions) -> tuple[list[dict], dict[str, Path]]:
     return records, paths
 
 
+#: the fields the judge writes into a record (replaced as a whole when a record is re-judged)
+_JUDGE_FIELDS = ("category", "reason", "method", "mapping", "mapped_plan", "validation", "mapping_candidates_tried",
+                 "failure", "steps")
+
+
+async def rejudge(out: Path, data: Dataset, *, quiet: bool = False) -> tuple[dict[str, int], dict[str, Path]]:
+    """Re-judge the problem records under ``out/records`` with today's judge (no LLM call, no
+    planner run) and rewrite the report. Returns (counts, report paths); a record whose plan
+    cannot be found is left as it was (counted ``kept``)."""
+    from tapas_mcp.bench._common import atomic_write_json
+    from tapas_mcp.bench.report import write_reports
+    from tapas_mcp.errors import TapasError
+    from tapas_mcp.results import PlanStep
+
+    root = out / "records"
+    if not root.is_dir():
+        raise BenchError(f"{out} has no records/ folder: nothing to re-judge",
+                         hint="pass the --out directory of an earlier bench llmp run")
+    counts = {"rejudged": 0, "changed": 0, "kept": 0}
+    with open_runtime(out / "home", memory_agents="none") as rt:
+        judge = _Judge(rt, data)
+        for path in sorted(root.rglob("*.json")):
+            try:
+                rec = json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                continue
+            if not isinstance(rec, dict) or rec.get("kind") != "problem" or rec.get("solve_status") != "solved":
+                continue
+            domain, n, ws = rec.get("domain"), rec.get("problem"), rec.get("workspace")
+            where = f"{rec.get('config')} {domain} {_pid(n) if isinstance(n, int) else n} r{rec.get('repetition')}"
+            if domain not in data.domain_names() or n not in data.problems(domain):
+                counts["kept"] += 1
+                if not quiet:
+                    print(f"{PROG} --rejudge: {where}: not in {data.root}: kept", file=sys.stderr)
+                continue
+            raw = rec.get("plan")
+            if raw is None and ws:
+                try:  # a record written before the plan was kept: the run's workspace has it
+                    found = rt.store.latest_plan(ws)
+                    raw = (found.result.get("plan") if found is not None else None)
+                except TapasError:
+                    raw = None
+            if not isinstance(raw, list):
+                counts["kept"] += 1
+                if not quiet:
+                    print(f"{PROG} --rejudge: {where}: no plan in the record or under {out / 'home'}: kept",
+                          file=sys.stderr)
+                continue
+            plan = [PlanStep(index=i, action=str(s["action"]), args=[str(a) for a in s.get("args") or []])
+                    for i, s in enumerate(raw)]
+            has_ws = bool(ws)
+            if has_ws:
+                try:
+                    rt.store.get(ws)
+                except TapasError:
+                    has_ws = False
+            try:
+                got = await judge.judge(domain, n, plan, ws if has_ws else None)
+            except TapasError as exc:
+                counts["kept"] += 1
+                if not quiet:
+                    print(f"{PROG} --rejudge: {where}: not judged ({exc.code}: {exc.message}): kept", file=sys.stderr)
+                continue
+            before = rec.get("category")
+            for k in _JUDGE_FIELDS:
+                rec.pop(k, None)
+            rec |= got
+            rec["plan"] = [{"action": s.action, "args": list(s.args)} for s in plan][:MAX_RECORDED_STEPS]
+            if rec["category"] != "ok" and "failure" not in rec:
+                rec["failure"] = {"category": rec["category"], "detail": rec.get("reason")}
+            rec["success"] = rec["category"] == "ok"
+            rec["rejudged"] = {"from": before, "at": time.time()}
+            atomic_write_json(path, rec)
+            counts["rejudged"] += 1
+            counts["changed"] += before != rec["category"]
+            if not quiet:
+                print(f"{PROG} --rejudge: {where}: {before} -> {rec['category']}"
+                      + (f" ({rec['method']})" if rec.get("method") else ""), file=sys.stderr)
+    paths = write_reports(RecordCache(root).all(), out)
+    return counts, paths
+
+
 # ------------------------------------------------------------------------------------ command line
 
 
@@ -992,6 +1061,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "domains/problems, then exit (for --scripted smoke runs)")
     p.add_argument("--retry", default="", help="categories to recompute instead of reusing the cache, e.g. "
                                                "llm_error,timeout")
+    p.add_argument("--rejudge", action="store_true",
+                   help="re-judge the records of an earlier run (--out) with today's judge: no LLM calls, no "
+                        "planner runs; the report is rewritten")
     p.add_argument("--no-report", action="store_true", help="skip the report at the end")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -1082,6 +1154,15 @@ def main(argv: list[str] | None = None) -> int:
             script = ground_truth_script(data, domains, numbers, probe=args.probe != "none")
             atomic_write_text(args.write_gt_script, json.dumps(script, indent=1) + "\n")
             print(f"wrote {args.write_gt_script}", file=sys.stderr)
+            return 0
+        if args.rejudge:
+            if not args.out:
+                raise BenchError("--rejudge needs --out: the directory of the run to re-judge")
+            counts, paths = asyncio.run(rejudge(Path(args.out), Dataset(args.data or default_data_dir()),
+                                                quiet=args.quiet))
+            print(f"{PROG} --rejudge: {counts['rejudged']} records re-judged ({counts['changed']} changed, "
+                  f"{counts['kept']} kept) under {args.out}" + "".join(f"\n  {k}: {v}" for k, v in paths.items()),
+                  file=sys.stderr)
             return 0
         opts = None
         opts = _options(args)
