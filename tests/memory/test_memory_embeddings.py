@@ -47,3 +47,72 @@ def test_missing_model_file_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError) as ei:
         ef(["x"])
     assert ei.value.code == "embedding_model_missing"
+
+
+def test_installed_tokenizers_pads_to_the_longest_and_truncates_at_max_tokens():
+    """The settings reach the installed tokenizers (1.x or 0.x): the file's own fixed 128 is replaced."""
+    from tokenizers import Tokenizer
+
+    from tapas_mcp.memory.embeddings import MAX_TOKENS, batch_encoder, default_tokenizer_path
+
+    enc = batch_encoder(Tokenizer.from_file(str(default_tokenizer_path())))
+    short = enc.encode_batch(["a", "close the fridge"])
+    assert [len(e.ids) for e in short] == [len(short[1].ids)] * 2 and len(short[1].ids) < 128
+    assert short[0].attention_mask == [1, 1, 1] + [0] * (len(short[1].ids) - 3)  # [CLS] a [SEP] + [PAD]s
+    assert short[0].ids[3:] == [0] * (len(short[1].ids) - 3)
+    long = enc.encode_batch(["a", "word " * 5000])
+    assert [len(e.ids) for e in long] == [MAX_TOKENS, MAX_TOKENS]
+    assert sum(long[1].attention_mask) == MAX_TOKENS and sum(long[0].attention_mask) == 3
+
+
+class _Tokenizer1x:
+    """The surface of tokenizers 1.x that batch_encoder uses: settings as properties, compile()."""
+
+    def __init__(self):
+        self.padding = self.truncation = "from the file"
+        self.compiled_with = None
+
+    def compile(self):
+        self.compiled_with = (self.padding, self.truncation)
+        return ("compiled", self.compiled_with)
+
+
+class _Tokenizer0x:
+    """The surface of tokenizers 0.x that batch_encoder uses: configuring methods."""
+
+    def __init__(self):
+        self.calls = []
+
+    def no_padding(self):
+        self.calls.append(("no_padding",))
+
+    def enable_truncation(self, max_length):
+        self.calls.append(("enable_truncation", max_length))
+
+    def enable_padding(self, **kw):
+        self.calls.append(("enable_padding", kw))
+
+
+def test_batch_encoder_on_the_1x_api_compiles_with_padding_and_truncation(monkeypatch):
+    import sys
+    import types
+
+    from tapas_mcp.memory.embeddings import MAX_TOKENS, batch_encoder
+
+    fake = types.ModuleType("tokenizers")
+    fake.Padding = lambda **kw: ("Padding", kw)
+    fake.Truncation = lambda **kw: ("Truncation", kw)
+    monkeypatch.setitem(sys.modules, "tokenizers", fake)
+    tok = _Tokenizer1x()
+    assert batch_encoder(tok) == ("compiled", tok.compiled_with)
+    assert tok.compiled_with == (("Padding", {"pad_id": 0, "pad_token": "[PAD]"}),
+                                 ("Truncation", {"max_length": MAX_TOKENS}))
+
+
+def test_batch_encoder_on_the_0x_api_configures_the_tokenizer_itself():
+    from tapas_mcp.memory.embeddings import MAX_TOKENS, batch_encoder
+
+    tok = _Tokenizer0x()
+    assert batch_encoder(tok) is tok
+    assert tok.calls == [("no_padding",), ("enable_truncation", MAX_TOKENS),
+                         ("enable_padding", {"pad_id": 0, "pad_token": "[PAD]"})]
