@@ -20,7 +20,7 @@ import anyio
 from mcp_types import CallToolResult, TextContent
 from pydantic import BaseModel
 
-from tapas_mcp.errors import TapasError
+from tapas_mcp.errors import TapasError, internal_error
 from tapas_mcp.ops.models import AuthoringResult, ToolError
 from tapas_mcp.ops.runtime import Runtime
 
@@ -145,7 +145,7 @@ async def run_tool(
     except Exception as exc:  # a bug must still answer as structured data
         log.exception("tool %s failed unexpectedly", tool)
         outcome = "internal_error"
-        return fail(TapasError(f"internal error in {tool}: {type(exc).__name__}", code="internal_error"), workspace)
+        return fail(internal_error(tool, exc), workspace)
     finally:
         if result_ws:
             try:
@@ -163,4 +163,4 @@ async def run_in_thread(tool: str, fn: Callable[[], Any], render: Callable[[Any]
         return fail(exc, None)
     except Exception as exc:  # a bug must still answer as structured data
         log.exception("tool %s failed unexpectedly", tool)
-        return fail(TapasError(f"internal error in {tool}: {type(exc).__name__}", code="internal_error"), None)
+        return fail(internal_error(tool, exc), None)
