@@ -11,7 +11,9 @@ source tree and runs it from an unrelated folder (no checkout on its path):
   local fake OpenAI-compatible provider whose replies are scripted (wiring, not capability);
 * ``tapas-mcp bench system`` says that the harness is not installed.
 
-Run by ``.ci/run`` with the checkout's interpreter: ``python .ci/wheel_smoke.py [--keep DIR]``.
+The wheel's dependencies are installed at the versions CI tested (``requirements.lock``, hash-checked),
+then the wheel with ``--no-deps``, then ``pip check``. Run by ``.ci/run`` with the checkout's
+interpreter: ``python .ci/wheel_smoke.py [--keep DIR]``.
 """
 
 from __future__ import annotations
@@ -20,35 +22,16 @@ import argparse
 import json
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-FAILURES: list[str] = []
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _smoke import LOCK, REPO, Checks, check_demo, check_memory, data, new_venv, user_env  # noqa: E402
 
-
-def check(ok: bool, what: str, detail: str = "") -> None:
-    print(f"wheel-smoke: {'PASS' if ok else 'FAIL'} {what}" + (f" ({detail})" if detail and not ok else ""), flush=True)
-    if not ok:
-        FAILURES.append(what)
-
-
-def run(cmd: list[str], *, cwd: Path, env: dict[str, str], timeout: float) -> subprocess.CompletedProcess:
-    t = time.perf_counter()
-    out = subprocess.run(cmd, cwd=str(cwd), env=env, capture_output=True, text=True, timeout=timeout)
-    shown = " ".join(Path(c).name if i == 0 else c for i, c in enumerate(cmd))
-    print(f"wheel-smoke: {shown[:160]} -> rc {out.returncode} in {time.perf_counter() - t:.1f} s", flush=True)
-    return out
-
-
-def user_env(home: Path) -> dict[str, str]:
-    """The environment of a user who installed the wheel: no TAPAS_* settings, no PYTHONPATH."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("TAPAS_", "PYTHON", "VIRTUAL_ENV"))}
-    env["TAPAS_HOME"] = str(home)
-    return env
+CHECKS = Checks("wheel-smoke")
+check, run, FAILURES = CHECKS.check, CHECKS.run, CHECKS.failures
 
 
 def build_and_install(root: Path, reuse: Path | None = None) -> Path:
@@ -58,14 +41,16 @@ def build_and_install(root: Path, reuse: Path | None = None) -> Path:
     if out.returncode:
         sys.exit(f"wheel-smoke: building the wheel failed:\n{out.stderr[-4000:]}")
     (wheel,) = dist.glob("tapas_mcp-*.whl")
+    pip = str(venv / "bin" / "pip")
     if reuse:  # a venv from an earlier run: only the wheel is replaced (dependencies as they are)
-        cmd = [str(venv / "bin" / "pip"), "install", "-q", "--force-reinstall", "--no-deps", str(wheel)]
-    else:
-        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-        cmd = [str(venv / "bin" / "pip"), "install", "-q", str(wheel)]
-    out = run(cmd, cwd=root, env=user_env(root), timeout=2400)
-    if out.returncode:
-        sys.exit(f"wheel-smoke: installing the wheel failed:\n{out.stderr[-4000:]}")
+        steps = [[pip, "install", "-q", "--force-reinstall", "--no-deps", str(wheel)]]
+    else:  # the tested set first (hash-checked), then the wheel on top of it
+        new_venv(venv)
+        steps = [[pip, "install", "-q", "-r", str(LOCK)], [pip, "install", "-q", "--no-deps", str(wheel)]]
+    for cmd in steps + [[pip, "check"]]:
+        out = run(cmd, cwd=root, env=user_env(root), timeout=2400)
+        if out.returncode:
+            sys.exit(f"wheel-smoke: {' '.join(cmd[1:3])} failed:\n{out.stdout[-2000:]}{out.stderr[-4000:]}")
     return venv
 
 
@@ -84,10 +69,7 @@ def check_layout(venv: Path, work: Path, env: dict[str, str]) -> None:
 
 def check_cli(venv: Path, work: Path, env: dict[str, str]) -> None:
     exe = str(venv / "bin" / "tapas-mcp")
-    out = run([exe, "demo"], cwd=work, env=env, timeout=900)
-    check(out.returncode == 0 and "valid plan, executed in the tabletop world (success)" in out.stdout,
-          "tapas-mcp demo", out.stdout[-1500:] + out.stderr[-1500:])
-    check("pybullet build time" not in out.stderr + out.stdout, "the demo prints no pybullet banner")
+    check_demo(CHECKS, venv, work, env)
     out = run([exe, "bench", "adapt", "--check-data"], cwd=work, env=env, timeout=900)
     check(out.returncode == 0, "tapas-mcp bench adapt --check-data", out.stdout[-1500:] + out.stderr[-1500:])
     llmp = REPO.parent / "shared" / "benchmarks" / "llmp"  # CI copies it beside the clone; not in the wheel
@@ -131,25 +113,13 @@ def _fake_provider():
 async def _mcp_session(venv: Path, work: Path, env: dict[str, str]) -> None:
     from mcp import Client, StdioServerParameters
 
-    def data(res) -> dict:
-        sc = getattr(res, "structured_content", None)
-        return sc if sc is not None else {"text": "".join(getattr(c, "text", "") for c in res.content)}
-
     fake, key = _fake_provider()
     env = {**env, "TAPAS_LLM_PROVIDER": "openai", "TAPAS_LLM_BASE_URL": fake.url + "/v1", "TAPAS_LLM_MODEL": "m1",
            "TAPAS_LLM_API_KEY": key, "TAPAS_LLM_MAX_RETRIES": "0"}
     params = StdioServerParameters(command=str(venv / "bin" / "tapas-mcp"), args=["serve"], env=env, cwd=str(work))
     try:
         async with Client(params, read_timeout_seconds=600) as client:
-            res = await client.call_tool("store_memory", {
-                "summary": "for problems involving the fridge, close the fridge afterwards"})
-            check(not res.is_error and data(res).get("count") == 1, "store_memory", json.dumps(data(res))[:800])
-            res = await client.call_tool("recall_memory", {
-                "query": "When the task uses the refrigerator, shut its door at the end"})
-            hits = data(res).get("memories") or []
-            check(not res.is_error and data(res).get("retrieved") == 1
-                  and "fridge" in ((hits[0].get("entry") or {}).get("summary") or ""),
-                  "recall_memory finds it by meaning", json.dumps(data(res))[:800])
+            await check_memory(CHECKS, client)
             res = await client.call_tool("reset_world", {"world": "kitchen"})
             check(not res.is_error, "kitchen: reset_world", json.dumps(data(res))[:800])
             for skill, args in (("walk_to", {"target": "fridge"}), ("open", {"container": "fridge"})):
