@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -39,6 +40,19 @@ class Checks:
         shown = " ".join(Path(c).name if i == 0 else c for i, c in enumerate(cmd))
         self.say(f"{shown[:160]} -> rc {out.returncode} in {time.perf_counter() - t:.1f} s")
         return out
+
+
+KEEP_HELP = "work in this directory and keep it (default: a temp dir, removed)"
+
+
+def work_root(keep: str | None, prefix: str, checks: Checks) -> Path:
+    """The work directory: ``keep`` (``--keep``, kept afterwards) or a fresh temp dir (0700), never
+    inside the checkout (the installed product must not see the source tree)."""
+    root = Path(keep or tempfile.mkdtemp(prefix=prefix)).resolve()
+    if root == REPO or REPO in root.parents:
+        sys.exit(f"{checks.prefix}: the work directory must be outside the source tree")
+    root.mkdir(parents=True, exist_ok=True)
+    return root
 
 
 def user_env(home: Path) -> dict[str, str]:

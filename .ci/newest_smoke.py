@@ -23,12 +23,11 @@ import json
 import re
 import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _smoke import REPO, Checks, check_demo, check_memory, data, new_venv, user_env  # noqa: E402
+from _smoke import KEEP_HELP, REPO, Checks, check_demo, check_memory, data, new_venv, user_env, work_root  # noqa: E402
 from lockfile import canonical, locked_versions  # noqa: E402
 
 CHECKS = Checks("newest-versions")
@@ -110,12 +109,9 @@ def suspects(moved: list[tuple[str, str | None, str | None]]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--keep", default=None, help="work in this directory and keep it (default: a temp dir, removed)")
+    ap.add_argument("--keep", default=None, help=KEEP_HELP)
     args = ap.parse_args(argv)
-    root = Path(args.keep or tempfile.mkdtemp(prefix="tapas-newest-")).resolve()
-    if root == REPO or REPO in root.parents:
-        sys.exit("newest-versions: the work directory must be outside the source tree")
-    root.mkdir(parents=True, exist_ok=True)
+    root = work_root(args.keep, "tapas-newest-", CHECKS)
     t0 = time.perf_counter()
     try:
         venv = root / "venv"

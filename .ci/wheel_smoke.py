@@ -23,12 +23,11 @@ import json
 import os
 import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _smoke import LOCK, REPO, Checks, check_demo, check_memory, data, new_venv, user_env  # noqa: E402
+from _smoke import KEEP_HELP, LOCK, REPO, Checks, check_demo, check_memory, data, new_venv, user_env, work_root  # noqa: E402
 
 CHECKS = Checks("wheel-smoke")
 check, run, FAILURES = CHECKS.check, CHECKS.run, CHECKS.failures
@@ -146,14 +145,11 @@ async def _mcp_session(venv: Path, work: Path, env: dict[str, str]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--keep", default=None, help="work in this directory and keep it (default: a temp dir, removed)")
+    ap.add_argument("--keep", default=None, help=KEEP_HELP)
     ap.add_argument("--reuse-venv", default=None, metavar="DIR",
                     help="development only: reinstall the wheel into this venv instead of a fresh one")
     args = ap.parse_args(argv)
-    root = Path(args.keep or tempfile.mkdtemp(prefix="tapas-wheel-smoke-")).resolve()
-    if root == REPO or REPO in root.parents:
-        sys.exit("wheel-smoke: the work directory must be outside the source tree")
-    root.mkdir(parents=True, exist_ok=True)
+    root = work_root(args.keep, "tapas-wheel-smoke-", CHECKS)
     # mkdtemp makes it 0700 and it stays so: sandboxed jobs run as nobody, who cannot enter it, so this
     # also checks that they need nothing from the install location after the uid change
     t0 = time.perf_counter()
