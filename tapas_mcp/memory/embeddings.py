@@ -81,7 +81,7 @@ def batch_encoder(tok: Any) -> Any:
     tokenizers 1.x: the settings are the ``padding``/``truncation`` properties and ``compile()``
     gives the (immutable) ``CompiledTokenizer`` that encodes; 0.x (0.15-0.23): the tokenizer
     itself, configured with ``no_padding``/``enable_truncation``/``enable_padding``. Both give the
-    same ids and masks (tests/memory/test_memory_embeddings.py)."""
+    same vectors, bit for bit (0.15.2, 0.23.3 and 1.0.0 compared: docs/DEPENDENCIES.md)."""
     if hasattr(tok, "compile"):  # tokenizers >= 1.0
         from tokenizers import Padding, Truncation
 
