@@ -17,6 +17,16 @@ Durability and concurrency
 * The schema is versioned (table ``schema_version``); :data:`MIGRATIONS` is applied in order at
   open time, inside one transaction.  A database written by a newer schema is refused.
 
+Lifecycle
+---------
+* :meth:`WorkspaceStore.create_with` creates a workspace together with its first versions (one
+  transaction): a submission that is refused never leaves an empty workspace behind.
+* :meth:`WorkspaceStore.delete` removes a workspace and every row keyed by it (artifacts, builds,
+  plans, leases, the call log including lines that name it only in their arguments, its state) in
+  one transaction; it refuses while a live :meth:`WorkspaceStore.lease` is held (a running
+  execute_plan, in any process sharing the database).  :meth:`WorkspaceStore.idle` lists the
+  candidates of ``tapas-mcp gc``.
+
 Input checking
 --------------
 Workspace ids are validated strictly (``^ws-[a-z2-7]{16}$``) before they reach SQL or any path:
@@ -36,9 +46,10 @@ import math
 import os
 import re
 import secrets
+import socket
 import sqlite3
 import threading
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
@@ -152,6 +163,22 @@ MIGRATIONS: list[tuple[int, list[str]]] = [
                 elapsed_s    REAL NOT NULL
             )""",
             "CREATE INDEX calls_ws ON calls(workspace_id, id)",
+        ],
+    ),
+    (
+        2,
+        [
+            # a long operation (execute_plan) holds a lease on its workspace: delete refuses while a
+            # live one exists; a lease whose process died (same host, pid gone) is stale and ignored
+            """CREATE TABLE leases (
+                id           INTEGER PRIMARY KEY AUTOINCREMENT,
+                workspace_id TEXT NOT NULL REFERENCES workspaces(id) ON DELETE CASCADE,
+                holder       TEXT NOT NULL,
+                host         TEXT NOT NULL,
+                pid          INTEGER NOT NULL,
+                created_at   TEXT NOT NULL
+            )""",
+            "CREATE INDEX leases_ws ON leases(workspace_id)",
         ],
     ),
 ]
@@ -299,6 +326,19 @@ def _summarize(value: Any, depth: int = 0) -> Any:
             out_list.append(f"...(+{len(seq) - 20} items)")
         return out_list
     return _summarize(repr(value), depth)
+
+
+def _pid_alive(pid: int) -> bool:
+    """True when a process ``pid`` exists on this host (signal 0 checks, sends nothing)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: it exists
+        return True
+    return True
 
 
 def _is_busy(exc: sqlite3.OperationalError) -> bool:
@@ -605,8 +645,10 @@ class WorkspaceStore:
 
     # ------------------------------------------------------------------ workspaces
 
-    def create(self, title: str | None = None, *, source: str | None = None) -> WorkspaceInfo:
-        """Create an empty workspace with a fresh random id."""
+    def create(self, title: str | None = None, *, source: str | None = None,
+               _commit: Sequence[tuple[str, str, str, str]] = ()) -> WorkspaceInfo:
+        """Create an empty workspace with a fresh random id (see :meth:`create_with` for one with
+        its first versions)."""
         if title is not None:
             title = _check_text("title", title, max_bytes=4 * MAX_TITLE_CHARS)
             if len(title) > MAX_TITLE_CHARS:
@@ -627,6 +669,11 @@ class WorkspaceStore:
                     continue
             else:  # pragma: no cover
                 raise TapasError("could not allocate a workspace id", code="storage_error")
+            for kind, text, author, reason in _commit:  # checked by create_with
+                conn.execute(
+                    "INSERT INTO artifacts(workspace_id, kind, version, text, sha256, size, author, reason, created_at,"
+                    " diff) VALUES (?, ?, 1, ?, ?, ?, ?, ?, ?, NULL)",
+                    (ws, kind, text, sha256_text(text), len(text.encode("utf-8")), author, reason, now))
             return self._info(conn, self._require(conn, ws))
 
     def get(self, ws: str) -> WorkspaceInfo:
@@ -689,13 +736,97 @@ class WorkspaceStore:
             self._touch(conn, ws, now)
             return self._info(conn, self._require(conn, ws))
 
-    def delete(self, ws: str) -> None:
-        """Delete a workspace with all its artifacts, builds, plans and logged calls."""
+    #: the tables keyed by workspace (``delete`` empties each of the id; ``workspaces`` last)
+    OWNED_TABLES = ("artifacts", "builds", "plans", "leases", "calls")
+
+    def delete(self, ws: str, *, updated_before: str | None = None, only_if_empty: bool = False) -> dict[str, int]:
+        """Delete a workspace with everything keyed by it, in one transaction; returns the rows
+        removed per table (``{"artifacts": n, "builds": n, "plans": n, "calls": n, ...}``).
+
+        The call log loses the workspace's calls and also the lines that name it only in their
+        arguments (``args._workspace``: a call on it that was logged while the id was unknown).
+        Refused with :class:`Busy` while a live lease is held on it (a running execute_plan; see
+        :meth:`lease`). ``updated_before`` (an ISO timestamp) and ``only_if_empty`` (no committed
+        artifact) are conditions checked in the same transaction: when one no longer holds (the
+        workspace was used meanwhile) :class:`Conflict` is raised and nothing is deleted.
+        """
         validate_workspace_id(ws)
         with self._tx(write=True) as conn:
-            self._require(conn, ws)
-            conn.execute("DELETE FROM calls WHERE workspace_id = ?", (ws,))
+            row = self._require(conn, ws)
+            live = self._live_leases(conn, ws)
+            if live:
+                raise Busy(
+                    f"workspace {ws} is in use by {', '.join(sorted({h for h, _ in live}))}; it is not deleted",
+                    hint="retry once that call has finished",
+                    details={"workspace": ws, "in_use_by": sorted({h for h, _ in live})},
+                )
+            if updated_before is not None and row[3] >= updated_before:
+                raise Conflict(f"workspace {ws} was updated at {row[3]}, after {updated_before}; it is not deleted",
+                               details={"workspace_id": ws, "updated_at": row[3]})
+            if only_if_empty and conn.execute("SELECT 1 FROM artifacts WHERE workspace_id = ? LIMIT 1",
+                                              (ws,)).fetchone() is not None:
+                raise Conflict(f"workspace {ws} has committed versions; it is not deleted",
+                               details={"workspace_id": ws})
+            removed = {}
+            for table in self.OWNED_TABLES:
+                cur = conn.execute(f"DELETE FROM {table} WHERE workspace_id = ?", (ws,))
+                removed[table] = cur.rowcount
+            cur = conn.execute(
+                "DELETE FROM calls WHERE workspace_id IS NULL AND json_valid(args) "
+                "AND json_extract(args, '$._workspace') = ?", (ws,))
+            removed["calls"] += cur.rowcount
             conn.execute("DELETE FROM workspaces WHERE id = ?", (ws,))
+            return removed
+
+    def idle(self, updated_before: str, *, include_accepted: bool = False, limit: int = MAX_LIMIT) -> list[WorkspaceInfo]:
+        """Workspaces last updated before ``updated_before`` (an ISO timestamp), oldest first; only
+        those without a committed artifact unless ``include_accepted`` (the candidates of a gc)."""
+        _check_text("updated_before", updated_before, max_bytes=64, allow_empty=False)
+        limit, _ = self._limit(limit)
+        empty = "" if include_accepted else "AND NOT EXISTS (SELECT 1 FROM artifacts a WHERE a.workspace_id = w.id) "
+        with self._tx(write=False) as conn:
+            rows = conn.execute(
+                "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces w "
+                f"WHERE updated_at < ? {empty}ORDER BY updated_at, rowid LIMIT ?",
+                (updated_before, limit),
+            ).fetchall()
+            return [self._info(conn, r) for r in rows]
+
+    # ------------------------------------------------------------------ leases
+
+    @contextmanager
+    def lease(self, ws: str, holder: str) -> Iterator[int]:
+        """Hold a lease on ``ws`` while the block runs (NotFound if the workspace does not exist):
+        :meth:`delete` refuses meanwhile, in this process and in any other sharing the database.
+        A lease left by a process that died is stale (same host, its pid gone) and ignored."""
+        validate_workspace_id(ws)
+        if not isinstance(holder, str) or not _TOOL_RE.fullmatch(holder):
+            raise InvalidInput(f"invalid lease holder {holder!r}", details={"field": "holder"})
+        with self._tx(write=True) as conn:
+            self._require(conn, ws)
+            lease_id = int(conn.execute(
+                "INSERT INTO leases(workspace_id, holder, host, pid, created_at) VALUES (?, ?, ?, ?, ?)",
+                (ws, holder, socket.gethostname(), os.getpid(), _now())).lastrowid)
+        try:
+            yield lease_id
+        finally:
+            try:
+                with self._tx(write=True) as conn:
+                    conn.execute("DELETE FROM leases WHERE id = ?", (lease_id,))
+            except TapasError:  # the store closed or is busy: the lease goes stale with this process
+                log.warning("lease %d on %s not released", lease_id, ws, exc_info=True)
+
+    @staticmethod
+    def _live_leases(conn: sqlite3.Connection, ws: str) -> list[tuple[str, int]]:
+        """``(holder, lease id)`` of the leases on ``ws`` whose process may still run."""
+        here = socket.gethostname()
+        live = []
+        for lease_id, holder, host, pid in conn.execute(
+                "SELECT id, holder, host, pid FROM leases WHERE workspace_id = ?", (ws,)).fetchall():
+            if host == here and not _pid_alive(pid):
+                continue
+            live.append((holder, lease_id))
+        return live
 
     # ------------------------------------------------------------------ artifacts
 
@@ -720,17 +851,7 @@ class WorkspaceStore:
         sets it ('code' for UP code kinds, 'pddl' for PDDL kinds).
         """
         validate_workspace_id(ws)
-        validate_kind(kind)
-        _check_text("text", text, max_bytes=self.max_code_bytes if kind in CODE_KINDS else self.max_text_bytes)
-        if not isinstance(author, str) or not _AUTHOR_RE.fullmatch(author):
-            raise InvalidInput(
-                f"invalid author {author!r}",
-                hint="a short name such as 'client', 'domain_generator' or 'debugger' (letters, digits, _ . : @ / -)",
-                details={"field": "author"},
-            )
-        _check_text("reason", reason, max_bytes=4 * MAX_REASON_CHARS)
-        if len(reason) > MAX_REASON_CHARS:
-            raise InvalidInput(f"reason is longer than {MAX_REASON_CHARS} characters", details={"field": "reason"})
+        self._check_commit(kind, text, author, reason)
         if base_version is not None:
             _check_int("base_version", base_version, minimum=0)
         digest = sha256_text(text)
@@ -796,6 +917,34 @@ class WorkspaceStore:
                 created_at=now,
                 diff=diff,
             )
+
+    def _check_commit(self, kind: object, text: object, author: object, reason: object) -> None:
+        validate_kind(kind)
+        _check_text("text", text, max_bytes=self.max_code_bytes if kind in CODE_KINDS else self.max_text_bytes)
+        if not isinstance(author, str) or not _AUTHOR_RE.fullmatch(author):
+            raise InvalidInput(
+                f"invalid author {author!r}",
+                hint="a short name such as 'client', 'domain_generator' or 'debugger' (letters, digits, _ . : @ / -)",
+                details={"field": "author"},
+            )
+        _check_text("reason", reason, max_bytes=4 * MAX_REASON_CHARS)
+        if len(reason) > MAX_REASON_CHARS:
+            raise InvalidInput(f"reason is longer than {MAX_REASON_CHARS} characters", details={"field": "reason"})
+
+    def create_with(self, artifacts: Sequence[tuple[str, str, str, str]], title: str | None = None,
+                    ) -> tuple[WorkspaceInfo, list[ArtifactVersion]]:
+        """Create a workspace and commit version 1 of each ``(kind, text, author, reason)`` in one
+        transaction: a submission that is stored gets a workspace, and a failure leaves nothing
+        (no empty workspace). Kinds must be distinct; the source is set from the first kind."""
+        if not artifacts:
+            raise InvalidInput("create_with needs at least one artifact", details={"field": "artifacts"})
+        kinds = [a[0] for a in artifacts]
+        if len(set(kinds)) != len(kinds):
+            raise InvalidInput(f"create_with got the same kind twice: {kinds}", details={"field": "artifacts"})
+        for kind, text, author, reason in artifacts:
+            self._check_commit(kind, text, author, reason)
+        info = self.create(title, source="code" if kinds[0] in CODE_KINDS else "pddl", _commit=artifacts)
+        return info, [self.artifact(info.id, k) for k in kinds]
 
     @staticmethod
     def _diff_for(kind: str, head: tuple[int, str, str] | None, text: str, digest: str) -> str | None:
