@@ -1,6 +1,7 @@
 """Client-authored mode: the client writes UP code for a stage; the server runs every check.
 
-Flow of :func:`submit_stage` (nothing is committed unless the stage's code passes):
+Flow of :func:`submit_stage` (nothing is committed unless the stage's code passes, and a first
+submission without a workspace creates one only when it passes):
 
 1. size cap and AST gate on the new code (LLM-readable issues, no process started);
 2. sandboxed build of the earlier stages' current versions + the new code;
@@ -16,6 +17,7 @@ import time
 from tapas_mcp.errors import Conflict, InvalidInput
 from tapas_mcp.ops.models import AuthoringResult, DownstreamCheck
 from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.ops.workspace_ops import undo_if_failed
 from tapas_mcp.planning import api
 from tapas_mcp.results import CodePart, Stage
 
@@ -77,25 +79,34 @@ async def submit_stage(
             hint=f"first submit the {missing[0]} code with generate_{missing[0]}, then pass its `workspace` here",
             details={"missing": missing},
         )
-    info, created = rt.store.ensure(workspace, title)
-    ws = info.id
+    reason = reason or f"{stage} code submitted by the client"
+    ws, created = workspace, False
+    if ws is not None:
+        rt.store.ensure(ws, title)
+    elif base_version:
+        raise Conflict(f"a new workspace has no {stage} version yet, not {base_version}",
+                       hint="omit base_version for the first submission", details={"base_version": base_version})
     for attempt in range(1, MAX_COMMIT_ATTEMPTS + 1):
-        parts, versions = snapshot(rt, ws)  # code and versions of one moment
+        parts, versions = snapshot(rt, ws) if ws is not None else ({}, {})  # code and versions of one moment
         parts[stage] = CodePart(stage=stage, code=code)
         ordered = [parts[s] for s in api.STAGES if s in parts]
         build = await api.build_model(rt.pool, rt.settings, ordered, stage)
-        if not build.ok:
+        if not build.ok:  # a rejected first submission creates no workspace (workspace: null)
             return AuthoringResult(
-                workspace=ws, created_workspace=created, stage=stage, mode="client_code", accepted=False,
+                workspace=ws, created_workspace=False, stage=stage, mode="client_code", accepted=False,
                 version=versions.get(stage), issues=build.issues, sandbox=build.sandbox,
                 elapsed_s=time.perf_counter() - started,
-                next_step=f"fix the issues and submit the {stage} code again",
+                next_step=f"fix the issues and submit the {stage} code again"
+                          + ("" if ws is not None else " (no workspace was created)"),
             )
+        if ws is None:  # accepted: the workspace and its first version in one transaction
+            info, (art,) = rt.store.create_with([(stage, code, author, reason)], title)
+            ws, created = info.id, True
+            break
         upstream = {s: versions[s] for s in api.STAGES[:idx]}
         try:
-            art = rt.store.commit(ws, stage, code, author=author,
-                                  reason=reason or f"{stage} code submitted by the client",
-                                  base_version=base_version, requires=upstream)
+            art = rt.store.commit(ws, stage, code, author=author, reason=reason, base_version=base_version,
+                                  requires=upstream)
         except Conflict as exc:
             if "requires" not in (exc.details or {}) or attempt == MAX_COMMIT_ATTEMPTS:
                 raise
@@ -103,7 +114,8 @@ async def submit_stage(
         break
     versions = {**versions, stage: art.version}
     built = {s: versions[s] for s in api.STAGES[: idx + 1]}
-    rt.store.record_build(ws, build.model_dump(mode="json"), built)
+    with undo_if_failed(rt, ws, created):
+        rt.store.record_build(ws, build.model_dump(mode="json"), built)
     downstream: list[DownstreamCheck] = []
     last_ok = build
     for later in api.STAGES[idx + 1 :]:

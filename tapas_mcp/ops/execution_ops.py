@@ -89,14 +89,13 @@ class ExecutionResult(_Out):
     scenario: str
     seed: int
     status: Literal["success", "failed", "critical", "partial"] = Field(
-        description="success: every goal holds (observed in the world, or judged by the LLM validator where the "
-                    "world cannot observe it); partial: the checkable goals hold, some goals are unverified (or "
-                    "none was observable and all rest on the LLM's judgement); "
-                    "failed: the goal was not reached within the limits; critical: the validator stopped (notify the user)")
+        description="success: every goal holds (observed, or judged by the LLM validator); partial: the checkable "
+                    "goals hold, others are unverified; failed: goal not reached within the limits; critical: the "
+                    "validator stopped (notify the user)")
     plan_id: int | None = Field(default=None, description="the plan that was executed first")
     mapper: Literal["llm", "deterministic"] = Field(
-        default="deterministic", description="llm: an LLM was configured (asked only for steps the mapper could "
-                                             "not ground or whose skills failed: steps[].grounded_by)")
+        default="deterministic", description="llm: an LLM was configured (for the steps the mapper could not "
+                                             "ground or whose skills failed)")
     translation_source: str | None = None
     steps: list[StepRecord] = Field(default_factory=list)
     replans: list[ReplanRecord] = Field(default_factory=list)
@@ -106,8 +105,7 @@ class ExecutionResult(_Out):
     goal: GoalCheck | None = None
     final_facts: list[str] = Field(default_factory=list)
     side_effects: list[WorldChange] = Field(
-        default_factory=list, description="world facts that changed and are not in the goal (doors left open, "
-                                          "appliances left on, items moved or heated that the goal does not ask for)")
+        default_factory=list, description="changes the goal did not ask for (a door left open, ...)")
     storyboard_path: str | None = None
     storyboard_uri: str | None = None
     metrics: ExecutionMetrics = Field(default_factory=ExecutionMetrics)
@@ -205,6 +203,7 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
     deterministic mapper and fact check only, True = require an LLM. ``after_step`` (tests, demos)
     is awaited after every step, e.g. to disturb the world. One execution per world at a time: a
     second call while one runs answers ``busy`` (their skills would interleave in the same world).
+    The workspace is leased while it runs: deleting it meanwhile answers ``busy``.
     """
     _check_args(world, seed, max_replans, max_attempts)
     rt.store.get(workspace)  # NotFound for an unknown workspace
@@ -214,10 +213,11 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
         raise Busy(f"another execute_plan is running in the {world} world", hint="retry when it has finished")
     _RUNNING.add(key)
     try:
-        return await _execute(rt, world_manager, workspace, world, plan_rec, scenario=scenario, seed=seed, reset=reset,
-                              options=options, max_replans=max_replans, max_attempts=max_attempts,
-                              storyboard=storyboard, use_llm=use_llm, progress=progress, services=services,
-                              max_turns=max_turns, after_step=after_step)
+        with rt.store.lease(workspace, "execute_plan"):  # delete_workspace / gc refuse while it runs
+            return await _execute(rt, world_manager, workspace, world, plan_rec, scenario=scenario, seed=seed,
+                                  reset=reset, options=options, max_replans=max_replans, max_attempts=max_attempts,
+                                  storyboard=storyboard, use_llm=use_llm, progress=progress, services=services,
+                                  max_turns=max_turns, after_step=after_step)
     finally:
         _RUNNING.discard(key)
 

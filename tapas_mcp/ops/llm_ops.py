@@ -44,6 +44,7 @@ from tapas_mcp.llm import LLMBackend, LLMError, MeteredBackend, UsageMeter, Usag
 from tapas_mcp.ops.authoring import snapshot, submit_stage
 from tapas_mcp.ops.models import AuthoringResult, _Out
 from tapas_mcp.ops.runtime import LLMServices, Runtime, update_state
+from tapas_mcp.ops.workspace_ops import discard_unused
 from tapas_mcp.planning import api
 from tapas_mcp.agents.translator import action_signatures, template_instructions
 from tapas_mcp.results import CodePart, ModelBuild, ModelSummary, PlanStep, SolveResult
@@ -100,8 +101,8 @@ class LLMAuthoringResult(AuthoringResult):
     mode: Literal["client_code", "llm"] = "llm"
     status: Literal["accepted", "accepted_below_threshold", "unchanged", "needs_input", "invalid", "not_run"] = Field(
         default="accepted",
-        description="accepted_below_threshold: the critic's iteration limit was reached, the best valid answer "
-                    "was used; needs_input: answer `questions` and call again with `answers`")
+        description="needs_input: answer `questions`, call again with `answers`; accepted_below_threshold: "
+                    "critic's limit reached, best valid answer used")
     questions: list[Question] = Field(default_factory=list, description="facts the agents need from the user")
     stages: list[StageOutcome] = Field(default_factory=list, description="every generation in this call, in order")
     adaptations: list[AdaptationRecord] = Field(default_factory=list, description="tool-mediated change requests")
@@ -120,7 +121,7 @@ class AdaptationResult(_Resumable):
     reason: str = ""
     version: int | None = Field(default=None, description="the target's version after the request")
     diff: str | None = None
-    stages: list[StageOutcome] = Field(default_factory=list, description="the change and the regenerated later stages")
+    stages: list[StageOutcome] = Field(default_factory=list, description="the change and regenerated stages")
     adaptations: list[AdaptationRecord] = Field(default_factory=list)
     questions: list[Question] = Field(default_factory=list)
     notes: list[str] = Field(default_factory=list)
@@ -140,7 +141,7 @@ class PlanTaskResult(_Out):
     def intent_usage(self) -> UsageSnapshot | None:
         return self._intent_usage
 
-    workspace: str
+    workspace: str | None  # null: nothing was accepted into the workspace this call created, so none was kept
     created_workspace: bool = False
     status: Literal["solved", "unsolvable", "timeout", "unsupported", "error", "needs_input", "invalid"]
     versions: dict[str, int] = Field(default_factory=dict)
@@ -539,7 +540,23 @@ async def generate_stage(rt: Runtime, stage: str, description: str | None, *, wo
                                     "({id: value}) and the same workspace")
         return result(status="invalid" if call.failed else None, issues=call.failed.issues if call.failed else [])
 
-    return await _guarded(call, body)
+    res = await _provisional(call, created, body)
+    if created and not res.accepted and discard_unused(rt, call.ws, pending=res.status == "needs_input"):
+        return res.model_copy(update={"workspace": None, "created_workspace": False, "resources": []})
+    return res
+
+
+async def _provisional(call: _Call, created: bool, body):
+    """``_guarded(call, body)``; when it raises and this call created the workspace with nothing
+    accepted into it, the workspace is removed and the error no longer names it."""
+    try:
+        return await _guarded(call, body)
+    except BaseException as exc:
+        if created and discard_unused(call.rt, call.ws, pending=call.pending is not None) \
+                and isinstance(exc, TapasError):
+            exc.details = {k: v for k, v in (exc.details or {}).items() if k not in ("workspace", "versions")}
+            exc.details["created_workspace"] = False
+        raise
 
 
 def _authoring(call: _Call, stage: Stage, created: bool, started: float, *, status: str | None = None,
@@ -664,7 +681,11 @@ async def plan_task(rt: Runtime, domain_description: str | None, initial_state_d
             return _plan_result(call, created, started, "invalid")
         return _plan_result(call, created, started, call.solved.result.status)
 
-    return await _guarded(call, body)
+    res = await _provisional(call, created, body)
+    if created and discard_unused(rt, call.ws, pending=res.status == "needs_input"):
+        return res.model_copy(update={"workspace": None, "created_workspace": False, "versions": {},
+                                      "resources": []})
+    return res
 
 
 def _plan_result(call: _Call, created: bool, started: float, status: str, *,

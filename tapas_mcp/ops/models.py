@@ -43,18 +43,18 @@ class DownstreamCheck(_Out):
 class AuthoringResult(_Out):
     """Outcome of submitting the code of one stage (domain, initial state or goal)."""
 
-    workspace: str = Field(description="workspace id (pass it to the next calls)")
+    workspace: str | None = Field(description="pass it on; null: none created")
     created_workspace: bool = False
     stage: Stage
     mode: Literal["client_code", "llm"] = Field(description="who wrote the code")
-    accepted: bool = Field(description="true: the code passed every check and is the stage's new version")
-    version: int | None = Field(default=None, description="the stage's current version after this call")
+    accepted: bool = Field(description="passed every check: the new version")
+    version: int | None = Field(default=None, description="current version")
     unchanged: bool = Field(default=False, description="the code equals the current version")
     diff: str | None = Field(default=None, description="unified diff to the previous version")
     issues: list[CodeIssue] = Field(default_factory=list, description="what to fix (when not accepted)")
     summary: ModelSummary | None = None
     downstream: list[DownstreamCheck] = Field(
-        default_factory=list, description="later stages re-checked against this version; fix those that fail"
+        default_factory=list, description="later stages re-checked; fix failing ones"
     )
     next_step: str | None = Field(default=None, description="what to call next")
     sandbox: SandboxReport | None = None
@@ -92,14 +92,14 @@ class DebugResult(_Out):
 
 
 class SolveOutcome(_Out):
-    workspace: str
+    workspace: str | None  # null: PDDL given without a workspace had no plan, so none was created
     created_workspace: bool = False
     source: Literal["pddl", "code"] = Field(description="model the plan was computed from")
     source_versions: dict[str, int] = Field(default_factory=dict)
     result: SolveResult
     plan_id: int | None = None
     debug: DebugResult | None = Field(
-        default=None, description="the solver-debugger's rounds when solve invoked it after a modelling failure")
+        default=None, description="the solver-debugger's rounds (after a modelling failure)")
 
 
 class ValidateOutcome(_Out):

@@ -10,6 +10,7 @@ from tapas_mcp.errors import InvalidInput, NotFound
 from tapas_mcp.ops.authoring import snapshot
 from tapas_mcp.ops.models import PDDLLoadResult, SolveOutcome, ValidateOutcome, WorkspaceView
 from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.ops.workspace_ops import undo_if_failed
 from tapas_mcp.planning import api
 from tapas_mcp.results import ModelBuild, PlanStep
 
@@ -61,16 +62,27 @@ async def load_pddl(rt: Runtime, domain: str, problem: str | None = None, *, wor
     if workspace is not None:
         rt.store.get(workspace)
     parsed = await api.parse_pddl(rt.pool, rt.settings, domain, problem)  # raises PDDLError before any write
-    info, created = rt.store.ensure(workspace, title)
-    d = rt.store.commit(info.id, "domain_pddl", domain, author="client", reason=reason or "PDDL domain loaded")
-    p = None
+    texts = [("domain_pddl", domain, reason or "PDDL domain loaded")]
     if problem is not None:
-        p = rt.store.commit(info.id, "problem_pddl", problem, author="client", reason=reason or "PDDL problem loaded")
+        texts.append(("problem_pddl", problem, reason or "PDDL problem loaded"))
+    info, created, arts = _store_texts(rt, workspace, title, texts)
+    d, p = arts[0], (arts[1] if problem is not None else None)
     return PDDLLoadResult(
         workspace=info.id, created_workspace=created, summary=parsed["summary"], domain_version=d.version,
         problem_version=p.version if p else None, notes=list(parsed.get("notes") or []),
         elapsed_s=time.perf_counter() - started,
     )
+
+
+def _store_texts(rt: Runtime, workspace: str | None, title: str | None, texts: list[tuple[str, str, str]]):
+    """``(info, created, versions)``: the PDDL ``texts`` ``(kind, text, reason)`` committed to
+    ``workspace``, or to a new workspace created with them in one transaction (nothing is left
+    behind when one of them is refused)."""
+    if workspace is None:
+        info, arts = rt.store.create_with([(k, t, "client", r) for k, t, r in texts], title)
+        return info, True, arts
+    info, _ = rt.store.ensure(workspace, title)
+    return info, False, [rt.store.commit(workspace, k, t, author="client", reason=r) for k, t, r in texts]
 
 
 async def _code_model(rt: Runtime, ws: str) -> tuple[ModelBuild, dict[str, int]]:
@@ -130,11 +142,14 @@ async def solve(rt: Runtime, *, workspace: str | None = None, domain_pddl: str |
             rt.store.get(workspace)
         result = await api.solve_pddl(rt.pool, rt.settings, domain_pddl, problem_pddl, planner=planner,
                                       timeout_s=timeout_s)
-        info, created = rt.store.ensure(workspace, title)
-        d = rt.store.commit(info.id, "domain_pddl", domain_pddl, author="client", reason="PDDL domain given to solve")
-        p = rt.store.commit(info.id, "problem_pddl", problem_pddl, author="client", reason="PDDL problem given to solve")
+        if workspace is None and result.status != "solved":  # no plan: no new workspace (workspace: null)
+            return SolveOutcome(workspace=None, created_workspace=False, source="pddl", result=result)
+        info, created, (d, p) = _store_texts(rt, workspace, title, [
+            ("domain_pddl", domain_pddl, "PDDL domain given to solve"),
+            ("problem_pddl", problem_pddl, "PDDL problem given to solve")])
         src = {"domain_pddl": d.version, "problem_pddl": p.version}
-        plan_id = rt.store.record_plan(info.id, result.model_dump(mode="json"), src, origin="pddl")
+        with undo_if_failed(rt, info.id, created):
+            plan_id = rt.store.record_plan(info.id, result.model_dump(mode="json"), src, origin="pddl")
         return SolveOutcome(workspace=info.id, created_workspace=created, source="pddl", source_versions=src,
                             result=result, plan_id=plan_id)
     if workspace is None:

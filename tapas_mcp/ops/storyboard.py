@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -21,7 +22,7 @@ from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.world.png import MAX_PIXELS, decode_png, encode_png
 
 __all__ = ["compose_storyboard", "save_storyboard", "storyboard_path", "load_storyboard", "render_text",
-           "MAX_FRAMES"]
+           "remove_storyboards", "storyboards_root", "MAX_FRAMES"]
 
 MAX_FRAMES = 64
 MAX_FRAME_BYTES = 8 * 1024 * 1024
@@ -185,9 +186,30 @@ def compose_storyboard(frames: list[tuple[str, bytes]], *, columns: int = 4, tit
     return encode_png(canvas)
 
 
+def storyboards_root(home: str | os.PathLike[str]) -> Path:
+    """The folder holding one storyboard folder per workspace."""
+    return Path(home) / "storyboards"
+
+
 def _folder(rt: Runtime, workspace: str) -> Path:
     rt.store.get(workspace)  # validates the id and that the workspace exists
-    return Path(rt.settings.home) / "storyboards" / workspace
+    return storyboards_root(rt.settings.home) / workspace
+
+
+def remove_storyboards(home: str | os.PathLike[str], workspace: str) -> int:
+    """Remove ``<home>/storyboards/<workspace>`` (a workspace that was deleted); returns the number
+    of files removed. Links are removed, never followed; a missing folder is 0."""
+    from tapas_mcp.workspaces.store import validate_workspace_id
+
+    folder = storyboards_root(home) / validate_workspace_id(workspace)
+    if folder.is_symlink():
+        folder.unlink()
+        return 1
+    if not folder.is_dir():
+        return 0
+    count = sum(1 for p in folder.rglob("*") if p.is_symlink() or not p.is_dir())
+    shutil.rmtree(folder)  # does not follow links inside the tree
+    return count
 
 
 def storyboard_path(rt: Runtime, workspace: str, name: str = "storyboard.png") -> Path:

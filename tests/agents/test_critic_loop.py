@@ -80,7 +80,7 @@ async def test_invalid_code_after_fix_budget_commits_nothing(rt, attach):
     rt = attach(agents, max_fix_attempts=2)
     res = await llm_ops.generate_stage(rt, "domain", BW_NL)
     assert not res.accepted and res.status == "invalid" and res.issues
-    assert rt.store.current_versions(res.workspace) == {} and agents.calls("critic") == 0
+    assert res.workspace is None and not res.created_workspace and agents.calls("critic") == 0
 
 
 async def test_backend_error_mid_loop_keeps_last_committed_version(rt, attach):
