@@ -158,9 +158,9 @@ def raw_request(port: int, method: str, path: str, body: bytes | None = None, he
     conn = http.client.HTTPConnection(host, port, timeout=timeout)
     try:
         hdrs = dict(headers or {})
-        skip_host = any(k.lower() == "host" for k in hdrs)
-        conn.putrequest(method, path, skip_host=skip_host, skip_accept_encoding=True)
-        if not skip_host:
+        # exactly one Host header: putrequest adds none (skip_host), ours or the caller's is sent
+        conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
+        if not any(k.lower() == "host" for k in hdrs):
             conn.putheader("host", f"127.0.0.1:{port}")
         for k, v in hdrs.items():
             conn.putheader(k, v)
