@@ -216,6 +216,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
         tools_world.register(mcp, lambda: current().worlds)
         tools_execute.register(mcp, current)
         tools_memory.register(mcp, current)
+        __import__("tapas_mcp.server.tools_workspaces", fromlist=["register"]).register(mcp, current)
         compact_server(mcp)
 
     if lazy_tools:

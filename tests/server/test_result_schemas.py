@@ -117,6 +117,10 @@ async def test_every_tool_result_validates_against_its_output_schema(server, set
         pd = (await c.call("load_pddl", {"domain_pddl": BW_DOMAIN, "problem_pddl": BW_PROBLEM}, expect="ok"))
         await c.call("load_pddl", {"domain_pddl": "(define (domain"}, expect="pddl_error")
         await c.call("solve", {"workspace": pd["workspace"]}, expect="ok")
+        gone = await c.call("delete_workspace", {"workspace": pd["workspace"]}, expect="ok")
+        assert gone["deleted"] == pd["workspace"] and gone["removed"]["artifacts"] == 2, gone
+        await c.call("delete_workspace", {"workspace": pd["workspace"]}, expect="not_found")
+        await c.call("delete_workspace", {"workspace": "../x"}, expect="not_found")
 
         for name, args in (("debug", {"workspace": ws}),
                            ("missing_or_incorrect_fluent", {"workspace": ws, "fluent_name": "color",

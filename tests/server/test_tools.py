@@ -13,7 +13,7 @@ EXPECTED_TOOLS = {
     "generate_domain", "generate_initial_state", "generate_goal", "load_pddl", "solve", "validate_plan",
     "get_workspace", "missing_or_incorrect_fluent", "action_modification", "missing_objects", "plan_task",
     "execute_skill", "get_world_state", "reset_world", "list_skills",
-    "store_memory", "recall_memory", "forget_memory",
+    "store_memory", "recall_memory", "forget_memory", "delete_workspace",
 }
 
 BW_DOMAIN = """
