@@ -73,7 +73,8 @@ class GCReport(_Out):
 
 def _not_found(workspace: object, exc: TapasError) -> NotFound:
     shown = repr(workspace) if len(repr(workspace)) <= 60 else repr(workspace)[:57] + "..."
-    return NotFound(f"there is no workspace {shown}" + (" (malformed id)" if isinstance(exc, InvalidInput) else ""),
+    why = " (malformed id)" if isinstance(exc, InvalidInput) else " (it was deleted)" if exc.details.get("deleted") else ""
+    return NotFound(f"there is no workspace {shown}{why}",
                     hint="list the workspaces with the resource tapas://workspaces",
                     details={"workspace_id": workspace if isinstance(workspace, str) and len(workspace) <= 64 else None})
 

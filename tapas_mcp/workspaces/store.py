@@ -24,7 +24,9 @@ Lifecycle
 * :meth:`WorkspaceStore.delete` removes a workspace and every row keyed by it (artifacts, builds,
   plans, leases, the call log including lines that name it only in their arguments, its state) in
   one transaction; it refuses while a live :meth:`WorkspaceStore.lease` is held (a running
-  execute_plan, in any process sharing the database).  :meth:`WorkspaceStore.idle` lists the
+  execute_plan, in any process sharing the database).  Only the SHA-256 of a deleted id is kept
+  (table ``deleted_workspaces``): a call still running on it is logged without the id, and a
+  later call on it hears "was deleted" instead of "does not exist".  :meth:`WorkspaceStore.idle` lists the
   candidates of ``tapas-mcp gc``.
 
 Input checking
@@ -179,6 +181,12 @@ MIGRATIONS: list[tuple[int, list[str]]] = [
                 created_at   TEXT NOT NULL
             )""",
             "CREATE INDEX leases_ws ON leases(workspace_id)",
+            # the SHA-256 of each deleted id (never the id): a call still running on a workspace when
+            # it was deleted is logged without the id, and a later call hears "was deleted"
+            """CREATE TABLE deleted_workspaces (
+                id_sha256    TEXT PRIMARY KEY,
+                deleted_at   TEXT NOT NULL
+            )""",
         ],
     ),
 ]
@@ -562,12 +570,18 @@ class WorkspaceStore:
             "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces WHERE id = ?", (ws,)
         ).fetchone()
         if row is None:
+            deleted = WorkspaceStore._was_deleted(conn, ws)
             raise NotFound(
-                f"workspace {ws} does not exist",
+                f"workspace {ws} " + ("was deleted" if deleted else "does not exist"),
                 hint="create a workspace first (or list the existing ones)",
-                details={"workspace_id": ws},
+                details={"workspace_id": ws, **({"deleted": True} if deleted else {})},
             )
         return row
+
+    @staticmethod
+    def _was_deleted(conn: sqlite3.Connection, ws: str) -> bool:
+        return conn.execute("SELECT 1 FROM deleted_workspaces WHERE id_sha256 = ?",
+                            (sha256_text(ws),)).fetchone() is not None
 
     @staticmethod
     def _versions(conn: sqlite3.Connection, ws: str) -> dict[str, int]:
@@ -776,6 +790,8 @@ class WorkspaceStore:
                 "AND json_extract(args, '$._workspace') = ?", (ws,))
             removed["calls"] += cur.rowcount
             conn.execute("DELETE FROM workspaces WHERE id = ?", (ws,))
+            conn.execute("INSERT OR REPLACE INTO deleted_workspaces(id_sha256, deleted_at) VALUES (?, ?)",
+                         (sha256_text(ws), _now()))
             return removed
 
     def idle(self, updated_before: str, *, include_accepted: bool = False, limit: int = MAX_LIMIT) -> list[WorkspaceInfo]:
@@ -1166,7 +1182,7 @@ class WorkspaceStore:
         with self._tx(write=True) as conn:
             if ws_id is not None and conn.execute("SELECT 1 FROM workspaces WHERE id = ?", (ws_id,)).fetchone() is None:
                 args = json.loads(text)
-                args["_workspace"] = ws_id
+                args["_workspace"] = "(deleted)" if self._was_deleted(conn, ws_id) else ws_id
                 text = json.dumps(args, ensure_ascii=False, separators=(",", ":"))
                 ws_id = None
             cur = conn.execute(

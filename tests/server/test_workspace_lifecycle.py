@@ -93,7 +93,7 @@ async def test_delete_workspace_tool_in_process(server, settings):
                                      {"name": "workspace", "value": "ws-"})
         assert done.completion.values == [keep]
         assert _error(await client.call_tool("get_workspace", {"workspace": ws}))["code"] == "not_found"
-        with pytest.raises(Exception, match="does not exist"):
+        with pytest.raises(Exception, match="was deleted"):
             await client.read_resource(f"tapas://workspaces/{ws}/plan")
         for bad in (ws, UNKNOWN_WS, "../../etc/passwd", ""):
             err = _error(await client.call_tool("delete_workspace", {"workspace": bad}))

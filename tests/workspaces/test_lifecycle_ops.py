@@ -158,6 +158,7 @@ async def test_delete_workspace_leaves_nothing_of_it_and_keeps_the_others(rt):
         with pytest.raises(NotFound) as exc:
             workspace_ops.delete_workspace(rt, bad)
         assert "no workspace" in exc.value.message
+        assert ("it was deleted" in exc.value.message) == (bad == ws)
 
 
 async def test_delete_does_not_follow_a_link_in_the_storyboard_folder(rt, tmp_path):

@@ -57,6 +57,7 @@ def test_schema_has_leases_and_an_old_database_is_migrated(store):
     store.close()
     conn = sqlite3.connect(store.db_path)  # back to schema 1: no leases table
     conn.execute("DROP TABLE leases")
+    conn.execute("DROP TABLE deleted_workspaces")
     conn.execute("UPDATE schema_version SET version = 1")
     conn.commit()
     conn.close()
@@ -93,6 +94,21 @@ def test_delete_leaves_no_row_naming_the_id_and_keeps_the_others(store):
         store.delete("ws-../../etc")
     # the unknown id's log line: removed with a workspace of that id only (there is none)
     assert any(c.args.get("_workspace") == unknown for c in store.calls())
+
+
+def test_a_deleted_id_is_known_as_deleted_but_not_kept(store):
+    ws = _full(store)
+    store.delete(ws)
+    with pytest.raises(errors.NotFound) as exc:
+        store.get(ws)
+    assert "was deleted" in exc.value.message and exc.value.details["deleted"] is True
+    with pytest.raises(errors.NotFound) as exc:
+        store.get(new_workspace_id())
+    assert "does not exist" in exc.value.message
+    # a call that was still running on it when it went is logged without the id
+    store.log_call(ws, "solve", {"planner": "auto"}, "not_found", 1.0)
+    assert store.calls(limit=1)[0].args["_workspace"] == "(deleted)"
+    assert not any(_rows_naming(store.db_path, ws).values())
 
 
 def test_delete_removes_log_lines_that_name_the_id_in_their_arguments(store):
