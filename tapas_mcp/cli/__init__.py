@@ -1,4 +1,4 @@
-"""Command line: ``tapas-mcp [serve [--http ...]] | config | demo | index | bench NAME``.
+"""Command line: ``tapas-mcp [serve [--http ...]] | config | demo | index | gc --older-than D | bench NAME``.
 
 Run bare, ``tapas-mcp`` serves MCP over stdio (so client configs stay one line). In stdio mode
 nothing but protocol bytes reaches stdout: logs go to stderr, and the SDK diverts fd 1 to stderr
@@ -76,6 +76,18 @@ def build_parser() -> argparse.ArgumentParser:
                                        "Progress goes to stderr.")
     index.add_argument("--force", action="store_true", help="rebuild even when the index is current")
 
+    gc = sub.add_parser("gc", help="delete workspaces idle for longer than a duration",
+                        description="Delete the workspaces not updated for --older-than (e.g. 30d, 12h, 1d12h), "
+                                    "by default only those without an accepted version (abandoned first attempts, "
+                                    "unanswered questions); --include-accepted deletes the others too. A workspace "
+                                    "with a running execute_plan is skipped. Storyboard folders of deleted "
+                                    "workspaces go too. Procedural memories are kept.")
+    gc.add_argument("--older-than", required=True, metavar="DURATION", help="idle time: 30s, 15m, 12h, 7d, 2w")
+    gc.add_argument("--include-accepted", action="store_true", help="also delete workspaces with accepted versions")
+    gc.add_argument("--dry-run", action="store_true", help="list what would be deleted, delete nothing")
+    gc.add_argument("--json", action="store_true", help="print the report as JSON")
+    gc.add_argument("--home", default=None, help="data directory (default: $TAPAS_HOME or the user data dir)")
+
     from tapas_mcp.bench import BENCHMARKS
 
     bench = sub.add_parser("bench", help="run a benchmark (llmp, report, adapt, startup, system, reliability, hostile)",
@@ -105,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
         return index_main(["--force"] if args.force else [])
     if command == "bench":
         return _bench(args.name, args.bench_args)
+    if command == "gc":
+        return _gc(args)
     parser.error(f"unknown command {command}")  # pragma: no cover
     return 2
 
@@ -152,6 +166,39 @@ def _config(args: argparse.Namespace) -> int:
     for r in rows:
         value = "unset" if r["value"] is None else json.dumps(r["value"]) if isinstance(r["value"], str) else r["value"]
         print(f"{r['key']:<{width}}  {str(value):<28}  {r['source']:<8}  {r['env']}")
+    return 0
+
+
+def _gc(args: argparse.Namespace) -> int:
+    from tapas_mcp.config import load_settings
+    from tapas_mcp.errors import TapasError
+    from tapas_mcp.ops.workspace_ops import gc, parse_duration
+    from tapas_mcp.workspaces import WorkspaceStore
+
+    try:
+        seconds = parse_duration(args.older_than)
+        settings = load_settings(**({"home": args.home} if args.home else {}))
+        if not settings.db_path.exists():
+            print(f"tapas-mcp gc: no workspace database at {settings.db_path}; nothing to do", file=sys.stderr)
+            return 0
+        with WorkspaceStore(settings.db_path) as store:
+            report = gc(store, settings.home, seconds, include_accepted=args.include_accepted, dry_run=args.dry_run)
+    except TapasError as exc:
+        print(f"tapas-mcp gc: {exc.message}" + (f"\nhint: {exc.hint}" if exc.hint else ""), file=sys.stderr)
+        return 2
+    if args.json:
+        print(report.model_dump_json(indent=1))
+        return 0
+    for e in report.entries:
+        versions = ", ".join(f"{k} v{v}" for k, v in e.versions.items()) or "no versions"
+        print(f"{e.result:<12} {e.id}  updated {e.updated_at[:19]}  {versions}" + (f"  {e.title!r}" if e.title else "")
+              + (f"  ({e.reason})" if e.reason else ""))
+    for ws in report.orphan_storyboards:
+        print(f"{'would remove' if report.dry_run else 'removed':<12} storyboards/{ws} (its workspace no longer exists)")
+    done = sum(e.result in ("deleted", "would_delete") for e in report.entries)
+    print(f"# {done} workspace(s) {'would be deleted' if report.dry_run else 'deleted'}, "
+          f"{sum(e.result == 'skipped' for e in report.entries)} skipped (idle since before {report.cutoff[:19]}"
+          f"{'' if report.include_accepted else ', without accepted versions'})", file=sys.stderr)
     return 0
 
 
