@@ -232,7 +232,8 @@ async def test_bad_input_is_a_structured_error(rt, wm):
         await execution_ops.execute_plan(rt, wm, empty.id, "tabletop", use_llm=False)
     assert ei.value.code == "no_plan"
     unsolvable = SIZES_PROBLEM.replace("(ontable blue_block))", "(on blue_block blue_block) (ontable blue_block))")
-    out = await planning_ops.solve(rt, domain_pddl=MOVES_DOMAIN, problem_pddl=unsolvable)
+    out = await planning_ops.solve(rt, workspace=rt.store.create().id, domain_pddl=MOVES_DOMAIN,
+                                   problem_pddl=unsolvable)  # without a workspace, no plan keeps none
     assert out.result.status != "solved"
     with pytest.raises(InvalidInput) as ei:
         await execution_ops.execute_plan(rt, wm, out.workspace, "tabletop", use_llm=False)
