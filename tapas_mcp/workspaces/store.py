@@ -53,7 +53,7 @@ import sqlite3
 import threading
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any
 
@@ -100,6 +100,8 @@ DEFAULT_MAX_DIFF_BYTES = 1_000_000
 MAX_TITLE_CHARS = 200
 MAX_REASON_CHARS = 4_000
 MAX_LIMIT = 1_000
+#: a lease older than this is stale whatever its process (executions are bounded far below it)
+LEASE_MAX_AGE_S = 12 * 3600
 
 # --------------------------------------------------------------------------------------------
 # schema
@@ -834,12 +836,14 @@ class WorkspaceStore:
 
     @staticmethod
     def _live_leases(conn: sqlite3.Connection, ws: str) -> list[tuple[str, int]]:
-        """``(holder, lease id)`` of the leases on ``ws`` whose process may still run."""
+        """``(holder, lease id)`` of the leases on ``ws`` whose process may still run (and that are
+        younger than :data:`LEASE_MAX_AGE_S`, so a reused pid cannot block a workspace forever)."""
         here = socket.gethostname()
+        oldest = (datetime.now(timezone.utc) - timedelta(seconds=LEASE_MAX_AGE_S)).isoformat(timespec="microseconds")
         live = []
-        for lease_id, holder, host, pid in conn.execute(
-                "SELECT id, holder, host, pid FROM leases WHERE workspace_id = ?", (ws,)).fetchall():
-            if host == here and not _pid_alive(pid):
+        for lease_id, holder, host, pid, created in conn.execute(
+                "SELECT id, holder, host, pid, created_at FROM leases WHERE workspace_id = ?", (ws,)).fetchall():
+            if (host == here and not _pid_alive(pid)) or created < oldest:
                 continue
             live.append((holder, lease_id))
         return live

@@ -188,6 +188,17 @@ def test_lease_of_a_dead_process_is_stale(store):
     assert store.delete(ws)["leases"] == 1
 
 
+def test_a_lease_older_than_the_maximum_age_is_stale(store):
+    ws = _full(store)
+    with store.lease(ws, "execute_plan") as lease_id:  # this process is alive, but the lease is 13 h old
+        conn = sqlite3.connect(store.db_path)
+        old = (datetime.now(timezone.utc) - timedelta(hours=13)).isoformat()
+        conn.execute("UPDATE leases SET created_at = ? WHERE id = ?", (old, lease_id))
+        conn.commit()
+        conn.close()
+        assert store.delete(ws)["leases"] == 1
+
+
 def test_lease_held_by_another_process(store, tmp_path):
     ws = _full(store)
     script = textwrap.dedent(f"""
