@@ -197,8 +197,8 @@ def register(mcp: Any, current: Callable[[], Runtime]) -> None:
                                                  "unsolvable, unsupported, invalid plan; needs an LLM)")] = True,
         title: TitleArg = None,
     ) -> Annotated[CallToolResult, SolveOutcome]:
-        """Compute a plan for the workspace's model (or for PDDL text given here, stored in a new or the
-        given workspace) and validate it. Returns status (solved / unsolvable / timeout / unsupported /
+        """Compute a plan for the workspace's model (or for PDDL text given here, kept in the given
+        workspace or, if solved, a new one) and validate it. Returns status (solved / unsolvable / timeout / unsupported /
         error), which planner ran and why, the steps, cost, timings and the validation. For UP-code
         workspaces a modelling failure invokes the solver-debugger (see `debug`) when an LLM is configured."""
         return await _call(

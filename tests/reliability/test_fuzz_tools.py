@@ -223,6 +223,8 @@ def srv(tmp_path_factory):
             s.call("generate_goal", {"workspace": ws, "code": code["goal"]})
             pd = _data(s.call("load_pddl", {"domain_pddl": BW_DOMAIN, "problem_pddl": BW_PROBLEM}))["workspace"]
             s.workspaces = [ws, pd]
+            # delete_workspace is fuzzed with workspaces of its own (the others must stay intact)
+            s.decoys = [_data(s.call("load_pddl", {"domain_pddl": BW_DOMAIN}))["workspace"] for _ in range(3)]
             yield s
 
 
@@ -245,7 +247,8 @@ def test_fuzz_tool(srv, tool):
     @HYPOTHESIS
     @given(data=st.data())
     def run(data):
-        args = data.draw(arguments(tool["schema"], srv.workspaces), label="arguments")
+        ids = srv.decoys if tool["name"] == "delete_workspace" else srv.workspaces
+        args = data.draw(arguments(tool["schema"], ids), label="arguments")
         res = srv.call(tool["name"], args)
         problem = check_tool_result(res)
         assert problem is None, f"{tool['name']}({json.dumps(args, default=repr)[:400]}): {problem}"
@@ -292,6 +295,8 @@ def test_server_answers_and_workspaces_intact_after_fuzzing(srv):
     res = srv.call("solve", {"workspace": srv.workspaces[0]})
     assert not res.is_error and _data(res)["result"]["validation"]["valid"] is True
     assert workspace_integrity(srv.settings.db_path) == []
+    listed = {w["id"] for w in json.loads(srv.portal.call(srv.client.read_resource, "tapas://workspaces").contents[0].text)}
+    assert set(srv.workspaces) <= listed  # the fuzzed deletes got only their decoys
 
 
 def test_integrity_check_detects_tampering(tmp_path):
