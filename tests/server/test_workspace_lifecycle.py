@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import sqlite3
 import subprocess
 import sys
 from pathlib import Path
@@ -21,6 +20,7 @@ from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN
 from tests.server.conftest import data
 from tests.server.test_stdio import _read_until, _rpc
 from tests.server.test_tools import BW_DOMAIN, BW_PROBLEM
+from tests.workspaces.test_ws_lifecycle import _rows_naming as rows_naming
 
 pytestmark = pytest.mark.anyio
 
@@ -34,16 +34,7 @@ def anyio_backend():
 
 
 def _rows_naming(db: Path, ws: str) -> int:
-    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-    try:
-        total = 0
-        for (t,) in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'").fetchall():
-            cols = [r[1] for r in conn.execute(f"PRAGMA table_info({t})")]
-            cond = " OR ".join(f"CAST({c} AS TEXT) LIKE ?" for c in cols)
-            total += conn.execute(f"SELECT COUNT(*) FROM {t} WHERE {cond}", [f"%{ws}%"] * len(cols)).fetchone()[0]
-        return total
-    finally:
-        conn.close()
+    return sum(rows_naming(db, ws).values())
 
 
 def _error(result) -> dict:

@@ -15,21 +15,14 @@ from tapas_mcp.config import load_settings
 from tapas_mcp.errors import Busy, Conflict, InvalidInput, NotFound, PDDLError
 from tapas_mcp.ops import authoring, execution_ops, planning_ops, storyboard, workspace_ops
 from tapas_mcp.ops.runtime import Runtime
+from tests.server.test_tools import BW_DOMAIN, BW_PROBLEM
 from tests.world.test_execute_plan import MOVES_DOMAIN, SIZES_PROBLEM
 from tests.workspaces.test_ws_lifecycle import _rows_naming
 
 pytestmark = pytest.mark.anyio
 
 DEMO = Path(__file__).resolve().parents[2] / "resources" / "demo" / "colour_tower"
-BW_DOMAIN = """(define (domain bw) (:requirements :strips)
- (:predicates (on ?x ?y) (ontable ?x) (clear ?x) (handempty) (holding ?x))
- (:action pick-up :parameters (?x) :precondition (and (clear ?x) (ontable ?x) (handempty))
-   :effect (and (not (ontable ?x)) (not (clear ?x)) (not (handempty)) (holding ?x)))
- (:action stack :parameters (?x ?y) :precondition (and (holding ?x) (clear ?y))
-   :effect (and (not (holding ?x)) (not (clear ?y)) (clear ?x) (handempty) (on ?x ?y))))"""
-BW_PROBLEM = """(define (problem p) (:domain bw) (:objects a b)
- (:init (ontable a) (ontable b) (clear a) (clear b) (handempty)) (:goal (on a b)))"""
-UNSOLVABLE = BW_PROBLEM.replace("(handempty)) (:goal", ") (:goal")  # nothing can be picked up
+UNSOLVABLE = BW_PROBLEM.replace(" (handempty))", ")")  # nothing can be picked up
 PNG = b"\x89PNG\r\n\x1a\n" + b"\x00" * 16
 
 
