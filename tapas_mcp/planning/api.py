@@ -55,7 +55,7 @@ async def build_model(pool, settings: Settings, parts: list[CodePart], stage: St
     issues: list[CodeIssue] = []
     for part in wanted:
         _check_size(part.code, settings.max_code_bytes, f"the {part.stage} code")
-        issues.extend(check_code(part.code, part.stage))
+        issues.extend(check_code(part.code, part.stage, max_bytes=settings.max_code_bytes))
     if issues:
         return ModelBuild(ok=False, stage=stage, issues=issues, elapsed_s=time.perf_counter() - started)
     payload = {"parts": [p.model_dump(mode="json") for p in wanted], "stage": stage}

@@ -2,24 +2,28 @@
 
 pydantic's JSON schemas carry much that no client uses: an auto-generated ``title`` on every node,
 ``default`` and ``additionalProperties: false`` on every output field, and every nested model's
-field descriptions in every tool that returns it (the 21 tools repeat the same models; MCP has no
-way to share a definition between tools). :func:`compact_server` rewrites the published schemas
-once, after every tool is registered:
+fields in every tool that returns it (the tools repeat the same models, and MCP has no way to share
+a definition between tools: a ``$ref`` resolves only inside its own schema, and strict clients
+compile each ``outputSchema`` on its own). :func:`compact_server` rewrites the published schemas
+once, after every tool is registered (tests/server/test_result_schemas.py: at most 40 KB in all):
 
 * input schemas keep every description and every non-null default; an optional argument is
   published without its ``null`` branch (omit it instead; the server still accepts null), which
-  is also what single-type schema dialects (e.g. Gemini function declarations) can express;
+  is also what single-type schema dialects (e.g. Gemini function declarations) can express; a
+  parameter declared with :func:`cap` gets the configured size cap (``Settings``) as its
+  ``maxLength`` (the server enforces the cap, in bytes, with a clear error);
 * tool annotations leave out the hints that equal the spec's defaults (readOnlyHint false,
   destructiveHint true, idempotentHint false, openWorldHint true);
 * ``anyOf`` of integer and number keeps number (it covers integers);
 * tool descriptions (docstrings) lose their indentation and line breaks inside paragraphs;
-* output schemas drop value constraints (lengths, patterns, bounds); they keep the result's own
-  field descriptions and required fields and the full structure (properties and their types) of
-  every model; nested models lose their per-field descriptions and ``required`` lists (a result
-  carries every field of its models anyway), and the bookkeeping and flat record models in
-  :data:`OPAQUE_MODELS` (LLM usage, per-generation logs, sandbox layers, metrics, the parts of a
-  model summary, side effects, goal-atom checks) are published as plain objects with a short
-  description (the fields, for the flat records).
+* output schemas keep the result's own fields (types, enums, descriptions, required) and drop
+  value constraints (lengths, patterns, bounds); a nested model is published in place as an
+  object described by its field names (``{name, type, ...}``, or the short text in
+  :data:`OPAQUE_MODELS`), so no ``$defs`` remain; nullable fields stay ``anyOf`` with a null
+  branch (a ``type`` list is shorter, but the Inspector flags it as unportable);
+* a tool whose result model equals an earlier tool's (generate_initial_state and generate_goal
+  return generate_domain's, for example) publishes an object schema with that result's required
+  fields and a description naming the earlier tool, whose schema has the fields.
 
 Only what is published changes: results are still built and validated from the pydantic models,
 and every result validates against the compact schema (tests/server/test_result_schemas.py).
@@ -28,11 +32,17 @@ and every result validates against the compact schema (tests/server/test_result_
 from __future__ import annotations
 
 import inspect
+import json
+from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["OPAQUE_MODELS", "compact_annotations", "compact_input", "compact_output", "compact_server"]
+__all__ = ["CAP_KEY", "OPAQUE_MODELS", "cap", "compact_annotations", "compact_input", "compact_output",
+           "compact_server"]
 
-#: model name -> what it is; published as a plain object described by this and its field names
+#: the schema keyword :func:`cap` marks a parameter with (replaced by ``maxLength`` when published)
+CAP_KEY = "x-tapas-cap"
+
+#: model name -> what it is, published instead of its field names (bookkeeping records)
 OPAQUE_MODELS = {
     "UsageSnapshot": "LLM calls and tokens",
     "StageOutcome": "one agent generation",
@@ -69,19 +79,6 @@ def _strip(node: Any, drop: frozenset[str]) -> Any:
         elif key not in drop:
             out[key] = _strip(value, drop)
     return out
-
-
-def _refs(node: Any, found: set[str]) -> set[str]:
-    if isinstance(node, dict):
-        ref = node.get("$ref")
-        if isinstance(ref, str) and ref.startswith("#/$defs/"):
-            found.add(ref.removeprefix("#/$defs/"))
-        for value in node.values():
-            _refs(value, found)
-    elif isinstance(node, list):
-        for value in node:
-            _refs(value, found)
-    return found
 
 
 def _without_null(schema: dict[str, Any]) -> dict[str, Any]:
@@ -139,12 +136,42 @@ def compact_annotations(annotations: Any) -> Any:
                                           if getattr(annotations, k, None) is default})
 
 
-def compact_input(schema: dict[str, Any]) -> dict[str, Any]:
-    schema = _simplify(_strip(schema, frozenset({"title"})))
+def cap(setting: str) -> dict[str, str]:
+    """``Field(json_schema_extra=cap("max_code_bytes"))``: publish the parameter with the configured
+    size cap ``Settings.<setting>`` as its ``maxLength`` (one source: the setting; the ops layer
+    enforces it in bytes with a clear error, so the argument model declares no length of its own)."""
+    return {CAP_KEY: setting}
+
+
+def _apply_caps(node: Any, caps: Mapping[str, int]) -> Any:
+    def rewrite(d: dict[str, Any]) -> dict[str, Any]:
+        setting = d.pop(CAP_KEY, None)
+        if setting is not None:
+            if setting not in caps:
+                raise KeyError(f"no configured cap {setting!r} (known: {', '.join(sorted(caps))})")
+            d["maxLength"] = caps[setting]
+        return d
+
+    return _bottom_up(node, rewrite)
+
+
+def compact_input(schema: dict[str, Any], caps: Mapping[str, int] | None = None) -> dict[str, Any]:
+    schema = _apply_caps(_simplify(_strip(schema, frozenset({"title"}))), caps or {})
     required = set(schema.get("required", []))
     props = schema.get("properties") or {}
     schema["properties"] = {name: (sub if name in required else _without_null(sub)) for name, sub in props.items()}
     return schema
+
+
+def _joined(own: str | None, model: str) -> str:
+    """A field's own description with the (field-list) description of the model it holds."""
+    if not own:
+        return model
+    return f"{own} {model}" if model.startswith("{") else own
+
+
+def _model_text(name: str, schema: dict[str, Any]) -> str:
+    return OPAQUE_MODELS.get(name) or "{" + ", ".join(schema.get("properties") or {}) + "}"
 
 
 def compact_output(schema: dict[str, Any]) -> dict[str, Any]:
@@ -154,33 +181,55 @@ def compact_output(schema: dict[str, Any]) -> dict[str, Any]:
     defs = schema.get("$defs") or {}
     # the root's own description is the model's docstring: the tool's description says what it returns
     own = {k: v for k, v in schema.items() if k not in ("$defs", "description")}
-    root = _simplify(_strip(own, noise))
-    kept: dict[str, Any] = {}
-    for name, sub in defs.items():
-        if name in OPAQUE_MODELS:
-            kept[name] = {"type": "object", "description": OPAQUE_MODELS[name]}
-        else:
-            kept[name] = _simplify(_strip(sub, noise | {"description", "required"}))
-    reachable: set[str] = set()
-    todo = _refs(root, set())
-    while todo:
-        name = todo.pop()
-        if name in reachable or name not in kept:
-            continue
-        reachable.add(name)
-        todo |= _refs(kept[name], set())
-    if reachable:
-        root["$defs"] = {name: kept[name] for name in kept if name in reachable}
-    return root
+
+    def inline(node: Any, depth: int = 0) -> Any:
+        """Every ``$ref`` replaced in place: a model by an object described by its fields, any other
+        definition (an enum) by its schema."""
+        if isinstance(node, list):
+            return [inline(x, depth) for x in node]
+        if not isinstance(node, dict):
+            return node
+        out = {k: inline(v, depth) for k, v in node.items() if k != "$ref"}
+        ref = node.get("$ref")
+        name = ref.removeprefix("#/$defs/") if isinstance(ref, str) else None
+        if name in defs and depth < 8:
+            target = defs[name]
+            if "properties" in target or name in OPAQUE_MODELS:
+                text = _model_text(name, target)
+                return {"type": "object", **out, "description": _joined(out.get("description"), text)}
+            return {**inline(_strip(target, noise | {"description"}), depth + 1), **out}
+        if name is not None:  # unresolvable or nested too deep: never published dangling
+            return {"type": "object", **out}
+        return out
+
+    return inline(_simplify(_strip(own, noise)))
 
 
-def compact_server(mcp: Any) -> None:
-    """Rewrite the published schemas of every tool registered on ``mcp`` (an ``MCPServer``)."""
+def _shared(schema: dict[str, Any], first: str) -> dict[str, Any]:
+    """The schema published for a result that ``first`` (an earlier tool in the listing) returns too:
+    an object with that result's required fields, pointing to ``first``'s schema for the rest."""
+    out: dict[str, Any] = {"type": "object", "description": f"the same result as {first} (its outputSchema "
+                                                           "describes the fields)"}
+    if schema.get("required"):
+        out["required"] = list(schema["required"])
+    return out
+
+
+def compact_server(mcp: Any, caps: Mapping[str, int] | None = None) -> None:
+    """Rewrite the published schemas of every tool registered on ``mcp`` (an ``MCPServer``);
+    ``caps`` maps the settings named by :func:`cap` to their configured values."""
+    first_with: dict[str, str] = {}  # a compact output schema -> the first tool (in listing order) publishing it
     for tool in mcp._tool_manager.list_tools():
         if tool.description:  # a docstring: without its indentation, paragraphs unwrapped
             paragraphs = inspect.cleandoc(tool.description).split("\n\n")
             tool.description = "\n\n".join(" ".join(p.split()) for p in paragraphs)
-        tool.parameters = compact_input(tool.parameters)
+        tool.parameters = compact_input(tool.parameters, caps)
         tool.annotations = compact_annotations(tool.annotations)
         if tool.fn_metadata.output_schema is not None:
-            tool.fn_metadata.output_schema = compact_output(tool.fn_metadata.output_schema)
+            schema = compact_output(tool.fn_metadata.output_schema)
+            key = json.dumps(schema, sort_keys=True)
+            if key in first_with:
+                schema = _shared(schema, first_with[key])
+            else:
+                first_with[key] = tool.name
+            tool.fn_metadata.output_schema = schema

@@ -174,6 +174,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
     thread: ``initialize`` is answered about as fast as by a bare ``MCPServer``; ``tools/list`` and
     ``tools/call`` wait for the tools, the zygotes start after them (bench: ``tapas-mcp bench startup``).
     """
+    settings = settings if settings is not None else load_settings()
     holder: dict[str, Any] = {}  # the running server's runtime
 
     def current() -> Runtime:
@@ -184,7 +185,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
 
     @asynccontextmanager
     async def lifespan(server: MCPServer) -> AsyncIterator[AppContext]:
-        rt = Runtime.open(settings or load_settings(), llm=llm, **services)
+        rt = Runtime.open(settings, llm=llm, **services)
         holder["rt"] = rt
         mcp.start_tools()  # deferred tools (lazy_tools): imported while the client's handshake is answered
         if warm:  # in the background: the handshake does not wait, the first heavy call does
@@ -216,7 +217,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
         tools_world.register(mcp, lambda: current().worlds)
         tools_execute.register(mcp, current)
         tools_memory.register(mcp, current)
-        compact_server(mcp)
+        compact_server(mcp, {"max_code_bytes": settings.max_code_bytes, "max_pddl_bytes": settings.max_pddl_bytes})
 
     if lazy_tools:
         tools_ready = mcp.defer_tools(register_tools)

@@ -29,6 +29,7 @@ from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.server import tools_agents
 from tapas_mcp.server._adapter import fail as _fail
 from tapas_mcp.server._adapter import progress_for, run_tool
+from tapas_mcp.server._schemas import cap
 
 __all__ = ["register", "TOOL_NAMES"]
 
@@ -72,7 +73,7 @@ WorkspaceArg = Annotated[
 WorkspaceReq = Annotated[str, Field(description="workspace id from an earlier result", max_length=64)]
 CodeArg = Annotated[
     str | None,
-    Field(description="UP Python code written by the client (client-authored mode)", max_length=400_000),
+    Field(description="UP Python code written by the client (client-authored mode)", json_schema_extra=cap("max_code_bytes")),
 ]
 DescArg = Annotated[
     str | None,
@@ -83,7 +84,7 @@ BaseVersionArg = Annotated[
     int | None,
     Field(description="the version you edited (optimistic concurrency: a newer one is a conflict)", ge=1),
 ]
-PDDLArg = Annotated[str | None, Field(description="PDDL text", max_length=4_000_000)]
+PDDLArg = Annotated[str | None, Field(description="PDDL text", json_schema_extra=cap("max_pddl_bytes"))]
 PlannerArg = Annotated[
     Literal["auto", "fast-downward", "fast-downward-opt", "fast-downward-hmax", "enhsp", "tamer"],
     Field(description="planner; 'auto' picks Fast Downward for classical problems (raced after 3 s by an h^max-ordered configuration) and ENHSP (Tamer as fallback) for numeric ones"),
@@ -172,7 +173,7 @@ def register(mcp: Any, current: Callable[[], Runtime]) -> None:
     @mcp.tool(annotations=_WRITE, title="Load PDDL into a workspace")
     async def load_pddl(
         ctx: Context,
-        domain_pddl: Annotated[str, Field(description="PDDL domain text", max_length=4_000_000)],
+        domain_pddl: Annotated[str, Field(description="PDDL domain text", json_schema_extra=cap("max_pddl_bytes"))],
         problem_pddl: PDDLArg = None,
         workspace: WorkspaceArg = None,
         title: TitleArg = None,

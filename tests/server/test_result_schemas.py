@@ -196,7 +196,9 @@ async def test_tools_list_is_compact_portable_and_described(server):
         tools = (await client.list_tools()).tools
     wire = json.dumps([t.model_dump(mode="json", by_alias=True, exclude_none=True) for t in tools],
                       separators=(",", ":"))
-    assert len(wire) <= 60_000, f"tools/list is {len(wire)} bytes"
+    # an LLM client pays for the listing on every turn: 40 KB, compact JSON (60 KB before output schemas
+    # were shared between tools and nested models published by their field names)
+    assert len(wire) <= 40_000, f"tools/list is {len(wire)} bytes"
     assert '"title":"' not in json.dumps([t.output_schema for t in tools], separators=(",", ":")).replace(
         '"title":{', "")  # no auto-generated titles (a property named `title` is kept)
 
@@ -204,6 +206,8 @@ async def test_tools_list_is_compact_portable_and_described(server):
         if isinstance(node, dict):
             if node == {} or (set(node) <= {"description", "default"} and path[-1] != "properties"):
                 raise AssertionError(f"unconstrained schema at {'.'.join(path)}")
+            if isinstance(node.get("type"), list):  # the Inspector's "type-union" warning (anyOf is portable)
+                raise AssertionError(f"type list at {'.'.join(path)}")
             for key, sub in node.items():
                 if key in ("properties", "$defs"):
                     for name, s in sub.items():
@@ -214,10 +218,18 @@ async def test_tools_list_is_compact_portable_and_described(server):
             for i, sub in enumerate(node):
                 bare(sub, path + [str(i)])
 
+    by_name = {t.name: t for t in tools}
     for t in tools:
         assert len(t.description) >= 60 and "\n        " not in t.description, t.name
         for name, prop in t.input_schema["properties"].items():
             assert prop.get("description"), f"{t.name}.{name} has no description"
         bare(t.input_schema, [t.name, "inputSchema"])
         bare(t.output_schema, [t.name, "outputSchema"])
-        assert "properties" in t.output_schema and t.output_schema["type"] == "object"
+        assert t.output_schema["type"] == "object" and "$defs" not in t.output_schema, t.name
+        if "properties" not in t.output_schema:  # a result another tool returns too: named, and described there
+            first = t.output_schema["description"].removeprefix("the same result as ").split()[0]
+            assert "properties" in by_name[first].output_schema, t.name
+            assert t.output_schema["required"] == by_name[first].output_schema["required"], t.name
+    shared = sorted(t.name for t in tools if "properties" not in t.output_schema)
+    assert shared == ["action_modification", "generate_goal", "generate_initial_state", "missing_objects",
+                      "reset_world"], shared
