@@ -24,11 +24,13 @@ from typing import Any
 
 import anyio
 from mcp.server import MCPServer
+from mcp.server.stdio import stdio_server
 from mcp.server.mcpserver.exceptions import ResourceError
 from mcp.server.mcpserver.exceptions import ResourceNotFoundError
 from mcp.server.mcpserver.exceptions import ToolError as MCPToolError
 from mcp.shared.exceptions import MCPError
-from mcp_types import INTERNAL_ERROR, INVALID_PARAMS
+from mcp.shared.message import SessionMessage
+from mcp_types import INTERNAL_ERROR, INVALID_PARAMS, PARSE_ERROR, ErrorData, JSONRPCError
 from pydantic import ValidationError
 
 from tapas_mcp import _data
@@ -54,6 +56,9 @@ Full texts (code, PDDL, plan, history with diffs) are resources under tapas://wo
 A generic UP example is at tapas://examples/domain.py (and initial_state.py, goal.py).
 """
 
+SANDBOX_OFF_WARNING = ("the sandbox is OFF (TAPAS_SANDBOX_MODE=off): submitted code runs with no OS confinement "
+                       "(development only; use strict or best_effort with untrusted clients or LLMs)")
+
 RESOURCE_ROOT = _data.resources()
 
 
@@ -69,8 +74,12 @@ class _StrictMCPServer(MCPServer):
     """MCPServer whose tools reject unknown arguments and report argument errors as structured data.
 
     Its tools may be registered in a background thread started by the lifespan (:func:`build_server`
-    with ``lazy_tools``): ``tools/list`` and ``tools/call`` wait for them, everything else
-    (``initialize``, prompts, resources) does not.
+    with ``lazy_tools``): ``tools/*`` and ``resources/*`` wait for them (a tool module may add
+    resources, and a client may read one as its first request: ``listChanged`` is false, so
+    what it sees then must be complete); ``initialize`` and prompts do not.
+
+    Over stdio, a line that is not JSON is answered with a JSON-RPC parse error (-32700, id null),
+    which the SDK's transport leaves unanswered (:class:`_ParseErrorReplies`).
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
@@ -104,9 +113,13 @@ class _StrictMCPServer(MCPServer):
 
         threading.Thread(target=run, name="tapas-register-tools", daemon=True).start()
 
-    async def _tools(self) -> None:
+    async def _registered(self) -> None:
+        """Wait until the deferred registration (if any) has finished, successfully or not."""
         while not self._tools_ready.is_set():
             await anyio.sleep(0.01)
+
+    async def _tools(self) -> None:
+        await self._registered()
         if self._tools_error is not None:
             raise MCPError(code=INTERNAL_ERROR, message=f"the server could not start its tools: "
                            f"{type(self._tools_error).__name__}: {self._tools_error}")
@@ -114,6 +127,27 @@ class _StrictMCPServer(MCPServer):
     async def list_tools(self):
         await self._tools()
         return await super().list_tools()
+
+    # resources/*: the skeleton's resources are there even when registering the tools failed
+    async def list_resources(self):
+        await self._registered()
+        return await super().list_resources()
+
+    async def list_resource_templates(self):
+        await self._registered()
+        return await super().list_resource_templates()
+
+    async def read_resource(self, uri, context=None):
+        await self._registered()
+        return await super().read_resource(uri, context)
+
+    async def run_stdio_async(self) -> None:
+        """``MCPServer.run_stdio_async`` with :class:`_ParseErrorReplies` on the read side."""
+        async with stdio_server() as (read_stream, write_stream):
+            await self._lowlevel_server.run(
+                _ParseErrorReplies(read_stream, write_stream), write_stream,
+                self._lowlevel_server.create_initialization_options(),
+            )
 
     async def call_tool(self, name: str, arguments: dict[str, Any], context=None):
         from tapas_mcp.server._adapter import fail as _fail
@@ -162,6 +196,71 @@ class _StrictMCPServer(MCPServer):
             raise MCPError(code=INVALID_PARAMS, message=str(exc)) from None
 
 
+def _unanswered_parse_error(item: object) -> bool:
+    """``item`` (from the stdio transport's read stream) is a line that is not JSON at all, which the
+    SDK drops without a reply (it answers only what it can tell is a request: valid JSON with an id)."""
+    if not isinstance(item, ValidationError):
+        return False
+    errors = item.errors()
+    raw = errors[0].get("input") if errors else None
+    if errors[0].get("type") != "json_invalid" or not isinstance(raw, (str, bytes)) or not raw.strip():
+        return False  # blank lines are ignored, as JSON-lines readers do
+    try:
+        json.loads(raw)
+    except json.JSONDecodeError:
+        return True
+    except (ValueError, RecursionError):  # the SDK answers these itself (it cannot rule out a request)
+        return False
+    return False
+
+
+class _ParseErrorReplies:
+    """The stdio read stream, answering each line that is not JSON with a JSON-RPC parse error.
+
+    JSON-RPC 2.0 answers a parse error with ``id: null``; MCP allows an error without a request id.
+    The reply goes through the transport's own write stream (one writer: frames never interleave);
+    the exception item is still passed on to the session, which logs and drops it as before.
+    """
+
+    def __init__(self, inner: Any, write_stream: Any) -> None:
+        self._inner = inner
+        self._write = write_stream
+
+    @property
+    def last_context(self) -> Any:  # the sender context the SDK's dispatcher restores per message
+        return getattr(self._inner, "last_context", None)
+
+    async def receive(self) -> Any:
+        item = await self._inner.receive()
+        if _unanswered_parse_error(item):
+            log.warning("answered a line that is not JSON with a parse error (-32700)")
+            reply = JSONRPCError(jsonrpc="2.0", id=None, error=ErrorData(
+                code=PARSE_ERROR, message="Parse error: the line is not JSON (one JSON-RPC message per line)"))
+            try:
+                await self._write.send(SessionMessage(reply))
+            except (anyio.ClosedResourceError, anyio.BrokenResourceError):
+                pass
+        return item
+
+    def __aiter__(self) -> "_ParseErrorReplies":
+        return self
+
+    async def __anext__(self) -> Any:
+        try:
+            return await self.receive()
+        except anyio.EndOfStream:
+            raise StopAsyncIteration from None
+
+    async def aclose(self) -> None:
+        await self._inner.aclose()
+
+    async def __aenter__(self) -> "_ParseErrorReplies":
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.aclose()
+
+
 def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_tools: bool = False,
                  llm: "LLMServices | None" = None, **services: Any) -> MCPServer:  # noqa: F821
     """Create the MCP server. The :class:`Runtime` (store, sandbox pool, LLM services, worlds,
@@ -175,6 +274,10 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
     ``tools/call`` wait for the tools, the zygotes start after them (bench: ``tapas-mcp bench startup``).
     """
     settings = settings if settings is not None else load_settings()
+    instructions = INSTRUCTIONS
+    if settings.sandbox_mode == "off":  # said at start (stderr) and to every client that reads the instructions
+        log.warning(SANDBOX_OFF_WARNING)
+        instructions += f"WARNING: {SANDBOX_OFF_WARNING}.\n"
     holder: dict[str, Any] = {}  # the running server's runtime
 
     def current() -> Runtime:
@@ -199,7 +302,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
     mcp = _StrictMCPServer(
         name="tapas-mcp",
         title="TAPAS-MCP",
-        instructions=INSTRUCTIONS,
+        instructions=instructions,
         version=__version__,
         lifespan=lifespan,
     )
