@@ -158,24 +158,30 @@ def _config(args: argparse.Namespace) -> int:
 def _serve(args: argparse.Namespace) -> int:
     from tapas_mcp.config import load_settings
     from tapas_mcp.errors import TapasError
-    from tapas_mcp.server import build_server
 
     try:
         overrides = {"home": args.home} if getattr(args, "home", None) else {}
         settings = load_settings(**overrides)
-        server = build_server(settings, warm=True, lazy_tools=not getattr(args, "http", False))
         if getattr(args, "http", False):
-            from tapas_mcp.server.http import serve_http
+            from tapas_mcp.server.http import require_token
 
             http = settings.http
             token = args.token or (http.token.get_secret_value() if http.token else None) or None
+            host = args.host or http.host
+            require_token(host, token)  # before importing mcp and the server: a refusal is immediate
+
+        from tapas_mcp.server import build_server
+
+        server = build_server(settings, warm=True, lazy_tools=not getattr(args, "http", False))
+        if getattr(args, "http", False):
+            from tapas_mcp.server.http import serve_http
 
             def announce(url: str) -> None:  # stderr: the URL a client config needs
                 print(f"tapas-mcp: serving MCP (streamable HTTP) at {url}"
                       + ("  (every request needs 'Authorization: Bearer <token>')" if token else ""),
                       file=sys.stderr, flush=True)
 
-            serve_http(server, args.host or http.host, args.port or http.port, token, announce=announce)
+            serve_http(server, host, args.port or http.port, token, announce=announce)
         else:
             server.run("stdio")
     except TapasError as exc:

@@ -3,7 +3,9 @@
 * Loopback binds (127.0.0.1, ::1, localhost): DNS-rebinding protection with an explicit Host and
   Origin allowlist (bad Host -> 421, hostile Origin -> 403), body limit (413).
 * Any other bind address requires a bearer token (``TAPAS_HTTP_TOKEN`` or ``--token``): the server
-  refuses to start without one, and every request must carry ``Authorization: Bearer <token>``.
+  refuses to start without one (:func:`require_token`, which the CLI calls before it imports
+  ``mcp``: this module imports it only when it builds the app), and every request must carry
+  ``Authorization: Bearer <token>``.
 """
 
 from __future__ import annotations
@@ -12,13 +14,15 @@ import hmac
 import ipaddress
 import logging
 from collections.abc import Callable
-
-from mcp.server import MCPServer
-from mcp.server.transport_security import TransportSecuritySettings
+from typing import TYPE_CHECKING
 
 from tapas_mcp.errors import ConfigError
 
-__all__ = ["is_loopback", "security_settings", "http_app", "mcp_url", "serve_http"]
+if TYPE_CHECKING:
+    from mcp.server import MCPServer
+    from mcp.server.transport_security import TransportSecuritySettings
+
+__all__ = ["is_loopback", "require_token", "security_settings", "http_app", "mcp_url", "serve_http"]
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +36,18 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def require_token(host: str, token: str | None) -> None:
+    """Refuse (:class:`~tapas_mcp.errors.ConfigError`) to serve a non-loopback ``host`` without a token."""
+    if not is_loopback(host) and not token:
+        raise ConfigError(
+            f"refusing to serve HTTP on the non-loopback address {host} without a bearer token",
+            hint="set TAPAS_HTTP_TOKEN (or --token), or bind to 127.0.0.1",
+        )
+
+
 def security_settings(host: str, port: int, extra_origins: list[str] | None = None) -> TransportSecuritySettings:
+    from mcp.server.transport_security import TransportSecuritySettings
+
     hosts = [f"127.0.0.1:{port}", f"localhost:{port}", f"[::1]:{port}"]
     if not is_loopback(host):
         hosts.append(f"{host}:{port}")
@@ -62,11 +77,7 @@ class _BearerAuth:
 
 def http_app(server: MCPServer, host: str, port: int, token: str | None = None, *,
              max_body_bytes: int = 4 * 1024 * 1024):
-    if not is_loopback(host) and not token:
-        raise ConfigError(
-            f"refusing to serve HTTP on the non-loopback address {host} without a bearer token",
-            hint="set TAPAS_HTTP_TOKEN (or --token), or bind to 127.0.0.1",
-        )
+    require_token(host, token)
     app = server.streamable_http_app(
         host=host, transport_security=security_settings(host, port), max_request_body_size=max_body_bytes,
     )

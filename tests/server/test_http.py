@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+
 import pytest
 from starlette.testclient import TestClient
 
@@ -82,3 +87,23 @@ def test_serve_http_prints_its_url_and_answers_there(tmp_path):
             proc.kill()
             out, _ = proc.communicate()
     assert out == b"", out  # the URL goes to stderr; stdout stays empty
+
+
+def _env(tmp_path, **extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}
+    env.update({"TAPAS_HOME": str(tmp_path / "home"), "TAPAS_SANDBOX_WORKERS": "1", **extra})
+    return env
+
+
+def test_an_unsafe_http_bind_is_refused_before_the_heavy_imports(tmp_path):
+    probe = ("import json, sys\nfrom tapas_mcp.cli import main\n"
+             "rc = main(['serve', '--http', '--host', '0.0.0.0'])\n"
+             "print(json.dumps([rc, sorted(m for m in sys.modules if m.split('.')[0] in "
+             "('mcp', 'mcp_types', 'unified_planning', 'chromadb', 'uvicorn', 'starlette', 'tapas_mcp'))]))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120,
+                         env=_env(tmp_path))
+    rc, loaded = json.loads(out.stdout.strip().splitlines()[-1])
+    assert rc == 2 and "refusing to serve HTTP on the non-loopback address 0.0.0.0" in out.stderr, out.stderr
+    assert "TAPAS_HTTP_TOKEN" in out.stderr
+    assert not [m for m in loaded if not m.startswith("tapas_mcp")], loaded  # no mcp, UP, chromadb, uvicorn
+    assert "tapas_mcp.server.app" not in loaded, loaded
