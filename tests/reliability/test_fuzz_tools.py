@@ -337,9 +337,8 @@ def test_fuzz_over_real_stdio(stdio_run):
     assert workspace_integrity(out["home"] / "workspaces.sqlite3") == []
 
 
-@pytest.mark.xfail(strict=True, reason="FINDING (mcp stdio transport): a request line with a lone-surrogate escape "
-                   "('\\ud800', valid JSON text, invalid Unicode) fails pydantic's JSON parsing and is dropped without "
-                   "any JSON-RPC answer, so the client waits for its own timeout; the server keeps serving")
 def test_stdio_answers_a_request_with_a_lone_surrogate(stdio_run):
+    # a lone-surrogate escape ('\\ud800') is valid JSON text but fails pydantic's decoding; mcp >= 2.3's
+    # stdio transport answers such a request with a parse error carrying its id (it used to drop it)
     assert stdio_run["alive_after"]
     assert stdio_run["lone_surrogate_answered"]
