@@ -70,6 +70,7 @@ __all__ = [
     "STAGES",
     "WARNING_PREFIX",
     "MAX_LISTED",
+    "MAX_EXCEPTION_CHARS",
     "exec_parts",
     "job_build_model",
     "check_problem",
@@ -87,6 +88,8 @@ WARNING_PREFIX = "warning: "
 MAX_LISTED = 200  # cap for listed initial values / goals / objects in a summary
 _MAX_ISSUES_PER_CHECK = 20  # do not drown the reader: cap repeated issues of one kind
 _GROUND_LIMIT = 200_000  # skip checks that need to enumerate more ground atoms than this
+#: at most this many characters of an exception's (or warning's) text raised by submitted code reach an issue
+MAX_EXCEPTION_CHARS = 2_000
 
 # UP calls whose arguments are UP expressions: Python `and`/`or`/`not`/`==` inside them is a bug.
 _EXPR_CALLS = {
@@ -350,6 +353,14 @@ def _hint_for(exc: BaseException, part: Stage, ns: dict[str, Any], src: str | No
     return None
 
 
+def _cut_text(text: str, limit: int = MAX_EXCEPTION_CHARS) -> str:
+    """``text`` cut to ``limit`` characters, with a marker saying how much was cut (the code that
+    raised it chose its length; a result, and the LLM reading it, should not pay for it)."""
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}… [{len(text) - limit} more characters cut]"
+
+
 def _runtime_issue(exc: BaseException, part: Stage, code: str, ns: dict[str, Any]) -> CodeIssue:
     fname = f"<{part}>"
     # lookup_lines=False: do not read UP's source files (the hardened child may not be able to)
@@ -361,13 +372,14 @@ def _runtime_issue(exc: BaseException, part: Stage, code: str, ns: dict[str, Any
     where = ""
     if inner and mine and frames.index(inner[-1]) > frames.index(mine[-1]):
         where = f" (raised inside code from the {inner[-1].filename.strip('<>')} part, line {inner[-1].lineno})"
-    text = str(exc) or repr(exc)
+    name = _cut_text(type(exc).__name__, 200)  # the submitted code names its own exception classes too
     src = _source_line(code, line)
+    hint = _hint_for(exc, part, ns, src)
     return CodeIssue(
         part=part, kind="runtime", line=line, source_line=src,
-        exception_type=type(exc).__name__,
-        message=f"{type(exc).__name__}: {text}{where}",
-        hint=_hint_for(exc, part, ns, src),
+        exception_type=name,
+        message=f"{name}: {_cut_text(str(exc) or repr(exc))}{where}",
+        hint=_cut_text(hint) if hint else None,
     )
 
 
@@ -441,7 +453,7 @@ def exec_parts(parts: list[CodePart], stage: Stage, *, namespace: dict[str, Any]
             line = w.lineno if w.filename == f"<{st}>" else None
             issues.append(CodeIssue(part=st, kind="runtime", line=line, source_line=_source_line(code, line),
                                     exception_type=w.category.__name__,
-                                    message=f"{WARNING_PREFIX}{w.category.__name__}: {w.message}"))
+                                    message=f"{WARNING_PREFIX}{w.category.__name__}: {_cut_text(str(w.message))}"))
         owner[st] = ns.get("problem")
         if failed:
             break
@@ -737,7 +749,7 @@ def _check(problem: Any, stage: Stage) -> tuple[list[CodeIssue], tuple[str, str]
         issues.append(CodeIssue(
             part="domain" if stage == "domain" else "combined", kind="structure",
             exception_type=type(exc).__name__,
-            message=f"the problem cannot be exported to PDDL: {type(exc).__name__}: {exc}",
+            message=f"the problem cannot be exported to PDDL: {type(exc).__name__}: {_cut_text(str(exc))}",
             hint="use only features PDDL can express: object-typed action parameters, bool/numeric fluents, "
                  "instantaneous or durative actions"))
     return issues, pddl

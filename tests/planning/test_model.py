@@ -634,3 +634,19 @@ def test_metric_with_undeclared_fluent():
     # a well-formed metric is fine
     ok = build(BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT, BLOCKSWORLD_GOAL + "problem.add_quality_metric(MinimizeSequentialPlanLength())\n")
     assert ok.ok and "PLAN_LENGTH" in ok.summary.features
+
+
+def test_an_exception_or_warning_text_from_the_code_is_capped():
+    from tapas_mcp.planning.model import MAX_EXCEPTION_CHARS
+
+    loud = BLOCKSWORLD_DOMAIN + "\nclass " + "E" * 500 + "(Exception): pass\nraise " + "E" * 500 + "('x' * 10_000)\n"
+    issue = next(i for i in build(loud, stage="domain").issues if i.kind == "runtime")
+    assert len(issue.exception_type) < 250 and issue.exception_type.endswith("[300 more characters cut]")
+    assert issue.message.endswith(f"… [{10_000 - MAX_EXCEPTION_CHARS} more characters cut]")
+    assert len(issue.message) < 2 * 250 + MAX_EXCEPTION_CHARS + 50
+    warned = build(BLOCKSWORLD_DOMAIN + "\nimport warnings\nwarnings.warn('w' * 9_000)\n", stage="domain")
+    w = next(i for i in warned.issues if i.exception_type == "UserWarning")
+    assert is_warning(w) and w.message.endswith(f"… [{9_000 - MAX_EXCEPTION_CHARS} more characters cut]")
+    short = next(i for i in build(BLOCKSWORLD_DOMAIN + "\nraise ValueError('short')\n", stage="domain").issues
+                 if i.kind == "runtime")
+    assert short.message == "ValueError: short"
