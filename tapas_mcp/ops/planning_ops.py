@@ -15,7 +15,8 @@ from tapas_mcp.results import ModelBuild, PlanStep
 
 __all__ = ["load_pddl", "solve", "validate", "view", "model_pddl", "PlanStepIn", "RESOURCE_NAMES"]
 
-RESOURCE_NAMES = ("domain.py", "initial_state.py", "goal.py", "domain.pddl", "problem.pddl", "plan", "history", "calls")
+RESOURCE_NAMES = ("domain.py", "initial_state.py", "goal.py", "domain.pddl", "problem.pddl", "plan", "instructions",
+                  "storyboard.png", "history", "calls")
 
 
 class PlanStepIn(BaseModel):
@@ -185,7 +186,9 @@ def view(rt: Runtime, workspace: str) -> WorkspaceView:
 def readable_resources(rt: Runtime, workspace: str, versions: dict[str, int] | None = None, latest=None,
                        plan=None) -> list[str]:
     """The names of :data:`RESOURCE_NAMES` that can be read for ``workspace`` now (a PDDL
-    workspace has no ``domain.py``; the PDDL of a code workspace exists once its code built)."""
+    workspace has no ``domain.py``; the PDDL of a code workspace exists once its code built; the
+    ``instructions`` once the latest plan is a solution with steps, from the template until
+    translate_plan cached a translation; the ``storyboard.png`` once execute_plan saved one)."""
     versions = rt.store.current_versions(workspace) if versions is None else versions
     latest = rt.store.latest_build(workspace) if latest is None else latest
     plan = rt.store.latest_plan(workspace) if plan is None else plan
@@ -197,4 +200,10 @@ def readable_resources(rt: Runtime, workspace: str, versions: dict[str, int] | N
         names += [f"{k}.pddl" for k in ("domain", "problem") if f"{k}_pddl" in versions]
     if plan is not None:
         names.append("plan")
+        if plan.result.get("status") == "solved" and plan.result.get("plan"):
+            names.append("instructions")
+    from tapas_mcp.ops.storyboard import storyboard_path
+
+    if storyboard_path(rt, workspace).is_file():
+        names.append("storyboard.png")
     return names + ["history", "calls"]
