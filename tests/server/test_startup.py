@@ -70,3 +70,5 @@ async def test_a_failed_tool_registration_answers_an_error(settings):
         with pytest.raises(MCPError, match="no tools today"):
             await client.list_tools()
         assert (await client.list_prompts()).prompts  # the rest of the server still answers
+        uris = {str(r.uri) for r in (await client.list_resources()).resources}  # resources wait, then answer
+        assert "tapas://workspaces" in uris and "tapas://memory" not in uris

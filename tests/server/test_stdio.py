@@ -40,6 +40,14 @@ def _read_until(proc, want_id: int, lines: list[bytes], timeout: float = 120.0) 
     raise AssertionError(f"no response {want_id}; stdout so far: {lines[-5:]!r} {buf[:500]!r}")
 
 
+def _initialize(proc, lines: list[bytes]) -> None:
+    """The legacy handshake: ``initialize``, its answer, ``notifications/initialized``."""
+    _rpc(proc, {"jsonrpc": "2.0", "id": 1, "method": "initialize", "params": {
+        "protocolVersion": "2025-11-25", "capabilities": {}, "clientInfo": {"name": "t", "version": "0"}}})
+    assert "result" in _read_until(proc, 1, lines)
+    _rpc(proc, {"jsonrpc": "2.0", "method": "notifications/initialized"})
+
+
 def test_stdout_carries_only_protocol_messages(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}
     env["TAPAS_HOME"] = str(tmp_path / "home")
@@ -49,10 +57,7 @@ def test_stdout_carries_only_protocol_messages(tmp_path):
     )
     lines: list[bytes] = []
     try:
-        _rpc(proc, {"jsonrpc": "2.0", "id": 1, "method": "initialize", "params": {
-            "protocolVersion": "2025-11-25", "capabilities": {}, "clientInfo": {"name": "t", "version": "0"}}})
-        assert "result" in _read_until(proc, 1, lines)
-        _rpc(proc, {"jsonrpc": "2.0", "method": "notifications/initialized"})
+        _initialize(proc, lines)
         _rpc(proc, {"jsonrpc": "2.0", "id": 2, "method": "tools/list"})
         assert _read_until(proc, 2, lines)["result"]["tools"]
         # classical planner (Fast Downward) ...

@@ -15,7 +15,7 @@ from mcp import Client, StdioServerParameters
 from tapas_mcp.config import load_settings
 from tapas_mcp.server import build_server
 from tapas_mcp.server.app import SANDBOX_OFF_WARNING
-from tests.server.test_stdio import _read_until, _rpc
+from tests.server.test_stdio import _initialize, _read_until, _rpc
 
 pytestmark = pytest.mark.anyio
 
@@ -54,18 +54,6 @@ async def test_resources_are_complete_as_the_first_requests_over_stdio(tmp_path)
     assert templates == expected_templates and len(templates) == 10
 
 
-async def test_a_failed_tool_registration_still_lists_the_skeletons_resources(settings):
-    server = build_server(settings, lazy_tools=True)
-
-    def broken() -> None:
-        raise RuntimeError("no tools today")
-
-    server.defer_tools(broken)
-    async with Client(server) as client:
-        uris = {str(r.uri) for r in (await client.list_resources()).resources}
-        assert "tapas://workspaces" in uris and "tapas://memory" not in uris  # no hang, no error
-
-
 # ---------------------------------------------------------------------------------- stdio framing
 
 
@@ -74,10 +62,7 @@ def test_a_line_that_is_not_json_is_answered_with_a_parse_error(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env(tmp_path))
     lines: list[bytes] = []
     try:
-        _rpc(proc, {"jsonrpc": "2.0", "id": 1, "method": "initialize", "params": {
-            "protocolVersion": "2025-11-25", "capabilities": {}, "clientInfo": {"name": "t", "version": "0"}}})
-        assert "result" in _read_until(proc, 1, lines)
-        _rpc(proc, {"jsonrpc": "2.0", "method": "notifications/initialized"})
+        _initialize(proc, lines)
         proc.stdin.write(b'{"jsonrpc": "2.0", "id": 2, "method": "ping"\n')  # truncated: not JSON
         proc.stdin.write(b"\n")  # a blank line is no message: no reply
         proc.stdin.flush()
