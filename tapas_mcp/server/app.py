@@ -24,10 +24,10 @@ from typing import Any
 
 import anyio
 from mcp.server import MCPServer
-from mcp.server.stdio import stdio_server
 from mcp.server.mcpserver.exceptions import ResourceError
 from mcp.server.mcpserver.exceptions import ResourceNotFoundError
 from mcp.server.mcpserver.exceptions import ToolError as MCPToolError
+from mcp.server.stdio import stdio_server
 from mcp.shared.exceptions import MCPError
 from mcp.shared.message import SessionMessage
 from mcp_types import INTERNAL_ERROR, INVALID_PARAMS, PARSE_ERROR, ErrorData, JSONRPCError
@@ -202,8 +202,10 @@ def _unanswered_parse_error(item: object) -> bool:
     if not isinstance(item, ValidationError):
         return False
     errors = item.errors()
-    raw = errors[0].get("input") if errors else None
-    if errors[0].get("type") != "json_invalid" or not isinstance(raw, (str, bytes)) or not raw.strip():
+    if not errors or errors[0].get("type") != "json_invalid":
+        return False
+    raw = errors[0].get("input")
+    if not isinstance(raw, (str, bytes)) or not raw.strip():
         return False  # blank lines are ignored, as JSON-lines readers do
     try:
         json.loads(raw)
