@@ -217,7 +217,8 @@ def _shared(schema: dict[str, Any], first: str) -> dict[str, Any]:
 
 def compact_server(mcp: Any, caps: Mapping[str, int] | None = None) -> None:
     """Rewrite the published schemas of every tool registered on ``mcp`` (an ``MCPServer``);
-    ``caps`` maps the settings named by :func:`cap` to their configured values."""
+    ``caps`` (default: ``mcp.size_caps``) maps the settings named by :func:`cap` to their values."""
+    caps = getattr(mcp, "size_caps", None) if caps is None else caps
     first_with: dict[str, str] = {}  # a compact output schema -> the first tool (in listing order) publishing it
     for tool in mcp._tool_manager.list_tools():
         if tool.description:  # a docstring: without its indentation, paragraphs unwrapped

@@ -308,6 +308,8 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
         version=__version__,
         lifespan=lifespan,
     )
+    # the size caps the `code` / `*_pddl` arguments publish as maxLength (server/_schemas.py: cap)
+    mcp.size_caps = {"max_code_bytes": settings.max_code_bytes, "max_pddl_bytes": settings.max_pddl_bytes}
     _register_resources(mcp, holder)
     prompts.register(mcp, RESOURCE_ROOT / "prompts" / "mcp", RESOURCE_ROOT / "examples",
                      lambda: [w.id for w in holder["rt"].store.list(limit=100)] if "rt" in holder else [])
@@ -322,7 +324,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
         tools_world.register(mcp, lambda: current().worlds)
         tools_execute.register(mcp, current)
         tools_memory.register(mcp, current)
-        compact_server(mcp, {"max_code_bytes": settings.max_code_bytes, "max_pddl_bytes": settings.max_pddl_bytes})
+        compact_server(mcp)
 
     if lazy_tools:
         tools_ready = mcp.defer_tools(register_tools)
