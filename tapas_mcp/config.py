@@ -89,6 +89,11 @@ def _collection_name(v: str) -> str | None:
     return None if ok else "must be 3-512 characters of [A-Za-z0-9._-], starting and ending with a letter or digit"
 
 
+def _host_names(hosts: tuple[str, ...]) -> str | None:
+    bad = [h for h in hosts if not re.fullmatch(r"[A-Za-z0-9._-]{1,253}|\[[0-9A-Fa-f:.]{2,45}\]|[0-9A-Fa-f:.]{2,45}", h)]
+    return f"must be host names or IP addresses without a port or scheme ({', '.join(map(repr, bad))})" if bad else None
+
+
 def _opt(default: Any, doc: str, *, check=None, secret: bool = False, factory=None):
     md = {"doc": doc, "check": check, "secret": secret}
     if factory is not None:
@@ -146,6 +151,9 @@ class HttpSettings:
     host: str = _opt("127.0.0.1", "HTTP bind address")
     port: int = _opt(8765, "HTTP port", check=_between(1, 65535))
     token: SecretStr | None = _opt(None, "bearer token for HTTP (required for non-loopback binds)", secret=True)
+    allowed_hosts: tuple[str, ...] = _opt((), "further host names or addresses clients may use in the URL (the Host "
+                                          "header), e.g. the machine's name and address behind a 0.0.0.0 bind",
+                                          check=lambda v: _host_names(v))
 
 
 # ------------------------------------------------------------------------------------ LLM section

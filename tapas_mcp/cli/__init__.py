@@ -52,6 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--token", default=None,
                        help="bearer token required on every HTTP request (default: setting http_token, "
                             "$TAPAS_HTTP_TOKEN); mandatory for non-loopback binds")
+    serve.add_argument("--allowed-host", action="append", default=None, metavar="NAME",
+                       help="a host name or address clients use in the URL (repeatable; replaces setting "
+                            "http_allowed_hosts): needed behind --host 0.0.0.0")
     serve.add_argument("--home", default=None, help="data directory (default: $TAPAS_HOME or the user data dir)")
 
     config = sub.add_parser("config", help="print the effective settings and where each came from",
@@ -207,7 +210,9 @@ def _serve(args: argparse.Namespace) -> int:
     from tapas_mcp.errors import TapasError
 
     try:
-        overrides = {"home": args.home} if getattr(args, "home", None) else {}
+        overrides: dict = {"home": args.home} if getattr(args, "home", None) else {}
+        if getattr(args, "allowed_host", None):
+            overrides["http_allowed_hosts"] = tuple(args.allowed_host)
         settings = load_settings(**overrides)
         if getattr(args, "http", False):
             from tapas_mcp.server.http import require_token
@@ -228,7 +233,8 @@ def _serve(args: argparse.Namespace) -> int:
                       + ("  (every request needs 'Authorization: Bearer <token>')" if token else ""),
                       file=sys.stderr, flush=True)
 
-            serve_http(server, host, args.port or http.port, token, announce=announce)
+            serve_http(server, host, args.port or http.port, token, announce=announce,
+                       allowed_hosts=http.allowed_hosts)
         else:
             server.run("stdio")
     except TapasError as exc:

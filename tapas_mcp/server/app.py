@@ -315,7 +315,8 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
                      lambda: [w.id for w in holder["rt"].store.list(limit=100)] if "rt" in holder else [])
 
     def register_tools() -> None:
-        from tapas_mcp.server import tools_agents, tools_execute, tools_memory, tools_model, tools_translate, tools_world
+        from tapas_mcp.server import (tools_agents, tools_execute, tools_memory, tools_model, tools_translate,
+                                      tools_workspaces, tools_world)
         from tapas_mcp.server._schemas import compact_server
 
         tools_model.register(mcp, current)
@@ -324,7 +325,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
         tools_world.register(mcp, lambda: current().worlds)
         tools_execute.register(mcp, current)
         tools_memory.register(mcp, current)
-        __import__("tapas_mcp.server.tools_workspaces", fromlist=["register"]).register(mcp, current)
+        tools_workspaces.register(mcp, current)
         compact_server(mcp)
 
     if lazy_tools:

@@ -6,6 +6,9 @@
   refuses to start without one (:func:`require_token`, which the CLI calls before it imports
   ``mcp``: this module imports it only when it builds the app), and every request must carry
   ``Authorization: Bearer <token>``.
+* Clients may name the server by the loopback names, the bind address, or a name listed in the
+  setting ``http_allowed_hosts`` / ``--allowed-host`` (needed behind a wildcard bind such as
+  ``0.0.0.0``, which no client puts in a URL).
 """
 
 from __future__ import annotations
@@ -45,14 +48,24 @@ def require_token(host: str, token: str | None) -> None:
         )
 
 
-def security_settings(host: str, port: int, extra_origins: list[str] | None = None) -> TransportSecuritySettings:
+def _hostport(host: str, port: int) -> str:
+    host = host.strip()
+    return f"[{host}]:{port}" if ":" in host and not host.startswith("[") else f"{host}:{port}"
+
+
+def security_settings(host: str, port: int, extra_origins: list[str] | None = None,
+                      allowed_hosts: tuple[str, ...] | list[str] = ()) -> TransportSecuritySettings:
+    """Host and Origin allowlists: the loopback names, the bind address (unless a wildcard) and
+    ``allowed_hosts`` (setting ``http_allowed_hosts`` / ``--allowed-host``: the names clients put in
+    the URL, e.g. the machine's name and address behind a ``0.0.0.0`` bind)."""
     from mcp.server.transport_security import TransportSecuritySettings
 
-    hosts = [f"127.0.0.1:{port}", f"localhost:{port}", f"[::1]:{port}"]
-    if not is_loopback(host):
-        hosts.append(f"{host}:{port}")
-    origins = [f"http://127.0.0.1:{port}", f"http://localhost:{port}", f"http://[::1]:{port}"]
-    origins += list(extra_origins or [])
+    names = ["127.0.0.1", "localhost", "::1"]
+    if not is_loopback(host) and host.strip("[]") not in ("0.0.0.0", "::"):
+        names.append(host)
+    names += [h for h in allowed_hosts if h not in names]
+    hosts = [_hostport(h, port) for h in names]
+    origins = [f"http://{h}" for h in hosts] + list(extra_origins or [])
     return TransportSecuritySettings(enable_dns_rebinding_protection=True, allowed_hosts=hosts, allowed_origins=origins)
 
 
@@ -76,10 +89,11 @@ class _BearerAuth:
 
 
 def http_app(server: MCPServer, host: str, port: int, token: str | None = None, *,
-             max_body_bytes: int = 4 * 1024 * 1024):
+             max_body_bytes: int = 4 * 1024 * 1024, allowed_hosts: tuple[str, ...] | list[str] = ()):
     require_token(host, token)
     app = server.streamable_http_app(
-        host=host, transport_security=security_settings(host, port), max_request_body_size=max_body_bytes,
+        host=host, transport_security=security_settings(host, port, allowed_hosts=allowed_hosts),
+        max_request_body_size=max_body_bytes,
     )
     return _BearerAuth(app, token) if token else app
 
@@ -92,11 +106,11 @@ def mcp_url(host: str, port: int) -> str:
 
 
 def serve_http(server: MCPServer, host: str, port: int, token: str | None = None, *,
-               announce: Callable[[str], None] | None = None) -> None:
+               announce: Callable[[str], None] | None = None, allowed_hosts: tuple[str, ...] | list[str] = ()) -> None:
     """Serve until interrupted; ``announce(url)`` runs once the socket listens (the CLI prints it)."""
     import uvicorn
 
-    app = http_app(server, host, port, token)
+    app = http_app(server, host, port, token, allowed_hosts=allowed_hosts)
     url = mcp_url(host, port)
 
     class _Server(uvicorn.Server):

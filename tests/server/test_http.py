@@ -107,3 +107,22 @@ def test_an_unsafe_http_bind_is_refused_before_the_heavy_imports(tmp_path):
     assert "TAPAS_HTTP_TOKEN" in out.stderr
     assert not [m for m in loaded if not m.startswith("tapas_mcp")], loaded  # no mcp, UP, chromadb, uvicorn
     assert "tapas_mcp.server.app" not in loaded, loaded
+
+
+def test_a_wildcard_bind_answers_the_names_clients_are_allowed_to_use(settings):
+    """Behind 0.0.0.0 no client names the bind address: the machine's name/address must be allowed
+    explicitly (setting http_allowed_hosts / --allowed-host); anything else is still 421."""
+    from tapas_mcp.config import load_settings
+
+    app = http_app(build_server(settings), "0.0.0.0", 8765, token="t0ken", allowed_hosts=("192.0.2.7", "lab-host"))
+    auth = {**HEADERS, "authorization": "Bearer t0ken"}
+    with TestClient(app, base_url="http://192.0.2.7:8765") as c:
+        assert c.post("/mcp", json=INIT, headers=auth).status_code == 200
+        assert c.post("/mcp", json=INIT, headers={**auth, "host": "lab-host:8765"}).status_code == 200
+        assert c.post("/mcp", json=INIT, headers={**auth, "host": "0.0.0.0:8765"}).status_code == 421
+        assert c.post("/mcp", json=INIT, headers={**auth, "host": "evil.example:8765"}).status_code == 421
+        assert c.post("/mcp", json=INIT, headers={**auth, "origin": "http://lab-host:8765"}).status_code == 200
+        assert c.post("/mcp", json=INIT, headers=HEADERS).status_code == 401  # the token still guards it
+    assert load_settings({"TAPAS_HTTP_ALLOWED_HOSTS": "lab-host, 192.0.2.7"}).http.allowed_hosts == ("lab-host", "192.0.2.7")
+    with pytest.raises(ConfigError, match="without a port or scheme"):
+        load_settings({"TAPAS_HTTP_ALLOWED_HOSTS": "http://lab-host:80"})
