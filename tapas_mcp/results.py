@@ -166,3 +166,5 @@ class SolveResult(_Data):
     message: str | None = None
     error: ErrorInfo | None = None
     features: list[str] = Field(default_factory=list, description="problem-kind features that drove the planner choice")
+    compiled: str | None = Field(default=None, description="the compilation the planner ran on (bounded-integers: "
+                                                           "numeric fluents as levels); the plan is the original's")

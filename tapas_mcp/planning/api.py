@@ -114,17 +114,24 @@ def _raise_job_error(raw: dict[str, Any]) -> None:
 
 
 #: ``planner="auto"``: when the first choice has not finished after this many seconds, a second
-#: Fast Downward configuration (h^max-ordered eager search, robust on dead-end-heavy domains) races
-#: it on the other core; the first valid plan wins and the loser's process is killed.
+#: configuration races it on the other core, within the same budget: a second Fast Downward
+#: configuration (h^max-ordered eager search, robust on dead-end-heavy domains) for classical
+#: problems; ENHSP on the original problem when the first job runs Fast Downward on a numeric
+#: problem's bounded-integer compilation (the job picks: ``solver.second_choice``). The first valid
+#: plan wins and the loser's process is killed.
 PORTFOLIO_STAGGER_S = 3.0
 PORTFOLIO_SECOND = "fast-downward-hmax"
 
 
-async def _solve_job(pool, settings: Settings, domain: str, problem: str, planner: str, timeout: float) -> SolveResult:
+async def _solve_job(pool, settings: Settings, domain: str, problem: str, planner: str, timeout: float,
+                     slot: str | None = None) -> SolveResult:
     started = time.perf_counter()
+    payload = {"domain": domain, "problem": problem, "planner": planner, "timeout_s": timeout}
+    if slot:
+        payload["slot"] = slot
     try:
         raw = await pool.run_async(
-            "solve", {"domain": domain, "problem": problem, "planner": planner, "timeout_s": timeout},
+            "solve", payload,
             profile="planner", timeout_s=timeout + 15.0, memory_mb=settings.planner_memory_mb,
         )
     except JobTimeout:
@@ -170,7 +177,7 @@ async def _race(pool, settings: Settings, domain: str, problem: str, timeout: fl
             return first.result()
         primary_planner = "the first choice"
         second = asyncio.ensure_future(
-            _solve_job(pool, settings, domain, problem, PORTFOLIO_SECOND, max(1.0, timeout - stagger_s)))
+            _solve_job(pool, settings, domain, problem, PORTFOLIO_SECOND, max(1.0, timeout - stagger_s), "second"))
         pending = {first, second}
         while pending:
             done, pending = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
@@ -182,18 +189,20 @@ async def _race(pool, settings: Settings, domain: str, problem: str, timeout: fl
                 other = second if task is first else first
                 other.cancel()
                 if task is second:
+                    name = res.planner or PORTFOLIO_SECOND
+                    what = ("h^max-ordered eager search, robust on dead-end-heavy domains" if name == PORTFOLIO_SECOND
+                            else res.planner_reason or "the portfolio's second configuration")
                     res.planner_reason = (
-                        f"{PORTFOLIO_SECOND}: {primary_planner} (auto choice) had no plan after {stagger_s:g} s, so "
-                        f"{PORTFOLIO_SECOND} (h^max-ordered eager search, robust on dead-end-heavy domains) raced it "
-                        f"and found the plan first"
+                        f"{name}: {primary_planner} (auto choice) had no plan after {stagger_s:g} s, so "
+                        f"{name} ({what}) raced it and found the plan first"
                     )
                 else:
                     res.planner_reason = (res.planner_reason or "") + (
-                        f"; won a staggered race against {PORTFOLIO_SECOND} (started after {stagger_s:g} s)")
+                        f"; won a staggered race against the second configuration (started after {stagger_s:g} s)")
                 return res
         res = first.result()
         alt = second.result()
-        res.message = (res.message or "") + f" ({PORTFOLIO_SECOND} also ran: {alt.status}" + (
+        res.message = (res.message or "") + f" ({alt.planner or PORTFOLIO_SECOND} also ran: {alt.status}" + (
             f", {alt.message}" if alt.message else "") + ")"
         return res
     finally:

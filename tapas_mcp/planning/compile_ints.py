@@ -98,8 +98,11 @@ class IntCompilation:
         """One line for solve results: what was compiled, or why not."""
         if not self.compiled:
             return f"bounded-integer compilation not applied: {self.reason}"
-        ranges = ", ".join(f"{f} in {lo}..{hi}" for f, (lo, hi) in self.bounds.items())
-        return f"numeric fluents compiled to levels ({COMPILATION}): {ranges}"
+        return f"numeric fluents compiled to levels ({COMPILATION}): {self.ranges()}; {'; '.join(self.notes)}"
+
+    def ranges(self) -> str:
+        """``height in 0..4, max-height in 4..4``."""
+        return ", ".join(f"{f} in {lo}..{hi}" for f, (lo, hi) in self.bounds.items())
 
 
 def compile_bounded_ints(problem: Any) -> IntCompilation:

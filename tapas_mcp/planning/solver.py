@@ -4,9 +4,14 @@ Planner choice (``planner="auto"``) follows ``problem.kind``:
 
 * classical (no numeric fluents, no time) -> ``fast-downward`` (Fast Downward, ``lama-first``,
   satisficing); ask for ``fast-downward-opt`` (A* + LM-cut) for optimal plans;
-* numeric fluents -> ``enhsp`` (honours the timeout; Fast Downward fails on numeric problems with
-  INTERNAL_ERROR), falling back to ``tamer`` automatically if ENHSP errors (said in
-  ``planner_reason``);
+* numeric fluents, all of them bounded integers -> the problem is compiled to a classical one
+  (:mod:`tapas_mcp.planning.compile_ints`: one level object per value) and ``fast-downward`` runs on
+  it; its plan is mapped back to the original actions and validated against the original numeric
+  problem (``compiled: "bounded-integers"``, the ranges in ``message``). ENHSP, then Tamer, are the fallbacks. An
+  explicitly named Fast Downward planner uses the compilation too;
+* other numeric problems -> ``enhsp`` (honours the timeout; Fast Downward fails on numeric problems
+  with INTERNAL_ERROR), falling back to ``tamer`` automatically if ENHSP errors (said in
+  ``planner_reason``), which also says why the compilation did not apply;
 * temporal -> ``tamer``.
 
 The chosen engine must support ``problem.kind``; otherwise the next candidate is tried, and if none
@@ -34,7 +39,7 @@ from tapas_mcp.errors import InvalidInput
 from tapas_mcp.results import ErrorInfo, SolveResult, ValidationResult
 
 __all__ = ["PLANNERS", "MAX_GROUND_ACTIONS", "choose_planner", "grounding_estimate", "solve_problem", "job_solve",
-           "LOG_TAIL_CHARS"]
+           "second_choice", "LOG_TAIL_CHARS"]
 
 log = logging.getLogger("tapas_mcp.planning.solver")
 
@@ -51,7 +56,8 @@ LOG_TAIL_CHARS = 1500
 #: refuse to hand a problem to a planner when its actions have more ground instances than this
 MAX_GROUND_ACTIONS = 20_000_000
 
-_OPTIMAL = {"fast-downward-opt"}  # optimal search (UP reports SATISFICING when there is no metric)
+_OPTIMAL = {"fast-downward-opt"}
+_FAST_DOWNWARD = {"fast-downward", "fast-downward-opt", "fast-downward-hmax"}  # optimal search (UP reports SATISFICING when there is no metric)
 _NUMERIC = {"INT_FLUENTS", "REAL_FLUENTS", "NUMERIC_FLUENTS", "BOUNDED_TYPES"}
 _TEMPORAL = {"CONTINUOUS_TIME", "DISCRETE_TIME", "INTERMEDIATE_CONDITIONS_AND_EFFECTS", "TIMED_EFFECTS",
              "TIMED_GOALS", "DURATION_INEQUALITIES"}
@@ -77,21 +83,31 @@ def _supports(problem: Any, name: str) -> tuple[bool, list[str]]:
     return False, missing or ["(combination of features)"]
 
 
-def choose_planner(problem: Any, planner: str = "auto") -> tuple[list[str], str]:
-    """Candidate planners in order and the reason for the first; raises InvalidInput on a bad name."""
+def choose_planner(problem: Any, planner: str = "auto", compilation: Any = None) -> tuple[list[str], str]:
+    """Candidate planners in order and the reason for the first; raises InvalidInput on a bad name.
+
+    ``compilation`` (an :class:`~tapas_mcp.planning.compile_ints.IntCompilation` of a numeric
+    problem) puts Fast Downward first when the problem compiled."""
     name = (planner or "auto").strip().lower()
     if name != "auto" and name not in PLANNERS:
         raise InvalidInput(f"unknown planner {planner!r}", hint="valid planners: auto, " + ", ".join(PLANNERS),
                            details={"valid": ["auto", *PLANNERS]})
     feats = set(_features(problem))
     if name != "auto":
+        if name in _FAST_DOWNWARD and compilation is not None and compilation.compiled:
+            return [name], f"{name} was requested; it runs on the bounded-integer compilation of the numeric problem"
         return [name], f"{name} was requested"
     if feats & _TEMPORAL:
         return ["tamer"], "temporal problem (" + ", ".join(sorted(feats & _TEMPORAL)) + "): Tamer handles time"
     if feats & _NUMERIC:
+        numeric = "numeric fluents (" + ", ".join(sorted(feats & _NUMERIC)) + ")"
+        if compilation is not None and compilation.compiled:
+            return (["fast-downward", "enhsp", "tamer"],
+                    f"{numeric}, all bounded integers: compiled to a classical problem (bounded-integers: one level "
+                    "object per value) for Fast Downward (lama-first); ENHSP, then Tamer, as fallback")
+        why = f" (not compiled for Fast Downward: {compilation.reason})" if compilation is not None else ""
         return (["enhsp", "tamer"],
-                "numeric fluents (" + ", ".join(sorted(feats & _NUMERIC)) + "): ENHSP (Fast Downward does not support "
-                "numeric planning); Tamer as fallback")
+                f"{numeric}: ENHSP (Fast Downward does not support numeric planning{why}); Tamer as fallback")
     return (["fast-downward", "enhsp", "tamer"],
             "classical problem: Fast Downward (lama-first, satisficing)")
 
@@ -182,7 +198,11 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         raise InvalidInput(f"timeout_s must be positive, got {timeout_s!r}")
     t_start = time.monotonic()
     feats = _features(problem)
-    candidates, reason = choose_planner(problem, planner)
+    comp = _compilation(problem, planner)
+    candidates, reason = choose_planner(problem, planner, comp)
+
+    def target(name: str) -> Any:  # Fast Downward runs on the compiled problem, the others on the original
+        return comp.problem if comp is not None and comp.compiled and name in _FAST_DOWNWARD else problem
     est = grounding_estimate(problem)
     total = sum(n for _, n in est)
     if total > MAX_GROUND_ACTIONS:
@@ -201,13 +221,15 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     skipped: list[str] = []
     runnable: list[str] = []
     for c in candidates:
-        ok, missing = _supports(problem, c)
+        ok, missing = _supports(target(c), c)
         if ok:
             runnable.append(c)
         else:
             skipped.append(f"{c} does not support: {', '.join(missing)}")
     if not runnable:
         msg = "; ".join(skipped)
+        if comp is not None and not comp.compiled:
+            msg += f"; {comp.summary()}"
         return SolveResult(status="unsupported", planner=candidates[0], planner_reason=reason, features=feats,
                            message=f"no planner supports this problem ({msg})",
                            error=ErrorInfo(code="unsupported", message=msg,
@@ -222,8 +244,9 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         remaining = timeout_s - (time.monotonic() - t_start)
         if i > 0 and remaining <= 0.5:
             break
-        res, elapsed, exc_text = _run(problem, name, max(remaining, 0.1) if i else timeout_s,
+        res, elapsed, exc_text = _run(target(name), name, max(remaining, 0.1),
                                       engine_params if explicit else None)
+        on_compiled = target(name) is not problem
         if res is None:
             status, tail, status_name = "error", exc_text or "", "EXCEPTION"
         else:
@@ -236,9 +259,10 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
             except ValueError:
                 pass
         if status == "solved" and res.plan is not None:
-            steps = from_up_plan(problem, res.plan)
+            up_plan = comp.map_back_plan(res.plan) if on_compiled else res.plan  # type: ignore[union-attr]
+            steps = from_up_plan(problem, up_plan)
             try:
-                validation, metrics = check_up_plan(problem, res.plan)
+                validation, metrics = check_up_plan(problem, up_plan)
             except Exception as exc:  # validator cannot handle this kind: report, do not fail
                 validation, metrics = ValidationResult(valid=None, reason=f"not validated: {exc}"), {}
             result = SolveResult(status="solved", planner=name, planner_reason=reason, plan=steps, length=len(steps),
@@ -246,11 +270,14 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
                                  validation=validation, features=feats,
                                  message=("optimal plan" if status_name == "SOLVED_OPTIMALLY" or name in _OPTIMAL
                                           else "plan found")
+                                 + (f" on the compiled problem ({comp.ranges()}), mapped back to the original actions"
+                                    if on_compiled else "")
                                  + ("" if validation.valid else f"; but validation failed: {validation.reason}"))
             break
         message = {
             "unsolvable": "the problem has no plan" + (" (proven)" if status_name == "UNSOLVABLE_PROVEN"
-                                                        else " (the planner's search space is exhausted)"),
+                                                        else " (the planner's search space is exhausted)")
+                          + (" on the compiled problem, which has the same reachable states" if on_compiled else ""),
             "timeout": f"no plan within {timeout_s:g} s",
             "unsupported": f"{name} reports the problem as unsupported",
             "error": f"{name} failed ({status_name})",
@@ -270,12 +297,43 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         break
     assert result is not None
     result.planner_reason = reason
+    if result.planner in _FAST_DOWNWARD and target(result.planner) is not problem:
+        from tapas_mcp.planning.compile_ints import COMPILATION
+
+        result.compiled = COMPILATION
     result.total_time_s = round(time.monotonic() - t_start, 4)
     return result
 
 
+def _compilation(problem: Any, planner: str) -> Any:
+    """The bounded-integer compilation of a numeric problem that Fast Downward may run on (or None)."""
+    feats = set(_features(problem))
+    name = (planner or "auto").strip().lower()
+    if not feats & _NUMERIC or feats & _TEMPORAL or (name != "auto" and name not in _FAST_DOWNWARD):
+        return None
+    from tapas_mcp.planning.compile_ints import compile_bounded_ints
+
+    t0 = time.monotonic()
+    comp = compile_bounded_ints(problem)
+    log.info("%s (%.3f s)", comp.summary(), time.monotonic() - t0)
+    return comp
+
+
+def second_choice(problem: Any, default: str) -> tuple[str, str | None]:
+    """The planner of the portfolio's second (staggered) job: ENHSP on the original problem when the
+    first job runs Fast Downward on its bounded-integer compilation, else ``default``."""
+    feats = set(_features(problem))
+    if feats & _NUMERIC and not feats & _TEMPORAL:
+        comp = _compilation(problem, "auto")
+        if comp is not None and comp.compiled:
+            return "enhsp", ("second configuration: the first runs Fast Downward on the bounded-integer compilation, "
+                             "so ENHSP runs on the original numeric problem")
+    return default, None
+
+
 def job_solve(payload: dict) -> dict:
-    """Sandbox job ``solve``: ``{"domain", "problem", "planner"?, "timeout_s"?}`` -> ``SolveResult`` json,
+    """Sandbox job ``solve``: ``{"domain", "problem", "planner"?, "timeout_s"?, "slot"?}`` -> ``SolveResult`` json
+    (``slot: "second"``: the portfolio's second job, whose planner :func:`second_choice` picks),
     or ``{"error": ErrorInfo json}`` for bad PDDL (code ``pddl_error``) or a bad planner name / timeout."""
     from tapas_mcp.errors import TapasError
     from tapas_mcp.planning.pddl_io import DEFAULT_MAX_BYTES, load_pddl
@@ -283,8 +341,12 @@ def job_solve(payload: dict) -> dict:
     try:
         parsed = load_pddl(payload["domain"], payload["problem"],
                            max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
-        res = solve_problem(parsed.problem, payload.get("planner") or "auto",
-                            float(payload.get("timeout_s") or 60.0))
+        planner, why = payload.get("planner") or "auto", None
+        if payload.get("slot") == "second":
+            planner, why = second_choice(parsed.problem, planner)
+        res = solve_problem(parsed.problem, planner, float(payload.get("timeout_s") or 60.0))
+        if why:
+            res.planner_reason = f"{why}; {res.planner_reason}"
     except TapasError as exc:
         return {"error": exc.to_info().model_dump(mode="json")}
     explain_result(res, parsed.problem)

@@ -198,7 +198,9 @@ async def test_size_constraint_action_modification_numeric_plan(rt, attach):
     assert "NUMERIC_FLUENTS" in " ".join(second.summary.features) or second.summary.numeric
     solved = await planning_ops.solve(rt, workspace=ws)
     assert solved.result.status == "solved" and solved.result.validation.valid is True
-    assert solved.result.planner and "fast-downward" not in solved.result.planner  # a numeric planner
+    # a numeric planner, or Fast Downward on the bounded-integer compilation
+    assert solved.result.planner and ("fast-downward" not in solved.result.planner
+                                      or solved.result.compiled == "bounded-integers")
     USAGE["size_constraint"] = _total(first, second)
 
 

@@ -218,3 +218,36 @@ def test_classical_problems_have_nothing_to_compile():
 
     comp = compile_bounded_ints(parse_pddl(BW_DOMAIN, BW_PROBLEM))
     assert not comp.compiled and "no numeric fluents" in comp.reason
+
+
+# ------------------------------------------------------------------------------------ in solve
+def test_solve_runs_fast_downward_on_the_compiled_termes_model_and_validates_on_the_original(termes):
+    from tapas_mcp.planning.solver import solve_problem
+    from tapas_mcp.planning.validate import validate_plan
+
+    res = solve_problem(termes, timeout_s=60)
+    assert res.status == "solved" and res.planner == "fast-downward" and res.compiled == COMPILATION, res
+    assert res.validation.valid and "mapped back" in res.message
+    # the plan is in the original actions and names: it validates on the original numeric problem
+    assert {s.action for s in res.plan} <= {"move", "place-block", "remove-block", "create-block", "destroy-block"}
+    assert all(not a.startswith("lv") for s in res.plan for a in s.args)
+    assert validate_plan(termes, res.plan).valid
+    assert "height in 0..3" in res.message
+
+
+def test_solve_leaves_an_unbounded_counter_to_enhsp_with_the_reason():
+    from tapas_mcp.planning.solver import solve_problem
+
+    res = solve_problem(parse_pddl(COUNTER_DOMAIN, COUNTER_PROBLEM), timeout_s=60)
+    assert res.status == "solved" and res.planner == "enhsp" and res.compiled is None, res
+    assert "count is not known to be bounded" in res.planner_reason
+    assert "tick increases count by 1" in res.planner_reason
+
+
+def test_unsolvable_compiled_problem_is_reported_as_such():
+    from tapas_mcp.planning.solver import solve_problem
+
+    prob = TERMES_INT_PROBLEM.replace("(= (height p3) 2)", "(= (height p3) 4)")  # above max-height 3
+    res = solve_problem(parse_pddl(TERMES_INT_DOMAIN, prob), timeout_s=60)
+    assert res.status == "unsolvable" and res.compiled == COMPILATION
+    assert "compiled problem" in res.message

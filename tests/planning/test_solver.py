@@ -46,6 +46,17 @@ NUM_PROBLEM = """(define (problem np) (:domain nbw)
 """
 
 
+#: the same, but stacking grows the lower block's size without a bound: not compilable to levels
+NUM_UNBOUNDED_DOMAIN = NUM_DOMAIN.replace("(clear ?b1) (handempty) (on ?b1 ?b2)))",
+                                          "(clear ?b1) (handempty) (on ?b1 ?b2) (increase (size ?b2) 1)))")
+assert NUM_UNBOUNDED_DOMAIN != NUM_DOMAIN
+
+
+@pytest.fixture(scope="module")
+def nbw_unbounded():
+    return parse_pddl(NUM_UNBOUNDED_DOMAIN, NUM_PROBLEM)
+
+
 @pytest.fixture(scope="module")
 def bw():
     return parse_pddl(BW_DOMAIN, BW_PROBLEM)
@@ -66,13 +77,24 @@ def test_classical_goes_to_fast_downward(bw):
     assert res.planner_time_s is not None and res.total_time_s >= res.planner_time_s
 
 
-def test_numeric_goes_to_enhsp(nbw):
-    cands, reason = choose_planner(nbw)
+def test_numeric_goes_to_enhsp(nbw_unbounded):
+    cands, reason = choose_planner(nbw_unbounded)
     assert cands[0] == "enhsp" and "numeric" in reason
-    res = solve_problem(nbw, timeout_s=60)
+    res = solve_problem(nbw_unbounded, timeout_s=60)
     assert res.status == "solved" and res.planner == "enhsp", res
     assert "numeric" in res.planner_reason and res.validation.valid
     assert res.plan[-1].text() == "stack(a, b)"
+    # why Fast Downward did not get it: the size is not bounded
+    assert res.compiled is None and "not compiled for Fast Downward: size is not known to be bounded" in res.planner_reason
+    assert "stack increases size(b2) by 1" in res.planner_reason
+
+
+def test_bounded_numeric_goes_to_fast_downward_on_the_compiled_problem(nbw):
+    res = solve_problem(nbw, timeout_s=60)
+    assert res.status == "solved" and res.planner == "fast-downward" and res.compiled == "bounded-integers", res
+    assert "compiled to a classical problem" in res.planner_reason and res.validation.valid
+    assert res.plan[-1].text() == "stack(a, b)" and all(len(s.args) <= 2 for s in res.plan)
+    assert "size in 1..3" in res.message
 
 
 def test_numeric_with_tamer_explicitly(nbw):
@@ -80,10 +102,16 @@ def test_numeric_with_tamer_explicitly(nbw):
     assert res.status == "solved" and res.planner == "tamer" and res.validation.valid
 
 
-def test_fast_downward_does_not_take_numeric(nbw):
-    res = solve_problem(nbw, planner="fast-downward", timeout_s=30)
+def test_fast_downward_does_not_take_numeric(nbw_unbounded):
+    res = solve_problem(nbw_unbounded, planner="fast-downward", timeout_s=30)
     assert res.status == "unsupported" and "does not support" in res.message
-    assert "fast-downward" in res.message
+    assert "fast-downward" in res.message and "compilation not applied: size" in res.message
+
+
+def test_fast_downward_explicitly_on_a_bounded_numeric_problem_runs_on_its_compilation(nbw):
+    res = solve_problem(nbw, planner="fast-downward-opt", timeout_s=30)
+    assert res.status == "solved" and res.compiled == "bounded-integers" and res.length == 4
+    assert "bounded-integer compilation" in res.planner_reason and res.validation.valid
 
 
 def test_unknown_planner_lists_valid_names(bw):
@@ -97,7 +125,7 @@ def test_optimal_planner(bw):
     assert res.status == "solved" and res.length == 4 and "optimal" in res.message
 
 
-def test_fallback_when_first_numeric_planner_fails(nbw, monkeypatch):
+def test_fallback_when_first_numeric_planner_fails(nbw_unbounded, monkeypatch):
     from tapas_mcp.planning import solver
 
     real = solver._run
@@ -108,9 +136,28 @@ def test_fallback_when_first_numeric_planner_fails(nbw, monkeypatch):
         return real(problem, name, timeout_s, params)
 
     monkeypatch.setattr(solver, "_run", broken_enhsp)
-    res = solve_problem(nbw, timeout_s=30)
+    res = solve_problem(nbw_unbounded, timeout_s=30)
     assert res.status == "solved" and res.planner == "tamer"
     assert "falling back to tamer" in res.planner_reason
+
+
+def test_fallback_from_the_compiled_problem_to_enhsp(nbw, monkeypatch):
+    from tapas_mcp.planning import solver
+
+    real = solver._run
+    seen = []
+
+    def broken_fd(problem, name, timeout_s, params=None):
+        seen.append((name, any(f.type.is_real_type() for f in problem.fluents)))
+        if name == "fast-downward":
+            return None, 0.01, "RuntimeError: translator crashed"
+        return real(problem, name, timeout_s, params)
+
+    monkeypatch.setattr(solver, "_run", broken_fd)
+    res = solve_problem(nbw, timeout_s=30)
+    assert seen == [("fast-downward", False), ("enhsp", True)]  # FD got the compiled problem, ENHSP the original
+    assert res.status == "solved" and res.planner == "enhsp" and res.compiled is None and res.validation.valid
+    assert "falling back to enhsp" in res.planner_reason
 
 
 # ------------------------------------------------------------------------------ status mapping
@@ -239,7 +286,14 @@ def test_job_handlers_in_process():
     r = JOBS["parse_pddl"]({"domain": CLASH_DOMAIN, "problem": CLASH_PROBLEM})
     assert r["summary"]["name"] and any("up-p" in n for n in r["notes"]) and r["names"]["objects"] == {"open-o": "open"}
     r = JOBS["solve"]({"domain": NUM_DOMAIN, "problem": NUM_PROBLEM, "planner": "auto", "timeout_s": 30})
-    assert r["status"] == "solved" and r["planner"] == "enhsp"
+    assert r["status"] == "solved" and r["planner"] == "fast-downward" and r["compiled"] == "bounded-integers"
+    # the portfolio's second job: ENHSP on the original when the first runs FD on the compilation
+    r = JOBS["solve"]({"domain": NUM_DOMAIN, "problem": NUM_PROBLEM, "planner": "fast-downward-hmax", "timeout_s": 30,
+                       "slot": "second"})
+    assert r["status"] == "solved" and r["planner"] == "enhsp" and r["compiled"] is None
+    assert r["planner_reason"].startswith("second configuration")
+    r = JOBS["solve"]({"domain": BW_DOMAIN, "problem": BW_PROBLEM, "planner": "fast-downward-hmax", "slot": "second"})
+    assert r["status"] == "solved" and r["planner"] == "fast-downward-hmax"
     r = JOBS["solve"]({"domain": BW_DOMAIN, "problem": BW_PROBLEM, "planner": "nope"})
     assert r["error"]["code"] == "invalid_input"
     r = JOBS["validate"]({"domain": BW_DOMAIN, "problem": BW_PROBLEM, "plan": [{"index": 0, "action": "pickup", "args": ["b"]}]})

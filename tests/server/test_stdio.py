@@ -75,7 +75,7 @@ def test_stdout_carries_only_protocol_messages(tmp_path):
         _rpc(proc, {"jsonrpc": "2.0", "id": 20, "method": "tools/call",
                     "params": {"name": "solve", "arguments": {"workspace": ws}}})
         res = _read_until(proc, 20, lines)["result"]["structuredContent"]["result"]
-        assert res["status"] == "solved" and res["planner"] in ("enhsp", "tamer")
+        assert res["status"] == "solved" and (res["planner"] in ("enhsp", "tamer") or res["compiled"] == "bounded-integers")
     finally:
         proc.stdin.close()
         try:

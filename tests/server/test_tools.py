@@ -89,7 +89,8 @@ async def test_client_authored_colour_size_tower_solves_with_numeric_planner(ser
         result = s["result"]
         assert s["source"] == "code"
         assert result["status"] == "solved", result
-        assert result["planner"] in ("enhsp", "tamer"), result["planner"]
+        # a numeric planner, or Fast Downward on the bounded-integer compilation (size is static)
+        assert result["planner"] in ("enhsp", "tamer") or result["compiled"] == "bounded-integers", result["planner"]
         assert "numeric" in (result["planner_reason"] or "").lower()
         assert result["validation"]["valid"] is True
         steps = [(st["action"], tuple(st["args"])) for st in result["plan"]]
