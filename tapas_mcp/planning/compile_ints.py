@@ -44,7 +44,8 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 from typing import Any, Callable, Iterable
 
-__all__ = ["COMPILATION", "MAX_VALUES", "MAX_TUPLES", "IntCompilation", "compile_bounded_ints"]
+__all__ = ["COMPILATION", "MAX_VALUES", "MAX_TUPLES", "IntCompilation", "compile_bounded_ints",
+           "add_bound_preconditions"]
 
 log = logging.getLogger("tapas_mcp.planning.compile_ints")
 
@@ -114,6 +115,41 @@ def compile_bounded_ints(problem: Any) -> IntCompilation:
     except Exception as exc:  # a bug or a UP corner case: the problem stays as it is
         log.warning("bounded-integer compilation failed: %r", exc)
         return IntCompilation(original=problem, reason=f"the compilation failed ({type(exc).__name__}: {exc})")
+
+
+def add_bound_preconditions(problem: Any) -> int:
+    """Write the declared bounds of numeric fluents (``IntType(0, 4)``) into the actions, in place:
+    each effect on a bounded fluent gets the precondition that its new value stays within them
+    (``height(p) + 1 <= 4`` for ``height(p) += 1``). That is UP's semantics (an action whose new
+    state leaves a fluent's bounds is not applicable), stated so that it survives a PDDL export,
+    which has no bounded types. Quantified effects are left alone. Returns the number of
+    preconditions added."""
+    em = problem.environment.expression_manager
+    added = 0
+    for a in getattr(problem, "actions", []):
+        if not hasattr(a, "add_precondition"):
+            continue
+        for e in list(getattr(a, "effects", [])):
+            t = e.fluent.type
+            lo, hi = getattr(t, "lower_bound", None), getattr(t, "upper_bound", None)
+            if not (t.is_int_type() or t.is_real_type()) or (lo is None and hi is None) or e.is_forall():
+                continue
+            step = _const(e.value)
+            if e.kind.name == "ASSIGN":
+                new, up, down = e.value, True, True
+                if step is not None:
+                    continue  # a constant out of the bounds is refused by UP when the effect is added
+            else:
+                sign = 1 if e.kind.name == "INCREASE" else -1
+                new = em.Plus(e.fluent, e.value) if sign > 0 else em.Minus(e.fluent, e.value)
+                up = step is None or sign * step > 0
+                down = step is None or sign * step < 0
+            conds = ([em.LE(new, hi)] if up and hi is not None else []) + ([em.LE(lo, new)] if down and lo is not None
+                                                                           else [])
+            for c in conds:
+                a.add_precondition(em.Implies(e.condition, c) if e.is_conditional() else c)
+                added += 1
+    return added
 
 
 # ----------------------------------------------------------------------------------- arithmetic

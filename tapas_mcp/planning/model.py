@@ -53,6 +53,7 @@ from unified_planning.model import Problem as _UPProblem
 from unified_planning.model.fluent import get_all_fluent_exp
 
 from tapas_mcp.planning.analysis import goals_hold_initially
+from tapas_mcp.planning.compile_ints import add_bound_preconditions
 from tapas_mcp.results import (
     ActionInfo,
     CodeIssue,
@@ -822,10 +823,13 @@ def to_pddl(problem: Any) -> tuple[str, str]:
     """(domain, problem) PDDL text via UP's PDDLWriter.
 
     Works on a clone: UP's ``initial_values`` (used by the writer) writes the defaults into the
-    problem's explicit initial values, which would change later summaries.
+    problem's explicit initial values, which would change later summaries. Declared bounds of
+    numeric fluents become preconditions (PDDL has no bounded types; see
+    :func:`~tapas_mcp.planning.compile_ints.add_bound_preconditions`).
     """
     _quiet_env()
     clone = problem.clone()
+    add_bound_preconditions(clone)
     if type(clone) is _UPProblem:
         clone.__class__ = _ClosedWorldProblem
     writer = PDDLWriter(clone)

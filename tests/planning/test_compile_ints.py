@@ -251,3 +251,23 @@ def test_unsolvable_compiled_problem_is_reported_as_such():
     res = solve_problem(parse_pddl(TERMES_INT_DOMAIN, prob), timeout_s=60)
     assert res.status == "unsolvable" and res.compiled == COMPILATION
     assert "compiled problem" in res.message
+
+
+def test_declared_bounds_survive_the_pddl_export_as_preconditions():
+    """A UP-code model's IntType(0, 3) heights are written to PDDL as guards, so the PDDL version
+    (what solve runs on) compiles with the same ranges, and means the same as the UP model."""
+    from tapas_mcp.planning.model import to_pddl
+
+    prob = _termes_up(3)
+    dom, pr = to_pddl(prob)
+    assert "(<= (+ 1 (height ?p)) 3)" in dom and "(<= 0 (- (height ?p) 1))" in dom
+    assert not prob.action("place_block").preconditions[1:]  # the model itself is untouched
+    parsed = parse_pddl(dom, pr)
+    comp = compile_bounded_ints(parsed)
+    assert comp.compiled and comp.bounds == {"height": (0, 3)}
+    res = _fd(comp.problem)
+    plan = comp.map_back_plan(res.plan)
+    assert check_up_plan(parsed, plan)[0].valid
+    low_dom, low_pr = to_pddl(_termes_up(1))
+    comp_low = compile_bounded_ints(parse_pddl(low_dom, low_pr))
+    assert comp_low.compiled and comp_low.bounds == {"height": (0, 1)}
