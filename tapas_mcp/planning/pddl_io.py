@@ -652,6 +652,25 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
         if a.text in func_names or a.text in pred_names:
             raise dsrc.err(f"{a.text!r} is declared twice (as a function, or as a predicate and a function)", a.start)
         func_names[a.text] = a
+    for a, decls, _ in (*dom.predicates, *dom.functions):
+        # (in ?obj ?obj) is legal PDDL (a declaration's variable names carry no meaning: IPC 2000
+        # logistics); UP keeps one parameter per name, so later repeats get fresh names
+        taken = {d.name.text for d in decls}
+        seen_vars: set[str] = set()
+        renamed = []
+        for d in decls:
+            v = d.name.text
+            if v in seen_vars:
+                n = 2
+                while f"{v}-{n}" in taken:
+                    n += 1
+                taken.add(f"{v}-{n}")
+                dedits.replace(d.name.start, d.name.end, f"{v}-{n}")
+                renamed.append(f"{v}-{n}")
+            seen_vars.add(v)
+        if renamed:
+            notes.append(f"{a.text} declares a parameter name more than once; the repeats were renamed "
+                         f"({', '.join(renamed)}) because UP needs distinct names")
     action_names: dict[str, _Atom] = {}
     for act in dom.actions:
         if act.name.text in action_names:

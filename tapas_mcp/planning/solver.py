@@ -113,15 +113,23 @@ def choose_planner(problem: Any, planner: str = "auto", compilation: Any = None)
 
 
 def grounding_estimate(problem: Any) -> list[tuple[str, int]]:
-    """Upper bound of ground instances per action (product of the parameters' object counts),
-    largest first. Cheap: no grounding happens."""
+    """Upper bound of ground instances per action, largest first. Cheap: no grounding happens.
+
+    Each parameter ranges over the objects of its type that can satisfy the action's static
+    preconditions (atoms of fluents no action changes, true in the initial state): in an untyped
+    domain ``(airplane ?a)`` limits ``?a`` to the airplanes, as a planner's own reachability-based
+    grounding would. The bound is the product of these domain sizes."""
     counts: dict[Any, int] = {}
+    static = _static_true_atoms(problem)
     out = []
     for a in problem.actions:
+        allowed = _static_parameter_domains(a, static)
         n = 1
         for p in a.parameters:
             t = p.type
-            if t.is_user_type():
+            if p.name in allowed:
+                n *= len(allowed[p.name])
+            elif t.is_user_type():
                 if t not in counts:
                     counts[t] = len(list(problem.objects(t)))
                 n *= counts[t]
@@ -131,6 +139,48 @@ def grounding_estimate(problem: Any) -> list[tuple[str, int]]:
                 n *= t.upper_bound - t.lower_bound + 1
         out.append((a.name, n))
     return sorted(out, key=lambda x: -x[1])
+
+
+def _static_true_atoms(problem: Any) -> dict[Any, list[tuple]]:
+    """Boolean fluents that no effect changes (and that default to false) -> their true atoms'
+    arguments in the initial state."""
+    changed = set()
+    for a in problem.actions:
+        for e in getattr(a, "effects", []):
+            changed.add(e.fluent.fluent())
+    defaults = problem.fluents_defaults
+    static = {f: [] for f in problem.fluents
+              if f.type.is_bool_type() and f not in changed
+              and (defaults.get(f) is None or defaults[f].is_false())}
+    for fe, v in problem.explicit_initial_values.items():
+        f = fe.fluent()
+        if f in static and v.is_true():
+            static[f].append(tuple(fe.args))
+    return static
+
+
+def _static_parameter_domains(action: Any, static: dict[Any, list[tuple]]) -> dict[str, set]:
+    """Parameter name -> the objects that can satisfy the action's positive static preconditions."""
+    allowed: dict[str, set] = {}
+    stack = list(getattr(action, "preconditions", []))
+    while stack:
+        c = stack.pop()
+        if c.is_and():
+            stack.extend(c.args)
+            continue
+        if not c.is_fluent_exp() or c.fluent() not in static:
+            continue
+        tuples = static[c.fluent()]
+        consts = [(i, x) for i, x in enumerate(c.args) if not x.is_parameter_exp()]
+        if any(not x.is_object_exp() for _, x in consts):
+            continue
+        rows = [t for t in tuples if all(t[i] == x for i, x in consts)]
+        for i, x in enumerate(c.args):
+            if x.is_parameter_exp():
+                name = x.parameter().name
+                vals = {t[i] for t in rows}
+                allowed[name] = vals if name not in allowed else allowed[name] & vals
+    return allowed
 
 
 def _log_tail(res: Any) -> str:

@@ -312,3 +312,91 @@ def test_grounding_explosion_refused_fast():
     res = solve_problem(parse_pddl(dom, prob), timeout_s=30)
     assert res.status == "error" and res.error.code == "too_large" and "a8: 1e+16" in res.message
     assert time.monotonic() - t < 5
+
+
+# ------------------------------------------------------------------ IPC files as they are (issue 21)
+ZENO_DOMAIN = """(define (domain zeno-untyped)
+  (:requirements :strips)
+  (:predicates (aircraft ?x) (person ?x) (city ?x) (flevel ?x) (at ?x ?c) (in ?p ?a) (fuel-level ?a ?l)
+               (next ?l1 ?l2))
+  (:action board :parameters (?p ?a ?c)
+    :precondition (and (person ?p) (aircraft ?a) (city ?c) (at ?p ?c) (at ?a ?c))
+    :effect (and (in ?p ?a) (not (at ?p ?c))))
+  (:action debark :parameters (?p ?a ?c)
+    :precondition (and (person ?p) (aircraft ?a) (city ?c) (in ?p ?a) (at ?a ?c))
+    :effect (and (not (in ?p ?a)) (at ?p ?c)))
+  (:action fly :parameters (?a ?c1 ?c2 ?l1 ?l2)
+    :precondition (and (aircraft ?a) (city ?c1) (city ?c2) (flevel ?l1) (flevel ?l2) (at ?a ?c1)
+                       (fuel-level ?a ?l1) (next ?l2 ?l1))
+    :effect (and (not (at ?a ?c1)) (at ?a ?c2) (not (fuel-level ?a ?l1)) (fuel-level ?a ?l2)))
+  (:action zoom :parameters (?a ?c1 ?c2 ?l1 ?l2 ?l3)
+    :precondition (and (aircraft ?a) (city ?c1) (city ?c2) (flevel ?l1) (flevel ?l2) (flevel ?l3) (at ?a ?c1)
+                       (fuel-level ?a ?l1) (next ?l2 ?l1) (next ?l3 ?l2))
+    :effect (and (not (at ?a ?c1)) (at ?a ?c2) (not (fuel-level ?a ?l1)) (fuel-level ?a ?l3)))
+  (:action refuel :parameters (?a ?c ?l ?l1)
+    :precondition (and (aircraft ?a) (city ?c) (flevel ?l) (flevel ?l1) (fuel-level ?a ?l) (next ?l ?l1) (at ?a ?c))
+    :effect (and (fuel-level ?a ?l1) (not (fuel-level ?a ?l)))))
+"""
+
+
+def _zeno_problem() -> str:
+    planes, cities = ["plane1", "plane2"], [f"city{i}" for i in range(5)]
+    levels, people = [f"fl{i}" for i in range(7)], [f"person{i}" for i in range(16)]
+    init = [f"(aircraft {a})" for a in planes] + [f"(city {c})" for c in cities] + [f"(flevel {f})" for f in levels]
+    init += [f"(person {p})" for p in people] + [f"(next {a} {b})" for a, b in zip(levels, levels[1:])]
+    init += ["(at plane1 city0)", "(at plane2 city3)", "(fuel-level plane1 fl3)", "(fuel-level plane2 fl0)"]
+    init += [f"(at {p} city{i % 5})" for i, p in enumerate(people)]
+    goal = ["(at person0 city2)", "(at person6 city4)", "(at plane2 city0)"]
+    return (f"(define (problem zeno) (:domain zeno-untyped) (:objects {' '.join(planes + cities + levels + people)})\n"
+            f"  (:init {' '.join(init)})\n  (:goal (and {' '.join(goal)})))")
+
+
+def test_untyped_six_parameter_action_is_estimated_from_static_preconditions():
+    from tapas_mcp.planning.solver import MAX_GROUND_ACTIONS, grounding_estimate
+
+    prob = parse_pddl(ZENO_DOMAIN, _zeno_problem())
+    assert len(prob.all_objects) == 30 and 30 ** 6 > MAX_GROUND_ACTIONS  # the product of parameter domains
+    est = dict(grounding_estimate(prob))
+    # zoom: 2 aircraft x 5 x 5 cities x ?l1 with a predecessor (6) x ?l2 with both (5) x ?l3 with a successor (6)
+    assert est["zoom"] == 2 * 5 * 5 * 6 * 5 * 6 and est["zoom"] < MAX_GROUND_ACTIONS
+    assert est["board"] == 16 * 2 * 5
+    res = solve_problem(prob, timeout_s=60)
+    assert res.status == "solved" and res.validation.valid, res.message
+
+
+LOGISTICS_2000_DOMAIN = """(define (domain logistics-strips)
+  (:requirements :strips)
+  (:predicates (OBJ ?obj) (TRUCK ?truck) (LOCATION ?loc) (CITY ?city)
+               (at ?obj ?loc) (in ?obj1 ?obj) (in-city ?obj ?city) (link ?x ?x))
+  (:action LOAD-TRUCK :parameters (?obj ?truck ?loc)
+    :precondition (and (OBJ ?obj) (TRUCK ?truck) (LOCATION ?loc) (at ?truck ?loc) (at ?obj ?loc))
+    :effect (and (not (at ?obj ?loc)) (in ?obj ?truck)))
+  (:action UNLOAD-TRUCK :parameters (?obj ?truck ?loc)
+    :precondition (and (OBJ ?obj) (TRUCK ?truck) (LOCATION ?loc) (at ?truck ?loc) (in ?obj ?truck))
+    :effect (and (not (in ?obj ?truck)) (at ?obj ?loc)))
+  (:action DRIVE-TRUCK :parameters (?truck ?loc-from ?loc-to ?city)
+    :precondition (and (TRUCK ?truck) (LOCATION ?loc-from) (LOCATION ?loc-to) (CITY ?city) (link ?loc-from ?loc-to)
+                       (at ?truck ?loc-from) (in-city ?loc-from ?city) (in-city ?loc-to ?city))
+    :effect (and (not (at ?truck ?loc-from)) (at ?truck ?loc-to))))
+"""
+LOGISTICS_2000_PROBLEM = """(define (problem log1) (:domain logistics-strips)
+  (:objects pkg truck1 a b c1)
+  (:init (OBJ pkg) (TRUCK truck1) (LOCATION a) (LOCATION b) (CITY c1) (in-city a c1) (in-city b c1) (link a b)
+         (at truck1 a) (at pkg a))
+  (:goal (at pkg b)))
+"""
+
+
+def test_repeated_parameter_names_in_a_predicate_declaration_are_read():
+    """IPC 2000 logistics declares (in ?obj ?obj): legal PDDL, the names carry no meaning."""
+    from tapas_mcp.planning.pddl_io import load_pddl
+
+    dom = LOGISTICS_2000_DOMAIN.replace("(in ?obj1 ?obj)", "(in ?obj ?obj)")
+    loaded = load_pddl(dom, LOGISTICS_2000_PROBLEM)
+    assert any("in declares a parameter name more than once" in n for n in loaded.normalized.notes)
+    assert any("link declares" in n for n in loaded.normalized.notes)
+    assert [p.name for p in loaded.problem.fluent("in").signature] == ["obj", "obj-2"]
+    res = solve_problem(loaded.problem, timeout_s=30)
+    assert res.status == "solved" and res.validation.valid
+    assert [s.text() for s in res.plan] == ["load-truck(pkg, truck1, a)", "drive-truck(truck1, a, b, c1)",
+                                            "unload-truck(pkg, truck1, b)"]
