@@ -17,11 +17,13 @@ class FakePool:
     def __init__(self, script: dict[str, tuple[float, dict]]):
         self.script = script
         self.calls: list[str] = []
+        self.payloads: list[dict] = []
         self.cancelled: list[str] = []
 
     async def run_async(self, kind, payload, **kw):
         planner = payload["planner"]
         self.calls.append(planner)
+        self.payloads.append(payload)
         delay, result = self.script[planner]
         try:
             await asyncio.sleep(delay)
@@ -90,3 +92,14 @@ def test_job_errors_map_to_feedback_errors():
     pool = FakePool({"bogus": (0.0, {"error": {"code": "invalid_input", "message": "unknown planner"}})})
     with pytest.raises(InvalidInput):
         run(pool, planner="bogus")
+
+
+def test_the_second_job_is_marked_so_the_job_picks_its_planner_by_the_problem_kind():
+    # a numeric problem whose first job runs Fast Downward on the compilation: the second job
+    # (the job decides: solver.second_choice) is ENHSP on the original, and its win says so
+    enhsp = {**SOLVED, "planner": "enhsp", "planner_reason": "second configuration: ENHSP on the original problem"}
+    pool = FakePool({"auto": (5.0, SOLVED), api.PORTFOLIO_SECOND: (0.05, enhsp)})
+    res = run(pool, stagger_s=0.1, timeout_s=30)
+    assert [p.get("slot") for p in pool.payloads] == [None, "second"]
+    assert pool.payloads[1]["timeout_s"] == pytest.approx(30 - 0.1)  # one budget
+    assert res.planner == "enhsp" and "raced" in res.planner_reason and "ENHSP on the original" in res.planner_reason
