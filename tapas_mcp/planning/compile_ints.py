@@ -290,6 +290,19 @@ def _variables(node: Any) -> set[str]:
     return out
 
 
+def _replace(node: Any, subst: dict[Any, Any], em: Any) -> Any:
+    """``node`` with the subexpressions in ``subst`` replaced, inside quantifiers too (UP's
+    ``substitute`` leaves alone what mentions a quantified variable)."""
+    if node in subst:
+        return subst[node]
+    if not node.args:
+        return node
+    args = tuple(_replace(a, subst, em) for a in node.args)
+    if all(x is y for x, y in zip(args, node.args)):
+        return node
+    return em.create_node(node.node_type, args, node._content.payload)
+
+
 def _conjuncts(conds: Iterable[Any]) -> list[Any]:
     out, stack = [], list(reversed(list(conds)))
     while stack:
@@ -555,7 +568,6 @@ class _Compiler:
         self.level_type = tm.UserType(self.fresh("level"))
         self.level: dict[int, Any] = {v: Object(self.fresh(f"lv{v}" if v >= 0 else f"lv_m{-v}"), self.level_type,
                                                 self.env) for v in values}
-        self.value_of = {o: v for v, o in self.level.items()}
         new = Problem(f"{p.name}_{COMPILATION.replace('-', '_')}", self.env)
         self.new = new
         self.is_fluent: dict[Any, Any] = {}
@@ -590,6 +602,9 @@ class _Compiler:
         self.metrics(new, amap)
         if self.tuples > MAX_TUPLES:
             raise NotCompilable(f"the compiled problem would need {self.tuples} static facts (limit {MAX_TUPLES})")
+        left = {"INT_FLUENTS", "REAL_FLUENTS", "NUMERIC_FLUENTS"} & set(new.kind.features)
+        if left:  # a numeric expression the rewrite missed: do not hand a half-compiled problem on
+            raise NotCompilable("numeric expressions are left after the rewrite (" + ", ".join(sorted(left)) + ")")
         named = {f.name: b for f, b in bounds.items()}
         notes = [f"{len(values)} level objects of type {self.level_type.name}, "
                  f"{len(self.relations)} static relations ({self.tuples} facts)"]
@@ -694,7 +709,7 @@ class _Compiler:
                 atoms.append(self.is_fluent[t.fluent()](*t.args, em.VariableExp(var)))
             body = em.And(*atoms, self.comparison_relation(cmp, order)(*args))
             subst[cmp] = em.Exists(body, *variables)
-        return cond.substitute(subst) if subst else cond
+        return _replace(cond, subst, em) if subst else cond
 
     def action(self, a: Any) -> Any:
         from collections import OrderedDict

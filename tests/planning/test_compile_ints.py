@@ -201,8 +201,13 @@ def test_a_bound_through_a_modified_fluent_is_inferred_soundly():
     dom = TERMES_INT_DOMAIN.replace(
         "(:action create-block", "(:action raise-limit :parameters () :precondition (has-block)\n"
         "    :effect (assign (max-height) 2))\n  (:action create-block")
-    comp = compile_bounded_ints(parse_pddl(dom, TERMES_INT_PROBLEM))
+    prob = parse_pddl(dom, TERMES_INT_PROBLEM.replace("(not (has-block))))", "(not (has-block)) (= (max-height) 2)))"))
+    comp = compile_bounded_ints(prob)
     assert comp.compiled and comp.bounds == {"height": (0, 3), "max-height": (2, 3)}
+    # the assignment of a constant: the old level is deleted unless it is the new one
+    res = _fd(comp.problem)
+    plan = comp.map_back_plan(res.plan)
+    assert "raise-limit" in [ai.action.name for ai in plan.actions] and check_up_plan(prob, plan)[0].valid
 
 
 @pytest.mark.parametrize("change, why", [
@@ -271,3 +276,18 @@ def test_declared_bounds_survive_the_pddl_export_as_preconditions():
     low_dom, low_pr = to_pddl(_termes_up(1))
     comp_low = compile_bounded_ints(parse_pddl(low_dom, low_pr))
     assert comp_low.compiled and comp_low.bounds == {"height": (0, 1)}
+
+
+def test_comparisons_under_quantifiers_and_between_goal_fluents():
+    dom = TERMES_INT_DOMAIN.replace(
+        ":precondition (and (at ?p) (is-depot ?p) (not (has-block)))",
+        ":precondition (and (at ?p) (is-depot ?p) (not (has-block)) (forall (?q - position) (< (height ?q) 3)))"
+    ).replace(":requirements :typing", ":requirements :typing :universal-preconditions")
+    goal = "(:goal (and (> (height p3) (height p4)) (not (= (height p4) 0)) (not (has-block))))"
+    prob = parse_pddl(dom, TERMES_INT_PROBLEM[:TERMES_INT_PROBLEM.index("(:goal")] + goal + ")")
+    comp = compile_bounded_ints(prob)
+    assert comp.compiled, comp.reason
+    res = _fd(comp.problem)
+    assert res.status.name == "SOLVED_SATISFICING"
+    plan = comp.map_back_plan(res.plan)
+    assert check_up_plan(prob, plan)[0].valid
