@@ -291,3 +291,34 @@ def test_comparisons_under_quantifiers_and_between_goal_fluents():
     assert res.status.name == "SOLVED_SATISFICING"
     plan = comp.map_back_plan(res.plan)
     assert check_up_plan(prob, plan)[0].valid
+
+
+def _termes_as_integers(gt_problem: str) -> str:
+    """An LLM+P termes ground-truth problem (numb objects, (height ?p ?n) atoms) written for the
+    integer-height model above, the way a model that keeps heights as integers reads it."""
+    import re
+
+    init = gt_problem[gt_problem.index("(:init"):gt_problem.index("(:goal")]
+    goal = gt_problem[gt_problem.index("(:goal"):]
+    positions = re.findall(r"\b(pos-\d+-\d+) - position", gt_problem)
+    levels = re.findall(r"\b(n\d+) - numb", gt_problem)
+    heights = dict(re.findall(r"\(height (pos-\d+-\d+) n(\d+)\)", init))
+    facts = [f"(at {p})" for p in re.findall(r"\(at (pos-\d+-\d+)\)", init)]
+    facts += [f"(is-depot {p})" for p in re.findall(r"\(IS-DEPOT (pos-\d+-\d+)\)", init)]
+    facts += [f"(neighbor {a} {b})" for a, b in re.findall(r"\(NEIGHBOR (pos-\d+-\d+) (pos-\d+-\d+)\)", init)]
+    facts += [f"(= (height {p}) {heights.get(p, 0)})" for p in positions] + [f"(= (max-height) {len(levels) - 1})"]
+    goals = [f"(= (height {p}) {n})" for p, n in re.findall(r"\(height (pos-\d+-\d+) n(\d+)\)", goal)]
+    goals += ["(not (has-block))"] if "(not (has-block))" in goal else []
+    return (f"(define (problem termes-int) (:domain termes-int) (:objects {' '.join(positions)} - position)\n"
+            f"  (:init {' '.join(facts)})\n  (:goal (and {' '.join(goals)})))")
+
+
+def test_llmp_termes_p04_with_integer_heights_is_solved_by_fast_downward(llmp_dir):
+    """Measured here: Fast Downward on the compilation 0.5 s (p05: 17.6 s); ENHSP on the numeric
+    model: no plan in 60 s for either. Not a timed test."""
+    from tapas_mcp.planning.solver import solve_problem
+
+    prob = parse_pddl(TERMES_INT_DOMAIN, _termes_as_integers((llmp_dir / "termes/problems/p04.pddl").read_text()))
+    res = solve_problem(prob, timeout_s=120)
+    assert res.status == "solved" and res.planner == "fast-downward" and res.compiled == COMPILATION, res.message
+    assert res.validation.valid and "height in 0..4" in res.message
