@@ -7,8 +7,8 @@ Planner choice (``planner="auto"``) follows ``problem.kind``:
 * numeric fluents, all of them bounded integers -> the problem is compiled to a classical one
   (:mod:`tapas_mcp.planning.compile_ints`: one level object per value) and ``fast-downward`` runs on
   it; its plan is mapped back to the original actions and validated against the original numeric
-  problem (``compiled: "bounded-integers"``, the ranges in ``message``). ENHSP, then Tamer, are the fallbacks. An
-  explicitly named Fast Downward planner uses the compilation too;
+  problem (``compiled: "bounded-integers"``, the ranges in ``message``). ENHSP, then Tamer, are the
+  fallbacks. An explicitly named Fast Downward planner uses the compilation too;
 * other numeric problems -> ``enhsp`` (honours the timeout; Fast Downward fails on numeric problems
   with INTERNAL_ERROR), falling back to ``tamer`` automatically if ENHSP errors (said in
   ``planner_reason``), which also says why the compilation did not apply;
@@ -56,8 +56,8 @@ LOG_TAIL_CHARS = 1500
 #: refuse to hand a problem to a planner when its actions have more ground instances than this
 MAX_GROUND_ACTIONS = 20_000_000
 
-_OPTIMAL = {"fast-downward-opt"}
-_FAST_DOWNWARD = {"fast-downward", "fast-downward-opt", "fast-downward-hmax"}  # optimal search (UP reports SATISFICING when there is no metric)
+_OPTIMAL = {"fast-downward-opt"}  # optimal search (UP reports SATISFICING when there is no metric)
+_FAST_DOWNWARD = {"fast-downward", "fast-downward-opt", "fast-downward-hmax"}  # run on a compilation
 _NUMERIC = {"INT_FLUENTS", "REAL_FLUENTS", "NUMERIC_FLUENTS", "BOUNDED_TYPES"}
 _TEMPORAL = {"CONTINUOUS_TIME", "DISCRETE_TIME", "INTERMEDIATE_CONDITIONS_AND_EFFECTS", "TIMED_EFFECTS",
              "TIMED_GOALS", "DURATION_INEQUALITIES"}

@@ -85,7 +85,8 @@ def test_numeric_goes_to_enhsp(nbw_unbounded):
     assert "numeric" in res.planner_reason and res.validation.valid
     assert res.plan[-1].text() == "stack(a, b)"
     # why Fast Downward did not get it: the size is not bounded
-    assert res.compiled is None and "not compiled for Fast Downward: size is not known to be bounded" in res.planner_reason
+    assert res.compiled is None
+    assert "not compiled for Fast Downward: size is not known to be bounded" in res.planner_reason
     assert "stack increases size(b2) by 1" in res.planner_reason
 
 
