@@ -69,7 +69,7 @@ class IntCompilation:
 
     ``problem`` is the compiled classical problem (``None`` when the compilation does not apply, then
     ``reason`` says why); ``bounds`` maps each numeric fluent to its range; ``notes`` describe what
-    was done; :meth:`map_back_action_instance` maps an action instance of the compiled problem to
+    was done; ``impossible_goals`` name goal comparisons outside the ranges (no plan can exist); :meth:`map_back_action_instance` maps an action instance of the compiled problem to
     the original's.
     """
 
@@ -78,6 +78,7 @@ class IntCompilation:
     reason: str | None = None
     bounds: dict[str, tuple[int, int]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    impossible_goals: list[str] = field(default_factory=list)
     _back: dict[Any, tuple[Any, int]] = field(default_factory=dict, repr=False)
 
     @property
@@ -597,6 +598,7 @@ class _Compiler:
         for fe, v in p.explicit_initial_values.items():
             if fe.fluent() not in self.nset:
                 new.set_initial_value(fe, v)
+        never = self.impossible_goals()
         for g in p.goals:
             new.add_goal(self.rewrite(g, {}))
         self.metrics(new, amap)
@@ -608,7 +610,21 @@ class _Compiler:
         named = {f.name: b for f, b in bounds.items()}
         notes = [f"{len(values)} level objects of type {self.level_type.name}, "
                  f"{len(self.relations)} static relations ({self.tuples} facts)"]
-        return IntCompilation(original=p, problem=new, bounds=named, notes=notes, _back=back)
+        return IntCompilation(original=p, problem=new, bounds=named, notes=notes + never, impossible_goals=never,
+                              _back=back)
+
+    def impossible_goals(self) -> list[str]:
+        """Top-level goal comparisons that no value in the fluent's range satisfies."""
+        out = []
+        for g in _conjuncts(self.p.goals):
+            order = self.terms(g)
+            if len(order) != 1 or not _is_comparison(g, self.is_numeric) or _variables(g):
+                continue
+            t = order[0]
+            if not any(_evaluate(g, {t: Fraction(v)}) is True for v in self.domain(t)):
+                lo, hi = self.bounds[t.fluent()]
+                out.append(f"the goal {self.show(g)} can never hold: {t.fluent().name} stays within {lo}..{hi}")
+        return out
 
     def fresh_param(self, base: str, taken: Iterable[str]) -> str:
         taken = set(taken)
@@ -793,8 +809,9 @@ class _Compiler:
             rel_args = [lifted[t] for t in order] + ([old] if uses_old else []) + [nv]
             na.add_precondition(rel(*rel_args))
             isf = self.is_fluent[fl.fluent()]
-            can_stay = any(t[-1] == t[-2] for t in tuples) if uses_old else True
-            # the old level is deleted unless it is also the new one (delete-then-add of one atom)
-            na.add_effect(isf(*fl.args, old), False, em.Not(em.Equals(old, nv)) if can_stay else True)
+            # when the new level is the old one (an assignment of the current value) the atom is
+            # deleted and added: PDDL applies deletes first, so it stays true (Fast Downward does
+            # so too; no conditional effect, which LM-cut would refuse)
+            na.add_effect(isf(*fl.args, old), False)
             na.add_effect(isf(*fl.args, nv), True)
         return na

@@ -327,7 +327,8 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         message = {
             "unsolvable": "the problem has no plan" + (" (proven)" if status_name == "UNSOLVABLE_PROVEN"
                                                         else " (the planner's search space is exhausted)")
-                          + (" on the compiled problem, which has the same reachable states" if on_compiled else ""),
+                          + (" on the compiled problem, which has the same reachable states" if on_compiled else "")
+                          + ("; " + "; ".join(comp.impossible_goals) if on_compiled and comp.impossible_goals else ""),
             "timeout": f"no plan within {timeout_s:g} s",
             "unsupported": f"{name} reports the problem as unsupported",
             "error": f"{name} failed ({status_name})",

@@ -208,6 +208,11 @@ def test_a_bound_through_a_modified_fluent_is_inferred_soundly():
     res = _fd(comp.problem)
     plan = comp.map_back_plan(res.plan)
     assert "raise-limit" in [ai.action.name for ai in plan.actions] and check_up_plan(prob, plan)[0].valid
+    # no conditional effects: the optimal configuration (LM-cut) takes the compiled problem too
+    assert "CONDITIONAL_EFFECTS" not in comp.problem.kind.features
+    with make_engine(comp.problem, "fast-downward-opt") as engine:
+        opt = engine.solve(comp.problem, timeout=60)
+    assert opt.status.name.startswith("SOLVED") and check_up_plan(prob, comp.map_back_plan(opt.plan))[0].valid
 
 
 @pytest.mark.parametrize("change, why", [
@@ -256,6 +261,7 @@ def test_unsolvable_compiled_problem_is_reported_as_such():
     res = solve_problem(parse_pddl(TERMES_INT_DOMAIN, prob), timeout_s=60)
     assert res.status == "unsolvable" and res.compiled == COMPILATION
     assert "compiled problem" in res.message
+    assert "the goal (height(p3) == 4) can never hold: height stays within 0..3" in res.message
 
 
 def test_declared_bounds_survive_the_pddl_export_as_preconditions():
