@@ -20,7 +20,8 @@ def test_demo_authors_solves_validates_and_executes(tmp_path, monkeypatch):
     assert run_demo(home=str(home), out=out) == 0
     text = out.getvalue()
     assert "generate_goal" in text and "accepted as version 1" in text
-    assert "status=solved" in text and ("planner=enhsp" in text or "planner=tamer" in text)
+    # the sizes are static bounded integers: Fast Downward on the compilation, or a numeric planner
+    assert "status=solved" in text and any(f"planner={p}" in text for p in ("fast-downward", "enhsp", "tamer"))
     assert "VALID" in text and "INVALID" not in text
     assert "6. stack(green_block, red_block)" in text
     # executed in the pybullet tabletop: every step done by a skill, goal checked from geometry
