@@ -320,7 +320,7 @@ def _termes_as_integers(gt_problem: str) -> str:
 
 
 def test_llmp_termes_p04_with_integer_heights_is_solved_by_fast_downward(llmp_dir):
-    """Measured here: Fast Downward on the compilation 0.5 s (p05: 17.6 s); ENHSP on the numeric
+    """Measured here: Fast Downward on the compilation 0.3-0.5 s (p05: 8-18 s); ENHSP on the numeric
     model: no plan in 60 s for either. Not a timed test."""
     from tapas_mcp.planning.solver import solve_problem
 
