@@ -4,9 +4,14 @@ Planner choice (``planner="auto"``) follows ``problem.kind``:
 
 * classical (no numeric fluents, no time) -> ``fast-downward`` (Fast Downward, ``lama-first``,
   satisficing); ask for ``fast-downward-opt`` (A* + LM-cut) for optimal plans;
-* numeric fluents -> ``enhsp`` (honours the timeout; Fast Downward fails on numeric problems with
-  INTERNAL_ERROR), falling back to ``tamer`` automatically if ENHSP errors (said in
-  ``planner_reason``);
+* numeric fluents, all of them bounded integers -> the problem is compiled to a classical one
+  (:mod:`tapas_mcp.planning.compile_ints`: one level object per value) and ``fast-downward`` runs on
+  it; its plan is mapped back to the original actions and validated against the original numeric
+  problem (``compiled: "bounded-integers"``, the ranges in ``message``). ENHSP, then Tamer, are the
+  fallbacks. An explicitly named Fast Downward planner uses the compilation too;
+* other numeric problems -> ``enhsp`` (honours the timeout; Fast Downward fails on numeric problems
+  with INTERNAL_ERROR), falling back to ``tamer`` automatically if ENHSP errors (said in
+  ``planner_reason``), which also says why the compilation did not apply;
 * temporal -> ``tamer``.
 
 The chosen engine must support ``problem.kind``; otherwise the next candidate is tried, and if none
@@ -34,7 +39,7 @@ from tapas_mcp.errors import InvalidInput
 from tapas_mcp.results import ErrorInfo, SolveResult, ValidationResult
 
 __all__ = ["PLANNERS", "MAX_GROUND_ACTIONS", "choose_planner", "grounding_estimate", "solve_problem", "job_solve",
-           "LOG_TAIL_CHARS"]
+           "second_choice", "LOG_TAIL_CHARS"]
 
 log = logging.getLogger("tapas_mcp.planning.solver")
 
@@ -52,6 +57,7 @@ LOG_TAIL_CHARS = 1500
 MAX_GROUND_ACTIONS = 20_000_000
 
 _OPTIMAL = {"fast-downward-opt"}  # optimal search (UP reports SATISFICING when there is no metric)
+_FAST_DOWNWARD = {"fast-downward", "fast-downward-opt", "fast-downward-hmax"}  # run on a compilation
 _NUMERIC = {"INT_FLUENTS", "REAL_FLUENTS", "NUMERIC_FLUENTS", "BOUNDED_TYPES"}
 _TEMPORAL = {"CONTINUOUS_TIME", "DISCRETE_TIME", "INTERMEDIATE_CONDITIONS_AND_EFFECTS", "TIMED_EFFECTS",
              "TIMED_GOALS", "DURATION_INEQUALITIES"}
@@ -77,35 +83,53 @@ def _supports(problem: Any, name: str) -> tuple[bool, list[str]]:
     return False, missing or ["(combination of features)"]
 
 
-def choose_planner(problem: Any, planner: str = "auto") -> tuple[list[str], str]:
-    """Candidate planners in order and the reason for the first; raises InvalidInput on a bad name."""
+def choose_planner(problem: Any, planner: str = "auto", compilation: Any = None) -> tuple[list[str], str]:
+    """Candidate planners in order and the reason for the first; raises InvalidInput on a bad name.
+
+    ``compilation`` (an :class:`~tapas_mcp.planning.compile_ints.IntCompilation` of a numeric
+    problem) puts Fast Downward first when the problem compiled."""
     name = (planner or "auto").strip().lower()
     if name != "auto" and name not in PLANNERS:
         raise InvalidInput(f"unknown planner {planner!r}", hint="valid planners: auto, " + ", ".join(PLANNERS),
                            details={"valid": ["auto", *PLANNERS]})
     feats = set(_features(problem))
     if name != "auto":
+        if name in _FAST_DOWNWARD and compilation is not None and compilation.compiled:
+            return [name], f"{name} was requested; it runs on the bounded-integer compilation of the numeric problem"
         return [name], f"{name} was requested"
     if feats & _TEMPORAL:
         return ["tamer"], "temporal problem (" + ", ".join(sorted(feats & _TEMPORAL)) + "): Tamer handles time"
     if feats & _NUMERIC:
+        numeric = "numeric fluents (" + ", ".join(sorted(feats & _NUMERIC)) + ")"
+        if compilation is not None and compilation.compiled:
+            return (["fast-downward", "enhsp", "tamer"],
+                    f"{numeric}, all bounded integers: compiled to a classical problem (bounded-integers: one level "
+                    "object per value) for Fast Downward (lama-first); ENHSP, then Tamer, as fallback")
+        why = f" (not compiled for Fast Downward: {compilation.reason})" if compilation is not None else ""
         return (["enhsp", "tamer"],
-                "numeric fluents (" + ", ".join(sorted(feats & _NUMERIC)) + "): ENHSP (Fast Downward does not support "
-                "numeric planning); Tamer as fallback")
+                f"{numeric}: ENHSP (Fast Downward does not support numeric planning{why}); Tamer as fallback")
     return (["fast-downward", "enhsp", "tamer"],
             "classical problem: Fast Downward (lama-first, satisficing)")
 
 
 def grounding_estimate(problem: Any) -> list[tuple[str, int]]:
-    """Upper bound of ground instances per action (product of the parameters' object counts),
-    largest first. Cheap: no grounding happens."""
+    """Upper bound of ground instances per action, largest first. Cheap: no grounding happens.
+
+    Each parameter ranges over the objects of its type that can satisfy the action's static
+    preconditions (atoms of fluents no action changes, true in the initial state): in an untyped
+    domain ``(airplane ?a)`` limits ``?a`` to the airplanes, as a planner's own reachability-based
+    grounding would. The bound is the product of these domain sizes."""
     counts: dict[Any, int] = {}
+    static = _static_true_atoms(problem)
     out = []
     for a in problem.actions:
+        allowed = _static_parameter_domains(a, static)
         n = 1
         for p in a.parameters:
             t = p.type
-            if t.is_user_type():
+            if p.name in allowed:
+                n *= len(allowed[p.name])
+            elif t.is_user_type():
                 if t not in counts:
                     counts[t] = len(list(problem.objects(t)))
                 n *= counts[t]
@@ -115,6 +139,48 @@ def grounding_estimate(problem: Any) -> list[tuple[str, int]]:
                 n *= t.upper_bound - t.lower_bound + 1
         out.append((a.name, n))
     return sorted(out, key=lambda x: -x[1])
+
+
+def _static_true_atoms(problem: Any) -> dict[Any, list[tuple]]:
+    """Boolean fluents that no effect changes (and that default to false) -> their true atoms'
+    arguments in the initial state."""
+    changed = set()
+    for a in problem.actions:
+        for e in getattr(a, "effects", []):
+            changed.add(e.fluent.fluent())
+    defaults = problem.fluents_defaults
+    static = {f: [] for f in problem.fluents
+              if f.type.is_bool_type() and f not in changed
+              and (defaults.get(f) is None or defaults[f].is_false())}
+    for fe, v in problem.explicit_initial_values.items():
+        f = fe.fluent()
+        if f in static and v.is_true():
+            static[f].append(tuple(fe.args))
+    return static
+
+
+def _static_parameter_domains(action: Any, static: dict[Any, list[tuple]]) -> dict[str, set]:
+    """Parameter name -> the objects that can satisfy the action's positive static preconditions."""
+    allowed: dict[str, set] = {}
+    stack = list(getattr(action, "preconditions", []))
+    while stack:
+        c = stack.pop()
+        if c.is_and():
+            stack.extend(c.args)
+            continue
+        if not c.is_fluent_exp() or c.fluent() not in static:
+            continue
+        tuples = static[c.fluent()]
+        consts = [(i, x) for i, x in enumerate(c.args) if not x.is_parameter_exp()]
+        if any(not x.is_object_exp() for _, x in consts):
+            continue
+        rows = [t for t in tuples if all(t[i] == x for i, x in consts)]
+        for i, x in enumerate(c.args):
+            if x.is_parameter_exp():
+                name = x.parameter().name
+                vals = {t[i] for t in rows}
+                allowed[name] = vals if name not in allowed else allowed[name] & vals
+    return allowed
 
 
 def _log_tail(res: Any) -> str:
@@ -182,7 +248,11 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         raise InvalidInput(f"timeout_s must be positive, got {timeout_s!r}")
     t_start = time.monotonic()
     feats = _features(problem)
-    candidates, reason = choose_planner(problem, planner)
+    comp = _compilation(problem, planner)
+    candidates, reason = choose_planner(problem, planner, comp)
+
+    def target(name: str) -> Any:  # Fast Downward runs on the compiled problem, the others on the original
+        return comp.problem if comp is not None and comp.compiled and name in _FAST_DOWNWARD else problem
     est = grounding_estimate(problem)
     total = sum(n for _, n in est)
     if total > MAX_GROUND_ACTIONS:
@@ -201,13 +271,15 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     skipped: list[str] = []
     runnable: list[str] = []
     for c in candidates:
-        ok, missing = _supports(problem, c)
+        ok, missing = _supports(target(c), c)
         if ok:
             runnable.append(c)
         else:
             skipped.append(f"{c} does not support: {', '.join(missing)}")
     if not runnable:
         msg = "; ".join(skipped)
+        if comp is not None and not comp.compiled:
+            msg += f"; {comp.summary()}"
         return SolveResult(status="unsupported", planner=candidates[0], planner_reason=reason, features=feats,
                            message=f"no planner supports this problem ({msg})",
                            error=ErrorInfo(code="unsupported", message=msg,
@@ -222,8 +294,9 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         remaining = timeout_s - (time.monotonic() - t_start)
         if i > 0 and remaining <= 0.5:
             break
-        res, elapsed, exc_text = _run(problem, name, max(remaining, 0.1) if i else timeout_s,
+        res, elapsed, exc_text = _run(target(name), name, max(remaining, 0.1),
                                       engine_params if explicit else None)
+        on_compiled = target(name) is not problem
         if res is None:
             status, tail, status_name = "error", exc_text or "", "EXCEPTION"
         else:
@@ -236,9 +309,10 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
             except ValueError:
                 pass
         if status == "solved" and res.plan is not None:
-            steps = from_up_plan(problem, res.plan)
+            up_plan = comp.map_back_plan(res.plan) if on_compiled else res.plan  # type: ignore[union-attr]
+            steps = from_up_plan(problem, up_plan)
             try:
-                validation, metrics = check_up_plan(problem, res.plan)
+                validation, metrics = check_up_plan(problem, up_plan)
             except Exception as exc:  # validator cannot handle this kind: report, do not fail
                 validation, metrics = ValidationResult(valid=None, reason=f"not validated: {exc}"), {}
             result = SolveResult(status="solved", planner=name, planner_reason=reason, plan=steps, length=len(steps),
@@ -246,11 +320,15 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
                                  validation=validation, features=feats,
                                  message=("optimal plan" if status_name == "SOLVED_OPTIMALLY" or name in _OPTIMAL
                                           else "plan found")
+                                 + (f" on the compiled problem ({comp.ranges()}), mapped back to the original actions"
+                                    if on_compiled else "")
                                  + ("" if validation.valid else f"; but validation failed: {validation.reason}"))
             break
         message = {
             "unsolvable": "the problem has no plan" + (" (proven)" if status_name == "UNSOLVABLE_PROVEN"
-                                                        else " (the planner's search space is exhausted)"),
+                                                        else " (the planner's search space is exhausted)")
+                          + (" on the compiled problem, which has the same reachable states" if on_compiled else "")
+                          + ("; " + "; ".join(comp.impossible_goals) if on_compiled and comp.impossible_goals else ""),
             "timeout": f"no plan within {timeout_s:g} s",
             "unsupported": f"{name} reports the problem as unsupported",
             "error": f"{name} failed ({status_name})",
@@ -270,12 +348,43 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         break
     assert result is not None
     result.planner_reason = reason
+    if result.planner in _FAST_DOWNWARD and target(result.planner) is not problem:
+        from tapas_mcp.planning.compile_ints import COMPILATION
+
+        result.compiled = COMPILATION
     result.total_time_s = round(time.monotonic() - t_start, 4)
     return result
 
 
+def _compilation(problem: Any, planner: str) -> Any:
+    """The bounded-integer compilation of a numeric problem that Fast Downward may run on (or None)."""
+    feats = set(_features(problem))
+    name = (planner or "auto").strip().lower()
+    if not feats & _NUMERIC or feats & _TEMPORAL or (name != "auto" and name not in _FAST_DOWNWARD):
+        return None
+    from tapas_mcp.planning.compile_ints import compile_bounded_ints
+
+    t0 = time.monotonic()
+    comp = compile_bounded_ints(problem)
+    log.info("%s (%.3f s)", comp.summary(), time.monotonic() - t0)
+    return comp
+
+
+def second_choice(problem: Any, default: str) -> tuple[str, str | None]:
+    """The planner of the portfolio's second (staggered) job: ENHSP on the original problem when the
+    first job runs Fast Downward on its bounded-integer compilation, else ``default``."""
+    feats = set(_features(problem))
+    if feats & _NUMERIC and not feats & _TEMPORAL:
+        comp = _compilation(problem, "auto")
+        if comp is not None and comp.compiled:
+            return "enhsp", ("second configuration: the first runs Fast Downward on the bounded-integer compilation, "
+                             "so ENHSP runs on the original numeric problem")
+    return default, None
+
+
 def job_solve(payload: dict) -> dict:
-    """Sandbox job ``solve``: ``{"domain", "problem", "planner"?, "timeout_s"?}`` -> ``SolveResult`` json,
+    """Sandbox job ``solve``: ``{"domain", "problem", "planner"?, "timeout_s"?, "slot"?}`` -> ``SolveResult`` json
+    (``slot: "second"``: the portfolio's second job, whose planner :func:`second_choice` picks),
     or ``{"error": ErrorInfo json}`` for bad PDDL (code ``pddl_error``) or a bad planner name / timeout."""
     from tapas_mcp.errors import TapasError
     from tapas_mcp.planning.pddl_io import DEFAULT_MAX_BYTES, load_pddl
@@ -283,8 +392,12 @@ def job_solve(payload: dict) -> dict:
     try:
         parsed = load_pddl(payload["domain"], payload["problem"],
                            max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
-        res = solve_problem(parsed.problem, payload.get("planner") or "auto",
-                            float(payload.get("timeout_s") or 60.0))
+        planner, why = payload.get("planner") or "auto", None
+        if payload.get("slot") == "second":
+            planner, why = second_choice(parsed.problem, planner)
+        res = solve_problem(parsed.problem, planner, float(payload.get("timeout_s") or 60.0))
+        if why:
+            res.planner_reason = f"{why}; {res.planner_reason}"
     except TapasError as exc:
         return {"error": exc.to_info().model_dump(mode="json")}
     explain_result(res, parsed.problem)

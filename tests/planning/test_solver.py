@@ -46,6 +46,17 @@ NUM_PROBLEM = """(define (problem np) (:domain nbw)
 """
 
 
+#: the same, but stacking grows the lower block's size without a bound: not compilable to levels
+NUM_UNBOUNDED_DOMAIN = NUM_DOMAIN.replace("(clear ?b1) (handempty) (on ?b1 ?b2)))",
+                                          "(clear ?b1) (handempty) (on ?b1 ?b2) (increase (size ?b2) 1)))")
+assert NUM_UNBOUNDED_DOMAIN != NUM_DOMAIN
+
+
+@pytest.fixture(scope="module")
+def nbw_unbounded():
+    return parse_pddl(NUM_UNBOUNDED_DOMAIN, NUM_PROBLEM)
+
+
 @pytest.fixture(scope="module")
 def bw():
     return parse_pddl(BW_DOMAIN, BW_PROBLEM)
@@ -66,13 +77,25 @@ def test_classical_goes_to_fast_downward(bw):
     assert res.planner_time_s is not None and res.total_time_s >= res.planner_time_s
 
 
-def test_numeric_goes_to_enhsp(nbw):
-    cands, reason = choose_planner(nbw)
+def test_numeric_goes_to_enhsp(nbw_unbounded):
+    cands, reason = choose_planner(nbw_unbounded)
     assert cands[0] == "enhsp" and "numeric" in reason
-    res = solve_problem(nbw, timeout_s=60)
+    res = solve_problem(nbw_unbounded, timeout_s=60)
     assert res.status == "solved" and res.planner == "enhsp", res
     assert "numeric" in res.planner_reason and res.validation.valid
     assert res.plan[-1].text() == "stack(a, b)"
+    # why Fast Downward did not get it: the size is not bounded
+    assert res.compiled is None
+    assert "not compiled for Fast Downward: size is not known to be bounded" in res.planner_reason
+    assert "stack increases size(b2) by 1" in res.planner_reason
+
+
+def test_bounded_numeric_goes_to_fast_downward_on_the_compiled_problem(nbw):
+    res = solve_problem(nbw, timeout_s=60)
+    assert res.status == "solved" and res.planner == "fast-downward" and res.compiled == "bounded-integers", res
+    assert "compiled to a classical problem" in res.planner_reason and res.validation.valid
+    assert res.plan[-1].text() == "stack(a, b)" and all(len(s.args) <= 2 for s in res.plan)
+    assert "size in 1..3" in res.message
 
 
 def test_numeric_with_tamer_explicitly(nbw):
@@ -80,10 +103,16 @@ def test_numeric_with_tamer_explicitly(nbw):
     assert res.status == "solved" and res.planner == "tamer" and res.validation.valid
 
 
-def test_fast_downward_does_not_take_numeric(nbw):
-    res = solve_problem(nbw, planner="fast-downward", timeout_s=30)
+def test_fast_downward_does_not_take_numeric(nbw_unbounded):
+    res = solve_problem(nbw_unbounded, planner="fast-downward", timeout_s=30)
     assert res.status == "unsupported" and "does not support" in res.message
-    assert "fast-downward" in res.message
+    assert "fast-downward" in res.message and "compilation not applied: size" in res.message
+
+
+def test_fast_downward_explicitly_on_a_bounded_numeric_problem_runs_on_its_compilation(nbw):
+    res = solve_problem(nbw, planner="fast-downward-opt", timeout_s=30)
+    assert res.status == "solved" and res.compiled == "bounded-integers" and res.length == 4
+    assert "bounded-integer compilation" in res.planner_reason and res.validation.valid
 
 
 def test_unknown_planner_lists_valid_names(bw):
@@ -97,7 +126,7 @@ def test_optimal_planner(bw):
     assert res.status == "solved" and res.length == 4 and "optimal" in res.message
 
 
-def test_fallback_when_first_numeric_planner_fails(nbw, monkeypatch):
+def test_fallback_when_first_numeric_planner_fails(nbw_unbounded, monkeypatch):
     from tapas_mcp.planning import solver
 
     real = solver._run
@@ -108,9 +137,28 @@ def test_fallback_when_first_numeric_planner_fails(nbw, monkeypatch):
         return real(problem, name, timeout_s, params)
 
     monkeypatch.setattr(solver, "_run", broken_enhsp)
-    res = solve_problem(nbw, timeout_s=30)
+    res = solve_problem(nbw_unbounded, timeout_s=30)
     assert res.status == "solved" and res.planner == "tamer"
     assert "falling back to tamer" in res.planner_reason
+
+
+def test_fallback_from_the_compiled_problem_to_enhsp(nbw, monkeypatch):
+    from tapas_mcp.planning import solver
+
+    real = solver._run
+    seen = []
+
+    def broken_fd(problem, name, timeout_s, params=None):
+        seen.append((name, any(f.type.is_real_type() for f in problem.fluents)))
+        if name == "fast-downward":
+            return None, 0.01, "RuntimeError: translator crashed"
+        return real(problem, name, timeout_s, params)
+
+    monkeypatch.setattr(solver, "_run", broken_fd)
+    res = solve_problem(nbw, timeout_s=30)
+    assert seen == [("fast-downward", False), ("enhsp", True)]  # FD got the compiled problem, ENHSP the original
+    assert res.status == "solved" and res.planner == "enhsp" and res.compiled is None and res.validation.valid
+    assert "falling back to enhsp" in res.planner_reason
 
 
 # ------------------------------------------------------------------------------ status mapping
@@ -239,7 +287,14 @@ def test_job_handlers_in_process():
     r = JOBS["parse_pddl"]({"domain": CLASH_DOMAIN, "problem": CLASH_PROBLEM})
     assert r["summary"]["name"] and any("up-p" in n for n in r["notes"]) and r["names"]["objects"] == {"open-o": "open"}
     r = JOBS["solve"]({"domain": NUM_DOMAIN, "problem": NUM_PROBLEM, "planner": "auto", "timeout_s": 30})
-    assert r["status"] == "solved" and r["planner"] == "enhsp"
+    assert r["status"] == "solved" and r["planner"] == "fast-downward" and r["compiled"] == "bounded-integers"
+    # the portfolio's second job: ENHSP on the original when the first runs FD on the compilation
+    r = JOBS["solve"]({"domain": NUM_DOMAIN, "problem": NUM_PROBLEM, "planner": "fast-downward-hmax", "timeout_s": 30,
+                       "slot": "second"})
+    assert r["status"] == "solved" and r["planner"] == "enhsp" and r["compiled"] is None
+    assert r["planner_reason"].startswith("second configuration")
+    r = JOBS["solve"]({"domain": BW_DOMAIN, "problem": BW_PROBLEM, "planner": "fast-downward-hmax", "slot": "second"})
+    assert r["status"] == "solved" and r["planner"] == "fast-downward-hmax"
     r = JOBS["solve"]({"domain": BW_DOMAIN, "problem": BW_PROBLEM, "planner": "nope"})
     assert r["error"]["code"] == "invalid_input"
     r = JOBS["validate"]({"domain": BW_DOMAIN, "problem": BW_PROBLEM, "plan": [{"index": 0, "action": "pickup", "args": ["b"]}]})
@@ -258,3 +313,91 @@ def test_grounding_explosion_refused_fast():
     res = solve_problem(parse_pddl(dom, prob), timeout_s=30)
     assert res.status == "error" and res.error.code == "too_large" and "a8: 1e+16" in res.message
     assert time.monotonic() - t < 5
+
+
+# ------------------------------------------------------------------ IPC files as they are (issue 21)
+ZENO_DOMAIN = """(define (domain zeno-untyped)
+  (:requirements :strips)
+  (:predicates (aircraft ?x) (person ?x) (city ?x) (flevel ?x) (at ?x ?c) (in ?p ?a) (fuel-level ?a ?l)
+               (next ?l1 ?l2))
+  (:action board :parameters (?p ?a ?c)
+    :precondition (and (person ?p) (aircraft ?a) (city ?c) (at ?p ?c) (at ?a ?c))
+    :effect (and (in ?p ?a) (not (at ?p ?c))))
+  (:action debark :parameters (?p ?a ?c)
+    :precondition (and (person ?p) (aircraft ?a) (city ?c) (in ?p ?a) (at ?a ?c))
+    :effect (and (not (in ?p ?a)) (at ?p ?c)))
+  (:action fly :parameters (?a ?c1 ?c2 ?l1 ?l2)
+    :precondition (and (aircraft ?a) (city ?c1) (city ?c2) (flevel ?l1) (flevel ?l2) (at ?a ?c1)
+                       (fuel-level ?a ?l1) (next ?l2 ?l1))
+    :effect (and (not (at ?a ?c1)) (at ?a ?c2) (not (fuel-level ?a ?l1)) (fuel-level ?a ?l2)))
+  (:action zoom :parameters (?a ?c1 ?c2 ?l1 ?l2 ?l3)
+    :precondition (and (aircraft ?a) (city ?c1) (city ?c2) (flevel ?l1) (flevel ?l2) (flevel ?l3) (at ?a ?c1)
+                       (fuel-level ?a ?l1) (next ?l2 ?l1) (next ?l3 ?l2))
+    :effect (and (not (at ?a ?c1)) (at ?a ?c2) (not (fuel-level ?a ?l1)) (fuel-level ?a ?l3)))
+  (:action refuel :parameters (?a ?c ?l ?l1)
+    :precondition (and (aircraft ?a) (city ?c) (flevel ?l) (flevel ?l1) (fuel-level ?a ?l) (next ?l ?l1) (at ?a ?c))
+    :effect (and (fuel-level ?a ?l1) (not (fuel-level ?a ?l)))))
+"""
+
+
+def _zeno_problem() -> str:
+    planes, cities = ["plane1", "plane2"], [f"city{i}" for i in range(5)]
+    levels, people = [f"fl{i}" for i in range(7)], [f"person{i}" for i in range(16)]
+    init = [f"(aircraft {a})" for a in planes] + [f"(city {c})" for c in cities] + [f"(flevel {f})" for f in levels]
+    init += [f"(person {p})" for p in people] + [f"(next {a} {b})" for a, b in zip(levels, levels[1:])]
+    init += ["(at plane1 city0)", "(at plane2 city3)", "(fuel-level plane1 fl3)", "(fuel-level plane2 fl0)"]
+    init += [f"(at {p} city{i % 5})" for i, p in enumerate(people)]
+    goal = ["(at person0 city2)", "(at person6 city4)", "(at plane2 city0)"]
+    return (f"(define (problem zeno) (:domain zeno-untyped) (:objects {' '.join(planes + cities + levels + people)})\n"
+            f"  (:init {' '.join(init)})\n  (:goal (and {' '.join(goal)})))")
+
+
+def test_untyped_six_parameter_action_is_estimated_from_static_preconditions():
+    from tapas_mcp.planning.solver import MAX_GROUND_ACTIONS, grounding_estimate
+
+    prob = parse_pddl(ZENO_DOMAIN, _zeno_problem())
+    assert len(prob.all_objects) == 30 and 30 ** 6 > MAX_GROUND_ACTIONS  # the product of parameter domains
+    est = dict(grounding_estimate(prob))
+    # zoom: 2 aircraft x 5 x 5 cities x ?l1 with a predecessor (6) x ?l2 with both (5) x ?l3 with a successor (6)
+    assert est["zoom"] == 2 * 5 * 5 * 6 * 5 * 6 and est["zoom"] < MAX_GROUND_ACTIONS
+    assert est["board"] == 16 * 2 * 5
+    res = solve_problem(prob, timeout_s=60)
+    assert res.status == "solved" and res.validation.valid, res.message
+
+
+LOGISTICS_2000_DOMAIN = """(define (domain logistics-strips)
+  (:requirements :strips)
+  (:predicates (OBJ ?obj) (TRUCK ?truck) (LOCATION ?loc) (CITY ?city)
+               (at ?obj ?loc) (in ?obj1 ?obj) (in-city ?obj ?city) (link ?x ?x))
+  (:action LOAD-TRUCK :parameters (?obj ?truck ?loc)
+    :precondition (and (OBJ ?obj) (TRUCK ?truck) (LOCATION ?loc) (at ?truck ?loc) (at ?obj ?loc))
+    :effect (and (not (at ?obj ?loc)) (in ?obj ?truck)))
+  (:action UNLOAD-TRUCK :parameters (?obj ?truck ?loc)
+    :precondition (and (OBJ ?obj) (TRUCK ?truck) (LOCATION ?loc) (at ?truck ?loc) (in ?obj ?truck))
+    :effect (and (not (in ?obj ?truck)) (at ?obj ?loc)))
+  (:action DRIVE-TRUCK :parameters (?truck ?loc-from ?loc-to ?city)
+    :precondition (and (TRUCK ?truck) (LOCATION ?loc-from) (LOCATION ?loc-to) (CITY ?city) (link ?loc-from ?loc-to)
+                       (at ?truck ?loc-from) (in-city ?loc-from ?city) (in-city ?loc-to ?city))
+    :effect (and (not (at ?truck ?loc-from)) (at ?truck ?loc-to))))
+"""
+LOGISTICS_2000_PROBLEM = """(define (problem log1) (:domain logistics-strips)
+  (:objects pkg truck1 a b c1)
+  (:init (OBJ pkg) (TRUCK truck1) (LOCATION a) (LOCATION b) (CITY c1) (in-city a c1) (in-city b c1) (link a b)
+         (at truck1 a) (at pkg a))
+  (:goal (at pkg b)))
+"""
+
+
+def test_repeated_parameter_names_in_a_predicate_declaration_are_read():
+    """IPC 2000 logistics declares (in ?obj ?obj): legal PDDL, the names carry no meaning."""
+    from tapas_mcp.planning.pddl_io import load_pddl
+
+    dom = LOGISTICS_2000_DOMAIN.replace("(in ?obj1 ?obj)", "(in ?obj ?obj)")
+    loaded = load_pddl(dom, LOGISTICS_2000_PROBLEM)
+    assert any("in declares a parameter name more than once" in n for n in loaded.normalized.notes)
+    assert any("link declares" in n for n in loaded.normalized.notes)
+    assert [p.name for p in loaded.problem.fluent("in").signature] == ["obj", "obj-2"]
+    res = solve_problem(loaded.problem, timeout_s=30)
+    assert res.status == "solved" and res.validation.valid
+    assert [s.text() for s in res.plan] == ["load-truck(pkg, truck1, a)", "drive-truck(truck1, a, b, c1)",
+                                            "unload-truck(pkg, truck1, b)"]
