@@ -66,8 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="scripted MCP session: author, solve and validate the Figure 1 tower",
                           description="Start the real server over stdio with a real MCP client, author a "
-                                      "colour+size blocksworld in client-authored mode, solve it with a numeric "
-                                      "planner, validate and print the plan.")
+                                      "colour+size blocksworld in client-authored mode, solve it (integer sizes: "
+                                      "Fast Downward on the bounded-integer compilation), validate and print the plan.")
     demo.add_argument("--home", default=None, help="data directory for the demo (default: a fresh temp dir)")
     demo.add_argument("--storyboard", default=None, metavar="PATH",
                       help="where to write the execution storyboard PNG (default: in --home, or "

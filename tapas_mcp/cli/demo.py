@@ -2,7 +2,7 @@
 
 It starts ``python -m tapas_mcp serve`` as a subprocess with a real MCP client, submits the colour +
 size blocksworld of the TAPAS paper's Figure 1 in client-authored mode (no LLM, no API key, no
-network), solves it (numeric planner: sizes are numeric), validates the plan and prints each step
+network), solves it (sizes are bounded integers: Fast Downward on the bounded-integer compilation, or a numeric planner), validates the plan and prints each step
 with timings. The UP code it sends lives in ``resources/demo/colour_tower/``.
 
 Then it executes the plan in the pybullet tabletop world (``execute_plan``: a Franka Panda and three
