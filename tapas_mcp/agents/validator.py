@@ -30,7 +30,14 @@ from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.turns import AgentLLM, ask
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import LLMBackend
-from tapas_mcp.world.vocabulary import WORLD_PREDICATES, match_predicate, predicate_tokens, world_spelling
+from tapas_mcp.world.vocabulary import (
+    WORLD_PREDICATES,
+    Extension,
+    match_by_extension,
+    match_predicate,
+    predicate_tokens,
+    world_spelling,
+)
 
 __all__ = [
     "AtomCheck",
@@ -40,6 +47,7 @@ __all__ = [
     "Verdict",
     "WorldChange",
     "check_goal",
+    "extension_of",
     "ground_atom",
     "map_atom",
     "parse_validator_reply",
@@ -65,6 +73,9 @@ class ModelPredicate(_M):
 
     name: str
     types: list[str] = Field(default_factory=list)
+    initial: list[list[str]] = Field(default_factory=list, description="the arguments of its atoms in the model's "
+                                     "initial state (for a correspondence by extension)")
+    domain: list[list[str]] = Field(default_factory=list, description="per parameter, the model's objects of its type")
 
 
 class AtomCheck(_M):
@@ -131,14 +142,42 @@ def world_predicates(view: WorldView, facts: Iterable[str] = ()) -> set[str]:
     return preds
 
 
+def extension_of(view: WorldView, model: ModelPredicate, reset_facts: Iterable[str]) -> tuple[Extension | None, str]:
+    """The world predicate (or union over a type split) whose facts in the world's reset state agree
+    with ``model``'s atoms in the model's initial state (``world.vocabulary.match_by_extension``);
+    the model's objects map onto the world's by name (:func:`match_object`), one to one; objects the
+    world does not have are left out (the world does not describe them)."""
+    names = view.names()
+    seen: dict[str, str] = {}
+
+    def obj(name: str) -> str | None:
+        w = match_object(name, names)
+        if w is not None and seen.setdefault(w, name) != name:
+            raise ValueError(f"the model's objects {seen[w]} and {name} are both the world's {w}")
+        return w
+
+    try:
+        domain = [[w for w in map(obj, d) if w is not None] for d in model.domain]
+        facts = [m for m in ([obj(a) for a in args] for args in model.initial) if None not in m]
+    except ValueError as exc:
+        return None, f"{model.name}: no correspondence by extension ({exc})"
+    if not all(domain):
+        return None, f"{model.name}: the world has none of the objects one of its parameters ranges over"
+    return match_by_extension(view.world, model.name, facts, domain, reset_facts,
+                              lambda kind, o: view.accepts(kind, o))
+
+
 def ground_atom(atom: str, view: WorldView, predicates: set[str],
-                model: ModelPredicate | None = None) -> tuple[str | None, str]:
+                model: ModelPredicate | None = None,
+                reset_facts: Iterable[str] | None = None) -> tuple[str | None, str]:
     """(the goal atom in the world's vocabulary, how it was mapped) or (None, why not).
 
     Objects by name (:func:`match_object`); the predicate by name when the world has it, else by
     name tokens and argument kinds (``world.vocabulary.match_predicate``: ``on_surface(pie, table)``
-    -> ``(on pie table)``, ``door_open(fridge)`` -> ``(is-open fridge)``), in the world's spelling
-    (the tabletop's ``(on x table)`` is ``(on-table x)``).
+    -> ``(on pie table)``, ``door_open(fridge)`` -> ``(is-open fridge)``), else by extension when
+    the world's ``reset_facts`` are given (:func:`extension_of`: ``item_at(pie, table)`` is
+    ``(on pie table)`` when the model's ``item_at`` facts at the start are the world's ``inside``/``on``
+    facts after the reset), in the world's spelling (the tabletop's ``(on x table)`` is ``(on-table x)``).
     """
     m = _ATOM.match(atom.strip())
     if not m:
@@ -158,6 +197,14 @@ def ground_atom(atom: str, view: WorldView, predicates: set[str],
                                   type_words=types)
         if wp is None:
             found = _objects_in_name(view, name, objs, types)
+            if found is None and model is not None and model.initial and reset_facts is not None:
+                ext, why = extension_of(view, model, reset_facts)
+                if ext is None:
+                    return None, f"{how}; {why}"
+                wp = ext.world_predicate(objs, lambda kind, o: view.accepts(kind, o))
+                if wp is None:
+                    return None, f"{ext.describe()}, but {', '.join(objs)} fit none of its members"
+                found = (wp, objs, ext.describe())
             if found is None:
                 return None, how
             wp, objs, how = found
@@ -203,7 +250,7 @@ def map_atom(atom: str, view: WorldView, predicates: set[str]) -> str | None:
 def check_goal(view: WorldView, facts: Iterable[str], atoms: Iterable[str], negative: Iterable[str] = (),
                unmapped: Iterable[str] = (), *, normalise: Callable[[str], str] | None = None,
                predicates: Mapping[str, ModelPredicate] | None = None,
-               spelling: Mapping[str, str] | None = None) -> GoalCheck:
+               spelling: Mapping[str, str] | None = None, reset_facts: Iterable[str] | None = None) -> GoalCheck:
     """The deterministic check (see the module docstring).
 
     ``normalise`` is the spelling shared by goal atoms and facts (``ops.replan.world_atom``: the
@@ -211,9 +258,11 @@ def check_goal(view: WorldView, facts: Iterable[str], atoms: Iterable[str], nega
     ``predicates``: the model's predicates by their normalised name (their own names and parameter
     types help to match them to the world's, see :func:`ground_atom`). ``spelling``: each goal atom
     (as given) in the model's own spelling, shown as :attr:`AtomCheck.goal` and in ``unverified``
-    (a negative one as ``(not (...))``).
+    (a negative one as ``(not (...))``). ``reset_facts``: the world's facts in the state the model's
+    initial state describes (after the reset): a predicate no name maps is matched by extension.
     """
     norm = normalise or (lambda a: a)
+    reset = None if reset_facts is None else [norm(f) for f in reset_facts]
     raw = list(facts)
     facts = {norm(f) for f in raw}
     preds = {norm(f"({p})").strip("()") for p in world_predicates(view, raw)}
@@ -225,7 +274,7 @@ def check_goal(view: WorldView, facts: Iterable[str], atoms: Iterable[str], nega
             head = a.strip("() ").split(" ")[0]
             shown = (spelling or {}).get(a, a)
             shown = f"(not {shown})" if neg else shown
-            w, how = ground_atom(a, view, preds, (predicates or {}).get(head))
+            w, how = ground_atom(a, view, preds, (predicates or {}).get(head), reset)
             w = norm(w) if w is not None else None
             if w is None:
                 checks.append(AtomCheck(goal=shown, negative=neg, mapping=how))

@@ -289,6 +289,8 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
     else:
         state, _ = await anyio.to_thread.run_sync(lambda: wm.state(world))
     view = WorldView.of(world, skills, state)
+    # the world in the state the model's initial state describes (for predicates matched by extension)
+    reset_facts = list(state.facts) if reset else None
     goal_atoms = await replan_ops.model_goal_atoms(rt, workspace)
     await say(f"translating plan {plan_rec.id}")
     tr = await translate_ops.translate_plan(rt, workspace, plan_id=plan_rec.id, use_llm=use_llm)
@@ -338,7 +340,8 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
         """A new instruction list from the observed facts, or None (recorded in ``replans``)."""
         nonlocal n_plan
         await say(f"re-planning from the observed state ({reason[:120]})")
-        rp = await replan_ops.replan_from_facts(rt, workspace, list(facts), world=world)
+        rp = await replan_ops.replan_from_facts(rt, workspace, list(facts), world=world, reset_facts=reset_facts,
+                                                kinds=view.kinds)
         n_plan += 1
         rec = ReplanRecord(number=len(replans) + 1, trigger=trigger, after_step=after, reason=reason[:500],
                            status=rp.status, plan_id=rp.plan_id, steps=[_step_text(s) for s in rp.steps],
@@ -410,7 +413,7 @@ async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, pl
             facts = await anyio.to_thread.run_sync(lambda: wm.facts(world))
             check = check_goal(view, facts, goal_atoms.atoms, goal_atoms.negative, goal_atoms.unmapped,
                                normalise=replan_ops.world_atom, predicates=goal_atoms.predicates,
-                               spelling=goal_atoms.spelling)
+                               spelling=goal_atoms.spelling, reset_facts=reset_facts)
             await say("validator: reviewing the log and the final facts")
             verdict = await validator.review(check, facts, steps, can_retry=attempt < max_attempts)
             verdict = _nothing_ran(verdict, check, steps, skills_run, world)  # facts only, before the LLM's judgement

@@ -7,9 +7,12 @@
   their PDDL export, PDDL workspaces from the problem text).
 * :func:`replan_from_facts` re-plans from what the world reports (facts mapped onto the model's own
   predicates through ``world.vocabulary``: ``(on pie table)`` is ``(on_surface pie kitchen_table)``):
-  the problem's ``:init`` is rebuilt from the observed facts (for every predicate the world observes, closed world), the
-  atoms of predicates the world cannot see (colours, sizes, ``smaller``, numeric fluents) are kept,
-  and the result is solved on the same sandboxed planner path as ``solve``.
+  when the world's reset facts are given, a predicate no name maps may correspond by extension
+  (``item_at(x, p)`` is ``inside`` for containers and ``on`` for surfaces, because the model's initial
+  ``item_at`` atoms are the world's ``inside``/``on`` facts after the reset), and the facts are
+  read back into it; the problem's ``:init`` is rebuilt from the observed facts (for every
+  predicate the world observes, closed world), the atoms of predicates the world cannot see
+  (colours, sizes, ``smaller``, numeric fluents) are kept, and the result is solved on the same sandboxed planner path as ``solve``.
 
 Why text-level PDDL and not UP: the server process never imports UP for a model (untrusted code
 runs in the sandbox); the exported PDDL is already in the store, and PDDL text is parsed here with
@@ -25,7 +28,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tapas_mcp.agents.validator import ModelPredicate
+from tapas_mcp.agents.executor import WorldView
+from tapas_mcp.agents.validator import ModelPredicate, extension_of
 from tapas_mcp.errors import InvalidInput, PDDLError, TapasError
 from tapas_mcp.ops.planning_ops import model_pddl
 from tapas_mcp.ops.runtime import Runtime
@@ -34,7 +38,7 @@ from tapas_mcp.planning import api
 # The planning layer's hygiene-checked reader (size, NUL, UTF-8, balance, depth) - reused, not copied.
 from tapas_mcp.planning.pddl_io import _Atom, _clean_text, _List, _parse_domain, _parse_problem, _Src, _subtype
 from tapas_mcp.results import PlanStep
-from tapas_mcp.world.vocabulary import WORLD_FACT_PREDICATES, canonical_predicate, match_predicate
+from tapas_mcp.world.vocabulary import WORLD_FACT_PREDICATES, Extension, canonical_predicate, match_predicate
 
 __all__ = [
     "REPLAN_MESSAGE",
@@ -241,14 +245,24 @@ def _fmt(head: str, args: list[str]) -> str:
     return "(" + " ".join([head, *args]) + ")"
 
 
+def _model_predicate(m: _Model, pred: str) -> ModelPredicate:
+    """The model's predicate as the goal check and the extension matcher read it: its name, the
+    types of its parameters, its atoms in the initial state and the objects each parameter ranges over."""
+    sig = m.predicates[pred] or []
+    initial = [args for args in (_atom_parts(n) for n in m.init_items) if args and args[0] == pred]
+    domain = [[o for o, t in m.objects.items() if allowed is None or any(_subtype(t, a, m.parent) for a in allowed)]
+              for allowed in sig]
+    return ModelPredicate(name=pred, types=[t for ts in sig for t in ts or []], initial=[a for _, a in initial],
+                          domain=domain)
+
+
 async def model_goal_atoms(rt: Runtime, workspace: str) -> GoalAtoms:
     """Positive / negative goal atoms of the workspace's current model, normalised with :func:`world_atom`."""
     rt.store.get(workspace)
     source, d, p, _ = await model_pddl(rt, workspace)
     m = _read_model(d, p, rt.settings.max_pddl_bytes)
     pos, neg, other = _goal_atoms(m)
-    preds = {canonical_predicate(h): ModelPredicate(name=h, types=[t for ts in m.predicates[h] or [] for t in ts or []])
-             for h, _ in pos + neg}
+    preds = {canonical_predicate(h): _model_predicate(m, h) for h, _ in pos + neg}
     spelling = {world_atom(_fmt(h, a)): _fmt(h, a) for h, a in pos + neg}
     return GoalAtoms(workspace=workspace, source=source, atoms=[world_atom(_fmt(h, a)) for h, a in pos],
                      negative=[world_atom(_fmt(h, a)) for h, a in neg], unmapped=other, predicates=preds,
@@ -335,6 +349,7 @@ class _Mapping:
     heads: set[str]
     other_arity: set[str] = field(default_factory=set)  # model predicates the world uses with another arity
     world_pred: dict[str, str] = field(default_factory=dict)  # model predicate -> the world's (vocabulary)
+    extensions: dict[str, Extension] = field(default_factory=dict)  # model predicate -> its match by extension
 
 
 def _world_of(facts: list[str], world: str | None) -> str | None:
@@ -353,9 +368,21 @@ def _world_of(facts: list[str], world: str | None) -> str | None:
     return next(iter(found)) if len(found) == 1 else None
 
 
-def _model_vocabulary(m: _Model, world: str | None) -> dict[str, list[str]]:
+@dataclass
+class _Reference:
+    """The world in the state the model's initial state describes (after the reset): its object
+    kinds and facts, for correspondences by extension."""
+
+    view: WorldView
+    facts: list[str]
+
+
+def _model_vocabulary(m: _Model, world: str | None, ref: _Reference | None = None,
+                      extensions: dict[str, Extension] | None = None) -> dict[str, list[str]]:
     """World predicate -> the model predicates that stand for it: by spelling, else (for a model
-    predicate the world does not name) by name tokens and argument types (``on_surface`` -> ``on``)."""
+    predicate the world does not name) by name tokens and argument types (``on_surface`` -> ``on``),
+    else, with a reference state ``ref``, by extension (each member of a union stands for it; the
+    matches are put in ``extensions``)."""
     by_canon: dict[str, list[str]] = {}
     known = WORLD_FACT_PREDICATES.get(world or "", frozenset())
     by_tokens: dict[str, list[str]] = {}
@@ -367,6 +394,14 @@ def _model_vocabulary(m: _Model, world: str | None) -> dict[str, list[str]]:
             if wp is not None and wp != "near":  # the agent's place stays the model's: the executor walks
                 by_tokens.setdefault(wp, []).append(pred)
                 continue
+            ext = extension_of(ref.view, _model_predicate(m, pred), ref.facts)[0] if (
+                wp is None and ref is not None and ref.view.world == world) else None
+            if ext is not None and "near" not in {w for _, w in ext.members}:
+                for _, w in ext.members:
+                    by_tokens.setdefault(w, []).append(pred)
+                if extensions is not None:
+                    extensions[pred] = ext
+                continue
         by_canon.setdefault(canon, []).append(pred)
     for wp, preds in by_tokens.items():  # a predicate spelled like the world's comes first
         if wp in by_canon:  # not observed then: its atoms stay the model's
@@ -377,10 +412,11 @@ def _model_vocabulary(m: _Model, world: str | None) -> dict[str, list[str]]:
     return by_canon
 
 
-def _map_facts(m: _Model, facts: list[str], world: str | None = None) -> _Mapping:
-    by_canon = _model_vocabulary(m, _world_of(facts, world))
+def _map_facts(m: _Model, facts: list[str], world: str | None = None, ref: _Reference | None = None) -> _Mapping:
+    extensions: dict[str, Extension] = {}
+    by_canon = _model_vocabulary(m, _world_of(facts, world), ref, extensions)
     objs = _ObjectIndex(m.objects, m.parent)
-    out = _Mapping([], [], [], set(), set(), {p: w for w, ps in by_canon.items() for p in ps})
+    out = _Mapping([], [], [], set(), set(), {p: w for w, ps in by_canon.items() for p in ps}, extensions)
     seen: set[tuple[str, tuple[str, ...]]] = set()
     for fact in facts:
         tree = _canon_tree(_tokens(fact))
@@ -405,6 +441,11 @@ def _map_facts(m: _Model, facts: list[str], world: str | None = None) -> _Mappin
             continue
         pred = cands[0]
         sig = m.predicates[pred]
+        ext = extensions.get(pred)
+        if ext is not None and ref is not None and ext.world_predicate(args, ref.view.accepts) != head:
+            out.dropped.append(fact)
+            out.notes.append(f"{fact}: {pred} is {ext.label()} by extension; {head} does not fit here")
+            continue
         if len(sig) != len(args):
             out.dropped.append(fact)
             out.notes.append(f"{fact}: {pred} takes {len(sig)} argument(s) in the model")
@@ -451,11 +492,15 @@ def _new_problem(m: _Model, init_lines: list[str]) -> str:
 
 
 async def replan_from_facts(rt: Runtime, workspace: str, facts: list[str], *, planner: str = "auto",
-                            timeout_s: float | None = None, world: str | None = None) -> ReplanResult:
+                            timeout_s: float | None = None, world: str | None = None,
+                            reset_facts: list[str] | None = None, kinds: dict[str, str] | None = None,
+                            ) -> ReplanResult:
     """Solve the workspace's model again from the observed ``facts`` (see the module docstring).
 
     ``world`` (``tabletop``/``kitchen``) names the predicates the world observes; by default it is
-    recognised from the facts. The model's artifacts are not rewritten; a solved plan is recorded in
+    recognised from the facts. ``reset_facts`` and ``kinds`` (world object -> kind): the world in
+    the state the model's initial state describes (after its reset), for predicates that
+    correspond by extension only. The model's artifacts are not rewritten; a solved plan is recorded in
     the workspace (``plan_id``, message "re-planned from observed world facts").
     """
     started = time.perf_counter()
@@ -468,7 +513,12 @@ async def replan_from_facts(rt: Runtime, workspace: str, facts: list[str], *, pl
         return ReplanResult(workspace=workspace, status="error",
                             reason=f"the model's PDDL does not read: {exc.message}",
                             elapsed_s=time.perf_counter() - started)
-    mp = _map_facts(m, facts, world)
+    ref = None
+    if reset_facts is not None and kinds is not None:
+        name = _world_of(list(reset_facts), world)
+        if name is not None:
+            ref = _Reference(WorldView(world=name, skills=[], kinds=dict(kinds)), [world_atom(f) for f in reset_facts])
+    mp = _map_facts(m, facts, world, ref)
     vocab = _vocabulary(mp.heads, world)
     # a predicate the world reports with another arity means something else in the model: keep its atoms
     mapped_preds = {pred for pred, _ in mp.atoms}

@@ -12,17 +12,29 @@ then matches by name tokens and argument kinds: a world predicate fits when its 
 model's name is filler (``is``, ``door``, ``agent``) or names an argument's kind or type
 (``surface``), the arities agree and every argument fits the world predicate's kind. Exactly one
 fit is a match; several are ambiguous (no match, with the reason).
+
+When no name fits, :func:`match_by_extension` compares what the predicates *say*: a model
+predicate corresponds to the world predicate, or to a union over a type split (``item_at(x, p)``:
+``inside`` for containers, ``on`` for surfaces, chosen by the kind of the object at one argument),
+whose facts agree with the model's facts in a state both describe (the model's initial state and
+the world's reset state). Every object the model's parameters range over must fit the candidate's
+argument kinds; the facts must agree exactly (closed world, at least one fact); two agreeing
+candidates are ambiguous and refused.
 """
 
 from __future__ import annotations
 
+import itertools
 import re
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 
 __all__ = [
     "WORLD_PREDICATES",
     "WORLD_FACT_PREDICATES",
+    "Extension",
     "canonical_predicate",
+    "match_by_extension",
     "match_predicate",
     "predicate_tokens",
     "world_spelling",
@@ -129,3 +141,107 @@ def match_predicate(world: str, name: str, arity: int, fits: Callable[[int, str]
     if misfit:
         return None, misfit
     return None, f"the {world} world has no predicate for {name} (it observes {', '.join(sorted(preds))})"
+
+
+@dataclass(frozen=True)
+class Extension:
+    """A model predicate's world counterpart found by extension: one world predicate (``split`` None)
+    or a union whose member is chosen by the kind of the object at argument ``split``."""
+
+    predicate: str  # the model's predicate name
+    members: tuple[tuple[str, str], ...]  # (kind at ``split``, world predicate); one pair with split None
+    split: int | None
+    agree: int
+    total: int
+
+    def world_predicate(self, args: Sequence[str], fits: Callable[[str, str], bool]) -> str | None:
+        """The world predicate an atom over ``args`` (world objects) stands for, or None (no member fits)."""
+        if self.split is None:
+            return self.members[0][1]
+        if self.split >= len(args):
+            return None
+        hits = [wp for kind, wp in self.members if fits(kind, args[self.split])]
+        return hits[0] if len(hits) == 1 else None
+
+    def label(self) -> str:
+        """``inside for containers, on for surfaces (by argument 2)``, or the one world predicate."""
+        if self.split is None:
+            return self.members[0][1]
+        return ", ".join(f"{wp} for {kind}s" for kind, wp in self.members) + f" (by argument {self.split + 1})"
+
+    def describe(self) -> str:
+        return f"{self.predicate} -> {self.label()} by extension: {self.agree}/{self.total} initial facts agree"
+
+
+def _world_tuples(world: str, facts: Iterable[str]) -> dict[str, set[tuple[str, ...]]]:
+    """World facts by predicate, read back into the vocabulary's shape (the tabletop's
+    ``(on-table x)`` is also ``(on x table)``)."""
+    out: dict[str, set[tuple[str, ...]]] = {}
+    for f in facts:
+        parts = str(f).strip().strip("()").split()
+        if not parts or "(" in str(f).strip()[1:]:
+            continue
+        head, args = canonical_predicate(parts[0]), tuple(parts[1:])
+        out.setdefault(head, set()).add(args)
+        if world == "tabletop" and head == "on-table" and len(args) == 1:
+            out.setdefault("on", set()).add((args[0], "table"))
+    return out
+
+
+def match_by_extension(world: str, predicate: str, model_facts: Iterable[Sequence[str]],
+                       domain: Sequence[Iterable[str]], world_facts: Iterable[str],
+                       fits: Callable[[str, str], bool]) -> tuple[Extension | None, str]:
+    """(the correspondence of the model's ``predicate`` found by extension, how) or (None, why not).
+
+    ``model_facts``: the argument tuples of its atoms in the model's initial state, in the world's
+    object names; ``domain``: per parameter, the world objects its model objects map onto;
+    ``world_facts``: the world's facts in the same state (``(inside pie fridge)``, in the
+    vocabulary's spelling); ``fits(kind, obj)``: the world object may stand where a world predicate
+    wants ``kind``. Candidates are every world predicate of the arity whose kinds fit the whole
+    domain, and every union of two or more whose kinds at one argument split that argument's
+    domain (each object fits exactly one member; each member is used). A candidate agrees when its
+    facts over the domain are exactly the model's (and there is at least one).
+    """
+    preds = WORLD_PREDICATES.get(world, {})
+    arity = len(domain)
+    model = {tuple(a) for a in model_facts if len(a) == arity}
+    dom = [set(d) | {a[i] for a in model} for i, d in enumerate(domain)]
+    facts = _world_tuples(world, world_facts)
+    same = [wp for wp, kinds in preds.items() if len(kinds) == arity]
+
+    def fits_all(wp: str, skip: int | None = None) -> bool:
+        return all(fits(k, o) for i, k in enumerate(preds[wp]) if i != skip for o in dom[i])
+
+    cands: list[tuple[tuple[tuple[str, str], ...], int | None]] = [
+        (((preds[wp][0] if arity else "", wp),), None) for wp in same if fits_all(wp)]
+    for j in range(arity):
+        for size in range(2, len(same) + 1):
+            for group in itertools.combinations(same, size):
+                if not all(fits_all(wp, skip=j) for wp in group):
+                    continue
+                chosen = [[wp for wp in group if fits(preds[wp][j], o)] for o in dom[j]]
+                if all(len(c) == 1 for c in chosen) and {c[0] for c in chosen} == set(group):
+                    cands.append((tuple((preds[wp][j], wp) for wp in group), j))
+
+    agreeing: list[Extension] = []
+    scores: list[str] = []
+    for members, split in cands:
+        ext = Extension(predicate, members, split, 0, 0)
+        mine = {args for _, wp in members for args in facts.get(wp, ())
+                if len(args) == arity and all(a in dom[i] for i, a in enumerate(args))
+                and ext.world_predicate(args, fits) == wp}
+        agree, total = len(mine & model), len(mine | model)
+        label = members[0][1] if split is None else "|".join(wp for _, wp in members)
+        scores.append(f"{label}: {agree}/{total}")
+        if total and agree == total:
+            agreeing.append(Extension(predicate, members, split, agree, total))
+    if len(agreeing) == 1:
+        return agreeing[0], agreeing[0].describe()
+    if agreeing:
+        return None, (f"{predicate}: by extension ambiguous, several world predicates agree with the initial facts ("
+                      + "; ".join(e.label() for e in agreeing) + ")")
+    if not model:
+        return None, f"{predicate}: no initial fact of the model to compare with the world's"
+    if not cands:
+        return None, f"{predicate}: no world predicate's argument kinds fit the objects it ranges over"
+    return None, f"{predicate}: by extension no world predicate agrees with the initial facts ({', '.join(scores)})"

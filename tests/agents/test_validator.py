@@ -268,3 +268,46 @@ def test_side_effects_match_names_in_any_spelling():
     moved = side_effects(start, start, check, normalise=world_atom, start_positions={"blue_block": [0, 0, 0]},
                          end_positions={"blue_block": [0.1, 0, 0]})
     assert [(c.kind, c.object) for c in moved] == [("moved", "blue_block")]
+
+
+# ---- a predicate no name maps, grounded by extension (the model's initial state vs the world's reset state)
+ITEM_AT = ModelPredicate(name="item_at", types=["item", "place"], initial=[["salmon", "fridge"], ["pie", "fridge"]],
+                         domain=[["salmon", "pie"], ["fridge", "microwave", "kitchen_table", "counter"]])
+RESET = ["(closed fridge)", "(closed microwave)", "(inside salmon fridge)", "(inside pie fridge)", "(handempty)",
+         "(near table)"]
+SERVED = ["(is_open fridge)", "(on pie table)", "(inside salmon microwave)", "(handempty)"]
+
+
+def test_a_goal_predicate_no_name_maps_is_grounded_by_extension():
+    goal = [world_atom("(item_at pie kitchen_table)"), world_atom("(item_at salmon microwave)")]
+    preds = {"item-at": ITEM_AT}
+    check = check_goal(KITCHEN, SERVED, goal, normalise=world_atom, predicates=preds, reset_facts=RESET)
+    assert [a.world_atom for a in check.atoms] == ["(on pie table)", "(inside salmon microwave)"]
+    assert all(a.judged_by == "geometry" and a.holds for a in check.atoms) and check.complete
+    assert "by extension: 2/2 initial facts agree" in check.atoms[0].mapping
+    # without the reset state the names decide, as before: the kitchen has no predicate for item_at
+    before = check_goal(KITCHEN, SERVED, goal, normalise=world_atom, predicates=preds)
+    assert all(a.judged_by == "unverified" for a in before.atoms)
+    assert "no predicate for item_at" in before.atoms[0].mapping
+
+
+def test_disagreement_or_ambiguity_leaves_the_atom_unverified_with_the_reason():
+    goal = [world_atom("(item_at pie kitchen_table)")]
+    wrong = ITEM_AT.model_copy(update={"initial": [["salmon", "fridge"], ["pie", "counter"]]})
+    check = check_goal(KITCHEN, SERVED, goal, normalise=world_atom, predicates={"item-at": wrong}, reset_facts=RESET)
+    assert check.atoms[0].judged_by == "unverified" and "no world predicate agrees" in check.atoms[0].mapping
+    # marked(fridge) at the start: the fridge is closed and the agent is near it: either, so neither
+    marked = ModelPredicate(name="marked", types=["place"], initial=[["fridge"]], domain=[["fridge"]])
+    check = check_goal(KITCHEN, SERVED, [world_atom("(marked fridge)")], normalise=world_atom,
+                       predicates={"marked": marked}, reset_facts=["(closed fridge)", "(near fridge)"])
+    assert check.atoms[0].world_atom is None and "ambiguous" in check.atoms[0].mapping
+    # two model objects that are one world object: no correspondence
+    twice = ITEM_AT.model_copy(update={"domain": [["salmon", "pie"], ["fridge", "table", "kitchen_table"]]})
+    check = check_goal(KITCHEN, SERVED, goal, normalise=world_atom, predicates={"item-at": twice}, reset_facts=RESET)
+    assert check.atoms[0].world_atom is None and "both the world's table" in check.atoms[0].mapping
+
+
+def test_a_goal_object_outside_every_member_is_not_mapped():
+    goal = [world_atom("(item_at pie salmon)")]  # an item where a place must be
+    check = check_goal(KITCHEN, SERVED, goal, normalise=world_atom, predicates={"item-at": ITEM_AT}, reset_facts=RESET)
+    assert check.atoms[0].world_atom is None and "fit none of its members" in check.atoms[0].mapping

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-from tapas_mcp.world.vocabulary import WORLD_FACT_PREDICATES, WORLD_PREDICATES, match_predicate, world_spelling
+from tapas_mcp.world.vocabulary import (
+    WORLD_FACT_PREDICATES,
+    WORLD_PREDICATES,
+    match_by_extension,
+    match_predicate,
+    world_spelling,
+)
 
 
 @pytest.mark.parametrize("world,name,arity,expected", [
@@ -51,3 +57,72 @@ def test_vocabulary_shapes_and_spelling():
     assert all(set(WORLD_FACT_PREDICATES[w]) == set(WORLD_PREDICATES[w]) for w in WORLD_PREDICATES)
     assert world_spelling("tabletop", "on", ["red", "table"]) == ("on-table", ["red"])
     assert world_spelling("kitchen", "on", ["pie", "table"]) == ("on", ["pie", "table"])
+
+
+# ---- correspondence by extension: the model's initial facts against the world's reset facts
+KINDS = {"salmon": "item", "pie": "item", "fridge": "container", "microwave": "container", "table": "surface",
+         "counter": "surface"}
+RESET = ["(closed fridge)", "(closed microwave)", "(inside salmon fridge)", "(inside pie fridge)", "(handempty)"]
+ITEMS, PLACES = ["salmon", "pie"], ["fridge", "microwave", "table", "counter"]
+
+
+def fits(kind: str, obj: str) -> bool:
+    return KINDS.get(obj) == kind or (kind == "location" and KINDS.get(obj) in ("container", "surface"))
+
+
+def test_a_location_predicate_is_a_union_split_by_the_places_kind():
+    ext, how = match_by_extension("kitchen", "item_at", [("salmon", "fridge"), ("pie", "fridge")], [ITEMS, PLACES],
+                                  RESET, fits)
+    assert ext is not None, how
+    assert ext.split == 1 and dict(ext.members) == {"container": "inside", "surface": "on"}
+    assert (ext.agree, ext.total) == (2, 2) and "by extension: 2/2 initial facts agree" in how
+    assert ext.world_predicate(["pie", "table"], fits) == "on"
+    assert ext.world_predicate(["pie", "microwave"], fits) == "inside"
+    assert ext.world_predicate(["pie", "salmon"], fits) is None  # an item is neither container nor surface
+
+
+def test_agreement_is_counted_over_both_sides():
+    # the model forgets the pie in the fridge: the world's (inside pie fridge) is a disagreement
+    ext, how = match_by_extension("kitchen", "item_at", [("salmon", "fridge")], [ITEMS, PLACES], RESET, fits)
+    assert ext is None and "inside|on: 1/2" in how
+    # the model says the pie is on the table: the world denies it
+    ext, how = match_by_extension("kitchen", "item_at", [("salmon", "fridge"), ("pie", "table")], [ITEMS, PLACES],
+                                  RESET, fits)
+    assert ext is None and "1/3" in how
+
+
+def test_one_predicate_when_the_domain_has_one_kind():
+    # places are containers only: plain `inside` (no union is needed, none is formed)
+    ext, how = match_by_extension("kitchen", "stored_in", [("salmon", "fridge"), ("pie", "fridge")],
+                                  [ITEMS, ["fridge", "microwave"]], RESET, fits)
+    assert ext is not None and ext.split is None and ext.members[0][1] == "inside", how
+    assert ext.world_predicate(["pie", "microwave"], fits) == "inside" and "2/2" in how
+    # closed doors: `sealed` is the world's `closed`, not `is-open`
+    ext, how = match_by_extension("kitchen", "sealed", [("fridge",), ("microwave",)], [["fridge", "microwave"]],
+                                  RESET, fits)
+    assert ext is not None and ext.members[0][1] == "closed", how
+
+
+def test_ambiguity_and_no_evidence_are_refused():
+    # the agent stands near the fridge, whose door is closed: `marked(fridge)` could be either
+    ext, how = match_by_extension("kitchen", "marked", [("fridge",)], [["fridge"]], ["(closed fridge)",
+                                                                                      "(near fridge)"], fits)
+    assert ext is None and "ambiguous" in how and "closed" in how and "near" in how
+    # nothing true in the initial state: nothing to compare
+    ext, how = match_by_extension("kitchen", "item_at", [], [ITEMS, PLACES], RESET, fits)
+    assert ext is None and "no initial fact" in how
+    # kinds that fit no world predicate (an item where a place must be)
+    ext, how = match_by_extension("kitchen", "likes", [("pie", "salmon")], [ITEMS, ITEMS], RESET, fits)
+    assert ext is None and "kinds fit" in how
+
+
+def test_the_tabletop_reads_on_table_as_on_the_table():
+    kinds = {"red": "block", "blue": "block", "table": "table"}
+
+    def fit(kind, obj):
+        return kinds.get(obj) == kind or (kind == "support" and kinds.get(obj) in ("block", "table"))
+
+    ext, how = match_by_extension("tabletop", "rests_on", [("red", "blue"), ("blue", "table")],
+                                  [["red", "blue"], ["red", "blue", "table"]],
+                                  ["(on red blue)", "(on-table blue)", "(clear red)", "(handempty)"], fit)
+    assert ext is not None and ext.members[0][1] == "on" and "2/2" in how

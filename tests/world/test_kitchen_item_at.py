@@ -1,0 +1,154 @@
+"""The kitchen task with a model whose ONLY location predicate is ``item_at(item, place)`` (plus the
+usual fridge/microwave/heated predicates). The world has no predicate of that name; ``item_at`` is
+the world's ``inside`` for containers and ``on`` for surfaces because the model's initial
+``item_at`` atoms agree with the world's facts after the reset (issue 20, correspondence by
+extension): its goal atoms are judged by geometry, and re-planning reads the world's facts back
+into ``item_at``. A real pybullet world, no LLM (``use_llm=False``).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from tapas_mcp.config import load_settings
+from tapas_mcp.ops import execution_ops, planning_ops
+from tapas_mcp.ops.replan import replan_from_facts
+from tapas_mcp.ops.runtime import Runtime
+
+pytestmark = pytest.mark.anyio
+
+DOMAIN = """
+(define (domain kitchen-item-at)
+ (:requirements :strips :typing)
+ (:types item place - object container surface - place appliance - container)
+ (:predicates (item_at ?i - item ?p - place) (door_open ?c - container) (door_closed ?c - container)
+              (holding ?i - item) (hand_free) (appliance_on ?a - appliance) (is_heated ?i - item))
+ (:action open_door :parameters (?c - container)
+  :precondition (door_closed ?c) :effect (and (door_open ?c) (not (door_closed ?c))))
+ (:action close_door :parameters (?c - container)
+  :precondition (door_open ?c) :effect (and (door_closed ?c) (not (door_open ?c))))
+ (:action take_out :parameters (?i - item ?c - container)
+  :precondition (and (door_open ?c) (item_at ?i ?c) (hand_free))
+  :effect (and (holding ?i) (not (item_at ?i ?c)) (not (hand_free))))
+ (:action put_inside :parameters (?i - item ?c - container)
+  :precondition (and (door_open ?c) (holding ?i))
+  :effect (and (item_at ?i ?c) (hand_free) (not (holding ?i))))
+ (:action take_from_surface :parameters (?i - item ?s - surface)
+  :precondition (and (item_at ?i ?s) (hand_free))
+  :effect (and (holding ?i) (not (item_at ?i ?s)) (not (hand_free))))
+ (:action put_on_surface :parameters (?i - item ?s - surface)
+  :precondition (holding ?i)
+  :effect (and (item_at ?i ?s) (hand_free) (not (holding ?i))))
+ (:action switch_on :parameters (?a - appliance)
+  :precondition (door_closed ?a) :effect (appliance_on ?a))
+ (:action heat :parameters (?i - item ?a - appliance)
+  :precondition (and (item_at ?i ?a) (door_closed ?a) (appliance_on ?a))
+  :effect (is_heated ?i)))
+"""
+
+PROBLEM = """
+(define (problem heat-salmon-serve-pie) (:domain kitchen-item-at)
+ (:objects fridge - container microwave - appliance kitchen_table counter - surface salmon pie - item)
+ (:init (door_closed fridge) (door_closed microwave) (item_at salmon fridge) (item_at pie fridge) (hand_free))
+ (:goal (and (item_at pie kitchen_table) (item_at salmon kitchen_table) (is_heated salmon))))
+"""
+
+
+@pytest.fixture()
+def anyio_backend():
+    return "asyncio"
+
+
+@pytest.fixture(scope="module")
+def rt(tmp_path_factory):
+    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("itemat") / "home"),
+                                         sandbox_workers=1))
+    try:
+        yield runtime
+    finally:
+        runtime.close()
+
+
+async def _workspace(rt, problem: str = PROBLEM) -> str:
+    out = await planning_ops.solve(rt, domain_pddl=DOMAIN, problem_pddl=problem)
+    assert out.result.status == "solved", out.result
+    return out.workspace
+
+
+async def test_every_goal_atom_is_judged_by_geometry(rt, wm):
+    ws = await _workspace(rt)
+    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, use_llm=False)
+    assert res.status == "success", res.message
+    by = {a.goal: a for a in res.goal.atoms}
+    assert by["(item_at pie kitchen_table)"].world_atom == "(on pie table)"
+    assert by["(item_at salmon kitchen_table)"].world_atom == "(on salmon table)"
+    assert by["(is_heated salmon)"].world_atom == "(heated salmon)"
+    assert all(a.judged_by == "geometry" and a.holds for a in res.goal.atoms), res.goal.atoms
+    assert "by extension: 2/2 initial facts agree" in by["(item_at pie kitchen_table)"].mapping
+    assert res.goal.unverified == []
+
+
+def _move_pie(wm, near_pie: str, put: str, where: str) -> None:
+    for skill, args in (("walk_to", [near_pie]), ("grab", ["pie"]), ("walk_to", [where]), (put, ["pie", where])):
+        res, _ = wm.execute("kitchen", skill, args)
+        assert res.success, (skill, res.error, res.observation)
+
+
+async def test_replanning_reads_the_worlds_facts_back_into_item_at(rt, wm):
+    from tapas_mcp.agents.executor import WorldView
+
+    ws = await _workspace(rt)
+    state, _ = wm.reset("kitchen", "default", 0)
+    kinds = WorldView.of("kitchen", [], state).kinds
+    for skill, args in (("walk_to", ["fridge"]), ("open", ["fridge"])):
+        assert wm.execute("kitchen", skill, args)[0].success
+    _move_pie(wm, "fridge", "put_on", "table")  # the perturbation: the pie is on the table, the fridge open
+    facts = wm.facts("kitchen")
+    assert "(on pie table)" in facts and "(inside salmon fridge)" in facts
+
+    rp = await replan_from_facts(rt, ws, facts, world="kitchen", reset_facts=state.facts, kinds=kinds)
+    assert rp.status == "solved", rp.reason
+    init = set(rp.init_atoms)
+    assert {"(item_at pie kitchen_table)", "(item_at salmon fridge)", "(door_open fridge)"} <= init
+    assert "(item_at pie fridge)" not in init and "item_at" in rp.observed_predicates
+    assert not any(f.startswith(("(on ", "(inside ")) for f in rp.dropped_facts), rp.dropped_facts
+    steps = [s.text() for s in rp.steps]
+    assert not any("pie" in s for s in steps) and "take_out(salmon, fridge)" in steps  # the pie is served
+    assert "open_door(fridge)" not in steps
+
+    # without the reset state there is no correspondence: item_at stays the model's, the facts are dropped
+    rp = await replan_from_facts(rt, ws, facts, world="kitchen")
+    assert "(item_at pie fridge)" in rp.kept_static and "(on pie table)" in rp.dropped_facts
+
+
+async def test_a_model_whose_start_disagrees_with_the_world_gets_no_correspondence(rt, wm):
+    # the model says the pie starts on the counter; the world's reset puts it in the fridge
+    ws = await _workspace(rt, PROBLEM.replace("(item_at pie fridge)", "(item_at pie counter)"))
+    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, use_llm=False,
+                                           max_attempts=1, max_replans=0)
+    pie = next(a for a in res.goal.atoms if a.goal == "(item_at pie kitchen_table)")
+    assert pie.judged_by == "unverified" and pie.world_atom is None
+    assert "no world predicate agrees" in pie.mapping and "inside|on: 1/3" in pie.mapping
+    assert res.status != "success"
+
+
+async def test_a_perturbation_during_execution_is_replanned_in_item_at(rt, wm):
+    """The pie, once served, is put back into the fridge: the validator's retry re-plans from the
+    facts, which read (inside pie fridge) back as (item_at pie fridge)."""
+    ws = await _workspace(rt)
+    moved = []
+
+    async def perturb(rec):
+        if not moved and rec.status == "done" and rec.step == "put_on_surface(pie, kitchen_table)":
+            import anyio
+
+            await anyio.to_thread.run_sync(lambda: _move_pie(wm, "table", "put_in", "fridge"))
+            moved.append(rec.step)
+
+    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, use_llm=False,
+                                           after_step=perturb)
+    assert moved and res.status == "success", res.message
+    assert res.replans and res.replans[0].status == "solved", res.replans
+    assert res.replans[0].trigger == "validator_retry"
+    assert res.replans[0].steps == ["take_out(pie, fridge)", "put_on_surface(pie, kitchen_table)"]
+    assert all(a.judged_by == "geometry" and a.holds for a in res.goal.atoms)
