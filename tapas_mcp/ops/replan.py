@@ -12,7 +12,8 @@
   ``item_at`` atoms are the world's ``inside``/``on`` facts after the reset), and the facts are
   read back into it; the problem's ``:init`` is rebuilt from the observed facts (for every
   predicate the world observes, closed world), the atoms of predicates the world cannot see
-  (colours, sizes, ``smaller``, numeric fluents) are kept, and the result is solved on the same sandboxed planner path as ``solve``.
+  (colours, sizes, ``smaller``, numeric fluents) are kept, and the result is solved on the same
+  sandboxed planner path as ``solve``.
 
 Why text-level PDDL and not UP: the server process never imports UP for a model (untrusted code
 runs in the sandbox); the exported PDDL is already in the store, and PDDL text is parsed here with
@@ -386,6 +387,7 @@ def _model_vocabulary(m: _Model, world: str | None, ref: _Reference | None = Non
     by_canon: dict[str, list[str]] = {}
     known = WORLD_FACT_PREDICATES.get(world or "", frozenset())
     by_tokens: dict[str, list[str]] = {}
+    found: dict[str, Extension] = {}
     for pred, sig in m.predicates.items():
         canon = canonical_predicate(pred)
         if world is not None and canon not in known:
@@ -397,12 +399,20 @@ def _model_vocabulary(m: _Model, world: str | None, ref: _Reference | None = Non
             ext = extension_of(ref.view, _model_predicate(m, pred), ref.facts)[0] if (
                 wp is None and ref is not None and ref.view.world == world) else None
             if ext is not None and "near" not in {w for _, w in ext.members}:
-                for _, w in ext.members:
-                    by_tokens.setdefault(w, []).append(pred)
-                if extensions is not None:
-                    extensions[pred] = ext
+                found[pred] = ext
                 continue
         by_canon.setdefault(canon, []).append(pred)
+    taken = set(by_canon) | set(by_tokens)
+    claims = [w for ext in found.values() for w in {w for _, w in ext.members}]
+    for pred, ext in found.items():  # a union stands for all its members or for none
+        members = {w for _, w in ext.members}
+        if members & taken or any(claims.count(w) > 1 for w in members):  # another predicate stands for one
+            by_canon.setdefault(canonical_predicate(pred), []).append(pred)
+            continue
+        for w in members:
+            by_tokens.setdefault(w, []).append(pred)
+        if extensions is not None:
+            extensions[pred] = ext
     for wp, preds in by_tokens.items():  # a predicate spelled like the world's comes first
         if wp in by_canon:  # not observed then: its atoms stay the model's
             for p in preds:

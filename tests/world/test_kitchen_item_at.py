@@ -152,3 +152,24 @@ async def test_a_perturbation_during_execution_is_replanned_in_item_at(rt, wm):
     assert res.replans[0].trigger == "validator_retry"
     assert res.replans[0].steps == ["take_out(pie, fridge)", "put_on_surface(pie, kitchen_table)"]
     assert all(a.judged_by == "geometry" and a.holds for a in res.goal.atoms)
+
+
+def test_the_inverse_map_is_all_members_of_the_union_or_none():
+    from tapas_mcp.agents.executor import WorldView
+    from tapas_mcp.ops.replan import _model_vocabulary, _read_model, _Reference, world_atom
+
+    kinds = {"salmon": "item", "pie": "item", "fridge": "container", "microwave": "container", "table": "surface",
+             "counter": "surface"}
+    reset = [world_atom(f) for f in ("(closed fridge)", "(closed microwave)", "(inside salmon fridge)",
+                                      "(inside pie fridge)", "(handempty)")]
+    ref = _Reference(WorldView(world="kitchen", skills=[], kinds=kinds), reset)
+    found: dict = {}
+    vocab = _model_vocabulary(_read_model(DOMAIN, PROBLEM, 1 << 20), "kitchen", ref, found)
+    assert vocab["inside"] == ["item_at"] and vocab["on"] == ["item_at"] and set(found) == {"item_at"}
+    assert vocab["is-open"] == ["door_open"] and vocab["heated"] == ["is_heated"]  # names first, as before
+    assert "item-at" in _model_vocabulary(_read_model(DOMAIN, PROBLEM, 1 << 20), "kitchen")  # no reference: names only
+    # the model also has its own `inside`: item_at is not read through the union (its atoms stay the model's)
+    both = DOMAIN.replace("(hand_free)", "(hand_free) (inside ?i - item ?c - container)", 1)
+    found = {}
+    vocab = _model_vocabulary(_read_model(both, PROBLEM, 1 << 20), "kitchen", ref, found)
+    assert vocab["inside"] == ["inside"] and "on" not in vocab and vocab["item-at"] == ["item_at"] and not found
