@@ -53,6 +53,82 @@ PROBLEM = """
  (:goal (and (item_at pie kitchen_table) (item_at salmon kitchen_table) (is_heated salmon))))
 """
 
+# the same model as UP code (the stages a generated model is stored in): the goal is read via its PDDL export
+UP_DOMAIN = """
+from unified_planning.shortcuts import *
+
+Item = UserType("Item")
+Place = UserType("Place")
+Container = UserType("Container", Place)
+Surface = UserType("Surface", Place)
+Appliance = UserType("Appliance", Container)
+
+item_at = Fluent("item_at", BoolType(), i=Item, p=Place)
+door_open = Fluent("door_open", BoolType(), c=Container)
+holding = Fluent("holding", BoolType(), i=Item)
+hand_free = Fluent("hand_free", BoolType())
+appliance_on = Fluent("appliance_on", BoolType(), a=Appliance)
+is_heated = Fluent("is_heated", BoolType(), i=Item)
+
+open_door = InstantaneousAction("open_door", c=Container)
+open_door.add_precondition(Not(door_open(open_door.c)))
+open_door.add_effect(door_open(open_door.c), True)
+close_door = InstantaneousAction("close_door", c=Container)
+close_door.add_precondition(door_open(close_door.c))
+close_door.add_effect(door_open(close_door.c), False)
+take_out = InstantaneousAction("take_out", i=Item, c=Container)
+i, c = take_out.i, take_out.c
+take_out.add_precondition(door_open(c))
+take_out.add_precondition(item_at(i, c))
+take_out.add_precondition(hand_free())
+take_out.add_effect(holding(i), True)
+take_out.add_effect(item_at(i, c), False)
+take_out.add_effect(hand_free(), False)
+put_inside = InstantaneousAction("put_inside", i=Item, c=Container)
+i, c = put_inside.i, put_inside.c
+put_inside.add_precondition(door_open(c))
+put_inside.add_precondition(holding(i))
+put_inside.add_effect(item_at(i, c), True)
+put_inside.add_effect(hand_free(), True)
+put_inside.add_effect(holding(i), False)
+put_on_surface = InstantaneousAction("put_on_surface", i=Item, s=Surface)
+put_on_surface.add_precondition(holding(put_on_surface.i))
+put_on_surface.add_effect(item_at(put_on_surface.i, put_on_surface.s), True)
+put_on_surface.add_effect(hand_free(), True)
+put_on_surface.add_effect(holding(put_on_surface.i), False)
+switch_on = InstantaneousAction("switch_on", a=Appliance)
+switch_on.add_precondition(Not(door_open(switch_on.a)))
+switch_on.add_effect(appliance_on(switch_on.a), True)
+heat = InstantaneousAction("heat", i=Item, a=Appliance)
+heat.add_precondition(item_at(heat.i, heat.a))
+heat.add_precondition(Not(door_open(heat.a)))
+heat.add_precondition(appliance_on(heat.a))
+heat.add_effect(is_heated(heat.i), True)
+
+problem = Problem("kitchen_item_at")
+for f in (item_at, door_open, holding, appliance_on, is_heated):
+    problem.add_fluent(f, default_initial_value=False)
+problem.add_fluent(hand_free, default_initial_value=True)
+for a in (open_door, close_door, take_out, put_inside, put_on_surface, switch_on, heat):
+    problem.add_action(a)
+"""
+UP_INITIAL = """
+fridge = Object("fridge", Container)
+microwave = Object("microwave", Appliance)
+kitchen_table = Object("kitchen_table", Surface)
+counter = Object("counter", Surface)
+salmon = Object("salmon", Item)
+pie = Object("pie", Item)
+problem.add_objects([fridge, microwave, kitchen_table, counter, salmon, pie])
+problem.set_initial_value(item_at(salmon, fridge), True)
+problem.set_initial_value(item_at(pie, fridge), True)
+"""
+UP_GOAL = """
+problem.add_goal(item_at(pie, kitchen_table))
+problem.add_goal(item_at(salmon, kitchen_table))
+problem.add_goal(is_heated(salmon))
+"""
+
 
 @pytest.fixture()
 def anyio_backend():
@@ -86,6 +162,20 @@ async def test_every_goal_atom_is_judged_by_geometry(rt, wm):
     assert all(a.judged_by == "geometry" and a.holds for a in res.goal.atoms), res.goal.atoms
     assert "by extension: 2/2 initial facts agree" in by["(item_at pie kitchen_table)"].mapping
     assert res.goal.unverified == []
+
+
+async def test_a_up_code_model_is_judged_by_geometry_too(rt, wm):
+    ws = rt.store.create("kitchen item_at (UP code)").id
+    for stage, code in (("domain", UP_DOMAIN), ("initial_state", UP_INITIAL), ("goal", UP_GOAL)):
+        rt.store.commit(ws, stage, code, author="client")
+    out = await planning_ops.solve(rt, workspace=ws)
+    assert out.result.status == "solved", out.result
+    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, use_llm=False)
+    assert res.status == "success", res.message
+    by = {a.goal: a for a in res.goal.atoms}
+    assert by["(item_at pie kitchen_table)"].world_atom == "(on pie table)", by
+    assert all(a.judged_by == "geometry" and a.holds for a in res.goal.atoms), res.goal.atoms
+    assert "by extension: 2/2 initial facts agree" in by["(item_at salmon kitchen_table)"].mapping
 
 
 def _move_pie(wm, near_pie: str, put: str, where: str) -> None:
