@@ -24,6 +24,7 @@ __all__ = [
     "PlanStep",
     "ValidationResult",
     "SolveStatus",
+    "SolveAttempt",
     "SolveResult",
     "CodePart",
     "Stage",
@@ -153,6 +154,14 @@ class ValidationResult(_Data):
 SolveStatus = Literal["solved", "unsolvable", "timeout", "unsupported", "error"]
 
 
+class SolveAttempt(_Data):
+    """One configuration the solve ran (a portfolio job or a fallback)."""
+
+    planner: str
+    time_s: float | None = None
+    outcome: str = Field(description="solved, unsolvable, timeout, error, unsupported, or stopped (another won)")
+
+
 class SolveResult(_Data):
     status: SolveStatus
     planner: str | None = Field(default=None, description="the planner that ran")
@@ -168,3 +177,7 @@ class SolveResult(_Data):
     features: list[str] = Field(default_factory=list, description="problem-kind features that drove the planner choice")
     compiled: str | None = Field(default=None, description="the compilation the planner ran on (bounded-integers: "
                                                            "numeric fluents as levels); the plan is the original's")
+    attempts: list[SolveAttempt] = Field(default_factory=list, description="the configurations tried")
+    relaxed_reachable: bool | None = Field(default=None, description="no plan: are all goals reachable ignoring "
+                                                                     "delete effects (null: not analysed)")
+    ground_actions: int | None = Field(default=None, description="no plan: estimated number of ground actions")

@@ -6,7 +6,7 @@ import logging
 from typing import Any
 
 __all__ = ["relaxed_unreachable_goals", "job_unreachable_goals", "goals_hold_initially", "InitialState",
-           "unsolvable_hint"]
+           "unsolvable_hint", "timeout_hint", "no_plan_facts", "job_explain_no_plan"]
 
 log = logging.getLogger("tapas_mcp.planning.analysis")
 
@@ -83,6 +83,61 @@ def unsolvable_hint(unreachable: list[str] | None) -> str:
             "the initial state, the actions' preconditions and effects and the goal fit together")
 
 
+def timeout_hint(unreachable: list[str] | None, timeout_s: float) -> str:
+    """What to do after a timeout, from the relaxed-reachability verdict (:func:`no_plan_facts`)."""
+    if unreachable:
+        return ("the model cannot reach its goal, so no budget helps: " + unsolvable_hint(unreachable))
+    if unreachable == []:
+        return (f"every goal atom is reachable when delete effects are ignored: the formulation may be too hard "
+                f"for the {timeout_s:g} s budget (raise timeout_s), or it is unsolvable for a reason the relaxation "
+                "cannot see: check orientation and ordering constraints (which way a direction or adjacency "
+                "reads, negative preconditions, delete effects that undo an earlier goal) and actions that "
+                "lead into dead ends")
+    return (f"no plan within {timeout_s:g} s, and the relaxed reachability analysis does not apply to this "
+            "problem or did not finish: raise timeout_s, or make the model smaller (fewer objects, fewer action "
+            "parameters) and check that the initial state, the actions and the goal fit together")
+
+
+def no_plan_facts(problem: Any) -> dict:
+    """Facts for a problem without a plan: ``{"unreachable": goal atoms unreachable ignoring deletes
+    (None: not analysed), "ground_actions": estimate, "analysed": "original" | "bounded-integer
+    compilation" | None}``. A numeric problem is analysed on its bounded-integer compilation (same
+    reachable states) when there is one; goal atoms are reported in the original PDDL names."""
+    from tapas_mcp.planning.pddl_io import names_of
+    from tapas_mcp.planning.solver import grounding_estimate
+
+    out: dict = {"unreachable": None, "ground_actions": None, "analysed": None}
+    try:
+        out["ground_actions"] = int(sum(n for _, n in grounding_estimate(problem)))
+    except Exception as exc:  # noqa: BLE001 - best effort
+        log.debug("grounding estimate unavailable: %r", exc)
+    target, label = problem, "original"
+    kind = problem.kind
+    if (kind.has_int_fluents() or kind.has_real_fluents()) and not (kind.has_continuous_time()
+                                                                    or kind.has_discrete_time()):
+        try:
+            from tapas_mcp.planning.compile_ints import compile_bounded_ints
+
+            comp = compile_bounded_ints(problem)
+            target, label = (comp.problem, "bounded-integer compilation") if comp.compiled else (None, None)
+        except Exception as exc:  # noqa: BLE001
+            log.debug("compilation for the analysis failed: %r", exc)
+            target = None
+    if target is not None:
+        found = relaxed_unreachable_goals(target)
+        if found is not None:
+            out["unreachable"] = [names_of(problem).display(a) for a in found]
+            out["analysed"] = label
+    return out
+
+
+def job_explain_no_plan(payload: dict) -> dict:
+    """Sandbox job: ``{"domain", "problem"}`` PDDL -> :func:`no_plan_facts`."""
+    from tapas_mcp.planning.pddl_io import load_pddl
+
+    return no_plan_facts(load_pddl(payload["domain"], payload["problem"]).problem)
+
+
 def relaxed_unreachable_goals(problem: Any, *, max_actions: int = 20000) -> list[str] | None:
     """Goal atoms not reachable even when delete effects are ignored (None: cannot analyse).
 
@@ -106,8 +161,11 @@ def relaxed_unreachable_goals(problem: Any, *, max_actions: int = 20000) -> list
         log.debug("relaxed analysis unavailable: %s", exc)
         return None
     facts = {str(k) for k, v in grounded.initial_values.items() if v.is_bool_constant() and v.bool_constant_value()}
+    if len(grounded.actions) > max_actions:  # a cut-off action list could call reachable atoms unreachable
+        log.debug("relaxed analysis skipped: %d ground actions", len(grounded.actions))
+        return None
     actions = []
-    for a in grounded.actions[:max_actions]:
+    for a in grounded.actions:
         if not hasattr(a, "preconditions"):
             return None
         pre: list[str] = []

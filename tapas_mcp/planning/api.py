@@ -23,6 +23,7 @@ from tapas_mcp.results import (
     ModelBuild,
     ModelSummary,
     PlanStep,
+    SolveAttempt,
     SolveResult,
     Stage,
     ValidationResult,
@@ -138,6 +139,8 @@ async def _solve_job(pool, settings: Settings, domain: str, problem: str, planne
         return SolveResult(
             status="timeout", planner=planner, message=f"no plan within {timeout:g} s (planner process killed)",
             total_time_s=time.perf_counter() - started,
+            attempts=[SolveAttempt(planner=planner, time_s=round(time.perf_counter() - started, 2),
+                                   outcome="timeout")],
         )
     except JobFailed as exc:
         if (exc.details or {}).get("code") == "pddl_error":
@@ -159,11 +162,57 @@ async def solve_pddl(
     started = time.perf_counter()
     if planner != "auto" or timeout <= stagger_s + 1.0:
         result = await _solve_job(pool, settings, domain, problem, planner, timeout)
-        result.total_time_s = time.perf_counter() - started
-        return result
-    result = await _race(pool, settings, domain, problem, timeout, stagger_s)
+    else:
+        result = await _race(pool, settings, domain, problem, timeout, stagger_s)
+    if result.status == "timeout":
+        await _explain_timeout(pool, settings, domain, problem, result, timeout)
     result.total_time_s = time.perf_counter() - started
     return result
+
+
+#: the explanation of a timeout (relaxed reachability, grounding size) gets at most this many seconds
+EXPLAIN_WALL_S = 20.0
+
+
+async def _explain_timeout(pool, settings: Settings, domain: str, problem: str, res: SolveResult,
+                           timeout: float) -> None:
+    """Make a ``timeout`` say what was tried and what is known: the configurations (``attempts``), the
+    relaxed-reachability verdict (``relaxed_reachable``, the unreachable goals), the grounded size
+    (``ground_actions``) and a hint, in ``message`` and ``error`` (code ``timeout``)."""
+    from tapas_mcp.planning.analysis import timeout_hint
+
+    facts: dict = {}
+    try:
+        raw = await pool.run_async("explain_no_plan", {"domain": domain, "problem": problem}, profile="code",
+                                   timeout_s=min(settings.sandbox_wall_s, EXPLAIN_WALL_S),
+                                   cpu_s=settings.sandbox_cpu_s, memory_mb=settings.sandbox_memory_mb)
+        facts = raw if isinstance(raw, dict) and not raw.get("error") else {}
+    except (JobTimeout, JobFailed) as exc:
+        facts = {"failed": exc.message}
+    except Exception as exc:  # noqa: BLE001 - the explanation is best effort; the timeout stands
+        facts = {"failed": f"{type(exc).__name__}: {exc}"}
+    unreachable = facts.get("unreachable")
+    unreachable = list(unreachable) if isinstance(unreachable, list) else None
+    res.relaxed_reachable = None if unreachable is None else not unreachable
+    if isinstance(facts.get("ground_actions"), int):
+        res.ground_actions = facts["ground_actions"]
+    tried = ", ".join(f"{a.planner} {a.outcome}" + (f" after {a.time_s:g} s" if a.time_s is not None else "")
+                      for a in res.attempts) or (res.planner or "the planner")
+    if unreachable:
+        verdict = ("goal atom(s) unreachable even ignoring delete effects, so the model has no plan: "
+                   + ", ".join(unreachable[:10]) + (f" and {len(unreachable) - 10} more" if len(unreachable) > 10
+                                                     else ""))
+    elif unreachable == []:
+        verdict = "every goal atom is reachable ignoring delete effects"
+    else:
+        verdict = "relaxed reachability not analysed" + (
+            f" ({facts['analysed']})" if facts.get("analysed") else " (numeric/temporal, too large, or failed)")
+    size = f"about {res.ground_actions:,} ground actions" if res.ground_actions is not None else None
+    head = res.message or f"no plan within {timeout:g} s"
+    res.message = "; ".join(x for x in (head, f"tried: {tried}", verdict, size) if x)
+    details = {"unreachable_goals": unreachable, "analysed": facts.get("analysed")} if unreachable is not None else {}
+    res.error = ErrorInfo(code="timeout", message=res.message, hint=timeout_hint(unreachable, timeout),
+                          details=details)
 
 
 async def _race(pool, settings: Settings, domain: str, problem: str, timeout: float, stagger_s: float) -> SolveResult:
@@ -188,6 +237,9 @@ async def _race(pool, settings: Settings, domain: str, problem: str, timeout: fl
                     continue
                 other = second if task is first else first
                 other.cancel()
+                res.attempts = [*res.attempts, SolveAttempt(
+                    planner="the first choice" if task is second else PORTFOLIO_SECOND + " (second job)",
+                    outcome="stopped")]
                 if task is second:
                     name = res.planner or PORTFOLIO_SECOND
                     what = ("h^max-ordered eager search, robust on dead-end-heavy domains" if name == PORTFOLIO_SECOND
@@ -202,6 +254,7 @@ async def _race(pool, settings: Settings, domain: str, problem: str, timeout: fl
                 return res
         res = first.result()
         alt = second.result()
+        res.attempts = [*res.attempts, *alt.attempts] or res.attempts
         res.message = (res.message or "") + f" ({alt.planner or PORTFOLIO_SECOND} also ran: {alt.status}" + (
             f", {alt.message}" if alt.message else "") + ")"
         return res

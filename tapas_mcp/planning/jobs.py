@@ -87,6 +87,13 @@ def _unreachable_goals(payload: dict) -> dict:
     return job_unreachable_goals(payload)
 
 
+def _explain_no_plan(payload: dict) -> dict:
+    """``{"domain", "problem"}`` -> relaxed reachability and grounding size (analysis.no_plan_facts)."""
+    from tapas_mcp.planning.analysis import job_explain_no_plan
+
+    return job_explain_no_plan(payload)
+
+
 def _simulate(payload: dict) -> dict:
     """``{"domain", "problem", "plan"}`` -> ``{"facts", "applied", "step_error", "truncated"}`` (tapas_mcp.planning.simulate)."""
     from tapas_mcp.planning.simulate import job_simulate
@@ -102,6 +109,7 @@ JOBS: dict[str, Callable[[dict], dict]] = {
     "solve": _solve,
     "validate": _validate,
     "unreachable_goals": _unreachable_goals,
+    "explain_no_plan": _explain_no_plan,
     "simulate": _simulate,
 }
 
@@ -111,7 +119,7 @@ PRELOAD: list[str] = ["tapas_mcp.planning.model"]
 PRELOAD += ["tapas_mcp.planning.pddl_io", "tapas_mcp.planning.solver", "tapas_mcp.planning.validate",
             "tapas_mcp.planning._up", "pyparsing", "unified_planning.io", "unified_planning.engines.plan_validator",
             "unified_planning.engines.sequential_simulator", "unified_planning.model.walkers"]
-# unreachable_goals: the delete-relaxed reachability analysis and UP's grounder
+# unreachable_goals, explain_no_plan: the delete-relaxed reachability analysis and UP's grounder
 PRELOAD += ["tapas_mcp.planning.analysis", "unified_planning.engines.compilers.grounder"]
 # simulate: the final state of a plan (the plan-intent check)
 PRELOAD += ["tapas_mcp.planning.simulate"]

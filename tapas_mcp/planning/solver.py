@@ -36,7 +36,7 @@ import warnings
 from typing import Any
 
 from tapas_mcp.errors import InvalidInput
-from tapas_mcp.results import ErrorInfo, SolveResult, ValidationResult
+from tapas_mcp.results import ErrorInfo, SolveAttempt, SolveResult, ValidationResult
 
 __all__ = ["PLANNERS", "MAX_GROUND_ACTIONS", "choose_planner", "grounding_estimate", "solve_problem", "job_solve",
            "second_choice", "LOG_TAIL_CHARS"]
@@ -288,7 +288,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     if skipped and runnable[0] != candidates[0]:
         reason += f"; {skipped[0]}, so {runnable[0]} runs"
 
-    attempts: list[str] = []
+    attempts: list[SolveAttempt] = []
     result: SolveResult | None = None
     for i, name in enumerate(runnable):
         remaining = timeout_s - (time.monotonic() - t_start)
@@ -308,6 +308,8 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
                 planner_time = float(res.metrics["engine_internal_time"])
             except ValueError:
                 pass
+        attempts.append(SolveAttempt(planner=name + (" (compiled)" if on_compiled else ""),
+                                     time_s=round(elapsed, 2), outcome=status))
         if status == "solved" and res.plan is not None:
             up_plan = comp.map_back_plan(res.plan) if on_compiled else res.plan  # type: ignore[union-attr]
             steps = from_up_plan(problem, up_plan)
@@ -339,7 +341,6 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
                             details={"planner_status": status_name, "log_tail": tail})
         result = SolveResult(status=status, planner=name, planner_reason=reason, features=feats,
                              planner_time_s=round(planner_time, 4), message=message, error=err)
-        attempts.append(f"{name}: {status_name}")
         if status == "error" and not explicit and i + 1 < len(runnable):
             reason += f"; {name} failed ({status_name}), falling back to {runnable[i + 1]}"
             if runnable[i + 1] == "tamer":
@@ -348,6 +349,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         break
     assert result is not None
     result.planner_reason = reason
+    result.attempts = attempts
     if result.planner in _FAST_DOWNWARD and target(result.planner) is not problem:
         from tapas_mcp.planning.compile_ints import COMPILATION
 
