@@ -702,6 +702,24 @@ class _Runner:
                              "questions": [{"id": q.id, "question": q.question, "type": q.type} for q in res.questions]})
         return res
 
+    async def _debug(self, ws: str, services: Any, solved: Any, run: _Run, out: dict[str, Any]) -> Any:
+        """As in plan_task: a model without a plan (unsolvable, or a timeout with its explanation)
+        goes to the solver-debugger; its rounds are on record (``debug``) and its LLM calls counted."""
+        from tapas_mcp.ops import debug_ops
+        from tapas_mcp.ops.llm_ops import AGENT_DEBUG_ROUNDS
+
+        status = solved.result.status
+        if status not in debug_ops.AGENT_FAILURES or solved.source != "code":
+            return solved
+        solved = await debug_ops.debug_failed_solve(self.rt, ws, solved, services=services,
+                                                    timeout_s=self.opts.timeout_s, max_rounds=AGENT_DEBUG_ROUNDS)
+        dbg = solved.debug
+        run.usages.append(dbg.llm_usage.model_dump(mode="json"))
+        out["debug"] = {"after": status, "outcome": dbg.outcome, "rounds": len(dbg.rounds),
+                        "stages": [r.stage for r in dbg.rounds],
+                        "failure": dbg.rounds[0].failure[:1000] if dbg.rounds else None}
+        return solved
+
     async def _intent(self, ws: str, services: Any, solved: Any, run: _Run, domain: str, n: int,
                       dialogue: list[dict[str, Any]]) -> tuple[Any, dict[str, Any]]:
         """The plan-intent check (as in plan_task) on the solved plan: (the plan after the check,
@@ -811,6 +829,7 @@ class _Runner:
                         out["reason"] = f"{stage} {res.status}: " + "; ".join(i.message for i in res.issues[:3])
                         raise _Done
                 solved = await planning_ops.solve(self.rt, workspace=ws, timeout_s=self.opts.timeout_s)
+                solved = await self._debug(ws, self.services_for(cfg), solved, run, out)
                 if self.services_for(cfg).options.intent_check:  # until it finishes (an error ends the record)
                     out["intent_check"] = intent_fields(None, "the check did not finish: see category and reason")
                 solved, out["intent_check"] = await self._intent(ws, self.services_for(cfg), solved, run, domain, n,

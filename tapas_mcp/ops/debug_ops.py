@@ -1,7 +1,7 @@
 """The solver-debugger loop behind the ``debug`` tool (issue 4, paper §IV-A).
 
 For a workspace with UP code: build (sandbox) -> solve (planner worker) -> validate. On a failure
-(code issues, unsolvable / unsupported / error, invalid plan) the debugger agent retrieves UP
+(code issues, unsolvable / timeout / unsupported / error, invalid plan) the debugger agent retrieves UP
 documentation passages, the LLM proposes the corrected code of one part, and the proposal is
 submitted through the same checks as any other code (a new version with author ``debugger``, a
 reason and a diff). Repeats up to ``max_rounds``; the workspace keeps its last good version
@@ -21,7 +21,8 @@ from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
 from tapas_mcp.results import CodeIssue
 
-__all__ = ["DebugRound", "DebugResult", "debug_workspace", "solve_with_debug"]
+__all__ = ["DebugRound", "DebugResult", "debug_workspace", "solve_with_debug", "debug_failed_solve",
+           "AGENT_FAILURES"]
 
 async def _diagnose(rt: Runtime, ws: str, planner: str, timeout_s: float | None):
     """(failure or None, last SolveResult or None), solving with ``planner`` and ``timeout_s``."""
@@ -42,14 +43,31 @@ async def _diagnose(rt: Runtime, ws: str, planner: str, timeout_s: float | None)
     if result.status == "unsolvable" and unreachable is None:  # facts, not just "unsolvable", for the LLM
         unreachable = await api.unreachable_goals(rt.pool, rt.settings, build.domain_pddl or "",
                                                   build.problem_pddl or "")
-    return Failure.from_solve(result, unreachable=unreachable), result
+    return _failure(result, unreachable), result
 
 
 def _unreachable(result) -> list[str] | None:
-    """The unreachable goal atoms the solve already computed for an unsolvable result (None: not known)."""
+    """The unreachable goal atoms the solve already computed for an unsolvable result or a timeout
+    (None: not known)."""
     details = (result.error.details or {}) if result.error is not None else {}
     found = details.get("unreachable_goals")
     return list(found) if isinstance(found, list) else None
+
+
+def _failure(result, unreachable: list[str] | None = None):
+    """The debugger's failure for a solve result. A timeout carries its explanation (planning.api:
+    the configurations tried, the relaxed-reachability verdict, the grounded size) in its message,
+    and its hint (what to revise) and unreachable goals become facts."""
+    from tapas_mcp.agents.debugger import Failure
+
+    failure = Failure.from_solve(result, unreachable=unreachable)
+    if result.status == "timeout":
+        facts = [f"goal atom {a} is unreachable even ignoring delete effects (no action sequence can make it "
+                 "true), so the model has no plan whatever the budget" for a in (unreachable or [])[:20]]
+        if result.error is not None and result.error.hint:
+            facts.append(result.error.hint)
+        failure.facts = [*failure.facts, *facts]
+    return failure
 
 
 async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, services=None,
@@ -67,19 +85,21 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
     if "domain" not in current_parts(rt, workspace):
         raise NotFound(f"workspace {workspace} has no UP code to debug",
                        hint="debug works on models written as UP code (generate_domain ...); for PDDL use validate_plan")
+    from tapas_mcp.llm import MeteredBackend, UsageMeter
+
     services = services or rt.llm
     services.require()
-    before = services.meter.snapshot()
+    meter = UsageMeter()  # this run's calls alone (the services' meter may be shared by parallel calls)
     retriever = await anyio.to_thread.run_sync(rt.doc_retriever)
     rounds: list[DebugRound] = []
     if failed is not None:
-        failure, result = Failure.from_solve(failed, unreachable=_unreachable(failed)), failed
+        failure, result = _failure(failed, _unreachable(failed)), failed
     else:
         failure, result = await _diagnose(rt, workspace, planner, timeout_s)
     if failure is None:
         return DebugResult(workspace=workspace, outcome="already_ok", solve=result,
                            elapsed_s=time.perf_counter() - started)
-    llm = AgentLLM(services.backend("debugger"), "debugger", workspace)
+    llm = AgentLLM(MeteredBackend(services.backend("debugger"), meter, agent="debugger"), "debugger", workspace)
     for _ in range(max_rounds):
         parts = list(current_parts(rt, workspace).values())
         prop = await propose_fix(parts, failure, llm, retriever)
@@ -102,12 +122,33 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
             break
     return DebugResult(
         workspace=workspace, outcome="fixed" if failure is None else "not_fixed", rounds=rounds, solve=result,
-        llm_usage=services.meter.snapshot().since(before), elapsed_s=time.perf_counter() - started,
+        llm_usage=meter.snapshot(), elapsed_s=time.perf_counter() - started,
     )
 
 
-#: planner outcomes that point at a modelling error (a timeout does not)
+#: planner outcomes that point at a modelling error (the ``solve`` tool's debug option; a timeout
+#: there is the caller's budget to raise)
 _MODEL_FAILURES = {"unsolvable", "unsupported", "error"}
+#: what the agents (plan_task, the LLM+P bench) send to the solver-debugger: the model has no plan,
+#: or none was found in the budget (a formulation too hard, or unsolvable in a way no configuration
+#: proved: the timeout's explanation says which is likely), so a revised formulation may help
+AGENT_FAILURES = frozenset({"unsolvable", "timeout"})
+
+
+async def debug_failed_solve(rt: Runtime, workspace: str, out: SolveOutcome, *, services=None,
+                             planner: str = "auto", timeout_s: float | None = None,
+                             max_rounds: int = 3) -> SolveOutcome:
+    """Run the solver-debugger on the workspace whose solve ``out`` failed (its result is the first
+    diagnosis); the outcome has the debugger's rounds in ``debug`` and, when fixed, the repaired
+    solve (recorded as the workspace's plan, with the versions it was computed from)."""
+    dbg = await debug_workspace(rt, workspace, services=services, failed=out.result, planner=planner,
+                                timeout_s=timeout_s, max_rounds=max_rounds)
+    if dbg.outcome == "fixed" and dbg.solve is not None:
+        versions = rt.store.current_versions(workspace)
+        src = {s: versions[s] for s in api.STAGES}
+        plan_id = rt.store.record_plan(workspace, dbg.solve.model_dump(mode="json"), src, origin="code")
+        return out.model_copy(update={"result": dbg.solve, "source_versions": src, "plan_id": plan_id, "debug": dbg})
+    return out.model_copy(update={"debug": dbg})
 
 
 async def solve_with_debug(rt: Runtime, *, workspace: str | None, services=None, **solve_args) -> SolveOutcome:
@@ -138,10 +179,4 @@ async def solve_with_debug(rt: Runtime, *, workspace: str | None, services=None,
                                                and res.validation.valid is False)
     if not (can_debug and out.source == "code" and failed):
         return out
-    dbg = await debug_workspace(rt, workspace, services=services, failed=res, **limits)
-    if dbg.outcome == "fixed" and dbg.solve is not None:
-        versions = rt.store.current_versions(workspace)
-        src = {s: versions[s] for s in api.STAGES}
-        plan_id = rt.store.record_plan(workspace, dbg.solve.model_dump(mode="json"), src, origin="code")
-        return out.model_copy(update={"result": dbg.solve, "source_versions": src, "plan_id": plan_id, "debug": dbg})
-    return out.model_copy(update={"debug": dbg})
+    return await debug_failed_solve(rt, workspace, out, services=services, **limits)

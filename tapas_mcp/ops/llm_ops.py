@@ -42,7 +42,7 @@ from tapas_mcp.agents.session import STATE_KEY, AgentMemory, AgentSession, Elici
 from tapas_mcp.errors import Conflict, InvalidInput, TapasError
 from tapas_mcp.llm import LLMBackend, LLMError, MeteredBackend, UsageMeter, UsageSnapshot
 from tapas_mcp.ops.authoring import snapshot, submit_stage
-from tapas_mcp.ops.models import AuthoringResult, _Out
+from tapas_mcp.ops.models import AuthoringResult, DebugResult, _Out
 from tapas_mcp.ops.runtime import LLMServices, Runtime, update_state
 from tapas_mcp.ops.workspace_ops import discard_unused
 from tapas_mcp.planning import api
@@ -151,6 +151,7 @@ class PlanTaskResult(_Out):
     resume: str | None = _RESUME
     solve: SolveResult | None = None
     intent_check: IntentCheck | None = None  # the plan checked against the text (agents.intent)
+    debug: DebugResult | None = None  # the solver-debugger's rounds (the model had no plan: unsolvable, timeout)
     plan_truncated: bool = False
     plan_id: int | None = None
     notes: list[str] = Field(default_factory=list)
@@ -254,6 +255,27 @@ def _trim(outcomes: list[StageOutcome]) -> list[StageOutcome]:
 # ------------------------------------------------------------------------------------ the runner
 
 
+#: solver-debugger rounds when the agents' model has no plan (each round solves again, up to timeout_s)
+AGENT_DEBUG_ROUNDS = 2
+
+
+class _CallServices:
+    """The LLM services as one agents' call sees them: its metered backends (the solver-debugger's
+    LLM calls count in the call's usage)."""
+
+    configured = True
+
+    def __init__(self, call: "_Call") -> None:
+        self._call = call
+        self.meter = call.call_meter
+
+    def require(self) -> None:
+        pass
+
+    def backend(self, agent: str, **_: Any) -> LLMBackend:
+        return self._call.backend_for(agent)
+
+
 class _Call:
     """One LLM-mode call: session + memory + usage, saved at the end whatever happens.
 
@@ -276,6 +298,8 @@ class _Call:
                                                  self.call_meter, agent=agent)
             return backends[agent]
 
+        self.backend_for = backend_for
+
         memory = load_memory(rt, ws)
         self.base_memory = memory.model_copy(deep=True)
         self.session = AgentSession(OpsWorkspace(rt, ws), backend_for, self.services.options, agents=GENERATORS,
@@ -286,6 +310,7 @@ class _Call:
         self.intent: IntentCheck | None = None
         self.solve_timeout: float | None = None
         self.check_usage: UsageSnapshot | None = None  # what the plan-intent check's LLM calls used
+        self.debug: Any = None  # the last solver-debugger run (ops.debug_ops.DebugResult)
 
     @property
     def memory(self) -> AgentMemory:
@@ -382,9 +407,23 @@ class _Call:
                 return
 
     async def _solve(self) -> Any:
-        from tapas_mcp.ops import planning_ops
+        """Solve the workspace's model; a model without a plan (unsolvable, or a timeout: its result
+        explains what was tried and whether the goals are reachable ignoring deletes) goes to the
+        solver-debugger, whose fix (a new version by ``debugger``) is solved again."""
+        from tapas_mcp.ops import debug_ops, planning_ops
 
-        return await planning_ops.solve(self.rt, workspace=self.ws, timeout_s=self.solve_timeout)
+        out = await planning_ops.solve(self.rt, workspace=self.ws, timeout_s=self.solve_timeout)
+        status = out.result.status
+        if status not in debug_ops.AGENT_FAILURES or out.source != "code":
+            return out
+        await self.session.progress(f"solver-debugger: the solve ended {status}; revising the formulation")
+        out = await debug_ops.debug_failed_solve(self.rt, self.ws, out, services=_CallServices(self),
+                                                 timeout_s=self.solve_timeout, max_rounds=AGENT_DEBUG_ROUNDS)
+        dbg = out.debug
+        self.session.note(f"solver-debugger after {status}: {dbg.outcome} in {len(dbg.rounds)} round(s)"
+                          + (f"; now {out.result.status}" if dbg.outcome == "fixed" else ""))
+        self.debug = dbg
+        return out
 
     async def check_intent(self) -> None:
         """The plan against the user's text: simulate, check; a violation goes back to the Goal
@@ -705,7 +744,7 @@ def _plan_result(call: _Call, created: bool, started: float, status: str, *,
     out = PlanTaskResult(
         workspace=call.ws, created_workspace=created, status=status, versions=call.rt.store.current_versions(call.ws),
         stages=_trim(s.outcomes), adaptations=s.adaptations, questions=list(questions or []),
-        resume=call.pending.token if call.pending else None, solve=result, intent_check=call.intent,
+        resume=call.pending.token if call.pending else None, solve=result, intent_check=call.intent, debug=call.debug,
         plan_truncated=truncated, plan_id=solved.plan_id if solved else None, notes=s.notes, next_step=next_step,
         llm_usage=call.usage, resources=_resources(call.ws), elapsed_s=time.perf_counter() - started,
     )
