@@ -110,3 +110,36 @@ async def test_a_solved_model_never_calls_the_debugger(attach):
                     critic=[ok()] * 3)
     res = await llm_ops.plan_task(attach(agents, intent_check=False), *TASK)
     assert res.status == "solved" and res.debug is None and agents.calls("debugger") == 0
+
+
+@pytest.mark.timeout(300)
+def test_the_llmp_bench_sends_a_timeout_to_the_debugger(tmp_path, llmp_dir):
+    """termes p05 as the ground truth's UP code in a 2 s budget times out (about 13 s with Fast
+    Downward); the scripted debugger lowers the 5-block tower to 1 block, which solves: the record
+    says so (and the plan, right for the revised model only, is an invalid plan for the truth)."""
+    import json
+
+    from tapas_mcp.bench.llmp import Dataset, ground_truth_script
+    from tapas_mcp.cli import main as cli_main
+
+    data = Dataset(llmp_dir)
+    script = ground_truth_script(data, ["termes"], [5], probe=False)
+    goal = script["termes"]["p05"]["goal_generator"].split("```python\n", 1)[1].split("```", 1)[0]
+    assert "f_height(o_pos_2_1, o_n5)" in goal
+    fix = {"stage": "goal", "code": goal.replace("o_n5", "o_n1"), "rationale": "a lower tower fits the budget",
+           "passages_used": []}
+    script["termes"]["p05"]["debugger"] = json.dumps(fix)
+    path = tmp_path / "script.json"
+    path.write_text(json.dumps(script))
+    out = tmp_path / "out"
+    assert cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "termes", "--problems", "5",
+                     "--repetitions", "1", "--scripted", str(path), "--out", str(out), "--quiet", "--no-report",
+                     "--timeout", "2"]) == 0
+    rec = json.loads((out / "records" / "scripted" / "termes" / "p05-r1.json").read_text())
+    dbg = rec["debug"]
+    assert dbg["after"] == "timeout" and dbg["outcome"] == "fixed" and dbg["stages"] == ["goal"], rec["reason"]
+    assert "planner status: timeout" in dbg["failure"] and "tried: fast-downward timeout" in dbg["failure"]
+    assert "every goal atom is reachable ignoring delete effects" in dbg["failure"]
+    assert rec["solve_status"] == "solved" and rec["category"] == "invalid_plan"
+    assert rec["llm_by_agent"]["debugger"]["calls"] == 1  # the debugger's call counts in the record's usage
+    assert rec["llm_calls"] == sum(a["calls"] for a in rec["llm_by_agent"].values())
