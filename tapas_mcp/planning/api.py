@@ -15,6 +15,7 @@ import time
 from typing import Any
 
 from tapas_mcp.config import Settings
+from tapas_mcp.planning import portfolio
 from tapas_mcp.errors import InvalidInput, JobFailed, JobTimeout, PDDLError
 from tapas_mcp.results import (
     CodeIssue,
@@ -114,14 +115,13 @@ def _raise_job_error(raw: dict[str, Any]) -> None:
         raise cls(info.message, code=info.code, hint=info.hint, details=info.details)
 
 
-#: ``planner="auto"``: when the first choice has not finished after this many seconds, a second
-#: configuration races it on the other core, within the same budget: a second Fast Downward
-#: configuration (h^max-ordered eager search, robust on dead-end-heavy domains) for classical
-#: problems; ENHSP on the original problem when the first job runs Fast Downward on a numeric
-#: problem's bounded-integer compilation (the job picks: ``solver.second_choice``). The first valid
-#: plan wins and the loser's process is killed.
-PORTFOLIO_STAGGER_S = 3.0
-PORTFOLIO_SECOND = "fast-downward-hmax"
+#: ``planner="auto"`` runs the portfolio schedule (:data:`tapas_mcp.planning.portfolio.SCHEDULE`):
+#: when the first choice has not finished after the second slot's start, a second configuration
+#: races it on the other core, within the same budget (the job picks it by the problem's kind:
+#: ``solver.second_choice``). The first valid plan wins and the loser's process is killed. These
+#: names are the schedule's values, for callers and tests.
+PORTFOLIO_STAGGER_S = portfolio.stagger_s()
+PORTFOLIO_SECOND = portfolio.second_planner()
 
 
 async def _solve_job(pool, settings: Settings, domain: str, problem: str, planner: str, timeout: float,
@@ -153,12 +153,14 @@ async def _solve_job(pool, settings: Settings, domain: str, problem: str, planne
 
 async def solve_pddl(
     pool, settings: Settings, domain: str, problem: str, planner: str = "auto", timeout_s: float | None = None,
-    *, stagger_s: float = PORTFOLIO_STAGGER_S,
+    *, stagger_s: float | None = None,
 ) -> SolveResult:
-    """Solve in a planner worker. ``planner="auto"`` runs a staggered two-configuration portfolio."""
+    """Solve in a planner worker. ``planner="auto"`` runs the staggered portfolio schedule
+    (``stagger_s``: when the second slot starts; default the schedule's)."""
     _check_size(domain, settings.max_pddl_bytes, "the domain PDDL")
     _check_size(problem, settings.max_pddl_bytes, "the problem PDDL")
     timeout = float(timeout_s or settings.planner_timeout_s)
+    stagger_s = portfolio.stagger_s() if stagger_s is None else stagger_s
     started = time.perf_counter()
     if planner != "auto" or timeout <= stagger_s + 1.0:
         result = await _solve_job(pool, settings, domain, problem, planner, timeout)
@@ -242,7 +244,7 @@ async def _race(pool, settings: Settings, domain: str, problem: str, timeout: fl
                     outcome="stopped")]
                 if task is second:
                     name = res.planner or PORTFOLIO_SECOND
-                    what = ("h^max-ordered eager search, robust on dead-end-heavy domains" if name == PORTFOLIO_SECOND
+                    what = (portfolio.SCHEDULE["classical"][1].why if name == PORTFOLIO_SECOND
                             else res.planner_reason or "the portfolio's second configuration")
                     res.planner_reason = (
                         f"{name}: {primary_planner} (auto choice) had no plan after {stagger_s:g} s, so "

@@ -372,16 +372,20 @@ def _compilation(problem: Any, planner: str) -> Any:
     return comp
 
 
-def second_choice(problem: Any, default: str) -> tuple[str, str | None]:
-    """The planner of the portfolio's second (staggered) job: ENHSP on the original problem when the
-    first job runs Fast Downward on its bounded-integer compilation, else ``default``."""
-    feats = set(_features(problem))
-    if feats & _NUMERIC and not feats & _TEMPORAL:
-        comp = _compilation(problem, "auto")
-        if comp is not None and comp.compiled:
-            return "enhsp", ("second configuration: the first runs Fast Downward on the bounded-integer compilation, "
-                             "so ENHSP runs on the original numeric problem")
-    return default, None
+def second_choice(problem: Any, default: str) -> tuple[str | None, str | None, float]:
+    """The planner of the portfolio's second (staggered) job, from the schedule
+    (:data:`tapas_mcp.planning.portfolio.SCHEDULE`) by the problem's kind: Fast Downward's h^max
+    configuration for a classical problem, ENHSP on the original problem when the first job runs Fast
+    Downward on a bounded-integer compilation: (planner, why or None, share of the budget left);
+    (None, why, 0) when the kind has no second slot. ``default`` is the planner the parent named
+    (the classical second slot's), said in ``why`` only when the kind picks another."""
+    from tapas_mcp.planning.portfolio import kind_of, slot_for
+
+    kind = kind_of(problem)
+    slot = slot_for(kind, 1)
+    if slot is None:
+        return None, f"the portfolio schedule has no second configuration for a {kind} problem", 0.0
+    return slot.planner, (slot.why if slot.planner != default else None), slot.share
 
 
 def job_solve(payload: dict) -> dict:
@@ -395,9 +399,14 @@ def job_solve(payload: dict) -> dict:
         parsed = load_pddl(payload["domain"], payload["problem"],
                            max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
         planner, why = payload.get("planner") or "auto", None
+        timeout = float(payload.get("timeout_s") or 60.0)
         if payload.get("slot") == "second":
-            planner, why = second_choice(parsed.problem, planner)
-        res = solve_problem(parsed.problem, planner, float(payload.get("timeout_s") or 60.0))
+            planner, why, share = second_choice(parsed.problem, planner)
+            if planner is None:  # non-decisive: the first job's answer stands
+                return SolveResult(status="unsupported", planner=payload.get("planner"), message=why).model_dump(
+                    mode="json")
+            timeout *= share
+        res = solve_problem(parsed.problem, planner, timeout)
         if why:
             res.planner_reason = f"{why}; {res.planner_reason}"
     except TapasError as exc:

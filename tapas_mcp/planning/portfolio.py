@@ -1,0 +1,80 @@
+"""The portfolio schedule as data: per problem kind, which configurations run, when each starts and
+with which share of the budget (``timeout_s``).
+
+``planner: "auto"`` (planning.api.solve_pddl) runs the schedule as a staggered race of sandboxed
+jobs: the first slot starts at once with the whole budget; a later slot starts ``start_s`` seconds
+after the solve began, when no earlier job has answered, with ``share`` of the budget left at that
+moment. The first valid plan wins and the other jobs are killed; ``unsolvable`` is decisive only from
+the first slot. The parent process does not parse the problem, so it starts a later slot by its
+position (``slot`` in the job's payload) and the job picks that slot's planner by the problem's kind
+(:func:`kind_of`, :func:`slot_for`). A kind with fewer slots answers a later slot at once, without a
+planner run (a non-decisive ``unsupported``).
+
+Kinds: ``classical``; ``numeric-compiled`` (numeric, every numeric fluent a bounded integer:
+Fast Downward runs on the bounded-integer compilation); ``numeric`` (any other numeric problem);
+``temporal``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["Slot", "SCHEDULE", "KINDS", "kind_of", "slot_for", "stagger_s", "second_planner"]
+
+
+@dataclass(frozen=True)
+class Slot:
+    planner: str  # "auto" (the first choice by kind: solver.choose_planner) or a solver.PLANNERS name
+    start_s: float = 0.0  # seconds after the solve began
+    share: float = 1.0  # fraction of the budget left at start_s
+    why: str = ""  # said in planner_reason when this slot wins
+
+
+KINDS = ("classical", "numeric-compiled", "numeric", "temporal")
+
+#: problem kind -> its slots, in start order (the first is always "auto" at 0 s)
+SCHEDULE: dict[str, tuple[Slot, ...]] = {
+    "classical": (
+        Slot("auto"),
+        Slot("fast-downward-hmax", 3.0, 1.0, "h^max-ordered eager search, robust on dead-end-heavy domains"),
+    ),
+    "numeric-compiled": (
+        Slot("auto"),
+        Slot("enhsp", 3.0, 1.0, "second configuration: the first runs Fast Downward on the bounded-integer "
+                                "compilation, so ENHSP runs on the original numeric problem"),
+    ),
+    "numeric": (Slot("auto"),),
+    "temporal": (Slot("auto"),),
+}
+
+
+def kind_of(problem: Any) -> str:
+    """The schedule's kind of a UP problem (the compilation is tried only for numeric problems)."""
+    from tapas_mcp.planning.solver import _NUMERIC, _TEMPORAL, _compilation, _features
+
+    feats = set(_features(problem))
+    if feats & _TEMPORAL:
+        return "temporal"
+    if not feats & _NUMERIC:
+        return "classical"
+    comp = _compilation(problem, "auto")
+    return "numeric-compiled" if comp is not None and comp.compiled else "numeric"
+
+
+def slot_for(kind: str, index: int) -> Slot | None:
+    """Slot ``index`` (0-based) of ``kind``'s schedule, or None when the kind has fewer slots."""
+    slots = SCHEDULE[kind]
+    return slots[index] if 0 <= index < len(slots) else None
+
+
+def stagger_s() -> float:
+    """When the second slot starts (the same for every kind that has one: the parent cannot tell kinds)."""
+    starts = {s[1].start_s for s in SCHEDULE.values() if len(s) > 1}
+    assert len(starts) == 1, f"the second slots of the schedule start at different times: {starts}"
+    return starts.pop()
+
+
+def second_planner() -> str:
+    """The classical second slot's planner (the label of the second job before its kind is known)."""
+    return SCHEDULE["classical"][1].planner
