@@ -706,13 +706,14 @@ class _Runner:
         """As in plan_task: a model without a plan (unsolvable, or a timeout with its explanation)
         goes to the solver-debugger; its rounds are on record (``debug``) and its LLM calls counted."""
         from tapas_mcp.ops import debug_ops
-        from tapas_mcp.ops.llm_ops import AGENT_DEBUG_ROUNDS
 
         status = solved.result.status
-        if status not in debug_ops.AGENT_FAILURES or solved.source != "code":
+        solved, failed = await debug_ops.debug_for_agents(self.rt, ws, solved, services=services,
+                                                          timeout_s=self.opts.timeout_s)
+        if failed is not None:
+            out["debug"] = {"after": status, "outcome": "not_run", "error": failed}
+        if solved.debug is None:
             return solved
-        solved = await debug_ops.debug_failed_solve(self.rt, ws, solved, services=services,
-                                                    timeout_s=self.opts.timeout_s, max_rounds=AGENT_DEBUG_ROUNDS)
         dbg = solved.debug
         run.usages.append(dbg.llm_usage.model_dump(mode="json"))
         out["debug"] = {"after": status, "outcome": dbg.outcome, "rounds": len(dbg.rounds),

@@ -10,6 +10,7 @@ whenever a proposal fails the checks.
 
 from __future__ import annotations
 
+import logging
 import time
 
 import anyio
@@ -22,7 +23,9 @@ from tapas_mcp.planning import api
 from tapas_mcp.results import CodeIssue
 
 __all__ = ["DebugRound", "DebugResult", "debug_workspace", "solve_with_debug", "debug_failed_solve",
-           "AGENT_FAILURES"]
+           "debug_for_agents", "AGENT_FAILURES", "AGENT_DEBUG_ROUNDS"]
+
+log = logging.getLogger("tapas_mcp.ops.debug_ops")
 
 async def _diagnose(rt: Runtime, ws: str, planner: str, timeout_s: float | None):
     """(failure or None, last SolveResult or None), solving with ``planner`` and ``timeout_s``."""
@@ -133,6 +136,24 @@ _MODEL_FAILURES = {"unsolvable", "unsupported", "error"}
 #: or none was found in the budget (a formulation too hard, or unsolvable in a way no configuration
 #: proved: the timeout's explanation says which is likely), so a revised formulation may help
 AGENT_FAILURES = frozenset({"unsolvable", "timeout"})
+#: solver-debugger rounds for the agents (each round solves again, up to timeout_s)
+AGENT_DEBUG_ROUNDS = 2
+
+
+async def debug_for_agents(rt: Runtime, workspace: str, out: SolveOutcome, *, services,
+                           timeout_s: float | None) -> tuple[SolveOutcome, str | None]:
+    """plan_task's and the bench's route: a UP-code model whose solve ``out`` has no plan
+    (:data:`AGENT_FAILURES`) goes to :func:`debug_failed_solve`. Returns (the outcome, None), or
+    (``out`` unchanged, the reason) when the debugger cannot run (e.g. no documentation index): the
+    failed solve is never lost."""
+    if out.result.status not in AGENT_FAILURES or out.source != "code":
+        return out, None
+    try:
+        return await debug_failed_solve(rt, workspace, out, services=services, timeout_s=timeout_s,
+                                        max_rounds=AGENT_DEBUG_ROUNDS), None
+    except Exception as exc:  # noqa: BLE001 - the solve result stands; the reason is reported
+        log.warning("solver-debugger on %s failed: %s: %s", workspace, type(exc).__name__, exc)
+        return out, f"{getattr(exc, 'message', None) or exc}"[:300]
 
 
 async def debug_failed_solve(rt: Runtime, workspace: str, out: SolveOutcome, *, services=None,

@@ -255,10 +255,6 @@ def _trim(outcomes: list[StageOutcome]) -> list[StageOutcome]:
 # ------------------------------------------------------------------------------------ the runner
 
 
-#: solver-debugger rounds when the agents' model has no plan (each round solves again, up to timeout_s)
-AGENT_DEBUG_ROUNDS = 2
-
-
 class _CallServices:
     """The LLM services as one agents' call sees them: its metered backends (the solver-debugger's
     LLM calls count in the call's usage)."""
@@ -417,12 +413,14 @@ class _Call:
         if status not in debug_ops.AGENT_FAILURES or out.source != "code":
             return out
         await self.session.progress(f"solver-debugger: the solve ended {status}; revising the formulation")
-        out = await debug_ops.debug_failed_solve(self.rt, self.ws, out, services=_CallServices(self),
-                                                 timeout_s=self.solve_timeout, max_rounds=AGENT_DEBUG_ROUNDS)
-        dbg = out.debug
+        out, failed = await debug_ops.debug_for_agents(self.rt, self.ws, out, services=_CallServices(self),
+                                                       timeout_s=self.solve_timeout)
+        if failed is not None:
+            self.session.note(f"solver-debugger after {status}: could not run ({failed})")
+            return out
+        dbg = self.debug = out.debug
         self.session.note(f"solver-debugger after {status}: {dbg.outcome} in {len(dbg.rounds)} round(s)"
                           + (f"; now {out.result.status}" if dbg.outcome == "fixed" else ""))
-        self.debug = dbg
         return out
 
     async def check_intent(self) -> None:

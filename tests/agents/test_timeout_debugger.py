@@ -143,3 +143,18 @@ def test_the_llmp_bench_sends_a_timeout_to_the_debugger(tmp_path, llmp_dir):
     assert rec["solve_status"] == "solved" and rec["category"] == "invalid_plan"
     assert rec["llm_by_agent"]["debugger"]["calls"] == 1  # the debugger's call counts in the record's usage
     assert rec["llm_calls"] == sum(a["calls"] for a in rec["llm_by_agent"].values())
+
+
+async def test_a_debugger_that_cannot_run_loses_nothing(attach, monkeypatch):
+    from tapas_mcp.errors import TapasError
+    from tapas_mcp.ops.runtime import Runtime
+
+    def broken(self):
+        raise TapasError("the documentation index cannot be built", code="rag_unavailable")
+
+    monkeypatch.setattr(Runtime, "doc_retriever", broken)
+    seen: list[str] = []
+    res = await llm_ops.plan_task(attach(_agents(seen), intent_check=False), *TASK)
+    assert res.status == "unsolvable" and res.solve.status == "unsolvable" and res.debug is None and not seen
+    assert any("could not run (the documentation index cannot be built)" in n for n in res.notes), res.notes
+    assert res.versions == {"domain": 1, "initial_state": 1, "goal": 1} and res.plan_id is not None
