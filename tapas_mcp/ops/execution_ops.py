@@ -89,13 +89,14 @@ class ExecutionResult(_Out):
     scenario: str
     seed: int
     status: Literal["success", "failed", "critical", "partial"] = Field(
-        description="success: every goal holds (observed, or judged by the LLM validator); partial: the checkable "
-                    "goals hold, others are unverified; failed: goal not reached within the limits; critical: the "
-                    "validator stopped (notify the user)")
+        description="success: every goal holds (observed in the world, or judged by the LLM validator where the "
+                    "world cannot observe it); partial: the checkable goals hold, some goals are unverified (or "
+                    "none was observable and all rest on the LLM's judgement); "
+                    "failed: the goal was not reached within the limits; critical: the validator stopped (notify the user)")
     plan_id: int | None = Field(default=None, description="the plan that was executed first")
     mapper: Literal["llm", "deterministic"] = Field(
-        default="deterministic", description="llm: an LLM was configured (for the steps the mapper could not "
-                                             "ground or whose skills failed)")
+        default="deterministic", description="llm: an LLM was configured (asked only for steps the mapper could "
+                                             "not ground or whose skills failed: steps[].grounded_by)")
     translation_source: str | None = None
     steps: list[StepRecord] = Field(default_factory=list)
     replans: list[ReplanRecord] = Field(default_factory=list)
@@ -105,7 +106,8 @@ class ExecutionResult(_Out):
     goal: GoalCheck | None = None
     final_facts: list[str] = Field(default_factory=list)
     side_effects: list[WorldChange] = Field(
-        default_factory=list, description="changes the goal did not ask for (a door left open, ...)")
+        default_factory=list, description="world facts that changed and are not in the goal (doors left open, "
+                                          "appliances left on, items moved or heated that the goal does not ask for)")
     storyboard_path: str | None = None
     storyboard_uri: str | None = None
     metrics: ExecutionMetrics = Field(default_factory=ExecutionMetrics)

@@ -101,8 +101,8 @@ class LLMAuthoringResult(AuthoringResult):
     mode: Literal["client_code", "llm"] = "llm"
     status: Literal["accepted", "accepted_below_threshold", "unchanged", "needs_input", "invalid", "not_run"] = Field(
         default="accepted",
-        description="needs_input: answer `questions`, call again with `answers`; accepted_below_threshold: "
-                    "critic's limit reached, best valid answer used")
+        description="accepted_below_threshold: the critic's iteration limit was reached, the best valid answer "
+                    "was used; needs_input: answer `questions` and call again with `answers`")
     questions: list[Question] = Field(default_factory=list, description="facts the agents need from the user")
     stages: list[StageOutcome] = Field(default_factory=list, description="every generation in this call, in order")
     adaptations: list[AdaptationRecord] = Field(default_factory=list, description="tool-mediated change requests")
@@ -121,7 +121,7 @@ class AdaptationResult(_Resumable):
     reason: str = ""
     version: int | None = Field(default=None, description="the target's version after the request")
     diff: str | None = None
-    stages: list[StageOutcome] = Field(default_factory=list, description="the change and regenerated stages")
+    stages: list[StageOutcome] = Field(default_factory=list, description="the change and the regenerated later stages")
     adaptations: list[AdaptationRecord] = Field(default_factory=list)
     questions: list[Question] = Field(default_factory=list)
     notes: list[str] = Field(default_factory=list)

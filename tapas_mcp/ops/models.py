@@ -43,18 +43,18 @@ class DownstreamCheck(_Out):
 class AuthoringResult(_Out):
     """Outcome of submitting the code of one stage (domain, initial state or goal)."""
 
-    workspace: str | None = Field(description="pass it on; null: none created")
+    workspace: str | None = Field(description="workspace id (pass it to the next calls); null: none was created")
     created_workspace: bool = False
     stage: Stage
     mode: Literal["client_code", "llm"] = Field(description="who wrote the code")
-    accepted: bool = Field(description="passed every check: the new version")
-    version: int | None = Field(default=None, description="current version")
+    accepted: bool = Field(description="true: the code passed every check and is the stage's new version")
+    version: int | None = Field(default=None, description="the stage's current version after this call")
     unchanged: bool = Field(default=False, description="the code equals the current version")
     diff: str | None = Field(default=None, description="unified diff to the previous version")
     issues: list[CodeIssue] = Field(default_factory=list, description="what to fix (when not accepted)")
     summary: ModelSummary | None = None
     downstream: list[DownstreamCheck] = Field(
-        default_factory=list, description="later stages re-checked; fix failing ones"
+        default_factory=list, description="later stages re-checked against this version; fix those that fail"
     )
     next_step: str | None = Field(default=None, description="what to call next")
     sandbox: SandboxReport | None = None
@@ -99,7 +99,7 @@ class SolveOutcome(_Out):
     result: SolveResult
     plan_id: int | None = None
     debug: DebugResult | None = Field(
-        default=None, description="the solver-debugger's rounds (after a modelling failure)")
+        default=None, description="the solver-debugger's rounds when it ran after the solve failed (a modelling failure; for plan_task also a timeout)")
 
 
 class ValidateOutcome(_Out):
