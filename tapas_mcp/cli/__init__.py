@@ -184,7 +184,7 @@ def _gc(args: argparse.Namespace) -> int:
         if not settings.db_path.exists():
             print(f"tapas-mcp gc: no workspace database at {settings.db_path}; nothing to do", file=sys.stderr)
             return 0
-        with WorkspaceStore(settings.db_path) as store:
+        with WorkspaceStore.from_settings(settings) as store:
             report = gc(store, settings.home, seconds, include_accepted=args.include_accepted, dry_run=args.dry_run)
     except TapasError as exc:
         print(f"tapas-mcp gc: {exc.message}" + (f"\nhint: {exc.hint}" if exc.hint else ""), file=sys.stderr)

@@ -156,7 +156,7 @@ class Runtime:
 
         settings = settings or load_settings()
         settings.home.mkdir(parents=True, exist_ok=True, mode=0o700)
-        store = services.pop("store", None) or WorkspaceStore(settings.db_path)
+        store = services.pop("store", None) or WorkspaceStore.from_settings(settings)  # text caps from the settings
         pool = services.pop("pool", None) or SandboxPool(settings)
         worlds = services.pop("worlds", None) or WorldManager()  # cheap: world processes start on first use
         log.info("runtime open: home=%s sandbox=%s", settings.home, settings.sandbox_mode)

@@ -32,6 +32,27 @@ DOMAIN_V2 = DOMAIN_V1.replace('problem = Problem("blocks")', 'clear = Fluent("cl
 # ---------------------------------------------------------------------------- files and schema
 
 
+def test_the_runtime_opens_the_store_with_the_configured_caps(tapas_home):
+    """The server's store (Runtime.open) takes the text caps from the settings (as `tapas-mcp gc` does): a
+    raised TAPAS_MAX_PDDL_BYTES is not refused by the store at the old default."""
+    from tapas_mcp.config import load_settings
+    from tapas_mcp.ops.runtime import Runtime
+
+    settings = load_settings(home=str(tapas_home), max_pddl_bytes=3_000_000, max_code_bytes=123_456)
+
+    class _NoPool:  # the store is what is checked; no sandbox zygotes are started
+        def close(self) -> None:
+            pass
+
+    rt = Runtime.open(settings, pool=_NoPool())
+    try:
+        assert (rt.store.max_text_bytes, rt.store.max_code_bytes) == (3_000_000, 123_456)
+        ws = rt.store.create().id
+        assert rt.store.commit(ws, "domain_pddl", "x" * 2_500_000, author="client", reason="big").version == 1
+    finally:
+        rt.close()
+
+
 def test_db_created_under_home_private(tapas_home):
     from tapas_mcp.config import load_settings
 
