@@ -104,7 +104,7 @@ def no_plan_facts(problem: Any) -> dict:
     compilation" | None}``. A numeric problem is analysed on its bounded-integer compilation (same
     reachable states) when there is one; goal atoms are reported in the original PDDL names."""
     from tapas_mcp.planning.pddl_io import names_of
-    from tapas_mcp.planning.solver import grounding_estimate
+    from tapas_mcp.planning.solver import compilation_for, grounding_estimate
 
     out: dict = {"unreachable": None, "ground_actions": None, "analysed": None}
     try:
@@ -112,17 +112,14 @@ def no_plan_facts(problem: Any) -> dict:
     except Exception as exc:  # noqa: BLE001 - best effort
         log.debug("grounding estimate unavailable: %r", exc)
     target, label = problem, "original"
-    kind = problem.kind
-    if (kind.has_int_fluents() or kind.has_real_fluents()) and not (kind.has_continuous_time()
-                                                                    or kind.has_discrete_time()):
-        try:
-            from tapas_mcp.planning.compile_ints import compile_bounded_ints
-
-            comp = compile_bounded_ints(problem)
+    try:
+        comp = compilation_for(problem)  # None: not numeric (or temporal), analysed as it is
+    except Exception as exc:  # noqa: BLE001
+        log.debug("compilation for the analysis failed: %r", exc)
+        target = None
+    else:
+        if comp is not None:
             target, label = (comp.problem, "bounded-integer compilation") if comp.compiled else (None, None)
-        except Exception as exc:  # noqa: BLE001
-            log.debug("compilation for the analysis failed: %r", exc)
-            target = None
     if target is not None:
         found = relaxed_unreachable_goals(target)
         if found is not None:

@@ -7,7 +7,7 @@ after the solve began, when no earlier job has answered, with ``share`` of the b
 moment. The first valid plan wins and the other jobs are killed; ``unsolvable`` is decisive only from
 the first slot. The parent process does not parse the problem, so it starts a later slot by its
 position (``slot`` in the job's payload) and the job picks that slot's planner by the problem's kind
-(:func:`kind_of`, :func:`slot_for`). A kind with fewer slots answers a later slot at once, without a
+(``solver.schedule_kind``, :func:`slot_for`). A kind with fewer slots answers a later slot at once, without a
 planner run (a non-decisive ``unsupported``).
 
 Kinds: ``classical``; ``numeric-compiled`` (numeric, every numeric fluent a bounded integer:
@@ -18,9 +18,8 @@ Fast Downward runs on the bounded-integer compilation); ``numeric`` (any other n
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
-__all__ = ["Slot", "SCHEDULE", "KINDS", "kind_of", "slot_for", "stagger_s", "second_planner"]
+__all__ = ["Slot", "SCHEDULE", "KINDS", "slot_for", "stagger_s", "second_planner"]
 
 
 @dataclass(frozen=True)
@@ -47,19 +46,6 @@ SCHEDULE: dict[str, tuple[Slot, ...]] = {
     "numeric": (Slot("auto"),),
     "temporal": (Slot("auto"),),
 }
-
-
-def kind_of(problem: Any) -> str:
-    """The schedule's kind of a UP problem (the compilation is tried only for numeric problems)."""
-    from tapas_mcp.planning.solver import _NUMERIC, _TEMPORAL, _compilation, _features
-
-    feats = set(_features(problem))
-    if feats & _TEMPORAL:
-        return "temporal"
-    if not feats & _NUMERIC:
-        return "classical"
-    comp = _compilation(problem, "auto")
-    return "numeric-compiled" if comp is not None and comp.compiled else "numeric"
 
 
 def slot_for(kind: str, index: int) -> Slot | None:

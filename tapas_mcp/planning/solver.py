@@ -39,7 +39,7 @@ from tapas_mcp.errors import InvalidInput
 from tapas_mcp.results import ErrorInfo, SolveAttempt, SolveResult, ValidationResult
 
 __all__ = ["PLANNERS", "MAX_GROUND_ACTIONS", "choose_planner", "grounding_estimate", "solve_problem", "job_solve",
-           "second_choice", "LOG_TAIL_CHARS"]
+           "compilation_for", "schedule_kind", "second_choice", "LOG_TAIL_CHARS"]
 
 log = logging.getLogger("tapas_mcp.planning.solver")
 
@@ -248,7 +248,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         raise InvalidInput(f"timeout_s must be positive, got {timeout_s!r}")
     t_start = time.monotonic()
     feats = _features(problem)
-    comp = _compilation(problem, planner)
+    comp = compilation_for(problem, planner)
     candidates, reason = choose_planner(problem, planner, comp)
 
     def target(name: str) -> Any:  # Fast Downward runs on the compiled problem, the others on the original
@@ -358,8 +358,10 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     return result
 
 
-def _compilation(problem: Any, planner: str) -> Any:
-    """The bounded-integer compilation of a numeric problem that Fast Downward may run on (or None)."""
+def compilation_for(problem: Any, planner: str = "auto") -> Any:
+    """The bounded-integer compilation of a numeric, non-temporal problem that Fast Downward may run
+    on (an :class:`~tapas_mcp.planning.compile_ints.IntCompilation`, compiled or with the reason it
+    is not), or None: the problem is not numeric, is temporal, or ``planner`` is not Fast Downward."""
     feats = set(_features(problem))
     name = (planner or "auto").strip().lower()
     if not feats & _NUMERIC or feats & _TEMPORAL or (name != "auto" and name not in _FAST_DOWNWARD):
@@ -372,6 +374,18 @@ def _compilation(problem: Any, planner: str) -> Any:
     return comp
 
 
+def schedule_kind(problem: Any) -> str:
+    """The portfolio schedule's kind of a UP problem (:data:`tapas_mcp.planning.portfolio.KINDS`; the
+    compilation is tried only for numeric problems)."""
+    feats = set(_features(problem))
+    if feats & _TEMPORAL:
+        return "temporal"
+    if not feats & _NUMERIC:
+        return "classical"
+    comp = compilation_for(problem)
+    return "numeric-compiled" if comp is not None and comp.compiled else "numeric"
+
+
 def second_choice(problem: Any, default: str) -> tuple[str | None, str | None, float]:
     """The planner of the portfolio's second (staggered) job, from the schedule
     (:data:`tapas_mcp.planning.portfolio.SCHEDULE`) by the problem's kind: Fast Downward's h^max
@@ -379,9 +393,9 @@ def second_choice(problem: Any, default: str) -> tuple[str | None, str | None, f
     Downward on a bounded-integer compilation: (planner, why or None, share of the budget left);
     (None, why, 0) when the kind has no second slot. ``default`` is the planner the parent named
     (the classical second slot's), said in ``why`` only when the kind picks another."""
-    from tapas_mcp.planning.portfolio import kind_of, slot_for
+    from tapas_mcp.planning.portfolio import slot_for
 
-    kind = kind_of(problem)
+    kind = schedule_kind(problem)
     slot = slot_for(kind, 1)
     if slot is None:
         return None, f"the portfolio schedule has no second configuration for a {kind} problem", 0.0

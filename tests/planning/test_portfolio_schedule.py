@@ -23,7 +23,7 @@ def _problem(d, p):
 
 def test_kinds_and_second_slots_follow_the_table():
     grid, counter, unbounded = _problem(GRID, GRID_P), _problem(COUNTER, COUNTER_P), _problem(UNBOUNDED, UNBOUNDED_P)
-    assert [portfolio.kind_of(x) for x in (grid, counter, unbounded)] == ["classical", "numeric-compiled", "numeric"]
+    assert [solver.schedule_kind(x) for x in (grid, counter, unbounded)] == ["classical", "numeric-compiled", "numeric"]
     assert solver.second_choice(grid, "fast-downward-hmax") == ("fast-downward-hmax", None, 1.0)
     planner, why, share = solver.second_choice(counter, "fast-downward-hmax")
     assert planner == "enhsp" and "ENHSP runs on the original" in why and share == 1.0
