@@ -87,7 +87,7 @@ BaseVersionArg = Annotated[
 PDDLArg = Annotated[str | None, Field(description="PDDL text", json_schema_extra=cap("max_pddl_bytes"))]
 PlannerArg = Annotated[
     Literal["auto", "fast-downward", "fast-downward-opt", "fast-downward-hmax", "enhsp", "tamer"],
-    Field(description="planner; 'auto' picks Fast Downward for classical problems (raced after 3 s by an h^max-ordered configuration) and ENHSP (Tamer as fallback) for numeric ones"),
+    Field(description="planner; 'auto' picks Fast Downward for classical problems (raced after 3 s by an h^max-ordered configuration) and for bounded-integer ones (on their compilation, raced by ENHSP), ENHSP (Tamer as fallback) for other numeric ones"),
 ]
 TimeoutArg = Annotated[float | None, Field(description="planner time limit in seconds", gt=0, le=3600)]
 TitleArg = Annotated[str | None, Field(description="workspace title (sets or renames it)", max_length=200)]
