@@ -23,7 +23,7 @@ from tapas_mcp.planning import api
 from tapas_mcp.results import CodeIssue
 
 __all__ = ["DebugRound", "DebugResult", "debug_workspace", "solve_with_debug", "debug_failed_solve",
-           "debug_for_agents", "AGENT_FAILURES", "AGENT_DEBUG_ROUNDS"]
+           "debug_for_agents", "goes_to_debugger", "AGENT_FAILURES", "AGENT_DEBUG_ROUNDS"]
 
 log = logging.getLogger("tapas_mcp.ops.debug_ops")
 
@@ -140,13 +140,19 @@ AGENT_FAILURES = frozenset({"unsolvable", "timeout"})
 AGENT_DEBUG_ROUNDS = 2
 
 
+def goes_to_debugger(out: SolveOutcome) -> bool:
+    """The agents' solve ``out`` goes to the solver-debugger: a UP-code model with no plan
+    (:data:`AGENT_FAILURES`)."""
+    return out.result.status in AGENT_FAILURES and out.source == "code"
+
+
 async def debug_for_agents(rt: Runtime, workspace: str, out: SolveOutcome, *, services,
                            timeout_s: float | None) -> tuple[SolveOutcome, str | None]:
     """plan_task's and the bench's route: a UP-code model whose solve ``out`` has no plan
     (:data:`AGENT_FAILURES`) goes to :func:`debug_failed_solve`. Returns (the outcome, None), or
     (``out`` unchanged, the reason) when the debugger cannot run (e.g. no documentation index): the
     failed solve is never lost."""
-    if out.result.status not in AGENT_FAILURES or out.source != "code":
+    if not goes_to_debugger(out):
         return out, None
     try:
         return await debug_failed_solve(rt, workspace, out, services=services, timeout_s=timeout_s,

@@ -410,7 +410,7 @@ class _Call:
 
         out = await planning_ops.solve(self.rt, workspace=self.ws, timeout_s=self.solve_timeout)
         status = out.result.status
-        if status not in debug_ops.AGENT_FAILURES or out.source != "code":
+        if not debug_ops.goes_to_debugger(out):
             return out
         await self.session.progress(f"solver-debugger: the solve ended {status}; revising the formulation")
         out, failed = await debug_ops.debug_for_agents(self.rt, self.ws, out, services=_CallServices(self),
