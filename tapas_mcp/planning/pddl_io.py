@@ -2,7 +2,8 @@
 
 Untrusted PDDL goes through three steps:
 
-1. **Hygiene** (:func:`_clean_text`, :func:`_read_sexprs`): size cap, no NUL bytes, strict UTF-8
+1. **Hygiene** (:mod:`tapas_mcp.planning.pddl.sexpr`, the one s-expression reader; the structure
+   pass of :mod:`tapas_mcp.planning.pddl.decls`): size cap, no NUL bytes, strict UTF-8
    (a BOM is stripped), balanced parentheses, nesting depth <= :data:`MAX_DEPTH`, and (after the
    structure pass) at most ``max_objects`` objects + constants and at most
    :data:`MAX_DECLARATIONS` types, predicates, functions and actions each. All of this runs
@@ -36,13 +37,25 @@ original PDDL names, so plans are reported with the names the user wrote.
 
 from __future__ import annotations
 
-import bisect
 import itertools
 import re
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
 from tapas_mcp.errors import PDDLError
+from tapas_mcp.planning.pddl.decls import (
+    NAME_RE,
+    SUPPORTED_REQUIREMENTS,
+    Decl,
+    DomainDecls,
+    ProblemDecls,
+    ancestors,
+    parse_domain,
+    parse_problem,
+    subtype,
+    typed_list,
+)
+from tapas_mcp.planning.pddl.sexpr import DEFAULT_MAX_BYTES, MAX_DEPTH, NUMBER_RE, Atom, SList, Source, clean_text
 
 __all__ = [
     "MAX_DEPTH",
@@ -61,24 +74,10 @@ __all__ = [
     "job_parse_pddl",
 ]
 
-MAX_DEPTH = 40
 MAX_OBJECTS = 10_000
 #: types, predicates, functions, actions: at most this many of each (the LLM+P domains have < 30)
 MAX_DECLARATIONS = 2_000
-DEFAULT_MAX_BYTES = 2_000_000
 
-#: the requirement flags UP 1.3's PDDL grammar accepts
-SUPPORTED_REQUIREMENTS = frozenset(
-    ":strips :typing :negative-preconditions :disjunctive-preconditions :equality "
-    ":existential-preconditions :universal-preconditions :quantified-preconditions "
-    ":conditional-effects :fluents :numeric-fluents :adl :durative-actions :duration-inequalities "
-    ":timed-initial-literals :timed-initial-effects :action-costs :hierarchy :method-preconditions "
-    ":constraints :contingent :preferences :time :continuous-effects".split()
-)
-
-_NAME_RE = re.compile(r"^[a-z][a-z0-9_-]*$")
-_NUMBER_RE = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)$")
-_TOKEN_RE = re.compile(r"\(|\)|;[^\n]*|[^\s();]+")
 # formula keywords whose arguments are formulas/terms (not object names)
 _LOGIC = {"and", "or", "not", "imply", "when", "preference", "=", "<", ">", "<=", ">=", "+", "-", "*", "/",
           "increase", "decrease", "assign", "scale-up", "scale-down", "always", "sometime", "within",
@@ -86,374 +85,47 @@ _LOGIC = {"and", "or", "not", "imply", "when", "preference", "=", "<", ">", "<="
 _QUANT = {"forall", "exists"}
 
 
-# --------------------------------------------------------------------------------------- s-exprs
-@dataclass
-class _Atom:
-    text: str
-    start: int
-    end: int
-
-
-@dataclass
-class _List:
-    items: list
-    start: int
-    end: int = -1
-
-    def head(self) -> str | None:
-        return self.items[0].text if self.items and isinstance(self.items[0], _Atom) else None
-
-
-class _Src:
-    """Text of one PDDL file (``label`` is 'domain' or 'problem') with position helpers."""
-
-    def __init__(self, text: str, label: str):
-        self.text = text
-        self.label = label
-        self._starts = [0] + [m.end() for m in re.finditer("\n", text)]
-
-    def pos(self, offset: int) -> tuple[int, int]:
-        i = bisect.bisect_right(self._starts, offset) - 1
-        return i + 1, offset - self._starts[i] + 1
-
-    def err(self, msg: str, offset: int | None = None, hint: str | None = None) -> PDDLError:
-        details: dict[str, Any] = {"file": self.label}
-        where = ""
-        if offset is not None:
-            line, col = self.pos(offset)
-            details.update(line=line, col=col)
-            where = f" (line {line}, col {col})"
-        return PDDLError(f"{self.label} PDDL{where}: {msg}", hint=hint, details=details)
-
-
-def _clean_text(raw: str | bytes, label: str, max_bytes: int) -> str:
-    """Size cap, NUL bytes, strict UTF-8 with BOM stripping; returns the text."""
-    if isinstance(raw, (bytes, bytearray)):
-        data = bytes(raw)
-        if len(data) > max_bytes:
-            raise PDDLError(f"{label} PDDL is {len(data)} bytes, more than the limit of {max_bytes}",
-                            hint="send a smaller file", details={"file": label})
-        if b"\x00" in data:
-            off = data.index(b"\x00")
-            raise PDDLError(f"{label} PDDL contains a NUL byte at byte offset {off}",
-                            hint="PDDL is plain text; remove binary data", details={"file": label})
-        if data.startswith(b"\xef\xbb\xbf"):
-            data = data[3:]
-        try:
-            text = data.decode("utf-8", errors="strict")
-        except UnicodeDecodeError as exc:
-            before = data[: exc.start]
-            line = before.count(b"\n") + 1
-            raise PDDLError(f"{label} PDDL is not valid UTF-8 (line {line}, byte offset {exc.start}: {exc.reason})",
-                            hint="send the text UTF-8 encoded", details={"file": label, "line": line}) from None
-    elif isinstance(raw, str):
-        text = raw
-        if "\x00" in text:
-            src = _Src(text, label)
-            raise src.err("contains a NUL character", text.index("\x00"), hint="PDDL is plain text; remove binary data")
-        try:
-            size = len(text.encode("utf-8"))
-        except UnicodeEncodeError:
-            raise PDDLError(f"{label} PDDL contains unencodable characters (lone surrogates)",
-                            details={"file": label}) from None
-        if size > max_bytes:
-            raise PDDLError(f"{label} PDDL is {size} bytes, more than the limit of {max_bytes}",
-                            hint="send a smaller file", details={"file": label})
-        if text.startswith("\ufeff"):
-            text = text[1:]
-    else:
-        raise PDDLError(f"{label} PDDL must be text, not {type(raw).__name__}", details={"file": label})
-    if not text.strip():
-        raise PDDLError(f"{label} PDDL is empty", hint="send a (define ...) form", details={"file": label})
-    return text.replace("\r\n", "\n").replace("\r", "\n").replace("\t", " ")
-
-
-def _read_sexprs(src: _Src) -> _List:
-    """Tokenise and build the tree of the single top-level ``(define ...)``; hygiene errors."""
-    text = src.text
-    stack: list[_List] = []
-    top: list = []
-    for m in _TOKEN_RE.finditer(text):
-        tok = m.group()
-        if tok[0] == ";":
-            continue
-        if tok == "(":
-            if len(stack) >= MAX_DEPTH:
-                raise src.err(f"parentheses nested more than {MAX_DEPTH} levels deep", m.start(),
-                              hint="flatten the formula (e.g. one (and ...) with many conjuncts)")
-            node = _List([], m.start())
-            (stack[-1].items if stack else top).append(node)
-            stack.append(node)
-        elif tok == ")":
-            if not stack:
-                raise src.err("unbalanced parentheses: this ')' closes nothing", m.start(),
-                              hint="remove the extra ')' or add the missing '('")
-            stack.pop().end = m.end()
-        else:
-            if not stack:
-                raise src.err(f"unexpected text {tok[:40]!r} outside of (define ...)", m.start())
-            stack[-1].items.append(_Atom(tok.lower(), m.start(), m.end()))
-    if stack:
-        opened = stack[-1]
-        what = " ".join(a.text for a in opened.items[:2] if isinstance(a, _Atom))
-        raise src.err(f"unbalanced parentheses: the '(' of '({what} ...' is never closed "
-                      f"({len(stack)} missing ')' at the end; the text may be truncated)", opened.start,
-                      hint="add the missing ')' (or send the complete file)")
-    if not top:
-        raise src.err("no (define ...) form found")
-    if len(top) > 1:
-        raise src.err("more than one top-level form; a file holds exactly one (define ...)", top[1].start,
-                      hint="send the domain and the problem as separate texts")
-    root = top[0]
-    if root.head() != "define":
-        raise src.err("the file must start with (define ...)", root.start)
-    return root
-
-
-# --------------------------------------------------------------------------------- structure pass
-@dataclass
-class _Decl:
-    name: _Atom
-    type: Any  # _Atom | _List (either) | None
-    dash: _Atom | None = None
-
-
-@dataclass
-class _Action:
-    node: _List
-    name: _Atom
-    params: list[_Decl]
-    body: list  # formula nodes (precondition, effect, condition, duration)
-
-
-@dataclass
-class _Domain:
-    src: _Src
-    root: _List
-    name: str = ""
-    requirements: list[_Atom] = field(default_factory=list)
-    types: list[_Decl] = field(default_factory=list)
-    types_node: _List | None = None
-    constants: list[_Decl] = field(default_factory=list)
-    constants_node: _List | None = None
-    predicates: list[tuple[_Atom, list[_Decl], _List]] = field(default_factory=list)
-    functions: list[tuple[_Atom, list[_Decl], _List]] = field(default_factory=list)
-    actions: list[_Action] = field(default_factory=list)
-    derived: list[_List] = field(default_factory=list)
-    other_formulas: list = field(default_factory=list)
-    predicates_node: _List | None = None
-
-
-@dataclass
-class _ProblemPDDL:
-    src: _Src
-    root: _List
-    objects: list[_Decl] = field(default_factory=list)
-    objects_node: _List | None = None
-    init: list = field(default_factory=list)
-    formulas: list = field(default_factory=list)  # goal, constraints, metric
-    domain_name: _Atom | None = None  # (:domain NAME)
-
-
-def _typed_list(src: _Src, items: list, what: str, variables: bool) -> list[_Decl]:
-    """Parse ``a b - t c - (either x y) d`` (names or ``?vars``)."""
-    out: list[_Decl] = []
-    pending: list[_Atom] = []
-    i = 0
-    while i < len(items):
-        it = items[i]
-        if isinstance(it, _Atom) and it.text == "-":
-            if i + 1 >= len(items):
-                raise src.err(f"'-' without a type in {what}", it.start)
-            typ = items[i + 1]
-            if isinstance(typ, _List):
-                if typ.head() != "either" or len(typ.items) < 2 or not all(isinstance(x, _Atom) for x in typ.items[1:]):
-                    raise src.err(f"bad type in {what}: expected a type name or (either t1 t2 ...)", typ.start)
-                for x in typ.items[1:]:
-                    _check_name(src, x, "type")
-            else:
-                _check_name(src, typ, "type")
-            if not pending:
-                raise src.err(f"type without names before it in {what}", it.start)
-            out.extend(_Decl(p, typ, it) for p in pending)
-            pending = []
-            i += 2
-            continue
-        if isinstance(it, _List):
-            raise src.err(f"unexpected '(' in {what}", it.start)
-        if variables:
-            if not it.text.startswith("?"):
-                raise src.err(f"expected a ?variable in {what}, got {it.text[:40]!r}", it.start)
-            _check_name(src, _Atom(it.text[1:], it.start + 1, it.end), "variable")
-        else:
-            _check_name(src, it, what)
-        pending.append(it)
-        i += 1
-    out.extend(_Decl(p, None) for p in pending)
-    return out
-
-
-def _check_name(src: _Src, atom: _Atom, what: str) -> None:
-    if not _NAME_RE.match(atom.text):
-        raise src.err(f"invalid {what} name {atom.text[:60]!r}: PDDL names start with a letter and contain only "
-                      "letters, digits, '-' and '_'", atom.start)
-
-
-def _keyword_args(src: _Src, node: _List, start: int, what: str) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    items = node.items
-    i = start
-    while i < len(items):
-        k = items[i]
-        if not isinstance(k, _Atom) or not k.text.startswith(":"):
-            raise src.err(f"expected a :keyword in {what}", k.start)
-        if i + 1 >= len(items):
-            raise src.err(f"{k.text} has no value in {what}", k.start)
-        out[k.text] = items[i + 1]
-        i += 2
-    return out
-
-
-def _parse_domain(src: _Src) -> _Domain:
-    root = _read_sexprs(src)
-    d = _Domain(src, root)
-    items = root.items
-    if len(items) < 2 or not isinstance(items[1], _List) or items[1].head() != "domain" or len(items[1].items) != 2:
-        raise src.err("expected (define (domain NAME) ...)", root.start,
-                      hint="a problem file was maybe sent as the domain" if len(items) > 1 and isinstance(items[1], _List)
-                      and items[1].head() == "problem" else None)
-    d.name = items[1].items[1].text
-    for sec in items[2:]:
-        if not isinstance(sec, _List) or not sec.head() or not sec.head().startswith(":"):
-            raise src.err("expected a (:section ...) in the domain", sec.start)
-        h = sec.head()
-        if h == ":requirements":
-            for r in sec.items[1:]:
-                if not isinstance(r, _Atom) or r.text not in SUPPORTED_REQUIREMENTS:
-                    raise src.err(f"unknown or unsupported requirement {getattr(r, 'text', '(...)')!r}", r.start,
-                                  hint="supported: " + " ".join(sorted(SUPPORTED_REQUIREMENTS)))
-                d.requirements.append(r)
-        elif h == ":types":
-            d.types_node = sec
-            d.types = _typed_list(src, sec.items[1:], ":types", False)
-            for t in d.types:
-                if isinstance(t.type, _List):
-                    raise src.err("(either ...) is not allowed as a parent type in :types", t.type.start)
-        elif h == ":constants":
-            d.constants_node = sec
-            d.constants = _typed_list(src, sec.items[1:], ":constants", False)
-        elif h == ":predicates":
-            d.predicates_node = sec
-            for p in sec.items[1:]:
-                if not isinstance(p, _List) or not p.items or not isinstance(p.items[0], _Atom):
-                    raise src.err("expected (predicate-name ?arg - type ...) in :predicates", p.start)
-                _check_name(src, p.items[0], "predicate")
-                d.predicates.append((p.items[0], _typed_list(src, p.items[1:], f"predicate {p.items[0].text}", True), p))
-        elif h == ":functions":
-            fitems = sec.items[1:]
-            i = 0
-            while i < len(fitems):
-                f = fitems[i]
-                if isinstance(f, _Atom) and f.text == "-":
-                    i += 2  # '- number' return type
-                    continue
-                if not isinstance(f, _List) or not f.items or not isinstance(f.items[0], _Atom):
-                    raise src.err("expected (function-name ?arg - type ...) in :functions", f.start)
-                _check_name(src, f.items[0], "function")
-                d.functions.append((f.items[0], _typed_list(src, f.items[1:], f"function {f.items[0].text}", True), f))
-                i += 1
-        elif h in (":action", ":durative-action", ":process", ":event"):
-            if len(sec.items) < 2 or not isinstance(sec.items[1], _Atom):
-                raise src.err(f"{h} needs a name", sec.start)
-            _check_name(src, sec.items[1], "action")
-            kw = _keyword_args(src, sec, 2, f"{h} {sec.items[1].text}")
-            params = kw.get(":parameters")
-            if params is not None and not isinstance(params, _List):
-                raise src.err(":parameters must be a list (?x - type ...)", params.start)
-            decls = _typed_list(src, params.items, f":parameters of {sec.items[1].text}", True) if params else []
-            body = [v for k, v in kw.items() if k != ":parameters"]
-            d.actions.append(_Action(sec, sec.items[1], decls, body))
-        elif h == ":derived":
-            d.derived.append(sec)
-        else:
-            d.other_formulas.extend(sec.items[1:])
-    return d
-
-
-def _parse_problem(src: _Src) -> _ProblemPDDL:
-    root = _read_sexprs(src)
-    p = _ProblemPDDL(src, root)
-    items = root.items
-    if len(items) < 2 or not isinstance(items[1], _List) or items[1].head() != "problem":
-        raise src.err("expected (define (problem NAME) (:domain NAME) ...)", root.start,
-                      hint="a domain file was maybe sent as the problem" if len(items) > 1 and isinstance(items[1], _List)
-                      and items[1].head() == "domain" else None)
-    for sec in items[2:]:
-        if not isinstance(sec, _List) or not sec.head() or not sec.head().startswith(":"):
-            raise src.err("expected a (:section ...) in the problem", sec.start)
-        h = sec.head()
-        if h == ":objects":
-            p.objects_node = sec
-            p.objects = _typed_list(src, sec.items[1:], ":objects", False)
-            for o in p.objects:
-                if isinstance(o.type, _List):
-                    raise src.err("(either ...) is not allowed for objects: give each object one type", o.type.start)
-        elif h == ":init":
-            p.init = sec.items[1:]
-        elif h == ":domain":
-            if len(sec.items) != 2 or not isinstance(sec.items[1], _Atom):
-                raise src.err("expected (:domain NAME)", sec.start)
-            p.domain_name = sec.items[1]
-        elif h == ":requirements":
-            pass
-        else:
-            p.formulas.extend(sec.items[1:])
-    if not any(isinstance(s, _List) and s.head() == ":goal" for s in items[2:]):
-        raise src.err("the problem has no (:goal ...)", root.start)
-    return p
-
-
-def _walk_formula(node: Any, out: list[tuple[str, _Atom]]) -> None:
+def _walk_formula(node: Any, out: list[tuple[str, Atom]]) -> None:
     """Classify the atoms of a formula: ('head', a) predicate/function/keyword heads, ('arg', a)
     object names (constants), ('type', a) types in quantifier variable lists."""
     stack = [node]
     while stack:
         n = stack.pop()
-        if isinstance(n, _Atom):
+        if isinstance(n, Atom):
             t = n.text
-            if not t.startswith("?") and not _NUMBER_RE.match(t):
+            if not t.startswith("?") and not NUMBER_RE.match(t):
                 out.append(("arg", n))
             continue
         if not n.items:
             continue
         first = n.items[0]
         rest = n.items[1:]
-        if isinstance(first, _List):  # e.g. a list of formulas in :init
+        if isinstance(first, SList):  # e.g. a list of formulas in :init
             stack.extend(n.items)
             continue
         h = first.text
         out.append(("head", first))
-        if h in _QUANT and rest and isinstance(rest[0], _List):
+        if h in _QUANT and rest and isinstance(rest[0], SList):
             for it in rest[0].items:
-                if isinstance(it, _List):  # (either ...)
-                    out.extend(("type", x) for x in it.items[1:] if isinstance(x, _Atom))
+                if isinstance(it, SList):  # (either ...)
+                    out.extend(("type", x) for x in it.items[1:] if isinstance(x, Atom))
                 elif it.text != "-" and not it.text.startswith("?"):
                     out.append(("type", it))
             stack.extend(rest[1:])
-        elif h in ("at", "over") and rest and isinstance(rest[0], _Atom) and rest[0].text in ("start", "end", "all"):
+        elif h in ("at", "over") and rest and isinstance(rest[0], Atom) and rest[0].text in ("start", "end", "all"):
             stack.extend(rest[1:])
-        elif h in (":metric",) or (rest and isinstance(rest[0], _Atom) and rest[0].text in ("minimize", "maximize")):
+        elif h in (":metric",) or (rest and isinstance(rest[0], Atom) and rest[0].text in ("minimize", "maximize")):
             stack.extend(rest[1:])
         else:
             stack.extend(rest)
 
 
-def _type_atoms(decls: list[_Decl]) -> Iterator[_Atom]:
+def _type_atoms(decls: list[Decl]) -> Iterator[Atom]:
     for d in decls:
-        if isinstance(d.type, _Atom):
+        if isinstance(d.type, Atom):
             yield d.type
-        elif isinstance(d.type, _List):
-            yield from (x for x in d.type.items[1:] if isinstance(x, _Atom))
+        elif isinstance(d.type, SList):
+            yield from (x for x in d.type.items[1:] if isinstance(x, Atom))
 
 
 # ------------------------------------------------------------------------------------ name maps
@@ -538,12 +210,12 @@ class _Edits:
         return "".join(out)
 
 
-def _blank_decls(edits: _Edits, decls: list[_Decl], drop: list[_Decl]) -> None:
+def _blank_decls(edits: _Edits, decls: list[Decl], drop: list[Decl]) -> None:
     """Blank out the names of ``drop`` (and '- type' of groups left empty), keeping positions."""
     ids = {id(d) for d in drop}
     for d in drop:
         edits.replace(d.name.start, d.name.end, " " * (d.name.end - d.name.start))
-    groups: dict[int, list[_Decl]] = {}
+    groups: dict[int, list[Decl]] = {}
     for d in decls:
         if d.dash is not None:
             groups.setdefault(id(d.dash), []).append(d)
@@ -563,21 +235,6 @@ def _fresh(base: str, suffix: str, used: set[str]) -> str:
     return cand
 
 
-def _ancestors(t: str, parent: dict[str, str]) -> list[str]:
-    chain = [t]
-    seen = {t}
-    while chain[-1] in parent and parent[chain[-1]] not in seen:
-        chain.append(parent[chain[-1]])
-        seen.add(chain[-1])
-    if chain[-1] != "object":
-        chain.append("object")
-    return chain
-
-
-def _subtype(t: str, of: str, parent: dict[str, str]) -> bool:
-    return of in _ancestors(t, parent)
-
-
 def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
                    max_bytes: int = DEFAULT_MAX_BYTES, max_objects: int = MAX_OBJECTS) -> NormalizedPDDL:
     """Check and rewrite a domain (and optional problem) so that UP's PDDLReader accepts it.
@@ -586,12 +243,12 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
     rewrites and the limits). The returned texts are lower-cased and keep the original line
     numbers except where constants are added or actions expanded (said in ``notes``).
     """
-    dsrc = _Src(_clean_text(domain, "domain", max_bytes), "domain")
-    dom = _parse_domain(dsrc)
+    dsrc = Source(clean_text(domain, "domain", max_bytes), "domain")
+    dom = parse_domain(dsrc)
     psrc = prob = None
     if problem is not None:
-        psrc = _Src(_clean_text(problem, "problem", max_bytes), "problem")
-        prob = _parse_problem(psrc)
+        psrc = Source(clean_text(problem, "problem", max_bytes), "problem")
+        prob = parse_problem(psrc)
 
     for what, items in (("types", dom.types), ("predicates", dom.predicates), ("functions", dom.functions),
                         ("actions", dom.actions)):
@@ -616,14 +273,14 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
     pedits = _Edits(psrc.text) if psrc else None
     parent: dict[str, str] = {}
     type_names: set[str] = {"object"}
-    seen_type: dict[str, _Decl] = {}
-    drop_types: list[_Decl] = []
+    seen_type: dict[str, Decl] = {}
+    drop_types: list[Decl] = []
     for t in dom.types:
         n = t.name.text
-        par = t.type.text if isinstance(t.type, _Atom) else "object"
+        par = t.type.text if isinstance(t.type, Atom) else "object"
         if n in seen_type:
             old = seen_type[n]
-            old_par = old.type.text if isinstance(old.type, _Atom) else "object"
+            old_par = old.type.text if isinstance(old.type, Atom) else "object"
             if old_par != "object" and par != "object" and old_par != par:
                 raise dsrc.err(f"type {n!r} is declared twice with different parents ({old_par!r} and {par!r})",
                                t.name.start, hint="a type has exactly one parent; use (either ...) in parameters instead")
@@ -639,15 +296,15 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
         _blank_decls(dedits, dom.types, drop_types)
     for n, t in seen_type.items():
         type_names.add(n)
-        if isinstance(t.type, _Atom):
+        if isinstance(t.type, Atom):
             parent[n] = t.type.text
             type_names.add(t.type.text)
-    pred_names: dict[str, _Atom] = {}
+    pred_names: dict[str, Atom] = {}
     for a, _, _ in dom.predicates:
         if a.text in pred_names:
             raise dsrc.err(f"predicate {a.text!r} is declared twice", a.start)
         pred_names[a.text] = a
-    func_names: dict[str, _Atom] = {}
+    func_names: dict[str, Atom] = {}
     for a, _, _ in dom.functions:
         if a.text in func_names or a.text in pred_names:
             raise dsrc.err(f"{a.text!r} is declared twice (as a function, or as a predicate and a function)", a.start)
@@ -671,7 +328,7 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
         if renamed:
             notes.append(f"{a.text} declares a parameter name more than once; the repeats were renamed "
                          f"({', '.join(renamed)}) because UP needs distinct names")
-    action_names: dict[str, _Atom] = {}
+    action_names: dict[str, Atom] = {}
     for act in dom.actions:
         if act.name.text in action_names:
             raise dsrc.err(f"action {act.name.text!r} is defined twice", act.name.start)
@@ -680,12 +337,12 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
     for c in dom.constants:
         if c.name.text in const_types:
             raise dsrc.err(f"constant {c.name.text!r} is declared twice", c.name.start)
-        const_types[c.name.text] = c.type.text if isinstance(c.type, _Atom) else "object"
+        const_types[c.name.text] = c.type.text if isinstance(c.type, Atom) else "object"
     obj_types: dict[str, str] = {}
-    drop_objects: list[_Decl] = []
+    drop_objects: list[Decl] = []
     if prob:
         for o in prob.objects:
-            t = o.type.text if isinstance(o.type, _Atom) else "object"
+            t = o.type.text if isinstance(o.type, Atom) else "object"
             if o.name.text in obj_types:
                 raise psrc.err(f"object {o.name.text!r} is declared twice", o.name.start)
             if o.name.text in const_types:
@@ -708,10 +365,10 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
 
 
     # ---- formula atoms of the domain
-    dom_atoms: list[tuple[str, _Atom]] = []
-    act_atoms: dict[int, list[tuple[str, _Atom]]] = {}
+    dom_atoms: list[tuple[str, Atom]] = []
+    act_atoms: dict[int, list[tuple[str, Atom]]] = {}
     for act in dom.actions:
-        lst: list[tuple[str, _Atom]] = []
+        lst: list[tuple[str, Atom]] = []
         for b in act.body:
             _walk_formula(b, lst)
         act_atoms[id(act)] = lst
@@ -721,13 +378,13 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
             _walk_formula(b, dom_atoms)
     for f in dom.other_formulas:
         _walk_formula(f, dom_atoms)
-    prob_atoms: list[tuple[str, _Atom]] = []
+    prob_atoms: list[tuple[str, Atom]] = []
     if prob:
         for f in (*prob.init, *prob.formulas):
             _walk_formula(f, prob_atoms)
 
     # ---- undeclared constants used in the domain (tyreworld): move problem objects to :constants
-    undeclared: dict[str, _Atom] = {}
+    undeclared: dict[str, Atom] = {}
     for role, a in dom_atoms:
         if role == "arg" and a.text not in const_types and a.text not in undeclared:
             undeclared[a.text] = a
@@ -794,7 +451,7 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
     names.types.update({v: k for k, v in type_ren.items()})
     names.objects.update({v: k for k, v in obj_ren.items()})
 
-    def rename(edits: _Edits, atoms: list[tuple[str, _Atom]]) -> None:
+    def rename(edits: _Edits, atoms: list[tuple[str, Atom]]) -> None:
         for role, a in atoms:
             if role == "head" and a.text in fluent_ren:
                 edits.replace(a.start, a.end, fluent_ren[a.text])
@@ -803,7 +460,7 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
             elif role == "type" and a.text in type_ren:
                 edits.replace(a.start, a.end, type_ren[a.text])
 
-    def rename_decls(edits: _Edits, decls: list[_Decl], table: dict[str, str] | None) -> None:
+    def rename_decls(edits: _Edits, decls: list[Decl], table: dict[str, str] | None) -> None:
         for dcl in decls:
             if table is not None and dcl.name.text in table:
                 edits.replace(dcl.name.start, dcl.name.end, table[dcl.name.text])
@@ -813,11 +470,11 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
 
     rename(dedits, dom_atoms)
     for dv in dom.derived:  # derived heads are declarations of predicates
-        if len(dv.items) > 1 and isinstance(dv.items[1], _List) and dv.items[1].items:
+        if len(dv.items) > 1 and isinstance(dv.items[1], SList) and dv.items[1].items:
             h = dv.items[1].items[0]
-            if isinstance(h, _Atom) and h.text in fluent_ren:
+            if isinstance(h, Atom) and h.text in fluent_ren:
                 dedits.replace(h.start, h.end, fluent_ren[h.text])
-            rename_decls(dedits, _typed_list(dsrc, dv.items[1].items[1:], ":derived", True), None)
+            rename_decls(dedits, typed_list(dsrc, dv.items[1].items[1:], ":derived", True), None)
     rename_decls(dedits, dom.types, type_ren)
     rename_decls(dedits, dom.constants, obj_ren)
     for a, decls, _ in (*dom.predicates, *dom.functions):
@@ -833,9 +490,9 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
     widened: dict[str, list[tuple[int, set[str]]]] = {}
     for a, decls, _ in (*dom.predicates, *dom.functions):
         for i, dcl in enumerate(decls):
-            if isinstance(dcl.type, _List):
+            if isinstance(dcl.type, SList):
                 alts = [x.text for x in dcl.type.items[1:]]
-                chains = [_ancestors(t, parent) for t in alts]
+                chains = [ancestors(t, parent) for t in alts]
                 common = next(t for t in chains[0] if all(t in c for c in chains[1:]))
                 dedits.replace(dcl.type.start, dcl.type.end, type_ren.get(common, common))
                 widened.setdefault(a.text, []).append((i, set(alts)))
@@ -846,19 +503,19 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
     if widened and prob:
         all_types = {**const_types, **obj_types}
         for f in prob.init:
-            if isinstance(f, _List) and f.head() in widened:
+            if isinstance(f, SList) and f.head() in widened:
                 args = f.items[1:]
                 for i, alts in widened[f.head()]:
-                    if i < len(args) and isinstance(args[i], _Atom) and args[i].text in all_types:
+                    if i < len(args) and isinstance(args[i], Atom) and args[i].text in all_types:
                         ot = all_types[args[i].text]
-                        if not any(_subtype(ot, t, parent) for t in alts):
+                        if not any(subtype(ot, t, parent) for t in alts):
                             raise psrc.err(f"{args[i].text!r} has type {ot!r}, but argument {i + 1} of "
                                            f"{f.head()} must be one of {', '.join(sorted(alts))}", args[i].start)
 
     # ---- actions: parameter type renames and (either ...) expansion
     appended: list[str] = []
     for act in dom.actions:
-        either_params = [d for d in act.params if isinstance(d.type, _List)]
+        either_params = [d for d in act.params if isinstance(d.type, SList)]
         if not either_params:
             for t in _type_atoms(act.params):
                 if t.text in type_ren:
@@ -877,7 +534,7 @@ def normalize_pddl(domain: str | bytes, problem: str | bytes | None = None, *,
             sub.replace(act.name.start, act.name.end, iname)
             for dcl, t in zip(either_params, combo):
                 sub.replace(dcl.type.start, dcl.type.end, type_ren.get(t, t))
-            for t in _type_atoms([d for d in act.params if not isinstance(d.type, _List)]):
+            for t in _type_atoms([d for d in act.params if not isinstance(d.type, SList)]):
                 if t.text in type_ren:
                     sub.replace(t.start, t.end, type_ren[t.text])
             full = sub.apply()
@@ -939,18 +596,18 @@ def _up_error(exc: BaseException, norm: NormalizedPDDL) -> PDDLError:
                      details={"exception": kind})
 
 
-def _declarations(norm: NormalizedPDDL) -> tuple[_Domain | None, _ProblemPDDL | None]:
+def _declarations(norm: NormalizedPDDL) -> tuple[DomainDecls | None, ProblemDecls | None]:
     """The domain and problem structure of the normalised texts (None when they do not re-parse)."""
     try:
-        dom = _parse_domain(_Src(norm.domain, "domain"))
-        prob = _parse_problem(_Src(norm.problem, "problem")) if norm.problem is not None else None
+        dom = parse_domain(Source(norm.domain, "domain"))
+        prob = parse_problem(Source(norm.problem, "problem")) if norm.problem is not None else None
         return dom, prob
     except PDDLError:
         return None, None
 
 
-def _signature(name: _Atom, decls: list[_Decl]) -> str:
-    args = " ".join(f"{d.name.text} - {d.type.text}" if isinstance(d.type, _Atom) else d.name.text for d in decls)
+def _signature(name: Atom, decls: list[Decl]) -> str:
+    args = " ".join(f"{d.name.text} - {d.type.text}" if isinstance(d.type, Atom) else d.name.text for d in decls)
     return f"({name.text}{' ' + args if args else ''})"
 
 
@@ -983,7 +640,7 @@ def _explain_up_message(text: str, norm: NormalizedPDDL) -> tuple[str, str, str,
     if dom is None:
         return None
     preds = {p[0].text: _signature(p[0], p[1]) for p in (*dom.predicates, *dom.functions)}
-    objects = {d.name.text: (d.type.text if isinstance(d.type, _Atom) else "object")
+    objects = {d.name.text: (d.type.text if isinstance(d.type, Atom) else "object")
                for d in (*dom.constants, *(prob.objects if prob else []))}
 
     def where(line: int, col: int, needle: str) -> tuple[str, dict]:
@@ -1004,11 +661,11 @@ def _explain_up_message(text: str, norm: NormalizedPDDL) -> tuple[str, str, str,
         return ("pddl_unsupported", f"{loc}: the parser cannot handle {expr}",
                 f"declared as {preds[head]}; check the number and kind of its arguments", {**det, "name": head})
     m = re.match(r"Found invalid expression: ([^\s]+?)\.? From line: (\d+), col (\d+)", text)
-    if m and _NAME_RE.match(m.group(1)) and m.group(1) in ("nan", "inf", "infinity"):
+    if m and NAME_RE.match(m.group(1)) and m.group(1) in ("nan", "inf", "infinity"):
         loc, det = where(int(m.group(2)), int(m.group(3)), m.group(1))
         return ("pddl_error", f"{loc}: {m.group(1)!r} is not a finite number (nor a declared object)",
                 "numeric values must be finite numbers, e.g. 0, 2.5 or -1", {**det, "name": m.group(1)})
-    if m and _NAME_RE.match(m.group(1)):
+    if m and NAME_RE.match(m.group(1)):
         name = m.group(1)
         loc, det = where(int(m.group(2)), int(m.group(3)), name)
         in_domain = det.get("file") == "domain"
@@ -1042,7 +699,7 @@ def _explain_up_message(text: str, norm: NormalizedPDDL) -> tuple[str, str, str,
         typed = ", ".join(f"{a} - {objects[a]}" for a in args if a in objects)
         if not typed:  # parameters: name the action that uses the expression with them
             for act in dom.actions:
-                params = {d.name.text[1:]: d.type.text for d in act.params if isinstance(d.type, _Atom)}
+                params = {d.name.text[1:]: d.type.text for d in act.params if isinstance(d.type, Atom)}
                 if set(args) <= set(params) and f"({head} " in norm.domain[act.node.start:act.node.end]:
                     typed = f"in action {act.name.text}: " + ", ".join(f"?{a} - {params[a]}" for a in args)
                     break
