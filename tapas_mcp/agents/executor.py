@@ -41,6 +41,7 @@ from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.turns import CONTINUE, AgentLLM, Tool, Toolbox, ToolResult, Transcript, converse
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import LLMBackend, LLMResponse, Message
+from tapas_mcp.vocab import normalise, tokens
 from tapas_mcp.world.models import SkillInfo, SkillResult, WorldState
 
 __all__ = [
@@ -144,16 +145,6 @@ class StepRecord(_M):
 # ------------------------------------------------------------------------------------ world view
 
 
-def _norm(name: str) -> str:
-    return re.sub(r"[\s\-]+", "_", str(name).strip().lower())
-
-
-def _tokens(name: str) -> list[str]:
-    """``putBlockOnto`` / ``put-block_onto`` -> ['put', 'block', 'onto']."""
-    spaced = re.sub(r"([a-z0-9])([A-Z])", r"\1 \2", str(name))
-    return [t for t in re.split(r"[^A-Za-z0-9]+", spaced.lower()) if t]
-
-
 @dataclass
 class WorldView:
     """What the executor knows of the world: its skills and its named things with their kinds."""
@@ -172,7 +163,9 @@ class WorldView:
         return cls(world=world, skills=list(skills), kinds=kinds)
 
     def skill(self, name: str) -> SkillInfo | None:
-        return next((s for s in self.skills if s.name == name), None)
+        """The skill of that name, else the one whose name is the same under :func:`tapas_mcp.vocab.normalise`."""
+        return next((s for s in self.skills if s.name == name), None) or next(
+            (s for s in self.skills if normalise(s.name) == normalise(name)), None)
 
     def names(self) -> list[str]:
         return sorted(self.kinds)
@@ -213,20 +206,18 @@ def match_object(arg: Any, names: Iterable[str]) -> str | None:
     names = list(names)
     if not isinstance(arg, str) or not arg.strip():
         return None
-    v = _norm(arg)
-    by_norm = {_norm(n): n for n in names}
+    v = normalise(arg)
+    by_norm = {normalise(n): n for n in names}
     if v in by_norm:
         return by_norm[v]
-    toks = [t for t in _tokens(arg) if t not in _FILLER_TOKENS and not t.isdigit()]
-    joined = "_".join(toks)
+    toks = [t for t in tokens(arg) if t not in _FILLER_TOKENS and not t.isdigit()]
+    joined = "".join(toks)
     if joined in by_norm:
         return by_norm[joined]
-    hits = [n for n in names if _norm(n) in toks]
+    hits = [n for n in names if normalise(n) in toks]
     if len(hits) == 1:
         return hits[0]
-    compact = v.replace("_", "")
-    contained = sorted((n for n in names if len(_norm(n)) >= 3 and _norm(n).replace("_", "") in compact),
-                       key=lambda n: -len(n))
+    contained = sorted((n for n in names if len(normalise(n)) >= 3 and normalise(n) in v), key=lambda n: -len(n))
     if contained and (len(contained) == 1 or len(contained[0]) > len(contained[1])):
         return contained[0]
     return None
@@ -261,7 +252,7 @@ _INTENT_WORDS: dict[str, set[str]] = {
 
 
 def _intent(action: str, text: str = "") -> str | None:
-    toks = _tokens(action)
+    toks = tokens(action)
     joined = "".join(toks)
     pairs = {a + b for a, b in itertools.pairwise(toks)}
     words = set(toks) | pairs | {joined}
@@ -281,8 +272,8 @@ def _intent(action: str, text: str = "") -> str | None:
     for key in ("move", "place", "pick"):
         if words & _INTENT_WORDS[key]:
             return key
-    if text and toks != _tokens(text)[: len(toks)]:
-        first = _tokens(text)[:2]
+    if text and toks != tokens(text)[: len(toks)]:
+        first = tokens(text)[:2]
         if first:
             return _intent("_".join(first))
     return None
@@ -322,7 +313,7 @@ class DeterministicMapper:
             except (TypeError, ValueError):
                 pass
         if not objs and text:
-            words = [_norm(w) for w in re.findall(r"[A-Za-z][A-Za-z0-9_\-]*", text)]
+            words = re.findall(r"[A-Za-z][A-Za-z0-9_\-]*", text)
             for w in words:
                 m = match_object(w, names)
                 if m is not None and m not in objs:
@@ -363,7 +354,7 @@ class DeterministicMapper:
         out = []
         for a in args:
             a = str(a)
-            if a in skip or match_object(a, names) is not None or set(_tokens(a)) & _SELF_NAMES:
+            if a in skip or match_object(a, names) is not None or set(tokens(a)) & _SELF_NAMES:
                 continue
             try:
                 float(a)
@@ -388,7 +379,7 @@ class DeterministicMapper:
         objs, nums = self.objects(args, text)
         from_text = bool(objs) and not any(match_object(a, v.names()) for a in args)
         guess = "the objects were read from the instruction text" if from_text else None
-        exact = v.skill(_norm(action))
+        exact = v.skill(action)
         if exact is not None:
             bound = self.bind(exact, objs, nums)
             if bound is not None:

@@ -31,6 +31,7 @@ from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.turns import CONTINUE, AgentLLM, Transcript, converse
 from tapas_mcp.llm import LLMBackend, LLMBadResponse, LLMError, LLMResponse, Message
 from tapas_mcp.results import ModelSummary, PlanStep
+from tapas_mcp.vocab import normalise, tokens
 
 __all__ = [
     "AGENT",
@@ -77,10 +78,6 @@ class TranslationOutcome(_M):
 
 
 # ------------------------------------------------------------------------------- signatures
-
-
-def _norm(name: str) -> str:
-    return re.sub(r"[-_\s]+", "_", name.strip().lower())
 
 
 def _strip_comments(text: str) -> str:
@@ -169,9 +166,9 @@ def _lookup(actions: ActionSignatures | None, action: str) -> list[tuple[str, st
         return None
     if action in actions:
         return actions[action]
-    key = _norm(action)
+    key = normalise(action)
     for name, sig in actions.items():
-        if _norm(name) == key:
+        if normalise(name) == key:
             return sig
     return None
 
@@ -231,12 +228,9 @@ _STANDING = re.compile(r"^(?:r|robot|agent|self)[-_]?(?:pos|loc|position|locatio
 
 
 def _words(name: str) -> list[str]:
-    s = re.sub(r"([a-z0-9])([A-Z])", r"\1 \2", name)
-    words = [w for w in re.split(r"[-_\s]+", s.lower()) if w]
-    out: list[str] = []
-    for w in words:
-        out.extend(_COMPOUNDS.get(w, w).split())
-    return out
+    """The words of a name for a sentence (:func:`tapas_mcp.vocab.tokens`; compounds spelled out:
+    pickup -> pick up)."""
+    return [w for t in tokens(name) for w in _COMPOUNDS.get(t, t).split()]
 
 
 def _type_words(typ: str) -> set[str]:
@@ -274,9 +268,8 @@ def _noun_phrase(typ: str, arg: str, name_words: Sequence[str] = ()) -> str:
     t = (typ or "").strip().lower()
     if t in _GENERIC_TYPES or (_words(t) and " ".join(_words(t)) in name_words):
         return arg
-    compact_arg = re.sub(r"[^a-z0-9]", "", arg.lower())
-    compact_t = re.sub(r"[^a-z0-9]", "", t)
-    if compact_t and compact_t in compact_arg:
+    compact_t = normalise(t)
+    if compact_t and compact_t in normalise(arg):
         return arg
     return f"{' '.join(_words(typ))} {arg}"
 

@@ -2,7 +2,7 @@
 
 Deterministic check first (:func:`check_goal`): every goal atom that maps onto the world's
 vocabulary (objects by name; predicates by name, else by name tokens and argument kinds through
-``world.vocabulary``: ``on_surface(pie, table)`` is the kitchen's ``(on pie table)``) must hold in
+``planning.mapping.predicates``: ``on_surface(pie, table)`` is the kitchen's ``(on pie table)``) must hold in
 the final facts — and every negative goal atom must not. Those facts are the truth: an LLM verdict
 of ``success`` is overruled when the facts deny a mappable goal atom (the log may claim what the
 world does not show). The LLM is asked only when some goal cannot be observed (numeric conditions,
@@ -30,14 +30,14 @@ from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.turns import AgentLLM, ask
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import LLMBackend
-from tapas_mcp.world.vocabulary import (
-    WORLD_PREDICATES,
+from tapas_mcp.planning.mapping.predicates import (
     Extension,
     match_by_extension,
     match_predicate,
     predicate_tokens,
     world_spelling,
 )
+from tapas_mcp.world.vocabulary import WORLD_PREDICATES
 
 __all__ = [
     "AtomCheck",
@@ -144,7 +144,7 @@ def world_predicates(view: WorldView, facts: Iterable[str] = ()) -> set[str]:
 
 def extension_of(view: WorldView, model: ModelPredicate, reset_facts: Iterable[str]) -> tuple[Extension | None, str]:
     """The world predicate (or union over a type split) whose facts in the world's reset state agree
-    with ``model``'s atoms in the model's initial state (``world.vocabulary.match_by_extension``);
+    with ``model``'s atoms in the model's initial state (``planning.mapping.predicates.match_by_extension``);
     the model's objects map onto the world's by name (:func:`match_object`), one to one; objects the
     world does not have are left out (the world does not describe them)."""
     names = view.names()
@@ -173,7 +173,7 @@ def ground_atom(atom: str, view: WorldView, predicates: set[str],
     """(the goal atom in the world's vocabulary, how it was mapped) or (None, why not).
 
     Objects by name (:func:`match_object`); the predicate by name when the world has it, else by
-    name tokens and argument kinds (``world.vocabulary.match_predicate``: ``on_surface(pie, table)``
+    name tokens and argument kinds (``planning.mapping.predicates.match_predicate``: ``on_surface(pie, table)``
     -> ``(on pie table)``, ``door_open(fridge)`` -> ``(is-open fridge)``), else by extension when
     the world's ``reset_facts`` are given (:func:`extension_of`: ``item_at(pie, table)`` is
     ``(on pie table)`` when the model's ``item_at`` facts at the start are the world's ``inside``/``on``

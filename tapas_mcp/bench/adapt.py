@@ -243,7 +243,7 @@ class GTCheck(_M):
 
 @dataclass
 class GroundTruth:
-    """A parsed ground-truth problem; plans are renamed with :mod:`tapas_mcp.bench.mapping` (the
+    """A parsed ground-truth problem; plans are renamed with :mod:`tapas_mcp.planning.mapping` (the
     schema-level renaming ``bench llmp`` uses) after the set's action aliases, then validated."""
 
     aset: AdaptSet
@@ -253,7 +253,7 @@ class GroundTruth:
 
     @classmethod
     def load(cls, aset: AdaptSet, p: AdaptProblem) -> GroundTruth:
-        from tapas_mcp.bench.mapping import ground_truth_info
+        from tapas_mcp.planning.mapping.facts import ground_truth_info
         from tapas_mcp.planning.pddl_io import parse_pddl
 
         dom, prob = aset.domain_pddl(), aset.problem_pddl(p)
@@ -271,18 +271,18 @@ class GroundTruth:
 
     def alias(self, action: str) -> str:
         """The ground-truth action a set-level alias names (``release`` -> ``drop``), else ``action``."""
-        from tapas_mcp.bench.mapping import normalise_name
+        from tapas_mcp.vocab import normalise
 
-        n = normalise_name(action)
+        n = normalise(action)
         for gt_action, aliases in self.aset.action_aliases.items():
-            if gt_action in self.info.actions and n in {normalise_name(a) for a in aliases}:
+            if gt_action in self.info.actions and n in {normalise(a) for a in aliases}:
                 return gt_action
         return action
 
     def check(self, steps: list[PlanStep]) -> GTCheck:
         """Rename a generated plan into this model and validate it (numeric constraints included);
         valid when one of the few candidate renamings is valid (like ``bench llmp``)."""
-        from tapas_mcp.bench.mapping import map_plan
+        from tapas_mcp.planning.mapping.plans import map_plan
 
         renamed = [s.model_copy(update={"action": self.alias(s.action)}) for s in steps]
         candidates = map_plan(renamed, self.info)

@@ -1,10 +1,10 @@
 """The judge: one plan of a generated model against a ground-truth domain and problem.
 
 Names -> structure -> steps. The plan is renamed into the ground truth's vocabulary by names and,
-where objects match no name, by the generated problem's facts (:func:`tapas_mcp.bench.mapping.map_plan`);
+where objects match no name, by the generated problem's facts (:func:`tapas_mcp.planning.mapping.plans.map_plan`);
 each candidate renaming is validated in the ground truth. When no renaming fits the ground
 truth's signatures, or none validates, the steps are matched one by one
-(:func:`tapas_mcp.bench.steps.correspond`) and the completed ground-truth plan is validated the
+(:func:`tapas_mcp.planning.mapping.steps.correspond`) and the completed ground-truth plan is validated the
 same way. Categories: ``ok`` (a renamed or completed plan is valid in the ground truth),
 ``invalid_plan`` (renamed, it fails the validator; or no completion of its steps reaches the goal),
 ``unmappable`` (its objects or actions have no ground-truth counterpart), ``budget`` (the step
@@ -51,15 +51,15 @@ class GroundTruth:
     @property
     def info(self) -> Any:
         if self._info is None:
-            from tapas_mcp.bench.mapping import ground_truth_info
+            from tapas_mcp.planning.mapping.facts import ground_truth_info
 
             self._info = ground_truth_info(self.domain, self.problem)
         return self._info
 
     def model(self) -> Any:
-        """The grounded STRIPS view of the validator's domain (raises ``steps.Unsupported``)."""
+        """The grounded STRIPS view of the validator's domain (raises ``mapping.steps.Unsupported``)."""
         if self._model is None:
-            from tapas_mcp.bench.steps import GroundModel
+            from tapas_mcp.planning.mapping.steps import GroundModel
             from tapas_mcp.planning.pddl_io import load_pddl
 
             self._model = GroundModel(load_pddl(self.vdomain, self.problem).problem)
@@ -89,14 +89,21 @@ async def judge_plan(plan: list[PlanStep], gt: GroundTruth, *, validate: Validat
 
     ``generated_pddl``: the generated model as PDDL (domain, problem), asked for only when some
     plan object matches no ground-truth name (the structural object mapping needs its facts)."""
-    from tapas_mcp.bench.mapping import facts_from_pddl, map_plan, unnamed_objects
-    from tapas_mcp.bench.steps import Unsupported, correspond
+    from tapas_mcp.errors import PDDLError
+    from tapas_mcp.planning.mapping.facts import facts_from_pddl
+    from tapas_mcp.planning.mapping.plans import map_plan, unnamed_objects
+    from tapas_mcp.planning.mapping.steps import Unsupported, correspond
 
-    generated = None
+    generated, unread = None, None
     if generated_pddl is not None and unnamed_objects(plan, gt.info):
         d, p = await generated_pddl()
-        generated = facts_from_pddl(d, p)
+        try:
+            generated = facts_from_pddl(d, p)
+        except PDDLError as exc:  # judged by names (and steps) only; the record says why
+            unread = f"the generated model's PDDL does not read ({exc.message})"
     candidates = map_plan(plan, gt.info, generated=generated)
+    if unread is not None and not candidates[0].ok:
+        candidates[0].reason = f"{candidates[0].reason}; {unread}"
     out: dict[str, Any] = {"mapping_candidates_tried": 0, "method": None, "mapping": candidates[0].describe(),
                            "validation": None}
     named: tuple[Any, ValidationResult] | None = None

@@ -17,8 +17,8 @@ plan-intent check runs (``ops.llm_ops.check_plan_intent``: a violated requiremen
 back to the Goal Generator and the task is solved again; off with ``TAPAS_AGENT_INTENT_CHECK=0``;
 a revision's questions are answered by the simulated user too). The plan after the check (the
 revised one when revised) is judged (:mod:`tapas_mcp.bench.judge`): renamed into the ground-truth
-vocabulary (:mod:`tapas_mcp.bench.mapping`: by name, else by the generated problem's facts) or,
-when its actions have another shape, matched step by step (:mod:`tapas_mcp.bench.steps`), and
+vocabulary (:mod:`tapas_mcp.planning.mapping`: by name, else by the generated problem's facts) or,
+when its actions have another shape, matched step by step (:mod:`tapas_mcp.planning.mapping.steps`), and
 validated against the ground-truth domain and problem (tyreworld: against
 ``domain_validation.pddl``, as LLM+P gave VAL, and, recorded beside it, against the stricter
 ``domain.pddl``). Success = a valid plan there. ``--rejudge --out DIR`` judges the records of an
@@ -250,7 +250,7 @@ class Dataset:
 
     def goal_holds_initially(self, d: str, n: int) -> bool:
         """True when every goal atom is true initially and the goal is a plain conjunction of atoms."""
-        from tapas_mcp.bench.mapping import facts_from_pddl
+        from tapas_mcp.planning.mapping.facts import facts_from_pddl
 
         text = self.problem_pddl(d, n)
         facts = facts_from_pddl(self.domain_pddl(d), text)

@@ -6,7 +6,7 @@
 * :func:`model_goal_atoms` reads the goal of a workspace's current model (UP code workspaces via
   their PDDL export, PDDL workspaces from the problem text).
 * :func:`replan_from_facts` re-plans from what the world reports (facts mapped onto the model's own
-  predicates through ``world.vocabulary``: ``(on pie table)`` is ``(on_surface pie kitchen_table)``):
+  predicates through ``planning.mapping.predicates``: ``(on pie table)`` is ``(on_surface pie kitchen_table)``):
   when the world's reset facts are given, a predicate no name maps may correspond by extension
   (``item_at(x, p)`` is ``inside`` for containers and ``on`` for surfaces, because the model's initial
   ``item_at`` atoms are the world's ``inside``/``on`` facts after the reset), and the facts are
@@ -22,7 +22,6 @@ the planning layer's hygiene-checked s-expression reader, then solved in a plann
 
 from __future__ import annotations
 
-import re
 import time
 from dataclasses import dataclass, field
 from typing import Literal
@@ -35,11 +34,12 @@ from tapas_mcp.errors import InvalidInput, PDDLError, TapasError
 from tapas_mcp.ops.planning_ops import model_pddl
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
-
-# The planning layer's hygiene-checked reader (size, NUL, UTF-8, balance, depth) - reused, not copied.
-from tapas_mcp.planning.pddl_io import _Atom, _clean_text, _List, _parse_domain, _parse_problem, _Src, _subtype
+from tapas_mcp.planning.mapping.predicates import Extension, canonical_predicate, match_predicate
+from tapas_mcp.planning.pddl.decls import FORMULA_KEYWORDS, conjuncts, decl_type, parse_domain, parse_problem, subtype
+from tapas_mcp.planning.pddl.sexpr import NUMBER_RE, Atom, Node, SList, Source, clean_text, flat_atom, read_sexprs
 from tapas_mcp.results import PlanStep
-from tapas_mcp.world.vocabulary import WORLD_FACT_PREDICATES, Extension, canonical_predicate, match_predicate
+from tapas_mcp.vocab import normalise, tokens
+from tapas_mcp.world.vocabulary import WORLD_FACT_PREDICATES
 
 __all__ = [
     "REPLAN_MESSAGE",
@@ -61,11 +61,10 @@ _OBJECT_ALIASES = {"kitchentable": "table", "kitchen-table": "table", "kitchenco
 #: how the message of a plan recorded by :func:`replan_from_facts` starts
 REPLAN_MESSAGE = "re-planned from"
 
-_TOKEN = re.compile(r"\(|\)|[^\s()]+")
-_KEYWORDS = {"and", "or", "not", "imply", "forall", "exists", "when", "=", "<", ">", "<=", ">=", "+", "-", "*", "/"}
-_NUM = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)$")
 MAX_FACTS = 5000
 MAX_FACT_CHARS = 500
+#: how deep one fact or goal atom may nest (the planning reader's depth limit, for one atom)
+_MAX_ATOM_DEPTH = 12
 
 
 class _Out(BaseModel):
@@ -108,47 +107,41 @@ class ReplanResult(_Out):
 
 
 # ------------------------------------------------------------------------------ normalisation
-def _name(tok: str) -> str:
-    return tok.strip().lower().replace("_", "-")
-
-
-def _tokens(text: str) -> list:
-    """Nested lists of tokens of one s-expression (raises InvalidInput when malformed)."""
-    stack: list[list] = [[]]
-    for tok in _TOKEN.findall(text):
-        if tok == "(":
-            if len(stack) > 12:
-                raise InvalidInput(f"atom nested too deeply: {text[:80]!r}")
-            stack.append([])
-        elif tok == ")":
-            if len(stack) == 1:
-                raise InvalidInput(f"unbalanced parentheses in atom {text[:80]!r}")
-            done = stack.pop()
-            stack[-1].append(done)
-        else:
-            stack[-1].append(tok)
-    if len(stack) != 1 or len(stack[0]) != 1 or not isinstance(stack[0][0], list) or not stack[0][0]:
+def _read_atom(text: str) -> SList:
+    """One parenthesised atom, read by the planning layer's reader (raises InvalidInput when malformed)."""
+    try:
+        _, forms = read_sexprs(text, label="atom", max_bytes=4 * MAX_FACT_CHARS, max_depth=_MAX_ATOM_DEPTH,
+                               outside="an atom's parentheses")
+    except PDDLError as exc:
+        raise InvalidInput(f"not one atom like '(on a b)': {exc.message}",
+                           hint="facts and goal atoms are parenthesised: (predicate arg ...)") from None
+    if len(forms) != 1 or not forms[0].items:
         raise InvalidInput(f"not one atom like '(on a b)': {text[:80]!r}",
                            hint="facts and goal atoms are parenthesised: (predicate arg ...)")
-    return stack[0][0]
+    return forms[0]
 
 
-def _render(node) -> str:
-    if isinstance(node, list):
-        return "(" + " ".join(_render(x) for x in node) + ")"
-    return node
+def _spelled(node: Node, head: bool = False) -> str:
+    """A node in the shared spelling: predicates through ``canonical_predicate``, names through
+    ``tapas_mcp.vocab.normalise`` with ``-``; numbers, keywords, ``?variables`` and ``-`` as written."""
+    if isinstance(node, SList):
+        return "(" + " ".join(_spelled(x, i == 0) for i, x in enumerate(node.items)) + ")"
+    t = node.text
+    if NUMBER_RE.match(t) or t in FORMULA_KEYWORDS or not tokens(t):
+        return t
+    if t.startswith("?"):
+        return "?" + normalise(t, "-")
+    return canonical_predicate(t) if head else normalise(t, "-")
 
 
-def _canon_tree(node):
-    if not isinstance(node, list):
-        return node if _NUM.match(node) else _name(node)
-    head = node[0]
-    if isinstance(head, list):
-        return [_canon_tree(x) for x in node]
-    h = head.lower()
-    if h in _KEYWORDS:
-        return [h] + [_canon_tree(x) for x in node[1:]]
-    return [canonical_predicate(head)] + [_canon_tree(x) for x in node[1:]]
+def _plain(text: str) -> tuple[str, list[str]] | None:
+    """(head, args) of a plain atom in the shared spelling; None for a compound formula (raises
+    InvalidInput when the text is not one atom)."""
+    node = _read_atom(text)
+    if flat_atom(node) is None:
+        return None
+    head, *args = (_spelled(x, i == 0) for i, x in enumerate(node.items))
+    return head, args
 
 
 def world_atom(pddl_atom: str) -> str:
@@ -162,83 +155,59 @@ def world_atom(pddl_atom: str) -> str:
         raise InvalidInput(f"an atom must be text, not {type(pddl_atom).__name__}")
     if len(pddl_atom) > MAX_FACT_CHARS:
         raise InvalidInput(f"atom longer than {MAX_FACT_CHARS} characters")
-    return _render(_canon_tree(_tokens(pddl_atom)))
+    return _spelled(_read_atom(pddl_atom))
 
 
 # ------------------------------------------------------------------------------ PDDL model view
 @dataclass
 class _Model:
-    dom_src: _Src
-    prob_src: _Src
+    dom_src: Source
+    prob_src: Source
     predicates: dict[str, list[list[str] | None]]  # name -> per parameter: allowed types (None: any)
     functions: set[str]
     parent: dict[str, str]
     objects: dict[str, str]  # name -> type
-    init_node: _List | None
-    goal_node: _List
-    root: _List
+    init_node: SList | None
+    goal_node: SList
+    root: SList
     init_items: list = field(default_factory=list)
 
 
-def _types_of(decl_type) -> list[str] | None:
-    if decl_type is None:
-        return None
-    if isinstance(decl_type, _Atom):
-        return [decl_type.text]
-    return [x.text for x in decl_type.items[1:] if isinstance(x, _Atom)]
-
-
 def _read_model(domain: str, problem: str, max_bytes: int) -> _Model:
-    dsrc = _Src(_clean_text(domain, "domain", max_bytes), "domain")
-    psrc = _Src(_clean_text(problem, "problem", max_bytes), "problem")
-    d = _parse_domain(dsrc)
-    p = _parse_problem(psrc)
-    preds = {a.text: [_types_of(x.type) for x in decls] for a, decls, _ in d.predicates}
-    parent = {t.name.text: t.type.text for t in d.types if isinstance(t.type, _Atom)}
-    objects = {o.name.text: (o.type.text if isinstance(o.type, _Atom) else "object") for o in d.constants}
-    objects.update({o.name.text: (o.type.text if isinstance(o.type, _Atom) else "object") for o in p.objects})
+    dsrc = Source(clean_text(domain, "domain", max_bytes), "domain")
+    psrc = Source(clean_text(problem, "problem", max_bytes), "problem")
+    d = parse_domain(dsrc)
+    p = parse_problem(psrc)
+    preds = {a.text: [decl_type(x) for x in decls] for a, decls, _ in d.predicates}
+    parent = {t.name.text: t.type.text for t in d.types if isinstance(t.type, Atom)}
+    objects = {o.name.text: (o.type.text if isinstance(o.type, Atom) else "object") for o in d.constants}
+    objects.update({o.name.text: (o.type.text if isinstance(o.type, Atom) else "object") for o in p.objects})
     init = goal = None
     for sec in p.root.items[2:]:
-        if isinstance(sec, _List) and sec.head() == ":init":
+        if isinstance(sec, SList) and sec.head() == ":init":
             init = sec
-        elif isinstance(sec, _List) and sec.head() == ":goal":
+        elif isinstance(sec, SList) and sec.head() == ":goal":
             goal = sec
-    assert goal is not None  # _parse_problem requires a goal
+    assert goal is not None  # parse_problem requires a goal
     return _Model(dsrc, psrc, preds, {a.text for a, _, _ in d.functions}, parent, objects, init, goal, p.root,
                   list(init.items[1:]) if init else [])
-
-
-def _text(src: _Src, node) -> str:
-    return " ".join(src.text[node.start:node.end].split())
-
-
-def _atom_parts(node) -> tuple[str, list[str]] | None:
-    """(head, args) of a flat atom node, else None."""
-    if not isinstance(node, _List) or not node.items or not all(isinstance(x, _Atom) for x in node.items):
-        return None
-    return node.items[0].text, [x.text for x in node.items[1:]]
 
 
 def _goal_atoms(m: _Model) -> tuple[list[tuple[str, list[str]]], list[tuple[str, list[str]]], list[str]]:
     pos: list[tuple[str, list[str]]] = []
     neg: list[tuple[str, list[str]]] = []
     other: list[str] = []
-    todo = list(m.goal_node.items[1:])
-    while todo:
-        n = todo.pop(0)
-        parts = _atom_parts(n)
+    for n in (c for node in m.goal_node.items[1:] for c in conjuncts(node)):
+        parts = flat_atom(n)
         if parts and parts[0] in m.predicates:
             pos.append(parts)
             continue
-        if isinstance(n, _List) and n.head() == "and":
-            todo[0:0] = n.items[1:]
-            continue
-        if isinstance(n, _List) and n.head() == "not" and len(n.items) == 2:
-            inner = _atom_parts(n.items[1])
+        if isinstance(n, SList) and n.head() == "not" and len(n.items) == 2:
+            inner = flat_atom(n.items[1])
             if inner and inner[0] in m.predicates:
                 neg.append(inner)
                 continue
-        other.append(_text(m.prob_src, n))
+        other.append(m.prob_src.snippet(n))
     return pos, neg, other
 
 
@@ -250,8 +219,8 @@ def _model_predicate(m: _Model, pred: str) -> ModelPredicate:
     """The model's predicate as the goal check and the extension matcher read it: its name, the
     types of its parameters, its atoms in the initial state and the objects each parameter ranges over."""
     sig = m.predicates[pred] or []
-    initial = [args for args in (_atom_parts(n) for n in m.init_items) if args and args[0] == pred]
-    domain = [[o for o, t in m.objects.items() if allowed is None or any(_subtype(t, a, m.parent) for a in allowed)]
+    initial = [args for args in (flat_atom(n) for n in m.init_items) if args and args[0] == pred]
+    domain = [[o for o, t in m.objects.items() if allowed is None or any(subtype(t, a, m.parent) for a in allowed)]
               for allowed in sig]
     return ModelPredicate(name=pred, types=[t for ts in sig for t in ts or []], initial=[a for _, a in initial],
                           domain=domain)
@@ -304,20 +273,20 @@ class _ObjectIndex:
         self.exact: dict[str, list[str]] = {}
         self.loose: dict[str, list[str]] = {}
         for name in objects:
-            n = _name(name)
+            n, words = normalise(name, "-"), tokens(name)
             self.exact.setdefault(n, []).append(name)
-            keys = {_OBJECT_ALIASES.get(n, n)} | {_OBJECT_ALIASES.get(t, t) for t in n.split("-") if len(t) >= 2}
-            base, _, suffix = n.rpartition("-")
-            if base and suffix.isdigit():  # VirtualHome-style ids: fridge_305
+            keys = {_OBJECT_ALIASES.get(n, n)} | {_OBJECT_ALIASES.get(t, t) for t in words if len(t) >= 2}
+            if len(words) > 1 and words[-1].isdigit():  # VirtualHome-style ids: fridge_305
+                base = "-".join(words[:-1])
                 keys.add(_OBJECT_ALIASES.get(base, base))
             for k in keys - {n}:
                 self.loose.setdefault(k, []).append(name)
 
     def _fits(self, obj: str, allowed: list[str] | None) -> bool:
-        return allowed is None or any(_subtype(self.objects[obj], t, self.parent) for t in allowed)
+        return allowed is None or any(subtype(self.objects[obj], t, self.parent) for t in allowed)
 
     def find(self, world_name: str, allowed: list[str] | None = None) -> tuple[str | None, str | None]:
-        n = _name(world_name)
+        n = normalise(world_name, "-")
         key = _OBJECT_ALIASES.get(n, n)
         for cands in (self.exact.get(n, []), self.exact.get(key, []), self.loose.get(key, [])):
             typed = [c for c in cands if self._fits(c, allowed)]
@@ -360,11 +329,11 @@ def _world_of(facts: list[str], world: str | None) -> str | None:
     heads = set()
     for f in facts:
         try:
-            tree = _canon_tree(_tokens(f))
+            parts = _plain(f)
         except InvalidInput:
             continue
-        if tree and isinstance(tree[0], str):
-            heads.add(tree[0])
+        if parts is not None:
+            heads.add(parts[0])
     found = _detect_worlds(heads)
     return next(iter(found)) if len(found) == 1 else None
 
@@ -429,12 +398,12 @@ def _map_facts(m: _Model, facts: list[str], world: str | None = None, ref: _Refe
     out = _Mapping([], [], [], set(), set(), {p: w for w, ps in by_canon.items() for p in ps}, extensions)
     seen: set[tuple[str, tuple[str, ...]]] = set()
     for fact in facts:
-        tree = _canon_tree(_tokens(fact))
-        if not all(isinstance(x, str) for x in tree):
+        parts = _plain(fact)
+        if parts is None:
             out.dropped.append(fact)
             out.notes.append(f"{fact}: not a plain atom")
             continue
-        head, args = tree[0], tree[1:]
+        head, args = parts
         out.heads.add(head)
         cands = by_canon.get(head, [])
         if not cands and head == "on-table" and len(args) == 1 and "on" in by_canon:
@@ -482,12 +451,12 @@ def _map_facts(m: _Model, facts: list[str], world: str | None = None, ref: _Refe
 
 def _init_entry(m: _Model, node) -> tuple[str | None, str]:
     """(predicate name or None for numeric/other, compact text) of one :init entry."""
-    text = _text(m.prob_src, node)
-    parts = _atom_parts(node)
+    text = m.prob_src.snippet(node)
+    parts = flat_atom(node)
     if parts and parts[0] in m.predicates:
         return parts[0], text
-    if isinstance(node, _List) and node.head() == "not" and len(node.items) == 2:
-        inner = _atom_parts(node.items[1])
+    if isinstance(node, SList) and node.head() == "not" and len(node.items) == 2:
+        inner = flat_atom(node.items[1])
         if inner and inner[0] in m.predicates:
             return inner[0], text
     return None, text
@@ -542,12 +511,12 @@ async def replan_from_facts(rt: Runtime, workspace: str, facts: list[str], *, pl
     for node in m.init_items:
         pred, text = _init_entry(m, node)
         if pred is not None and pred in observed:
-            parts = _atom_parts(node)
+            parts = flat_atom(node)
             if parts:
                 old_observed.append(parts)
             continue
         kept.append(text)
-        parts = _atom_parts(node)
+        parts = flat_atom(node)
         if pred in mp.other_arity and parts:
             kept_known.update(parts[1])
     new_atoms = [_fmt(h, a) for h, a in mp.atoms]
@@ -566,7 +535,7 @@ async def replan_from_facts(rt: Runtime, workspace: str, facts: list[str], *, pl
     visible = {a for _, args in mp.atoms for a in args} | kept_known
     missing = sorted(tracked - visible)
     if missing:
-        world_objs = sorted({x for f in facts for x in _tokens(f)[1:] if isinstance(x, str)})
+        world_objs = sorted({x for f in facts for x in (flat_atom(_read_atom(f)) or ("", []))[1]})
         return done("unmappable", f"the model's object(s) {', '.join(missing)} appear in none of the world's facts "
                     f"(world objects: {', '.join(world_objs[:20])}); their observed state is unknown")
 

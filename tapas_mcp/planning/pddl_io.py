@@ -45,6 +45,7 @@ from typing import Any, Iterator
 from tapas_mcp.errors import PDDLError
 from tapas_mcp.planning.pddl.decls import (
     NAME_RE,
+    QUANTIFIERS,
     SUPPORTED_REQUIREMENTS,
     Decl,
     DomainDecls,
@@ -78,12 +79,6 @@ MAX_OBJECTS = 10_000
 #: types, predicates, functions, actions: at most this many of each (the LLM+P domains have < 30)
 MAX_DECLARATIONS = 2_000
 
-# formula keywords whose arguments are formulas/terms (not object names)
-_LOGIC = {"and", "or", "not", "imply", "when", "preference", "=", "<", ">", "<=", ">=", "+", "-", "*", "/",
-          "increase", "decrease", "assign", "scale-up", "scale-down", "always", "sometime", "within",
-          "at-most-once", "sometime-after", "sometime-before", "always-within", "hold-during", "hold-after"}
-_QUANT = {"forall", "exists"}
-
 
 def _walk_formula(node: Any, out: list[tuple[str, Atom]]) -> None:
     """Classify the atoms of a formula: ('head', a) predicate/function/keyword heads, ('arg', a)
@@ -105,7 +100,7 @@ def _walk_formula(node: Any, out: list[tuple[str, Atom]]) -> None:
             continue
         h = first.text
         out.append(("head", first))
-        if h in _QUANT and rest and isinstance(rest[0], SList):
+        if h in QUANTIFIERS and rest and isinstance(rest[0], SList):
             for it in rest[0].items:
                 if isinstance(it, SList):  # (either ...)
                     out.extend(("type", x) for x in it.items[1:] if isinstance(x, Atom))

@@ -1,4 +1,4 @@
-"""Plan mapping from a generated model's vocabulary to the ground truth (tapas_mcp.bench.mapping),
+"""Plan mapping from a generated model's vocabulary to the ground truth (tapas_mcp.planning.mapping),
 and the ground-truth PDDL -> UP code writer (tapas_mcp.bench.gt_code). No sandbox, no LLM."""
 
 from __future__ import annotations
@@ -6,17 +6,13 @@ from __future__ import annotations
 import pytest
 
 from tapas_mcp.bench.gt_code import ground_truth_code
-from tapas_mcp.bench.mapping import (
-    GroundTruthInfo,
-    ProblemFacts,
-    facts_from_pddl,
-    ground_truth_info,
-    map_plan,
-    name_tokens,
-    normalise_name,
-)
+from tapas_mcp.planning.mapping.facts import facts_from_pddl, ground_truth_info
+from tapas_mcp.planning.mapping.info import GroundTruthInfo, ProblemFacts
+from tapas_mcp.planning.mapping.names import words
+from tapas_mcp.planning.mapping.plans import map_plan
 from tapas_mcp.planning.sandbox import check_code
 from tapas_mcp.results import PlanStep
+from tapas_mcp.vocab import normalise
 
 DOMAINS = ["barman", "blocksworld", "floortile", "grippers", "storage", "termes", "tyreworld"]
 
@@ -46,9 +42,9 @@ FLOOR = GroundTruthInfo(
 
 
 def test_names_normalised():
-    assert normalise_name("Pick_Up") == normalise_name("pick-up") == normalise_name("pickup")
-    assert name_tokens("fillShotGlass") == name_tokens("fill_shot_glass") == {"fill", "shot", "glass"}
-    assert name_tokens("put_wheel_on_hub") == {"put", "wheel", "hub"}
+    assert normalise("Pick_Up") == normalise("pick-up") == normalise("pickup")
+    assert words("fillShotGlass") == words("fill_shot_glass") == {"fill", "shot", "glass"}
+    assert words("put_wheel_on_hub") == {"put", "wheel", "hub"}
 
 
 def test_renamed_actions_and_objects_map_with_identity_first():

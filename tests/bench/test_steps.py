@@ -1,4 +1,4 @@
-"""Step correspondence (tapas_mcp.bench.steps) and the judge (tapas_mcp.bench.judge): plans of
+"""Step correspondence (tapas_mcp.planning.mapping.steps) and the judge (tapas_mcp.bench.judge): plans of
 generated models whose actions have another shape than the ground truth's, on the real LLM+P
 ground truth. The validator is the product's (in process here); no sandbox, no LLM."""
 
@@ -11,12 +11,12 @@ import re
 import pytest
 
 from tapas_mcp.bench.judge import GroundTruth, judge_plan
-from tapas_mcp.bench.mapping import normalise_name
-from tapas_mcp.bench.steps import correspond, step_action_candidates
+from tapas_mcp.planning.mapping.steps import correspond, step_action_candidates
 from tapas_mcp.planning.pddl_io import load_pddl, parse_pddl
 from tapas_mcp.planning.solver import solve_problem
 from tapas_mcp.planning.validate import validate_against_pddl, validate_plan
 from tapas_mcp.results import PlanStep
+from tapas_mcp.vocab import normalise
 
 
 def _gt(llmp_dir, domain: str, n: int) -> GroundTruth:
@@ -147,7 +147,7 @@ def _completions(gen: PlanStep, gt: GroundTruth) -> list[str]:
     search): actions by name (else all), the step's objects in any type-fitting order placing
     the most of them, every object of a fitting type in the parameters left over."""
     info = gt.info
-    names = [g for g in info.actions if normalise_name(g) == normalise_name(gen.action)] or list(info.actions)
+    names = [g for g in info.actions if normalise(g) == normalise(gen.action)] or list(info.actions)
     placements = []  # (action, types, order) for every assignment, with how many objects it places
     for g in names:
         for types in info.actions[g]:
@@ -219,10 +219,10 @@ def test_brute_force_judge_accepts_exactly_when_some_completion_is_valid(llmp_di
 def test_measure_judges_the_reshaped_cases(llmp_dir):
     import io
 
-    from tapas_mcp.bench.steps import measure
+    from tapas_mcp.bench.mapping import measure_steps
 
     buf = io.StringIO()
-    rows = measure(str(llmp_dir), repeat=1, out=buf)
+    rows = measure_steps(str(llmp_dir), repeat=1, out=buf)
     got = {(r["domain"], r["variant"]): (r["verdict"], r["method"]) for r in rows}
     assert got == {("barman", "reshaped"): ("ok", "steps"), ("barman", "swapped"): ("ok", "steps"),
                    ("barman", "invalid"): ("invalid_plan", "steps"), ("termes", "reshaped"): ("ok", "steps"),

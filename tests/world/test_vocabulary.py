@@ -1,16 +1,12 @@
-"""world.vocabulary: a model's predicate names mapped onto the worlds' (pure data, no pybullet)."""
+"""A model's predicate names mapped onto the worlds' vocabulary (world.vocabulary: the data;
+planning.mapping.predicates: the matching; no pybullet)."""
 
 from __future__ import annotations
 
 import pytest
 
-from tapas_mcp.world.vocabulary import (
-    WORLD_FACT_PREDICATES,
-    WORLD_PREDICATES,
-    match_by_extension,
-    match_predicate,
-    world_spelling,
-)
+from tapas_mcp.planning.mapping.predicates import match_by_extension, match_predicate, world_spelling
+from tapas_mcp.world.vocabulary import WORLD_FACT_PREDICATES, WORLD_PREDICATES
 
 
 @pytest.mark.parametrize("world,name,arity,expected", [

@@ -15,8 +15,9 @@ from typing import Any
 
 from tapas_mcp.planning.pddl.sexpr import Atom, SList, Source, read_define
 
-__all__ = ["NAME_RE", "SUPPORTED_REQUIREMENTS", "ActionDecl", "Decl", "DomainDecls", "ProblemDecls", "ancestors",
-           "check_name", "decl_type", "keyword_args", "parse_domain", "parse_problem", "subtype", "typed_list"]
+__all__ = ["FORMULA_KEYWORDS", "NAME_RE", "QUANTIFIERS", "SUPPORTED_REQUIREMENTS", "ActionDecl", "Decl",
+           "DomainDecls", "ProblemDecls", "ancestors", "check_name", "conjuncts", "decl_type", "keyword_args",
+           "parse_domain", "parse_problem", "subtype", "typed_list"]
 
 #: the requirement flags UP 1.3's PDDL grammar accepts
 SUPPORTED_REQUIREMENTS = frozenset(
@@ -27,6 +28,11 @@ SUPPORTED_REQUIREMENTS = frozenset(
     ":constraints :contingent :preferences :time :continuous-effects".split()
 )
 NAME_RE = re.compile(r"^[a-z][a-z0-9_-]*$")
+QUANTIFIERS = frozenset({"forall", "exists"})
+#: formula keywords: the head of a (sub)formula that is not a predicate or function
+FORMULA_KEYWORDS = QUANTIFIERS | frozenset(
+    "and or not imply when preference = < > <= >= + - * / increase decrease assign scale-up scale-down always "
+    "sometime within at-most-once sometime-after sometime-before always-within hold-during hold-after".split())
 
 
 @dataclass
@@ -229,6 +235,19 @@ def parse_problem(src: Source) -> ProblemDecls:
     if not any(isinstance(s, SList) and s.head() == ":goal" for s in items[2:]):
         raise src.err("the problem has no (:goal ...)", root.start)
     return p
+
+
+def conjuncts(node: Any) -> list[Any]:
+    """The conjuncts of a formula, nested ``(and ...)`` flattened, in order (``(and a (and b c))`` -> a, b, c)."""
+    out: list[Any] = []
+    todo = [node]
+    while todo:
+        n = todo.pop(0)
+        if isinstance(n, SList) and n.head() == "and":
+            todo[0:0] = n.items[1:]
+        else:
+            out.append(n)
+    return out
 
 
 def decl_type(decl: Decl) -> list[str] | None:

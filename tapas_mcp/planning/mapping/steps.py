@@ -1,6 +1,6 @@
 """Step correspondence: judge a plan whose actions have another *shape* than the ground truth's.
 
-The schema-level renaming of :mod:`tapas_mcp.bench.mapping` needs one fixed argument order per
+The schema-level renaming of :mod:`tapas_mcp.planning.mapping.plans` needs one fixed argument order per
 generated action and the ground truth's arity. A generated model may cut an action differently:
 barman's ``clean_shot(shot, hand, hand)`` has no beverage (the ground truth's
 ``clean-shot(shot, beverage, hand, hand)``), termes keeps heights as an integer fluent so
@@ -37,6 +37,9 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from tapas_mcp.planning.mapping.names import action_candidates
+from tapas_mcp.planning.mapping.plans import assignments
+from tapas_mcp.planning.pddl_io import names_of
 from tapas_mcp.results import PlanStep
 
 __all__ = ["GroundModel", "STEP_NODES", "STEP_SECONDS", "StepJudgement", "Unsupported", "correspond",
@@ -75,8 +78,6 @@ class GroundModel:
     """A grounded STRIPS view of a parsed ground-truth problem, in original PDDL names."""
 
     def __init__(self, problem: Any) -> None:
-        from tapas_mcp.planning.pddl_io import names_of
-
         names = names_of(problem)
         self._obj = names.obj
         self.schemas: dict[str, list[_Schema]] = {}
@@ -228,17 +229,9 @@ class StepJudgement(BaseModel):
 
 def step_action_candidates(action: str, gt_actions: list[str]) -> list[tuple[str, str]]:
     """(ground-truth action, 'exact'|'tokens'|'structure'), best first: normalised equal names,
-    then names sharing tokens (one contains the other's), else every action (the state decides)."""
-    from tapas_mcp.bench.mapping import name_tokens, normalise_name
-
-    norm, mine = normalise_name(action), name_tokens(action)
-    exact = sorted(g for g in gt_actions if normalise_name(g) == norm)
-    scored = []
-    for g in gt_actions:
-        theirs = name_tokens(g)
-        if g not in exact and mine and theirs and (theirs <= mine or mine <= theirs):
-            scored.append((-len(mine & theirs) / len(mine | theirs), g))
-    out = [(g, "exact") for g in exact] + [(g, "tokens") for _, g in sorted(scored)]
+    then names sharing words (one contains the other's), else every action (the state decides)."""
+    exact, scored = action_candidates(action, gt_actions)
+    out = [(g, "exact") for g in exact] + [(g, "tokens") for g, _ in scored]
     return out or [(g, "structure") for g in sorted(gt_actions)]
 
 
@@ -269,13 +262,11 @@ class _Search:
     def _assignments(self, s: _Schema, objs: list[str]) -> list[tuple[int | None, ...]]:
         """Injective type-fitting assignments of the step's objects to ``s``'s parameters that
         place the most objects, best first (mapping's order: fewest inversions, fewest moved)."""
-        from tapas_mcp.bench.mapping import _assignments
-
         allowed = [frozenset(i for i, o in enumerate(objs) if o in s.types[j]) for j in range(len(s.params))]
         key = (id(s), len(objs), tuple(allowed))
         got = self._assign_cache.get(key)
         if got is None:
-            every = _assignments(len(objs), len(s.params), [set(a) for a in allowed])
+            every = assignments(len(objs), len(s.params), [set(a) for a in allowed])
             most = max((sum(x is not None for x in o) for o in every), default=0)
             got = self._assign_cache[key] = [o for o in every if sum(x is not None for x in o) == most]
         return got
@@ -395,87 +386,3 @@ def correspond(model: GroundModel, steps: list[PlanStep], objmap: dict[str, str]
     return StepJudgement(verdict="invalid_plan",
                          reason=f"step {d} ({steps[d].text()}) corresponds to no ground-truth step applicable after "
                                 f"any completion of the steps before it", **base)
-
-
-# ------------------------------------------------------------------------------------ speed bench
-
-#: (domain, problem) of the timed cases: an 81-step barman and a 108-step termes plan in our data
-MEASURE_CASES = (("barman", 10), ("termes", 2))
-
-
-def _reshape(domain: str, plan: list[PlanStep], variant: str) -> list[PlanStep]:
-    """A generated-model-like form of a ground-truth plan: barman's clean_shot without the
-    beverage (``swapped``: every other shake with its ingredients in the other order), termes
-    without numb arguments and one move for three actions; ``invalid``: a middle step left out."""
-    rows: list[list[str]] = []
-    flip = False
-    for s in plan:
-        a, args = s.action, list(s.args)
-        if domain == "barman" and a == "clean-shot":
-            args = args[:1] + args[2:]
-        elif domain == "barman" and a == "shake" and variant == "swapped":
-            if flip:
-                args[1], args[2] = args[2], args[1]
-            flip = not flip
-        elif domain == "termes":
-            args = [x for x in args if not x.startswith("n")]
-            a = "move" if a.startswith("move") else a
-        rows.append([a.replace("-", "_"), *args])
-    if variant == "invalid":
-        del rows[len(rows) // 2]
-    return [PlanStep(index=i, action=r[0], args=r[1:]) for i, r in enumerate(rows)]
-
-
-def measure(data_dir: str | None = None, *, repeat: int = 5, out: Any = None) -> list[dict[str, Any]]:
-    """Time the whole judgement (:func:`tapas_mcp.bench.judge.judge_plan`: names, steps, the
-    validator in process) of reshaped ground-truth plans; one line per case, then p50/p95."""
-    import asyncio
-    import statistics
-    import sys
-
-    from tapas_mcp.bench.judge import GroundTruth, judge_plan
-    from tapas_mcp.bench.llmp import Dataset, default_data_dir
-    from tapas_mcp.planning.pddl_io import load_pddl
-    from tapas_mcp.planning.solver import solve_problem
-    from tapas_mcp.planning.validate import validate_against_pddl
-
-    out = out or sys.stdout
-    data = Dataset(data_dir or default_data_dir())
-
-    async def validate(d: str, p: str, steps: list[PlanStep]) -> Any:
-        return validate_against_pddl(d, p, steps)
-
-    rows: list[dict[str, Any]] = []
-    for domain, n in MEASURE_CASES:
-        if domain not in data.domain_names() or n not in data.problems(domain):
-            continue
-        gt = GroundTruth(data.domain_pddl(domain), data.problem_pddl(domain, n), data.validation_domain_pddl(domain))
-        solved = solve_problem(load_pddl(gt.vdomain, gt.problem).problem, timeout_s=120)
-        if solved.status != "solved":
-            print(f"{domain} p{n:02d}: the planner found no ground-truth plan ({solved.status}): skipped", file=out)
-            continue
-        for variant in ("reshaped", "swapped", "invalid") if domain == "barman" else ("reshaped", "invalid"):
-            plan = _reshape(domain, solved.plan, variant)
-            times = []
-            for _ in range(repeat):
-                gt._model = None  # each judgement parses and grounds the ground truth again
-                t0 = time.perf_counter()
-                got = asyncio.run(judge_plan(plan, gt, validate=validate))
-                times.append(time.perf_counter() - t0)
-            st = got.get("steps") or {}
-            row = {"domain": domain, "problem": n, "variant": variant, "steps": len(plan), "verdict": got["category"],
-                   "method": got.get("method"), "nodes": st.get("nodes"), "pruned": st.get("pruned"),
-                   "search_s": st.get("seconds"), "median_s": round(statistics.median(times), 4),
-                   "max_s": round(max(times), 4), "times": times}
-            rows.append(row)
-            print(f"{domain:8s} p{n:02d} {variant:9s} {len(plan):4d} steps  {got['category']:12s} "
-                  f"method {got.get('method') or '-':6s} nodes {st.get('nodes')!s:>6s} pruned {st.get('pruned')!s:>5s}  "
-                  f"search {1000 * (st.get('seconds') or 0):7.1f} ms  judgement median {1000 * row['median_s']:7.1f} ms "
-                  f"max {1000 * row['max_s']:7.1f} ms", file=out)
-    every = sorted(t for r in rows for t in r["times"])
-    if every:
-        p95 = every[min(len(every) - 1, int(round(0.95 * (len(every) - 1))))]
-        print(f"step correspondence: {len(every)} judgements over {len(rows)} cases; p50 "
-              f"{1000 * statistics.median(every):.0f} ms, p95 {1000 * p95:.0f} ms (target <= 2000 ms per judgement)",
-              file=out)
-    return rows
