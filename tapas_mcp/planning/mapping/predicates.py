@@ -26,6 +26,8 @@ import itertools
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
+from tapas_mcp.errors import PDDLError
+from tapas_mcp.planning.pddl.sexpr import flat_atom, read_sexprs
 from tapas_mcp.vocab import normalise, tokens
 from tapas_mcp.world.vocabulary import (
     FILLER,
@@ -143,10 +145,14 @@ def world_tuples(world: str, facts: Iterable[str]) -> dict[str, set[tuple[str, .
     ``(on-table x)`` is also ``(on x table)``)."""
     out: dict[str, set[tuple[str, ...]]] = {}
     for f in facts:
-        parts = str(f).strip().strip("()").split()
-        if not parts or "(" in str(f).strip()[1:]:
+        try:
+            _, forms = read_sexprs(str(f), label="fact")
+        except PDDLError:
+            continue  # not an atom: it says nothing of a predicate
+        parts = flat_atom(forms[0]) if len(forms) == 1 else None
+        if parts is None:
             continue
-        head, args = canonical_predicate(parts[0]), tuple(parts[1:])
+        head, args = canonical_predicate(parts[0]), tuple(parts[1])
         out.setdefault(head, set()).add(args)
         restated = RESTATED.get(world, {}).get(head)
         if restated is not None and len(args) == 1:
