@@ -102,3 +102,20 @@ def test_replan_atoms_through_the_shared_reader():
     for bad in ("(" * 13 + "p" + ")" * 13, "(on a \x00)", "()"):
         with pytest.raises(InvalidInput, match="not one atom"):
             world_atom(bad)
+
+
+def test_the_library_sits_below_bench_ops_and_agents_and_world_stays_data():
+    import json
+    import subprocess
+    import sys
+
+    code = ("import sys, json; import tapas_mcp.planning.mapping.plans, tapas_mcp.planning.mapping.steps, "
+            "tapas_mcp.planning.mapping.facts, tapas_mcp.planning.mapping.predicates; "
+            "print(json.dumps(sorted(m for m in sys.modules if m.startswith(('tapas_mcp.bench', 'tapas_mcp.ops', "
+            "'tapas_mcp.agents', 'tapas_mcp.server', 'tapas_mcp.cli', 'mcp', 'unified_planning')))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+    code = ("import sys, json, tapas_mcp.world.vocabulary; "
+            "print(json.dumps(sorted(m for m in sys.modules if m.startswith('tapas_mcp.planning'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
