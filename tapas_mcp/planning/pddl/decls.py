@@ -117,6 +117,14 @@ def typed_list(src: Source, items: list, what: str, variables: bool) -> list[Dec
     return out
 
 
+def _one_type(src: Source, decls: list[Decl], where: str) -> list[Decl]:
+    """``decls`` when none has an ``(either ...)`` type (refused ``where``)."""
+    for d in decls:
+        if isinstance(d.type, SList):
+            raise src.err(f"(either ...) is not allowed {where}", d.type.start)
+    return decls
+
+
 def check_name(src: Source, atom: Atom, what: str) -> None:
     if not NAME_RE.match(atom.text):
         raise src.err(f"invalid {what} name {atom.text[:60]!r}: PDDL names start with a letter and contain only "
@@ -159,10 +167,7 @@ def parse_domain(src: Source) -> DomainDecls:
                 d.requirements.append(r)
         elif h == ":types":
             d.types_node = sec
-            d.types = typed_list(src, sec.items[1:], ":types", False)
-            for t in d.types:
-                if isinstance(t.type, SList):
-                    raise src.err("(either ...) is not allowed as a parent type in :types", t.type.start)
+            d.types = _one_type(src, typed_list(src, sec.items[1:], ":types", False), "as a parent type in :types")
         elif h == ":constants":
             d.constants_node = sec
             d.constants = typed_list(src, sec.items[1:], ":constants", False)
@@ -218,10 +223,8 @@ def parse_problem(src: Source) -> ProblemDecls:
         h = sec.head()
         if h == ":objects":
             p.objects_node = sec
-            p.objects = typed_list(src, sec.items[1:], ":objects", False)
-            for o in p.objects:
-                if isinstance(o.type, SList):
-                    raise src.err("(either ...) is not allowed for objects: give each object one type", o.type.start)
+            p.objects = _one_type(src, typed_list(src, sec.items[1:], ":objects", False),
+                                  "for objects: give each object one type")
         elif h == ":init":
             p.init = sec.items[1:]
         elif h == ":domain":
