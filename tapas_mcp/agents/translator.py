@@ -29,7 +29,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.turns import CONTINUE, AgentLLM, Transcript, converse
+from tapas_mcp.errors import PDDLError
 from tapas_mcp.llm import LLMBackend, LLMBadResponse, LLMError, LLMResponse, Message
+from tapas_mcp.planning.pddl.decls import decl_type, parse_domain
+from tapas_mcp.planning.pddl.sexpr import DEFAULT_MAX_BYTES, Source, clean_text
 from tapas_mcp.results import ModelSummary, PlanStep
 from tapas_mcp.vocab import normalise, tokens
 
@@ -80,65 +83,16 @@ class TranslationOutcome(_M):
 # ------------------------------------------------------------------------------- signatures
 
 
-def _strip_comments(text: str) -> str:
-    return re.sub(r";[^\n]*", "", text)
-
-
-def _group(text: str, start: int) -> tuple[str, int] | None:
-    """The balanced ``( ... )`` group starting at ``text[start] == '('`` and the index after it."""
-    depth = 0
-    for i in range(start, len(text)):
-        c = text[i]
-        if c == "(":
-            depth += 1
-        elif c == ")":
-            depth -= 1
-            if depth == 0:
-                return text[start + 1:i], i + 1
-    return None
-
-
-def _typed_list(body: str) -> list[tuple[str, str]]:
-    """``?from ?to - room ?r - robot ?x`` -> [(from, room), (to, room), (r, robot), (x, object)]."""
-    tokens = re.findall(r"\(either[^)]*\)|[^\s()]+", body, flags=re.IGNORECASE)
-    out: list[tuple[str, str]] = []
-    pending: list[str] = []
-    i = 0
-    while i < len(tokens):
-        tok = tokens[i]
-        if tok == "-" and i + 1 < len(tokens):
-            typ = tokens[i + 1]
-            if typ.lower().startswith("(either"):
-                alts = typ[1:-1].split()[1:]
-                typ = alts[0] if alts else "object"
-            out.extend((p, typ.lower()) for p in pending)
-            pending = []
-            i += 2
-            continue
-        if tok.startswith("?"):
-            pending.append(tok[1:])
-        i += 1
-    out.extend((p, "object") for p in pending)
-    return out
-
-
 def parse_pddl_signatures(domain_pddl: str) -> ActionSignatures:
-    """Action signatures from domain PDDL text (durative actions included). Lenient: a malformed
-    action is skipped, never an error (the domain was already checked when it was stored)."""
-    text = _strip_comments(domain_pddl or "")
-    out: ActionSignatures = {}
-    for m in re.finditer(r"\(\s*:(?:durative-)?action\s+([^\s()]+)", text, flags=re.IGNORECASE):
-        start = m.start()
-        grp = _group(text, start)
-        body = grp[0] if grp else text[start + 1:]
-        pm = re.search(r":parameters\s*\(", body, flags=re.IGNORECASE)
-        params: list[tuple[str, str]] = []
-        if pm:
-            inner = _group(body, pm.end() - 1)
-            if inner is not None:
-                params = _typed_list(inner[0])
-        out[m.group(1).lower()] = params
-    return out
+    """Action signatures from domain PDDL text (durative actions included), read with the planning
+    layer's reader (:mod:`tapas_mcp.planning.pddl`). Lenient: a domain that does not read gives no
+    signatures (the plain template), never an error (the domain was already checked when it was stored)."""
+    try:
+        dom = parse_domain(Source(clean_text(domain_pddl or "", "domain", DEFAULT_MAX_BYTES), "domain"))
+    except PDDLError:
+        return {}
+    return {a.name.text: [(d.name.text.lstrip("?"), (decl_type(d) or ["object"])[0]) for d in a.params]
+            for a in dom.actions if a.node.head() in (":action", ":durative-action")}
 
 
 def action_signatures(summary_or_pddl: ModelSummary | Mapping[str, Any] | str | None) -> ActionSignatures:

@@ -119,3 +119,12 @@ def test_the_library_sits_below_bench_ops_and_agents_and_world_stays_data():
             "print(json.dumps(sorted(m for m in sys.modules if m.startswith('tapas_mcp.planning'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+def test_translator_signatures_through_the_shared_reader():
+    from tapas_mcp.agents.translator import parse_pddl_signatures
+
+    sig = parse_pddl_signatures("; generated\n" + DOMAIN.upper())
+    assert sig == {"pickup": [("x", "block")]}
+    assert parse_pddl_signatures("(define (domain x) (:action a :parameters (?p)") == {}  # truncated: the template
+    assert parse_pddl_signatures("") == {}
