@@ -15,12 +15,16 @@ from tapas_mcp.workspaces.models import (
     ArtifactVersion,
     BuildRecord,
     CallRecord,
+    DomainLink,
+    SharedDomainInfo,
+    SharedDomainVersion,
     PlanOrigin,
     PlanRecord,
     WorkspaceInfo,
     WorkspaceSource,
     WorkspaceState,
 )
+from tapas_mcp.workspaces.domains import DOMAIN_NAME_RE, validate_domain_name
 from tapas_mcp.workspaces.store import (
     SCHEMA_VERSION,
     WORKSPACE_ID_RE,
@@ -53,4 +57,9 @@ __all__ = [
     "validate_kind",
     "sha256_text",
     "unified_diff",
+    "DomainLink",
+    "SharedDomainVersion",
+    "SharedDomainInfo",
+    "DOMAIN_NAME_RE",
+    "validate_domain_name",
 ]

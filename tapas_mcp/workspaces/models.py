@@ -23,6 +23,9 @@ __all__ = [
     "PlanRecord",
     "CallRecord",
     "WorkspaceState",
+    "DomainLink",
+    "SharedDomainVersion",
+    "SharedDomainInfo",
 ]
 
 ArtifactKind = Literal["domain", "initial_state", "goal", "domain_pddl", "problem_pddl"]
@@ -114,3 +117,50 @@ class WorkspaceState(_Model):
     state: dict[str, Any] = Field(default_factory=dict)
     version: int = Field(description="0 before the first set, then 1, 2, ...")
     updated_at: str | None = None
+
+
+DomainStatus = Literal["accepted", "proposed", "rejected"]
+
+
+class DomainLink(_Model):
+    """The shared domain a workspace started from, and the version it is on now."""
+
+    name: str
+    started_version: int = Field(description="the version the workspace was created from")
+    version: int = Field(description="the version its domain is on now (moves when its own change is accepted)")
+
+
+class SharedDomainVersion(_Model):
+    """One version of a shared domain (see :mod:`tapas_mcp.workspaces.domains`)."""
+
+    name: str
+    version: int = Field(description="1, 2, ... per name, without gaps (proposed and rejected ones count)")
+    kind: Literal["domain", "domain_pddl"] = Field(description="UP domain code or PDDL")
+    text: str | None = Field(default=None, description="the domain (omitted in listings unless asked for)")
+    sha256: str
+    size: int
+    description: str = Field(default="", description="the natural-language description of the domain, if known")
+    origin_workspace: str | None = Field(default=None, description="the workspace the version comes from")
+    origin_version: int | None = Field(default=None, description="that workspace's domain version")
+    author: str
+    reason: str = ""
+    base_version: int | None = Field(default=None, description="the version it was made from (None for version 1)")
+    diff: str | None = Field(default=None, description="unified diff from the base version")
+    status: DomainStatus
+    status_reason: str = ""
+    checks: dict[str, Any] = Field(default_factory=dict, description="what the checks found (re-validated plans, review)")
+    created_at: str
+    decided_at: str | None = None
+
+
+class SharedDomainInfo(_Model):
+    """A shared-domain name: its head (newest accepted version) and counts."""
+
+    name: str
+    kind: Literal["domain", "domain_pddl"]
+    head: int | None = Field(default=None, description="the newest accepted version")
+    versions: int
+    proposed: int = 0
+    rejected: int = 0
+    workspaces: int = Field(default=0, description="workspaces started from it")
+    updated_at: str

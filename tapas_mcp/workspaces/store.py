@@ -60,6 +60,7 @@ from typing import Any
 from pydantic import BaseModel
 
 from tapas_mcp.errors import Busy, ConfigError, Conflict, InvalidInput, NotFound, TapasError
+from tapas_mcp.workspaces.domains import DOMAIN_MIGRATION, SharedDomains, validate_domain_name
 from tapas_mcp.workspaces.models import (
     ARTIFACT_KINDS,
     CODE_KINDS,
@@ -191,6 +192,8 @@ MIGRATIONS: list[tuple[int, list[str]]] = [
             )""",
         ],
     ),
+    # shared domains: named, numbered versions, and the link of each workspace started from one
+    (3, DOMAIN_MIGRATION),
 ]
 SCHEMA_VERSION = MIGRATIONS[-1][0]
 
@@ -360,8 +363,9 @@ def _is_busy(exc: sqlite3.OperationalError) -> bool:
 # the store
 
 
-class WorkspaceStore:
-    """Thread- and process-safe SQLite store of workspaces.
+class WorkspaceStore(SharedDomains):
+    """Thread- and process-safe SQLite store of workspaces (and of the shared domains, see
+    :mod:`tapas_mcp.workspaces.domains`).
 
     ``WorkspaceStore(settings.db_path)`` (or :meth:`from_settings`).  Methods take and return
     plain values / pydantic models from :mod:`tapas_mcp.workspaces.models`; errors are
@@ -662,7 +666,8 @@ class WorkspaceStore:
     # ------------------------------------------------------------------ workspaces
 
     def create(self, title: str | None = None, *, source: str | None = None,
-               _commit: Sequence[tuple[str, str, str, str]] = ()) -> WorkspaceInfo:
+               _commit: Sequence[tuple[str, str, str, str]] = (),
+               _domain: tuple[str, int] | None = None) -> WorkspaceInfo:
         """Create an empty workspace with a fresh random id (see :meth:`create_with` for one with
         its first versions)."""
         if title is not None:
@@ -690,6 +695,8 @@ class WorkspaceStore:
                     "INSERT INTO artifacts(workspace_id, kind, version, text, sha256, size, author, reason, created_at,"
                     " diff) VALUES (?, ?, 1, ?, ?, ?, ?, ?, ?, NULL)",
                     (ws, kind, text, sha256_text(text), len(text.encode("utf-8")), author, reason, now))
+            if _domain is not None:  # checked by create_with
+                self.link_domain(conn, ws, *_domain)
             return self._info(conn, self._require(conn, ws))
 
     def get(self, ws: str) -> WorkspaceInfo:
@@ -753,7 +760,7 @@ class WorkspaceStore:
             return self._info(conn, self._require(conn, ws))
 
     #: the tables keyed by workspace (``delete`` empties each of the id; ``workspaces`` last)
-    OWNED_TABLES = ("artifacts", "builds", "plans", "leases", "calls")
+    OWNED_TABLES = ("artifacts", "builds", "plans", "leases", "calls", "workspace_domains")
 
     def delete(self, ws: str, *, updated_before: str | None = None, only_if_empty: bool = False) -> dict[str, int]:
         """Delete a workspace with everything keyed by it, in one transaction; returns the rows
@@ -791,6 +798,8 @@ class WorkspaceStore:
                 "DELETE FROM calls WHERE workspace_id IS NULL AND json_valid(args) "
                 "AND json_extract(args, '$._workspace') = ?", (ws,))
             removed["calls"] += cur.rowcount
+            # the shared-domain versions it contributed stay, without its id
+            conn.execute("UPDATE shared_domains SET origin_workspace = NULL WHERE origin_workspace = ?", (ws,))
             conn.execute("DELETE FROM workspaces WHERE id = ?", (ws,))
             conn.execute("INSERT OR REPLACE INTO deleted_workspaces(id_sha256, deleted_at) VALUES (?, ?)",
                          (sha256_text(ws), _now()))
@@ -952,10 +961,11 @@ class WorkspaceStore:
             raise InvalidInput(f"reason is longer than {MAX_REASON_CHARS} characters", details={"field": "reason"})
 
     def create_with(self, artifacts: Sequence[tuple[str, str, str, str]], title: str | None = None,
-                    ) -> tuple[WorkspaceInfo, list[ArtifactVersion]]:
+                    *, domain_ref: tuple[str, int] | None = None) -> tuple[WorkspaceInfo, list[ArtifactVersion]]:
         """Create a workspace and commit version 1 of each ``(kind, text, author, reason)`` in one
         transaction: a submission that is stored gets a workspace, and a failure leaves nothing
-        (no empty workspace). Kinds must be distinct; the source is set from the first kind."""
+        (no empty workspace). Kinds must be distinct; the source is set from the first kind.
+        ``domain_ref`` ``(name, version)``: the shared domain its domain artifact was copied from."""
         if not artifacts:
             raise InvalidInput("create_with needs at least one artifact", details={"field": "artifacts"})
         kinds = [a[0] for a in artifacts]
@@ -963,7 +973,11 @@ class WorkspaceStore:
             raise InvalidInput(f"create_with got the same kind twice: {kinds}", details={"field": "artifacts"})
         for kind, text, author, reason in artifacts:
             self._check_commit(kind, text, author, reason)
-        info = self.create(title, source="code" if kinds[0] in CODE_KINDS else "pddl", _commit=artifacts)
+        if domain_ref is not None:
+            validate_domain_name(domain_ref[0])
+            _check_int("domain version", domain_ref[1], minimum=1)
+        info = self.create(title, source="code" if kinds[0] in CODE_KINDS else "pddl", _commit=artifacts,
+                           _domain=domain_ref)
         return info, [self.artifact(info.id, k) for k in kinds]
 
     @staticmethod

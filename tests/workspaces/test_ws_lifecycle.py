@@ -58,6 +58,8 @@ def test_schema_has_leases_and_an_old_database_is_migrated(store):
     conn = sqlite3.connect(store.db_path)  # back to schema 1: no leases table
     conn.execute("DROP TABLE leases")
     conn.execute("DROP TABLE deleted_workspaces")
+    conn.execute("DROP TABLE workspace_domains")  # schema 3 (shared domains)
+    conn.execute("DROP TABLE shared_domains")
     conn.execute("UPDATE schema_version SET version = 1")
     conn.commit()
     conn.close()
@@ -81,7 +83,7 @@ def test_delete_leaves_no_row_naming_the_id_and_keeps_the_others(store):
 
     removed = store.delete(ws)
 
-    assert removed == {"artifacts": 2, "builds": 1, "plans": 1, "leases": 0, "calls": 1}
+    assert removed == {"artifacts": 2, "builds": 1, "plans": 1, "leases": 0, "calls": 1, "workspace_domains": 0}
     assert not any(_rows_naming(store.db_path, ws).values()), _rows_naming(store.db_path, ws)
     assert _rows_naming(store.db_path, other) == before_other
     assert [w.id for w in store.list()] == [other] and store.count() == 1
