@@ -337,6 +337,9 @@ class Settings:
     max_code_bytes: int = _opt(200_000, "max size of one code part", check=_positive)
     max_pddl_bytes: int = _opt(2_000_000, "max size of one PDDL text", check=_positive)
     max_concurrency: int = _opt(4, "heavy calls at once before answering `busy`", check=_positive)
+    domain_updates: Literal["propose", "auto", "off"] = _opt(
+        "propose", "a domain change in a workspace started from a shared domain: `propose` it as the next "
+                   "version (the client accepts it), apply it when the checks pass (`auto`), or `off`")
     log: Literal["warning", "info", "debug"] = _opt("warning", "log level (stderr)")
     agent: AgentSettings = field(default_factory=AgentSettings)
     memory: MemorySettings = field(default_factory=MemorySettings)

@@ -55,13 +55,21 @@ async def submit_stage(
     author: str = "client",
     base_version: int | None = None,
     title: str | None = None,
+    domain_ref: str | None = None,
 ) -> AuthoringResult:
     """Check ``code`` against the current upstream stages and commit it (see the module docstring).
 
     The commit is conditional on the upstream versions the build used; when one moved meanwhile
     (a concurrent commit) the code is rebuilt against the new upstream, up to
     ``MAX_COMMIT_ATTEMPTS`` times, then a ``conflict`` error is raised.
+
+    ``domain_ref`` (no ``workspace``): the new workspace starts from that shared domain (its domain
+    is copied in, see :func:`tapas_mcp.ops.domain_ops.new_workspace`). An accepted domain change in
+    a workspace started from a shared domain goes to :func:`~tapas_mcp.ops.domain_ops.domain_changed`
+    (the result's ``shared_domain``).
     """
+    from tapas_mcp.ops import domain_ops
+
     if stage not in api.STAGES:
         raise InvalidInput(f"unknown stage {stage!r}", hint="one of: domain, initial_state, goal")
     if not isinstance(code, str) or not code.strip():
@@ -69,6 +77,15 @@ async def submit_stage(
     started = time.perf_counter()
     idx = api.STAGES.index(stage)
     parts = current_parts(rt, workspace) if workspace is not None else {}
+    if domain_ref is not None:
+        if workspace is not None or stage == "domain":
+            raise InvalidInput("domain_ref starts a new workspace from a shared domain: " +
+                               ("omit `workspace`" if workspace is not None else
+                                "submit its initial state (generate_initial_state) with it, not a domain"),
+                               details={"field": "domain_ref"})
+        shared = domain_ops.resolve(rt, domain_ref, "domain")
+        domain_ref = f"{shared.name}@{shared.version}"  # the version that is built is the one stored
+        parts = {"domain": CodePart(stage="domain", code=shared.text)}
     missing = [s for s in api.STAGES[:idx] if s not in parts]
     if missing:  # refused before anything is created: a goal without a domain has nothing to run in
         if workspace is not None:
@@ -87,7 +104,7 @@ async def submit_stage(
         raise Conflict(f"a new workspace has no {stage} version yet, not {base_version}",
                        hint="omit base_version for the first submission", details={"base_version": base_version})
     for attempt in range(1, MAX_COMMIT_ATTEMPTS + 1):
-        parts, versions = snapshot(rt, ws) if ws is not None else ({}, {})  # code and versions of one moment
+        parts, versions = snapshot(rt, ws) if ws is not None else (parts, {})  # code and versions of one moment
         parts[stage] = CodePart(stage=stage, code=code)
         ordered = [parts[s] for s in api.STAGES if s in parts]
         build = await api.build_model(rt.pool, rt.settings, ordered, stage)
@@ -100,7 +117,11 @@ async def submit_stage(
                           + ("" if ws is not None else " (no workspace was created)"),
             )
         if ws is None:  # accepted: the workspace and its first version in one transaction
-            info, (art,) = rt.store.create_with([(stage, code, author, reason)], title)
+            if domain_ref is not None:
+                info, (_, art), _ = domain_ops.new_workspace(rt, domain_ref, [(stage, code, author, reason)], title)
+                versions = {"domain": 1}
+            else:
+                info, (art,) = rt.store.create_with([(stage, code, author, reason)], title)
             ws, created = info.id, True
             break
         upstream = {s: versions[s] for s in api.STAGES[:idx]}
@@ -116,6 +137,7 @@ async def submit_stage(
     built = {s: versions[s] for s in api.STAGES[: idx + 1]}
     with undo_if_failed(rt, ws, created):
         rt.store.record_build(ws, build.model_dump(mode="json"), built)
+    shared = await domain_ops.domain_changed(rt, ws, art) if stage == "domain" else None
     downstream: list[DownstreamCheck] = []
     last_ok = build
     for later in api.STAGES[idx + 1 :]:
@@ -140,5 +162,5 @@ async def submit_stage(
         version=art.version, unchanged=art.unchanged, diff=art.diff or None,
         issues=build.issues,  # warnings only (e.g. "all goals already hold in the initial state")
         summary=last_ok.summary, downstream=downstream, next_step=next_step, sandbox=build.sandbox,
-        elapsed_s=time.perf_counter() - started,
+        shared_domain=shared, elapsed_s=time.perf_counter() - started,
     )

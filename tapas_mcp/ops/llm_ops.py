@@ -42,7 +42,7 @@ from tapas_mcp.agents.session import STATE_KEY, AgentMemory, AgentSession, Elici
 from tapas_mcp.errors import Conflict, InvalidInput, TapasError
 from tapas_mcp.llm import LLMBackend, LLMError, MeteredBackend, UsageMeter, UsageSnapshot
 from tapas_mcp.ops.authoring import snapshot, submit_stage
-from tapas_mcp.ops.models import AuthoringResult, DebugResult, _Out
+from tapas_mcp.ops.models import AuthoringResult, DebugResult, DomainUpdate, _Out
 from tapas_mcp.ops.runtime import LLMServices, Runtime, update_state
 from tapas_mcp.ops.workspace_ops import discard_unused
 from tapas_mcp.planning import api
@@ -126,6 +126,7 @@ class AdaptationResult(_Resumable):
     questions: list[Question] = Field(default_factory=list)
     notes: list[str] = Field(default_factory=list)
     next_step: str | None = None
+    shared_domain: DomainUpdate | None = None
     llm_usage: UsageSnapshot = Field(default_factory=UsageSnapshot)
     resources: list[str] = Field(default_factory=list)
 
@@ -156,6 +157,7 @@ class PlanTaskResult(_Out):
     plan_id: int | None = None
     notes: list[str] = Field(default_factory=list)
     next_step: str | None = None
+    shared_domain: DomainUpdate | None = None
     llm_usage: UsageSnapshot = Field(default_factory=UsageSnapshot)
     resources: list[str] = Field(default_factory=list)
     elapsed_s: float = 0.0
@@ -170,6 +172,7 @@ class OpsWorkspace:
     def __init__(self, rt: Runtime, workspace: str) -> None:
         self.rt = rt
         self.id = workspace
+        self.shared: DomainUpdate | None = None  #: the last domain commit's effect on its shared domain
 
     def code(self, stage: Stage) -> str | None:
         art = self.rt.store.artifact(self.id, stage.value)
@@ -189,6 +192,8 @@ class OpsWorkspace:
 
     async def commit(self, stage: Stage, code: str, *, author: str, reason: str) -> Commit:
         res = await submit_stage(self.rt, stage.value, code, workspace=self.id, reason=reason, author=author)
+        if res.shared_domain is not None:
+            self.shared = res.shared_domain
         return Commit(accepted=res.accepted, version=res.version, unchanged=res.unchanged, diff=res.diff,
                       issues=res.issues, note=res.next_step,
                       broken_downstream=next((d.stage for d in res.downstream if not d.ok), None))
@@ -216,6 +221,21 @@ class OpsWorkspace:
         _, d, p, _ = await model_pddl(self.rt, self.id)
         steps = [s if isinstance(s, PlanStep) else PlanStep.model_validate(s) for s in plan]
         return list((await api.simulate_plan(self.rt.pool, self.rt.settings, d, p, steps))["facts"])
+
+
+def _open(rt: Runtime, workspace: str | None, domain_ref: str | None, stage: str | None = None):
+    """``(info, created, shared version or None)``: the call's workspace (``rt.store.ensure``), or a
+    new one started from the shared domain ``domain_ref`` (see :func:`tapas_mcp.ops.domain_ops.new_workspace`)."""
+    if domain_ref is None:
+        return (*rt.store.ensure(workspace), None)
+    if workspace is not None or stage == "domain":
+        raise InvalidInput("domain_ref starts a new workspace from a shared domain: "
+                           + ("omit `workspace`" if workspace is not None else "generate its initial state or "
+                              "call plan_task with it, not generate_domain"), details={"field": "domain_ref"})
+    from tapas_mcp.ops import domain_ops
+
+    info, _, shared = domain_ops.new_workspace(rt, domain_ref)
+    return info, True, shared
 
 
 # ------------------------------------------------------------------------------------ memory
@@ -535,8 +555,10 @@ async def _guarded(call: _Call, body):
 async def generate_stage(rt: Runtime, stage: str, description: str | None, *, workspace: str | None = None,
                          answers: Mapping[str, Any] | None = None, resume: str | None = None,
                          progress: ProgressFn | None = None, elicit: ElicitFn | None = None,
-                         services: LLMServices | None = None, sampling_bridge: Any = None) -> LLMAuthoringResult:
-    """LLM mode of generate_domain / generate_initial_state / generate_goal.
+                         services: LLMServices | None = None, sampling_bridge: Any = None,
+                         domain_ref: str | None = None) -> LLMAuthoringResult:
+    """LLM mode of generate_domain / generate_initial_state / generate_goal (``domain_ref``: a new
+    workspace started from that shared domain).
 
     With ``answers`` for a workspace that has pending questions, the suspended work continues (see
     the module docstring). Otherwise the stage's generator writes the stage from ``description``
@@ -547,8 +569,10 @@ async def generate_stage(rt: Runtime, stage: str, description: str | None, *, wo
     st = Stage(stage)
     (services or rt.llm).require()
     started = time.perf_counter()
-    info, created = rt.store.ensure(workspace)
+    info, created, shared = _open(rt, workspace, domain_ref, stage)
     call = _Call(rt, info.id, progress=progress, elicit=elicit, services=services, sampling_bridge=sampling_bridge)
+    if shared is not None and shared.description:
+        call.memory.descriptions.setdefault("domain", shared.description)
 
     def result(**kw: Any) -> LLMAuthoringResult:
         return _authoring(call, st, created, started, **kw)
@@ -619,7 +643,8 @@ def _authoring(call: _Call, stage: Stage, created: bool, started: float, *, stat
         issues=list(issues or []), summary=summary, next_step=next_step, status=status,
         questions=list(questions or []),
         stages=_trim(s.outcomes), adaptations=s.adaptations, notes=s.notes,
-        llm_usage=call.usage, resources=_resources(ws), elapsed_s=time.perf_counter() - started,
+        shared_domain=s.workspace.shared, llm_usage=call.usage, resources=_resources(ws),
+        elapsed_s=time.perf_counter() - started,
     ).resuming(call.pending.token if call.pending else None)
 
 
@@ -673,7 +698,8 @@ async def request_change(rt: Runtime, tool: str, workspace: str, arguments: Mapp
         version=rt.store.current_versions(workspace).get(target.value),
         diff=(rec.diff[:MAX_DIFF_CHARS] if rec and rec.diff else None), stages=_trim(s.outcomes),
         adaptations=s.adaptations, questions=questions,
-        notes=s.notes, next_step=next_step, llm_usage=call.usage, resources=_resources(workspace),
+        notes=s.notes, next_step=next_step, shared_domain=s.workspace.shared, llm_usage=call.usage,
+        resources=_resources(workspace),
     ).resuming(call.pending.token if call.pending else None)
 
 
@@ -681,16 +707,22 @@ async def plan_task(rt: Runtime, domain_description: str | None, initial_state_d
                     goal_description: str | None, *, workspace: str | None = None,
                     answers: Mapping[str, Any] | None = None, resume: str | None = None,
                     progress: ProgressFn | None = None, elicit: ElicitFn | None = None,
-                    services: LLMServices | None = None, sampling_bridge: Any = None) -> PlanTaskResult:
+                    services: LLMServices | None = None, sampling_bridge: Any = None,
+                    domain_ref: str | None = None) -> PlanTaskResult:
     """Domain, initial state and goal from natural language, then solve and validate, in one call.
 
     A follow-up call with ``answers`` (and the workspace) continues after questions to the user.
+    With ``domain_ref`` the new workspace starts from that shared domain: its domain is not
+    generated (``domain_description``, optional then, defaults to the shared domain's).
     """
     (services or rt.llm).require()
     started = time.perf_counter()
-    info, created = rt.store.ensure(workspace)
+    info, created, shared = _open(rt, workspace, domain_ref)
     call = _Call(rt, info.id, progress=progress, elicit=elicit, services=services, sampling_bridge=sampling_bridge)
     mem = call.memory
+    if shared is not None:
+        mem.descriptions["domain"] = (domain_description or shared.description
+                                      or f"the shared domain {shared.name} (version {shared.version})")
 
     async def body() -> PlanTaskResult:
         pending, still = call.resume(answers, resume)
@@ -711,7 +743,8 @@ async def plan_task(rt: Runtime, domain_description: str | None, initial_state_d
             if lacking:
                 raise InvalidInput(f"plan_task needs a description of the {lacking[0]}",
                                    hint="pass domain_description, initial_state_description and goal_description")
-            await call.run([*({"stage": st.value} for st in Stage), {"solve": True}], "plan_task")
+            stages = [st for st in Stage if not (shared is not None and st == Stage.DOMAIN)]
+            await call.run([*({"stage": st.value} for st in stages), {"solve": True}], "plan_task")
         if call.pending is not None:
             return _plan_result(call, created, started, "needs_input", questions=call.pending.questions)
         if call.failed is not None or call.solved is None:
@@ -744,7 +777,7 @@ def _plan_result(call: _Call, created: bool, started: float, status: str, *,
         stages=_trim(s.outcomes), adaptations=s.adaptations, questions=list(questions or []),
         resume=call.pending.token if call.pending else None, solve=result, intent_check=call.intent, debug=call.debug,
         plan_truncated=truncated, plan_id=solved.plan_id if solved else None, notes=s.notes, next_step=next_step,
-        llm_usage=call.usage, resources=_resources(call.ws), elapsed_s=time.perf_counter() - started,
+        shared_domain=s.workspace.shared, llm_usage=call.usage, resources=_resources(call.ws), elapsed_s=time.perf_counter() - started,
     )
     out._intent_usage = call.check_usage
     return out

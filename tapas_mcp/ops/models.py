@@ -27,11 +27,36 @@ __all__ = [
     "ValidateOutcome",
     "WorkspaceView",
     "ToolError",
+    "PlanCheck",
+    "DomainUpdate",
 ]
 
 
 class _Out(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+class PlanCheck(_Out):
+    """A stored plan of a workspace on a shared domain, checked against a new version of it."""
+
+    workspace: str
+    outcome: Literal["valid", "re_solved", "breaks"]
+    detail: str = ""
+
+
+class DomainUpdate(_Out):
+    """What a domain change did to the shared domain its workspace started from."""
+
+    name: str
+    outcome: Literal["proposed", "applied", "rejected", "conflict", "off", "failed"] = Field(
+        description="proposed: listed for accept_domain_update; applied: the new head; rejected: a check failed; "
+                    "conflict: another change was accepted on the same base first; off: TAPAS_DOMAIN_UPDATES=off; "
+                    "failed: the step could not run (nothing was written to the shared domain)")
+    version: int | None = Field(default=None, description="the version written (conflict: the winner's)")
+    base_version: int | None = None
+    checked: list[PlanCheck] = Field(default_factory=list, description="other workspaces' plans re-validated")
+    review: str = Field(default="", description="the critic's review of the change, or why it was skipped")
+    message: str = ""
 
 
 class DownstreamCheck(_Out):
@@ -58,6 +83,7 @@ class AuthoringResult(_Out):
     )
     next_step: str | None = Field(default=None, description="what to call next")
     sandbox: SandboxReport | None = None
+    shared_domain: DomainUpdate | None = Field(default=None, description="effect on the shared domain (domain_ref)")
     elapsed_s: float = 0.0
 
 
@@ -68,6 +94,7 @@ class PDDLLoadResult(_Out):
     domain_version: int
     problem_version: int | None = None
     notes: list[str] = Field(default_factory=list, description="normalisations applied to the PDDL")
+    shared_domain: DomainUpdate | None = None
     elapsed_s: float = 0.0
 
 
@@ -98,6 +125,7 @@ class SolveOutcome(_Out):
     source_versions: dict[str, int] = Field(default_factory=dict)
     result: SolveResult
     plan_id: int | None = None
+    shared_domain: DomainUpdate | None = None
     debug: DebugResult | None = Field(
         default=None, description="the solver-debugger's rounds when it ran after the solve failed (a modelling failure; for plan_task also a timeout)")
 
@@ -115,6 +143,7 @@ class WorkspaceView(_Out):
     versions: dict[str, int] = Field(default_factory=dict, description="current version of each artifact")
     has_complete_model: bool = Field(description="domain, initial state and goal are all present and build")
     last_plan_status: str | None = None
+    domain_ref: str | None = Field(default=None, description="shared domain 'name@version' it is on (started at)")
     resources: list[str] = Field(default_factory=list, description="resource URIs with the full texts")
 
 

@@ -55,8 +55,24 @@ def _plan_input(plan: str | list) -> str | list[PlanStep]:
     return "\n".join(lines)
 
 
-async def load_pddl(rt: Runtime, domain: str, problem: str | None = None, *, workspace: str | None = None,
-                    reason: str | None = None, title: str | None = None) -> PDDLLoadResult:
+def _shared_pddl(rt: Runtime, domain: str | None, domain_ref: str | None, workspace: str | None) -> str | None:
+    """The PDDL domain ``domain_ref`` names (None without a ref); a ref needs a new workspace and no
+    domain text of its own."""
+    if domain_ref is None:
+        return domain
+    if workspace is not None or domain is not None:
+        raise InvalidInput("domain_ref starts a new workspace from a shared PDDL domain: omit "
+                           + ("`workspace`" if workspace is not None else "the domain PDDL"),
+                           details={"field": "domain_ref"})
+    from tapas_mcp.ops import domain_ops
+
+    return domain_ops.resolve(rt, domain_ref, "domain_pddl").text
+
+
+async def load_pddl(rt: Runtime, domain: str | None, problem: str | None = None, *, workspace: str | None = None,
+                    reason: str | None = None, title: str | None = None,
+                    domain_ref: str | None = None) -> PDDLLoadResult:
+    domain = _shared_pddl(rt, domain, domain_ref, workspace)
     if not isinstance(domain, str) or not domain.strip():
         raise InvalidInput("the domain PDDL is empty", hint="send the text of a (define (domain ...)) file")
     started = time.perf_counter()
@@ -66,24 +82,35 @@ async def load_pddl(rt: Runtime, domain: str, problem: str | None = None, *, wor
     texts = [("domain_pddl", domain, reason or "PDDL domain loaded")]
     if problem is not None:
         texts.append(("problem_pddl", problem, reason or "PDDL problem loaded"))
-    info, created, arts = _store_texts(rt, workspace, title, texts)
+    info, created, arts, shared = await _store_texts(rt, workspace, title, texts, domain_ref)
     d, p = arts[0], (arts[1] if problem is not None else None)
     return PDDLLoadResult(
         workspace=info.id, created_workspace=created, summary=parsed["summary"], domain_version=d.version,
-        problem_version=p.version if p else None, notes=list(parsed.get("notes") or []),
+        problem_version=p.version if p else None, notes=list(parsed.get("notes") or []), shared_domain=shared,
         elapsed_s=time.perf_counter() - started,
     )
 
 
-def _store_texts(rt: Runtime, workspace: str | None, title: str | None, texts: list[tuple[str, str, str]]):
-    """``(info, created, versions)``: the PDDL ``texts`` ``(kind, text, reason)`` committed to
-    ``workspace``, or to a new workspace created with them in one transaction (nothing is left
-    behind when one of them is refused)."""
+async def _store_texts(rt: Runtime, workspace: str | None, title: str | None, texts: list[tuple[str, str, str]],
+                       domain_ref: str | None = None):
+    """``(info, created, versions, shared-domain update)``: the PDDL ``texts`` ``(kind, text,
+    reason)`` committed to ``workspace``, or to a new workspace created with them in one
+    transaction (nothing is left behind when one of them is refused; with ``domain_ref`` its domain
+    is that shared version's). A domain change in a workspace started from a shared domain goes to
+    :func:`tapas_mcp.ops.domain_ops.domain_changed` once every text is committed."""
+    from tapas_mcp.ops import domain_ops
+
+    if workspace is None and domain_ref is not None:
+        rest = [(k, t, "client", r) for k, t, r in texts if k != "domain_pddl"]
+        info, arts, _ = domain_ops.new_workspace(rt, domain_ref, rest, title, kind="domain_pddl")
+        return info, True, arts, None
     if workspace is None:
         info, arts = rt.store.create_with([(k, t, "client", r) for k, t, r in texts], title)
-        return info, True, arts
+        return info, True, arts, None
     info, _ = rt.store.ensure(workspace, title)
-    return info, False, [rt.store.commit(workspace, k, t, author="client", reason=r) for k, t, r in texts]
+    arts = [rt.store.commit(workspace, k, t, author="client", reason=r) for k, t, r in texts]
+    shared = await domain_ops.domain_changed(rt, workspace, next((a for a in arts if a.kind == "domain_pddl"), None))
+    return info, False, arts, shared
 
 
 async def _code_model(rt: Runtime, ws: str) -> tuple[ModelBuild, dict[str, int]]:
@@ -129,7 +156,8 @@ async def model_pddl(rt: Runtime, ws: str) -> tuple[str, str, str, dict[str, int
 
 async def solve(rt: Runtime, *, workspace: str | None = None, domain_pddl: str | None = None,
                 problem_pddl: str | None = None, planner: str = "auto", timeout_s: float | None = None,
-                title: str | None = None) -> SolveOutcome:
+                title: str | None = None, domain_ref: str | None = None) -> SolveOutcome:
+    domain_pddl = _shared_pddl(rt, domain_pddl, domain_ref, workspace)
     if (domain_pddl is None) != (problem_pddl is None):
         raise InvalidInput("give both domain_pddl and problem_pddl, or neither (to solve the workspace's model)")
     if timeout_s is not None and not (0 < timeout_s <= 3600):
@@ -145,14 +173,14 @@ async def solve(rt: Runtime, *, workspace: str | None = None, domain_pddl: str |
                                       timeout_s=timeout_s)
         if workspace is None and result.status != "solved":  # no plan: no new workspace (workspace: null)
             return SolveOutcome(workspace=None, created_workspace=False, source="pddl", result=result)
-        info, created, (d, p) = _store_texts(rt, workspace, title, [
+        info, created, (d, p), shared = await _store_texts(rt, workspace, title, [
             ("domain_pddl", domain_pddl, "PDDL domain given to solve"),
-            ("problem_pddl", problem_pddl, "PDDL problem given to solve")])
+            ("problem_pddl", problem_pddl, "PDDL problem given to solve")], domain_ref)
         src = {"domain_pddl": d.version, "problem_pddl": p.version}
         with undo_if_failed(rt, info.id, created):
             plan_id = rt.store.record_plan(info.id, result.model_dump(mode="json"), src, origin="pddl")
         return SolveOutcome(workspace=info.id, created_workspace=created, source="pddl", source_versions=src,
-                            result=result, plan_id=plan_id)
+                            result=result, plan_id=plan_id, shared_domain=shared)
     if workspace is None:
         raise InvalidInput("nothing to solve", hint="pass a workspace id, or domain_pddl and problem_pddl")
     rt.store.get(workspace)
@@ -181,6 +209,8 @@ async def validate(rt: Runtime, plan: str | list, *, workspace: str | None = Non
 
 
 def view(rt: Runtime, workspace: str) -> WorkspaceView:
+    from tapas_mcp.ops import domain_ops
+
     info = rt.store.get(workspace)
     versions = rt.store.current_versions(workspace)
     latest = rt.store.latest_build(workspace)
@@ -194,6 +224,7 @@ def view(rt: Runtime, workspace: str) -> WorkspaceView:
         workspace=workspace, title=info.title, created_at=info.created_at, updated_at=info.updated_at,
         versions=versions, has_complete_model=complete,
         last_plan_status=(plan.result.get("status") if plan else None),
+        domain_ref=domain_ops.ref_text(rt.store.domain_link(workspace)),
         resources=[base + n for n in readable_resources(rt, workspace, versions, latest, plan)],
     )
 

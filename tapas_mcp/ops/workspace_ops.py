@@ -162,12 +162,22 @@ def _orphan_storyboards(store: Any, home: Path, dry_run: bool) -> list[str]:
 
 def discard_unused(rt: Runtime, workspace: str, *, pending: bool = False) -> bool:
     """Remove ``workspace``, which this call created, when nothing was accepted into it (no
-    committed version) and no question waits for an answer (``pending``); True when removed."""
+    committed version but the domain copied from a shared domain) and no question waits for an
+    answer (``pending``); True when removed."""
     if pending:
         return False
     try:
         rt.store.delete(workspace, only_if_empty=True)
-    except TapasError as exc:  # versions were committed, it is in use or already gone: keep it as it is
+    except Conflict:  # versions were committed: only the domain copied from a shared domain counts as none
+        try:
+            if rt.store.domain_link(workspace) is None or rt.store.current_versions(workspace) not in (
+                    {"domain": 1}, {"domain_pddl": 1}):
+                return False
+            rt.store.delete(workspace)
+        except TapasError as exc:
+            log.debug("workspace %s kept: %s", workspace, exc)
+            return False
+    except TapasError as exc:  # it is in use or already gone: keep it as it is
         log.debug("workspace %s kept: %s", workspace, exc)
         return False
     return True

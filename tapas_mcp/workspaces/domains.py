@@ -247,6 +247,18 @@ class SharedDomains:
         conn.execute("INSERT INTO workspace_domains(workspace_id, name, started_version, version) VALUES (?, ?, ?, ?)",
                      (ws, name, version, version))
 
+    def relink_domain(self, ws: str, name: str, version: int) -> None:
+        """Put ``ws`` on ``name@version`` (started there), replacing any earlier link (publishing)."""
+        from tapas_mcp.workspaces.store import _check_int, validate_workspace_id
+
+        validate_workspace_id(ws)
+        validate_domain_name(name)
+        _check_int("version", version, minimum=1)
+        with self._tx(write=True) as conn:
+            self._require(conn, ws)
+            conn.execute("DELETE FROM workspace_domains WHERE workspace_id = ?", (ws,))
+            self.link_domain(conn, ws, name, version)
+
     # ------------------------------------------------------------------ reads
 
     def _unknown_version(self, conn: sqlite3.Connection, name: str, version: int | None) -> NotFound:
