@@ -28,18 +28,16 @@ from __future__ import annotations
 
 import logging
 import re
-from typing import Any, Literal
-
-from pydantic import Field
+from typing import Any
 
 from tapas_mcp.errors import Conflict, InvalidInput, NotFound, TapasError
-from tapas_mcp.ops.models import DomainUpdate, PlanCheck, _Out
+from tapas_mcp.ops.models import DomainUpdate, PlanCheck
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
 from tapas_mcp.results import CodePart, PlanStep
 
-__all__ = ["DomainPublished", "RESOLVE_TIMEOUT_S", "parse_ref", "resolve", "publish_domain", "new_workspace",
-           "domain_changed", "check_users", "accept_domain_update", "reject_domain_update", "ref_text"]
+__all__ = ["RESOLVE_TIMEOUT_S", "parse_ref", "resolve", "publish_domain", "new_workspace",
+           "domain_changed", "check_users", "accept_domain_update", "reject_domain_update"]
 
 log = logging.getLogger(__name__)
 
@@ -47,26 +45,6 @@ log = logging.getLogger(__name__)
 RESOLVE_TIMEOUT_S = 30.0
 _REF_RE = re.compile(r"([a-z0-9][a-z0-9_-]{0,63})(?:@([1-9][0-9]{0,8}))?")
 AUTHOR = "shared_domain"
-
-
-class DomainPublished(_Out):
-    """A workspace's domain published as version 1 of a shared domain."""
-
-    name: str
-    version: int
-    kind: Literal["domain", "domain_pddl"]
-    workspace: str = Field(description="the origin workspace (now on this version)")
-    description: bool = Field(description="true: the domain's natural-language description was kept with it")
-    resource: str
-    next_step: str
-
-
-def ref_text(link: Any) -> str | None:
-    """``name@version`` of a :class:`~tapas_mcp.workspaces.DomainLink` (None: no link)."""
-    if link is None:
-        return None
-    started = f", started at {link.started_version}" if link.started_version != link.version else ""
-    return f"{link.name}@{link.version}{started}"
 
 
 def parse_ref(ref: object) -> tuple[str, int | None]:
@@ -114,18 +92,19 @@ def _description(rt: Runtime, ws: str) -> str:
         return ""
 
 
-def publish_domain(rt: Runtime, workspace: str, name: str, reason: str | None = None) -> DomainPublished:
+def publish_domain(rt: Runtime, workspace: str, name: str, reason: str | None = None) -> DomainUpdate:
     """Store ``workspace``'s current domain as version 1 of ``name`` and put the workspace on it."""
     art = _domain_artifact(rt, workspace)
     desc = _description(rt, workspace)
     v = rt.store.add_domain_version(name, art.kind, art.text, author="client", reason=reason or "published",
                                     description=desc, origin_workspace=workspace, origin_version=art.version)
     rt.store.relink_domain(workspace, name, v.version)
-    return DomainPublished(
-        name=name, version=v.version, kind=v.kind, workspace=workspace, description=bool(desc),
-        resource=f"tapas://domains/{name}",
-        next_step=f"start other tasks from it with domain_ref: {name!r}; accepted domain changes in those "
-                  f"workspaces become its next versions (TAPAS_DOMAIN_UPDATES={rt.settings.domain_updates})")
+    kept = "with" if desc else "without"
+    return DomainUpdate(
+        name=name, outcome="published", version=v.version,
+        message=f"{name}@1 ({art.kind.replace('_', ' ')} of workspace {workspace}, {kept} a description; resource "
+                f"tapas://domains/{name}): start other tasks from it with domain_ref {name!r}; their accepted domain "
+                f"changes become its next versions (TAPAS_DOMAIN_UPDATES={rt.settings.domain_updates})")
 
 
 def new_workspace(rt: Runtime, domain_ref: str, artifacts: list[tuple[str, str, str, str]] | None = None,

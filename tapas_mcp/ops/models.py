@@ -48,14 +48,13 @@ class DomainUpdate(_Out):
     """What a domain change did to the shared domain its workspace started from."""
 
     name: str
-    outcome: Literal["proposed", "applied", "rejected", "conflict", "off", "failed"] = Field(
-        description="proposed: listed for accept_domain_update; applied: the new head; rejected: a check failed; "
-                    "conflict: another change was accepted on the same base first; off: TAPAS_DOMAIN_UPDATES=off; "
-                    "failed: the step could not run (nothing was written to the shared domain)")
-    version: int | None = Field(default=None, description="the version written (conflict: the winner's)")
+    # proposed: waits for decide_domain_update; conflict: another change on the same base won (version:
+    # the winner's); failed: the step could not run (nothing was written to the shared domain)
+    outcome: Literal["published", "proposed", "applied", "rejected", "conflict", "off", "failed"]
+    version: int | None = None
     base_version: int | None = None
-    checked: list[PlanCheck] = Field(default_factory=list, description="other workspaces' plans re-validated")
-    review: str = Field(default="", description="the critic's review of the change, or why it was skipped")
+    checked: list[PlanCheck] = Field(default_factory=list)  # the other tasks' plans, re-validated
+    review: str = ""  # the critic's review, or why it was skipped
     message: str = ""
 
 
@@ -83,7 +82,7 @@ class AuthoringResult(_Out):
     )
     next_step: str | None = Field(default=None, description="what to call next")
     sandbox: SandboxReport | None = None
-    shared_domain: DomainUpdate | None = Field(default=None, description="effect on the shared domain (domain_ref)")
+    shared_domain: DomainUpdate | None = None
     elapsed_s: float = 0.0
 
 
@@ -143,7 +142,6 @@ class WorkspaceView(_Out):
     versions: dict[str, int] = Field(default_factory=dict, description="current version of each artifact")
     has_complete_model: bool = Field(description="domain, initial state and goal are all present and build")
     last_plan_status: str | None = None
-    domain_ref: str | None = Field(default=None, description="shared domain 'name@version' it is on (started at)")
     resources: list[str] = Field(default_factory=list, description="resource URIs with the full texts")
 
 

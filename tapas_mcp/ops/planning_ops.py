@@ -209,8 +209,6 @@ async def validate(rt: Runtime, plan: str | list, *, workspace: str | None = Non
 
 
 def view(rt: Runtime, workspace: str) -> WorkspaceView:
-    from tapas_mcp.ops import domain_ops
-
     info = rt.store.get(workspace)
     versions = rt.store.current_versions(workspace)
     latest = rt.store.latest_build(workspace)
@@ -224,7 +222,6 @@ def view(rt: Runtime, workspace: str) -> WorkspaceView:
         workspace=workspace, title=info.title, created_at=info.created_at, updated_at=info.updated_at,
         versions=versions, has_complete_model=complete,
         last_plan_status=(plan.result.get("status") if plan else None),
-        domain_ref=domain_ops.ref_text(rt.store.domain_link(workspace)),
         resources=[base + n for n in readable_resources(rt, workspace, versions, latest, plan)],
     )
 

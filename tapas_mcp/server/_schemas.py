@@ -54,6 +54,7 @@ OPAQUE_MODELS = {
     "ObjectState": "one world object",
     "ExecutionMetrics": "steps and times",
     "SkillMetrics": "steps and times",
+    "DomainUpdate": "what the shared domain did",
     "WorldChange": "{kind, fact, change, object, text}: a change the goal did not ask for",
     "AtomCheck": "{goal, world_atom, negative, holds, judged_by, mapping}: one goal atom checked",
     # the parts of a ModelSummary: flat records of names, type names and expressions
@@ -208,8 +209,7 @@ def compact_output(schema: dict[str, Any]) -> dict[str, Any]:
 def _shared(schema: dict[str, Any], first: str) -> dict[str, Any]:
     """The schema published for a result that ``first`` (an earlier tool in the listing) returns too:
     an object with that result's required fields, pointing to ``first``'s schema for the rest."""
-    out: dict[str, Any] = {"type": "object", "description": f"the same result as {first} (its outputSchema "
-                                                           "describes the fields)"}
+    out: dict[str, Any] = {"type": "object", "description": f"the same result as {first}"}
     if schema.get("required"):
         out["required"] = list(schema["required"])
     return out

@@ -315,8 +315,8 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
                      lambda: [w.id for w in holder["rt"].store.list(limit=100)] if "rt" in holder else [])
 
     def register_tools() -> None:
-        from tapas_mcp.server import (tools_agents, tools_execute, tools_memory, tools_model, tools_translate,
-                                      tools_workspaces, tools_world)
+        from tapas_mcp.server import (tools_agents, tools_domains, tools_execute, tools_memory, tools_model,
+                                      tools_translate, tools_workspaces, tools_world)
         from tapas_mcp.server._schemas import compact_server
 
         tools_model.register(mcp, current)
@@ -326,6 +326,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
         tools_execute.register(mcp, current)
         tools_memory.register(mcp, current)
         tools_workspaces.register(mcp, current)
+        tools_domains.register(mcp, current)
         compact_server(mcp)
 
     if lazy_tools:
@@ -410,6 +411,25 @@ def _register_resources(mcp: MCPServer, holder: dict[str, Runtime]) -> None:
     make("plan", "text/plain", "the last plan (PDDL action syntax) with its status")
     make("history", "application/json", "every version of every artifact, with author, reason and diff")
     make("calls", "application/json", "log of tool calls on this workspace")
+
+    @mcp.resource("tapas://domains", name="domains", mime_type="application/json",
+                  description="shared domains: name, kind, head (newest accepted version), counts")
+    async def list_domains() -> str:
+        return json.dumps([d.model_dump(mode="json") for d in current().store.domains()], indent=1)
+
+    @mcp.resource("tapas://domains/{name}", name="domain versions", mime_type="application/json",
+                  description="a shared domain: the head's text, the workspaces on it, and every version with "
+                              "origin workspace, author, reason, base, diff, status and checks")
+    async def read_domain(name: str) -> str:
+        store = current().store
+        try:
+            versions = store.domain_versions(name)
+            head = store.domain_version(name)
+        except TapasError as exc:
+            raise ResourceNotFoundError(exc.message) from None
+        return json.dumps({"name": name, "head": head.version, "head_text": head.text,
+                           "workspaces": [{"workspace": w, **link.model_dump()} for w, link in store.domain_users(name)],
+                           "versions": [v.model_dump(mode="json", exclude={"text"}) for v in versions]}, indent=1)
 
     @mcp.resource("tapas://workspaces/{workspace}/storyboard.png", name="storyboard.png", mime_type="image/png",
                   description="storyboard of the last plan execution (key steps in the world, captioned)")

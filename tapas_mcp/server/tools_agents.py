@@ -50,6 +50,7 @@ from tapas_mcp.ops import llm_ops
 from tapas_mcp.ops.llm_ops import AdaptationResult, LLMAuthoringResult, PlanTaskResult
 from tapas_mcp.ops.runtime import LLMServices, Runtime
 from tapas_mcp.server._adapter import Progress, fail, progress_for, run_tool
+from tapas_mcp.server.tools_domains import DomainRefArg
 
 __all__ = ["register", "generate_tool", "make_elicitor", "make_sampling_bridge", "run_llm_tool", "TOOL_NAMES",
            "AnswersArg", "Current", "MODERN_PROTOCOL"]
@@ -245,24 +246,25 @@ async def run_asking(current: Current, ctx: Context, tool: str, workspace: str |
 
 
 async def generate_tool(current: Current, ctx: Context, stage: str, tool: str, description: str | None,
-                        workspace: str | None, answers: dict[str, Any] | None) -> CallToolResult | InputRequiredResult:
+                        workspace: str | None, answers: dict[str, Any] | None, *, domain_ref: str | None = None,
+                        ) -> CallToolResult | InputRequiredResult:
     """LLM mode of generate_<stage>: agents write the stage (asking the user when needed)."""
     return await run_asking(
-        current, ctx, tool, workspace, answers, {"description_chars": len(description or "")},
+        current, ctx, tool, workspace, answers, {"description_chars": len(description or ""), "domain_ref": domain_ref},
         lambda rt, svc, progress, **kw: llm_ops.generate_stage(rt, stage, description, progress=progress,
-                                                               services=svc, **kw))
+                                                               services=svc, domain_ref=domain_ref, **kw))
 
 
 # --------------------------------------------------------------------------------------------
 # tools
 
 WorkspaceReq = Annotated[str, Field(description="workspace id from an earlier result", max_length=64)]
-WorkspaceOpt = Annotated[str | None, Field(description="workspace id; omit to create a new workspace", max_length=64)]
+WorkspaceOpt = Annotated[str | None, Field(description="workspace id; omit for a new one", max_length=64)]
 NLText = Annotated[str | None, Field(description="natural-language description", max_length=100_000)]
 ResumeArg = Annotated[str | None, Field(description="from a needs_input result", max_length=64)]
 AnswersArg = Annotated[
     dict[str, str | int | float | bool] | None,
-    Field(description="answers to the questions of a `needs_input` result: {question id: value}"),
+    Field(description="{question id: value} for a `needs_input` result"),
 ]
 
 
@@ -323,6 +325,7 @@ def register(mcp, current: Current) -> None:
         workspace: WorkspaceOpt = None,
         answers: AnswersArg = None,
         resume: ResumeArg = None,
+        domain_ref: DomainRefArg = None,
     ) -> Annotated[CallToolResult, PlanTaskResult]:
         """Natural-language domain, initial state and goal -> the agents formulate the UP model
         (adapting the domain, asking the user for missing facts), solve it and validate the plan.
@@ -332,7 +335,7 @@ def register(mcp, current: Current) -> None:
         return await run_asking(
             current, ctx, "plan_task", workspace, answers,
             {"domain_chars": len(domain_description or ""), "init_chars": len(initial_state_description or ""),
-             "goal_chars": len(goal_description or "")},
+             "goal_chars": len(goal_description or ""), "domain_ref": domain_ref},
             lambda rt, svc, progress, resume=None, **kw: llm_ops.plan_task(
                 rt, domain_description, initial_state_description, goal_description, progress=progress, services=svc,
-                resume=resume or token, **kw))
+                resume=resume or token, domain_ref=domain_ref, **kw))

@@ -30,6 +30,7 @@ from tapas_mcp.server import tools_agents
 from tapas_mcp.server._adapter import fail as _fail
 from tapas_mcp.server._adapter import progress_for, run_tool
 from tapas_mcp.server._schemas import cap
+from tapas_mcp.server.tools_domains import DomainRefArg
 
 __all__ = ["register", "TOOL_NAMES"]
 
@@ -68,21 +69,21 @@ def _size(text: str | None) -> int | None:
 
 WorkspaceArg = Annotated[
     str | None,
-    Field(description="workspace id from an earlier result; omit to create a new workspace", max_length=64),
+    Field(description="workspace id from an earlier result; omit for a new one", max_length=64),
 ]
 WorkspaceReq = Annotated[str, Field(description="workspace id from an earlier result", max_length=64)]
 CodeArg = Annotated[
     str | None,
-    Field(description="UP Python code written by the client (client-authored mode)", json_schema_extra=cap("max_code_bytes")),
+    Field(description="UP Python code (client-authored mode)", json_schema_extra=cap("max_code_bytes")),
 ]
 DescArg = Annotated[
     str | None,
-    Field(description="natural-language description (LLM mode; needs an LLM backend)", max_length=100_000),
+    Field(description="natural-language description (LLM mode)", max_length=100_000),
 ]
 ReasonArg = Annotated[str | None, Field(description="why this version (kept in the history)", max_length=2000)]
 BaseVersionArg = Annotated[
     int | None,
-    Field(description="the version you edited (optimistic concurrency: a newer one is a conflict)", ge=1),
+    Field(description="the version you edited (a newer one is a conflict)", ge=1),
 ]
 PDDLArg = Annotated[str | None, Field(description="PDDL text", json_schema_extra=cap("max_pddl_bytes"))]
 PlannerArg = Annotated[
@@ -107,11 +108,12 @@ def register(mcp: Any, current: Callable[[], Runtime]) -> None:
     """Add the planning-model tools to ``mcp``."""
 
     async def _stage_tool(ctx: Context, stage: str, tool: str, workspace, code, description, reason, base_version,
-                          answers=None, title=None):
+                          answers=None, title=None, domain_ref=None):
         if code is None:
             if description is None and not answers:
                 return _fail(InvalidInput(f"{tool} needs `code` (UP Python) or `description`"), workspace)
-            res = await tools_agents.generate_tool(current, ctx, stage, tool, description, workspace, answers)
+            res = await tools_agents.generate_tool(current, ctx, stage, tool, description, workspace, answers,
+                                                   domain_ref=domain_ref)
             ws = (res.structured_content or {}).get("workspace") if isinstance(res, CallToolResult) and not res.is_error \
                 else None
             if title is not None and isinstance(ws, str):
@@ -120,7 +122,7 @@ def register(mcp: Any, current: Callable[[], Runtime]) -> None:
         return await _call(
             ctx, tool, workspace, {"code_chars": len(code), "reason": reason},
             lambda rt: authoring.submit_stage(rt, stage, code, workspace=workspace, reason=reason,
-                                              base_version=base_version, title=title),
+                                              base_version=base_version, title=title, domain_ref=domain_ref),
         )
 
     @mcp.tool(annotations=_WRITE, title="Generate / submit the planning domain")
@@ -149,11 +151,12 @@ def register(mcp: Any, current: Callable[[], Runtime]) -> None:
         reason: ReasonArg = None,
         base_version: BaseVersionArg = None,
         answers: tools_agents.AnswersArg = None,
+        domain_ref: DomainRefArg = None,
     ) -> Annotated[CallToolResult, LLMAuthoringResult]:
         """Set the initial state: UP code that runs after the domain code (same namespace) and adds
         objects (`problem.add_object`) and initial values (`problem.set_initial_value`)."""
         return await _stage_tool(ctx, "initial_state", "generate_initial_state", workspace, code, description,
-                                 reason, base_version, answers)
+                                 reason, base_version, answers, domain_ref=domain_ref)
 
     @mcp.tool(annotations=_WRITE, title="Generate / submit the goal")
     async def generate_goal(
@@ -173,17 +176,21 @@ def register(mcp: Any, current: Callable[[], Runtime]) -> None:
     @mcp.tool(annotations=_WRITE, title="Load PDDL into a workspace")
     async def load_pddl(
         ctx: Context,
-        domain_pddl: Annotated[str, Field(description="PDDL domain text", json_schema_extra=cap("max_pddl_bytes"))],
+        domain_pddl: Annotated[str | None, Field(description="PDDL domain text (or domain_ref)",
+                                                 json_schema_extra=cap("max_pddl_bytes"))] = None,
         problem_pddl: PDDLArg = None,
         workspace: WorkspaceArg = None,
         title: TitleArg = None,
+        domain_ref: DomainRefArg = None,
     ) -> Annotated[CallToolResult, PDDLLoadResult]:
         """Parse PDDL (domain and optionally problem) in a sandbox, summarise it and store it in a
         workspace. Known dialect quirks (`either` types, name clashes, undeclared constants) are
         normalised and reported in `notes`."""
         return await _call(
-            ctx, "load_pddl", workspace, {"domain_chars": len(domain_pddl), "problem_chars": _size(problem_pddl)},
-            lambda rt: planning_ops.load_pddl(rt, domain_pddl, problem_pddl, workspace=workspace, title=title),
+            ctx, "load_pddl", workspace, {"domain_chars": _size(domain_pddl), "problem_chars": _size(problem_pddl),
+                                          "domain_ref": domain_ref},
+            lambda rt: planning_ops.load_pddl(rt, domain_pddl, problem_pddl, workspace=workspace, title=title,
+                                              domain_ref=domain_ref),
         )
 
     @mcp.tool(annotations=_COMPUTE, title="Solve and validate")
@@ -197,6 +204,7 @@ def register(mcp: Any, current: Callable[[], Runtime]) -> None:
         debug: Annotated[bool, Field(description="run the solver-debugger when a UP-code model fails (no build, "
                                                  "unsolvable, unsupported, invalid plan; needs an LLM)")] = True,
         title: TitleArg = None,
+        domain_ref: DomainRefArg = None,
     ) -> Annotated[CallToolResult, SolveOutcome]:
         """Compute a plan for the workspace's model (or for PDDL text given here, kept in the given
         workspace or, if solved, a new one) and validate it. Returns status (solved / unsolvable / timeout / unsupported /
@@ -205,14 +213,14 @@ def register(mcp: Any, current: Callable[[], Runtime]) -> None:
         return await _call(
             ctx, "solve", workspace,
             {"domain_chars": _size(domain_pddl), "problem_chars": _size(problem_pddl), "planner": planner,
-             "timeout_s": timeout_s},
+             "timeout_s": timeout_s, "domain_ref": domain_ref},
             lambda rt: (debug_ops.solve_with_debug(rt, workspace=workspace, domain_pddl=domain_pddl,
                                                    problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s,
-                                                   title=title)
+                                                   title=title, domain_ref=domain_ref)
                         if debug else
                         planning_ops.solve(rt, workspace=workspace, domain_pddl=domain_pddl,
                                            problem_pddl=problem_pddl, planner=planner, timeout_s=timeout_s,
-                                           title=title)),
+                                           title=title, domain_ref=domain_ref)),
         )
 
     @mcp.tool(annotations=_READ_ONLY, title="Validate a plan")

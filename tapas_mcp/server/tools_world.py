@@ -27,7 +27,7 @@ __all__ = ["register", "SkillLibrary", "WorldArg", "ScenarioArg", "SeedArg", "Bl
 log = logging.getLogger("tapas_mcp.server.world")
 
 WorldArg = Annotated[Literal["tabletop", "kitchen"], Field(
-    description="skill world: tabletop (Franka Panda arm, blocks) or kitchen (fridge, microwave, table, salmon, pie)")]
+    description="tabletop (Franka Panda, blocks) or kitchen (fridge, microwave, salmon, pie)")]
 ScenarioArg = Annotated[str | None, Field(
     description="tabletop: three_blocks, sizes, colours, stacked, hard, cramped, custom; kitchen: default, on_table; "
                 "omit for the first", max_length=64)]

@@ -81,7 +81,8 @@ async def _solved_a(rt: Runtime, name: str, init: str = ONE_WAY) -> str:
     await authoring.submit_stage(rt, "goal", GOAL, workspace=a)
     assert (await planning_ops.solve(rt, workspace=a)).result.status == "solved"
     pub = domain_ops.publish_domain(rt, a, name, reason="rooms and corridors")
-    assert (pub.name, pub.version, pub.kind, pub.workspace) == (name, 1, "domain", a)
+    assert (pub.name, pub.outcome, pub.version) == (name, "published", 1) and a in pub.message
+    assert rt.store.domain_version(name).kind == "domain" and rt.store.domain_link(a).version == 1
     return a
 
 
@@ -98,7 +99,6 @@ async def test_a_fix_in_b_becomes_version_2_checked_against_a_and_c_starts_from_
     b = await _start(rt, "rooms")
     assert rt.store.artifact(b, "domain").text == DOMAIN
     assert rt.store.domain_link(b).model_dump() == {"name": "rooms", "started_version": 1, "version": 1}
-    assert planning_ops.view(rt, b).domain_ref == "rooms@1"
 
     res = await authoring.submit_stage(rt, "domain", VISITED, workspace=b, reason="record visited rooms")
     assert res.accepted and res.version == 2
@@ -220,7 +220,7 @@ async def test_bad_refs_are_structured_errors_that_create_nothing(base_rt):
 async def test_a_pddl_domain_is_shared_through_load_pddl_and_solve(base_rt):
     rt = with_policy(base_rt, "auto")
     a = (await planning_ops.solve(rt, domain_pddl=BW_DOMAIN, problem_pddl=BW_PROBLEM)).workspace
-    assert domain_ops.publish_domain(rt, a, "bw").kind == "domain_pddl"
+    assert domain_ops.publish_domain(rt, a, "bw").version == 1 and rt.store.domain_version("bw").kind == "domain_pddl"
     loaded = await planning_ops.load_pddl(rt, None, BW_PROBLEM, domain_ref="bw")
     assert rt.store.artifact(loaded.workspace, "domain_pddl").text == BW_DOMAIN
     assert rt.store.domain_link(loaded.workspace).name == "bw"

@@ -114,6 +114,22 @@ async def test_every_tool_result_validates_against_its_output_schema(server, set
         await c.call("translate_plan", {"workspace": ws, "use_llm": False}, expect="ok")
         await c.call("translate_plan", {"workspace": UNKNOWN_WS}, expect="not_found")
 
+        # shared domains: publish, start from it, a change proposed (the default policy), accepted
+        pub = await c.call("publish_domain", {"workspace": ws, "name": "bw-schema"}, expect="ok")
+        assert (pub["outcome"], pub["version"]) == ("published", 1), pub
+        await c.call("publish_domain", {"workspace": ws, "name": "bw-schema"}, expect="conflict")
+        started = await c.call("generate_initial_state", {"code": BLOCKSWORLD_INIT, "domain_ref": "bw-schema"},
+                               expect="ok")
+        changed = await c.call("generate_domain", {"workspace": started["workspace"],
+                                                   "code": BLOCKSWORLD_DOMAIN + "# shared\n"}, expect="ok")
+        assert changed["shared_domain"]["outcome"] == "proposed", changed
+        done = await c.call("decide_domain_update", {"name": "bw-schema", "version": 2, "decision": "accept"},
+                            expect="ok")
+        assert done["outcome"] == "applied" and done["checked"][0]["workspace"] == ws, done
+        await c.call("decide_domain_update", {"name": "bw-schema", "version": 2, "decision": "reject"},
+                     expect="conflict")
+        await c.call("solve", {"problem_pddl": BW_PROBLEM, "domain_ref": "nope"}, expect="not_found")
+
         pd = (await c.call("load_pddl", {"domain_pddl": BW_DOMAIN, "problem_pddl": BW_PROBLEM}, expect="ok"))
         await c.call("load_pddl", {"domain_pddl": "(define (domain"}, expect="pddl_error")
         await c.call("solve", {"workspace": pd["workspace"]}, expect="ok")
@@ -235,5 +251,5 @@ async def test_tools_list_is_compact_portable_and_described(server):
             assert "properties" in by_name[first].output_schema, t.name
             assert t.output_schema["required"] == by_name[first].output_schema["required"], t.name
     shared = sorted(t.name for t in tools if "properties" not in t.output_schema)
-    assert shared == ["action_modification", "generate_goal", "generate_initial_state", "missing_objects",
-                      "reset_world"], shared
+    assert shared == ["action_modification", "decide_domain_update", "generate_goal", "generate_initial_state",
+                      "missing_objects", "reset_world"], shared

@@ -50,8 +50,8 @@ async def test_resources_are_complete_as_the_first_requests_over_stdio(tmp_path)
     async with Client(server) as client:
         resources = {str(r.uri) for r in (await client.list_resources()).resources}
         templates = {t.uri_template for t in (await client.list_resource_templates()).resource_templates}
-    assert resources == expected and len(resources) == 5
-    assert templates == expected_templates and len(templates) == 10
+    assert resources == expected and len(resources) == 6  # tapas://domains (shared domains) included
+    assert templates == expected_templates and len(templates) == 11 and "tapas://domains/{name}" in templates
 
 
 # ---------------------------------------------------------------------------------- stdio framing
