@@ -274,6 +274,8 @@ class LLMPOptions:
     out: Path = Path("bench-llmp")
     data: Path | None = None
     gt_domain: bool = False
+    #: stage 2 on each stage-1 domain as generated (the paper's protocol), not on its shared domain
+    frozen_domain: bool = False
     probe: str = "example"
     user: str = "defaults"
     script: ScriptBook | None = None
@@ -567,6 +569,8 @@ class _Runner:
         for cfg in self.opts.configs:
             extra = {"gt_domain": self.opts.gt_domain, "probe": self.opts.probe, "user": self.opts.user,
                      "intent_check": self.services_for(cfg).options.intent_check}
+            if not (self.opts.gt_domain or self.opts.frozen_domain):  # records of the frozen protocol differ
+                extra["shared_domain"] = True
             self.describe[cfg.name] = cfg.describe()
             self.fingerprints[cfg.name] = cfg.fingerprint(extra=extra)
             if not cfg.scripted:
@@ -770,6 +774,42 @@ class _Runner:
         progress.update(f"{cfg.name} {domain} {_pid(n)} r{rep}: {rec['category']} ({rec['wall_s']:.1f} s)")
         return rec
 
+    def shared_name(self, cfg: ModelConfig, domain: str, domain_rec: dict) -> str:
+        """The shared domain of one stage-1 domain record (configuration, domain, repetition)."""
+        raw = f"llmp-{cfg.name}-{domain}-r{domain_rec.get('repetition') or 1}".lower()
+        return re.sub(r"[^a-z0-9_-]+", "-", raw)[:64]
+
+    def _start_shared(self, cfg: ModelConfig, domain: str, n: int, domain_rec: dict) -> tuple[str, dict[str, Any]]:
+        """A problem's workspace on the newest accepted version of its stage-1 domain's shared domain
+        (published at the first problem): the fixes earlier problems made reach it. Returns the
+        workspace and what the record says: name, version, and which problem's fix made it."""
+        from tapas_mcp.errors import Conflict
+        from tapas_mcp.ops import domain_ops
+
+        name = self.shared_name(cfg, domain, domain_rec)
+        origin = domain_rec.get("workspace")
+        try:
+            self.rt.store.add_domain_version(
+                name, "domain", domain_rec["domain_code"], author="domain_generator", reason="the stage-1 domain",
+                description=self.data.domain_nl(domain),
+                origin_workspace=origin if origin and self.rt.store.exists(origin) else None)
+        except Conflict:  # published by an earlier problem (or run)
+            pass
+        info, _, v = domain_ops.new_workspace(self.rt, name, title=f"bench llmp: {domain} {_pid(n)}")
+        self.tasks.paths[info.id] = (domain, _pid(n))
+        made_by = "stage 1"
+        if v.version > 1:
+            title = (self.rt.store.get(v.origin_workspace).title or "") if v.origin_workspace and \
+                self.rt.store.exists(v.origin_workspace) else ""
+            made_by = title.rsplit(" ", 1)[-1] if title.startswith("bench llmp:") else "a deleted workspace"
+        return info.id, {"name": name, "version": v.version, "made_by": made_by}
+
+    def _shared_outcome(self, ws: str, shared: dict[str, Any]) -> dict[str, Any]:
+        """``shared`` plus the versions this problem's domain changes proposed (and their status)."""
+        mine = [{"version": v.version, "status": v.status, "reason": v.status_reason[:300]}
+                for v in self.rt.store.domain_versions(shared["name"]) if v.origin_workspace == ws]
+        return {**shared, "changes": mine}
+
     async def _stage2(self, cfg: ModelConfig, domain: str, n: int, rep: int, domain_rec: dict | None) -> dict:
         from tapas_mcp.agents.session import STATE_KEY, AgentMemory
         from tapas_mcp.ops import planning_ops
@@ -795,7 +835,11 @@ class _Runner:
         else:
             code = (domain_rec or {}).get("domain_code")
             rec["domain_record"] = f"{domain}/domain-r{(domain_rec or {}).get('repetition')}" if domain_rec else None
-        ws = self._new_workspace((domain, _pid(n)), f"{domain} {_pid(n)}")
+        shared = None
+        if code and not (self.opts.gt_domain or self.opts.frozen_domain):
+            ws, shared = self._start_shared(cfg, domain, n, domain_rec)
+        else:
+            ws = self._new_workspace((domain, _pid(n)), f"{domain} {_pid(n)}")
         rec["workspace"] = ws
         try:
             if not code:  # the problem fails for the stage-1 reason (an LLM outage stays an llm_error)
@@ -805,10 +849,10 @@ class _Runner:
                                  + (f" ({cause}: {(domain_rec or {}).get('reason')})" if cause else ""))
                 raise _Done
             async with asyncio.timeout(self.opts.record_timeout_s):
-                sub = await submit_stage(self.rt, "domain", code, workspace=ws, author="domain_generator",
-                                         reason="ground-truth domain (--gt-domain)" if self.opts.gt_domain
-                                         else "the stage-1 generated domain")
-                if not sub.accepted:
+                sub = None if shared is not None else await submit_stage(
+                    self.rt, "domain", code, workspace=ws, author="domain_generator",
+                    reason="ground-truth domain (--gt-domain)" if self.opts.gt_domain else "the stage-1 generated domain")
+                if sub is not None and not sub.accepted:
                     out["reason"] = "the domain does not build: " + "; ".join(i.message for i in sub.issues[:3])
                     raise _Done
                 # the Domain Generator may be asked for changes: it needs its description
@@ -857,6 +901,7 @@ class _Runner:
             out.update(category=cat, reason=why)
         rec |= out
         rec |= {"user_dialogue": dialogue, "asked_user": bool(dialogue)}
+        rec["shared_domain"] = self._shared_outcome(ws, shared) if shared is not None else None
         if out["category"] != "ok" and "failure" not in out:
             rec["failure"] = {"category": out["category"], "detail": out.get("reason")}
         rec |= {"success": out["category"] == "ok", "wall_s": round(time.perf_counter() - t0, 3),
@@ -896,7 +941,10 @@ async def run_llmp(opts: LLMPOptions) -> tuple[list[dict], dict[str, Path]]:
     records: list[dict] = []
     # the paper ran without procedural memory (context memory cleared between runs): no agent
     # retrieves memories during the benchmark
-    with open_runtime(opts.out / "home", memory_agents="none") as rt:
+    # stage 2 shares each stage-1 domain between its problems (a fix flows to the later ones, checked)
+    # unless --frozen-domain (or --gt-domain) keeps every problem on its own copy
+    shared = not (opts.frozen_domain or opts.gt_domain)
+    with open_runtime(opts.out / "home", memory_agents="none", domain_updates="auto" if shared else "off") as rt:
         runner = _Runner(rt, opts, data)
         try:
             runner.prepare()
@@ -1066,6 +1114,10 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{UPSTREAM_REPO}'s domains/ (default $TAPAS_LLMP_DATA or ../shared/benchmarks/llmp)")
     p.add_argument("--gt-domain", action="store_true",
                    help="stage 2 with the ground-truth domain written as UP code instead of a generated one")
+    p.add_argument("--frozen-domain", action="store_true",
+                   help="stage 2 runs every problem on its own copy of the stage-1 domain (the paper's protocol); "
+                        "default: on the newest accepted version of that domain's shared domain, which the "
+                        "earlier problems' checked fixes update (README: Shared domains)")
     p.add_argument("--probe", choices=("example", "none"), default="example",
                    help="stage 1 downstream feedback: formulate the domain's in-context example problem so the "
                         "initial-state and goal generators can request domain changes (default), or none")
@@ -1149,8 +1201,8 @@ def _options(args: argparse.Namespace) -> LLMPOptions:
         domains=domains, problems=problems, stage=args.stage,
         repetitions=args.repetitions, configs=configs, workers=args.workers, timeout_s=args.timeout,
         record_timeout_s=args.record_timeout, out=_out_dir(args.out), data=data.root,
-        gt_domain=args.gt_domain, probe=args.probe, user=args.user, script=script, retry=retry, report=not args.no_report,
-        quiet=args.quiet,
+        gt_domain=args.gt_domain, frozen_domain=args.frozen_domain, probe=args.probe, user=args.user, script=script,
+        retry=retry, report=not args.no_report, quiet=args.quiet,
     )
 
 

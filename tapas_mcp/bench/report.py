@@ -234,6 +234,7 @@ def render_markdown(records: list[dict], paper: dict[str, Any] | None = None) ->
             cells.append("–" if not a else f"{a[0]}/{a[1]}")
         out.append(f"| {d.capitalize()} | " + " | ".join(cells) + " |")
     out += _formulation_tables(s)
+    out += _shared_domain_table(records)
     out += ["", "## Failed problem records", ""]
     if not s["failures"]:
         out.append("None.")
@@ -301,6 +302,33 @@ def _formulation_tables(s: dict[str, Any]) -> list[str]:
         out.append("Scripted configurations: the calls count the benchmark's mechanics and the tokens are the "
                    "scripted backend's estimates; neither is a model's cost, and the target is judged on real-model "
                    "runs only.")
+    return out
+
+
+def _shared_domain_table(records: list[dict]) -> list[str]:
+    """Stage 2 on shared domains: per stage-1 domain, each version the problems started from (which
+    problem's fix made it) and the success rate on it, and the changes the problems proposed."""
+    rows: dict[tuple, list[dict]] = {}
+    for r in records:
+        sd = r.get("shared_domain") if r.get("kind") == "problem" else None
+        if sd:
+            rows.setdefault((r.get("config"), r.get("domain"), r.get("repetition") or 1, sd.get("version") or 0,
+                             sd.get("made_by") or "-"), []).append(r)
+    if not rows:
+        return []
+    out = ["", "## Shared domains (stage 2: each problem starts from the newest accepted version)", "",
+           "| Configuration | Domain | Rep. | Version | Made by | Problems | Solved | Changes proposed (accepted / "
+           "rejected / conflict) |", "|---|---|---:|---:|---|---:|---:|---:|"]
+    for (c, d, rep, v, by), recs in sorted(rows.items(), key=lambda kv: tuple(map(str, kv[0][:3])) + kv[0][3:4]):
+        changes = [ch for r in recs for ch in (r["shared_domain"].get("changes") or [])]
+        counts = " / ".join(str(sum(ch.get("status") == k for ch in changes)) for k in ("accepted", "rejected"))
+        solved = sum(bool(r.get("success")) for r in recs)
+        out.append(f"| {c} | {d} | {rep} | {v} | {by} | {len(recs)} | {solved} ({100 * solved / len(recs):.0f} %) | "
+                   f"{counts} |")
+    out.append("")
+    out.append("Version 1 is the stage-1 domain; a later version is the checked fix of the problem named (its "
+               "other workspaces' plans re-validated, `TAPAS_DOMAIN_UPDATES=auto`). `--frozen-domain` runs every "
+               "problem on its own copy (the paper's protocol).")
     return out
 
 

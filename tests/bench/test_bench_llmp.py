@@ -90,6 +90,10 @@ def test_smoke_run_records(smoke):
         assert r["tokens"] > 0 and r["critic_iterations"] == 2
         assert r["upstream_requests"] == {"applied": 0, "rejected": 0, "failed": 0, "refused_recursion_limit": 0}
         assert r["planner"] and r["wall_s"] > 0
+    # stage 2 started each problem from the stage-1 domain's shared domain (no fix was needed: version 1)
+    for r in (p1, p2):
+        assert r["shared_domain"] == {"name": "llmp-scripted-blocksworld-r1", "version": 1, "made_by": "stage 1",
+                                      "changes": []}
     assert p1["goal_holds_initially"] and p1["plan_length"] == 0  # README anomaly 3: empty plan is valid
     assert p2["plan_length"] == 6 and p2["mapping"]["actions"]["unstack"] == "unstack(0,1)"
 
@@ -109,6 +113,7 @@ def test_reports_written(smoke):
     assert (out / "chart.png").read_bytes().startswith(PNG)
     data = json.loads((out / "records.json").read_text())
     assert len(data["records"]) == 3
+    assert "## Shared domains" in table and "| scripted | blocksworld | 1 | 1 | stage 1 | 2 | 2 (100 %) | 0 / 0 |" in table
 
 
 def test_report_rerenders_from_json(smoke, tmp_path, capsys):
@@ -247,6 +252,20 @@ def test_gt_domain_stage2(tmp_path, llmp_dir):
     assert rec["validation"]["domain"] == "domain_validation.pddl"
     assert rec["validation"]["strict_domain_pddl_valid"] is True
     assert not (out / "records" / "scripted" / "tyreworld" / "domain-r1.json").exists()
+    assert rec["shared_domain"] is None  # the ground truth is not shared (nothing to fix in it)
+
+
+def test_frozen_domain_keeps_each_problem_on_its_own_copy(tmp_path, llmp_dir):
+    data = Dataset(llmp_dir)
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(ground_truth_script(data, ["blocksworld"], [2], probe=False)))
+    out = tmp_path / "out"
+    assert cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "blocksworld", "--problems", "2",
+                     "--repetitions", "1", "--probe", "none", "--frozen-domain", "--scripted", str(path),
+                     "--out", str(out), "--quiet"]) == 0
+    rec = json.loads((out / "records" / "scripted" / "blocksworld" / "p02-r1.json").read_text())
+    assert rec["category"] == "ok" and rec["shared_domain"] is None, rec["reason"]
+    assert "## Shared domains" not in (out / "table.md").read_text()
 
 
 # ------------------------------------------------------------------------------------ errors, options
