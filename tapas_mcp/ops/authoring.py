@@ -56,6 +56,7 @@ async def submit_stage(
     base_version: int | None = None,
     title: str | None = None,
     domain_ref: str | None = None,
+    services=None,
 ) -> AuthoringResult:
     """Check ``code`` against the current upstream stages and commit it (see the module docstring).
 
@@ -66,7 +67,7 @@ async def submit_stage(
     ``domain_ref`` (no ``workspace``): the new workspace starts from that shared domain (its domain
     is copied in, see :func:`tapas_mcp.ops.domain_ops.new_workspace`). An accepted domain change in
     a workspace started from a shared domain goes to :func:`~tapas_mcp.ops.domain_ops.domain_changed`
-    (the result's ``shared_domain``).
+    (the result's ``shared_domain``; ``services``: the LLM services of its review, default ``rt.llm``).
     """
     from tapas_mcp.ops import domain_ops
 
@@ -137,7 +138,7 @@ async def submit_stage(
     built = {s: versions[s] for s in api.STAGES[: idx + 1]}
     with undo_if_failed(rt, ws, created):
         rt.store.record_build(ws, build.model_dump(mode="json"), built)
-    shared = await domain_ops.domain_changed(rt, ws, art) if stage == "domain" else None
+    shared = await domain_ops.domain_changed(rt, ws, art, services=services) if stage == "domain" else None
     downstream: list[DownstreamCheck] = []
     last_ok = build
     for later in api.STAGES[idx + 1 :]:

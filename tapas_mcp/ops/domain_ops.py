@@ -184,9 +184,11 @@ async def check_users(rt: Runtime, name: str, kind: str, text: str, *, exclude: 
     return checks, None
 
 
-async def _review(rt: Runtime, ws: str, name: str, description: str, text: str, diff: str) -> tuple[str, bool]:
+async def _review(rt: Runtime, ws: str, name: str, description: str, text: str, diff: str,
+                  services: Any = None) -> tuple[str, bool]:
     """The Domain Generator's critic on the change: ``(what it said or why it was skipped, passes)``."""
-    services = rt.llm
+    services = services or rt.llm
+    options = getattr(services, "options", None) or rt.llm.options
     if not services.configured:
         return "skipped: no LLM is configured", True
     if not description.strip():
@@ -197,8 +199,7 @@ async def _review(rt: Runtime, ws: str, name: str, description: str, text: str, 
     from tapas_mcp.llm import LLMError
     from tapas_mcp.ops.llm_ops import OpsWorkspace
 
-    session = AgentSession(OpsWorkspace(rt, ws), lambda agent: services.backend(agent), services.options,
-                           agents=GENERATORS)
+    session = AgentSession(OpsWorkspace(rt, ws), lambda agent: services.backend(agent), options, agents=GENERATORS)
     context = (f"This is a change to the shared domain {name!r}, used by other tasks. Judge whether the changed "
                f"domain still models the description correctly. The change:\n{diff[:6000]}")
     try:
@@ -206,7 +207,7 @@ async def _review(rt: Runtime, ws: str, name: str, description: str, text: str, 
                                                code=text, context=context)
     except LLMError as exc:
         return f"skipped: the critic failed ({exc.code}: {exc.message[:200]})", True
-    tau = services.options.tau
+    tau = options.tau
     ok = verdict.score >= tau
     return f"critic σ={verdict.score:.2f} ({'≥' if ok else '<'} τ={tau:g}): {verdict.feedback[:600]}", ok
 
@@ -218,12 +219,13 @@ def _summary(checks: list[PlanCheck]) -> str:
     return f"{len(checks)} plan(s) re-validated" + (f" ({re_solved} re-solved)" if re_solved else "")
 
 
-async def domain_changed(rt: Runtime, ws: str, art) -> DomainUpdate | None:
+async def domain_changed(rt: Runtime, ws: str, art, *, services: Any = None) -> DomainUpdate | None:
     """The shared domain's side of an accepted domain commit ``art`` in ``ws`` (None: ``ws`` did not
     start from a shared domain, or nothing changed). The commit stands whatever happens here: an
-    error is reported as outcome ``failed``."""
+    error is reported as outcome ``failed``. ``services``: whose LLM the critic's review uses (an
+    agents' call passes its own, so the review counts in its usage; default ``rt.llm``)."""
     try:
-        return await _domain_changed(rt, ws, art)
+        return await _domain_changed(rt, ws, art, services)
     except TapasError as exc:
         log.warning("shared-domain update of workspace %s failed: %s", ws, exc)
         link = rt.store.domain_link(ws)
@@ -231,7 +233,7 @@ async def domain_changed(rt: Runtime, ws: str, art) -> DomainUpdate | None:
                             message=f"{exc.code}: {exc.message[:300]}; the change stays in workspace {ws}")
 
 
-async def _domain_changed(rt: Runtime, ws: str, art) -> DomainUpdate | None:
+async def _domain_changed(rt: Runtime, ws: str, art, services: Any) -> DomainUpdate | None:
     if art is None or getattr(art, "unchanged", False):
         return None
     link = rt.store.domain_link(ws)
@@ -256,7 +258,7 @@ async def _domain_changed(rt: Runtime, ws: str, art) -> DomainUpdate | None:
     from tapas_mcp.workspaces import unified_diff
 
     diff = unified_diff(head.text, art.text, f"{name} v{base}", f"{name} (proposed)")
-    review, reviewed_ok = await _review(rt, ws, name, description, art.text, diff)
+    review, reviewed_ok = await _review(rt, ws, name, description, art.text, diff, services)
     report = {"plans": [c.model_dump() for c in checks], "review": review, "summary": _summary(checks)}
     common = dict(author=art.author if art.author != AUTHOR else "client", reason=art.reason[:4000],
                   description=description, base_version=base, origin_workspace=ws, origin_version=art.version,

@@ -173,6 +173,7 @@ class OpsWorkspace:
         self.rt = rt
         self.id = workspace
         self.shared: DomainUpdate | None = None  #: the last domain commit's effect on its shared domain
+        self.services: Any = None  #: the call's LLM services (the shared-domain review is counted in its usage)
 
     def code(self, stage: Stage) -> str | None:
         art = self.rt.store.artifact(self.id, stage.value)
@@ -191,7 +192,8 @@ class OpsWorkspace:
                                      stage.value)
 
     async def commit(self, stage: Stage, code: str, *, author: str, reason: str) -> Commit:
-        res = await submit_stage(self.rt, stage.value, code, workspace=self.id, reason=reason, author=author)
+        res = await submit_stage(self.rt, stage.value, code, workspace=self.id, reason=reason, author=author,
+                                 services=self.services)
         if res.shared_domain is not None:
             self.shared = res.shared_domain
         return Commit(accepted=res.accepted, version=res.version, unchanged=res.unchanged, diff=res.diff,
@@ -226,14 +228,18 @@ class OpsWorkspace:
 def _open(rt: Runtime, workspace: str | None, domain_ref: str | None, stage: str | None = None):
     """``(info, created, shared version or None)``: the call's workspace (``rt.store.ensure``), or a
     new one started from the shared domain ``domain_ref`` (see :func:`tapas_mcp.ops.domain_ops.new_workspace`)."""
+    from tapas_mcp.ops import domain_ops
+
+    if domain_ref is not None and workspace is not None:  # a continuation (answers, an MRTR retry) of that start
+        link = rt.store.domain_link(workspace)
+        if link is not None and link.name == domain_ops.parse_ref(domain_ref)[0]:
+            domain_ref = None
     if domain_ref is None:
         return (*rt.store.ensure(workspace), None)
     if workspace is not None or stage == "domain":
         raise InvalidInput("domain_ref starts a new workspace from a shared domain: "
                            + ("omit `workspace`" if workspace is not None else "generate its initial state or "
                               "call plan_task with it, not generate_domain"), details={"field": "domain_ref"})
-    from tapas_mcp.ops import domain_ops
-
     info, _, shared = domain_ops.new_workspace(rt, domain_ref)
     return info, True, shared
 
@@ -284,6 +290,7 @@ class _CallServices:
     def __init__(self, call: "_Call") -> None:
         self._call = call
         self.meter = call.call_meter
+        self.options = call.services.options
 
     def require(self) -> None:
         pass
@@ -320,6 +327,7 @@ class _Call:
         self.base_memory = memory.model_copy(deep=True)
         self.session = AgentSession(OpsWorkspace(rt, ws), backend_for, self.services.options, agents=GENERATORS,
                                     memory=memory, progress=progress, elicit=elicit)
+        self.session.workspace.services = _CallServices(self)
         self.pending: PendingInput | None = None
         self.solved: Any = None
         self.failed: StageOutcome | None = None

@@ -121,21 +121,21 @@ class SharedDomains:
             hint=f"re-base the change on {name}@{head[1]} (start a workspace from it) and propose it again",
             details={"name": name, "base_version": base, "head": head[1], "winner": win})
 
-    def _check_domain_text(self, kind: object, text: object, description: object, reason: object) -> None:
-        from tapas_mcp.workspaces.store import MAX_REASON_CHARS, _check_text
+    def _check_domain_text(self, kind: object, text: object, author: object, reason: object,
+                           description: object) -> None:
+        """The checks of an artifact commit (kind, size cap, author, reason) plus the description's."""
+        from tapas_mcp.workspaces.store import _check_text
 
         if kind not in DOMAIN_KINDS:
             raise InvalidInput(f"a shared domain is UP 'domain' code or 'domain_pddl', not {kind!r}",
                                details={"field": "kind"})
-        _check_text("text", text, max_bytes=self.max_code_bytes if kind == "domain" else self.max_text_bytes,
-                    allow_empty=False)
+        self._check_commit(kind, text, author, reason)
+        if not text.strip():
+            raise InvalidInput("the domain text is empty", details={"field": "text"})
         _check_text("description", description, max_bytes=4 * MAX_DESCRIPTION_CHARS)
         if len(description) > MAX_DESCRIPTION_CHARS:
             raise InvalidInput(f"description is longer than {MAX_DESCRIPTION_CHARS} characters",
                                details={"field": "description"})
-        _check_text("reason", reason, max_bytes=4 * MAX_REASON_CHARS)
-        if len(reason) > MAX_REASON_CHARS:
-            raise InvalidInput(f"reason is longer than {MAX_REASON_CHARS} characters", details={"field": "reason"})
 
     # ------------------------------------------------------------------ writes
 
@@ -160,13 +160,10 @@ class SharedDomains:
         ``accepted`` and ``proposed`` versions must be based on the head (checked in the write
         transaction: :class:`Conflict` names the winner otherwise); a ``rejected`` one is recorded
         whatever its base. An accepted version moves its origin workspace onto it."""
-        from tapas_mcp.workspaces.store import _AUTHOR_RE, _check_int, _now, sha256_text, unified_diff, \
-            validate_workspace_id
+        from tapas_mcp.workspaces.store import _check_int, _now, sha256_text, unified_diff, validate_workspace_id
 
         validate_domain_name(name)
-        self._check_domain_text(kind, text, description, reason)
-        if not isinstance(author, str) or not _AUTHOR_RE.fullmatch(author):
-            raise InvalidInput(f"invalid author {author!r}", details={"field": "author"})
+        self._check_domain_text(kind, text, author, reason, description)
         if status not in STATUSES:
             raise InvalidInput(f"status must be one of {', '.join(STATUSES)}", details={"field": "status"})
         if base_version is not None:

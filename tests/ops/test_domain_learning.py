@@ -91,6 +91,7 @@ async def test_a_fix_found_in_problem_1_reaches_problem_2_without_a_revision_rou
     assert [a.tool for a in p1.adaptations] == ["action_modification"]
     assert p1.shared_domain.outcome == "applied" and p1.shared_domain.version == 2, p1.shared_domain
     assert p1.shared_domain.review.startswith("critic σ=0.90")  # the Domain Generator's critic reviewed it
+    assert p1.llm_usage.calls == calls_1  # the review is counted in the call's usage too
     v2 = rt.store.domain_version("kitchen-learn")
     assert (v2.version, v2.origin_workspace) == (2, p1.workspace)
     assert "+take.add_effect(inside(i, c), False)" in v2.diff
@@ -105,4 +106,7 @@ async def test_a_fix_found_in_problem_1_reaches_problem_2_without_a_revision_rou
     assert p2.adaptations == [] and p2.shared_domain is None
     assert [o.stage for o in p2.stages] == ["initial_state", "goal"]
     assert calls_2 < calls_1, (calls_1, calls_2)
+    # a continuation (answers, an MRTR retry) repeats the arguments: the workspace on that name is kept
+    info, created, shared = llm_ops._open(rt, p2.workspace, "kitchen-learn")
+    assert (info.id, created, shared) == (p2.workspace, False, None)
     print(f"LLM calls: problem 1 {calls_1} (flaw found and fixed), problem 2 {calls_2} (from the fix)")

@@ -145,3 +145,15 @@ def test_two_connections_committing_on_version_1_make_one_version_2(store):
     assert lost[0].details["winner"] == {"version": 2, "origin_workspace": won[0].origin_workspace,
                                          "author": "client", "reason": ""}
     assert [v.version for v in store.domain_versions("blocks")] == [1, 2]
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"text": "  \n"}, "empty"), ({"text": "x\x00"}, "NUL"), ({"author": "a b"}, "invalid author"),
+    ({"kind": "goal"}, "UP 'domain' code or 'domain_pddl'"), ({"reason": "r" * 4001}, "reason is longer"),
+    ({"status": "maybe"}, "status must be"), ({"origin_workspace": "ws-bad"}, "malformed workspace id"),
+])
+def test_bad_versions_are_refused_and_write_nothing(store, kw, match):
+    args = {"kind": "domain", "text": D1, "author": "client", **kw}
+    with pytest.raises(errors.InvalidInput, match=match):
+        store.add_domain_version("blocks", args.pop("kind"), args.pop("text"), **args)
+    assert store.domains() == []
