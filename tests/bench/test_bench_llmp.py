@@ -654,3 +654,33 @@ def test_an_installed_package_has_no_default_data_folder(monkeypatch, capsys):
     assert "installed package" in err and "--data" in err and "site-packages" not in err
     monkeypatch.setenv("TAPAS_LLMP_DATA", "/somewhere/llmp")
     assert llmp.default_data_dir() == Path("/somewhere/llmp")
+
+
+def test_a_domain_fix_in_one_problem_is_the_version_the_next_problem_starts_from(tmp_path, llmp_dir):
+    """Stage 2 on a shared domain (the default): p01's Goal Generator asks for a domain change, the
+    Domain Generator makes it, it is applied as version 2 (made by p01), and p02 starts from it."""
+    data = Dataset(llmp_dir)
+    script = ground_truth_script(data, ["blocksworld"], [1, 2], probe=False)
+    gt = script["blocksworld"]["domain_generator"]
+    fixed = gt.replace("```python\n", "```python\n# stack only what is held (clarified by p01)\n", 1)
+    p01 = script["blocksworld"]["p01"]
+    p01["domain_generator"] = fixed
+    p01["goal_generator"] = [{"text": "", "tool_calls": [{"name": "action_modification", "arguments": {
+        "action_name": "stack", "change_description": "say that only the held block is stacked"}}]}] + [
+        p01["goal_generator"]] * 4
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(script))
+    out = tmp_path / "out"
+    assert cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "blocksworld", "--problems", "1-2",
+                     "--repetitions", "1", "--probe", "none", "--scripted", str(path), "--out", str(out),
+                     "--quiet"]) == 0
+    recs = _records(out)
+    r1, r2 = recs["p01-r1"], recs["p02-r1"]
+    assert r1["category"] == "ok" and r2["category"] == "ok", (r1["reason"], r2["reason"])
+    assert r1["upstream_requests"]["applied"] == 1
+    assert r1["shared_domain"]["version"] == 1 and r1["shared_domain"]["changes"] == [
+        {"version": 2, "status": "accepted", "reason": ""}]
+    assert (r2["shared_domain"]["version"], r2["shared_domain"]["made_by"]) == (2, "p01")
+    table = (out / "table.md").read_text()
+    assert "| scripted | blocksworld | 1 | 1 | stage 1 | 1 | 1 (100 %) | 1 / 0 |" in table
+    assert "| scripted | blocksworld | 1 | 2 | p01 | 1 | 1 (100 %) | 0 / 0 |" in table
