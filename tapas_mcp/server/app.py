@@ -54,6 +54,8 @@ Workflow (client-authored mode, no LLM needed on the server):
 Or: solve(domain_pddl=..., problem_pddl=...) directly. Every result carries `workspace`; pass it on.
 Full texts (code, PDDL, plan, history with diffs) are resources under tapas://workspaces/{id}/...
 A generic UP example is at tapas://examples/domain.py (and initial_state.py, goal.py).
+Many tasks in one world: publish_domain(workspace, name), then start each task with domain_ref=name;
+fixes made in one task become the shared domain's next versions, checked (tapas://domains).
 """
 
 SANDBOX_OFF_WARNING = ("the sandbox is OFF (TAPAS_SANDBOX_MODE=off): submitted code runs with no OS confinement "
