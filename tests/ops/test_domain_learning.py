@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 
 import pytest
 
@@ -38,8 +39,8 @@ def _final_state(prompt: str) -> str:
 
 
 def checker(req: LLMRequest) -> LLMResponse:
-    state = _final_state(req.messages[-1].content)
-    if "inside(pie, fridge)" in state and "on_table(pie)" in state:
+    facts = set(re.findall(r"^- (.+?)\s*$", _final_state(req.messages[-1].content), re.M))
+    if {"inside(pie, fridge)", "on_table(pie)"} <= facts:
         return LLMResponse(text=json.dumps({"score": 0.2, "violated": [FLAW_TEXT],
                                             "feedback": "taking the pie out must end inside(pie, fridge)"}))
     return LLMResponse(text=json.dumps({"score": 0.95, "violated": [], "feedback": "ok"}))
