@@ -27,11 +27,35 @@ __all__ = [
     "ValidateOutcome",
     "WorkspaceView",
     "ToolError",
+    "PlanCheck",
+    "DomainUpdate",
 ]
 
 
 class _Out(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+class PlanCheck(_Out):
+    """A stored plan of a workspace on a shared domain, checked against a new version of it."""
+
+    workspace: str
+    outcome: Literal["valid", "re_solved", "breaks"]
+    detail: str = ""
+
+
+class DomainUpdate(_Out):
+    """What a domain change did to the shared domain its workspace started from."""
+
+    name: str
+    # proposed: waits for decide_domain_update; conflict: another change on the same base won (version:
+    # the winner's); failed: the step could not run (nothing was written to the shared domain)
+    outcome: Literal["published", "proposed", "applied", "rejected", "conflict", "off", "failed"]
+    version: int | None = None
+    base_version: int | None = None
+    checked: list[PlanCheck] = Field(default_factory=list)  # the other tasks' plans, re-validated
+    review: str = ""  # the critic's review, or why it was skipped
+    message: str = ""
 
 
 class DownstreamCheck(_Out):
@@ -58,6 +82,7 @@ class AuthoringResult(_Out):
     )
     next_step: str | None = Field(default=None, description="what to call next")
     sandbox: SandboxReport | None = None
+    shared_domain: DomainUpdate | None = None
     elapsed_s: float = 0.0
 
 
@@ -68,6 +93,7 @@ class PDDLLoadResult(_Out):
     domain_version: int
     problem_version: int | None = None
     notes: list[str] = Field(default_factory=list, description="normalisations applied to the PDDL")
+    shared_domain: DomainUpdate | None = None
     elapsed_s: float = 0.0
 
 
@@ -98,6 +124,7 @@ class SolveOutcome(_Out):
     source_versions: dict[str, int] = Field(default_factory=dict)
     result: SolveResult
     plan_id: int | None = None
+    shared_domain: DomainUpdate | None = None
     debug: DebugResult | None = Field(
         default=None, description="the solver-debugger's rounds when it ran after the solve failed (a modelling failure; for plan_task also a timeout)")
 

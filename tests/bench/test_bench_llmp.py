@@ -90,6 +90,10 @@ def test_smoke_run_records(smoke):
         assert r["tokens"] > 0 and r["critic_iterations"] == 2
         assert r["upstream_requests"] == {"applied": 0, "rejected": 0, "failed": 0, "refused_recursion_limit": 0}
         assert r["planner"] and r["wall_s"] > 0
+    # stage 2 started each problem from the stage-1 domain's shared domain (no fix was needed: version 1)
+    for r in (p1, p2):
+        assert r["shared_domain"] == {"name": "llmp-scripted-blocksworld-r1", "version": 1, "made_by": "stage 1",
+                                      "changes": []}
     assert p1["goal_holds_initially"] and p1["plan_length"] == 0  # README anomaly 3: empty plan is valid
     assert p2["plan_length"] == 6 and p2["mapping"]["actions"]["unstack"] == "unstack(0,1)"
 
@@ -109,6 +113,7 @@ def test_reports_written(smoke):
     assert (out / "chart.png").read_bytes().startswith(PNG)
     data = json.loads((out / "records.json").read_text())
     assert len(data["records"]) == 3
+    assert "## Shared domains" in table and "| scripted | blocksworld | 1 | 1 | stage 1 | 2 | 2 (100 %) | 0 / 0 |" in table
 
 
 def test_report_rerenders_from_json(smoke, tmp_path, capsys):
@@ -247,6 +252,20 @@ def test_gt_domain_stage2(tmp_path, llmp_dir):
     assert rec["validation"]["domain"] == "domain_validation.pddl"
     assert rec["validation"]["strict_domain_pddl_valid"] is True
     assert not (out / "records" / "scripted" / "tyreworld" / "domain-r1.json").exists()
+    assert rec["shared_domain"] is None  # the ground truth is not shared (nothing to fix in it)
+
+
+def test_frozen_domain_keeps_each_problem_on_its_own_copy(tmp_path, llmp_dir):
+    data = Dataset(llmp_dir)
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(ground_truth_script(data, ["blocksworld"], [2], probe=False)))
+    out = tmp_path / "out"
+    assert cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "blocksworld", "--problems", "2",
+                     "--repetitions", "1", "--probe", "none", "--frozen-domain", "--scripted", str(path),
+                     "--out", str(out), "--quiet"]) == 0
+    rec = json.loads((out / "records" / "scripted" / "blocksworld" / "p02-r1.json").read_text())
+    assert rec["category"] == "ok" and rec["shared_domain"] is None, rec["reason"]
+    assert "## Shared domains" not in (out / "table.md").read_text()
 
 
 # ------------------------------------------------------------------------------------ errors, options
@@ -635,3 +654,33 @@ def test_an_installed_package_has_no_default_data_folder(monkeypatch, capsys):
     assert "installed package" in err and "--data" in err and "site-packages" not in err
     monkeypatch.setenv("TAPAS_LLMP_DATA", "/somewhere/llmp")
     assert llmp.default_data_dir() == Path("/somewhere/llmp")
+
+
+def test_a_domain_fix_in_one_problem_is_the_version_the_next_problem_starts_from(tmp_path, llmp_dir):
+    """Stage 2 on a shared domain (the default): p01's Goal Generator asks for a domain change, the
+    Domain Generator makes it, it is applied as version 2 (made by p01), and p02 starts from it."""
+    data = Dataset(llmp_dir)
+    script = ground_truth_script(data, ["blocksworld"], [1, 2], probe=False)
+    gt = script["blocksworld"]["domain_generator"]
+    fixed = gt.replace("```python\n", "```python\n# stack only what is held (clarified by p01)\n", 1)
+    p01 = script["blocksworld"]["p01"]
+    p01["domain_generator"] = fixed
+    p01["goal_generator"] = [{"text": "", "tool_calls": [{"name": "action_modification", "arguments": {
+        "action_name": "stack", "change_description": "say that only the held block is stacked"}}]}] + [
+        p01["goal_generator"]] * 4
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(script))
+    out = tmp_path / "out"
+    assert cli_main(["bench", "llmp", "--data", str(llmp_dir), "--domains", "blocksworld", "--problems", "1-2",
+                     "--repetitions", "1", "--probe", "none", "--scripted", str(path), "--out", str(out),
+                     "--quiet"]) == 0
+    recs = _records(out)
+    r1, r2 = recs["p01-r1"], recs["p02-r1"]
+    assert r1["category"] == "ok" and r2["category"] == "ok", (r1["reason"], r2["reason"])
+    assert r1["upstream_requests"]["applied"] == 1
+    assert r1["shared_domain"]["version"] == 1 and r1["shared_domain"]["changes"] == [
+        {"version": 2, "status": "accepted", "reason": ""}]
+    assert (r2["shared_domain"]["version"], r2["shared_domain"]["made_by"]) == (2, "p01")
+    table = (out / "table.md").read_text()
+    assert "| scripted | blocksworld | 1 | 1 | stage 1 | 1 | 1 (100 %) | 1 / 0 |" in table
+    assert "| scripted | blocksworld | 1 | 2 | p01 | 1 | 1 (100 %) | 0 / 0 |" in table
