@@ -40,7 +40,9 @@ def parse_verdict(text: str) -> CriticVerdict:
 
 
 class Critic:
-    """Reviews one stage's code against its task; see ``resources/prompts/critic.md``."""
+    """Reviews one stage's code against its task and the questions the agents asked the user with the
+    answers (read from the session's memory when it reviews, so an answer given during this generation
+    counts); see ``resources/prompts/critic.md``."""
 
     agent = "critic"
 
@@ -50,5 +52,5 @@ class Critic:
     async def review(self, *, author: str, stage: str, task: str, code: str, context: str) -> CriticVerdict:
         s = self.session
         user = render("critic.user", STAGE=stage, AUTHOR=author, TASK=task.strip(), CONTEXT=context.strip(),
-                      CODE=code.strip())
+                      DIALOGUE=s.memory.facts_text(), CODE=code.strip())
         return await ask(s.llm(self.agent), system_prompt("critic", tau=s.options.tau), user, parse_verdict)

@@ -138,7 +138,6 @@ class Generator:
 
     stage: Stage
     part: str  #: how its task names the stage
-    task_facts = False  #: the task lists the facts the user gave
     tool_names: tuple[str, ...] = ()
 
     def __init__(self, session: "AgentSession") -> None:
@@ -153,10 +152,10 @@ class Generator:
     # -- to override ---------------------------------------------------------------------
     def task_text(self, description: str | None, requester: str | None = None, tool: str | None = None,
                   arguments: dict[str, str] | None = None) -> str:
-        """The task (the critic's view); with ``requester``, the change it requested."""
+        """The task (the critic's view; the critic adds the user's answers when it reviews); with
+        ``requester``, the change it requested."""
         return render("generator.task", PART=self.part, DESCRIPTION=description or "(see the current code)",
-                      FACTS=self.s.memory.facts_text() if self.task_facts else "", REQUESTER=requester, TOOL=tool,
-                      ARGUMENTS=": ".join((arguments or {}).values()))
+                      REQUESTER=requester, TOOL=tool, ARGUMENTS=": ".join((arguments or {}).values()))
 
     def context_text(self) -> str:
         """The upstream parts this agent works from."""
@@ -451,7 +450,6 @@ class DomainGenerator(Generator):
 class InitialStateGenerator(Generator):
     stage = Stage.INITIAL_STATE
     part = "initial state"
-    task_facts = True
     tool_names = ("ask_user", "record_assumption", "missing_or_incorrect_fluent", "action_modification")
 
     def default_assumptions(self, code: str) -> list[Assumption]:

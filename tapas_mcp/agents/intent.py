@@ -91,7 +91,7 @@ class IntentChecker:
         task = "\n".join(f"- {k.replace('_', ' ')}: {v.strip()}" for k, v in descriptions.items() if v)
         plan = "\n".join(f"{i.index + 1}. {i.text}" for i in instructions) or "(empty plan: the goal holds initially)"
         state = "\n".join(f"- {f}" for f in final_state) or "(no fact holds)"
-        user = render("intent_checker.user", TASK=task, PLAN=plan, STATE=state,
+        user = render("intent_checker.user", TASK=task, DIALOGUE=s.memory.facts_text(), PLAN=plan, STATE=state,
                       GOALS="\n".join(f"- {g}" for g in goals) or "(none)")
         return await ask(s.llm(self.agent), system_prompt(self.agent, tau=s.options.tau), user, parse_intent)
 

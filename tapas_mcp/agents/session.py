@@ -39,12 +39,15 @@ from tapas_mcp.agents.prompts import render
 from tapas_mcp.agents.turns import AgentLLM
 from tapas_mcp.llm import LLMBackend
 
-__all__ = ["AgentSession", "AgentMemory", "STATE_KEY", "MAX_EVENTS", "ProgressFn", "ElicitFn", "BackendFor"]
+__all__ = ["AgentSession", "AgentMemory", "STATE_KEY", "MAX_EVENTS", "MAX_ANSWERS", "ProgressFn", "ElicitFn", "BackendFor"]
 
 log = logging.getLogger(__name__)
 
 STATE_KEY = "agents"
 MAX_EVENTS = 30
+#: answers shown in a prompt (the latest), and the characters of a question or an answer shown
+MAX_ANSWERS = 40
+MAX_ANSWER_CHARS = 300
 
 ProgressFn = Callable[[str], Awaitable[None]]
 #: ask the user: (message, questions) -> {id: value}, or None when the client cannot / would not answer now
@@ -66,9 +69,20 @@ class AgentMemory(BaseModel):
         self.events.append(text[:300])
         del self.events[:-MAX_EVENTS]
 
-    def facts_text(self) -> str:
-        """The answers the user gave, one line each ("" when none)."""
-        return "\n".join(f"- {self.questions.get(k, k)} -> {v!r}  (answer id `{k}`)" for k, v in self.facts.items())
+    def facts_text(self, limit: int = MAX_ANSWERS) -> str:
+        """The questions asked and the answers the user gave, one line each, the latest ``limit`` (each
+        cut to :data:`MAX_ANSWER_CHARS`; "" when none): the generators' facts, and what the critic and
+        the intent checker see of the conversation with the user."""
+
+        def cut(text: str) -> str:
+            return text if len(text) <= MAX_ANSWER_CHARS else text[:MAX_ANSWER_CHARS - 3] + "..."
+
+        items = list(self.facts.items())
+        lines = [f"- {cut(str(self.questions.get(k, k)))} -> {cut(repr(v))}  (answer id `{k}`)"
+                 for k, v in items[-limit:]]
+        if len(items) > limit:
+            lines.insert(0, f"- ({len(items) - limit} earlier answer(s) not shown)")
+        return "\n".join(lines)
 
     def rebase(self, base: "AgentMemory", theirs: "AgentMemory") -> "AgentMemory":
         """This call's changes since ``base`` applied on top of ``theirs`` (a concurrent writer's)."""

@@ -11,6 +11,7 @@ from tapas_mcp.agents.critic import Critic
 from tapas_mcp.agents.intent import IntentChecker, IntentVerdict, revision_instruction
 from tapas_mcp.agents.models import AgentOptions
 from tapas_mcp.agents.prompts import render
+from tapas_mcp.agents.session import AgentMemory
 from tapas_mcp.agents.translator import Instruction
 from tapas_mcp.agents.turns import AgentLLM
 from tapas_mcp.llm import ScriptedBackend
@@ -22,7 +23,7 @@ pytestmark = pytest.mark.anyio
 
 
 def _session(llm: ScriptedBackend) -> SimpleNamespace:
-    return SimpleNamespace(llm=lambda agent: AgentLLM(llm, agent), options=AgentOptions())
+    return SimpleNamespace(llm=lambda agent: AgentLLM(llm, agent), options=AgentOptions(), memory=AgentMemory())
 
 
 def test_render_sections_absent_values_and_literal_values(edit_prompt):
