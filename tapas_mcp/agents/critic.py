@@ -13,16 +13,13 @@ from tapas_mcp.agents.turns import ask
 if TYPE_CHECKING:  # pragma: no cover
     from tapas_mcp.agents.session import AgentSession
 
-__all__ = ["Critic", "parse_verdict"]
+__all__ = ["Critic", "parse_verdict", "json_object"]
 
 _JSON_OBJ = re.compile(r"\{.*\}", re.S)
 
 
-def parse_verdict(text: str) -> CriticVerdict:
-    """``{"score": σ, "feedback": "..."}`` from the critic's reply (fenced or bare JSON).
-
-    An unreadable reply scores 0 (so the generator refines) and says why in the feedback.
-    """
+def json_object(text: str) -> dict | None:
+    """The JSON object of a reply (fenced or bare; None when there is none)."""
     raw = (text or "").strip()
     fenced = re.search(r"```(?:json)?\s*(.*?)```", raw, re.S)
     if fenced:
@@ -30,7 +27,19 @@ def parse_verdict(text: str) -> CriticVerdict:
     m = _JSON_OBJ.search(raw)
     try:
         data = json.loads(m.group(0) if m else raw)
-        score = float(data["score"])
+    except ValueError:
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def parse_verdict(text: str) -> CriticVerdict:
+    """``{"score": σ, "feedback": "..."}`` from the critic's reply (fenced or bare JSON).
+
+    An unreadable reply scores 0 (so the generator refines) and says why in the feedback.
+    """
+    data = json_object(text)
+    try:
+        score = float(data["score"])  # type: ignore[index]
     except (ValueError, TypeError, KeyError, AttributeError):
         return CriticVerdict(score=0.0, feedback=f"(the critic's reply was not the expected JSON: {text[:200]!r})",
                              parsed=False)

@@ -411,15 +411,20 @@ class Generator:
                              note=below), code
 
     async def _ask_user(self, args: AskUser) -> str:
-        """Facts the user already gave are answered from memory; the rest are elicited, or the
-        conversation is suspended (``NeedsInput``; this call stays pending)."""
-        mem = self.s.memory
+        """The ``ask_user`` tool: :meth:`ask` (when it suspends, this call stays pending)."""
         questions: list[Question] = []
         for i, q in enumerate(args.questions):
             qid = re.sub(r"\W", "_", q.id or f"q{i + 1}")[:64] or f"q{i + 1}"
             if qid[0].isdigit():
                 qid = "q_" + qid
             questions.append(Question(id=qid, question=q.question or qid, type=q.type))
+        answers = await self.ask(questions, args.why)
+        return render("generator.tools", "answered", ANSWERS=json.dumps(answers, indent=1))
+
+    async def ask(self, questions: list[Question], why: str = "") -> dict[str, Any]:
+        """This agent asks the user: facts the user already gave are answered from memory; the rest
+        are elicited, or the work is suspended (``NeedsInput``)."""
+        mem = self.s.memory
         known = {q.id: mem.facts[q.id] for q in questions if q.id in mem.facts}
         todo = [q for q in questions if q.id not in mem.facts]
         answers: dict[str, Any] = dict(known)
@@ -427,15 +432,15 @@ class Generator:
             got = None
             if self.s.elicit is not None:
                 await self.s.progress(f"{self.agent}: asking the user ({len(todo)} question(s))")
-                got = await self.s.elicit(args.why or "The planner needs a few facts to model the initial state.", todo)
+                got = await self.s.elicit(why or "The planner needs a few facts to model the initial state.", todo)
             if not got or any(q.id not in got for q in todo):
-                raise NeedsInput(self.agent, self.stage.value, todo, args.why)
+                raise NeedsInput(self.agent, self.stage.value, todo, why)
             for q in todo:
                 mem.facts[q.id] = got[q.id]
                 mem.questions[q.id] = q.question
                 answers[q.id] = got[q.id]
             mem.event(f"the user answered {', '.join(q.id for q in todo)}")
-        return render("generator.tools", "answered", ANSWERS=json.dumps(answers, indent=1))
+        return answers
 
 
 # ------------------------------------------------------------------------------------ agents

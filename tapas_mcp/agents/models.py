@@ -120,8 +120,9 @@ class ModelWorkspace(Protocol):
         model names), candidates above a low threshold judged by ``judge`` (an LLM backend):
         (a verdict per recalled memory, the instruction block of the applied ones for the prompt)."""
 
-    async def final_state(self, plan: list[Any]) -> list[str]:
-        """The facts that hold after simulating ``plan`` (PlanSteps) in the current model (sandboxed)."""
+    async def simulate(self, plan: list[Any]) -> Any:
+        """What ``plan`` (PlanSteps) does in the current model (sandboxed): an
+        :class:`tapas_mcp.agents.intent.Simulation` (facts initially and at the end, each step's changes)."""
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,8 @@ MAX_EVENTS = 30
 #: answers shown in a prompt (the latest), and the characters of a question or an answer shown
 MAX_ANSWERS = 40
 MAX_ANSWER_CHARS = 300
+#: the length of a change request's description (the request models' limit)
+MAX_REQUEST_CHARS = 4000
 
 ProgressFn = Callable[[str], Awaitable[None]]
 #: ask the user: (message, questions) -> {id: value}, or None when the client cannot / would not answer now
@@ -127,6 +129,9 @@ class AgentSession:
         self.adaptations: list[AdaptationRecord] = []
         self.outcomes: list[StageOutcome] = []
         self.notes: list[str] = []
+        #: what an agent's change request carries while the Goal Generator revises after an intent check
+        #: (the flawed steps as simulated); appended to the request's description
+        self.findings: str | None = None
         self._generators: dict[Stage, Any] = {}
         # replay of one top-level step (see the module docstring)
         self.journal: dict[str, dict[str, Any]] = {}
@@ -211,10 +216,16 @@ class AgentSession:
         agent applies or rejects the request; when applied, the stages between the target and the
         requester are regenerated against the new version (for the client: every later stage that
         exists). Bounded by ``options.recursion_limit`` requests per session. Raises
-        ``ValidationError`` for missing arguments.
+        ``ValidationError`` for missing arguments. An agent's request made while ``findings`` is set
+        (a revision after an intent check) carries them in its description.
         """
         model, target = ADAPTATION_REQUESTS[tool]
         args = {k: str(v) for k, v in model.model_validate(dict(arguments)).model_dump().items()}
+        if self.findings and requester != "client":
+            key = next(k for k in args if k.endswith("_description"))
+            room = MAX_REQUEST_CHARS - len(args[key]) - 1
+            if room > 0 and self.findings not in args[key]:
+                args[key] += "\n" + self.findings[:room]
         if self.requests >= self.options.recursion_limit:
             rec = AdaptationRecord(tool=tool, requester=requester, target=target.value, arguments=args,
                                    decision="refused_recursion_limit",

@@ -26,7 +26,15 @@ import anyio
 from pydantic import Field, PrivateAttr, ValidationError
 
 from tapas_mcp.agents.generators import GENERATORS
-from tapas_mcp.agents.intent import IntentCheck, IntentChecker, IntentRound, IntentVerdict, revision_instruction
+from tapas_mcp.agents.intent import (
+    IntentCheck,
+    IntentChecker,
+    IntentRound,
+    IntentVerdict,
+    Simulation,
+    evidence,
+    revision,
+)
 from tapas_mcp.agents.models import (
     ADAPTATION_REQUESTS,
     AdaptationRecord,
@@ -210,12 +218,14 @@ class OpsWorkspace:
                                     "(add the goals or constraints it asks for) and ignore those that do not.\n")
         return verdicts, block
 
-    async def final_state(self, plan: list[Any]) -> list[str]:
+    async def simulate(self, plan: list[Any]) -> Simulation:
         from tapas_mcp.ops.planning_ops import model_pddl
 
         _, d, p, _ = await model_pddl(self.rt, self.id)
         steps = [s if isinstance(s, PlanStep) else PlanStep.model_validate(s) for s in plan]
-        return list((await api.simulate_plan(self.rt.pool, self.rt.settings, d, p, steps))["facts"])
+        raw = await api.simulate_plan(self.rt.pool, self.rt.settings, d, p, steps)
+        return Simulation(initial=raw.get("initial") or [], final=raw["facts"], steps=raw.get("steps") or [],
+                          truncated=bool(raw.get("truncated")))
 
 
 # ------------------------------------------------------------------------------------ memory
@@ -463,11 +473,11 @@ class _Call:
         latest = self.rt.store.latest_build(self.ws)
         summary = latest.build.get("summary") if latest is not None else None
         await s.progress(f"intent checker: simulating the plan ({len(res.plan)} steps) and checking it")
-        facts = await s.workspace.final_state(res.plan)
+        sim = await s.workspace.simulate(res.plan)
         try:
             verdict = await checker.check(
                 descriptions={st.value: self.memory.descriptions.get(st.value, "") for st in Stage},
-                instructions=template_instructions(res.plan, action_signatures(summary)), final_state=facts,
+                instructions=template_instructions(res.plan, action_signatures(summary)), simulation=sim,
                 goals=list((summary or {}).get("goals") or []))
         except LLMError as exc:  # the plan is valid and stored: report that it went unchecked
             check.verdict = "not_run"
@@ -477,8 +487,10 @@ class _Call:
         check.rounds += 1
         check.history.append(IntentRound(goal_version=s.version(Stage.GOAL), plan_length=len(res.plan),
                                          score=verdict.score, violated=verdict.violated,
-                                         feedback=verdict.feedback, final_state=facts[:200]))
-        check.violated = verdict.violated or ([] if verdict.ok(opts.tau) else [verdict.feedback or "score below τ"])
+                                         steps=[f.text() for f in verdict.steps],
+                                         unsettled=[u.effect for u in verdict.unsettled],
+                                         feedback=verdict.feedback, final_state=sim.final[:200]))
+        check.violated = verdict.problems() or ([] if verdict.ok(opts.tau) else [verdict.feedback or "score below τ"])
         if verdict.ok(opts.tau):
             check.verdict = "revised" if check.revisions else "satisfied"
             return None
@@ -491,11 +503,17 @@ class _Call:
         return verdict
 
     async def _revise(self, check: IntentCheck, verdict: IntentVerdict, rounds: int, *, solve: bool) -> bool:
-        """The Goal Generator revises after ``verdict``; then (``solve``) the task is solved again.
-        False when the revised goal fails its checks (the last committed goal is kept)."""
+        """The Goal Generator revises after ``verdict`` (first asking the user about the side effects the
+        check found unsettled; a change request it makes carries the flawed steps); then (``solve``) the
+        task is solved again. False when the revised goal fails its checks (the last committed goal is kept)."""
         s = self.session
         s.requests += 1
-        out = await s.run_stage(Stage.GOAL, None, instruction=revision_instruction(verdict, rounds))
+        instruction = await revision(s, verdict, rounds)
+        s.findings = evidence(verdict, rounds) or None
+        try:
+            out = await s.run_stage(Stage.GOAL, None, instruction=instruction)
+        finally:
+            s.findings = None
         if out.status == "invalid":
             check.verdict = "violated"
             check.note = "the revised goal did not pass the checks; the last committed goal is kept"

@@ -297,8 +297,8 @@ async def unreachable_goals(pool, settings: Settings, domain: str, problem: str)
 
 
 async def simulate_plan(pool, settings: Settings, domain: str, problem: str, plan: list[PlanStep]) -> dict:
-    """The facts that hold after ``plan`` (UP's sequential simulator, in the sandbox):
-    ``{"facts": [...], "applied": n, "step_error": str | None, "truncated": bool}``."""
+    """What ``plan`` does (UP's sequential simulator, in the sandbox): the facts initially and at the end
+    and each step's added and deleted facts, see :func:`tapas_mcp.planning.simulate.simulate`."""
     try:
         raw = await pool.run_async("simulate", {"domain": domain, "problem": problem,
                                                 "plan": [s.model_dump(mode="json") for s in plan]},

@@ -95,7 +95,8 @@ def _explain_no_plan(payload: dict) -> dict:
 
 
 def _simulate(payload: dict) -> dict:
-    """``{"domain", "problem", "plan"}`` -> ``{"facts", "applied", "step_error", "truncated"}`` (tapas_mcp.planning.simulate)."""
+    """``{"domain", "problem", "plan"}`` -> ``{"initial", "facts", "steps", "applied", "step_error", "truncated"}``
+    (tapas_mcp.planning.simulate)."""
     from tapas_mcp.planning.simulate import job_simulate
 
     return job_simulate(payload)
@@ -121,5 +122,5 @@ PRELOAD += ["tapas_mcp.planning.pddl_io", "tapas_mcp.planning.solver", "tapas_mc
             "unified_planning.engines.sequential_simulator", "unified_planning.model.walkers"]
 # unreachable_goals, explain_no_plan: the delete-relaxed reachability analysis and UP's grounder
 PRELOAD += ["tapas_mcp.planning.analysis", "unified_planning.engines.compilers.grounder"]
-# simulate: the final state of a plan (the plan-intent check)
+# simulate: the trajectory and final state of a plan (the plan-intent check)
 PRELOAD += ["tapas_mcp.planning.simulate"]

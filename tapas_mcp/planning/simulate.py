@@ -1,6 +1,7 @@
-"""The state a plan leaves behind: the plan replayed on UP's sequential simulator (sandbox job).
+"""What a plan does: the plan replayed on UP's sequential simulator (sandbox job ``simulate``).
 
-Used by the plan-intent check: the facts that hold at the end come from the model, not from an LLM.
+Used by the plan-intent check: the facts that hold initially and at the end, and what each step
+added and deleted (the trajectory), come from the model, not from an LLM.
 """
 
 from __future__ import annotations
@@ -11,14 +12,21 @@ from typing import Any
 from tapas_mcp.errors import PDDLError
 from tapas_mcp.results import PlanStep
 
-__all__ = ["final_state", "job_simulate", "MAX_FACTS"]
+__all__ = ["simulate", "job_simulate", "MAX_FACTS", "MAX_STEP_FACTS", "MAX_TRAJECTORY_STEPS"]
 
 MAX_FACTS = 2000
+#: facts listed as added (and as deleted) per step, and steps with their changes
+MAX_STEP_FACTS = 50
+MAX_TRAJECTORY_STEPS = 1000
 
 
-def final_state(problem: Any, steps: list[PlanStep]) -> dict:
-    """``{"facts": [true Boolean atoms and 'f(x) = v' numeric values], "applied": n, "step_error": str|None,
-    "truncated": bool}`` after applying ``steps`` (original PDDL names) from the initial state."""
+def simulate(problem: Any, steps: list[PlanStep]) -> dict:
+    """``{"initial": [facts], "facts": [facts at the end], "steps": [{"index", "action", "args", "added",
+    "deleted"}], "applied": n, "step_error": str|None, "truncated": bool}`` after applying ``steps``
+    (original PDDL names) from the initial state. A fact is a true Boolean atom ``f(a, b)`` or a numeric
+    value ``f(a) = v``; a step's ``added``/``deleted`` are the facts true after/before it and not
+    before/after it (a numeric change is the new value added and the old one deleted). ``truncated``:
+    a list was cut (``MAX_FACTS`` facts, ``MAX_STEP_FACTS`` per step, ``MAX_TRAJECTORY_STEPS`` steps)."""
     from unified_planning.engines.sequential_simulator import UPSequentialSimulator
 
     from tapas_mcp.planning._up import silence
@@ -27,43 +35,74 @@ def final_state(problem: Any, steps: list[PlanStep]) -> dict:
 
     silence(problem.environment)
     names = names_of(problem)
+    empty = {"initial": [], "facts": [], "steps": [], "applied": 0, "truncated": False}
     try:
         up_plan = to_up_plan(problem, steps)
     except _StepError as exc:
-        return {"facts": [], "applied": 0, "step_error": exc.reason, "truncated": False}
+        return {**empty, "step_error": exc.reason}
+    em = problem.environment.expression_manager
+    grounded: dict[str, list[tuple[Any, str]]] = {}
+
+    def atoms(f: Any) -> list[tuple[Any, str]]:  # (expression, display name) of every grounding of ``f``
+        if f.name not in grounded:
+            domains = [problem.objects(p.type) for p in f.signature]
+            grounded[f.name] = [
+                (em.FluentExp(f, [em.ObjectExp(o) for o in objs]),
+                 names.display(f"{f.name}({', '.join(o.name for o in objs)})" if objs else f.name))
+                for objs in itertools.product(*domains)]
+        return grounded[f.name]
+
+    cut = {"any": False}
+
+    def facts(state: Any, fluents: Any, limit: int = MAX_FACTS) -> list[str]:
+        out: list[str] = []
+        for f in fluents:
+            for exp, text in atoms(f):
+                value = state.get_value(exp)
+                if value.is_bool_constant():
+                    if not value.bool_constant_value():
+                        continue
+                else:
+                    text = f"{text} = {value}"
+                if len(out) >= limit:
+                    cut["any"] = True
+                    return out
+                out.append(text)
+        return out
+
+    def touched(action: Any) -> list[Any]:  # the fluents an action's effects may change
+        found = {e.fluent.fluent().name: e.fluent.fluent() for e in action.effects}
+        return [f for f in problem.fluents if f.name in found]
+
     sim = UPSequentialSimulator(problem, error_on_failed_checks=False)
     state = sim.get_initial_state()
+    initial = facts(state, problem.fluents)
+    trajectory: list[dict] = []
     applied, step_error = 0, None
-    for ai in up_plan.actions:
+    for step, ai in zip(steps, up_plan.actions):
         nxt = sim.apply(state, ai)
         if nxt is None:
             step_error = f"step {applied} is not applicable"
             break
+        if applied < MAX_TRAJECTORY_STEPS:
+            fl = touched(ai.action)
+            before, after = facts(state, fl), facts(nxt, fl)
+            was, now = set(before), set(after)
+            added, deleted = [x for x in after if x not in was], [x for x in before if x not in now]
+            if len(added) > MAX_STEP_FACTS or len(deleted) > MAX_STEP_FACTS:
+                cut["any"] = True
+            trajectory.append({"index": step.index, "action": step.action, "args": list(step.args),
+                               "added": added[:MAX_STEP_FACTS], "deleted": deleted[:MAX_STEP_FACTS]})
+        else:
+            cut["any"] = True
         state, applied = nxt, applied + 1
-    em = problem.environment.expression_manager
-    facts: list[str] = []
-    truncated = False
-    for f in problem.fluents:
-        domains = [problem.objects(p.type) for p in f.signature]
-        for objs in itertools.product(*domains):
-            value = state.get_value(em.FluentExp(f, [em.ObjectExp(o) for o in objs]))
-            if value.is_bool_constant():
-                if not value.bool_constant_value():
-                    continue
-                text = names.display(f"{f.name}({', '.join(o.name for o in objs)})" if objs else f.name)
-            else:
-                text = names.display(f"{f.name}({', '.join(o.name for o in objs)})" if objs else f.name) + f" = {value}"
-            facts.append(text)
-            if len(facts) >= MAX_FACTS:
-                truncated = True
-                break
-        if truncated:
-            break
-    return {"facts": facts, "applied": applied, "step_error": step_error, "truncated": truncated}
+    final = facts(state, problem.fluents)
+    return {"initial": initial, "facts": final, "steps": trajectory, "applied": applied, "step_error": step_error,
+            "truncated": cut["any"]}
 
 
 def job_simulate(payload: dict) -> dict:
-    """Sandbox job ``simulate``: ``{"domain", "problem", "plan": [PlanStep json]}`` -> :func:`final_state`."""
+    """Sandbox job ``simulate``: ``{"domain", "problem", "plan": [PlanStep json]}`` -> :func:`simulate`."""
     from tapas_mcp.planning.pddl_io import DEFAULT_MAX_BYTES, parse_pddl
 
     try:
@@ -72,4 +111,4 @@ def job_simulate(payload: dict) -> dict:
     except PDDLError as exc:
         return {"error": exc.to_info().model_dump(mode="json")}
     steps = [PlanStep.model_validate(s) for s in payload.get("plan") or []]
-    return final_state(problem, steps)
+    return simulate(problem, steps)

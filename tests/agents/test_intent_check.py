@@ -33,7 +33,7 @@ def fridge_checker(seen: list[str]):
     def reply(req: LLMRequest) -> LLMResponse:
         prompt = req.messages[-1].content
         seen.append(prompt)
-        state = prompt.split("The final state after simulating the plan in the model:")[1].split("The model's goal")[0]
+        state = prompt.split("The final state after simulating the plan in the model:")[1].split("Side effects:")[0]
         if "is_open(fridge)" in state:
             return LLMResponse(text=json.dumps({"score": 0.3, "violated": ["the fridge must be closed at the end"],
                                                 "feedback": "add the goal Not(is_open(fridge))"}))
@@ -50,7 +50,7 @@ def _agents(goals: list[str], seen: list[str]) -> Agents:
 
 
 def _facts(prompt: str) -> set[str]:
-    block = prompt.split("The final state after simulating the plan in the model:")[1].split("The model's goal")[0]
+    block = prompt.split("The final state after simulating the plan in the model:")[1].split("Side effects:")[0]
     return set(re.findall(r"^- (.+)$", block, re.M))
 
 
@@ -68,7 +68,7 @@ async def test_a_goal_missing_an_end_condition_is_flagged_revised_and_the_new_pl
     assert _facts(seen[0]) == {"is_open(fridge)", "on_table(pie)"} == set(ic.history[0].final_state)
     assert _facts(seen[1]) == {"on_table(pie)"} == set(ic.history[1].final_state)
     # the checker saw the plan as numbered instructions and the text; the Goal Generator got the feedback
-    assert re.search(r"^1\. .*open", seen[0], re.M | re.I) and "closed again at the end" in seen[0]
+    assert re.search(r"^1\. open_c\(fridge\): .*open", seen[0], re.M | re.I) and "closed again at the end" in seen[0]
     revision = agents("goal_generator").requests[1].messages[-1].content
     assert "the fridge must be closed at the end" in revision and "Not(is_open(fridge))" in revision
     assert "close_c" in [s.action for s in res.solve.plan] and res.solve.validation.valid
@@ -136,8 +136,14 @@ async def test_the_final_state_is_the_simulators_and_an_inapplicable_step_stops_
     plan = [PlanStep(index=0, action="open", args=["fridge"]), PlanStep(index=1, action="take", args=["pie", "fridge"])]
     done = await api.simulate_plan(rt.pool, rt.settings, domain, problem, plan)
     assert set(done["facts"]) == {"open(fridge)", "out(pie)"} and done["applied"] == 2 and not done["step_error"]
+    # the trajectory: the initial facts and what each step added and deleted
+    assert done["initial"] == ["in(pie, fridge)"] and not done["truncated"]
+    assert done["steps"] == [
+        {"index": 0, "action": "open", "args": ["fridge"], "added": ["open(fridge)"], "deleted": []},
+        {"index": 1, "action": "take", "args": ["pie", "fridge"], "added": ["out(pie)"], "deleted": ["in(pie, fridge)"]}]
     stuck = await api.simulate_plan(rt.pool, rt.settings, domain, problem, plan[1:])
     assert stuck["facts"] == ["in(pie, fridge)"] and stuck["applied"] == 0 and "not applicable" in stuck["step_error"]
+    assert stuck["steps"] == []
     # the policies are data: `always` keeps the old never-assume rule, `never` has no ask_user
     assert "NEVER assume" in system_prompt("initial_state_generator", ask="always")
     assert "`ask_user` is unavailable" in system_prompt("initial_state_generator", ask="never")

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import pytest
 
 from tapas_mcp.agents.critic import Critic
-from tapas_mcp.agents.intent import IntentChecker, IntentVerdict, revision_instruction
+from tapas_mcp.agents.intent import IntentChecker, IntentVerdict, SimStep, Simulation, evidence, revision_instruction
 from tapas_mcp.agents.models import AgentOptions
 from tapas_mcp.agents.prompts import render
 from tapas_mcp.agents.session import AgentMemory
@@ -47,15 +47,23 @@ async def test_the_critics_request_is_its_prompt_file(edit_prompt):
 
 
 async def test_the_intent_checkers_request_and_revision_are_its_prompt_files(edit_prompt):
-    edit_prompt("intent_checker.user", "{{TASK}} | {{PLAN}} | {{STATE}} | {{GOALS}}")
-    edit_prompt("intent_checker.revision", "Round {{ROUND}}:\n{{VIOLATED}}\n({{FEEDBACK}})")
-    llm = ScriptedBackend(['{"score": 0.2, "violated": ["the fridge is closed"], "feedback": "close it"}'])
+    edit_prompt("intent_checker.user", "{{TASK}} | {{PLAN}} | {{STATE}} | {{SIDE_EFFECTS}} | {{GOALS}}")
+    edit_prompt("intent_checker.revision", "<!-- revise -->\nRound {{ROUND}}:\n{{VIOLATED}}\n\nSteps: {{STEPS}}\n\n"
+                                           "({{FEEDBACK}})\n\n<!-- evidence -->\nseen: {{STEPS}}\n")
+    llm = ScriptedBackend(['{"score": 0.2, "violated": ["the fridge is closed"], "feedback": "close it", '
+                           '"steps": [{"step": 1, "action": "open", "why": "opens"}]}'])
+    sim = Simulation(initial=[], final=["open(fridge)"],
+                     steps=[SimStep(index=0, action="open", args=["fridge"], added=["open(fridge)"])])
     verdict = await IntentChecker(_session(llm)).check(
         descriptions={"goal": "fetch the milk"}, instructions=[Instruction(index=0, action="open", text="Open it.")],
-        final_state=["(open fridge)"], goals=[])
-    assert llm.requests[0].messages[1].content == "- goal: fetch the milk | 1. Open it. | - (open fridge) | (none)"
-    assert revision_instruction(verdict, 2) == "Round 2:\n- the fridge is closed\n(close it)"
-    assert revision_instruction(IntentVerdict(score=0.0), 1) == "Round 1:\n- (see the feedback)\n()"
+        simulation=sim, goals=[])
+    assert llm.requests[0].messages[1].content == ("- goal: fetch the milk | 1. open(fridge): Open it.\n"
+                                                   "   adds open(fridge) | - open(fridge) | "
+                                                   "- + open(fridge) (false initially) | (none)")
+    step = "step 1 open(fridge): opens [simulated: adds open(fridge)]"
+    assert revision_instruction(verdict, 2) == f"Round 2:\n- the fridge is closed\n\nSteps: - {step}\n\n(close it)"
+    assert evidence(verdict, 2) == f"seen: {step}"
+    assert revision_instruction(IntentVerdict(score=0.0), 1) == "Round 1:\n- (see the feedback)"
 
 
 async def test_a_generators_messages_are_its_prompt_files(rt, attach, edit_prompt):
