@@ -105,20 +105,18 @@ def _mentioned(atom: str, goals: Sequence[str]) -> bool:
 
 
 def side_effects(sim: Simulation, goals: Sequence[str]) -> list[str]:
-    """What the plan changes that no goal condition mentions: ``+ f(a) (false initially)``,
-    ``- f(a) (true initially)``, ``f(a): 0 -> 2``."""
+    """What the plan changes that no goal condition mentions, ``atom: before -> after``
+    (``f(a): false -> true``, ``f(a): 0 -> 2``): the facts true at the end first, then those no longer true."""
     before = dict(map(_split, sim.initial))
     after = dict(map(_split, sim.final))
+
     out = []
-    for atom, value in after.items():
-        if atom in before and before[atom] == value or _mentioned(atom, goals):
-            continue
-        if value is None:
-            out.append(f"+ {atom} (false initially)")
-        else:
-            out.append(f"{atom}: {before.get(atom, '?')} -> {value}")
-    out += [f"- {atom} (true initially)" if value is None else f"{atom}: {value} -> ?"
-            for atom, value in before.items() if atom not in after and not _mentioned(atom, goals)]
+    for a, v in after.items():  # true (or valued) at the end
+        if not (a in before and before[a] == v) and not _mentioned(a, goals):
+            out.append(f"{a}: false -> true" if v is None else f"{a}: {before.get(a) or '?'} -> {v}")
+    for a, v in before.items():  # no longer true
+        if a not in after and not _mentioned(a, goals):
+            out.append(f"{a}: true -> false" if v is None else f"{a}: {v} -> ?")
     return out
 
 

@@ -1,4 +1,4 @@
-"""Benchmarks: ``tapas-mcp bench llmp|mapping|judge|report|adapt|startup`` (product) and ``system|reliability|hostile`` (harness).
+"""Benchmarks: ``tapas-mcp bench llmp|mapping|judge|report|adapt|flaws|startup`` (product) and ``system|reliability|hostile`` (harness).
 
 The top layer beside ``server`` and ``cli``: benchmarks drive the product through its plain
 functions (``ops``) or over MCP, never the other way round. Each benchmark is a module with
@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "judge": ("tapas_mcp.bench.judge", "judge one plan of any model against an LLM+P-layout ground truth: names -> structure -> steps (no LLM)"),
     "report": ("tapas_mcp.bench.report", "re-render the Markdown table and PNG chart of a benchmark from its JSON records"),
     "adapt": ("tapas_mcp.bench.adapt", "the paper's novel-constraint experiment (Table III): colour/size/battery goals"),
+    "flaws": ("tapas_mcp.bench.flaws", "planted domain flaws: is the flawed step, with its simulated changes, in the intent checker's input (scripted; the real-model figure is bench llmp's)"),
     "startup": ("tapas_mcp.bench.startup", "how soon the server answers initialize, side by side with a bare MCPServer"),
     "system": (f"{HARNESS}.system", "our own costs side by side: MCP vs direct solve, sandbox, stdio, memory, skills"),
     "reliability": (f"{HARNESS}.reliability", "hostile input, load, crash-restart and provider-fault figures"),

@@ -60,7 +60,7 @@ def door_checker(seen: list[str]):
     def reply(req: LLMRequest) -> LLMResponse:
         prompt = req.messages[-1].content
         seen.append(prompt)
-        if "+ is_open(fridge) (false initially)" in _side_effects(prompt) and QID not in prompt:
+        if "is_open(fridge): false -> true" in _side_effects(prompt) and QID not in prompt:
             return LLMResponse(text=json.dumps({
                 "score": 0.5, "violated": [], "feedback": "the text does not say whether the fridge may stay open",
                 "unsettled": [{"effect": "is_open(fridge)", "question": "May the fridge stay open at the end?"}]}))
@@ -82,7 +82,7 @@ async def test_an_unsettled_side_effect_is_asked_and_the_answer_reaches_the_next
     rt = attach(agents)
     first = await llm_ops.plan_task(rt, *KITCHEN)
     # what the plan changed that the goal does not mention; the goal's own atom is not a side effect
-    assert _side_effects(seen[0]) == ["+ is_open(fridge) (false initially)", "- inside(pie, fridge) (true initially)"]
+    assert _side_effects(seen[0]) == ["is_open(fridge): false -> true", "inside(pie, fridge): true -> false"]
     # the unsettled verdict is a question to the user (the Goal Generator's ask mechanism), not a guess
     assert first.status == "needs_input", first.notes
     assert [(q.id, q.question) for q in first.questions] == [(QID, "May the fridge stay open at the end?")]
@@ -99,7 +99,7 @@ async def test_an_unsettled_side_effect_is_asked_and_the_answer_reaches_the_next
     # the next round's checker sees the question and the answer, and the side effect is gone
     assert f"- May the fridge stay open at the end? -> 'No, close it again at the end.'  (answer id `{QID}`)" \
         in seen[1]
-    assert "+ is_open(fridge) (false initially)" not in _side_effects(seen[1])
+    assert "is_open(fridge): false -> true" not in _side_effects(seen[1])
     ic = res.intent_check
     assert (ic.verdict, ic.rounds, ic.revisions) == ("revised", 2, 1)
     assert ic.history[0].unsettled == ["is_open(fridge)"] and ic.history[1].unsettled == []
@@ -249,7 +249,7 @@ def test_a_step_is_named_by_the_simulation_and_long_plans_keep_every_action_once
 def test_side_effects_leave_out_what_a_goal_mentions_also_under_a_quantifier():
     sim = Simulation(initial=["on(b1, b2)", "h(p1) = 0", "clear(b3)"],
                      final=["on(b3, b1)", "h(p1) = 2", "clear(b3)", "held(b1)"])
-    assert side_effects(sim, ["on(b3, b1)"]) == ["h(p1): 0 -> 2", "+ held(b1) (false initially)",
-                                                 "- on(b1, b2) (true initially)"]
-    assert side_effects(sim, ["Forall (Block b) (not held(b))", "h(p1) >= 1"]) == [
-        "+ on(b3, b1) (false initially)", "- on(b1, b2) (true initially)"]
+    assert side_effects(sim, ["on(b3, b1)"]) == ["h(p1): 0 -> 2", "held(b1): false -> true",
+                                                 "on(b1, b2): true -> false"]
+    assert side_effects(sim, ["Forall (Block b) (not held(b))", "(1 <= h(p1))"]) == [
+        "on(b3, b1): false -> true", "on(b1, b2): true -> false"]

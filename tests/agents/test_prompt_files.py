@@ -59,7 +59,7 @@ async def test_the_intent_checkers_request_and_revision_are_its_prompt_files(edi
         simulation=sim, goals=[])
     assert llm.requests[0].messages[1].content == ("- goal: fetch the milk | 1. open(fridge): Open it.\n"
                                                    "   adds open(fridge) | - open(fridge) | "
-                                                   "- + open(fridge) (false initially) | (none)")
+                                                   "- open(fridge): false -> true | (none)")
     step = "step 1 open(fridge): opens [simulated: adds open(fridge)]"
     assert revision_instruction(verdict, 2) == f"Round 2:\n- the fridge is closed\n\nSteps: - {step}\n\n(close it)"
     assert evidence(verdict, 2) == f"seen: {step}"
