@@ -549,14 +549,17 @@ def formulation_fields(stages: list[Mapping[str, Any]]) -> dict[str, Any]:
 
 def intent_fields(check: Any, why: str | None = None) -> dict[str, Any]:
     """A record's ``intent_check``: verdict, rounds, revisions, the requirements still violated, the
-    note and each round's score; ``check`` None -> verdict ``not_run`` with ``why``."""
+    note and, per round, the score, the violated requirements, the flawed steps the checker named
+    and the side effects it found unsettled; ``check`` None -> verdict ``not_run`` with ``why``."""
     if check is None:
         return {"verdict": "not_run", "rounds": 0, "revisions": 0, "violated": [], "note": why, "scores": []}
     d = check.model_dump(mode="json") if hasattr(check, "model_dump") else dict(check)
     return {"verdict": d.get("verdict"), "rounds": d.get("rounds", 0), "revisions": d.get("revisions", 0),
             "violated": list(d.get("violated") or [])[:20], "note": d.get("note"),
             "scores": [h.get("score") for h in d.get("history") or []],
-            "violated_by_round": [list(h.get("violated") or [])[:10] for h in d.get("history") or []]}
+            "violated_by_round": [list(h.get("violated") or [])[:10] for h in d.get("history") or []],
+            "steps_by_round": [list(h.get("steps") or [])[:10] for h in d.get("history") or []],
+            "unsettled_by_round": [list(h.get("unsettled") or [])[:10] for h in d.get("history") or []]}
 
 
 def by_agent(usages: list[Mapping[str, Any] | None]) -> dict[str, dict[str, int]]:

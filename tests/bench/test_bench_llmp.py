@@ -494,6 +494,7 @@ def test_replay_intent_check_revises_the_goal_and_the_revised_plan_is_judged(rov
     ic = r["intent_check"]
     assert (ic["verdict"], ic["rounds"], ic["revisions"], ic["violated"]) == ("revised", 2, 1, [])
     assert ic["violated_by_round"] == [["the rover should be back at wp1"], []] and ic["scores"] == [0.2, 1.0]
+    assert ic["steps_by_round"] == [[], []] and ic["unsettled_by_round"] == [[], []]
     assert "navigate(wp2, wp1)" in r["mapped_plan"]  # the revised plan comes home
     assert [s["stage"] for s in r["stages"]] == ["initial_state", "goal", "goal"]
     # the check's own calls: the checker twice and the revision (goal + critic)
