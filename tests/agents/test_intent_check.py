@@ -42,10 +42,11 @@ def fridge_checker(seen: list[str]):
     return reply
 
 
-def _agents(goals: list[str], seen: list[str]) -> Agents:
+def _agents(goals: list[str], seen: list[str], checker=fridge_checker) -> Agents:
+    """The kitchen's scripted agents: the goal generator writes ``goals`` in turn, ``checker(seen)`` checks."""
     agents = Agents(domain_generator=[py(KITCHEN_DOMAIN)], initial_state_generator=[py(KITCHEN_INIT)],
                     goal_generator=[py(g) for g in goals], critic=[ok()] * (2 + len(goals)))
-    agents.backends["intent_checker"] = ScriptedBackend(fridge_checker(seen))
+    agents.backends["intent_checker"] = ScriptedBackend(checker(seen))
     return agents
 
 

@@ -28,8 +28,7 @@ from tapas_mcp.agents.translator import Instruction
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend, tool_reply
 from tapas_mcp.ops import llm_ops
 from tests.agents.conftest import Agents, ok, py
-from tests.agents.test_intent_check import GOAL_CLOSED, GOAL_OPEN
-from tests.agents.test_memory_in_goal_generator import KITCHEN_DOMAIN, KITCHEN_INIT
+from tests.agents.test_intent_check import GOAL_CLOSED, GOAL_OPEN, _agents
 
 pytestmark = pytest.mark.anyio
 
@@ -70,10 +69,7 @@ def door_checker(seen: list[str]):
 
 
 def _kitchen_agents(goals: list[str], seen: list[str]) -> Agents:
-    agents = Agents(domain_generator=[py(KITCHEN_DOMAIN)], initial_state_generator=[py(KITCHEN_INIT)],
-                    goal_generator=[py(g) for g in goals], critic=[ok()] * (2 + len(goals)))
-    agents.backends["intent_checker"] = ScriptedBackend(door_checker(seen))
-    return agents
+    return _agents(goals, seen, door_checker)
 
 
 async def test_an_unsettled_side_effect_is_asked_and_the_answer_reaches_the_next_round(rt, attach):
