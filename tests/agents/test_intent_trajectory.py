@@ -103,6 +103,22 @@ async def test_an_unsettled_side_effect_is_asked_and_the_answer_reaches_the_next
     assert (agents.calls("goal_generator"), agents.calls("intent_checker")) == (2, 2) and agents.remaining() == {}
 
 
+async def test_a_client_that_can_elicit_is_asked_within_the_same_call(rt, attach):
+    asked: list[tuple[str, str]] = []
+
+    async def elicit(message, questions):
+        asked.extend((q.id, message) for q in questions)
+        return {q.id: "yes, it may stay open" for q in questions}
+
+    seen: list[str] = []
+    agents = _kitchen_agents([GOAL_OPEN, GOAL_OPEN], seen)
+    res = await llm_ops.plan_task(attach(agents), *KITCHEN, elicit=elicit)
+    assert res.status == "solved" and not res.questions, res.notes
+    assert [a[0] for a in asked] == [QID] and "does not say whether that is allowed" in asked[0][1]
+    assert "May the fridge stay open at the end? -> 'yes, it may stay open'" in seen[1]
+    assert (res.intent_check.verdict, res.intent_check.rounds) == ("revised", 2) and agents.remaining() == {}
+
+
 async def test_with_policy_never_the_goal_generator_is_told_to_choose_and_record(rt, attach):
     seen: list[str] = []
     agents = _kitchen_agents([GOAL_OPEN, GOAL_CLOSED], seen)
