@@ -106,19 +106,12 @@ FLAWS: list[Flaw] = [
 ]
 
 
-def _memory() -> Any:
-    from tapas_mcp.agents.session import AgentMemory
-
-    return AgentMemory()
-
-
 async def checker_input(flaw: Flaw) -> tuple[str, Any]:
     """(the intent checker's request for the flaw's plan, the simulation): the plan simulated in the
     model, the request built by the real checker with a scripted backend that records it."""
     from tapas_mcp.agents.intent import IntentChecker, SimStep, Simulation
-    from tapas_mcp.agents.models import AgentOptions
+    from tapas_mcp.agents.session import AgentSession
     from tapas_mcp.agents.translator import action_signatures, template_instructions
-    from tapas_mcp.agents.turns import AgentLLM
     from tapas_mcp.llm import ScriptedBackend
     from tapas_mcp.planning.pddl_io import names_of, parse_pddl
     from tapas_mcp.planning.simulate import simulate
@@ -133,8 +126,7 @@ async def checker_input(flaw: Flaw) -> tuple[str, Any]:
                      truncated=raw["truncated"])
     names = names_of(problem)
     llm = ScriptedBackend(['{"score": 1.0, "violated": [], "feedback": "scripted"}'])
-    session = SimpleNamespace(llm=lambda agent: AgentLLM(llm, agent, "bench-flaws"), options=AgentOptions(),
-                              memory=_memory())
+    session = AgentSession(SimpleNamespace(id="bench-flaws"), lambda agent: llm, agents={})  # default options
     await IntentChecker(session).check(
         descriptions={"domain": flaw.description}, simulation=sim,
         instructions=template_instructions(steps, action_signatures(flaw.domain)),
