@@ -39,12 +39,17 @@ from tapas_mcp.agents.prompts import render
 from tapas_mcp.agents.turns import AgentLLM
 from tapas_mcp.llm import LLMBackend
 
-__all__ = ["AgentSession", "AgentMemory", "STATE_KEY", "MAX_EVENTS", "ProgressFn", "ElicitFn", "BackendFor"]
+__all__ = ["AgentSession", "AgentMemory", "STATE_KEY", "MAX_EVENTS", "MAX_ANSWERS", "ProgressFn", "ElicitFn", "BackendFor"]
 
 log = logging.getLogger(__name__)
 
 STATE_KEY = "agents"
 MAX_EVENTS = 30
+#: answers shown in a prompt (the latest), and the characters of a question or an answer shown
+MAX_ANSWERS = 40
+MAX_ANSWER_CHARS = 300
+#: the length of a change request's description (the request models' limit)
+MAX_REQUEST_CHARS = 4000
 
 ProgressFn = Callable[[str], Awaitable[None]]
 #: ask the user: (message, questions) -> {id: value}, or None when the client cannot / would not answer now
@@ -66,9 +71,20 @@ class AgentMemory(BaseModel):
         self.events.append(text[:300])
         del self.events[:-MAX_EVENTS]
 
-    def facts_text(self) -> str:
-        """The answers the user gave, one line each ("" when none)."""
-        return "\n".join(f"- {self.questions.get(k, k)} -> {v!r}  (answer id `{k}`)" for k, v in self.facts.items())
+    def facts_text(self, limit: int = MAX_ANSWERS) -> str:
+        """The questions asked and the answers the user gave, one line each, the latest ``limit`` (each
+        cut to :data:`MAX_ANSWER_CHARS`; "" when none): the generators' facts, and what the critic and
+        the intent checker see of the conversation with the user."""
+
+        def cut(text: str) -> str:
+            return text if len(text) <= MAX_ANSWER_CHARS else text[:MAX_ANSWER_CHARS - 3] + "..."
+
+        items = list(self.facts.items())
+        lines = [f"- {cut(str(self.questions.get(k, k)))} -> {cut(repr(v))}  (answer id `{k}`)"
+                 for k, v in items[-limit:]]
+        if len(items) > limit:
+            lines.insert(0, f"- ({len(items) - limit} earlier answer(s) not shown)")
+        return "\n".join(lines)
 
     def rebase(self, base: "AgentMemory", theirs: "AgentMemory") -> "AgentMemory":
         """This call's changes since ``base`` applied on top of ``theirs`` (a concurrent writer's)."""
@@ -113,6 +129,9 @@ class AgentSession:
         self.adaptations: list[AdaptationRecord] = []
         self.outcomes: list[StageOutcome] = []
         self.notes: list[str] = []
+        #: what an agent's change request carries while the Goal Generator revises after an intent check
+        #: (the flawed steps as simulated); appended to the request's description
+        self.findings: str | None = None
         self._generators: dict[Stage, Any] = {}
         # replay of one top-level step (see the module docstring)
         self.journal: dict[str, dict[str, Any]] = {}
@@ -197,10 +216,16 @@ class AgentSession:
         agent applies or rejects the request; when applied, the stages between the target and the
         requester are regenerated against the new version (for the client: every later stage that
         exists). Bounded by ``options.recursion_limit`` requests per session. Raises
-        ``ValidationError`` for missing arguments.
+        ``ValidationError`` for missing arguments. An agent's request made while ``findings`` is set
+        (a revision after an intent check) carries them in its description.
         """
         model, target = ADAPTATION_REQUESTS[tool]
         args = {k: str(v) for k, v in model.model_validate(dict(arguments)).model_dump().items()}
+        if self.findings and requester != "client":
+            key = next(k for k in args if k.endswith("_description"))
+            room = MAX_REQUEST_CHARS - len(args[key]) - 1
+            if room > 0 and self.findings not in args[key]:
+                args[key] += "\n" + self.findings[:room]
         if self.requests >= self.options.recursion_limit:
             rec = AdaptationRecord(tool=tool, requester=requester, target=target.value, arguments=args,
                                    decision="refused_recursion_limit",
