@@ -35,6 +35,10 @@ class Agents:
     def calls(self, agent: str) -> int:
         return self(agent).calls
 
+    def total_calls(self) -> int:
+        """LLM calls made by all the agents (what a result's ``llm_usage.calls`` must count)."""
+        return sum(b.calls for b in self.backends.values())
+
     def remaining(self) -> dict[str, int]:
         return {k: b.remaining for k, b in self.backends.items() if b.remaining}
 

@@ -30,8 +30,6 @@ from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT
 
 pytestmark = pytest.mark.anyio
 
-USAGE: dict[str, dict] = {}  # scenario -> usage (printed by the last test; reported in the issue)
-
 COLOUR_QUESTIONS = [{"id": f"color_{b}", "question": f"What colour is block {b}?", "type": "string"}
                     for b in ("b1", "b2", "b3")]
 
@@ -43,19 +41,18 @@ async def _blocksworld(rt, agents, init=BLOCKSWORLD_INIT, domain=BLOCKSWORLD_DOM
     d = await llm_ops.generate_stage(rt, "domain", BW_NL)
     i = await llm_ops.generate_stage(rt, "initial_state", BW_INIT_NL, workspace=d.workspace)
     assert d.accepted and i.accepted, (d, i)
-    SETUP[d.workspace] = (d, i)
+    assert (d.llm_usage.calls, i.llm_usage.calls) == (2, 2)  # generator + critic each
     return d.workspace
 
 
-SETUP: dict[str, tuple] = {}
-
-
-def _total(*results) -> dict:
-    """Calls/tokens of the results plus the blocksworld setup (domain + initial state) of their workspace."""
-    results = SETUP.get(results[0].workspace, ()) + results
-    calls = sum(r.llm_usage.calls for r in results)
-    tokens = sum(r.llm_usage.total_tokens for r in results)
-    return {"calls": calls, "tokens": tokens}
+def _calls(agents: Agents, *results) -> int:
+    """The LLM calls the results report, checked against the calls the scripted agents received (the
+    blocksworld setup, two calls per stage, counted too when the results do not include it)."""
+    reported = sum(r.llm_usage.calls for r in results)
+    assert all(r.llm_usage.total_tokens > 0 for r in results if r.llm_usage.calls)
+    setup = agents.total_calls() - reported
+    assert setup in (0, 4), (setup, reported)
+    return agents.total_calls()
 
 
 async def test_figure1_colour_goal_adds_fluent_asks_user_then_solves(rt, attach):
@@ -127,7 +124,7 @@ async def test_figure1_colour_goal_adds_fluent_asks_user_then_solves(rt, attach)
     solved = await planning_ops.solve(rt, workspace=ws)
     assert solved.result.status == "solved" and solved.result.validation.valid is True
     assert agents.remaining() == {}
-    USAGE["figure1_needs_input"] = _total(first, second)
+    assert _calls(agents, first, second) == 12
 
 
 async def test_false_positive_request_is_rejected_and_domain_unchanged(rt, attach):
@@ -149,7 +146,7 @@ async def test_false_positive_request_is_rejected_and_domain_unchanged(rt, attac
     # the rejection reached the Goal Generator as the tool result
     tool_msg = agents("goal_generator").requests[1].messages[-1]
     assert tool_msg.role == "tool" and "rejected by the domain_generator" in tool_msg.content
-    USAGE["false_positive"] = _total(res)
+    assert _calls(agents, res) == 8
 
 
 async def test_recursion_limit_bounds_agent_to_agent_requests(rt, attach):
@@ -201,7 +198,7 @@ async def test_size_constraint_action_modification_numeric_plan(rt, attach):
     # a numeric planner, or Fast Downward on the bounded-integer compilation
     assert solved.result.planner and ("fast-downward" not in solved.result.planner
                                       or solved.result.compiled == "bounded-integers")
-    USAGE["size_constraint"] = _total(first, second)
+    assert _calls(agents, first, second) == 12
 
 
 async def test_battery_numeric_effects_goal_and_starting_level_asked(rt, attach):
@@ -234,7 +231,7 @@ async def test_battery_numeric_effects_goal_and_starting_level_asked(rt, attach)
     assert "battery(robot1) >= 20" in " ".join(second.summary.goals) or any("battery" in g for g in second.summary.goals)
     solved = await planning_ops.solve(rt, workspace=ws)
     assert solved.result.status == "solved" and solved.result.validation.valid is True
-    USAGE["battery"] = _total(d, i, first, second)
+    assert _calls(agents, d, i, first, second) == 12
 
 
 async def test_missing_objects_goes_to_the_initial_state_generator(rt, attach):
@@ -252,12 +249,6 @@ async def test_missing_objects_goes_to_the_initial_state_generator(rt, attach):
     assert res.accepted and res.adaptations[0].target == "initial_state" and res.adaptations[0].decision == "applied"
     assert rt.store.current_versions(ws) == {"domain": 1, "initial_state": 2, "goal": 1}
     assert "b4" in agents("goal_generator").requests[1].messages[-1].content  # new init code in the tool result
-
-
-def test_zz_report_usage():
-    """Not a check: prints the LLM calls/tokens per scenario (scripted; token counts are estimates)."""
-    for name, u in USAGE.items():
-        print(f"USAGE {name}: {u['calls']} LLM calls, {u['tokens']} tokens (estimated)")
 
 
 async def test_only_downstream_agents_can_request_upstream_changes(rt, attach):

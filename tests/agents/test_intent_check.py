@@ -24,7 +24,6 @@ TASK = ("A kitchen: containers that open and close, items taken out of them and 
         "Put the pie on the kitchen table. The fridge must be closed again at the end.")
 GOAL_OPEN = "problem.add_goal(on_table(pie))\n"
 GOAL_CLOSED = GOAL_OPEN + "problem.add_goal(Not(is_open(fridge)))\n"
-USAGE: dict[str, int] = {}
 
 
 def fridge_checker(seen: list[str]):
@@ -74,7 +73,8 @@ async def test_a_goal_missing_an_end_condition_is_flagged_revised_and_the_new_pl
     assert "close_c" in [s.action for s in res.solve.plan] and res.solve.validation.valid
     assert [o.stage for o in res.stages] == ["domain", "initial_state", "goal", "goal"]
     assert agents.remaining() == {}
-    USAGE["revised"] = res.llm_usage.calls
+    # every scripted call is counted: domain, init, goal x2, critic x4, checker x2
+    assert res.llm_usage.calls == agents.total_calls() == 10
 
 
 async def test_a_correct_formulation_passes_without_a_revision(rt, attach):
@@ -85,13 +85,13 @@ async def test_a_correct_formulation_passes_without_a_revision(rt, attach):
     assert res.status == "solved"
     assert (res.intent_check.verdict, res.intent_check.rounds, res.intent_check.revisions) == ("satisfied", 1, 0)
     assert agents.calls("goal_generator") == 1 and agents.calls("intent_checker") == 1
-    USAGE["correct_with_check"] = res.llm_usage.calls
+    assert res.llm_usage.calls == agents.total_calls() == 7
 
     agents = _agents([GOAL_CLOSED], seen)
     res_off = await llm_ops.plan_task(attach(agents, intent_check=False), *TASK)
     assert res_off.status == "solved" and res_off.intent_check is None and agents.calls("intent_checker") == 0
-    USAGE["correct_without_check"] = res_off.llm_usage.calls
-    assert USAGE["correct_with_check"] == USAGE["correct_without_check"] + 1
+    # the check costs exactly one call (the checker's)
+    assert res_off.llm_usage.calls == agents.total_calls() == res.llm_usage.calls - 1
 
 
 async def test_the_loop_stops_at_the_recursion_limit_with_a_clear_verdict(rt, attach):
@@ -105,7 +105,7 @@ async def test_the_loop_stops_at_the_recursion_limit_with_a_clear_verdict(rt, at
     assert ic.violated == ["the fridge must be closed at the end"]
     assert "recursion limit 1" in ic.note and any("intent check" in n for n in res.notes)
     assert agents.calls("goal_generator") == 2 and agents.remaining() == {}
-    USAGE["limit"] = res.llm_usage.calls
+    assert res.llm_usage.calls == agents.total_calls() == 10
 
 
 async def test_an_unreadable_checker_reply_never_passes(rt, attach):
@@ -113,12 +113,6 @@ async def test_an_unreadable_checker_reply_never_passes(rt, attach):
     agents.backends["intent_checker"] = ScriptedBackend(["the plan looks fine to me", "still no JSON"])
     res = await llm_ops.plan_task(attach(agents, recursion_limit=0), *TASK)
     assert res.intent_check.verdict == "violated" and res.intent_check.rounds == 1
-
-
-def test_zz_report_usage():
-    """Not a check: LLM calls per scripted scenario, with and without the intent check."""
-    for name, calls in USAGE.items():
-        print(f"USAGE intent {name}: {calls} LLM calls")
 
 
 async def test_the_final_state_is_the_simulators_and_an_inapplicable_step_stops_it(rt):

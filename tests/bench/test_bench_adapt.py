@@ -204,13 +204,6 @@ def _script(asks: bool) -> dict[str, list]:
             "critic": critic}
 
 
-@pytest.fixture(scope="module")
-def rt(tmp_path_factory):
-    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("adapt") / "home"), sandbox_workers=1))
-    yield runtime
-    runtime.close()
-
-
 @pytest.fixture()
 def anyio_backend():
     return "asyncio"

@@ -6,6 +6,7 @@ Runs in-process (no sandbox): model.py is pure and the sandbox calls it inside a
 from __future__ import annotations
 
 import builtins
+import time
 from pathlib import Path
 
 import pytest
@@ -77,14 +78,16 @@ def find(b: ModelBuild, text: str):
 @pytest.mark.parametrize("stage", STAGES)
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_fixtures_build_ok_at_every_stage(name, stage):
+    t0 = time.perf_counter()
     b = build(*SCENARIOS[name], stage=stage)
+    took = time.perf_counter() - t0
     assert b.ok, b.issues
     assert b.stage == stage
     if stage != "domain":
         assert b.issues == []  # no warnings either
     assert b.summary is not None and b.domain_pddl and b.problem_pddl
     assert "(define (domain" in b.domain_pddl and "(define (problem" in b.problem_pddl
-    assert b.elapsed_s >= 0
+    assert 0 < b.elapsed_s <= took + 1e-4  # the build's own time, measured around the code it ran
     assert ModelBuild.model_validate(b.model_dump(mode="json")) == b
 
 

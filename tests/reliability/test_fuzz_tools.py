@@ -242,9 +242,10 @@ def test_every_listed_tool_is_fuzzed():
     assert len(names) >= 18 and {"solve", "generate_domain", "load_pddl", "store_memory", "execute_skill"} <= names
 
 
-@pytest.mark.parametrize("tool", TOOLS, ids=[t["name"] for t in TOOLS])
-def test_fuzz_tool(srv, tool):
-    @HYPOTHESIS
+def _fuzz(srv, tool: dict, examples: int = EXAMPLES_PER_TOOL) -> None:
+    """``examples`` hostile calls of ``tool``: each answers a valid result or the ToolError shape."""
+
+    @hsettings(HYPOTHESIS, max_examples=examples)
     @given(data=st.data())
     def run(data):
         ids = srv.decoys if tool["name"] == "delete_workspace" else srv.workspaces
@@ -255,6 +256,11 @@ def test_fuzz_tool(srv, tool):
         _no_secret(res)
 
     run()
+
+
+@pytest.mark.parametrize("tool", TOOLS, ids=[t["name"] for t in TOOLS])
+def test_fuzz_tool(srv, tool):
+    _fuzz(srv, tool)
     # the server still answers a well-formed call
     assert check_tool_result(srv.call("get_workspace", {"workspace": srv.workspaces[1]})) is None
 
@@ -289,7 +295,12 @@ def test_fuzz_resource_uris(srv, data):
 
 
 def test_server_answers_and_workspaces_intact_after_fuzzing(srv):
-    assert srv.calls >= len(TOOLS) * 5
+    """A hostile round over every tool of its own (whatever ran before), then the server still solves
+    and the database is intact."""
+    before = srv.calls
+    for tool in TOOLS:
+        _fuzz(srv, tool, examples=2)
+    assert srv.calls - before >= len(TOOLS) * 2
     res = srv.call("solve", {"workspace": srv.workspaces[1], "planner": "fast-downward"})
     assert not res.is_error and _data(res)["result"]["status"] == "solved"
     res = srv.call("solve", {"workspace": srv.workspaces[0]})

@@ -94,16 +94,6 @@ def anyio_backend():
     return "asyncio"
 
 
-@pytest.fixture(scope="module")
-def rt(tmp_path_factory):
-    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("exec") / "home"),
-                                         sandbox_workers=1))
-    try:
-        yield runtime
-    finally:
-        runtime.close()
-
-
 async def solved(rt, domain: str, problem: str) -> str:
     """A new workspace with a solved plan (a new workspace per test: re-planning records plans in it)."""
     out = await planning_ops.solve(rt, domain_pddl=domain, problem_pddl=problem)

@@ -26,16 +26,6 @@ def anyio_backend():
     return "asyncio"
 
 
-@pytest.fixture(scope="module")
-def rt(tmp_path_factory):
-    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("verdict") / "home"),
-                                         sandbox_workers=1))
-    try:
-        yield runtime
-    finally:
-        runtime.close()
-
-
 async def test_no_skill_ran_is_not_success_and_no_identical_replan(rt, wm):
     out = await planning_ops.solve(rt, domain_pddl=MAGIC_DOMAIN, problem_pddl=MAGIC_PROBLEM)
     assert out.result.status == "solved" and out.result.length == 2

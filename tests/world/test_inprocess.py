@@ -28,10 +28,15 @@ def test_motion_into_a_block_stops_with_collision():
         w.close()
 
 
-def test_png_encoder_roundtrip_header():
+def test_png_encoder_roundtrip():
+    """What encode_png writes, decode_png reads back pixel for pixel (and png_size reports its size)."""
     import numpy as np
 
     from tapas_mcp.world.base import encode_png
+    from tapas_mcp.world.png import decode_png, png_size
 
-    png = encode_png(np.zeros((4, 6, 3), dtype=np.uint8))
-    assert png.startswith(b"\x89PNG\r\n\x1a\n") and b"IHDR" in png and png.endswith(b"IEND\xaeB`\x82")
+    rgb = np.random.default_rng(7).integers(0, 256, size=(5, 7, 3), dtype=np.uint8)
+    png = encode_png(rgb)
+    assert png_size(png) == (7, 5)
+    back = decode_png(png)
+    assert back.shape == rgb.shape and back.dtype == np.uint8 and np.array_equal(back, rgb)

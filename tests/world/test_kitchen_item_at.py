@@ -135,16 +135,6 @@ def anyio_backend():
     return "asyncio"
 
 
-@pytest.fixture(scope="module")
-def rt(tmp_path_factory):
-    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("itemat") / "home"),
-                                         sandbox_workers=1))
-    try:
-        yield runtime
-    finally:
-        runtime.close()
-
-
 async def _workspace(rt, problem: str = PROBLEM) -> str:
     out = await planning_ops.solve(rt, domain_pddl=DOMAIN, problem_pddl=problem)
     assert out.result.status == "solved", out.result

@@ -54,25 +54,11 @@ def anyio_backend():
 
 
 @pytest.fixture(scope="module")
-def home(tmp_path_factory):
-    return tmp_path_factory.mktemp("kitchen") / "home"
-
-
-@pytest.fixture(scope="module")
 def memory(home):
     store = MemoryStore(load_settings(env={}, home=str(home)))
     mid = store.store(FRIDGE_MEMORY, details=FRIDGE_RULE)
     store.store("For blocksworld towers, put the largest block at the bottom.")
     return store, mid
-
-
-@pytest.fixture(scope="module")
-def rt(home):
-    runtime = Runtime.open(load_settings(env={}, home=str(home), sandbox_workers=1))
-    try:
-        yield runtime
-    finally:
-        runtime.close()
 
 
 def test_fridge_memory_is_recalled_and_the_paper_task_honours_it(memory, wm):

@@ -30,16 +30,6 @@ def anyio_backend():
     return "asyncio"
 
 
-@pytest.fixture(scope="module")
-def rt(tmp_path_factory):
-    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("k15") / "home"),
-                                         sandbox_workers=1))
-    try:
-        yield runtime
-    finally:
-        runtime.close()
-
-
 def counting(rt, validator: list | None = None) -> tuple[dict[str, ScriptedBackend], LLMServices]:
     """Scripted LLMs per agent; the executor's script is empty (a call would raise)."""
     backends = {"executor": ScriptedBackend([], model="scripted-executor"),

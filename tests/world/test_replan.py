@@ -59,16 +59,6 @@ def anyio_backend():
     return "asyncio"
 
 
-@pytest.fixture(scope="module")
-def rt(tmp_path_factory):
-    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("replan") / "home"),
-                                         sandbox_workers=1))
-    try:
-        yield runtime
-    finally:
-        runtime.close()
-
-
 def _pddl_ws(rt, domain: str = DOMAIN, problem: str = PROBLEM) -> str:
     ws = rt.store.create("replan test").id
     rt.store.commit(ws, "domain_pddl", domain, author="client")
