@@ -4,6 +4,8 @@ unrelated task gets nothing. The goal generator's replies are scripted (behaviou
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import re
 
@@ -82,12 +84,15 @@ def _goal_writer(seen: list[str]):
 
 
 async def test_fridge_memory_reaches_the_goal_generator_and_unrelated_tasks_get_nothing(rt, attach):
-    MemoryStore(rt.settings).store(MEMORY, scope=None)
+    # this test's memories only: the session's default store is shared by every agent test, and a
+    # memory left there would be recalled (and judged) in the tests that run after this one
+    store = MemoryStore(rt.settings, collection="goal_generator_memory")
+    store.store(MEMORY, scope=None)
     seen: list[str] = []
     agents = Agents(critic=[ok(0.9), ok(0.9)])
     agents.backends["goal_generator"] = ScriptedBackend(_goal_writer(seen))
     agents.backends["memory_judge"] = ScriptedBackend(judge)
-    rt = attach(agents, tau=0.8)
+    rt = dataclasses.replace(attach(agents, tau=0.8), memory=store)
 
     ws = (await submit_stage(rt, "domain", KITCHEN_DOMAIN)).workspace
     assert (await submit_stage(rt, "initial_state", KITCHEN_INIT, workspace=ws)).accepted
