@@ -6,9 +6,11 @@ They are plain data: they cross process boundaries as JSON (``model_dump(mode="j
 
 from __future__ import annotations
 
-from typing import Literal
+from enum import StrEnum
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
+from pydantic_core import core_schema
 
 __all__ = [
     "ErrorInfo",
@@ -28,9 +30,54 @@ __all__ = [
     "SolveResult",
     "CodePart",
     "Stage",
+    "STAGES",
 ]
 
-Stage = Literal["domain", "initial_state", "goal"]
+
+class Stage(StrEnum):
+    """The three parts of a model, in build order (each part's code runs after its upstream parts',
+    in one namespace), with the generator agent that writes each. The one list of stages: every
+    other ordering of parts derives from this enum.
+
+    On the wire a stage is its plain string (``"initial_state"``); the JSON schema of a ``Stage``
+    field is the inline ``{"enum": [...], "type": "string"}`` a ``Literal`` gives, so tool schemas
+    stay as they were.
+    """
+
+    DOMAIN = "domain"
+    INITIAL_STATE = "initial_state"
+    GOAL = "goal"
+
+    @property
+    def agent(self) -> str:
+        """The generator agent that writes this stage (``domain_generator``, ...)."""
+        return f"{self.value}_generator"
+
+    @property
+    def upstream(self) -> tuple["Stage", ...]:
+        """The stages this one is built on (its code runs after theirs), in order."""
+        return STAGES[: STAGES.index(self)]
+
+    @property
+    def downstream(self) -> tuple["Stage", ...]:
+        """The stages built on this one, in order."""
+        return STAGES[STAGES.index(self) + 1:]
+
+    @classmethod
+    def of_agent(cls, agent: str) -> "Stage | None":
+        """The stage ``agent`` writes (``None`` for agents that write no stage)."""
+        return next((s for s in cls if s.agent == agent), None)
+
+    @classmethod
+    def __get_pydantic_core_schema__(cls, source: Any, handler: Any) -> core_schema.CoreSchema:
+        # validated as the literal strings (the schema a Literal has), then made a Stage
+        return core_schema.no_info_after_validator_function(
+            cls, core_schema.literal_schema([s.value for s in cls]),
+            serialization=core_schema.plain_serializer_function_ser_schema(str, when_used="json"))
+
+
+#: the stages in build order
+STAGES: tuple[Stage, ...] = tuple(Stage)
 
 
 class _Data(BaseModel):

@@ -30,7 +30,6 @@ from tapas_mcp.agents.generators import (
 )
 from tapas_mcp.agents.models import (
     ADAPTATION_REQUESTS,
-    AGENT_FOR_STAGE,
     AdaptationRecord,
     AgentFailure,
     AgentOptions,
@@ -41,7 +40,6 @@ from tapas_mcp.agents.models import (
     NeedsInput,
     PendingInput,
     Question,
-    Stage,
     StageOutcome,
 )
 from tapas_mcp.agents.executor import ActionExecutor, DeterministicMapper, SkillCall, StepRecord, WorldView
@@ -58,10 +56,10 @@ from tapas_mcp.agents.translator import (
 )
 
 __all__ = [
-    "ADAPTATION_REQUESTS", "AGENT_FOR_STAGE", "AdaptationRecord", "AgentFailure", "AgentMemory", "AgentOptions",
+    "ADAPTATION_REQUESTS", "AdaptationRecord", "AgentFailure", "AgentMemory", "AgentOptions",
     "AgentSession", "Commit", "Conversation", "Critic", "CriticVerdict", "DomainGenerator", "GENERATORS",
     "Generator", "GoalGenerator", "InitialStateGenerator", "ModelWorkspace", "NeedsInput", "PendingInput",
-    "Question", "Stage", "StageOutcome",
+    "Question", "StageOutcome",
     "extract_code", "parse_verdict", "system_prompt",
     "ActionSignatures", "Instruction", "TranslationOutcome", "action_signatures", "template_instructions",
     "translate_steps",

@@ -30,7 +30,7 @@ from tapas_mcp.agents.turns import AgentLLM, Tool, Toolbox, ToolResult, Transcri
 from tapas_mcp.errors import InvalidInput
 from tapas_mcp.llm import Message
 from tapas_mcp.planning.analysis import relaxed_unreachable_goals
-from tapas_mcp.results import CodeIssue, CodePart, ErrorInfo, SolveResult, Stage, ValidationResult
+from tapas_mcp.results import STAGES, CodeIssue, CodePart, ErrorInfo, SolveResult, Stage, ValidationResult
 
 __all__ = [
     "Failure",
@@ -46,7 +46,6 @@ __all__ = [
 
 log = logging.getLogger("tapas_mcp.agents.debugger")
 
-STAGES: tuple[Stage, ...] = ("domain", "initial_state", "goal")
 MAX_PASSAGE_CHARS = 1600
 
 

@@ -36,13 +36,12 @@ from tapas_mcp.agents.models import (
     Question,
     RecordAssumption,
     RejectRequest,
-    Stage,
     StageOutcome,
 )
 from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.turns import CONTINUE, Tool, Toolbox, ToolResult, converse
 from tapas_mcp.llm import LLMResponse, Message
-from tapas_mcp.results import CodeIssue, ModelBuild, ModelSummary
+from tapas_mcp.results import CodeIssue, ModelBuild, ModelSummary, Stage
 
 log = logging.getLogger("tapas_mcp.agents")
 

@@ -4,15 +4,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from enum import Enum
 from typing import Any, Literal, Protocol
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from tapas_mcp.agents.turns import Transcript
 from tapas_mcp.errors import ConfigError, TapasError
-from tapas_mcp.results import CodeIssue, ModelBuild
-from tapas_mcp.results import Stage as StageName
+from tapas_mcp.results import CodeIssue, ModelBuild, Stage
 
 __all__ = [
     "AgentOptions",
@@ -27,7 +25,6 @@ __all__ = [
     "PendingInput",
     "NeedsInput",
     "AgentFailure",
-    "AGENT_FOR_STAGE",
     "ADAPTATION_REQUESTS",
     "FluentRequest",
     "ActionRequest",
@@ -45,43 +42,6 @@ __all__ = [
 ASK_POLICIES = ("needed", "always", "never")
 
 
-class Stage(str, Enum):
-    """The three parts of a model, in build order, with the agent that writes each."""
-
-    DOMAIN = "domain"
-    INITIAL_STATE = "initial_state"
-    GOAL = "goal"
-
-    @property
-    def agent(self) -> str:
-        return {"domain": "domain_generator", "initial_state": "initial_state_generator",
-                "goal": "goal_generator"}[self.value]
-
-    @property
-    def upstream(self) -> tuple["Stage", ...]:
-        """The stages this one is built on (its code runs after theirs)."""
-        order = list(Stage)
-        return tuple(order[: order.index(self)])
-
-    @property
-    def downstream(self) -> tuple["Stage", ...]:
-        order = list(Stage)
-        return tuple(order[order.index(self) + 1:])
-
-    @property
-    def next_tool(self) -> str:
-        """The MCP tool that comes after this stage is written."""
-        return {"domain": "generate_initial_state", "initial_state": "generate_goal", "goal": "solve"}[self.value]
-
-    @classmethod
-    def of_agent(cls, agent: str) -> "Stage | None":
-        return next((s for s in cls if s.agent == agent), None)
-
-
-#: the generator agent that writes each stage
-AGENT_FOR_STAGE: dict[str, str] = {s.value: s.agent for s in Stage}
-
-
 class _M(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -95,7 +55,7 @@ class Commit(_M):
     diff: str | None = None
     issues: list[CodeIssue] = Field(default_factory=list)
     note: str | None = Field(default=None, description="why it was not accepted / what to do next")
-    broken_downstream: StageName | None = Field(default=None, description="a later stage that no longer builds")
+    broken_downstream: Stage | None = Field(default=None, description="a later stage that no longer builds")
 
 
 class ModelWorkspace(Protocol):
@@ -238,7 +198,7 @@ class RecordAssumption(_M):
     model_config = ConfigDict(extra="ignore")
     what: str = Field(description="the assumed fact, e.g. 'robot1 starts red'", **_TEXT)
     objects: list[str] = Field(default_factory=list, description="the objects it concerns (empty: all)")
-    part: StageName | None = Field(default=None, description="domain, initial_state or goal (default: yours)")
+    part: Stage | None = Field(default=None, description="domain, initial_state or goal (default: yours)")
 
 
 class Assumption(_M):
@@ -246,7 +206,7 @@ class Assumption(_M):
 
     what: str
     objects: list[str] = Field(default_factory=list, description="the objects it concerns (empty: all of its kind)")
-    part: StageName
+    part: Stage
     agent: str = ""
     kind: Literal["closed_world", "lowest_value", "chosen"] = Field(
         default="chosen", description="closed_world: unstated Boolean facts are false; lowest_value: an unstated "
@@ -295,7 +255,7 @@ class AdaptationRecord(_M):
 
     tool: Literal["missing_or_incorrect_fluent", "action_modification", "missing_objects"]
     requester: str = Field(description="goal_generator, initial_state_generator or client")
-    target: StageName
+    target: Stage
     arguments: dict[str, str] = Field(default_factory=dict)
     decision: Literal["applied", "rejected", "failed", "refused_recursion_limit"]
     reason: str = ""
@@ -306,7 +266,7 @@ class AdaptationRecord(_M):
 class StageOutcome(_M):
     """What one generator did in this call."""
 
-    stage: StageName
+    stage: Stage
     agent: str
     status: Literal["accepted", "accepted_below_threshold", "invalid", "rejected", "unchanged"]
     version: int | None = None
@@ -332,7 +292,7 @@ class Conversation(Transcript):
     model_config = ConfigDict(extra="forbid")
     run: int = Field(description="the generation's number within the step (replay order)")
     agent: str
-    stage: StageName
+    stage: Stage
     adapting: bool = False
     reason: str = ""
     task: str = ""
@@ -353,7 +313,7 @@ class PendingInput(_M):
 
     token: str = Field(description="names this suspension (MRTR request state / resume)")
     agent: str
-    stage: StageName
+    stage: Stage
     questions: list[Question]
     origin: str = Field(default="", description="the tool call that was interrupted")
     steps: list[dict[str, Any]] = Field(default_factory=list, description="the call's steps, from the interrupted one")
@@ -369,7 +329,7 @@ class NeedsInput(TapasError):
 
     code = "needs_input"
 
-    def __init__(self, agent: str, stage: StageName, questions: list[Question], why: str = "") -> None:
+    def __init__(self, agent: str, stage: Stage, questions: list[Question], why: str = "") -> None:
         super().__init__(
             f"{agent} needs {len(questions)} fact(s) from the user" + (f": {why}" if why else ""),
             hint="call again with `answers` ({question id: value})",

@@ -32,9 +32,9 @@ from tapas_mcp.agents.models import (
     ModelWorkspace,
     PendingInput,
     Question,
-    Stage,
     StageOutcome,
 )
+from tapas_mcp.results import Stage
 from tapas_mcp.agents.prompts import render
 from tapas_mcp.agents.turns import AgentLLM
 from tapas_mcp.llm import LLMBackend

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from tapas_mcp import _data
+from tapas_mcp.results import STAGES
 
 __all__ = ["TASKS", "bench_execution", "lines", "stand_in_backend"]
 
@@ -60,7 +61,7 @@ async def _workspace(rt: Any, task: str) -> str:
                                        problem_pddl=(KITCHEN / "problem.pddl").read_text(encoding="utf-8"))
     else:
         ws = rt.store.create(task).id
-        for stage in ("domain", "initial_state", "goal"):
+        for stage in STAGES:
             rt.store.commit(ws, stage, (DEMO / f"{stage}.py").read_text(encoding="utf-8"), author="client")
         out = await planning_ops.solve(rt, workspace=ws)
     if out.result.status != "solved":

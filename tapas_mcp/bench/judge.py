@@ -24,7 +24,7 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
-from tapas_mcp.results import PlanStep, ValidationResult
+from tapas_mcp.results import STAGES, PlanStep, ValidationResult
 
 __all__ = ["GroundTruth", "VERDICTS", "judge_plan", "main"]
 
@@ -256,7 +256,7 @@ async def _judge_files(args: Any) -> dict[str, Any]:
             if "domain_pddl" in parts:
                 return parts["domain_pddl"], parts["problem_pddl"]
             build = await api.build_model(rt.pool, rt.settings,
-                                          [CodePart(stage=s, code=parts[s]) for s in api.STAGES], "goal")
+                                          [CodePart(stage=s, code=parts[s]) for s in STAGES], "goal")
             if not build.ok:
                 first = build.issues[0].message if build.issues else "unknown error"
                 raise BenchError(f"MODEL.json does not build: {first}")

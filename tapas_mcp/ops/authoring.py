@@ -19,21 +19,22 @@ from tapas_mcp.ops.models import AuthoringResult, DownstreamCheck
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.ops.workspace_ops import undo_if_failed
 from tapas_mcp.planning import api
-from tapas_mcp.results import CodePart, Stage
+from tapas_mcp.results import STAGES, CodePart, Stage
 
-__all__ = ["submit_stage", "current_parts", "snapshot"]
+__all__ = ["submit_stage", "current_parts", "snapshot", "NEXT_STEP"]
 
-_NEXT = {
-    "domain": "write the initial state (objects and initial values) with generate_initial_state",
-    "initial_state": "write the goal with generate_goal",
-    "goal": "call solve to compute and validate a plan",
+#: what to call once a stage is written (the one next-step text of both authoring modes)
+NEXT_STEP: dict[Stage, str] = {
+    Stage.DOMAIN: "write the initial state (objects and initial values) with generate_initial_state",
+    Stage.INITIAL_STATE: "write the goal with generate_goal",
+    Stage.GOAL: "call solve to compute and validate a plan",
 }
 
 
 def snapshot(rt: Runtime, workspace: str) -> tuple[dict[str, CodePart], dict[str, int]]:
     """The current code parts and their versions, read in one transaction."""
     cur = rt.store.current(workspace)
-    parts = {s: CodePart(stage=s, code=cur[s].text) for s in api.STAGES if s in cur}
+    parts = {s: CodePart(stage=s, code=cur[s].text) for s in STAGES if s in cur}
     return parts, {s: cur[s].version for s in parts}
 
 
@@ -62,14 +63,14 @@ async def submit_stage(
     (a concurrent commit) the code is rebuilt against the new upstream, up to
     ``MAX_COMMIT_ATTEMPTS`` times, then a ``conflict`` error is raised.
     """
-    if stage not in api.STAGES:
+    if stage not in STAGES:
         raise InvalidInput(f"unknown stage {stage!r}", hint="one of: domain, initial_state, goal")
     if not isinstance(code, str) or not code.strip():
         raise InvalidInput(f"the {stage} code is empty", hint="send UP Python code (see resource tapas://examples/domain.py)")
     started = time.perf_counter()
-    idx = api.STAGES.index(stage)
+    idx = STAGES.index(stage)
     parts = current_parts(rt, workspace) if workspace is not None else {}
-    missing = [s for s in api.STAGES[:idx] if s not in parts]
+    missing = [s for s in STAGES[:idx] if s not in parts]
     if missing:  # refused before anything is created: a goal without a domain has nothing to run in
         if workspace is not None:
             rt.store.get(workspace)  # an unknown id is not_found, not "missing domain"
@@ -89,7 +90,7 @@ async def submit_stage(
     for attempt in range(1, MAX_COMMIT_ATTEMPTS + 1):
         parts, versions = snapshot(rt, ws) if ws is not None else ({}, {})  # code and versions of one moment
         parts[stage] = CodePart(stage=stage, code=code)
-        ordered = [parts[s] for s in api.STAGES if s in parts]
+        ordered = [parts[s] for s in STAGES if s in parts]
         build = await api.build_model(rt.pool, rt.settings, ordered, stage)
         if not build.ok:  # a rejected first submission creates no workspace (workspace: null)
             return AuthoringResult(
@@ -103,7 +104,7 @@ async def submit_stage(
             info, (art,) = rt.store.create_with([(stage, code, author, reason)], title)
             ws, created = info.id, True
             break
-        upstream = {s: versions[s] for s in api.STAGES[:idx]}
+        upstream = {s: versions[s] for s in STAGES[:idx]}
         try:
             art = rt.store.commit(ws, stage, code, author=author, reason=reason, base_version=base_version,
                                   requires=upstream)
@@ -113,12 +114,12 @@ async def submit_stage(
             continue  # an upstream stage changed while we built: rebuild against it
         break
     versions = {**versions, stage: art.version}
-    built = {s: versions[s] for s in api.STAGES[: idx + 1]}
+    built = {s: versions[s] for s in STAGES[: idx + 1]}
     with undo_if_failed(rt, ws, created):
         rt.store.record_build(ws, build.model_dump(mode="json"), built)
     downstream: list[DownstreamCheck] = []
     last_ok = build
-    for later in api.STAGES[idx + 1 :]:
+    for later in STAGES[idx + 1 :]:
         if later not in parts:
             break
         later_build = await api.build_model(rt.pool, rt.settings, ordered, later)
@@ -132,9 +133,9 @@ async def submit_stage(
     if failing is not None:
         next_step = f"the {failing.stage} code no longer fits this {stage}: fix it with generate_{failing.stage}"
     elif downstream:
-        next_step = _NEXT[downstream[-1].stage]
+        next_step = NEXT_STEP[downstream[-1].stage]
     else:
-        next_step = _NEXT[stage]
+        next_step = NEXT_STEP[stage]
     return AuthoringResult(
         workspace=ws, created_workspace=created, stage=stage, mode="client_code", accepted=True,
         version=art.version, unchanged=art.unchanged, diff=art.diff or None,

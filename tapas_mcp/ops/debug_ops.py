@@ -20,7 +20,7 @@ from tapas_mcp.ops.authoring import current_parts, submit_stage
 from tapas_mcp.ops.models import DebugResult, DebugRound, SolveOutcome
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
-from tapas_mcp.results import CodeIssue
+from tapas_mcp.results import STAGES, CodeIssue
 
 __all__ = ["DebugRound", "DebugResult", "debug_workspace", "solve_with_debug", "debug_failed_solve",
            "debug_for_agents", "goes_to_debugger", "AGENT_FAILURES", "AGENT_DEBUG_ROUNDS"]
@@ -32,11 +32,11 @@ async def _diagnose(rt: Runtime, ws: str, planner: str, timeout_s: float | None)
     from tapas_mcp.agents.debugger import Failure
 
     parts = current_parts(rt, ws)
-    build = await api.build_model(rt.pool, rt.settings, [parts[s] for s in api.STAGES if s in parts],
-                                  max((s for s in parts), key=api.STAGES.index))
+    build = await api.build_model(rt.pool, rt.settings, [parts[s] for s in STAGES if s in parts],
+                                  max((s for s in parts), key=STAGES.index))
     if not build.ok:
         return Failure.from_build(build), None
-    if not all(s in parts for s in api.STAGES):
+    if not all(s in parts for s in STAGES):
         return None, None
     result = await api.solve_pddl(rt.pool, rt.settings, build.domain_pddl or "", build.problem_pddl or "",
                                   planner=planner, timeout_s=timeout_s)
@@ -172,7 +172,7 @@ async def debug_failed_solve(rt: Runtime, workspace: str, out: SolveOutcome, *, 
                                 timeout_s=timeout_s, max_rounds=max_rounds)
     if dbg.outcome == "fixed" and dbg.solve is not None:
         versions = rt.store.current_versions(workspace)
-        src = {s: versions[s] for s in api.STAGES}
+        src = {s: versions[s] for s in STAGES}
         plan_id = rt.store.record_plan(workspace, dbg.solve.model_dump(mode="json"), src, origin="code")
         return out.model_copy(update={"result": dbg.solve, "source_versions": src, "plan_id": plan_id, "debug": dbg})
     return out.model_copy(update={"debug": dbg})
@@ -197,7 +197,7 @@ async def solve_with_debug(rt: Runtime, *, workspace: str | None, services=None,
         if dbg.solve is None:
             raise
         versions = rt.store.current_versions(workspace)
-        src = {s: versions[s] for s in api.STAGES if s in versions}
+        src = {s: versions[s] for s in STAGES if s in versions}
         plan_id = rt.store.record_plan(workspace, dbg.solve.model_dump(mode="json"), src, origin="code")
         return SolveOutcome(workspace=workspace, source="code", source_versions=src, result=dbg.solve,
                             plan_id=plan_id, debug=dbg)

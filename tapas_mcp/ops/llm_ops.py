@@ -35,19 +35,18 @@ from tapas_mcp.agents.models import (
     NeedsInput,
     PendingInput,
     Question,
-    Stage,
     StageOutcome,
 )
 from tapas_mcp.agents.session import STATE_KEY, AgentMemory, AgentSession, ElicitFn, ProgressFn
 from tapas_mcp.errors import Conflict, InvalidInput, TapasError
 from tapas_mcp.llm import LLMBackend, LLMError, MeteredBackend, UsageMeter, UsageSnapshot
-from tapas_mcp.ops.authoring import snapshot, submit_stage
+from tapas_mcp.ops.authoring import NEXT_STEP, snapshot, submit_stage
 from tapas_mcp.ops.models import AuthoringResult, DebugResult, _Out
 from tapas_mcp.ops.runtime import LLMServices, Runtime, update_state
 from tapas_mcp.ops.workspace_ops import discard_unused
 from tapas_mcp.planning import api
 from tapas_mcp.agents.translator import action_signatures, template_instructions
-from tapas_mcp.results import CodePart, ModelBuild, ModelSummary, PlanStep, SolveResult
+from tapas_mcp.results import STAGES, CodePart, ModelBuild, ModelSummary, PlanStep, SolveResult, Stage
 
 __all__ = [
     "LLMAuthoringResult",
@@ -542,7 +541,7 @@ async def generate_stage(rt: Runtime, stage: str, description: str | None, *, wo
     the module docstring). Otherwise the stage's generator writes the stage from ``description``
     (or from its stored description and current code).
     """
-    if stage not in api.STAGES:
+    if stage not in STAGES:
         raise InvalidInput(f"unknown stage {stage!r}", hint="one of: domain, initial_state, goal")
     st = Stage(stage)
     (services or rt.llm).require()
@@ -611,7 +610,7 @@ def _authoring(call: _Call, stage: Stage, created: bool, started: float, *, stat
         summary = ModelSummary.model_validate(latest.build["summary"])
     if next_step is None:
         next_step = (f"fix the description or pass code: the {stage.value} did not pass the checks"
-                     if status == "invalid" else f"call {stage.next_tool} with the workspace")
+                     if status == "invalid" else NEXT_STEP[stage])
     accepted = status in ("accepted", "accepted_below_threshold", "unchanged")
     return LLMAuthoringResult(
         workspace=ws, created_workspace=created, stage=stage.value, accepted=accepted, version=versions.get(stage.value),
@@ -707,7 +706,7 @@ async def plan_task(rt: Runtime, domain_description: str | None, initial_state_d
             for st, d in given.items():
                 if d:
                     mem.descriptions[st] = d
-            lacking = [st for st in api.STAGES if st not in mem.descriptions]
+            lacking = [st for st in STAGES if st not in mem.descriptions]
             if lacking:
                 raise InvalidInput(f"plan_task needs a description of the {lacking[0]}",
                                    hint="pass domain_description, initial_state_description and goal_description")

@@ -12,7 +12,7 @@ from tapas_mcp.ops.models import PDDLLoadResult, SolveOutcome, ValidateOutcome, 
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.ops.workspace_ops import undo_if_failed
 from tapas_mcp.planning import api
-from tapas_mcp.results import ModelBuild, PlanStep
+from tapas_mcp.results import STAGES, ModelBuild, PlanStep
 
 __all__ = ["load_pddl", "solve", "validate", "view", "model_pddl", "PlanStepIn", "RESOURCE_NAMES"]
 
@@ -88,17 +88,17 @@ def _store_texts(rt: Runtime, workspace: str | None, title: str | None, texts: l
 
 async def _code_model(rt: Runtime, ws: str) -> tuple[ModelBuild, dict[str, int]]:
     parts, versions = snapshot(rt, ws)  # code and versions of one moment
-    missing = [s for s in api.STAGES if s not in parts]
+    missing = [s for s in STAGES if s not in parts]
     if missing:
         raise NotFound(
             f"workspace {ws} has no {missing[0]} code yet",
             hint=f"submit it with generate_{missing[0]}, or solve PDDL text directly",
         )
-    src = {s: versions[s] for s in api.STAGES}
+    src = {s: versions[s] for s in STAGES}
     latest = rt.store.latest_build(ws)
     if latest is not None and latest.sources == src and latest.build.get("stage") == "goal" and latest.build.get("ok"):
         return ModelBuild.model_validate(latest.build), src
-    build = await api.build_model(rt.pool, rt.settings, [parts[s] for s in api.STAGES], "goal")
+    build = await api.build_model(rt.pool, rt.settings, [parts[s] for s in STAGES], "goal")
     if build.ok:
         rt.store.record_build(ws, build.model_dump(mode="json"), src)
     return build, src
@@ -184,9 +184,9 @@ def view(rt: Runtime, workspace: str) -> WorkspaceView:
     info = rt.store.get(workspace)
     versions = rt.store.current_versions(workspace)
     latest = rt.store.latest_build(workspace)
-    complete = all(s in versions for s in api.STAGES) and bool(
+    complete = all(s in versions for s in STAGES) and bool(
         latest and latest.build.get("ok") and latest.build.get("stage") == "goal"
-        and latest.sources == {s: versions[s] for s in api.STAGES}
+        and latest.sources == {s: versions[s] for s in STAGES}
     ) or ("domain_pddl" in versions and "problem_pddl" in versions and "domain" not in versions)
     plan = rt.store.latest_plan(workspace)
     base = f"tapas://workspaces/{workspace}/"
@@ -207,7 +207,7 @@ def readable_resources(rt: Runtime, workspace: str, versions: dict[str, int] | N
     versions = rt.store.current_versions(workspace) if versions is None else versions
     latest = rt.store.latest_build(workspace) if latest is None else latest
     plan = rt.store.latest_plan(workspace) if plan is None else plan
-    names = [f"{s}.py" for s in api.STAGES if s in versions]
+    names = [f"{s}.py" for s in STAGES if s in versions]
     if "domain" in versions:
         build = latest.build if latest is not None else {}
         names += [f"{k}.pddl" for k in ("domain", "problem") if build.get(f"{k}_pddl")]

@@ -25,15 +25,14 @@ from tapas_mcp.results import (
     ModelSummary,
     PlanStep,
     SolveAttempt,
+    STAGES,
     SolveResult,
     Stage,
     ValidationResult,
 )
 
-__all__ = ["STAGES", "build_model", "parse_pddl", "solve_pddl", "validate_pddl", "unreachable_goals", "simulate_plan",
+__all__ = ["build_model", "parse_pddl", "solve_pddl", "validate_pddl", "unreachable_goals", "simulate_plan",
            "ParsedPDDL"]
-
-STAGES: tuple[Stage, ...] = ("domain", "initial_state", "goal")
 
 
 class ParsedPDDL(dict):

@@ -63,12 +63,12 @@ from tapas_mcp.results import (
     ModelSummary,
     ObjectInfo,
     Param,
+    STAGES,
     Stage,
     TypeInfo,
 )
 
 __all__ = [
-    "STAGES",
     "WARNING_PREFIX",
     "MAX_LISTED",
     "MAX_EXCEPTION_CHARS",
@@ -84,7 +84,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-STAGES: tuple[Stage, ...] = ("domain", "initial_state", "goal")
 WARNING_PREFIX = "warning: "
 MAX_LISTED = 200  # cap for listed initial values / goals / objects in a summary
 _MAX_ISSUES_PER_CHECK = 20  # do not drown the reader: cap repeated issues of one kind

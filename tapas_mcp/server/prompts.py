@@ -30,6 +30,8 @@ from typing import Any, get_args
 from mcp.server.mcpserver.prompts.base import Prompt, PromptArgument, UserMessage
 from mcp_types import Completion, PromptReference, ResourceTemplateReference
 
+from tapas_mcp.results import STAGES
+
 __all__ = ["PromptSpec", "load_prompts", "render", "register"]
 _OPTIONAL = "optional - "
 _MAX_ARG_CHARS = 20_000
@@ -71,7 +73,7 @@ def _parse(name: str, text: str) -> PromptSpec:
 def load_prompts(prompt_dir: Path, example_dir: Path) -> tuple[PromptSpec, ...]:
     """Every ``*.md`` prompt under ``prompt_dir``, the generic example filled in."""
     examples = {f"{{{{EXAMPLE_{stage.upper()}}}}}": (example_dir / f"{stage}.py").read_text(encoding="utf-8").strip()
-                for stage in ("domain", "initial_state", "goal")}
+                for stage in STAGES}
     specs = []
     for path in sorted(prompt_dir.glob("*.md")):
         spec = _parse(path.stem, path.read_text(encoding="utf-8"))

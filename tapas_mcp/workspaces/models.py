@@ -10,6 +10,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from tapas_mcp.results import STAGES
+
 __all__ = [
     "ArtifactKind",
     "ARTIFACT_KINDS",
@@ -27,7 +29,7 @@ __all__ = [
 
 ArtifactKind = Literal["domain", "initial_state", "goal", "domain_pddl", "problem_pddl"]
 #: UP Python code parts, in execution order.
-CODE_KINDS: tuple[str, ...] = ("domain", "initial_state", "goal")
+CODE_KINDS: tuple[str, ...] = tuple(s.value for s in STAGES)
 #: PDDL source texts.
 PDDL_KINDS: tuple[str, ...] = ("domain_pddl", "problem_pddl")
 ARTIFACT_KINDS: tuple[str, ...] = CODE_KINDS + PDDL_KINDS

@@ -36,7 +36,6 @@ from fixtures.up_code import (
 )
 from tapas_mcp.planning.model import (
     MAX_LISTED,
-    STAGES,
     WARNING_PREFIX,
     blocking_issues,
     check_problem,
@@ -46,7 +45,7 @@ from tapas_mcp.planning.model import (
     to_pddl,
     type_str,
 )
-from tapas_mcp.results import CodePart, ModelBuild
+from tapas_mcp.results import STAGES, CodePart, ModelBuild
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "resources" / "examples"
 BW = (BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT, BLOCKSWORLD_GOAL)
