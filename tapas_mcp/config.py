@@ -38,6 +38,7 @@ from tapas_mcp.errors import ConfigError
 __all__ = [
     "Settings",
     "AgentSettings",
+    "ASK_POLICIES",
     "MemorySettings",
     "ChromaSettings",
     "EmbeddingSettings",
@@ -104,9 +105,23 @@ def _opt(default: Any, doc: str, *, check=None, secret: bool = False, factory=No
 # ------------------------------------------------------------------------------------ sections
 
 
+#: ``TAPAS_AGENT_ASK``: ask only for facts with no default that change the plan (needed), for every
+#: unstated fact (always), or never (the agents choose and record an assumption)
+ASK_POLICIES = ("needed", "always", "never")
+
+
 @dataclass(frozen=True)
 class AgentSettings:
-    """Loop limits of the LLM agents (``TAPAS_AGENT_*``)."""
+    """The agents' options (``TAPAS_AGENT_*``): the loop limits of the LLM agents.
+
+    ``tau``: critic acceptance threshold (σ ≥ τ accepts); ``max_iterations``: critic rounds per
+    generation, after which the latest answer is used (and the result says so);
+    ``max_fix_attempts``: validation-feedback rounds per iteration; ``recursion_limit``: total
+    agent-to-agent requests (tool-mediated adaptations) in one call; ``max_tool_turns``: LLM turns
+    with tool calls per generation; ``max_tokens``: output-token cap per agent LLM call (not a
+    setting: unset, each provider's own cap applies). Built directly (``AgentSettings(tau=0.7)``,
+    tests, benchmarks) the values get the same checks as from the environment or the file.
+    """
 
     tau: float = _opt(0.8, "critic acceptance threshold τ (σ ≥ τ accepts)", check=_between(0.0, 1.0))
     max_iterations: int = _opt(3, "critic rounds per generation", check=_at_least(1))
@@ -115,7 +130,19 @@ class AgentSettings:
     max_tool_turns: int = _opt(8, "LLM turns with tool calls per generation", check=_at_least(1))
     ask: Literal["needed", "always", "never"] = _opt("needed", "ask policy: only facts with no default that change "
                                                      "the plan, every unstated fact, or never (record an assumption)")
-    intent_check: int = _opt(1, "plan-intent check in plan_task (0: off)", check=_between(0, 1))
+    intent_check: bool = _opt(True, "plan-intent check in plan_task (0: off)")
+    max_tokens: int | None = None
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            check = f.metadata.get("check")
+            problem = check(getattr(self, f.name)) if check is not None else None
+            if problem:
+                raise ConfigError(f"agent option {f.name} {problem}, got {getattr(self, f.name)!r}")
+        if self.ask not in ASK_POLICIES:
+            raise ConfigError(f"agent option ask must be one of {', '.join(ASK_POLICIES)}, not {self.ask!r}")
+        if self.max_tokens is not None and self.max_tokens < 1:
+            raise ConfigError(f"agent option max_tokens must be >= 1, got {self.max_tokens!r}")
 
 
 @dataclass(frozen=True)
@@ -442,9 +469,14 @@ def _coerce(key: Key, raw: Any, origin: str) -> Any:
                               hint=f"{fix} to get the default {key.default!r}")
         return value
     try:
-        if isinstance(raw, bool):
+        if typ is bool:
+            word = str(raw).strip().lower()
+            if word not in ("0", "1", "true", "false", "on", "off", "yes", "no"):
+                raise ValueError
+            value = word in ("1", "true", "on", "yes")
+        elif isinstance(raw, bool):
             raise TypeError
-        if typ is int:
+        elif typ is int:
             if isinstance(raw, float) and not raw.is_integer():
                 raise ValueError
             value = int(str(raw).strip()) if isinstance(raw, str) else int(raw)

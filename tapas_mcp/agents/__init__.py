@@ -32,7 +32,6 @@ from tapas_mcp.agents.models import (
     ADAPTATION_REQUESTS,
     AdaptationRecord,
     AgentFailure,
-    AgentOptions,
     Commit,
     Conversation,
     CriticVerdict,
@@ -56,7 +55,7 @@ from tapas_mcp.agents.translator import (
 )
 
 __all__ = [
-    "ADAPTATION_REQUESTS", "AdaptationRecord", "AgentFailure", "AgentMemory", "AgentOptions",
+    "ADAPTATION_REQUESTS", "AdaptationRecord", "AgentFailure", "AgentMemory",
     "AgentSession", "Commit", "Conversation", "Critic", "CriticVerdict", "DomainGenerator", "GENERATORS",
     "Generator", "GoalGenerator", "InitialStateGenerator", "ModelWorkspace", "NeedsInput", "PendingInput",
     "Question", "StageOutcome",

@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from tapas_mcp.agents.turns import Transcript
-from tapas_mcp.errors import ConfigError, TapasError
+from tapas_mcp.errors import TapasError
 from tapas_mcp.results import CodeIssue, ModelBuild, Stage
 
 __all__ = [
-    "AgentOptions",
-    "Stage",
     "ModelWorkspace",
     "Commit",
     "Question",
@@ -34,13 +30,7 @@ __all__ = [
     "RecordAssumption",
     "Assumption",
     "MemoryVerdict",
-    "ASK_POLICIES",
 ]
-
-#: ``TAPAS_AGENT_ASK``: ask only for facts with no default that change the plan (needed), for every
-#: unstated fact (always), or never (the agents choose and record an assumption)
-ASK_POLICIES = ("needed", "always", "never")
-
 
 class _M(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -82,54 +72,6 @@ class ModelWorkspace(Protocol):
 
     async def final_state(self, plan: list[Any]) -> list[str]:
         """The facts that hold after simulating ``plan`` (PlanSteps) in the current model (sandboxed)."""
-
-
-@dataclass(frozen=True)
-class AgentOptions:
-    """Loop limits of the agents.
-
-    ``tau``: critic acceptance threshold (σ ≥ τ accepts); ``max_iterations``: critic rounds per
-    generation, after which the latest answer is used (and the result says so);
-    ``max_fix_attempts``: validation-feedback rounds per iteration; ``recursion_limit``: total
-    agent-to-agent requests (tool-mediated adaptations) in one call; ``max_tool_turns``: LLM turns
-    with tool calls per generation.
-    """
-
-    tau: float = 0.8
-    max_iterations: int = 3
-    max_fix_attempts: int = 3
-    recursion_limit: int = 10
-    max_tool_turns: int = 8
-    max_tokens: int | None = None
-    ask: Literal["needed", "always", "never"] = "needed"
-    intent_check: bool = True
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.tau <= 1.0:
-            raise ConfigError(f"tau must be in [0, 1], got {self.tau}", code="llm_config_invalid")
-        for name in ("max_iterations", "max_fix_attempts", "max_tool_turns"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be >= 1", code="llm_config_invalid")
-        if self.recursion_limit < 0:
-            raise ConfigError("recursion_limit must be >= 0", code="llm_config_invalid")
-        if self.ask not in ASK_POLICIES:
-            raise ConfigError(f"ask must be one of {', '.join(ASK_POLICIES)}, not {self.ask!r}",
-                              code="llm_config_invalid")
-
-    @classmethod
-    def from_settings(cls, agent: Any) -> "AgentOptions":
-        """From the ``agent`` section of the settings (:class:`tapas_mcp.config.AgentSettings`)."""
-        return cls(tau=agent.tau, max_iterations=agent.max_iterations, max_fix_attempts=agent.max_fix_attempts,
-                   recursion_limit=agent.recursion_limit, max_tool_turns=agent.max_tool_turns,
-                   ask=agent.ask, intent_check=bool(agent.intent_check))
-
-    @classmethod
-    def from_env(cls, env: Mapping[str, str] | None = None) -> "AgentOptions":
-        """``TAPAS_AGENT_*`` (and ``agent_*`` in the config file) through
-        :func:`tapas_mcp.config.load_settings` on ``env`` (default: the process environment)."""
-        from tapas_mcp.config import load_settings
-
-        return cls.from_settings(load_settings(env).agent)
 
 
 # ------------------------------------------------------------------------------ the agents' tools

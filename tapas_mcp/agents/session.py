@@ -27,13 +27,13 @@ from pydantic import BaseModel, ConfigDict, Field
 from tapas_mcp.agents.models import (
     ADAPTATION_REQUESTS,
     AdaptationRecord,
-    AgentOptions,
     Conversation,
     ModelWorkspace,
     PendingInput,
     Question,
     StageOutcome,
 )
+from tapas_mcp.config import AgentSettings
 from tapas_mcp.results import Stage
 from tapas_mcp.agents.prompts import render
 from tapas_mcp.agents.turns import AgentLLM
@@ -95,7 +95,7 @@ class AgentSession:
         self,
         workspace: ModelWorkspace,
         backend_for: BackendFor,
-        options: AgentOptions | None = None,
+        options: AgentSettings | None = None,
         *,
         agents: Mapping[Stage, Callable[["AgentSession"], Any]],
         memory: AgentMemory | None = None,
@@ -104,7 +104,7 @@ class AgentSession:
     ) -> None:
         self.workspace = workspace
         self.backend_for = backend_for
-        self.options = options or AgentOptions()
+        self.options = options or AgentSettings()
         self.memory = memory or AgentMemory()
         self._progress = progress
         self.elicit = elicit

@@ -547,16 +547,15 @@ class _Runner:
     # ---------------------------------------------------------------- setup
 
     def services_for(self, cfg: ModelConfig) -> Any:
-        from tapas_mcp.agents.models import AgentOptions
         from tapas_mcp.ops.runtime import LLMServices
 
         if cfg.name not in self.services:
             if cfg.scripted:
                 factory = _scripted_factory(self.opts.script, self.tasks)
-                self.services[cfg.name] = LLMServices(factory, options=AgentOptions.from_env(), env={})
+                self.services[cfg.name] = LLMServices(factory, options=self.rt.settings.agent, env={})
             else:
                 env = cfg.env()
-                self.services[cfg.name] = LLMServices(None, options=AgentOptions.from_env(env), env=env)
+                self.services[cfg.name] = LLMServices(None, env=env)  # the agent options of ``env`` too
         return self.services[cfg.name]
 
     def close(self) -> None:

@@ -17,11 +17,10 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from tapas_mcp.config import Settings, load_settings
+from tapas_mcp.config import AgentSettings, Settings, load_settings
 from tapas_mcp.errors import Busy, Conflict, TapasError
 
 if TYPE_CHECKING:  # pragma: no cover - imported on first use (fast server start)
-    from tapas_mcp.agents.models import AgentOptions
     from tapas_mcp.llm import LLMBackend
 
 __all__ = ["Runtime", "LLMServices", "BackendFactory", "update_state"]
@@ -39,16 +38,15 @@ class LLMServices:
     ``settings`` (or, given ``env``, of the settings loaded from those variables).
     """
 
-    def __init__(self, backend_factory: BackendFactory | None = None, *, options: "AgentOptions | None" = None,
+    def __init__(self, backend_factory: BackendFactory | None = None, *, options: AgentSettings | None = None,
                  env: Mapping[str, str] | None = None, settings: Settings | None = None) -> None:
-        from tapas_mcp.agents.models import AgentOptions
         from tapas_mcp.llm import UsageMeter
 
         self._factory = backend_factory
         self._env = env
         self._settings = settings if env is None else None  # ``env``: a test's or a benchmark's variables
-        self.options = options or (AgentOptions.from_settings(settings.agent) if self._settings is not None
-                                   else AgentOptions.from_env(env))
+        self.options: AgentSettings = options or (self._settings.agent if self._settings is not None
+                                                  else load_settings(env).agent)
         self.meter = UsageMeter()
         self._backends: dict[str, LLMBackend] = {}
 

@@ -11,11 +11,10 @@ import shutil
 
 import pytest
 
-from tapas_mcp.config import load_settings
+from tapas_mcp.config import AgentSettings, load_settings
 from tapas_mcp.llm import ScriptedBackend
 from tapas_mcp.ops.runtime import LLMServices, Runtime
 from tapas_mcp.agents import prompts
-from tapas_mcp.agents.models import AgentOptions
 
 
 class Agents:
@@ -88,7 +87,7 @@ def attach(rt):
     are the scripted agents (injected through the constructor)."""
 
     def _attach(agents: Agents | None, **options) -> Runtime:
-        llm = LLMServices(agents, options=AgentOptions(**options), env={})
+        llm = LLMServices(agents, options=AgentSettings(**options), env={})
         return dataclasses.replace(rt, llm=llm, memory=None)
 
     return _attach

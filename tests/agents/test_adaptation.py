@@ -289,13 +289,14 @@ async def test_incomplete_answers_ask_again_without_llm_calls(rt, attach):
     assert llm_ops.load_memory(rt, ws).facts == {"color_b1": "red"}
 
 
-def test_agent_options_from_env_and_prompts_are_data():
-    from tapas_mcp.agents import AgentOptions, system_prompt
+def test_agent_options_from_env_and_prompts_are_data(tmp_path):
+    from tapas_mcp.agents import system_prompt
+    from tapas_mcp.config import AgentSettings, load_settings
 
-    o = AgentOptions.from_env({"TAPAS_AGENT_TAU": "0.7", "TAPAS_AGENT_MAX_ITERATIONS": "5",
-                               "TAPAS_AGENT_RECURSION_LIMIT": "4"})
+    o = load_settings(env={"TAPAS_AGENT_TAU": "0.7", "TAPAS_AGENT_MAX_ITERATIONS": "5",
+                           "TAPAS_AGENT_RECURSION_LIMIT": "4"}, home=str(tmp_path)).agent
     assert (o.tau, o.max_iterations, o.recursion_limit) == (0.7, 5, 4)
-    assert AgentOptions() == AgentOptions(tau=0.8, max_iterations=3, recursion_limit=10)
+    assert AgentSettings() == AgentSettings(tau=0.8, max_iterations=3, recursion_limit=10)
     for agent in ("domain_generator", "initial_state_generator", "goal_generator"):
         p = system_prompt(agent)
         assert "{{" not in p and 'Problem("robot_delivery")' in p and "assum" in p.lower()

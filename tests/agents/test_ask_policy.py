@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from tapas_mcp.agents.models import AgentOptions
+from tapas_mcp.config import AgentSettings, load_settings
 from tapas_mcp.errors import ConfigError
 from tapas_mcp.llm import tool_reply
 from tapas_mcp.ops import llm_ops
@@ -124,9 +124,18 @@ async def test_unstated_boolean_facts_ask_nothing_and_list_closed_world_assumpti
     assert "set true for 1" in cw["on"].what and cw["on"].part == "initial_state"
 
 
-def test_ask_policy_and_intent_check_settings():
-    opts = AgentOptions.from_env({"TAPAS_AGENT_ASK": "never", "TAPAS_AGENT_INTENT_CHECK": "0"})
-    assert (opts.ask, opts.intent_check) == ("never", False)
-    assert (AgentOptions.from_env({}).ask, AgentOptions.from_env({}).intent_check) == ("needed", True)
-    with pytest.raises(ConfigError, match="TAPAS_AGENT_ASK"):
-        AgentOptions.from_env({"TAPAS_AGENT_ASK": "sometimes"})
+def test_ask_policy_and_intent_check_settings(tmp_path):
+    def agent(env):
+        return load_settings(env=env, home=str(tmp_path)).agent
+
+    opts = agent({"TAPAS_AGENT_ASK": "never", "TAPAS_AGENT_INTENT_CHECK": "0"})
+    assert (opts.ask, opts.intent_check) == ("never", False) and opts.intent_check is False
+    assert (agent({}).ask, agent({}).intent_check) == ("needed", True)
+    assert agent({"TAPAS_AGENT_INTENT_CHECK": "off"}).intent_check is False
+    for bad in ({"TAPAS_AGENT_ASK": "sometimes"}, {"TAPAS_AGENT_INTENT_CHECK": "2"}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            agent(bad)
+    # built directly (tests, benchmarks) the options get the same checks
+    for bad in ({"ask": "sometimes"}, {"tau": 1.5}, {"max_iterations": 0}, {"recursion_limit": -1}, {"max_tokens": 0}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            AgentSettings(**bad)

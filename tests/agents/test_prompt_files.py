@@ -9,7 +9,7 @@ import pytest
 
 from tapas_mcp.agents.critic import Critic
 from tapas_mcp.agents.intent import IntentChecker, IntentVerdict, revision_instruction
-from tapas_mcp.agents.models import AgentOptions
+from tapas_mcp.config import AgentSettings
 from tapas_mcp.agents.prompts import render
 from tapas_mcp.agents.translator import Instruction
 from tapas_mcp.agents.turns import AgentLLM
@@ -22,7 +22,7 @@ pytestmark = pytest.mark.anyio
 
 
 def _session(llm: ScriptedBackend) -> SimpleNamespace:
-    return SimpleNamespace(llm=lambda agent: AgentLLM(llm, agent), options=AgentOptions())
+    return SimpleNamespace(llm=lambda agent: AgentLLM(llm, agent), options=AgentSettings())
 
 
 def test_render_sections_absent_values_and_literal_values(edit_prompt):

@@ -343,7 +343,6 @@ async def test_records_carry_memories_applied_and_declined_and_the_check_off_say
     other with a reason; the record lists both and the report counts them. The check is off here."""
     import dataclasses
 
-    from tapas_mcp.agents.models import AgentOptions
     from tapas_mcp.bench._common import ScriptBook
     from tapas_mcp.memory import MemoryStore
 
