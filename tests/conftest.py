@@ -58,3 +58,13 @@ def rt(home):
         yield runtime
     finally:
         runtime.close()
+
+
+@pytest.fixture(scope="module")
+def wm():
+    """One WorldManager (world child processes) for the module's tests, closed afterwards."""
+    from tapas_mcp.world import WorldManager
+
+    m = WorldManager(timeout_s=60, debug_ops=True)
+    yield m
+    m.close()

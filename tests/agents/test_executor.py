@@ -1,6 +1,6 @@
 """The Action Executor: the deterministic mapper and the ReAct loop (scripted replies), against a
 small symbolic stand-in for a world (no pybullet here; the physical runs are in
-tests/world/test_execute_plan.py).
+tests/ops/test_execution_ops.py).
 
 The scripted replies stand in for an LLM: they test the loop (tool calls, observations, limits,
 failure codes), never model capability.

@@ -1,17 +1,6 @@
-"""Fixtures of the world tests: one WorldManager (child processes) for the whole module."""
+"""Helpers of the world tests (the module's WorldManager ``wm`` is in tests/conftest.py)."""
 
 from __future__ import annotations
-
-import pytest
-
-from tapas_mcp.world import WorldManager
-
-
-@pytest.fixture(scope="module")
-def wm():
-    m = WorldManager(timeout_s=60, debug_ops=True)
-    yield m
-    m.close()
 
 
 def run(wm, world: str, steps):

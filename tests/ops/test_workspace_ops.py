@@ -16,7 +16,7 @@ from tapas_mcp.errors import Busy, Conflict, InvalidInput, NotFound, PDDLError
 from tapas_mcp.ops import authoring, execution_ops, planning_ops, storyboard, workspace_ops
 from tapas_mcp.ops.runtime import Runtime
 from tests.server.test_tools import BW_DOMAIN, BW_PROBLEM
-from tests.world.test_execute_plan import MOVES_DOMAIN, SIZES_PROBLEM
+from tests.ops.test_execution_ops import MOVES_DOMAIN, SIZES_PROBLEM
 from tests.workspaces.test_ws_lifecycle import _rows_naming
 
 pytestmark = pytest.mark.anyio
