@@ -51,6 +51,7 @@ __all__ = [
     "describe_settings",
     "PROVIDERS",
     "LLM_FIELDS",
+    "agent_key",
 ]
 
 log = logging.getLogger("tapas_mcp.config")
@@ -204,7 +205,8 @@ _CONNECTION_FIELDS = ("base_url", "model", "api_key", "api_version", "deployment
 _SUFFIXES = sorted(LLM_FIELDS, key=lambda f: -len(f))
 
 
-def _agent_key(agent: str) -> str:
+def agent_key(agent: str) -> str:
+    """An agent's name as it appears in setting keys (``memory-judge`` -> ``memory_judge``)."""
     return "".join(ch if ch.isalnum() else "_" for ch in agent.strip()).lower()
 
 
@@ -236,7 +238,7 @@ class LLMConfig(BaseModel):
         """This config with ``agent``'s overrides applied (``None``: unchanged)."""
         if not agent:
             return self
-        over = self.agents.get(_agent_key(agent))
+        over = self.agents.get(agent_key(agent))
         if not over:
             return self
         data = self.model_dump(exclude={"agents"})
@@ -286,7 +288,7 @@ def _split_agent_key(rest: str) -> tuple[str, str] | None:
     low = rest.lower()
     for f in _SUFFIXES:
         if low.endswith("_" + f) and len(low) > len(f) + 1:
-            return _agent_key(low[: -len(f) - 1]), f
+            return agent_key(low[: -len(f) - 1]), f
     return None
 
 
@@ -308,9 +310,9 @@ def load_llm_section(env: Mapping[str, str] | None, section: Mapping[str, Any],
     if not isinstance(file_agents, dict) or not all(isinstance(v, dict) for v in file_agents.values()):
         raise ConfigError("[llm.agents.<agent>] entries must be tables", code="llm_config_invalid")
     for name, over in file_agents.items():
-        agents.setdefault(_agent_key(name), {}).update(over)
+        agents.setdefault(agent_key(name), {}).update(over)
         for k in over:
-            src[f"llm_{_agent_key(name)}_{k}"] = "file"
+            src[f"llm_{agent_key(name)}_{k}"] = "file"
     for key, value in env.items():
         if not key.startswith("TAPAS_LLM_") or value == "":
             continue
@@ -534,7 +536,7 @@ def _flatten_file(data: dict[str, Any], path: Path) -> tuple[dict[str, Any], dic
                     for agent, over in lv.items():
                         for fk, fv in over.items():
                             if fk in LLM_FIELDS:
-                                llm.setdefault("agents", {}).setdefault(_agent_key(agent), {})[fk] = fv
+                                llm.setdefault("agents", {}).setdefault(agent_key(agent), {})[fk] = fv
                             else:
                                 unknown.append(f"llm.agents.{agent}.{fk}")
                 else:

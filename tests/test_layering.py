@@ -172,6 +172,8 @@ def _private(edge: Edge, modules: dict[str, str]) -> list[tuple[str, str, str]]:
                 out.append((edge.importer, ".".join(bits[: i + 1]), bit))
             break
     owner = _package_of(edge.imported, modules)
+    if owner in ROOTS:  # a top-level module (config, results, ...) is a package of its own
+        owner = edge.imported
     for n in edge.names:  # a private name: private to the package of the module defining it
         if n.startswith("_") and not n.startswith("__") \
                 and not (edge.importer == owner or edge.importer.startswith(owner + ".")):

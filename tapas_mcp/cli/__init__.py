@@ -115,9 +115,10 @@ def main(argv: list[str] | None = None) -> int:
 
         return run_demo(home=args.home, storyboard=args.storyboard)
     if command == "index":
+        from tapas_mcp.config import load_settings
         from tapas_mcp.rag.index import main as index_main
 
-        return index_main(["--force"] if args.force else [])
+        return index_main(["--force"] if args.force else [], load_settings())
     if command == "bench":
         return _bench(args.name, args.bench_args)
     if command == "gc":

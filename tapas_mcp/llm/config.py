@@ -47,7 +47,7 @@ from __future__ import annotations
 import logging
 from typing import Any, Mapping
 
-from tapas_mcp.config import LLM_FIELDS, PROVIDERS, LLMConfig, Provider, Settings, _agent_key, load_llm_section, load_settings
+from tapas_mcp.config import LLM_FIELDS, PROVIDERS, LLMConfig, Provider, Settings, agent_key, load_llm_section, load_settings
 from tapas_mcp.errors import ConfigError
 from tapas_mcp.llm.types import LLMBackend
 
@@ -103,12 +103,12 @@ def _require(cfg: LLMConfig, field: str, why: str, agent: str | None = None) -> 
     if not value:
         var = f"TAPAS_LLM_{ENV_FIELDS[field]}"
         if agent:
-            var += f" (or TAPAS_LLM_{_agent_key(agent).upper()}_{ENV_FIELDS[field]})"
+            var += f" (or TAPAS_LLM_{agent_key(agent).upper()}_{ENV_FIELDS[field]})"
         raise ConfigError(
             f"provider {cfg.provider} needs {var}: {why}",
             code="llm_config_invalid",
             hint=f"set {var}, or `{field}` in the config file's [llm] section"
-            + (f" / [llm.agents.{_agent_key(agent)}]" if agent else ""),
+            + (f" / [llm.agents.{agent_key(agent)}]" if agent else ""),
             details={"agent": agent} if agent else {},
         )
     return value

@@ -17,7 +17,6 @@ _SOURCES = {
     "MemoryApplication": "apply", "MemoryDecision": "apply", "apply_memories": "apply",
     "MiniLMEmbeddingFunction": "embeddings", "cosine": "embeddings", "get_embedding_function": "embeddings",
     "DEFAULT_THRESHOLD": "store", "MemoryEntry": "store", "MemoryStore": "store", "ScoredMemory": "store",
-    "memory_threshold": "store",
 }
 
 
@@ -35,7 +34,6 @@ __all__ = [
     "MemoryStore",
     "MemoryEntry",
     "ScoredMemory",
-    "memory_threshold",
     "DEFAULT_THRESHOLD",
     "apply_memories",
     "MemoryApplication",

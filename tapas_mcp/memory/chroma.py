@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
 
-from tapas_mcp.config import Settings, load_settings
+from tapas_mcp.config import Settings
 from tapas_mcp.errors import ConfigError
 
 __all__ = ["chroma_settings", "make_client", "open_collection", "chroma_url"]
@@ -33,9 +33,9 @@ def chroma_settings():
     return ChromaSettings(anonymized_telemetry=False, allow_reset=False)
 
 
-def chroma_url(settings: Settings | None = None) -> str | None:
+def chroma_url(settings: Settings) -> str | None:
     """The Chroma server URL, setting ``chroma_url`` (None: embedded mode)."""
-    value = ((settings or load_settings()).chroma.url or "").strip()
+    value = (settings.chroma.url or "").strip()
     return value or None
 
 
@@ -52,8 +52,7 @@ def make_client(*, path: str | Path | None = None, url: str | None = None, token
         with _LOCK:
             if key not in _CLIENTS:
                 headers = {}
-                secret = token if token is not None else load_settings().chroma.token
-                value = secret.get_secret_value() if hasattr(secret, "get_secret_value") else secret
+                value = token.get_secret_value() if hasattr(token, "get_secret_value") else token
                 if value:
                     headers["Authorization"] = f"Bearer {value}"
                 _CLIENTS[key] = chromadb.HttpClient(

@@ -41,15 +41,14 @@ from typing import Any, Iterator
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tapas_mcp.config import MemorySettings, Settings, load_settings
-from tapas_mcp.errors import InvalidInput, NotFound
+from tapas_mcp.config import MemorySettings, Settings
+from tapas_mcp.errors import ConfigError, InvalidInput, NotFound
 from tapas_mcp.memory.chroma import chroma_url, make_client, open_collection
 
 __all__ = [
     "MemoryEntry",
     "ScoredMemory",
     "MemoryStore",
-    "memory_threshold",
     "DEFAULT_THRESHOLD",
     "MAX_SUMMARY",
     "MAX_DETAILS",
@@ -64,12 +63,6 @@ _CLAUSES = re.compile(r"[.;!?\n]+|,|\b(?:and then|then|and|after that|afterwards
 _TRIGGER = re.compile(r"^\s*((?:for|when|whenever|if|in)\b[^,.;:]{3,200}?)\s*[,;:]", re.I)
 MAX_SUMMARY = 2000
 MAX_DETAILS = 20000
-
-
-def memory_threshold(env: dict[str, str] | None = None) -> float:
-    """Setting ``memory_threshold`` (``TAPAS_MEMORY_THRESHOLD`` or the config file; a cosine in
-    [-1, 1], default :data:`DEFAULT_THRESHOLD`) of :func:`load_settings` on ``env``."""
-    return load_settings(env).memory.threshold
 
 
 class MemoryEntry(BaseModel):
@@ -126,9 +119,10 @@ def _entry(mid: str, doc: str | None, md: dict | None) -> MemoryEntry:
 class MemoryStore:
     """Procedural memory over a chromadb collection (cosine, offline embeddings).
 
-    ``MemoryStore(settings)`` (default :func:`load_settings`) uses the setting ``chroma_url`` when
-    set, else ``<home>/chroma``; ``path=`` / ``url=`` override both. ``collection`` / ``threshold``
-    default to the settings ``memory_collection`` / ``memory_threshold``.
+    ``MemoryStore(settings)`` uses the setting ``chroma_url`` when set, else ``<home>/chroma``;
+    ``path=`` / ``url=`` override both. ``collection`` / ``threshold`` default to the settings
+    ``memory_collection`` / ``memory_threshold``. Without settings (a ``path`` or ``url`` is then
+    needed) the defaults of :class:`~tapas_mcp.config.MemorySettings` apply and no token is sent.
     """
 
     def __init__(
@@ -143,16 +137,19 @@ class MemoryStore:
     ) -> None:
         from tapas_mcp.memory.embeddings import get_embedding_function
 
-        s = settings or load_settings()
-        self.url = url if url is not None else (None if path is not None else chroma_url(s))
+        if settings is None and path is None and url is None:
+            raise ConfigError("a MemoryStore needs the settings (or a path or URL)")
+        mem = settings.memory if settings is not None else MemorySettings()
+        self.url = url if url is not None else (None if path is not None else chroma_url(settings))
         if self.url:
             self.path = None
         else:
-            self.path = Path(path) if path is not None else Path(s.home) / "chroma"
-        self.collection_name = collection or s.memory.collection
-        self.threshold = s.memory.threshold if threshold is None else float(threshold)
-        self._ef = embedding_function or get_embedding_function(settings=s)
-        self._client = make_client(path=self.path, url=self.url, token=s.chroma.token)
+            self.path = Path(path) if path is not None else Path(settings.home) / "chroma"
+        self.collection_name = collection or mem.collection
+        self.threshold = mem.threshold if threshold is None else float(threshold)
+        self._ef = embedding_function or get_embedding_function(settings=settings)
+        self._client = make_client(path=self.path, url=self.url,
+                                   token=settings.chroma.token if settings is not None else None)
         self._coll = open_collection(self._client, self.collection_name, self._ef)
         self._tlock = threading.Lock()
 

@@ -35,7 +35,8 @@ from typing import Any, Callable
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp import _data
-from tapas_mcp.config import Settings, load_settings
+from tapas_mcp.config import Settings
+from tapas_mcp.errors import ConfigError
 from tapas_mcp.rag.corpus import Passage, corpus, corpus_fingerprint, up_version
 
 __all__ = ["Hit", "Retriever", "build_index", "get_retriever", "ProgressCallback", "tokenize", "embed_text", "write_shipped_vectors", "SHIPPED_VECTORS"]
@@ -227,7 +228,9 @@ _CACHE: dict[str, Retriever] = {}
 def _rag_path(settings: Settings | None, path: str | Path | None) -> Path:
     if path is not None:
         return Path(path)
-    return Path((settings or load_settings()).home) / "rag"
+    if settings is None:
+        raise ConfigError("the documentation index needs the settings (its home) or a path")
+    return Path(settings.home) / "rag"
 
 
 def build_index(
@@ -321,16 +324,13 @@ def get_retriever(settings: Settings | None = None, *, path: str | Path | None =
     return build_index(settings=settings, path=path)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m tapas_mcp.rag.index [--force]``: build the index under TAPAS_HOME, progress on stderr."""
+def main(argv: list[str], settings: Settings) -> int:
+    """``tapas-mcp index [--force]``: build the index under the settings' home, progress on stderr."""
     import sys
 
-    args = sys.argv[1:] if argv is None else argv
     t0 = time.perf_counter()
-    r = build_index(lambda f, m: print(f"[{f * 100:5.1f}%] {m}", file=sys.stderr), force="--force" in args)
+    r = build_index(lambda f, m: print(f"[{f * 100:5.1f}%] {m}", file=sys.stderr), settings=settings,
+                    force="--force" in argv)
     print(f"RAG index: {len(r)} passages, fingerprint {r.fingerprint}, {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())

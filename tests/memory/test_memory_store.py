@@ -10,9 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from tapas_mcp.config import load_settings
 from tapas_mcp.errors import ConfigError, InvalidInput, NotFound
 from tapas_mcp.memory import chroma as chroma_mod
-from tapas_mcp.memory.store import DEFAULT_THRESHOLD, MemoryStore, memory_threshold
+from tapas_mcp.memory.store import DEFAULT_THRESHOLD, MemoryStore
 
 REPO = Path(__file__).resolve().parents[2]
 FRIDGE = "for problems involving the fridge, append a goal to close the fridge"
@@ -58,30 +59,35 @@ def test_invalid_inputs(tmp_path):
 
 
 def test_survives_restart_under_tapas_home(tapas_home):
-    mid = MemoryStore().store(FRIDGE)
+    mid = MemoryStore(load_settings()).store(FRIDGE)
     assert (tapas_home / "chroma").is_dir()
     s2 = _fresh(tapas_home / "chroma")
     assert s2.get(mid).summary == FRIDGE and s2.get(mid).trigger == "for problems involving the fridge"
     assert s2.recall("put the salmon in the fridge")[0].entry.id == mid
     # a real restart: another process opens the same TAPAS_HOME
-    code = "from tapas_mcp.memory.store import MemoryStore; print(MemoryStore().recall('put the salmon in the fridge')[0].entry.id)"
+    code = ("from tapas_mcp.config import load_settings; from tapas_mcp.memory.store import MemoryStore; "
+            "print(MemoryStore(load_settings()).recall('put the salmon in the fridge')[0].entry.id)")
     out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(REPO)), capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == mid
 
 
-def test_threshold_from_env(tmp_path, monkeypatch):
-    assert memory_threshold({}) == DEFAULT_THRESHOLD
-    monkeypatch.setenv("TAPAS_MEMORY_THRESHOLD", "0.95")
-    s = MemoryStore(path=tmp_path / "m")
+def test_threshold_from_the_settings(tmp_path):
+    def threshold(env):
+        return load_settings(env=env, home=str(tmp_path)).memory.threshold
+
+    assert threshold({}) == DEFAULT_THRESHOLD == MemoryStore(path=tmp_path / "d").threshold
+    s = MemoryStore(load_settings(env={"TAPAS_MEMORY_THRESHOLD": "0.95"}, home=str(tmp_path)), path=tmp_path / "m")
     assert s.threshold == 0.95
     s.store(FRIDGE)
     assert s.recall("put the salmon in the refrigerator") == []
     assert len(s.recall("put the salmon in the refrigerator", threshold=0.3)) == 1
     with pytest.raises(ConfigError):
-        memory_threshold({"TAPAS_MEMORY_THRESHOLD": "high"})
+        threshold({"TAPAS_MEMORY_THRESHOLD": "high"})
     with pytest.raises(ConfigError):
-        memory_threshold({"TAPAS_MEMORY_THRESHOLD": "2"})
+        threshold({"TAPAS_MEMORY_THRESHOLD": "2"})
+    with pytest.raises(ConfigError, match="needs the settings"):
+        MemoryStore()  # no settings, no path: nothing is guessed from the environment
 
 
 def test_concurrent_threads_lose_nothing(tmp_path):
