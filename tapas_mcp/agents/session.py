@@ -33,11 +33,11 @@ from tapas_mcp.agents.models import (
     Question,
     StageOutcome,
 )
-from tapas_mcp.config import AgentSettings
-from tapas_mcp.results import Stage
 from tapas_mcp.agents.prompts import render
 from tapas_mcp.agents.turns import AgentLLM
+from tapas_mcp.config import AgentSettings
 from tapas_mcp.llm import LLMBackend
+from tapas_mcp.results import Stage
 
 __all__ = ["AgentSession", "AgentMemory", "STATE_KEY", "MAX_EVENTS", "ProgressFn", "ElicitFn", "BackendFor"]
 
