@@ -38,6 +38,7 @@ from tapas_mcp.errors import ConfigError
 __all__ = [
     "Settings",
     "AgentSettings",
+    "ASK_POLICIES",
     "MemorySettings",
     "ChromaSettings",
     "EmbeddingSettings",
@@ -50,6 +51,7 @@ __all__ = [
     "describe_settings",
     "PROVIDERS",
     "LLM_FIELDS",
+    "agent_key",
 ]
 
 log = logging.getLogger("tapas_mcp.config")
@@ -104,9 +106,23 @@ def _opt(default: Any, doc: str, *, check=None, secret: bool = False, factory=No
 # ------------------------------------------------------------------------------------ sections
 
 
+#: ``TAPAS_AGENT_ASK``: ask only for facts with no default that change the plan (needed), for every
+#: unstated fact (always), or never (the agents choose and record an assumption)
+ASK_POLICIES = ("needed", "always", "never")
+
+
 @dataclass(frozen=True)
 class AgentSettings:
-    """Loop limits of the LLM agents (``TAPAS_AGENT_*``)."""
+    """The agents' options (``TAPAS_AGENT_*``): the loop limits of the LLM agents.
+
+    ``tau``: critic acceptance threshold (σ ≥ τ accepts); ``max_iterations``: critic rounds per
+    generation, after which the latest answer is used (and the result says so);
+    ``max_fix_attempts``: validation-feedback rounds per iteration; ``recursion_limit``: total
+    agent-to-agent requests (tool-mediated adaptations) in one call; ``max_tool_turns``: LLM turns
+    with tool calls per generation; ``max_tokens``: output-token cap per agent LLM call (not a
+    setting: unset, each provider's own cap applies). Built directly (``AgentSettings(tau=0.7)``,
+    tests, benchmarks) the values get the same checks as from the environment or the file.
+    """
 
     tau: float = _opt(0.8, "critic acceptance threshold τ (σ ≥ τ accepts)", check=_between(0.0, 1.0))
     max_iterations: int = _opt(3, "critic rounds per generation", check=_at_least(1))
@@ -115,7 +131,19 @@ class AgentSettings:
     max_tool_turns: int = _opt(8, "LLM turns with tool calls per generation", check=_at_least(1))
     ask: Literal["needed", "always", "never"] = _opt("needed", "ask policy: only facts with no default that change "
                                                      "the plan, every unstated fact, or never (record an assumption)")
-    intent_check: int = _opt(1, "plan-intent check in plan_task (0: off)", check=_between(0, 1))
+    intent_check: bool = _opt(True, "plan-intent check in plan_task (0: off)")
+    max_tokens: int | None = None
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            check = f.metadata.get("check")
+            problem = check(getattr(self, f.name)) if check is not None else None
+            if problem:
+                raise ConfigError(f"agent option {f.name} {problem}, got {getattr(self, f.name)!r}")
+        if self.ask not in ASK_POLICIES:
+            raise ConfigError(f"agent option ask must be one of {', '.join(ASK_POLICIES)}, not {self.ask!r}")
+        if self.max_tokens is not None and self.max_tokens < 1:
+            raise ConfigError(f"agent option max_tokens must be >= 1, got {self.max_tokens!r}")
 
 
 @dataclass(frozen=True)
@@ -177,7 +205,8 @@ _CONNECTION_FIELDS = ("base_url", "model", "api_key", "api_version", "deployment
 _SUFFIXES = sorted(LLM_FIELDS, key=lambda f: -len(f))
 
 
-def _agent_key(agent: str) -> str:
+def agent_key(agent: str) -> str:
+    """An agent's name as it appears in setting keys (``memory-judge`` -> ``memory_judge``)."""
     return "".join(ch if ch.isalnum() else "_" for ch in agent.strip()).lower()
 
 
@@ -209,7 +238,7 @@ class LLMConfig(BaseModel):
         """This config with ``agent``'s overrides applied (``None``: unchanged)."""
         if not agent:
             return self
-        over = self.agents.get(_agent_key(agent))
+        over = self.agents.get(agent_key(agent))
         if not over:
             return self
         data = self.model_dump(exclude={"agents"})
@@ -259,7 +288,7 @@ def _split_agent_key(rest: str) -> tuple[str, str] | None:
     low = rest.lower()
     for f in _SUFFIXES:
         if low.endswith("_" + f) and len(low) > len(f) + 1:
-            return _agent_key(low[: -len(f) - 1]), f
+            return agent_key(low[: -len(f) - 1]), f
     return None
 
 
@@ -281,9 +310,9 @@ def load_llm_section(env: Mapping[str, str] | None, section: Mapping[str, Any],
     if not isinstance(file_agents, dict) or not all(isinstance(v, dict) for v in file_agents.values()):
         raise ConfigError("[llm.agents.<agent>] entries must be tables", code="llm_config_invalid")
     for name, over in file_agents.items():
-        agents.setdefault(_agent_key(name), {}).update(over)
+        agents.setdefault(agent_key(name), {}).update(over)
         for k in over:
-            src[f"llm_{_agent_key(name)}_{k}"] = "file"
+            src[f"llm_{agent_key(name)}_{k}"] = "file"
     for key, value in env.items():
         if not key.startswith("TAPAS_LLM_") or value == "":
             continue
@@ -445,9 +474,14 @@ def _coerce(key: Key, raw: Any, origin: str) -> Any:
                               hint=f"{fix} to get the default {key.default!r}")
         return value
     try:
-        if isinstance(raw, bool):
+        if typ is bool:
+            word = str(raw).strip().lower()
+            if word not in ("0", "1", "true", "false", "on", "off", "yes", "no"):
+                raise ValueError
+            value = word in ("1", "true", "on", "yes")
+        elif isinstance(raw, bool):
             raise TypeError
-        if typ is int:
+        elif typ is int:
             if isinstance(raw, float) and not raw.is_integer():
                 raise ValueError
             value = int(str(raw).strip()) if isinstance(raw, str) else int(raw)
@@ -505,7 +539,7 @@ def _flatten_file(data: dict[str, Any], path: Path) -> tuple[dict[str, Any], dic
                     for agent, over in lv.items():
                         for fk, fv in over.items():
                             if fk in LLM_FIELDS:
-                                llm.setdefault("agents", {}).setdefault(_agent_key(agent), {})[fk] = fv
+                                llm.setdefault("agents", {}).setdefault(agent_key(agent), {})[fk] = fv
                             else:
                                 unknown.append(f"llm.agents.{agent}.{fk}")
                 else:

@@ -2,21 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
-from enum import Enum
 from typing import Any, Literal, Protocol
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from tapas_mcp.agents.turns import Transcript
-from tapas_mcp.errors import ConfigError, TapasError
-from tapas_mcp.results import CodeIssue, ModelBuild
-from tapas_mcp.results import Stage as StageName
+from tapas_mcp.errors import TapasError
+from tapas_mcp.results import CodeIssue, ModelBuild, Stage
 
 __all__ = [
-    "AgentOptions",
-    "Stage",
     "ModelWorkspace",
     "Commit",
     "Question",
@@ -27,7 +21,6 @@ __all__ = [
     "PendingInput",
     "NeedsInput",
     "AgentFailure",
-    "AGENT_FOR_STAGE",
     "ADAPTATION_REQUESTS",
     "FluentRequest",
     "ActionRequest",
@@ -37,50 +30,7 @@ __all__ = [
     "RecordAssumption",
     "Assumption",
     "MemoryVerdict",
-    "ASK_POLICIES",
 ]
-
-#: ``TAPAS_AGENT_ASK``: ask only for facts with no default that change the plan (needed), for every
-#: unstated fact (always), or never (the agents choose and record an assumption)
-ASK_POLICIES = ("needed", "always", "never")
-
-
-class Stage(str, Enum):
-    """The three parts of a model, in build order, with the agent that writes each."""
-
-    DOMAIN = "domain"
-    INITIAL_STATE = "initial_state"
-    GOAL = "goal"
-
-    @property
-    def agent(self) -> str:
-        return {"domain": "domain_generator", "initial_state": "initial_state_generator",
-                "goal": "goal_generator"}[self.value]
-
-    @property
-    def upstream(self) -> tuple["Stage", ...]:
-        """The stages this one is built on (its code runs after theirs)."""
-        order = list(Stage)
-        return tuple(order[: order.index(self)])
-
-    @property
-    def downstream(self) -> tuple["Stage", ...]:
-        order = list(Stage)
-        return tuple(order[order.index(self) + 1:])
-
-    @property
-    def next_tool(self) -> str:
-        """The MCP tool that comes after this stage is written."""
-        return {"domain": "generate_initial_state", "initial_state": "generate_goal", "goal": "solve"}[self.value]
-
-    @classmethod
-    def of_agent(cls, agent: str) -> "Stage | None":
-        return next((s for s in cls if s.agent == agent), None)
-
-
-#: the generator agent that writes each stage
-AGENT_FOR_STAGE: dict[str, str] = {s.value: s.agent for s in Stage}
-
 
 class _M(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -95,7 +45,7 @@ class Commit(_M):
     diff: str | None = None
     issues: list[CodeIssue] = Field(default_factory=list)
     note: str | None = Field(default=None, description="why it was not accepted / what to do next")
-    broken_downstream: StageName | None = Field(default=None, description="a later stage that no longer builds")
+    broken_downstream: Stage | None = Field(default=None, description="a later stage that no longer builds")
 
 
 class ModelWorkspace(Protocol):
@@ -123,54 +73,6 @@ class ModelWorkspace(Protocol):
     async def simulate(self, plan: list[Any]) -> Any:
         """What ``plan`` (PlanSteps) does in the current model (sandboxed): an
         :class:`tapas_mcp.agents.intent.Simulation` (facts initially and at the end, each step's changes)."""
-
-
-@dataclass(frozen=True)
-class AgentOptions:
-    """Loop limits of the agents.
-
-    ``tau``: critic acceptance threshold (σ ≥ τ accepts); ``max_iterations``: critic rounds per
-    generation, after which the latest answer is used (and the result says so);
-    ``max_fix_attempts``: validation-feedback rounds per iteration; ``recursion_limit``: total
-    agent-to-agent requests (tool-mediated adaptations) in one call; ``max_tool_turns``: LLM turns
-    with tool calls per generation.
-    """
-
-    tau: float = 0.8
-    max_iterations: int = 3
-    max_fix_attempts: int = 3
-    recursion_limit: int = 10
-    max_tool_turns: int = 8
-    max_tokens: int | None = None
-    ask: Literal["needed", "always", "never"] = "needed"
-    intent_check: bool = True
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.tau <= 1.0:
-            raise ConfigError(f"tau must be in [0, 1], got {self.tau}", code="llm_config_invalid")
-        for name in ("max_iterations", "max_fix_attempts", "max_tool_turns"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be >= 1", code="llm_config_invalid")
-        if self.recursion_limit < 0:
-            raise ConfigError("recursion_limit must be >= 0", code="llm_config_invalid")
-        if self.ask not in ASK_POLICIES:
-            raise ConfigError(f"ask must be one of {', '.join(ASK_POLICIES)}, not {self.ask!r}",
-                              code="llm_config_invalid")
-
-    @classmethod
-    def from_settings(cls, agent: Any) -> "AgentOptions":
-        """From the ``agent`` section of the settings (:class:`tapas_mcp.config.AgentSettings`)."""
-        return cls(tau=agent.tau, max_iterations=agent.max_iterations, max_fix_attempts=agent.max_fix_attempts,
-                   recursion_limit=agent.recursion_limit, max_tool_turns=agent.max_tool_turns,
-                   ask=agent.ask, intent_check=bool(agent.intent_check))
-
-    @classmethod
-    def from_env(cls, env: Mapping[str, str] | None = None) -> "AgentOptions":
-        """``TAPAS_AGENT_*`` (and ``agent_*`` in the config file) through
-        :func:`tapas_mcp.config.load_settings` on ``env`` (default: the process environment)."""
-        from tapas_mcp.config import load_settings
-
-        return cls.from_settings(load_settings(env).agent)
 
 
 # ------------------------------------------------------------------------------ the agents' tools
@@ -239,7 +141,7 @@ class RecordAssumption(_M):
     model_config = ConfigDict(extra="ignore")
     what: str = Field(description="the assumed fact, e.g. 'robot1 starts red'", **_TEXT)
     objects: list[str] = Field(default_factory=list, description="the objects it concerns (empty: all)")
-    part: StageName | None = Field(default=None, description="domain, initial_state or goal (default: yours)")
+    part: Stage | None = Field(default=None, description="domain, initial_state or goal (default: yours)")
 
 
 class Assumption(_M):
@@ -247,7 +149,7 @@ class Assumption(_M):
 
     what: str
     objects: list[str] = Field(default_factory=list, description="the objects it concerns (empty: all of its kind)")
-    part: StageName
+    part: Stage
     agent: str = ""
     kind: Literal["closed_world", "lowest_value", "chosen"] = Field(
         default="chosen", description="closed_world: unstated Boolean facts are false; lowest_value: an unstated "
@@ -296,7 +198,7 @@ class AdaptationRecord(_M):
 
     tool: Literal["missing_or_incorrect_fluent", "action_modification", "missing_objects"]
     requester: str = Field(description="goal_generator, initial_state_generator or client")
-    target: StageName
+    target: Stage
     arguments: dict[str, str] = Field(default_factory=dict)
     decision: Literal["applied", "rejected", "failed", "refused_recursion_limit"]
     reason: str = ""
@@ -307,7 +209,7 @@ class AdaptationRecord(_M):
 class StageOutcome(_M):
     """What one generator did in this call."""
 
-    stage: StageName
+    stage: Stage
     agent: str
     status: Literal["accepted", "accepted_below_threshold", "invalid", "rejected", "unchanged"]
     version: int | None = None
@@ -333,7 +235,7 @@ class Conversation(Transcript):
     model_config = ConfigDict(extra="forbid")
     run: int = Field(description="the generation's number within the step (replay order)")
     agent: str
-    stage: StageName
+    stage: Stage
     adapting: bool = False
     reason: str = ""
     task: str = ""
@@ -354,7 +256,7 @@ class PendingInput(_M):
 
     token: str = Field(description="names this suspension (MRTR request state / resume)")
     agent: str
-    stage: StageName
+    stage: Stage
     questions: list[Question]
     origin: str = Field(default="", description="the tool call that was interrupted")
     steps: list[dict[str, Any]] = Field(default_factory=list, description="the call's steps, from the interrupted one")
@@ -370,7 +272,7 @@ class NeedsInput(TapasError):
 
     code = "needs_input"
 
-    def __init__(self, agent: str, stage: StageName, questions: list[Question], why: str = "") -> None:
+    def __init__(self, agent: str, stage: Stage, questions: list[Question], why: str = "") -> None:
         super().__init__(
             f"{agent} needs {len(questions)} fact(s) from the user" + (f": {why}" if why else ""),
             hint="call again with `answers` ({question id: value})",

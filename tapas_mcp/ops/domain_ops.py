@@ -31,6 +31,7 @@ import re
 from typing import Any
 
 from tapas_mcp.errors import Conflict, InvalidInput, NotFound, TapasError
+from tapas_mcp.ops.agent_memory import load_memory
 from tapas_mcp.ops.models import DomainUpdate, PlanCheck
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
@@ -84,8 +85,6 @@ def _domain_artifact(rt: Runtime, ws: str):
 
 def _description(rt: Runtime, ws: str) -> str:
     """The domain's natural-language description the agents keep for ``ws`` ('' when none)."""
-    from tapas_mcp.ops.llm_ops import load_memory
-
     try:
         return str(load_memory(rt, ws).descriptions.get("domain") or "")
     except (TapasError, ValueError):  # an unreadable agents' state: no description
@@ -184,6 +183,29 @@ async def check_users(rt: Runtime, name: str, kind: str, text: str, *, exclude: 
     return checks, None
 
 
+class _ReviewedWorkspace:
+    """The workspace a shared-domain review looks at: read only (the critic reads, it never builds,
+    commits, recalls or simulates), so the review needs none of the agents' entry points."""
+
+    def __init__(self, rt: Runtime, ws: str) -> None:
+        self.rt, self.id = rt, ws
+
+    def code(self, stage: Any) -> str | None:
+        art = self.rt.store.artifact(self.id, str(getattr(stage, "value", stage)))
+        return art.text if art is not None else None
+
+    def versions(self) -> dict[str, int]:
+        return self.rt.store.current_versions(self.id)
+
+    def version(self, stage: Any) -> int | None:
+        return self.versions().get(str(getattr(stage, "value", stage)))
+
+    async def _read_only(self, *_: Any, **__: Any) -> Any:
+        raise InvalidInput("a shared-domain review reads the workspace; it does not change it")
+
+    check = commit = recall = simulate = _read_only
+
+
 async def _review(rt: Runtime, ws: str, name: str, description: str, text: str, diff: str,
                   services: Any = None) -> tuple[str, bool]:
     """The Domain Generator's critic on the change: ``(what it said or why it was skipped, passes)``."""
@@ -197,9 +219,8 @@ async def _review(rt: Runtime, ws: str, name: str, description: str, text: str, 
     from tapas_mcp.agents.generators import GENERATORS
     from tapas_mcp.agents.session import AgentSession
     from tapas_mcp.llm import LLMError
-    from tapas_mcp.ops.llm_ops import OpsWorkspace
-
-    session = AgentSession(OpsWorkspace(rt, ws), lambda agent: services.backend(agent), options, agents=GENERATORS)
+    session = AgentSession(_ReviewedWorkspace(rt, ws), lambda agent: services.backend(agent), options,
+                           agents=GENERATORS, memory=load_memory(rt, ws))
     context = (f"This is a change to the shared domain {name!r}, used by other tasks. Judge whether the changed "
                f"domain still models the description correctly. The change:\n{diff[:6000]}")
     try:

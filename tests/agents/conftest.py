@@ -11,11 +11,10 @@ import shutil
 
 import pytest
 
-from tapas_mcp.config import load_settings
+from tapas_mcp.config import AgentSettings, load_settings
 from tapas_mcp.llm import ScriptedBackend
 from tapas_mcp.ops.runtime import LLMServices, Runtime
 from tapas_mcp.agents import prompts
-from tapas_mcp.agents.models import AgentOptions
 
 
 class Agents:
@@ -34,6 +33,10 @@ class Agents:
 
     def calls(self, agent: str) -> int:
         return self(agent).calls
+
+    def total_calls(self) -> int:
+        """LLM calls made by all the agents (what a result's ``llm_usage.calls`` must count)."""
+        return sum(b.calls for b in self.backends.values())
 
     def remaining(self) -> dict[str, int]:
         return {k: b.remaining for k, b in self.backends.items() if b.remaining}
@@ -84,7 +87,7 @@ def attach(rt):
     are the scripted agents (injected through the constructor)."""
 
     def _attach(agents: Agents | None, **options) -> Runtime:
-        llm = LLMServices(agents, options=AgentOptions(**options), env={})
+        llm = LLMServices(agents, options=AgentSettings(**options), env={})
         return dataclasses.replace(rt, llm=llm, memory=None)
 
     return _attach

@@ -204,13 +204,6 @@ def _script(asks: bool) -> dict[str, list]:
             "critic": critic}
 
 
-@pytest.fixture(scope="module")
-def rt(tmp_path_factory):
-    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("adapt") / "home"), sandbox_workers=1))
-    yield runtime
-    runtime.close()
-
-
 @pytest.fixture()
 def anyio_backend():
     return "asyncio"
@@ -350,7 +343,6 @@ async def test_records_carry_memories_applied_and_declined_and_the_check_off_say
     other with a reason; the record lists both and the report counts them. The check is off here."""
     import dataclasses
 
-    from tapas_mcp.agents.models import AgentOptions
     from tapas_mcp.bench._common import ScriptBook
     from tapas_mcp.memory import MemoryStore
 

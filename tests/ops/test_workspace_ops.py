@@ -16,7 +16,7 @@ from tapas_mcp.errors import Busy, Conflict, InvalidInput, NotFound, PDDLError
 from tapas_mcp.ops import authoring, execution_ops, planning_ops, storyboard, workspace_ops
 from tapas_mcp.ops.runtime import Runtime
 from tests.server.test_tools import BW_DOMAIN, BW_PROBLEM
-from tests.world.test_execute_plan import MOVES_DOMAIN, SIZES_PROBLEM
+from tests.ops.test_execution_ops import MOVES_DOMAIN, SIZES_PROBLEM
 from tests.workspaces.test_ws_lifecycle import _rows_naming
 
 pytestmark = pytest.mark.anyio
@@ -29,16 +29,6 @@ PNG = b"\x89PNG\r\n\x1a\n" + b"\x00" * 16
 @pytest.fixture()
 def anyio_backend():
     return "asyncio"
-
-
-@pytest.fixture(scope="module")
-def rt(tmp_path_factory):
-    runtime = Runtime.open(load_settings(env={}, home=str(tmp_path_factory.mktemp("life") / "home"),
-                                         sandbox_workers=1))
-    try:
-        yield runtime
-    finally:
-        runtime.close()
 
 
 def _ids(rt) -> set[str]:
