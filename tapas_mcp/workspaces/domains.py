@@ -13,14 +13,14 @@ version it started from and the version it is on now.
 Concurrency: a version is written only on top of the head of its name, checked inside the write
 transaction (``BEGIN IMMEDIATE``), and so is an acceptance: of two changes based on version 1 one
 becomes the next version and the other raises :class:`~tapas_mcp.errors.Conflict` naming the winner
-(its version, origin workspace and author); nothing is lost or overwritten.
+(its version, origin workspace and author); nothing is lost or overwritten. (On PostgreSQL the
+write transaction takes the same one-writer lock: :mod:`tapas_mcp.workspaces.postgres`.)
 """
 
 from __future__ import annotations
 
 import json
 import re
-import sqlite3
 from collections.abc import Mapping
 from typing import Any
 
@@ -99,12 +99,12 @@ class SharedDomains:
     # ------------------------------------------------------------------ internals
 
     @staticmethod
-    def _domain_head(conn: sqlite3.Connection, name: str) -> tuple | None:
+    def _domain_head(conn: Any, name: str) -> tuple | None:
         return conn.execute(f"SELECT {_COLS}, text FROM shared_domains WHERE name = ? AND status = 'accepted' "
                             "ORDER BY version DESC LIMIT 1", (name,)).fetchone()
 
     @staticmethod
-    def _domain_row(conn: sqlite3.Connection, name: str, version: int) -> tuple | None:
+    def _domain_row(conn: Any, name: str, version: int) -> tuple | None:
         return conn.execute(f"SELECT {_COLS}, text FROM shared_domains WHERE name = ? AND version = ?",
                             (name, version)).fetchone()
 
@@ -239,7 +239,7 @@ class SharedDomains:
                              (version, row[5], name))
             return _version(self._domain_row(conn, name, version), row[17])
 
-    def link_domain(self, conn: sqlite3.Connection, ws: str, name: str, version: int) -> None:
+    def link_domain(self, conn: Any, ws: str, name: str, version: int) -> None:
         """Record (inside the caller's transaction) that ``ws`` starts from ``name@version``."""
         conn.execute("INSERT INTO workspace_domains(workspace_id, name, started_version, version) VALUES (?, ?, ?, ?)",
                      (ws, name, version, version))
@@ -258,7 +258,7 @@ class SharedDomains:
 
     # ------------------------------------------------------------------ reads
 
-    def _unknown_version(self, conn: sqlite3.Connection, name: str, version: int | None) -> NotFound:
+    def _unknown_version(self, conn: Any, name: str, version: int | None) -> NotFound:
         known = [r[0] for r in conn.execute("SELECT version FROM shared_domains WHERE name = ? ORDER BY version",
                                             (name,)).fetchall()]
         if not known:
@@ -303,7 +303,8 @@ class SharedDomains:
         with self._tx(write=False) as conn:
             rows = conn.execute(
                 "SELECT name, MIN(kind), MAX(CASE WHEN status = 'accepted' THEN version END), COUNT(*), "
-                "SUM(status = 'proposed'), SUM(status = 'rejected'), MAX(created_at) FROM shared_domains "
+                "SUM(CASE WHEN status = 'proposed' THEN 1 ELSE 0 END), SUM(CASE WHEN status = 'rejected' THEN 1 ELSE 0 END), "
+                "MAX(created_at) FROM shared_domains "
                 "GROUP BY name ORDER BY name LIMIT ?", (limit,)).fetchall()
             users = dict(conn.execute("SELECT name, COUNT(*) FROM workspace_domains GROUP BY name").fetchall())
         return [SharedDomainInfo(name=r[0], kind=r[1], head=r[2], versions=r[3], proposed=r[4] or 0,
@@ -325,5 +326,5 @@ class SharedDomains:
         with self._tx(write=False) as conn:
             rows = conn.execute("SELECT d.workspace_id, d.name, d.started_version, d.version FROM workspace_domains d "
                                 "JOIN workspaces w ON w.id = d.workspace_id WHERE d.name = ? "
-                                "ORDER BY w.created_at, w.rowid", (name,)).fetchall()
+                                f"ORDER BY w.created_at, w.{self._db.rowid}", (name,)).fetchall()
         return [(r[0], DomainLink(name=r[1], started_version=r[2], version=r[3])) for r in rows]

@@ -1,4 +1,5 @@
-"""Persistent workspace store on SQLite (standard library ``sqlite3`` only).
+"""Persistent workspace store: SQLite (the embedded default, standard library ``sqlite3``) or
+PostgreSQL (``db_url``; :mod:`tapas_mcp.workspaces.postgres`), behind one API.
 
 One *workspace* holds one planning task: versioned artifacts (UP code parts and PDDL texts), the
 builds and plans computed from them, a tool-call log and a small JSON state for later layers.
@@ -7,7 +8,8 @@ Durability and concurrency
 --------------------------
 * WAL journal, ``synchronous=FULL`` (a committed transaction survives a crash or power loss),
   foreign keys on, ``busy_timeout`` so concurrent writers wait instead of failing.
-* Every write is exactly one ``BEGIN IMMEDIATE`` transaction: the write lock is taken *before*
+* Every write is exactly one ``BEGIN IMMEDIATE`` transaction (on PostgreSQL: ``BEGIN`` and the
+  schema's advisory lock, :mod:`tapas_mcp.workspaces.backend`): the write lock is taken *before*
   the current version is read, so two threads or two processes can never allocate the same
   version or lose a write; a crash (even ``kill -9``) leaves either the old or the new state.
 * Connections are pooled: a thread borrows one for a single operation and returns it, so the
@@ -49,7 +51,6 @@ import os
 import re
 import secrets
 import socket
-import sqlite3
 import threading
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -60,6 +61,7 @@ from typing import Any
 from pydantic import BaseModel
 
 from tapas_mcp.errors import Busy, ConfigError, Conflict, InvalidInput, NotFound, TapasError
+from tapas_mcp.workspaces.backend import Backend, SqliteBackend, open_backend
 from tapas_mcp.workspaces.domains import DOMAIN_MIGRATION, SharedDomains, validate_domain_name
 from tapas_mcp.workspaces.models import (
     ARTIFACT_KINDS,
@@ -354,10 +356,6 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def _is_busy(exc: sqlite3.OperationalError) -> bool:
-    msg = str(exc).lower()
-    return "locked" in msg or "busy" in msg
-
 
 # --------------------------------------------------------------------------------------------
 # the store
@@ -374,7 +372,7 @@ class WorkspaceStore(SharedDomains):
 
     def __init__(
         self,
-        db_path: str | os.PathLike[str],
+        target: str | os.PathLike[str],
         *,
         max_text_bytes: int = DEFAULT_MAX_TEXT_BYTES,
         max_code_bytes: int | None = None,
@@ -384,7 +382,6 @@ class WorkspaceStore(SharedDomains):
         busy_timeout_s: float = 30.0,
         max_idle_connections: int = 8,
     ) -> None:
-        self.db_path = Path(db_path)
         self.max_text_bytes = max_text_bytes
         #: cap for the UP code kinds (domain, initial_state, goal); PDDL kinds use max_text_bytes
         self.max_code_bytes = max_text_bytes if max_code_bytes is None else max_code_bytes
@@ -392,170 +389,95 @@ class WorkspaceStore(SharedDomains):
         self.max_state_bytes = max_state_bytes
         self.max_args_bytes = max_args_bytes
         self.busy_timeout_s = busy_timeout_s
-        self._max_idle = max_idle_connections
-        self._pool: list[sqlite3.Connection] = []
-        self._all: set[sqlite3.Connection] = set()
-        self._pool_lock = threading.Lock()
+        self._db: Backend = open_backend(target, busy_timeout_s=busy_timeout_s, max_idle=max_idle_connections)
+        #: the SQLite file (None on PostgreSQL)
+        self.db_path: Path | None = self._db.path if isinstance(self._db, SqliteBackend) else None
         self._write_lock = threading.Lock()
-        self._closed = False
         self._pid = os.getpid()
-        self._prepare_files()
-        conn = self._acquire()
         try:
-            self._migrate(conn)
-        finally:
-            self._release(conn)
+            self._migrate()
+        except BaseException:
+            self._db.close()
+            raise
 
     @classmethod
     def from_settings(cls, settings: Any, **kwargs: Any) -> "WorkspaceStore":
-        """Open the store at ``settings.db_path`` with the text caps ``settings.max_pddl_bytes`` (PDDL
-        kinds) and ``settings.max_code_bytes`` (UP code kinds)."""
+        """Open the store at ``settings.db_url`` (PostgreSQL) when set, else at ``settings.db_path``
+        (SQLite), with the text caps ``settings.max_pddl_bytes`` (PDDL kinds) and
+        ``settings.max_code_bytes`` (UP code kinds)."""
         kwargs.setdefault("max_text_bytes", getattr(settings, "max_pddl_bytes", DEFAULT_MAX_TEXT_BYTES))
         kwargs.setdefault("max_code_bytes", getattr(settings, "max_code_bytes", None))
-        return cls(settings.db_path, **kwargs)
+        return cls(getattr(settings, "db_url", None) or settings.db_path, **kwargs)
 
-    # ------------------------------------------------------------------ connections
+    @property
+    def backend(self) -> str:
+        """``sqlite`` or ``postgresql``."""
+        return self._db.kind
 
-    def _prepare_files(self) -> None:
-        parent = self.db_path.parent
-        missing: list[Path] = []
-        p = parent
-        while not p.exists():
-            missing.append(p)
-            p = p.parent
-        parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-        for d in missing:  # mkdir's mode is filtered by the umask: enforce it on what we created
-            try:
-                os.chmod(d, 0o700)
-            except OSError:  # pragma: no cover
-                pass
-        if not self.db_path.exists():
-            fd = os.open(self.db_path, os.O_RDWR | os.O_CREAT, 0o600)
-            os.close(fd)
+    @property
+    def where(self) -> str:
+        """The SQLite path or the PostgreSQL URL (password hidden)."""
+        return self._db.where
 
-    def _connect(self) -> sqlite3.Connection:
-        conn = sqlite3.connect(
-            str(self.db_path), timeout=self.busy_timeout_s, isolation_level=None, check_same_thread=False
-        )
-        try:
-            conn.execute(f"PRAGMA busy_timeout = {int(self.busy_timeout_s * 1000)}")
-            mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-            if str(mode).lower() != "wal":  # pragma: no cover - e.g. an unsupported filesystem
-                log.warning("SQLite journal_mode is %s, not wal, for %s", mode, self.db_path)
-            conn.execute("PRAGMA synchronous = FULL")
-            conn.execute("PRAGMA foreign_keys = ON")
-        except sqlite3.OperationalError as exc:
-            conn.close()
-            if _is_busy(exc):
-                raise Busy("workspace database is busy", hint="retry shortly") from None
-            raise TapasError(f"cannot open workspace database {self.db_path}: {exc}", code="storage_error") from None
-        except BaseException:
-            conn.close()
-            raise
-        return conn
-
-    def _acquire(self) -> sqlite3.Connection:
-        with self._pool_lock:
-            if self._closed:
-                raise TapasError("workspace store is closed", code="storage_error")
-            if os.getpid() != self._pid:
-                # forked child: never reuse the parent's connections (do not close them either)
-                self._pool = []
-                self._all = set()
-                self._pid = os.getpid()
-                self._write_lock = threading.Lock()
-            if self._pool:
-                return self._pool.pop()
-        conn = self._connect()
-        with self._pool_lock:
-            self._all.add(conn)
-        return conn
-
-    def _release(self, conn: sqlite3.Connection) -> None:
-        if conn.in_transaction:  # pragma: no cover - defensive
-            try:
-                conn.rollback()
-            except sqlite3.Error:
-                pass
-        with self._pool_lock:
-            if not self._closed and len(self._pool) < self._max_idle and conn in self._all:
-                self._pool.append(conn)
-                return
-            self._all.discard(conn)
-        conn.close()
+    # ------------------------------------------------------------------ transactions
 
     @contextmanager
-    def _tx(self, write: bool) -> Iterator[sqlite3.Connection]:
-        """One transaction: ``BEGIN IMMEDIATE`` for writes (lock first, then read), ``BEGIN`` for reads."""
-        conn = self._acquire()
+    def _tx(self, write: bool) -> Iterator[Any]:
+        """One transaction: a write takes the database's write lock first, then reads (SQLite
+        ``BEGIN IMMEDIATE``; PostgreSQL an advisory lock), a read is one snapshot."""
+        if os.getpid() != self._pid:  # forked child: the parent's lock state means nothing here
+            self._pid, self._write_lock = os.getpid(), threading.Lock()
+        conn = self._db.acquire()
         lock = self._write_lock if write else None
         try:
             if lock is not None:
                 if not lock.acquire(timeout=self.busy_timeout_s):
                     raise Busy("workspace database is busy (in-process writers)", hint="retry shortly")
             try:
-                conn.execute("BEGIN IMMEDIATE" if write else "BEGIN")
+                self._db.begin(conn, write)
                 try:
                     yield conn
-                    conn.execute("COMMIT")
+                    self._db.commit(conn)
                 except BaseException:
-                    if conn.in_transaction:
-                        try:
-                            conn.execute("ROLLBACK")
-                        except sqlite3.Error:  # pragma: no cover
-                            pass
+                    self._db.rollback(conn)
                     raise
             finally:
                 if lock is not None:
                     lock.release()
-        except sqlite3.OperationalError as exc:
-            if _is_busy(exc):
-                raise Busy("workspace database is busy", hint="retry shortly", details={"sqlite": str(exc)}) from None
-            raise TapasError(f"workspace database error: {exc}", code="storage_error") from None
-        except sqlite3.DatabaseError as exc:
-            raise TapasError(f"workspace database error: {exc}", code="storage_error") from None
-        finally:
-            self._release(conn)
-
-    def _migrate(self, conn: sqlite3.Connection) -> None:
-        with self._write_lock:
-            try:
-                conn.execute("BEGIN IMMEDIATE")
-                conn.execute("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)")
-                row = conn.execute("SELECT MAX(version) FROM schema_version").fetchone()
-                current = row[0] or 0
-                if current > SCHEMA_VERSION:
-                    raise ConfigError(
-                        f"workspace database {self.db_path} has schema version {current}, "
-                        f"newer than this TAPAS-MCP supports ({SCHEMA_VERSION})",
-                        hint="upgrade tapas-mcp or point TAPAS_HOME elsewhere",
-                    )
-                for version, statements in MIGRATIONS:
-                    if version <= current:
-                        continue
-                    for stmt in statements:
-                        conn.execute(stmt)
-                    conn.execute("DELETE FROM schema_version")
-                    conn.execute("INSERT INTO schema_version(version) VALUES (?)", (version,))
-                    log.info("workspace database %s migrated to schema %d", self.db_path, version)
-                conn.execute("COMMIT")
-            except BaseException:
-                if conn.in_transaction:
-                    conn.execute("ROLLBACK")
+        except TapasError:
+            raise
+        except Exception as exc:
+            err = self._db.error(exc)
+            if err is None:
                 raise
+            raise err from None
+        finally:
+            self._db.release(conn)
+
+    def _migrate(self) -> None:
+        with self._tx(write=True) as conn:
+            conn.execute("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)")
+            row = conn.execute("SELECT MAX(version) FROM schema_version").fetchone()
+            current = row[0] or 0
+            if current > SCHEMA_VERSION:
+                raise ConfigError(
+                    f"workspace database {self._db.where} has schema version {current}, "
+                    f"newer than this TAPAS-MCP supports ({SCHEMA_VERSION})",
+                    hint="upgrade tapas-mcp or point TAPAS_HOME (or db_url) elsewhere",
+                    details={"schema_version": current, "supported": SCHEMA_VERSION},
+                )
+            for version, statements in MIGRATIONS:
+                if version <= current:
+                    continue
+                for stmt in statements:
+                    conn.execute(self._db.ddl(stmt))
+                conn.execute("DELETE FROM schema_version")
+                conn.execute("INSERT INTO schema_version(version) VALUES (?)", (version,))
+                log.info("workspace database %s migrated to schema %d", self._db.where, version)
 
     def close(self) -> None:
         """Close every pooled connection; later calls raise. Idempotent."""
-        with self._pool_lock:
-            self._closed = True
-            idle, self._pool = self._pool, []
-            for conn in idle:
-                self._all.discard(conn)
-        for conn in idle:
-            try:
-                conn.close()
-            except sqlite3.Error:  # pragma: no cover
-                pass
+        self._db.close()
 
     def __enter__(self) -> "WorkspaceStore":
         return self
@@ -571,7 +493,7 @@ class WorkspaceStore(SharedDomains):
     # ------------------------------------------------------------------ internals
 
     @staticmethod
-    def _require(conn: sqlite3.Connection, ws: str) -> sqlite3.Row | tuple:
+    def _require(conn: Any, ws: str) -> tuple:
         row = conn.execute(
             "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces WHERE id = ?", (ws,)
         ).fetchone()
@@ -585,19 +507,19 @@ class WorkspaceStore(SharedDomains):
         return row
 
     @staticmethod
-    def _was_deleted(conn: sqlite3.Connection, ws: str) -> bool:
+    def _was_deleted(conn: Any, ws: str) -> bool:
         return conn.execute("SELECT 1 FROM deleted_workspaces WHERE id_sha256 = ?",
                             (sha256_text(ws),)).fetchone() is not None
 
     @staticmethod
-    def _versions(conn: sqlite3.Connection, ws: str) -> dict[str, int]:
+    def _versions(conn: Any, ws: str) -> dict[str, int]:
         rows = conn.execute(
             "SELECT kind, MAX(version) FROM artifacts WHERE workspace_id = ? GROUP BY kind", (ws,)
         ).fetchall()
         found = {k: v for k, v in rows}
         return {k: found[k] for k in ARTIFACT_KINDS if k in found}
 
-    def _info(self, conn: sqlite3.Connection, row: tuple) -> WorkspaceInfo:
+    def _info(self, conn: Any, row: tuple) -> WorkspaceInfo:
         return WorkspaceInfo(
             id=row[0],
             title=row[1],
@@ -609,11 +531,11 @@ class WorkspaceStore(SharedDomains):
         )
 
     @staticmethod
-    def _touch(conn: sqlite3.Connection, ws: str, now: str) -> None:
+    def _touch(conn: Any, ws: str, now: str) -> None:
         conn.execute("UPDATE workspaces SET updated_at = ? WHERE id = ?", (now, ws))
 
     @staticmethod
-    def _head(conn: sqlite3.Connection, ws: str, kind: str) -> tuple[int, str, str] | None:
+    def _head(conn: Any, ws: str, kind: str) -> tuple[int, str, str] | None:
         row = conn.execute(
             "SELECT version, text, sha256 FROM artifacts WHERE workspace_id = ? AND kind = ? "
             "ORDER BY version DESC LIMIT 1",
@@ -639,7 +561,7 @@ class WorkspaceStore(SharedDomains):
             unchanged=unchanged,
         )
 
-    def _check_sources(self, conn: sqlite3.Connection, ws: str, sources: object) -> dict[str, int]:
+    def _check_sources(self, conn: Any, ws: str, sources: object) -> dict[str, int]:
         if sources is None:
             return {}
         if not isinstance(sources, Mapping):
@@ -680,14 +602,12 @@ class WorkspaceStore(SharedDomains):
         with self._tx(write=True) as conn:
             for _ in range(5):
                 ws = new_workspace_id()
-                try:
-                    conn.execute(
-                        "INSERT INTO workspaces(id, title, created_at, updated_at, source) VALUES (?, ?, ?, ?, ?)",
-                        (ws, title, now, now, source),
-                    )
-                    break
-                except sqlite3.IntegrityError:  # pragma: no cover - 80-bit collision
-                    continue
+                if conn.execute(
+                    "INSERT INTO workspaces(id, title, created_at, updated_at, source) VALUES (?, ?, ?, ?, ?) "
+                    "ON CONFLICT DO NOTHING",
+                    (ws, title, now, now, source),
+                ).rowcount == 1:
+                    break  # else an 80-bit collision: draw again
             else:  # pragma: no cover
                 raise TapasError("could not allocate a workspace id", code="storage_error")
             for kind, text, author, reason in _commit:  # checked by create_with
@@ -717,7 +637,7 @@ class WorkspaceStore(SharedDomains):
         with self._tx(write=False) as conn:
             rows = conn.execute(
                 "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces "
-                "ORDER BY updated_at DESC, rowid DESC LIMIT ? OFFSET ?",
+                f"ORDER BY updated_at DESC, {self._db.rowid} DESC LIMIT ? OFFSET ?",
                 (limit, offset),
             ).fetchall()
             return [self._info(conn, r) for r in rows]
@@ -795,14 +715,13 @@ class WorkspaceStore(SharedDomains):
                 cur = conn.execute(f"DELETE FROM {table} WHERE workspace_id = ?", (ws,))
                 removed[table] = cur.rowcount
             cur = conn.execute(
-                "DELETE FROM calls WHERE workspace_id IS NULL AND json_valid(args) "
-                "AND json_extract(args, '$._workspace') = ?", (ws,))
+                f"DELETE FROM calls WHERE workspace_id IS NULL AND {self._db.args_names_workspace}", (ws,))
             removed["calls"] += cur.rowcount
             # the shared-domain versions it contributed stay, without its id
             conn.execute("UPDATE shared_domains SET origin_workspace = NULL WHERE origin_workspace = ?", (ws,))
             conn.execute("DELETE FROM workspaces WHERE id = ?", (ws,))
-            conn.execute("INSERT OR REPLACE INTO deleted_workspaces(id_sha256, deleted_at) VALUES (?, ?)",
-                         (sha256_text(ws), _now()))
+            conn.execute("INSERT INTO deleted_workspaces(id_sha256, deleted_at) VALUES (?, ?) ON CONFLICT (id_sha256) "
+                         "DO UPDATE SET deleted_at = excluded.deleted_at", (sha256_text(ws), _now()))
             return removed
 
     def idle(self, updated_before: str, *, include_accepted: bool = False, limit: int = MAX_LIMIT) -> list[WorkspaceInfo]:
@@ -814,7 +733,7 @@ class WorkspaceStore(SharedDomains):
         with self._tx(write=False) as conn:
             rows = conn.execute(
                 "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces w "
-                f"WHERE updated_at < ? {empty}ORDER BY updated_at, rowid LIMIT ?",
+                f"WHERE updated_at < ? {empty}ORDER BY updated_at, {self._db.rowid} LIMIT ?",
                 (updated_before, limit),
             ).fetchall()
             return [self._info(conn, r) for r in rows]
@@ -831,9 +750,9 @@ class WorkspaceStore(SharedDomains):
             raise InvalidInput(f"invalid lease holder {holder!r}", details={"field": "holder"})
         with self._tx(write=True) as conn:
             self._require(conn, ws)
-            lease_id = int(conn.execute(
-                "INSERT INTO leases(workspace_id, holder, host, pid, created_at) VALUES (?, ?, ?, ?, ?)",
-                (ws, holder, socket.gethostname(), os.getpid(), _now())).lastrowid)
+            lease_id = self._db.insert(
+                conn, "INSERT INTO leases(workspace_id, holder, host, pid, created_at) VALUES (?, ?, ?, ?, ?)",
+                (ws, holder, socket.gethostname(), os.getpid(), _now()))
         try:
             yield lease_id
         finally:
@@ -844,7 +763,7 @@ class WorkspaceStore(SharedDomains):
                 log.warning("lease %d on %s not released", lease_id, ws, exc_info=True)
 
     @staticmethod
-    def _live_leases(conn: sqlite3.Connection, ws: str) -> list[tuple[str, int]]:
+    def _live_leases(conn: Any, ws: str) -> list[tuple[str, int]]:
         """``(holder, lease id)`` of the leases on ``ws`` whose process may still run (and that are
         younger than :data:`LEASE_MAX_AGE_S`, so a reused pid cannot block a workspace forever)."""
         here = socket.gethostname()
@@ -1069,12 +988,12 @@ class WorkspaceStore(SharedDomains):
             self._require(conn, ws)
             src = self._check_sources(conn, ws, sources)
             now = _now()
-            cur = conn.execute(
-                "INSERT INTO builds(workspace_id, created_at, ok, data, sources) VALUES (?, ?, ?, ?, ?)",
+            build_id = self._db.insert(
+                conn, "INSERT INTO builds(workspace_id, created_at, ok, data, sources) VALUES (?, ?, ?, ?, ?)",
                 (ws, now, ok_int, text, json.dumps(src)),
             )
             self._touch(conn, ws, now)
-            return int(cur.lastrowid)
+            return build_id
 
     @staticmethod
     def _build(row: tuple) -> BuildRecord:
@@ -1123,12 +1042,12 @@ class WorkspaceStore(SharedDomains):
             self._require(conn, ws)
             src = self._check_sources(conn, ws, sources)
             now = _now()
-            cur = conn.execute(
-                "INSERT INTO plans(workspace_id, created_at, origin, status, data, sources) VALUES (?, ?, ?, ?, ?, ?)",
+            plan_id = self._db.insert(
+                conn, "INSERT INTO plans(workspace_id, created_at, origin, status, data, sources) VALUES (?, ?, ?, ?, ?, ?)",
                 (ws, now, origin, status, text, json.dumps(src)),
             )
             self._touch(conn, ws, now)
-            return int(cur.lastrowid)
+            return plan_id
 
     @staticmethod
     def _plan(row: tuple) -> PlanRecord:
@@ -1203,11 +1122,10 @@ class WorkspaceStore(SharedDomains):
                 args["_workspace"] = "(deleted)" if self._was_deleted(conn, ws_id) else ws_id
                 text = json.dumps(args, ensure_ascii=False, separators=(",", ":"))
                 ws_id = None
-            cur = conn.execute(
-                "INSERT INTO calls(workspace_id, created_at, tool, args, outcome, elapsed_s) VALUES (?, ?, ?, ?, ?, ?)",
+            return self._db.insert(
+                conn, "INSERT INTO calls(workspace_id, created_at, tool, args, outcome, elapsed_s) VALUES (?, ?, ?, ?, ?, ?)",
                 (ws_id, _now(), tool, text, outcome, float(elapsed_s)),
             )
-            return int(cur.lastrowid)
 
     def calls(self, ws: str | None = None, limit: int = 50) -> list[CallRecord]:
         """Logged calls of one workspace (or of all, ``ws=None``), newest first."""

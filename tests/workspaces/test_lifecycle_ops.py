@@ -17,7 +17,7 @@ from tapas_mcp.ops import authoring, execution_ops, planning_ops, storyboard, wo
 from tapas_mcp.ops.runtime import Runtime
 from tests.server.test_tools import BW_DOMAIN, BW_PROBLEM
 from tests.world.test_execute_plan import MOVES_DOMAIN, SIZES_PROBLEM
-from tests.workspaces.test_ws_lifecycle import _rows_naming
+from tests.workspaces._backends import rows_naming
 
 pytestmark = pytest.mark.anyio
 
@@ -135,17 +135,17 @@ async def test_delete_workspace_leaves_nothing_of_it_and_keeps_the_others(rt):
     ws, other = await _full_workspace(rt), await _full_workspace(rt)
     home = Path(rt.settings.home)
     folder = home / "storyboards" / ws
-    assert folder.is_dir() and any(_rows_naming(rt.store.db_path, ws).values())
-    other_rows = _rows_naming(rt.store.db_path, other)
+    assert folder.is_dir() and any(rows_naming(rt.store, ws).values())
+    other_rows = rows_naming(rt.store, other)
 
     out = workspace_ops.delete_workspace(rt, ws)
 
     assert out.deleted == ws and out.storyboard_files == 2
     assert out.removed["artifacts"] == 3 and out.removed["plans"] == 1 and out.removed["calls"] >= 1
-    assert not any(_rows_naming(rt.store.db_path, ws).values()), _rows_naming(rt.store.db_path, ws)
+    assert not any(rows_naming(rt.store, ws).values()), rows_naming(rt.store, ws)
     assert not folder.exists()
     assert ws not in _ids(rt) and other in _ids(rt)
-    assert _rows_naming(rt.store.db_path, other) == other_rows
+    assert rows_naming(rt.store, other) == other_rows
     assert storyboard.load_storyboard(rt, other) == PNG
     for bad in (ws, "ws-aaaaaaaaaaaaaaaa", "../../etc/passwd", "", "WS-" + "A" * 16, None):
         with pytest.raises(NotFound) as exc:
@@ -199,7 +199,7 @@ async def test_delete_is_refused_while_an_execution_runs_on_the_workspace(rt):
         assert box["res"].storyboard_path and Path(box["res"].storyboard_path).is_file()
         gone = workspace_ops.delete_workspace(rt, ws)  # finished: now it goes, storyboard included
         assert gone.storyboard_files >= 1 and not Path(box["res"].storyboard_path).exists()
-        assert not any(_rows_naming(rt.store.db_path, ws).values())
+        assert not any(rows_naming(rt.store, ws).values())
     finally:
         wm.close()
 
@@ -219,7 +219,7 @@ async def test_concurrent_deletes_of_one_workspace_delete_it_once(rt):
         for _ in range(4):
             tg.start_soon(one)
     assert sorted(results) == ["deleted", "not_found", "not_found", "not_found"]
-    assert not any(_rows_naming(rt.store.db_path, ws).values())
+    assert not any(rows_naming(rt.store, ws).values())
 
 
 # ------------------------------------------------------------------ gc
@@ -263,7 +263,7 @@ async def test_gc_expires_idle_workspaces(rt):
     report = workspace_ops.gc(rt.store, home, 7 * 86400, include_accepted=True, now=later)
     assert {accepted, leased} <= set(report.deleted)
     assert not (Path(home) / "storyboards" / accepted).exists()
-    assert not any(_rows_naming(rt.store.db_path, accepted).values())
+    assert not any(rows_naming(rt.store, accepted).values())
 
 
 def test_gc_skips_a_workspace_used_after_it_was_listed(rt, monkeypatch):

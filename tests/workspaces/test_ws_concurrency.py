@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import random
 import signal
-import sqlite3
 import subprocess
 import sys
 import threading
@@ -16,6 +15,7 @@ import pytest
 
 from tapas_mcp import errors
 from tapas_mcp.workspaces import WorkspaceStore, sha256_text
+from tests.workspaces._backends import sql, target_of
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
@@ -28,23 +28,19 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _rows(db: Path, ws: str) -> list[tuple[int, str, str]]:
-    conn = sqlite3.connect(db)
-    try:
-        return conn.execute(
-            "SELECT version, sha256, text FROM artifacts WHERE workspace_id = ? AND kind = 'domain' ORDER BY version",
-            (ws,),
-        ).fetchall()
-    finally:
-        conn.close()
+def _rows(store: WorkspaceStore, ws: str) -> list[tuple[int, str, str]]:
+    return [tuple(r) for r in sql(
+        store, "SELECT version, sha256, text FROM artifacts WHERE workspace_id = ? AND kind = 'domain' ORDER BY version",
+        (ws,), write=False)]
 
 
-def _integrity(db: Path) -> str:
-    conn = sqlite3.connect(db)
-    try:
-        return conn.execute("PRAGMA integrity_check").fetchone()[0]
-    finally:
-        conn.close()
+def _integrity(store: WorkspaceStore) -> str:
+    """SQLite's integrity check of the file; PostgreSQL: its unique constraints hold (no version twice)."""
+    if store.backend == "sqlite":
+        return sql(store, "PRAGMA integrity_check", write=False)[0][0]
+    dup = sql(store, "SELECT COUNT(*) FROM (SELECT workspace_id, kind, version FROM artifacts "
+                     "GROUP BY workspace_id, kind, version HAVING COUNT(*) > 1) d", write=False)[0][0]
+    return "ok" if dup == 0 else f"{dup} duplicated versions"
 
 
 def _reported(out: Path) -> list[tuple[int, str]]:
@@ -91,7 +87,7 @@ def test_threads_no_gaps_no_duplicates(store):
     assert all_versions == list(range(1, total + 1))
     for vs in got:
         assert vs == sorted(vs)  # each thread sees its own commits in order
-    rows = _rows(store.db_path, ws)
+    rows = _rows(store, ws)
     assert [r[0] for r in rows] == list(range(1, total + 1))
     assert all(sha256_text(text) == digest for _, digest, text in rows)
     assert store.current_versions(ws) == {"domain": total}
@@ -179,7 +175,7 @@ def test_two_processes(store, tmp_path):
     n = 100
     outs = [tmp_path / f"out{i}.txt" for i in range(2)]
     procs = [
-        subprocess.Popen([sys.executable, str(WRITER), str(store.db_path), ws, str(out), str(n), "500"], env=_env())
+        subprocess.Popen([sys.executable, str(WRITER), target_of(store), ws, str(out), str(n), "500"], env=_env())
         for out in outs
     ]
     # this (third) process writes too, to a different kind of the same workspace
@@ -190,12 +186,12 @@ def test_two_processes(store, tmp_path):
     reported = [_reported(out) for out in outs]
     versions = sorted(v for rep in reported for v, _ in rep)
     assert versions == list(range(1, 2 * n + 1))  # disjoint and contiguous: no lost or duplicated write
-    rows = {v: d for v, d, _ in _rows(store.db_path, ws)}
+    rows = {v: d for v, d, _ in _rows(store, ws)}
     for rep in reported:
         for v, d in rep:
             assert rows[v] == d
     assert store.current_versions(ws) == {"domain": 2 * n, "goal": 50}
-    assert _integrity(store.db_path) == "ok"
+    assert _integrity(store) == "ok"
 
 
 @pytest.mark.slow
@@ -203,7 +199,7 @@ def test_kill_9_never_loses_or_corrupts(store, tmp_path):
     """SIGKILL a committing process at random moments; every reported commit must survive intact."""
     ws = store.create("kill -9").id
     store.close()
-    db = store.db_path
+    db = target_of(store)
     out = tmp_path / "committed.txt"
     rng = random.Random(int.from_bytes(os.urandom(4), "big"))
     cycles, budget_s = 15, 25.0
@@ -241,9 +237,10 @@ def test_kill_9_never_loses_or_corrupts(store, tmp_path):
             kills_mid_run += 1
     elapsed = time.monotonic() - t_start
 
-    assert _integrity(db) == "ok"
+    with WorkspaceStore(db) as checker:
+        assert _integrity(checker) == "ok"
+        rows = _rows(checker, ws)
     reported = _reported(out)
-    rows = _rows(db, ws)
     versions = [r[0] for r in rows]
     assert versions == list(range(1, len(rows) + 1)), "versions must be contiguous"
     by_version = {v: (d, text) for v, d, text in rows}

@@ -2,36 +2,32 @@
 
 from __future__ import annotations
 
-import sqlite3
 import threading
 
 import pytest
 
 from tapas_mcp import errors
 from tapas_mcp.workspaces import SCHEMA_VERSION, WorkspaceStore
+from tests.workspaces._backends import reopen, sql
 
 D1 = "from unified_planning.shortcuts import *\nproblem = Problem('d')\n"
 D2 = D1 + "# v2\n"
 D3 = D1 + "# v3\n"
 
 
-def _schema_2(path) -> None:
+def _schema_2(store) -> None:
     """Turn a fresh database back into schema 2 (before shared domains)."""
-    conn = sqlite3.connect(path)
-    conn.execute("DROP TABLE workspace_domains")
-    conn.execute("DROP TABLE shared_domains")
-    conn.execute("UPDATE schema_version SET version = 2")
-    conn.commit()
-    conn.close()
+    for stmt in ("DROP TABLE workspace_domains", "DROP TABLE shared_domains", "UPDATE schema_version SET version = 2"):
+        sql(store, stmt)
 
 
 def test_a_schema_2_database_is_migrated_and_keeps_its_workspaces(store):
     assert SCHEMA_VERSION == 3
     ws = store.create("old").id
     store.commit(ws, "domain", D1)
+    _schema_2(store)
     store.close()
-    _schema_2(store.db_path)
-    with WorkspaceStore(store.db_path) as again:
+    with reopen(store) as again:
         assert again.schema_version() == 3
         assert again.artifact(ws, "domain").text == D1
         assert again.domains() == []
@@ -121,7 +117,7 @@ def test_two_connections_committing_on_version_1_make_one_version_2(store):
     based on version 1: exactly one becomes version 2, the other is a conflict naming it."""
     store.add_domain_version("blocks", "domain", D1, author="client")
     ws = [store.create().id, store.create().id]
-    stores = [WorkspaceStore(store.db_path), WorkspaceStore(store.db_path)]
+    stores = [reopen(store), reopen(store)]
     barrier, outcomes = threading.Barrier(2), [None, None]
 
     def race(i: int) -> None:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import socket
-import sqlite3
 import subprocess
 import sys
 import textwrap
@@ -20,24 +19,10 @@ import pytest
 
 from tapas_mcp import errors
 from tapas_mcp.workspaces import SCHEMA_VERSION, WorkspaceStore, new_workspace_id
+from tests.workspaces._backends import driver_error, reopen, rows_naming, sql, target_of
 
 REPO = Path(__file__).resolve().parents[2]
 CODE = "problem = Problem('p')\n"
-
-
-def _rows_naming(db: Path, ws: str) -> dict[str, int]:
-    """Rows in every table of the database whose any column mentions ``ws`` (text search)."""
-    conn = sqlite3.connect(db)
-    try:
-        tables = [r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
-        out = {}
-        for t in tables:
-            cols = [r[1] for r in conn.execute(f"PRAGMA table_info({t})")]
-            cond = " OR ".join(f"CAST({c} AS TEXT) LIKE ?" for c in cols)
-            out[t] = conn.execute(f"SELECT COUNT(*) FROM {t} WHERE {cond}", [f"%{ws}%"] * len(cols)).fetchone()[0]
-        return out
-    finally:
-        conn.close()
 
 
 def _full(store: WorkspaceStore, title: str = "t") -> str:
@@ -54,16 +39,12 @@ def _full(store: WorkspaceStore, title: str = "t") -> str:
 def test_schema_has_leases_and_an_old_database_is_migrated(store):
     assert SCHEMA_VERSION >= 2 and store.schema_version() == SCHEMA_VERSION
     ws = store.create("old").id
+    for stmt in ("DROP TABLE leases", "DROP TABLE deleted_workspaces",  # back to schema 1: no leases table
+                 "DROP TABLE workspace_domains", "DROP TABLE shared_domains",  # schema 3 (shared domains)
+                 "UPDATE schema_version SET version = 1"):
+        sql(store, stmt)
     store.close()
-    conn = sqlite3.connect(store.db_path)  # back to schema 1: no leases table
-    conn.execute("DROP TABLE leases")
-    conn.execute("DROP TABLE deleted_workspaces")
-    conn.execute("DROP TABLE workspace_domains")  # schema 3 (shared domains)
-    conn.execute("DROP TABLE shared_domains")
-    conn.execute("UPDATE schema_version SET version = 1")
-    conn.commit()
-    conn.close()
-    again = WorkspaceStore(store.db_path)
+    again = reopen(store)
     try:
         assert again.schema_version() == SCHEMA_VERSION and again.get(ws).title == "old"
         with again.lease(ws, "execute_plan"):
@@ -78,14 +59,14 @@ def test_delete_leaves_no_row_naming_the_id_and_keeps_the_others(store):
     unknown = new_workspace_id()
     store.log_call(unknown, "get_workspace", {}, "not_found", 0.0)
     store.delete(_full(store))  # unrelated
-    before_other = _rows_naming(store.db_path, other)
-    assert _rows_naming(store.db_path, ws)["artifacts"] == 2
+    before_other = rows_naming(store, other)
+    assert rows_naming(store, ws)["artifacts"] == 2
 
     removed = store.delete(ws)
 
     assert removed == {"artifacts": 2, "builds": 1, "plans": 1, "leases": 0, "calls": 1, "workspace_domains": 0}
-    assert not any(_rows_naming(store.db_path, ws).values()), _rows_naming(store.db_path, ws)
-    assert _rows_naming(store.db_path, other) == before_other
+    assert not any(rows_naming(store, ws).values()), rows_naming(store, ws)
+    assert rows_naming(store, other) == before_other
     assert [w.id for w in store.list()] == [other] and store.count() == 1
     assert store.current_versions(other) == {"domain": 2} and store.get_state(other).state
     with pytest.raises(errors.NotFound):
@@ -110,18 +91,16 @@ def test_a_deleted_id_is_known_as_deleted_but_not_kept(store):
     # a call that was still running on it when it went is logged without the id
     store.log_call(ws, "solve", {"planner": "auto"}, "not_found", 1.0)
     assert store.calls(limit=1)[0].args["_workspace"] == "(deleted)"
-    assert not any(_rows_naming(store.db_path, ws).values())
+    assert not any(rows_naming(store, ws).values())
 
 
 def test_delete_removes_log_lines_that_name_the_id_in_their_arguments(store):
     ws = store.create().id
     cid = store.log_call(ws, "solve", {}, "ok", 0.0)
-    conn = sqlite3.connect(store.db_path)  # as a call logged while the workspace was unknown
-    conn.execute("UPDATE calls SET workspace_id = NULL, args = ? WHERE id = ?", (json.dumps({"_workspace": ws}), cid))
-    conn.commit()
-    conn.close()
+    # as a call logged while the workspace was unknown
+    sql(store, "UPDATE calls SET workspace_id = NULL, args = ? WHERE id = ?", (json.dumps({"_workspace": ws}), cid))
     assert store.delete(ws)["calls"] == 1
-    assert not any(_rows_naming(store.db_path, ws).values())
+    assert not any(rows_naming(store, ws).values())
 
 
 def test_create_with_is_one_transaction(store):
@@ -130,7 +109,7 @@ def test_create_with_is_one_transaction(store):
     assert info.versions == {"domain_pddl": 1, "problem_pddl": 1} and info.source == "pddl" and info.title == "pddl one"
     assert (d.version, d.text, d.reason, p.kind) == (1, "(define (domain d))", "loaded", "problem_pddl")
     n = store.count()
-    small = WorkspaceStore(store.db_path, max_text_bytes=100)
+    small = reopen(store, max_text_bytes=100)
     try:
         with pytest.raises(errors.InvalidInput):  # the second text is too large: nothing is created
             small.create_with([("domain_pddl", "(d)", "client", ""), ("problem_pddl", "x" * 200, "client", "")])
@@ -149,17 +128,17 @@ def test_create_with_failing_inside_the_transaction_leaves_nothing(store, monkey
     n = store.count()
     real = WorkspaceStore._info
 
+    error = driver_error(store)
+
     def boom(self, conn, row):  # fails after the INSERTs, inside the transaction
-        raise sqlite3.OperationalError("disk I/O error")
+        raise error
 
     monkeypatch.setattr(WorkspaceStore, "_info", boom)
     with pytest.raises(errors.TapasError):
         store.create_with([("domain", CODE, "client", "")])
     monkeypatch.setattr(WorkspaceStore, "_info", real)
     assert store.count() == n
-    conn = sqlite3.connect(store.db_path)
-    assert conn.execute("SELECT COUNT(*) FROM artifacts").fetchone()[0] == 0
-    conn.close()
+    assert sql(store, "SELECT COUNT(*) FROM artifacts")[0][0] == 0
 
 
 def test_lease_blocks_delete_until_released(store):
@@ -182,22 +161,16 @@ def test_lease_of_a_dead_process_is_stale(store):
     ws = _full(store)
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    conn = sqlite3.connect(store.db_path)
-    conn.execute("INSERT INTO leases(workspace_id, holder, host, pid, created_at) VALUES (?, 'execute_plan', ?, ?, 'x')",
-                 (ws, socket.gethostname(), dead.pid))
-    conn.commit()
-    conn.close()
+    sql(store, "INSERT INTO leases(workspace_id, holder, host, pid, created_at) VALUES (?, 'execute_plan', ?, ?, 'x')",
+        (ws, socket.gethostname(), dead.pid))
     assert store.delete(ws)["leases"] == 1
 
 
 def test_a_lease_older_than_the_maximum_age_is_stale(store):
     ws = _full(store)
     with store.lease(ws, "execute_plan") as lease_id:  # this process is alive, but the lease is 13 h old
-        conn = sqlite3.connect(store.db_path)
         old = (datetime.now(timezone.utc) - timedelta(hours=13)).isoformat()
-        conn.execute("UPDATE leases SET created_at = ? WHERE id = ?", (old, lease_id))
-        conn.commit()
-        conn.close()
+        sql(store, "UPDATE leases SET created_at = ? WHERE id = ?", (old, lease_id))
         assert store.delete(ws)["leases"] == 1
 
 
@@ -207,7 +180,7 @@ def test_lease_held_by_another_process(store, tmp_path):
         import sys, time
         sys.path.insert(0, {str(REPO)!r})
         from tapas_mcp.workspaces import WorkspaceStore
-        s = WorkspaceStore({str(store.db_path)!r})
+        s = WorkspaceStore({target_of(store)!r})
         with s.lease({ws!r}, "execute_plan"):
             print("leased", flush=True)
             time.sleep(600)
@@ -284,5 +257,5 @@ def test_concurrent_commit_and_delete_leave_all_or_nothing(store):
     for t in threads:
         t.join(30)
     assert "not_found" in outcomes
-    assert not any(_rows_naming(store.db_path, ws).values())
-    assert os.path.exists(store.db_path)
+    assert not any(rows_naming(store, ws).values())
+    assert store.count() == 0

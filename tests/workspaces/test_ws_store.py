@@ -10,6 +10,7 @@ import pytest
 
 from tapas_mcp import errors
 from tapas_mcp.results import ModelBuild, PlanStep, SolveResult
+from tests.workspaces._backends import reopen, sql
 from tapas_mcp.workspaces import (
     SCHEMA_VERSION,
     ArtifactVersion,
@@ -76,42 +77,42 @@ def test_db_created_under_home_private(tapas_home):
                 assert stat.S_IMODE(os.stat(side).st_mode) & 0o077 == 0, suffix
 
 
-def test_pragmas(store):
+def test_pragmas(sqlite_store):
+    store = sqlite_store
     conn = sqlite3.connect(store.db_path)
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     conn.close()
-    c = store._acquire()
+    c = store._db.acquire()
     try:
         assert c.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
         assert c.execute("PRAGMA foreign_keys").fetchone()[0] == 1
         assert c.execute("PRAGMA busy_timeout").fetchone()[0] >= 1000
     finally:
-        store._release(c)
+        store._db.release(c)
 
 
 def test_reopen_keeps_data_and_schema(store):
     ws = store.create("persist")
     store.commit(ws.id, "domain", DOMAIN_V1)
     store.close()
-    with WorkspaceStore(store.db_path) as again:
+    with reopen(store) as again:
         assert again.get(ws.id).versions == {"domain": 1}
         assert again.schema_version() == SCHEMA_VERSION
 
 
 def test_newer_schema_refused(store):
-    conn = sqlite3.connect(store.db_path)
-    conn.execute("UPDATE schema_version SET version = ?", (SCHEMA_VERSION + 1,))
-    conn.commit()
-    conn.close()
+    sql(store, "UPDATE schema_version SET version = ?", (SCHEMA_VERSION + 1,))
     with pytest.raises(errors.ConfigError, match="newer"):
-        WorkspaceStore(store.db_path)
+        reopen(store)
 
 
-def test_busy_when_locked_by_another_connection(store):
-    """A writer in another process holding the lock: writes wait, then answer Busy; reads go on (WAL)."""
+def test_busy_when_locked_by_another_connection(sqlite_store):
+    """A writer in another process holding the lock: writes wait, then answer Busy; reads go on (WAL).
+    (PostgreSQL: tests/workspaces/test_ws_postgres.py.)"""
+    store = sqlite_store
     ws = store.create()
     store.commit(ws.id, "domain", "v1")
-    impatient = WorkspaceStore(store.db_path, busy_timeout_s=0.3)
+    impatient = reopen(store, busy_timeout_s=0.3)
     other = sqlite3.connect(store.db_path, isolation_level=None)
     try:
         other.execute("BEGIN IMMEDIATE")
@@ -166,10 +167,8 @@ def test_delete_cascades(store):
     store.record_plan(ws.id, {"status": "solved"}, {"domain": 1}, origin="code")
     store.log_call(ws.id, "solve", {"a": 1}, "ok", 0.1)
     store.delete(ws.id)
-    conn = sqlite3.connect(store.db_path)
     for table in ("artifacts", "builds", "plans", "calls", "workspaces"):
-        assert conn.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0] == 0, table
-    conn.close()
+        assert sql(store, f"SELECT COUNT(*) FROM {table}")[0][0] == 0, table
 
 
 def test_ensure(store):
@@ -371,7 +370,7 @@ def test_conflict(store):
 
 def test_commit_input_validation(store):
     ws = store.create()
-    small = WorkspaceStore(store.db_path, max_text_bytes=1000)
+    small = reopen(store, max_text_bytes=1000)
     try:
         small.commit(ws.id, "domain", "x" * 1000)
         with pytest.raises(errors.InvalidInput, match="too large"):
@@ -474,7 +473,7 @@ def test_plans(store):
 
 def test_json_cap(store):
     ws = store.create()
-    small = WorkspaceStore(store.db_path, max_json_bytes=1000)
+    small = reopen(store, max_json_bytes=1000)
     try:
         with pytest.raises(errors.InvalidInput, match="too large"):
             small.record_build(ws.id, {"stdout": "x" * 2000})
