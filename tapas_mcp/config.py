@@ -89,6 +89,11 @@ def _collection_name(v: str) -> str | None:
     return None if ok else "must be 3-512 characters of [A-Za-z0-9._-], starting and ending with a letter or digit"
 
 
+def _db_url(v: str) -> str | None:
+    ok = re.match(r"(?i)postgres(ql)?://", v)
+    return None if ok else "must be a postgresql:// URL (unset it for the SQLite file in home)"
+
+
 def _host_names(hosts: tuple[str, ...]) -> str | None:
     bad = [h for h in hosts if not re.fullmatch(r"[A-Za-z0-9._-]{1,253}|\[[0-9A-Fa-f:.]{2,45}\]|[0-9A-Fa-f:.]{2,45}", h)]
     return f"must be host names or IP addresses without a port or scheme ({', '.join(map(repr, bad))})" if bad else None
@@ -326,6 +331,8 @@ class Settings:
     LLM backends. ``sources`` maps each key (``agent_tau``) to where its value came from."""
 
     home: Path = _opt(None, "data directory (workspaces DB, memory, indexes)", factory=_default_home)
+    db_url: str | None = _opt(None, "workspaces on PostgreSQL (`postgresql://USER:PASSWORD@HOST:PORT/DB`, extra "
+                                    "`postgres`) instead of the SQLite file in home", check=_db_url, secret=True)
     sandbox_mode: SandboxMode = _opt("strict", "`strict` (every OS layer required, fail closed), "
                                                "`best_effort`, `off` (development only)")
     sandbox_workers: int = _opt(2, "warm zygote processes", check=_positive)
@@ -472,7 +479,7 @@ def _coerce(key: Key, raw: Any, origin: str) -> Any:
     if key.check is not None:
         problem = key.check(value)
         if problem:
-            raise ConfigError(f"{where} {problem}, got {raw!r}")
+            raise ConfigError(f"{where} {problem}, got {'(hidden)' if key.secret else repr(raw)}")
     return value
 
 
@@ -529,7 +536,7 @@ def _flatten_file(data: dict[str, Any], path: Path) -> tuple[dict[str, Any], dic
 
 
 _WARNED: set[str] = set()
-_OTHER_VARS = {"TAPAS_CONFIG", "TAPAS_LLMP_DATA"}
+_OTHER_VARS = {"TAPAS_CONFIG", "TAPAS_LLMP_DATA", "TAPAS_TEST_PG_URL"}  # the last: the store tests' server
 
 
 def load_settings(env: Mapping[str, str] | None = None, **overrides: Any) -> Settings:

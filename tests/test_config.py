@@ -18,14 +18,15 @@ from tapas_mcp.config import KEYS, AgentSettings, describe_settings, load_settin
 from tapas_mcp.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
-SECRETS = {"llm_api_key": "sk-file-secret-123", "chroma_token": "chroma-secret-456", "http_token": "http-secret-789"}
+SECRETS = {"llm_api_key": "sk-file-secret-123", "chroma_token": "chroma-secret-456", "http_token": "http-secret-789",
+           "db_url": "postgresql://tapas:db-secret-000@127.0.0.1:1/tapas"}
 
 
 def _every_key(tmp: Path) -> dict[str, object]:
     """A non-default, valid value for every key (what a user may put in config.toml)."""
     (tmp / "script.json").write_text("[]")
     values: dict[str, object] = {
-        "home": str(tmp / "home-from-file"),
+        "home": str(tmp / "home-from-file"), "db_url": SECRETS["db_url"],
         "sandbox_mode": "best_effort", "sandbox_workers": 1, "sandbox_cpu_s": 5, "sandbox_wall_s": 9.5,
         "sandbox_memory_mb": 900, "planner_timeout_s": 30, "planner_memory_mb": 2048, "max_code_bytes": 150000,
         "max_pddl_bytes": 1500000, "max_concurrency": 3, "log": "info", "domain_updates": "auto",
@@ -157,6 +158,7 @@ async def test_a_config_with_every_key_starts_the_server(tmp_path, anyio_backend
 
     values = _every_key(tmp_path)
     values.update(sandbox_mode="strict", home=str(tmp_path / "home"))
+    values.pop("db_url")  # the store opens at start: nothing listens there (tests/workspaces/test_ws_postgres.py)
     (tmp_path / "config.toml").write_text(_toml(values))
     s = load_settings(env={"TAPAS_CONFIG": str(tmp_path / "config.toml")})
     async with Client(build_server(s)) as client:

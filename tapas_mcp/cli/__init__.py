@@ -1,4 +1,4 @@
-"""Command line: ``tapas-mcp [serve [--http ...]] | config | demo | index | gc --older-than D | bench NAME``.
+"""Command line: ``tapas-mcp [serve [--http ...]] | config | demo | index | gc --older-than D | db migrate | bench NAME``.
 
 Run bare, ``tapas-mcp`` serves MCP over stdio (so client configs stay one line). In stdio mode
 nothing but protocol bytes reaches stdout: logs go to stderr, and the SDK diverts fd 1 to stderr
@@ -91,6 +91,22 @@ def build_parser() -> argparse.ArgumentParser:
     gc.add_argument("--json", action="store_true", help="print the report as JSON")
     gc.add_argument("--home", default=None, help="data directory (default: $TAPAS_HOME or the user data dir)")
 
+    db = sub.add_parser("db", help="workspace database tools: migrate a SQLite home into PostgreSQL")
+    db_sub = db.add_subparsers(dest="db_command", metavar="ACTION", required=True)
+    migrate = db_sub.add_parser(
+        "migrate", help="copy every workspace, version, plan, log line and shared domain, verified",
+        description="Copy a workspace store into another one in one transaction: every table, ids kept; row "
+                    "counts and SHA-256 per table are compared before it commits (a difference rolls it back). "
+                    "A target that holds data is refused unless --force (which replaces it). The source is "
+                    "only read (an older SQLite schema is migrated first, as any start would).")
+    migrate.add_argument("--from", dest="source", required=True, metavar="sqlite:PATH",
+                         help="the source: sqlite:PATH (e.g. sqlite:~/.local/share/tapas-mcp/workspaces.sqlite3) "
+                              "or a postgresql:// URL")
+    migrate.add_argument("--to", dest="target", default=None, metavar="postgresql://...",
+                         help="the target URL (default: setting db_url, $TAPAS_DB_URL)")
+    migrate.add_argument("--force", action="store_true", help="replace what the target holds")
+    migrate.add_argument("--json", action="store_true", help="print the report as JSON")
+
     from tapas_mcp.bench import BENCHMARKS
 
     bench = sub.add_parser("bench", help="run a benchmark (llmp, report, judge, mapping, adapt, startup, system, reliability, hostile)",
@@ -122,8 +138,59 @@ def main(argv: list[str] | None = None) -> int:
         return _bench(args.name, args.bench_args)
     if command == "gc":
         return _gc(args)
+    if command == "db":
+        return _db_migrate(args)
     parser.error(f"unknown command {command}")  # pragma: no cover
     return 2
+
+
+def _db_target(text: str, *, source: bool) -> str:
+    """``sqlite:PATH`` (or a plain path) as a path; a ``postgresql://`` URL as it is."""
+    import os
+
+    from tapas_mcp.errors import ConfigError, NotFound
+    from tapas_mcp.workspaces.backend import is_postgres_url
+
+    if is_postgres_url(text):
+        return text
+    if "://" in text or (not source):
+        raise ConfigError(f"{'--from' if source else '--to'} must be " + ("sqlite:PATH or " if source else "")
+                          + f"a postgresql:// URL, not {text.split('://', 1)[0] + '://…' if '://' in text else text!r}",
+                          hint="e.g. --to postgresql://USER:PASSWORD@HOST:5432/DB")
+    path = os.path.expanduser(text[len("sqlite:"):] if text.startswith("sqlite:") else text)
+    if not os.path.isfile(path):
+        raise NotFound(f"no SQLite workspace database at {path}",
+                       hint="the file is $TAPAS_HOME/workspaces.sqlite3 (tapas-mcp config shows home)")
+    return path
+
+
+def _db_migrate(args: argparse.Namespace) -> int:
+    import json
+
+    from tapas_mcp.config import load_settings
+    from tapas_mcp.errors import ConfigError, TapasError
+    from tapas_mcp.workspaces import WorkspaceStore
+    from tapas_mcp.workspaces.copy import copy_store
+
+    try:
+        target_text = args.target or load_settings().db_url
+        if not target_text:
+            raise ConfigError("no target: pass --to postgresql://… or set db_url (TAPAS_DB_URL)")
+        source_path, target_url = _db_target(args.source, source=True), _db_target(target_text, source=False)
+        with WorkspaceStore(source_path) as source, WorkspaceStore(target_url) as target:
+            report = copy_store(source, target, force=args.force)
+    except TapasError as exc:
+        print(f"tapas-mcp db migrate: [{exc.code}] {exc.message}" + (f"\nhint: {exc.hint}" if exc.hint else ""),
+              file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(report, indent=1))
+        return 0
+    print(f"copied {report['from']} -> {report['to']} in {report['elapsed_s']} s"
+          + (" (replaced what the target held)" if report["replaced"] else ""))
+    for table, t in report["tables"].items():
+        print(f"  {table:<20} {t['rows']:>8} rows  sha256 {t['sha256'][:16]}  verified")
+    return 0
 
 
 def _bench(name: str, argv: list[str]) -> int:
@@ -181,7 +248,7 @@ def _gc(args: argparse.Namespace) -> int:
     try:
         seconds = parse_duration(args.older_than)
         settings = load_settings(**({"home": args.home} if args.home else {}))
-        if not settings.db_path.exists():
+        if not settings.db_url and not settings.db_path.exists():
             print(f"tapas-mcp gc: no workspace database at {settings.db_path}; nothing to do", file=sys.stderr)
             return 0
         with WorkspaceStore.from_settings(settings) as store:

@@ -77,6 +77,9 @@ class Backend:
         """Run an INSERT into a table with an ``id`` identity column; return the new id."""
         return int(conn.execute(sql, params).lastrowid)
 
+    def ids_follow(self, conn: Any, table: str) -> None:
+        """After rows were inserted with explicit ids: the next generated id follows the largest."""
+
     def error(self, exc: BaseException) -> TapasError | None:
         """The structured error for a driver exception (None: not this driver's)."""
         return None

@@ -57,11 +57,15 @@ def _driver() -> Any:
 def connect_kwargs(url: str) -> dict[str, Any]:
     """Check the URL (ConfigError if malformed) and return the connection parameters."""
     psycopg, _ = _driver()
+    hint = "postgresql://USER:PASSWORD@HOST:PORT/DB[?options=-csearch_path%3DSCHEMA]"
     try:
         params = psycopg.conninfo.conninfo_to_dict(url)
     except psycopg.ProgrammingError as exc:
-        raise ConfigError(f"malformed PostgreSQL URL {redact_url(url)}: {str(exc).strip()}",
-                          hint="postgresql://USER:PASSWORD@HOST:PORT/DB[?options=-csearch_path%3DSCHEMA]") from None
+        why = str(exc).strip().replace(url, redact_url(url))
+        raise ConfigError(f"malformed PostgreSQL URL {redact_url(url)}: {why}", hint=hint) from None
+    port = str(params.get("port") or "5432")
+    if not all(p.isdigit() for p in port.split(",")):
+        raise ConfigError(f"malformed PostgreSQL URL {redact_url(url)}: the port {port!r} is not a number", hint=hint)
     return params
 
 
@@ -84,6 +88,10 @@ class _Conn:
         if params:
             return self.raw.execute(_pg_sql(sql), tuple(params))
         return self.raw.execute(sql)
+
+    def executemany(self, sql: str, rows: list[tuple]) -> None:
+        with self.raw.cursor() as cur:
+            cur.executemany(_pg_sql(sql), rows)
 
 
 class PostgresBackend(Backend):
@@ -188,6 +196,10 @@ class PostgresBackend(Backend):
 
     def insert(self, conn: _Conn, sql: str, params: tuple) -> int:
         return int(conn.execute(sql + " RETURNING id", params).fetchone()[0])
+
+    def ids_follow(self, conn: _Conn, table: str) -> None:
+        conn.execute(f"SELECT setval(pg_get_serial_sequence(?, 'id'), (SELECT COALESCE(MAX(id), 0) + 1 FROM {table}), "
+                     "false)", (table,))
 
     def error(self, exc: BaseException) -> TapasError | None:
         psycopg, _ = _driver()
