@@ -1,6 +1,6 @@
 """CI step 2: the newest versions that pyproject.toml allows, not the lock.
 
-A fresh venv gets ``pip install --upgrade '<checkout>[test]'`` (the project built as a wheel; every
+A fresh venv gets ``pip install --upgrade '<checkout>[test,postgres]'`` (the project built as a wheel; every
 dependency resolved to the newest release inside its range today). Then:
 
 * the packages whose version differs from ``requirements.lock`` (name, locked -> newest), and the ones
@@ -8,7 +8,8 @@ dependency resolved to the newest release inside its range today). Then:
 * a short smoke from an unrelated folder against the installed ``tapas-mcp``: over MCP stdio
   ``store_memory`` / ``recall_memory`` (offline embeddings: onnxruntime, tokenizers, chromadb) and
   ``solve`` (a PDDL pair: Unified Planning, Fast Downward); the debugger's retriever on the labelled
-  failure cases (hit rate in the top 3 at least 0.8, as tests/rag); ``tapas-mcp demo``.
+  failure cases (hit rate in the top 3 at least 0.8, as tests/rag); ``tapas-mcp demo``; when
+  ``TAPAS_TEST_PG_URL`` is set (``.ci/run`` starts PostgreSQL), the workspace store on it (psycopg).
 
 A failure names the packages that moved since the lock, those named in a failure's message first
 (an ``internal_error`` names its dependency, docs/DEPENDENCIES.md says what to do). Run by
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import shutil
 import sys
@@ -38,7 +40,7 @@ MIN_HIT_RATE = 0.8
 
 def install_newest(venv: Path, root: Path) -> None:
     new_venv(venv)
-    out = CHECKS.run([str(venv / "bin" / "pip"), "install", "-q", "--upgrade", f"{REPO}[test]"], cwd=root,
+    out = CHECKS.run([str(venv / "bin" / "pip"), "install", "-q", "--upgrade", f"{REPO}[test,postgres]"], cwd=root,
                      env=user_env(root / "home"), timeout=2400)
     if out.returncode:
         CHECKS.say("installing the newest allowed versions failed (the ranges in pyproject.toml cannot be met "
@@ -96,6 +98,27 @@ async def check_mcp(venv: Path, work: Path, env: dict[str, str]) -> None:
                      "solve (a PDDL pair; plan found and validated)", json.dumps(data(res))[:1500])
 
 
+def check_postgres(venv: Path, work: Path, env: dict[str, str]) -> None:
+    """The store on PostgreSQL with the newest psycopg: migrate a fresh schema, commit twice, read back."""
+    url = os.environ.get("TAPAS_TEST_PG_URL")
+    if not url:
+        CHECKS.say("TAPAS_TEST_PG_URL unset: the PostgreSQL store is not smoked here")
+        return
+    code = ("import os, secrets, psycopg; from tapas_mcp.workspaces import WorkspaceStore; url = os.environ['SMOKE_PG_URL']; "
+            "schema = 'smoke_' + secrets.token_hex(4); c = psycopg.connect(url, autocommit=True); "
+            "c.execute('CREATE SCHEMA ' + schema)\n"
+            "try:\n"
+            " s = WorkspaceStore(url + ('&' if '?' in url else '?') + 'options=-csearch_path%3D' + schema)\n"
+            " ws = s.create().id; s.commit(ws, 'domain', 'a'); v = s.commit(ws, 'domain', 'b', base_version=1)\n"
+            " print(v.version, s.artifact(ws, 'domain').text, s.backend); s.close()\n"
+            "finally:\n"
+            " c.execute('DROP SCHEMA ' + schema + ' CASCADE')")
+    out = CHECKS.run([str(venv / "bin" / "python"), "-c", code], cwd=work, env={**env, "SMOKE_PG_URL": url},
+                     timeout=300)  # the URL (a password) not on the logged command line
+    CHECKS.check(out.returncode == 0 and out.stdout.split() == ["2", "b", "postgresql"],
+                 "the workspace store on PostgreSQL (psycopg)", (out.stdout + out.stderr)[-1500:])
+
+
 def suspects(moved: list[tuple[str, str | None, str | None]]) -> list[str]:
     """The moved packages that a failure's text names (as distribution or import name)."""
     text = " ".join(CHECKS.details.values()).lower()
@@ -135,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
             CHECKS.check(False, "the MCP session over stdio", f"{type(exc).__name__}: {exc}"[:1500])
         check_rag(venv, work, env)
         check_demo(CHECKS, venv, work, env)
+        check_postgres(venv, work, env)
     finally:
         if not args.keep:
             shutil.rmtree(root, ignore_errors=True)

@@ -53,7 +53,7 @@ start() {
     fi
   fi
   local dir port pw
-  dir=$(mktemp -d "${TMPDIR:-/tmp}/tapas-pg.XXXXXX")
+  dir=$(mktemp -d "${TMPDIR:-/tmp}/tapas-pg.XXXXXX") || die "temp dir: cannot create one under ${TMPDIR:-/tmp}"
   chmod 700 "$dir"
   mkdir -p "$dir/data" "$dir/sock"
   [ "$(id -u)" -eq 0 ] && chown -R "$OWNER" "$dir"

@@ -536,7 +536,8 @@ def _flatten_file(data: dict[str, Any], path: Path) -> tuple[dict[str, Any], dic
 
 
 _WARNED: set[str] = set()
-_OTHER_VARS = {"TAPAS_CONFIG", "TAPAS_LLMP_DATA", "TAPAS_TEST_PG_URL"}  # the last: the store tests' server
+# the last two: the store tests' PostgreSQL (deploy/pg.sh start prints them)
+_OTHER_VARS = {"TAPAS_CONFIG", "TAPAS_LLMP_DATA", "TAPAS_TEST_PG_URL", "TAPAS_PG_DIR"}
 
 
 def load_settings(env: Mapping[str, str] | None = None, **overrides: Any) -> Settings:

@@ -20,7 +20,8 @@ _spec.loader.exec_module(lockfile)
 
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
 RUNTIME = [Requirement(r) for r in PYPROJECT["project"]["dependencies"]]
-TEST = [Requirement(r) for r in PYPROJECT["project"]["optional-dependencies"]["test"]]
+# every extra is in the lock (the test tools, and the PostgreSQL driver of the workspace store)
+TEST = [Requirement(r) for group in PYPROJECT["project"]["optional-dependencies"].values() for r in group]
 BUILD = [Requirement(r) for r in PYPROJECT["build-system"]["requires"]]
 
 
