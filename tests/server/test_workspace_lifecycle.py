@@ -20,7 +20,7 @@ from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN
 from tests.server.conftest import data
 from tests.server.test_stdio import _read_until, _rpc
 from tests.server.test_tools import BW_DOMAIN, BW_PROBLEM
-from tests.workspaces.test_ws_lifecycle import _rows_naming as rows_naming
+from tests.workspaces._backends import rows_naming
 
 pytestmark = pytest.mark.anyio
 
@@ -34,7 +34,10 @@ def anyio_backend():
 
 
 def _rows_naming(db: Path, ws: str) -> int:
-    return sum(rows_naming(db, ws).values())
+    from tapas_mcp.workspaces import WorkspaceStore
+
+    with WorkspaceStore(db) as store:
+        return sum(rows_naming(store, ws).values())
 
 
 def _error(result) -> dict:
