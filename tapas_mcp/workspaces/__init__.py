@@ -1,4 +1,6 @@
-"""Persistent workspaces: one planning task each, stored in SQLite at ``settings.db_path``.
+"""Persistent workspaces: one planning task each, stored in SQLite at ``settings.db_path`` or in
+PostgreSQL at ``settings.db_url`` (:mod:`tapas_mcp.workspaces.postgres`; copying one into the other:
+:mod:`tapas_mcp.workspaces.copy`, ``tapas-mcp db migrate``).
 
 >>> store = WorkspaceStore(settings.db_path)          # doctest: +SKIP
 >>> ws = store.create("blocks world")                  # doctest: +SKIP

@@ -146,12 +146,17 @@ class PostgresBackend(Backend):
         try:
             return _Conn(pool.getconn(timeout=self.busy_timeout_s))
         except psycopg_pool.PoolTimeout:
-            raise Busy("no workspace database connection free or reachable", hint="retry shortly",
-                       details={"database": self.where}) from None
+            raise self._no_connection() from None
+
+    def _no_connection(self) -> Busy:
+        return Busy("no workspace database connection free or reachable", hint="retry shortly",
+                    details={"database": self.where})
 
     def release(self, conn: _Conn) -> None:
         psycopg, _ = _driver()
         raw = conn.raw
+        if raw is None:  # begin() gave it back and got no other
+            return
         if not raw.closed and raw.info.transaction_status != psycopg.pq.TransactionStatus.IDLE:
             try:
                 raw.execute("ROLLBACK")
@@ -169,6 +174,26 @@ class PostgresBackend(Backend):
         self._pool.close(timeout=5.0)
 
     def begin(self, conn: _Conn, write: bool) -> None:
+        psycopg, psycopg_pool = _driver()
+        for attempt in range(self._max_size + 1):
+            try:
+                return self._begin(conn, write)
+            except psycopg.OperationalError:
+                if not (conn.raw.closed or conn.raw.broken) or attempt == self._max_size:
+                    raise
+            # a pooled connection the server has closed (a restart, an idle timeout): nothing was
+            # done on it yet, so the next one is tried (the pool discards the dead one); at most
+            # every pooled connection plus one fresh
+            with self._lock:
+                pool = self._pool
+            pool.putconn(conn.raw)
+            conn.raw = None  # returned: release() must not return it twice
+            try:
+                conn.raw = pool.getconn(timeout=self.busy_timeout_s)
+            except psycopg_pool.PoolTimeout:
+                raise self._no_connection() from None
+
+    def _begin(self, conn: _Conn, write: bool) -> None:
         if write:
             conn.execute("BEGIN ISOLATION LEVEL READ COMMITTED")
             conn.execute(f"SET LOCAL lock_timeout = '{int(self.busy_timeout_s * 1000)}ms'")
@@ -178,7 +203,7 @@ class PostgresBackend(Backend):
 
     def rollback(self, conn: _Conn) -> None:
         psycopg, _ = _driver()
-        if conn.raw.closed:
+        if conn.raw is None or conn.raw.closed:
             return
         try:
             conn.raw.execute("ROLLBACK")

@@ -362,10 +362,11 @@ def _pid_alive(pid: int) -> bool:
 
 
 class WorkspaceStore(SharedDomains):
-    """Thread- and process-safe SQLite store of workspaces (and of the shared domains, see
-    :mod:`tapas_mcp.workspaces.domains`).
+    """Thread- and process-safe store of workspaces (and of the shared domains, see
+    :mod:`tapas_mcp.workspaces.domains`) on SQLite or PostgreSQL (:mod:`tapas_mcp.workspaces.backend`).
 
-    ``WorkspaceStore(settings.db_path)`` (or :meth:`from_settings`).  Methods take and return
+    ``WorkspaceStore(settings.db_path)``, ``WorkspaceStore("postgresql://…")`` or
+    :meth:`from_settings` (``db_url`` when set, else ``db_path``).  Methods take and return
     plain values / pydantic models from :mod:`tapas_mcp.workspaces.models`; errors are
     :mod:`tapas_mcp.errors` exceptions (InvalidInput, NotFound, Conflict, Busy).
     """

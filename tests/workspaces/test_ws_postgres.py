@@ -169,3 +169,28 @@ def test_postgres_is_never_silently_skipped_under_ci():
     dev = subprocess.run(args, env={k: v for k, v in env.items() if k != "CI"}, capture_output=True, text=True,
                          timeout=300, cwd=REPO)
     assert dev.returncode == 0 and "1 passed, 1 skipped" in dev.stdout, dev.stdout[-2000:]
+
+
+def test_connections_the_server_closed_are_replaced_without_an_error(pg_url):
+    """A restart of PostgreSQL (here: every session of the store terminated) leaves dead connections
+    in the pool; the next calls open fresh ones instead of failing."""
+    import psycopg
+
+    s = WorkspaceStore(pg_url, max_idle_connections=3)
+    try:
+        ws = s.create().id
+        threads = [threading.Thread(target=s.commit, args=(ws, "goal", f"g{i}")) for i in range(3)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(30)
+        with psycopg.connect(pg_url, autocommit=True) as admin:
+            killed = admin.execute("SELECT COUNT(pg_terminate_backend(pid)) FROM pg_stat_activity WHERE "
+                                   "datname = current_database() AND pid <> pg_backend_pid() AND "
+                                   "application_name = ''").fetchone()[0]
+        assert killed >= 1
+        for i in range(5):
+            assert s.commit(ws, "domain", f"after {i}").version == i + 1
+        assert s.get(ws).versions["domain"] == 5
+    finally:
+        s.close()
