@@ -53,9 +53,9 @@ def with_schema(url: str, schema: str) -> str:
 @pytest.fixture()
 def pg_url():
     """A URL on a fresh, empty schema (dropped after the test)."""
+    base = pg_base_url()  # skips (or fails under CI) first
     import psycopg
 
-    base = pg_base_url()
     schema = "t_" + secrets.token_hex(6)
     with psycopg.connect(base, autocommit=True) as admin:
         admin.execute(f"CREATE SCHEMA {schema}")
