@@ -14,7 +14,8 @@ supplies what differs:
 * which driver errors mean "busy, retry" (:class:`~tapas_mcp.errors.Busy`) and which are storage
   errors.
 
-:func:`open_backend` picks one from the store's target: a ``postgresql://`` URL or a SQLite path.
+:func:`tapas_mcp.workspaces.store.open_backend` picks one from the store's target: a
+``postgresql://`` URL or a SQLite path.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from typing import Any
 
 from tapas_mcp.errors import Busy, TapasError
 
-__all__ = ["Backend", "SqliteBackend", "open_backend", "is_postgres_url"]
+__all__ = ["Backend", "SqliteBackend", "is_postgres_url"]
 
 log = logging.getLogger(__name__)
 
@@ -200,20 +201,3 @@ class SqliteBackend(Backend):
         if isinstance(exc, sqlite3.DatabaseError):
             return TapasError(f"workspace database error: {exc}", code="storage_error")
         return None
-
-
-def open_backend(target: str | os.PathLike[str], *, busy_timeout_s: float, max_idle: int) -> Backend:
-    """A ``postgresql://`` URL opens :class:`~tapas_mcp.workspaces.postgres.PostgresBackend` (the
-    optional extra ``postgres``); anything else is the path of a SQLite file."""
-    if is_postgres_url(target):
-        from tapas_mcp.workspaces.postgres import PostgresBackend
-
-        return PostgresBackend(str(target), busy_timeout_s=busy_timeout_s, max_size=max_idle)
-    if isinstance(target, str) and "://" in target:
-        scheme = target.split("://", 1)[0]
-        from tapas_mcp.errors import ConfigError
-
-        raise ConfigError(f"unsupported workspace database URL scheme {scheme!r}",
-                          hint="use postgresql://USER:PASSWORD@HOST:PORT/DB, or unset db_url for the "
-                               "embedded SQLite file")
-    return SqliteBackend(target, busy_timeout_s=busy_timeout_s, max_idle=max_idle)

@@ -61,7 +61,7 @@ from typing import Any
 from pydantic import BaseModel
 
 from tapas_mcp.errors import Busy, ConfigError, Conflict, InvalidInput, NotFound, TapasError
-from tapas_mcp.workspaces.backend import Backend, SqliteBackend, open_backend
+from tapas_mcp.workspaces.backend import Backend, SqliteBackend, is_postgres_url
 from tapas_mcp.workspaces.domains import DOMAIN_MIGRATION, SharedDomains, validate_domain_name
 from tapas_mcp.workspaces.models import (
     ARTIFACT_KINDS,
@@ -355,6 +355,20 @@ def _pid_alive(pid: int) -> bool:
         return True
     return True
 
+
+
+def open_backend(target: str | os.PathLike[str], *, busy_timeout_s: float, max_idle: int) -> Backend:
+    """A ``postgresql://`` URL opens :class:`~tapas_mcp.workspaces.postgres.PostgresBackend` (the
+    optional extra ``postgres``); anything else is the path of a SQLite file."""
+    if is_postgres_url(target):
+        from tapas_mcp.workspaces.postgres import PostgresBackend
+
+        return PostgresBackend(str(target), busy_timeout_s=busy_timeout_s, max_size=max_idle)
+    if isinstance(target, str) and "://" in target:
+        raise ConfigError(f"unsupported workspace database URL scheme {target.split('://', 1)[0]!r}",
+                          hint="use postgresql://USER:PASSWORD@HOST:PORT/DB, or unset db_url for the "
+                               "embedded SQLite file")
+    return SqliteBackend(target, busy_timeout_s=busy_timeout_s, max_idle=max_idle)
 
 
 # --------------------------------------------------------------------------------------------
