@@ -11,10 +11,15 @@ from tapas_mcp.ops.authoring import snapshot
 from tapas_mcp.ops.models import PDDLLoadResult, SolveOutcome, ValidateOutcome, WorkspaceView
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.ops.workspace_ops import undo_if_failed
-from tapas_mcp.planning import api
+from tapas_mcp.planning import api, planners, portfolio
 from tapas_mcp.results import ModelBuild, PlanStep
 
-__all__ = ["load_pddl", "solve", "validate", "view", "model_pddl", "PlanStepIn", "RESOURCE_NAMES"]
+__all__ = ["load_pddl", "solve", "validate", "view", "model_pddl", "PlanStepIn", "RESOURCE_NAMES", "PLANNER_CHOICES",
+           "PLANNER_HELP"]
+
+#: the values of ``solve``'s ``planner`` argument (the planner table's names) and their description
+PLANNER_CHOICES: tuple[str, ...] = ("auto", *planners.NAMES)
+PLANNER_HELP = "planner; " + portfolio.describe_auto()
 
 RESOURCE_NAMES = ("domain.py", "initial_state.py", "goal.py", "domain.pddl", "problem.pddl", "plan", "instructions",
                   "storyboard.png", "history", "calls")

@@ -12,27 +12,9 @@ import os
 import warnings
 from typing import Any
 
-__all__ = ["quiet_env", "silence", "make_engine", "ENGINE_NAMES", "ENGINE_PARAMS", "HMAX_SEARCH"]
+__all__ = ["quiet_env", "silence", "make_engine"]
 
 log = logging.getLogger("tapas_mcp.planning")
-
-# planner names we expose -> UP factory engine names
-ENGINE_NAMES = {
-    "fast-downward": "fast-downward",
-    "fast-downward-opt": "fast-downward-opt",
-    "fast-downward-hmax": "fast-downward",
-    "enhsp": "enhsp",
-    "tamer": "tamer",
-}
-
-#: Eager best-first search ordered by h^max, ties broken by g + h^FF. Unlike lama-first it copes
-#: with dead-end-heavy domains (all 20 LLM+P floortile problems, where lama-first needs > 2 min on p04).
-HMAX_SEARCH = "eager(tiebreaking([hmax(),sum([g(),ff()])]))"
-
-#: default UP engine parameters of our named planners (explicit engine_params override them)
-ENGINE_PARAMS: dict[str, dict] = {
-    "fast-downward-hmax": {"fast_downward_search_config": HMAX_SEARCH},
-}
 
 
 def silence(env: Any) -> Any:
@@ -58,12 +40,22 @@ def quiet_env(fresh: bool = False) -> Any:
 
 
 def make_engine(problem: Any, name: str, **params: Any) -> Any:
-    """Create the UP oneshot planner ``name`` in ``problem``'s (silenced) environment."""
+    """Create the UP oneshot planner ``name`` (a row of :data:`tapas_mcp.planning.planners.PLANNERS`: its
+    engine with its default parameters, ``params`` overriding them; any other name is taken as a UP
+    engine name) in ``problem``'s (silenced) environment."""
+    from tapas_mcp.planning import planners
+
+    row = planners.get(name) if planners.known(name) else None
     env = silence(problem.environment)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        params = {**ENGINE_PARAMS.get(name, {}), **(params or {})}
-        engine = env.factory.OneshotPlanner(name=ENGINE_NAMES.get(name, name), params=params or None)
+        params = {**(row.params if row else {}), **(params or {})}
+        # what ``factory.OneshotPlanner(name=...)`` does for a named engine, without its credits step:
+        # that calls ``inspect.stack()`` even when credits_stream is None, which resolves the module of
+        # every frame through ``realpath`` over all of sys.modules — ~90 ms in each fresh sandbox child
+        cls = env.factory.engine(row.engine if row else name)
+        engine = cls(**params)
+        engine.error_on_failed_checks = False
     if hasattr(engine, "_base_cmd"):
         _private_sas_file(engine)
     return engine

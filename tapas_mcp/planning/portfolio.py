@@ -19,15 +19,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Slot", "SCHEDULE", "KINDS", "slot_for", "stagger_s", "second_planner"]
+from tapas_mcp.planning import planners
+
+__all__ = ["Slot", "SCHEDULE", "KINDS", "slot_for", "stagger_s", "second_planner", "describe_auto"]
 
 
 @dataclass(frozen=True)
 class Slot:
-    planner: str  # "auto" (the first choice by kind: solver.choose_planner) or a solver.PLANNERS name
+    planner: str  # "auto" (the first choice by kind: solver.choose_planner) or a planners.PLANNERS name
     start_s: float = 0.0  # seconds after the solve began
     share: float = 1.0  # fraction of the budget left at start_s
     why: str = ""  # said in planner_reason when this slot wins
+
+    def __post_init__(self) -> None:
+        if self.planner != "auto" and not planners.known(self.planner):
+            raise ValueError(f"portfolio slot names {self.planner!r}, which is not in the planner table")
 
 
 KINDS = ("classical", "numeric-compiled", "numeric", "temporal")
@@ -64,3 +70,17 @@ def stagger_s() -> float:
 def second_planner() -> str:
     """The classical second slot's planner (the label of the second job before its kind is known)."""
     return SCHEDULE["classical"][1].planner
+
+
+def describe_auto() -> str:
+    """What ``planner: "auto"`` does, from the schedule (the ``solve`` tool's description of it)."""
+    second = {k: slot_for(k, 1) for k in KINDS}
+
+    def raced(kind: str, how: str) -> str:
+        s = second[kind]
+        return f", {how} {s.planner}" if s is not None else ""
+
+    return (f"'auto' picks Fast Downward for classical problems (raced after {stagger_s():g} s by "
+            f"{second['classical'].planner}) and for bounded-integer ones (on their compilation"
+            f"{raced('numeric-compiled', 'raced by')}), ENHSP (Tamer as fallback) for other numeric ones, "
+            "Tamer for temporal ones")

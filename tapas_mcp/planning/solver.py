@@ -16,7 +16,7 @@ Planner choice (``planner="auto"``) follows ``problem.kind``:
 
 The chosen engine must support ``problem.kind``; otherwise the next candidate is tried, and if none
 fits the result is ``unsupported`` with the features that no engine handles. Explicit names are
-checked against :data:`PLANNERS`.
+checked against the planner table (:data:`tapas_mcp.planning.planners.PLANNERS`).
 
 Statuses (as up-fast-downward maps its exit codes): SOLVED_SATISFICING/SOLVED_OPTIMALLY -> solved,
 UNSOLVABLE_PROVEN/UNSOLVABLE_INCOMPLETELY -> unsolvable, TIMEOUT -> timeout, UNSUPPORTED_PROBLEM ->
@@ -36,28 +36,18 @@ import warnings
 from typing import Any
 
 from tapas_mcp.errors import InvalidInput
+from tapas_mcp.planning import planners
 from tapas_mcp.results import ErrorInfo, SolveAttempt, SolveResult, ValidationResult
 
-__all__ = ["PLANNERS", "MAX_GROUND_ACTIONS", "choose_planner", "grounding_estimate", "solve_problem", "job_solve",
+__all__ = ["MAX_GROUND_ACTIONS", "choose_planner", "grounding_estimate", "solve_problem", "job_solve",
            "compilation_for", "schedule_kind", "second_choice", "LOG_TAIL_CHARS"]
 
 log = logging.getLogger("tapas_mcp.planning.solver")
 
-#: planner name -> short description
-PLANNERS: dict[str, str] = {
-    "fast-downward": "Fast Downward, lama-first (satisficing; classical, action costs)",
-    "fast-downward-opt": "Fast Downward, A* with LM-cut (optimal; classical, action costs)",
-    "fast-downward-hmax": "Fast Downward, eager best-first on h^max, ties by g+h^FF (satisficing; dead-end-heavy "
-                          "domains such as floortile)",
-    "enhsp": "ENHSP (numeric and classical; Java)",
-    "tamer": "Tamer (numeric, temporal, classical; in-process, ignores timeouts)",
-}
 LOG_TAIL_CHARS = 1500
 #: refuse to hand a problem to a planner when its actions have more ground instances than this
 MAX_GROUND_ACTIONS = 20_000_000
 
-_OPTIMAL = {"fast-downward-opt"}  # optimal search (UP reports SATISFICING when there is no metric)
-_FAST_DOWNWARD = {"fast-downward", "fast-downward-opt", "fast-downward-hmax"}  # run on a compilation
 _NUMERIC = {"INT_FLUENTS", "REAL_FLUENTS", "NUMERIC_FLUENTS", "BOUNDED_TYPES"}
 _TEMPORAL = {"CONTINUOUS_TIME", "DISCRETE_TIME", "INTERMEDIATE_CONDITIONS_AND_EFFECTS", "TIMED_EFFECTS",
              "TIMED_GOALS", "DURATION_INEQUALITIES"}
@@ -69,11 +59,11 @@ def _features(problem: Any) -> list[str]:
 
 def _supports(problem: Any, name: str) -> tuple[bool, list[str]]:
     """Does engine ``name`` support the problem's kind? (yes/no, unsupported features)."""
-    from tapas_mcp.planning._up import ENGINE_NAMES, silence
+    from tapas_mcp.planning._up import silence
 
     env = silence(problem.environment)
     try:
-        cls = env.factory.engine(ENGINE_NAMES.get(name, name))
+        cls = env.factory.engine(planners.get(name).engine)
     except Exception as exc:  # engine not installed
         return False, [f"engine not available: {exc}"]
     kind = problem.kind
@@ -89,12 +79,12 @@ def choose_planner(problem: Any, planner: str = "auto", compilation: Any = None)
     ``compilation`` (an :class:`~tapas_mcp.planning.compile_ints.IntCompilation` of a numeric
     problem) puts Fast Downward first when the problem compiled."""
     name = (planner or "auto").strip().lower()
-    if name != "auto" and name not in PLANNERS:
-        raise InvalidInput(f"unknown planner {planner!r}", hint="valid planners: auto, " + ", ".join(PLANNERS),
-                           details={"valid": ["auto", *PLANNERS]})
+    if name != "auto" and not planners.known(name):
+        raise InvalidInput(f"unknown planner {planner!r}", hint="valid planners: auto, " + ", ".join(planners.NAMES),
+                           details={"valid": ["auto", *planners.NAMES]})
     feats = set(_features(problem))
     if name != "auto":
-        if name in _FAST_DOWNWARD and compilation is not None and compilation.compiled:
+        if planners.on_compilation(name) and compilation is not None and compilation.compiled:
             return [name], f"{name} was requested; it runs on the bounded-integer compilation of the numeric problem"
         return [name], f"{name} was requested"
     if feats & _TEMPORAL:
@@ -209,7 +199,7 @@ def _run(problem: Any, name: str, timeout_s: float, params: dict | None = None) 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             with make_engine(problem, name, **(params or {})) as engine:
-                if name == "tamer":  # in-process C++: no timeout support (the worker's wall clock kills it)
+                if not planners.get(name).honours_timeout:  # Tamer: in-process C++ (the worker's wall clock kills it)
                     res = engine.solve(problem)
                 else:
                     res = engine.solve(problem, timeout=timeout_s)
@@ -252,7 +242,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     candidates, reason = choose_planner(problem, planner, comp)
 
     def target(name: str) -> Any:  # Fast Downward runs on the compiled problem, the others on the original
-        return comp.problem if comp is not None and comp.compiled and name in _FAST_DOWNWARD else problem
+        return comp.problem if comp is not None and comp.compiled and planners.on_compilation(name) else problem
     est = grounding_estimate(problem)
     total = sum(n for _, n in est)
     if total > MAX_GROUND_ACTIONS:
@@ -283,7 +273,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         return SolveResult(status="unsupported", planner=candidates[0], planner_reason=reason, features=feats,
                            message=f"no planner supports this problem ({msg})",
                            error=ErrorInfo(code="unsupported", message=msg,
-                                           hint="valid planners: " + ", ".join(PLANNERS)),
+                                           hint="valid planners: " + ", ".join(planners.NAMES)),
                            total_time_s=time.monotonic() - t_start)
     if skipped and runnable[0] != candidates[0]:
         reason += f"; {skipped[0]}, so {runnable[0]} runs"
@@ -320,8 +310,8 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
             result = SolveResult(status="solved", planner=name, planner_reason=reason, plan=steps, length=len(steps),
                                  cost=_cost(problem, metrics, len(steps)), planner_time_s=round(planner_time, 4),
                                  validation=validation, features=feats,
-                                 message=("optimal plan" if status_name == "SOLVED_OPTIMALLY" or name in _OPTIMAL
-                                          else "plan found")
+                                 message=("optimal plan" if status_name == "SOLVED_OPTIMALLY"
+                                          or planners.get(name).optimal else "plan found")
                                  + (f" on the compiled problem ({comp.ranges()}), mapped back to the original actions"
                                     if on_compiled else "")
                                  + ("" if validation.valid else f"; but validation failed: {validation.reason}"))
@@ -343,14 +333,14 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
                              planner_time_s=round(planner_time, 4), message=message, error=err)
         if status == "error" and not explicit and i + 1 < len(runnable):
             reason += f"; {name} failed ({status_name}), falling back to {runnable[i + 1]}"
-            if runnable[i + 1] == "tamer":
-                reason += " (Tamer ignores the timeout)"
+            if not planners.get(runnable[i + 1]).honours_timeout:
+                reason += f" ({runnable[i + 1]} ignores the timeout)"
             continue
         break
     assert result is not None
     result.planner_reason = reason
     result.attempts = attempts
-    if result.planner in _FAST_DOWNWARD and target(result.planner) is not problem:
+    if planners.on_compilation(result.planner) and target(result.planner) is not problem:
         from tapas_mcp.planning.compile_ints import COMPILATION
 
         result.compiled = COMPILATION
@@ -364,7 +354,7 @@ def compilation_for(problem: Any, planner: str = "auto") -> Any:
     is not), or None: the problem is not numeric, is temporal, or ``planner`` is not Fast Downward."""
     feats = set(_features(problem))
     name = (planner or "auto").strip().lower()
-    if not feats & _NUMERIC or feats & _TEMPORAL or (name != "auto" and name not in _FAST_DOWNWARD):
+    if not feats & _NUMERIC or feats & _TEMPORAL or (name != "auto" and not planners.on_compilation(name)):
         return None
     from tapas_mcp.planning.compile_ints import compile_bounded_ints
 
@@ -452,3 +442,4 @@ def explain_result(res: SolveResult, problem: Any) -> SolveResult:
         res.message = ((res.message or "plan found") + "; the goal already holds in the initial state, so the empty "
                        "plan solves it (check that the goal describes the desired final state, not the current one)")
     return res
+

@@ -85,10 +85,7 @@ BaseVersionArg = Annotated[
     Field(description="the version you edited (optimistic concurrency: a newer one is a conflict)", ge=1),
 ]
 PDDLArg = Annotated[str | None, Field(description="PDDL text", json_schema_extra=cap("max_pddl_bytes"))]
-PlannerArg = Annotated[
-    Literal["auto", "fast-downward", "fast-downward-opt", "fast-downward-hmax", "enhsp", "tamer"],
-    Field(description="planner; 'auto' picks Fast Downward for classical problems (raced after 3 s by an h^max-ordered configuration) and for bounded-integer ones (on their compilation, raced by ENHSP), ENHSP (Tamer as fallback) for other numeric ones"),
-]
+PlannerArg = Annotated[Literal[planning_ops.PLANNER_CHOICES], Field(description=planning_ops.PLANNER_HELP)]
 TimeoutArg = Annotated[float | None, Field(description="planner time limit in seconds", gt=0, le=3600)]
 TitleArg = Annotated[str | None, Field(description="workspace title (sets or renames it)", max_length=200)]
 

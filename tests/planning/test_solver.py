@@ -12,7 +12,8 @@ import pytest
 
 from tapas_mcp.errors import InvalidInput
 from tapas_mcp.planning.pddl_io import parse_pddl
-from tapas_mcp.planning.solver import PLANNERS, choose_planner, solve_problem
+from tapas_mcp.planning.planners import NAMES as PLANNERS
+from tapas_mcp.planning.solver import choose_planner, solve_problem
 from tapas_mcp.results import PlanStep
 from tapas_mcp.planning.validate import parse_plan_text, validate_against_pddl, validate_plan
 
