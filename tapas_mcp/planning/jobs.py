@@ -24,7 +24,7 @@ import os
 import time
 from typing import Callable
 
-__all__ = ["JOBS", "PRELOAD"]
+__all__ = ["JOBS", "PRELOAD", "WARM_UP"]
 
 
 def _ping(payload: dict) -> dict:
@@ -123,3 +123,7 @@ PRELOAD += ["tapas_mcp.planning.pddl_io", "tapas_mcp.planning.solver", "tapas_mc
 PRELOAD += ["tapas_mcp.planning.analysis", "unified_planning.engines.compilers.grounder"]
 # simulate: the final state of a plan (the plan-intent check)
 PRELOAD += ["tapas_mcp.planning.simulate"]
+
+#: functions the zygote runs once after the imports, before forking (they fill the caches a job would
+#: otherwise fill again in every child: see ``solver.warm_up``)
+WARM_UP: list[str] = ["tapas_mcp.planning.solver:warm_up"]

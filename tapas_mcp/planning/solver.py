@@ -40,7 +40,7 @@ from tapas_mcp.planning import planners
 from tapas_mcp.results import ErrorInfo, SolveAttempt, SolveResult, ValidationResult
 
 __all__ = ["MAX_GROUND_ACTIONS", "choose_planner", "grounding_estimate", "solve_problem", "job_solve",
-           "compilation_for", "schedule_kind", "second_choice", "LOG_TAIL_CHARS"]
+           "compilation_for", "schedule_kind", "second_choice", "LOG_TAIL_CHARS", "warm_up"]
 
 log = logging.getLogger("tapas_mcp.planning.solver")
 
@@ -443,3 +443,35 @@ def explain_result(res: SolveResult, problem: Any) -> SolveResult:
                        "plan solves it (check that the goal describes the desired final state, not the current one)")
     return res
 
+
+_WARM_DOMAIN = """(define (domain warm) (:requirements :strips :typing) (:types thing)
+  (:predicates (held ?t - thing) (free))
+  (:action grab :parameters (?t - thing) :precondition (free) :effect (and (held ?t) (not (free)))))"""
+_WARM_PROBLEM = "(define (problem warm1) (:domain warm) (:objects a - thing) (:init (free)) (:goal (held a)))"
+
+
+def warm_up() -> None:
+    """Run the solve path once on a one-action problem, without starting a planner: the zygote calls
+    this before forking, so each job's child starts with the caches a long-running process has
+    (regular expressions, UP's lazily built tables, pydantic's validators) instead of filling them
+    itself on every job."""
+    from unified_planning.io import PDDLReader, PDDLWriter
+
+    from tapas_mcp.planning._up import make_engine
+    from tapas_mcp.planning.pddl_io import load_pddl
+    from tapas_mcp.planning.validate import check_up_plan, from_up_plan
+
+    problem = load_pddl(_WARM_DOMAIN, _WARM_PROBLEM).problem
+    comp = compilation_for(problem)
+    choose_planner(problem, "auto", comp)
+    grounding_estimate(problem)
+    for name in planners.NAMES:
+        _supports(problem, name)
+    make_engine(problem, "fast-downward")
+    writer = PDDLWriter(problem)
+    writer.get_domain(), writer.get_problem()
+    plan = PDDLReader(problem.environment).parse_plan_string(problem, "(grab a)", writer.get_item_named)
+    steps = from_up_plan(problem, plan)
+    validation, _ = check_up_plan(problem, plan)
+    SolveResult(status="solved", planner="fast-downward", plan=steps, length=len(steps), validation=validation,
+                attempts=[SolveAttempt(planner="fast-downward", time_s=0.0, outcome="solved")]).model_dump(mode="json")

@@ -125,7 +125,20 @@ def _warm(test_jobs: bool) -> dict:
             __import__(mod)
         except Exception:
             pass
-    return _load_jobs(test_jobs)
+    for target in getattr(jobs_mod, "WARM_UP", ()):
+        mod, _, fn = target.partition(":")
+        try:
+            getattr(__import__(mod, fromlist=[fn]), fn)()
+        except Exception:  # noqa: BLE001 - a cold cache is slower, not wrong
+            pass
+    jobs = _load_jobs(test_jobs)
+    # everything alive now is shared, read-mostly state of every job: keep the collector from walking
+    # it in each child (a full collection touches every object, so every page is copied on write)
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    return jobs
 
 
 def _run_child(req: dict, jobs: dict, result_w: int, capture_w: int, cwd: str, read_paths: list[str]) -> None:
@@ -159,7 +172,8 @@ def _run_child(req: dict, jobs: dict, result_w: int, capture_w: int, cwd: str, r
 
         fd = _h.current_result_fd if _h.current_result_fd is not None else fd
         exc = None  # noqa: F841 - drop frames (and whatever they hold) before serialising
-    out.update(layers=layers, missing=missing, stdout=writer.text(), elapsed_s=round(time.monotonic() - t0, 4))
+    out.update(layers=layers, missing=missing, stdout=writer.text(), elapsed_s=round(time.monotonic() - t0, 4),
+               usage=_usage())
     try:
         data = json.dumps(out, default=str, allow_nan=False).encode("utf-8")
     except BaseException as exc:  # noqa: BLE001
@@ -173,8 +187,22 @@ def _run_child(req: dict, jobs: dict, result_w: int, capture_w: int, cwd: str, r
         view = memoryview(data)
         while view:
             view = view[os.write(fd, view):]
+        # end of the result now, not when the exit has torn the address space down: the zygote answers
+        # on this EOF (and kills the group) instead of waiting for the exit
+        for done in (fd, 1, 2):
+            os.close(done)
     finally:
         os._exit(0)
+
+
+def _usage() -> dict:
+    """CPU seconds and peak memory of the job and its waited-for children (the planners), measured by
+    the job itself: the zygote answers before it reaps the job."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return {"cpu_used_s": round(me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime, 3),
+            "maxrss_mb": round(max(me.ru_maxrss, kids.ru_maxrss) / 1024, 1)}
 
 
 def _describe(exc: BaseException) -> dict:
@@ -199,6 +227,15 @@ def _describe(exc: BaseException) -> dict:
         except BaseException:  # noqa: BLE001
             pass
     return info
+
+
+def _complete(result: bytes | bytearray) -> dict | None:
+    """The job's result when ``result`` is a whole JSON object, else None."""
+    try:
+        parsed = json.loads(result.decode("utf-8")) if result else None
+    except (ValueError, UnicodeDecodeError):
+        return None
+    return parsed if isinstance(parsed, dict) else None
 
 
 def _children() -> list[int]:
@@ -250,11 +287,25 @@ class _Zygote:
         self.read_paths = readable_paths()
         self.pending: list[dict] = []
         self.stop = False
+        self.unreaped: tuple[int | None, str | None] = (None, None)  # (pid, cwd) of a job answered early
 
     def send(self, obj: dict) -> None:
         from tapas_mcp.planning.sandbox.protocol import write_frame
 
         write_frame(self.out_fd, obj)
+
+    def finish(self) -> None:
+        """Reap the last job (already killed) after its answer went out; nothing runs in between."""
+        pid, cwd = self.unreaped
+        self.unreaped = (None, None)
+        if pid is not None:
+            try:
+                os.waitpid(pid, 0)
+            except ChildProcessError:  # pragma: no cover
+                pass
+            _reap_all()
+        if cwd is not None:
+            shutil.rmtree(cwd, ignore_errors=True)
 
     def next_request(self):
         if self.pending:
@@ -277,7 +328,10 @@ class _Zygote:
                     reply = {"id": msg.get("id"), "status": "error", "layers": [], "missing": [], "stdout": "",
                              "stderr": "", "error": {"type": "SandboxError",
                                                      "message": f"the zygote could not run the job: {exc!r}"[:500]}}
-                self.send(reply)
+                try:
+                    self.send(reply)
+                finally:
+                    self.finish()
             elif op == "ping":
                 self.send({"id": msg.get("id"), "status": "pong", "pid": os.getpid(), "children": _children()})
             # a "cancel" for a job that already finished is ignored
@@ -330,10 +384,15 @@ class _Zygote:
                 self._kill_group(pid)
             elif m.get("op") != "cancel":
                 self.pending.append(m)
+        parsed: dict | None = None  # the result, once complete
         try:
             while True:
                 if exited and not open_fds:
                     break
+                if status is None and not open_fds:  # both pipes ended before the exit: a result?
+                    parsed = _complete(result)
+                    if parsed is not None:
+                        break
                 now = time.monotonic()
                 if status is None and now >= deadline:
                     status = "timeout"
@@ -404,30 +463,31 @@ class _Zygote:
                 except OSError:
                     pass
         self._kill_group(pid)
-        try:
-            _, wstatus, ru = os.wait4(pid, 0)
-        except ChildProcessError:  # pragma: no cover
-            wstatus, ru = 0, None
-        _reap_all()
-        shutil.rmtree(cwd, ignore_errors=True)
-        reply = {
-            **base,
-            "elapsed_s": round(time.monotonic() - t0, 4),
-            "stderr": captured.decode("utf-8", "replace"),
-            "cpu_used_s": round(ru.ru_utime + ru.ru_stime, 3) if ru else None,
-            "maxrss_mb": round(ru.ru_maxrss / 1024, 1) if ru else None,
-        }
-        if os.WIFSIGNALED(wstatus):
-            reply["signal"] = os.WTERMSIG(wstatus)
-        elif os.WIFEXITED(wstatus):
-            reply["exit_code"] = os.WEXITSTATUS(wstatus)
-        if status is None:
-            parsed = None
+        reply = {**base, "stderr": captured.decode("utf-8", "replace")}
+        if parsed is not None:
+            # the job wrote its whole result and closed its pipes: it is killed (above) and answered
+            # now; serve() reaps it and removes its directory right after the answer (finish)
+            self.unreaped = (pid, cwd)
+            usage = parsed.get("usage") if isinstance(parsed.get("usage"), dict) else {}
+            reply.update(cpu_used_s=usage.get("cpu_used_s"), maxrss_mb=usage.get("maxrss_mb"), exit_code=0)
+        else:
             try:
-                parsed = json.loads(result.decode("utf-8")) if result else None
-            except (ValueError, UnicodeDecodeError):
-                parsed = None
-            if not isinstance(parsed, dict):
+                _, wstatus, ru = os.wait4(pid, 0)
+            except ChildProcessError:  # pragma: no cover
+                wstatus, ru = 0, None
+            _reap_all()
+            shutil.rmtree(cwd, ignore_errors=True)
+            reply.update(cpu_used_s=round(ru.ru_utime + ru.ru_stime, 3) if ru else None,
+                         maxrss_mb=round(ru.ru_maxrss / 1024, 1) if ru else None)
+            if os.WIFSIGNALED(wstatus):
+                reply["signal"] = os.WTERMSIG(wstatus)
+            elif os.WIFEXITED(wstatus):
+                reply["exit_code"] = os.WEXITSTATUS(wstatus)
+        reply["elapsed_s"] = round(time.monotonic() - t0, 4)
+        if status is None:
+            if parsed is None:
+                parsed = _complete(result)
+            if parsed is None:
                 status = "killed"
             else:
                 reply.update(layers=parsed.get("layers", []), missing=parsed.get("missing", []),
@@ -481,6 +541,7 @@ def main(argv: list[str] | None = None) -> int:
         zyg.serve()
     except BrokenPipeError:
         pass
+    zyg.finish()
     _reap_all()
     return 0
 
