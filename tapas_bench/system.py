@@ -5,7 +5,9 @@ Sections (``--only`` picks some; ``--quick`` shrinks all of them to a CI-sized r
 * ``solve``   — the ``solve`` tool through the MCP server (a real stdio client talking to
   ``python -m tapas_mcp``, or ``--transport inprocess``) vs the planner called directly in this
   process (our PDDL reader + the same planner configuration that won inside the server, no server,
-  no sandbox) on the LLM+P ground-truth problems (default all 140; ``--domains``, ``--limit``).
+  no sandbox: ``solver.job_solve``, the job's own work, in this process; when the portfolio's second
+  configuration won, the same schedule: the first choice for the stagger, then the second) on the
+  LLM+P ground-truth problems (default all 140; ``--domains``, ``--limit``).
   Interleaved per problem, so machine load drifts hit both paths alike. p50/p95 of both, the
   per-problem overhead (mcp - direct) and the ratios.
 * ``sandbox`` — latency of a sandboxed job: fork of a warm zygote vs a fresh interpreter per job.
@@ -147,12 +149,30 @@ def _problems(domains: list[str], limit: int | None) -> list[tuple[str, str, str
 
 
 def _direct(dom: str, prob: str, planner: str, timeout_s: float) -> tuple[float, str]:
-    from tapas_mcp.planning.pddl_io import parse_pddl
-    from tapas_mcp.planning.solver import solve_problem
+    """The sandbox job's own work (``solver.job_solve``: our reader, the planner, the validation of its
+    plan, the result as JSON) in this process, with ``planner`` named: the server's solve minus the
+    server, the sandbox and the portfolio race."""
+    from tapas_mcp.planning.solver import job_solve
 
     t = time.perf_counter()
-    res = solve_problem(parse_pddl(dom, prob), planner, timeout_s)
-    return time.perf_counter() - t, res.status
+    res = job_solve({"domain": dom, "problem": prob, "planner": planner, "timeout_s": timeout_s})
+    return time.perf_counter() - t, res.get("status") or "error"
+
+
+def _direct_schedule(dom: str, prob: str, planner: str, timeout_s: float) -> tuple[float, str, float | None]:
+    """The direct baseline of the configuration that won inside the server: the planner itself, or, when
+    the portfolio's second slot won, the same schedule without the server: the first choice alone for
+    the stagger, then the second configuration (time = stagger + its own time). Returns (seconds, status,
+    the second configuration's own seconds or None)."""
+    from tapas_mcp.planning.api import PORTFOLIO_SECOND, PORTFOLIO_STAGGER_S
+
+    if planner != PORTFOLIO_SECOND:
+        return (*_direct(dom, prob, planner, timeout_s), None)
+    first_s, first_status = _direct(dom, prob, "auto", PORTFOLIO_STAGGER_S)
+    if first_status == "solved":
+        return first_s, first_status, None
+    own_s, status = _direct(dom, prob, planner, max(1.0, timeout_s - PORTFOLIO_STAGGER_S))
+    return PORTFOLIO_STAGGER_S + own_s, status, own_s
 
 
 @contextlib.asynccontextmanager
@@ -196,10 +216,11 @@ async def bench_solve(domains: list[str], limit: int | None, *, transport: str =
                 mt = time.perf_counter() - t
                 r = (res.structured_content or {}).get("result") or {}
                 planner = r.get("planner") or "auto"
-                dt, dstatus = await asyncio.to_thread(_direct, dom, prob, planner, timeout_s)
+                dt, dstatus, own = await asyncio.to_thread(_direct_schedule, dom, prob, planner, timeout_s)
                 rows.append({"domain": dname, "problem": pname, "planner": planner, "mcp_s": round(mt, 4),
                              "mcp_status": r.get("status", "error"), "valid": (r.get("validation") or {}).get("valid"),
-                             "direct_s": round(dt, 4), "direct_status": dstatus})
+                             "direct_s": round(dt, 4), "direct_status": dstatus,
+                             **({"direct_second_own_s": round(own, 4)} if own is not None else {})})
                 log(f"  solve [{i}/{len(cases)}] {dname} {pname}: mcp {mt:.3f} s ({r.get('status')}, {planner}) "
                     f"direct {dt:.3f} s ({dstatus})")
     return summarise_solve(rows, transport)
@@ -208,9 +229,10 @@ async def bench_solve(domains: list[str], limit: int | None, *, transport: str =
 def summarise_solve(rows: list[dict[str, Any]], transport: str) -> dict[str, Any]:
     """Figures of the solve section from its per-problem rows (problems solved by both paths).
 
-    The overhead is also split by which planner won inside the server: when the portfolio's second
-    configuration won, the MCP time includes the stagger (the first choice ran alone for
-    ``PORTFOLIO_STAGGER_S`` before the second started), which the direct call of the winner skips.
+    The overhead is also split by which planner won inside the server. When the portfolio's second
+    configuration won, both times include the stagger: the first choice ran alone for
+    ``PORTFOLIO_STAGGER_S`` before the second started, and the direct baseline runs the same schedule
+    (``_direct_schedule``; the second configuration's own time is ``direct_second_own_s``).
     """
     from tapas_mcp.planning.api import PORTFOLIO_SECOND, PORTFOLIO_STAGGER_S
 

@@ -43,3 +43,29 @@ def test_bad_options_are_clear_errors(tmp_path, capsys):
     assert "unknown domain" in capsys.readouterr().err
     assert system.main(["--only", "solve", "--limit", "0", "--out", str(tmp_path)]) == 2
     assert not (tmp_path / "system.json").exists()
+
+
+def test_the_direct_baseline_runs_the_configuration_that_won_and_the_schedule_when_the_second_slot_won(monkeypatch):
+    from tapas_mcp.planning.api import PORTFOLIO_SECOND, PORTFOLIO_STAGGER_S
+
+    calls = []
+
+    def fake(dom, prob, planner, timeout_s):
+        calls.append((planner, timeout_s))
+        return {"auto": (PORTFOLIO_STAGGER_S, "timeout"), PORTFOLIO_SECOND: (0.5, "solved")}.get(planner, (0.2, "solved"))
+
+    monkeypatch.setattr(system, "_direct", fake)
+    assert system._direct_schedule("d", "p", "fast-downward", 60.0) == (0.2, "solved", None)
+    assert calls == [("fast-downward", 60.0)]
+    calls.clear()
+    assert system._direct_schedule("d", "p", PORTFOLIO_SECOND, 60.0) == (PORTFOLIO_STAGGER_S + 0.5, "solved", 0.5)
+    assert calls == [("auto", PORTFOLIO_STAGGER_S), (PORTFOLIO_SECOND, 60.0 - PORTFOLIO_STAGGER_S)]
+
+
+def test_the_direct_baseline_is_the_sandbox_jobs_own_work(monkeypatch):
+    import tapas_mcp.planning.solver as solver
+
+    seen = []
+    monkeypatch.setattr(solver, "job_solve", lambda payload: seen.append(payload) or {"status": "solved"})
+    _, status = system._direct("D", "P", "enhsp", 9.0)
+    assert status == "solved" and seen == [{"domain": "D", "problem": "P", "planner": "enhsp", "timeout_s": 9.0}]
