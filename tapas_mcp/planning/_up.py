@@ -12,7 +12,7 @@ import os
 import warnings
 from typing import Any
 
-__all__ = ["quiet_env", "silence", "make_engine"]
+__all__ = ["quiet_env", "silence", "make_engine", "plan_reader"]
 
 log = logging.getLogger("tapas_mcp.planning")
 
@@ -56,9 +56,29 @@ def make_engine(problem: Any, name: str, **params: Any) -> Any:
         cls = env.factory.engine(row.engine if row else name)
         engine = cls(**params)
         engine.error_on_failed_checks = False
+    if hasattr(engine, "_plan_from_str"):  # a PDDL planner: it builds a new PDDLReader for every plan it reads
+        engine._plan_from_str = lambda prob, text, named: plan_reader(prob.environment).parse_plan_string(
+            prob, text, named)
     if hasattr(engine, "_base_cmd"):
         _private_sas_file(engine)
     return engine
+
+
+_PLAN_READERS: dict[int, tuple[Any, Any]] = {}
+
+
+def plan_reader(env: Any) -> Any:
+    """One ``PDDLReader`` per environment for reading the plans planners write: its
+    ``parse_plan_string`` keeps no state, while building a reader (its whole PDDL grammar) costs
+    5-14 ms, which UP's PDDL planners spent on every plan."""
+    hit = _PLAN_READERS.get(id(env))
+    if hit is None or hit[0] is not env:
+        from unified_planning.io import PDDLReader
+
+        if len(_PLAN_READERS) >= 8:  # fresh environments (tests) must not pile up
+            _PLAN_READERS.clear()
+        hit = _PLAN_READERS[id(env)] = (env, PDDLReader(env))
+    return hit[1]
 
 
 def _private_sas_file(engine: Any) -> None:

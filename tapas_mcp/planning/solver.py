@@ -53,12 +53,13 @@ _TEMPORAL = {"CONTINUOUS_TIME", "DISCRETE_TIME", "INTERMEDIATE_CONDITIONS_AND_EF
              "TIMED_GOALS", "DURATION_INEQUALITIES"}
 
 
-def _features(problem: Any) -> list[str]:
-    return sorted(problem.kind.features)
+def _features(problem: Any, kind: Any = None) -> list[str]:
+    return sorted((problem.kind if kind is None else kind).features)
 
 
-def _supports(problem: Any, name: str) -> tuple[bool, list[str]]:
-    """Does engine ``name`` support the problem's kind? (yes/no, unsupported features)."""
+def _supports(problem: Any, name: str, kind: Any = None) -> tuple[bool, list[str]]:
+    """Does engine ``name`` support the problem's kind (``kind``: ``problem.kind``, if known)? (yes/no,
+    unsupported features)."""
     from tapas_mcp.planning._up import silence
 
     env = silence(problem.environment)
@@ -66,14 +67,15 @@ def _supports(problem: Any, name: str) -> tuple[bool, list[str]]:
         cls = env.factory.engine(planners.get(name).engine)
     except Exception as exc:  # engine not installed
         return False, [f"engine not available: {exc}"]
-    kind = problem.kind
+    kind = problem.kind if kind is None else kind
     if cls.supports(kind):
         return True, []
     missing = sorted(set(kind.features) - set(cls.supported_kind().features))
     return False, missing or ["(combination of features)"]
 
 
-def choose_planner(problem: Any, planner: str = "auto", compilation: Any = None) -> tuple[list[str], str]:
+def choose_planner(problem: Any, planner: str = "auto", compilation: Any = None, *,
+                   kind: Any = None) -> tuple[list[str], str]:
     """Candidate planners in order and the reason for the first; raises InvalidInput on a bad name.
 
     ``compilation`` (an :class:`~tapas_mcp.planning.compile_ints.IntCompilation` of a numeric
@@ -82,7 +84,7 @@ def choose_planner(problem: Any, planner: str = "auto", compilation: Any = None)
     if name != "auto" and not planners.known(name):
         raise InvalidInput(f"unknown planner {planner!r}", hint="valid planners: auto, " + ", ".join(planners.NAMES),
                            details={"valid": ["auto", *planners.NAMES]})
-    feats = set(_features(problem))
+    feats = set(_features(problem, kind))
     if name != "auto":
         if planners.on_compilation(name) and compilation is not None and compilation.compiled:
             return [name], f"{name} was requested; it runs on the bounded-integer compilation of the numeric problem"
@@ -237,9 +239,11 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     if not timeout_s or timeout_s <= 0:
         raise InvalidInput(f"timeout_s must be positive, got {timeout_s!r}")
     t_start = time.monotonic()
-    feats = _features(problem)
-    comp = compilation_for(problem, planner)
-    candidates, reason = choose_planner(problem, planner, comp)
+    # UP computes problem.kind afresh on every access (3-9 ms on the LLM+P problems): once here
+    kind = problem.kind
+    feats = _features(problem, kind)
+    comp = compilation_for(problem, planner, kind=kind)
+    candidates, reason = choose_planner(problem, planner, comp, kind=kind)
 
     def target(name: str) -> Any:  # Fast Downward runs on the compiled problem, the others on the original
         return comp.problem if comp is not None and comp.compiled and planners.on_compilation(name) else problem
@@ -261,7 +265,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     skipped: list[str] = []
     runnable: list[str] = []
     for c in candidates:
-        ok, missing = _supports(target(c), c)
+        ok, missing = _supports(target(c), c, kind if target(c) is problem else None)
         if ok:
             runnable.append(c)
         else:
@@ -348,11 +352,11 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     return result
 
 
-def compilation_for(problem: Any, planner: str = "auto") -> Any:
+def compilation_for(problem: Any, planner: str = "auto", *, kind: Any = None) -> Any:
     """The bounded-integer compilation of a numeric, non-temporal problem that Fast Downward may run
     on (an :class:`~tapas_mcp.planning.compile_ints.IntCompilation`, compiled or with the reason it
     is not), or None: the problem is not numeric, is temporal, or ``planner`` is not Fast Downward."""
-    feats = set(_features(problem))
+    feats = set(_features(problem, kind))
     name = (planner or "auto").strip().lower()
     if not feats & _NUMERIC or feats & _TEMPORAL or (name != "auto" and not planners.on_compilation(name)):
         return None
@@ -453,9 +457,9 @@ _WARM_PROBLEM = "(define (problem warm1) (:domain warm) (:objects a - thing) (:i
 def warm_up() -> None:
     """Run the solve path once on a one-action problem, without starting a planner: the zygote calls
     this before forking, so each job's child starts with the caches a long-running process has
-    (regular expressions, UP's lazily built tables, pydantic's validators) instead of filling them
-    itself on every job."""
-    from unified_planning.io import PDDLReader, PDDLWriter
+    (regular expressions, UP's lazily built tables, pydantic's validators, the plan reader:
+    ``_up.plan_reader``) instead of filling them itself on every job."""
+    from unified_planning.io import PDDLWriter
 
     from tapas_mcp.planning._up import make_engine
     from tapas_mcp.planning.pddl_io import load_pddl
@@ -467,10 +471,9 @@ def warm_up() -> None:
     grounding_estimate(problem)
     for name in planners.NAMES:
         _supports(problem, name)
-    make_engine(problem, "fast-downward")
     writer = PDDLWriter(problem)
     writer.get_domain(), writer.get_problem()
-    plan = PDDLReader(problem.environment).parse_plan_string(problem, "(grab a)", writer.get_item_named)
+    plan = make_engine(problem, "fast-downward")._plan_from_str(problem, "(grab a)", writer.get_item_named)
     steps = from_up_plan(problem, plan)
     validation, _ = check_up_plan(problem, plan)
     SolveResult(status="solved", planner="fast-downward", plan=steps, length=len(steps), validation=validation,

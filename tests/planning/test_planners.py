@@ -78,3 +78,20 @@ def test_no_second_planner_list_in_the_package():
         if path.name != "planners.py" and '"fast-downward-opt"' in text:
             offenders.append(f"{path.relative_to(PACKAGE)}: lists planner names")
     assert offenders == []
+
+
+def test_pddl_planners_read_their_plans_with_one_shared_reader(monkeypatch):
+    from unified_planning.io import PDDLReader
+
+    from tapas_mcp.planning._up import plan_reader
+
+    problem = parse_pddl(BW_DOMAIN, BW_PROBLEM)
+    shared = plan_reader(problem.environment)
+    built = []
+    monkeypatch.setattr(PDDLReader, "__init__", lambda self, *a, **k: built.append(1))  # a new reader: recorded
+    with make_engine(problem, "fast-downward") as engine:
+        res = engine.solve(problem, timeout=30)
+    assert res.status.name == "SOLVED_SATISFICING" and built == []
+    assert plan_reader(problem.environment) is shared
+    text = "\n".join(f"({a.action.name} {' '.join(str(p) for p in a.actual_parameters)})" for a in res.plan.actions)
+    assert shared.parse_plan_string(problem, text) == res.plan
