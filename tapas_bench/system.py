@@ -8,8 +8,10 @@ Sections (``--only`` picks some; ``--quick`` shrinks all of them to a CI-sized r
   no sandbox: ``solver.job_solve``, the job's own work, in this process; when the portfolio's second
   configuration won, the same schedule: the first choice for the stagger, then the second) on the
   LLM+P ground-truth problems (default all 140; ``--domains``, ``--limit``).
-  Interleaved per problem, so machine load drifts hit both paths alike. p50/p95 of both, the
-  per-problem overhead (mcp - direct) and the ratios.
+  Interleaved per problem, so machine load drifts hit both paths alike, with a pause of ``SETTLE_S``
+  before each timed call (the sandbox reaps a job after answering it). p50/p95 of both, the
+  per-problem overhead (mcp - direct), the ratio of the medians, of the totals and the median of the
+  per-problem ratios.
 * ``sandbox`` — latency of a sandboxed job: fork of a warm zygote vs a fresh interpreter per job.
 * ``stdio``   — round trip of cheap tools over real stdio: ``get_workspace`` on an unknown id (the
   error path: server only) and ``list_skills`` (the warm world process answers); the same calls
@@ -175,6 +177,11 @@ def _direct_schedule(dom: str, prob: str, planner: str, timeout_s: float) -> tup
     return PORTFOLIO_STAGGER_S + own_s, status, own_s
 
 
+#: pause before each timed call of the solve section: the sandbox reaps a job (and the kernel tears its
+#: namespaces down) after the answer, work that must not land on the next measurement's clock
+SETTLE_S = 0.3
+
+
 @contextlib.asynccontextmanager
 async def _client(transport: str, home: str, **kw):
     from mcp import Client
@@ -211,11 +218,13 @@ async def bench_solve(domains: list[str], limit: int | None, *, transport: str =
             await client.call_tool("solve", {"domain_pddl": d0, "problem_pddl": p0})  # warm-up: zygotes, imports
             await asyncio.to_thread(_direct, d0, p0, "auto", timeout_s)
             for i, (dname, pname, dom, prob) in enumerate(cases, 1):
+                await asyncio.sleep(SETTLE_S)
                 t = time.perf_counter()
                 res = await client.call_tool("solve", {"domain_pddl": dom, "problem_pddl": prob, "timeout_s": timeout_s})
                 mt = time.perf_counter() - t
                 r = (res.structured_content or {}).get("result") or {}
                 planner = r.get("planner") or "auto"
+                await asyncio.sleep(SETTLE_S)  # the sandbox reaps its job after answering: not on direct's clock
                 dt, dstatus, own = await asyncio.to_thread(_direct_schedule, dom, prob, planner, timeout_s)
                 rows.append({"domain": dname, "problem": pname, "planner": planner, "mcp_s": round(mt, 4),
                              "mcp_status": r.get("status", "error"), "valid": (r.get("validation") or {}).get("valid"),
@@ -264,6 +273,7 @@ def summarise_solve(rows: list[dict[str, Any]], transport: str) -> dict[str, Any
         "overhead_portfolio_second": {**split(lambda r: r["planner"] == PORTFOLIO_SECOND),
                                       "planner": PORTFOLIO_SECOND, "stagger_s": PORTFOLIO_STAGGER_S},
         "ratio_of_medians": _ratio(pct(m, .5), pct(d, .5)), "ratio_of_totals": _ratio(sum(m), sum(d)),
+        "median_ratio": round(statistics.median(a / b for a, b in zip(m, d) if b), 3) if both else None,
         "per_domain": per_domain, "rows": rows,
     }
 
@@ -494,7 +504,7 @@ def _lines(report: dict[str, Any]) -> list[str]:
                 f"  mcp      p50 {x['mcp']['p50_s']:.3f} s  p95 {x['mcp']['p95_s']:.3f} s  total {x['mcp']['total_s']:.1f} s",
                 (f"  overhead p50 {x['overhead']['p50_ms']:.0f} ms  p95 {x['overhead']['p95_ms']:.0f} ms  "
                 f"mean {x['overhead']['mean_ms']:.0f} ms;  ratio of medians {x['ratio_of_medians']}x, "
-                f"of totals {x['ratio_of_totals']}x")]
+                f"of totals {x['ratio_of_totals']}x, median of the per-problem ratios {x.get('median_ratio')}x")]
         if "overhead_first_choice" in x:
             a, b = x["overhead_first_choice"], x["overhead_portfolio_second"]
             out.append(f"  overhead where the first choice won (n={a['n']}): p50 {a['p50_ms']:.0f} ms p95 "
