@@ -95,3 +95,10 @@ def test_pddl_planners_read_their_plans_with_one_shared_reader(monkeypatch):
     assert plan_reader(problem.environment) is shared
     text = "\n".join(f"({a.action.name} {' '.join(str(p) for p in a.actual_parameters)})" for a in res.plan.actions)
     assert shared.parse_plan_string(problem, text) == res.plan
+
+
+def test_docs_planning_lists_the_table():
+    text = (PACKAGE.parent / "docs" / "PLANNING.md").read_text(encoding="utf-8")
+    section = text[text.index("## The planner table"):text.index("## Planner choice")]
+    rows = [line.split("|")[1].strip().strip("`") for line in section.splitlines() if line.startswith("| `")][1:]
+    assert rows == list(planners.NAMES)
