@@ -208,8 +208,13 @@ async def bench_solve(domains: list[str], limit: int | None, *, transport: str =
                       log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
     """MCP solve vs direct planner, interleaved per problem (see the module docstring)."""
     from tapas_mcp.planning._up import quiet_env
+    from tapas_mcp.planning.sandbox.pool import zygote_env
 
     quiet_env()
+    # the planners the direct path starts get the environment the sandboxed ones get (a fixed hash seed
+    # for Fast Downward's Python translator, one thread for numeric libraries, two malloc arenas)
+    os.environ.update({k: v for k, v in zygote_env().items() if k.startswith(("PYTHONHASHSEED", "MALLOC_"))
+                       or k.endswith("_NUM_THREADS")})
     cases = _problems(domains, limit)
     rows = []
     with tempfile.TemporaryDirectory(prefix="tapas-bench-solve-") as home:
