@@ -5,9 +5,13 @@ Sections (``--only`` picks some; ``--quick`` shrinks all of them to a CI-sized r
 * ``solve``   — the ``solve`` tool through the MCP server (a real stdio client talking to
   ``python -m tapas_mcp``, or ``--transport inprocess``) vs the planner called directly in this
   process (our PDDL reader + the same planner configuration that won inside the server, no server,
-  no sandbox) on the LLM+P ground-truth problems (default all 140; ``--domains``, ``--limit``).
-  Interleaved per problem, so machine load drifts hit both paths alike. p50/p95 of both, the
-  per-problem overhead (mcp - direct) and the ratios.
+  no sandbox: ``solver.job_solve``, the job's own work, in this process; when the portfolio's second
+  configuration won, the same schedule: the first choice for the stagger, then the second) on the
+  LLM+P ground-truth problems (default all 140; ``--domains``, ``--limit``).
+  Interleaved per problem, so machine load drifts hit both paths alike, with a pause of ``SETTLE_S``
+  before each timed call (the sandbox reaps a job after answering it). p50/p95 of both, the
+  per-problem overhead (mcp - direct), the ratio of the medians, of the totals and the median of the
+  per-problem ratios.
 * ``sandbox`` — latency of a sandboxed job: fork of a warm zygote vs a fresh interpreter per job.
 * ``stdio``   — round trip of cheap tools over real stdio: ``get_workspace`` on an unknown id (the
   error path: server only) and ``list_skills`` (the warm world process answers); the same calls
@@ -147,12 +151,35 @@ def _problems(domains: list[str], limit: int | None) -> list[tuple[str, str, str
 
 
 def _direct(dom: str, prob: str, planner: str, timeout_s: float) -> tuple[float, str]:
-    from tapas_mcp.planning.pddl_io import parse_pddl
-    from tapas_mcp.planning.solver import solve_problem
+    """The sandbox job's own work (``solver.job_solve``: our reader, the planner, the validation of its
+    plan, the result as JSON) in this process, with ``planner`` named: the server's solve minus the
+    server, the sandbox and the portfolio race."""
+    from tapas_mcp.planning.solver import job_solve
 
     t = time.perf_counter()
-    res = solve_problem(parse_pddl(dom, prob), planner, timeout_s)
-    return time.perf_counter() - t, res.status
+    res = job_solve({"domain": dom, "problem": prob, "planner": planner, "timeout_s": timeout_s})
+    return time.perf_counter() - t, res.get("status") or "error"
+
+
+def _direct_schedule(dom: str, prob: str, planner: str, timeout_s: float) -> tuple[float, str, float | None]:
+    """The direct baseline of the configuration that won inside the server: the planner itself, or, when
+    the portfolio's second slot won, the same schedule without the server: the first choice alone for
+    the stagger, then the second configuration (time = stagger + its own time). Returns (seconds, status,
+    the second configuration's own seconds or None)."""
+    from tapas_mcp.planning.api import PORTFOLIO_SECOND, PORTFOLIO_STAGGER_S
+
+    if planner != PORTFOLIO_SECOND:
+        return (*_direct(dom, prob, planner, timeout_s), None)
+    first_s, first_status = _direct(dom, prob, "auto", PORTFOLIO_STAGGER_S)
+    if first_status == "solved":
+        return first_s, first_status, None
+    own_s, status = _direct(dom, prob, planner, max(1.0, timeout_s - PORTFOLIO_STAGGER_S))
+    return PORTFOLIO_STAGGER_S + own_s, status, own_s
+
+
+#: pause before each timed call of the solve section: the sandbox reaps a job (and the kernel tears its
+#: namespaces down) after the answer, work that must not land on the next measurement's clock
+SETTLE_S = 0.3
 
 
 @contextlib.asynccontextmanager
@@ -181,8 +208,13 @@ async def bench_solve(domains: list[str], limit: int | None, *, transport: str =
                       log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
     """MCP solve vs direct planner, interleaved per problem (see the module docstring)."""
     from tapas_mcp.planning._up import quiet_env
+    from tapas_mcp.planning.sandbox.pool import zygote_env
 
     quiet_env()
+    # the planners the direct path starts get the environment the sandboxed ones get (a fixed hash seed
+    # for Fast Downward's Python translator, one thread for numeric libraries, two malloc arenas)
+    os.environ.update({k: v for k, v in zygote_env().items() if k.startswith(("PYTHONHASHSEED", "MALLOC_"))
+                       or k.endswith("_NUM_THREADS")})
     cases = _problems(domains, limit)
     rows = []
     with tempfile.TemporaryDirectory(prefix="tapas-bench-solve-") as home:
@@ -191,15 +223,18 @@ async def bench_solve(domains: list[str], limit: int | None, *, transport: str =
             await client.call_tool("solve", {"domain_pddl": d0, "problem_pddl": p0})  # warm-up: zygotes, imports
             await asyncio.to_thread(_direct, d0, p0, "auto", timeout_s)
             for i, (dname, pname, dom, prob) in enumerate(cases, 1):
+                await asyncio.sleep(SETTLE_S)
                 t = time.perf_counter()
                 res = await client.call_tool("solve", {"domain_pddl": dom, "problem_pddl": prob, "timeout_s": timeout_s})
                 mt = time.perf_counter() - t
                 r = (res.structured_content or {}).get("result") or {}
                 planner = r.get("planner") or "auto"
-                dt, dstatus = await asyncio.to_thread(_direct, dom, prob, planner, timeout_s)
+                await asyncio.sleep(SETTLE_S)  # the sandbox reaps its job after answering: not on direct's clock
+                dt, dstatus, own = await asyncio.to_thread(_direct_schedule, dom, prob, planner, timeout_s)
                 rows.append({"domain": dname, "problem": pname, "planner": planner, "mcp_s": round(mt, 4),
                              "mcp_status": r.get("status", "error"), "valid": (r.get("validation") or {}).get("valid"),
-                             "direct_s": round(dt, 4), "direct_status": dstatus})
+                             "direct_s": round(dt, 4), "direct_status": dstatus,
+                             **({"direct_second_own_s": round(own, 4)} if own is not None else {})})
                 log(f"  solve [{i}/{len(cases)}] {dname} {pname}: mcp {mt:.3f} s ({r.get('status')}, {planner}) "
                     f"direct {dt:.3f} s ({dstatus})")
     return summarise_solve(rows, transport)
@@ -208,9 +243,10 @@ async def bench_solve(domains: list[str], limit: int | None, *, transport: str =
 def summarise_solve(rows: list[dict[str, Any]], transport: str) -> dict[str, Any]:
     """Figures of the solve section from its per-problem rows (problems solved by both paths).
 
-    The overhead is also split by which planner won inside the server: when the portfolio's second
-    configuration won, the MCP time includes the stagger (the first choice ran alone for
-    ``PORTFOLIO_STAGGER_S`` before the second started), which the direct call of the winner skips.
+    The overhead is also split by which planner won inside the server. When the portfolio's second
+    configuration won, both times include the stagger: the first choice ran alone for
+    ``PORTFOLIO_STAGGER_S`` before the second started, and the direct baseline runs the same schedule
+    (``_direct_schedule``; the second configuration's own time is ``direct_second_own_s``).
     """
     from tapas_mcp.planning.api import PORTFOLIO_SECOND, PORTFOLIO_STAGGER_S
 
@@ -242,6 +278,7 @@ def summarise_solve(rows: list[dict[str, Any]], transport: str) -> dict[str, Any
         "overhead_portfolio_second": {**split(lambda r: r["planner"] == PORTFOLIO_SECOND),
                                       "planner": PORTFOLIO_SECOND, "stagger_s": PORTFOLIO_STAGGER_S},
         "ratio_of_medians": _ratio(pct(m, .5), pct(d, .5)), "ratio_of_totals": _ratio(sum(m), sum(d)),
+        "median_ratio": round(statistics.median(a / b for a, b in zip(m, d) if b), 3) if both else None,
         "per_domain": per_domain, "rows": rows,
     }
 
@@ -472,7 +509,7 @@ def _lines(report: dict[str, Any]) -> list[str]:
                 f"  mcp      p50 {x['mcp']['p50_s']:.3f} s  p95 {x['mcp']['p95_s']:.3f} s  total {x['mcp']['total_s']:.1f} s",
                 (f"  overhead p50 {x['overhead']['p50_ms']:.0f} ms  p95 {x['overhead']['p95_ms']:.0f} ms  "
                 f"mean {x['overhead']['mean_ms']:.0f} ms;  ratio of medians {x['ratio_of_medians']}x, "
-                f"of totals {x['ratio_of_totals']}x")]
+                f"of totals {x['ratio_of_totals']}x, median of the per-problem ratios {x.get('median_ratio')}x")]
         if "overhead_first_choice" in x:
             a, b = x["overhead_first_choice"], x["overhead_portfolio_second"]
             out.append(f"  overhead where the first choice won (n={a['n']}): p50 {a['p50_ms']:.0f} ms p95 "

@@ -16,7 +16,7 @@ Planner choice (``planner="auto"``) follows ``problem.kind``:
 
 The chosen engine must support ``problem.kind``; otherwise the next candidate is tried, and if none
 fits the result is ``unsupported`` with the features that no engine handles. Explicit names are
-checked against :data:`PLANNERS`.
+checked against the planner table (:data:`tapas_mcp.planning.planners.PLANNERS`).
 
 Statuses (as up-fast-downward maps its exit codes): SOLVED_SATISFICING/SOLVED_OPTIMALLY -> solved,
 UNSOLVABLE_PROVEN/UNSOLVABLE_INCOMPLETELY -> unsolvable, TIMEOUT -> timeout, UNSUPPORTED_PROBLEM ->
@@ -36,65 +36,57 @@ import warnings
 from typing import Any
 
 from tapas_mcp.errors import InvalidInput
+from tapas_mcp.planning import planners
 from tapas_mcp.results import ErrorInfo, SolveAttempt, SolveResult, ValidationResult
 
-__all__ = ["PLANNERS", "MAX_GROUND_ACTIONS", "choose_planner", "grounding_estimate", "solve_problem", "job_solve",
-           "compilation_for", "schedule_kind", "second_choice", "LOG_TAIL_CHARS"]
+__all__ = ["MAX_GROUND_ACTIONS", "choose_planner", "grounding_estimate", "solve_problem", "job_solve",
+           "compilation_for", "schedule_kind", "second_choice", "LOG_TAIL_CHARS", "warm_up"]
 
 log = logging.getLogger("tapas_mcp.planning.solver")
 
-#: planner name -> short description
-PLANNERS: dict[str, str] = {
-    "fast-downward": "Fast Downward, lama-first (satisficing; classical, action costs)",
-    "fast-downward-opt": "Fast Downward, A* with LM-cut (optimal; classical, action costs)",
-    "fast-downward-hmax": "Fast Downward, eager best-first on h^max, ties by g+h^FF (satisficing; dead-end-heavy "
-                          "domains such as floortile)",
-    "enhsp": "ENHSP (numeric and classical; Java)",
-    "tamer": "Tamer (numeric, temporal, classical; in-process, ignores timeouts)",
-}
 LOG_TAIL_CHARS = 1500
 #: refuse to hand a problem to a planner when its actions have more ground instances than this
 MAX_GROUND_ACTIONS = 20_000_000
 
-_OPTIMAL = {"fast-downward-opt"}  # optimal search (UP reports SATISFICING when there is no metric)
-_FAST_DOWNWARD = {"fast-downward", "fast-downward-opt", "fast-downward-hmax"}  # run on a compilation
 _NUMERIC = {"INT_FLUENTS", "REAL_FLUENTS", "NUMERIC_FLUENTS", "BOUNDED_TYPES"}
 _TEMPORAL = {"CONTINUOUS_TIME", "DISCRETE_TIME", "INTERMEDIATE_CONDITIONS_AND_EFFECTS", "TIMED_EFFECTS",
              "TIMED_GOALS", "DURATION_INEQUALITIES"}
 
 
-def _features(problem: Any) -> list[str]:
-    return sorted(problem.kind.features)
+def _features(problem: Any, kind: Any = None) -> list[str]:
+    return sorted((problem.kind if kind is None else kind).features)
 
 
-def _supports(problem: Any, name: str) -> tuple[bool, list[str]]:
-    """Does engine ``name`` support the problem's kind? (yes/no, unsupported features)."""
-    from tapas_mcp.planning._up import ENGINE_NAMES, silence
+def _supports(problem: Any, name: str, kind: Any = None) -> tuple[bool, list[str]]:
+    """Does engine ``name`` support the problem's kind (``kind``: ``problem.kind``, if known)? (yes/no,
+    unsupported features)."""
+    from tapas_mcp.planning._up import silence
 
     env = silence(problem.environment)
     try:
-        cls = env.factory.engine(ENGINE_NAMES.get(name, name))
+        cls = env.factory.engine(planners.get(name).engine)
     except Exception as exc:  # engine not installed
         return False, [f"engine not available: {exc}"]
-    kind = problem.kind
+    kind = problem.kind if kind is None else kind
     if cls.supports(kind):
         return True, []
     missing = sorted(set(kind.features) - set(cls.supported_kind().features))
     return False, missing or ["(combination of features)"]
 
 
-def choose_planner(problem: Any, planner: str = "auto", compilation: Any = None) -> tuple[list[str], str]:
+def choose_planner(problem: Any, planner: str = "auto", compilation: Any = None, *,
+                   kind: Any = None) -> tuple[list[str], str]:
     """Candidate planners in order and the reason for the first; raises InvalidInput on a bad name.
 
     ``compilation`` (an :class:`~tapas_mcp.planning.compile_ints.IntCompilation` of a numeric
     problem) puts Fast Downward first when the problem compiled."""
     name = (planner or "auto").strip().lower()
-    if name != "auto" and name not in PLANNERS:
-        raise InvalidInput(f"unknown planner {planner!r}", hint="valid planners: auto, " + ", ".join(PLANNERS),
-                           details={"valid": ["auto", *PLANNERS]})
-    feats = set(_features(problem))
+    if name != "auto" and not planners.known(name):
+        raise InvalidInput(f"unknown planner {planner!r}", hint="valid planners: auto, " + ", ".join(planners.NAMES),
+                           details={"valid": ["auto", *planners.NAMES]})
+    feats = set(_features(problem, kind))
     if name != "auto":
-        if name in _FAST_DOWNWARD and compilation is not None and compilation.compiled:
+        if planners.on_compilation(name) and compilation is not None and compilation.compiled:
             return [name], f"{name} was requested; it runs on the bounded-integer compilation of the numeric problem"
         return [name], f"{name} was requested"
     if feats & _TEMPORAL:
@@ -209,7 +201,7 @@ def _run(problem: Any, name: str, timeout_s: float, params: dict | None = None) 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             with make_engine(problem, name, **(params or {})) as engine:
-                if name == "tamer":  # in-process C++: no timeout support (the worker's wall clock kills it)
+                if not planners.get(name).honours_timeout:  # Tamer: in-process C++ (the worker's wall clock kills it)
                     res = engine.solve(problem)
                 else:
                     res = engine.solve(problem, timeout=timeout_s)
@@ -247,12 +239,14 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     if not timeout_s or timeout_s <= 0:
         raise InvalidInput(f"timeout_s must be positive, got {timeout_s!r}")
     t_start = time.monotonic()
-    feats = _features(problem)
-    comp = compilation_for(problem, planner)
-    candidates, reason = choose_planner(problem, planner, comp)
+    # UP computes problem.kind afresh on every access (3-9 ms on the LLM+P problems): once here
+    kind = problem.kind
+    feats = _features(problem, kind)
+    comp = compilation_for(problem, planner, kind=kind)
+    candidates, reason = choose_planner(problem, planner, comp, kind=kind)
 
     def target(name: str) -> Any:  # Fast Downward runs on the compiled problem, the others on the original
-        return comp.problem if comp is not None and comp.compiled and name in _FAST_DOWNWARD else problem
+        return comp.problem if comp is not None and comp.compiled and planners.on_compilation(name) else problem
     est = grounding_estimate(problem)
     total = sum(n for _, n in est)
     if total > MAX_GROUND_ACTIONS:
@@ -271,7 +265,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     skipped: list[str] = []
     runnable: list[str] = []
     for c in candidates:
-        ok, missing = _supports(target(c), c)
+        ok, missing = _supports(target(c), c, kind if target(c) is problem else None)
         if ok:
             runnable.append(c)
         else:
@@ -283,7 +277,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         return SolveResult(status="unsupported", planner=candidates[0], planner_reason=reason, features=feats,
                            message=f"no planner supports this problem ({msg})",
                            error=ErrorInfo(code="unsupported", message=msg,
-                                           hint="valid planners: " + ", ".join(PLANNERS)),
+                                           hint="valid planners: " + ", ".join(planners.NAMES)),
                            total_time_s=time.monotonic() - t_start)
     if skipped and runnable[0] != candidates[0]:
         reason += f"; {skipped[0]}, so {runnable[0]} runs"
@@ -320,8 +314,8 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
             result = SolveResult(status="solved", planner=name, planner_reason=reason, plan=steps, length=len(steps),
                                  cost=_cost(problem, metrics, len(steps)), planner_time_s=round(planner_time, 4),
                                  validation=validation, features=feats,
-                                 message=("optimal plan" if status_name == "SOLVED_OPTIMALLY" or name in _OPTIMAL
-                                          else "plan found")
+                                 message=("optimal plan" if status_name == "SOLVED_OPTIMALLY"
+                                          or planners.get(name).optimal else "plan found")
                                  + (f" on the compiled problem ({comp.ranges()}), mapped back to the original actions"
                                     if on_compiled else "")
                                  + ("" if validation.valid else f"; but validation failed: {validation.reason}"))
@@ -343,14 +337,14 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
                              planner_time_s=round(planner_time, 4), message=message, error=err)
         if status == "error" and not explicit and i + 1 < len(runnable):
             reason += f"; {name} failed ({status_name}), falling back to {runnable[i + 1]}"
-            if runnable[i + 1] == "tamer":
-                reason += " (Tamer ignores the timeout)"
+            if not planners.get(runnable[i + 1]).honours_timeout:
+                reason += f" ({runnable[i + 1]} ignores the timeout)"
             continue
         break
     assert result is not None
     result.planner_reason = reason
     result.attempts = attempts
-    if result.planner in _FAST_DOWNWARD and target(result.planner) is not problem:
+    if planners.on_compilation(result.planner) and target(result.planner) is not problem:
         from tapas_mcp.planning.compile_ints import COMPILATION
 
         result.compiled = COMPILATION
@@ -358,13 +352,13 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     return result
 
 
-def compilation_for(problem: Any, planner: str = "auto") -> Any:
+def compilation_for(problem: Any, planner: str = "auto", *, kind: Any = None) -> Any:
     """The bounded-integer compilation of a numeric, non-temporal problem that Fast Downward may run
     on (an :class:`~tapas_mcp.planning.compile_ints.IntCompilation`, compiled or with the reason it
     is not), or None: the problem is not numeric, is temporal, or ``planner`` is not Fast Downward."""
-    feats = set(_features(problem))
+    feats = set(_features(problem, kind))
     name = (planner or "auto").strip().lower()
-    if not feats & _NUMERIC or feats & _TEMPORAL or (name != "auto" and name not in _FAST_DOWNWARD):
+    if not feats & _NUMERIC or feats & _TEMPORAL or (name != "auto" and not planners.on_compilation(name)):
         return None
     from tapas_mcp.planning.compile_ints import compile_bounded_ints
 
@@ -452,3 +446,35 @@ def explain_result(res: SolveResult, problem: Any) -> SolveResult:
         res.message = ((res.message or "plan found") + "; the goal already holds in the initial state, so the empty "
                        "plan solves it (check that the goal describes the desired final state, not the current one)")
     return res
+
+
+_WARM_DOMAIN = """(define (domain warm) (:requirements :strips :typing) (:types thing)
+  (:predicates (held ?t - thing) (free))
+  (:action grab :parameters (?t - thing) :precondition (free) :effect (and (held ?t) (not (free)))))"""
+_WARM_PROBLEM = "(define (problem warm1) (:domain warm) (:objects a - thing) (:init (free)) (:goal (held a)))"
+
+
+def warm_up() -> None:
+    """Run the solve path once on a one-action problem, without starting a planner: the zygote calls
+    this before forking, so each job's child starts with the caches a long-running process has
+    (regular expressions, UP's lazily built tables, pydantic's validators, the plan reader:
+    ``_up.plan_reader``) instead of filling them itself on every job."""
+    from unified_planning.io import PDDLWriter
+
+    from tapas_mcp.planning._up import make_engine
+    from tapas_mcp.planning.pddl_io import load_pddl
+    from tapas_mcp.planning.validate import check_up_plan, from_up_plan
+
+    problem = load_pddl(_WARM_DOMAIN, _WARM_PROBLEM).problem
+    comp = compilation_for(problem)
+    choose_planner(problem, "auto", comp)
+    grounding_estimate(problem)
+    for name in planners.NAMES:
+        _supports(problem, name)
+    writer = PDDLWriter(problem)
+    writer.get_domain(), writer.get_problem()
+    plan = make_engine(problem, "fast-downward")._plan_from_str(problem, "(grab a)", writer.get_item_named)
+    steps = from_up_plan(problem, plan)
+    validation, _ = check_up_plan(problem, plan)
+    SolveResult(status="solved", planner="fast-downward", plan=steps, length=len(steps), validation=validation,
+                attempts=[SolveAttempt(planner="fast-downward", time_s=0.0, outcome="solved")]).model_dump(mode="json")
