@@ -71,15 +71,8 @@ ALLOWED_CYCLES: dict[frozenset[str], str] = {
 
 #: what the server may import besides itself: the four packages of its contract
 SERVER_MAY_IMPORT = {"ops", "errors", "results", "config", "_data", ""}
-_SERVER = "a server tool reaches past ops (planned: ops.memory_ops / ops.world_ops, agent tool models in ops)"
-#: (server module, part) the server imports today outside SERVER_MAY_IMPORT
-ALLOWED_SERVER: dict[tuple[str, str], str] = {
-    ("tapas_mcp.server.tools_agents", "agents"): _SERVER,
-    ("tapas_mcp.server.tools_agents", "llm"): _SERVER,
-    ("tapas_mcp.server.tools_execute", "world"): _SERVER,
-    ("tapas_mcp.server.tools_memory", "memory"): _SERVER,
-    ("tapas_mcp.server.tools_world", "world"): _SERVER,
-}
+#: (server module, part) the server imports today outside SERVER_MAY_IMPORT (none left: keep it so)
+ALLOWED_SERVER: dict[tuple[str, str], str] = {}
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,16 @@ from tapas_mcp.agents.models import (
 )
 from tapas_mcp.agents.session import STATE_KEY, AgentMemory, AgentSession, ElicitFn, ProgressFn
 from tapas_mcp.errors import Conflict, InvalidInput, TapasError
-from tapas_mcp.llm import LLMBackend, LLMError, MeteredBackend, UsageMeter, UsageSnapshot
+from tapas_mcp.llm import (
+    LLMBackend,
+    LLMError,
+    LLMUnavailable,
+    MeteredBackend,
+    SamplingRequest,
+    SamplingResult,
+    UsageMeter,
+    UsageSnapshot,
+)
 from tapas_mcp.ops.agent_memory import load_memory
 from tapas_mcp.ops.authoring import NEXT_STEP, snapshot, submit_stage
 from tapas_mcp.ops.models import AuthoringResult, DebugResult, DomainUpdate, _Out
@@ -69,6 +78,13 @@ __all__ = [
     "IntentRun",
     "load_memory",
     "ADAPTATION_TOOLS",
+    # the agents' and LLM layer's names the server's LLM tools use (the server imports only ops below it)
+    "ADAPTATION_REQUESTS",
+    "Question",
+    "LLMUnavailable",
+    "SamplingRequest",
+    "SamplingResult",
+    "UsageSnapshot",
 ]
 
 ADAPTATION_TOOLS = tuple(ADAPTATION_REQUESTS)

@@ -43,11 +43,19 @@ from mcp_types import (
 )
 from pydantic import BaseModel, Field, create_model
 
-from tapas_mcp.agents.models import ADAPTATION_REQUESTS, Question
 from tapas_mcp.errors import InvalidInput, TapasError
-from tapas_mcp.llm import LLMUnavailable, SamplingRequest, SamplingResult, UsageSnapshot
 from tapas_mcp.ops import llm_ops
-from tapas_mcp.ops.llm_ops import AdaptationResult, LLMAuthoringResult, PlanTaskResult
+from tapas_mcp.ops.llm_ops import (
+    ADAPTATION_REQUESTS,
+    ADAPTATION_TOOLS,
+    AdaptationResult,
+    LLMUnavailable,
+    PlanTaskResult,
+    Question,
+    SamplingRequest,
+    SamplingResult,
+    UsageSnapshot,
+)
 from tapas_mcp.ops.runtime import LLMServices, Runtime
 from tapas_mcp.server._adapter import Progress, fail, progress_for, run_tool
 from tapas_mcp.server.tools_domains import DomainRefArg
@@ -57,7 +65,6 @@ __all__ = ["register", "generate_tool", "make_elicitor", "make_sampling_bridge",
 
 log = logging.getLogger("tapas_mcp.server.agents")
 
-ADAPTATION_TOOLS = tuple(ADAPTATION_REQUESTS)
 TOOL_NAMES = (*ADAPTATION_TOOLS, "plan_task")
 
 #: the server's runtime (raises ``TapasError`` when the server is not running)

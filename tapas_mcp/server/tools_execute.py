@@ -22,9 +22,9 @@ from pydantic import Field
 
 from tapas_mcp.ops import execution_ops
 from tapas_mcp.ops.execution_ops import MAX_ATTEMPTS, MAX_REPLANS, ExecutionResult
+from tapas_mcp.ops.world_ops import WorldManager
 from tapas_mcp.server.tools_agents import Current, run_llm_tool
 from tapas_mcp.server.tools_world import BlocksArg, ScenarioArg, SeedArg, WorldArg
-from tapas_mcp.world.manager import WorldManager
 
 __all__ = ["register"]
 

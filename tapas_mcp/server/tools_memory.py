@@ -4,8 +4,9 @@
 Wiring (in :func:`tapas_mcp.server.app.build_server`): ``tools_memory.register(mcp, current)``;
 ``current()`` is the server's :class:`~tapas_mcp.ops.runtime.Runtime`, whose ``memory_store()`` is
 the one store of the server (opened on first use; ``TAPAS_CHROMA_URL`` selects a Chroma server
-instead of the embedded store under ``TAPAS_HOME``). Like the other adapters: typed,
-described parameters; pydantic results as structured content; every
+instead of the embedded store under ``TAPAS_HOME``); the operations and result models are
+:mod:`tapas_mcp.ops.memory_ops`. Like the other adapters: typed, described parameters; pydantic
+results as structured content; every
 :class:`~tapas_mcp.errors.TapasError` becomes ``isError: true`` with a structured error.
 Embedding runs in a worker thread (never on the event loop).
 """
@@ -20,19 +21,15 @@ import anyio
 from mcp.server import MCPServer
 from mcp.server.mcpserver.exceptions import ResourceError
 from mcp_types import CallToolResult, ToolAnnotations
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, Field
 
 from tapas_mcp.errors import TapasError
-from tapas_mcp.memory.store import (
-    MAX_DETAILS,
-    MAX_SUMMARY,
-    MemoryEntry,
-    MemoryStore,
-    ScoredMemory,
-)
+from tapas_mcp.ops import memory_ops
+from tapas_mcp.ops.memory_ops import MAX_DETAILS, MAX_SUMMARY, MemoryForgotten, MemoryRecall, MemoryStored
+from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.server._adapter import run_in_thread
 
-__all__ = ["register", "MemoryStored", "MemoryRecall", "MemoryForgotten"]
+__all__ = ["register"]
 
 log = logging.getLogger("tapas_mcp.server.memory")
 
@@ -41,39 +38,12 @@ _APPEND = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempote
 _DELETE = ToolAnnotations(read_only_hint=False, destructive_hint=True, idempotent_hint=True, open_world_hint=False)
 
 
-class _Out(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class MemoryStored(_Out):
-    id: str = Field(description="memory id, for forget_memory")
-    entry: MemoryEntry
-    count: int = Field(description="memories stored now")
-    mode: str = Field(description="embedded (under TAPAS_HOME) or server (TAPAS_CHROMA_URL)")
-
-
-class MemoryRecall(_Out):
-    query: str
-    threshold: float = Field(description="agents retrieve only memories scoring at least this (TAPAS_MEMORY_THRESHOLD)")
-    memories: list[ScoredMemory] = Field(description="best first; above_threshold says whether an agent would retrieve it")
-    retrieved: int = Field(description="how many are above the threshold")
-
-
-class MemoryForgotten(_Out):
-    id: str
-    forgotten: MemoryEntry
-    count: int
-
-
 async def _run(tool: str, fn: Callable[[], BaseModel]) -> CallToolResult:
     return await run_in_thread(tool, fn)
 
 
-def register(mcp: MCPServer, current: Callable[[], "Runtime"]) -> None:  # noqa: F821
+def register(mcp: MCPServer, current: Callable[[], Runtime]) -> None:
     """Add the memory tools and the ``tapas://memory`` resource to ``mcp``."""
-
-    def store() -> MemoryStore:
-        return current().memory_store()
 
     @mcp.tool(annotations=_APPEND, title="Store a procedural memory")
     async def store_memory(
@@ -83,13 +53,7 @@ def register(mcp: MCPServer, current: Callable[[], "Runtime"]) -> None:  # noqa:
     ) -> Annotated[CallToolResult, MemoryStored]:
         """Remember a correction (typically from user feedback) so that agents apply it to future
         similar tasks. Stored with its embedding; survives restarts."""
-
-        def run() -> MemoryStored:
-            s = store()
-            mid = s.store(summary, details, scope)
-            return MemoryStored(id=mid, entry=s.get(mid), count=s.count(), mode=s.mode)
-
-        return await _run("store_memory", run)
+        return await _run("store_memory", lambda: memory_ops.store(current(), summary, details, scope))
 
     @mcp.tool(annotations=_READ_ONLY, title="Show which memories a task would retrieve")
     async def recall_memory(
@@ -99,36 +63,19 @@ def register(mcp: MCPServer, current: Callable[[], "Runtime"]) -> None:  # noqa:
     ) -> Annotated[CallToolResult, MemoryRecall]:
         """The k most similar memories with their cosine scores and whether each is above the
         retrieval threshold (TAPAS_MEMORY_THRESHOLD). Read-only: nothing is applied."""
-
-        def run() -> MemoryRecall:
-            s = store()
-            hits = s.recall(query, k=k, scope=scope, include_below=True)
-            return MemoryRecall(query=query, threshold=s.threshold, memories=hits, retrieved=sum(h.above_threshold for h in hits))
-
-        return await _run("recall_memory", run)
+        return await _run("recall_memory", lambda: memory_ops.recall(current(), query, k=k, scope=scope))
 
     @mcp.tool(annotations=_DELETE, title="Forget a memory")
     async def forget_memory(
         id: Annotated[str, Field(description="memory id from store_memory, recall_memory or tapas://memory", min_length=1, max_length=64)],  # noqa: A002
     ) -> Annotated[CallToolResult, MemoryForgotten]:
         """Delete a stored memory (for example one that agents keep applying wrongly)."""
-
-        def run() -> MemoryForgotten:
-            s = store()
-            entry = s.forget(id)
-            return MemoryForgotten(id=id, forgotten=entry, count=s.count())
-
-        return await _run("forget_memory", run)
+        return await _run("forget_memory", lambda: memory_ops.forget(current(), id))
 
     @mcp.resource("tapas://memory", name="memory", mime_type="application/json",
                   description="all stored procedural memories (id, summary, details, scope, created_at), oldest first")
     async def list_memory() -> str:
-        def run() -> str:
-            s = store()
-            return json.dumps({"count": s.count(), "threshold": s.threshold, "mode": s.mode,
-                               "memories": [e.model_dump(mode="json") for e in s.list(limit=10000)]}, indent=1)
-
         try:
-            return await anyio.to_thread.run_sync(run)
+            return await anyio.to_thread.run_sync(lambda: json.dumps(memory_ops.listing(current()), indent=1))
         except TapasError as exc:
             raise ResourceError(exc.message) from None

@@ -2,10 +2,11 @@
 
 Wire into the server with ``register(mcp, get_world_manager)``, where ``get_world_manager()``
 returns the server's :class:`tapas_mcp.world.WorldManager` (one per server; its world processes
-start lazily). A skill that fails in the world (``success: false`` with an error code such as
-``not_clear``) is a normal result the executor reasons about; only a world that cannot answer
-(crash, timeout, unknown world or scenario, bad arguments) is ``isError: true`` with a structured
-``ToolError``. With ``image=true`` a 320x240 PNG from the world camera is added as image content.
+start lazily); the operations are :mod:`tapas_mcp.ops.world_ops`. A skill that fails in the world
+(``success: false`` with an error code such as ``not_clear``) is a normal result the executor
+reasons about; only a world that cannot answer (crash, timeout, unknown world or scenario, bad
+arguments) is ``isError: true`` with a structured ``ToolError``. With ``image=true`` a 320x240 PNG
+from the world camera is added as image content.
 """
 
 from __future__ import annotations
@@ -16,13 +17,13 @@ from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 from mcp_types import CallToolResult, ImageContent, ToolAnnotations
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, Field
 
+from tapas_mcp.ops import world_ops
+from tapas_mcp.ops.world_ops import SkillArgValue, SkillLibrary, SkillResult, WorldManager, WorldState
 from tapas_mcp.server._adapter import ok, run_in_thread
-from tapas_mcp.world.manager import WorldManager
-from tapas_mcp.world.models import ERROR_CODES, SkillInfo, SkillResult, WorldState
 
-__all__ = ["register", "SkillLibrary", "WorldArg", "ScenarioArg", "SeedArg", "BlocksArg"]
+__all__ = ["register", "WorldArg", "ScenarioArg", "SeedArg", "BlocksArg"]
 
 log = logging.getLogger("tapas_mcp.server.world")
 
@@ -35,22 +36,11 @@ SeedArg = Annotated[int, Field(description="seed of the world's RNG (same seed, 
 BlocksArg = Annotated[list[dict[str, Any]] | None, Field(
     description="scenario 'custom' only: blocks [{name, color, size (m), shape: cube|sphere, x, y, on: an earlier "
                 "block}] (x, y from the seed when omitted; name them like the model's objects)", max_length=40)]
-SkillArgValue = str | int | float | bool  # an object name or a number (e.g. wait's seconds)
 ImageArg = Annotated[bool, Field(description="also return a 320x240 PNG of the world camera")]
 
 _READ_ONLY = ToolAnnotations(read_only_hint=True, destructive_hint=False, idempotent_hint=True, open_world_hint=False)
 _ACT = ToolAnnotations(read_only_hint=False, destructive_hint=False, idempotent_hint=False, open_world_hint=False)
 _RESET = ToolAnnotations(read_only_hint=False, destructive_hint=True, idempotent_hint=True, open_world_hint=False)
-
-
-class SkillLibrary(BaseModel):
-    """The skills of one world (definitions from ``skills/<world>.json``) and its scenarios."""
-
-    model_config = ConfigDict(extra="forbid")
-    world: str
-    scenarios: list[str]
-    skills: list[SkillInfo]
-    error_codes: dict[str, str] = Field(description="what each error code of a skill result means")
 
 
 def _result(model: BaseModel, png: bytes | None) -> CallToolResult:
@@ -82,13 +72,14 @@ def register(mcp: Any, get_world_manager: Callable[[], WorldManager]) -> None:
         (not_clear, not_holding, unreachable, grasp_failed, place_unstable, collision, not_near,
         container_closed, unknown_object, bad_args, ...), side effects (other objects that moved),
         the world's facts as PDDL-like atoms and metrics (sim steps, wall time)."""
-        return await _run("execute_skill", lambda: get_world_manager().execute(world, skill, args, image=image))
+        return await _run("execute_skill", lambda: world_ops.execute_skill(get_world_manager(), world, skill, args,
+                                                                           image=image))
 
     @mcp.tool(annotations=_READ_ONLY, title="Observe a world")
     async def get_world_state(world: WorldArg, image: ImageArg = False) -> Annotated[CallToolResult, WorldState]:
         """The world's facts (from geometry: on, on-table, clear, holding, is_open, inside, heated, ...),
         its objects with poses and sizes, and the sim steps since the last reset."""
-        return await _run("get_world_state", lambda: get_world_manager().state(world, image=image))
+        return await _run("get_world_state", lambda: world_ops.get_world_state(get_world_manager(), world, image=image))
 
     @mcp.tool(annotations=_RESET, title="Reset a world to a scenario")
     async def reset_world(
@@ -99,17 +90,11 @@ def register(mcp: Any, get_world_manager: Callable[[], WorldManager]) -> None:
         image: ImageArg = False,
     ) -> Annotated[CallToolResult, WorldState]:
         """Rebuild the world in a scenario with a seed; returns the initial state."""
-        options = {"blocks": blocks} if blocks else None
-        return await _run("reset_world", lambda: get_world_manager().reset(world, scenario, seed, options=options,
-                                                                           image=image))
+        return await _run("reset_world", lambda: world_ops.reset_world(get_world_manager(), world, scenario, seed,
+                                                                       blocks=blocks, image=image))
 
     @mcp.tool(annotations=_READ_ONLY, title="List the skills of a world")
     async def list_skills(world: WorldArg) -> Annotated[CallToolResult, SkillLibrary]:
         """Skill definitions of the world: name, typed parameters, a natural-language description,
         symbolic preconditions and effects, the error codes each can return; plus the scenarios."""
-
-        def fn() -> tuple[BaseModel, None]:
-            skills, scenarios = get_world_manager().list_skills(world)
-            return SkillLibrary(world=world, scenarios=scenarios, skills=skills, error_codes=ERROR_CODES), None
-
-        return await _run("list_skills", fn)
+        return await _run("list_skills", lambda: world_ops.list_skills(get_world_manager(), world))
