@@ -64,9 +64,6 @@ ALLOWED_CYCLES: dict[frozenset[str], str] = {
     frozenset({"tapas_mcp.bench.judge", "tapas_mcp.bench.llmp"}):
         "the judge's CLI reads the LLM+P dataset from bench/llmp, which judges its records with the judge "
         "(function-local both ways); goes with bench/llmp/{dataset,...} (issue 23)",
-    frozenset({"tapas_mcp.workspaces.domains", "tapas_mcp.workspaces.store"}):
-        "the shared-domains part of the store reuses the store's input checks (function-local); goes with "
-        "the store split into connection/records/state modules behind one WorkspaceStore (issue 23)",
 }
 
 #: what the server may import besides itself: the four packages of its contract

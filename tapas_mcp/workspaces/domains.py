@@ -25,6 +25,15 @@ from collections.abc import Mapping
 from typing import Any
 
 from tapas_mcp.errors import Conflict, InvalidInput, NotFound
+from tapas_mcp.workspaces.checks import (
+    MAX_REASON_CHARS,
+    _check_int,
+    _check_text,
+    _now,
+    sha256_text,
+    unified_diff,
+    validate_workspace_id,
+)
 from tapas_mcp.workspaces.models import DomainLink, SharedDomainInfo, SharedDomainVersion
 
 __all__ = ["DOMAIN_NAME_RE", "DOMAIN_MIGRATION", "DOMAIN_KINDS", "SharedDomains", "validate_domain_name"]
@@ -94,7 +103,7 @@ def _version(row: tuple, text: str | None) -> SharedDomainVersion:
 
 class SharedDomains:
     """The shared-domain methods of :class:`~tapas_mcp.workspaces.store.WorkspaceStore` (a mixin:
-    it uses the store's transactions, checks and helpers)."""
+    it uses the store's transactions; the input checks both use are in :mod:`tapas_mcp.workspaces.checks`)."""
 
     # ------------------------------------------------------------------ internals
 
@@ -124,8 +133,6 @@ class SharedDomains:
     def _check_domain_text(self, kind: object, text: object, author: object, reason: object,
                            description: object) -> None:
         """The checks of an artifact commit (kind, size cap, author, reason) plus the description's."""
-        from tapas_mcp.workspaces.store import _check_text
-
         if kind not in DOMAIN_KINDS:
             raise InvalidInput(f"a shared domain is UP 'domain' code or 'domain_pddl', not {kind!r}",
                                details={"field": "kind"})
@@ -160,8 +167,6 @@ class SharedDomains:
         ``accepted`` and ``proposed`` versions must be based on the head (checked in the write
         transaction: :class:`Conflict` names the winner otherwise); a ``rejected`` one is recorded
         whatever its base. An accepted version moves its origin workspace onto it."""
-        from tapas_mcp.workspaces.store import _check_int, _now, sha256_text, unified_diff, validate_workspace_id
-
         validate_domain_name(name)
         self._check_domain_text(kind, text, author, reason, description)
         if status not in STATUSES:
@@ -213,8 +218,6 @@ class SharedDomains:
                               checks: Mapping[str, Any] | None = None) -> SharedDomainVersion:
         """Accept or reject a ``proposed`` version. Accepting needs its base to be the head (checked
         in the transaction; :class:`Conflict` names the winner) and moves its origin workspace onto it."""
-        from tapas_mcp.workspaces.store import MAX_REASON_CHARS, _check_int, _now
-
         validate_domain_name(name)
         _check_int("version", version, minimum=1)
         if not isinstance(reason, str) or len(reason) > MAX_REASON_CHARS:
@@ -246,8 +249,6 @@ class SharedDomains:
 
     def relink_domain(self, ws: str, name: str, version: int) -> None:
         """Put ``ws`` on ``name@version`` (started there), replacing any earlier link (publishing)."""
-        from tapas_mcp.workspaces.store import _check_int, validate_workspace_id
-
         validate_workspace_id(ws)
         validate_domain_name(name)
         _check_int("version", version, minimum=1)
@@ -276,8 +277,6 @@ class SharedDomains:
     def domain_version(self, name: str, version: int | None = None, *, accepted_only: bool = False
                        ) -> SharedDomainVersion:
         """One version of ``name`` with its text (default: the head); NotFound lists what exists."""
-        from tapas_mcp.workspaces.store import _check_int
-
         validate_domain_name(name)
         if version is not None:
             _check_int("version", version, minimum=1)
@@ -312,8 +311,6 @@ class SharedDomains:
 
     def domain_link(self, ws: str) -> DomainLink | None:
         """Which shared domain ``ws`` started from and which version it is on now (None: none)."""
-        from tapas_mcp.workspaces.store import validate_workspace_id
-
         validate_workspace_id(ws)
         with self._tx(write=False) as conn:
             row = conn.execute("SELECT name, started_version, version FROM workspace_domains WHERE workspace_id = ?",

@@ -36,14 +36,13 @@ Input checking
 Workspace ids are validated strictly (``^ws-[a-z2-7]{16}$``) before they reach SQL or any path:
 malformed ids raise :class:`~tapas_mcp.errors.InvalidInput`, unknown ones
 :class:`~tapas_mcp.errors.NotFound`.  Texts, reasons, JSON payloads and limits are size-capped
-(:class:`~tapas_mcp.errors.InvalidInput`).
+(:class:`~tapas_mcp.errors.InvalidInput`).  The checks the shared domains use too live in
+:mod:`tapas_mcp.workspaces.checks`.
 """
 
 from __future__ import annotations
 
 import base64
-import difflib
-import hashlib
 import json
 import logging
 import math
@@ -62,6 +61,16 @@ from pydantic import BaseModel
 
 from tapas_mcp.errors import Busy, ConfigError, Conflict, InvalidInput, NotFound, TapasError
 from tapas_mcp.workspaces.backend import Backend, SqliteBackend, is_postgres_url
+from tapas_mcp.workspaces.checks import (
+    MAX_REASON_CHARS,
+    WORKSPACE_ID_RE,
+    _check_int,
+    _check_text,
+    _now,
+    sha256_text,
+    unified_diff,
+    validate_workspace_id,
+)
 from tapas_mcp.workspaces.domains import DOMAIN_MIGRATION, SharedDomains, validate_domain_name
 from tapas_mcp.workspaces.models import (
     ARTIFACT_KINDS,
@@ -88,7 +97,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-WORKSPACE_ID_RE = re.compile(r"ws-[a-z2-7]{16}")
 _AUTHOR_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:@/-]{0,63}")
 _TOOL_RE = re.compile(r"[A-Za-z0-9_.:/-]{1,128}")
 _OUTCOME_RE = re.compile(r"[A-Za-z0-9_.:-]{1,64}")
@@ -99,9 +107,7 @@ DEFAULT_MAX_JSON_BYTES = 8_000_000
 #: per generation waiting for the user), cached translations; a real model's conversations are large
 DEFAULT_MAX_STATE_BYTES = 4_000_000
 DEFAULT_MAX_ARGS_BYTES = 4_096
-DEFAULT_MAX_DIFF_BYTES = 1_000_000
 MAX_TITLE_CHARS = 200
-MAX_REASON_CHARS = 4_000
 MAX_LIMIT = 1_000
 #: a lease older than this is stale whatever its process (executions are bounded far below it)
 LEASE_MAX_AGE_S = 12 * 3600
@@ -204,31 +210,9 @@ SCHEMA_VERSION = MIGRATIONS[-1][0]
 # helpers
 
 
-def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="microseconds")
-
-
 def new_workspace_id() -> str:
     """A fresh random id: ``"ws-"`` + 16 lowercase base32 characters (80 bits from :mod:`secrets`)."""
     return "ws-" + base64.b32encode(secrets.token_bytes(10)).decode("ascii").lower()
-
-
-def validate_workspace_id(ws: object) -> str:
-    """Return ``ws`` if it is a well-formed workspace id, else raise :class:`InvalidInput`.
-
-    The check is a full-string match on ASCII ``[a-z2-7]`` so no separator, dot, percent
-    escape, NUL, newline or non-ASCII character can ever get through.
-    """
-    if not isinstance(ws, str) or len(ws) != 19 or not WORKSPACE_ID_RE.fullmatch(ws):
-        shown = repr(ws)
-        if len(shown) > 60:
-            shown = shown[:57] + "..."
-        raise InvalidInput(
-            f"malformed workspace id {shown}",
-            hint="workspace ids look like 'ws-' followed by 16 characters a-z/2-7, as returned by create",
-            details={"field": "workspace_id"},
-        )
-    return ws
 
 
 def validate_kind(kind: object) -> str:
@@ -240,58 +224,6 @@ def validate_kind(kind: object) -> str:
             details={"field": "kind"},
         )
     return kind
-
-
-def sha256_text(text: str) -> str:
-    """Hex SHA-256 of the UTF-8 encoding of ``text``."""
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()
-
-
-def unified_diff(old: str, new: str, fromfile: str, tofile: str, *, max_bytes: int = DEFAULT_MAX_DIFF_BYTES) -> str:
-    """A git-style unified diff of two texts (``\\ No newline at end of file`` markers included).
-
-    Diffs longer than ``max_bytes`` characters are cut with a trailing marker line.
-    """
-    out: list[str] = []
-    total = 0
-    for line in difflib.unified_diff(
-        old.splitlines(keepends=True), new.splitlines(keepends=True), fromfile=fromfile, tofile=tofile, n=3
-    ):
-        if not line.endswith("\n"):
-            line += "\n\\ No newline at end of file\n"
-        total += len(line)
-        if total > max_bytes:
-            out.append(f"... diff truncated at {max_bytes} characters ...\n")
-            break
-        out.append(line)
-    return "".join(out)
-
-
-def _check_int(name: str, value: object, *, minimum: int, maximum: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum or (maximum is not None and value > maximum):
-        rng = f">= {minimum}" if maximum is None else f"between {minimum} and {maximum}"
-        raise InvalidInput(f"{name} must be an integer {rng}, got {value!r}", details={"field": name})
-    return value
-
-
-def _check_text(name: str, value: object, *, max_bytes: int, allow_empty: bool = True) -> str:
-    if not isinstance(value, str):
-        raise InvalidInput(f"{name} must be a string, got {type(value).__name__}", details={"field": name})
-    try:
-        size = len(value.encode("utf-8"))
-    except UnicodeEncodeError:
-        raise InvalidInput(f"{name} is not valid Unicode (lone surrogate)", details={"field": name}) from None
-    if size > max_bytes:
-        raise InvalidInput(
-            f"{name} is too large: {size} bytes (limit {max_bytes})",
-            hint="split or shorten it",
-            details={"field": name, "size": size, "limit": max_bytes},
-        )
-    if "\x00" in value:
-        raise InvalidInput(f"{name} contains a NUL character", details={"field": name})
-    if not allow_empty and not value.strip():
-        raise InvalidInput(f"{name} must not be empty", details={"field": name})
-    return value
 
 
 def _to_json_dict(name: str, value: object, *, max_bytes: int) -> tuple[dict[str, Any], str]:
