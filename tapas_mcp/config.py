@@ -187,6 +187,11 @@ class HttpSettings:
     allowed_hosts: tuple[str, ...] = _opt((), "further host names or addresses clients may use in the URL (the Host "
                                           "header), e.g. the machine's name and address behind a 0.0.0.0 bind",
                                           check=lambda v: _host_names(v))
+    stateless: bool = _opt(False, "stateless streamable HTTP (no MCP sessions): any replica answers any request")
+    state_key: SecretStr | None = _opt(None, "key sealing MRTR request states, at least 32 bytes; replicas share it "
+                                       "(required with stateless; unset: a key of this process)", secret=True,
+                                       check=lambda v: None if len(v.get_secret_value().encode()) >= 32
+                                       else "must be at least 32 bytes (e.g. secrets.token_hex(32))")
 
 
 # ------------------------------------------------------------------------------------ LLM section

@@ -19,6 +19,7 @@ from tapas_mcp.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 SECRETS = {"llm_api_key": "sk-file-secret-123", "chroma_token": "chroma-secret-456", "http_token": "http-secret-789",
+           "http_state_key": "state-key-secret-111-" + "k" * 16,
            "db_url": "postgresql://tapas:db-secret-000@127.0.0.1:1/tapas"}
 
 
@@ -37,6 +38,7 @@ def _every_key(tmp: Path) -> dict[str, object]:
         "chroma_url": "http://127.0.0.1:1", "chroma_token": SECRETS["chroma_token"],
         "embedding_model": str(tmp / "model.onnx"), "embedding_tokenizer": str(tmp / "tokenizer.json"),
         "http_host": "127.0.0.2", "http_port": 9999, "http_token": SECRETS["http_token"], "http_allowed_hosts": "lab-host",
+        "http_stateless": True, "http_state_key": SECRETS["http_state_key"],
         "llm_provider": "scripted", "llm_base_url": "http://127.0.0.1:2/v1", "llm_model": "m-file",
         "llm_api_key": SECRETS["llm_api_key"], "llm_api_version": "2025-01-01", "llm_deployment": "dep",
         "llm_temperature": 0.2, "llm_max_tokens": 512, "llm_timeout_s": 30, "llm_max_retries": 1,

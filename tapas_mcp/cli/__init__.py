@@ -55,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--allowed-host", action="append", default=None, metavar="NAME",
                        help="a host name or address clients use in the URL (repeatable; replaces setting "
                             "http_allowed_hosts): needed behind --host 0.0.0.0")
+    serve.add_argument("--stateless", action="store_true", default=None,
+                       help="stateless streamable HTTP (no sessions; replicas over one store; default: setting "
+                            "http_stateless); needs TAPAS_HTTP_STATE_KEY shared by the replicas")
     serve.add_argument("--home", default=None, help="data directory (default: $TAPAS_HOME or the user data dir)")
 
     config = sub.add_parser("config", help="print the effective settings and where each came from",
@@ -283,12 +286,14 @@ def _serve(args: argparse.Namespace) -> int:
             overrides["http_allowed_hosts"] = tuple(args.allowed_host)
         settings = load_settings(**overrides)
         if getattr(args, "http", False):
-            from tapas_mcp.server.http import require_token
+            from tapas_mcp.server.http import require_state_key, require_token
 
             http = settings.http
             token = args.token or (http.token.get_secret_value() if http.token else None) or None
             host = args.host or http.host
+            stateless = bool(args.stateless or http.stateless)
             require_token(host, token)  # before importing mcp and the server: a refusal is immediate
+            require_state_key(stateless, http.state_key.get_secret_value() if http.state_key else None)
 
         from tapas_mcp.server import build_server
 
@@ -302,7 +307,7 @@ def _serve(args: argparse.Namespace) -> int:
                       file=sys.stderr, flush=True)
 
             serve_http(server, host, args.port or http.port, token, announce=announce,
-                       allowed_hosts=http.allowed_hosts)
+                       allowed_hosts=http.allowed_hosts, stateless=stateless)
         else:
             server.run("stdio")
     except TapasError as exc:

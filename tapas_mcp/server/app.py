@@ -265,6 +265,17 @@ class _ParseErrorReplies:
         await self.aclose()
 
 
+def _request_state_security(settings: Settings) -> Any:
+    """MRTR request states sealed under the shared ``http_state_key`` (replicas that share it resume
+    each other's questions); unset: the SDK's default, a key of this process (``None``)."""
+    key = settings.http.state_key
+    if key is None:
+        return None
+    from mcp.server.request_state import RequestStateSecurity
+
+    return RequestStateSecurity(keys=[key.get_secret_value()])
+
+
 def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_tools: bool = False,
                  llm: "LLMServices | None" = None, **services: Any) -> MCPServer:  # noqa: F821
     """Create the MCP server. The :class:`Runtime` (store, sandbox pool, LLM services, worlds,
@@ -309,6 +320,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
         instructions=instructions,
         version=__version__,
         lifespan=lifespan,
+        request_state_security=_request_state_security(settings),
     )
     # the size caps the `code` / `*_pddl` arguments publish as maxLength (server/_schemas.py: cap)
     mcp.size_caps = {"max_code_bytes": settings.max_code_bytes, "max_pddl_bytes": settings.max_pddl_bytes}

@@ -9,6 +9,9 @@
 * Clients may name the server by the loopback names, the bind address, or a name listed in the
   setting ``http_allowed_hosts`` / ``--allowed-host`` (needed behind a wildcard bind such as
   ``0.0.0.0``, which no client puts in a URL).
+* ``--stateless`` / ``TAPAS_HTTP_STATELESS``: the SDK's stateless streamable HTTP (no sessions), for
+  replicas over one shared store; it requires ``TAPAS_HTTP_STATE_KEY`` (:func:`require_state_key`),
+  the key every replica seals and opens MRTR request states with.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ if TYPE_CHECKING:
     from mcp.server import MCPServer
     from mcp.server.transport_security import TransportSecuritySettings
 
-__all__ = ["is_loopback", "require_token", "security_settings", "http_app", "mcp_url", "serve_http"]
+__all__ = ["is_loopback", "require_token", "require_state_key", "security_settings", "http_app", "mcp_url", "serve_http"]
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +48,17 @@ def require_token(host: str, token: str | None) -> None:
         raise ConfigError(
             f"refusing to serve HTTP on the non-loopback address {host} without a bearer token",
             hint="set TAPAS_HTTP_TOKEN (or --token), or bind to 127.0.0.1",
+        )
+
+
+def require_state_key(stateless: bool, state_key: str | None) -> None:
+    """Refuse (:class:`~tapas_mcp.errors.ConfigError`) stateless serving without a shared state key:
+    another replica could not open the sealed request state of a question this one asked."""
+    if stateless and not state_key:
+        raise ConfigError(
+            "refusing to serve stateless HTTP without a shared request-state key",
+            hint="set TAPAS_HTTP_STATE_KEY to the same secret on every replica "
+                 "(e.g. python3 -c 'import secrets; print(secrets.token_urlsafe(32))')",
         )
 
 
@@ -89,11 +103,14 @@ class _BearerAuth:
 
 
 def http_app(server: MCPServer, host: str, port: int, token: str | None = None, *,
-             max_body_bytes: int = 4 * 1024 * 1024, allowed_hosts: tuple[str, ...] | list[str] = ()):
+             max_body_bytes: int = 4 * 1024 * 1024, allowed_hosts: tuple[str, ...] | list[str] = (),
+             stateless: bool = False):
+    """The ASGI app; ``stateless`` (setting ``http_stateless``): no MCP sessions, each request
+    stands alone, so any replica over the same store answers it."""
     require_token(host, token)
     app = server.streamable_http_app(
         host=host, transport_security=security_settings(host, port, allowed_hosts=allowed_hosts),
-        max_request_body_size=max_body_bytes,
+        max_request_body_size=max_body_bytes, stateless_http=stateless,
     )
     return _BearerAuth(app, token) if token else app
 
@@ -106,11 +123,12 @@ def mcp_url(host: str, port: int) -> str:
 
 
 def serve_http(server: MCPServer, host: str, port: int, token: str | None = None, *,
-               announce: Callable[[str], None] | None = None, allowed_hosts: tuple[str, ...] | list[str] = ()) -> None:
+               announce: Callable[[str], None] | None = None, allowed_hosts: tuple[str, ...] | list[str] = (),
+               stateless: bool = False) -> None:
     """Serve until interrupted; ``announce(url)`` runs once the socket listens (the CLI prints it)."""
     import uvicorn
 
-    app = http_app(server, host, port, token, allowed_hosts=allowed_hosts)
+    app = http_app(server, host, port, token, allowed_hosts=allowed_hosts, stateless=stateless)
     url = mcp_url(host, port)
 
     class _Server(uvicorn.Server):
