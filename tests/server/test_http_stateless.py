@@ -6,7 +6,9 @@ per request (a transport that rewrites the port), like a balancer without affini
 * a 2026-07-28 (MRTR) question asked by plan_task on A is answered in a retry that B serves: the
   request state (sealed under the shared TAPAS_HTTP_STATE_KEY) and the suspended conversation (in
   the store) are all B needs. B's scripts hold only the replies after the question: a replica that
-  redid A's work would run out of them. Scripted replies: wiring, not capability.
+  redid A's work would run out of them; a replica under another state key refuses the retry;
+* a session-era client gets needs_input on A (no back channel without sessions) and answers on B.
+Scripted replies: wiring, not capability. The replicas are started once for the module.
 
 The store is PostgreSQL (a fresh schema) when TAPAS_TEST_PG_URL is set, else one shared TAPAS_HOME
 (SQLite)."""
@@ -26,6 +28,7 @@ import httpx2
 import pytest
 from mcp import Client
 from mcp.client.streamable_http import streamable_http_client
+from mcp.shared.exceptions import MCPError
 from mcp_types import ElicitResult
 
 from tapas_mcp.config import load_settings
@@ -72,10 +75,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture()
-def store_env(tmp_path):
-    """TAPAS_HOME shared by both replicas, plus TAPAS_DB_URL on a fresh schema when PostgreSQL is there."""
-    env = {"TAPAS_HOME": str(tmp_path / "home")}
+@pytest.fixture(scope="module")
+def store_env(tmp_path_factory):
+    """TAPAS_HOME shared by the replicas, plus TAPAS_DB_URL on a fresh schema when PostgreSQL is there."""
+    env = {"TAPAS_HOME": str(tmp_path_factory.mktemp("replicas") / "home")}
     base = os.environ.get(PG_ENV, "")
     if not base:
         yield env
@@ -92,40 +95,40 @@ def store_env(tmp_path):
             admin.execute(f"DROP SCHEMA IF EXISTS {schema} CASCADE")
 
 
-@pytest.fixture()
-def replicas(tmp_path, store_env):
-    """Start replicas ``start(name, scripts)`` -> port; all are killed in teardown."""
-    key = secrets.token_urlsafe(32)
+@pytest.fixture(scope="module")
+def replicas(tmp_path_factory, store_env):
+    """Ports of three replicas started together and killed in teardown: ``a`` (the replies before the
+    question, for the three tests that ask), ``b`` (those after it, for two of them; same state key)
+    and ``c`` (no replies, another state key)."""
+    scripts_dir = tmp_path_factory.mktemp("scripts")
+    key = secrets.token_hex(32)
+    plan = {"a": (SCRIPT_A, 3, key), "b": (SCRIPT_B, 2, key), "c": ({}, 0, secrets.token_hex(32))}
     procs: list[subprocess.Popen] = []
-
-    def start(name: str, scripts: dict[str, list]) -> int:
-        env = {k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}
-        env.update(store_env)
-        env.update({"TAPAS_SANDBOX_WORKERS": "1", "TAPAS_HTTP_STATE_KEY": key,
-                    "TAPAS_LLM_PROVIDER": "scripted", "TAPAS_LLM_MODEL": "scripted"})
-        for agent, replies in scripts.items():
-            path = tmp_path / f"{name}-{agent}.json"
-            path.write_text(json.dumps(replies))
-            env[f"TAPAS_LLM_{agent.upper()}_SCRIPT"] = str(path)
-        port = _free_port()
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "tapas_mcp", "serve", "--http", "--stateless", "--port", str(port)],
-            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        return port
-
-    def wait(port: int) -> None:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=1).close()
-                return
-            except OSError:
-                assert time.monotonic() < deadline and all(p.poll() is None for p in procs), "a replica did not start"
-                time.sleep(0.2)
-
-    start.wait = wait
+    ports: dict[str, int] = {}
     try:
-        yield start
+        for name, (scripts, runs, state_key) in plan.items():
+            env = {k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}
+            env.update(store_env)
+            env.update({"TAPAS_SANDBOX_WORKERS": "1", "TAPAS_HTTP_STATE_KEY": state_key,
+                        "TAPAS_LLM_PROVIDER": "scripted", "TAPAS_LLM_MODEL": "scripted"})
+            for agent, replies in scripts.items():
+                path = scripts_dir / f"{name}-{agent}.json"
+                path.write_text(json.dumps(replies * runs))
+                env[f"TAPAS_LLM_{agent.upper()}_SCRIPT"] = str(path)
+            ports[name] = _free_port()
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "tapas_mcp", "serve", "--http", "--stateless", "--port", str(ports[name])],
+                env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.monotonic() + 90
+        for port in ports.values():
+            while True:
+                try:
+                    socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                    break
+                except OSError:
+                    assert time.monotonic() < deadline and all(p.poll() is None for p in procs), "a replica did not start"
+                    time.sleep(0.2)
+        yield ports
     finally:
         for p in procs:
             p.kill()
@@ -158,9 +161,7 @@ def _client(router: _Router, port: int, **kw) -> Client:
 
 
 async def test_workspace_made_on_one_replica_is_read_and_solved_on_the_other(replicas, store_env):
-    a, b = replicas("a", {}), replicas("b", {})
-    replicas.wait(a)
-    replicas.wait(b)
+    a, b = replicas["a"], replicas["b"]
     target = {"port": a}
     router = _Router(lambda method: target["port"])
     domain, problem = (BW / "domain.pddl").read_text(), (BW / "problems" / "p01.pddl").read_text()
@@ -190,9 +191,7 @@ def test_stateless_without_a_shared_state_key_is_refused(tmp_path):
 
 
 async def test_mrtr_question_asked_on_one_replica_is_answered_on_the_other(replicas):
-    a, b = replicas("a", SCRIPT_A), replicas("b", SCRIPT_B)
-    replicas.wait(a)
-    replicas.wait(b)
+    a, b = replicas["a"], replicas["b"]
     calls = {"n": 0}
 
     def pick(method: str) -> int:  # the first tools/call (and anything before it) on A, the rest on B
@@ -217,13 +216,30 @@ async def test_mrtr_question_asked_on_one_replica_is_answered_on_the_other(repli
     assert [p for m, p in router.log if m == "tools/call"] == [a, b], router.log
 
 
+async def test_a_replica_with_another_state_key_refuses_the_retry(replicas):
+    """The shared key is what lets B open A's request state: under another key the retry is refused
+    (a protocol error naming the request state), and B runs none of the work."""
+    a, b = replicas["a"], replicas["c"]
+    calls = {"n": 0}
+
+    def pick(method: str) -> int:
+        if method == "tools/call":
+            calls["n"] += 1
+        return a if calls["n"] <= 1 else b
+
+    async def elicit(context, params):
+        return ElicitResult(action="accept", content=ANSWERS)
+
+    async with _client(_Router(pick), a, elicitation_callback=elicit) as client:
+        with pytest.raises(MCPError, match="requestState"):
+            await client.call_tool("plan_task", PLAN)
+
+
 async def test_legacy_client_gets_needs_input_on_one_replica_and_answers_on_the_other(replicas):
     """Stateless HTTP has no back channel for server-to-client requests, so even a client that
     declares elicitation gets ``needs_input`` (no push elicitation, which needs session affinity);
     its answers with the resume token continue the stored conversation on the other replica."""
-    a, b = replicas("a", SCRIPT_A), replicas("b", SCRIPT_B)
-    replicas.wait(a)
-    replicas.wait(b)
+    a, b = replicas["a"], replicas["b"]
     target = {"port": a}
     asked = []
 
