@@ -278,13 +278,15 @@ def _gc(args: argparse.Namespace) -> int:
 
 def _serve(args: argparse.Namespace) -> int:
     from tapas_mcp.config import load_settings
-    from tapas_mcp.errors import TapasError
+    from tapas_mcp.errors import ConfigError, TapasError
 
     try:
         overrides: dict = {"home": args.home} if getattr(args, "home", None) else {}
         if getattr(args, "allowed_host", None):
             overrides["http_allowed_hosts"] = tuple(args.allowed_host)
         settings = load_settings(**overrides)
+        if getattr(args, "stateless", None) and not getattr(args, "http", False):
+            raise ConfigError("--stateless is an HTTP mode", hint="add --http (stdio has no replicas)")
         if getattr(args, "http", False):
             from tapas_mcp.server.http import require_state_key, require_token
 

@@ -188,6 +188,9 @@ def test_stateless_without_a_shared_state_key_is_refused(tmp_path):
     out = subprocess.run([sys.executable, "-m", "tapas_mcp", "serve", "--http", "--stateless", "--port", "1"],
                          env={**env, "TAPAS_HOME": str(tmp_path)}, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "TAPAS_HTTP_STATE_KEY" in out.stderr, out.stderr
+    stdio = subprocess.run([sys.executable, "-m", "tapas_mcp", "serve", "--stateless"], stdin=subprocess.DEVNULL,
+                           env={**env, "TAPAS_HOME": str(tmp_path)}, capture_output=True, text=True, timeout=60)
+    assert stdio.returncode == 2 and "--http" in stdio.stderr, stdio.stderr
 
 
 async def test_mrtr_question_asked_on_one_replica_is_answered_on_the_other(replicas):
