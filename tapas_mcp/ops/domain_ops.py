@@ -31,11 +31,12 @@ import re
 from typing import Any
 
 from tapas_mcp.errors import Conflict, InvalidInput, NotFound, TapasError
-from tapas_mcp.ops.agent_memory import load_memory
+from tapas_mcp.ops.agent_state import WorkspaceReader, load_memory
 from tapas_mcp.ops.models import DomainUpdate, PlanCheck
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
 from tapas_mcp.results import CodePart, PlanStep
+from tapas_mcp.workspaces import DOMAIN_NAME_RE
 
 __all__ = ["RESOLVE_TIMEOUT_S", "parse_ref", "resolve", "publish_domain", "new_workspace",
            "domain_changed", "check_users", "accept_domain_update", "reject_domain_update"]
@@ -44,18 +45,19 @@ log = logging.getLogger(__name__)
 
 #: a re-validated plan that breaks is re-solved within this many seconds (at most the planner timeout)
 RESOLVE_TIMEOUT_S = 30.0
-_REF_RE = re.compile(r"([a-z0-9][a-z0-9_-]{0,63})(?:@([1-9][0-9]{0,8}))?")
+#: a shared domain's name (the store's own pattern), optionally ``@version``
+_REF_RE = re.compile(rf"({DOMAIN_NAME_RE.pattern})(?:@([1-9][0-9]{{0,8}}))?")
 AUTHOR = "shared_domain"
 
 
 def parse_ref(ref: object) -> tuple[str, int | None]:
     """``"name"`` -> ``(name, None)``; ``"name@N"`` -> ``(name, N)``; anything else is InvalidInput."""
-    if not isinstance(ref, str) or not _REF_RE.fullmatch(ref):
+    m = _REF_RE.fullmatch(ref) if isinstance(ref, str) else None
+    if m is None:
         shown = repr(ref) if len(repr(ref)) <= 80 else repr(ref)[:77] + "..."
         raise InvalidInput(f"malformed domain_ref {shown}",
                            hint="a shared domain's name ('barman') or name@version ('barman@2'); the resource "
                                 "tapas://domains lists them", details={"field": "domain_ref"})
-    m = _REF_RE.fullmatch(ref)
     return m.group(1), (int(m.group(2)) if m.group(2) else None)
 
 
@@ -183,29 +185,6 @@ async def check_users(rt: Runtime, name: str, kind: str, text: str, *, exclude: 
     return checks, None
 
 
-class _ReviewedWorkspace:
-    """The workspace a shared-domain review looks at: read only (the critic reads, it never builds,
-    commits, recalls or simulates), so the review needs none of the agents' entry points."""
-
-    def __init__(self, rt: Runtime, ws: str) -> None:
-        self.rt, self.id = rt, ws
-
-    def code(self, stage: Any) -> str | None:
-        art = self.rt.store.artifact(self.id, str(getattr(stage, "value", stage)))
-        return art.text if art is not None else None
-
-    def versions(self) -> dict[str, int]:
-        return self.rt.store.current_versions(self.id)
-
-    def version(self, stage: Any) -> int | None:
-        return self.versions().get(str(getattr(stage, "value", stage)))
-
-    async def _read_only(self, *_: Any, **__: Any) -> Any:
-        raise InvalidInput("a shared-domain review reads the workspace; it does not change it")
-
-    check = commit = recall = simulate = _read_only
-
-
 async def _review(rt: Runtime, ws: str, name: str, description: str, text: str, diff: str,
                   services: Any = None) -> tuple[str, bool]:
     """The Domain Generator's critic on the change: ``(what it said or why it was skipped, passes)``."""
@@ -219,7 +198,7 @@ async def _review(rt: Runtime, ws: str, name: str, description: str, text: str, 
     from tapas_mcp.agents.generators import GENERATORS
     from tapas_mcp.agents.session import AgentSession
     from tapas_mcp.llm import LLMError
-    session = AgentSession(_ReviewedWorkspace(rt, ws), lambda agent: services.backend(agent), options,
+    session = AgentSession(WorkspaceReader(rt, ws), lambda agent: services.backend(agent), options,
                            agents=GENERATORS, memory=load_memory(rt, ws))
     context = (f"This is a change to the shared domain {name!r}, used by other tasks. Judge whether the changed "
                f"domain still models the description correctly. The change:\n{diff[:6000]}")

@@ -57,7 +57,7 @@ from tapas_mcp.llm import (
     UsageMeter,
     UsageSnapshot,
 )
-from tapas_mcp.ops.agent_memory import load_memory
+from tapas_mcp.ops.agent_state import WorkspaceReader, load_memory
 from tapas_mcp.ops.authoring import NEXT_STEP, snapshot, submit_stage
 from tapas_mcp.ops.models import AuthoringResult, DebugResult, DomainUpdate, _Out
 from tapas_mcp.ops.runtime import LLMServices, Runtime, update_state
@@ -190,24 +190,13 @@ class PlanTaskResult(_Out):
 # ------------------------------------------------------------------------------------ the agents' workspace
 
 
-class OpsWorkspace:
+class OpsWorkspace(WorkspaceReader):
     """:class:`~tapas_mcp.agents.models.ModelWorkspace` over a runtime's store, sandbox and memory."""
 
     def __init__(self, rt: Runtime, workspace: str) -> None:
-        self.rt = rt
-        self.id = workspace
+        super().__init__(rt, workspace)
         self.shared: DomainUpdate | None = None  #: the last domain commit's effect on its shared domain
         self.services: Any = None  #: the call's LLM services (the shared-domain review is counted in its usage)
-
-    def code(self, stage: Stage) -> str | None:
-        art = self.rt.store.artifact(self.id, stage.value)
-        return art.text if art is not None else None
-
-    def versions(self) -> dict[str, int]:
-        return self.rt.store.current_versions(self.id)
-
-    def version(self, stage: Stage) -> int | None:
-        return self.versions().get(stage.value)
 
     async def check(self, stage: Stage, code: str) -> ModelBuild:
         parts, _ = snapshot(self.rt, self.id)

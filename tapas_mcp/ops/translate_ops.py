@@ -280,7 +280,7 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
                                 "the instructions come from the deterministic template")
     if backend is not None:
         if task is None:
-            from tapas_mcp.ops.agent_memory import load_memory
+            from tapas_mcp.ops.agent_state import load_memory
 
             task = load_memory(rt, workspace).descriptions.get("goal") or _goal_text(rt, workspace, plan)
         if progress is not None:
