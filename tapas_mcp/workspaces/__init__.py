@@ -28,6 +28,7 @@ from tapas_mcp.workspaces.models import (
 )
 from tapas_mcp.workspaces.domains import DOMAIN_NAME_RE, validate_domain_name
 from tapas_mcp.workspaces.store import (
+    DEFAULT_OWNER,
     SCHEMA_VERSION,
     WORKSPACE_ID_RE,
     WorkspaceStore,
@@ -35,6 +36,7 @@ from tapas_mcp.workspaces.store import (
     sha256_text,
     unified_diff,
     validate_kind,
+    validate_owner,
     validate_workspace_id,
 )
 
@@ -57,6 +59,8 @@ __all__ = [
     "new_workspace_id",
     "validate_workspace_id",
     "validate_kind",
+    "validate_owner",
+    "DEFAULT_OWNER",
     "sha256_text",
     "unified_diff",
     "DomainLink",

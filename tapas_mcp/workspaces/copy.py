@@ -1,7 +1,8 @@
 """Copy a whole workspace store into another one (``tapas-mcp db migrate``), verified.
 
 Every table of the schema (workspaces, artifacts with their versions and diffs, builds, plans, the
-call log, leases, deleted ids, shared domains and the workspaces' links to them) is read in one
+call log, leases, deleted ids, shared domains and the workspaces' links to them, world leases;
+the owner of every workspace, call-log line and domain version) is read in one
 snapshot of the source and written in ONE transaction of the target; before that transaction
 commits, each table's row count and the SHA-256 of its rows (in key order) are compared between the
 two: any difference rolls the whole copy back. Ids are kept, and the target's id sequences are moved
@@ -30,7 +31,7 @@ __all__ = ["TABLES", "copy_store", "table_digests"]
 TABLES: tuple[tuple[str, str], ...] = (
     ("workspaces", "id"), ("artifacts", "id"), ("builds", "id"), ("plans", "id"), ("calls", "id"),
     ("leases", "id"), ("deleted_workspaces", "id_sha256"), ("shared_domains", "id"),
-    ("workspace_domains", "workspace_id"),
+    ("workspace_domains", "workspace_id"), ("world_leases", "world"),
 )
 #: the tables whose ``id`` is generated (an identity column on PostgreSQL)
 _ID_TABLES = frozenset(t for t, key in TABLES if key == "id") - {"workspaces"}

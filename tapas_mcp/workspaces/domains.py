@@ -7,6 +7,12 @@ from, the unified diff to that base, a status (``accepted`` | ``proposed`` | ``r
 reason) and the report of the checks it passed or failed. The *head* of a name is its newest
 accepted version.
 
+Owners: shared domains are shared by every owner (any client may read, start from and propose to
+any name); each version records the owner of its author (column ``owner``), and the origin workspace
+of a version is named only to that owner (to others it is ``None``: no workspace id of another owner
+is ever shown). The workspaces on a name (:meth:`SharedDomains.domain_users`, the counts of
+:meth:`SharedDomains.domains`) are the viewing owner's only.
+
 A workspace started from a shared domain has one row in ``workspace_domains``: the name, the
 version it started from and the version it is on now.
 
@@ -93,12 +99,19 @@ _COLS = ("name, version, kind, sha256, size, origin_workspace, origin_version, a
          "status, status_reason, checks, created_at, decided_at, description")
 
 
-def _version(row: tuple, text: str | None) -> SharedDomainVersion:
+def _version(row: tuple, text: str | None, viewer: str) -> SharedDomainVersion:
+    """The version as ``viewer`` (an owner) sees it: the origin workspace only when it is theirs."""
     return SharedDomainVersion(
-        name=row[0], version=row[1], kind=row[2], sha256=row[3], size=row[4], origin_workspace=row[5],
+        name=row[0], version=row[1], kind=row[2], sha256=row[3], size=row[4], origin_workspace=_origin(row, viewer),
         origin_version=row[6], author=row[7], reason=row[8], base_version=row[9], diff=row[10], status=row[11],
         status_reason=row[12], checks=json.loads(row[13] or "{}"), created_at=row[14], decided_at=row[15],
         description=row[16], text=text)
+
+
+def _origin(row: tuple, viewer: str) -> str | None:
+    """A version's origin workspace id for ``viewer``: another owner's workspace is not named (no
+    existence leak); its author and the version itself stay visible to every owner."""
+    return row[5] if row[18] == viewer else None
 
 
 class SharedDomains:
@@ -109,17 +122,17 @@ class SharedDomains:
 
     @staticmethod
     def _domain_head(conn: Any, name: str) -> tuple | None:
-        return conn.execute(f"SELECT {_COLS}, text FROM shared_domains WHERE name = ? AND status = 'accepted' "
+        return conn.execute(f"SELECT {_COLS}, text, owner FROM shared_domains WHERE name = ? AND status = 'accepted' "
                             "ORDER BY version DESC LIMIT 1", (name,)).fetchone()
 
     @staticmethod
     def _domain_row(conn: Any, name: str, version: int) -> tuple | None:
-        return conn.execute(f"SELECT {_COLS}, text FROM shared_domains WHERE name = ? AND version = ?",
+        return conn.execute(f"SELECT {_COLS}, text, owner FROM shared_domains WHERE name = ? AND version = ?",
                             (name, version)).fetchone()
 
-    @staticmethod
-    def _winner(head: tuple) -> dict[str, Any]:
-        return {"version": head[1], "origin_workspace": head[5], "author": head[7], "reason": head[8][:200]}
+    def _winner(self, head: tuple) -> dict[str, Any]:
+        return {"version": head[1], "origin_workspace": _origin(head, self.owner), "author": head[7],
+                "reason": head[8][:200]}
 
     def _stale(self, name: str, base: int, head: tuple, what: str) -> Conflict:
         win = self._winner(head)
@@ -205,14 +218,15 @@ class SharedDomains:
                 version = top[0] + 1
             now = _now()
             conn.execute(
-                f"INSERT INTO shared_domains({_COLS}, text) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                f"INSERT INTO shared_domains({_COLS}, text, owner) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (name, version, kind, digest, size, origin_workspace, origin_version, author, reason, base_version,
                  diff, status, status_reason, checks_text, now, now if status != "proposed" else None, description,
-                 text))
+                 text, self.owner))
             if status == "accepted" and origin_workspace is not None:
                 conn.execute("UPDATE workspace_domains SET version = ? WHERE workspace_id = ? AND name = ?",
                              (version, origin_workspace, name))
-            return _version(self._domain_row(conn, name, version), text)
+            return _version(self._domain_row(conn, name, version), text, self.owner)
 
     def decide_domain_version(self, name: str, version: int, accept: bool, reason: str = "",
                               checks: Mapping[str, Any] | None = None) -> SharedDomainVersion:
@@ -240,7 +254,7 @@ class SharedDomains:
             if accept and row[5] is not None:
                 conn.execute("UPDATE workspace_domains SET version = ? WHERE workspace_id = ? AND name = ?",
                              (version, row[5], name))
-            return _version(self._domain_row(conn, name, version), row[17])
+            return _version(self._domain_row(conn, name, version), row[17], self.owner)
 
     def link_domain(self, conn: Any, ws: str, name: str, version: int) -> None:
         """Record (inside the caller's transaction) that ``ws`` starts from ``name@version``."""
@@ -284,17 +298,17 @@ class SharedDomains:
             row = self._domain_head(conn, name) if version is None else self._domain_row(conn, name, version)
             if row is None or (accepted_only and row[11] != "accepted"):
                 raise self._unknown_version(conn, name, version)
-            return _version(row, row[17])
+            return _version(row, row[17], self.owner)
 
     def domain_versions(self, name: str, *, include_text: bool = False) -> list[SharedDomainVersion]:
         """Every version of ``name``, oldest first (NotFound if there is none)."""
         validate_domain_name(name)
         with self._tx(write=False) as conn:
-            rows = conn.execute(f"SELECT {_COLS}, text FROM shared_domains WHERE name = ? ORDER BY version",
+            rows = conn.execute(f"SELECT {_COLS}, text, owner FROM shared_domains WHERE name = ? ORDER BY version",
                                 (name,)).fetchall()
             if not rows:
                 raise self._unknown_version(conn, name, None)
-        return [_version(r, r[17] if include_text else None) for r in rows]
+        return [_version(r, r[17] if include_text else None, self.owner) for r in rows]
 
     def domains(self, limit: int = 200) -> list[SharedDomainInfo]:
         """One summary per shared-domain name (head, counts per status, workspaces on it)."""
@@ -305,14 +319,18 @@ class SharedDomains:
                 "SUM(CASE WHEN status = 'proposed' THEN 1 ELSE 0 END), SUM(CASE WHEN status = 'rejected' THEN 1 ELSE 0 END), "
                 "MAX(created_at) FROM shared_domains "
                 "GROUP BY name ORDER BY name LIMIT ?", (limit,)).fetchall()
-            users = dict(conn.execute("SELECT name, COUNT(*) FROM workspace_domains GROUP BY name").fetchall())
+            users = dict(conn.execute("SELECT d.name, COUNT(*) FROM workspace_domains d JOIN workspaces w ON "
+                                      "w.id = d.workspace_id WHERE w.owner = ? GROUP BY d.name",
+                                      (self.owner,)).fetchall())
         return [SharedDomainInfo(name=r[0], kind=r[1], head=r[2], versions=r[3], proposed=r[4] or 0,
                                  rejected=r[5] or 0, updated_at=r[6], workspaces=users.get(r[0], 0)) for r in rows]
 
     def domain_link(self, ws: str) -> DomainLink | None:
-        """Which shared domain ``ws`` started from and which version it is on now (None: none)."""
+        """Which shared domain ``ws`` started from and which version it is on now (None: none;
+        NotFound when ``ws`` is not this owner's)."""
         validate_workspace_id(ws)
         with self._tx(write=False) as conn:
+            self._require(conn, ws)
             row = conn.execute("SELECT name, started_version, version FROM workspace_domains WHERE workspace_id = ?",
                                (ws,)).fetchone()
         return None if row is None else DomainLink(name=row[0], started_version=row[1], version=row[2])
@@ -322,6 +340,6 @@ class SharedDomains:
         validate_domain_name(name)
         with self._tx(write=False) as conn:
             rows = conn.execute("SELECT d.workspace_id, d.name, d.started_version, d.version FROM workspace_domains d "
-                                "JOIN workspaces w ON w.id = d.workspace_id WHERE d.name = ? "
-                                f"ORDER BY w.created_at, w.{self._db.rowid}", (name,)).fetchall()
+                                "JOIN workspaces w ON w.id = d.workspace_id WHERE d.name = ? AND w.owner = ? "
+                                f"ORDER BY w.created_at, w.{self._db.rowid}", (name, self.owner)).fetchall()
         return [(r[0], DomainLink(name=r[1], started_version=r[2], version=r[3])) for r in rows]

@@ -43,6 +43,7 @@ malformed ids raise :class:`~tapas_mcp.errors.InvalidInput`, unknown ones
 from __future__ import annotations
 
 import base64
+import copy
 import json
 import logging
 import math
@@ -90,6 +91,8 @@ __all__ = [
     "WORKSPACE_ID_RE",
     "new_workspace_id",
     "validate_workspace_id",
+    "validate_owner",
+    "DEFAULT_OWNER",
     "validate_kind",
     "unified_diff",
     "sha256_text",
@@ -111,6 +114,13 @@ MAX_TITLE_CHARS = 200
 MAX_LIMIT = 1_000
 #: a lease older than this is stale whatever its process (executions are bounded far below it)
 LEASE_MAX_AGE_S = 12 * 3600
+#: a world lease not renewed for this long is stale whatever its process (its holder renews it
+#: every :data:`WORLD_LEASE_RENEW_S` while it runs, so only a dead holder on another host ages)
+WORLD_LEASE_MAX_AGE_S = 120.0
+WORLD_LEASE_RENEW_S = 20.0
+#: the owner of stdio, of single-token HTTP and of every row written before owners existed
+DEFAULT_OWNER = "default"
+OWNER_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.@-]{0,63}")
 
 # --------------------------------------------------------------------------------------------
 # schema
@@ -202,6 +212,29 @@ MIGRATIONS: list[tuple[int, list[str]]] = [
     ),
     # shared domains: named, numbered versions, and the link of each workspace started from one
     (3, DOMAIN_MIGRATION),
+    (
+        4,
+        [
+            # per-client owners (HTTP tokens mapped to owner names): every workspace, call-log line
+            # and deleted id belongs to one; rows written before owners existed are the default owner's
+            f"ALTER TABLE workspaces ADD COLUMN owner TEXT NOT NULL DEFAULT '{DEFAULT_OWNER}'",
+            "CREATE INDEX workspaces_owner ON workspaces(owner, updated_at)",
+            f"ALTER TABLE calls ADD COLUMN owner TEXT NOT NULL DEFAULT '{DEFAULT_OWNER}'",
+            f"ALTER TABLE deleted_workspaces ADD COLUMN owner TEXT NOT NULL DEFAULT '{DEFAULT_OWNER}'",
+            # shared domains stay shared by every owner; each version records its author's owner
+            f"ALTER TABLE shared_domains ADD COLUMN owner TEXT NOT NULL DEFAULT '{DEFAULT_OWNER}'",
+            # execute_plan's one-execution-per-world lock, held by one replica (or runtime) at a time
+            """CREATE TABLE world_leases (
+                world        TEXT PRIMARY KEY,
+                token        TEXT NOT NULL,
+                holder       TEXT NOT NULL,
+                host         TEXT NOT NULL,
+                pid          INTEGER NOT NULL,
+                created_at   TEXT NOT NULL,
+                renewed_at   TEXT NOT NULL
+            )""",
+        ],
+    ),
 ]
 SCHEMA_VERSION = MIGRATIONS[-1][0]
 
@@ -213,6 +246,16 @@ SCHEMA_VERSION = MIGRATIONS[-1][0]
 def new_workspace_id() -> str:
     """A fresh random id: ``"ws-"`` + 16 lowercase base32 characters (80 bits from :mod:`secrets`)."""
     return "ws-" + base64.b32encode(secrets.token_bytes(10)).decode("ascii").lower()
+
+
+def validate_owner(owner: object) -> str:
+    """Return ``owner`` if it is an owner name (letters, digits, ``_ . @ -``; at most 64), else
+    raise :class:`InvalidInput`."""
+    if not isinstance(owner, str) or not OWNER_RE.fullmatch(owner):
+        raise InvalidInput(f"invalid owner name {owner!r}",
+                           hint="letters, digits and _ . @ - (at most 64 characters, starting with a letter or digit)",
+                           details={"field": "owner"})
+    return owner
 
 
 def validate_kind(kind: object) -> str:
@@ -328,7 +371,10 @@ class WorkspaceStore(SharedDomains):
         max_args_bytes: int = DEFAULT_MAX_ARGS_BYTES,
         busy_timeout_s: float = 30.0,
         max_idle_connections: int = 8,
+        owner: str = DEFAULT_OWNER,
     ) -> None:
+        #: whose workspaces this store sees (:meth:`for_owner` gives another owner's view)
+        self.owner = validate_owner(owner)
         self.max_text_bytes = max_text_bytes
         #: cap for the UP code kinds (domain, initial_state, goal); PDDL kinds use max_text_bytes
         self.max_code_bytes = max_text_bytes if max_code_bytes is None else max_code_bytes
@@ -341,6 +387,9 @@ class WorkspaceStore(SharedDomains):
         self.db_path: Path | None = self._db.path if isinstance(self._db, SqliteBackend) else None
         self._write_lock = threading.Lock()
         self._pid = os.getpid()
+        #: this store's identity as a world-lease holder (two runtimes in one process differ)
+        self.replica = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
+        self._views: dict[str, WorkspaceStore] = {}
         try:
             self._migrate()
         except BaseException:
@@ -355,6 +404,20 @@ class WorkspaceStore(SharedDomains):
         kwargs.setdefault("max_text_bytes", getattr(settings, "max_pddl_bytes", DEFAULT_MAX_TEXT_BYTES))
         kwargs.setdefault("max_code_bytes", getattr(settings, "max_code_bytes", None))
         return cls(getattr(settings, "db_url", None) or settings.db_path, **kwargs)
+
+    def for_owner(self, owner: str) -> "WorkspaceStore":
+        """The view of this store that sees only ``owner``'s workspaces (same database, connections
+        and write lock; cached per owner). Another owner's workspace id answers as an unknown id
+        (``not_found``); shared domains stay shared by every owner."""
+        validate_owner(owner)
+        if owner == self.owner:
+            return self
+        view = self._views.get(owner)
+        if view is None:
+            view = copy.copy(self)  # shares self._views: one cache for the root and its views
+            view.owner = owner
+            self._views[owner] = view
+        return view
 
     @property
     def backend(self) -> str:
@@ -439,13 +502,15 @@ class WorkspaceStore(SharedDomains):
 
     # ------------------------------------------------------------------ internals
 
-    @staticmethod
-    def _require(conn: Any, ws: str) -> tuple:
+    def _require(self, conn: Any, ws: str) -> tuple:
+        """The workspace's row if it exists and is this owner's; else NotFound (another owner's id
+        answers exactly as an unknown one)."""
         row = conn.execute(
-            "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces WHERE id = ?", (ws,)
+            "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces WHERE id = ? AND owner = ?",
+            (ws, self.owner),
         ).fetchone()
         if row is None:
-            deleted = WorkspaceStore._was_deleted(conn, ws)
+            deleted = self._was_deleted(conn, ws)
             raise NotFound(
                 f"workspace {ws} " + ("was deleted" if deleted else "does not exist"),
                 hint="create a workspace first (or list the existing ones)",
@@ -453,10 +518,9 @@ class WorkspaceStore(SharedDomains):
             )
         return row
 
-    @staticmethod
-    def _was_deleted(conn: Any, ws: str) -> bool:
-        return conn.execute("SELECT 1 FROM deleted_workspaces WHERE id_sha256 = ?",
-                            (sha256_text(ws),)).fetchone() is not None
+    def _was_deleted(self, conn: Any, ws: str) -> bool:
+        return conn.execute("SELECT 1 FROM deleted_workspaces WHERE id_sha256 = ? AND owner = ?",
+                            (sha256_text(ws), self.owner)).fetchone() is not None
 
     @staticmethod
     def _versions(conn: Any, ws: str) -> dict[str, int]:
@@ -550,9 +614,9 @@ class WorkspaceStore(SharedDomains):
             for _ in range(5):
                 ws = new_workspace_id()
                 if conn.execute(
-                    "INSERT INTO workspaces(id, title, created_at, updated_at, source) VALUES (?, ?, ?, ?, ?) "
+                    "INSERT INTO workspaces(id, title, created_at, updated_at, source, owner) VALUES (?, ?, ?, ?, ?, ?) "
                     "ON CONFLICT DO NOTHING",
-                    (ws, title, now, now, source),
+                    (ws, title, now, now, source, self.owner),
                 ).rowcount == 1:
                     break  # else an 80-bit collision: draw again
             else:  # pragma: no cover
@@ -576,23 +640,24 @@ class WorkspaceStore(SharedDomains):
         """True if a (well-formed) workspace id exists."""
         validate_workspace_id(ws)
         with self._tx(write=False) as conn:
-            return conn.execute("SELECT 1 FROM workspaces WHERE id = ?", (ws,)).fetchone() is not None
+            return conn.execute("SELECT 1 FROM workspaces WHERE id = ? AND owner = ?",
+                                (ws, self.owner)).fetchone() is not None
 
     def list(self, limit: int = 50, offset: int = 0) -> list[WorkspaceInfo]:
         """Workspaces, most recently updated first."""
         limit, offset = self._limit(limit, offset)
         with self._tx(write=False) as conn:
             rows = conn.execute(
-                "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces "
+                "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces WHERE owner = ? "
                 f"ORDER BY updated_at DESC, {self._db.rowid} DESC LIMIT ? OFFSET ?",
-                (limit, offset),
+                (self.owner, limit, offset),
             ).fetchall()
             return [self._info(conn, r) for r in rows]
 
     def count(self) -> int:
         """Number of workspaces."""
         with self._tx(write=False) as conn:
-            return int(conn.execute("SELECT COUNT(*) FROM workspaces").fetchone()[0])
+            return int(conn.execute("SELECT COUNT(*) FROM workspaces WHERE owner = ?", (self.owner,)).fetchone()[0])
 
     def ensure(self, ws: str | None, title: str | None = None) -> tuple[WorkspaceInfo, bool]:
         """``(info, created)``: the existing workspace ``ws``, or a new one when ``ws`` is None.
@@ -667,8 +732,9 @@ class WorkspaceStore(SharedDomains):
             # the shared-domain versions it contributed stay, without its id
             conn.execute("UPDATE shared_domains SET origin_workspace = NULL WHERE origin_workspace = ?", (ws,))
             conn.execute("DELETE FROM workspaces WHERE id = ?", (ws,))
-            conn.execute("INSERT INTO deleted_workspaces(id_sha256, deleted_at) VALUES (?, ?) ON CONFLICT (id_sha256) "
-                         "DO UPDATE SET deleted_at = excluded.deleted_at", (sha256_text(ws), _now()))
+            conn.execute("INSERT INTO deleted_workspaces(id_sha256, deleted_at, owner) VALUES (?, ?, ?) ON CONFLICT "
+                         "(id_sha256) DO UPDATE SET deleted_at = excluded.deleted_at, owner = excluded.owner",
+                         (sha256_text(ws), _now(), self.owner))
             return removed
 
     def idle(self, updated_before: str, *, include_accepted: bool = False, limit: int = MAX_LIMIT) -> list[WorkspaceInfo]:
@@ -680,8 +746,8 @@ class WorkspaceStore(SharedDomains):
         with self._tx(write=False) as conn:
             rows = conn.execute(
                 "SELECT id, title, created_at, updated_at, source, state_version FROM workspaces w "
-                f"WHERE updated_at < ? {empty}ORDER BY updated_at, {self._db.rowid} LIMIT ?",
-                (updated_before, limit),
+                f"WHERE owner = ? AND updated_at < ? {empty}ORDER BY updated_at, {self._db.rowid} LIMIT ?",
+                (self.owner, updated_before, limit),
             ).fetchall()
             return [self._info(conn, r) for r in rows]
 
@@ -708,6 +774,57 @@ class WorkspaceStore(SharedDomains):
                     conn.execute("DELETE FROM leases WHERE id = ?", (lease_id,))
             except TapasError:  # the store closed or is busy: the lease goes stale with this process
                 log.warning("lease %d on %s not released", lease_id, ws, exc_info=True)
+
+    @contextmanager
+    def world_lease(self, world: str, holder: str = "execute_plan") -> Iterator[str]:
+        """Hold the lease of ``world`` (one per world id in the whole database) while the block
+        runs; :class:`Busy` when a live holder has it (another replica or runtime over this
+        database). A lease is stale, and taken over, when its process died (same host, pid gone) or
+        it was not renewed for :data:`WORLD_LEASE_MAX_AGE_S`; while held it is renewed every
+        :data:`WORLD_LEASE_RENEW_S` (a background thread), and it is released on every exit."""
+        if not isinstance(world, str) or not _TOOL_RE.fullmatch(world):
+            raise InvalidInput(f"invalid world name {world!r}", details={"field": "world"})
+        if not isinstance(holder, str) or not _TOOL_RE.fullmatch(holder):
+            raise InvalidInput(f"invalid lease holder {holder!r}", details={"field": "holder"})
+        token = f"{self.replica}:{secrets.token_hex(4)}"
+        here, pid = socket.gethostname(), os.getpid()
+        with self._tx(write=True) as conn:
+            row = conn.execute("SELECT token, host, pid, renewed_at FROM world_leases WHERE world = ?",
+                               (world,)).fetchone()
+            if row is not None:
+                oldest = (datetime.now(timezone.utc) - timedelta(seconds=WORLD_LEASE_MAX_AGE_S)).isoformat(
+                    timespec="microseconds")
+                if not ((row[1] == here and not _pid_alive(row[2])) or row[3] < oldest):
+                    raise Busy(f"another execute_plan is running in the {world} world",
+                               hint="retry when it has finished", details={"world": world})
+                log.warning("world lease on %s taken over from a stale holder", world)
+                conn.execute("DELETE FROM world_leases WHERE world = ?", (world,))
+            now = _now()
+            conn.execute("INSERT INTO world_leases(world, token, holder, host, pid, created_at, renewed_at) "
+                         "VALUES (?, ?, ?, ?, ?, ?, ?)", (world, token, holder, here, pid, now, now))
+        stop = threading.Event()
+
+        def renew() -> None:
+            while not stop.wait(WORLD_LEASE_RENEW_S):
+                try:
+                    with self._tx(write=True) as conn:
+                        conn.execute("UPDATE world_leases SET renewed_at = ? WHERE world = ? AND token = ?",
+                                     (_now(), world, token))
+                except Exception:  # the next tick retries; a holder that cannot renew goes stale
+                    log.warning("world lease on %s not renewed", world, exc_info=True)
+
+        renewer = threading.Thread(target=renew, name=f"tapas-world-lease-{world}", daemon=True)
+        renewer.start()
+        try:
+            yield token
+        finally:
+            stop.set()
+            renewer.join(timeout=5)
+            try:
+                with self._tx(write=True) as conn:
+                    conn.execute("DELETE FROM world_leases WHERE world = ? AND token = ?", (world, token))
+            except TapasError:  # the store closed or is busy: the lease goes stale with this process
+                log.warning("world lease on %s not released", world, exc_info=True)
 
     @staticmethod
     def _live_leases(conn: Any, ws: str) -> list[tuple[str, int]]:
@@ -1064,14 +1181,16 @@ class WorkspaceStore(SharedDomains):
             cut = self.max_args_bytes // 2
             text = json.dumps({"_truncated": text[:cut]}, ensure_ascii=False)
         with self._tx(write=True) as conn:
-            if ws_id is not None and conn.execute("SELECT 1 FROM workspaces WHERE id = ?", (ws_id,)).fetchone() is None:
+            if ws_id is not None and conn.execute("SELECT 1 FROM workspaces WHERE id = ? AND owner = ?",
+                                                  (ws_id, self.owner)).fetchone() is None:
                 args = json.loads(text)
                 args["_workspace"] = "(deleted)" if self._was_deleted(conn, ws_id) else ws_id
                 text = json.dumps(args, ensure_ascii=False, separators=(",", ":"))
                 ws_id = None
             return self._db.insert(
-                conn, "INSERT INTO calls(workspace_id, created_at, tool, args, outcome, elapsed_s) VALUES (?, ?, ?, ?, ?, ?)",
-                (ws_id, _now(), tool, text, outcome, float(elapsed_s)),
+                conn, "INSERT INTO calls(workspace_id, created_at, tool, args, outcome, elapsed_s, owner) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (ws_id, _now(), tool, text, outcome, float(elapsed_s), self.owner),
             )
 
     def calls(self, ws: str | None = None, limit: int = 50) -> list[CallRecord]:
@@ -1080,9 +1199,9 @@ class WorkspaceStore(SharedDomains):
         with self._tx(write=False) as conn:
             if ws is None:
                 rows = conn.execute(
-                    "SELECT id, workspace_id, created_at, tool, args, outcome, elapsed_s FROM calls "
+                    "SELECT id, workspace_id, created_at, tool, args, outcome, elapsed_s FROM calls WHERE owner = ? "
                     "ORDER BY id DESC LIMIT ?",
-                    (limit,),
+                    (self.owner, limit),
                 ).fetchall()
             else:
                 validate_workspace_id(ws)

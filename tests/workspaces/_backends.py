@@ -25,6 +25,14 @@ def sql(store: WorkspaceStore, query: str, params: tuple = (), *, write: bool = 
         return cur.rowcount if cur.description is None else cur.fetchall()
 
 
+def back_to_schema_3(store: WorkspaceStore) -> None:
+    """Turn a fresh database back into schema 3 (before owners and world leases)."""
+    for stmt in ("DROP TABLE world_leases", "DROP INDEX workspaces_owner", "ALTER TABLE workspaces DROP COLUMN owner",
+                 "ALTER TABLE calls DROP COLUMN owner", "ALTER TABLE deleted_workspaces DROP COLUMN owner",
+                 "ALTER TABLE shared_domains DROP COLUMN owner", "UPDATE schema_version SET version = 3"):
+        sql(store, stmt)
+
+
 def columns(store: WorkspaceStore) -> dict[str, list[str]]:
     """``{table: [column, ...]}`` of the store's schema."""
     if store.backend == "sqlite":

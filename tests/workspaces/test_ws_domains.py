@@ -8,7 +8,7 @@ import pytest
 
 from tapas_mcp import errors
 from tapas_mcp.workspaces import SCHEMA_VERSION, WorkspaceStore
-from tests.workspaces._backends import reopen, sql
+from tests.workspaces._backends import back_to_schema_3, reopen, sql
 
 D1 = "from unified_planning.shortcuts import *\nproblem = Problem('d')\n"
 D2 = D1 + "# v2\n"
@@ -17,18 +17,19 @@ D3 = D1 + "# v3\n"
 
 def _schema_2(store) -> None:
     """Turn a fresh database back into schema 2 (before shared domains)."""
+    back_to_schema_3(store)
     for stmt in ("DROP TABLE workspace_domains", "DROP TABLE shared_domains", "UPDATE schema_version SET version = 2"):
         sql(store, stmt)
 
 
 def test_a_schema_2_database_is_migrated_and_keeps_its_workspaces(store):
-    assert SCHEMA_VERSION == 3
+    assert SCHEMA_VERSION == 4
     ws = store.create("old").id
     store.commit(ws, "domain", D1)
     _schema_2(store)
     store.close()
     with reopen(store) as again:
-        assert again.schema_version() == 3
+        assert again.schema_version() == 4
         assert again.artifact(ws, "domain").text == D1
         assert again.domains() == []
         v = again.add_domain_version("blocks", "domain", D1, author="client", origin_workspace=ws, origin_version=1)

@@ -19,7 +19,7 @@ import pytest
 
 from tapas_mcp import errors
 from tapas_mcp.workspaces import SCHEMA_VERSION, WorkspaceStore, new_workspace_id
-from tests.workspaces._backends import driver_error, reopen, rows_naming, sql, target_of
+from tests.workspaces._backends import back_to_schema_3, driver_error, reopen, rows_naming, sql, target_of
 
 REPO = Path(__file__).resolve().parents[2]
 CODE = "problem = Problem('p')\n"
@@ -39,6 +39,7 @@ def _full(store: WorkspaceStore, title: str = "t") -> str:
 def test_schema_has_leases_and_an_old_database_is_migrated(store):
     assert SCHEMA_VERSION >= 2 and store.schema_version() == SCHEMA_VERSION
     ws = store.create("old").id
+    back_to_schema_3(store)
     for stmt in ("DROP TABLE leases", "DROP TABLE deleted_workspaces",  # back to schema 1: no leases table
                  "DROP TABLE workspace_domains", "DROP TABLE shared_domains",  # schema 3 (shared domains)
                  "UPDATE schema_version SET version = 1"):
