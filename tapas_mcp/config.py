@@ -52,6 +52,8 @@ __all__ = [
     "PROVIDERS",
     "LLM_FIELDS",
     "agent_key",
+    "DEFAULT_OWNER",
+    "OWNER_RE",
 ]
 
 log = logging.getLogger("tapas_mcp.config")
@@ -60,6 +62,11 @@ SandboxMode = Literal["strict", "best_effort", "off"]
 Provider = Literal["openai", "azure", "anthropic", "sampling", "scripted"]
 PROVIDERS = ("openai", "azure", "anthropic", "sampling", "scripted")
 SOURCES = ("default", "file", "env", "override")
+#: the owner of stdio, of the shared HTTP token, of unauthenticated loopback HTTP and of every
+#: workspace written before owners existed (per-client tokens: setting ``http_tokens``)
+DEFAULT_OWNER = "default"
+#: an owner name: letters, digits and ``_ . @ -``, at most 64, starting with a letter or digit
+OWNER_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.@-]{0,63}")
 
 
 def _default_home() -> Path:
@@ -184,6 +191,8 @@ class HttpSettings:
     host: str = _opt("127.0.0.1", "HTTP bind address")
     port: int = _opt(8765, "HTTP port", check=_between(1, 65535))
     token: SecretStr | None = _opt(None, "bearer token for HTTP (required for non-loopback binds)", secret=True)
+    tokens: Path | None = _opt(None, "file of per-client tokens, lines 'owner token' or JSON {owner: token}: "
+                                     "each client sees only its owner's workspaces")
     allowed_hosts: tuple[str, ...] = _opt((), "further host names or addresses clients may use in the URL (the Host "
                                           "header), e.g. the machine's name and address behind a 0.0.0.0 bind",
                                           check=lambda v: _host_names(v))

@@ -52,6 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--token", default=None,
                        help="bearer token required on every HTTP request (default: setting http_token, "
                             "$TAPAS_HTTP_TOKEN); mandatory for non-loopback binds")
+    serve.add_argument("--tokens", default=None, metavar="PATH",
+                       help="file of per-client tokens ('owner token' lines or JSON {owner: token}; default: "
+                            "setting http_tokens, $TAPAS_HTTP_TOKENS): each client sees only its owner's workspaces")
     serve.add_argument("--allowed-host", action="append", default=None, metavar="NAME",
                        help="a host name or address clients use in the URL (repeatable; replaces setting "
                             "http_allowed_hosts): needed behind --host 0.0.0.0")
@@ -287,11 +290,16 @@ def _serve(args: argparse.Namespace) -> int:
         settings = load_settings(**overrides)
         if getattr(args, "stateless", None) and not getattr(args, "http", False):
             raise ConfigError("--stateless is an HTTP mode", hint="add --http (stdio has no replicas)")
+        if getattr(args, "tokens", None) and not getattr(args, "http", False):
+            raise ConfigError("--tokens is an HTTP mode", hint="add --http (stdio has one client, the default owner)")
         if getattr(args, "http", False):
-            from tapas_mcp.server.http import require_state_key, require_token
+            from tapas_mcp.server.http import require_state_key, require_token, token_owners
 
             http = settings.http
             token = args.token or (http.token.get_secret_value() if http.token else None) or None
+            tokens_file = args.tokens or http.tokens
+            if tokens_file:  # {token: owner}: the file's and the shared token (the default owner's)
+                token = token_owners(token, tokens_file)
             host = args.host or http.host
             stateless = bool(args.stateless or http.stateless)
             require_token(host, token)  # before importing mcp and the server: a refusal is immediate

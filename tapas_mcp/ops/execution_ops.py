@@ -29,7 +29,7 @@ from pydantic import Field
 
 from tapas_mcp.agents.executor import ActionExecutor, StepRecord, WorldView
 from tapas_mcp.agents.validator import GoalCheck, Validator, Verdict, WorldChange, check_goal, side_effects
-from tapas_mcp.errors import Busy, InvalidInput, NotFound, TapasError
+from tapas_mcp.errors import InvalidInput, NotFound, TapasError
 from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot
 from tapas_mcp.ops.models import _Out
 from tapas_mcp.ops.runtime import Runtime
@@ -189,9 +189,6 @@ class _Frames:
             self.frames.append((caption, png))
 
 
-_RUNNING: set[tuple[int, str]] = set()  # (world manager, world) with an execute_plan in progress
-
-
 async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str, world: str, *,
                        scenario: str | None = None, seed: int = 0, reset: bool = True,
                        options: dict[str, Any] | None = None, max_replans: int = 2, max_attempts: int = 2,
@@ -203,25 +200,19 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
 
     ``use_llm``: None = the executor and validator use an LLM when one is configured, False =
     deterministic mapper and fact check only, True = require an LLM. ``after_step`` (tests, demos)
-    is awaited after every step, e.g. to disturb the world. One execution per world at a time: a
-    second call while one runs answers ``busy`` (their skills would interleave in the same world).
-    The workspace is leased while it runs: deleting it meanwhile answers ``busy``.
+    is awaited after every step, e.g. to disturb the world. One execution per world at a time, in
+    every runtime and replica over the store's database (the store's world lease): a second call
+    while one runs answers ``busy`` (their skills would interleave in the same world). The
+    workspace is leased while it runs: deleting it meanwhile answers ``busy``.
     """
     _check_args(world, seed, max_replans, max_attempts)
     rt.store.get(workspace)  # NotFound for an unknown workspace
     plan_rec = _plan_record(rt, workspace, reset=reset)
-    key = (id(world_manager), world)
-    if key in _RUNNING:
-        raise Busy(f"another execute_plan is running in the {world} world", hint="retry when it has finished")
-    _RUNNING.add(key)
-    try:
-        with rt.store.lease(workspace, "execute_plan"):  # delete_workspace / gc refuse while it runs
-            return await _execute(rt, world_manager, workspace, world, plan_rec, scenario=scenario, seed=seed,
-                                  reset=reset, options=options, max_replans=max_replans, max_attempts=max_attempts,
-                                  storyboard=storyboard, use_llm=use_llm, progress=progress, services=services,
-                                  max_turns=max_turns, after_step=after_step)
-    finally:
-        _RUNNING.discard(key)
+    with rt.store.world_lease(world, "execute_plan"), rt.store.lease(workspace, "execute_plan"):
+        return await _execute(rt, world_manager, workspace, world, plan_rec, scenario=scenario, seed=seed,
+                              reset=reset, options=options, max_replans=max_replans, max_attempts=max_attempts,
+                              storyboard=storyboard, use_llm=use_llm, progress=progress, services=services,
+                              max_turns=max_turns, after_step=after_step)
 
 
 def _same_plan(a: list, b: list) -> bool:

@@ -9,6 +9,7 @@ constructor (``Runtime(settings=…, store=…, pool=…, llm=LLMServices(script
 
 from __future__ import annotations
 
+import copy
 import logging
 import threading
 from collections.abc import Callable, Mapping
@@ -115,9 +116,29 @@ class Runtime:
     _limiter: threading.BoundedSemaphore = field(init=False, repr=False)
     _open_lock: threading.Lock = field(init=False, repr=False, default_factory=threading.Lock)
     _warming: threading.Thread | None = field(default=None, init=False, repr=False)
+    #: the runtime an owner's view (:meth:`for_owner`) was made from (None: this is the root)
+    _root: "Runtime | None" = field(default=None, init=False, repr=False)
+    _views: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._limiter = threading.BoundedSemaphore(self.settings.max_concurrency)
+
+    def for_owner(self, owner: str) -> "Runtime":
+        """The runtime as ``owner`` sees it: the same services (sandbox pool, LLM services, worlds,
+        memory, retriever, concurrency limit), with a store that sees only ``owner``'s workspaces
+        (:meth:`WorkspaceStore.for_owner <tapas_mcp.workspaces.WorkspaceStore.for_owner>`). Views
+        are cached per owner and are never closed themselves (:meth:`close` of the root closes all)."""
+        root = self._root or self
+        if owner == root.store.owner:
+            return root
+        with root._open_lock:
+            view = root._views.get(owner)
+            if view is None:
+                view = copy.copy(root)
+                view.store = root.store.for_owner(owner)
+                view._root = root
+                root._views[owner] = view
+            return view
 
     def warm_in_background(self, after: threading.Event | None = None) -> None:
         """Start the sandbox zygotes in a background thread (server start-up: the client's handshake
@@ -138,7 +159,8 @@ class Runtime:
     @property
     def warming(self) -> bool:
         """True while a background warm-up (:meth:`warm_in_background`) is still running."""
-        return self._warming is not None and self._warming.is_alive()
+        warming = (self._root or self)._warming
+        return warming is not None and warming.is_alive()
 
     async def ready(self) -> None:
         """Wait (cancellably) until a background warm-up has finished."""
@@ -162,6 +184,8 @@ class Runtime:
                    **services)
 
     def close(self) -> None:
+        if self._root is not None:  # an owner's view: the root owns the services
+            return
         if self._warming is not None:  # no zygote may start after the pool closed
             self._warming.join(timeout=60)
         try:
@@ -176,6 +200,8 @@ class Runtime:
 
     def memory_store(self):
         """The procedural-memory store (``TAPAS_CHROMA_URL`` or under ``settings.home``)."""
+        if self._root is not None:  # shared by every owner's view
+            return self._root.memory_store()
         with self._open_lock:
             if self.memory is None:
                 from tapas_mcp.memory import MemoryStore
@@ -185,6 +211,8 @@ class Runtime:
 
     def doc_retriever(self):
         """The RAG index over the UP documentation (built or loaded on first use)."""
+        if self._root is not None:
+            return self._root.doc_retriever()
         with self._open_lock:
             if self.retriever is None:
                 from tapas_mcp.rag.index import build_index

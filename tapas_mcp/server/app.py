@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,10 +37,11 @@ from pydantic import ValidationError
 
 from tapas_mcp import _data
 from tapas_mcp import __version__
-from tapas_mcp.config import Settings, load_settings
+from tapas_mcp.config import DEFAULT_OWNER, Settings, load_settings
 from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.server import prompts
+from tapas_mcp.server.http import request_owner
 
 __all__ = ["build_server", "AppContext"]
 
@@ -64,9 +67,36 @@ SANDBOX_OFF_WARNING = ("the sandbox is OFF (TAPAS_SANDBOX_MODE=off): submitted c
 RESOURCE_ROOT = _data.resources()
 
 
+#: the owner of the request being handled (HTTP: its token's, :func:`~tapas_mcp.server.http.request_owner`)
+_OWNER: ContextVar[str] = ContextVar("tapas_owner", default=DEFAULT_OWNER)
+
+
 @dataclass
 class AppContext:
-    rt: Runtime
+    """The lifespan's context: ``rt`` is the runtime as the current request's owner sees it."""
+
+    root: Runtime
+
+    @property
+    def rt(self) -> Runtime:
+        return self.root.for_owner(_OWNER.get())
+
+
+def _owner_of(ctx: Any) -> str:
+    """The owner of a request context (the default owner without an HTTP request: stdio)."""
+    return request_owner(getattr(ctx, "request", None))
+
+
+class _OwnerMiddleware:
+    """Every request's handlers (tools, resources, prompts, completion) run with its owner in
+    :data:`_OWNER`, which the runtime accessor turns into that owner's view (:meth:`Runtime.for_owner`)."""
+
+    async def __call__(self, ctx: Any, call_next: Any) -> Any:
+        reset = _OWNER.set(_owner_of(ctx))
+        try:
+            return await call_next(ctx)
+        finally:
+            _OWNER.reset(reset)
 
 
 # --------------------------------------------------------------------------------------------
@@ -267,13 +297,14 @@ class _ParseErrorReplies:
 
 def _request_state_security(settings: Settings) -> Any:
     """MRTR request states sealed under the shared ``http_state_key`` (replicas that share it resume
-    each other's questions); unset: the SDK's default, a key of this process (``None``)."""
-    key = settings.http.state_key
-    if key is None:
-        return None
+    each other's questions), else under a key of this process; either way bound to the owner of the
+    request that asked (the SDK's principal claim): a state presented by another owner is refused
+    (``Invalid or expired requestState``, nothing else said), on any replica."""
     from mcp.server.request_state import RequestStateSecurity
 
-    return RequestStateSecurity(keys=[key.get_secret_value()])
+    key = settings.http.state_key
+    secret = key.get_secret_value() if key is not None else os.urandom(32)  # as the SDK's ephemeral()
+    return RequestStateSecurity(keys=[secret], bind_principal=_owner_of)
 
 
 def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_tools: bool = False,
@@ -296,8 +327,9 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
     holder: dict[str, Any] = {}  # the running server's runtime
 
     def current() -> Runtime:
+        """The running server's runtime as the current request's owner sees it."""
         try:
-            return holder["rt"]
+            return holder["rt"].for_owner(_OWNER.get())
         except KeyError:
             raise TapasError("the server is not running", code="internal_error") from None
 
@@ -309,7 +341,7 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
         if warm:  # in the background: the handshake does not wait, the first heavy call does
             rt.warm_in_background(after=tools_ready)
         try:
-            yield AppContext(rt=rt)
+            yield AppContext(root=rt)
         finally:
             holder.pop("rt", None)
             rt.close()
@@ -321,12 +353,13 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
         version=__version__,
         lifespan=lifespan,
         request_state_security=_request_state_security(settings),
+        middleware=[_OwnerMiddleware()],
     )
     # the size caps the `code` / `*_pddl` arguments publish as maxLength (server/_schemas.py: cap)
     mcp.size_caps = {"max_code_bytes": settings.max_code_bytes, "max_pddl_bytes": settings.max_pddl_bytes}
     _register_resources(mcp, holder)
     prompts.register(mcp, RESOURCE_ROOT / "prompts" / "mcp", RESOURCE_ROOT / "examples",
-                     lambda: [w.id for w in holder["rt"].store.list(limit=100)] if "rt" in holder else [])
+                     lambda: [w.id for w in current().store.list(limit=100)] if "rt" in holder else [])
 
     def register_tools() -> None:
         from tapas_mcp.server import (tools_agents, tools_domains, tools_execute, tools_memory, tools_model,
@@ -399,7 +432,7 @@ def _resource_text(rt: Runtime, workspace: str, name: str) -> str:
 def _register_resources(mcp: MCPServer, holder: dict[str, Runtime]) -> None:
     def current() -> Runtime:
         try:
-            return holder["rt"]
+            return holder["rt"].for_owner(_OWNER.get())
         except KeyError:
             raise ResourceError("the server is not running") from None
 

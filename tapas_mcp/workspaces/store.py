@@ -60,6 +60,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from tapas_mcp.config import DEFAULT_OWNER, OWNER_RE
 from tapas_mcp.errors import Busy, ConfigError, Conflict, InvalidInput, NotFound, TapasError
 from tapas_mcp.workspaces.backend import Backend, SqliteBackend, is_postgres_url
 from tapas_mcp.workspaces.checks import (
@@ -118,9 +119,6 @@ LEASE_MAX_AGE_S = 12 * 3600
 #: every :data:`WORLD_LEASE_RENEW_S` while it runs, so only a dead holder on another host ages)
 WORLD_LEASE_MAX_AGE_S = 120.0
 WORLD_LEASE_RENEW_S = 20.0
-#: the owner of stdio, of single-token HTTP and of every row written before owners existed
-DEFAULT_OWNER = "default"
-OWNER_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.@-]{0,63}")
 
 # --------------------------------------------------------------------------------------------
 # schema
