@@ -243,7 +243,9 @@ def save_storyboard(rt: Runtime, workspace: str, png: bytes, name: str = "storyb
 
 
 def load_storyboard(rt: Runtime, workspace: str, name: str = "storyboard.png") -> bytes:
-    """The saved storyboard's bytes (NotFound when none was saved)."""
+    """The saved storyboard's bytes (NotFound when none was saved, or when the workspace is not the
+    caller's: the files are keyed by workspace id only, so the store's owner check comes first)."""
+    rt.store.get(workspace)
     path = storyboard_path(rt, workspace, name)
     try:
         return path.read_bytes()

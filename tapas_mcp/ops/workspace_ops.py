@@ -11,7 +11,8 @@ provisional workspace of a first submission.
   without a committed version (abandoned first attempts, unanswered questions); with
   ``include_accepted`` also those with versions. Each one is deleted like :func:`delete_workspace`,
   on the condition (checked in its transaction) that it was not updated meanwhile; in-use ones are
-  skipped. Storyboard folders of workspaces that no longer exist are removed too.
+  skipped. It runs over every owner's workspaces (each deleted through its owner's view of the
+  store). Storyboard folders of workspaces that no longer exist (for any owner) are removed too.
 * :func:`discard_unused`: a workspace a call created for a first submission that was rejected is
   removed again (the call then answers ``workspace: null, created_workspace: false``).
 """
@@ -124,12 +125,13 @@ def gc(store: Any, home: str | Path, older_than_s: float, *, include_accepted: b
     cutoff = ((now or datetime.now(timezone.utc)) - timedelta(seconds=float(older_than_s))).isoformat(
         timespec="microseconds")
     report = GCReport(dry_run=dry_run, cutoff=cutoff, include_accepted=include_accepted)
-    for info in store.idle(cutoff, include_accepted=include_accepted, limit=limit):
+    views = [store.for_owner(owner) for owner in store.owners()]  # every owner's workspaces, each through its view
+    for view, info in [(v, i) for v in views for i in v.idle(cutoff, include_accepted=include_accepted, limit=limit)]:
         entry = GCEntry(id=info.id, title=info.title, updated_at=info.updated_at, versions=info.versions,
                         result="would_delete")
         if not dry_run:
             try:
-                _delete(store, Path(home), info.id, updated_before=cutoff, only_if_empty=not include_accepted)
+                _delete(view, Path(home), info.id, updated_before=cutoff, only_if_empty=not include_accepted)
                 entry.result = "deleted"
             except (Busy, Conflict) as exc:  # in use, or used since it was listed
                 entry.result, entry.reason = "skipped", exc.message
@@ -141,6 +143,8 @@ def gc(store: Any, home: str | Path, older_than_s: float, *, include_accepted: b
 
 
 def _orphan_storyboards(store: Any, home: Path, dry_run: bool) -> list[str]:
+    """The storyboard folders whose workspace no longer exists for any owner (removed unless ``dry_run``)."""
+    views = [store.for_owner(owner) for owner in store.owners()]
     from tapas_mcp.ops.storyboard import remove_storyboards, storyboards_root
     from tapas_mcp.workspaces.store import WORKSPACE_ID_RE
 
@@ -149,7 +153,7 @@ def _orphan_storyboards(store: Any, home: Path, dry_run: bool) -> list[str]:
         return []
     orphans = []
     for entry in sorted(root.iterdir()):
-        if not WORKSPACE_ID_RE.fullmatch(entry.name) or store.exists(entry.name):
+        if not WORKSPACE_ID_RE.fullmatch(entry.name) or any(v.exists(entry.name) for v in views):
             continue
         orphans.append(entry.name)
         if not dry_run:

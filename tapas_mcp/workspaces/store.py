@@ -652,6 +652,12 @@ class WorkspaceStore(SharedDomains):
             ).fetchall()
             return [self._info(conn, r) for r in rows]
 
+    def owners(self) -> list[str]:
+        """Every owner that has a workspace (for administration, e.g. ``tapas-mcp gc``, which runs
+        once per owner through :meth:`for_owner`), sorted."""
+        with self._tx(write=False) as conn:
+            return [r[0] for r in conn.execute("SELECT DISTINCT owner FROM workspaces ORDER BY owner").fetchall()]
+
     def count(self) -> int:
         """Number of workspaces."""
         with self._tx(write=False) as conn:

@@ -256,6 +256,24 @@ async def test_gc_expires_idle_workspaces(rt):
     assert not any(rows_naming(rt.store, accepted).values())
 
 
+def test_gc_collects_every_owners_workspaces_and_keeps_their_storyboards(rt):
+    """gc is an administrator's run: each owner's idle workspaces go (through that owner's view), and
+    a storyboard folder is an orphan only when no owner has its workspace."""
+    alice = rt.for_owner("alice")
+    idle, kept = alice.store.create("alice idle").id, alice.store.create("alice busy").id
+    alice.store.commit(kept, "domain_pddl", BW_DOMAIN)
+    storyboard.save_storyboard(alice, kept, PNG)
+    later = datetime.now(timezone.utc) + timedelta(days=2)
+    report = workspace_ops.gc(rt.store, rt.settings.home, 86400, now=later)
+    assert idle in report.deleted and not alice.store.exists(idle)
+    assert kept not in report.orphan_storyboards and storyboard.load_storyboard(alice, kept) == PNG
+    with pytest.raises(NotFound) as theirs:  # the storyboard file is keyed by id, but only its owner reads it
+        storyboard.load_storyboard(rt, kept)
+    with pytest.raises(NotFound) as unknown:
+        storyboard.load_storyboard(rt, "ws-aaaaaaaaaaaaaaab")
+    assert theirs.value.message.replace(kept, "<ws>") == unknown.value.message.replace("ws-aaaaaaaaaaaaaaab", "<ws>")
+
+
 def test_gc_skips_a_workspace_used_after_it_was_listed(rt, monkeypatch):
     ws = rt.store.create().id
     later = datetime.now(timezone.utc) + timedelta(days=2)
