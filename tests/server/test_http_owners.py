@@ -19,8 +19,6 @@ import os
 import secrets
 import subprocess
 import sys
-import socket
-import time
 
 import httpx2
 import pytest
@@ -30,7 +28,8 @@ from mcp.shared.exceptions import MCPError
 from mcp_types import ElicitResult
 
 from tests.server.conftest import data
-from tests.server.test_http_stateless import BW, SCRIPT_A, SCRIPT_B, _free_port, store_env  # noqa: F401 - fixture
+from tests.server._replicas import replicas as start_replicas
+from tests.server.test_http_stateless import BW, SCRIPT_A, SCRIPT_B, store_env  # noqa: F401 - a fixture
 from tests.server.test_llm_tools import ANSWERS
 from tests.server.test_stdio_questions import PLAN
 
@@ -54,41 +53,12 @@ def replicas(tmp_path_factory, store_env):  # noqa: F811
     tmp = tmp_path_factory.mktemp("owners")
     tokens_file = tmp / "tokens.txt"
     tokens_file.write_text("# owner token\n" + "".join(f"{o} {t}\n" for o, t in TOKENS.items()))
-    key = secrets.token_hex(32)
-    plan = {"a": (SCRIPT_A, 2, ["--tokens", str(tokens_file)], {}),
-            "b": (SCRIPT_B, 1, [], {"TAPAS_HTTP_TOKENS": str(tokens_file)}),
-            "c": ({}, 0, [], {"TAPAS_HTTP_TOKEN": SHARED})}
-    procs: list[subprocess.Popen] = []
-    ports: dict[str, int] = {}
-    try:
-        for name, (scripts, runs, flags, extra) in plan.items():
-            env = {k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}
-            env.update(store_env)
-            env.update({"TAPAS_SANDBOX_WORKERS": "1", "TAPAS_HTTP_STATE_KEY": key,
-                        "TAPAS_LLM_PROVIDER": "scripted", "TAPAS_LLM_MODEL": "scripted", **extra})
-            for agent, replies in scripts.items():
-                path = tmp / f"{name}-{agent}.json"
-                path.write_text(json.dumps(replies * runs))
-                env[f"TAPAS_LLM_{agent.upper()}_SCRIPT"] = str(path)
-            ports[name] = _free_port()
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "tapas_mcp", "serve", "--http", "--stateless", "--port", str(ports[name]),
-                 *flags], env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        deadline = time.monotonic() + 90
-        for port in ports.values():
-            while True:
-                try:
-                    socket.create_connection(("127.0.0.1", port), timeout=1).close()
-                    break
-                except OSError:
-                    assert time.monotonic() < deadline and all(p.poll() is None for p in procs), "a replica did not start"
-                    time.sleep(0.2)
+    key = {"TAPAS_HTTP_STATE_KEY": secrets.token_hex(32)}
+    plan = {"a": (SCRIPT_A, 2, key, ["--tokens", str(tokens_file)]),
+            "b": (SCRIPT_B, 1, {**key, "TAPAS_HTTP_TOKENS": str(tokens_file)}, []),
+            "c": ({}, 0, {**key, "TAPAS_HTTP_TOKEN": SHARED}, [])}
+    with start_replicas(plan, store_env, tmp) as ports:
         yield ports
-    finally:
-        for p in procs:
-            p.kill()
-        for p in procs:
-            p.wait(timeout=30)
 
 
 class _Router(httpx2.AsyncBaseTransport):

@@ -18,10 +18,8 @@ from __future__ import annotations
 import json
 import os
 import secrets
-import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx2
@@ -36,6 +34,7 @@ from tapas_mcp.llm import tool_reply
 from tests.agents.conftest import ok, py
 from tests.agents.scenarios import COLOUR_DOMAIN, COLOUR_INIT
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT
+from tests.server._replicas import replicas as start_replicas
 from tests.server.conftest import data
 from tests.server.test_llm_tools import ANSWERS, QUESTIONS
 from tests.server.test_stdio_questions import PLAN
@@ -69,12 +68,6 @@ def anyio_backend():
     return "asyncio"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def store_env(tmp_path_factory):
     """TAPAS_HOME shared by the replicas, plus TAPAS_DB_URL on a fresh schema when PostgreSQL is there."""
@@ -100,40 +93,12 @@ def replicas(tmp_path_factory, store_env):
     """Ports of three replicas started together and killed in teardown: ``a`` (the replies before the
     question, for the three tests that ask), ``b`` (those after it, for two of them; same state key)
     and ``c`` (no replies, another state key)."""
-    scripts_dir = tmp_path_factory.mktemp("scripts")
     key = secrets.token_hex(32)
-    plan = {"a": (SCRIPT_A, 3, key), "b": (SCRIPT_B, 2, key), "c": ({}, 0, secrets.token_hex(32))}
-    procs: list[subprocess.Popen] = []
-    ports: dict[str, int] = {}
-    try:
-        for name, (scripts, runs, state_key) in plan.items():
-            env = {k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}
-            env.update(store_env)
-            env.update({"TAPAS_SANDBOX_WORKERS": "1", "TAPAS_HTTP_STATE_KEY": state_key,
-                        "TAPAS_LLM_PROVIDER": "scripted", "TAPAS_LLM_MODEL": "scripted"})
-            for agent, replies in scripts.items():
-                path = scripts_dir / f"{name}-{agent}.json"
-                path.write_text(json.dumps(replies * runs))
-                env[f"TAPAS_LLM_{agent.upper()}_SCRIPT"] = str(path)
-            ports[name] = _free_port()
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "tapas_mcp", "serve", "--http", "--stateless", "--port", str(ports[name])],
-                env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        deadline = time.monotonic() + 90
-        for port in ports.values():
-            while True:
-                try:
-                    socket.create_connection(("127.0.0.1", port), timeout=1).close()
-                    break
-                except OSError:
-                    assert time.monotonic() < deadline and all(p.poll() is None for p in procs), "a replica did not start"
-                    time.sleep(0.2)
+    plan = {"a": (SCRIPT_A, 3, {"TAPAS_HTTP_STATE_KEY": key}, []),
+            "b": (SCRIPT_B, 2, {"TAPAS_HTTP_STATE_KEY": key}, []),
+            "c": ({}, 0, {"TAPAS_HTTP_STATE_KEY": secrets.token_hex(32)}, [])}
+    with start_replicas(plan, store_env, tmp_path_factory.mktemp("scripts")) as ports:
         yield ports
-    finally:
-        for p in procs:
-            p.kill()
-        for p in procs:
-            p.wait(timeout=30)
 
 
 class _Router(httpx2.AsyncBaseTransport):

@@ -169,3 +169,24 @@ def test_world_lease_names_are_checked(store):
         with pytest.raises(errors.InvalidInput):
             with store.world_lease(bad):
                 pass  # pragma: no cover
+
+
+def test_db_migrate_carries_the_owners(store, tmp_path):
+    """copy_store (``tapas-mcp db migrate``) keeps each row's owner: alice's workspace is hers in the
+    target too, with her call log and her domain version, and nobody else's."""
+    from tapas_mcp.workspaces.copy import copy_store
+
+    with WorkspaceStore(tmp_path / "source.sqlite3") as source:
+        alice = source.for_owner("alice")
+        ws = alice.create("alice's").id
+        alice.commit(ws, "domain", CODE)
+        alice.log_call(ws, "solve", {}, "ok", 0.1)
+        alice.add_domain_version("blocks", "domain", CODE, author="client", origin_workspace=ws, origin_version=1)
+        source.create("default's")
+        with source.world_lease("blocks"):
+            report = copy_store(source, store)
+    assert report["tables"]["world_leases"]["rows"] == 1
+    mine = store.for_owner("alice")
+    assert [w.id for w in mine.list()] == [ws] and [c.tool for c in mine.calls()] == ["solve"]
+    assert mine.domain_version("blocks").origin_workspace == ws and store.domain_version("blocks").origin_workspace is None
+    assert [w.title for w in store.list()] == ["default's"] and store.for_owner("bob").list() == []

@@ -1,0 +1,60 @@
+"""Start `serve --http --stateless` replicas as real processes over one store (the tests of
+test_http_stateless.py and test_http_owners.py), each with its scripted LLM replies."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def replicas(plan: Mapping[str, tuple[Mapping[str, list], int, Mapping[str, str], list[str]]],
+             store_env: Mapping[str, str], scripts_dir: Path) -> Iterator[dict[str, int]]:
+    """``{name: port}`` of one replica per ``plan`` entry ``name: (scripts, runs, env, flags)``:
+    ``scripts`` (agent -> replies, repeated ``runs`` times) as its scripted LLM, ``env`` added to
+    ``store_env``, ``flags`` added to the command line; all killed on exit."""
+    procs: list[subprocess.Popen] = []
+    ports: dict[str, int] = {}
+    try:
+        for name, (scripts, runs, extra, flags) in plan.items():
+            env: dict[str, Any] = {k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}
+            env.update(store_env)
+            env.update({"TAPAS_SANDBOX_WORKERS": "1", "TAPAS_LLM_PROVIDER": "scripted", "TAPAS_LLM_MODEL": "scripted",
+                        **extra})
+            for agent, replies in scripts.items():
+                path = scripts_dir / f"{name}-{agent}.json"
+                path.write_text(json.dumps(list(replies) * runs))
+                env[f"TAPAS_LLM_{agent.upper()}_SCRIPT"] = str(path)
+            ports[name] = free_port()
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "tapas_mcp", "serve", "--http", "--stateless", "--port", str(ports[name]),
+                 *flags], env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.monotonic() + 90
+        for port in ports.values():
+            while True:
+                try:
+                    socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                    break
+                except OSError:
+                    assert time.monotonic() < deadline and all(p.poll() is None for p in procs), "a replica did not start"
+                    time.sleep(0.2)
+        yield ports
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait(timeout=30)
