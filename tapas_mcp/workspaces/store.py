@@ -42,29 +42,22 @@ malformed ids raise :class:`~tapas_mcp.errors.InvalidInput`, unknown ones
 
 from __future__ import annotations
 
-import base64
 import copy
-import json
 import logging
-import math
 import os
-import re
 import secrets
 import socket
 import threading
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel
-
-from tapas_mcp.config import DEFAULT_OWNER, OWNER_RE
+from tapas_mcp.config import DEFAULT_OWNER
 from tapas_mcp.errors import Busy, ConfigError, Conflict, InvalidInput, NotFound, TapasError
-from tapas_mcp.workspaces.backend import Backend, SqliteBackend, is_postgres_url
+from tapas_mcp.workspaces.artifacts import Artifacts
+from tapas_mcp.workspaces.backend import Backend, SqliteBackend
 from tapas_mcp.workspaces.checks import (
-    MAX_REASON_CHARS,
     WORKSPACE_ID_RE,
     _check_int,
     _check_text,
@@ -73,16 +66,23 @@ from tapas_mcp.workspaces.checks import (
     unified_diff,
     validate_workspace_id,
 )
-from tapas_mcp.workspaces.domains import DOMAIN_MIGRATION, SharedDomains, validate_domain_name
-from tapas_mcp.workspaces.models import (
-    ARTIFACT_KINDS,
-    CODE_KINDS,
-    ArtifactVersion,
-    BuildRecord,
-    CallRecord,
-    PlanRecord,
-    WorkspaceInfo,
-    WorkspaceState,
+from tapas_mcp.workspaces.domains import SharedDomains
+from tapas_mcp.workspaces.leases import LEASE_MAX_AGE_S, WORLD_LEASE_MAX_AGE_S, WORLD_LEASE_RENEW_S, Leases
+from tapas_mcp.workspaces.models import WorkspaceInfo
+from tapas_mcp.workspaces.records import Records
+from tapas_mcp.workspaces.schema import (
+    DEFAULT_MAX_ARGS_BYTES,
+    DEFAULT_MAX_JSON_BYTES,
+    DEFAULT_MAX_STATE_BYTES,
+    DEFAULT_MAX_TEXT_BYTES,
+    MAX_LIMIT,
+    MAX_TITLE_CHARS,
+    MIGRATIONS,
+    SCHEMA_VERSION,
+    new_workspace_id,
+    open_backend,
+    validate_kind,
+    validate_owner,
 )
 
 __all__ = [
@@ -97,260 +97,26 @@ __all__ = [
     "validate_kind",
     "unified_diff",
     "sha256_text",
+    "open_backend",
+    "LEASE_MAX_AGE_S",
+    "WORLD_LEASE_MAX_AGE_S",
+    "WORLD_LEASE_RENEW_S",
 ]
 
 log = logging.getLogger(__name__)
-
-_AUTHOR_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:@/-]{0,63}")
-_TOOL_RE = re.compile(r"[A-Za-z0-9_.:/-]{1,128}")
-_OUTCOME_RE = re.compile(r"[A-Za-z0-9_.:-]{1,64}")
-
-DEFAULT_MAX_TEXT_BYTES = 2_000_000
-DEFAULT_MAX_JSON_BYTES = 8_000_000
-#: the agents' state lives here: short-term memory, suspended conversations (messages with code, one
-#: per generation waiting for the user), cached translations; a real model's conversations are large
-DEFAULT_MAX_STATE_BYTES = 4_000_000
-DEFAULT_MAX_ARGS_BYTES = 4_096
-MAX_TITLE_CHARS = 200
-MAX_LIMIT = 1_000
-#: a lease older than this is stale whatever its process (executions are bounded far below it)
-LEASE_MAX_AGE_S = 12 * 3600
-#: a world lease not renewed for this long is stale whatever its process (its holder renews it
-#: every :data:`WORLD_LEASE_RENEW_S` while it runs, so only a dead holder on another host ages)
-WORLD_LEASE_MAX_AGE_S = 120.0
-WORLD_LEASE_RENEW_S = 20.0
-
-# --------------------------------------------------------------------------------------------
-# schema
-
-#: Ordered migrations: ``(version, [statements])``.  Append new entries; never edit old ones.
-MIGRATIONS: list[tuple[int, list[str]]] = [
-    (
-        1,
-        [
-            """CREATE TABLE workspaces (
-                id            TEXT PRIMARY KEY,
-                title         TEXT,
-                created_at    TEXT NOT NULL,
-                updated_at    TEXT NOT NULL,
-                source        TEXT CHECK (source IS NULL OR source IN ('code', 'pddl')),
-                state         TEXT NOT NULL DEFAULT '{}',
-                state_version INTEGER NOT NULL DEFAULT 0,
-                state_updated_at TEXT
-            )""",
-            "CREATE INDEX workspaces_updated ON workspaces(updated_at)",
-            """CREATE TABLE artifacts (
-                id           INTEGER PRIMARY KEY AUTOINCREMENT,
-                workspace_id TEXT NOT NULL REFERENCES workspaces(id) ON DELETE CASCADE,
-                kind         TEXT NOT NULL CHECK (kind IN
-                               ('domain', 'initial_state', 'goal', 'domain_pddl', 'problem_pddl')),
-                version      INTEGER NOT NULL CHECK (version >= 1),
-                text         TEXT NOT NULL,
-                sha256       TEXT NOT NULL,
-                size         INTEGER NOT NULL,
-                author       TEXT NOT NULL,
-                reason       TEXT NOT NULL DEFAULT '',
-                created_at   TEXT NOT NULL,
-                diff         TEXT,
-                UNIQUE (workspace_id, kind, version)
-            )""",
-            """CREATE TABLE builds (
-                id           INTEGER PRIMARY KEY AUTOINCREMENT,
-                workspace_id TEXT NOT NULL REFERENCES workspaces(id) ON DELETE CASCADE,
-                created_at   TEXT NOT NULL,
-                ok           INTEGER,
-                data         TEXT NOT NULL,
-                sources      TEXT NOT NULL
-            )""",
-            "CREATE INDEX builds_ws ON builds(workspace_id, id)",
-            """CREATE TABLE plans (
-                id           INTEGER PRIMARY KEY AUTOINCREMENT,
-                workspace_id TEXT NOT NULL REFERENCES workspaces(id) ON DELETE CASCADE,
-                created_at   TEXT NOT NULL,
-                origin       TEXT NOT NULL CHECK (origin IN ('code', 'pddl')),
-                status       TEXT,
-                data         TEXT NOT NULL,
-                sources      TEXT NOT NULL
-            )""",
-            "CREATE INDEX plans_ws ON plans(workspace_id, id)",
-            # no foreign key: calls that failed on an unknown workspace are logged too
-            """CREATE TABLE calls (
-                id           INTEGER PRIMARY KEY AUTOINCREMENT,
-                workspace_id TEXT,
-                created_at   TEXT NOT NULL,
-                tool         TEXT NOT NULL,
-                args         TEXT NOT NULL,
-                outcome      TEXT NOT NULL,
-                elapsed_s    REAL NOT NULL
-            )""",
-            "CREATE INDEX calls_ws ON calls(workspace_id, id)",
-        ],
-    ),
-    (
-        2,
-        [
-            # a long operation (execute_plan) holds a lease on its workspace: delete refuses while a
-            # live one exists; a lease whose process died (same host, pid gone) is stale and ignored
-            """CREATE TABLE leases (
-                id           INTEGER PRIMARY KEY AUTOINCREMENT,
-                workspace_id TEXT NOT NULL REFERENCES workspaces(id) ON DELETE CASCADE,
-                holder       TEXT NOT NULL,
-                host         TEXT NOT NULL,
-                pid          INTEGER NOT NULL,
-                created_at   TEXT NOT NULL
-            )""",
-            "CREATE INDEX leases_ws ON leases(workspace_id)",
-            # the SHA-256 of each deleted id (never the id): a call still running on a workspace when
-            # it was deleted is logged without the id, and a later call hears "was deleted"
-            """CREATE TABLE deleted_workspaces (
-                id_sha256    TEXT PRIMARY KEY,
-                deleted_at   TEXT NOT NULL
-            )""",
-        ],
-    ),
-    # shared domains: named, numbered versions, and the link of each workspace started from one
-    (3, DOMAIN_MIGRATION),
-    (
-        4,
-        [
-            # per-client owners (HTTP tokens mapped to owner names): every workspace, call-log line
-            # and deleted id belongs to one; rows written before owners existed are the default owner's
-            f"ALTER TABLE workspaces ADD COLUMN owner TEXT NOT NULL DEFAULT '{DEFAULT_OWNER}'",
-            "CREATE INDEX workspaces_owner ON workspaces(owner, updated_at)",
-            f"ALTER TABLE calls ADD COLUMN owner TEXT NOT NULL DEFAULT '{DEFAULT_OWNER}'",
-            f"ALTER TABLE deleted_workspaces ADD COLUMN owner TEXT NOT NULL DEFAULT '{DEFAULT_OWNER}'",
-            # shared domains stay shared by every owner; each version records its author's owner
-            f"ALTER TABLE shared_domains ADD COLUMN owner TEXT NOT NULL DEFAULT '{DEFAULT_OWNER}'",
-            # execute_plan's one-execution-per-world lock, held by one replica (or runtime) at a time
-            """CREATE TABLE world_leases (
-                world        TEXT PRIMARY KEY,
-                token        TEXT NOT NULL,
-                holder       TEXT NOT NULL,
-                host         TEXT NOT NULL,
-                pid          INTEGER NOT NULL,
-                created_at   TEXT NOT NULL,
-                renewed_at   TEXT NOT NULL
-            )""",
-        ],
-    ),
-]
-SCHEMA_VERSION = MIGRATIONS[-1][0]
-
-
-# --------------------------------------------------------------------------------------------
-# helpers
-
-
-def new_workspace_id() -> str:
-    """A fresh random id: ``"ws-"`` + 16 lowercase base32 characters (80 bits from :mod:`secrets`)."""
-    return "ws-" + base64.b32encode(secrets.token_bytes(10)).decode("ascii").lower()
-
-
-def validate_owner(owner: object) -> str:
-    """Return ``owner`` if it is an owner name (letters, digits, ``_ . @ -``; at most 64), else
-    raise :class:`InvalidInput`."""
-    if not isinstance(owner, str) or not OWNER_RE.fullmatch(owner):
-        raise InvalidInput(f"invalid owner name {owner!r}",
-                           hint="letters, digits and _ . @ - (at most 64 characters, starting with a letter or digit)",
-                           details={"field": "owner"})
-    return owner
-
-
-def validate_kind(kind: object) -> str:
-    """Return ``kind`` if it is an artifact kind, else raise :class:`InvalidInput`."""
-    if not isinstance(kind, str) or kind not in ARTIFACT_KINDS:
-        raise InvalidInput(
-            f"unknown artifact kind {kind!r}",
-            hint=f"use one of: {', '.join(ARTIFACT_KINDS)}",
-            details={"field": "kind"},
-        )
-    return kind
-
-
-def _to_json_dict(name: str, value: object, *, max_bytes: int) -> tuple[dict[str, Any], str]:
-    """Validate a JSON object (dict or pydantic model) and return it with its canonical dump."""
-    if isinstance(value, BaseModel):
-        value = value.model_dump(mode="json")
-    if not isinstance(value, Mapping):
-        raise InvalidInput(f"{name} must be a JSON object (dict), got {type(value).__name__}", details={"field": name})
-    try:
-        text = json.dumps(dict(value), ensure_ascii=False, separators=(",", ":"), allow_nan=True)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"{name} is not JSON-serialisable: {exc}", details={"field": name}) from None
-    try:
-        size = len(text.encode("utf-8"))
-    except UnicodeEncodeError:
-        raise InvalidInput(f"{name} contains invalid Unicode (lone surrogate)", details={"field": name}) from None
-    if size > max_bytes:
-        raise InvalidInput(
-            f"{name} is too large: {size} bytes of JSON (limit {max_bytes})", details={"field": name, "size": size}
-        )
-    return json.loads(text), text
-
-
-def _summarize(value: Any, depth: int = 0) -> Any:
-    """Shrink an arguments structure for the call log (long strings, long lists, deep nesting)."""
-    if isinstance(value, BaseModel):
-        value = value.model_dump(mode="json")
-    if value is None or isinstance(value, (bool, int)):
-        return value
-    if isinstance(value, float):
-        return value if math.isfinite(value) else repr(value)
-    if isinstance(value, str):
-        value = value.encode("utf-8", "replace").decode("utf-8")  # lone surrogates -> '?'
-        return value if len(value) <= 300 else value[:300] + f"...(+{len(value) - 300} chars)"
-    if depth >= 4:
-        return _summarize(repr(value), depth)
-    if isinstance(value, Mapping):
-        items = list(value.items())
-        out = {_summarize(str(k)[:100], depth): _summarize(v, depth + 1) for k, v in items[:50]}
-        if len(items) > 50:
-            out["..."] = f"+{len(items) - 50} keys"
-        return out
-    if isinstance(value, (list, tuple, set, frozenset)):
-        seq = list(value)
-        out_list = [_summarize(v, depth + 1) for v in seq[:20]]
-        if len(seq) > 20:
-            out_list.append(f"...(+{len(seq) - 20} items)")
-        return out_list
-    return _summarize(repr(value), depth)
-
-
-def _pid_alive(pid: int) -> bool:
-    """True when a process ``pid`` exists on this host (signal 0 checks, sends nothing)."""
-    if pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's process: it exists
-        return True
-    return True
-
-
-
-def open_backend(target: str | os.PathLike[str], *, busy_timeout_s: float, max_idle: int) -> Backend:
-    """A ``postgresql://`` URL opens :class:`~tapas_mcp.workspaces.postgres.PostgresBackend` (the
-    optional extra ``postgres``); anything else is the path of a SQLite file."""
-    if is_postgres_url(target):
-        from tapas_mcp.workspaces.postgres import PostgresBackend
-
-        return PostgresBackend(str(target), busy_timeout_s=busy_timeout_s, max_size=max_idle)
-    if isinstance(target, str) and "://" in target:
-        raise ConfigError(f"unsupported workspace database URL scheme {target.split('://', 1)[0]!r}",
-                          hint="use postgresql://USER:PASSWORD@HOST:PORT/DB, or unset db_url for the "
-                               "embedded SQLite file")
-    return SqliteBackend(target, busy_timeout_s=busy_timeout_s, max_idle=max_idle)
-
 
 # --------------------------------------------------------------------------------------------
 # the store
 
 
-class WorkspaceStore(SharedDomains):
+class WorkspaceStore(Artifacts, Records, Leases, SharedDomains):
     """Thread- and process-safe store of workspaces (and of the shared domains, see
     :mod:`tapas_mcp.workspaces.domains`) on SQLite or PostgreSQL (:mod:`tapas_mcp.workspaces.backend`).
+
+    Its parts: the schema and shared checks (:mod:`~tapas_mcp.workspaces.schema`), connections,
+    transactions, migrations, the owner check and the workspaces themselves (here), artifacts and
+    versions (:mod:`~tapas_mcp.workspaces.artifacts`), builds, plans, the call log and the state
+    (:mod:`~tapas_mcp.workspaces.records`), leases (:mod:`~tapas_mcp.workspaces.leases`).
 
     ``WorkspaceStore(settings.db_path)``, ``WorkspaceStore("postgresql://…")`` or
     :meth:`from_settings` (``db_url`` when set, else ``db_path``).  Methods take and return
@@ -520,14 +286,6 @@ class WorkspaceStore(SharedDomains):
         return conn.execute("SELECT 1 FROM deleted_workspaces WHERE id_sha256 = ? AND owner = ?",
                             (sha256_text(ws), self.owner)).fetchone() is not None
 
-    @staticmethod
-    def _versions(conn: Any, ws: str) -> dict[str, int]:
-        rows = conn.execute(
-            "SELECT kind, MAX(version) FROM artifacts WHERE workspace_id = ? GROUP BY kind", (ws,)
-        ).fetchall()
-        found = {k: v for k, v in rows}
-        return {k: found[k] for k in ARTIFACT_KINDS if k in found}
-
     def _info(self, conn: Any, row: tuple) -> WorkspaceInfo:
         return WorkspaceInfo(
             id=row[0],
@@ -542,53 +300,6 @@ class WorkspaceStore(SharedDomains):
     @staticmethod
     def _touch(conn: Any, ws: str, now: str) -> None:
         conn.execute("UPDATE workspaces SET updated_at = ? WHERE id = ?", (now, ws))
-
-    @staticmethod
-    def _head(conn: Any, ws: str, kind: str) -> tuple[int, str, str] | None:
-        row = conn.execute(
-            "SELECT version, text, sha256 FROM artifacts WHERE workspace_id = ? AND kind = ? "
-            "ORDER BY version DESC LIMIT 1",
-            (ws, kind),
-        ).fetchone()
-        return None if row is None else (row[0], row[1], row[2])
-
-    _ART_COLS = "workspace_id, kind, version, sha256, size, author, reason, created_at, diff"
-
-    @staticmethod
-    def _art(row: tuple, text: str | None, unchanged: bool = False) -> ArtifactVersion:
-        return ArtifactVersion(
-            workspace_id=row[0],
-            kind=row[1],
-            version=row[2],
-            sha256=row[3],
-            size=row[4],
-            author=row[5],
-            reason=row[6],
-            created_at=row[7],
-            diff=row[8],
-            text=text,
-            unchanged=unchanged,
-        )
-
-    def _check_sources(self, conn: Any, ws: str, sources: object) -> dict[str, int]:
-        if sources is None:
-            return {}
-        if not isinstance(sources, Mapping):
-            raise InvalidInput("sources must be a dict {artifact kind: version}", details={"field": "sources"})
-        out: dict[str, int] = {}
-        for kind, version in sources.items():
-            validate_kind(kind)
-            _check_int(f"sources[{kind!r}]", version, minimum=1)
-            exists = conn.execute(
-                "SELECT 1 FROM artifacts WHERE workspace_id = ? AND kind = ? AND version = ?", (ws, kind, version)
-            ).fetchone()
-            if exists is None:
-                raise InvalidInput(
-                    f"sources refers to {kind} version {version}, which workspace {ws} does not have",
-                    details={"field": "sources", "kind": kind, "version": version},
-                )
-            out[kind] = version
-        return {k: out[k] for k in ARTIFACT_KINDS if k in out}
 
     @staticmethod
     def _limit(limit: object, offset: object = 0) -> tuple[int, int]:
@@ -754,502 +465,3 @@ class WorkspaceStore(SharedDomains):
                 (self.owner, updated_before, limit),
             ).fetchall()
             return [self._info(conn, r) for r in rows]
-
-    # ------------------------------------------------------------------ leases
-
-    @contextmanager
-    def lease(self, ws: str, holder: str) -> Iterator[int]:
-        """Hold a lease on ``ws`` while the block runs (NotFound if the workspace does not exist):
-        :meth:`delete` refuses meanwhile, in this process and in any other sharing the database.
-        A lease left by a process that died is stale (same host, its pid gone) and ignored."""
-        validate_workspace_id(ws)
-        if not isinstance(holder, str) or not _TOOL_RE.fullmatch(holder):
-            raise InvalidInput(f"invalid lease holder {holder!r}", details={"field": "holder"})
-        with self._tx(write=True) as conn:
-            self._require(conn, ws)
-            lease_id = self._db.insert(
-                conn, "INSERT INTO leases(workspace_id, holder, host, pid, created_at) VALUES (?, ?, ?, ?, ?)",
-                (ws, holder, socket.gethostname(), os.getpid(), _now()))
-        try:
-            yield lease_id
-        finally:
-            try:
-                with self._tx(write=True) as conn:
-                    conn.execute("DELETE FROM leases WHERE id = ?", (lease_id,))
-            except TapasError:  # the store closed or is busy: the lease goes stale with this process
-                log.warning("lease %d on %s not released", lease_id, ws, exc_info=True)
-
-    @contextmanager
-    def world_lease(self, world: str, holder: str = "execute_plan") -> Iterator[str]:
-        """Hold the lease of ``world`` (one per world id in the whole database) while the block
-        runs; :class:`Busy` when a live holder has it (another replica or runtime over this
-        database). A lease is stale, and taken over, when its process died (same host, pid gone) or
-        it was not renewed for :data:`WORLD_LEASE_MAX_AGE_S`; while held it is renewed every
-        :data:`WORLD_LEASE_RENEW_S` (a background thread), and it is released on every exit."""
-        if not isinstance(world, str) or not _TOOL_RE.fullmatch(world):
-            raise InvalidInput(f"invalid world name {world!r}", details={"field": "world"})
-        if not isinstance(holder, str) or not _TOOL_RE.fullmatch(holder):
-            raise InvalidInput(f"invalid lease holder {holder!r}", details={"field": "holder"})
-        token = f"{self.replica}:{secrets.token_hex(4)}"
-        here, pid = socket.gethostname(), os.getpid()
-        with self._tx(write=True) as conn:
-            row = conn.execute("SELECT token, host, pid, renewed_at FROM world_leases WHERE world = ?",
-                               (world,)).fetchone()
-            if row is not None:
-                oldest = (datetime.now(timezone.utc) - timedelta(seconds=WORLD_LEASE_MAX_AGE_S)).isoformat(
-                    timespec="microseconds")
-                if not ((row[1] == here and not _pid_alive(row[2])) or row[3] < oldest):
-                    raise Busy(f"another execute_plan is running in the {world} world",
-                               hint="retry when it has finished", details={"world": world})
-                log.warning("world lease on %s taken over from a stale holder", world)
-                conn.execute("DELETE FROM world_leases WHERE world = ?", (world,))
-            now = _now()
-            conn.execute("INSERT INTO world_leases(world, token, holder, host, pid, created_at, renewed_at) "
-                         "VALUES (?, ?, ?, ?, ?, ?, ?)", (world, token, holder, here, pid, now, now))
-        stop = threading.Event()
-
-        def renew() -> None:
-            while not stop.wait(WORLD_LEASE_RENEW_S):
-                try:
-                    with self._tx(write=True) as conn:
-                        conn.execute("UPDATE world_leases SET renewed_at = ? WHERE world = ? AND token = ?",
-                                     (_now(), world, token))
-                except Exception:  # the next tick retries; a holder that cannot renew goes stale
-                    log.warning("world lease on %s not renewed", world, exc_info=True)
-
-        renewer = threading.Thread(target=renew, name=f"tapas-world-lease-{world}", daemon=True)
-        renewer.start()
-        try:
-            yield token
-        finally:
-            stop.set()
-            renewer.join(timeout=5)
-            try:
-                with self._tx(write=True) as conn:
-                    conn.execute("DELETE FROM world_leases WHERE world = ? AND token = ?", (world, token))
-            except TapasError:  # the store closed or is busy: the lease goes stale with this process
-                log.warning("world lease on %s not released", world, exc_info=True)
-
-    @staticmethod
-    def _live_leases(conn: Any, ws: str) -> list[tuple[str, int]]:
-        """``(holder, lease id)`` of the leases on ``ws`` whose process may still run (and that are
-        younger than :data:`LEASE_MAX_AGE_S`, so a reused pid cannot block a workspace forever)."""
-        here = socket.gethostname()
-        oldest = (datetime.now(timezone.utc) - timedelta(seconds=LEASE_MAX_AGE_S)).isoformat(timespec="microseconds")
-        live = []
-        for lease_id, holder, host, pid, created in conn.execute(
-                "SELECT id, holder, host, pid, created_at FROM leases WHERE workspace_id = ?", (ws,)).fetchall():
-            if (host == here and not _pid_alive(pid)) or created < oldest:
-                continue
-            live.append((holder, lease_id))
-        return live
-
-    # ------------------------------------------------------------------ artifacts
-
-    def commit(
-        self,
-        ws: str,
-        kind: str,
-        text: str,
-        author: str = "client",
-        reason: str = "",
-        base_version: int | None = None,
-        requires: Mapping[str, int] | None = None,
-    ) -> ArtifactVersion:
-        """Commit a new version of artifact ``kind``; returns it (text included).
-
-        ``base_version`` (optional) is the version the change was based on (0 = "no version yet");
-        if it is not the current version, :class:`Conflict` is raised and nothing is written.
-        ``requires`` (optional) ``{other kind: version}``: the versions of other artifacts the text
-        was built against; checked in the same transaction (a newer one is a :class:`Conflict`).
-        Committing text identical to the current version writes nothing and returns the current
-        version with ``unchanged=True``.  The first commit of a workspace without a ``source``
-        sets it ('code' for UP code kinds, 'pddl' for PDDL kinds).
-        """
-        validate_workspace_id(ws)
-        self._check_commit(kind, text, author, reason)
-        if base_version is not None:
-            _check_int("base_version", base_version, minimum=0)
-        digest = sha256_text(text)
-        size = len(text.encode("utf-8"))
-
-        # Compute the (possibly expensive) diff outside the write lock against the head we see
-        # now; inside the transaction it is recomputed only if the head moved meanwhile.
-        with self._tx(write=False) as conn:
-            self._require(conn, ws)
-            seen = self._head(conn, ws, kind)
-        pre_diff = self._diff_for(kind, seen, text, digest)
-
-        with self._tx(write=True) as conn:
-            self._require(conn, ws)
-            head = self._head(conn, ws, kind)
-            current = head[0] if head else 0
-            if base_version is not None and base_version != current:
-                raise Conflict(
-                    f"{kind} of workspace {ws} is at version {current}, not {base_version}",
-                    hint=f"re-read {kind} version {current} and base the change on it",
-                    details={"workspace_id": ws, "kind": kind, "current_version": current, "base_version": base_version},
-                )
-            if requires:
-                now_versions = self._versions(conn, ws)
-                moved = {k: now_versions.get(k, 0) for k, v in requires.items() if now_versions.get(k, 0) != v}
-                if moved:
-                    raise Conflict(
-                        f"{kind} of workspace {ws} was built against {dict(requires)}, but "
-                        + ", ".join(f"{k} is now at version {v}" for k, v in moved.items()),
-                        hint="rebuild it against the current versions",
-                        details={"workspace_id": ws, "kind": kind, "requires": dict(requires), "current": moved},
-                    )
-            if head is not None and head[2] == digest and head[1] == text:
-                row = conn.execute(
-                    f"SELECT {self._ART_COLS} FROM artifacts WHERE workspace_id = ? AND kind = ? AND version = ?",
-                    (ws, kind, current),
-                ).fetchone()
-                return self._art(row, text, unchanged=True)
-            if (seen[0] if seen else 0) == current:
-                diff = pre_diff
-            else:
-                diff = self._diff_for(kind, head, text, digest)
-            version = current + 1
-            now = _now()
-            conn.execute(
-                "INSERT INTO artifacts(workspace_id, kind, version, text, sha256, size, author, reason, created_at, diff)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (ws, kind, version, text, digest, size, author, reason, now, diff),
-            )
-            conn.execute(
-                "UPDATE workspaces SET updated_at = ?, source = COALESCE(source, ?) WHERE id = ?",
-                (now, "code" if kind in CODE_KINDS else "pddl", ws),
-            )
-            return ArtifactVersion(
-                workspace_id=ws,
-                kind=kind,  # type: ignore[arg-type]
-                version=version,
-                text=text,
-                sha256=digest,
-                size=size,
-                author=author,
-                reason=reason,
-                created_at=now,
-                diff=diff,
-            )
-
-    def _check_commit(self, kind: object, text: object, author: object, reason: object) -> None:
-        validate_kind(kind)
-        _check_text("text", text, max_bytes=self.max_code_bytes if kind in CODE_KINDS else self.max_text_bytes)
-        if not isinstance(author, str) or not _AUTHOR_RE.fullmatch(author):
-            raise InvalidInput(
-                f"invalid author {author!r}",
-                hint="a short name such as 'client', 'domain_generator' or 'debugger' (letters, digits, _ . : @ / -)",
-                details={"field": "author"},
-            )
-        _check_text("reason", reason, max_bytes=4 * MAX_REASON_CHARS)
-        if len(reason) > MAX_REASON_CHARS:
-            raise InvalidInput(f"reason is longer than {MAX_REASON_CHARS} characters", details={"field": "reason"})
-
-    def create_with(self, artifacts: Sequence[tuple[str, str, str, str]], title: str | None = None,
-                    *, domain_ref: tuple[str, int] | None = None) -> tuple[WorkspaceInfo, list[ArtifactVersion]]:
-        """Create a workspace and commit version 1 of each ``(kind, text, author, reason)`` in one
-        transaction: a submission that is stored gets a workspace, and a failure leaves nothing
-        (no empty workspace). Kinds must be distinct; the source is set from the first kind.
-        ``domain_ref`` ``(name, version)``: the shared domain its domain artifact was copied from."""
-        if not artifacts:
-            raise InvalidInput("create_with needs at least one artifact", details={"field": "artifacts"})
-        kinds = [a[0] for a in artifacts]
-        if len(set(kinds)) != len(kinds):
-            raise InvalidInput(f"create_with got the same kind twice: {kinds}", details={"field": "artifacts"})
-        for kind, text, author, reason in artifacts:
-            self._check_commit(kind, text, author, reason)
-        if domain_ref is not None:
-            validate_domain_name(domain_ref[0])
-            _check_int("domain version", domain_ref[1], minimum=1)
-        info = self.create(title, source="code" if kinds[0] in CODE_KINDS else "pddl", _commit=artifacts,
-                           _domain=domain_ref)
-        return info, [self.artifact(info.id, k) for k in kinds]
-
-    @staticmethod
-    def _diff_for(kind: str, head: tuple[int, str, str] | None, text: str, digest: str) -> str | None:
-        if head is None or head[2] == digest:
-            return None
-        return unified_diff(head[1], text, f"{kind} v{head[0]}", f"{kind} v{head[0] + 1}")
-
-    def artifact(self, ws: str, kind: str, version: int | None = None) -> ArtifactVersion | None:
-        """One version (default: the current one) with its text, or None if there is no such version."""
-        validate_workspace_id(ws)
-        validate_kind(kind)
-        if version is not None:
-            _check_int("version", version, minimum=1)
-        with self._tx(write=False) as conn:
-            self._require(conn, ws)
-            if version is None:
-                row = conn.execute(
-                    f"SELECT {self._ART_COLS}, text FROM artifacts WHERE workspace_id = ? AND kind = ? "
-                    "ORDER BY version DESC LIMIT 1",
-                    (ws, kind),
-                ).fetchone()
-            else:
-                row = conn.execute(
-                    f"SELECT {self._ART_COLS}, text FROM artifacts WHERE workspace_id = ? AND kind = ? AND version = ?",
-                    (ws, kind, version),
-                ).fetchone()
-            return None if row is None else self._art(row, row[9])
-
-    def current(self, ws: str) -> dict[str, ArtifactVersion]:
-        """The current version (text included) of every committed kind, read in one snapshot."""
-        validate_workspace_id(ws)
-        with self._tx(write=False) as conn:
-            self._require(conn, ws)
-            rows = conn.execute(
-                f"SELECT {self._ART_COLS}, text FROM artifacts a WHERE workspace_id = ? AND version = "
-                "(SELECT MAX(version) FROM artifacts b WHERE b.workspace_id = a.workspace_id AND b.kind = a.kind)",
-                (ws,),
-            ).fetchall()
-            found = {r[1]: self._art(r, r[9]) for r in rows}
-            return {k: found[k] for k in ARTIFACT_KINDS if k in found}
-
-    def history(
-        self,
-        ws: str,
-        kind: str | None = None,
-        *,
-        include_text: bool = False,
-        limit: int = MAX_LIMIT,
-        offset: int = 0,
-    ) -> list[ArtifactVersion]:
-        """Committed versions, newest first, with their diffs (texts only if ``include_text``)."""
-        validate_workspace_id(ws)
-        if kind is not None:
-            validate_kind(kind)
-        limit, offset = self._limit(limit, offset)
-        cols = self._ART_COLS + (", text" if include_text else "")
-        with self._tx(write=False) as conn:
-            self._require(conn, ws)
-            if kind is None:
-                rows = conn.execute(
-                    f"SELECT {cols} FROM artifacts WHERE workspace_id = ? ORDER BY id DESC LIMIT ? OFFSET ?",
-                    (ws, limit, offset),
-                ).fetchall()
-            else:
-                rows = conn.execute(
-                    f"SELECT {cols} FROM artifacts WHERE workspace_id = ? AND kind = ? "
-                    "ORDER BY version DESC LIMIT ? OFFSET ?",
-                    (ws, kind, limit, offset),
-                ).fetchall()
-        return [self._art(r, r[9] if include_text else None) for r in rows]
-
-    def current_versions(self, ws: str) -> dict[str, int]:
-        """``{kind: current version}`` for every committed kind."""
-        validate_workspace_id(ws)
-        with self._tx(write=False) as conn:
-            self._require(conn, ws)
-            return self._versions(conn, ws)
-
-    # ------------------------------------------------------------------ builds and plans
-
-    def record_build(self, ws: str, build: Mapping[str, Any] | BaseModel, sources: Mapping[str, int] | None = None) -> int:
-        """Record a ModelBuild-like JSON object built from ``sources`` ({kind: version}); returns its id."""
-        validate_workspace_id(ws)
-        data, text = _to_json_dict("build", build, max_bytes=self.max_json_bytes)
-        ok = data.get("ok")
-        ok_int = None if not isinstance(ok, bool) else int(ok)
-        with self._tx(write=True) as conn:
-            self._require(conn, ws)
-            src = self._check_sources(conn, ws, sources)
-            now = _now()
-            build_id = self._db.insert(
-                conn, "INSERT INTO builds(workspace_id, created_at, ok, data, sources) VALUES (?, ?, ?, ?, ?)",
-                (ws, now, ok_int, text, json.dumps(src)),
-            )
-            self._touch(conn, ws, now)
-            return build_id
-
-    @staticmethod
-    def _build(row: tuple) -> BuildRecord:
-        return BuildRecord(
-            id=row[0],
-            workspace_id=row[1],
-            created_at=row[2],
-            ok=None if row[3] is None else bool(row[3]),
-            build=json.loads(row[4]),
-            sources=json.loads(row[5]),
-        )
-
-    def latest_build(self, ws: str) -> BuildRecord | None:
-        """The most recently recorded build, or None."""
-        builds = self.builds(ws, limit=1)
-        return builds[0] if builds else None
-
-    def builds(self, ws: str, limit: int = 20) -> list[BuildRecord]:
-        """Recorded builds, newest first."""
-        validate_workspace_id(ws)
-        limit, _ = self._limit(limit)
-        with self._tx(write=False) as conn:
-            self._require(conn, ws)
-            rows = conn.execute(
-                "SELECT id, workspace_id, created_at, ok, data, sources FROM builds WHERE workspace_id = ? "
-                "ORDER BY id DESC LIMIT ?",
-                (ws, limit),
-            ).fetchall()
-        return [self._build(r) for r in rows]
-
-    def record_plan(
-        self,
-        ws: str,
-        result: Mapping[str, Any] | BaseModel,
-        sources: Mapping[str, int] | None = None,
-        origin: str = "code",
-    ) -> int:
-        """Record a SolveResult-like JSON object; ``origin`` is 'pddl' or 'code'; returns the plan id."""
-        validate_workspace_id(ws)
-        if origin not in ("code", "pddl"):
-            raise InvalidInput(f"origin must be 'code' or 'pddl', not {origin!r}", details={"field": "origin"})
-        data, text = _to_json_dict("result", result, max_bytes=self.max_json_bytes)
-        status = data.get("status")
-        status = status if isinstance(status, str) else None
-        with self._tx(write=True) as conn:
-            self._require(conn, ws)
-            src = self._check_sources(conn, ws, sources)
-            now = _now()
-            plan_id = self._db.insert(
-                conn, "INSERT INTO plans(workspace_id, created_at, origin, status, data, sources) VALUES (?, ?, ?, ?, ?, ?)",
-                (ws, now, origin, status, text, json.dumps(src)),
-            )
-            self._touch(conn, ws, now)
-            return plan_id
-
-    @staticmethod
-    def _plan(row: tuple) -> PlanRecord:
-        return PlanRecord(
-            id=row[0],
-            workspace_id=row[1],
-            created_at=row[2],
-            origin=row[3],
-            status=row[4],
-            result=json.loads(row[5]),
-            sources=json.loads(row[6]),
-        )
-
-    def latest_plan(self, ws: str) -> PlanRecord | None:
-        """The most recently recorded plan, or None."""
-        plans = self.plans(ws, limit=1)
-        return plans[0] if plans else None
-
-    def plans(self, ws: str, limit: int = 20) -> list[PlanRecord]:
-        """Recorded plans, newest first."""
-        validate_workspace_id(ws)
-        limit, _ = self._limit(limit)
-        with self._tx(write=False) as conn:
-            self._require(conn, ws)
-            rows = conn.execute(
-                "SELECT id, workspace_id, created_at, origin, status, data, sources FROM plans "
-                "WHERE workspace_id = ? ORDER BY id DESC LIMIT ?",
-                (ws, limit),
-            ).fetchall()
-        return [self._plan(r) for r in rows]
-
-    # ------------------------------------------------------------------ call log
-
-    def log_call(
-        self,
-        ws: str | None,
-        tool: str,
-        args_summary: Mapping[str, Any] | None = None,
-        outcome: str = "ok",
-        elapsed_s: float = 0.0,
-    ) -> int:
-        """Append a tool call to the log; returns its id.
-
-        Lenient about the workspace (a log must not fail because the call it records failed): a
-        malformed or unknown ``ws`` is logged without a workspace, its ``repr`` kept in
-        ``args['_workspace']``.  Arguments are summarised (long strings/lists cut) and capped at
-        ``max_args_bytes`` of JSON.
-        """
-        if not isinstance(tool, str) or not _TOOL_RE.fullmatch(tool):
-            raise InvalidInput(f"invalid tool name {tool!r}", details={"field": "tool"})
-        if not isinstance(outcome, str) or not _OUTCOME_RE.fullmatch(outcome):
-            raise InvalidInput(f"invalid outcome {outcome!r} (use 'ok' or an error code)", details={"field": "outcome"})
-        if isinstance(elapsed_s, bool) or not isinstance(elapsed_s, (int, float)) or not math.isfinite(elapsed_s) or elapsed_s < 0:
-            raise InvalidInput(f"elapsed_s must be a finite number >= 0, got {elapsed_s!r}", details={"field": "elapsed_s"})
-        if args_summary is None or isinstance(args_summary, Mapping):
-            args = _summarize(dict(args_summary or {}))
-        else:
-            args = {"_value": _summarize(args_summary)}
-        ws_id: str | None = None
-        if ws is not None:
-            if isinstance(ws, str) and WORKSPACE_ID_RE.fullmatch(ws) and len(ws) == 19:
-                ws_id = ws
-            else:
-                args["_workspace"] = _summarize(repr(ws))[:100]
-        text = json.dumps(args, ensure_ascii=False, separators=(",", ":"))
-        if len(text.encode("utf-8")) > self.max_args_bytes:
-            cut = self.max_args_bytes // 2
-            text = json.dumps({"_truncated": text[:cut]}, ensure_ascii=False)
-        with self._tx(write=True) as conn:
-            if ws_id is not None and conn.execute("SELECT 1 FROM workspaces WHERE id = ? AND owner = ?",
-                                                  (ws_id, self.owner)).fetchone() is None:
-                args = json.loads(text)
-                args["_workspace"] = "(deleted)" if self._was_deleted(conn, ws_id) else ws_id
-                text = json.dumps(args, ensure_ascii=False, separators=(",", ":"))
-                ws_id = None
-            return self._db.insert(
-                conn, "INSERT INTO calls(workspace_id, created_at, tool, args, outcome, elapsed_s, owner) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?)",
-                (ws_id, _now(), tool, text, outcome, float(elapsed_s), self.owner),
-            )
-
-    def calls(self, ws: str | None = None, limit: int = 50) -> list[CallRecord]:
-        """Logged calls of one workspace (or of all, ``ws=None``), newest first."""
-        limit, _ = self._limit(limit)
-        with self._tx(write=False) as conn:
-            if ws is None:
-                rows = conn.execute(
-                    "SELECT id, workspace_id, created_at, tool, args, outcome, elapsed_s FROM calls WHERE owner = ? "
-                    "ORDER BY id DESC LIMIT ?",
-                    (self.owner, limit),
-                ).fetchall()
-            else:
-                validate_workspace_id(ws)
-                self._require(conn, ws)
-                rows = conn.execute(
-                    "SELECT id, workspace_id, created_at, tool, args, outcome, elapsed_s FROM calls "
-                    "WHERE workspace_id = ? ORDER BY id DESC LIMIT ?",
-                    (ws, limit),
-                ).fetchall()
-        return [
-            CallRecord(id=r[0], workspace_id=r[1], created_at=r[2], tool=r[3], args=json.loads(r[4]), outcome=r[5], elapsed_s=r[6])
-            for r in rows
-        ]
-
-    # ------------------------------------------------------------------ state
-
-    def get_state(self, ws: str) -> WorkspaceState:
-        """The workspace's JSON state and its version (0 if never set)."""
-        validate_workspace_id(ws)
-        with self._tx(write=False) as conn:
-            self._require(conn, ws)
-            row = conn.execute(
-                "SELECT state, state_version, state_updated_at FROM workspaces WHERE id = ?", (ws,)
-            ).fetchone()
-        return WorkspaceState(workspace_id=ws, state=json.loads(row[0]), version=row[1], updated_at=row[2])
-
-    def set_state(self, ws: str, state: Mapping[str, Any], base_version: int | None = None) -> WorkspaceState:
-        """Replace the JSON state; with ``base_version``, raise Conflict unless it is the current version."""
-        validate_workspace_id(ws)
-        if base_version is not None:
-            _check_int("base_version", base_version, minimum=0)
-        data, text = _to_json_dict("state", state, max_bytes=self.max_state_bytes)
-        with self._tx(write=True) as conn:
-            self._require(conn, ws)
-            current = conn.execute("SELECT state_version FROM workspaces WHERE id = ?", (ws,)).fetchone()[0]
-            if base_version is not None and base_version != current:
-                raise Conflict(
-                    f"state of workspace {ws} is at version {current}, not {base_version}",
-                    hint=f"re-read the state (version {current}) and apply the change to it",
-                    details={"workspace_id": ws, "current_version": current, "base_version": base_version},
-                )
-            now = _now()
-            conn.execute(
-                "UPDATE workspaces SET state = ?, state_version = ?, state_updated_at = ?, updated_at = ? WHERE id = ?",
-                (text, current + 1, now, now, ws),
-            )
-        return WorkspaceState(workspace_id=ws, state=data, version=current + 1, updated_at=now)

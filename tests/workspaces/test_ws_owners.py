@@ -11,7 +11,8 @@ import pytest
 
 from tapas_mcp import errors
 from tapas_mcp.workspaces import DEFAULT_OWNER, WorkspaceStore, new_workspace_id
-from tapas_mcp.workspaces import store as store_mod
+from tapas_mcp.workspaces import leases as leases_mod
+from tapas_mcp.workspaces.checks import _now
 from tests.workspaces._backends import back_to_schema_3, reopen, sql
 
 CODE = "from unified_planning.shortcuts import *\nproblem = Problem('p')\n"
@@ -135,7 +136,7 @@ def test_a_dead_holders_world_lease_is_taken_over(store):
     dead = int(proc.stdout)
     import socket
 
-    now = store_mod._now()
+    now = _now()
     sql(store, "INSERT INTO world_leases(world, token, holder, host, pid, created_at, renewed_at) VALUES "
                "(?, 'x', 'execute_plan', ?, ?, ?, ?)", ("blocks", socket.gethostname(), dead, now, now))
     sql(store, "INSERT INTO world_leases(world, token, holder, host, pid, created_at, renewed_at) VALUES "
@@ -152,7 +153,7 @@ def test_a_dead_holders_world_lease_is_taken_over(store):
 
 
 def test_a_held_world_lease_is_renewed(store, monkeypatch):
-    monkeypatch.setattr(store_mod, "WORLD_LEASE_RENEW_S", 0.05)
+    monkeypatch.setattr(leases_mod, "WORLD_LEASE_RENEW_S", 0.05)
     with store.world_lease("blocks"):
         first = sql(store, "SELECT renewed_at FROM world_leases", write=False)[0][0]
         renewed = threading.Event()

@@ -555,7 +555,7 @@ def test_failed_write_leaves_no_trace(store, monkeypatch):
     store.commit(ws.id, "domain", DOMAIN_V1)
     before = store.get(ws.id)
 
-    import tapas_mcp.workspaces.store as mod
+    import tapas_mcp.workspaces.artifacts as mod  # the commit's module
 
     calls = {"n": 0}
     real_now = mod._now
