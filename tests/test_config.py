@@ -38,7 +38,7 @@ def _every_key(tmp: Path) -> dict[str, object]:
         "chroma_url": "http://127.0.0.1:1", "chroma_token": SECRETS["chroma_token"],
         "embedding_model": str(tmp / "model.onnx"), "embedding_tokenizer": str(tmp / "tokenizer.json"),
         "http_host": "127.0.0.2", "http_port": 9999, "http_token": SECRETS["http_token"], "http_allowed_hosts": "lab-host",
-        "http_stateless": True, "http_state_key": SECRETS["http_state_key"],
+        "http_stateless": True, "http_state_key": SECRETS["http_state_key"], "http_tokens": str(tmp / "tokens.txt"),
         "llm_provider": "scripted", "llm_base_url": "http://127.0.0.1:2/v1", "llm_model": "m-file",
         "llm_api_key": SECRETS["llm_api_key"], "llm_api_version": "2025-01-01", "llm_deployment": "dep",
         "llm_temperature": 0.2, "llm_max_tokens": 512, "llm_timeout_s": 30, "llm_max_retries": 1,
