@@ -23,10 +23,11 @@ def free_port() -> int:
 
 @contextmanager
 def replicas(plan: Mapping[str, tuple[Mapping[str, list], int, Mapping[str, str], list[str]]],
-             store_env: Mapping[str, str], scripts_dir: Path) -> Iterator[dict[str, int]]:
+             store_env: Mapping[str, str], scripts_dir: Path, *, stateless: bool = True) -> Iterator[dict[str, int]]:
     """``{name: port}`` of one replica per ``plan`` entry ``name: (scripts, runs, env, flags)``:
     ``scripts`` (agent -> replies, repeated ``runs`` times) as its scripted LLM, ``env`` added to
-    ``store_env``, ``flags`` added to the command line; all killed on exit."""
+    ``store_env``, ``flags`` added to the command line; all killed on exit. ``stateless=False``:
+    ``serve --http`` with MCP sessions."""
     procs: list[subprocess.Popen] = []
     ports: dict[str, int] = {}
     try:
@@ -41,8 +42,8 @@ def replicas(plan: Mapping[str, tuple[Mapping[str, list], int, Mapping[str, str]
                 env[f"TAPAS_LLM_{agent.upper()}_SCRIPT"] = str(path)
             ports[name] = free_port()
             procs.append(subprocess.Popen(
-                [sys.executable, "-m", "tapas_mcp", "serve", "--http", "--stateless", "--port", str(ports[name]),
-                 *flags], env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                [sys.executable, "-m", "tapas_mcp", "serve", "--http", *(["--stateless"] if stateless else []),
+                 "--port", str(ports[name]), *flags], env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         deadline = time.monotonic() + 90
         for port in ports.values():
             while True:

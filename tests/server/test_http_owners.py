@@ -8,7 +8,8 @@ affinity would), with the token the test chooses.
 * bob cannot resume alice's question: neither her MRTR request state (refused on the replica he
   reaches) nor her resume token (her workspace is not found for him); alice resumes it on the other
   replica afterwards;
-* the single shared token still works (the default owner's workspaces), and an unknown token is 401.
+* the single shared token still works (the default owner's workspaces), and an unknown token is 401;
+* with MCP sessions (not stateless) each request is its own token's owner, on any session.
 Scripted replies: wiring, not capability.
 """
 
@@ -195,3 +196,23 @@ def test_a_bad_tokens_file_is_refused_naming_the_line_and_never_the_token(tmp_pa
                          env={**env, "TAPAS_HOME": str(tmp_path)}, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "line 3" in out.stderr and "32 bytes" in out.stderr, out.stderr
     assert short not in out.stderr and TOKENS["alice"] not in out.stderr
+
+
+async def test_owners_hold_on_a_session_server_too(tmp_path):
+    """``serve --http`` with sessions (not stateless): each request is its token's owner, even on a
+    session another owner opened (the session id is no credential)."""
+    tokens_file = tmp_path / "tokens.json"
+    tokens_file.write_text(json.dumps(TOKENS))
+    env = {"TAPAS_HOME": str(tmp_path / "home"), "TAPAS_HTTP_TOKENS": str(tokens_file)}
+    with start_replicas({"s": ({}, 0, {}, [])}, env, tmp_path, stateless=False) as ports:
+        port = ports["s"]
+        who = {"token": TOKENS["alice"]}
+        client, _ = _client(lambda method, n: (port, who["token"]), mode="legacy")
+        async with client:
+            domain, problem = (BW / "domain.pddl").read_text(), (BW / "problems" / "p01.pddl").read_text()
+            ws = data(await client.call_tool("load_pddl", {"domain_pddl": domain, "problem_pddl": problem}))["workspace"]
+            who["token"] = TOKENS["bob"]  # the same session, bob's token
+            assert _error(await client.call_tool("get_workspace", {"workspace": ws}))["code"] == "not_found"
+            assert json.loads(await _read(client, "tapas://workspaces")) == []
+            who["token"] = TOKENS["alice"]
+            assert data(await client.call_tool("get_workspace", {"workspace": ws}))["workspace"] == ws
