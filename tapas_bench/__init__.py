@@ -1,4 +1,4 @@
-"""The test harness: ``tapas-mcp bench system|reliability|hostile`` from a source checkout.
+"""The test harness: ``tapas-mcp bench system|reliability|hostile|replicas`` from a source checkout.
 
 Not part of the product and not in its wheel: these benchmarks measure our own costs and attack the
 real server (hostile-code corpus from ``resources/security/``, fuzzing, load, crash-restart, a fake

@@ -1,4 +1,4 @@
-"""Benchmarks: ``tapas-mcp bench llmp|mapping|judge|report|adapt|flaws|startup`` (product) and ``system|reliability|hostile`` (harness).
+"""Benchmarks: ``tapas-mcp bench llmp|mapping|judge|report|adapt|flaws|startup`` (product) and ``system|reliability|hostile|replicas`` (harness).
 
 The top layer beside ``server`` and ``cli``: benchmarks drive the product through its plain
 functions (``ops``) or over MCP, never the other way round. Each benchmark is a module with
@@ -26,4 +26,5 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "system": (f"{HARNESS}.system", "our own costs side by side: MCP vs direct solve, sandbox, stdio, memory, skills"),
     "reliability": (f"{HARNESS}.reliability", "hostile input, load, crash-restart and provider-fault figures"),
     "hostile": (f"{HARNESS}.hostile", "the hostile-code corpus against live traps, and fuzzing of every MCP tool"),
+    "replicas": (f"{HARNESS}.replicas", "deploy/local.sh's replicas behind HAProxy: cheap calls and solves with 1 and 2 replicas, PostgreSQL vs SQLite"),
 }

@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from tapas_mcp.bench import BENCHMARKS
 
-    bench = sub.add_parser("bench", help="run a benchmark (llmp, report, judge, mapping, adapt, flaws, startup, system, reliability, hostile)",
+    bench = sub.add_parser("bench", help="run a benchmark (llmp, report, judge, mapping, adapt, flaws, startup, system, reliability, hostile, replicas)",
                            description="Run a benchmark; 'tapas-mcp bench NAME --help' lists its options. "
                                        + " ".join(f"{k}: {v[1]}." for k, v in BENCHMARKS.items()))
     bench.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")
