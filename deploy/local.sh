@@ -176,7 +176,7 @@ up() {
     fi
     spawn "replica-$i" "$RUN/replica-$i.log" env "${extra[@]}" \
       TAPAS_HOME="$RUN/replica-$i/home" TAPAS_DB_URL="$db_url" TAPAS_HTTP_STATE_KEY="$key" \
-      TAPAS_HTTP_TOKEN="$token" TAPAS_CHROMA_URL="http://127.0.0.1:$cport" TAPAS_LOG="${TAPAS_LOG:-info}" \
+      TAPAS_HTTP_TOKEN="$token" TAPAS_CHROMA_URL="http://127.0.0.1:$cport" \
       "$PY" -m tapas_mcp serve --http --stateless --host 127.0.0.1 --port "$port"
   done
   # all replicas start together (they race for the migrations); then wait for each
