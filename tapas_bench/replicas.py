@@ -8,8 +8,10 @@ Figures, each for the same load (``--clients`` concurrent MCP clients, asyncio t
   the replica's sandbox, the plan stored): solves/s, p50/p95;
 
 each with 1 replica (replica 1's own URL) and with 2 (through the balancer, round-robin): the ratio
-is the scaling. Then the same single-replica load on PostgreSQL (replica 1) and on SQLite (one more
-replica this module starts with its own ``TAPAS_HOME`` and no ``TAPAS_DB_URL``). The machine's cores
+is the scaling; and with 1 replica of twice the sandbox workers (``--workers``; one more replica on
+the same store), to tell more processes from more planner slots. Then the same single-replica load
+on PostgreSQL (replica 1) and on SQLite (one more replica with its own ``TAPAS_HOME`` and no
+``TAPAS_DB_URL``). The machine's cores
 bound the ratio: replicas, PostgreSQL, HAProxy, the planners and this client share them, so on 2
 cores 2 replicas cannot reach 2x; the output says how many cores there were.
 
@@ -76,10 +78,10 @@ class Deployment:
 
     @classmethod
     def up(cls, env: dict[str, str] | None = None, *, replicas: int = 2, timeout_s: float = 300) -> "Deployment":
-        """Start the set (raises :class:`RuntimeError` with the script's stderr when it fails)."""
+        """Start the set (raises :class:`RuntimeError` with the script's stderr when it fails); in
+        ``$TAPAS_DEPLOY_DIR`` when that is set (``.ci/run`` sets it, to ``down`` it whatever happens)."""
         run_env = {**os.environ, **(env or {}), "TAPAS_DEPLOY_REPLICAS": str(replicas),
                    "TAPAS_PYTHON": sys.executable}
-        run_env.pop("TAPAS_DEPLOY_DIR", None)
         t0 = time.monotonic()
         out = subprocess.run(["bash", str(LOCAL_SH), "up"], env=run_env, capture_output=True, text=True,
                              timeout=timeout_s, stdin=subprocess.DEVNULL)
@@ -244,24 +246,33 @@ async def _run(args: argparse.Namespace) -> dict[str, Any]:
     domain, problems = _problems(20)
     report: dict[str, Any] = {"hardware": hardware(), "versions": versions(),
                               "load": {"clients": args.clients, "cheap_calls_per_client": args.calls,
-                                       "solves_per_client": args.solves, "quick": args.quick}}
+                                       "solves_per_client": args.solves, "sandbox_workers": args.workers,
+                                       "quick": args.quick}}
     # every client's call runs at once on 1 replica (no `busy` refusal): the queue is the sandbox pool's
     limits = {"TAPAS_SANDBOX_WORKERS": str(args.workers), "TAPAS_MAX_CONCURRENCY": str(max(4, args.clients))}
     dep = Deployment.up(limits)
     report["deploy_up_s"] = dep.up_s
-    extra = None
+    extras: list[subprocess.Popen] = []
     try:
-        with tempfile.TemporaryDirectory(prefix="tapas-bench-sqlite.") as home:
+        with tempfile.TemporaryDirectory(prefix="tapas-bench-extra.") as home:
             one = await _figures(dep.replicas[0], dep.token, args, domain, problems)
             two = await _figures(dep.balancer, dep.token, args, domain, problems)
-            extra, sqlite_url = start_replica(limits, dep.token, Path(home))
+            # the same PostgreSQL store, 1 replica with both replicas' sandbox workers: is the gain
+            # of 2 replicas more processes, or only more sandbox workers?
+            doubled = {**limits, "TAPAS_SANDBOX_WORKERS": str(2 * args.workers), "TAPAS_DB_URL": dep.db_url}
+            proc, wide_url = start_replica(doubled, dep.token, Path(home) / "wide")
+            extras.append(proc)
+            wide = await _figures(wide_url, dep.token, args, domain, problems)
+            proc, sqlite_url = start_replica(limits, dep.token, Path(home) / "sqlite")
+            extras.append(proc)
             sqlite = await _figures(sqlite_url, dep.token, args, domain, problems)
     finally:
-        if extra is not None:
-            stop_replica(extra)
+        for proc in extras:
+            stop_replica(proc)
         dep.down()
-    report["replicas"] = {"1": one, "2": two}
+    report["replicas"] = {"1": one, "2": two, "1_double_workers": wide}
     report["scaling"] = {k: _ratio(two[k]["per_s"], one[k]["per_s"]) for k in ("cheap", "solve")}
+    report["scaling_vs_double_workers"] = {k: _ratio(two[k]["per_s"], wide[k]["per_s"]) for k in ("cheap", "solve")}
     report["store"] = {"postgresql": one, "sqlite": sqlite,
                        "pg_over_sqlite_throughput": {k: _ratio(one[k]["per_s"], sqlite[k]["per_s"]) for k in ("cheap", "solve")}}
     report["load_avg_end"] = load_average()
@@ -275,8 +286,12 @@ def render_markdown(r: dict[str, Any]) -> str:
     hw = r["hardware"]
     rows = ["| load | store | replicas | per s | p50 ms | p95 ms | ok / calls |", "|---|---|---|---|---|---|---|"]
     for kind in ("cheap", "solve"):
-        for label, store, fig in (("1", "PostgreSQL", r["replicas"]["1"][kind]), ("2 (balancer)", "PostgreSQL",
-                                  r["replicas"]["2"][kind]), ("1", "SQLite", r["store"]["sqlite"][kind])):
+        w = r["load"]["sandbox_workers"]
+        for label, store, fig in (
+                (f"1 ({w} workers)", "PostgreSQL", r["replicas"]["1"][kind]),
+                (f"2 ({w} workers each, balancer)", "PostgreSQL", r["replicas"]["2"][kind]),
+                (f"1 ({2 * w} workers)", "PostgreSQL", r["replicas"]["1_double_workers"][kind]),
+                (f"1 ({w} workers)", "SQLite", r["store"]["sqlite"][kind])):
             rows.append(f"| {kind} | {store} | {label} | {fig['per_s']} | {fig['p50_ms']} | {fig['p95_ms']} | "
                         f"{fig['ok']} / {fig['calls']} |")
     return "\n".join([
@@ -285,7 +300,9 @@ def render_markdown(r: dict[str, Any]) -> str:
         f"`get_workspace` ({r['load']['cheap_calls_per_client']} per client), solve = `solve` of LLM+P blocksworld "
         f"PDDL ({r['load']['solves_per_client']} per client). `deploy/local.sh up` took {r['deploy_up_s']} s.",
         "", *rows, "",
-        f"Scaling 2 replicas / 1: cheap {r['scaling']['cheap']}x, solve {r['scaling']['solve']}x. "
+        f"Scaling 2 replicas / 1: cheap {r['scaling']['cheap']}x, solve {r['scaling']['solve']}x "
+        f"(2 replicas / 1 replica with as many sandbox workers: cheap {r['scaling_vs_double_workers']['cheap']}x, "
+        f"solve {r['scaling_vs_double_workers']['solve']}x). "
         f"PostgreSQL / SQLite throughput (1 replica): cheap {r['store']['pg_over_sqlite_throughput']['cheap']}x, "
         f"solve {r['store']['pg_over_sqlite_throughput']['solve']}x.", "", f"Note: {r['note']}.", ""])
 
@@ -310,7 +327,7 @@ def main(argv: list[str] | None = None) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "replicas.json").write_text(json.dumps(report, indent=1))
         (args.out / "replicas.md").write_text(md)
-    failed = sum(f[k]["errors"] for f in (report["replicas"]["1"], report["replicas"]["2"], report["store"]["sqlite"])
+    failed = sum(f[k]["errors"] for f in (*report["replicas"].values(), report["store"]["sqlite"])
                  for k in ("cheap", "solve"))
     if failed:
         print(f"bench replicas: {failed} calls failed (first errors in the JSON)", file=sys.stderr)
