@@ -110,10 +110,17 @@ kill_replica() {
   local n=${1:-}
   case "$n" in '' | *[!0-9]*) die "usage: deploy/local.sh kill-replica N [RUN_DIR]" ;; esac
   RUN=$(rundir "${2:-}")
+  [ ! -f "$RUN/replica-$n.killed" ] || { say "kill-replica: replica $n was killed already"; return 0; }
   [ -f "$RUN/replica-$n.pid" ] || die "kill-replica: no replica $n in $RUN"
   kill_group "$RUN/replica-$n.pid" KILL
   local i
-  for i in $(seq 1 50); do group_alive "$RUN/replica-$n.pid" || return 0; sleep 0.1; done
+  for i in $(seq 1 50); do
+    if ! group_alive "$RUN/replica-$n.pid"; then  # dead: down must not signal a pid the system may reuse
+      mv "$RUN/replica-$n.pid" "$RUN/replica-$n.killed"
+      return 0
+    fi
+    sleep 0.1
+  done
   die "kill-replica: replica $n (pid $(cat "$RUN/replica-$n.pid")) still runs after SIGKILL"
 }
 

@@ -106,8 +106,9 @@ class Deployment:
         return self._script("down")
 
     def pid(self, part: str) -> int:
-        """The pid of ``part`` (``replica-1``, ``haproxy``, ``chroma``)."""
-        return int((self.run_dir / f"{part}.pid").read_text())
+        """The pid of ``part`` (``replica-1``, ``haproxy``, ``chroma``; a killed replica's is in ``.killed``)."""
+        path = self.run_dir / f"{part}.pid"
+        return int((path if path.exists() else path.with_suffix(".killed")).read_text())
 
     def backend_status(self) -> dict[str, str]:
         """HAProxy's view of each replica (``host:port`` -> ``UP``/``DOWN``/...), from its status page."""

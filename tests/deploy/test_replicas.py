@@ -32,26 +32,15 @@ from pathlib import Path
 import pytest
 
 from tapas_bench.replicas import Deployment, client, data
-from tapas_mcp.llm import tool_reply
 from tapas_mcp.workspaces.store import SCHEMA_VERSION
-from tests.agents.conftest import ok, py
-from tests.agents.scenarios import COLOUR_DOMAIN, COLOUR_INIT
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_GOAL, BLOCKSWORLD_INIT
-from tests.server.test_http_stateless import BW, SCRIPT_B
-from tests.server.test_llm_tools import ANSWERS, QUESTIONS
+from tests.server.test_http_stateless import BW, SCRIPT_A, SCRIPT_B
+from tests.server.test_llm_tools import ANSWERS
 from tests.server.test_stdio_questions import PLAN
 
 pytestmark = [pytest.mark.anyio, pytest.mark.timeout(400)]
 
-TERMES = BW.parent / "termes"
-#: replica 1: plan_task up to the question (the initial-state generator's ask_user), once
-SCRIPT_1 = {
-    "domain_generator": [py(BLOCKSWORLD_DOMAIN), py(COLOUR_DOMAIN)],
-    "initial_state_generator": [py(BLOCKSWORLD_INIT), tool_reply("ask_user", questions=QUESTIONS)],
-    "goal_generator": [tool_reply("missing_or_incorrect_fluent", fluent_name="color",
-                                  fluent_description="the colour of each block")],
-    "critic": [ok()] * 5,
-}
+TERMES = BW.parent / "termes"  # LLM+P termes: p05 takes Fast Downward ~10 s
 
 
 @pytest.fixture()
@@ -85,7 +74,7 @@ def deployment(tmp_path_factory):
            "TAPAS_MAX_CONCURRENCY": "16",  # 20 clients on 2 replicas: no `busy` refusals
            "TAPAS_LOG": "info"}
     scripts = tmp_path_factory.mktemp("scripts")
-    for n, script in ((1, SCRIPT_1), (2, SCRIPT_B)):
+    for n, script in ((1, SCRIPT_A), (2, SCRIPT_B)):  # replica 1: up to the question; 2: after it
         lines = []
         for agent, replies in script.items():
             path = scripts / f"{n}-{agent}.json"
@@ -240,6 +229,8 @@ async def test_kill_replica_1_during_solve_and_a_pending_question(deployment):
         with pytest.raises(Exception):  # noqa: B017 - the transport's error, whatever its type
             await running
     assert not Path(f"/proc/{pid}").exists()
+    assert (deployment.run_dir / "replica-1.killed").exists()  # down will not signal a reusable pid
+    deployment.kill_replica(1)  # again: nothing to do, not an error
     async with client(deployment.balancer, deployment.token) as c:
         again = await _ok(await c.call_tool("solve", {"workspace": ws}))  # the client's retry
         assert again["result"]["status"] == "solved" and again["result"]["validation"]["valid"] is True, again
