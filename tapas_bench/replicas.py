@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from tapas_bench import REPO
-from tapas_bench.system import _stats_ms, hardware, llmp_dir, load_average, versions
+from tapas_bench.system import hardware, llmp_dir, load_average, pct, versions
 
 __all__ = ["Deployment", "LOCAL_SH", "client", "data", "main", "render_markdown", "run_load", "start_replica"]
 
@@ -205,7 +205,7 @@ async def run_load(url: str, token: str, clients: int, calls: int,
     wall = time.perf_counter() - t0
     return {"clients": clients, "calls": clients * calls, "ok": len(lat), "errors": len(errors),
             "first_errors": errors[:3], "wall_s": round(wall, 2), "per_s": round(len(lat) / wall, 2) if wall else 0.0,
-            **_stats_ms(lat)}
+            "p50_ms": round(pct(lat, .5) * 1e3, 1), "p95_ms": round(pct(lat, .95) * 1e3, 1)}
 
 
 def _problems(n: int) -> tuple[str, list[str]]:
