@@ -10,10 +10,11 @@ the bearer token talk to it as a team's would.
 * one workspace written from both replicas at once: exactly one commit wins, the other gets a
   structured ``conflict``;
 * the two replicas started together against an empty PostgreSQL ran the migrations once;
-* last (it kills replica 1): a question from ``plan_task`` (scripted LLM) is pending from
-  replica 1 and a slow ``solve`` runs on it when ``kill-replica 1`` hits; the client retries the
-  solve through the balancer (replica 2 solves it; no half-written version, no plan from the dead
-  call), the balancer keeps answering, and the suspended conversation resumes on replica 2.
+* last (it kills replica 1): two questions from ``plan_task`` (scripted LLM) are pending from
+  replica 1 (a session-era client's ``needs_input``, a 2026-07-28 client's input-required result
+  whose answer waits) and a slow ``solve`` runs on it when ``kill-replica 1`` hits; the client
+  retries the solve through the balancer (replica 2 solves it; no half-written version, no plan from
+  the dead call), the balancer keeps answering, and both conversations resume on replica 2.
 
 Without haproxy or PostgreSQL (and not root to install them) the module is skipped with the
 reason, except under CI (``CI`` set), where a deployment that cannot start fails. Scripted LLM
@@ -30,11 +31,12 @@ import time
 from pathlib import Path
 
 import pytest
+from mcp_types import ElicitResult
 
 from tapas_bench.replicas import Deployment, client, data
 from tapas_mcp.workspaces.store import SCHEMA_VERSION
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_GOAL, BLOCKSWORLD_INIT
-from tests.server.test_http_stateless import BW, SCRIPT_A, SCRIPT_B
+from tests.server.test_http_stateless import BW, SCRIPT_A, SCRIPT_B, _Router
 from tests.server.test_llm_tools import ANSWERS
 from tests.server.test_stdio_questions import PLAN
 
@@ -78,7 +80,7 @@ def deployment(tmp_path_factory):
         lines = []
         for agent, replies in script.items():
             path = scripts / f"{n}-{agent}.json"
-            path.write_text(json.dumps(replies))
+            path.write_text(json.dumps(replies * 2))  # the legacy and the 2026-07-28 conversation
             lines.append(f"TAPAS_LLM_{agent.upper()}_SCRIPT={path}")
         (scripts / f"replica-{n}.env").write_text("\n".join(lines) + "\n")
         env[f"TAPAS_DEPLOY_ENV_{n}"] = str(scripts / f"replica-{n}.env")
@@ -92,6 +94,10 @@ def deployment(tmp_path_factory):
         out = dep.down()
         assert out.returncode == 0, out.stderr
         assert not dep.run_dir.exists()
+
+
+def _port(url: str) -> int:
+    return int(url.rsplit(":", 1)[1].split("/")[0])
 
 
 async def _ok(res) -> dict:
@@ -216,9 +222,39 @@ async def test_kill_replica_1_during_solve_and_a_pending_question(deployment):
     if not TERMES.is_dir():
         pytest.skip(f"the slow problem (LLM+P termes) is not at {TERMES}")
     domain, problem = _problem(TERMES / "problems" / "p05.pddl")  # Fast Downward: ~10 s here
+    port = {"r1": _port(r1), "balancer": _port(deployment.balancer)}
     async with client(r1, deployment.token, mode="legacy") as c1:
+        # a session-era client: needs_input with a resume token (the conversation is in the store)
         asked = await _ok(await c1.call_tool("plan_task", PLAN))
         assert asked["status"] == "needs_input" and [q["id"] for q in asked["questions"]] == list(ANSWERS), asked
+        # a 2026-07-28 client: the question as an input-required result, answered after the kill; its
+        # first call goes to replica 1, its retry with the answers to the balancer
+        questions, answer = [], asyncio.Event()
+
+        async def elicit(context, params):
+            questions.append(params.message)
+            await answer.wait()
+            return ElicitResult(action="accept", content=ANSWERS)
+
+        calls = {"n": 0}
+
+        def pick(method: str) -> int:
+            calls["n"] += method == "tools/call"
+            return port["r1"] if calls["n"] <= 1 else port["balancer"]
+
+        router = _Router(pick)
+
+        async def modern() -> dict:
+            async with client(r1, deployment.token, transport=router, elicitation_callback=elicit) as c:
+                assert c.protocol_version == "2026-07-28"
+                return await _ok(await c.call_tool("plan_task", PLAN))
+
+        mrtr = asyncio.create_task(modern())
+        for _ in range(300):
+            if questions or mrtr.done():
+                break
+            await asyncio.sleep(0.1)
+        assert questions and "What colour is block b1?" in questions[0], (questions, mrtr)
         made = await _ok(await c1.call_tool("load_pddl", {"domain_pddl": domain, "problem_pddl": problem}))
         ws = made["workspace"]
         running = asyncio.create_task(c1.call_tool("solve", {"workspace": ws}))
@@ -228,6 +264,11 @@ async def test_kill_replica_1_during_solve_and_a_pending_question(deployment):
         await asyncio.to_thread(deployment.kill_replica, 1)
         with pytest.raises(Exception):  # noqa: B017 - the transport's error, whatever its type
             await running
+    answer.set()
+    resumed = await mrtr
+    assert resumed["status"] == "solved" and resumed["solve"]["validation"]["valid"] is True, resumed
+    assert [s["stage"] for s in resumed["stages"]] == ["initial_state", "goal"]  # continued on replica 2
+    assert [p for m, p in router.log if m == "tools/call"] == [port["r1"], port["balancer"]], router.log
     assert not Path(f"/proc/{pid}").exists()
     assert (deployment.run_dir / "replica-1.killed").exists()  # down will not signal a reusable pid
     deployment.kill_replica(1)  # again: nothing to do, not an error
@@ -254,7 +295,7 @@ async def test_kill_replica_1_during_solve_and_a_pending_question(deployment):
     assert [s["stage"] for s in out["stages"]] == ["initial_state", "goal"]  # continued on replica 2, nothing redone
     # nothing of the killed replica lingers (its sandbox zygotes exit on their own once it is gone)
     deadline = time.monotonic() + 20
-    while any(f"--port {r1.rsplit(':', 1)[1].split('/')[0]}" in line for line in
+    while any(f"--port {port['r1']}" in line for line in
               subprocess.run(["ps", "-eo", "args="], capture_output=True, text=True).stdout.splitlines()):
         assert time.monotonic() < deadline, "replica 1 still runs after kill-replica"
         time.sleep(0.2)
