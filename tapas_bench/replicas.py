@@ -252,7 +252,7 @@ async def _run(args: argparse.Namespace) -> dict[str, Any]:
     # every client's call runs at once on 1 replica (no `busy` refusal): the queue is the sandbox pool's
     limits = {"TAPAS_SANDBOX_WORKERS": str(args.workers), "TAPAS_MAX_CONCURRENCY": str(max(4, args.clients))}
     dep = Deployment.up(limits)
-    report["deploy_up_s"] = dep.up_s
+    report["deploy_up_s"], report["run_dir"] = dep.up_s, str(dep.run_dir)
     extras: list[subprocess.Popen] = []
     try:
         with tempfile.TemporaryDirectory(prefix="tapas-bench-extra.") as home:
