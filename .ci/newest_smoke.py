@@ -69,7 +69,7 @@ def describe(moved: tuple[str, str | None, str | None]) -> str:
 def check_rag(venv: Path, work: Path, env: dict[str, str]) -> None:
     cases = json.loads((REPO / "tests" / "rag" / "failure_cases.json").read_text(encoding="utf-8"))["cases"]
     code = ("import json, sys; from tapas_mcp.config import load_settings; "
-            "from tapas_mcp.rag.index import get_retriever; r = get_retriever(load_settings()); "
+            "from tapas_mcp.rag.index import build_index; r = build_index(settings=load_settings()); "
             "qs = json.load(sys.stdin); print(json.dumps([[h.id for h in r.search(q, k=3)] for q in qs]))")
     out = CHECKS.run([str(venv / "bin" / "python"), "-c", code], cwd=work, env=env, timeout=900,
                      input=json.dumps([c["error"] for c in cases]))

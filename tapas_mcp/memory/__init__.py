@@ -3,7 +3,7 @@
 * :mod:`~tapas_mcp.memory.embeddings` - :class:`MiniLMEmbeddingFunction` (int8 ONNX all-MiniLM-L6-v2,
   no download, no PyTorch);
 * :mod:`~tapas_mcp.memory.chroma` - chromadb clients (embedded under ``TAPAS_HOME`` or a server by
-  ``TAPAS_CHROMA_URL``), telemetry off, cosine collections;
+  ``TAPAS_CHROMA_URL``) held by :class:`ChromaServices` (one per runtime), telemetry off, cosine collections;
 * :mod:`~tapas_mcp.memory.store` - :class:`MemoryStore` (store / recall / forget / list);
 * :mod:`~tapas_mcp.memory.apply` - :func:`apply_memories` (threshold + LLM accept/decline).
 
@@ -15,7 +15,8 @@ import importlib
 
 _SOURCES = {
     "MemoryApplication": "apply", "MemoryDecision": "apply", "apply_memories": "apply",
-    "MiniLMEmbeddingFunction": "embeddings", "cosine": "embeddings", "get_embedding_function": "embeddings",
+    "MiniLMEmbeddingFunction": "embeddings", "cosine": "embeddings",
+    "ChromaServices": "chroma",
     "DEFAULT_THRESHOLD": "store", "MemoryEntry": "store", "MemoryStore": "store", "ScoredMemory": "store",
 }
 
@@ -29,7 +30,7 @@ def __getattr__(name: str):
 
 __all__ = [
     "MiniLMEmbeddingFunction",
-    "get_embedding_function",
+    "ChromaServices",
     "cosine",
     "MemoryStore",
     "MemoryEntry",

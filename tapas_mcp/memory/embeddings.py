@@ -31,7 +31,6 @@ from tapas_mcp.errors import ConfigError
 __all__ = [
     "MiniLMEmbeddingFunction",
     "batch_encoder",
-    "get_embedding_function",
     "default_model_path",
     "default_tokenizer_path",
     "cosine",
@@ -97,8 +96,9 @@ def batch_encoder(tok: Any) -> Any:
 class MiniLMEmbeddingFunction(EmbeddingFunction[Documents]):
     """A chromadb embedding function over a local ONNX all-MiniLM-L6-v2 (384 dimensions).
 
-    The ONNX session and tokenizer load lazily on the first call (about 1 s) and are shared by
-    every instance with the same files (see :func:`get_embedding_function`). Thread-safe.
+    The ONNX session and tokenizer load lazily on the first call (about 1 s); an owner shares one
+    instance between its stores (:meth:`tapas_mcp.memory.chroma.ChromaServices.embedding_function`).
+    Thread-safe.
     """
 
     def __init__(self, model_path: str | None = None, tokenizer_path: str | None = None, threads: int = 0) -> None:
@@ -128,7 +128,7 @@ class MiniLMEmbeddingFunction(EmbeddingFunction[Documents]):
 
     @staticmethod
     def build_from_config(config: dict[str, Any]) -> "MiniLMEmbeddingFunction":
-        return get_embedding_function()
+        return MiniLMEmbeddingFunction()  # chromadb's hook; TAPAS always passes its own instance
 
     @staticmethod
     def validate_config(config: dict[str, Any]) -> None:
@@ -197,25 +197,9 @@ class MiniLMEmbeddingFunction(EmbeddingFunction[Documents]):
         return out
 
 
-_SHARED: dict[tuple[str, str], MiniLMEmbeddingFunction] = {}
-_SHARED_LOCK = threading.Lock()
-
-
-def get_embedding_function(model_path: str | None = None, tokenizer_path: str | None = None, *,
-                           settings: Settings | None = None) -> MiniLMEmbeddingFunction:
-    """The process-wide embedding function for these files (the model is loaded once); paths
-    not given come from ``settings`` (without settings: the installed model, the shipped tokenizer)."""
-    key = (str(model_path or default_model_path(settings)), str(tokenizer_path or default_tokenizer_path(settings)))
-    with _SHARED_LOCK:
-        ef = _SHARED.get(key)
-        if ef is None:
-            ef = _SHARED[key] = MiniLMEmbeddingFunction(*key)
-        return ef
-
-
-def cosine(a: str, b: str, ef: MiniLMEmbeddingFunction | None = None) -> float:
-    """Cosine similarity of two texts under the embedding model."""
-    v = (ef or get_embedding_function()).encode([a, b])
+def cosine(a: str, b: str, ef: MiniLMEmbeddingFunction) -> float:
+    """Cosine similarity of two texts under the embedding function ``ef``."""
+    v = ef.encode([a, b])
     return float(np.dot(v[0], v[1]))
 
 

@@ -43,7 +43,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.config import MemorySettings, Settings
 from tapas_mcp.errors import ConfigError, InvalidInput, NotFound
-from tapas_mcp.memory.chroma import chroma_url, make_client, open_collection
+from tapas_mcp.memory.chroma import ChromaServices, chroma_url, open_collection
 
 __all__ = [
     "MemoryEntry",
@@ -123,6 +123,9 @@ class MemoryStore:
     ``path=`` / ``url=`` override both. ``collection`` / ``threshold`` default to the settings
     ``memory_collection`` / ``memory_threshold``. Without settings (a ``path`` or ``url`` is then
     needed) the defaults of :class:`~tapas_mcp.config.MemorySettings` apply and no token is sent.
+    ``services``: the owner's :class:`~tapas_mcp.memory.chroma.ChromaServices` (the runtime's: its
+    client and embedding function are shared with the documentation index and closed with the
+    runtime); without it the store opens its own and :meth:`close` closes them.
     """
 
     def __init__(
@@ -134,9 +137,8 @@ class MemoryStore:
         collection: str | None = None,
         threshold: float | None = None,
         embedding_function: Any = None,
+        services: ChromaServices | None = None,
     ) -> None:
-        from tapas_mcp.memory.embeddings import get_embedding_function
-
         if settings is None and path is None and url is None:
             raise ConfigError("a MemoryStore needs the settings (or a path or URL)")
         mem = settings.memory if settings is not None else MemorySettings()
@@ -147,9 +149,11 @@ class MemoryStore:
             self.path = Path(path) if path is not None else Path(settings.home) / "chroma"
         self.collection_name = collection or mem.collection
         self.threshold = mem.threshold if threshold is None else float(threshold)
-        self._ef = embedding_function or get_embedding_function(settings=settings)
-        self._client = make_client(path=self.path, url=self.url,
-                                   token=settings.chroma.token if settings is not None else None)
+        self._owned = services is None
+        self._services = services if services is not None else ChromaServices()
+        self._ef = embedding_function or self._services.embedding_function(settings)
+        self._client = self._services.client(path=self.path, url=self.url,
+                                             token=settings.chroma.token if settings is not None else None)
         self._coll = open_collection(self._client, self.collection_name, self._ef)
         self._tlock = threading.Lock()
 
@@ -285,7 +289,9 @@ class MemoryStore:
 
     # -- helpers ---------------------------------------------------------------------------
     def _embed(self, texts: list[str]):
-        from tapas_mcp.memory.embeddings import get_embedding_function
+        return self._ef.encode(texts)
 
-        ef = self._ef or get_embedding_function()
-        return ef.encode(texts)
+    def close(self) -> None:
+        """Close the client when this store opened it (a runtime's services close with the runtime)."""
+        if self._owned:
+            self._services.close()

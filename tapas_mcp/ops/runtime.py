@@ -3,7 +3,9 @@ every long-lived service and is passed explicitly to the operations.
 
 ``Runtime.open(settings)`` builds the defaults (workspace store, sandbox pool, LLM services from
 the environment, world manager); the procedural-memory store and the documentation retriever are
-opened on first use (each costs an embedding-model load). Tests inject fakes through the
+opened on first use over the runtime's own :class:`~tapas_mcp.memory.chroma.ChromaServices` (its
+chromadb clients and one embedding-model load, shared by both), and :meth:`Runtime.close` closes
+them all: no service lives in a module-level cache. Tests inject fakes through the
 constructor (``Runtime(settings=…, store=…, pool=…, llm=LLMServices(scripted_factory))``).
 """
 
@@ -112,12 +114,17 @@ class Runtime:
     worlds: "WorldManager | None" = None  # noqa: F821
     memory: Any = None  #: the procedural-memory store (opened on first use when None)
     retriever: Any = None  #: the UP-documentation retriever (built on first use when None)
+    chroma: "ChromaServices" = field(default=None, repr=False)  # noqa: F821 - the chromadb clients and embeddings
     _limiter: threading.BoundedSemaphore = field(init=False, repr=False)
     _open_lock: threading.Lock = field(init=False, repr=False, default_factory=threading.Lock)
     _warming: threading.Thread | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
+        from tapas_mcp.memory.chroma import ChromaServices  # cheap: chromadb loads on the first client
+
         self._limiter = threading.BoundedSemaphore(self.settings.max_concurrency)
+        if self.chroma is None:
+            self.chroma = ChromaServices()
 
     def warm_in_background(self, after: threading.Event | None = None) -> None:
         """Start the sandbox zygotes in a background thread (server start-up: the client's handshake
@@ -168,6 +175,12 @@ class Runtime:
             if self.worlds is not None:
                 self.worlds.close()
             self.llm.close()
+            with self._open_lock:
+                for service in (self.memory, self.retriever):
+                    close = getattr(service, "close", None)
+                    if close is not None:
+                        close()
+                self.chroma.close()
         finally:
             try:
                 self.pool.close()
@@ -180,7 +193,7 @@ class Runtime:
             if self.memory is None:
                 from tapas_mcp.memory import MemoryStore
 
-                self.memory = MemoryStore(self.settings)
+                self.memory = MemoryStore(self.settings, services=self.chroma)
             return self.memory
 
     def doc_retriever(self):
@@ -189,7 +202,7 @@ class Runtime:
             if self.retriever is None:
                 from tapas_mcp.rag.index import build_index
 
-                self.retriever = build_index(None, settings=self.settings)
+                self.retriever = build_index(None, settings=self.settings, services=self.chroma)
             return self.retriever
 
     async def heavy(self, fn, *args, **kwargs):

@@ -64,21 +64,22 @@ def make_engine(problem: Any, name: str, **params: Any) -> Any:
     return engine
 
 
-_PLAN_READERS: dict[int, tuple[Any, Any]] = {}
+_READER_ATTR = "_tapas_plan_reader"
 
 
 def plan_reader(env: Any) -> Any:
     """One ``PDDLReader`` per environment for reading the plans planners write: its
     ``parse_plan_string`` keeps no state, while building a reader (its whole PDDL grammar) costs
-    5-14 ms, which UP's PDDL planners spent on every plan."""
-    hit = _PLAN_READERS.get(id(env))
-    if hit is None or hit[0] is not env:
+    5-14 ms, which UP's PDDL planners spent on every plan. The reader is kept on the environment
+    itself (it lives and dies with it, in whichever process solves), not in a module-level cache:
+    it is derived from that one object, not state of a runtime."""
+    reader = getattr(env, _READER_ATTR, None)
+    if reader is None:
         from unified_planning.io import PDDLReader
 
-        if len(_PLAN_READERS) >= 8:  # fresh environments (tests) must not pile up
-            _PLAN_READERS.clear()
-        hit = _PLAN_READERS[id(env)] = (env, PDDLReader(env))
-    return hit[1]
+        reader = PDDLReader(env)
+        setattr(env, _READER_ATTR, reader)
+    return reader
 
 
 def _private_sas_file(engine: Any) -> None:

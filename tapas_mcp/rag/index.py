@@ -24,7 +24,6 @@ import hashlib
 import logging
 import math
 import re
-import threading
 import time
 
 import numpy as np
@@ -39,7 +38,7 @@ from tapas_mcp.config import Settings
 from tapas_mcp.errors import ConfigError
 from tapas_mcp.rag.corpus import Passage, corpus, corpus_fingerprint, up_version
 
-__all__ = ["Hit", "Retriever", "build_index", "get_retriever", "ProgressCallback", "tokenize", "embed_text", "write_shipped_vectors", "SHIPPED_VECTORS"]
+__all__ = ["Hit", "Retriever", "build_index", "ProgressCallback", "tokenize", "embed_text", "write_shipped_vectors", "SHIPPED_VECTORS"]
 
 log = logging.getLogger("tapas_mcp.rag")
 
@@ -119,30 +118,36 @@ class Hit(BaseModel):
 
 
 class Retriever:
-    """Hybrid retrieval over the corpus. Build with :func:`build_index` / :func:`get_retriever`."""
+    """Hybrid retrieval over the corpus. Build with :func:`build_index`; ``ef`` embeds the queries
+    (the index's embedding function). :meth:`close` closes the chromadb services the index opened
+    for itself (none when the caller passed its own)."""
 
-    def __init__(self, passages: list[Passage], collection, fingerprint: str) -> None:
+    def __init__(self, passages: list[Passage], collection, fingerprint: str, ef: Any,
+                 owned: Any = None) -> None:
         self.passages = passages
         self.by_id = {p.id: i for i, p in enumerate(passages)}
         self.collection = collection
         self.fingerprint = fingerprint
         self.bm25 = _BM25([tokenize(p.title + " " + p.text) for p in passages])
-        self.ef: Any = None  # the embedding function of the index (set by build_index)
+        self.ef = ef
+        self._owned = owned
+
+    def close(self) -> None:
+        if self._owned is not None:
+            self._owned.close()
 
     def __len__(self) -> int:
         return len(self.passages)
 
     def search(self, query: str, k: int = 3, *, source: str | None = None) -> list[Hit]:
         """The ``k`` best passages for ``query`` (an error message, a symptom, a question)."""
-        from tapas_mcp.memory.embeddings import get_embedding_function
-
         query = (query or "").strip()
         if not query:
             return []
         n = min(CANDIDATES, len(self.passages))
         where = {"source": source} if source else None
         res = self.collection.query(
-            query_embeddings=(self.ef or get_embedding_function()).encode([query[:4000]]),
+            query_embeddings=self.ef.encode([query[:4000]]),
             n_results=n,
             where=where,
             include=["distances"],
@@ -212,17 +217,13 @@ def save_vectors(path: Path, vectors: dict[str, np.ndarray]) -> None:
 
 def write_shipped_vectors(passages: list[Passage] | None = None, path: Path = SHIPPED_VECTORS) -> int:
     """Regenerate ``resources/corpus/vectors.npz`` for the installed UP (maintainers, after a UP upgrade)."""
-    from tapas_mcp.memory.embeddings import get_embedding_function
+    from tapas_mcp.memory.embeddings import MiniLMEmbeddingFunction
 
     passages = passages if passages is not None else corpus()
     texts = [embed_text(p) for p in passages]
-    vecs = get_embedding_function().encode(texts)
+    vecs = MiniLMEmbeddingFunction().encode(texts)
     save_vectors(path, {_vkey(t): v for t, v in zip(texts, vecs)})
     return len(texts)
-
-
-_LOCK = threading.Lock()
-_CACHE: dict[str, Retriever] = {}
 
 
 def _rag_path(settings: Settings | None, path: str | Path | None) -> Path:
@@ -240,14 +241,17 @@ def build_index(
     path: str | Path | None = None,
     force: bool = False,
     passages: list[Passage] | None = None,
+    services: Any = None,
 ) -> Retriever:
     """Open the index, (re)building it when missing, stale (corpus fingerprint) or ``force``.
 
     ``progress_cb(fraction, message)`` is called while passages are embedded. Returns the
-    :class:`Retriever`. Old collections (other fingerprints) are deleted.
+    :class:`Retriever` (the caller keeps it: the runtime holds one). Old collections (other
+    fingerprints) are deleted. ``services``: the owner's
+    :class:`~tapas_mcp.memory.chroma.ChromaServices` (client and embedding function); without it
+    the retriever opens its own and closes them in :meth:`Retriever.close`.
     """
-    from tapas_mcp.memory.chroma import make_client
-    from tapas_mcp.memory.embeddings import get_embedding_function
+    from tapas_mcp.memory.chroma import ChromaServices
 
     def report(frac: float, msg: str) -> None:
         if progress_cb is not None:
@@ -259,69 +263,71 @@ def build_index(
     root = _rag_path(settings, path)
     passages = passages if passages is not None else corpus()
     fp = corpus_fingerprint(passages)
-    key = f"{root.resolve() if root.exists() else root}:{fp}"
-    with _LOCK:
-        if not force and key in _CACHE:
-            return _CACHE[key]
-        client = make_client(path=root)
-        name = COLLECTION_PREFIX + fp
-        existing = {c if isinstance(c, str) else c.name for c in client.list_collections()}
-        for old in existing:
-            if old.startswith(COLLECTION_PREFIX) and (old != name or force):
-                client.delete_collection(old)
-        ef = get_embedding_function(settings=settings)
-        coll = client.get_or_create_collection(
-            name=name, embedding_function=ef, metadata={"hnsw:space": "cosine", "up_version": up_version(), "fingerprint": fp}
-        )
-        have = coll.count()
-        if have != len(passages):
-            if have:
-                client.delete_collection(name)
-                coll = client.get_or_create_collection(
-                    name=name, embedding_function=ef, metadata={"hnsw:space": "cosine", "up_version": up_version(), "fingerprint": fp}
-                )
-            t0 = time.perf_counter()
-            root.mkdir(parents=True, exist_ok=True)
-            cache = load_vectors(SHIPPED_VECTORS)
-            cache.update(load_vectors(root / VECTORS_FILE))
-            keys = [_vkey(embed_text(p)) for p in passages]
-            todo = sum(k not in cache for k in keys)
-            report(0.0, f"indexing {len(passages)} UP documentation passages (UP {up_version()}; {todo} to embed)")
-            used: dict[str, np.ndarray] = {}
-            for start in range(0, len(passages), BATCH):
-                chunk = passages[start : start + BATCH]
-                ckeys = keys[start : start + BATCH]
-                missing = [i for i, k in enumerate(ckeys) if k not in cache]
-                if missing:
-                    fresh = ef.encode([embed_text(chunk[i]) for i in missing])
-                    for i, v in zip(missing, fresh):
-                        cache[ckeys[i]] = v
-                vecs = np.stack([cache[k] for k in ckeys])
-                used.update(zip(ckeys, vecs))
-                coll.add(
-                    ids=[p.id for p in chunk],
-                    documents=[p.text for p in chunk],
-                    metadatas=[{"source": p.source, "title": p.title} for p in chunk],
-                    embeddings=vecs,
-                )
-                done = min(len(passages), start + BATCH)
-                report(done / len(passages), f"indexed {done}/{len(passages)} passages")
-            if todo:
-                try:
-                    save_vectors(root / VECTORS_FILE, used)
-                except OSError:
-                    log.debug("vector cache not written", exc_info=True)
-            log.info("RAG index built: %d passages (%d embedded) in %.1f s", len(passages), todo, time.perf_counter() - t0)
-        else:
-            report(1.0, f"index up to date ({have} passages)")
-        r = _CACHE[key] = Retriever(passages, coll, fp)
-        r.ef = ef
-        return r
+    owned = None
+    if services is None:
+        services = owned = ChromaServices()
+    try:
+        return _open_index(root, passages, fp, services, owned, force, report, settings)
+    except BaseException:
+        if owned is not None:
+            owned.close()
+        raise
 
 
-def get_retriever(settings: Settings | None = None, *, path: str | Path | None = None) -> Retriever:
-    """The index for ``settings.home`` (built at first use)."""
-    return build_index(settings=settings, path=path)
+def _open_index(root: Path, passages: list[Passage], fp: str, services: Any, owned: Any, force: bool,
+                report: Callable[[float, str], None], settings: Settings | None) -> Retriever:
+    client = services.client(path=root)
+    name = COLLECTION_PREFIX + fp
+    existing = {c if isinstance(c, str) else c.name for c in client.list_collections()}
+    for old in existing:
+        if old.startswith(COLLECTION_PREFIX) and (old != name or force):
+            client.delete_collection(old)
+    ef = services.embedding_function(settings)
+    coll = client.get_or_create_collection(
+        name=name, embedding_function=ef, metadata={"hnsw:space": "cosine", "up_version": up_version(), "fingerprint": fp}
+    )
+    have = coll.count()
+    if have != len(passages):
+        if have:
+            client.delete_collection(name)
+            coll = client.get_or_create_collection(
+                name=name, embedding_function=ef, metadata={"hnsw:space": "cosine", "up_version": up_version(), "fingerprint": fp}
+            )
+        t0 = time.perf_counter()
+        root.mkdir(parents=True, exist_ok=True)
+        cache = load_vectors(SHIPPED_VECTORS)
+        cache.update(load_vectors(root / VECTORS_FILE))
+        keys = [_vkey(embed_text(p)) for p in passages]
+        todo = sum(k not in cache for k in keys)
+        report(0.0, f"indexing {len(passages)} UP documentation passages (UP {up_version()}; {todo} to embed)")
+        used: dict[str, np.ndarray] = {}
+        for start in range(0, len(passages), BATCH):
+            chunk = passages[start : start + BATCH]
+            ckeys = keys[start : start + BATCH]
+            missing = [i for i, k in enumerate(ckeys) if k not in cache]
+            if missing:
+                fresh = ef.encode([embed_text(chunk[i]) for i in missing])
+                for i, v in zip(missing, fresh):
+                    cache[ckeys[i]] = v
+            vecs = np.stack([cache[k] for k in ckeys])
+            used.update(zip(ckeys, vecs))
+            coll.add(
+                ids=[p.id for p in chunk],
+                documents=[p.text for p in chunk],
+                metadatas=[{"source": p.source, "title": p.title} for p in chunk],
+                embeddings=vecs,
+            )
+            done = min(len(passages), start + BATCH)
+            report(done / len(passages), f"indexed {done}/{len(passages)} passages")
+        if todo:
+            try:
+                save_vectors(root / VECTORS_FILE, used)
+            except OSError:
+                log.debug("vector cache not written", exc_info=True)
+        log.info("RAG index built: %d passages (%d embedded) in %.1f s", len(passages), todo, time.perf_counter() - t0)
+    else:
+        report(1.0, f"index up to date ({have} passages)")
+    return Retriever(passages, coll, fp, ef, owned)
 
 
 def main(argv: list[str], settings: Settings) -> int:
@@ -331,6 +337,7 @@ def main(argv: list[str], settings: Settings) -> int:
     t0 = time.perf_counter()
     r = build_index(lambda f, m: print(f"[{f * 100:5.1f}%] {m}", file=sys.stderr), settings=settings,
                     force="--force" in argv)
+    r.close()
     print(f"RAG index: {len(r)} passages, fingerprint {r.fingerprint}, {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 from tapas_mcp.llm import LLMRequest, LLMResponse, Message, ScriptedBackend, ToolCall
-from tapas_mcp.memory import chroma as chroma_mod
 from tapas_mcp.memory.apply import apply_memories
 from tapas_mcp.memory.store import MemoryStore
 
@@ -41,7 +40,7 @@ def _goal_generator(task: str, memory_block: str) -> list[str]:
 def test_virtualhome_fridge_memory(tmp_path):
     path = tmp_path / "mem"
     MemoryStore(path=path).store(FRIDGE, details=f"append the goal {CLOSE_ATOM}", scope="goal_generator")
-    chroma_mod._CLIENTS.clear()  # "clear context": a new session opens the store again
+    # "clear context": a new session opens the store again (with a client of its own)
     store = MemoryStore(path=path)
     judge = ScriptedBackend(_judge)
 

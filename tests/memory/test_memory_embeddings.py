@@ -5,20 +5,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tapas_mcp.memory.embeddings import EMBEDDING_DIM, MiniLMEmbeddingFunction, cosine, get_embedding_function
+from tapas_mcp.memory.chroma import ChromaServices
+from tapas_mcp.memory.embeddings import EMBEDDING_DIM, MiniLMEmbeddingFunction, cosine
 
 FRIDGE = "for problems involving the fridge, close the fridge afterwards"
 FRIDGE_PARAPHRASE = "When the task uses the refrigerator, shut its door at the end"
 UNRELATED = "The blocks world has four stacked cubes on a table"
+EF = MiniLMEmbeddingFunction()  # this file's instance (the model loads on first use)
 
 
 def test_cosine_figures_from_notes():
-    assert cosine(FRIDGE, FRIDGE_PARAPHRASE) == pytest.approx(0.71, abs=0.03)
-    assert abs(cosine(FRIDGE, UNRELATED)) < 0.15
+    assert cosine(FRIDGE, FRIDGE_PARAPHRASE, EF) == pytest.approx(0.71, abs=0.03)
+    assert abs(cosine(FRIDGE, UNRELATED, EF)) < 0.15
 
 
 def test_vectors_are_unit_and_batch_independent():
-    ef = get_embedding_function()
+    ef = EF
     texts = ["a", "a much longer sentence about stacking blocks on a table " * 5, FRIDGE]
     out = ef(texts)
     assert len(out) == 3 and all(len(v) == EMBEDDING_DIM for v in out)
@@ -28,16 +30,23 @@ def test_vectors_are_unit_and_batch_independent():
 
 
 def test_long_text_is_truncated_not_an_error():
-    v = get_embedding_function().encode(["word " * 5000])
+    v = EF.encode(["word " * 5000])
     assert v.shape == (1, EMBEDDING_DIM)
 
 
 def test_chromadb_protocol_and_config_roundtrip():
-    ef = get_embedding_function()
+    ef = EF
     assert MiniLMEmbeddingFunction.name() == "tapas-minilm-l6-v2-int8"
     assert ef.default_space() == "cosine"
     again = MiniLMEmbeddingFunction.build_from_config(ef.get_config())
-    assert again is ef  # the shared, already-loaded instance
+    assert isinstance(again, MiniLMEmbeddingFunction) and again.model_path == ef.model_path
+
+
+def test_one_embedding_function_per_owner_and_files():
+    a, b = ChromaServices(), ChromaServices()
+    ef = a.embedding_function()
+    assert a.embedding_function() is ef  # the runtime's memory and index share one model load
+    assert b.embedding_function() is not ef  # two owners share nothing
 
 
 def test_missing_model_file_is_a_config_error(tmp_path):

@@ -13,7 +13,6 @@ import httpx
 import pytest
 
 from tapas_mcp.config import load_settings
-from tapas_mcp.memory import chroma as chroma_mod
 from tapas_mcp.memory.store import MemoryStore
 
 
@@ -64,7 +63,7 @@ def test_http_mode_via_env(chroma_server, monkeypatch, tapas_home):
     a = MemoryStore(load_settings())
     assert a.mode == "server" and a.path is None
     mid = a.store("for problems involving the fridge, append a goal to close the fridge", details="(not (is_open fridge))")
-    chroma_mod._CLIENTS.clear()  # a second replica with its own client
+    # a second replica: every store without a runtime's services opens its own client
     b = MemoryStore(load_settings())
     hit = b.recall("put the salmon in the fridge")[0]
     assert hit.entry.id == mid and hit.entry.details == "(not (is_open fridge))"

@@ -12,7 +12,6 @@ import pytest
 
 from tapas_mcp.config import load_settings
 from tapas_mcp.errors import ConfigError, InvalidInput, NotFound
-from tapas_mcp.memory import chroma as chroma_mod
 from tapas_mcp.memory.store import DEFAULT_THRESHOLD, MemoryStore
 
 REPO = Path(__file__).resolve().parents[2]
@@ -20,8 +19,7 @@ FRIDGE = "for problems involving the fridge, append a goal to close the fridge"
 
 
 def _fresh(path: Path, **kw) -> MemoryStore:
-    """A store as a restarted process would open it (no cached client)."""
-    chroma_mod._CLIENTS.clear()
+    """A store as a restarted process would open it (its own client)."""
     return MemoryStore(path=path, **kw)
 
 

@@ -65,10 +65,10 @@ def test_search_reports_ranks_and_filters_by_source(retriever):
 
 def test_shipped_vectors_match_the_model():
     cache = load_vectors(SHIPPED_VECTORS)
-    from tapas_mcp.memory.embeddings import get_embedding_function
+    from tapas_mcp.memory.embeddings import MiniLMEmbeddingFunction
 
     sample = cookbook_passages()[:4]
-    fresh = get_embedding_function().encode([embed_text(p) for p in sample])
+    fresh = MiniLMEmbeddingFunction().encode([embed_text(p) for p in sample])
     for p, v in zip(sample, fresh):
         key = _vkey(embed_text(p))
         assert key in cache, f"resources/corpus/vectors.npz is stale for {p.id}: run write_shipped_vectors()"
@@ -80,7 +80,11 @@ def test_rebuilt_when_corpus_changes_and_progress_reported(tmp_path, monkeypatch
     seen: list[tuple[float, str]] = []
     r1 = build_index(lambda f, m: seen.append((f, m)), path=tmp_path, passages=small)
     assert len(r1) == 5 and seen[0][0] == 0.0 and seen[-1][0] == 1.0
-    assert build_index(path=tmp_path, passages=small) is r1  # cached
+    seen.clear()
+    again = build_index(lambda f, m: seen.append((f, m)), path=tmp_path, passages=small)
+    assert again is not r1 and again.fingerprint == r1.fingerprint  # no module cache: the caller keeps it
+    assert seen == [(1.0, "index up to date (5 passages)")]  # reopened, nothing embedded again
+    again.close()
     # a new UP version changes the fingerprint -> a new collection replaces the old one
     monkeypatch.setattr(corpus_mod, "up_version", lambda: "9.9.9")
     assert corpus_fingerprint(small) != r1.fingerprint
@@ -89,9 +93,11 @@ def test_rebuilt_when_corpus_changes_and_progress_reported(tmp_path, monkeypatch
     monkeypatch.setattr(index_mod, "up_version", lambda: "9.9.9")
     r2 = build_index(path=tmp_path, passages=small[:3])
     assert r2 is not r1 and len(r2) == 3
-    from tapas_mcp.memory.chroma import make_client
+    from tapas_mcp.memory.chroma import open_client
 
-    names = [c if isinstance(c, str) else c.name for c in make_client(path=tmp_path).list_collections()]
+    client = open_client(path=tmp_path)
+    names = [c if isinstance(c, str) else c.name for c in client.list_collections()]
+    client.close()
     assert names == ["up_docs_" + r2.fingerprint]
 
 
