@@ -50,6 +50,7 @@ from typing import Any
 
 from tapas_bench import REPO
 from tapas_mcp.bench import execution
+from tapas_mcp.config import load_settings
 
 __all__ = [
     "LLMP_DOMAINS", "SECTIONS", "bench_memory", "bench_sandbox", "bench_skills", "bench_solve", "bench_stdio",
@@ -663,7 +664,8 @@ def run(args: argparse.Namespace, log: Callable[[str], None]) -> dict[str, Any]:
         "memory": lambda: {"rows": bench_memory(args.memory or ([100, 300] if q else [1000, 10000]),
                                                 queries=10 if q else 50)},
         "skills": lambda: bench_skills(args.seeds or (1 if q else 5), png_dir=Path(args.out)),
-        "execution": lambda: asyncio.run(execution.bench_execution(args.seeds or (1 if q else 3), log=log)),
+        "execution": lambda: asyncio.run(execution.bench_execution(args.seeds or (1 if q else 3), log=log,
+                                                                   settings=load_settings())),
     }
     for name in only:
         log(f"[{name}] running (load {load_average()}) ...")

@@ -48,6 +48,8 @@ __all__ = [
     "KEYS",
     "load_settings",
     "load_llm_section",
+    "load_llm_config",
+    "llm_configured",
     "describe_settings",
     "PROVIDERS",
     "LLM_FIELDS",
@@ -646,6 +648,25 @@ def load_settings(env: Mapping[str, str] | None = None, **overrides: Any) -> Set
     else:
         built["llm"] = load_llm_section(env, file_llm, sources)
     return Settings(**built, config_file=cfg_path, sources=sources)
+
+
+def load_llm_config(env: Mapping[str, str] | None = None, file_data: Mapping[str, Any] | None = None) -> LLMConfig:
+    """The LLM section of :func:`load_settings` on ``env`` (default: the process environment) and its
+    config file, or, when ``file_data`` (the contents of an ``[llm]`` section) is given, of that
+    section and ``env``'s ``TAPAS_LLM_*`` (the CLI and the benchmarks; the server's LLM settings
+    arrive with its :class:`Settings`)."""
+    if file_data is not None:
+        return load_llm_section(env, file_data)
+    return load_settings(env).llm
+
+
+def llm_configured(env: Mapping[str, str] | None = None, agent: str | None = None) -> bool:
+    """True when ``env`` sets an LLM provider (globally or for ``agent``). A provider that is set but
+    invalid counts as configured: building the backend then reports what is wrong."""
+    try:
+        return load_llm_config(env).for_agent(agent).configured
+    except ConfigError as exc:
+        return exc.code == "llm_config_invalid"
 
 
 # ------------------------------------------------------------------------------------ describe

@@ -284,7 +284,7 @@ class ModelConfig:
         if self.scripted:
             return {"provider": "scripted", "model": "scripted", "temperature": None}
         from tapas_mcp.errors import TapasError
-        from tapas_mcp.llm.config import load_llm_config
+        from tapas_mcp.config import load_llm_config
 
         try:
             d = load_llm_config(self.env(base)).describe()

@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
 import re
 import sys
 import tempfile
@@ -565,8 +564,6 @@ def _configs(args):
         parse_float_list,
         parse_model_spec,
     )
-    from tapas_mcp.llm.config import configured
-
     temps = parse_float_list(args.temperature, what="temperature") if args.temperature else None
     if args.scripted:
         if args.model or temps:
@@ -574,11 +571,12 @@ def _configs(args):
         return [ModelConfig(name="scripted", scripted=True)], ScriptBook.load(args.scripted)
     if args.model:
         return expand_configs([parse_model_spec(m) for m in args.model], temps), None
-    if not configured():
+    inherited = ModelConfig(name="env").describe()  # the environment's LLM, resolved by the harness (_common)
+    if not inherited.get("provider"):
         raise BenchError("no LLM is configured: set TAPAS_LLM_PROVIDER, TAPAS_LLM_MODEL (and TAPAS_LLM_BASE_URL / "
                          "TAPAS_LLM_API_KEY), or pass --model name=...,provider=...,model=...",
                          hint="for a smoke run of the mechanics without any model: --scripted FILE")
-    name = os.environ.get("TAPAS_LLM_MODEL") or os.environ.get("TAPAS_LLM_PROVIDER") or "env"
+    name = inherited.get("model") or inherited.get("provider") or "env"
     return expand_configs([ModelConfig(name=name)], temps), None
 
 

@@ -21,6 +21,7 @@ asks an LLM, never what a model would answer (they say ``llm: stand-in``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import statistics
 import tempfile
@@ -30,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from tapas_mcp import _data
+from tapas_mcp.config import Settings
 from tapas_mcp.results import STAGES
 
 __all__ = ["TASKS", "bench_execution", "lines", "stand_in_backend"]
@@ -114,9 +116,13 @@ def _row(task: str, mode: str, runs: list[Any]) -> dict[str, Any]:
 
 
 async def bench_execution(seeds: int = 1, *, tasks: tuple[str, ...] = TASKS, home: str | None = None,
+                          settings: Settings | None = None,
                           log: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Rows (task x mode) of LLM calls and seconds per step; ``llm`` says which LLM the llm rows used."""
-    from tapas_mcp.config import load_settings
+    """Rows (task x mode) of LLM calls and seconds per step; ``llm`` says which LLM the llm rows used.
+
+    ``settings``: the caller's (its LLM is the one the "llm" rows use; ``tapas-mcp bench system``
+    passes the environment's); without them the defaults, so the stand-in. The runs keep their data
+    under ``home`` (default: a temporary directory) with one sandbox worker."""
     from tapas_mcp.ops.runtime import LLMServices, Runtime
     from tapas_mcp.world import WorldManager
 
@@ -124,7 +130,9 @@ async def bench_execution(seeds: int = 1, *, tasks: tuple[str, ...] = TASKS, hom
     if home is None:
         tmp = tempfile.TemporaryDirectory(prefix="tapas-bench-exec-")
         home = str(Path(tmp.name) / "home")
-    rt = Runtime.open(load_settings(home=home, sandbox_workers=1), worlds=WorldManager(timeout_s=120, quiet=True))
+    base = settings if settings is not None else Settings()
+    rt = Runtime.open(dataclasses.replace(base, home=Path(home), sandbox_workers=1),
+                      worlds=WorldManager(timeout_s=120, quiet=True))
     wm = rt.worlds  # the runtime's (it closes them)
     try:
         real = rt.llm

@@ -575,7 +575,7 @@ class _Runner:
             if not cfg.scripted:
                 from tapas_mcp.errors import TapasError
                 from tapas_mcp.llm import make_backend
-                from tapas_mcp.llm.config import load_llm_config
+                from tapas_mcp.config import load_llm_config
 
                 try:  # fail before the first record on a wrong configuration (missing model, key ...)
                     backend = make_backend(load_llm_config(cfg.env()), agent="domain_generator")
@@ -1184,7 +1184,7 @@ def _options(args: argparse.Namespace) -> LLMPOptions:
     elif args.model:
         configs = expand_configs([parse_model_spec(s) for s in args.model], temps)
     else:
-        from tapas_mcp.llm.config import configured
+        from tapas_mcp.config import llm_configured as configured
 
         if not configured():
             raise BenchError(

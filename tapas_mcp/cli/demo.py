@@ -167,9 +167,9 @@ async def _session(home: str, out, storyboard: str | None = None, temporary: boo
         say("\nTask (TAPAS Figure 1): largest block at the bottom, red in the middle, green on top;"
             " a block may only be stacked on a larger block.\n")
 
-        from tapas_mcp.llm import configured
+        from tapas_mcp.config import llm_configured
 
-        if configured():
+        if llm_configured():
             data = await _llm_session(client, say)
             out_data = {"workspace": data.get("workspace"), "timings": timings, "result": data}
             if data.get("status") == "solved" and data.get("workspace"):

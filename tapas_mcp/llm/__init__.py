@@ -7,14 +7,14 @@
 * :class:`SamplingBackend` - MCP client sampling through an injected :class:`SamplingBridge`;
 * :class:`ScriptedBackend` - deterministic replies for tests (never the default).
 
-Build one from the environment / config file with :func:`make_backend` (see
+Build one from an :class:`LLMConfig` (the settings' ``llm`` section) with :func:`make_backend` (see
 :mod:`tapas_mcp.llm.config` for the ``TAPAS_LLM_*`` variables); account for calls with
 :class:`UsageMeter`. This package imports only config/errors/results, httpx and pydantic (never
 ``mcp``).
 """
 
 from tapas_mcp.llm.anthropic import AnthropicBackend
-from tapas_mcp.llm.config import LLMConfig, configured, load_llm_config, make_backend, not_configured_error
+from tapas_mcp.llm.config import LLMConfig, make_backend, not_configured_error
 from tapas_mcp.llm.exceptions import (
     LLMAuthError,
     LLMBadRequest,
@@ -57,9 +57,7 @@ __all__ = [
     "parse_tool_reply",
     "render_tool_prompt",
     "LLMConfig",
-    "load_llm_config",
     "make_backend",
-    "configured",
     "not_configured_error",
     "UsageMeter",
     "UsageSnapshot",

@@ -1,5 +1,6 @@
-"""LLM configuration (environment variables + the ``[llm]`` section of the TOML config file)
-and the backend factory.
+"""The backend factory over an :class:`~tapas_mcp.config.LLMConfig` (read by
+:mod:`tapas_mcp.config` from environment variables and the ``[llm]`` section of the TOML config
+file: :func:`tapas_mcp.config.load_llm_config`; nothing here reads the environment).
 
 ==============================  =====================================================  ==========
 variable                        meaning                                                default
@@ -45,13 +46,13 @@ provider does not inherit the global base URL, key, model, API version, deployme
 from __future__ import annotations
 
 import logging
-from typing import Any, Mapping
+from typing import Any
 
-from tapas_mcp.config import LLM_FIELDS, PROVIDERS, LLMConfig, Provider, Settings, agent_key, load_llm_section, load_settings
+from tapas_mcp.config import LLM_FIELDS, PROVIDERS, LLMConfig, Provider, agent_key
 from tapas_mcp.errors import ConfigError
 from tapas_mcp.llm.types import LLMBackend
 
-__all__ = ["Provider", "LLMConfig", "load_llm_config", "make_backend", "configured", "not_configured_error", "ENV_FIELDS"]
+__all__ = ["Provider", "LLMConfig", "make_backend", "not_configured_error", "ENV_FIELDS"]
 
 log = logging.getLogger("tapas_mcp.llm")
 
@@ -67,18 +68,6 @@ NOT_CONFIGURED_MESSAGE = (
 )
 
 
-def load_llm_config(env: Mapping[str, str] | None = None, file_data: Mapping[str, Any] | None = None,
-                    *, settings: Settings | None = None) -> LLMConfig:
-    """The LLM section of ``settings``; without it, of :func:`tapas_mcp.config.load_settings` on
-    ``env`` (default: the process environment) and its config file, or, when ``file_data`` (the
-    contents of an ``[llm]`` section) is given, of that section and ``env``'s ``TAPAS_LLM_*``."""
-    if settings is not None:
-        return settings.llm
-    if file_data is not None:
-        return load_llm_section(env, file_data)
-    return load_settings(env).llm
-
-
 def not_configured_error(agent: str | None = None) -> ConfigError:
     """The ``llm_not_configured`` error (what to set, and that client-authored mode needs no LLM)."""
     return ConfigError(
@@ -87,15 +76,6 @@ def not_configured_error(agent: str | None = None) -> ConfigError:
         hint="set TAPAS_LLM_PROVIDER and TAPAS_LLM_MODEL (and TAPAS_LLM_BASE_URL / TAPAS_LLM_API_KEY), or pass `code`",
         details={"agent": agent} if agent else {},
     )
-
-
-def configured(env: Mapping[str, str] | None = None, agent: str | None = None) -> bool:
-    """True when an LLM provider is set (globally or for ``agent``). A provider that is set but
-    invalid counts as configured: :func:`make_backend` then reports what is wrong."""
-    try:
-        return load_llm_config(env).for_agent(agent).configured
-    except ConfigError as exc:
-        return exc.code == "llm_config_invalid"
 
 
 def _require(cfg: LLMConfig, field: str, why: str, agent: str | None = None) -> Any:
@@ -115,7 +95,7 @@ def _require(cfg: LLMConfig, field: str, why: str, agent: str | None = None) -> 
 
 
 def make_backend(
-    config: LLMConfig | None = None,
+    config: LLMConfig,
     agent: str | None = None,
     *,
     meter: Any = None,
@@ -140,7 +120,7 @@ def make_backend(
     from tapas_mcp.llm.scripted import ScriptedBackend, load_script
     from tapas_mcp.llm.usage import MeteredBackend
 
-    cfg = (config if config is not None else load_llm_config()).for_agent(agent)
+    cfg = config.for_agent(agent)
     if cfg.provider is None:
         raise not_configured_error(agent)
     key = cfg.api_key.get_secret_value() if cfg.api_key else None

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from tapas_mcp.config import AgentSettings, Settings, load_settings
+from tapas_mcp.config import AgentSettings, LLMConfig, Settings, llm_configured, load_llm_config, load_settings
 from tapas_mcp.errors import Busy, Conflict, TapasError
 
 if TYPE_CHECKING:  # pragma: no cover - imported on first use (fast server start)
@@ -54,10 +54,12 @@ class LLMServices:
 
     @property
     def configured(self) -> bool:
-        from tapas_mcp.llm import configured
-
         return self._factory is not None or (
-            self._settings.llm.configured if self._settings is not None else configured(self._env))
+            self._settings.llm.configured if self._settings is not None else llm_configured(self._env))
+
+    def _config(self) -> LLMConfig:
+        """The LLM section of the settings (or of the variables ``env`` a test or benchmark gave)."""
+        return self._settings.llm if self._settings is not None else load_llm_config(self._env)
 
     def require(self) -> None:
         """Raise ``llm_not_configured`` (says client-authored mode exists) when no backend can be built."""
@@ -68,12 +70,10 @@ class LLMServices:
 
     def uses_sampling(self, agent: str) -> bool:
         """True when ``agent`` is configured for MCP client sampling (a per-call bridge is needed)."""
-        from tapas_mcp.llm import load_llm_config
-
         if self._factory is not None:
             return False
         try:
-            return load_llm_config(self._env, settings=self._settings).for_agent(agent).provider == "sampling"
+            return self._config().for_agent(agent).provider == "sampling"
         except TapasError:
             return False
 
@@ -83,15 +83,15 @@ class LLMServices:
         Provider ``sampling`` needs ``sampling_bridge`` (the current MCP request's); such backends
         are built per call, all others once and reused.
         """
-        from tapas_mcp.llm import MeteredBackend, load_llm_config, make_backend
+        from tapas_mcp.llm import MeteredBackend, make_backend
 
         if self.uses_sampling(agent):
-            raw = make_backend(load_llm_config(self._env, settings=self._settings), agent=agent,
+            raw = make_backend(self._config(), agent=agent,
                                sampling_bridge=sampling_bridge)
             return MeteredBackend(raw, self.meter, agent=agent)
         if agent not in self._backends:
             raw = (self._factory(agent) if self._factory is not None
-                   else make_backend(load_llm_config(self._env, settings=self._settings), agent=agent))
+                   else make_backend(self._config(), agent=agent))
             self._backends[agent] = MeteredBackend(raw, self.meter, agent=agent)
         return self._backends[agent]
 

@@ -18,10 +18,9 @@ from tapas_mcp.llm import (
     SamplingBackend,
     ScriptedBackend,
     UsageMeter,
-    configured,
-    load_llm_config,
     make_backend,
 )
+from tapas_mcp.config import llm_configured as configured, load_llm_config
 
 
 def env(tmp_path, **kw) -> dict[str, str]:
