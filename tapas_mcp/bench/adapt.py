@@ -395,7 +395,7 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
             plan = res.solve.plan
             if res.plan_truncated and res.plan_id is not None:
                 full = rt.store.latest_plan(ws)
-                plan = [PlanStep.model_validate(s) for s in (full.result.get("plan") if full else [])] or plan
+                plan = (list(full.result.plan) if full else []) or plan
             chk = gt.check(plan)
             rec.update(category=chk.category, reason=chk.reason, plan=[s.text() for s in plan],
                        mapped_plan=chk.mapped_plan, planner=res.solve.planner,

@@ -1031,7 +1031,7 @@ async def rejudge(out: Path, data: Dataset, *, quiet: bool = False) -> tuple[dic
             if raw is None and ws:
                 try:  # a record written before the plan was kept: the run's workspace has it
                     found = rt.store.latest_plan(ws)
-                    raw = (found.result.get("plan") if found is not None else None)
+                    raw = ([s.model_dump() for s in found.result.plan] if found is not None else None)
                 except TapasError:
                     raw = None
             if not isinstance(raw, list):

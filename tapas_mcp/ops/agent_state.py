@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from tapas_mcp.agents.session import STATE_KEY, AgentMemory
+from tapas_mcp.agents.session import AgentMemory
 from tapas_mcp.errors import InvalidInput
 from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.ops.state import read_state
 from tapas_mcp.results import Stage
 
 __all__ = ["load_memory", "WorkspaceReader"]
@@ -21,8 +22,7 @@ __all__ = ["load_memory", "WorkspaceReader"]
 
 def load_memory(rt: Runtime, ws: str) -> AgentMemory:
     """The workspace's short-term agent context (empty when none)."""
-    raw = rt.store.get_state(ws).state.get(STATE_KEY)
-    return AgentMemory.model_validate(raw) if isinstance(raw, dict) else AgentMemory()
+    return read_state(rt.store, ws).memory()
 
 
 class WorkspaceReader:

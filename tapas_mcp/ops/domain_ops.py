@@ -35,7 +35,7 @@ from tapas_mcp.ops.agent_state import WorkspaceReader, load_memory
 from tapas_mcp.ops.models import DomainUpdate, PlanCheck
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
-from tapas_mcp.results import CodePart, PlanStep
+from tapas_mcp.results import CodePart
 from tapas_mcp.workspaces import DOMAIN_NAME_RE
 
 __all__ = ["RESOLVE_TIMEOUT_S", "parse_ref", "resolve", "publish_domain", "new_workspace",
@@ -124,7 +124,7 @@ def new_workspace(rt: Runtime, domain_ref: str, artifacts: list[tuple[str, str, 
 
 
 def _solved_plan(rt: Runtime, ws: str):
-    return next((p for p in rt.store.plans(ws, limit=20) if p.status == "solved" and p.result.get("plan")), None)
+    return next((p for p in rt.store.plans(ws, limit=20) if p.status == "solved" and p.result.plan), None)
 
 
 async def _model_with(rt: Runtime, ws: str, kind: str, text: str) -> tuple[str, str] | str:
@@ -146,7 +146,7 @@ async def _model_with(rt: Runtime, ws: str, kind: str, text: str) -> tuple[str, 
 
 
 async def _check_one(rt: Runtime, ws: str, kind: str, text: str, plan) -> PlanCheck:
-    steps = [PlanStep.model_validate(s) for s in plan.result["plan"]]
+    steps = plan.result.plan
     try:
         model = await _model_with(rt, ws, kind, text)
         if isinstance(model, str):

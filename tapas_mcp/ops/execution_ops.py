@@ -127,7 +127,7 @@ def _step_text(s: PlanStep | Any) -> str:
 def _is_replan(rec: Any) -> bool:
     from tapas_mcp.ops.replan import REPLAN_MESSAGE
 
-    return str((rec.result or {}).get("message") or "").startswith(REPLAN_MESSAGE)
+    return (rec.result.message or "").startswith(REPLAN_MESSAGE)
 
 
 def _plan_record(rt: Runtime, ws: str, *, reset: bool = True):
@@ -140,7 +140,7 @@ def _plan_record(rt: Runtime, ws: str, *, reset: bool = True):
     rec = plans[0]
     if reset:
         rec = next((p for p in plans if not _is_replan(p)), rec)
-    status = rec.status or rec.result.get("status")
+    status = rec.status or rec.result.status
     if status != "solved":
         raise InvalidInput(f"the latest plan of workspace {ws} is not solved (status {status!r})", code="plan_not_solved",
                            hint="fix the model and solve again; only a solved plan can be executed",

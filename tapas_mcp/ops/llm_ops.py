@@ -45,7 +45,7 @@ from tapas_mcp.agents.models import (
     Question,
     StageOutcome,
 )
-from tapas_mcp.agents.session import STATE_KEY, AgentMemory, AgentSession, ElicitFn, ProgressFn
+from tapas_mcp.agents.session import AgentMemory, AgentSession, ElicitFn, ProgressFn
 from tapas_mcp.errors import Conflict, InvalidInput, TapasError
 from tapas_mcp.llm import (
     LLMBackend,
@@ -60,7 +60,8 @@ from tapas_mcp.llm import (
 from tapas_mcp.ops.agent_state import WorkspaceReader, load_memory
 from tapas_mcp.ops.authoring import NEXT_STEP, snapshot, submit_stage
 from tapas_mcp.ops.models import AuthoringResult, DebugResult, DomainUpdate, _Out
-from tapas_mcp.ops.runtime import LLMServices, Runtime, update_state
+from tapas_mcp.ops.runtime import LLMServices, Runtime
+from tapas_mcp.ops.state import StoredState, update_state
 from tapas_mcp.ops.workspace_ops import discard_unused
 from tapas_mcp.planning import api
 from tapas_mcp.agents.translator import action_signatures, template_instructions
@@ -266,11 +267,11 @@ def _save_memory(rt: Runtime, ws: str, memory: AgentMemory, base: AgentMemory) -
     """Write ``memory`` (loaded as ``base``) under the state's version: a concurrent writer's
     changes to the other keys are kept, and its changes to the agents' memory are merged."""
 
-    def change(raw: Any) -> dict[str, Any]:
-        theirs = AgentMemory.model_validate(raw) if isinstance(raw, dict) else AgentMemory()
-        return (memory if theirs == base else memory.rebase(base, theirs)).model_dump(mode="json")
+    def change(state: StoredState) -> None:
+        theirs = state.memory()
+        state.agents = memory if theirs == base else memory.rebase(base, theirs)
 
-    update_state(rt.store, ws, STATE_KEY, change)
+    update_state(rt.store, ws, change)
 
 
 def _resources(ws: str) -> list[str]:
@@ -393,16 +394,15 @@ class _Call:
         continue the same conversations."""
         claimed: dict[str, Any] = {}
 
-        def change(raw: Any) -> Any:
-            now = AgentMemory.model_validate(raw) if isinstance(raw, dict) else AgentMemory()
+        def change(state: StoredState) -> None:
+            now = state.memory()
             if now.pending is None or now.pending.token != token:
                 raise InvalidInput(f"the pending questions of workspace {self.ws} are already being answered",
                                    hint="wait for that call's result", details={"resume": token})
             now.pending = None
-            claimed["memory"] = now
-            return now.model_dump(mode="json")
+            state.agents = claimed["memory"] = now
 
-        update_state(self.rt.store, self.ws, STATE_KEY, change)
+        update_state(self.rt.store, self.ws, change)
         self.base_memory = claimed["memory"]
 
     async def run(self, steps: list[dict[str, Any]], origin: str, pending: PendingInput | None = None) -> None:

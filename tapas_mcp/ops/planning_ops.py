@@ -226,7 +226,7 @@ def view(rt: Runtime, workspace: str) -> WorkspaceView:
     return WorkspaceView(
         workspace=workspace, title=info.title, created_at=info.created_at, updated_at=info.updated_at,
         versions=versions, has_complete_model=complete,
-        last_plan_status=(plan.result.get("status") if plan else None),
+        last_plan_status=(plan.result.status if plan else None),
         resources=[base + n for n in readable_resources(rt, workspace, versions, latest, plan)],
     )
 
@@ -248,7 +248,7 @@ def readable_resources(rt: Runtime, workspace: str, versions: dict[str, int] | N
         names += [f"{k}.pddl" for k in ("domain", "problem") if f"{k}_pddl" in versions]
     if plan is not None:
         names.append("plan")
-        if plan.result.get("status") == "solved" and plan.result.get("plan"):
+        if plan.result.status == "solved" and plan.result.plan:
             names.append("instructions")
     from tapas_mcp.ops.storyboard import storyboard_path
 

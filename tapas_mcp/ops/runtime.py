@@ -20,12 +20,12 @@ from typing import TYPE_CHECKING, Any
 import anyio
 
 from tapas_mcp.config import AgentSettings, LLMConfig, Settings, llm_configured, load_llm_config, load_settings
-from tapas_mcp.errors import Busy, Conflict, TapasError
+from tapas_mcp.errors import Busy, TapasError
 
 if TYPE_CHECKING:  # pragma: no cover - imported on first use (fast server start)
     from tapas_mcp.llm import LLMBackend
 
-__all__ = ["Runtime", "LLMServices", "BackendFactory", "update_state"]
+__all__ = ["Runtime", "LLMServices", "BackendFactory"]
 
 log = logging.getLogger(__name__)
 
@@ -221,23 +221,3 @@ class Runtime:
             return await fn(*args, **kwargs)
         finally:
             self._limiter.release()
-
-
-STATE_ATTEMPTS = 5
-
-
-def update_state(store, ws: str, key: str, change: Callable[[Any], Any]) -> None:
-    """Replace ``state[key]`` with ``change(current value or None)`` under the state's version:
-    a concurrent writer makes it re-read and re-apply (the other keys are kept), up to
-    ``STATE_ATTEMPTS`` times, then ``Conflict`` is raised."""
-    for attempt in range(STATE_ATTEMPTS):
-        st = store.get_state(ws)
-        state = dict(st.state)
-        state[key] = change(state.get(key))
-        try:
-            store.set_state(ws, state, base_version=st.version)
-            return
-        except Conflict:
-            if attempt == STATE_ATTEMPTS - 1:
-                raise Conflict(f"the state of workspace {ws} kept changing while {key!r} was written",
-                               hint="retry the call") from None

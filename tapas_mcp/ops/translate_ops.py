@@ -33,6 +33,7 @@ from tapas_mcp.errors import Conflict, InvalidInput, NotFound, TapasError
 from tapas_mcp.llm import MeteredBackend, UsageMeter, UsageSnapshot
 from tapas_mcp.ops.models import _Out
 from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.ops.state import TRANSLATIONS_KEY, StoredState, TranslationEntry, read_state, update_state
 from tapas_mcp.results import PlanStep
 from tapas_mcp.workspaces.models import PlanRecord
 
@@ -46,7 +47,7 @@ __all__ = [
     "translate_plan",
 ]
 
-STATE_KEY = "translations"
+STATE_KEY = TRANSLATIONS_KEY
 MAX_CACHED = 5
 CACHE_BUDGET_BYTES = 24_000
 #: plans longer than this are translated by the template only (one LLM reply must hold them all)
@@ -92,13 +93,13 @@ def find_plan(rt: Runtime, workspace: str, plan_id: int | None = None) -> PlanRe
 
 def solved_steps(plan: PlanRecord, workspace: str) -> list[PlanStep]:
     res = plan.result
-    status = res.get("status")
+    status = res.status
     if status != "solved":
         raise InvalidInput(
             f"plan {plan.id} of workspace {workspace} is not a solution (status {status!r})",
             hint="fix the model and call solve again; only a solved plan can be translated",
             details={"workspace": workspace, "plan_id": plan.id, "status": status})
-    steps = [PlanStep.model_validate(s) for s in res.get("plan") or []]
+    steps = list(res.plan)
     if not steps:
         raise InvalidInput(
             f"plan {plan.id} of workspace {workspace} has no steps (the goal already holds in the initial state)",
@@ -172,58 +173,55 @@ def plan_digest(steps: list[PlanStep]) -> str:
 # ------------------------------------------------------------------------------- cache
 
 
-def cached_translation(rt: Runtime, workspace: str, plan_id: int) -> dict[str, Any] | None:
-    """The raw cache entry of ``plan_id``: ``{"source": "llm", "digest", "warnings", "texts"}``.
-    Only LLM translations are cached: the template is deterministic and cheap to recompute."""
-    entry = (rt.store.get_state(workspace).state.get(STATE_KEY) or {}).get(str(plan_id))
-    return entry if isinstance(entry, dict) else None
+def cached_translation(rt: Runtime, workspace: str, plan_id: int) -> TranslationEntry | None:
+    """The cache entry of ``plan_id`` (source, digest, warnings, texts). Only LLM translations are
+    cached: the template is deterministic and cheap to recompute."""
+    return read_state(rt.store, workspace).translations.get(plan_id)
 
 
 def cached_instructions(rt: Runtime, workspace: str, plan: PlanRecord, steps: list[PlanStep]
                         ) -> tuple[str, list[Instruction], list[str]] | None:
     """(source, instructions, warnings) cached for ``plan`` when the entry still matches ``steps``."""
     entry = cached_translation(rt, workspace, plan.id)
-    if not entry or entry.get("digest") != plan_digest(steps) or entry.get("source") not in ("llm", "template"):
+    if entry is None or entry.digest != plan_digest(steps):
         return None
     drafts = template_instructions(steps, plan_signatures(rt, workspace, plan))
-    if entry["source"] == "llm":
-        texts = entry.get("texts")
-        if not isinstance(texts, list) or len(texts) != len(steps) or not all(isinstance(t, str) and t for t in texts):
+    if entry.source == "llm":
+        texts = entry.texts
+        if texts is None or len(texts) != len(steps) or not all(texts):
             return None
         drafts = [d.model_copy(update={"text": t}) for d, t in zip(drafts, texts)]
-    return entry["source"], drafts, [str(w) for w in entry.get("warnings") or []]
+    return entry.source, drafts, list(entry.warnings)
 
 
-def _store(rt: Runtime, workspace: str, plan_id: int, entry: dict[str, Any]) -> bool:
-    """Write the cache entry; False when it was not written.
+def _size(entry: TranslationEntry) -> int:
+    return len(entry.model_dump_json(exclude_none=True))
 
-    Read-modify-write with optimistic concurrency (losing the race three times is not an error:
-    the cache is an optimisation). The newest :data:`MAX_CACHED` entries are kept within
-    :data:`CACHE_BUDGET_BYTES` (the workspace state is small and shared with the agents' memory).
+
+def _store(rt: Runtime, workspace: str, plan_id: int, entry: TranslationEntry) -> bool:
+    """Write the cache entry (through :func:`~tapas_mcp.ops.state.update_state`, which retries on a
+    concurrent writer); False when it was not written: too large, or the race kept being lost (the
+    cache is an optimisation, neither is an error). The newest :data:`MAX_CACHED` entries are kept
+    within :data:`CACHE_BUDGET_BYTES` (the workspace state is small and shared with the agents' memory).
     """
-    size = len(json.dumps(entry))
+    size = _size(entry)
     if size > CACHE_BUDGET_BYTES:
         return False
-    for _ in range(3):
-        st = rt.store.get_state(workspace)
-        state = dict(st.state)
-        cache = state.get(STATE_KEY) if isinstance(state.get(STATE_KEY), dict) else {}
-        others = sorted((k for k in cache if k != str(plan_id) and k.isdigit()), key=int, reverse=True)
-        kept, total = {str(plan_id): entry}, size
-        for k in others[:MAX_CACHED - 1]:
-            total += len(json.dumps(cache[k]))
+
+    def change(state: StoredState) -> None:
+        kept, total = {plan_id: entry}, size
+        for k in sorted((k for k in state.translations if k != plan_id), reverse=True)[:MAX_CACHED - 1]:
+            total += _size(state.translations[k])
             if total > CACHE_BUDGET_BYTES:
                 break
-            kept[k] = cache[k]
-        state[STATE_KEY] = kept
-        try:
-            rt.store.set_state(workspace, state, base_version=st.version)
-            return True
-        except Conflict:
-            continue
-        except InvalidInput:  # the state as a whole would be too large: do without the cache
-            return False
-    return False
+            kept[k] = state.translations[k]
+        state.set_translations(kept)
+
+    try:
+        update_state(rt.store, workspace, change)
+        return True
+    except (Conflict, InvalidInput):  # InvalidInput: the state as a whole would be too large
+        return False
 
 
 # ------------------------------------------------------------------------------- the operation
@@ -289,8 +287,8 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
                                     max_tokens=getattr(services.options, "max_tokens", None))
     warnings += outcome.warnings
     if outcome.source == "llm":
-        entry = {"source": "llm", "digest": digest, "warnings": list(warnings),
-                 "texts": [i.text for i in outcome.instructions]}
+        entry = TranslationEntry(source="llm", digest=digest, warnings=list(warnings),
+                                 texts=[i.text for i in outcome.instructions])
         if not _store(rt, workspace, plan.id, entry):
             warnings.append("the translation was not cached (too large for the workspace state): "
                             "a repeated call translates again")

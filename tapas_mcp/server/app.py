@@ -384,7 +384,7 @@ def _resource_text(rt: Runtime, workspace: str, name: str) -> str:
         plan = store.latest_plan(workspace)
         if plan is None:
             raise ResourceError(f"workspace {workspace} has no plan yet: call solve")
-        res = plan.result
+        res = plan.result.model_dump(mode="json")
         lines = [f"; status: {res.get('status')}  planner: {res.get('planner')}  "
                  f"valid: {(res.get('validation') or {}).get('valid')}"]
         lines += ["(" + " ".join([s["action"], *s.get("args", [])]) + ")" for s in res.get("plan", [])]

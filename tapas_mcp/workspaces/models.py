@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from tapas_mcp.results import STAGES
+from tapas_mcp.results import STAGES, SolveResult
 
 __all__ = [
     "ArtifactKind",
@@ -89,15 +89,35 @@ class BuildRecord(_Model):
 
 
 class PlanRecord(_Model):
-    """A recorded solve result (a SolveResult-like JSON dict)."""
+    """A recorded solve result, read back as the :class:`~tapas_mcp.results.SolveResult` the solve
+    path stored (rows written before it was typed read too: see :meth:`_typed_result`)."""
 
     id: int
     workspace_id: str
     created_at: str
     origin: PlanOrigin = Field(description="whether the plan was computed from the 'pddl' texts or the UP 'code'")
     status: str | None = Field(default=None, description="the result's 'status' field, if it had one")
-    result: dict[str, Any]
+    result: SolveResult
     sources: dict[str, int] = Field(default_factory=dict, description="{artifact kind: version} used")
+
+    @field_validator("result", mode="before")
+    @classmethod
+    def _typed_result(cls, value: Any) -> Any:
+        """An old row's JSON: its keys that SolveResult knows (fields since removed are dropped; a
+        row without a valid status reads as ``error`` and says so in ``message``)."""
+        if not isinstance(value, dict):
+            return value
+        try:
+            return SolveResult.model_validate(value)
+        except ValidationError:
+            pass
+        known = {k: v for k, v in value.items() if k in SolveResult.model_fields}
+        try:
+            return SolveResult.model_validate(known)
+        except ValidationError:
+            status = known.get("status")
+            return SolveResult(status="error", message=f"an old plan record that does not read as a solve result "
+                                                       f"(status {status!r})")
 
 
 class CallRecord(_Model):

@@ -136,7 +136,7 @@ async def test_knocked_over_tower_is_replanned_from_the_observed_state(rt, wm):
     # the new plan starts from the fallen blocks (no unstacking) and is recorded in the workspace
     assert [s.action for s in rp.steps] == ["pick-up", "stack"] * 3
     rec = rt.store.latest_plan(ws)
-    assert rec.id == rp.plan_id and "re-planned from" in rec.result["message"]
+    assert rec.id == rp.plan_id and "re-planned from" in rec.result.message
     assert rt.store.current_versions(ws) == {"domain_pddl": 1, "problem_pddl": 1}  # model not rewritten
 
     # execute it with the world's skills; the goal must hold in the facts computed from geometry
