@@ -16,7 +16,7 @@ and tool-mediated adaptation between them.
 * :mod:`~tapas_mcp.agents.prompts` - system prompts from ``resources/prompts`` (data files).
 
 This package imports no ``tapas_mcp.ops``, ``tapas_mcp.server`` or ``mcp`` module; the entry points
-are in :mod:`tapas_mcp.ops.llm_ops`.
+are in :mod:`tapas_mcp.ops.llm`.
 """
 
 from tapas_mcp.agents.critic import Critic, parse_verdict

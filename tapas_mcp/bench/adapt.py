@@ -7,7 +7,7 @@ problem gives the agents a natural-language domain, an initial state that *withh
 colours, sizes or battery levels), and a task; the withheld facts are what a simulated user
 answers when the agents ask. Each problem has a ground-truth PDDL model (numeric where needed).
 
-Per problem the runner drives ``ops.llm_ops.plan_task`` (domain → initial state → goal → solve),
+Per problem the runner drives ``ops.llm.plan_task`` (domain → initial state → goal → solve),
 answers the agents' questions (``--answer-mode answers``: the MCP path without elicitation,
 needs_input → a second call with ``answers``; ``elicit``: the elicitation callback inside the
 call), maps the plan's action and object names onto the ground-truth model and validates it there
@@ -317,7 +317,7 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
     import anyio
 
     from tapas_mcp.bench._common import by_agent, formulation_fields, intent_fields, without_check
-    from tapas_mcp.ops import llm_ops, planning_ops
+    from tapas_mcp.ops import llm as llm_ops, planning_ops
 
     gt = gt or GroundTruth.load(aset, p)
     user = SimulatedUser(p.facts)

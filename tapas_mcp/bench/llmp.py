@@ -628,7 +628,7 @@ class _Runner:
         return rec
 
     async def _stage1(self, cfg: ModelConfig, domain: str, rep: int) -> dict:
-        from tapas_mcp.ops.llm_ops import generate_stage
+        from tapas_mcp.ops.llm import generate_stage
 
         services = self.services_for(cfg)
         run = _Run()
@@ -679,7 +679,7 @@ class _Runner:
     async def _generate(self, stage: str, text: str, ws: str, services: Any, run: _Run, gt_problem: str,
                         dialogue: list[dict[str, Any]]) -> Any:
         """One stage through the agents, the simulated user answering (:meth:`_answered`)."""
-        from tapas_mcp.ops.llm_ops import generate_stage
+        from tapas_mcp.ops.llm import generate_stage
 
         return await self._answered(
             stage, lambda: generate_stage(self.rt, stage, text, workspace=ws, services=services),
@@ -728,7 +728,7 @@ class _Runner:
                       dialogue: list[dict[str, Any]]) -> tuple[Any, dict[str, Any]]:
         """The plan-intent check (as in plan_task) on the solved plan: (the plan after the check,
         the record's ``intent_check``). A revision that asks the user is answered like a stage."""
-        from tapas_mcp.ops.llm_ops import check_plan_intent
+        from tapas_mcp.ops.llm import check_plan_intent
 
         if not services.options.intent_check:
             return solved, intent_fields(None, "turned off (TAPAS_AGENT_INTENT_CHECK=0)")

@@ -1,9 +1,9 @@
 """The read side of what the agents keep in a workspace: their short-term context and the model's
 code and versions.
 
-Kept apart from :mod:`tapas_mcp.ops.llm_ops` so that the modules below it (the shared-domain
+Kept apart from :mod:`tapas_mcp.ops.llm` so that the modules below it (the shared-domain
 review in :mod:`tapas_mcp.ops.domain_ops`, plan translation) read it without importing the agents'
-entry points, which import them back. :class:`tapas_mcp.ops.llm_ops.OpsWorkspace` extends
+entry points, which import them back. :class:`tapas_mcp.ops.llm.port.OpsWorkspace` extends
 :class:`WorkspaceReader` with building, committing, recall and simulation.
 """
 

@@ -44,8 +44,8 @@ from mcp_types import (
 from pydantic import BaseModel, Field, create_model
 
 from tapas_mcp.errors import InvalidInput, TapasError
-from tapas_mcp.ops import llm_ops
-from tapas_mcp.ops.llm_ops import (
+from tapas_mcp.ops import llm as llm_ops
+from tapas_mcp.ops.llm import (
     ADAPTATION_REQUESTS,
     ADAPTATION_TOOLS,
     AdaptationResult,

@@ -18,7 +18,7 @@ from pydantic import BaseModel, Field
 from tapas_mcp.errors import InvalidInput
 from tapas_mcp.ops import authoring, debug_ops, planning_ops
 from tapas_mcp.ops.debug_ops import DebugResult
-from tapas_mcp.ops.llm_ops import LLMAuthoringResult
+from tapas_mcp.ops.llm import LLMAuthoringResult
 from tapas_mcp.ops.models import (
     PDDLLoadResult,
     SolveOutcome,

@@ -12,7 +12,7 @@ import json
 import pytest
 
 from tapas_mcp.llm import tool_reply
-from tapas_mcp.ops import llm_ops, planning_ops
+from tapas_mcp.ops import llm as llm_ops, planning_ops
 from tests.agents.conftest import Agents, ok, py
 from tests.agents.scenarios import (
     BATTERY_DOMAIN,

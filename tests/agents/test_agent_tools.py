@@ -15,7 +15,7 @@ from tapas_mcp.agents.debugger import Failure, ProposeFix, propose_fix
 from tapas_mcp.agents.models import Conversation
 from tapas_mcp.agents.turns import AgentLLM, Transcript, tool_spec
 from tapas_mcp.llm import ScriptedBackend, tool_reply
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tapas_mcp.ops.authoring import submit_stage
 from tapas_mcp.results import CodePart
 from tests.agents.conftest import Agents, ok, py

@@ -9,7 +9,7 @@ import pytest
 from tapas_mcp.config import AgentSettings, load_settings
 from tapas_mcp.errors import ConfigError
 from tapas_mcp.llm import tool_reply
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tapas_mcp.ops.authoring import submit_stage
 from tests.agents.conftest import Agents, ok, py
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend
-from tapas_mcp.ops import authoring, llm_ops, planning_ops
+from tapas_mcp.ops import authoring, llm as llm_ops, planning_ops
 from tapas_mcp.planning import api
 from tests.agents.conftest import Agents, ok, py
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT, BROKEN_RUNTIME_DOMAIN

@@ -7,7 +7,7 @@ import pytest
 from tapas_mcp.agents.critic import parse_verdict
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import LLMUnavailable
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tests.agents.conftest import Agents, ok, py
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BROKEN_RUNTIME_DOMAIN, marked_line
 

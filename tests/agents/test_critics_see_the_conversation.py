@@ -11,7 +11,7 @@ import pytest
 
 from tapas_mcp.agents.session import MAX_ANSWER_CHARS, MAX_ANSWERS, AgentMemory
 from tapas_mcp.llm import tool_reply
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tests.agents.conftest import Agents, ok, py
 from tests.agents.test_ask_policy import COLOUR_Q, ROBOT_DOMAIN, ROBOT_GOAL, ROBOT_INIT, TASK
 

@@ -26,7 +26,7 @@ from tapas_mcp.agents.intent import (
 )
 from tapas_mcp.agents.translator import Instruction
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend, tool_reply
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tests.agents.conftest import Agents, ok, py
 from tests.agents.test_intent_check import GOAL_CLOSED, GOAL_OPEN, _agents
 

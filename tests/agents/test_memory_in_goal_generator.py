@@ -13,7 +13,7 @@ import pytest
 
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend
 from tapas_mcp.memory import MemoryStore
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tapas_mcp.ops.authoring import submit_stage
 from tests.agents.conftest import Agents, ok
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT

@@ -13,7 +13,7 @@ import pytest
 
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend
 from tapas_mcp.memory import MemoryStore
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tests.agents.conftest import Agents, ok, py
 from tests.agents.test_memory_in_goal_generator import KITCHEN_DOMAIN, KITCHEN_INIT
 

@@ -15,7 +15,7 @@ from tapas_mcp.agents.session import AgentMemory
 from tapas_mcp.agents.translator import Instruction
 from tapas_mcp.agents.turns import AgentLLM
 from tapas_mcp.llm import ScriptedBackend
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tests.agents.conftest import Agents, ok, py
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BROKEN_RUNTIME_DOMAIN
 

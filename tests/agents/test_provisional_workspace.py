@@ -8,7 +8,7 @@ import pytest
 
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import LLMUnavailable, tool_reply
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tests.agents.conftest import Agents, ok, py
 from tests.agents.test_ask_policy import COLOUR_Q, ROBOT_DOMAIN, TASK
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BROKEN_RUNTIME_DOMAIN

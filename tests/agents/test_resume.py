@@ -7,7 +7,8 @@ import pytest
 
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import tool_reply
-from tapas_mcp.ops import authoring, llm_ops
+from tapas_mcp.ops import authoring, llm as llm_ops
+from tapas_mcp.ops.llm.call import Call
 from tests.agents.conftest import Agents, ok, py
 from tests.agents.scenarios import BW_INIT_NL, BW_NL
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT
@@ -105,7 +106,7 @@ async def test_two_calls_cannot_continue_the_same_conversations(rt, attach):
     rt = attach(agents)
     ws = await _bw_with_goal(rt, agents)
     await _ask_first(rt, agents, ws)
-    late = llm_ops._Call(rt, ws, progress=None, elicit=None)  # loaded the pending work, not yet resumed
+    late = Call(rt, ws, progress=None, elicit=None)  # loaded the pending work, not yet resumed
     agents.add("initial_state_generator", tool_reply("reject_request", reason="not needed"))
     res = await llm_ops.generate_stage(rt, "goal", None, workspace=ws, answers={"b4_place": "on the table"})
     assert [a.decision for a in res.adaptations] == ["rejected"]

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend, ToolCall
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tapas_mcp.planning import api
 from tests.agents import fifteen_puzzle
 from tests.agents.conftest import Agents, ok, py

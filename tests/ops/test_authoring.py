@@ -8,7 +8,7 @@ import re
 import pytest
 
 from tapas_mcp.llm import ScriptedBackend
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tapas_mcp.ops.authoring import NEXT_STEP, submit_stage
 from tapas_mcp.ops.runtime import LLMServices
 from tapas_mcp.results import STAGES

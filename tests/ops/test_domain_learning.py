@@ -15,7 +15,8 @@ import re
 import pytest
 
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend, tool_reply
-from tapas_mcp.ops import domain_ops, llm_ops
+from tapas_mcp.ops import domain_ops, llm as llm_ops
+from tapas_mcp.ops.llm.port import open_workspace
 from tests.agents.conftest import Agents, attach, ok, py, rt, settings  # noqa: F401 - fixtures
 from tests.agents.test_memory_in_goal_generator import KITCHEN_DOMAIN, KITCHEN_INIT
 
@@ -108,6 +109,6 @@ async def test_a_fix_found_in_problem_1_reaches_problem_2_without_a_revision_rou
     assert [o.stage for o in p2.stages] == ["initial_state", "goal"]
     assert calls_2 < calls_1, (calls_1, calls_2)
     # a continuation (answers, an MRTR retry) repeats the arguments: the workspace on that name is kept
-    info, created, shared = llm_ops._open(rt, p2.workspace, "kitchen-learn")
+    info, created, shared = open_workspace(rt, p2.workspace, "kitchen-learn")
     assert (info.id, created, shared) == (p2.workspace, False, None)
     print(f"LLM calls: problem 1 {calls_1} (flaw found and fixed), problem 2 {calls_2} (from the fix)")

@@ -43,7 +43,7 @@ def test_a_lazy_server_is_built_without_its_tools_modules(tmp_path):
         "from tapas_mcp.config import load_settings\nfrom tapas_mcp.server import build_server\n"
         f"build_server(load_settings(env={{}}, home={str(tmp_path)!r}), lazy_tools=True)")
     assert not [m for m in loaded if m.split(".")[0] in HEAVY], loaded
-    for late in ("tapas_mcp.server.tools_model", "tapas_mcp.ops.llm_ops", "tapas_mcp.agents", "tapas_mcp.memory.store"):
+    for late in ("tapas_mcp.server.tools_model", "tapas_mcp.ops.llm", "tapas_mcp.agents", "tapas_mcp.memory.store"):
         assert late not in loaded, late
 
 
