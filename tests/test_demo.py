@@ -98,6 +98,7 @@ def test_llm_mode_world_names_map_onto_the_model(tmp_path):
     from tapas_mcp.cli.demo import DEMO_DIR, LLM_BLOCKS
     from tapas_mcp.config import load_settings
     from tapas_mcp.ops import execution_ops, planning_ops
+    from tapas_mcp.ops.execution_ops import ExecutionRequest
     from tapas_mcp.ops.runtime import Runtime
     from tapas_mcp.world import WorldManager
 
@@ -109,8 +110,10 @@ def test_llm_mode_world_names_map_onto_the_model(tmp_path):
             for stage in ("domain", "initial_state", "goal"):
                 rt.store.commit(ws, stage, (DEMO_DIR / f"{stage}.py").read_text(encoding="utf-8"), author="client")
             await planning_ops.solve(rt, workspace=ws)
-            return await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="custom",
-                                                    options={"blocks": LLM_BLOCKS}, use_llm=False)
+            return await execution_ops.execute_plan(rt, ExecutionRequest(workspace=ws, world="tabletop",
+                                                                         scenario="custom",
+                                                                         options={"blocks": LLM_BLOCKS},
+                                                                         use_llm=False), worlds=wm)
         finally:
             wm.close()
             rt.close()

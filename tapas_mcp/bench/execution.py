@@ -77,13 +77,10 @@ async def _run(rt: Any, wm: Any, task: str, ws: str, services: Any, seed: int) -
     from tapas_mcp.cli.demo import DEMO_BLOCKS
     from tapas_mcp.ops import execution_ops
 
-    kw: dict[str, Any] = {"seed": seed, "storyboard": False}
-    if services is None:
-        kw["use_llm"] = False
-    else:
-        kw["services"] = services
+    use_llm = False if services is None else None
     if task == "kitchen task":
-        return await execution_ops.execute_plan(rt, wm, ws, "kitchen", **kw)
+        return await execution_ops.execute_plan(rt, execution_ops.ExecutionRequest(
+            workspace=ws, world="kitchen", seed=seed, storyboard=False, use_llm=use_llm), worlds=wm, services=services)
     knocked: list[bool] = []
 
     async def knock(rec) -> None:
@@ -91,8 +88,9 @@ async def _run(rt: Any, wm: Any, task: str, ws: str, services: Any, seed: int) -
             knocked.append(True)
             await anyio.to_thread.run_sync(lambda: wm.disturb("tabletop", "red_block", [0, 0.8, 0]))
 
-    return await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="custom",
-                                            options={"blocks": DEMO_BLOCKS}, after_step=knock, **kw)
+    request = execution_ops.ExecutionRequest(workspace=ws, world="tabletop", scenario="custom", seed=seed,
+                                             options={"blocks": DEMO_BLOCKS}, storyboard=False, use_llm=use_llm)
+    return await execution_ops.execute_plan(rt, request, worlds=wm, services=services, after_step=knock)
 
 
 def _row(task: str, mode: str, runs: list[Any]) -> dict[str, Any]:

@@ -22,6 +22,7 @@ import logging
 import math
 import time
 from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import anyio
@@ -32,12 +33,13 @@ from tapas_mcp.agents.validator import GoalCheck, Validator, Verdict, WorldChang
 from tapas_mcp.errors import Busy, InvalidInput, NotFound, TapasError
 from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot
 from tapas_mcp.ops.models import _Out
-from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.ops.runtime import LLMServices, Runtime
 from tapas_mcp.results import PlanStep
 from tapas_mcp.world.manager import WORLDS, WorldError, WorldManager
 from tapas_mcp.world.models import SkillResult
 
-__all__ = ["MAX_ATTEMPTS", "MAX_REPLANS", "ExecutionMetrics", "ExecutionResult", "ReplanRecord", "execute_plan"]
+__all__ = ["MAX_ATTEMPTS", "MAX_REPLANS", "ExecutionMetrics", "ExecutionRequest", "ExecutionResult", "ReplanRecord",
+           "execute_plan"]
 
 log = logging.getLogger("tapas_mcp.ops.execution")
 
@@ -192,22 +194,42 @@ class _Frames:
 _RUNNING: set[tuple[int, str]] = set()  # (world manager, world) with an execute_plan in progress
 
 
-async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str, world: str, *,
-                       scenario: str | None = None, seed: int = 0, reset: bool = True,
-                       options: dict[str, Any] | None = None, max_replans: int = 2, max_attempts: int = 2,
-                       storyboard: bool = True, use_llm: bool | None = None, progress: ProgressFn | None = None,
-                       services: Any = None, max_turns: int = 6, after_step: AfterStep | None = None,
-                       ) -> ExecutionResult:
-    """Execute the workspace's latest solved plan in ``world`` (see the module docstring; with
-    ``reset``, a plan recorded by an earlier execution's re-planning is not the one started from).
+@dataclass(frozen=True)
+class ExecutionRequest:
+    """What to execute and how (the execute_plan tool's arguments; checked when it runs).
 
     ``use_llm``: None = the executor and validator use an LLM when one is configured, False =
-    deterministic mapper and fact check only, True = require an LLM. ``after_step`` (tests, demos)
-    is awaited after every step, e.g. to disturb the world. One execution per world at a time: a
-    second call while one runs answers ``busy`` (their skills would interleave in the same world).
-    The workspace is leased while it runs: deleting it meanwhile answers ``busy``.
+    deterministic mapper and fact check only, True = require an LLM. ``reset``: reset the world to
+    ``scenario``/``seed`` (``options``: the scenario's, e.g. the blocks) first; a plan recorded by an
+    earlier execution's re-planning is then not the one started from."""
+
+    workspace: str
+    world: str
+    scenario: str | None = None
+    seed: int = 0
+    reset: bool = True
+    options: dict[str, Any] | None = None
+    max_replans: int = 2
+    max_attempts: int = 2
+    storyboard: bool = True
+    use_llm: bool | None = None
+    max_turns: int = 6
+
+
+async def execute_plan(rt: Runtime, request: ExecutionRequest, *, worlds: WorldManager | None = None,
+                       progress: ProgressFn | None = None, services: LLMServices | None = None,
+                       after_step: AfterStep | None = None) -> ExecutionResult:
+    """Execute the workspace's latest solved plan as ``request`` says (see the module docstring) in
+    ``worlds`` (default: the runtime's world manager), with the LLM ``services`` (default: the
+    runtime's). ``after_step`` (tests, demos) is awaited after every step, e.g. to disturb the
+    world. One execution per world at a time: a second call while one runs answers ``busy`` (their
+    skills would interleave in the same world). The workspace is leased while it runs: deleting it
+    meanwhile answers ``busy``.
     """
-    _check_args(world, seed, max_replans, max_attempts)
+    r = request
+    world_manager = worlds if worlds is not None else rt.worlds
+    workspace, world, seed, reset = r.workspace, r.world, r.seed, r.reset
+    _check_args(world, seed, r.max_replans, r.max_attempts)
     rt.store.get(workspace)  # NotFound for an unknown workspace
     plan_rec = _plan_record(rt, workspace, reset=reset)
     key = (id(world_manager), world)
@@ -216,10 +238,10 @@ async def execute_plan(rt: Runtime, world_manager: WorldManager, workspace: str,
     _RUNNING.add(key)
     try:
         with rt.store.lease(workspace, "execute_plan"):  # delete_workspace / gc refuse while it runs
-            return await _execute(rt, world_manager, workspace, world, plan_rec, scenario=scenario, seed=seed,
-                                  reset=reset, options=options, max_replans=max_replans, max_attempts=max_attempts,
-                                  storyboard=storyboard, use_llm=use_llm, progress=progress, services=services,
-                                  max_turns=max_turns, after_step=after_step)
+            return await _execute(rt, world_manager, workspace, world, plan_rec, scenario=r.scenario, seed=seed,
+                                  reset=reset, options=r.options, max_replans=r.max_replans,
+                                  max_attempts=r.max_attempts, storyboard=r.storyboard, use_llm=r.use_llm,
+                                  progress=progress, services=services, max_turns=r.max_turns, after_step=after_step)
     finally:
         _RUNNING.discard(key)
 

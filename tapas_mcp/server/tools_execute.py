@@ -66,10 +66,12 @@ def register(mcp: Any, current: Current, get_world_manager: Callable[[], WorldMa
         the goal did not ask for), metrics and a storyboard image (also
         tapas://workspaces/{id}/storyboard.png)."""
         def work(rt, services, progress):
-            return execution_ops.execute_plan(
-                rt, get_world_manager() if get_world_manager else rt.worlds, workspace, world, scenario=scenario, seed=seed,
+            request = execution_ops.ExecutionRequest(
+                workspace=workspace, world=world, scenario=scenario, seed=seed,
                 options={"blocks": blocks} if blocks else None, max_replans=max_replans,
-                max_attempts=max_attempts, use_llm=use_llm, progress=progress, services=services)
+                max_attempts=max_attempts, use_llm=use_llm)
+            return execution_ops.execute_plan(rt, request, worlds=get_world_manager() if get_world_manager else None,
+                                              progress=progress, services=services)
 
         result = await run_llm_tool(current, ctx, "execute_plan", workspace,
                                     {"world": world, "scenario": scenario, "seed": seed, "blocks": len(blocks or []),

@@ -8,6 +8,7 @@ import pytest
 
 from tapas_mcp.config import load_settings
 from tapas_mcp.ops import execution_ops, planning_ops
+from tapas_mcp.ops.execution_ops import ExecutionRequest
 from tapas_mcp.ops.runtime import Runtime
 
 pytestmark = pytest.mark.anyio
@@ -29,8 +30,9 @@ def anyio_backend():
 async def test_no_skill_ran_is_not_success_and_no_identical_replan(rt, wm):
     out = await planning_ops.solve(rt, domain_pddl=MAGIC_DOMAIN, problem_pddl=MAGIC_PROBLEM)
     assert out.result.status == "solved" and out.result.length == 2
-    res = await execution_ops.execute_plan(rt, wm, out.workspace, "tabletop", scenario="sizes", seed=0,
-                                           use_llm=False, storyboard=True)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=out.workspace, world="tabletop",
+                                                                scenario="sizes", seed=0, use_llm=False,
+                                                                storyboard=True), worlds=wm)
     assert res.metrics.skills_run == 0
     assert [s.error for s in res.steps] == ["unmappable_step"]  # stopped at the first: nothing else can run
     assert res.verdict.verdict == "critical" and res.status == "critical", res.message
@@ -77,8 +79,9 @@ LEVITATE_PROBLEM = """(define (problem p) (:domain levitate) (:objects red_block
 async def test_an_unmappable_action_is_not_replanned_to_the_same_plan(rt, wm):
     out = await planning_ops.solve(rt, domain_pddl=LEVITATE_DOMAIN, problem_pddl=LEVITATE_PROBLEM)
     assert out.result.status == "solved"
-    res = await execution_ops.execute_plan(rt, wm, out.workspace, "tabletop", scenario="sizes", seed=0,
-                                           use_llm=False, storyboard=False, max_replans=2)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=out.workspace, world="tabletop",
+                                                                scenario="sizes", seed=0, use_llm=False,
+                                                                storyboard=False, max_replans=2), worlds=wm)
     assert res.metrics.skills_run == 0 and [s.error for s in res.steps] == ["unmappable_step"]
     assert res.replans == [], [(r.trigger, r.steps) for r in res.replans]
     assert res.status == "critical" and res.verdict.verdict == "critical"

@@ -14,6 +14,7 @@ import pytest
 from tapas_mcp.config import load_settings
 from tapas_mcp.errors import Busy, Conflict, InvalidInput, NotFound, PDDLError
 from tapas_mcp.ops import authoring, execution_ops, planning_ops, storyboard, workspace_ops
+from tapas_mcp.ops.execution_ops import ExecutionRequest
 from tapas_mcp.ops.runtime import Runtime
 from tests.server.test_tools import BW_DOMAIN, BW_PROBLEM
 from tests.ops.test_execution_ops import MOVES_DOMAIN, SIZES_PROBLEM
@@ -172,8 +173,12 @@ async def test_delete_is_refused_while_an_execution_runs_on_the_workspace(rt):
             box = {}
 
             async def run() -> None:
-                box["res"] = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="sizes", use_llm=False,
-                                                              after_step=hold, storyboard=True)
+                box["res"] = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=ws,
+                                                                                   world="tabletop",
+                                                                                   scenario="sizes",
+                                                                                   use_llm=False,
+                                                                                   storyboard=True), worlds=wm,
+                                                                                   after_step=hold)
 
             tg.start_soon(run)
             with anyio.fail_after(120):

@@ -15,6 +15,7 @@ import pytest
 from tapas_mcp.config import load_settings
 from tapas_mcp.llm import ScriptedBackend
 from tapas_mcp.ops import execution_ops, planning_ops
+from tapas_mcp.ops.execution_ops import ExecutionRequest
 from tapas_mcp.ops.runtime import LLMServices
 from tapas_mcp.ops.runtime import Runtime
 
@@ -57,7 +58,8 @@ async def demo_workspace(rt) -> str:
 async def test_kitchen_task_grounds_deterministically_with_an_llm_configured(rt, wm):
     ws = await kitchen_workspace(rt)
     backends, services = counting(rt)  # the validator's script is empty too: every goal atom is observable
-    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, services=services)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=ws, world="kitchen", seed=0,
+                                                                storyboard=False), worlds=wm, services=services)
     assert res.status == "success", res.message
     assert res.mapper == "llm" and len(res.steps) >= 18
     assert all(s.status == "done" and s.grounded_by == "deterministic" for s in res.steps), [
@@ -73,8 +75,10 @@ async def test_demo_tower_grounds_deterministically_with_an_llm_configured(rt, w
 
     ws = await demo_workspace(rt)
     backends, services = counting(rt)
-    res = await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="custom",
-                                           options={"blocks": DEMO_BLOCKS}, storyboard=False, services=services)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=ws, world="tabletop",
+                                                                scenario="custom",
+                                                                options={"blocks": DEMO_BLOCKS},
+                                                                storyboard=False), worlds=wm, services=services)
     assert res.status == "success", res.message
     assert all(s.grounded_by == "deterministic" for s in res.steps) and backends["executor"].calls == 0
     assert res.metrics.llm_calls_per_step <= 0.3
@@ -82,7 +86,8 @@ async def test_demo_tower_grounds_deterministically_with_an_llm_configured(rt, w
 
 async def test_kitchen_on_surface_goals_are_verified_from_geometry(rt, wm):
     ws = await kitchen_workspace(rt)
-    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, use_llm=False)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=ws, world="kitchen", seed=0,
+                                                                storyboard=False, use_llm=False), worlds=wm)
     assert res.status == "success", res.message
     by = {a.goal: a for a in res.goal.atoms}
     assert by["(on_surface pie kitchen_table)"].world_atom == "(on pie table)"
@@ -110,21 +115,25 @@ def _with_unobservable_goal() -> tuple[str, str]:
 async def test_a_goal_the_world_cannot_see_is_unverified_and_never_success(rt, wm):
     domain, problem = _with_unobservable_goal()
     out = await planning_ops.solve(rt, domain_pddl=domain, problem_pddl=problem)
-    res = await execution_ops.execute_plan(rt, wm, out.workspace, "kitchen", seed=0, storyboard=False, use_llm=False)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=out.workspace, world="kitchen",
+                                                                seed=0, storyboard=False, use_llm=False),
+                                                                worlds=wm)
     assert res.status == "partial" and "(fresh pie)" in res.message
     fresh = next(a for a in res.goal.atoms if a.goal == "(fresh pie)")
     assert fresh.judged_by == "unverified" and fresh.holds is None and fresh.world_atom is None
     assert res.goal.unverified == ["(fresh pie)"]
     # with an LLM: the validator is asked about that goal only; a reply that does not judge it leaves it unverified
     backends, services = counting(rt, validator=['{"verdict": "success", "feedback": "looks done"}'])
-    res = await execution_ops.execute_plan(rt, wm, out.workspace, "kitchen", seed=0, storyboard=False,
-                                           services=services)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=out.workspace, world="kitchen",
+                                                                seed=0, storyboard=False), worlds=wm,
+                                                                services=services)
     assert res.status == "partial" and backends["validator"].calls == 1 and backends["executor"].calls == 0
     assert "(fresh pie)" in backends["validator"].requests[0].messages[1].content
     # the LLM judges it: recorded as judged by the LLM; the observable goals were checked from geometry
     backends, services = counting(rt, validator=['{"verdict": "success", "unverified": {"(fresh pie)": true}}'])
-    res = await execution_ops.execute_plan(rt, wm, out.workspace, "kitchen", seed=0, storyboard=False,
-                                           services=services)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=out.workspace, world="kitchen",
+                                                                seed=0, storyboard=False), worlds=wm,
+                                                                services=services)
     assert res.status == "success", res.message
     judged = {a.goal: a.judged_by for a in res.goal.atoms}
     assert judged["(fresh pie)"] == "llm" and judged["(is_heated salmon)"] == "geometry"
