@@ -86,7 +86,7 @@ def _goal_writer(seen: list[str]):
 async def test_fridge_memory_reaches_the_goal_generator_and_unrelated_tasks_get_nothing(rt, attach):
     # this test's memories only: the session's default store is shared by every agent test, and a
     # memory left there would be recalled (and judged) in the tests that run after this one
-    store = MemoryStore(rt.settings, collection="goal_generator_memory")
+    store = MemoryStore(rt.settings, collection="goal_generator_memory", services=rt.chroma)
     store.store(MEMORY, scope=None)
     seen: list[str] = []
     agents = Agents(critic=[ok(0.9), ok(0.9)])

@@ -56,7 +56,7 @@ def goal_writer(prompts: list[str]):
 
 
 async def test_the_fridge_in_the_initial_state_text_brings_the_fridge_closed_goal(rt, attach):
-    store = MemoryStore(rt.settings, collection="issue14_whole_task")  # this test's memories only
+    store = MemoryStore(rt.settings, collection="issue14_whole_task", services=rt.chroma)  # its memories only
     store.store(FRIDGE, scope=None)
     store.store(MAGNET, scope=None)
     # the goal sentence alone does not reach the store's threshold: the old recall missed this memory

@@ -12,6 +12,7 @@ import pytest
 
 from tapas_mcp.config import load_settings
 from tapas_mcp.ops import execution_ops, planning_ops
+from tapas_mcp.ops.execution_ops import ExecutionRequest
 from tapas_mcp.ops.replan import replan_from_facts
 from tapas_mcp.ops.runtime import Runtime
 
@@ -143,7 +144,8 @@ async def _workspace(rt, problem: str = PROBLEM) -> str:
 
 async def test_every_goal_atom_is_judged_by_geometry(rt, wm):
     ws = await _workspace(rt)
-    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, use_llm=False)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=ws, world="kitchen", seed=0,
+                                                                storyboard=False, use_llm=False), worlds=wm)
     assert res.status == "success", res.message
     by = {a.goal: a for a in res.goal.atoms}
     assert by["(item_at pie kitchen_table)"].world_atom == "(on pie table)"
@@ -160,7 +162,8 @@ async def test_a_up_code_model_is_judged_by_geometry_too(rt, wm):
         rt.store.commit(ws, stage, code, author="client")
     out = await planning_ops.solve(rt, workspace=ws)
     assert out.result.status == "solved", out.result
-    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, use_llm=False)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=ws, world="kitchen", seed=0,
+                                                                storyboard=False, use_llm=False), worlds=wm)
     assert res.status == "success", res.message
     by = {a.goal: a for a in res.goal.atoms}
     assert by["(item_at pie kitchen_table)"].world_atom == "(on pie table)", by
@@ -204,8 +207,9 @@ async def test_replanning_reads_the_worlds_facts_back_into_item_at(rt, wm):
 async def test_a_model_whose_start_disagrees_with_the_world_gets_no_correspondence(rt, wm):
     # the model says the pie starts on the counter; the world's reset puts it in the fridge
     ws = await _workspace(rt, PROBLEM.replace("(item_at pie fridge)", "(item_at pie counter)"))
-    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, use_llm=False,
-                                           max_attempts=1, max_replans=0)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=ws, world="kitchen", seed=0,
+                                                                storyboard=False, use_llm=False, max_attempts=1,
+                                                                max_replans=0), worlds=wm)
     pie = next(a for a in res.goal.atoms if a.goal == "(item_at pie kitchen_table)")
     assert pie.judged_by == "unverified" and pie.world_atom is None
     assert "no world predicate agrees" in pie.mapping and "inside|on: 1/3" in pie.mapping
@@ -225,8 +229,9 @@ async def test_a_perturbation_during_execution_is_replanned_in_item_at(rt, wm):
             await anyio.to_thread.run_sync(lambda: _move_pie(wm, "table", "put_in", "fridge"))
             moved.append(rec.step)
 
-    res = await execution_ops.execute_plan(rt, wm, ws, "kitchen", seed=0, storyboard=False, use_llm=False,
-                                           after_step=perturb)
+    res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=ws, world="kitchen", seed=0,
+                                                                storyboard=False, use_llm=False), worlds=wm,
+                                                                after_step=perturb)
     assert moved and res.status == "success", res.message
     assert res.replans and res.replans[0].status == "solved", res.replans
     assert res.replans[0].trigger == "validator_retry"

@@ -13,6 +13,7 @@ import pytest
 from tapas_mcp.config import load_settings
 from tapas_mcp.memory.store import MemoryStore
 from tapas_mcp.ops import execution_ops, planning_ops
+from tapas_mcp.ops.execution_ops import ExecutionRequest
 from tapas_mcp.ops.replan import model_goal_atoms, world_atom
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.world import ERROR_CODES, PAPER_TASK_GOAL, PAPER_TASK_PLAN
@@ -109,7 +110,8 @@ async def test_model_with_the_memory_executes_cleanly_and_without_it_the_world_o
         assert out.result.status == "solved"
         plan = [s.action for s in out.result.plan]
         assert (plan.index("open") < plan.index("grab")) if label == "with_memory" else "open" not in plan
-        res = await execution_ops.execute_plan(rt, wm, out.workspace, "kitchen", scenario="default", seed=0)
+        res = await execution_ops.execute_plan(rt, ExecutionRequest(workspace=out.workspace, world="kitchen",
+                                                                    scenario="default", seed=0), worlds=wm)
         goal = await model_goal_atoms(rt, out.workspace)
         assert set(goal.atoms) <= {world_atom(f) for f in res.final_facts}  # goal checked from the facts
         outcomes[label] = res
