@@ -13,7 +13,7 @@ domain (or, with ``--gt-domain``, the ground-truth domain written as UP code), t
 formulate the initial state (from the whole ``pNN.nl``) and the goal (from its "Your goal is ..."
 part); when they ask the user, the simulated user (:class:`BenchUser`, ``--user``) answers and the
 stage resumes. The model is solved (``ops.planning_ops.solve``) and, as in ``plan_task``, the
-plan-intent check runs (``ops.llm_ops.check_plan_intent``: a violated requirement of the text goes
+plan-intent check runs (``ops.llm.check_plan_intent``: a violated requirement of the text goes
 back to the Goal Generator and the task is solved again; off with ``TAPAS_AGENT_INTENT_CHECK=0``;
 a revision's questions are answered by the simulated user too). The plan after the check (the
 revised one when revised) is judged (:mod:`tapas_mcp.bench.judge`): renamed into the ground-truth
