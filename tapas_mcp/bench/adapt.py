@@ -7,7 +7,7 @@ problem gives the agents a natural-language domain, an initial state that *withh
 colours, sizes or battery levels), and a task; the withheld facts are what a simulated user
 answers when the agents ask. Each problem has a ground-truth PDDL model (numeric where needed).
 
-Per problem the runner drives ``ops.llm_ops.plan_task`` (domain → initial state → goal → solve),
+Per problem the runner drives ``ops.llm.plan_task`` (domain → initial state → goal → solve),
 answers the agents' questions (``--answer-mode answers``: the MCP path without elicitation,
 needs_input → a second call with ``answers``; ``elicit``: the elicitation callback inside the
 call), maps the plan's action and object names onto the ground-truth model and validates it there
@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
 import re
 import sys
 import tempfile
@@ -318,7 +317,7 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
     import anyio
 
     from tapas_mcp.bench._common import by_agent, formulation_fields, intent_fields, without_check
-    from tapas_mcp.ops import llm_ops, planning_ops
+    from tapas_mcp.ops import llm as llm_ops, planning_ops
 
     gt = gt or GroundTruth.load(aset, p)
     user = SimulatedUser(p.facts)
@@ -396,7 +395,7 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
             plan = res.solve.plan
             if res.plan_truncated and res.plan_id is not None:
                 full = rt.store.latest_plan(ws)
-                plan = [PlanStep.model_validate(s) for s in (full.result.get("plan") if full else [])] or plan
+                plan = (list(full.result.plan) if full else []) or plan
             chk = gt.check(plan)
             rec.update(category=chk.category, reason=chk.reason, plan=[s.text() for s in plan],
                        mapped_plan=chk.mapped_plan, planner=res.solve.planner,
@@ -565,8 +564,6 @@ def _configs(args):
         parse_float_list,
         parse_model_spec,
     )
-    from tapas_mcp.llm.config import configured
-
     temps = parse_float_list(args.temperature, what="temperature") if args.temperature else None
     if args.scripted:
         if args.model or temps:
@@ -574,11 +571,12 @@ def _configs(args):
         return [ModelConfig(name="scripted", scripted=True)], ScriptBook.load(args.scripted)
     if args.model:
         return expand_configs([parse_model_spec(m) for m in args.model], temps), None
-    if not configured():
+    inherited = ModelConfig(name="env").describe()  # the environment's LLM, resolved by the harness (_common)
+    if not inherited.get("provider"):
         raise BenchError("no LLM is configured: set TAPAS_LLM_PROVIDER, TAPAS_LLM_MODEL (and TAPAS_LLM_BASE_URL / "
                          "TAPAS_LLM_API_KEY), or pass --model name=...,provider=...,model=...",
                          hint="for a smoke run of the mechanics without any model: --scripted FILE")
-    name = os.environ.get("TAPAS_LLM_MODEL") or os.environ.get("TAPAS_LLM_PROVIDER") or "env"
+    name = inherited.get("model") or inherited.get("provider") or "env"
     return expand_configs([ModelConfig(name=name)], temps), None
 
 

@@ -21,6 +21,7 @@ asks an LLM, never what a model would answer (they say ``llm: stand-in``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import statistics
 import tempfile
@@ -30,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from tapas_mcp import _data
+from tapas_mcp.config import Settings
 from tapas_mcp.results import STAGES
 
 __all__ = ["TASKS", "bench_execution", "lines", "stand_in_backend"]
@@ -75,13 +77,10 @@ async def _run(rt: Any, wm: Any, task: str, ws: str, services: Any, seed: int) -
     from tapas_mcp.cli.demo import DEMO_BLOCKS
     from tapas_mcp.ops import execution_ops
 
-    kw: dict[str, Any] = {"seed": seed, "storyboard": False}
-    if services is None:
-        kw["use_llm"] = False
-    else:
-        kw["services"] = services
+    use_llm = False if services is None else None
     if task == "kitchen task":
-        return await execution_ops.execute_plan(rt, wm, ws, "kitchen", **kw)
+        return await execution_ops.execute_plan(rt, execution_ops.ExecutionRequest(
+            workspace=ws, world="kitchen", seed=seed, storyboard=False, use_llm=use_llm), worlds=wm, services=services)
     knocked: list[bool] = []
 
     async def knock(rec) -> None:
@@ -89,8 +88,9 @@ async def _run(rt: Any, wm: Any, task: str, ws: str, services: Any, seed: int) -
             knocked.append(True)
             await anyio.to_thread.run_sync(lambda: wm.disturb("tabletop", "red_block", [0, 0.8, 0]))
 
-    return await execution_ops.execute_plan(rt, wm, ws, "tabletop", scenario="custom",
-                                            options={"blocks": DEMO_BLOCKS}, after_step=knock, **kw)
+    request = execution_ops.ExecutionRequest(workspace=ws, world="tabletop", scenario="custom", seed=seed,
+                                             options={"blocks": DEMO_BLOCKS}, storyboard=False, use_llm=use_llm)
+    return await execution_ops.execute_plan(rt, request, worlds=wm, services=services, after_step=knock)
 
 
 def _row(task: str, mode: str, runs: list[Any]) -> dict[str, Any]:
@@ -114,9 +114,13 @@ def _row(task: str, mode: str, runs: list[Any]) -> dict[str, Any]:
 
 
 async def bench_execution(seeds: int = 1, *, tasks: tuple[str, ...] = TASKS, home: str | None = None,
+                          settings: Settings | None = None,
                           log: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Rows (task x mode) of LLM calls and seconds per step; ``llm`` says which LLM the llm rows used."""
-    from tapas_mcp.config import load_settings
+    """Rows (task x mode) of LLM calls and seconds per step; ``llm`` says which LLM the llm rows used.
+
+    ``settings``: the caller's (its LLM is the one the "llm" rows use; ``tapas-mcp bench system``
+    passes the environment's); without them the defaults, so the stand-in. The runs keep their data
+    under ``home`` (default: a temporary directory) with one sandbox worker."""
     from tapas_mcp.ops.runtime import LLMServices, Runtime
     from tapas_mcp.world import WorldManager
 
@@ -124,7 +128,9 @@ async def bench_execution(seeds: int = 1, *, tasks: tuple[str, ...] = TASKS, hom
     if home is None:
         tmp = tempfile.TemporaryDirectory(prefix="tapas-bench-exec-")
         home = str(Path(tmp.name) / "home")
-    rt = Runtime.open(load_settings(home=home, sandbox_workers=1), worlds=WorldManager(timeout_s=120, quiet=True))
+    base = settings if settings is not None else Settings()
+    rt = Runtime.open(dataclasses.replace(base, home=Path(home), sandbox_workers=1),
+                      worlds=WorldManager(timeout_s=120, quiet=True))
     wm = rt.worlds  # the runtime's (it closes them)
     try:
         real = rt.llm

@@ -13,7 +13,7 @@ domain (or, with ``--gt-domain``, the ground-truth domain written as UP code), t
 formulate the initial state (from the whole ``pNN.nl``) and the goal (from its "Your goal is ..."
 part); when they ask the user, the simulated user (:class:`BenchUser`, ``--user``) answers and the
 stage resumes. The model is solved (``ops.planning_ops.solve``) and, as in ``plan_task``, the
-plan-intent check runs (``ops.llm_ops.check_plan_intent``: a violated requirement of the text goes
+plan-intent check runs (``ops.llm.check_plan_intent``: a violated requirement of the text goes
 back to the Goal Generator and the task is solved again; off with ``TAPAS_AGENT_INTENT_CHECK=0``;
 a revision's questions are answered by the simulated user too). The plan after the check (the
 revised one when revised) is judged (:mod:`tapas_mcp.bench.judge`): renamed into the ground-truth
@@ -575,7 +575,7 @@ class _Runner:
             if not cfg.scripted:
                 from tapas_mcp.errors import TapasError
                 from tapas_mcp.llm import make_backend
-                from tapas_mcp.llm.config import load_llm_config
+                from tapas_mcp.config import load_llm_config
 
                 try:  # fail before the first record on a wrong configuration (missing model, key ...)
                     backend = make_backend(load_llm_config(cfg.env()), agent="domain_generator")
@@ -628,7 +628,7 @@ class _Runner:
         return rec
 
     async def _stage1(self, cfg: ModelConfig, domain: str, rep: int) -> dict:
-        from tapas_mcp.ops.llm_ops import generate_stage
+        from tapas_mcp.ops.llm import generate_stage
 
         services = self.services_for(cfg)
         run = _Run()
@@ -679,7 +679,7 @@ class _Runner:
     async def _generate(self, stage: str, text: str, ws: str, services: Any, run: _Run, gt_problem: str,
                         dialogue: list[dict[str, Any]]) -> Any:
         """One stage through the agents, the simulated user answering (:meth:`_answered`)."""
-        from tapas_mcp.ops.llm_ops import generate_stage
+        from tapas_mcp.ops.llm import generate_stage
 
         return await self._answered(
             stage, lambda: generate_stage(self.rt, stage, text, workspace=ws, services=services),
@@ -728,7 +728,7 @@ class _Runner:
                       dialogue: list[dict[str, Any]]) -> tuple[Any, dict[str, Any]]:
         """The plan-intent check (as in plan_task) on the solved plan: (the plan after the check,
         the record's ``intent_check``). A revision that asks the user is answered like a stage."""
-        from tapas_mcp.ops.llm_ops import check_plan_intent
+        from tapas_mcp.ops.llm import check_plan_intent
 
         if not services.options.intent_check:
             return solved, intent_fields(None, "turned off (TAPAS_AGENT_INTENT_CHECK=0)")
@@ -1031,7 +1031,7 @@ async def rejudge(out: Path, data: Dataset, *, quiet: bool = False) -> tuple[dic
             if raw is None and ws:
                 try:  # a record written before the plan was kept: the run's workspace has it
                     found = rt.store.latest_plan(ws)
-                    raw = (found.result.get("plan") if found is not None else None)
+                    raw = ([s.model_dump() for s in found.result.plan] if found is not None else None)
                 except TapasError:
                     raw = None
             if not isinstance(raw, list):
@@ -1184,7 +1184,7 @@ def _options(args: argparse.Namespace) -> LLMPOptions:
     elif args.model:
         configs = expand_configs([parse_model_spec(s) for s in args.model], temps)
     else:
-        from tapas_mcp.llm.config import configured
+        from tapas_mcp.config import llm_configured as configured
 
         if not configured():
             raise BenchError(

@@ -1,9 +1,9 @@
 """The read side of what the agents keep in a workspace: their short-term context and the model's
 code and versions.
 
-Kept apart from :mod:`tapas_mcp.ops.llm_ops` so that the modules below it (the shared-domain
+Kept apart from :mod:`tapas_mcp.ops.llm` so that the modules below it (the shared-domain
 review in :mod:`tapas_mcp.ops.domain_ops`, plan translation) read it without importing the agents'
-entry points, which import them back. :class:`tapas_mcp.ops.llm_ops.OpsWorkspace` extends
+entry points, which import them back. :class:`tapas_mcp.ops.llm.port.OpsWorkspace` extends
 :class:`WorkspaceReader` with building, committing, recall and simulation.
 """
 
@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from tapas_mcp.agents.session import STATE_KEY, AgentMemory
+from tapas_mcp.agents.session import AgentMemory
 from tapas_mcp.errors import InvalidInput
 from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.ops.state import read_state
 from tapas_mcp.results import Stage
 
 __all__ = ["load_memory", "WorkspaceReader"]
@@ -21,8 +22,7 @@ __all__ = ["load_memory", "WorkspaceReader"]
 
 def load_memory(rt: Runtime, ws: str) -> AgentMemory:
     """The workspace's short-term agent context (empty when none)."""
-    raw = rt.store.get_state(ws).state.get(STATE_KEY)
-    return AgentMemory.model_validate(raw) if isinstance(raw, dict) else AgentMemory()
+    return read_state(rt.store, ws).memory()
 
 
 class WorkspaceReader:

@@ -3,7 +3,9 @@ every long-lived service and is passed explicitly to the operations.
 
 ``Runtime.open(settings)`` builds the defaults (workspace store, sandbox pool, LLM services from
 the environment, world manager); the procedural-memory store and the documentation retriever are
-opened on first use (each costs an embedding-model load). Tests inject fakes through the
+opened on first use over the runtime's own :class:`~tapas_mcp.memory.chroma.ChromaServices` (its
+chromadb clients and one embedding-model load, shared by both), and :meth:`Runtime.close` closes
+them all: no service lives in a module-level cache. Tests inject fakes through the
 constructor (``Runtime(settings=…, store=…, pool=…, llm=LLMServices(scripted_factory))``).
 """
 
@@ -18,13 +20,13 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from tapas_mcp.config import AgentSettings, Settings, load_settings
-from tapas_mcp.errors import Busy, Conflict, TapasError
+from tapas_mcp.config import AgentSettings, LLMConfig, Settings, llm_configured, load_llm_config, load_settings
+from tapas_mcp.errors import Busy, TapasError
 
 if TYPE_CHECKING:  # pragma: no cover - imported on first use (fast server start)
     from tapas_mcp.llm import LLMBackend
 
-__all__ = ["Runtime", "LLMServices", "BackendFactory", "update_state"]
+__all__ = ["Runtime", "LLMServices", "BackendFactory"]
 
 log = logging.getLogger(__name__)
 
@@ -53,10 +55,12 @@ class LLMServices:
 
     @property
     def configured(self) -> bool:
-        from tapas_mcp.llm import configured
-
         return self._factory is not None or (
-            self._settings.llm.configured if self._settings is not None else configured(self._env))
+            self._settings.llm.configured if self._settings is not None else llm_configured(self._env))
+
+    def _config(self) -> LLMConfig:
+        """The LLM section of the settings (or of the variables ``env`` a test or benchmark gave)."""
+        return self._settings.llm if self._settings is not None else load_llm_config(self._env)
 
     def require(self) -> None:
         """Raise ``llm_not_configured`` (says client-authored mode exists) when no backend can be built."""
@@ -67,12 +71,10 @@ class LLMServices:
 
     def uses_sampling(self, agent: str) -> bool:
         """True when ``agent`` is configured for MCP client sampling (a per-call bridge is needed)."""
-        from tapas_mcp.llm import load_llm_config
-
         if self._factory is not None:
             return False
         try:
-            return load_llm_config(self._env, settings=self._settings).for_agent(agent).provider == "sampling"
+            return self._config().for_agent(agent).provider == "sampling"
         except TapasError:
             return False
 
@@ -82,15 +84,15 @@ class LLMServices:
         Provider ``sampling`` needs ``sampling_bridge`` (the current MCP request's); such backends
         are built per call, all others once and reused.
         """
-        from tapas_mcp.llm import MeteredBackend, load_llm_config, make_backend
+        from tapas_mcp.llm import MeteredBackend, make_backend
 
         if self.uses_sampling(agent):
-            raw = make_backend(load_llm_config(self._env, settings=self._settings), agent=agent,
+            raw = make_backend(self._config(), agent=agent,
                                sampling_bridge=sampling_bridge)
             return MeteredBackend(raw, self.meter, agent=agent)
         if agent not in self._backends:
             raw = (self._factory(agent) if self._factory is not None
-                   else make_backend(load_llm_config(self._env, settings=self._settings), agent=agent))
+                   else make_backend(self._config(), agent=agent))
             self._backends[agent] = MeteredBackend(raw, self.meter, agent=agent)
         return self._backends[agent]
 
@@ -113,6 +115,7 @@ class Runtime:
     worlds: "WorldManager | None" = None  # noqa: F821
     memory: Any = None  #: the procedural-memory store (opened on first use when None)
     retriever: Any = None  #: the UP-documentation retriever (built on first use when None)
+    chroma: "ChromaServices" = field(default=None, repr=False)  # noqa: F821 - the chromadb clients and embeddings
     _limiter: threading.BoundedSemaphore = field(init=False, repr=False)
     _open_lock: threading.Lock = field(init=False, repr=False, default_factory=threading.Lock)
     _warming: threading.Thread | None = field(default=None, init=False, repr=False)
@@ -121,7 +124,11 @@ class Runtime:
     _views: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
+        from tapas_mcp.memory.chroma import ChromaServices  # cheap: chromadb loads on the first client
+
         self._limiter = threading.BoundedSemaphore(self.settings.max_concurrency)
+        if self.chroma is None:
+            self.chroma = ChromaServices()
 
     def for_owner(self, owner: str) -> "Runtime":
         """The runtime as ``owner`` sees it: the same services (sandbox pool, LLM services, worlds,
@@ -192,6 +199,12 @@ class Runtime:
             if self.worlds is not None:
                 self.worlds.close()
             self.llm.close()
+            with self._open_lock:
+                for service in (self.memory, self.retriever):
+                    close = getattr(service, "close", None)
+                    if close is not None:
+                        close()
+                self.chroma.close()
         finally:
             try:
                 self.pool.close()
@@ -206,7 +219,7 @@ class Runtime:
             if self.memory is None:
                 from tapas_mcp.memory import MemoryStore
 
-                self.memory = MemoryStore(self.settings)
+                self.memory = MemoryStore(self.settings, services=self.chroma)
             return self.memory
 
     def doc_retriever(self):
@@ -217,7 +230,7 @@ class Runtime:
             if self.retriever is None:
                 from tapas_mcp.rag.index import build_index
 
-                self.retriever = build_index(None, settings=self.settings)
+                self.retriever = build_index(None, settings=self.settings, services=self.chroma)
             return self.retriever
 
     async def heavy(self, fn, *args, **kwargs):
@@ -236,23 +249,3 @@ class Runtime:
             return await fn(*args, **kwargs)
         finally:
             self._limiter.release()
-
-
-STATE_ATTEMPTS = 5
-
-
-def update_state(store, ws: str, key: str, change: Callable[[Any], Any]) -> None:
-    """Replace ``state[key]`` with ``change(current value or None)`` under the state's version:
-    a concurrent writer makes it re-read and re-apply (the other keys are kept), up to
-    ``STATE_ATTEMPTS`` times, then ``Conflict`` is raised."""
-    for attempt in range(STATE_ATTEMPTS):
-        st = store.get_state(ws)
-        state = dict(st.state)
-        state[key] = change(state.get(key))
-        try:
-            store.set_state(ws, state, base_version=st.version)
-            return
-        except Conflict:
-            if attempt == STATE_ATTEMPTS - 1:
-                raise Conflict(f"the state of workspace {ws} kept changing while {key!r} was written",
-                               hint="retry the call") from None

@@ -13,7 +13,7 @@ import pytest
 
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend
 from tapas_mcp.memory import MemoryStore
-from tapas_mcp.ops import llm_ops
+from tapas_mcp.ops import llm as llm_ops
 from tests.agents.conftest import Agents, ok, py
 from tests.agents.test_memory_in_goal_generator import KITCHEN_DOMAIN, KITCHEN_INIT
 
@@ -56,7 +56,7 @@ def goal_writer(prompts: list[str]):
 
 
 async def test_the_fridge_in_the_initial_state_text_brings_the_fridge_closed_goal(rt, attach):
-    store = MemoryStore(rt.settings, collection="issue14_whole_task")  # this test's memories only
+    store = MemoryStore(rt.settings, collection="issue14_whole_task", services=rt.chroma)  # its memories only
     store.store(FRIDGE, scope=None)
     store.store(MAGNET, scope=None)
     # the goal sentence alone does not reach the store's threshold: the old recall missed this memory
