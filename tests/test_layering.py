@@ -57,10 +57,6 @@ ALLOWED_PRIVATE: dict[tuple[str, str, str], str] = {
 
 #: import cycles (the modules of each strongly connected component)
 ALLOWED_CYCLES: dict[frozenset[str], str] = {
-    frozenset({"tapas_mcp.planning.analysis", "tapas_mcp.planning.compile_ints", "tapas_mcp.planning.model",
-               "tapas_mcp.planning.pddl_io", "tapas_mcp.planning.solver", "tapas_mcp.planning.validate"}):
-        "the parse job lives in the parser module and the model/analysis/solver modules reach back "
-        "(function-local); goes with planning/pddl/ and the parse job in planning/jobs.py",
     frozenset({"tapas_mcp.bench.judge", "tapas_mcp.bench.llmp"}):
         "the judge's CLI reads the LLM+P dataset from bench/llmp, which judges its records with the judge "
         "(function-local both ways); goes with bench/llmp/{dataset,...} (issue 23)",

@@ -69,7 +69,7 @@ class Failure(BaseModel):
     @classmethod
     def from_build(cls, build: Any) -> "Failure":
         """From a :class:`~tapas_mcp.results.ModelBuild` (or its JSON): its blocking issues first, warnings after."""
-        from tapas_mcp.planning.model import is_warning
+        from tapas_mcp.planning.model.common import is_warning
         from tapas_mcp.results import ModelBuild
 
         b = build if isinstance(build, ModelBuild) else ModelBuild.model_validate(build)
@@ -170,7 +170,7 @@ def describe_failure(f: Failure) -> str:
 
 def failure_query(f: Failure, max_chars: int = 600) -> str:
     """The retrieval query: the blocking error messages first (warnings last), then status text."""
-    from tapas_mcp.planning.model import is_warning
+    from tapas_mcp.planning.model.common import is_warning
 
     parts: list[str] = []
     issues = sorted(f.issues, key=lambda i: is_warning(i))

@@ -113,7 +113,8 @@ async def checker_input(flaw: Flaw) -> tuple[str, Any]:
     from tapas_mcp.agents.session import AgentSession
     from tapas_mcp.agents.translator import action_signatures, template_instructions
     from tapas_mcp.llm import ScriptedBackend
-    from tapas_mcp.planning.pddl_io import names_of, parse_pddl
+    from tapas_mcp.planning.pddl.names import names_of
+    from tapas_mcp.planning.pddl_io import parse_pddl
     from tapas_mcp.planning.simulate import simulate
     from tapas_mcp.results import PlanStep
 

@@ -1,12 +1,12 @@
-"""Planning-model analysis that needs no LLM (runs in-process or as the sandbox job ``unreachable_goals``)."""
+"""Planning-model analysis that needs no LLM (runs in-process or in the sandbox jobs ``unreachable_goals`` and
+``explain_no_plan``, :mod:`tapas_mcp.planning.jobs`)."""
 
 from __future__ import annotations
 
 import logging
 from typing import Any
 
-__all__ = ["relaxed_unreachable_goals", "job_unreachable_goals", "goals_hold_initially", "InitialState",
-           "unsolvable_hint", "timeout_hint", "no_plan_facts", "job_explain_no_plan"]
+__all__ = ["relaxed_unreachable_goals", "goals_hold_initially", "InitialState", "unsolvable_hint", "timeout_hint"]
 
 log = logging.getLogger("tapas_mcp.planning.analysis")
 
@@ -84,7 +84,7 @@ def unsolvable_hint(unreachable: list[str] | None) -> str:
 
 
 def timeout_hint(unreachable: list[str] | None, timeout_s: float) -> str:
-    """What to do after a timeout, from the relaxed-reachability verdict (:func:`no_plan_facts`)."""
+    """What to do after a timeout, from the relaxed-reachability verdict (:func:`tapas_mcp.planning.solver.no_plan_facts`)."""
     if unreachable:
         return ("the model cannot reach its goal, so no budget helps: " + unsolvable_hint(unreachable))
     if unreachable == []:
@@ -96,43 +96,6 @@ def timeout_hint(unreachable: list[str] | None, timeout_s: float) -> str:
     return (f"no plan within {timeout_s:g} s, and the relaxed reachability analysis does not apply to this "
             "problem or did not finish: raise timeout_s, or make the model smaller (fewer objects, fewer action "
             "parameters) and check that the initial state, the actions and the goal fit together")
-
-
-def no_plan_facts(problem: Any) -> dict:
-    """Facts for a problem without a plan: ``{"unreachable": goal atoms unreachable ignoring deletes
-    (None: not analysed), "ground_actions": estimate, "analysed": "original" | "bounded-integer
-    compilation" | None}``. A numeric problem is analysed on its bounded-integer compilation (same
-    reachable states) when there is one; goal atoms are reported in the original PDDL names."""
-    from tapas_mcp.planning.pddl_io import names_of
-    from tapas_mcp.planning.solver import compilation_for, grounding_estimate
-
-    out: dict = {"unreachable": None, "ground_actions": None, "analysed": None}
-    try:
-        out["ground_actions"] = int(sum(n for _, n in grounding_estimate(problem)))
-    except Exception as exc:  # noqa: BLE001 - best effort
-        log.debug("grounding estimate unavailable: %r", exc)
-    target, label = problem, "original"
-    try:
-        comp = compilation_for(problem)  # None: not numeric (or temporal), analysed as it is
-    except Exception as exc:  # noqa: BLE001
-        log.debug("compilation for the analysis failed: %r", exc)
-        target = None
-    else:
-        if comp is not None:
-            target, label = (comp.problem, "bounded-integer compilation") if comp.compiled else (None, None)
-    if target is not None:
-        found = relaxed_unreachable_goals(target)
-        if found is not None:
-            out["unreachable"] = [names_of(problem).display(a) for a in found]
-            out["analysed"] = label
-    return out
-
-
-def job_explain_no_plan(payload: dict) -> dict:
-    """Sandbox job: ``{"domain", "problem"}`` PDDL -> :func:`no_plan_facts`."""
-    from tapas_mcp.planning.pddl_io import load_pddl
-
-    return no_plan_facts(load_pddl(payload["domain"], payload["problem"]).problem)
 
 
 def relaxed_unreachable_goals(problem: Any, *, max_actions: int = 20000) -> list[str] | None:
@@ -185,11 +148,3 @@ def relaxed_unreachable_goals(problem: Any, *, max_actions: int = 20000) -> list
         atoms, _ = _atoms_of_conjunction(g)
         missing.extend(str(x) for x in atoms if str(x) not in facts)
     return sorted(set(missing))
-
-
-def job_unreachable_goals(payload: dict) -> dict:
-    """Sandbox job: ``{"domain", "problem"}`` PDDL -> ``{"unreachable": [atoms] | None}``."""
-    from tapas_mcp.planning.pddl_io import load_pddl
-
-    parsed = load_pddl(payload["domain"], payload["problem"])
-    return {"unreachable": relaxed_unreachable_goals(parsed.problem)}

@@ -40,12 +40,16 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from fractions import Fraction
-from typing import Any, Callable, Iterable
+from typing import Any, Iterable
 
-__all__ = ["COMPILATION", "MAX_VALUES", "MAX_TUPLES", "IntCompilation", "compile_bounded_ints",
-           "add_bound_preconditions"]
+from tapas_mcp.planning import numeric as num
+from tapas_mcp.planning.numeric import NotCompilable
+from tapas_mcp.planning.pddl.names import names_of
+
+__all__ = ["COMPILATION", "MAX_VALUES", "MAX_TUPLES", "IntCompilation", "compile_bounded_ints"]
 
 log = logging.getLogger("tapas_mcp.planning.compile_ints")
 
@@ -56,11 +60,6 @@ MAX_VALUES = 256
 #: at most this many static facts (relation tuples) in the compiled problem
 MAX_TUPLES = 200_000
 
-_Interval = tuple[Fraction | None, Fraction | None]  # None: unbounded on that side
-
-
-class NotCompilable(Exception):
-    """Why the problem cannot be compiled (the message is the reason given to the user)."""
 
 
 @dataclass
@@ -87,7 +86,7 @@ class IntCompilation:
 
     def map_back_action_instance(self, ai: Any) -> Any:
         """Compiled action instance -> the original action with its original parameters."""
-        from unified_planning.plans import ActionInstance
+        from unified_planning.plans import ActionInstance  # UP: on first use (heavy)
 
         action, n = self._back[ai.action]
         return ActionInstance(action, tuple(ai.actual_parameters[:n]))
@@ -118,209 +117,6 @@ def compile_bounded_ints(problem: Any) -> IntCompilation:
         return IntCompilation(original=problem, reason=f"the compilation failed ({type(exc).__name__}: {exc})")
 
 
-def add_bound_preconditions(problem: Any) -> int:
-    """Write the declared bounds of numeric fluents (``IntType(0, 4)``) into the actions, in place:
-    each effect on a bounded fluent gets the precondition that its new value stays within them
-    (``height(p) + 1 <= 4`` for ``height(p) += 1``). That is UP's semantics (an action whose new
-    state leaves a fluent's bounds is not applicable), stated so that it survives a PDDL export,
-    which has no bounded types. Quantified effects are left alone. Returns the number of
-    preconditions added."""
-    em = problem.environment.expression_manager
-    added = 0
-    for a in getattr(problem, "actions", []):
-        if not hasattr(a, "add_precondition"):
-            continue
-        for e in list(getattr(a, "effects", [])):
-            t = e.fluent.type
-            lo, hi = getattr(t, "lower_bound", None), getattr(t, "upper_bound", None)
-            if not (t.is_int_type() or t.is_real_type()) or (lo is None and hi is None) or e.is_forall():
-                continue
-            step = _const(e.value)
-            if e.kind.name == "ASSIGN":
-                new, up, down = e.value, True, True
-                if step is not None:
-                    continue  # a constant out of the bounds is refused by UP when the effect is added
-            else:
-                sign = 1 if e.kind.name == "INCREASE" else -1
-                new = em.Plus(e.fluent, e.value) if sign > 0 else em.Minus(e.fluent, e.value)
-                up = step is None or sign * step > 0
-                down = step is None or sign * step < 0
-            conds = ([em.LE(new, hi)] if up and hi is not None else []) + ([em.LE(lo, new)] if down and lo is not None
-                                                                           else [])
-            for c in conds:
-                a.add_precondition(em.Implies(e.condition, c) if e.is_conditional() else c)
-                added += 1
-    return added
-
-
-# ----------------------------------------------------------------------------------- arithmetic
-def _const(node: Any) -> Fraction | None:
-    if node.is_int_constant() or node.is_real_constant():
-        return Fraction(node.constant_value())
-    return None
-
-
-def _is_comparison(node: Any, numeric: Callable[[Any], bool]) -> bool:
-    if node.is_le() or node.is_lt():
-        return True
-    return node.is_equals() and any(numeric(a) for a in node.args)
-
-
-def _evaluate(node: Any, values: dict[Any, Fraction]) -> Any:
-    """Value of a numeric expression or comparison, given the values of its fluent terms."""
-    if node in values:
-        return values[node]
-    c = _const(node)
-    if c is not None:
-        return c
-    args = [_evaluate(a, values) for a in node.args]
-    if node.is_plus():
-        return sum(args, Fraction(0))
-    if node.is_minus():
-        return args[0] - sum(args[1:], Fraction(0)) if len(args) > 1 else -args[0]
-    if node.is_times():
-        return math.prod(args, start=Fraction(1))
-    if node.is_div():
-        return None if args[1] == 0 or args[0] is None else args[0] / args[1]
-    if any(a is None for a in args):
-        return False
-    if node.is_le():
-        return args[0] <= args[1]
-    if node.is_lt():
-        return args[0] < args[1]
-    if node.is_equals():
-        return args[0] == args[1]
-    raise NotCompilable(f"unsupported numeric expression {node}")
-
-
-def _linear(node: Any, is_term: Callable[[Any], bool]) -> tuple[dict[Any, Fraction], Fraction] | None:
-    """``node`` as (coefficients of its fluent terms, constant), or None when not linear."""
-    if is_term(node):
-        return {node: Fraction(1)}, Fraction(0)
-    c = _const(node)
-    if c is not None:
-        return {}, c
-    parts = [_linear(a, is_term) for a in node.args]
-    if any(p is None for p in parts):
-        return None
-    if node.is_plus() or node.is_minus():
-        out: dict[Any, Fraction] = {}
-        const = Fraction(0)
-        for i, (coefs, k) in enumerate(parts):
-            sign = -1 if node.is_minus() and (i > 0 or len(parts) == 1) else 1
-            const += sign * k
-            for t, v in coefs.items():
-                out[t] = out.get(t, Fraction(0)) + sign * v
-        return {t: v for t, v in out.items() if v}, const
-    if node.is_times():
-        coefs, const = {}, Fraction(1)
-        for pc, pk in parts:
-            if pc and coefs:
-                return None
-            if pc:
-                coefs = {t: v * const for t, v in pc.items()}
-                const = pk * const
-            else:
-                coefs = {t: v * pk for t, v in coefs.items()}
-                const *= pk
-        return coefs, const
-    return None
-
-
-def _iv_add(a: _Interval, b: _Interval, sign: int = 1) -> _Interval:
-    if sign < 0:
-        b = (None if b[1] is None else -b[1], None if b[0] is None else -b[0])
-    lo = None if a[0] is None or b[0] is None else a[0] + b[0]
-    hi = None if a[1] is None or b[1] is None else a[1] + b[1]
-    return lo, hi
-
-
-def _iv_mul(a: _Interval, b: _Interval) -> _Interval:
-    if None in a or None in b:
-        return None, None
-    prods = [x * y for x in a for y in b]  # type: ignore[operator]
-    return min(prods), max(prods)
-
-
-def _interval(node: Any, ranges: Callable[[Any], _Interval], is_term: Callable[[Any], bool]) -> _Interval:
-    if is_term(node):
-        return ranges(node)
-    c = _const(node)
-    if c is not None:
-        return c, c
-    args = [_interval(a, ranges, is_term) for a in node.args]
-    if node.is_plus():
-        out: _Interval = (Fraction(0), Fraction(0))
-        for a in args:
-            out = _iv_add(out, a)
-        return out
-    if node.is_minus():
-        if len(args) == 1:
-            return _iv_add((Fraction(0), Fraction(0)), args[0], -1)
-        out = args[0]
-        for a in args[1:]:
-            out = _iv_add(out, a, -1)
-        return out
-    if node.is_times():
-        out = (Fraction(1), Fraction(1))
-        for a in args:
-            out = _iv_mul(out, a)
-        return out
-    return None, None
-
-
-def _interval_of_linear(coefs: dict[Any, Fraction], const: Fraction,
-                        ranges: Callable[[Any], _Interval]) -> _Interval:
-    out: _Interval = (const, const)
-    for t, k in coefs.items():
-        out = _iv_add(out, _iv_mul((k, k), ranges(t)))
-    return out
-
-
-def _variables(node: Any) -> set[str]:
-    """Names of the quantifier variables occurring in ``node``."""
-    out: set[str] = set()
-    stack = [node]
-    while stack:
-        n = stack.pop()
-        if n.is_variable_exp():
-            out.add(n.variable().name)
-        elif n.is_exists() or n.is_forall():
-            out.update(v.name for v in n.variables())
-        stack.extend(n.args)
-    return out
-
-
-def _replace(node: Any, subst: dict[Any, Any], em: Any) -> Any:
-    """``node`` with the subexpressions in ``subst`` replaced, inside quantifiers too (UP's
-    ``substitute`` leaves alone what mentions a quantified variable)."""
-    if node in subst:
-        return subst[node]
-    if not node.args:
-        return node
-    args = tuple(_replace(a, subst, em) for a in node.args)
-    if all(x is y for x, y in zip(args, node.args)):
-        return node
-    return em.create_node(node.node_type, args, node._content.payload)
-
-
-def _conjuncts(conds: Iterable[Any]) -> list[Any]:
-    out, stack = [], list(reversed(list(conds)))
-    while stack:
-        c = stack.pop()
-        if c.is_and():
-            stack.extend(reversed(c.args))
-        else:
-            out.append(c)
-    return out
-
-
-def _integral_bound(x: Fraction, upper: bool, strict: bool) -> Fraction:
-    if upper:
-        return Fraction(math.ceil(x) - 1 if strict else math.floor(x))
-    return Fraction(math.floor(x) + 1 if strict else math.ceil(x))
-
-
 # ------------------------------------------------------------------------------------- compiler
 class _Compiler:
     def __init__(self, problem: Any):
@@ -330,7 +126,6 @@ class _Compiler:
         self.tc = self.env.type_checker
         self.numeric = [f for f in problem.fluents if f.type.is_int_type() or f.type.is_real_type()]
         self.nset = set(self.numeric)
-        from tapas_mcp.planning.pddl_io import names_of
 
         self.names = names_of(problem)
         self.used = {*(t.name for t in problem.user_types), *(f.name for f in problem.fluents),
@@ -362,7 +157,7 @@ class _Compiler:
         stack = [node]
         while stack:
             n = stack.pop()
-            if _is_comparison(n, self.is_numeric):
+            if num.is_comparison(n, self.is_numeric):
                 if n not in out:
                     out.append(n)
             elif n.is_fluent_exp() and n.fluent() in self.nset:
@@ -385,7 +180,7 @@ class _Compiler:
     # -- checks
     def check(self) -> None:
         p = self.p
-        from unified_planning.model import InstantaneousAction, Problem
+        from unified_planning.model import InstantaneousAction, Problem  # UP: on first use (heavy)
 
         if not self.numeric:
             raise NotCompilable("the problem has no numeric fluents")
@@ -433,7 +228,7 @@ class _Compiler:
                 if any(x.is_variable_exp() for x in n.args):
                     raise NotCompilable(f"{self.names.action(a.name)}: quantified numeric term {self.show(n)}")
                 continue
-            c = _const(n)
+            c = num.const_of(n)
             if c is not None:
                 if c.denominator != 1:
                     raise NotCompilable(f"{self.names.action(a.name)} uses the non-integer value {c}")
@@ -451,7 +246,7 @@ class _Compiler:
             f = fe.fluent()
             if f not in self.nset:
                 continue
-            c = _const(v)
+            c = num.const_of(v)
             if c is None or c.denominator != 1:
                 raise NotCompilable(f"{self.show(fe)} starts at the non-integer value {v}")
             vals[f].add(c)
@@ -460,18 +255,18 @@ class _Compiler:
 
     def infer_bounds(self) -> dict[Any, tuple[int, int]]:
         init = self.initial_ranges()
-        declared: dict[Any, _Interval] = {}
-        rng: dict[Any, _Interval] = {}
+        declared: dict[Any, num.Interval] = {}
+        rng: dict[Any, num.Interval] = {}
         for f in self.numeric:
             lo = getattr(f.type, "lower_bound", None)
             hi = getattr(f.type, "upper_bound", None)
-            declared[f] = (None if lo is None else _integral_bound(Fraction(lo), False, False),
-                           None if hi is None else _integral_bound(Fraction(hi), True, False))
+            declared[f] = (None if lo is None else num.integral_bound(Fraction(lo), False, False),
+                           None if hi is None else num.integral_bound(Fraction(hi), True, False))
             # no ground term at all (no objects of its parameter types): the fluent never has a value
             rng[f] = (init[f][0], init[f][-1]) if init[f] else (Fraction(0), Fraction(0))
         effects = []
         for a in self.p.actions:
-            pre = _conjuncts(a.preconditions)
+            pre = num.conjuncts(a.preconditions)
             for e in a.effects:
                 if e.fluent.fluent() in self.nset:
                     effects.append((a, e, pre))
@@ -503,7 +298,7 @@ class _Compiler:
             out[f] = (int(lo), int(hi))
         return out
 
-    def unbounded(self, a: Any, e: Any, merged: _Interval) -> str:
+    def unbounded(self, a: Any, e: Any, merged: num.Interval) -> str:
         verb = {"INCREASE": "increases", "DECREASE": "decreases"}.get(e.kind.name, "assigns")
         side = "above" if (e.kind.name == "INCREASE") else "below" if e.kind.name == "DECREASE" else "either side"
         what = (f"its range grows past {MAX_VALUES} values" if None not in merged else "no finite range")
@@ -512,17 +307,17 @@ class _Compiler:
                 f"keeps it bounded from {side} by a constant or a bounded fluent (declare IntType(lo, hi) or add a "
                 f"precondition such as {self.show(e.fluent)} < K)")
 
-    def guard(self, term: Any, pre: list[Any], rng: dict[Any, _Interval]) -> _Interval:
+    def guard(self, term: Any, pre: list[Any], rng: dict[Any, num.Interval]) -> num.Interval:
         """The range of ``term`` allowed by the top-level preconditions ``pre``."""
         lo, hi = rng[term.fluent()]
 
-        def term_range(t: Any) -> _Interval:
+        def term_range(t: Any) -> num.Interval:
             return rng[t.fluent()]
 
         for c in pre:
-            if not _is_comparison(c, self.is_numeric):
+            if not num.is_comparison(c, self.is_numeric):
                 continue
-            left, right = (_linear(x, self.is_term) for x in c.args)
+            left, right = (num.linear(x, self.is_term) for x in c.args)
             if left is None or right is None:
                 continue
             coefs = dict(left[0])
@@ -532,7 +327,7 @@ class _Compiler:
             if not k:
                 continue
             const = left[1] - right[1]
-            rest = _interval_of_linear(coefs, const, term_range)  # c*term + rest (op) 0
+            rest = num.interval_of_linear(coefs, const, term_range)  # c*term + rest (op) 0
             strict = c.is_lt()
             bounds: list[tuple[bool, Fraction]] = []  # (upper?, value)
             if rest[0] is not None:
@@ -540,21 +335,21 @@ class _Compiler:
             if c.is_equals() and rest[1] is not None:
                 bounds.append((k < 0, -rest[1] / k))
             for upper, x in bounds:
-                b = _integral_bound(x, upper, strict)
+                b = num.integral_bound(x, upper, strict)
                 if upper:
                     hi = b if hi is None else min(hi, b)
                 else:
                     lo = b if lo is None else max(lo, b)
         return lo, hi
 
-    def effect_interval(self, e: Any, pre: list[Any], rng: dict[Any, _Interval]) -> _Interval:
-        def ranges(t: Any) -> _Interval:
+    def effect_interval(self, e: Any, pre: list[Any], rng: dict[Any, num.Interval]) -> num.Interval:
+        def ranges(t: Any) -> num.Interval:
             return self.guard(t, pre, rng)
 
-        value = _interval(e.value, ranges, self.is_term)
+        value = num.interval(e.value, ranges, self.is_term)
         if e.kind.name == "ASSIGN":
             return value
-        return _iv_add(ranges(e.fluent), value, 1 if e.kind.name == "INCREASE" else -1)
+        return num.iv_add(ranges(e.fluent), value, 1 if e.kind.name == "INCREASE" else -1)
 
     # -- rewriting
     def run(self) -> IntCompilation:
@@ -562,7 +357,7 @@ class _Compiler:
         bounds = self.infer_bounds()
         self.bounds = bounds
         values = sorted({v for lo, hi in bounds.values() for v in range(lo, hi + 1)})
-        from unified_planning.model import Fluent, Object, Parameter, Problem
+        from unified_planning.model import Fluent, Object, Parameter, Problem  # UP: on first use (heavy)
 
         p = self.p
         tm = self.env.type_manager
@@ -616,12 +411,12 @@ class _Compiler:
     def impossible_goals(self) -> list[str]:
         """Top-level goal comparisons that no value in the fluent's range satisfies."""
         out = []
-        for g in _conjuncts(self.p.goals):
+        for g in num.conjuncts(self.p.goals):
             order = self.terms(g)
-            if len(order) != 1 or not _is_comparison(g, self.is_numeric) or _variables(g):
+            if len(order) != 1 or not num.is_comparison(g, self.is_numeric) or num.variables(g):
                 continue
             t = order[0]
-            if not any(_evaluate(g, {t: Fraction(v)}) is True for v in self.domain(t)):
+            if not any(num.evaluate(g, {t: Fraction(v)}) is True for v in self.domain(t)):
                 lo, hi = self.bounds[t.fluent()]
                 out.append(f"the goal {self.show(g)} can never hold: {t.fluent().name} stays within {lo}..{hi}")
         return out
@@ -635,7 +430,7 @@ class _Compiler:
         return name
 
     def metrics(self, new: Any, amap: dict[Any, Any]) -> None:
-        from unified_planning.model.metrics import MinimizeActionCosts
+        from unified_planning.model.metrics import MinimizeActionCosts  # UP: on first use (heavy)
 
         for m in self.p.quality_metrics:
             if isinstance(m, MinimizeActionCosts):
@@ -653,7 +448,7 @@ class _Compiler:
 
     def relation(self, key: Any, arity: int, tuples: list[tuple[int, ...]], base: str = "num_rel") -> Any:
         """The static relation ``key`` over ``arity`` levels (created once, its tuples set true)."""
-        from unified_planning.model import Fluent, Parameter
+        from unified_planning.model import Fluent, Parameter  # UP: on first use (heavy)
 
         if key in self.relations:
             return self.relations[key]
@@ -676,7 +471,7 @@ class _Compiler:
         """A structural key of ``node`` with its fluent terms numbered in ``order``."""
         if self.is_term(node):
             return f"x{order.index(node)}:{node.fluent().name}"
-        c = _const(node)
+        c = num.const_of(node)
         if c is not None:
             return str(c)
         return f"({node.node_type.name} " + " ".join(self.shape(a, order) for a in node.args) + ")"
@@ -688,7 +483,7 @@ class _Compiler:
             raise NotCompilable(f"the comparison {self.show(cmp)} relates {len(order)} fluents ({size} value "
                                 "combinations)")
         tuples = [vals for vals in itertools.product(*doms)
-                  if _evaluate(cmp, {t: Fraction(v) for t, v in zip(order, vals)}) is True]
+                  if num.evaluate(cmp, {t: Fraction(v) for t, v in zip(order, vals)}) is True]
         return self.relation(("cmp", self.shape(cmp, order)), len(order), tuples)
 
     def rewrite(self, cond: Any, lifted: dict[Any, Any]) -> Any:
@@ -699,20 +494,20 @@ class _Compiler:
         for cmp in self.comparisons(cond):
             order = self.terms(cmp)
             if not order:
-                subst[cmp] = self.constant(_evaluate(cmp, {}) is True)
+                subst[cmp] = self.constant(num.evaluate(cmp, {}) is True)
                 continue
             if all(t in lifted for t in order):
                 subst[cmp] = self.comparison_relation(cmp, order)(*(lifted[t] for t in order))
                 continue
             if len(order) == 1:
                 t = order[0]
-                ok = [v for v in self.domain(t) if _evaluate(cmp, {t: Fraction(v)}) is True]
+                ok = [v for v in self.domain(t) if num.evaluate(cmp, {t: Fraction(v)}) is True]
                 atoms = [self.is_fluent[t.fluent()](*t.args, self.level[v]) for v in ok]
                 subst[cmp] = em.Or(*atoms) if atoms else self.constant(False)
                 continue
-            from unified_planning.model import Variable
+            from unified_planning.model import Variable  # UP: on first use (heavy)
 
-            taken = _variables(cond)
+            taken = num.variables(cond)
             variables, args, atoms = [], [], []
             for i, t in enumerate(order):
                 if t in lifted:
@@ -725,25 +520,23 @@ class _Compiler:
                 atoms.append(self.is_fluent[t.fluent()](*t.args, em.VariableExp(var)))
             body = em.And(*atoms, self.comparison_relation(cmp, order)(*args))
             subst[cmp] = em.Exists(body, *variables)
-        return _replace(cond, subst, em) if subst else cond
+        return num.replace(cond, subst, em) if subst else cond
 
     def action(self, a: Any) -> Any:
-        from collections import OrderedDict
-
-        from unified_planning.model import Effect, InstantaneousAction
+        from unified_planning.model import Effect, InstantaneousAction  # UP: on first use (heavy)
 
         em = self.em
         taken = [q.name for q in a.parameters]
         terms: list[Any] = []
         for c in a.preconditions:
-            terms += [t for t in self.terms(c) if not _variables(t) and t not in terms]
+            terms += [t for t in self.terms(c) if not num.variables(t) and t not in terms]
         effects = list(a.effects)
         for e in effects:
             for x in [e.fluent] if e.fluent.fluent() in self.nset else []:
                 terms += [t for t in [x, *self.terms(e.value)] if t not in terms]
             if e.is_conditional():
                 terms += [t for t in self.terms(e.condition)
-                          if not _variables(t) and t not in terms]
+                          if not num.variables(t) and t not in terms]
         params = OrderedDict((q.name, q.type) for q in a.parameters)
         names: dict[Any, str] = {}
         for i, t in enumerate(terms):
@@ -793,7 +586,7 @@ class _Compiler:
                 for ov in dom if sign or fl in self.terms(value) else [None]:
                     if ov is not None:
                         env[fl] = Fraction(ov)
-                    val = _evaluate(value, env)
+                    val = num.evaluate(value, env)
                     res = (ov + val) if sign > 0 else (ov - val) if sign < 0 else val
                     if res is not None and res.denominator == 1 and int(res) in allowed:
                         tuples.append((*vals, *([] if ov is None else [ov]), int(res)))
@@ -801,7 +594,7 @@ class _Compiler:
             key = ("eff", sign, e.fluent.fluent().name, self.shape(value, order + ([fl] if uses_old else [])),
                    len(order), uses_old)
             base = "num_update"
-            step = _const(value)
+            step = num.const_of(value)
             if sign and step is not None:  # a constant increment: a successor relation (named so for +1/-1)
                 key = ("step", sign * step, e.fluent.fluent().name)
                 base = {1: "succ", -1: "pred"}.get(sign * step, "num_step")

@@ -4,9 +4,10 @@ Handlers run **inside a forked, hardened child** (see :mod:`tapas_mcp.planning.s
 the server process. The registry is only reachable through :class:`SandboxPool.run`; the MCP server
 calls pool methods with fixed kinds and never lets a client choose ``kind``.
 
-Adding a job: import the implementing module *lazily* inside the handler so this module stays
-cheap to import, and list the module in :data:`PRELOAD` so the zygote imports it before forking
-(after hardening, a child can no longer read most files, so late imports of new modules may fail)::
+Adding a job: import the implementing module *lazily* inside the handler (the zygote imports this
+registry before it configures UP, which the implementing modules import), and list the module in
+:data:`PRELOAD` so the zygote imports it before forking (after hardening, a child can no longer read
+most files, so late imports of new modules may fail)::
 
     def _build_model(payload):
         from tapas_mcp.planning.model import job_build_model
@@ -60,10 +61,27 @@ def _build_model(payload: dict) -> dict:
 
 
 def _parse_pddl(payload: dict) -> dict:
-    """``{"domain", "problem"}`` -> ``{"summary", "domain", "problem", "notes", "names"}`` (tapas_mcp.planning.pddl_io)."""
-    from tapas_mcp.planning.pddl_io import job_parse_pddl
+    """``{"domain", "problem"?, "max_bytes"?}`` -> ``{"summary": ModelSummary json, "domain", "problem", "notes",
+    "names"}`` (the normalised texts, their notes and name map: tapas_mcp.planning.pddl_io) or
+    ``{"error": ErrorInfo json}``."""
+    from tapas_mcp.errors import PDDLError
+    from tapas_mcp.planning.analysis import goals_hold_initially
+    from tapas_mcp.planning.model.summary import summarize
+    from tapas_mcp.planning.pddl.sexpr import DEFAULT_MAX_BYTES
+    from tapas_mcp.planning.pddl_io import load_pddl
 
-    return job_parse_pddl(payload)
+    try:
+        parsed = load_pddl(payload["domain"], payload.get("problem"),
+                           max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
+    except PDDLError as exc:
+        return {"error": exc.to_info().model_dump(mode="json")}
+    norm = parsed.normalized
+    notes = list(norm.notes)
+    if payload.get("problem") is not None and goals_hold_initially(parsed.problem):
+        notes.append("the goal already holds in the initial state, so the empty plan solves the problem "
+                     "(check that the goal describes the desired final state, not the current one)")
+    return {"summary": summarize(parsed.problem).model_dump(mode="json"), "domain": norm.domain,
+            "problem": norm.problem, "notes": notes, "names": norm.names.to_dict()}
 
 
 def _solve(payload: dict) -> dict:
@@ -82,16 +100,18 @@ def _validate(payload: dict) -> dict:
 
 def _unreachable_goals(payload: dict) -> dict:
     """``{"domain", "problem"}`` -> ``{"unreachable": [goal atoms] | None}`` (tapas_mcp.planning.analysis)."""
-    from tapas_mcp.planning.analysis import job_unreachable_goals
+    from tapas_mcp.planning.analysis import relaxed_unreachable_goals
+    from tapas_mcp.planning.pddl_io import load_pddl
 
-    return job_unreachable_goals(payload)
+    return {"unreachable": relaxed_unreachable_goals(load_pddl(payload["domain"], payload["problem"]).problem)}
 
 
 def _explain_no_plan(payload: dict) -> dict:
-    """``{"domain", "problem"}`` -> relaxed reachability and grounding size (analysis.no_plan_facts)."""
-    from tapas_mcp.planning.analysis import job_explain_no_plan
+    """``{"domain", "problem"}`` -> relaxed reachability and grounding size (solver.no_plan_facts)."""
+    from tapas_mcp.planning.pddl_io import load_pddl
+    from tapas_mcp.planning.solver import no_plan_facts
 
-    return job_explain_no_plan(payload)
+    return no_plan_facts(load_pddl(payload["domain"], payload["problem"]).problem)
 
 
 def _simulate(payload: dict) -> dict:

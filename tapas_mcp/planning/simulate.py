@@ -10,6 +10,11 @@ import itertools
 from typing import Any
 
 from tapas_mcp.errors import PDDLError
+from tapas_mcp.planning._up import silence
+from tapas_mcp.planning.pddl.names import names_of
+from tapas_mcp.planning.pddl.sexpr import DEFAULT_MAX_BYTES
+from tapas_mcp.planning.pddl_io import parse_pddl
+from tapas_mcp.planning.validate import _StepError, to_up_plan
 from tapas_mcp.results import PlanStep
 
 __all__ = ["simulate", "job_simulate", "MAX_FACTS", "MAX_STEP_FACTS", "MAX_TRAJECTORY_STEPS"]
@@ -27,11 +32,7 @@ def simulate(problem: Any, steps: list[PlanStep]) -> dict:
     value ``f(a) = v``; a step's ``added``/``deleted`` are the facts true after/before it and not
     before/after it (a numeric change is the new value added and the old one deleted). ``truncated``:
     a list was cut (``MAX_FACTS`` facts, ``MAX_STEP_FACTS`` per step, ``MAX_TRAJECTORY_STEPS`` steps)."""
-    from unified_planning.engines.sequential_simulator import UPSequentialSimulator
-
-    from tapas_mcp.planning._up import silence
-    from tapas_mcp.planning.pddl_io import names_of
-    from tapas_mcp.planning.validate import _StepError, to_up_plan
+    from unified_planning.engines.sequential_simulator import UPSequentialSimulator  # heavy (UP): on first use
 
     silence(problem.environment)
     names = names_of(problem)
@@ -103,8 +104,6 @@ def simulate(problem: Any, steps: list[PlanStep]) -> dict:
 
 def job_simulate(payload: dict) -> dict:
     """Sandbox job ``simulate``: ``{"domain", "problem", "plan": [PlanStep json]}`` -> :func:`simulate`."""
-    from tapas_mcp.planning.pddl_io import DEFAULT_MAX_BYTES, parse_pddl
-
     try:
         problem = parse_pddl(payload["domain"], payload["problem"],
                              max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))

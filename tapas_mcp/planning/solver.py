@@ -35,12 +35,21 @@ import time
 import warnings
 from typing import Any
 
-from tapas_mcp.errors import InvalidInput
+from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.planning import planners
+from tapas_mcp.planning._up import make_engine, silence
+from tapas_mcp.planning.analysis import relaxed_unreachable_goals, unsolvable_hint
+from tapas_mcp.planning.compile_ints import COMPILATION, compile_bounded_ints
+from tapas_mcp.planning.pddl.names import names_of
+from tapas_mcp.planning.pddl.sexpr import DEFAULT_MAX_BYTES
+from tapas_mcp.planning.pddl_io import load_pddl
+from tapas_mcp.planning.portfolio import slot_for
+from tapas_mcp.planning.validate import check_up_plan, from_up_plan
 from tapas_mcp.results import ErrorInfo, SolveAttempt, SolveResult, ValidationResult
 
 __all__ = ["MAX_GROUND_ACTIONS", "choose_planner", "grounding_estimate", "solve_problem", "job_solve",
-           "compilation_for", "schedule_kind", "second_choice", "LOG_TAIL_CHARS", "warm_up"]
+           "compilation_for", "schedule_kind", "second_choice", "LOG_TAIL_CHARS", "warm_up", "explain_result",
+           "no_plan_facts"]
 
 log = logging.getLogger("tapas_mcp.planning.solver")
 
@@ -60,8 +69,6 @@ def _features(problem: Any, kind: Any = None) -> list[str]:
 def _supports(problem: Any, name: str, kind: Any = None) -> tuple[bool, list[str]]:
     """Does engine ``name`` support the problem's kind (``kind``: ``problem.kind``, if known)? (yes/no,
     unsupported features)."""
-    from tapas_mcp.planning._up import silence
-
     env = silence(problem.environment)
     try:
         cls = env.factory.engine(planners.get(name).engine)
@@ -194,8 +201,6 @@ def _status(name: str) -> str:
 
 def _run(problem: Any, name: str, timeout_s: float, params: dict | None = None) -> tuple[Any | None, float, str | None]:
     """Run one engine; (UP result or None, seconds, exception text)."""
-    from tapas_mcp.planning._up import make_engine
-
     t0 = time.monotonic()
     try:
         with warnings.catch_warnings():
@@ -234,8 +239,6 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     explicitly named planner, e.g. ``{"fast_downward_search_config": "eager(single(hmax()))"}``.
     ``InvalidInput`` is raised only for an unknown planner name or a non-positive timeout.
     """
-    from tapas_mcp.planning.validate import check_up_plan, from_up_plan
-
     if not timeout_s or timeout_s <= 0:
         raise InvalidInput(f"timeout_s must be positive, got {timeout_s!r}")
     t_start = time.monotonic()
@@ -250,8 +253,6 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     est = grounding_estimate(problem)
     total = sum(n for _, n in est)
     if total > MAX_GROUND_ACTIONS:
-        from tapas_mcp.planning.pddl_io import names_of
-
         worst = ", ".join(f"{names_of(problem).action(a)}: {n:.2g}" for a, n in est[:3])
         msg = (f"the problem is too large to ground: about {total:.2g} ground actions (limit {MAX_GROUND_ACTIONS:.0g}; "
                f"largest: {worst})")
@@ -345,8 +346,6 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     result.planner_reason = reason
     result.attempts = attempts
     if planners.on_compilation(result.planner) and target(result.planner) is not problem:
-        from tapas_mcp.planning.compile_ints import COMPILATION
-
         result.compiled = COMPILATION
     result.total_time_s = round(time.monotonic() - t_start, 4)
     return result
@@ -360,8 +359,6 @@ def compilation_for(problem: Any, planner: str = "auto", *, kind: Any = None) ->
     name = (planner or "auto").strip().lower()
     if not feats & _NUMERIC or feats & _TEMPORAL or (name != "auto" and not planners.on_compilation(name)):
         return None
-    from tapas_mcp.planning.compile_ints import compile_bounded_ints
-
     t0 = time.monotonic()
     comp = compile_bounded_ints(problem)
     log.info("%s (%.3f s)", comp.summary(), time.monotonic() - t0)
@@ -387,8 +384,6 @@ def second_choice(problem: Any, default: str) -> tuple[str | None, str | None, f
     Downward on a bounded-integer compilation: (planner, why or None, share of the budget left);
     (None, why, 0) when the kind has no second slot. ``default`` is the planner the parent named
     (the classical second slot's), said in ``why`` only when the kind picks another."""
-    from tapas_mcp.planning.portfolio import slot_for
-
     kind = schedule_kind(problem)
     slot = slot_for(kind, 1)
     if slot is None:
@@ -400,9 +395,6 @@ def job_solve(payload: dict) -> dict:
     """Sandbox job ``solve``: ``{"domain", "problem", "planner"?, "timeout_s"?, "slot"?}`` -> ``SolveResult`` json
     (``slot: "second"``: the portfolio's second job, whose planner :func:`second_choice` picks),
     or ``{"error": ErrorInfo json}`` for bad PDDL (code ``pddl_error``) or a bad planner name / timeout."""
-    from tapas_mcp.errors import TapasError
-    from tapas_mcp.planning.pddl_io import DEFAULT_MAX_BYTES, load_pddl
-
     try:
         parsed = load_pddl(payload["domain"], payload["problem"],
                            max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
@@ -429,11 +421,7 @@ def explain_result(res: SolveResult, problem: Any) -> SolveResult:
     """Say why: an unsolvable result gets the goal atoms that are unreachable even ignoring delete
     effects (message, ``error.hint``, ``error.details.unreachable_goals``); an empty plan says that
     the goal already holds initially."""
-    from tapas_mcp.planning.analysis import relaxed_unreachable_goals, unsolvable_hint
-
     if res.status == "unsolvable":
-        from tapas_mcp.planning.pddl_io import names_of
-
         unreachable = relaxed_unreachable_goals(problem)
         if unreachable:
             unreachable = [names_of(problem).display(a) for a in unreachable]
@@ -448,6 +436,33 @@ def explain_result(res: SolveResult, problem: Any) -> SolveResult:
     return res
 
 
+def no_plan_facts(problem: Any) -> dict:
+    """Facts for a problem without a plan: ``{"unreachable": goal atoms unreachable ignoring deletes
+    (None: not analysed), "ground_actions": estimate, "analysed": "original" | "bounded-integer
+    compilation" | None}``. A numeric problem is analysed on its bounded-integer compilation (same
+    reachable states) when there is one; goal atoms are reported in the original PDDL names."""
+    out: dict = {"unreachable": None, "ground_actions": None, "analysed": None}
+    try:
+        out["ground_actions"] = int(sum(n for _, n in grounding_estimate(problem)))
+    except Exception as exc:  # noqa: BLE001 - best effort
+        log.debug("grounding estimate unavailable: %r", exc)
+    target, label = problem, "original"
+    try:
+        comp = compilation_for(problem)  # None: not numeric (or temporal), analysed as it is
+    except Exception as exc:  # noqa: BLE001
+        log.debug("compilation for the analysis failed: %r", exc)
+        target = None
+    else:
+        if comp is not None:
+            target, label = (comp.problem, "bounded-integer compilation") if comp.compiled else (None, None)
+    if target is not None:
+        found = relaxed_unreachable_goals(target)
+        if found is not None:
+            out["unreachable"] = [names_of(problem).display(a) for a in found]
+            out["analysed"] = label
+    return out
+
+
 _WARM_DOMAIN = """(define (domain warm) (:requirements :strips :typing) (:types thing)
   (:predicates (held ?t - thing) (free))
   (:action grab :parameters (?t - thing) :precondition (free) :effect (and (held ?t) (not (free)))))"""
@@ -459,11 +474,9 @@ def warm_up() -> None:
     this before forking, so each job's child starts with the caches a long-running process has
     (regular expressions, UP's lazily built tables, pydantic's validators, the plan reader:
     ``_up.plan_reader``) instead of filling them itself on every job."""
-    from unified_planning.io import PDDLWriter
+    from unified_planning.io import PDDLWriter  # heavy (UP): the zygote's warm-up only
 
-    from tapas_mcp.planning._up import make_engine
-    from tapas_mcp.planning.pddl_io import load_pddl
-    from tapas_mcp.planning.validate import check_up_plan, from_up_plan
+
 
     problem = load_pddl(_WARM_DOMAIN, _WARM_PROBLEM).problem
     comp = compilation_for(problem)

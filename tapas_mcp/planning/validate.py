@@ -2,7 +2,7 @@
 
 Plans are given in the ORIGINAL PDDL names (as printed by :mod:`tapas_mcp.planning.solver`):
 :func:`validate_plan` maps them to the internal names of a problem parsed by
-:func:`tapas_mcp.planning.pddl_io.parse_pddl` (see its ``NameMap``), builds a UP plan, runs UP's
+:func:`tapas_mcp.planning.pddl_io.parse_pddl` (its ``pddl.names.NameMap``), builds a UP plan, runs UP's
 ``SequentialPlanValidator`` for the verdict and, when the plan is invalid, replays it on UP's
 sequential simulator to find the first inapplicable step and which preconditions fail.
 
@@ -16,6 +16,10 @@ import re
 from typing import Any
 
 from tapas_mcp.errors import PDDLError
+from tapas_mcp.planning._up import silence
+from tapas_mcp.planning.pddl.names import names_of
+from tapas_mcp.planning.pddl.sexpr import DEFAULT_MAX_BYTES
+from tapas_mcp.planning.pddl_io import parse_pddl
 from tapas_mcp.results import PlanStep, ValidationResult
 
 __all__ = ["parse_plan_text", "validate_plan", "validate", "validate_against_pddl", "to_up_plan", "from_up_plan",
@@ -70,9 +74,7 @@ def _type_name(t: Any) -> str:
 
 def to_up_plan(problem: Any, steps: list[PlanStep]) -> Any:
     """Build a UP ``SequentialPlan`` from steps in original names (raises ``_StepError``)."""
-    from unified_planning.plans import ActionInstance, SequentialPlan
-
-    from tapas_mcp.planning.pddl_io import names_of
+    from unified_planning.plans import ActionInstance, SequentialPlan  # heavy (UP): on first use
 
     names = names_of(problem)
     actions = []
@@ -110,8 +112,6 @@ def to_up_plan(problem: Any, steps: list[PlanStep]) -> Any:
 
 def from_up_plan(problem: Any, plan: Any) -> list[PlanStep]:
     """UP sequential plan -> steps with the original PDDL names."""
-    from tapas_mcp.planning.pddl_io import names_of
-
     names = names_of(problem)
     out = []
     for i, ai in enumerate(plan.actions):
@@ -135,7 +135,7 @@ def _failed_preconditions(problem: Any, state: Any, ai: Any) -> list:
 
 def _failed_conjuncts(problem: Any, state: Any, goals: list) -> list:
     """Split unsatisfied (and ...) goals into the conjuncts that are false in ``state``."""
-    from unified_planning.model.walkers import StateEvaluator
+    from unified_planning.model.walkers import StateEvaluator  # heavy (UP): on first use
 
     se = StateEvaluator(problem)
     out = []
@@ -151,11 +151,9 @@ def _failed_conjuncts(problem: Any, state: Any, goals: list) -> list:
 
 def check_up_plan(problem: Any, up_plan: Any) -> tuple[ValidationResult, dict]:
     """Validate a UP plan: (result, metric evaluations {metric class name: value})."""
+    # heavy (UP): on first use
     from unified_planning.engines.sequential_simulator import UPSequentialSimulator
     from unified_planning.engines.plan_validator import SequentialPlanValidator
-
-    from tapas_mcp.planning._up import silence
-    from tapas_mcp.planning.pddl_io import names_of
 
     silence(problem.environment)
     names = names_of(problem)
@@ -227,8 +225,6 @@ def validate_against_pddl(domain_text: str | bytes, problem_text: str | bytes, p
     For the LLM+P tyreworld benchmark pass ``domain_validation.pddl`` to follow LLM+P's VAL
     protocol; ``domain.pddl`` works too and is stricter (it also checks the ``(have <tool>)`` facts).
     """
-    from tapas_mcp.planning.pddl_io import DEFAULT_MAX_BYTES, parse_pddl
-
     problem = parse_pddl(domain_text, problem_text, max_bytes=max_bytes or DEFAULT_MAX_BYTES)
     return validate_plan(problem, plan)
 
@@ -236,8 +232,6 @@ def validate_against_pddl(domain_text: str | bytes, problem_text: str | bytes, p
 def job_validate(payload: dict) -> dict:
     """Sandbox job ``validate``: ``{"domain", "problem", "plan": [PlanStep json] | str}`` ->
     ``ValidationResult`` json, or ``{"error": ErrorInfo json}`` for bad PDDL."""
-    from tapas_mcp.planning.pddl_io import DEFAULT_MAX_BYTES, parse_pddl
-
     try:
         problem = parse_pddl(payload["domain"], payload["problem"],
                              max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))

@@ -267,7 +267,7 @@ def test_unsolvable_compiled_problem_is_reported_as_such():
 def test_declared_bounds_survive_the_pddl_export_as_preconditions():
     """A UP-code model's IntType(0, 3) heights are written to PDDL as guards, so the PDDL version
     (what solve runs on) compiles with the same ranges, and means the same as the UP model."""
-    from tapas_mcp.planning.model import to_pddl
+    from tapas_mcp.planning.model.summary import to_pddl
 
     prob = _termes_up(3)
     dom, pr = to_pddl(prob)

@@ -9,7 +9,8 @@ import pytest
 from tapas_mcp.errors import PDDLError
 from tapas_mcp.planning.analysis import goals_hold_initially, unsolvable_hint
 from tapas_mcp.planning.jobs import JOBS
-from tapas_mcp.planning.pddl_io import normalize_pddl, parse_pddl
+from tapas_mcp.planning.pddl.normalize import normalize_pddl
+from tapas_mcp.planning.pddl_io import parse_pddl
 
 from test_pddl_io import BW_DOMAIN, BW_PROBLEM
 

@@ -34,17 +34,10 @@ from fixtures.up_code import (
     marked_line,
     parts,
 )
-from tapas_mcp.planning.model import (
-    MAX_LISTED,
-    WARNING_PREFIX,
-    blocking_issues,
-    check_problem,
-    exec_parts,
-    is_warning,
-    summarize,
-    to_pddl,
-    type_str,
-)
+from tapas_mcp.planning.model import exec_parts
+from tapas_mcp.planning.model.checks import check_problem
+from tapas_mcp.planning.model.common import WARNING_PREFIX, blocking_issues, is_warning, type_str
+from tapas_mcp.planning.model.summary import MAX_LISTED, summarize, to_pddl
 from tapas_mcp.results import STAGES, CodePart, ModelBuild
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "resources" / "examples"
@@ -639,7 +632,7 @@ def test_metric_with_undeclared_fluent():
 
 
 def test_an_exception_or_warning_text_from_the_code_is_capped():
-    from tapas_mcp.planning.model import MAX_EXCEPTION_CHARS
+    from tapas_mcp.planning.model.common import MAX_EXCEPTION_CHARS
 
     loud = BLOCKSWORLD_DOMAIN + "\nclass " + "E" * 500 + "(Exception): pass\nraise " + "E" * 500 + "('x' * 10_000)\n"
     issue = next(i for i in build(loud, stage="domain").issues if i.kind == "runtime")

@@ -1,4 +1,4 @@
-"""PDDL hygiene, normalisation and parsing (tapas_mcp.planning.pddl_io)."""
+"""PDDL hygiene, normalisation and parsing (tapas_mcp.planning.pddl_io, pddl.normalize)."""
 
 from __future__ import annotations
 
@@ -7,14 +7,10 @@ import time
 import pytest
 
 from tapas_mcp.errors import PDDLError
-from tapas_mcp.planning.pddl_io import (
-    MAX_DEPTH,
-    load_pddl,
-    names_of,
-    normalize_pddl,
-    parse_pddl,
-    write_pddl,
-)
+from tapas_mcp.planning.pddl.names import names_of
+from tapas_mcp.planning.pddl.normalize import normalize_pddl
+from tapas_mcp.planning.pddl.sexpr import MAX_DEPTH
+from tapas_mcp.planning.pddl_io import load_pddl, parse_pddl, write_pddl
 
 BW_DOMAIN = """(define (domain bw)
   (:requirements :strips :typing)
@@ -91,7 +87,7 @@ def test_deep_nesting_is_refused_fast():
 
 @pytest.mark.parametrize("what", ["predicates", "actions"])
 def test_too_many_declarations_refused(what):
-    from tapas_mcp.planning.pddl_io import MAX_DECLARATIONS
+    from tapas_mcp.planning.pddl.normalize import MAX_DECLARATIONS
 
     n = MAX_DECLARATIONS + 1
     if what == "predicates":

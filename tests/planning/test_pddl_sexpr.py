@@ -12,7 +12,8 @@ from tapas_mcp.errors import InvalidInput, PDDLError
 from tapas_mcp.ops.replan import world_atom
 from tapas_mcp.planning.mapping.facts import facts_from_pddl, ground_truth_info
 from tapas_mcp.planning.pddl.sexpr import flat_atom, read_sexprs, render
-from tapas_mcp.planning.pddl_io import load_pddl, names_of, write_pddl
+from tapas_mcp.planning.pddl.names import names_of
+from tapas_mcp.planning.pddl_io import load_pddl, write_pddl
 
 DOMAIN = """(define (domain bw) (:requirements :strips :typing)
   (:types block - object)

@@ -1,5 +1,5 @@
 """A timeout explains itself: the configurations tried, the relaxed-reachability verdict, the grounded
-size and a hint (planning.api._explain_timeout, planning.analysis.no_plan_facts)."""
+size and a hint (planning.api._explain_timeout, planning.solver.no_plan_facts)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 
 from tapas_mcp.config import load_settings
 from tapas_mcp.planning import api
-from tapas_mcp.planning.analysis import no_plan_facts
 from tapas_mcp.planning.pddl_io import load_pddl
+from tapas_mcp.planning.solver import no_plan_facts
 from tapas_mcp.results import SolveResult
 
 SETTINGS = load_settings(env={}, home="/tmp/unused-tapas-home")

@@ -8,7 +8,8 @@ import pytest
 
 from tapas_mcp.agents.debugger import Failure, describe_failure, failure_query, propose_fix, relaxed_unreachable_goals
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend, ToolCall
-from tapas_mcp.planning.model import blocking_issues, exec_parts
+from tapas_mcp.planning.model import exec_parts
+from tapas_mcp.planning.model.common import blocking_issues
 from tapas_mcp.results import CodePart, SolveResult, ValidationResult
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "resources" / "examples"

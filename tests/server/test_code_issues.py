@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from mcp import Client
 
-from tapas_mcp.planning.model import MAX_EXCEPTION_CHARS
+from tapas_mcp.planning.model.common import MAX_EXCEPTION_CHARS
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN
 
 pytestmark = pytest.mark.anyio

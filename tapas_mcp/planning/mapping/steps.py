@@ -39,7 +39,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.planning.mapping.names import action_candidates
 from tapas_mcp.planning.mapping.plans import assignments
-from tapas_mcp.planning.pddl_io import names_of
+from tapas_mcp.planning.pddl.names import names_of
 from tapas_mcp.results import PlanStep
 
 __all__ = ["GroundModel", "STEP_NODES", "STEP_SECONDS", "StepJudgement", "Unsupported", "correspond",
