@@ -1361,7 +1361,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import tempfile
 
-    from tapas_mcp.bench._common import (
+    from tapas_mcp.bench.common import (
         atomic_write_json,
         atomic_write_text,
         machine_info,

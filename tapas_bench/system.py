@@ -45,11 +45,19 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
 from tapas_bench import REPO
 from tapas_mcp.bench import execution
+from tapas_mcp.bench.common import BenchError, atomic_write_json, atomic_write_text
+from tapas_mcp.config import Settings, load_settings
+from tapas_mcp.errors import InvalidInput
+from tapas_mcp.planning import solver
+from tapas_mcp.planning.api import PORTFOLIO_SECOND, PORTFOLIO_STAGGER_S
+from tapas_mcp.planning.sandbox import SandboxPool
+from tapas_mcp.planning.sandbox.pool import zygote_env
 
 __all__ = [
     "LLMP_DOMAINS", "SECTIONS", "bench_memory", "bench_sandbox", "bench_skills", "bench_solve", "bench_stdio",
@@ -61,9 +69,9 @@ SECTIONS = ("solve", "sandbox", "stdio", "memory", "skills", "execution")
 
 
 def llmp_dir() -> Path:
-    """The LLM+P ground truth: ``TAPAS_LLMP_DATA`` (as ``bench llmp``) or ``../shared/benchmarks/llmp``."""
-    env = os.environ.get("TAPAS_LLMP_DATA")
-    return Path(env) if env else REPO.parent / "shared" / "benchmarks" / "llmp"
+    """The LLM+P ground truth: the setting ``llmp_data`` (``TAPAS_LLMP_DATA``, as ``bench llmp``) or
+    ``../shared/benchmarks/llmp``."""
+    return load_settings().llmp_data or REPO.parent / "shared" / "benchmarks" / "llmp"
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -115,8 +123,6 @@ def hardware() -> dict[str, Any]:
 
 
 def versions() -> dict[str, str | None]:
-    from importlib.metadata import PackageNotFoundError, version
-
     out: dict[str, str | None] = {"python": platform.python_version()}
     for dist in ("tapas-mcp", "unified-planning", "up-fast-downward", "up-enhsp", "up-tamer", "pybullet", "mcp",
                  "chromadb", "onnxruntime"):
@@ -138,8 +144,6 @@ def versions() -> dict[str, str | None]:
 def _problems(domains: list[str], limit: int | None) -> list[tuple[str, str, str, str]]:
     root = llmp_dir()
     if not root.is_dir():
-        from tapas_mcp.errors import InvalidInput
-
         raise InvalidInput(f"LLM+P ground truth not found at {root}", hint="set TAPAS_LLMP_DATA")
     out = []
     for d in domains:
@@ -154,10 +158,8 @@ def _direct(dom: str, prob: str, planner: str, timeout_s: float) -> tuple[float,
     """The sandbox job's own work (``solver.job_solve``: our reader, the planner, the validation of its
     plan, the result as JSON) in this process, with ``planner`` named: the server's solve minus the
     server, the sandbox and the portfolio race."""
-    from tapas_mcp.planning.solver import job_solve
-
     t = time.perf_counter()
-    res = job_solve({"domain": dom, "problem": prob, "planner": planner, "timeout_s": timeout_s})
+    res = solver.job_solve({"domain": dom, "problem": prob, "planner": planner, "timeout_s": timeout_s})
     return time.perf_counter() - t, res.get("status") or "error"
 
 
@@ -166,8 +168,6 @@ def _direct_schedule(dom: str, prob: str, planner: str, timeout_s: float) -> tup
     the portfolio's second slot won, the same schedule without the server: the first choice alone for
     the stagger, then the second configuration (time = stagger + its own time). Returns (seconds, status,
     the second configuration's own seconds or None)."""
-    from tapas_mcp.planning.api import PORTFOLIO_SECOND, PORTFOLIO_STAGGER_S
-
     if planner != PORTFOLIO_SECOND:
         return (*_direct(dom, prob, planner, timeout_s), None)
     first_s, first_status = _direct(dom, prob, "auto", PORTFOLIO_STAGGER_S)
@@ -184,6 +184,7 @@ SETTLE_S = 0.3
 
 @contextlib.asynccontextmanager
 async def _client(transport: str, home: str, **kw):
+    # the MCP SDK and the server (heavy): only the sections that talk to the server import them
     from mcp import Client
 
     if transport == "stdio":
@@ -197,7 +198,6 @@ async def _client(transport: str, home: str, **kw):
             async with Client(stdio_client(params, errlog=errlog), read_timeout_seconds=900, **kw) as c:
                 yield c
     else:
-        from tapas_mcp.config import load_settings
         from tapas_mcp.server import build_server
 
         async with Client(build_server(load_settings(env={}, home=home)), **kw) as c:
@@ -207,10 +207,6 @@ async def _client(transport: str, home: str, **kw):
 async def bench_solve(domains: list[str], limit: int | None, *, transport: str = "stdio", timeout_s: float = 120.0,
                       log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
     """MCP solve vs direct planner, interleaved per problem (see the module docstring)."""
-    from tapas_mcp.planning._up import quiet_env
-    from tapas_mcp.planning.sandbox.pool import zygote_env
-
-    quiet_env()
     # the planners the direct path starts get the environment the sandboxed ones get (a fixed hash seed
     # for Fast Downward's Python translator, one thread for numeric libraries, two malloc arenas)
     os.environ.update({k: v for k, v in zygote_env().items() if k.startswith(("PYTHONHASHSEED", "MALLOC_"))
@@ -248,8 +244,6 @@ def summarise_solve(rows: list[dict[str, Any]], transport: str) -> dict[str, Any
     ``PORTFOLIO_STAGGER_S`` before the second started, and the direct baseline runs the same schedule
     (``_direct_schedule``; the second configuration's own time is ``direct_second_own_s``).
     """
-    from tapas_mcp.planning.api import PORTFOLIO_SECOND, PORTFOLIO_STAGGER_S
-
     both = [r for r in rows if r["mcp_status"] == "solved" and r["direct_status"] == "solved"]
     m = [r["mcp_s"] for r in both]
     d = [r["direct_s"] for r in both]
@@ -305,9 +299,6 @@ def _sandbox_payload(kind: str) -> dict:
 
 def bench_sandbox(jobs: int, kind: str = "up_selftest", *, fresh_jobs: int | None = None) -> dict[str, Any]:
     """Wall time per job as the caller sees it (``SandboxPool.run``): warm zygote vs fresh process."""
-    from tapas_mcp.config import Settings
-    from tapas_mcp.planning.sandbox import SandboxPool
-
     settings = Settings(sandbox_workers=1)
 
     def run(pool, n: int, warm: int) -> list[float]:
@@ -377,7 +368,7 @@ def _synthetic(i: int, rnd: random.Random) -> str:
 
 def bench_memory(sizes: list[int], queries: int = 50, home: Path | None = None) -> list[dict[str, Any]]:
     """Fill a fresh embedded MemoryStore to each size and time ``recall(query, k=5)`` (embedding included)."""
-    from tapas_mcp.memory.store import MemoryStore
+    from tapas_mcp.memory.store import MemoryStore  # chromadb (heavy): only this section
 
     rnd = random.Random(7)
     out = []
@@ -426,7 +417,7 @@ def _stdout_to_stderr() -> Iterator[None]:
 def bench_skills(seeds: int, png_dir: Path | None = None) -> dict[str, Any]:
     """Worlds in this process: tabletop steps/s and seconds per pick / place (4-block colour tower),
     a 320x240 render, and the kitchen reference task (the paper's plan). PNGs go to ``png_dir``."""
-    with _stdout_to_stderr():
+    with _stdout_to_stderr():  # pybullet (heavy, writes to fd 1 from C): imported here, its output redirected
         from tapas_mcp.world.kitchen import KitchenWorld
         from tapas_mcp.world.tabletop import TabletopWorld
         from tapas_mcp.world.tasks import PAPER_TASK_PLAN
@@ -633,8 +624,6 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace, log: Callable[[str], None]) -> dict[str, Any]:
-    from tapas_mcp.bench._common import BenchError
-
     only = [x.strip() for x in args.only.split(",")] if args.only else list(SECTIONS)
     bad = [x for x in only if x not in SECTIONS]
     if bad:
@@ -689,8 +678,6 @@ def main(argv: list[str] | None = None) -> int:
 
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
-
-    from tapas_mcp.bench._common import BenchError, atomic_write_json, atomic_write_text
 
     try:
         report = run(args, log)

@@ -382,6 +382,8 @@ class Settings:
         "propose", "a domain change in a workspace started from a shared domain: `propose` it as the next "
                    "version (the client accepts it), apply it when the checks pass (`auto`), or `off`")
     log: Literal["warning", "info", "debug"] = _opt("warning", "log level (stderr)")
+    llmp_data: Path | None = _opt(None, "the LLM+P benchmark data folder of `bench llmp|judge|mapping` without "
+                                        "`--data` (unset: `../shared/benchmarks/llmp` beside a checkout)")
     agent: AgentSettings = field(default_factory=AgentSettings)
     memory: MemorySettings = field(default_factory=MemorySettings)
     chroma: ChromaSettings = field(default_factory=ChromaSettings)
@@ -576,7 +578,7 @@ def _flatten_file(data: dict[str, Any], path: Path) -> tuple[dict[str, Any], dic
 
 _WARNED: set[str] = set()
 # the last two: the store tests' PostgreSQL (deploy/pg.sh start prints them)
-_OTHER_VARS = {"TAPAS_CONFIG", "TAPAS_LLMP_DATA", "TAPAS_TEST_PG_URL", "TAPAS_PG_DIR"}
+_OTHER_VARS = {"TAPAS_CONFIG", "TAPAS_TEST_PG_URL", "TAPAS_PG_DIR"}
 
 
 def load_settings(env: Mapping[str, str] | None = None, **overrides: Any) -> Settings:

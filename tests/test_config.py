@@ -31,6 +31,7 @@ def _every_key(tmp: Path) -> dict[str, object]:
         "sandbox_mode": "best_effort", "sandbox_workers": 1, "sandbox_cpu_s": 5, "sandbox_wall_s": 9.5,
         "sandbox_memory_mb": 900, "planner_timeout_s": 30, "planner_memory_mb": 2048, "max_code_bytes": 150000,
         "max_pddl_bytes": 1500000, "max_concurrency": 3, "log": "info", "domain_updates": "auto",
+        "llmp_data": str(tmp / "llmp"),
         "agent_tau": 0.9, "agent_max_iterations": 4, "agent_max_fix_attempts": 2, "agent_recursion_limit": 5,
         "agent_max_tool_turns": 6, "agent_ask": "never", "agent_intent_check": 0,
         "memory_threshold": 0.45, "memory_agents": "goal_generator,initial_state_generator",

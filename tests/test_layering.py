@@ -44,23 +44,10 @@ ALLOWED_UPWARD: dict[tuple[str, str], str] = {
 }
 
 #: (importer, module, name) private names imported from outside their package
-ALLOWED_PRIVATE: dict[tuple[str, str, str], str] = {
-    ("tapas_mcp.bench.adapt", "tapas_mcp.planning._up", "_up"):
-        "the benchmark reads UP engine names from the planner table (one public planner table is planned)",
-    ("tapas_bench.system", "tapas_mcp.planning._up", "_up"):
-        "the system check reads UP engine names from the planner table (one public planner table is planned)",
-    ("tapas_bench.system", "tapas_mcp.bench._common", "_common"):
-        "the two harness packages share bench._common (its helpers should be public to both)",
-    ("tapas_bench.reliability", "tapas_mcp.bench._common", "_common"):
-        "the two harness packages share bench._common (its helpers should be public to both)",
-}
+ALLOWED_PRIVATE: dict[tuple[str, str, str], str] = {}
 
 #: import cycles (the modules of each strongly connected component)
-ALLOWED_CYCLES: dict[frozenset[str], str] = {
-    frozenset({"tapas_mcp.bench.judge", "tapas_mcp.bench.llmp"}):
-        "the judge's CLI reads the LLM+P dataset from bench/llmp, which judges its records with the judge "
-        "(function-local both ways); goes with bench/llmp/{dataset,...} (issue 23)",
-}
+ALLOWED_CYCLES: dict[frozenset[str], str] = {}
 
 #: what the server may import besides itself: the four packages of its contract
 SERVER_MAY_IMPORT = {"ops", "errors", "results", "config", "_data", ""}

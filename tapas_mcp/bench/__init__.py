@@ -16,7 +16,7 @@ HARNESS = "tapas_bench"
 
 #: subcommand -> (module, one-line help)
 BENCHMARKS: dict[str, tuple[str, str]] = {
-    "llmp": ("tapas_mcp.bench.llmp", "the paper's LLM+P protocol (Table I) on any folder of LLM+P-layout domains, validated against ground truth"),
+    "llmp": ("tapas_mcp.bench.llmp.cli", "the paper's LLM+P protocol (Table I) on any folder of LLM+P-layout domains, validated against ground truth"),
     "mapping": ("tapas_mcp.bench.mapping", "the structural plan mapper's time per problem (target <= 1 s for 40-object problems)"),
     "judge": ("tapas_mcp.bench.judge", "judge one plan of any model against an LLM+P-layout ground truth: names -> structure -> steps (no LLM)"),
     "report": ("tapas_mcp.bench.report", "re-render the Markdown table and PNG chart of a benchmark from its JSON records"),

@@ -44,11 +44,36 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import anyio
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from tapas_mcp import _data
+from tapas_mcp.bench.common import (
+    BenchError,
+    Progress,
+    RecordCache,
+    atomic_write_json,
+    atomic_write_text,
+    by_agent,
+    fmt_num,
+    formulation_counts,
+    formulation_fields,
+    intent_fields,
+    open_runtime,
+    parse_int_list,
+    without_check,
+)
 from tapas_mcp.errors import InvalidInput, TapasError
+from tapas_mcp.llm import ScriptedBackend
+from tapas_mcp.ops import llm_ops, planning_ops
+from tapas_mcp.ops.runtime import LLMServices
+from tapas_mcp.planning.mapping.facts import ground_truth_info
+from tapas_mcp.planning.mapping.plans import map_plan
+from tapas_mcp.planning.pddl_io import parse_pddl
+from tapas_mcp.planning.solver import solve_problem
+from tapas_mcp.planning.validate import validate_plan
 from tapas_mcp.results import PlanStep, ValidationResult
+from tapas_mcp.vocab import normalise
 
 __all__ = [
     "DATA_DIR",
@@ -253,26 +278,17 @@ class GroundTruth:
 
     @classmethod
     def load(cls, aset: AdaptSet, p: AdaptProblem) -> GroundTruth:
-        from tapas_mcp.planning.mapping.facts import ground_truth_info
-        from tapas_mcp.planning.pddl_io import parse_pddl
-
         dom, prob = aset.domain_pddl(), aset.problem_pddl(p)
         return cls(aset, p, parse_pddl(dom, prob), ground_truth_info(dom, prob))
 
     def solve(self, timeout_s: float = 60.0):
-        from tapas_mcp.planning.solver import solve_problem
-
         return solve_problem(self.up_problem, "auto", timeout_s)
 
     def validate(self, steps: list[PlanStep]) -> ValidationResult:
-        from tapas_mcp.planning.validate import validate_plan
-
         return validate_plan(self.up_problem, steps)
 
     def alias(self, action: str) -> str:
         """The ground-truth action a set-level alias names (``release`` -> ``drop``), else ``action``."""
-        from tapas_mcp.vocab import normalise
-
         n = normalise(action)
         for gt_action, aliases in self.aset.action_aliases.items():
             if gt_action in self.info.actions and n in {normalise(a) for a in aliases}:
@@ -282,8 +298,6 @@ class GroundTruth:
     def check(self, steps: list[PlanStep]) -> GTCheck:
         """Rename a generated plan into this model and validate it (numeric constraints included);
         valid when one of the few candidate renamings is valid (like ``bench llmp``)."""
-        from tapas_mcp.planning.mapping.plans import map_plan
-
         renamed = [s.model_copy(update={"action": self.alias(s.action)}) for s in steps]
         candidates = map_plan(renamed, self.info)
         if not candidates[0].ok:
@@ -315,11 +329,6 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
     """One problem through plan_task with the simulated user; a JSON-able record. ``workspace``:
     an existing empty workspace to use (the scripted backend keys its replies by workspace);
     ``record_timeout_s``: wall-clock budget for the whole problem (category ``timeout``)."""
-    import anyio
-
-    from tapas_mcp.bench._common import by_agent, formulation_fields, intent_fields, without_check
-    from tapas_mcp.ops import llm_ops, planning_ops
-
     gt = gt or GroundTruth.load(aset, p)
     user = SimulatedUser(p.facts)
     started = time.perf_counter()
@@ -435,8 +444,6 @@ async def run_problem(rt, services, aset: AdaptSet, p: AdaptProblem, *, answer_m
 
 
 def summarise(records: list[dict[str, Any]], sets: list[AdaptSet]) -> list[dict[str, Any]]:
-    from tapas_mcp.bench._common import formulation_counts
-
     rows = []
     by_label: dict[str, list[dict]] = {}
     for r in records:
@@ -467,8 +474,6 @@ def summarise(records: list[dict[str, Any]], sets: list[AdaptSet]) -> list[dict[
 
 
 def render_markdown(rows: list[dict[str, Any]], meta: Mapping[str, Any]) -> str:
-    from tapas_mcp.bench._common import fmt_num
-
     lines = ["# bench adapt: adaptability to novel goal constraints (paper Table III)", ""]
     if meta.get("scripted"):
         lines += ["**Scripted backend: these figures test the benchmark's mechanics, not a model.**", ""]
@@ -543,8 +548,6 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _select(sets: list[AdaptSet], numbers: list[int]) -> list[tuple[AdaptSet, AdaptProblem]]:
-    from tapas_mcp.bench._common import BenchError
-
     out = []
     for s in sets:
         ids = {f"p{n:02d}" for n in numbers}
@@ -557,7 +560,7 @@ def _select(sets: list[AdaptSet], numbers: list[int]) -> list[tuple[AdaptSet, Ad
 
 
 def _configs(args):
-    from tapas_mcp.bench._common import (
+    from tapas_mcp.bench.common import (
         BenchError,
         ModelConfig,
         ScriptBook,
@@ -584,10 +587,7 @@ def _configs(args):
 
 def check_data(sets: list[AdaptSet], out=None) -> int:
     """Every ground-truth problem solvable by our planners and its plan valid: the data is consistent."""
-    from tapas_mcp.planning._up import quiet_env
-
     out = out or sys.stdout
-    quiet_env()
     bad = 0
     for s in sets:
         for p in s.problems:
@@ -604,8 +604,6 @@ def check_data(sets: list[AdaptSet], out=None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from tapas_mcp.bench._common import BenchError, parse_int_list
-
     args = _parser().parse_args(argv)
     try:
         try:
@@ -627,9 +625,6 @@ def main(argv: list[str] | None = None) -> int:
 
 def _scripted_services(book, paths: dict[str, tuple[str, ...]]):
     """LLMServices whose every agent answers from the bench script at the workspace's task path."""
-    from tapas_mcp.llm import ScriptedBackend
-    from tapas_mcp.ops.runtime import LLMServices
-
     def answer(request):
         meta = request.metadata or {}
         ws = str(meta.get("workspace") or "")
@@ -640,15 +635,6 @@ def _scripted_services(book, paths: dict[str, tuple[str, ...]]):
 
 
 async def _run(args, sets, chosen, configs, book) -> int:
-    from tapas_mcp.bench._common import (
-        Progress,
-        RecordCache,
-        atomic_write_json,
-        atomic_write_text,
-        open_runtime,
-    )
-    from tapas_mcp.ops.runtime import LLMServices
-
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tapas-bench-adapt-"))
     cache = RecordCache(out / "records")
     describe = {c.name: c.describe() for c in configs}

@@ -16,15 +16,25 @@ passed in (the sandboxed one of the runtime).
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import json
-import sys
 import tempfile
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
-from tapas_mcp.results import STAGES, PlanStep, ValidationResult
+from tapas_mcp.bench.common import BenchError, open_runtime
+from tapas_mcp.bench.llmp.dataset import Dataset, check_domains, default_data_dir
+from tapas_mcp.config import load_settings
+from tapas_mcp.errors import PDDLError, TapasError
+from tapas_mcp.planning import api
+from tapas_mcp.planning.mapping.facts import facts_from_pddl, ground_truth_info
+from tapas_mcp.planning.mapping.plans import map_plan, unnamed_objects
+from tapas_mcp.planning.mapping.steps import GroundModel, Unsupported, correspond
+from tapas_mcp.planning.pddl_io import load_pddl
+from tapas_mcp.planning.validate import parse_plan_text
+from tapas_mcp.results import STAGES, CodePart, PlanStep, ValidationResult
 
 __all__ = ["GroundTruth", "VERDICTS", "judge_plan", "main"]
 
@@ -51,17 +61,12 @@ class GroundTruth:
     @property
     def info(self) -> Any:
         if self._info is None:
-            from tapas_mcp.planning.mapping.facts import ground_truth_info
-
             self._info = ground_truth_info(self.domain, self.problem)
         return self._info
 
     def model(self) -> Any:
         """The grounded STRIPS view of the validator's domain (raises ``mapping.steps.Unsupported``)."""
         if self._model is None:
-            from tapas_mcp.planning.mapping.steps import GroundModel
-            from tapas_mcp.planning.pddl_io import load_pddl
-
             self._model = GroundModel(load_pddl(self.vdomain, self.problem).problem)
         return self._model
 
@@ -89,11 +94,6 @@ async def judge_plan(plan: list[PlanStep], gt: GroundTruth, *, validate: Validat
 
     ``generated_pddl``: the generated model as PDDL (domain, problem), asked for only when some
     plan object matches no ground-truth name (the structural object mapping needs its facts)."""
-    from tapas_mcp.errors import PDDLError
-    from tapas_mcp.planning.mapping.facts import facts_from_pddl
-    from tapas_mcp.planning.mapping.plans import map_plan, unnamed_objects
-    from tapas_mcp.planning.mapping.steps import Unsupported, correspond
-
     generated, unread = None, None
     if generated_pddl is not None and unnamed_objects(plan, gt.info):
         d, p = await generated_pddl()
@@ -175,10 +175,6 @@ async def _verdict_ok(out: dict[str, Any], gt: GroundTruth, steps: list[PlanStep
 def _plan_steps(raw: Any) -> list[PlanStep]:
     """PLAN.json: the ``plan`` list ``solve`` returns (``[{"action", "args"}]``), or a solve result
     with a ``plan`` field, or a list of ``"action(a, b)"`` / ``"(action a b)"`` texts."""
-    from tapas_mcp.bench._common import BenchError
-    from tapas_mcp.errors import PDDLError
-    from tapas_mcp.planning.validate import parse_plan_text
-
     if isinstance(raw, dict) and "plan" in raw:
         raw = raw["plan"]
     if not isinstance(raw, list):
@@ -204,8 +200,6 @@ def _plan_steps(raw: Any) -> list[PlanStep]:
 
 
 def _read_json(path: str, what: str) -> Any:
-    from tapas_mcp.bench._common import BenchError
-
     try:
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
@@ -215,8 +209,6 @@ def _read_json(path: str, what: str) -> Any:
 
 
 def _model_parts(model: Any) -> dict[str, str]:
-    from tapas_mcp.bench._common import BenchError
-
     keys = ("domain", "initial_state", "goal")
     if not isinstance(model, dict):
         raise BenchError("MODEL.json must be an object {\"domain\": code, \"initial_state\": code, \"goal\": code}")
@@ -236,11 +228,6 @@ def _is_pddl(text: str) -> bool:
 
 
 async def _judge_files(args: Any) -> dict[str, Any]:
-    from tapas_mcp.bench._common import BenchError, open_runtime
-    from tapas_mcp.bench.llmp import Dataset, check_domains
-    from tapas_mcp.planning import api
-    from tapas_mcp.results import CodePart
-
     data = Dataset(args.data)
     check_domains(data, [args.domain])
     digits = str(args.problem).strip().lstrip("pP")
@@ -275,12 +262,6 @@ async def _judge_files(args: Any) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     """``tapas-mcp bench judge``: judge one plan of any model against an LLM+P-layout ground truth (no LLM)."""
-    import argparse
-
-    from tapas_mcp.bench._common import BenchError
-    from tapas_mcp.bench.llmp import default_data_dir
-    from tapas_mcp.errors import TapasError
-
     ap = argparse.ArgumentParser(prog=PROG, description=main.__doc__ + " Verdicts: " + ", ".join(VERDICTS) + ".")
     ap.add_argument("--data", default=None, help="LLM+P-layout data directory (as bench llmp --data)")
     ap.add_argument("--domain", required=True, help="domain folder name, e.g. barman")
@@ -290,8 +271,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plan", required=True, metavar="PLAN.json", help="the 'plan' list that solve returns")
     ap.add_argument("--json", action="store_true", help="print the whole verdict as JSON")
     args = ap.parse_args(argv)
-    args.data = args.data or str(default_data_dir())
     try:
+        args.data = args.data or str(default_data_dir(load_settings().llmp_data))
         got = asyncio.run(_judge_files(args))
     except BenchError as exc:
         return exc.report(PROG)

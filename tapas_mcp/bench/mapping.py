@@ -11,12 +11,25 @@ itself lives in :mod:`tapas_mcp.planning.mapping`.
 
 from __future__ import annotations
 
+import argparse
+import asyncio
+import random
+import statistics
+import sys
 import time
 from typing import Any
 
+from tapas_mcp.bench.common import BenchError
+from tapas_mcp.bench.judge import GroundTruth, judge_plan
+from tapas_mcp.bench.llmp.dataset import Dataset, default_data_dir
+from tapas_mcp.config import load_settings
+from tapas_mcp.errors import TapasError
 from tapas_mcp.planning.mapping.facts import facts_from_pddl, ground_truth_info
 from tapas_mcp.planning.mapping.info import GroundTruthInfo, ProblemFacts
 from tapas_mcp.planning.mapping.plans import map_plan
+from tapas_mcp.planning.pddl_io import load_pddl
+from tapas_mcp.planning.solver import solve_problem
+from tapas_mcp.planning.validate import validate_against_pddl
 from tapas_mcp.results import PlanStep
 
 __all__ = ["MEASURE_CASES", "main", "measure", "measure_steps"]
@@ -27,8 +40,6 @@ def _renamed_case(gt: GroundTruthInfo, *, predicates: bool, seed: int = 0) -> tu
     name that shares nothing with the original (and, with ``predicates``, every predicate renamed
     ``is_<name>`` with binary arguments reversed); a pseudo-plan that uses every object once
     (type-consistent arguments, not a valid plan: the mapper does not look at validity)."""
-    import random
-
     rnd = random.Random(seed)
     facts = gt.facts or ProblemFacts()
     names = sorted(facts.objects)
@@ -64,10 +75,6 @@ def _renamed_case(gt: GroundTruthInfo, *, predicates: bool, seed: int = 0) -> tu
 def measure(data_dir: str | None = None, *, min_objects: int = 20, out: Any = None) -> list[dict[str, Any]]:
     """Time :func:`map_plan` by structure on every LLM+P problem with ``min_objects`` or more
     objects (all of them renamed); prints one line per problem and returns the rows."""
-    import sys
-
-    from tapas_mcp.bench.llmp import Dataset, default_data_dir
-
     out = out or sys.stdout
     data = Dataset(data_dir or default_data_dir())
     rows = []
@@ -105,10 +112,6 @@ def main(argv: list[str] | None = None) -> int:
     """``tapas-mcp bench mapping``: the structural mapper's time per problem (target <= 1 s at 40 objects)
     and the step correspondence's time per judgement of an ~80-step barman and ~100-step termes
     plan (target <= 2 s p95)."""
-    import argparse
-
-    from tapas_mcp.bench._common import BenchError
-
     ap = argparse.ArgumentParser(prog="tapas-mcp bench mapping", description=main.__doc__)
     ap.add_argument("--data", default=None, help="LLM+P data directory (as bench llmp --data)")
     ap.add_argument("--min-objects", type=int, default=20, help="only problems with at least this many objects")
@@ -117,12 +120,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=5, help="judgements per step-correspondence case (default 5)")
     args = ap.parse_args(argv)
     try:
+        data = args.data or str(default_data_dir(load_settings().llmp_data))
         if args.only != "steps":
-            measure(args.data, min_objects=args.min_objects)
+            measure(data, min_objects=args.min_objects)
         if args.only != "structure":
-            measure_steps(args.data, repeat=max(1, args.repeat))
+            measure_steps(data, repeat=max(1, args.repeat))
     except BenchError as exc:
         return exc.report("tapas-mcp bench mapping")
+    except TapasError as exc:  # a bad setting
+        return BenchError(exc.message, hint=exc.hint).report("tapas-mcp bench mapping")
     return 0
 
 
@@ -156,16 +162,6 @@ def _reshape(domain: str, plan: list[PlanStep], variant: str) -> list[PlanStep]:
 def measure_steps(data_dir: str | None = None, *, repeat: int = 5, out: Any = None) -> list[dict[str, Any]]:
     """Time the whole judgement (:func:`tapas_mcp.bench.judge.judge_plan`: names, steps, the
     validator in process) of reshaped ground-truth plans; one line per case, then p50/p95."""
-    import asyncio
-    import statistics
-    import sys
-
-    from tapas_mcp.bench.judge import GroundTruth, judge_plan
-    from tapas_mcp.bench.llmp import Dataset, default_data_dir
-    from tapas_mcp.planning.pddl_io import load_pddl
-    from tapas_mcp.planning.solver import solve_problem
-    from tapas_mcp.planning.validate import validate_against_pddl
-
     out = out or sys.stdout
     data = Dataset(data_dir or default_data_dir())
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from tapas_mcp import _data
-from tapas_mcp.bench._common import (
+from tapas_mcp.bench.common import (
     BenchError,
     RecordCache,
     atomic_write_bytes,

@@ -119,7 +119,8 @@ def test_the_llmp_bench_sends_a_timeout_to_the_debugger(tmp_path, llmp_dir):
     says so (and the plan, right for the revised model only, is an invalid plan for the truth)."""
     import json
 
-    from tapas_mcp.bench.llmp import Dataset, ground_truth_script
+    from tapas_mcp.bench.llmp.dataset import Dataset
+    from tapas_mcp.bench.llmp.script import ground_truth_script
     from tapas_mcp.cli import main as cli_main
 
     data = Dataset(llmp_dir)

@@ -178,7 +178,7 @@ def py(code: str) -> str:
 
 
 def _book(asks: bool):
-    from tapas_mcp.bench._common import ScriptBook
+    from tapas_mcp.bench.common import ScriptBook
 
     return ScriptBook({"grippers_battery": {"p01": _script(asks)}})
 
@@ -319,7 +319,7 @@ def test_no_llm_configured_is_a_clear_error(tmp_path, capsys, monkeypatch):
 async def test_record_timeout_and_llm_errors_become_records(rt):
     import anyio
 
-    from tapas_mcp.bench._common import ScriptBook
+    from tapas_mcp.bench.common import ScriptBook
     from tapas_mcp.llm import ScriptedBackend
     from tapas_mcp.ops.runtime import LLMServices
 
@@ -343,7 +343,7 @@ async def test_records_carry_memories_applied_and_declined_and_the_check_off_say
     other with a reason; the record lists both and the report counts them. The check is off here."""
     import dataclasses
 
-    from tapas_mcp.bench._common import ScriptBook
+    from tapas_mcp.bench.common import ScriptBook
     from tapas_mcp.memory import MemoryStore
 
     runtime = Runtime.open(load_settings(env={}, home=str(tmp_path / "home"), sandbox_workers=1))

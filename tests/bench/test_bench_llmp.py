@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from tapas_mcp.bench._common import (
+from tapas_mcp.bench.common import (
     BenchError,
     ModelConfig,
     Progress,
@@ -24,7 +24,8 @@ from tapas_mcp.bench._common import (
     parse_model_spec,
 )
 from tapas_mcp.bench.gt_code import ground_truth_code
-from tapas_mcp.bench.llmp import Dataset, ground_truth_script, split_problem_text
+from tapas_mcp.bench.llmp.dataset import Dataset, split_problem_text
+from tapas_mcp.bench.llmp.script import ground_truth_script
 from tapas_mcp.cli import main as cli_main
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -346,17 +347,17 @@ def test_small_helpers(tmp_path):
 def test_interrupted_write_leaves_nothing_half_written(tmp_path, monkeypatch):
     import os
 
-    from tapas_mcp.bench import _common
+    from tapas_mcp.bench import common
 
     target = tmp_path / "r.json"
-    _common.atomic_write_json(target, {"v": 1})
+    common.atomic_write_json(target, {"v": 1})
 
     def boom(*a, **k):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(os, "replace", boom)
     with pytest.raises(KeyboardInterrupt):
-        _common.atomic_write_json(target, {"v": 2})
+        common.atomic_write_json(target, {"v": 2})
     assert json.loads(target.read_text()) == {"v": 1}  # the old version, whole
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]  # no temp file left
 
@@ -544,7 +545,7 @@ def test_oracle_user_answers_in_words_only_what_was_asked():
     import asyncio
 
     from tapas_mcp.agents.models import Question
-    from tapas_mcp.bench.llmp import BenchUser, default_answer
+    from tapas_mcp.bench.llmp.user import BenchUser, default_answer
     from tapas_mcp.llm import ScriptedBackend
 
     backend = ScriptedBackend(['Sure: {"colour_r1": "(robot-has robot1 white)", "extra": "not asked"}'])
@@ -645,16 +646,20 @@ def test_an_installed_package_has_no_default_data_folder(monkeypatch, capsys):
     """A wheel install has no checkout beside it: no made-up <venv>/lib/python3.x/shared/... path, but
     an error that says to pass --data (exit 2)."""
     from tapas_mcp import _data
-    from tapas_mcp.bench import llmp
+    from tapas_mcp.bench.llmp import cli, dataset
+    from tapas_mcp.config import load_settings
 
     monkeypatch.delenv("TAPAS_LLMP_DATA", raising=False)
-    assert llmp.default_data_dir() == (_data.checkout_root().parent / "shared" / "benchmarks" / "llmp").resolve()
+    assert dataset.default_data_dir() == (_data.checkout_root().parent / "shared" / "benchmarks" / "llmp").resolve()
     monkeypatch.setattr(_data, "checkout_root", lambda: None)
-    assert llmp.main(["--write-gt-script", "gt.json"]) == 2
+    assert cli.main(["--write-gt-script", "gt.json"]) == 2
     err = capsys.readouterr().err
     assert "installed package" in err and "--data" in err and "site-packages" not in err
-    monkeypatch.setenv("TAPAS_LLMP_DATA", "/somewhere/llmp")
-    assert llmp.default_data_dir() == Path("/somewhere/llmp")
+    monkeypatch.setenv("TAPAS_LLMP_DATA", "/somewhere/llmp")  # the setting llmp_data
+    assert load_settings().llmp_data == Path("/somewhere/llmp")
+    assert dataset.default_data_dir(load_settings().llmp_data) == Path("/somewhere/llmp")
+    assert cli.main(["--write-gt-script", "gt.json"]) == 2  # the configured folder is the one read
+    assert "/somewhere/llmp does not exist" in capsys.readouterr().err
 
 
 def test_a_domain_fix_in_one_problem_is_the_version_the_next_problem_starts_from(tmp_path, llmp_dir):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from tapas_mcp.bench.llmp import main
+from tapas_mcp.bench.llmp.cli import main
 from tapas_mcp.planning.pddl_io import load_pddl
 from tapas_mcp.planning.solver import solve_problem
 
