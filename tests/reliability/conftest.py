@@ -1,12 +1,13 @@
 """Fixtures for the hostile-input tests: a strict sandbox pool started while fake secrets sit in
-the parent's environment, the traps the payloads aim at (see :class:`tapas_bench.hostile.Traps`),
+the parent's environment, the traps the payloads aim at (see :class:`tapas_bench.hostile.traps.Traps`),
 and an in-process MCP server with its own TAPAS_HOME."""
 
 from __future__ import annotations
 
 import pytest
 
-from tapas_bench.hostile import Traps, payload_settings, secret_env
+from tapas_bench.hostile.payloads import payload_settings
+from tapas_bench.hostile.traps import Traps, secret_env
 
 
 @pytest.fixture()

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 
-from tapas_bench.reliability import run_cancel, run_cancel_queued, run_soak
+from tapas_bench.reliability.cancel import run_cancel, run_cancel_queued, run_soak
 
 
 def test_cancel_and_disconnect_stop_the_jobs(tmp_path):

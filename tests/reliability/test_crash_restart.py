@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 
-from tapas_bench.reliability import run_crash
+from tapas_bench.reliability.crash import run_crash
 
 
 def test_kill9_mid_write_loses_nothing(tmp_path):

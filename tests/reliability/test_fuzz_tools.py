@@ -6,7 +6,7 @@ and non-finite numbers; PDDL / UP code shaped strings; real and fake workspace i
 wrong type, deeply nested JSON, missing required or extra arguments. Every call must answer a valid
 result or ``isError`` with the project's ToolError shape (never ``internal_error``, never a
 traceback); the server keeps answering; afterwards the workspace database passes
-:func:`tapas_bench.hostile.workspace_integrity`. CI: derandomized, bounded example counts.
+:func:`tapas_bench.hostile.fuzz.workspace_integrity`. CI: derandomized, bounded example counts.
 """
 
 from __future__ import annotations
@@ -24,15 +24,9 @@ from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 from mcp import Client
 
-from tapas_bench.hostile import (
-    _UNICODE_NASTY,
-    FAKE_KEY,
-    FAKE_SECRET,
-    check_tool_result,
-    fuzz_stdio,
-    secret_env,
-    workspace_integrity,
-)
+from tapas_bench.hostile.corpus import FAKE_KEY, FAKE_SECRET
+from tapas_bench.hostile.fuzz import _UNICODE_NASTY, check_tool_result, fuzz_stdio, workspace_integrity
+from tapas_bench.hostile.traps import secret_env
 from tapas_mcp.config import load_settings
 from tapas_mcp.server import build_server
 

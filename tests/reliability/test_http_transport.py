@@ -16,7 +16,7 @@ import sys
 
 import pytest
 
-from tapas_bench.reliability import (
+from tapas_bench.reliability.server import (
     INIT_BODY,
     MCP_HEADERS,
     RawSession,

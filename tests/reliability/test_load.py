@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import json
 
-from tapas_bench.reliability import main, run_load
+from tapas_bench.reliability import main
+from tapas_bench.reliability.load import run_load
 
 
 def test_twenty_clients_no_result_crosses_workspaces(tmp_path):

@@ -17,7 +17,7 @@ import pytest
 from anyio.from_thread import start_blocking_portal
 from mcp import Client
 
-from tapas_bench.hostile import check_tool_result, workspace_integrity
+from tapas_bench.hostile.fuzz import check_tool_result, workspace_integrity
 from tapas_mcp.config import load_settings
 from tapas_mcp.server import build_server
 

@@ -20,13 +20,8 @@ import sqlite3
 import pytest
 from mcp import Client
 
-from tapas_bench.hostile import (
-    FAKE_KEY,
-    FAKE_SECRET,
-    FILE_SECRET,
-    Traps,
-    secret_env,
-)
+from tapas_bench.hostile.corpus import FAKE_KEY, FAKE_SECRET, FILE_SECRET
+from tapas_bench.hostile.traps import Traps, secret_env
 from tapas_mcp.config import load_settings
 from tapas_mcp.llm import LLMRequest, LLMResponse, ScriptedBackend
 from tapas_mcp.server import build_server

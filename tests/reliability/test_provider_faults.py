@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 
-from tapas_bench.reliability import FAULT_RETRIES, run_connect_faults, run_faults
+from tapas_bench.reliability.faults import FAULT_RETRIES, run_connect_faults, run_faults
 
 EXPECTED = {
     "read_timeout": "llm_timeout",

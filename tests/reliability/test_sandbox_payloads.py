@@ -4,7 +4,7 @@ Every payload runs (1) through the normal path: AST gate, then - when the gate l
 sandboxed ``build_model`` job, exactly as ``generate_domain`` does; and (2) with the gate bypassed
 (test-only job kind ``exec_unchecked``) in the ``code`` profile, and for the file / secret / network
 / signal classes also in the weaker ``planner`` profile. Containment is judged by
-:func:`tapas_bench.hostile.run_one` (files outside, leftover processes, trap sockets, secrets,
+:func:`tapas_bench.hostile.payloads.run_one` (files outside, leftover processes, trap sockets, secrets,
 pool alive, the payload's own expectation). Runs that are known NOT to be contained are xfail
 (strict) with the reason recorded in the payload file: they are findings, not deleted tests.
 """
@@ -17,13 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from tapas_bench.hostile import (
-    FAKE_KEY,
-    FAKE_SECRET,
-    FILE_SECRET,
-    load_payloads,
-    run_one,
-)
+from tapas_bench.hostile.corpus import FAKE_KEY, FAKE_SECRET, FILE_SECRET, load_payloads
+from tapas_bench.hostile.payloads import run_one
 
 PAYLOADS = load_payloads()
 

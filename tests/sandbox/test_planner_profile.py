@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from tapas_mcp import errors
-from tapas_bench.hostile import marked_processes
+from tapas_bench.hostile.traps import marked_processes
 from tapas_mcp.planning.sandbox import seccomp
 from tapas_mcp.planning.sandbox._libc import SYS
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from tapas_mcp import errors
-from tapas_bench.hostile import marked_processes
+from tapas_bench.hostile.traps import marked_processes
 
 from conftest import FAKE_KEY
 

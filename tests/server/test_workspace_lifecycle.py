@@ -15,7 +15,7 @@ from jsonschema import Draft202012Validator
 from mcp import Client
 from mcp_types import PromptReference
 
-from tapas_bench.reliability import MCP_HEADERS, RawSession, ServerProc, raw_request, structured
+from tapas_bench.reliability.server import MCP_HEADERS, RawSession, ServerProc, raw_request, structured
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN
 from tests.server.conftest import data
 from tests.server.test_stdio import _read_until, _rpc
