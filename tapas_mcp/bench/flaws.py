@@ -26,6 +26,15 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+from tapas_mcp.agents.intent import IntentChecker, SimStep, Simulation
+from tapas_mcp.agents.session import AgentSession
+from tapas_mcp.agents.translator import action_signatures, template_instructions
+from tapas_mcp.llm import ScriptedBackend
+from tapas_mcp.planning.pddl.names import names_of
+from tapas_mcp.planning.pddl_io import parse_pddl
+from tapas_mcp.planning.simulate import simulate
+from tapas_mcp.results import PlanStep
+
 __all__ = ["Flaw", "FLAWS", "checker_input", "visible", "run", "main"]
 
 PROG = "tapas-mcp bench flaws"
@@ -109,15 +118,6 @@ FLAWS: list[Flaw] = [
 async def checker_input(flaw: Flaw) -> tuple[str, Any]:
     """(the intent checker's request for the flaw's plan, the simulation): the plan simulated in the
     model, the request built by the real checker with a scripted backend that records it."""
-    from tapas_mcp.agents.intent import IntentChecker, SimStep, Simulation
-    from tapas_mcp.agents.session import AgentSession
-    from tapas_mcp.agents.translator import action_signatures, template_instructions
-    from tapas_mcp.llm import ScriptedBackend
-    from tapas_mcp.planning.pddl.names import names_of
-    from tapas_mcp.planning.pddl_io import parse_pddl
-    from tapas_mcp.planning.simulate import simulate
-    from tapas_mcp.results import PlanStep
-
     problem = parse_pddl(flaw.domain, flaw.problem)
     steps = [PlanStep(index=i, action=a, args=args) for i, (a, args) in enumerate(flaw.plan)]
     raw = simulate(problem, steps)

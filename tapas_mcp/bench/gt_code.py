@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from tapas_mcp.errors import PDDLError
+from tapas_mcp.planning.pddl_io import load_pddl
 
 __all__ = ["GroundTruthCode", "domain_code", "ground_truth_code", "problem_code"]
 
@@ -286,8 +287,6 @@ def ground_truth_code(domain_pddl: str, problem_pddl: str | None = None, *, titl
 
     A domain whose actions use undeclared constants (tyreworld) needs a problem for their types.
     """
-    from tapas_mcp.planning.pddl_io import load_pddl
-
     if problem_pddl is None:
         return GroundTruthCode(domain_code(load_pddl(domain_pddl).problem, title=title, name=name), "", "")
     # With the problem: the normaliser may move problem objects used as constants in the domain

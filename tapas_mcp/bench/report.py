@@ -18,6 +18,7 @@ are counted, as the paper counts 20 problems, and the table says so.
 from __future__ import annotations
 
 import argparse
+import io
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -349,9 +350,7 @@ def _failure_text(r: dict) -> str:
 
 def render_chart(records: list[dict], path: str | Path, paper: dict[str, Any] | None = None) -> Path:
     """Grouped bar chart (domains x configurations, paper columns hatched). matplotlib, Agg, lazy."""
-    import io
-
-    import matplotlib
+    import matplotlib  # heavy: only when a chart is drawn
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt

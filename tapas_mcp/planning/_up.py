@@ -12,6 +12,8 @@ import os
 import warnings
 from typing import Any
 
+from tapas_mcp.planning import planners
+
 __all__ = ["quiet_env", "silence", "make_engine", "plan_reader"]
 
 log = logging.getLogger("tapas_mcp.planning")
@@ -43,8 +45,6 @@ def make_engine(problem: Any, name: str, **params: Any) -> Any:
     """Create the UP oneshot planner ``name`` (a row of :data:`tapas_mcp.planning.planners.PLANNERS`: its
     engine with its default parameters, ``params`` overriding them; any other name is taken as a UP
     engine name) in ``problem``'s (silenced) environment."""
-    from tapas_mcp.planning import planners
-
     row = planners.get(name) if planners.known(name) else None
     env = silence(problem.environment)
     with warnings.catch_warnings():

@@ -56,7 +56,7 @@ def goals_hold_initially(problem: Any, goals: list[Any] | None = None) -> bool |
     if not goals:
         return None
     try:
-        from unified_planning.model.walkers import StateEvaluator
+        from unified_planning.model.walkers import StateEvaluator  # UP (heavy): on first use
 
         state, ev = InitialState(problem), StateEvaluator(problem)
         return all(ev.evaluate(g, state).is_true() for g in goals)
@@ -107,6 +107,7 @@ def relaxed_unreachable_goals(problem: Any, *, max_actions: int = 20000) -> list
     actions and boolean fluents.
     """
     try:
+        # UP (heavy): on first use; inside the try, as the analysis is best effort
         from unified_planning.engines import CompilationKind
         from unified_planning.shortcuts import Compiler, get_environment
 

@@ -11,12 +11,15 @@ All functions are ``async``; cancelling the awaiting task kills the job's proces
 
 from __future__ import annotations
 
+import asyncio
 import time
 from typing import Any
 
 from tapas_mcp.config import Settings
-from tapas_mcp.planning import portfolio
 from tapas_mcp.errors import InvalidInput, JobFailed, JobTimeout, PDDLError
+from tapas_mcp.planning import portfolio
+from tapas_mcp.planning.analysis import timeout_hint
+from tapas_mcp.planning.sandbox import check_code
 from tapas_mcp.results import (
     CodeIssue,
     CodePart,
@@ -49,8 +52,6 @@ def _check_size(text: str | None, limit: int, what: str) -> None:
 
 async def build_model(pool, settings: Settings, parts: list[CodePart], stage: Stage) -> ModelBuild:
     """Gate every part, then run them (domain -> ... -> ``stage``) in the sandbox."""
-    from tapas_mcp.planning.sandbox import check_code
-
     started = time.perf_counter()
     wanted = [p for p in parts if STAGES.index(p.stage) <= STAGES.index(stage)]
     issues: list[CodeIssue] = []
@@ -180,8 +181,6 @@ async def _explain_timeout(pool, settings: Settings, domain: str, problem: str, 
     """Make a ``timeout`` say what was tried and what is known: the configurations (``attempts``), the
     relaxed-reachability verdict (``relaxed_reachable``, the unreachable goals), the grounded size
     (``ground_actions``) and a hint, in ``message`` and ``error`` (code ``timeout``)."""
-    from tapas_mcp.planning.analysis import timeout_hint
-
     facts: dict = {}
     try:
         raw = await pool.run_async("explain_no_plan", {"domain": domain, "problem": problem}, profile="code",
@@ -217,8 +216,6 @@ async def _explain_timeout(pool, settings: Settings, domain: str, problem: str, 
 
 
 async def _race(pool, settings: Settings, domain: str, problem: str, timeout: float, stagger_s: float) -> SolveResult:
-    import asyncio
-
     first = asyncio.ensure_future(_solve_job(pool, settings, domain, problem, "auto", timeout))
     second: asyncio.Future | None = None
     try:
