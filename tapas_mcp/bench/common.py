@@ -35,8 +35,15 @@ import threading
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Any, TextIO
+
+from tapas_mcp.config import load_settings
+from tapas_mcp.errors import TapasError
+from tapas_mcp.llm.config import ENV_FIELDS, load_llm_config
+from tapas_mcp.llm.exceptions import LLMAuthError, LLMBadResponse, LLMScriptExhausted, LLMTimeout, LLMUnavailable
+from tapas_mcp.ops.runtime import Runtime
 
 __all__ = [
     "EXIT_USAGE",
@@ -262,8 +269,6 @@ class ModelConfig:
     scripted: bool = False
 
     def env(self, base: Mapping[str, str] | None = None) -> dict[str, str]:
-        from tapas_mcp.llm.config import ENV_FIELDS
-
         env = dict(os.environ if base is None else base)
         new_provider = self.settings.get("provider")
         if new_provider and new_provider != env.get("TAPAS_LLM_PROVIDER", "").strip().lower():
@@ -283,9 +288,6 @@ class ModelConfig:
         """provider, model, temperature, base URL as the LLM layer resolves them (no key)."""
         if self.scripted:
             return {"provider": "scripted", "model": "scripted", "temperature": None}
-        from tapas_mcp.errors import TapasError
-        from tapas_mcp.llm.config import load_llm_config
-
         try:
             d = load_llm_config(self.env(base)).describe()
         except TapasError as exc:
@@ -439,14 +441,6 @@ class ScriptBook:
     def reply(self, path: tuple[str, ...], agent: str, instance: str = "") -> Any:
         """The next reply for ``agent`` working on ``path`` (``instance`` separates repeated runs
         of the same task, e.g. the workspace id, so each run starts at the list's beginning)."""
-        from tapas_mcp.llm.exceptions import (
-            LLMAuthError,
-            LLMBadResponse,
-            LLMScriptExhausted,
-            LLMTimeout,
-            LLMUnavailable,
-        )
-
         found = self._find(path, agent)
         if found is None:
             raise LLMScriptExhausted(f"{self.source}: no scripted reply for agent {agent!r} at {'/'.join(path)}",
@@ -476,9 +470,6 @@ class ScriptBook:
 @contextlib.contextmanager
 def open_runtime(home: str | Path, **overrides: Any) -> Iterator[Any]:
     """A :class:`tapas_mcp.ops.runtime.Runtime` with its data under ``home`` (closed at the end)."""
-    from tapas_mcp.config import load_settings
-    from tapas_mcp.ops.runtime import Runtime
-
     settings = load_settings(home=str(home), **overrides)
     rt = Runtime.open(settings)
     try:
@@ -513,7 +504,6 @@ def machine_info() -> dict[str, Any]:
             if line.lower().startswith("model name"):
                 info["cpu"] = line.split(":", 1)[1].strip()
                 break
-    from importlib import metadata
 
     for dist in ("tapas-mcp", "unified-planning", "up-fast-downward", "up-enhsp", "mcp"):
         with contextlib.suppress(metadata.PackageNotFoundError):
