@@ -11,7 +11,7 @@ Stable API (other benchmark modules import these; change only additively):
   ``TAPAS_LLM_*`` settings of :mod:`tapas_mcp.llm.config` (keys never on the command line);
 * :class:`ScriptBook` — a JSON script of scripted-LLM replies keyed by task path and agent (for
   smoke tests: the mechanics, never a claim about a model);
-* :func:`parse_int_list` (``1-5,7``), :func:`parse_float_list`, :func:`open_runtime`,
+* :func:`parse_int_list` (``1-5,7``), :func:`parse_float_list`, :func:`open_runtime`, :func:`bench_settings`,
   :func:`usage_totals`, :func:`machine_info`, :class:`BenchError` (exit code 2 with a message);
 * what a record says about a formulation (issue 14): :func:`formulation_fields` (assumptions and
   memories applied/declined of every generation), :func:`intent_fields` (the plan-intent check),
@@ -39,7 +39,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, TextIO
 
-from tapas_mcp.config import load_settings
+from tapas_mcp.config import Settings, load_settings
 from tapas_mcp.errors import TapasError
 from tapas_mcp.llm.config import ENV_FIELDS, load_llm_config
 from tapas_mcp.llm.exceptions import LLMAuthError, LLMBadResponse, LLMScriptExhausted, LLMTimeout, LLMUnavailable
@@ -55,6 +55,7 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_json",
     "atomic_write_text",
+    "bench_settings",
     "by_agent",
     "expand_configs",
     "fmt_num",
@@ -465,6 +466,16 @@ class ScriptBook:
 
 
 # ------------------------------------------------------------------------------------ runtime, usage
+
+
+def bench_settings() -> Settings:
+    """The settings a benchmark's command line reads (e.g. ``llmp_data``, the LLM configuration), as
+    :func:`open_runtime` loads a runtime's: the harness's composition root. A bad setting is a
+    :class:`BenchError`."""
+    try:
+        return load_settings()
+    except TapasError as exc:
+        raise BenchError(exc.message, hint=exc.hint) from None
 
 
 @contextlib.contextmanager

@@ -24,9 +24,8 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
-from tapas_mcp.bench.common import BenchError, open_runtime
+from tapas_mcp.bench.common import BenchError, bench_settings, open_runtime
 from tapas_mcp.bench.llmp.dataset import Dataset, check_domains, default_data_dir
-from tapas_mcp.config import load_settings
 from tapas_mcp.errors import PDDLError, TapasError
 from tapas_mcp.planning import api
 from tapas_mcp.planning.mapping.facts import facts_from_pddl, ground_truth_info
@@ -272,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the whole verdict as JSON")
     args = ap.parse_args(argv)
     try:
-        args.data = args.data or str(default_data_dir(load_settings().llmp_data))
+        args.data = args.data or str(default_data_dir(bench_settings().llmp_data))
         got = asyncio.run(_judge_files(args))
     except BenchError as exc:
         return exc.report(PROG)

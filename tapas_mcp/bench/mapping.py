@@ -19,11 +19,9 @@ import sys
 import time
 from typing import Any
 
-from tapas_mcp.bench.common import BenchError
+from tapas_mcp.bench.common import BenchError, bench_settings
 from tapas_mcp.bench.judge import GroundTruth, judge_plan
 from tapas_mcp.bench.llmp.dataset import Dataset, default_data_dir
-from tapas_mcp.config import load_settings
-from tapas_mcp.errors import TapasError
 from tapas_mcp.planning.mapping.facts import facts_from_pddl, ground_truth_info
 from tapas_mcp.planning.mapping.info import GroundTruthInfo, ProblemFacts
 from tapas_mcp.planning.mapping.plans import map_plan
@@ -120,15 +118,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=5, help="judgements per step-correspondence case (default 5)")
     args = ap.parse_args(argv)
     try:
-        data = args.data or str(default_data_dir(load_settings().llmp_data))
+        data = args.data or str(default_data_dir(bench_settings().llmp_data))
         if args.only != "steps":
             measure(data, min_objects=args.min_objects)
         if args.only != "structure":
             measure_steps(data, repeat=max(1, args.repeat))
     except BenchError as exc:
         return exc.report("tapas-mcp bench mapping")
-    except TapasError as exc:  # a bad setting
-        return BenchError(exc.message, hint=exc.hint).report("tapas-mcp bench mapping")
     return 0
 
 

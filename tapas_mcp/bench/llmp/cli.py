@@ -14,6 +14,7 @@ from tapas_mcp.bench.common import (
     ModelConfig,
     ScriptBook,
     atomic_write_text,
+    bench_settings,
     expand_configs,
     parse_float_list,
     parse_int_list,
@@ -23,8 +24,6 @@ from tapas_mcp.bench.llmp.dataset import UPSTREAM_REPO, Dataset, check_domains, 
 from tapas_mcp.bench.llmp.records import CATEGORIES, PROG, LLMPOptions
 from tapas_mcp.bench.llmp.script import ground_truth_script
 from tapas_mcp.bench.llmp.user import USER_MODES
-from tapas_mcp.config import Settings, load_settings
-from tapas_mcp.errors import TapasError
 
 __all__ = ["build_parser", "main"]
 
@@ -96,17 +95,9 @@ def _domain_list(text: str | None) -> list[str] | None:
     return None if text is None else [d.strip() for d in text.split(",") if d.strip()]
 
 
-def _settings() -> Settings:
-    """The settings (the LLM+P data folder, the LLM configuration); a bad one is a :class:`BenchError`."""
-    try:
-        return load_settings()
-    except TapasError as exc:
-        raise BenchError(exc.message, hint=exc.hint) from None
-
-
 def _data(arg: str | None) -> Dataset:
     """``--data``, else the setting ``llmp_data``, else the default folder (:func:`default_data_dir`)."""
-    return Dataset(arg or default_data_dir(_settings().llmp_data))
+    return Dataset(arg or default_data_dir(bench_settings().llmp_data))
 
 
 def _options(args: argparse.Namespace) -> LLMPOptions:
@@ -138,7 +129,7 @@ def _options(args: argparse.Namespace) -> LLMPOptions:
     elif args.model:
         configs = expand_configs([parse_model_spec(s) for s in args.model], temps)
     else:
-        llm = _settings().llm
+        llm = bench_settings().llm
         if not llm.configured:
             raise BenchError(
                 "no LLM is configured, so there is nothing to evaluate. Configure one with TAPAS_LLM_PROVIDER "
