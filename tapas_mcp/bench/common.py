@@ -11,7 +11,7 @@ Stable API (other benchmark modules import these; change only additively):
   ``TAPAS_LLM_*`` settings of :mod:`tapas_mcp.llm.config` (keys never on the command line);
 * :class:`ScriptBook` — a JSON script of scripted-LLM replies keyed by task path and agent (for
   smoke tests: the mechanics, never a claim about a model);
-* :func:`parse_int_list` (``1-5,7``), :func:`parse_float_list`, :func:`open_runtime`,
+* :func:`parse_int_list` (``1-5,7``), :func:`parse_float_list`, :func:`open_runtime`, :func:`bench_settings`,
   :func:`usage_totals`, :func:`machine_info`, :class:`BenchError` (exit code 2 with a message);
 * what a record says about a formulation (issue 14): :func:`formulation_fields` (assumptions and
   memories applied/declined of every generation), :func:`intent_fields` (the plan-intent check),
@@ -35,8 +35,16 @@ import threading
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Any, TextIO
+
+from tapas_mcp.config import Settings, load_settings
+from tapas_mcp.errors import TapasError
+from tapas_mcp.config import load_llm_config
+from tapas_mcp.llm.config import ENV_FIELDS
+from tapas_mcp.llm.exceptions import LLMAuthError, LLMBadResponse, LLMScriptExhausted, LLMTimeout, LLMUnavailable
+from tapas_mcp.ops.runtime import Runtime
 
 __all__ = [
     "EXIT_USAGE",
@@ -48,6 +56,7 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_json",
     "atomic_write_text",
+    "bench_settings",
     "by_agent",
     "expand_configs",
     "fmt_num",
@@ -262,8 +271,6 @@ class ModelConfig:
     scripted: bool = False
 
     def env(self, base: Mapping[str, str] | None = None) -> dict[str, str]:
-        from tapas_mcp.llm.config import ENV_FIELDS
-
         env = dict(os.environ if base is None else base)
         new_provider = self.settings.get("provider")
         if new_provider and new_provider != env.get("TAPAS_LLM_PROVIDER", "").strip().lower():
@@ -283,9 +290,6 @@ class ModelConfig:
         """provider, model, temperature, base URL as the LLM layer resolves them (no key)."""
         if self.scripted:
             return {"provider": "scripted", "model": "scripted", "temperature": None}
-        from tapas_mcp.errors import TapasError
-        from tapas_mcp.config import load_llm_config
-
         try:
             d = load_llm_config(self.env(base)).describe()
         except TapasError as exc:
@@ -439,14 +443,6 @@ class ScriptBook:
     def reply(self, path: tuple[str, ...], agent: str, instance: str = "") -> Any:
         """The next reply for ``agent`` working on ``path`` (``instance`` separates repeated runs
         of the same task, e.g. the workspace id, so each run starts at the list's beginning)."""
-        from tapas_mcp.llm.exceptions import (
-            LLMAuthError,
-            LLMBadResponse,
-            LLMScriptExhausted,
-            LLMTimeout,
-            LLMUnavailable,
-        )
-
         found = self._find(path, agent)
         if found is None:
             raise LLMScriptExhausted(f"{self.source}: no scripted reply for agent {agent!r} at {'/'.join(path)}",
@@ -473,12 +469,19 @@ class ScriptBook:
 # ------------------------------------------------------------------------------------ runtime, usage
 
 
+def bench_settings() -> Settings:
+    """The settings a benchmark's command line reads (e.g. ``llmp_data``, the LLM configuration), as
+    :func:`open_runtime` loads a runtime's: the harness's composition root. A bad setting is a
+    :class:`BenchError`."""
+    try:
+        return load_settings()
+    except TapasError as exc:
+        raise BenchError(exc.message, hint=exc.hint) from None
+
+
 @contextlib.contextmanager
 def open_runtime(home: str | Path, **overrides: Any) -> Iterator[Any]:
     """A :class:`tapas_mcp.ops.runtime.Runtime` with its data under ``home`` (closed at the end)."""
-    from tapas_mcp.config import load_settings
-    from tapas_mcp.ops.runtime import Runtime
-
     settings = load_settings(home=str(home), **overrides)
     rt = Runtime.open(settings)
     try:
@@ -513,7 +516,6 @@ def machine_info() -> dict[str, Any]:
             if line.lower().startswith("model name"):
                 info["cpu"] = line.split(":", 1)[1].strip()
                 break
-    from importlib import metadata
 
     for dist in ("tapas-mcp", "unified-planning", "up-fast-downward", "up-enhsp", "mcp"):
         with contextlib.suppress(metadata.PackageNotFoundError):
