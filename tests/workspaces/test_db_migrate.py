@@ -1,11 +1,13 @@
 """`tapas-mcp db migrate --from sqlite:PATH --to postgresql://…`: a SQLite home made through the ops
 layer (a solved PDDL workspace, a shared domain published from it, a call log and a state) is copied,
-read back equal table by table and call by call, and a runtime on the URL serves it (view, solve)."""
+read back equal table by table and call by call, and a runtime on the URL serves it (view, solve), and
+so does a `serve --http --stateless` replica process started on the URL (over MCP)."""
 
 from __future__ import annotations
 
 import json
 import os
+import secrets
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +19,11 @@ from tapas_mcp.ops import domain_ops, planning_ops
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.workspaces import WorkspaceStore
 from tapas_mcp.workspaces.copy import TABLES, table_digests
+from mcp import Client
+from mcp.client.streamable_http import streamable_http_client
+
+from tests.server._replicas import replicas
+from tests.server.conftest import data
 from tests.server.test_tools import BW_DOMAIN, BW_PROBLEM
 
 pytestmark = pytest.mark.anyio
@@ -97,6 +104,17 @@ async def test_a_sqlite_home_is_copied_verified_and_served_from_postgres(pg_url,
     finally:
         rt.close()
     assert not (other_home / "workspaces.sqlite3").exists()
+
+    # a replica process on the URL (its own empty home) serves the migrated workspace over MCP
+    store_env = {"TAPAS_DB_URL": pg_url, "TAPAS_HOME": str(tmp_path / "r-home"),
+                 "TAPAS_HTTP_STATE_KEY": secrets.token_urlsafe(32)}
+    with replicas({"r": ({}, 0, {}, [])}, store_env, tmp_path) as ports:
+        async with Client(streamable_http_client(f"http://127.0.0.1:{ports['r']}/mcp")) as client:
+            seen = data(await client.call_tool("get_workspace", {"workspace": ws}))
+            listed = (await client.read_resource("tapas://workspaces")).contents[0].text
+    assert (seen["workspace"], seen["title"], seen["versions"]) == (ws, "blocks", view_before["versions"])
+    assert seen["last_plan_status"] == "solved" and seen["has_complete_model"] == view_before["has_complete_model"]
+    assert ws in listed
 
     # a second run refuses (the target holds data) and changes nothing; --force replaces it
     refused = _cli("--from", f"sqlite:{db}", "--to", pg_url)
