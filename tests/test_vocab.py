@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from tapas_mcp import vocab
-from tapas_mcp.agents.executor import WorldView, match_object
+from tapas_mcp.agents.execution import WorldView, match_object
 from tapas_mcp.ops.replan import world_atom
 from tapas_mcp.planning.mapping.info import GroundTruthInfo
 from tapas_mcp.planning.mapping.names import gt_action_candidates, object_map, words

@@ -41,7 +41,7 @@ from tapas_mcp.agents.models import (
     Question,
     StageOutcome,
 )
-from tapas_mcp.agents.executor import ActionExecutor, DeterministicMapper, SkillCall, StepRecord, WorldView
+from tapas_mcp.agents.execution import ActionExecutor, DeterministicMapper, SkillCall, StepRecord, WorldView
 from tapas_mcp.agents.prompts import system_prompt
 from tapas_mcp.agents.validator import GoalCheck, Validator, Verdict, check_goal
 from tapas_mcp.agents.session import AgentMemory, AgentSession

@@ -25,7 +25,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tapas_mcp.agents.executor import StepRecord, WorldView, match_object
+from tapas_mcp.agents.execution import StepRecord, WorldView, match_object
 from tapas_mcp.agents.prompts import render, system_prompt
 from tapas_mcp.agents.turns import AgentLLM, ask
 from tapas_mcp.errors import TapasError

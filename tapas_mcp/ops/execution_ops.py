@@ -28,7 +28,7 @@ from typing import Any, Literal
 import anyio
 from pydantic import Field
 
-from tapas_mcp.agents.executor import ActionExecutor, StepRecord, WorldView
+from tapas_mcp.agents.execution import ActionExecutor, StepRecord, WorldView
 from tapas_mcp.agents.validator import GoalCheck, Validator, Verdict, WorldChange, check_goal, side_effects
 from tapas_mcp.errors import InvalidInput, NotFound, TapasError
 from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot

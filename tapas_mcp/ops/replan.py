@@ -28,7 +28,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tapas_mcp.agents.executor import WorldView
+from tapas_mcp.agents.execution import WorldView
 from tapas_mcp.agents.validator import ModelPredicate, extension_of
 from tapas_mcp.errors import InvalidInput, PDDLError, TapasError
 from tapas_mcp.ops.planning_ops import model_pddl

@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from tapas_mcp.agents.executor import (
+from tapas_mcp.agents.execution import (
     ActionExecutor,
     DeterministicMapper,
     RunSkillArgs,

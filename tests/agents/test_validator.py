@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from tapas_mcp.agents.executor import SkillCall, StepRecord, WorldView
+from tapas_mcp.agents.execution import SkillCall, StepRecord, WorldView
 from tapas_mcp.agents.validator import (
     ModelPredicate,
     Validator,

@@ -56,7 +56,7 @@ def test_same_plan_and_nothing_ran_helpers():
     check = GoalCheck(satisfied=True, unverified=["glowing(red_block)"])
     assert execution_ops._nothing_ran(ok, check, [], 0, "tabletop").verdict == "success"  # empty plan: fine
     full = GoalCheck(satisfied=True)
-    from tapas_mcp.agents.executor import StepRecord
+    from tapas_mcp.agents.execution import StepRecord
 
     failed = StepRecord.model_validate({"index": 0, "step": "charge(red_block)", "instruction": "charge",
                                         "status": "failed", "error": "unmappable_step"})

@@ -178,7 +178,7 @@ def _move_pie(wm, near_pie: str, put: str, where: str) -> None:
 
 
 async def test_replanning_reads_the_worlds_facts_back_into_item_at(rt, wm):
-    from tapas_mcp.agents.executor import WorldView
+    from tapas_mcp.agents.execution import WorldView
 
     ws = await _workspace(rt)
     state, _ = wm.reset("kitchen", "default", 0)
@@ -240,7 +240,7 @@ async def test_a_perturbation_during_execution_is_replanned_in_item_at(rt, wm):
 
 
 def test_the_inverse_map_is_all_members_of_the_union_or_none():
-    from tapas_mcp.agents.executor import WorldView
+    from tapas_mcp.agents.execution import WorldView
     from tapas_mcp.ops.replan import _model_vocabulary, _read_model, _Reference, world_atom
 
     kinds = {"salmon": "item", "pie": "item", "fridge": "container", "microwave": "container", "table": "surface",
