@@ -22,17 +22,21 @@ import logging
 import math
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import anyio
 from pydantic import Field
 
 from tapas_mcp.agents.execution import ActionExecutor, StepRecord, WorldView
+from tapas_mcp.agents.translator import template_instructions
 from tapas_mcp.agents.validator import GoalCheck, Validator, Verdict, WorldChange, check_goal, side_effects
 from tapas_mcp.errors import InvalidInput, NotFound, TapasError
 from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot
+from tapas_mcp.ops import replan as replan_ops
+from tapas_mcp.ops import storyboard, translate_ops
 from tapas_mcp.ops.models import _Out
+from tapas_mcp.ops.replan import REPLAN_MESSAGE
 from tapas_mcp.ops.runtime import LLMServices, Runtime
 from tapas_mcp.results import PlanStep
 from tapas_mcp.world.manager import WORLDS, WorldError, WorldManager
@@ -127,8 +131,6 @@ def _step_text(s: PlanStep | Any) -> str:
 
 
 def _is_replan(rec: Any) -> bool:
-    from tapas_mcp.ops.replan import REPLAN_MESSAGE
-
     return (rec.result.message or "").startswith(REPLAN_MESSAGE)
 
 
@@ -225,16 +227,13 @@ async def execute_plan(rt: Runtime, request: ExecutionRequest, *, worlds: WorldM
     answers ``busy``.
     """
     r = request
-    world_manager = worlds if worlds is not None else rt.worlds
-    workspace, world, seed, reset = r.workspace, r.world, r.seed, r.reset
-    _check_args(world, seed, r.max_replans, r.max_attempts)
-    rt.store.get(workspace)  # NotFound for an unknown workspace
-    plan_rec = _plan_record(rt, workspace, reset=reset)
-    with rt.store.world_lease(world, "execute_plan"), rt.store.lease(workspace, "execute_plan"):
-        return await _execute(rt, world_manager, workspace, world, plan_rec, scenario=r.scenario, seed=seed,
-                              reset=reset, options=r.options, max_replans=r.max_replans,
-                              max_attempts=r.max_attempts, storyboard=r.storyboard, use_llm=r.use_llm,
-                              progress=progress, services=services, max_turns=r.max_turns, after_step=after_step)
+    _check_args(r.world, r.seed, r.max_replans, r.max_attempts)
+    rt.store.get(r.workspace)  # NotFound for an unknown workspace
+    plan_rec = _plan_record(rt, r.workspace, reset=r.reset)
+    with rt.store.world_lease(r.world, "execute_plan"), rt.store.lease(r.workspace, "execute_plan"):
+        run = _Execution(rt, r, plan_rec, worlds if worlds is not None else rt.worlds, services or rt.llm,
+                         _Hooks(progress, after_step))
+        return await run.run()
 
 
 def _same_plan(a: list, b: list) -> bool:
@@ -266,264 +265,331 @@ def _nothing_ran(verdict: Verdict, check: GoalCheck, steps: list[StepRecord], sk
                      + " - map the plan's actions onto the world's skills (list_skills) or adapt the domain")})
 
 
-async def _execute(rt: Runtime, wm: WorldManager, workspace: str, world: str, plan_rec: Any, *, scenario: str | None,
-                   seed: int, reset: bool, options: dict[str, Any] | None, max_replans: int, max_attempts: int,
-                   storyboard: bool, use_llm: bool | None, progress: ProgressFn | None, services: Any,
-                   max_turns: int, after_step: AfterStep | None) -> ExecutionResult:
-    from tapas_mcp.ops import replan as replan_ops
-    from tapas_mcp.ops import translate_ops
+@dataclass(frozen=True)
+class _Hooks:
+    """The caller's callbacks: progress messages, and a hook awaited after every step."""
 
-    started = time.perf_counter()
+    progress: ProgressFn | None = None
+    after_step: AfterStep | None = None
 
-    async def say(msg: str) -> None:
-        log.info("execute_plan[%s]: %s", workspace, msg)
-        if progress is not None:
-            try:
-                await progress(msg)
-            except Exception:  # progress must never fail the work
-                log.debug("progress callback failed", exc_info=True)
 
-    # ---- LLM backends (per-call meter) ----
+@dataclass
+class _Execution:
+    """One execute_plan call inside its leases, phase by phase: :meth:`prepare` (LLM backends, the
+    world reset, the goal, the translation), :meth:`run_steps` (an instruction list, re-planning on a
+    failed step), :meth:`validate` and :meth:`retry` (the validator's rounds), :meth:`result`
+    (status, storyboard, metrics)."""
+
+    rt: Runtime
+    req: ExecutionRequest
+    plan_rec: Any
+    wm: WorldManager
+    llm: LLMServices
+    hooks: _Hooks
+    started: float = field(default_factory=time.perf_counter)
+    meter: UsageMeter = field(default_factory=UsageMeter)
     backend: LLMBackend | None = None
     validator_backend: LLMBackend | None = None
-    call_meter = UsageMeter()
-    max_tokens = None
-    if use_llm is not False:
-        svc = services or rt.llm
-        if use_llm is True:
-            svc.require()
-        if svc.configured:
-            backend = MeteredBackend(svc.backend("executor"), call_meter, agent="executor")
-            validator_backend = MeteredBackend(svc.backend("validator"), call_meter, agent="validator")
-            max_tokens = getattr(svc.options, "max_tokens", None)
-
-    # ---- world, goal, translation ----
-    skills, _scenarios = await anyio.to_thread.run_sync(lambda: wm.list_skills(world))
-    if reset:
-        state, _ = await anyio.to_thread.run_sync(lambda: wm.reset(world, scenario, seed, options=options))
-    else:
-        state, _ = await anyio.to_thread.run_sync(lambda: wm.state(world))
-    view = WorldView.of(world, skills, state)
-    # the world in the state the model's initial state describes (for predicates matched by extension)
-    reset_facts = list(state.facts) if reset else None
-    goal_atoms = await replan_ops.model_goal_atoms(rt, workspace)
-    await say(f"translating plan {plan_rec.id}")
-    tr = await translate_ops.translate_plan(rt, workspace, plan_id=plan_rec.id, use_llm=use_llm)
-    instructions = list(tr.instructions)
-    warnings: list[str] = [f"translation: {w}" for w in (tr.warnings or [])]
-
-    executor = ActionExecutor(view, None, backend=backend, max_turns=max_turns, max_tokens=max_tokens,  # type: ignore[arg-type]
-                              workspace=workspace)
-    validator = Validator(validator_backend, max_tokens=max_tokens, workspace=workspace)
-    steps: list[StepRecord] = []
-    replans: list[ReplanRecord] = []
-    verdicts: list[Verdict] = []
-    facts: list[str] = list(state.facts)
-    sim_steps = 0
-    skill_wall = 0.0
-    skills_run = skills_failed = 0
-    n_plan = 0
-    attempt = 1
-    skills_run_at_plan = 0  # skills_run when the current instruction list started
-
-    async def run_skill(skill: str, args: dict[str, Any]) -> SkillResult:
-        nonlocal sim_steps, skill_wall, skills_run, skills_failed, facts
-        res, _ = await anyio.to_thread.run_sync(lambda: wm.execute(world, skill, args))
-        if res.observation.startswith("(the world was restarted"):  # its state was lost: do not go on blindly
-            raise WorldError(f"the {world} world was restarted after a crash; its state was reset",
-                             code="world_crashed", hint="execute the plan again (the world is reset first)")
-        skills_run += 1
-        skills_failed += 0 if res.success else 1
-        sim_steps += res.metrics.sim_steps
-        skill_wall += res.metrics.wall_s
-        if res.facts:
-            facts = list(res.facts)
-        return res
-
-    executor.run_skill = run_skill
-    every = max(1, math.ceil(len(instructions) / (MAX_FRAMES - 3))) if instructions else 1
-    frames = _Frames(wm, world, storyboard, every)
-
-    def crash(exc: WorldError) -> WorldError:
-        done = [f"{s.step}: {s.status}" for s in steps]
-        return WorldError(f"the {world} world failed during execution: {exc.message}", code=exc.code,
-                          hint=exc.hint or "the next call restarts the world (its state is lost)",
-                          details={"workspace": workspace, "executed": done[-50:], "steps_executed": len(steps),
-                                   "replans": len(replans), "skills_run": skills_run})
-
-    async def replan(trigger: str, reason: str, after: str | None) -> list | None:
-        """A new instruction list from the observed facts, or None (recorded in ``replans``)."""
-        nonlocal n_plan
-        await say(f"re-planning from the observed state ({reason[:120]})")
-        rp = await replan_ops.replan_from_facts(rt, workspace, list(facts), world=world, reset_facts=reset_facts,
-                                                kinds=view.kinds)
-        n_plan += 1
-        rec = ReplanRecord(number=len(replans) + 1, trigger=trigger, after_step=after, reason=reason[:500],
-                           status=rp.status, plan_id=rp.plan_id, steps=[_step_text(s) for s in rp.steps],
-                           dropped_facts=list(rp.dropped_facts or [])[:50], detail=rp.reason)
-        replans.append(rec)
-        if rp.status != "solved":
-            return None
-        if rp.plan_id is not None:
-            t2 = await translate_ops.translate_plan(rt, workspace, plan_id=rp.plan_id, use_llm=use_llm)
-            warnings.extend(f"translation (plan {rp.plan_id}): {w}" for w in (t2.warnings or []))
-            return list(t2.instructions)
-        from tapas_mcp.agents.translator import template_instructions
-
-        return template_instructions(rp.steps)
-
-    def tag() -> str:
-        return f"re-plan {n_plan}: " if n_plan else ""
-
+    max_tokens: int | None = None
+    steps: list[StepRecord] = field(default_factory=list)
+    replans: list[ReplanRecord] = field(default_factory=list)
+    verdicts: list[Verdict] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    facts: list[str] = field(default_factory=list)
+    instructions: list = field(default_factory=list)
+    sim_steps: int = 0
+    skill_wall: float = 0.0
+    skills_run: int = 0
+    skills_failed: int = 0
+    n_plan: int = 0
+    attempt: int = 1
+    skills_run_at_plan: int = 0  # skills_run when the current instruction list started
     final_verdict: Verdict | None = None
     check: GoalCheck | None = None
     unsolvable_reason: str | None = None
     feedback: str | None = None
-    try:
-        await frames.take("start", key=True)
-        while True:
-            # ---- execute the current instruction list (re-planning on a failed step) ----
-            i = 0
-            while i < len(instructions):
-                if len(steps) >= MAX_STEPS_RUN:
-                    warnings.append(f"stopped after {MAX_STEPS_RUN} executed steps")
-                    break
-                ins = instructions[i]
-                await say(f"step {i + 1}/{len(instructions)}" + (f" (plan {n_plan})" if n_plan else "")
-                          + f": {ins.text}")
-                rec = await executor.execute_step(i, ins.action, list(ins.args), ins.text, list(facts),
-                                                  feedback=feedback, plan=n_plan, attempt=attempt,
-                                                  internal=list(ins.omitted))
-                steps.append(rec)
-                if after_step is not None:
-                    await after_step(rec)
-                    facts = await anyio.to_thread.run_sync(lambda: wm.facts(world))
-                if rec.status == "done":
-                    await say(f"step {i + 1}/{len(instructions)} done: {rec.summary[:120]}")
-                    if (i + 1) % frames.every == 0 or i + 1 == len(instructions):
-                        await frames.take(f"{tag()}{i + 1}. {rec.step}")
-                    i += 1
-                    continue
-                await say(f"step {i + 1}/{len(instructions)} failed: {rec.error}: {(rec.reason or '')[:160]}")
-                await frames.take(f"{tag()}{i + 1}. FAILED {rec.step} ({rec.error})", key=True)
-                if len(replans) >= max_replans:
-                    break
-                if rec.error == "unmappable_step":  # a re-plan from the same facts gives the same actions
-                    warnings.append(f"no re-planning after {rec.step}: no skill of the {world} world performs it "
-                                    "(unmappable_step); re-planning cannot change the model's actions")
-                    break
-                ran_before = skills_run_at_plan
-                new = await replan("step_failed", f"{rec.step} failed: {rec.error}: {rec.reason or ''}", rec.step)
-                if new is None:
-                    if replans[-1].status == "unsolvable":
-                        unsolvable_reason = replans[-1].detail or "no plan reaches the goal from the observed state"
-                    break
-                if _same_plan(new, instructions[i:]) and skills_run == ran_before:
-                    replans[-1].detail = "the same plan as the one that just failed, and nothing changed: not run again"
-                    break
-                instructions, i = new, 0
-                skills_run_at_plan = skills_run
-                await say(f"new plan with {len(new)} step(s)")
-            # ---- validate (facts read again: the world is the truth) ----
-            facts = await anyio.to_thread.run_sync(lambda: wm.facts(world))
-            check = check_goal(view, facts, goal_atoms.atoms, goal_atoms.negative, goal_atoms.unmapped,
-                               normalise=replan_ops.world_atom, predicates=goal_atoms.predicates,
-                               spelling=goal_atoms.spelling, reset_facts=reset_facts)
-            await say("validator: reviewing the log and the final facts")
-            verdict = await validator.review(check, facts, steps, can_retry=attempt < max_attempts)
-            verdict = _nothing_ran(verdict, check, steps, skills_run, world)  # facts only, before the LLM's judgement
-            check = check.judged(verdict)
-            if unsolvable_reason and verdict.verdict == "retry":
-                verdict = verdict.model_copy(update={
-                    "verdict": "critical",
-                    "feedback": f"the goal cannot be reached from the observed state ({unsolvable_reason}); "
-                                f"{verdict.feedback}"})
-            verdicts.append(verdict)
-            final_verdict = verdict
-            if verdict.verdict != "retry" or attempt >= max_attempts or len(replans) >= max_replans:
-                break
-            frames.annotate(f" -> validator: retry ({', '.join(check.missing)[:60]})")
-            new = await replan("validator_retry", verdict.feedback, None)
-            if new is None:
-                if replans[-1].status == "unsolvable":
-                    final_verdict = verdict.model_copy(update={
-                        "verdict": "critical",
-                        "feedback": f"the goal cannot be reached from the observed state; {verdict.feedback}"})
-                    verdicts[-1] = final_verdict
-                break
-            if not new:  # the model thinks the goal holds: the world disagrees, no plan can help
-                warnings.append("re-planning found the goal already true in the model while the facts deny it "
-                                "(the model and the world disagree)")
-                break
-            if _same_plan(new, instructions) and skills_run == skills_run_at_plan:
-                replans[-1].detail = "the same plan as the one just executed, and no skill ran: not run again"
-                break
-            skills_run_at_plan = skills_run
-            attempt += 1
-            feedback = verdict.feedback
-            instructions = new
-            await say(f"attempt {attempt}: executing a new plan with {len(new)} step(s)")
-        await frames.take(f"end: {final_verdict.verdict if final_verdict else 'stopped'}", key=True)
-        end_state, _ = await anyio.to_thread.run_sync(lambda: wm.state(world))
-    except WorldError as exc:
-        if exc.code in ("world_crashed", "world_timeout"):
-            raise crash(exc) from None
-        raise
+    # set by prepare()
+    state: Any = field(init=False)  # the world's state at the start
+    view: WorldView = field(init=False)
+    reset_facts: list[str] | None = field(init=False)
+    goal_atoms: Any = field(init=False)
+    tr: Any = field(init=False)  # the translation of the first plan
+    executor: ActionExecutor = field(init=False)
+    validator: Validator = field(init=False)
+    frames: _Frames = field(init=False)
 
-    assert check is not None and final_verdict is not None
-    changes = side_effects(state.facts, end_state.facts, check, normalise=replan_ops.world_atom,
-                           start_positions=_positions(state), end_positions=_positions(end_state))
-    if final_verdict.verdict == "success":  # never on goals the world did not observe alone
-        status = "partial" if final_verdict.unverified or not check.observed else "success"
-    elif final_verdict.verdict == "critical":
-        status = "critical"
-    else:
-        status = "failed"
+    async def say(self, msg: str) -> None:
+        log.info("execute_plan[%s]: %s", self.req.workspace, msg)
+        if self.hooks.progress is not None:
+            try:
+                await self.hooks.progress(msg)
+            except Exception:  # progress must never fail the work
+                log.debug("progress callback failed", exc_info=True)
 
-    sb_path = sb_uri = None
-    warnings.extend(frames.warnings)
-    if storyboard and frames.frames:
+    # ---- prepare: LLM backends (per-call meter), world, goal, translation ----
+    def _backends(self) -> None:
+        if self.req.use_llm is False:
+            return
+        if self.req.use_llm is True:
+            self.llm.require()
+        if self.llm.configured:
+            self.backend = MeteredBackend(self.llm.backend("executor"), self.meter, agent="executor")
+            self.validator_backend = MeteredBackend(self.llm.backend("validator"), self.meter, agent="validator")
+            self.max_tokens = getattr(self.llm.options, "max_tokens", None)
+
+    async def prepare(self) -> None:
+        r, wm = self.req, self.wm
+        self._backends()
+        skills, _scenarios = await anyio.to_thread.run_sync(lambda: wm.list_skills(r.world))
+        if r.reset:
+            self.state, _ = await anyio.to_thread.run_sync(lambda: wm.reset(r.world, r.scenario, r.seed, options=r.options))
+        else:
+            self.state, _ = await anyio.to_thread.run_sync(lambda: wm.state(r.world))
+        self.view = WorldView.of(r.world, skills, self.state)
+        # the world in the state the model's initial state describes (for predicates matched by extension)
+        self.reset_facts = list(self.state.facts) if r.reset else None
+        self.goal_atoms = await replan_ops.model_goal_atoms(self.rt, r.workspace)
+        await self.say(f"translating plan {self.plan_rec.id}")
+        self.tr = await translate_ops.translate_plan(self.rt, r.workspace, plan_id=self.plan_rec.id, use_llm=r.use_llm)
+        self.instructions = list(self.tr.instructions)
+        self.warnings = [f"translation: {w}" for w in (self.tr.warnings or [])]
+        self.executor = ActionExecutor(self.view, self.run_skill, backend=self.backend, max_turns=r.max_turns,
+                                       max_tokens=self.max_tokens, workspace=r.workspace)
+        self.validator = Validator(self.validator_backend, max_tokens=self.max_tokens, workspace=r.workspace)
+        self.facts = list(self.state.facts)
+        n = len(self.instructions)
+        self.frames = _Frames(wm, r.world, r.storyboard, max(1, math.ceil(n / (MAX_FRAMES - 3))) if n else 1)
+
+    async def run_skill(self, skill: str, args: dict[str, Any]) -> SkillResult:
+        world = self.req.world
+        res, _ = await anyio.to_thread.run_sync(lambda: self.wm.execute(world, skill, args))
+        if res.observation.startswith("(the world was restarted"):  # its state was lost: do not go on blindly
+            raise WorldError(f"the {world} world was restarted after a crash; its state was reset",
+                             code="world_crashed", hint="execute the plan again (the world is reset first)")
+        self.skills_run += 1
+        self.skills_failed += 0 if res.success else 1
+        self.sim_steps += res.metrics.sim_steps
+        self.skill_wall += res.metrics.wall_s
+        if res.facts:
+            self.facts = list(res.facts)
+        return res
+
+    def crash(self, exc: WorldError) -> WorldError:
+        done = [f"{s.step}: {s.status}" for s in self.steps]
+        return WorldError(f"the {self.req.world} world failed during execution: {exc.message}", code=exc.code,
+                          hint=exc.hint or "the next call restarts the world (its state is lost)",
+                          details={"workspace": self.req.workspace, "executed": done[-50:],
+                                   "steps_executed": len(self.steps), "replans": len(self.replans),
+                                   "skills_run": self.skills_run})
+
+    async def replan(self, trigger: str, reason: str, after: str | None) -> list | None:
+        """A new instruction list from the observed facts, or None (recorded in ``replans``)."""
+        ws = self.req.workspace
+        await self.say(f"re-planning from the observed state ({reason[:120]})")
+        rp = await replan_ops.replan_from_facts(self.rt, ws, list(self.facts), world=self.req.world,
+                                                reset_facts=self.reset_facts, kinds=self.view.kinds)
+        self.n_plan += 1
+        self.replans.append(ReplanRecord(
+            number=len(self.replans) + 1, trigger=trigger, after_step=after, reason=reason[:500], status=rp.status,
+            plan_id=rp.plan_id, steps=[_step_text(s) for s in rp.steps],
+            dropped_facts=list(rp.dropped_facts or [])[:50], detail=rp.reason))
+        if rp.status != "solved":
+            return None
+        if rp.plan_id is not None:
+            t2 = await translate_ops.translate_plan(self.rt, ws, plan_id=rp.plan_id, use_llm=self.req.use_llm)
+            self.warnings.extend(f"translation (plan {rp.plan_id}): {w}" for w in (t2.warnings or []))
+            return list(t2.instructions)
+        return template_instructions(rp.steps)
+
+    def tag(self) -> str:
+        return f"re-plan {self.n_plan}: " if self.n_plan else ""
+
+    # ---- run: the instruction lists (re-planning on a failed step), then the validator's rounds ----
+    async def run(self) -> ExecutionResult:
+        await self.prepare()
         try:
-            from tapas_mcp.ops import storyboard as sb
+            await self.frames.take("start", key=True)
+            while True:
+                await self.run_steps()
+                if not await self.retry(await self.validate()):
+                    break
+            await self.frames.take(f"end: {self.final_verdict.verdict if self.final_verdict else 'stopped'}", key=True)
+            end_state, _ = await anyio.to_thread.run_sync(lambda: self.wm.state(self.req.world))
+        except WorldError as exc:
+            if exc.code in ("world_crashed", "world_timeout"):
+                raise self.crash(exc) from None
+            raise
+        return self.result(end_state)
 
-            png = sb.compose_storyboard(frames.frames, columns=4,
-                                        title=f"execute_plan {workspace}: {world}/{state.scenario} seed {state.seed}"
-                                              f" - {status}")
-            path = sb.save_storyboard(rt, workspace, png)
-            sb_path = str(path)
-            sb_uri = f"tapas://workspaces/{workspace}/storyboard.png"
-        except (ImportError, TapasError, OSError, ValueError) as exc:
-            warnings.append(f"storyboard not saved: {type(exc).__name__}: {exc}")
+    async def run_steps(self) -> None:
+        """The current instruction list, step by step; a failed step re-plans from the observed facts."""
+        i = 0
+        while i < len(self.instructions):
+            if len(self.steps) >= MAX_STEPS_RUN:
+                self.warnings.append(f"stopped after {MAX_STEPS_RUN} executed steps")
+                return
+            rec = await self._step(i)
+            if rec.status == "done":
+                i += 1
+            elif await self._replan_after(i, rec):
+                i = 0
+            else:
+                return
 
-    message = {
-        "success": f"goal reached in the {world} world ({len(steps)} step(s), {len(replans)} re-planning(s))",
-        "partial": ("the checkable goal atoms hold; unverified: " + ", ".join(final_verdict.unverified)
-                    if final_verdict.unverified else "no goal atom is observable in the world; the LLM validator "
-                    "judged them all"),
-        "failed": f"goal not reached: {final_verdict.feedback}",
-        "critical": f"critical failure, the user must act: {final_verdict.feedback}",
-    }[status]
-    if changes:
-        message += "; side effects: " + "; ".join(c.text for c in changes[:6]) + (" ..." if len(changes) > 6 else "")
-    usage = call_meter.snapshot()
-    wall = round(time.perf_counter() - started, 3)
-    grounded: dict[str, int] = {}
-    for s in steps:
-        grounded[s.grounded_by] = grounded.get(s.grounded_by, 0) + 1
-    metrics = ExecutionMetrics(
-        steps_run=len(steps), grounded_by=grounded,
-        llm_calls_per_step=round(usage.calls / len(steps), 3) if steps else float(usage.calls),
-        s_per_step=round(wall / len(steps), 3) if steps else 0.0,
-        skills_run=skills_run, skills_failed=skills_failed, sim_steps=sim_steps, skill_wall_s=round(skill_wall, 4),
-        sim_steps_per_s=round(sim_steps / skill_wall, 1) if skill_wall > 0 else 0.0,
-        wall_s=wall, frames=len(frames.frames), llm_usage=usage,
-        translation_usage=getattr(tr, "usage", None) if isinstance(getattr(tr, "usage", None), UsageSnapshot) else None,
-    )
-    return ExecutionResult(
-        workspace=workspace, world=world, scenario=state.scenario, seed=state.seed, status=status,
-        plan_id=plan_rec.id, mapper="llm" if backend is not None else "deterministic",
-        translation_source=getattr(tr, "source", None), steps=steps, replans=replans, attempts=attempt,
-        verdict=final_verdict, verdicts=verdicts, goal=check, final_facts=list(facts), side_effects=changes,
-        storyboard_path=sb_path,
-        storyboard_uri=sb_uri, metrics=metrics, warnings=warnings, message=message,
-    )
+    async def _step(self, i: int) -> StepRecord:
+        ins, n = self.instructions[i], len(self.instructions)
+        await self.say(f"step {i + 1}/{n}" + (f" (plan {self.n_plan})" if self.n_plan else "") + f": {ins.text}")
+        rec = await self.executor.execute_step(i, ins.action, list(ins.args), ins.text, list(self.facts),
+                                               feedback=self.feedback, plan=self.n_plan, attempt=self.attempt,
+                                               internal=list(ins.omitted))
+        self.steps.append(rec)
+        if self.hooks.after_step is not None:
+            await self.hooks.after_step(rec)
+            self.facts = await anyio.to_thread.run_sync(lambda: self.wm.facts(self.req.world))
+        if rec.status == "done":
+            await self.say(f"step {i + 1}/{n} done: {rec.summary[:120]}")
+            if (i + 1) % self.frames.every == 0 or i + 1 == n:
+                await self.frames.take(f"{self.tag()}{i + 1}. {rec.step}")
+        else:
+            await self.say(f"step {i + 1}/{n} failed: {rec.error}: {(rec.reason or '')[:160]}")
+            await self.frames.take(f"{self.tag()}{i + 1}. FAILED {rec.step} ({rec.error})", key=True)
+        return rec
+
+    async def _replan_after(self, i: int, rec: StepRecord) -> bool:
+        """Re-plan after the failed step ``i``; True when a new instruction list replaces the current one."""
+        if len(self.replans) >= self.req.max_replans:
+            return False
+        if rec.error == "unmappable_step":  # a re-plan from the same facts gives the same actions
+            self.warnings.append(f"no re-planning after {rec.step}: no skill of the {self.req.world} world performs "
+                                 "it (unmappable_step); re-planning cannot change the model's actions")
+            return False
+        ran_before = self.skills_run_at_plan
+        new = await self.replan("step_failed", f"{rec.step} failed: {rec.error}: {rec.reason or ''}", rec.step)
+        if new is None:
+            if self.replans[-1].status == "unsolvable":
+                self.unsolvable_reason = self.replans[-1].detail or "no plan reaches the goal from the observed state"
+            return False
+        if _same_plan(new, self.instructions[i:]) and self.skills_run == ran_before:
+            self.replans[-1].detail = "the same plan as the one that just failed, and nothing changed: not run again"
+            return False
+        self.instructions = new
+        self.skills_run_at_plan = self.skills_run
+        await self.say(f"new plan with {len(new)} step(s)")
+        return True
+
+    async def validate(self) -> Verdict:
+        """The goal checked against the facts (read again: the world is the truth), then the validator."""
+        world, g = self.req.world, self.goal_atoms
+        self.facts = await anyio.to_thread.run_sync(lambda: self.wm.facts(world))
+        check = check_goal(self.view, self.facts, g.atoms, g.negative, g.unmapped, normalise=replan_ops.world_atom,
+                           predicates=g.predicates, spelling=g.spelling, reset_facts=self.reset_facts)
+        await self.say("validator: reviewing the log and the final facts")
+        verdict = await self.validator.review(check, self.facts, self.steps,
+                                              can_retry=self.attempt < self.req.max_attempts)
+        verdict = _nothing_ran(verdict, check, self.steps, self.skills_run, world)  # facts only, before the LLM's judgement
+        self.check = check.judged(verdict)
+        if self.unsolvable_reason and verdict.verdict == "retry":
+            verdict = verdict.model_copy(update={
+                "verdict": "critical",
+                "feedback": f"the goal cannot be reached from the observed state ({self.unsolvable_reason}); "
+                            f"{verdict.feedback}"})
+        self.verdicts.append(verdict)
+        self.final_verdict = verdict
+        return verdict
+
+    async def retry(self, verdict: Verdict) -> bool:
+        """On the validator's ``retry`` (within the limits), re-plan: True when another attempt runs."""
+        r = self.req
+        if verdict.verdict != "retry" or self.attempt >= r.max_attempts or len(self.replans) >= r.max_replans:
+            return False
+        assert self.check is not None
+        self.frames.annotate(f" -> validator: retry ({', '.join(self.check.missing)[:60]})")
+        new = await self.replan("validator_retry", verdict.feedback, None)
+        if new is None:
+            if self.replans[-1].status == "unsolvable":
+                self.final_verdict = verdict.model_copy(update={
+                    "verdict": "critical",
+                    "feedback": f"the goal cannot be reached from the observed state; {verdict.feedback}"})
+                self.verdicts[-1] = self.final_verdict
+            return False
+        if not new:  # the model thinks the goal holds: the world disagrees, no plan can help
+            self.warnings.append("re-planning found the goal already true in the model while the facts deny it "
+                                 "(the model and the world disagree)")
+            return False
+        if _same_plan(new, self.instructions) and self.skills_run == self.skills_run_at_plan:
+            self.replans[-1].detail = "the same plan as the one just executed, and no skill ran: not run again"
+            return False
+        self.skills_run_at_plan = self.skills_run
+        self.attempt += 1
+        self.feedback = verdict.feedback
+        self.instructions = new
+        await self.say(f"attempt {self.attempt}: executing a new plan with {len(new)} step(s)")
+        return True
+
+    # ---- result: status, side effects, storyboard, metrics ----
+    def result(self, end_state: Any) -> ExecutionResult:
+        r, check, verdict, state = self.req, self.check, self.final_verdict, self.state
+        assert check is not None and verdict is not None
+        changes = side_effects(state.facts, end_state.facts, check, normalise=replan_ops.world_atom,
+                               start_positions=_positions(state), end_positions=_positions(end_state))
+        if verdict.verdict == "success":  # never on goals the world did not observe alone
+            status = "partial" if verdict.unverified or not check.observed else "success"
+        else:
+            status = "critical" if verdict.verdict == "critical" else "failed"
+        sb_path, sb_uri = self._storyboard(status)
+        return ExecutionResult(
+            workspace=r.workspace, world=r.world, scenario=state.scenario, seed=state.seed, status=status,
+            plan_id=self.plan_rec.id, mapper="llm" if self.backend is not None else "deterministic",
+            translation_source=getattr(self.tr, "source", None), steps=self.steps, replans=self.replans,
+            attempts=self.attempt, verdict=verdict, verdicts=self.verdicts, goal=check, final_facts=list(self.facts),
+            side_effects=changes, storyboard_path=sb_path, storyboard_uri=sb_uri, metrics=self._metrics(),
+            warnings=self.warnings, message=self._message(status, verdict, changes),
+        )
+
+    def _storyboard(self, status: str) -> tuple[str | None, str | None]:
+        """The frames composed into one PNG, saved in the workspace (path, resource URI); a failure is a warning."""
+        ws = self.req.workspace
+        self.warnings.extend(self.frames.warnings)
+        if not (self.req.storyboard and self.frames.frames):
+            return None, None
+        try:
+            png = storyboard.compose_storyboard(
+                self.frames.frames, columns=4,
+                title=f"execute_plan {ws}: {self.req.world}/{self.state.scenario} seed {self.state.seed} - {status}")
+            path = storyboard.save_storyboard(self.rt, ws, png)
+        except (TapasError, OSError, ValueError) as exc:
+            self.warnings.append(f"storyboard not saved: {type(exc).__name__}: {exc}")
+            return None, None
+        return str(path), f"tapas://workspaces/{ws}/storyboard.png"
+
+    def _message(self, status: str, verdict: Verdict, changes: list[WorldChange]) -> str:
+        world, steps, replans = self.req.world, len(self.steps), len(self.replans)
+        message = {
+            "success": f"goal reached in the {world} world ({steps} step(s), {replans} re-planning(s))",
+            "partial": ("the checkable goal atoms hold; unverified: " + ", ".join(verdict.unverified)
+                        if verdict.unverified else "no goal atom is observable in the world; the LLM validator "
+                        "judged them all"),
+            "failed": f"goal not reached: {verdict.feedback}",
+            "critical": f"critical failure, the user must act: {verdict.feedback}",
+        }[status]
+        if changes:
+            message += "; side effects: " + "; ".join(c.text for c in changes[:6]) + (" ..." if len(changes) > 6 else "")
+        return message
+
+    def _metrics(self) -> ExecutionMetrics:
+        usage, steps = self.meter.snapshot(), self.steps
+        wall = round(time.perf_counter() - self.started, 3)
+        grounded: dict[str, int] = {}
+        for s in steps:
+            grounded[s.grounded_by] = grounded.get(s.grounded_by, 0) + 1
+        tr_usage = getattr(self.tr, "usage", None)
+        return ExecutionMetrics(
+            steps_run=len(steps), grounded_by=grounded,
+            llm_calls_per_step=round(usage.calls / len(steps), 3) if steps else float(usage.calls),
+            s_per_step=round(wall / len(steps), 3) if steps else 0.0,
+            skills_run=self.skills_run, skills_failed=self.skills_failed, sim_steps=self.sim_steps,
+            skill_wall_s=round(self.skill_wall, 4),
+            sim_steps_per_s=round(self.sim_steps / self.skill_wall, 1) if self.skill_wall > 0 else 0.0,
+            wall_s=wall, frames=len(self.frames.frames), llm_usage=usage,
+            translation_usage=tr_usage if isinstance(tr_usage, UsageSnapshot) else None,
+        )
