@@ -15,20 +15,13 @@ from __future__ import annotations
 import time
 
 from tapas_mcp.errors import Conflict, InvalidInput
-from tapas_mcp.ops.models import AuthoringResult, DownstreamCheck
+from tapas_mcp.ops.models import AuthoringResult, DownstreamCheck, NextCall
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.ops.workspace_ops import undo_if_failed
 from tapas_mcp.planning import api
 from tapas_mcp.results import STAGES, CodePart, Stage
 
-__all__ = ["submit_stage", "current_parts", "snapshot", "NEXT_STEP"]
-
-#: what to call once a stage is written (the one next-step text of both authoring modes)
-NEXT_STEP: dict[Stage, str] = {
-    Stage.DOMAIN: "write the initial state (objects and initial values) with generate_initial_state",
-    Stage.INITIAL_STATE: "write the goal with generate_goal",
-    Stage.GOAL: "call solve to compute and validate a plan",
-}
+__all__ = ["submit_stage", "current_parts", "snapshot"]
 
 
 def snapshot(rt: Runtime, workspace: str) -> tuple[dict[str, CodePart], dict[str, int]]:
@@ -153,16 +146,14 @@ async def submit_stage(
         built[later] = versions[later]
         rt.store.record_build(ws, later_build.model_dump(mode="json"), dict(built))
     failing = next((d for d in downstream if not d.ok), None)
-    if failing is not None:
-        next_step = f"the {failing.stage} code no longer fits this {stage}: fix it with generate_{failing.stage}"
-    elif downstream:
-        next_step = NEXT_STEP[downstream[-1].stage]
+    if failing is not None:  # the server names the tools (server/next_step.py)
+        nxt = NextCall(call="fix_downstream", stage=failing.stage, after=stage)
     else:
-        next_step = NEXT_STEP[stage]
+        nxt = NextCall(call="write", stage=downstream[-1].stage if downstream else stage)
     return AuthoringResult(
         workspace=ws, created_workspace=created, stage=stage, mode="client_code", accepted=True,
         version=art.version, unchanged=art.unchanged, diff=art.diff or None,
         issues=build.issues,  # warnings only (e.g. "all goals already hold in the initial state")
-        summary=last_ok.summary, downstream=downstream, next_step=next_step, sandbox=build.sandbox,
+        summary=last_ok.summary, downstream=downstream, sandbox=build.sandbox,
         shared_domain=shared, elapsed_s=time.perf_counter() - started,
-    )
+    ).pointing(nxt)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
 
 from tapas_mcp.llm.usage import UsageSnapshot
 from tapas_mcp.results import (
@@ -19,6 +19,8 @@ from tapas_mcp.results import (
 
 __all__ = [
     "AuthoringResult",
+    "NextCall",
+    "Pointing",
     "DebugRound",
     "DebugResult",
     "DownstreamCheck",
@@ -34,6 +36,39 @@ __all__ = [
 
 class _Out(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+class NextCall(BaseModel):
+    """The call a result points the client at next, as data: ops says what comes next, the server
+    names its tool (``server/next_step.py`` renders it as the result's ``next_step`` text).
+
+    ``call``: ``write`` the stage after ``stage`` is written (or ``solve`` after the goal);
+    ``fix_downstream`` the ``stage`` that the new version of ``after`` broke; ``create_first`` the
+    missing upstream ``stage``; ``answer`` the questions and generate ``stage`` again; ``answer_adapt``
+    the questions of a change request (``agent``: the agent that asks first, None when the change was
+    applied) and continue with plan_task or the generation of ``stage``; ``solve`` the workspace;
+    ``answer_plan`` the questions and call plan_task again."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    call: Literal["write", "fix_downstream", "create_first", "answer", "answer_adapt", "solve", "answer_plan"]
+    stage: Stage | None = None
+    after: Stage | None = None
+    agent: str | None = None
+
+
+class Pointing(_Out):
+    """A result with a ``next_step`` text for the client: ops sets either the text (no tool named) or
+    :class:`NextCall` (``pointing``), which the server renders with the tool's name."""
+
+    _next: NextCall | None = PrivateAttr(default=None)
+
+    @property
+    def next(self) -> NextCall | None:
+        return self._next
+
+    def pointing(self, nxt: NextCall | None):
+        self._next = nxt
+        return self
 
 
 class PlanCheck(_Out):
@@ -64,7 +99,7 @@ class DownstreamCheck(_Out):
     issues: list[CodeIssue] = Field(default_factory=list)
 
 
-class AuthoringResult(_Out):
+class AuthoringResult(Pointing):
     """Outcome of submitting the code of one stage (domain, initial state or goal)."""
 
     workspace: str | None = Field(description="workspace id (pass it to the next calls); null: none was created")
@@ -80,7 +115,7 @@ class AuthoringResult(_Out):
     downstream: list[DownstreamCheck] = Field(
         default_factory=list, description="later stages re-checked against this version; fix those that fail"
     )
-    next_step: str | None = Field(default=None, description="what to call next")
+    next_step: str | None = Field(default=None, description="what to call next")  # rendered from `next` by the server
     sandbox: SandboxReport | None = None
     shared_domain: DomainUpdate | None = None
     elapsed_s: float = 0.0

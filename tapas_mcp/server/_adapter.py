@@ -23,6 +23,7 @@ from pydantic import BaseModel
 from tapas_mcp.errors import TapasError, internal_error
 from tapas_mcp.ops.models import AuthoringResult, ToolError
 from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.server.next_step import with_next_step
 
 __all__ = ["ok", "fail", "is_rejection", "run_tool", "run_in_thread", "Progress", "progress_for", "KEEPALIVE_S"]
 
@@ -76,7 +77,9 @@ def is_rejection(model: BaseModel) -> bool:
 
 
 def ok(model: BaseModel) -> CallToolResult:
-    """A result model as structured content (it conforms to the tool's ``outputSchema``) and as JSON text."""
+    """A result model as structured content (it conforms to the tool's ``outputSchema``) and as JSON text,
+    its ``next_step`` rendered with the tool's name (``server/next_step.py``)."""
+    model = with_next_step(model)
     return CallToolResult(content=[TextContent(type="text", text=_json(model))],
                           structured_content=model.model_dump(mode="json"), is_error=is_rejection(model))
 

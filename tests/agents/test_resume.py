@@ -9,6 +9,7 @@ from tapas_mcp.errors import TapasError
 from tapas_mcp.llm import tool_reply
 from tapas_mcp.ops import authoring, llm as llm_ops
 from tapas_mcp.ops.llm.call import Call
+from tapas_mcp.ops.models import NextCall
 from tests.agents.conftest import Agents, ok, py
 from tests.agents.scenarios import BW_INIT_NL, BW_NL
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT
@@ -37,7 +38,9 @@ async def _ask_first(rt, agents, ws):
     res = await llm_ops.request_change(rt, "missing_objects", ws, {
         "object_type": "Block", "object_description": "a fourth block b4"})
     assert res.decision == "needs_input" and [q.id for q in res.questions] == ["b4_place"] and res.resume
-    assert "asks first" in res.next_step and res.adaptations == []
+    # the initial-state generator asks first (the server renders: "the ... asks first; ...")
+    assert res.next == NextCall(call="answer_adapt", stage="initial_state", agent="initial_state_generator")
+    assert res.next_step is None and res.adaptations == []
     assert rt.store.current_versions(ws) == {"domain": 1, "initial_state": 1, "goal": 1}
     return res
 

@@ -1,5 +1,6 @@
-"""ops.authoring in both modes: the next step a result names comes from one table (NEXT_STEP) and
-follows the stage order; a later stage that breaks names the part to fix instead."""
+"""ops.authoring in both modes: the next call a result points at (``next``, a NextCall the server
+renders with the tool's name from one table, AFTER_STAGE) follows the stage order; a later stage
+that breaks names the part to fix instead."""
 
 from __future__ import annotations
 
@@ -9,9 +10,11 @@ import pytest
 
 from tapas_mcp.llm import ScriptedBackend
 from tapas_mcp.ops import llm as llm_ops
-from tapas_mcp.ops.authoring import NEXT_STEP, submit_stage
+from tapas_mcp.ops.authoring import submit_stage
+from tapas_mcp.ops.models import NextCall
 from tapas_mcp.ops.runtime import LLMServices
 from tapas_mcp.results import STAGES
+from tapas_mcp.server.next_step import AFTER_STAGE, next_step_text
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_GOAL, BLOCKSWORLD_INIT
 
 pytestmark = pytest.mark.anyio
@@ -25,10 +28,10 @@ def anyio_backend():
 
 
 def test_the_next_step_table_follows_the_stage_order():
-    assert list(NEXT_STEP) == list(STAGES)
+    assert list(AFTER_STAGE) == list(STAGES)
     for stage, later in zip(STAGES, STAGES[1:]):
-        assert f"generate_{later}" in NEXT_STEP[stage]  # each stage points at the tool of the next
-    assert "solve" in NEXT_STEP[STAGES[-1]]
+        assert f"generate_{later}" in AFTER_STAGE[stage]  # each stage points at the tool of the next
+    assert "solve" in AFTER_STAGE[STAGES[-1]]
 
 
 async def test_client_mode_names_the_next_stage_then_solve(rt):
@@ -37,13 +40,15 @@ async def test_client_mode_names_the_next_stage_then_solve(rt):
         res = await submit_stage(rt, stage, CODE[stage], workspace=ws)
         assert res.accepted, res.issues
         ws = res.workspace
-        assert res.next_step == NEXT_STEP[stage]
+        assert res.next == NextCall(call="write", stage=stage) and res.next_step is None  # the server names the tool
+        assert next_step_text(res.next) == AFTER_STAGE[stage]
     # a domain whose fluent `on` is renamed: the initial state (which sets it) no longer builds, so
     # the next step is fixing that part, not the table's text
     renamed = re.sub(r"\bon\b", "on_top", BLOCKSWORLD_DOMAIN)
     broken = await submit_stage(rt, "domain", renamed, workspace=ws)
     assert broken.accepted and [(d.stage, d.ok) for d in broken.downstream] == [("initial_state", False)]
-    assert broken.next_step == "the initial_state code no longer fits this domain: fix it with generate_initial_state"
+    assert broken.next == NextCall(call="fix_downstream", stage="initial_state", after="domain")
+    assert next_step_text(broken.next) == "the initial_state code no longer fits this domain: fix it with generate_initial_state"
 
 
 async def test_llm_mode_uses_the_same_next_step(rt):
@@ -55,4 +60,4 @@ async def test_llm_mode_uses_the_same_next_step(rt):
                       options=rt.settings.agent, env={})
     res = await llm_ops.generate_stage(dataclasses.replace(rt, llm=llm, memory=None), "domain", "blocks on a table")
     assert res.accepted, res
-    assert res.next_step == NEXT_STEP["domain"]
+    assert res.next == NextCall(call="write", stage="domain") and res.next_step is None

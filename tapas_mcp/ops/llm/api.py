@@ -27,7 +27,6 @@ from tapas_mcp.agents.models import ADAPTATION_REQUESTS, AdaptationRecord, Quest
 from tapas_mcp.agents.session import ElicitFn, ProgressFn
 from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.llm import UsageSnapshot
-from tapas_mcp.ops.authoring import NEXT_STEP
 from tapas_mcp.ops.llm.call import Call, guarded
 from tapas_mcp.ops.llm.port import open_workspace
 from tapas_mcp.ops.llm.results import (
@@ -39,6 +38,7 @@ from tapas_mcp.ops.llm.results import (
     trim_outcomes,
     workspace_resources,
 )
+from tapas_mcp.ops.models import NextCall
 from tapas_mcp.ops.runtime import LLMServices, Runtime
 from tapas_mcp.ops.workspace_ops import discard_unused
 from tapas_mcp.results import STAGES, ModelSummary, Stage
@@ -82,8 +82,7 @@ async def generate_stage(rt: Runtime, stage: str, description: str | None, *, wo
             versions = rt.store.current_versions(call.ws)
             missing = [s for s in st.upstream if s.value not in versions]
             if missing:
-                return result(status="not_run", next_step=f"first create the {missing[0].value} "
-                                                          f"(generate_{missing[0].value})")
+                return result(status="not_run", nxt=NextCall(call="create_first", stage=missing[0]))
             if description:
                 call.memory.descriptions[stage] = description
             elif stage not in call.memory.descriptions and stage not in versions:
@@ -91,8 +90,7 @@ async def generate_stage(rt: Runtime, stage: str, description: str | None, *, wo
             await call.run([{"stage": stage}], f"generate_{stage}")
         if call.pending is not None:
             return result(status="needs_input", questions=call.pending.questions,
-                          next_step=f"answer the questions and call generate_{stage} again with `answers` "
-                                    "({id: value}) and the same workspace")
+                          nxt=NextCall(call="answer", stage=st))
         return result(status="invalid" if call.failed else None, issues=call.failed.issues if call.failed else [])
 
     res = await _provisional(call, created, body)
@@ -115,7 +113,10 @@ async def _provisional(call: Call, created: bool, body):
 
 
 def _authoring(call: Call, stage: Stage, created: bool, started: float, *, status: str | None = None,
-               questions: list[Question] | None = None, next_step: str | None = None, issues=None) -> LLMAuthoringResult:
+               questions: list[Question] | None = None, next_step: str | None = None, nxt: NextCall | None = None,
+               issues=None) -> LLMAuthoringResult:
+    """The result of generate_<stage>; its next step is ``next_step`` (a text naming no tool) or
+    ``nxt`` (the server names the tool), by default the one after ``stage``."""
     s = call.session
     rt, ws = call.rt, call.ws
     mine = [o for o in s.outcomes if o.stage == stage.value]
@@ -127,9 +128,11 @@ def _authoring(call: Call, stage: Stage, created: bool, started: float, *, statu
     latest = rt.store.latest_build(ws)
     if latest is not None and latest.ok and status not in ("needs_input", "not_run") and latest.build.get("summary"):
         summary = ModelSummary.model_validate(latest.build["summary"])
-    if next_step is None:
-        next_step = (f"fix the description or pass code: the {stage.value} did not pass the checks"
-                     if status == "invalid" else NEXT_STEP[stage])
+    if next_step is None and nxt is None:
+        if status == "invalid":
+            next_step = f"fix the description or pass code: the {stage.value} did not pass the checks"
+        else:
+            nxt = NextCall(call="write", stage=stage)
     accepted = status in ("accepted", "accepted_below_threshold", "unchanged")
     return LLMAuthoringResult(
         workspace=ws, created_workspace=created, stage=stage.value, accepted=accepted, version=versions.get(stage.value),
@@ -139,7 +142,7 @@ def _authoring(call: Call, stage: Stage, created: bool, started: float, *, statu
         stages=trim_outcomes(s.outcomes), adaptations=s.adaptations, notes=s.notes,
         shared_domain=s.workspace.shared, llm_usage=call.usage, resources=workspace_resources(ws),
         elapsed_s=time.perf_counter() - started,
-    ).resuming(call.pending.token if call.pending else None)
+    ).resuming(call.pending.token if call.pending else None).pointing(nxt)
 
 
 async def request_change(rt: Runtime, tool: str, workspace: str, arguments: Mapping[str, str], *,
@@ -181,20 +184,18 @@ async def request_change(rt: Runtime, tool: str, workspace: str, arguments: Mapp
     questions = [q for q in call.pending.questions if q.id not in call.memory.facts] if call.pending else []
     if call.pending is not None:
         decision = "needs_input"
-        then = f"call plan_task (or generate_{call.pending.stage}) with the workspace and `answers`"
-        next_step = (f"the change was applied; answer the questions, then {then}" if rec is not None else
-                     f"the {target.agent} asks first; the change is applied or rejected once you answer: {then}")
+        nxt = NextCall(call="answer_adapt", stage=call.pending.stage, agent=None if rec is not None else target.agent)
     else:
         decision = rec.decision if rec else "failed"
-        next_step = "call solve with the workspace" if decision == "applied" else None
+        nxt = NextCall(call="solve") if decision == "applied" else None
     return AdaptationResult(
         workspace=workspace, tool=tool, target=target.value, decision=decision, reason=rec.reason if rec else "",
         version=rt.store.current_versions(workspace).get(target.value),
         diff=(rec.diff[:MAX_DIFF_CHARS] if rec and rec.diff else None), stages=trim_outcomes(s.outcomes),
         adaptations=s.adaptations, questions=questions,
-        notes=s.notes, next_step=next_step, shared_domain=s.workspace.shared, llm_usage=call.usage,
+        notes=s.notes, shared_domain=s.workspace.shared, llm_usage=call.usage,
         resources=workspace_resources(workspace),
-    ).resuming(call.pending.token if call.pending else None)
+    ).resuming(call.pending.token if call.pending else None).pointing(nxt)
 
 
 async def plan_task(rt: Runtime, domain_description: str | None, initial_state_description: str | None,
@@ -262,7 +263,7 @@ def _plan_result(call: Call, created: bool, started: float, status: str, *,
         result = result.model_copy(update={"plan": result.plan[:MAX_PLAN_STEPS]})
         truncated = True
     next_step = {
-        "needs_input": "answer the questions: call plan_task again with `answers` and the workspace",
+        "needs_input": None,  # NextCall answer_plan: the server names the tool
         "invalid": "a stage did not pass the checks: see `stages`; refine the descriptions or pass code",
         "solved": None,
     }.get(status, "see the solve result; inspect the model via the resources")
@@ -274,7 +275,7 @@ def _plan_result(call: Call, created: bool, started: float, status: str, *,
         shared_domain=s.workspace.shared, llm_usage=call.usage, resources=workspace_resources(call.ws), elapsed_s=time.perf_counter() - started,
     )
     out._intent_usage = call.check_usage
-    return out
+    return out.pointing(NextCall(call="answer_plan") if status == "needs_input" else None)
 
 
 # ------------------------------------------------------------------------------------ the check alone

@@ -11,7 +11,7 @@ from pydantic import Field, PrivateAttr
 from tapas_mcp.agents.intent import IntentCheck
 from tapas_mcp.agents.models import ADAPTATION_REQUESTS, AdaptationRecord, Question, StageOutcome
 from tapas_mcp.llm import UsageSnapshot
-from tapas_mcp.ops.models import AuthoringResult, DebugResult, DomainUpdate, _Out
+from tapas_mcp.ops.models import AuthoringResult, DebugResult, DomainUpdate, Pointing, _Out
 from tapas_mcp.results import SolveResult
 
 __all__ = ["LLMAuthoringResult", "AdaptationResult", "PlanTaskResult", "ADAPTATION_TOOLS", "MAX_DIFF_CHARS",
@@ -23,7 +23,7 @@ MAX_PLAN_STEPS = 300
 _RESUME = Field(default=None)  # needs_input: names the suspended work (pass it back with `answers`)
 
 
-class _Resumable(_Out):
+class _Resumable(Pointing):
     """A result whose token of the suspended work is kept out of the published schema (tools/list
     stays small); the MCP layer reads it for the MRTR request state."""
 
@@ -77,7 +77,7 @@ class AdaptationResult(_Resumable):
     resources: list[str] = Field(default_factory=list)
 
 
-class PlanTaskResult(_Out):
+class PlanTaskResult(Pointing):
     """plan_task: formulated (three stages), solved and validated, or what is missing."""
 
     # the LLM usage of the plan-intent check (the checker and the goal revisions it caused), for the
