@@ -3,11 +3,11 @@
 A generated domain's actions need not match the robot's skills (``put_block_onto(x, y)``,
 ``move(b, from, to)``, ``unstack(a, b)`` against ``pick`` / ``place``), so every step is grounded
 anew against the skill library and the world's current facts. Deterministic first: the mapper
-(:mod:`tapas_mcp.agents.execution.mapper`) grounds every step it can ground unambiguously (no LLM call); the LLM is asked only when its
-grounding would be a guess (``StepPlan.ambiguous``: arguments that name nothing in the world, objects or
-intent read from the text only, a choice the state does not settle) or when a mapped skill fails
-and the mapper's repairs do not fix it. ``StepRecord.grounded_by`` says which path did it
-(:data:`GROUNDED_BY`).
+(:mod:`tapas_mcp.agents.execution.mapper`) grounds every step it can ground unambiguously (no LLM
+call); the LLM is asked only when its grounding would be a guess (``StepPlan.ambiguous``: arguments
+that name nothing in the world, objects or intent read from the text only, a choice the state does
+not settle) or when a mapped skill fails and the mapper's repairs do not fix it.
+``StepRecord.grounded_by`` says which path did it (:data:`GROUNDED_BY`).
 
 * with an LLM, ReAct style: the model sees the skill library (names, typed parameters,
   descriptions), the instruction (text and plan step), the facts and earlier observations; it
