@@ -19,7 +19,9 @@ def test_kill9_mid_write_loses_nothing(tmp_path):
     print(json.dumps({k: v for k, v in out.items() if k != "per_cycle"}, indent=1))
     assert out["failures"] == [], out["failures"]
     assert out["cycles_with_zero_loss"] == 5
-    assert out["confirmed_versions"] >= 7  # writes did land between the kills
+    # writes did land between the kills (not vacuous); how many depends on the machine's load: two helpers saw
+    # only 6 on a loaded 2-core machine (the old bar was 7), so the bar is a few, not a rate
+    assert out["confirmed_versions"] >= 4
     assert all(not c["orphans"] for c in out["per_cycle"])  # zygotes and the world process died with it
     assert out["world_started"] and out["world_procs_first_kill"] == 1
 
