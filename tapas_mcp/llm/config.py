@@ -50,7 +50,13 @@ from typing import Any
 
 from tapas_mcp.config import LLM_FIELDS, PROVIDERS, LLMConfig, Provider, agent_key
 from tapas_mcp.errors import ConfigError
+from tapas_mcp.llm.anthropic import AnthropicBackend
+from tapas_mcp.llm.http import RetryPolicy
+from tapas_mcp.llm.openai import AzureOpenAIBackend, OpenAIChatBackend
+from tapas_mcp.llm.sampling import SamplingBackend
+from tapas_mcp.llm.scripted import ScriptedBackend, load_script
 from tapas_mcp.llm.types import LLMBackend
+from tapas_mcp.llm.usage import MeteredBackend
 
 __all__ = ["Provider", "LLMConfig", "make_backend", "not_configured_error", "ENV_FIELDS"]
 
@@ -113,13 +119,6 @@ def make_backend(
     are httpx transports (tests). Raises ``ConfigError`` ``llm_not_configured`` when no provider is
     set, ``llm_config_invalid`` when a required setting is missing or wrong.
     """
-    from tapas_mcp.llm.anthropic import AnthropicBackend
-    from tapas_mcp.llm.http import RetryPolicy
-    from tapas_mcp.llm.openai import AzureOpenAIBackend, OpenAIChatBackend
-    from tapas_mcp.llm.sampling import SamplingBackend
-    from tapas_mcp.llm.scripted import ScriptedBackend, load_script
-    from tapas_mcp.llm.usage import MeteredBackend
-
     cfg = config.for_agent(agent)
     if cfg.provider is None:
         raise not_configured_error(agent)

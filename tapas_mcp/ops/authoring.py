@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 
 from tapas_mcp.errors import Conflict, InvalidInput
+from tapas_mcp.ops import domain_ops
 from tapas_mcp.ops.models import AuthoringResult, DownstreamCheck
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.ops.workspace_ops import undo_if_failed
@@ -70,8 +71,6 @@ async def submit_stage(
     a workspace started from a shared domain goes to :func:`~tapas_mcp.ops.domain_ops.domain_changed`
     (the result's ``shared_domain``; ``services``: the LLM services of its review, default ``rt.llm``).
     """
-    from tapas_mcp.ops import domain_ops
-
     if stage not in STAGES:
         raise InvalidInput(f"unknown stage {stage!r}", hint="one of: domain, initial_state, goal")
     if not isinstance(code, str) or not code.strip():

@@ -15,7 +15,11 @@ import time
 
 import anyio
 
+from tapas_mcp.agents.debugger import Failure, describe_failure, propose_fix
+from tapas_mcp.agents.turns import AgentLLM
 from tapas_mcp.errors import InvalidInput, NotFound
+from tapas_mcp.llm import MeteredBackend, UsageMeter
+from tapas_mcp.ops import planning_ops
 from tapas_mcp.ops.authoring import current_parts, submit_stage
 from tapas_mcp.ops.models import DebugResult, DebugRound, SolveOutcome
 from tapas_mcp.ops.runtime import Runtime
@@ -29,8 +33,6 @@ log = logging.getLogger("tapas_mcp.ops.debug_ops")
 
 async def _diagnose(rt: Runtime, ws: str, planner: str, timeout_s: float | None):
     """(failure or None, last SolveResult or None), solving with ``planner`` and ``timeout_s``."""
-    from tapas_mcp.agents.debugger import Failure
-
     parts = current_parts(rt, ws)
     build = await api.build_model(rt.pool, rt.settings, [parts[s] for s in STAGES if s in parts],
                                   max((s for s in parts), key=STAGES.index))
@@ -61,8 +63,6 @@ def _failure(result, unreachable: list[str] | None = None):
     """The debugger's failure for a solve result. A timeout carries its explanation (planning.api:
     the configurations tried, the relaxed-reachability verdict, the grounded size) in its message,
     and its hint (what to revise) and unreachable goals become facts."""
-    from tapas_mcp.agents.debugger import Failure
-
     failure = Failure.from_solve(result, unreachable=unreachable)
     if result.status == "timeout":
         facts = [f"goal atom {a} is unreachable even ignoring delete effects (no action sequence can make it "
@@ -78,9 +78,6 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
     """Debug rounds on ``workspace``; every diagnosis solves with ``planner`` and ``timeout_s``.
     ``failed``: the failed SolveResult of the current model, when the caller has just solved it
     (the first diagnosis then reuses it instead of solving again)."""
-    from tapas_mcp.agents.debugger import Failure, describe_failure, propose_fix
-    from tapas_mcp.agents.turns import AgentLLM
-
     if not 1 <= max_rounds <= 10:
         raise InvalidInput(f"max_rounds must be in 1..10, got {max_rounds}")
     started = time.perf_counter()
@@ -88,8 +85,6 @@ async def debug_workspace(rt: Runtime, workspace: str, *, max_rounds: int = 3, s
     if "domain" not in current_parts(rt, workspace):
         raise NotFound(f"workspace {workspace} has no UP code to debug",
                        hint="debug works on models written as UP code (generate_domain ...); for PDDL use validate_plan")
-    from tapas_mcp.llm import MeteredBackend, UsageMeter
-
     services = services or rt.llm
     services.require()
     meter = UsageMeter()  # this run's calls alone (the services' meter may be shared by parallel calls)
@@ -182,8 +177,6 @@ async def solve_with_debug(rt: Runtime, *, workspace: str | None, services=None,
     """``planning_ops.solve``; for a UP-code workspace whose model fails to build, is unsolvable /
     unsupported / errors, or yields an invalid plan, run the solver-debugger (when an LLM is
     configured) and return the repaired solve with the debugger's rounds in ``debug``."""
-    from tapas_mcp.ops import planning_ops
-
     services = services or rt.llm
     can_debug = (workspace is not None and solve_args.get("domain_pddl") is None and services.configured
                  and "domain" in current_parts(rt, workspace))

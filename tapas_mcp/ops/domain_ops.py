@@ -30,13 +30,17 @@ import logging
 import re
 from typing import Any
 
+from tapas_mcp.agents.critic import Critic
+from tapas_mcp.agents.generators import GENERATORS
+from tapas_mcp.agents.session import AgentSession
 from tapas_mcp.errors import Conflict, InvalidInput, NotFound, TapasError
+from tapas_mcp.llm import LLMError
 from tapas_mcp.ops.agent_state import WorkspaceReader, load_memory
 from tapas_mcp.ops.models import DomainUpdate, PlanCheck
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.planning import api
 from tapas_mcp.results import CodePart
-from tapas_mcp.workspaces import DOMAIN_NAME_RE
+from tapas_mcp.workspaces import DOMAIN_NAME_RE, unified_diff
 
 __all__ = ["RESOLVE_TIMEOUT_S", "parse_ref", "resolve", "publish_domain", "new_workspace",
            "domain_changed", "check_users", "accept_domain_update", "reject_domain_update"]
@@ -194,10 +198,6 @@ async def _review(rt: Runtime, ws: str, name: str, description: str, text: str, 
         return "skipped: no LLM is configured", True
     if not description.strip():
         return "skipped: the shared domain has no natural-language description to review against", True
-    from tapas_mcp.agents.critic import Critic
-    from tapas_mcp.agents.generators import GENERATORS
-    from tapas_mcp.agents.session import AgentSession
-    from tapas_mcp.llm import LLMError
     session = AgentSession(WorkspaceReader(rt, ws), lambda agent: services.backend(agent), options,
                            agents=GENERATORS, memory=load_memory(rt, ws))
     context = (f"This is a change to the shared domain {name!r}, used by other tasks. Judge whether the changed "
@@ -255,8 +255,6 @@ async def _domain_changed(rt: Runtime, ws: str, art, services: Any) -> DomainUpd
                                     "there")
     checks, broken = await check_users(rt, name, art.kind, art.text, exclude=ws)
     description = _description(rt, ws) or head.description
-    from tapas_mcp.workspaces import unified_diff
-
     diff = unified_diff(head.text, art.text, f"{name} v{base}", f"{name} (proposed)")
     review, reviewed_ok = await _review(rt, ws, name, description, art.text, diff, services)
     report = {"plans": [c.model_dump() for c in checks], "review": review, "summary": _summary(checks)}

@@ -7,6 +7,7 @@ import time
 from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.errors import InvalidInput, NotFound
+from tapas_mcp.ops import domain_ops
 from tapas_mcp.ops.authoring import snapshot
 from tapas_mcp.ops.models import PDDLLoadResult, SolveOutcome, ValidateOutcome, WorkspaceView
 from tapas_mcp.ops.runtime import Runtime
@@ -69,8 +70,6 @@ def _shared_pddl(rt: Runtime, domain: str | None, domain_ref: str | None, worksp
         raise InvalidInput("domain_ref starts a new workspace from a shared PDDL domain: omit "
                            + ("`workspace`" if workspace is not None else "the domain PDDL"),
                            details={"field": "domain_ref"})
-    from tapas_mcp.ops import domain_ops
-
     return domain_ops.resolve(rt, domain_ref, "domain_pddl").text
 
 
@@ -103,8 +102,6 @@ async def _store_texts(rt: Runtime, workspace: str | None, title: str | None, te
     transaction (nothing is left behind when one of them is refused; with ``domain_ref`` its domain
     is that shared version's). A domain change in a workspace started from a shared domain goes to
     :func:`tapas_mcp.ops.domain_ops.domain_changed` once every text is committed."""
-    from tapas_mcp.ops import domain_ops
-
     if workspace is None and domain_ref is not None:
         rest = [(k, t, "client", r) for k, t, r in texts if k != "domain_pddl"]
         info, arts, _ = domain_ops.new_workspace(rt, domain_ref, rest, title, kind="domain_pddl")
@@ -250,7 +247,7 @@ def readable_resources(rt: Runtime, workspace: str, versions: dict[str, int] | N
         names.append("plan")
         if plan.result.status == "solved" and plan.result.plan:
             names.append("instructions")
-    from tapas_mcp.ops.storyboard import storyboard_path
+    from tapas_mcp.ops.storyboard import storyboard_path  # lazy: storyboard loads numpy (~150 ms)
 
     if storyboard_path(rt, workspace).is_file():
         names.append("storyboard.png")

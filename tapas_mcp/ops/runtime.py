@@ -22,6 +22,11 @@ import anyio
 
 from tapas_mcp.config import AgentSettings, LLMConfig, Settings, llm_configured, load_llm_config, load_settings
 from tapas_mcp.errors import Busy, TapasError
+from tapas_mcp.memory.chroma import ChromaServices  # cheap: chromadb loads on the first client
+from tapas_mcp.memory.store import MemoryStore
+from tapas_mcp.planning.sandbox import SandboxPool
+from tapas_mcp.workspaces import WorkspaceStore
+from tapas_mcp.world import WorldManager
 
 if TYPE_CHECKING:  # pragma: no cover - imported on first use (fast server start)
     from tapas_mcp.llm import LLMBackend
@@ -43,7 +48,7 @@ class LLMServices:
 
     def __init__(self, backend_factory: BackendFactory | None = None, *, options: AgentSettings | None = None,
                  env: Mapping[str, str] | None = None, settings: Settings | None = None) -> None:
-        from tapas_mcp.llm import UsageMeter
+        from tapas_mcp.llm import UsageMeter  # lazy: the llm package loads httpx and every provider (~190 ms)
 
         self._factory = backend_factory
         self._env = env
@@ -64,7 +69,7 @@ class LLMServices:
 
     def require(self) -> None:
         """Raise ``llm_not_configured`` (says client-authored mode exists) when no backend can be built."""
-        from tapas_mcp.llm import not_configured_error
+        from tapas_mcp.llm import not_configured_error  # lazy: as UsageMeter above
 
         if not self.configured:
             raise not_configured_error()
@@ -84,7 +89,7 @@ class LLMServices:
         Provider ``sampling`` needs ``sampling_bridge`` (the current MCP request's); such backends
         are built per call, all others once and reused.
         """
-        from tapas_mcp.llm import MeteredBackend, make_backend
+        from tapas_mcp.llm import MeteredBackend, make_backend  # lazy: as UsageMeter above
 
         if self.uses_sampling(agent):
             raw = make_backend(self._config(), agent=agent,
@@ -124,8 +129,6 @@ class Runtime:
     _views: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        from tapas_mcp.memory.chroma import ChromaServices  # cheap: chromadb loads on the first client
-
         self._limiter = threading.BoundedSemaphore(self.settings.max_concurrency)
         if self.chroma is None:
             self.chroma = ChromaServices()
@@ -177,10 +180,6 @@ class Runtime:
     @classmethod
     def open(cls, settings: Settings | None = None, *, llm: LLMServices | None = None, **services: Any) -> "Runtime":
         """The default services for ``settings``; keyword arguments replace any of them."""
-        from tapas_mcp.planning.sandbox import SandboxPool
-        from tapas_mcp.workspaces import WorkspaceStore
-        from tapas_mcp.world import WorldManager
-
         settings = settings or load_settings()
         settings.home.mkdir(parents=True, exist_ok=True, mode=0o700)
         store = services.pop("store", None) or WorkspaceStore.from_settings(settings)  # text caps from the settings
@@ -217,8 +216,6 @@ class Runtime:
             return self._root.memory_store()
         with self._open_lock:
             if self.memory is None:
-                from tapas_mcp.memory import MemoryStore
-
                 self.memory = MemoryStore(self.settings, services=self.chroma)
             return self.memory
 
@@ -228,7 +225,7 @@ class Runtime:
             return self._root.doc_retriever()
         with self._open_lock:
             if self.retriever is None:
-                from tapas_mcp.rag.index import build_index
+                from tapas_mcp.rag.index import build_index  # lazy: numpy and the corpus (~200 ms), first debug only
 
                 self.retriever = build_index(None, settings=self.settings, services=self.chroma)
             return self.retriever

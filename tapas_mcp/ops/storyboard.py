@@ -19,6 +19,7 @@ import numpy as np
 
 from tapas_mcp.errors import InvalidInput, NotFound
 from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.workspaces.store import validate_workspace_id
 from tapas_mcp.world.png import MAX_PIXELS, decode_png, encode_png
 
 __all__ = ["compose_storyboard", "save_storyboard", "storyboard_path", "load_storyboard", "render_text",
@@ -199,8 +200,6 @@ def _folder(rt: Runtime, workspace: str) -> Path:
 def remove_storyboards(home: str | os.PathLike[str], workspace: str) -> int:
     """Remove ``<home>/storyboards/<workspace>`` (a workspace that was deleted); returns the number
     of files removed. Links are removed, never followed; a missing folder is 0."""
-    from tapas_mcp.workspaces.store import validate_workspace_id
-
     folder = storyboards_root(home) / validate_workspace_id(workspace)
     if folder.is_symlink():
         folder.unlink()

@@ -31,6 +31,7 @@ from tapas_mcp.agents.translator import (
 )
 from tapas_mcp.errors import Conflict, InvalidInput, NotFound, TapasError
 from tapas_mcp.llm import MeteredBackend, UsageMeter, UsageSnapshot
+from tapas_mcp.ops.agent_state import load_memory
 from tapas_mcp.ops.models import _Out
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.ops.state import TRANSLATIONS_KEY, StoredState, TranslationEntry, read_state, update_state
@@ -278,8 +279,6 @@ async def translate_plan(rt: Runtime, workspace: str, *, plan_id: int | None = N
                                 "the instructions come from the deterministic template")
     if backend is not None:
         if task is None:
-            from tapas_mcp.ops.agent_state import load_memory
-
             task = load_memory(rt, workspace).descriptions.get("goal") or _goal_text(rt, workspace, plan)
         if progress is not None:
             await progress(f"translator: {len(steps)} plan steps -> instructions")

@@ -32,6 +32,7 @@ from pydantic import Field
 from tapas_mcp.errors import Busy, Conflict, InvalidInput, NotFound, TapasError
 from tapas_mcp.ops.models import _Out
 from tapas_mcp.ops.runtime import Runtime
+from tapas_mcp.workspaces.store import WORKSPACE_ID_RE
 
 __all__ = ["WorkspaceDeleted", "GCEntry", "GCReport", "delete_workspace", "gc", "parse_duration", "discard_unused",
            "undo_if_failed"]
@@ -81,6 +82,7 @@ def _not_found(workspace: object, exc: TapasError) -> NotFound:
 
 
 def _delete(store: Any, home: Path, workspace: str, **conditions: Any) -> WorkspaceDeleted:
+    # lazy: storyboard loads numpy (~150 ms); not every caller of workspace_ops draws
     from tapas_mcp.ops.storyboard import remove_storyboards
 
     removed = store.delete(workspace, **conditions)  # one transaction; raises before anything is gone
@@ -145,8 +147,7 @@ def gc(store: Any, home: str | Path, older_than_s: float, *, include_accepted: b
 def _orphan_storyboards(store: Any, home: Path, dry_run: bool) -> list[str]:
     """The storyboard folders whose workspace no longer exists for any owner (removed unless ``dry_run``)."""
     views = [store.for_owner(owner) for owner in store.owners()]
-    from tapas_mcp.ops.storyboard import remove_storyboards, storyboards_root
-    from tapas_mcp.workspaces.store import WORKSPACE_ID_RE
+    from tapas_mcp.ops.storyboard import remove_storyboards, storyboards_root  # lazy: as in _delete
 
     root = storyboards_root(home)
     if not root.is_dir():

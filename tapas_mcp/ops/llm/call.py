@@ -17,6 +17,7 @@ from tapas_mcp.agents.models import NeedsInput, PendingInput, Question, StageOut
 from tapas_mcp.agents.session import AgentMemory, AgentSession, ElicitFn, ProgressFn
 from tapas_mcp.errors import Conflict, InvalidInput, TapasError
 from tapas_mcp.llm import LLMBackend, MeteredBackend, UsageMeter, UsageSnapshot
+from tapas_mcp.ops import debug_ops, planning_ops
 from tapas_mcp.ops.agent_state import load_memory
 from tapas_mcp.ops.llm.intent import INTENT_KEY, IntentLoop
 from tapas_mcp.ops.llm.port import OpsWorkspace, save_memory
@@ -178,8 +179,6 @@ class Call:
         """Solve the workspace's model; a model without a plan (unsolvable, or a timeout: its result
         explains what was tried and whether the goals are reachable ignoring deletes) goes to the
         solver-debugger, whose fix (a new version by ``debugger``) is solved again."""
-        from tapas_mcp.ops import debug_ops, planning_ops
-
         out = await planning_ops.solve(self.rt, workspace=self.ws, timeout_s=self.solve_timeout)
         status = out.result.status
         if not debug_ops.goes_to_debugger(out):

@@ -12,9 +12,12 @@ from tapas_mcp.agents.intent import Simulation
 from tapas_mcp.agents.models import Commit, MemoryVerdict
 from tapas_mcp.agents.session import AgentMemory
 from tapas_mcp.errors import InvalidInput
+from tapas_mcp.memory.apply import apply_memories
+from tapas_mcp.ops import domain_ops
 from tapas_mcp.ops.agent_state import WorkspaceReader
 from tapas_mcp.ops.authoring import snapshot, submit_stage
 from tapas_mcp.ops.models import DomainUpdate
+from tapas_mcp.ops.planning_ops import model_pddl
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.ops.state import StoredState, update_state
 from tapas_mcp.planning import api
@@ -50,8 +53,6 @@ class OpsWorkspace(WorkspaceReader):
                       broken_downstream=next((d.stage for d in res.downstream if not d.ok), None))
 
     async def recall(self, task: str, agent: str, judge: Any = None) -> tuple[list[MemoryVerdict], str]:
-        from tapas_mcp.memory.apply import apply_memories
-
         if agent not in self.rt.settings.memory.agents:
             return [], ""
         store = self.rt.memory_store()
@@ -67,8 +68,6 @@ class OpsWorkspace(WorkspaceReader):
         return verdicts, block
 
     async def simulate(self, plan: list[Any]) -> Simulation:
-        from tapas_mcp.ops.planning_ops import model_pddl
-
         _, d, p, _ = await model_pddl(self.rt, self.id)
         steps = [s if isinstance(s, PlanStep) else PlanStep.model_validate(s) for s in plan]
         raw = await api.simulate_plan(self.rt.pool, self.rt.settings, d, p, steps)
@@ -79,8 +78,6 @@ class OpsWorkspace(WorkspaceReader):
 def open_workspace(rt: Runtime, workspace: str | None, domain_ref: str | None, stage: str | None = None):
     """``(info, created, shared version or None)``: the call's workspace (``rt.store.ensure``), or a
     new one started from the shared domain ``domain_ref`` (see :func:`tapas_mcp.ops.domain_ops.new_workspace`)."""
-    from tapas_mcp.ops import domain_ops
-
     if domain_ref is not None and workspace is not None:  # a continuation (answers, an MRTR retry) of that start
         link = rt.store.domain_link(workspace)
         if link is not None and link.name == domain_ops.parse_ref(domain_ref)[0]:
