@@ -31,6 +31,7 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
+from platformdirs import user_data_dir
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError
 
 from tapas_mcp.errors import ConfigError
@@ -72,12 +73,7 @@ OWNER_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.@-]{0,63}")
 
 
 def _default_home() -> Path:
-    try:
-        from platformdirs import user_data_dir
-
-        return Path(user_data_dir("tapas-mcp", appauthor=False))
-    except Exception:  # pragma: no cover - platformdirs is a dependency
-        return Path.home() / ".local" / "share" / "tapas-mcp"
+    return Path(user_data_dir("tapas-mcp", appauthor=False))
 
 
 # ------------------------------------------------------------------------------------ checks

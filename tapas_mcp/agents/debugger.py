@@ -30,7 +30,8 @@ from tapas_mcp.agents.turns import AgentLLM, Tool, Toolbox, ToolResult, Transcri
 from tapas_mcp.errors import InvalidInput
 from tapas_mcp.llm import Message
 from tapas_mcp.planning.analysis import relaxed_unreachable_goals
-from tapas_mcp.results import STAGES, CodeIssue, CodePart, ErrorInfo, SolveResult, Stage, ValidationResult
+from tapas_mcp.results import (STAGES, CodeIssue, CodePart, ErrorInfo, ModelBuild, SolveResult, Stage,
+                               ValidationResult)
 
 __all__ = [
     "Failure",
@@ -69,8 +70,7 @@ class Failure(BaseModel):
     @classmethod
     def from_build(cls, build: Any) -> "Failure":
         """From a :class:`~tapas_mcp.results.ModelBuild` (or its JSON): its blocking issues first, warnings after."""
-        from tapas_mcp.planning.model.common import is_warning
-        from tapas_mcp.results import ModelBuild
+        from tapas_mcp.planning.model.common import is_warning  # lazy: planning.model loads unified_planning (~1 s)
 
         b = build if isinstance(build, ModelBuild) else ModelBuild.model_validate(build)
         return cls(issues=sorted(b.issues, key=is_warning))
@@ -170,7 +170,7 @@ def describe_failure(f: Failure) -> str:
 
 def failure_query(f: Failure, max_chars: int = 600) -> str:
     """The retrieval query: the blocking error messages first (warnings last), then status text."""
-    from tapas_mcp.planning.model.common import is_warning
+    from tapas_mcp.planning.model.common import is_warning  # lazy: as in Failure.from_build
 
     parts: list[str] = []
     issues = sorted(f.issues, key=lambda i: is_warning(i))

@@ -19,6 +19,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from tapas_mcp.llm import LLMRequest, Message, ToolSpec
 from tapas_mcp.memory.store import MemoryStore, ScoredMemory
 
 __all__ = ["MemoryDecision", "MemoryApplication", "apply_memories", "DECIDE_TOOL"]
@@ -143,8 +144,6 @@ def apply_memories(
             for h in hits
         ]
         return app
-
-    from tapas_mcp.llm import LLMRequest, Message, ToolSpec
 
     listing = "\n".join(
         f"- id={h.entry.id} score={h.score:.2f}: {h.entry.summary}" + (f"\n  details: {h.entry.details}" if h.entry.details else "")

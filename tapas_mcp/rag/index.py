@@ -24,6 +24,7 @@ import hashlib
 import logging
 import math
 import re
+import sys
 import time
 
 import numpy as np
@@ -36,6 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from tapas_mcp import _data
 from tapas_mcp.config import Settings
 from tapas_mcp.errors import ConfigError
+from tapas_mcp.memory.chroma import ChromaServices
 from tapas_mcp.rag.corpus import Passage, corpus, corpus_fingerprint, up_version
 
 __all__ = ["Hit", "Retriever", "build_index", "ProgressCallback", "tokenize", "embed_text", "write_shipped_vectors", "SHIPPED_VECTORS"]
@@ -193,7 +195,7 @@ VECTORS_FILE = "vectors.npz"
 
 
 def _vkey(text: str) -> str:
-    from tapas_mcp.memory.embeddings import EMBEDDING_NAME
+    from tapas_mcp.memory.embeddings import EMBEDDING_NAME  # lazy: embeddings loads chromadb, onnxruntime (~700 ms)
 
     return hashlib.sha1(f"{EMBEDDING_NAME}\0{text}".encode()).hexdigest()
 
@@ -217,7 +219,7 @@ def save_vectors(path: Path, vectors: dict[str, np.ndarray]) -> None:
 
 def write_shipped_vectors(passages: list[Passage] | None = None, path: Path = SHIPPED_VECTORS) -> int:
     """Regenerate ``resources/corpus/vectors.npz`` for the installed UP (maintainers, after a UP upgrade)."""
-    from tapas_mcp.memory.embeddings import MiniLMEmbeddingFunction
+    from tapas_mcp.memory.embeddings import MiniLMEmbeddingFunction  # lazy: as in _vkey
 
     passages = passages if passages is not None else corpus()
     texts = [embed_text(p) for p in passages]
@@ -251,8 +253,6 @@ def build_index(
     :class:`~tapas_mcp.memory.chroma.ChromaServices` (client and embedding function); without it
     the retriever opens its own and closes them in :meth:`Retriever.close`.
     """
-    from tapas_mcp.memory.chroma import ChromaServices
-
     def report(frac: float, msg: str) -> None:
         if progress_cb is not None:
             try:
@@ -332,8 +332,6 @@ def _open_index(root: Path, passages: list[Passage], fp: str, services: Any, own
 
 def main(argv: list[str], settings: Settings) -> int:
     """``tapas-mcp index [--force]``: build the index under the settings' home, progress on stderr."""
-    import sys
-
     t0 = time.perf_counter()
     r = build_index(lambda f, m: print(f"[{f * 100:5.1f}%] {m}", file=sys.stderr), settings=settings,
                     force="--force" in argv)

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
 
 def __getattr__(name: str) -> Any:
     if name in __all__:
-        from tapas_mcp.server import app
+        from tapas_mcp.server import app  # lazy: app loads the mcp SDK; the CLI imports server.http without it
 
         return getattr(app, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -29,6 +29,7 @@ from mcp.server import MCPServer
 from mcp.server.mcpserver.exceptions import ResourceError
 from mcp.server.mcpserver.exceptions import ResourceNotFoundError
 from mcp.server.mcpserver.exceptions import ToolError as MCPToolError
+from mcp.server.request_state import RequestStateSecurity
 from mcp.server.stdio import stdio_server
 from mcp.shared.exceptions import MCPError
 from mcp.shared.message import SessionMessage
@@ -41,6 +42,7 @@ from tapas_mcp.config import DEFAULT_OWNER, Settings, load_settings
 from tapas_mcp.errors import InvalidInput, TapasError
 from tapas_mcp.ops.runtime import Runtime
 from tapas_mcp.server import prompts
+from tapas_mcp.server._schemas import compact_server
 from tapas_mcp.server.http import request_owner
 
 __all__ = ["build_server", "AppContext"]
@@ -182,7 +184,7 @@ class _StrictMCPServer(MCPServer):
             )
 
     async def call_tool(self, name: str, arguments: dict[str, Any], context=None):
-        from tapas_mcp.server._adapter import fail as _fail
+        from tapas_mcp.server._adapter import fail as _fail  # lazy: the tool adapter loads ops (~150 ms)
 
         await self._tools()
         tool = self._tool_manager.get_tool(name)
@@ -300,8 +302,6 @@ def _request_state_security(settings: Settings) -> Any:
     each other's questions), else under a key of this process; either way bound to the owner of the
     request that asked (the SDK's principal claim): a state presented by another owner is refused
     (``Invalid or expired requestState``, nothing else said), on any replica."""
-    from mcp.server.request_state import RequestStateSecurity
-
     key = settings.http.state_key
     secret = key.get_secret_value() if key is not None else os.urandom(32)  # as the SDK's ephemeral()
     return RequestStateSecurity(keys=[secret], bind_principal=_owner_of)
@@ -362,9 +362,9 @@ def build_server(settings: Settings | None = None, *, warm: bool = False, lazy_t
                      lambda: [w.id for w in current().store.list(limit=100)] if "rt" in holder else [])
 
     def register_tools() -> None:
+        # lazy: the tools load ops, agents, llm (~400 ms): registered after the handshake (lazy_tools)
         from tapas_mcp.server import (tools_agents, tools_domains, tools_execute, tools_memory, tools_model,
                                       tools_translate, tools_workspaces, tools_world)
-        from tapas_mcp.server._schemas import compact_server
 
         tools_model.register(mcp, current)
         tools_agents.register(mcp, current)
@@ -481,7 +481,7 @@ def _register_resources(mcp: MCPServer, holder: dict[str, Runtime]) -> None:
     @mcp.resource("tapas://workspaces/{workspace}/storyboard.png", name="storyboard.png", mime_type="image/png",
                   description="storyboard of the last plan execution (key steps in the world, captioned)")
     async def read_storyboard_png(workspace: str) -> bytes:
-        from tapas_mcp.ops.storyboard import load_storyboard
+        from tapas_mcp.ops.storyboard import load_storyboard  # lazy: storyboard loads numpy (~150 ms)
 
         try:
             return load_storyboard(current(), workspace)

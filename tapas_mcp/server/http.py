@@ -175,6 +175,7 @@ def security_settings(host: str, port: int, extra_origins: list[str] | None = No
     """Host and Origin allowlists: the loopback names, the bind address (unless a wildcard) and
     ``allowed_hosts`` (setting ``http_allowed_hosts`` / ``--allowed-host``: the names clients put in
     the URL, e.g. the machine's name and address behind a ``0.0.0.0`` bind)."""
+    # lazy: the mcp SDK; the CLI imports this module to refuse a bad token before loading it
     from mcp.server.transport_security import TransportSecuritySettings
 
     names = ["127.0.0.1", "localhost", "::1"]
@@ -244,7 +245,7 @@ def serve_http(server: MCPServer, host: str, port: int, token: str | Mapping[str
                announce: Callable[[str], None] | None = None, allowed_hosts: tuple[str, ...] | list[str] = (),
                stateless: bool = False) -> None:
     """Serve until interrupted; ``announce(url)`` runs once the socket listens (the CLI prints it)."""
-    import uvicorn
+    import uvicorn  # lazy: HTTP serving only
 
     app = http_app(server, host, port, token, allowed_hosts=allowed_hosts, stateless=stateless)
     url = mcp_url(host, port)

@@ -134,7 +134,7 @@ def register(mcp: Any, prompt_dir: Path, example_dir: Path, list_workspaces: Cal
         if argument.name == "workspace":
             values = [w for w in list_workspaces() if w.startswith(prefix)]
         elif argument.name == "world":
-            from tapas_mcp.server.tools_world import WorldArg
+            from tapas_mcp.server.tools_world import WorldArg  # lazy: tools_world loads ops (~170 ms)
 
             values = [w for w in get_args(get_args(WorldArg)[0]) if w.startswith(prefix)]
         else:

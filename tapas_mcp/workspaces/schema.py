@@ -21,6 +21,7 @@ from tapas_mcp.errors import ConfigError, InvalidInput
 from tapas_mcp.workspaces.backend import Backend, SqliteBackend, is_postgres_url
 from tapas_mcp.workspaces.domains import DOMAIN_MIGRATION
 from tapas_mcp.workspaces.models import ARTIFACT_KINDS
+from tapas_mcp.workspaces.postgres import PostgresBackend
 
 __all__ = ["MIGRATIONS", "SCHEMA_VERSION", "new_workspace_id", "validate_owner", "validate_kind", "open_backend"]
 
@@ -237,8 +238,6 @@ def open_backend(target: str | os.PathLike[str], *, busy_timeout_s: float, max_i
     """A ``postgresql://`` URL opens :class:`~tapas_mcp.workspaces.postgres.PostgresBackend` (the
     optional extra ``postgres``); anything else is the path of a SQLite file."""
     if is_postgres_url(target):
-        from tapas_mcp.workspaces.postgres import PostgresBackend
-
         return PostgresBackend(str(target), busy_timeout_s=busy_timeout_s, max_size=max_idle)
     if isinstance(target, str) and "://" in target:
         raise ConfigError(f"unsupported workspace database URL scheme {target.split('://', 1)[0]!r}",

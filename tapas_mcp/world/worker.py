@@ -15,10 +15,13 @@ import base64
 import importlib
 import json
 import os
+import resource
 import sys
 import tempfile
 import time
 import traceback
+
+from tapas_mcp.world.skills import SkillFailure
 
 __all__ = ["main", "WORLD_CLASSES"]
 
@@ -62,7 +65,6 @@ def main(argv: list[str] | None = None) -> int:
     name = argv[0] if argv else "tabletop"
     gui = "--gui" in argv
     debug_ops = "--debug-ops" in argv  # the manager's debug_ops (tests), never a user setting
-    from tapas_mcp.world.skills import SkillFailure
 
     mod_name, cls_name = WORLD_CLASSES[name]
     cls = getattr(_import_world(mod_name), cls_name)
@@ -109,7 +111,6 @@ def main(argv: list[str] | None = None) -> int:
                 res = {"skills": [s.model_dump(mode="json") for s in world.definitions.values()],
                        "scenarios": list(world.scenarios)}
             elif op == "_crash" and debug_ops:  # simulate a physics crash (SIGABRT), without a core file
-                import resource
 
                 resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
                 os.abort()
