@@ -60,8 +60,8 @@ class TapasError(Exception):
         self.hint = hint
         self.details = details or {}
 
-    def to_info(self):  # -> results.ErrorInfo (import kept local: results imports nothing from here)
-        from tapas_mcp.results import ErrorInfo
+    def to_info(self):  # -> results.ErrorInfo
+        from tapas_mcp.results import ErrorInfo  # lazy: results loads pydantic (~100 ms); errors stays light
 
         return ErrorInfo(code=self.code, message=self.message, hint=self.hint, details=self.details)
 

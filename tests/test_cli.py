@@ -47,6 +47,51 @@ def test_harness_benchmark_without_the_harness_says_so(name, monkeypatch, capsys
     assert "test harness (tapas_bench) is not installed" in err and "source checkout" in err
 
 
+def test_without_installed_commands_bench_is_a_clear_error(monkeypatch, capsys):
+    """`bench` comes from the entry-point group tapas_mcp.commands (the CLI does not import the
+    benchmarks): with nothing registered (a checkout not reinstalled) it says what to do."""
+    import importlib.metadata
+
+    from tapas_mcp.cli import COMMANDS_GROUP, main
+
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda **kw: [])
+    assert main(["bench", "llmp", "--help"]) == 2
+    err = capsys.readouterr().err
+    assert f"entry-point group {COMMANDS_GROUP!r} is empty" in err and "pip install --no-deps -e ." in err
+
+
+def test_built_in_commands_do_not_look_up_installed_ones(monkeypatch):
+    import importlib.metadata
+
+    from tapas_mcp.cli import build_parser, main
+
+    def boom(**kw):
+        raise AssertionError("entry points looked up")
+
+    monkeypatch.setattr(importlib.metadata, "entry_points", boom)
+    with pytest.raises(SystemExit) as exc:
+        main(["config", "--help"])
+    assert exc.value.code == 0
+    assert build_parser(extensions=False).extensions == []
+
+
+def test_a_broken_installed_command_does_not_break_the_cli(monkeypatch, capsys):
+    import importlib.metadata
+
+    from tapas_mcp.cli import build_parser
+
+    class Broken:
+        name, value = "broken", "nowhere:register"
+
+        def load(self):
+            raise ImportError("no module named nowhere")
+
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda **kw: [Broken()])
+    parser = build_parser()
+    assert parser.extensions == [] and "not loaded: ImportError" in capsys.readouterr().err
+    assert parser.parse_args(["config"]).command == "config"
+
+
 def test_bare_command_means_stdio_serve():
     args = build_parser().parse_args([])
     assert args.command is None  # main() maps this to "serve" over stdio

@@ -10,8 +10,12 @@ A module imports its own package and the layers below it (packages of one layer 
 other); the harness (``tapas_mcp.bench``, ``tapas_bench``) sits outside, above everything: it may
 import any layer, no layer imports it. No private name (``_x``, or a module ``_x``) is imported
 from outside the package that defines it; no two modules import each other, directly or round a
-longer loop. What exists today and breaks a rule is listed below, each entry with its reason: the
-lists can only shrink (a listed entry that no longer occurs fails too, so it is deleted when fixed).
+longer loop. An import inside a function is for a module that is optional or heavy at import
+(Unified Planning, chromadb, the mcp SDK on a CLI path, ...): every one of a package module says
+why with a ``# lazy: <reason>`` comment on its line or the line before (a comment before a run of
+such imports covers the run). What exists today and breaks a rule is listed below, each entry with
+its reason: the lists can only shrink (a listed entry that no longer occurs fails too, so it is
+deleted when fixed).
 """
 
 from __future__ import annotations
@@ -37,17 +41,27 @@ LAYERS: dict[str, int] = {
 HARNESS = 9  # tapas_mcp.bench and tapas_bench
 
 #: (importer, imported) pairs that go up or into the harness - today's, each with its reason
-ALLOWED_UPWARD: dict[tuple[str, str], str] = {
-    ("tapas_mcp.cli", "tapas_mcp.bench"):
-        "`tapas-mcp bench` lists and runs the harness (function-local); the harness should get its own "
-        "entry point or register its commands, so cli need not know it",
-}
+ALLOWED_UPWARD: dict[tuple[str, str], str] = {}
 
 #: (importer, module, name) private names imported from outside their package
 ALLOWED_PRIVATE: dict[tuple[str, str, str], str] = {}
 
 #: import cycles (the modules of each strongly connected component)
 ALLOWED_CYCLES: dict[frozenset[str], str] = {}
+
+#: modules whose function-local imports of package modules do not all carry a ``lazy:`` reason yet
+ALLOWED_UNMARKED: dict[str, str] = {
+    "tapas_mcp.planning.jobs": "each handler imports its module inside the hardened child (the module's "
+                               "docstring says why); not yet marked line by line",
+    "tapas_mcp.planning.sandbox.zygote": "the zygote imports in a set order around fork and hardening "
+                                         "(its docstrings say why); not yet marked line by line",
+    "tapas_mcp.planning.sandbox.harden": "imported in the child while it hardens itself; not yet marked",
+    "tapas_mcp.ops.execution_ops": "split this round by another change (issue 23), which gives its kept "
+                                   "imports their reasons",
+    "tapas_mcp.bench.execution": "the harness: its kept imports have their reasons in prose, not yet marked",
+    "tapas_mcp.bench.llmp.cli": "the harness: as bench.execution",
+    "tapas_mcp.bench.adapt": "the harness: as bench.execution",
+}
 
 #: what the server may import besides itself: the four packages of its contract
 SERVER_MAY_IMPORT = {"ops", "errors", "results", "config", "_data", ""}
@@ -216,6 +230,39 @@ def check(modules: dict[str, str]) -> Report:
     return rep
 
 
+def _is_package_import(node: ast.Import | ast.ImportFrom) -> bool:
+    if isinstance(node, ast.Import):
+        return any(a.name.split(".")[0] in ROOTS for a in node.names)
+    return bool(node.level) or (node.module or "").split(".")[0] in ROOTS
+
+
+def unmarked_local_imports(modules: dict[str, str]) -> list[tuple[str, int, str]]:
+    """``(module, line, text)`` of every function-local import of a package module in the product
+    (``tapas_mcp``) without a ``lazy:`` reason: on one of its lines, as a comment on the line before,
+    or on the import right before it (one comment before a run of imports covers the run)."""
+    out = []
+    for name, source in modules.items():
+        if not name.startswith("tapas_mcp"):
+            continue
+        lines = source.splitlines()
+        covered_ends: set[int] = set()  # last lines of the local imports that have a reason
+
+        def visit(node: ast.AST, local: bool) -> None:
+            for child in ast.iter_child_nodes(node):
+                inner = local or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+                if local and isinstance(child, (ast.Import, ast.ImportFrom)) and _is_package_import(child):
+                    before = lines[child.lineno - 2].strip() if child.lineno > 1 else ""
+                    if any("# lazy:" in text for text in lines[child.lineno - 1:child.end_lineno]) \
+                            or (before.startswith("#") and "lazy:" in before) or child.lineno - 1 in covered_ends:
+                        covered_ends.add(child.end_lineno)
+                    else:
+                        out.append((name, child.lineno, lines[child.lineno - 1].strip()))
+                visit(child, inner)
+
+        visit(ast.parse(source), False)
+    return out
+
+
 @pytest.fixture(scope="module")
 def report() -> Report:
     return check(module_sources())
@@ -240,13 +287,22 @@ def test_no_new_import_cycle(report):
     assert not new, f"import cycles (function-local imports count): {new}"
 
 
+def test_every_function_local_import_says_why_it_is_lazy():
+    new = [f"{m}:{line}: {text}" for m, line, text in unmarked_local_imports(module_sources())
+           if m not in ALLOWED_UNMARKED]
+    assert not new, "function-local imports without a `# lazy: <reason>` comment (optional or heavy " \
+                    "modules only; move the others to the top):\n" + "\n".join(new)
+
+
 def test_the_allowlists_only_shrink(report):
     """A listed exception that no longer occurs is deleted from the list (so it cannot come back)."""
     assert [k for k in ALLOWED_UPWARD if k not in report.upward] == []
     assert [k for k in ALLOWED_PRIVATE if k not in report.private] == []
     assert [sorted(a) for a in ALLOWED_CYCLES if not any(c == a for c in report.cycles)] == []
+    unmarked = {m for m, _, _ in unmarked_local_imports(module_sources())}
+    assert sorted(set(ALLOWED_UNMARKED) - unmarked) == []
     assert all(reason.strip() for reason in (*ALLOWED_UPWARD.values(), *ALLOWED_PRIVATE.values(),
-                                             *ALLOWED_CYCLES.values()))
+                                             *ALLOWED_CYCLES.values(), *ALLOWED_UNMARKED.values()))
 
 
 def test_the_server_imports_only_ops_errors_results_config(report):
@@ -331,3 +387,26 @@ def test_a_planted_upward_import_in_a_copy_of_the_package_fails_the_real_check()
     rep = check(modules)
     new = [k for k in rep.upward if k not in ALLOWED_UPWARD]
     assert new == [("tapas_mcp.results", "tapas_mcp.ops.runtime")]
+
+
+@pytest.mark.parametrize("source, unmarked", [
+    ("def f():\n    from tapas_mcp.planning import api\n", [2]),  # no reason
+    ("def f():\n    from tapas_mcp.planning import api  # lazy: UP (heavy)\n", []),
+    ("def f():\n    # lazy: UP (heavy)\n    from tapas_mcp.planning import api\n    from . import api\n", []),  # a run
+    ("def f():\n    # lazy: UP (heavy)\n    x = 1\n    from tapas_mcp.planning import api\n", [4]),  # not the line before
+    ("def f():\n    from tapas_mcp.planning import (\n        api)  # lazy: UP (heavy)\n", []),  # on its last line
+    ("def f():\n    # heavy\n    from tapas_mcp.planning import api\n", [3]),  # a comment, but no lazy: reason
+    ("def f():\n    import json\n", []),  # not a package module
+    ("from tapas_mcp.planning import api\n", []),  # not function-local
+])
+def test_a_planted_function_local_import_without_a_reason_is_found(source, unmarked):
+    modules = {**BASE, "tapas_mcp.ops.runtime": BASE["tapas_mcp.ops.runtime"] + source}
+    found = [line - 1 for m, line, _ in unmarked_local_imports(modules) if m == "tapas_mcp.ops.runtime"]
+    assert found == unmarked
+
+
+def test_a_planted_unmarked_import_in_a_copy_of_the_package_fails_the_real_check():
+    modules = module_sources()
+    modules["tapas_mcp.results"] += "\n\ndef _late():\n    from tapas_mcp.errors import TapasError  # planted\n"
+    new = [(m, text) for m, _, text in unmarked_local_imports(modules) if m not in ALLOWED_UNMARKED]
+    assert new == [("tapas_mcp.results", "from tapas_mcp.errors import TapasError  # planted")]

@@ -108,6 +108,7 @@ def test_wheel_carries_no_harness_tests_or_hostile_corpus(wheel):
         assert f"tapas_mcp/bench/{name}.py" not in names
     entry_points = wheel.read(f"tapas_mcp-{_version()}.dist-info/entry_points.txt").decode()
     assert "tapas-mcp = tapas_mcp.cli:main" in entry_points
+    assert "[tapas_mcp.commands]\nbench = tapas_mcp.bench.cli:register" in entry_points  # the benchmarks add `bench`
 
 
 def test_no_module_in_the_wheel_imports_tests_or_the_harness(wheel):

@@ -1,23 +1,35 @@
-"""Command line: ``tapas-mcp [serve [--http ...]] | config | demo | index | gc --older-than D | db migrate | bench NAME``.
+"""Command line: ``tapas-mcp [serve [--http ...]] | config | demo | index | gc --older-than D | db migrate``,
+and the commands installed packages add (:data:`COMMANDS_GROUP`: the benchmarks add ``bench NAME``).
 
 Run bare, ``tapas-mcp`` serves MCP over stdio (so client configs stay one line). In stdio mode
 nothing but protocol bytes reaches stdout: logs go to stderr, and the SDK diverts fd 1 to stderr
 while serving (C extensions and planners included); planner and sandbox processes never inherit
 the protocol stream.
+
+The imports of the package's own modules stay inside the commands that need them (each names its
+cost): ``tapas-mcp --help`` loads argparse, not pydantic, the mcp SDK or Unified Planning.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import os
 import sys
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "COMMANDS_GROUP", "BUILTIN_COMMANDS"]
+
+#: the entry-point group through which an installed package adds a command: ``NAME = "module:register"``;
+#: ``register(subparsers)`` adds the ``NAME`` parser and sets its default ``run`` (``args -> exit code``)
+COMMANDS_GROUP = "tapas_mcp.commands"
+BUILTIN_COMMANDS = ("serve", "config", "demo", "index", "gc", "db")
 
 
 def _log_level() -> str:
     """The ``log`` setting (``TAPAS_LOG``), or ``warning`` while the settings do not load (the
     command that needs them reports why)."""
+    # lazy: config loads pydantic (~100 ms), kept off --help
     from tapas_mcp.config import load_settings
     from tapas_mcp.errors import TapasError
 
@@ -36,7 +48,9 @@ def _setup_logging(verbose: bool) -> None:
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(*, extensions: bool = True) -> argparse.ArgumentParser:
+    """The CLI's parser; ``extensions``: with the commands of :data:`COMMANDS_GROUP` (their names in
+    ``parser.extensions``)."""
     parser = argparse.ArgumentParser(
         prog="tapas-mcp",
         description="TAPAS-MCP: natural-language tasks -> verified symbolic plans (Unified Planning), as an MCP server.",
@@ -113,36 +127,65 @@ def build_parser() -> argparse.ArgumentParser:
     migrate.add_argument("--force", action="store_true", help="replace what the target holds")
     migrate.add_argument("--json", action="store_true", help="print the report as JSON")
 
-    from tapas_mcp.bench import BENCHMARKS
-
-    bench = sub.add_parser("bench", help="run a benchmark (llmp, report, judge, mapping, adapt, flaws, startup, system, reliability, hostile, replicas)",
-                           description="Run a benchmark; 'tapas-mcp bench NAME --help' lists its options. "
-                                       + " ".join(f"{k}: {v[1]}." for k, v in BENCHMARKS.items()))
-    bench.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")
-    bench.add_argument("bench_args", nargs=argparse.REMAINDER, help="options of that benchmark")
+    parser.extensions = _add_extensions(sub) if extensions else []
     return parser
 
 
+def _add_extensions(sub: argparse._SubParsersAction) -> list[str]:
+    """Let every entry point of :data:`COMMANDS_GROUP` add its command; a broken one is reported
+    on stderr and skipped (the built-in commands still work)."""
+    from importlib.metadata import entry_points  # lazy: importlib.metadata costs ~30 ms; not for built-ins
+
+    names: list[str] = []
+    for ep in sorted(entry_points(group=COMMANDS_GROUP), key=lambda e: e.name):
+        if ep.name in BUILTIN_COMMANDS or ep.name in names:
+            continue
+        try:
+            ep.load()(sub)
+        except Exception as exc:  # an extension's bug must not take the CLI down
+            print(f"tapas-mcp: command {ep.name!r} ({ep.value}) not loaded: {type(exc).__name__}: {exc}",
+                  file=sys.stderr)
+            continue
+        names.append(ep.name)
+    return names
+
+
+def _command(argv: list[str]) -> str | None:
+    """The subcommand ``argv`` names (its first word that is not an option), or None."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    named = _command(argv)
+    # the installed commands are looked up only when they can matter: a command not built in, or --help
+    wanted = named not in BUILTIN_COMMANDS if named else any(a in ("-h", "--help") for a in argv)
+    parser = build_parser(extensions=wanted)
+    if named and named not in BUILTIN_COMMANDS and not parser.extensions:
+        print(f"tapas-mcp: no command {named!r}: the commands are {', '.join(BUILTIN_COMMANDS)}, and no installed "
+              f"package adds any (entry-point group {COMMANDS_GROUP!r} is empty).\nhint: in a source checkout, "
+              "install it again (pip install --no-deps -e .) so its commands are registered", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     _setup_logging(args.verbose)
+    run = getattr(args, "run", None)
+    if run is not None:  # a command an installed package added
+        return int(run(args) or 0)
     command = args.command or "serve"
     if command == "serve":
         return _serve(args)
     if command == "config":
         return _config(args)
     if command == "demo":
-        from tapas_mcp.cli.demo import run_demo
+        from tapas_mcp.cli.demo import run_demo  # lazy: only for demo
 
         return run_demo(home=args.home, storyboard=args.storyboard)
     if command == "index":
+        # lazy: config loads pydantic, the index numpy and its corpus
         from tapas_mcp.config import load_settings
         from tapas_mcp.rag.index import main as index_main
 
         return index_main(["--force"] if args.force else [], load_settings())
-    if command == "bench":
-        return _bench(args.name, args.bench_args)
     if command == "gc":
         return _gc(args)
     if command == "db":
@@ -153,8 +196,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _db_target(text: str, *, source: bool) -> str:
     """``sqlite:PATH`` (or a plain path) as a path; a ``postgresql://`` URL as it is."""
-    import os
-
+    # lazy: errors and workspaces load pydantic (~100 ms), kept off --help
     from tapas_mcp.errors import ConfigError, NotFound
     from tapas_mcp.workspaces.backend import is_postgres_url
 
@@ -172,8 +214,7 @@ def _db_target(text: str, *, source: bool) -> str:
 
 
 def _db_migrate(args: argparse.Namespace) -> int:
-    import json
-
+    # lazy: config and workspaces load pydantic (~100 ms), kept off --help
     from tapas_mcp.config import load_settings
     from tapas_mcp.errors import ConfigError, TapasError
     from tapas_mcp.workspaces import WorkspaceStore
@@ -200,30 +241,8 @@ def _db_migrate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bench(name: str, argv: list[str]) -> int:
-    import importlib
-
-    from tapas_mcp.bench import BENCHMARKS, HARNESS
-
-    module_name = BENCHMARKS[name][0]
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name not in (module_name, HARNESS):
-            raise
-        if module_name.startswith(HARNESS + "."):
-            print(f"tapas-mcp bench {name}: the test harness ({HARNESS}) is not installed; it is part of the "
-                  "source checkout, not of the wheel.\nhint: git clone the repository, then "
-                  "pip install -e '.[test]' and run tapas-mcp bench from there", file=sys.stderr)
-        else:
-            print(f"tapas-mcp bench {name}: not available in this version", file=sys.stderr)
-        return 2
-    return int(module.main(list(argv)) or 0)
-
-
 def _config(args: argparse.Namespace) -> int:
-    import json
-
+    # lazy: config loads pydantic (~100 ms), kept off --help
     from tapas_mcp.config import describe_settings, load_settings
     from tapas_mcp.errors import TapasError
 
@@ -247,6 +266,7 @@ def _config(args: argparse.Namespace) -> int:
 
 
 def _gc(args: argparse.Namespace) -> int:
+    # lazy: config, ops and workspaces load pydantic and httpx (~250 ms), kept off --help
     from tapas_mcp.config import load_settings
     from tapas_mcp.errors import TapasError
     from tapas_mcp.ops.workspace_ops import gc, parse_duration
@@ -280,6 +300,7 @@ def _gc(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
+    # lazy: config loads pydantic (~100 ms), kept off --help
     from tapas_mcp.config import load_settings
     from tapas_mcp.errors import ConfigError, TapasError
 
@@ -293,7 +314,7 @@ def _serve(args: argparse.Namespace) -> int:
         if getattr(args, "tokens", None) and not getattr(args, "http", False):
             raise ConfigError("--tokens is an HTTP mode", hint="add --http (stdio has one client, the default owner)")
         if getattr(args, "http", False):
-            from tapas_mcp.server.http import require_state_key, require_token, token_owners
+            from tapas_mcp.server.http import require_state_key, require_token, token_owners  # lazy: HTTP only
 
             http = settings.http
             token = args.token or (http.token.get_secret_value() if http.token else None) or None
@@ -305,11 +326,11 @@ def _serve(args: argparse.Namespace) -> int:
             require_token(host, token)  # before importing mcp and the server: a refusal is immediate
             require_state_key(stateless, http.state_key.get_secret_value() if http.state_key else None)
 
-        from tapas_mcp.server import build_server
+        from tapas_mcp.server import build_server  # lazy: the mcp SDK and the server (~500 ms)
 
         server = build_server(settings, warm=True, lazy_tools=not getattr(args, "http", False))
         if getattr(args, "http", False):
-            from tapas_mcp.server.http import serve_http
+            from tapas_mcp.server.http import serve_http  # lazy: HTTP only
 
             def announce(url: str) -> None:  # stderr: the URL a client config needs
                 print(f"tapas-mcp: serving MCP (streamable HTTP) at {url}"

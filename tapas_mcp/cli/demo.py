@@ -22,6 +22,7 @@ from pathlib import Path
 import anyio
 
 from tapas_mcp import _data
+from tapas_mcp.config import llm_configured
 
 __all__ = ["run_demo", "DEMO_DIR", "DEMO_BLOCKS"]
 
@@ -147,12 +148,10 @@ async def _llm_session(client, say) -> dict:
 
 
 async def _session(home: str, out, storyboard: str | None = None, temporary: bool = False) -> dict:
-    from mcp import Client, StdioServerParameters
+    from mcp import Client, StdioServerParameters  # lazy: the mcp SDK (~400 ms); bench reads this module's data
 
     def say(msg: str = "") -> None:
         print(msg, file=out, flush=True)
-
-    import os
 
     env = {k: v for k, v in os.environ.items() if k.startswith("TAPAS_LLM_")}
     env["TAPAS_HOME"] = home
@@ -166,8 +165,6 @@ async def _session(home: str, out, storyboard: str | None = None, temporary: boo
             f"{len(tools.tools)} tools: {', '.join(t.name for t in tools.tools)}")
         say("\nTask (TAPAS Figure 1): largest block at the bottom, red in the middle, green on top;"
             " a block may only be stacked on a larger block.\n")
-
-        from tapas_mcp.config import llm_configured
 
         if llm_configured():
             data = await _llm_session(client, say)

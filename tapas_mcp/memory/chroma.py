@@ -109,6 +109,7 @@ class ChromaServices:
     def embedding_function(self, settings: Settings | None = None):
         """The embedding function for ``settings``' model and tokenizer files (without settings:
         the installed model, the shipped tokenizer), built once; the model loads on first use."""
+        # lazy: embeddings loads chromadb and onnxruntime (~700 ms), on the first memory or index use
         from tapas_mcp.memory.embeddings import MiniLMEmbeddingFunction, default_model_path, default_tokenizer_path
 
         key = (str(default_model_path(settings)), str(default_tokenizer_path(settings)))
