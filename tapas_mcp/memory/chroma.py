@@ -27,7 +27,7 @@ __all__ = ["ChromaServices", "chroma_settings", "open_client", "open_collection"
 
 def chroma_settings():
     """chromadb ``Settings`` with telemetry off (and reset not allowed)."""
-    from chromadb.config import Settings as ChromaSettings
+    from chromadb.config import Settings as ChromaSettings  # lazy: chromadb (~500 ms), on the first client
 
     return ChromaSettings(anonymized_telemetry=False, allow_reset=False)
 
@@ -59,7 +59,7 @@ def open_client(*, path: str | Path | None = None, url: str | None = None, token
 
 
 def _open(key: str, where: Any, token: Any):
-    import chromadb
+    import chromadb  # lazy: as in chroma_settings
 
     if key.startswith("url:"):
         headers = {}

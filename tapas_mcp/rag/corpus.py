@@ -69,7 +69,7 @@ class Passage(BaseModel):
 
 def up_version() -> str:
     """The installed unified_planning version (the API corpus depends on it)."""
-    import unified_planning
+    import unified_planning  # lazy: UP (~1 s), only to read its version
 
     return str(getattr(unified_planning, "__version__", "unknown"))
 
@@ -182,7 +182,7 @@ def api_passages(modules: list[str] | None = None) -> list[Passage]:
     out: list[Passage] = []
     seen: set[str] = set()
     # The public face first, so mixin methods are filed under the class users call them on.
-    import unified_planning.model as upm
+    import unified_planning.model as upm  # lazy: UP (~1 s), when the corpus is built
 
     for cls_name in ("Problem", "InstantaneousAction", "DurativeAction", "Fluent", "Object", "Parameter", "Variable"):
         cls = getattr(upm, cls_name, None)

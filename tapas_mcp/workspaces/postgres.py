@@ -43,7 +43,7 @@ def redact_url(url: str) -> str:
 
 
 def _driver() -> Any:
-    try:
+    try:  # lazy: psycopg is the optional extra `postgres`
         import psycopg
         import psycopg_pool
     except ImportError as exc:
