@@ -5,6 +5,8 @@ functions (``ops``) or over MCP, never the other way round. Each benchmark is a 
 ``main(argv: list[str]) -> int``; :data:`BENCHMARKS` maps the subcommand to it. The paper's
 benchmarks live here and ship in the wheel; the test harness (our own costs, hostile input,
 reliability) is the top-level ``tapas_bench`` package of a source checkout (:data:`HARNESS`).
+The ``bench`` command is added to the CLI by :func:`tapas_mcp.bench.cli.register` (an entry point
+of the group ``tapas_mcp.commands``): the CLI does not import this package.
 """
 
 from __future__ import annotations
