@@ -23,7 +23,6 @@ import anyio
 from tapas_mcp.config import AgentSettings, LLMConfig, Settings, llm_configured, load_llm_config, load_settings
 from tapas_mcp.errors import Busy, TapasError
 from tapas_mcp.memory.chroma import ChromaServices  # cheap: chromadb loads on the first client
-from tapas_mcp.memory.store import MemoryStore
 from tapas_mcp.planning.sandbox import SandboxPool
 from tapas_mcp.workspaces import WorkspaceStore
 from tapas_mcp.world import WorldManager
@@ -216,6 +215,8 @@ class Runtime:
             return self._root.memory_store()
         with self._open_lock:
             if self.memory is None:
+                from tapas_mcp.memory.store import MemoryStore  # lazy: off the server start, opened on first use
+
                 self.memory = MemoryStore(self.settings, services=self.chroma)
             return self.memory
 
