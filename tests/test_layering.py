@@ -50,16 +50,7 @@ ALLOWED_PRIVATE: dict[tuple[str, str, str], str] = {}
 ALLOWED_CYCLES: dict[frozenset[str], str] = {}
 
 #: modules whose function-local imports of package modules do not all carry a ``lazy:`` reason yet
-ALLOWED_UNMARKED: dict[str, str] = {
-    "tapas_mcp.planning.jobs": "each handler imports its module inside the hardened child (the module's "
-                               "docstring says why); not yet marked line by line",
-    "tapas_mcp.planning.sandbox.zygote": "the zygote imports in a set order around fork and hardening "
-                                         "(its docstrings say why); not yet marked line by line",
-    "tapas_mcp.planning.sandbox.harden": "imported in the child while it hardens itself; not yet marked",
-    "tapas_mcp.bench.execution": "the harness: its kept imports have their reasons in prose, not yet marked",
-    "tapas_mcp.bench.llmp.cli": "the harness: as bench.execution",
-    "tapas_mcp.bench.adapt": "the harness: as bench.execution",
-}
+ALLOWED_UNMARKED: dict[str, str] = {}
 
 #: what the server may import besides itself: the four packages of its contract
 SERVER_MAY_IMPORT = {"ops", "errors", "results", "config", "_data", ""}

@@ -559,6 +559,7 @@ def _select(sets: list[AdaptSet], numbers: list[int]) -> list[tuple[AdaptSet, Ad
 
 
 def _configs(args):
+    # lazy: the harness's helpers load when a bench runs, not for `bench --help`
     from tapas_mcp.bench.common import (
         BenchError,
         ModelConfig,

@@ -43,6 +43,7 @@ TASKS = ("demo tower", "knocked tower", "kitchen task")
 
 def stand_in_backend() -> Any:
     """A scripted LLM that counts calls and decides nothing (see the module docstring)."""
+    # lazy: the agents, ops and world stack load when a bench runs, not for `bench --help`
     from tapas_mcp.llm import ScriptedBackend, tool_reply
 
     def reply(request):
@@ -56,6 +57,7 @@ def stand_in_backend() -> Any:
 
 
 async def _workspace(rt: Any, task: str) -> str:
+    # lazy: the agents, ops and world stack load when a bench runs, not for `bench --help`
     from tapas_mcp.ops import planning_ops
 
     if task == "kitchen task":
@@ -74,6 +76,7 @@ async def _workspace(rt: Any, task: str) -> str:
 async def _run(rt: Any, wm: Any, task: str, ws: str, services: Any, seed: int) -> Any:
     import anyio
 
+    # lazy: the agents, ops and world stack load when a bench runs, not for `bench --help`
     from tapas_mcp.cli.demo import DEMO_BLOCKS
     from tapas_mcp.ops import execution_ops
 
@@ -121,6 +124,7 @@ async def bench_execution(seeds: int = 1, *, tasks: tuple[str, ...] = TASKS, hom
     ``settings``: the caller's (its LLM is the one the "llm" rows use; ``tapas-mcp bench system``
     passes the environment's); without them the defaults, so the stand-in. The runs keep their data
     under ``home`` (default: a temporary directory) with one sandbox worker."""
+    # lazy: the agents, ops and world stack load when a bench runs, not for `bench --help`
     from tapas_mcp.ops.runtime import LLMServices, Runtime
     from tapas_mcp.world import WorldManager
 

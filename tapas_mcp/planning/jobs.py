@@ -55,6 +55,7 @@ def _up_selftest(payload: dict) -> dict:
 
 def _build_model(payload: dict) -> dict:
     """``{"parts": [CodePart json], "stage": Stage}`` -> ``ModelBuild`` json (tapas_mcp.planning.model)."""
+    # lazy: a job's module (UP) loads in the sandbox child when the job first runs, not when the registry is read
     from tapas_mcp.planning.model import job_build_model
 
     return job_build_model(payload)
@@ -64,6 +65,7 @@ def _parse_pddl(payload: dict) -> dict:
     """``{"domain", "problem"?, "max_bytes"?}`` -> ``{"summary": ModelSummary json, "domain", "problem", "notes",
     "names"}`` (the normalised texts, their notes and name map: tapas_mcp.planning.pddl_io) or
     ``{"error": ErrorInfo json}``."""
+    # lazy: a job's module (UP) loads in the sandbox child when the job first runs, not when the registry is read
     from tapas_mcp.errors import PDDLError
     from tapas_mcp.planning.analysis import goals_hold_initially
     from tapas_mcp.planning.model.summary import summarize
@@ -86,6 +88,7 @@ def _parse_pddl(payload: dict) -> dict:
 
 def _solve(payload: dict) -> dict:
     """``{"domain", "problem", "planner", "timeout_s"}`` -> ``SolveResult`` json (tapas_mcp.planning.solver)."""
+    # lazy: a job's module (UP) loads in the sandbox child when the job first runs, not when the registry is read
     from tapas_mcp.planning.solver import job_solve
 
     return job_solve(payload)
@@ -93,6 +96,7 @@ def _solve(payload: dict) -> dict:
 
 def _validate(payload: dict) -> dict:
     """``{"domain", "problem", "plan"}`` -> ``ValidationResult`` json (tapas_mcp.planning.validate)."""
+    # lazy: a job's module (UP) loads in the sandbox child when the job first runs, not when the registry is read
     from tapas_mcp.planning.validate import job_validate
 
     return job_validate(payload)
@@ -100,6 +104,7 @@ def _validate(payload: dict) -> dict:
 
 def _unreachable_goals(payload: dict) -> dict:
     """``{"domain", "problem"}`` -> ``{"unreachable": [goal atoms] | None}`` (tapas_mcp.planning.analysis)."""
+    # lazy: a job's module (UP) loads in the sandbox child when the job first runs, not when the registry is read
     from tapas_mcp.planning.analysis import relaxed_unreachable_goals
     from tapas_mcp.planning.pddl_io import load_pddl
 
@@ -108,6 +113,7 @@ def _unreachable_goals(payload: dict) -> dict:
 
 def _explain_no_plan(payload: dict) -> dict:
     """``{"domain", "problem"}`` -> relaxed reachability and grounding size (solver.no_plan_facts)."""
+    # lazy: a job's module (UP) loads in the sandbox child when the job first runs, not when the registry is read
     from tapas_mcp.planning.pddl_io import load_pddl
     from tapas_mcp.planning.solver import no_plan_facts
 
@@ -117,6 +123,7 @@ def _explain_no_plan(payload: dict) -> dict:
 def _simulate(payload: dict) -> dict:
     """``{"domain", "problem", "plan"}`` -> ``{"initial", "facts", "steps", "applied", "step_error", "truncated"}``
     (tapas_mcp.planning.simulate)."""
+    # lazy: a job's module (UP) loads in the sandbox child when the job first runs, not when the registry is read
     from tapas_mcp.planning.simulate import job_simulate
 
     return job_simulate(payload)

@@ -159,7 +159,7 @@ def _out_dir(out: str | None) -> Path:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    # the run and the judge bring the agents and ops.llm (~1.5 s): imported when a run starts, not for --help
+    # lazy: the run and the judge bring the agents and ops.llm (~1.5 s): imported when a run starts, not for --help
     from tapas_mcp.bench.llmp.judging import rejudge
     from tapas_mcp.bench.llmp.runner import run_llmp
 

@@ -69,6 +69,7 @@ def readable_paths() -> list[str]:
     """Directories the ``code`` profile may read: Python, site-packages, tapas_mcp, loaded libs' dirs."""
     import site
 
+    # lazy: imported in the child while it hardens itself, before its uid changes
     import tapas_mcp
 
     paths = {sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix,
@@ -122,6 +123,7 @@ def _enter_pidns(cwd: str, layers: list[str], missing: list[str]) -> None:
     """
     import signal
 
+    # lazy: imported in the child while it hardens itself, before its uid changes
     from tapas_mcp.planning.sandbox import _libc
 
     pid = os.fork()
@@ -188,6 +190,7 @@ def apply(
     """
     # imported before the uid changes: uid 65534 may not be able to read the install location
     # (a venv under a 0700 home); the zygote has imported them already, this only binds the names
+    # lazy: imported in the child while it hardens itself, before its uid changes
     from tapas_mcp.planning.sandbox import _libc, landlock, seccomp
 
     layers: list[str] = []

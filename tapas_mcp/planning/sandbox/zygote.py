@@ -82,10 +82,12 @@ class _CappedWriter:
 
 
 def _load_jobs(test_jobs: bool) -> dict:
+    # lazy: the zygote imports in a set order around fork and hardening (module docstring)
     from tapas_mcp.planning.jobs import JOBS
 
     jobs = dict(JOBS)
     if test_jobs:
+        # lazy: the zygote imports in a set order around fork and hardening (module docstring)
         from tapas_mcp.planning.sandbox.testjobs import TEST_JOBS
 
         jobs.update(TEST_JOBS)
@@ -96,6 +98,7 @@ def _warm(test_jobs: bool) -> dict:
     """Import everything a job needs (after hardening the child cannot read most files)."""
     import fractions, functools, itertools, math, typing, traceback, linecache  # noqa: E401,F401
 
+    # lazy: the zygote imports in a set order around fork and hardening (module docstring)
     from tapas_mcp.planning import jobs as jobs_mod
 
     try:
@@ -153,6 +156,7 @@ def _run_child(req: dict, jobs: dict, result_w: int, capture_w: int, cwd: str, r
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+        # lazy: the zygote imports in a set order around fork and hardening (module docstring)
         from tapas_mcp.planning.sandbox import harden
 
         layers, missing, fd = harden.apply(
@@ -168,6 +172,7 @@ def _run_child(req: dict, jobs: dict, result_w: int, capture_w: int, cwd: str, r
         out = {"ok": True, "result": result}
     except BaseException as exc:  # noqa: BLE001 - everything becomes data
         out = {"ok": False, "error": _describe(exc)}
+        # lazy: the zygote imports in a set order around fork and hardening (module docstring)
         from tapas_mcp.planning.sandbox import harden as _h
 
         fd = _h.current_result_fd if _h.current_result_fd is not None else fd
@@ -207,11 +212,13 @@ def _usage() -> dict:
 
 def _describe(exc: BaseException) -> dict:
     info = {"type": type(exc).__name__, "message": str(exc)[:2000]}
+    # lazy: the zygote imports in a set order around fork and hardening (module docstring)
     from tapas_mcp.planning.sandbox.harden import LayerUnavailable
 
     if isinstance(exc, LayerUnavailable):
         info["layer"] = exc.layer
     try:
+        # lazy: the zygote imports in a set order around fork and hardening (module docstring)
         from tapas_mcp.errors import TapasError
 
         if isinstance(exc, TapasError):
@@ -282,6 +289,7 @@ class _Zygote:
         self.in_fd = in_fd
         self.out_fd = out_fd
         self.jobs = jobs
+        # lazy: the zygote imports in a set order around fork and hardening (module docstring)
         from tapas_mcp.planning.sandbox.harden import readable_paths
 
         self.read_paths = readable_paths()
@@ -290,6 +298,7 @@ class _Zygote:
         self.unreaped: tuple[int | None, str | None] = (None, None)  # (pid, cwd) of a job answered early
 
     def send(self, obj: dict) -> None:
+        # lazy: the zygote imports in a set order around fork and hardening (module docstring)
         from tapas_mcp.planning.sandbox.protocol import write_frame
 
         write_frame(self.out_fd, obj)
@@ -526,6 +535,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     try:
+        # lazy: the zygote imports in a set order around fork and hardening (module docstring)
         from tapas_mcp.planning.sandbox import _libc
 
         _libc.prctl(PR_SET_CHILD_SUBREAPER, 1)
