@@ -198,6 +198,8 @@ class ValidationResult(_Data):
     unsatisfied_goals: list[str] = Field(default_factory=list)
 
 
+#: ``unsolvable`` covers UP's UNSOLVABLE_PROVEN and UNSOLVABLE_INCOMPLETELY, told apart by
+#: :attr:`SolveResult.proven` (true only for a proof; false: the planner gave up without a plan)
 SolveStatus = Literal["solved", "unsolvable", "timeout", "unsupported", "error"]
 
 
@@ -211,6 +213,9 @@ class SolveAttempt(_Data):
 
 class SolveResult(_Data):
     status: SolveStatus
+    # unsolvable and proven (UP's UNSOLVABLE_PROVEN); unsolvable and not proven: the planner's search gave
+    # up (UNSOLVABLE_INCOMPLETELY), another planner may still find a plan. No description: tools/list is capped
+    proven: bool = False
     planner: str | None = Field(default=None, description="the planner that ran")
     planner_reason: str | None = Field(default=None, description="why this planner was chosen")
     plan: list[PlanStep] = Field(default_factory=list)

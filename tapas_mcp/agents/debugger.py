@@ -82,12 +82,17 @@ class Failure(BaseModel):
         or given as ``unreachable`` (e.g. by the sandbox job of the same name)."""
         r = result if isinstance(result, SolveResult) else SolveResult.model_validate(result)
         facts: list[str] = []
+        missing: list[str] | None = None
         if r.status == "unsolvable" and (problem is not None or unreachable is not None):
             missing = unreachable if unreachable is not None else relaxed_unreachable_goals(problem)
             if missing:
                 facts = [f"goal atom {a} is unreachable even ignoring delete effects (no action sequence can make it true)" for a in missing]
             elif missing == []:
                 facts = ["every goal atom is reachable when delete effects are ignored: the goals conflict, or preconditions/deletes block them"]
+        # goals unreachable even ignoring deletes are a proof by themselves; else say the planner only gave up
+        if r.status == "unsolvable" and not r.proven and not missing:
+            facts.append(f"not proven unsolvable: {r.planner or 'the planner'} gave up without a plan (its search is "
+                         "incomplete); a plan may exist")
         v = r.validation if (r.validation is not None and r.validation.valid is False) else None
         return cls(solve=r, validation=v, facts=facts)
 

@@ -215,12 +215,17 @@ async def _explain_timeout(pool, settings: Settings, domain: str, problem: str, 
                           details=details)
 
 
+def _gave_up(res: SolveResult) -> bool:
+    """An ``unsolvable`` that is not a proof (the planner's search gave up): not decisive in the race."""
+    return res.status == "unsolvable" and not res.proven
+
+
 async def _race(pool, settings: Settings, domain: str, problem: str, timeout: float, stagger_s: float) -> SolveResult:
     first = asyncio.ensure_future(_solve_job(pool, settings, domain, problem, "auto", timeout))
     second: asyncio.Future | None = None
     try:
         done, _ = await asyncio.wait({first}, timeout=stagger_s)
-        if first in done:
+        if first in done and not _gave_up(first.result()):  # a "no plan" that is no proof: the second job runs
             return first.result()
         primary_planner = "the first choice"
         second = asyncio.ensure_future(
@@ -230,7 +235,7 @@ async def _race(pool, settings: Settings, domain: str, problem: str, timeout: fl
             done, pending = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
             for task in done:
                 res = task.result()
-                decisive = res.status == "solved" or (task is first and res.status == "unsolvable")
+                decisive = res.status == "solved" or (task is first and res.status == "unsolvable" and res.proven)
                 if not decisive:
                     continue
                 other = second if task is first else first
@@ -252,6 +257,8 @@ async def _race(pool, settings: Settings, domain: str, problem: str, timeout: fl
                 return res
         res = first.result()
         alt = second.result()
+        if _gave_up(res) and alt.status == "unsolvable" and alt.proven:
+            res, alt = alt, res  # the second job proved what the first only gave up on
         res.attempts = [*res.attempts, *alt.attempts] or res.attempts
         res.message = (res.message or "") + f" ({alt.planner or PORTFOLIO_SECOND} also ran: {alt.status}" + (
             f", {alt.message}" if alt.message else "") + ")"

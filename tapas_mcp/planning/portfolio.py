@@ -5,7 +5,7 @@ with which share of the budget (``timeout_s``).
 jobs: the first slot starts at once with the whole budget; a later slot starts ``start_s`` seconds
 after the solve began, when no earlier job has answered, with ``share`` of the budget left at that
 moment. The first valid plan wins and the other jobs are killed; ``unsolvable`` is decisive only from
-the first slot. The parent process does not parse the problem, so it starts a later slot by its
+the first slot and only when proven (``SolveResult.proven``: a planner that gave up may be wrong). The parent process does not parse the problem, so it starts a later slot by its
 position (``slot`` in the job's payload) and the job picks that slot's planner by the problem's kind
 (``solver.schedule_kind``, :func:`slot_for`). A kind with fewer slots answers a later slot at once, without a
 planner run (a non-decisive ``unsupported``).

@@ -19,7 +19,9 @@ fits the result is ``unsupported`` with the features that no engine handles. Exp
 checked against the planner table (:data:`tapas_mcp.planning.planners.PLANNERS`).
 
 Statuses (as up-fast-downward maps its exit codes): SOLVED_SATISFICING/SOLVED_OPTIMALLY -> solved,
-UNSOLVABLE_PROVEN/UNSOLVABLE_INCOMPLETELY -> unsolvable, TIMEOUT -> timeout, UNSUPPORTED_PROBLEM ->
+UNSOLVABLE_PROVEN -> unsolvable with ``proven`` true, UNSOLVABLE_INCOMPLETELY (the planner gave up: its
+search is incomplete, e.g. Tamer's) -> unsolvable with ``proven`` false, and with ``planner="auto"`` the
+next candidate runs (another planner may still find a plan); TIMEOUT -> timeout, UNSUPPORTED_PROBLEM ->
 unsupported, MEMOUT/INTERNAL_ERROR/anything else -> error with the planner log tail. Every plan is
 checked with UP's PlanValidator (``validation``) and reported in the original PDDL names.
 
@@ -285,6 +287,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
 
     attempts: list[SolveAttempt] = []
     result: SolveResult | None = None
+    gave_up: SolveResult | None = None  # an unsolvable result that is not a proof, while fallbacks run
     for i, name in enumerate(runnable):
         remaining = timeout_s - (time.monotonic() - t_start)
         if i > 0 and remaining <= 0.5:
@@ -321,9 +324,10 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
                                     if on_compiled else "")
                                  + ("" if validation.valid else f"; but validation failed: {validation.reason}"))
             break
+        proven = status == "unsolvable" and status_name == "UNSOLVABLE_PROVEN"
         message = {
-            "unsolvable": "the problem has no plan" + (" (proven)" if status_name == "UNSOLVABLE_PROVEN"
-                                                        else " (the planner's search space is exhausted)")
+            "unsolvable": ("the problem has no plan (proven)" if proven else
+                           f"no plan found, not proven unsolvable ({name}'s search gave up; its search is incomplete)")
                           + (" on the compiled problem, which has the same reachable states" if on_compiled else "")
                           + ("; " + "; ".join(comp.impossible_goals) if on_compiled and comp.impossible_goals else ""),
             "timeout": f"no plan within {timeout_s:g} s",
@@ -334,15 +338,20 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
         if status in ("error", "unsupported"):
             err = ErrorInfo(code="planner_error" if status == "error" else "unsupported", message=message,
                             details={"planner_status": status_name, "log_tail": tail})
-        result = SolveResult(status=status, planner=name, planner_reason=reason, features=feats,
+        result = SolveResult(status=status, proven=proven, planner=name, planner_reason=reason, features=feats,
                              planner_time_s=round(planner_time, 4), message=message, error=err)
-        if status == "error" and not explicit and i + 1 < len(runnable):
-            reason += f"; {name} failed ({status_name}), falling back to {runnable[i + 1]}"
+        incomplete = status == "unsolvable" and not proven
+        if (status == "error" or incomplete) and not explicit and i + 1 < len(runnable):
+            what = "gave up without a plan (not a proof)" if incomplete else f"failed ({status_name})"
+            reason += f"; {name} {what}, falling back to {runnable[i + 1]}"
             if not planners.get(runnable[i + 1]).honours_timeout:
                 reason += f" ({runnable[i + 1]} ignores the timeout)"
+            gave_up = result if incomplete else gave_up
             continue
         break
     assert result is not None
+    if gave_up is not None and result.status != "solved" and not result.proven:
+        result = gave_up  # the fallbacks neither found a plan nor proved there is none: the first "no plan" stands
     result.planner_reason = reason
     result.attempts = attempts
     if planners.on_compilation(result.planner) and target(result.planner) is not problem:
@@ -419,7 +428,8 @@ def job_solve(payload: dict) -> dict:
 
 def explain_result(res: SolveResult, problem: Any) -> SolveResult:
     """Say why: an unsolvable result gets the goal atoms that are unreachable even ignoring delete
-    effects (message, ``error.hint``, ``error.details.unreachable_goals``); an empty plan says that
+    effects (message, ``error.hint``, ``error.details.unreachable_goals``) and whether it is a proof
+    (``error.details.proven``; the hint says to try another planner when it is not); an empty plan says that
     the goal already holds initially."""
     if res.status == "unsolvable":
         unreachable = relaxed_unreachable_goals(problem)
@@ -427,9 +437,13 @@ def explain_result(res: SolveResult, problem: Any) -> SolveResult:
             unreachable = [names_of(problem).display(a) for a in unreachable]
         if unreachable:
             res.message = (res.message or "no plan") + "; unreachable goal atom(s): " + ", ".join(unreachable[:20])
-        res.error = ErrorInfo(code="unsolvable", message=res.message or "the problem has no plan",
-                              hint=unsolvable_hint(unreachable),
-                              details={"unreachable_goals": unreachable} if unreachable is not None else {})
+        hint = unsolvable_hint(unreachable)
+        if not res.proven and not unreachable:  # no proof, and the relaxation does not show one either
+            hint = ("not proven: the planner's search gave up without a plan, so a plan may still exist; try "
+                    "another planner (planner=enhsp or fast-downward) before changing the model. " + hint)
+        details: dict = {"unreachable_goals": unreachable} if unreachable is not None else {}
+        res.error = ErrorInfo(code="unsolvable", message=res.message or "the problem has no plan", hint=hint,
+                              details={**details, "proven": res.proven})
     elif res.status == "solved" and not res.plan:
         res.message = ((res.message or "plan found") + "; the goal already holds in the initial state, so the empty "
                        "plan solves it (check that the goal describes the desired final state, not the current one)")

@@ -64,12 +64,28 @@ def test_first_choice_wins_when_it_finishes_first_after_the_stagger():
     assert pool.cancelled == [api.PORTFOLIO_SECOND]
 
 
-def test_unsolvable_from_first_choice_is_decisive_but_a_failing_second_is_not():
-    pool = FakePool({"auto": (0.3, {"status": "unsolvable"}), api.PORTFOLIO_SECOND: (5.0, SOLVED)})
+def test_proven_unsolvable_from_first_choice_is_decisive_but_a_failing_second_is_not():
+    pool = FakePool({"auto": (0.3, {"status": "unsolvable", "proven": True}), api.PORTFOLIO_SECOND: (5.0, SOLVED)})
     assert run(pool, stagger_s=0.1, timeout_s=30).status == "unsolvable"
     pool = FakePool({"auto": (0.4, SOLVED), api.PORTFOLIO_SECOND: (0.05, {"status": "unsupported"})})
     res = run(pool, stagger_s=0.1, timeout_s=30)
     assert res.status == "solved" and res.planner == "auto"
+
+
+@pytest.mark.parametrize("first_delay", [0.01, 0.3])  # before the stagger, and during the race
+def test_an_unsolvable_that_is_no_proof_lets_the_second_job_find_the_plan(first_delay):
+    gave_up = {"status": "unsolvable", "proven": False, "message": "no plan found, not proven unsolvable"}
+    pool = FakePool({"auto": (first_delay, gave_up), api.PORTFOLIO_SECOND: (0.4, SOLVED)})
+    res = run(pool, stagger_s=0.1, timeout_s=30)
+    assert res.status == "solved" and res.planner == api.PORTFOLIO_SECOND, res
+    assert pool.calls == ["auto", api.PORTFOLIO_SECOND]
+
+
+def test_a_proof_from_the_second_job_outranks_a_first_choice_that_gave_up():
+    pool = FakePool({"auto": (0.3, {"status": "unsolvable", "proven": False}),
+                     api.PORTFOLIO_SECOND: (0.2, {"status": "unsolvable", "proven": True, "planner": "hmax"})})
+    res = run(pool, stagger_s=0.1, timeout_s=30)
+    assert res.status == "unsolvable" and res.proven and res.planner == "hmax"
 
 
 def test_both_failing_reports_the_first_choice_and_mentions_the_second():

@@ -402,3 +402,48 @@ def test_repeated_parameter_names_in_a_predicate_declaration_are_read():
     assert res.status == "solved" and res.validation.valid
     assert [s.text() for s in res.plan] == ["load-truck(pkg, truck1, a)", "drive-truck(truck1, a, b, c1)",
                                             "unload-truck(pkg, truck1, b)"]
+
+
+# ------------------------------------------------------- proven unsolvable apart from "gave up" (issue 23)
+_HOLD_BOTH = BW_PROBLEM[:BW_PROBLEM.index("(:goal")] + "(:goal (and (holding a) (holding b))))"
+
+
+def test_a_proof_is_reported_as_one_and_an_incomplete_search_is_not():
+    problem = parse_pddl(BW_DOMAIN, _HOLD_BOTH)  # one hand, two blocks: no plan, every goal relaxed-reachable
+    proof = solve_problem(problem, timeout_s=30)  # Fast Downward exhausts its search: UNSOLVABLE_PROVEN
+    assert proof.status == "unsolvable" and proof.proven and "(proven)" in proof.message
+    gave_up = solve_problem(problem, planner="tamer", timeout_s=30)  # Tamer: UNSOLVABLE_INCOMPLETELY
+    assert gave_up.status == "unsolvable" and not gave_up.proven and "not proven" in gave_up.message
+    from tapas_mcp.planning.solver import explain_result
+
+    assert explain_result(gave_up, problem).error.details["proven"] is False
+    assert gave_up.error.hint.startswith("not proven") and not explain_result(proof, problem).error.hint.startswith("not")
+
+
+def test_auto_falls_back_when_a_planner_gives_up_and_keeps_its_answer_when_the_rest_fail(monkeypatch, bw):
+    from types import SimpleNamespace
+
+    from tapas_mcp.planning import solver
+
+    def fake_run(statuses):
+        def run(problem, name, timeout_s, params=None):
+            st = statuses[name]
+            if st == "RAISE":
+                return None, 0.01, "RuntimeError: boom"
+            return SimpleNamespace(status=SimpleNamespace(name=st), plan=None, metrics={}, log_messages=[]), 0.01, None
+        return run
+
+    monkeypatch.setattr(solver, "_run", fake_run({"fast-downward": "UNSOLVABLE_INCOMPLETELY",
+                                                  "enhsp": "UNSOLVABLE_PROVEN", "tamer": "RAISE"}))
+    res = solve_problem(bw, timeout_s=30)
+    assert res.status == "unsolvable" and res.proven and res.planner == "enhsp"
+    assert "fast-downward gave up without a plan (not a proof), falling back to enhsp" in res.planner_reason
+    monkeypatch.setattr(solver, "_run", fake_run({"fast-downward": "UNSOLVABLE_INCOMPLETELY", "enhsp": "RAISE",
+                                                  "tamer": "RAISE"}))
+    res = solve_problem(bw, timeout_s=30)
+    assert res.status == "unsolvable" and not res.proven and res.planner == "fast-downward"
+    assert [a.outcome for a in res.attempts] == ["unsolvable", "error", "error"]
+    monkeypatch.setattr(solver, "_run", fake_run({"fast-downward": "UNSOLVABLE_INCOMPLETELY", "enhsp": "RAISE",
+                                                  "tamer": "RAISE"}))
+    res = solve_problem(bw, planner="fast-downward", timeout_s=30)  # a named planner: no fallback
+    assert res.status == "unsolvable" and not res.proven and len(res.attempts) == 1

@@ -367,7 +367,9 @@ class _Runner:
                 if r.status == "solved":
                     await self._check(domain, n, r.plan, out, ws)
                 elif r.status == "unsolvable":
-                    out.update(category="unsolvable", reason=r.message or "the planner proved the model unsolvable")
+                    out.update(category="unsolvable", unsolvable_proven=r.proven,
+                               reason=r.message or ("the planner proved the model unsolvable" if r.proven else
+                                                    "the planner gave up without a plan (not a proof)"))
                 elif r.status == "timeout":
                     out.update(category="timeout", reason=r.message or f"no plan within {self.opts.timeout_s:g} s")
                 else:
