@@ -7,7 +7,8 @@ a world's ``on-table``, a plan's ``pick_up`` and the ground truth's ``pickup``, 
 * :func:`tokens`: the words of a name, lower case. A name splits at every character that is not a
   letter or a digit (``_``, ``-``, spaces, ``?`` ...) and at a camelCase boundary (a lower-case
   letter or a digit followed by an upper-case letter: ``putBlockOnto`` -> put, block, onto;
-  ``block1Top`` -> block1, top). Digits stay with the letters before them (``block1``, ``tile``
+  ``block1Top`` -> block1, top; and the end of an upper-case run before a capitalised word:
+  ``UPTypeError`` -> up, type, error). Digits stay with the letters before them (``block1``, ``tile``
   ``1`` ``1`` for ``tile_1-1``): a number names *which* object, so ``red1`` and ``red2`` never
   become the same word.
 * :func:`normalise`: the tokens joined by ``sep``. With the default ``sep=""`` it is the key two
@@ -27,7 +28,7 @@ import re
 
 __all__ = ["normalise", "tokens"]
 
-_CAMEL = re.compile(r"(?<=[a-z0-9])(?=[A-Z])")
+_CAMEL = re.compile(r"(?<=[a-z0-9])(?=[A-Z])|(?<=[A-Z])(?=[A-Z][a-z])")
 _SEPARATORS = re.compile(r"[\W_]+")
 
 

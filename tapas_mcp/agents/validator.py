@@ -37,6 +37,7 @@ from tapas_mcp.planning.mapping.predicates import (
     predicate_tokens,
     world_spelling,
 )
+from tapas_mcp.planning.pddl.sexpr import read_atom
 from tapas_mcp.world.vocabulary import WORLD_PREDICATES
 
 __all__ = [
@@ -128,9 +129,6 @@ class Verdict(_M):
     llm_judged: dict[str, bool] = Field(default_factory=dict, description="the LLM's judgement of unmappable goals")
 
 
-_ATOM = re.compile(r"^\(\s*([^\s()]+)((?:\s+[^\s()]+)*)\s*\)$")
-
-
 def world_predicates(view: WorldView, facts: Iterable[str] = ()) -> set[str]:
     """Predicates the world computes: from its skills' preconditions/effects and its current facts."""
     preds: set[str] = set()
@@ -179,10 +177,10 @@ def ground_atom(atom: str, view: WorldView, predicates: set[str],
     ``(on pie table)`` when the model's ``item_at`` facts at the start are the world's ``inside``/``on``
     facts after the reset), in the world's spelling (the tabletop's ``(on x table)`` is ``(on-table x)``).
     """
-    m = _ATOM.match(atom.strip())
-    if not m:
+    read = read_atom(atom)  # the one PDDL reader; the spelling as written (camelCase names keep their words)
+    if read is None:
         return None, "not a plain atom"
-    pred, rest = m.group(1), m.group(2).split()
+    pred, rest = read
     names = view.names()
     mapped = [match_object(a, names) for a in rest]
     unknown = [a for a, x in zip(rest, mapped) if x is None]

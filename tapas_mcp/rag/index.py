@@ -37,6 +37,7 @@ from tapas_mcp import _data
 from tapas_mcp.config import Settings
 from tapas_mcp.errors import ConfigError
 from tapas_mcp.rag.corpus import Passage, corpus, corpus_fingerprint, up_version
+from tapas_mcp.vocab import tokens
 
 __all__ = ["Hit", "Retriever", "build_index", "ProgressCallback", "tokenize", "embed_text", "write_shipped_vectors", "SHIPPED_VECTORS"]
 
@@ -61,16 +62,16 @@ _STOP = set(
 
 
 def tokenize(text: str) -> list[str]:
-    """Lower-case word tokens; identifiers also yield their parts (``add_fluent`` -> add_fluent, add, fluent)."""
+    """Lower-case word tokens; identifiers also yield their parts (``add_fluent`` -> add_fluent, add, fluent;
+    ``UPTypeError`` -> uptypeerror, up, type, error: the words of :func:`tapas_mcp.vocab.tokens`)."""
     out: list[str] = []
     for raw in re.findall(r"[A-Za-z_][A-Za-z0-9_]*|\d+", text):
-        # split CamelCase (UPTypeError -> up, type, error) and snake_case
         low = raw.lower()
         if low not in _STOP and len(low) > 1:
             out.append(low)
-        parts = [p for p in re.split(r"_|(?<=[a-z0-9])(?=[A-Z])|(?<=[A-Z])(?=[A-Z][a-z])", raw) if p]
+        parts = tokens(raw)
         if len(parts) > 1:
-            out.extend(p.lower() for p in parts if len(p) > 1 and p.lower() not in _STOP)
+            out.extend(p for p in parts if len(p) > 1 and p not in _STOP)
     return out
 
 

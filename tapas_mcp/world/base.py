@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pybullet as p
 
+from tapas_mcp.vocab import normalise
 from tapas_mcp.world.models import ObjectState, SideEffect, SkillMetrics, SkillResult, WorldState
 from tapas_mcp.world.png import encode_png  # pybullet-free; re-exported here
 from tapas_mcp.world.skills import SkillFailure, implementations, load_definitions
@@ -201,12 +202,15 @@ class BaseWorld:
     aliases: dict[str, str] = {}
 
     def canonical(self, value: str) -> str:
-        """Normalise an object name: case, spaces, aliases, VirtualHome-style ids (``fridge_305``)."""
-        v = value.strip().lower().replace(" ", "_").replace("-", "_")
-        if v in self.kinds:
-            return v
-        if v in self.aliases:
-            return self.aliases[v]
+        """Normalise an object name: case, separators and camelCase (:func:`tapas_mcp.vocab.normalise`,
+        ``_`` between words: ``Kitchen-Table`` / ``kitchenTable`` -> ``kitchen_table``; a name known only
+        joined, such as ``kitchentable``, is found too), aliases, VirtualHome-style ids (``fridge_305``)."""
+        v = normalise(value, "_")
+        for key in (v, normalise(value)):
+            if key in self.kinds:
+                return key
+            if key in self.aliases:
+                return self.aliases[key]
         base, _, suffix = v.rpartition("_")
         if base and suffix.isdigit():
             base = self.aliases.get(base, base)

@@ -22,7 +22,7 @@ from typing import Any, Union
 from tapas_mcp.errors import PDDLError
 
 __all__ = ["DEFAULT_MAX_BYTES", "MAX_DEPTH", "NUMBER_RE", "Atom", "Node", "SList", "Source", "clean_text",
-           "flat_atom", "read_define", "read_forms", "read_sexprs", "render"]
+           "flat_atom", "read_atom", "read_define", "read_forms", "read_sexprs", "render"]
 
 MAX_DEPTH = 40
 DEFAULT_MAX_BYTES = 2_000_000
@@ -192,3 +192,17 @@ def flat_atom(node: Any) -> tuple[str, list[str]] | None:
     if not isinstance(node, SList) or not node.items or not all(isinstance(x, Atom) for x in node.items):
         return None
     return node.items[0].text, [x.text for x in node.items[1:]]
+
+
+def read_atom(text: str) -> tuple[str, list[str]] | None:
+    """(head, args) of a text that is exactly one flat atom, spelled as written (case kept: ``(onTable
+    A)`` -> ``('onTable', ['A'])``); None when it is anything else (nested, several forms, text outside
+    the parentheses, unbalanced, empty)."""
+    try:
+        src, forms = read_sexprs(text, label="atom", max_depth=2)
+    except PDDLError:
+        return None
+    if len(forms) != 1 or flat_atom(forms[0]) is None:
+        return None
+    written = [src.text[a.start:a.end] for a in forms[0].items]
+    return written[0], written[1:]
