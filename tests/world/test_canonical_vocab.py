@@ -1,5 +1,6 @@
 """BaseWorld.canonical spells object names with tapas_mcp.vocab.normalise (issue 23): the same answers as the
-rule it replaced on every name that rule resolved, and camelCase names now resolve too."""
+rule it replaced (``value.strip().lower()``, spaces and ``-`` to ``_``, aliases, ``fridge_305`` ids) on the
+cases below, which are that rule's answers, and camelCase names now resolve too."""
 
 from __future__ import annotations
 
@@ -11,35 +12,24 @@ from tapas_mcp.world.base import BaseWorld
 from tapas_mcp.world.kitchen import KitchenWorld
 
 KINDS = {n: "item" for n in ("salmon", "pie", "fridge", "microwave", "table", "counter", "b1", "blue", "red_block")}
-
-
-def _old_canonical(self, value: str) -> str:  # the rule before issue 23, kept as the oracle
-    v = value.strip().lower().replace(" ", "_").replace("-", "_")
-    if v in self.kinds:
-        return v
-    if v in self.aliases:
-        return self.aliases[v]
-    base, _, suffix = v.rpartition("_")
-    if base and suffix.isdigit():
-        base = self.aliases.get(base, base)
-        if base in self.kinds:
-            return base
-    return v
-
-
 WORLD = SimpleNamespace(kinds=KINDS, aliases=KitchenWorld.aliases)
-OLD_CASES = ["fridge", "Fridge", " FRIDGE ", "fridge_305", "fridge-305", "Fridge 305", "kitchentable", "kitchen_table",
-             "Kitchen Table", "kitchen-table", "KitchenTable", "kitchentable_12", "Refrigerator", "oven", "oven_3",
-             "b1", "B1", "blue", "Blue", "red_block", "Red Block", "red-block", "salmon_1", "pie",
-             "unknown", "blue block", "tile_1-1"]
+
+#: name -> what the rule before issue 23 answered
+OLD_ANSWERS = {
+    "fridge": "fridge", "Fridge": "fridge", " FRIDGE ": "fridge", "fridge_305": "fridge", "fridge-305": "fridge",
+    "Fridge 305": "fridge", "kitchentable": "table", "kitchen_table": "table", "Kitchen Table": "table",
+    "kitchen-table": "table", "KitchenTable": "table", "kitchentable_12": "table", "Refrigerator": "fridge",
+    "oven": "microwave", "oven_3": "microwave", "b1": "b1", "B1": "b1", "blue": "blue", "Blue": "blue",
+    "red_block": "red_block", "Red Block": "red_block", "red-block": "red_block", "salmon_1": "salmon", "pie": "pie",
+    "unknown": "unknown", "blue block": "blue_block", "tile_1-1": "tile_1_1",
+}
 
 
-@pytest.mark.parametrize("name", OLD_CASES)
-def test_the_old_answers_stand(name):
-    assert BaseWorld.canonical(WORLD, name) == _old_canonical(WORLD, name)
+@pytest.mark.parametrize("name,before", sorted(OLD_ANSWERS.items()))
+def test_the_old_answers_stand(name, before):
+    assert BaseWorld.canonical(WORLD, name) == before
 
 
 def test_camel_case_names_resolve_by_the_one_rule():
-    assert _old_canonical(WORLD, "redBlock") == "redblock"  # before: no such object
-    assert BaseWorld.canonical(WORLD, "redBlock") == "red_block"
+    assert BaseWorld.canonical(WORLD, "redBlock") == "red_block"  # before: 'redblock', no such object
     assert BaseWorld.canonical(WORLD, "kitchenTable_305") == "table" and BaseWorld.canonical(WORLD, "Fridge_7") == "fridge"
