@@ -68,7 +68,8 @@ from tapas_mcp.ops import llm as llm_ops, planning_ops
 from tapas_mcp.ops.runtime import LLMServices
 from tapas_mcp.planning.mapping.facts import ground_truth_info
 from tapas_mcp.planning.mapping.plans import map_plan
-from tapas_mcp.planning.pddl_io import parse_pddl
+from tapas_mcp.planning.pddl.names import NO_NAMES, NameMap
+from tapas_mcp.planning.pddl_io import load_pddl
 from tapas_mcp.planning.solver import solve_problem
 from tapas_mcp.planning.validate import validate_plan
 from tapas_mcp.results import PlanStep, ValidationResult
@@ -274,17 +275,19 @@ class GroundTruth:
     problem_spec: AdaptProblem
     up_problem: Any = None
     info: Any = None  # mapping.GroundTruthInfo
+    names: NameMap = NO_NAMES  # the reader's map back of up_problem's renamed names
 
     @classmethod
     def load(cls, aset: AdaptSet, p: AdaptProblem) -> GroundTruth:
         dom, prob = aset.domain_pddl(), aset.problem_pddl(p)
-        return cls(aset, p, parse_pddl(dom, prob), ground_truth_info(dom, prob))
+        parsed = load_pddl(dom, prob)
+        return cls(aset, p, parsed.problem, ground_truth_info(dom, prob), parsed.names)
 
     def solve(self, timeout_s: float = 60.0):
-        return solve_problem(self.up_problem, "auto", timeout_s)
+        return solve_problem(self.up_problem, "auto", timeout_s, names=self.names)
 
     def validate(self, steps: list[PlanStep]) -> ValidationResult:
-        return validate_plan(self.up_problem, steps)
+        return validate_plan(self.up_problem, steps, names=self.names)
 
     def alias(self, action: str) -> str:
         """The ground-truth action a set-level alias names (``release`` -> ``drop``), else ``action``."""

@@ -30,8 +30,7 @@ from tapas_mcp.agents.intent import IntentChecker, SimStep, Simulation
 from tapas_mcp.agents.session import AgentSession
 from tapas_mcp.agents.translator import action_signatures, template_instructions
 from tapas_mcp.llm import ScriptedBackend
-from tapas_mcp.planning.pddl.names import names_of
-from tapas_mcp.planning.pddl_io import parse_pddl
+from tapas_mcp.planning.pddl_io import load_pddl
 from tapas_mcp.planning.simulate import simulate
 from tapas_mcp.results import PlanStep
 
@@ -118,14 +117,14 @@ FLAWS: list[Flaw] = [
 async def checker_input(flaw: Flaw) -> tuple[str, Any]:
     """(the intent checker's request for the flaw's plan, the simulation): the plan simulated in the
     model, the request built by the real checker with a scripted backend that records it."""
-    problem = parse_pddl(flaw.domain, flaw.problem)
+    parsed = load_pddl(flaw.domain, flaw.problem)
+    problem, names = parsed.problem, parsed.names
     steps = [PlanStep(index=i, action=a, args=args) for i, (a, args) in enumerate(flaw.plan)]
-    raw = simulate(problem, steps)
+    raw = simulate(problem, steps, names)
     if raw.get("step_error"):
         raise ValueError(f"{flaw.name}: the planted plan does not apply: {raw['step_error']}")
     sim = Simulation(initial=raw["initial"], final=raw["facts"], steps=[SimStep.model_validate(s) for s in raw["steps"]],
                      truncated=raw["truncated"])
-    names = names_of(problem)
     llm = ScriptedBackend(['{"score": 1.0, "violated": [], "feedback": "scripted"}'])
     session = AgentSession(SimpleNamespace(id="bench-flaws"), lambda agent: llm, agents={})  # default options
     await IntentChecker(session).check(

@@ -66,7 +66,8 @@ class GroundTruth:
     def model(self) -> Any:
         """The grounded STRIPS view of the validator's domain (raises ``mapping.steps.Unsupported``)."""
         if self._model is None:
-            self._model = GroundModel(load_pddl(self.vdomain, self.problem).problem)
+            parsed = load_pddl(self.vdomain, self.problem)
+            self._model = GroundModel(parsed.problem, parsed.names)
         return self._model
 
 

@@ -169,7 +169,8 @@ def measure_steps(data_dir: str | None = None, *, repeat: int = 5, out: Any = No
         if domain not in data.domain_names() or n not in data.problems(domain):
             continue
         gt = GroundTruth(data.domain_pddl(domain), data.problem_pddl(domain, n), data.validation_domain_pddl(domain))
-        solved = solve_problem(load_pddl(gt.vdomain, gt.problem).problem, timeout_s=120)
+        parsed = load_pddl(gt.vdomain, gt.problem)
+        solved = solve_problem(parsed.problem, timeout_s=120, names=parsed.names)
         if solved.status != "solved":
             print(f"{domain} p{n:02d}: the planner found no ground-truth plan ({solved.status}): skipped", file=out)
             continue

@@ -47,7 +47,7 @@ from typing import Any, Iterable
 
 from tapas_mcp.planning import numeric as num
 from tapas_mcp.planning.numeric import NotCompilable
-from tapas_mcp.planning.pddl.names import names_of
+from tapas_mcp.planning.pddl.names import NO_NAMES, NameMap
 
 __all__ = ["COMPILATION", "MAX_VALUES", "MAX_TUPLES", "IntCompilation", "compile_bounded_ints"]
 
@@ -62,14 +62,15 @@ MAX_TUPLES = 200_000
 
 
 
-@dataclass
+@dataclass(frozen=True)
 class IntCompilation:
-    """The outcome of :func:`compile_bounded_ints`.
+    """The outcome of :func:`compile_bounded_ints` (a rewrite's result, like UP's ``CompilerResult``).
 
     ``problem`` is the compiled classical problem (``None`` when the compilation does not apply, then
     ``reason`` says why); ``bounds`` maps each numeric fluent to its range; ``notes`` describe what
-    was done; ``impossible_goals`` name goal comparisons outside the ranges (no plan can exist); :meth:`map_back_action_instance` maps an action instance of the compiled problem to
-    the original's.
+    was done; ``impossible_goals`` name goal comparisons outside the ranges (no plan can exist);
+    :meth:`map_back_action_instance` maps an action instance of the compiled problem to the original's
+    (the caller maps a plan back with :meth:`map_back_plan` before reporting it).
     """
 
     original: Any
@@ -106,10 +107,11 @@ class IntCompilation:
         return ", ".join(f"{f} in {lo}..{hi}" for f, (lo, hi) in self.bounds.items())
 
 
-def compile_bounded_ints(problem: Any) -> IntCompilation:
-    """Compile ``problem`` (see the module docstring); never raises for an unsupported problem."""
+def compile_bounded_ints(problem: Any, names: NameMap = NO_NAMES) -> IntCompilation:
+    """Compile ``problem`` (see the module docstring); never raises for an unsupported problem.
+    ``names`` (the reader's map back, ``load_pddl(...).names``) puts the user's names in reasons and notes."""
     try:
-        return _Compiler(problem).run()
+        return _Compiler(problem, names).run()
     except NotCompilable as exc:
         return IntCompilation(original=problem, reason=str(exc))
     except Exception as exc:  # a bug or a UP corner case: the problem stays as it is
@@ -119,7 +121,7 @@ def compile_bounded_ints(problem: Any) -> IntCompilation:
 
 # ------------------------------------------------------------------------------------- compiler
 class _Compiler:
-    def __init__(self, problem: Any):
+    def __init__(self, problem: Any, names: NameMap = NO_NAMES):
         self.p = problem
         self.env = problem.environment
         self.em = self.env.expression_manager
@@ -127,7 +129,7 @@ class _Compiler:
         self.numeric = [f for f in problem.fluents if f.type.is_int_type() or f.type.is_real_type()]
         self.nset = set(self.numeric)
 
-        self.names = names_of(problem)
+        self.names = names
         self.used = {*(t.name for t in problem.user_types), *(f.name for f in problem.fluents),
                      *(o.name for o in problem.all_objects), *(a.name for a in problem.actions)}
         self.tuples = 0

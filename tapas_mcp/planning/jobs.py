@@ -111,7 +111,8 @@ def _explain_no_plan(payload: dict) -> dict:
     from tapas_mcp.planning.pddl_io import load_pddl
     from tapas_mcp.planning.solver import no_plan_facts
 
-    return no_plan_facts(load_pddl(payload["domain"], payload["problem"]).problem)
+    parsed = load_pddl(payload["domain"], payload["problem"])
+    return no_plan_facts(parsed.problem, parsed.names)
 
 
 def _simulate(payload: dict) -> dict:

@@ -15,8 +15,10 @@ Untrusted PDDL goes through three steps:
    environment; every failure becomes :class:`tapas_mcp.errors.PDDLError` with a short message
    (line/column when known, :mod:`tapas_mcp.planning.pddl.explain`).
 
-The :class:`~tapas_mcp.planning.pddl.names.NameMap` of a parsed problem (``names_of(problem)``) maps
-internal UP names back to the original PDDL names, so plans are reported with the names the user wrote.
+:func:`load_pddl` returns a :class:`ParsedPDDL`: the UP problem with the rewrite's map back
+(``names``, a :class:`~tapas_mcp.planning.pddl.names.NameMap` of internal UP names -> the original PDDL
+names) and its ``notes``; callers pass ``names=parsed.names`` on to where plans and messages are reported,
+so plans speak the names the user wrote. Nothing is attached to the UP problem.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from typing import Any
 from tapas_mcp.errors import PDDLError
 from tapas_mcp.planning._up import quiet_env, silence
 from tapas_mcp.planning.pddl.explain import up_error
-from tapas_mcp.planning.pddl.names import attach_names
+from tapas_mcp.planning.pddl.names import NameMap
 from tapas_mcp.planning.pddl.normalize import MAX_OBJECTS, NormalizedPDDL, normalize_pddl
 from tapas_mcp.planning.pddl.sexpr import DEFAULT_MAX_BYTES
 
@@ -36,8 +38,20 @@ __all__ = ["ParsedPDDL", "load_pddl", "parse_pddl", "write_pddl"]
 
 @dataclass(frozen=True)
 class ParsedPDDL:
+    """The result of reading (normalising, then parsing) PDDL: the UP ``problem``, the normalised texts and
+    their notes (``normalized``) and the map back of the normaliser's renames (``names``)."""
+
     problem: Any  # unified_planning.model.Problem
     normalized: NormalizedPDDL
+
+    @property
+    def names(self) -> NameMap:
+        """Internal (UP) names -> the names the user wrote (pass it as ``names=`` to solve, validate ...)."""
+        return self.normalized.names
+
+    @property
+    def notes(self) -> list[str]:
+        return self.normalized.notes
 
 
 def load_pddl(domain: str | bytes, problem: str | bytes | None = None, *, max_bytes: int = DEFAULT_MAX_BYTES,
@@ -54,7 +68,6 @@ def load_pddl(domain: str | bytes, problem: str | bytes | None = None, *, max_by
         raise
     except Exception as exc:  # pyparsing, UP definition/type errors, RecursionError, ...
         raise up_error(exc, norm) from None
-    attach_names(up_problem, norm.names)
     return ParsedPDDL(up_problem, norm)
 
 
@@ -63,7 +76,8 @@ def parse_pddl(domain: str | bytes, problem: str | bytes | None = None, *, max_b
     """Parse PDDL (after ``normalize_pddl``) into a ``unified_planning.model.Problem``.
 
     Raises :class:`PDDLError` with a short, LLM-readable message. Without ``problem`` an
-    incomplete problem (domain only) is returned. Use ``pddl.names.names_of`` for the name mapping.
+    incomplete problem (domain only) is returned. The problem alone: for the map back of renamed
+    names use :func:`load_pddl` (its ``names``).
     """
     return load_pddl(domain, problem, max_bytes=max_bytes, max_objects=max_objects, env=env).problem
 

@@ -11,9 +11,9 @@ from typing import Any
 
 from tapas_mcp.errors import PDDLError
 from tapas_mcp.planning._up import silence
-from tapas_mcp.planning.pddl.names import names_of
+from tapas_mcp.planning.pddl.names import NO_NAMES, NameMap
 from tapas_mcp.planning.pddl.sexpr import DEFAULT_MAX_BYTES
-from tapas_mcp.planning.pddl_io import parse_pddl
+from tapas_mcp.planning.pddl_io import load_pddl
 from tapas_mcp.planning.validate import _StepError, to_up_plan
 from tapas_mcp.results import PlanStep
 
@@ -25,20 +25,19 @@ MAX_STEP_FACTS = 50
 MAX_TRAJECTORY_STEPS = 1000
 
 
-def simulate(problem: Any, steps: list[PlanStep]) -> dict:
+def simulate(problem: Any, steps: list[PlanStep], names: NameMap = NO_NAMES) -> dict:
     """``{"initial": [facts], "facts": [facts at the end], "steps": [{"index", "action", "args", "added",
     "deleted"}], "applied": n, "step_error": str|None, "truncated": bool}`` after applying ``steps``
-    (original PDDL names) from the initial state. A fact is a true Boolean atom ``f(a, b)`` or a numeric
+    (original PDDL names; ``names``: the reader's map back, ``load_pddl(...).names``) from the initial state. A fact is a true Boolean atom ``f(a, b)`` or a numeric
     value ``f(a) = v``; a step's ``added``/``deleted`` are the facts true after/before it and not
     before/after it (a numeric change is the new value added and the old one deleted). ``truncated``:
     a list was cut (``MAX_FACTS`` facts, ``MAX_STEP_FACTS`` per step, ``MAX_TRAJECTORY_STEPS`` steps)."""
     from unified_planning.engines.sequential_simulator import UPSequentialSimulator  # heavy (UP): on first use
 
     silence(problem.environment)
-    names = names_of(problem)
     empty = {"initial": [], "facts": [], "steps": [], "applied": 0, "truncated": False}
     try:
-        up_plan = to_up_plan(problem, steps)
+        up_plan = to_up_plan(problem, steps, names)
     except _StepError as exc:
         return {**empty, "step_error": exc.reason}
     em = problem.environment.expression_manager
@@ -105,9 +104,9 @@ def simulate(problem: Any, steps: list[PlanStep]) -> dict:
 def job_simulate(payload: dict) -> dict:
     """Sandbox job ``simulate``: ``{"domain", "problem", "plan": [PlanStep json]}`` -> :func:`simulate`."""
     try:
-        problem = parse_pddl(payload["domain"], payload["problem"],
-                             max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
+        parsed = load_pddl(payload["domain"], payload["problem"],
+                           max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
     except PDDLError as exc:
         return {"error": exc.to_info().model_dump(mode="json")}
     steps = [PlanStep.model_validate(s) for s in payload.get("plan") or []]
-    return simulate(problem, steps)
+    return simulate(parsed.problem, steps, parsed.names)

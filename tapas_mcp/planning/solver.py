@@ -42,7 +42,7 @@ from tapas_mcp.planning import planners
 from tapas_mcp.planning._up import make_engine, silence
 from tapas_mcp.planning.analysis import relaxed_unreachable_goals, unsolvable_hint
 from tapas_mcp.planning.compile_ints import COMPILATION, compile_bounded_ints
-from tapas_mcp.planning.pddl.names import names_of
+from tapas_mcp.planning.pddl.names import NO_NAMES, NameMap
 from tapas_mcp.planning.pddl.sexpr import DEFAULT_MAX_BYTES
 from tapas_mcp.planning.pddl_io import load_pddl
 from tapas_mcp.planning.portfolio import slot_for
@@ -234,8 +234,13 @@ def _cost(problem: Any, metrics: dict, length: int) -> float | None:
 
 
 def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, *,
-                  engine_params: dict | None = None) -> SolveResult:
+                  engine_params: dict | None = None, names: NameMap = NO_NAMES) -> SolveResult:
     """Solve a UP problem (see the module docstring). Errors become data in the result.
+
+    ``names``: the map back of the PDDL reader's renames (``load_pddl(...).names``): the plan and the
+    messages are reported in the user's names. Two rewrites are undone on the way out, each by its own
+    result: the bounded-integer compilation's (:meth:`~tapas_mcp.planning.compile_ints.IntCompilation.map_back_plan`),
+    then the reader's (``names``).
 
     ``engine_params`` (programmatic use only, e.g. benchmarks) are passed to the UP engine of an
     explicitly named planner, e.g. ``{"fast_downward_search_config": "eager(single(hmax()))"}``.
@@ -247,7 +252,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     # UP computes problem.kind afresh on every access (3-9 ms on the LLM+P problems): once here
     kind = problem.kind
     feats = _features(problem, kind)
-    comp = compilation_for(problem, planner, kind=kind)
+    comp = compilation_for(problem, planner, kind=kind, names=names)
     candidates, reason = choose_planner(problem, planner, comp, kind=kind)
 
     def target(name: str) -> Any:  # Fast Downward runs on the compiled problem, the others on the original
@@ -255,7 +260,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     est = grounding_estimate(problem)
     total = sum(n for _, n in est)
     if total > MAX_GROUND_ACTIONS:
-        worst = ", ".join(f"{names_of(problem).action(a)}: {n:.2g}" for a, n in est[:3])
+        worst = ", ".join(f"{names.action(a)}: {n:.2g}" for a, n in est[:3])
         msg = (f"the problem is too large to ground: about {total:.2g} ground actions (limit {MAX_GROUND_ACTIONS:.0g}; "
                f"largest: {worst})")
         return SolveResult(status="error", planner=candidates[0], planner_reason=reason, features=feats, message=msg,
@@ -310,9 +315,9 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
                                      time_s=round(elapsed, 2), outcome=status))
         if status == "solved" and res.plan is not None:
             up_plan = comp.map_back_plan(res.plan) if on_compiled else res.plan  # type: ignore[union-attr]
-            steps = from_up_plan(problem, up_plan)
+            steps = from_up_plan(problem, up_plan, names)
             try:
-                validation, metrics = check_up_plan(problem, up_plan)
+                validation, metrics = check_up_plan(problem, up_plan, names)
             except Exception as exc:  # validator cannot handle this kind: report, do not fail
                 validation, metrics = ValidationResult(valid=None, reason=f"not validated: {exc}"), {}
             result = SolveResult(status="solved", planner=name, planner_reason=reason, plan=steps, length=len(steps),
@@ -360,7 +365,7 @@ def solve_problem(problem: Any, planner: str = "auto", timeout_s: float = 60.0, 
     return result
 
 
-def compilation_for(problem: Any, planner: str = "auto", *, kind: Any = None) -> Any:
+def compilation_for(problem: Any, planner: str = "auto", *, kind: Any = None, names: NameMap = NO_NAMES) -> Any:
     """The bounded-integer compilation of a numeric, non-temporal problem that Fast Downward may run
     on (an :class:`~tapas_mcp.planning.compile_ints.IntCompilation`, compiled or with the reason it
     is not), or None: the problem is not numeric, is temporal, or ``planner`` is not Fast Downward."""
@@ -369,7 +374,7 @@ def compilation_for(problem: Any, planner: str = "auto", *, kind: Any = None) ->
     if not feats & _NUMERIC or feats & _TEMPORAL or (name != "auto" and not planners.on_compilation(name)):
         return None
     t0 = time.monotonic()
-    comp = compile_bounded_ints(problem)
+    comp = compile_bounded_ints(problem, names)
     log.info("%s (%.3f s)", comp.summary(), time.monotonic() - t0)
     return comp
 
@@ -415,18 +420,18 @@ def job_solve(payload: dict) -> dict:
                 return SolveResult(status="unsupported", planner=payload.get("planner"), message=why).model_dump(
                     mode="json")
             timeout *= share
-        res = solve_problem(parsed.problem, planner, timeout)
+        res = solve_problem(parsed.problem, planner, timeout, names=parsed.names)
         if why:
             res.planner_reason = f"{why}; {res.planner_reason}"
     except TapasError as exc:
         return {"error": exc.to_info().model_dump(mode="json")}
-    explain_result(res, parsed.problem)
-    if parsed.normalized.notes:
-        res.message = (res.message or "") + " (PDDL notes: " + "; ".join(parsed.normalized.notes) + ")"
+    explain_result(res, parsed.problem, parsed.names)
+    if parsed.notes:
+        res.message = (res.message or "") + " (PDDL notes: " + "; ".join(parsed.notes) + ")"
     return res.model_dump(mode="json")
 
 
-def explain_result(res: SolveResult, problem: Any) -> SolveResult:
+def explain_result(res: SolveResult, problem: Any, names: NameMap = NO_NAMES) -> SolveResult:
     """Say why: an unsolvable result gets the goal atoms that are unreachable even ignoring delete
     effects (message, ``error.hint``, ``error.details.unreachable_goals``) and whether it is a proof
     (``error.details.proven``; the hint says to try another planner when it is not); an empty plan says that
@@ -434,7 +439,7 @@ def explain_result(res: SolveResult, problem: Any) -> SolveResult:
     if res.status == "unsolvable":
         unreachable = relaxed_unreachable_goals(problem)
         if unreachable:
-            unreachable = [names_of(problem).display(a) for a in unreachable]
+            unreachable = [names.display(a) for a in unreachable]
         if unreachable:
             res.message = (res.message or "no plan") + "; unreachable goal atom(s): " + ", ".join(unreachable[:20])
         hint = unsolvable_hint(unreachable)
@@ -450,7 +455,7 @@ def explain_result(res: SolveResult, problem: Any) -> SolveResult:
     return res
 
 
-def no_plan_facts(problem: Any) -> dict:
+def no_plan_facts(problem: Any, names: NameMap = NO_NAMES) -> dict:
     """Facts for a problem without a plan: ``{"unreachable": goal atoms unreachable ignoring deletes
     (None: not analysed), "ground_actions": estimate, "analysed": "original" | "bounded-integer
     compilation" | None}``. A numeric problem is analysed on its bounded-integer compilation (same
@@ -462,7 +467,7 @@ def no_plan_facts(problem: Any) -> dict:
         log.debug("grounding estimate unavailable: %r", exc)
     target, label = problem, "original"
     try:
-        comp = compilation_for(problem)  # None: not numeric (or temporal), analysed as it is
+        comp = compilation_for(problem, names=names)  # None: not numeric (or temporal), analysed as it is
     except Exception as exc:  # noqa: BLE001
         log.debug("compilation for the analysis failed: %r", exc)
         target = None
@@ -472,7 +477,7 @@ def no_plan_facts(problem: Any) -> dict:
     if target is not None:
         found = relaxed_unreachable_goals(target)
         if found is not None:
-            out["unreachable"] = [names_of(problem).display(a) for a in found]
+            out["unreachable"] = [names.display(a) for a in found]
             out["analysed"] = label
     return out
 

@@ -1,8 +1,9 @@
 """Plan validation with unified-planning: verdict, first inapplicable step, unsatisfied goals.
 
 Plans are given in the ORIGINAL PDDL names (as printed by :mod:`tapas_mcp.planning.solver`):
-:func:`validate_plan` maps them to the internal names of a problem parsed by
-:func:`tapas_mcp.planning.pddl_io.parse_pddl` (its ``pddl.names.NameMap``), builds a UP plan, runs UP's
+:func:`validate_plan` maps them to the internal names of a problem read by
+:func:`tapas_mcp.planning.pddl_io.load_pddl` (the ``names=`` its result carries: a ``pddl.names.NameMap``),
+builds a UP plan, runs UP's
 ``SequentialPlanValidator`` for the verdict and, when the plan is invalid, replays it on UP's
 sequential simulator to find the first inapplicable step and which preconditions fail.
 
@@ -17,9 +18,9 @@ from typing import Any
 
 from tapas_mcp.errors import PDDLError
 from tapas_mcp.planning._up import silence
-from tapas_mcp.planning.pddl.names import names_of
+from tapas_mcp.planning.pddl.names import NO_NAMES, NameMap
 from tapas_mcp.planning.pddl.sexpr import DEFAULT_MAX_BYTES
-from tapas_mcp.planning.pddl_io import parse_pddl
+from tapas_mcp.planning.pddl_io import load_pddl
 from tapas_mcp.results import PlanStep, ValidationResult
 
 __all__ = ["parse_plan_text", "validate_plan", "validate", "validate_against_pddl", "to_up_plan", "from_up_plan",
@@ -72,11 +73,11 @@ def _type_name(t: Any) -> str:
     return getattr(t, "name", None) or str(t)
 
 
-def to_up_plan(problem: Any, steps: list[PlanStep]) -> Any:
-    """Build a UP ``SequentialPlan`` from steps in original names (raises ``_StepError``)."""
+def to_up_plan(problem: Any, steps: list[PlanStep], names: NameMap = NO_NAMES) -> Any:
+    """Build a UP ``SequentialPlan`` from steps in original names (``names``: the map back of the
+    reader's renames; raises ``_StepError``)."""
     from unified_planning.plans import ActionInstance, SequentialPlan  # heavy (UP): on first use
 
-    names = names_of(problem)
     actions = []
     for i, st in enumerate(steps):
         cands = [problem.action(n) for n in names.internal_actions(st.action.lower()) if problem.has_action(n)]
@@ -110,15 +111,12 @@ def to_up_plan(problem: Any, steps: list[PlanStep]) -> Any:
     return SequentialPlan(actions, environment=problem.environment)
 
 
-def from_up_plan(problem: Any, plan: Any) -> list[PlanStep]:
-    """UP sequential plan -> steps with the original PDDL names."""
-    names = names_of(problem)
+def from_up_plan(problem: Any, plan: Any, names: NameMap = NO_NAMES) -> list[PlanStep]:
+    """UP sequential plan -> steps with the original PDDL names (``names.map_back_action_instance``)."""
     out = []
     for i, ai in enumerate(plan.actions):
-        args = []
-        for p in ai.actual_parameters:
-            args.append(names.obj(p.object().name) if p.is_object_exp() else str(p))
-        out.append(PlanStep(index=i, action=names.action(ai.action.name), args=args))
+        action, args = names.map_back_action_instance(ai)
+        out.append(PlanStep(index=i, action=action, args=args))
     return out
 
 
@@ -149,14 +147,14 @@ def _failed_conjuncts(problem: Any, state: Any, goals: list) -> list:
     return out
 
 
-def check_up_plan(problem: Any, up_plan: Any) -> tuple[ValidationResult, dict]:
-    """Validate a UP plan: (result, metric evaluations {metric class name: value})."""
+def check_up_plan(problem: Any, up_plan: Any, names: NameMap = NO_NAMES) -> tuple[ValidationResult, dict]:
+    """Validate a UP plan: (result, metric evaluations {metric class name: value}); messages in the
+    original names (``names``)."""
     # heavy (UP): on first use
     from unified_planning.engines.sequential_simulator import UPSequentialSimulator
     from unified_planning.engines.plan_validator import SequentialPlanValidator
 
     silence(problem.environment)
-    names = names_of(problem)
     res = SequentialPlanValidator(environment=problem.environment).validate(problem, up_plan)
     metrics = {type(k).__name__: v for k, v in (res.metric_evaluations or {}).items()}
     if res.status.name == "VALID":
@@ -164,7 +162,7 @@ def check_up_plan(problem: Any, up_plan: Any) -> tuple[ValidationResult, dict]:
     # details: replay on the simulator
     sim = UPSequentialSimulator(problem, error_on_failed_checks=False)
     state = sim.get_initial_state()
-    steps = from_up_plan(problem, up_plan)
+    steps = from_up_plan(problem, up_plan, names)
     for i, ai in enumerate(up_plan.actions):
         try:
             unsat, reason = sim.get_unsatisfied_conditions(state, ai)
@@ -191,8 +189,9 @@ def check_up_plan(problem: Any, up_plan: Any) -> tuple[ValidationResult, dict]:
                             reason=f"invalid plan ({res.reason.name.lower() if res.reason else 'unknown reason'})"), metrics
 
 
-def validate_plan(problem: Any, plan: list[PlanStep] | str | Any) -> ValidationResult:
-    """Validate ``plan`` (steps, plan text, or a UP SequentialPlan) on a UP ``problem``.
+def validate_plan(problem: Any, plan: list[PlanStep] | str | Any, *, names: NameMap = NO_NAMES) -> ValidationResult:
+    """Validate ``plan`` (steps, plan text, or a UP SequentialPlan) on a UP ``problem``; ``names``: the map
+    back of the reader's renames (``load_pddl(...).names``), so steps in the user's names are understood.
 
     Never raises for a bad plan: an unreadable line, unknown action/object, wrong arity or type,
     an inapplicable step (``failed_step``, 0-based) and unmet goals (``unsatisfied_goals``) are all
@@ -207,12 +206,12 @@ def validate_plan(problem: Any, plan: list[PlanStep] | str | Any) -> ValidationR
     elif isinstance(plan, (list, tuple)):
         steps = [s if isinstance(s, PlanStep) else PlanStep.model_validate(s) for s in plan]
     else:
-        return check_up_plan(problem, plan)[0]
+        return check_up_plan(problem, plan, names)[0]
     try:
-        up_plan = to_up_plan(problem, steps)
+        up_plan = to_up_plan(problem, steps, names)
     except _StepError as exc:
         return ValidationResult(valid=False, validator=VALIDATOR_NAME, failed_step=exc.index, reason=exc.reason)
-    return check_up_plan(problem, up_plan)[0]
+    return check_up_plan(problem, up_plan, names)[0]
 
 
 validate = validate_plan
@@ -220,21 +219,21 @@ validate = validate_plan
 
 def validate_against_pddl(domain_text: str | bytes, problem_text: str | bytes, plan: list[PlanStep] | str, *,
                           max_bytes: int | None = None) -> ValidationResult:
-    """Parse ground-truth PDDL (normalised like :func:`parse_pddl`) and validate ``plan`` on it.
+    """Parse ground-truth PDDL (normalised like :func:`~tapas_mcp.planning.pddl_io.load_pddl`) and validate ``plan`` on it.
 
     For the LLM+P tyreworld benchmark pass ``domain_validation.pddl`` to follow LLM+P's VAL
     protocol; ``domain.pddl`` works too and is stricter (it also checks the ``(have <tool>)`` facts).
     """
-    problem = parse_pddl(domain_text, problem_text, max_bytes=max_bytes or DEFAULT_MAX_BYTES)
-    return validate_plan(problem, plan)
+    parsed = load_pddl(domain_text, problem_text, max_bytes=max_bytes or DEFAULT_MAX_BYTES)
+    return validate_plan(parsed.problem, plan, names=parsed.names)
 
 
 def job_validate(payload: dict) -> dict:
     """Sandbox job ``validate``: ``{"domain", "problem", "plan": [PlanStep json] | str}`` ->
     ``ValidationResult`` json, or ``{"error": ErrorInfo json}`` for bad PDDL."""
     try:
-        problem = parse_pddl(payload["domain"], payload["problem"],
-                             max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
+        parsed = load_pddl(payload["domain"], payload["problem"],
+                           max_bytes=int(payload.get("max_bytes") or DEFAULT_MAX_BYTES))
     except PDDLError as exc:
         return {"error": exc.to_info().model_dump(mode="json")}
     plan = payload.get("plan")
@@ -244,4 +243,4 @@ def job_validate(payload: dict) -> dict:
         except Exception as exc:  # pydantic ValidationError
             return ValidationResult(valid=False, validator=VALIDATOR_NAME,
                                     reason=f"the plan is not a list of steps: {str(exc)[:300]}").model_dump(mode="json")
-    return validate_plan(problem, plan).model_dump(mode="json")
+    return validate_plan(parsed.problem, plan, names=parsed.names).model_dump(mode="json")

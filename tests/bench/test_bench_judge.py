@@ -26,7 +26,8 @@ def _files(tmp_path, llmp_dir, domain: str, n: int, reshape, rename: dict[str, s
         init = init.replace(f"Object('{old}',", f"Object('{new}',")
     model = tmp_path / "model.json"
     model.write_text(json.dumps({"domain": code.domain, "initial_state": init, "goal": code.goal}))
-    res = solve_problem(load_pddl(dom, prob).problem, timeout_s=120)
+    parsed = load_pddl(dom, prob)
+    res = solve_problem(parsed.problem, timeout_s=120, names=parsed.names)
     assert res.status == "solved"
     rows = [reshape(s.action, [rename.get(a, a) for a in s.args]) for s in res.plan]
     plan = tmp_path / "plan.json"

@@ -158,10 +158,11 @@ TYRE_PLAN = ("open boot", "fetch wrench boot", "fetch jack boot", "loosen nut1 h
 
 
 def _validate(domain: str, problem: str, plan):
-    from tapas_mcp.planning.pddl_io import parse_pddl
+    from tapas_mcp.planning.pddl_io import load_pddl
     from tapas_mcp.planning.validate import validate_plan
 
-    return validate_plan(parse_pddl(domain, problem), plan)
+    parsed = load_pddl(domain, problem)
+    return validate_plan(parsed.problem, plan, names=parsed.names)
 
 
 def _valid(domain: str, problem: str, plan) -> bool:

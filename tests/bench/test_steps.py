@@ -12,7 +12,7 @@ import pytest
 
 from tapas_mcp.bench.judge import GroundTruth, judge_plan
 from tapas_mcp.planning.mapping.steps import correspond, step_action_candidates
-from tapas_mcp.planning.pddl_io import load_pddl, parse_pddl
+from tapas_mcp.planning.pddl_io import load_pddl
 from tapas_mcp.planning.solver import solve_problem
 from tapas_mcp.planning.validate import validate_against_pddl, validate_plan
 from tapas_mcp.results import PlanStep
@@ -27,7 +27,8 @@ def _gt(llmp_dir, domain: str, n: int) -> GroundTruth:
 
 
 def _gt_plan(gt: GroundTruth) -> list[PlanStep]:
-    res = solve_problem(load_pddl(gt.vdomain, gt.problem).problem, timeout_s=120)
+    parsed = load_pddl(gt.vdomain, gt.problem)
+    res = solve_problem(parsed.problem, timeout_s=120, names=parsed.names)
     assert res.status == "solved", res.message
     return res.plan
 
@@ -174,7 +175,7 @@ def _completions(gen: PlanStep, gt: GroundTruth) -> list[str]:
 def _valid_completions(gen: list[PlanStep], gt: GroundTruth) -> set[tuple[str, ...]]:
     """Every completion validated by the validator (a prefix it reports failing skips the plans
     that share it: the validator's own verdict, not a shortcut of ours)."""
-    problem = parse_pddl(gt.vdomain, gt.problem)
+    parsed = load_pddl(gt.vdomain, gt.problem)
     options = [_completions(s, gt) for s in gen]
     dead: set[tuple[str, ...]] = set()
     valid = set()
@@ -183,7 +184,7 @@ def _valid_completions(gen: list[PlanStep], gt: GroundTruth) -> set[tuple[str, .
             continue
         steps = [PlanStep(index=i, action=t.split("(")[0], args=re.findall(r"[\w-]+", t.split("(", 1)[1]))
                  for i, t in enumerate(combo)]
-        v = validate_plan(problem, steps)
+        v = validate_plan(parsed.problem, steps, names=parsed.names)
         if v.valid:
             valid.add(combo)
         elif v.failed_step is not None:

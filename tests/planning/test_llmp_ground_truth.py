@@ -82,7 +82,7 @@ def test_ground_truth(domain, num, domains, llmp_dir, runtime):
     assert res.validation is not None and res.validation.valid, res.validation
     # the plan as text in the ORIGINAL names, against the ground truth parsed from the original files
     plan_text = "\n".join(f"({s.action} {' '.join(s.args)})" for s in res.plan)
-    v = validate_plan(parsed.problem, plan_text)
+    v = validate_plan(parsed.problem, plan_text, names=parsed.names)
     assert v.valid, v
     if domain == "tyreworld":
         v2 = validate_against_pddl((llmp_dir / domain / "domain_validation.pddl").read_text(), problem_text, res.plan)

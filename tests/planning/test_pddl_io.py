@@ -7,7 +7,6 @@ import time
 import pytest
 
 from tapas_mcp.errors import PDDLError
-from tapas_mcp.planning.pddl.names import names_of
 from tapas_mcp.planning.pddl.normalize import normalize_pddl
 from tapas_mcp.planning.pddl.sexpr import MAX_DEPTH
 from tapas_mcp.planning.pddl_io import load_pddl, parse_pddl, write_pddl
@@ -190,10 +189,10 @@ def test_either_in_action_parameters_is_expanded_and_mapped_back():
     from tapas_mcp.planning.solver import solve_problem
 
     r = load_pddl(EITHER_DOMAIN, EITHER_PROBLEM)
-    names = names_of(r.problem)
+    names = r.names
     assert sorted(a.name for a in r.problem.actions) == ["grab--crate", "grab--transitarea"]
     assert names.action("grab--crate") == "grab"
-    res = solve_problem(r.problem, timeout_s=30)
+    res = solve_problem(r.problem, timeout_s=30, names=r.names)
     assert res.status == "solved"
     assert [s.text() for s in res.plan] == ["grab(h, c1, d)"]
 
@@ -229,13 +228,13 @@ def test_name_clash_renamed_and_mapped_back():
     assert p.has_object("open-o")  # object 'open' clashes with action 'open'
     notes = " ".join(r.normalized.notes)
     assert "'up-p'" in notes and "'open-o'" in notes
-    res = solve_problem(p, timeout_s=30)
+    res = solve_problem(p, timeout_s=30, names=r.names)
     assert res.status == "solved", res
     texts = [s.text() for s in res.plan]
     assert "up(r, t1, open)" in texts and all("-o" not in t and "-p" not in t for t in texts)
     # the plan in original names validates; the goal report speaks original names too
-    assert validate_plan(p, res.plan).valid
-    bad = validate_plan(p, "(open t1)")
+    assert validate_plan(p, res.plan, names=r.names).valid
+    bad = validate_plan(p, "(open t1)", names=r.names)
     assert bad.valid is False and bad.unsatisfied_goals == ["at(r, open)"]
 
 
@@ -264,3 +263,27 @@ def test_undeclared_domain_constant_without_problem_is_an_error():
     e = _err(CONST_DOMAIN)
     assert "'wrench'" in e.message and "loosen" in e.message and ":constants" in e.hint
     assert e.details["line"] == 4
+
+
+def test_the_map_back_travels_with_the_result_not_on_the_problem():
+    """The reader's renames come back through ``ParsedPDDL.names`` (passed as ``names=``), not as state on
+    the UP problem: dropping the map reports the internal names, passing it the user's (issue 23)."""
+    from tapas_mcp.planning.jobs import JOBS
+    from tapas_mcp.planning.solver import solve_problem
+    from tapas_mcp.planning.validate import validate_plan
+
+    r = load_pddl(CLASH_DOMAIN, CLASH_PROBLEM)
+    assert not [a for a in vars(r.problem) if a.startswith("_tapas")]  # nothing attached to UP's object
+    with pytest.raises(Exception):  # frozen: the map of a result cannot be edited afterwards
+        r.names.objects = {}
+    dropped = solve_problem(r.problem, timeout_s=30)  # the map back left out: UP's internal names show
+    assert dropped.status == "solved" and "up(r, t1, open-o)" in [s.text() for s in dropped.plan]
+    kept = solve_problem(r.problem, timeout_s=30, names=r.names)
+    assert "up(r, t1, open)" in [s.text() for s in kept.plan]
+    assert validate_plan(r.problem, kept.plan, names=r.names).valid
+    assert not validate_plan(r.problem, kept.plan).valid  # without the map, 'open' is no object of the problem
+    # the sandbox jobs thread it themselves: plans and goal reports in the user's names
+    job = JOBS["solve"]({"domain": CLASH_DOMAIN, "problem": CLASH_PROBLEM, "timeout_s": 30})
+    assert "up(r, t1, open)" in [f"{s['action']}({', '.join(s['args'])})" for s in job["plan"]]
+    bad = JOBS["validate"]({"domain": CLASH_DOMAIN, "problem": CLASH_PROBLEM, "plan": "(open t1)"})
+    assert bad["unsatisfied_goals"] == ["at(r, open)"]

@@ -12,7 +12,6 @@ from tapas_mcp.errors import InvalidInput, PDDLError
 from tapas_mcp.ops.replan import world_atom
 from tapas_mcp.planning.mapping.facts import facts_from_pddl, ground_truth_info
 from tapas_mcp.planning.pddl.sexpr import flat_atom, read_sexprs, render
-from tapas_mcp.planning.pddl.names import names_of
 from tapas_mcp.planning.pddl_io import load_pddl, write_pddl
 
 DOMAIN = """(define (domain bw) (:requirements :strips :typing)
@@ -72,8 +71,8 @@ def test_facts_of_ups_writer_and_of_every_ground_truth(llmp_dir):
             facts = facts_from_pddl(dom, prob.read_text())
             assert facts.init and facts.goal, (d.name, prob.name)
             if n == 0:  # one UP parse per domain (the slow part)
-                problem = load_pddl(dom, prob.read_text()).problem
-                names = names_of(problem)
+                parsed = load_pddl(dom, prob.read_text())
+                problem, names = parsed.problem, parsed.names
                 assert set(facts.objects) == {names.obj(o.name) for o in problem.all_objects}, d.name
 
 

@@ -42,7 +42,7 @@ def test_a_kind_without_a_second_slot_answers_the_second_job_at_once():
 
 def test_the_second_job_gets_its_share_of_the_budget(monkeypatch):
     seen = []
-    monkeypatch.setattr(solver, "solve_problem", lambda problem, planner, timeout: seen.append((planner, timeout))
+    monkeypatch.setattr(solver, "solve_problem", lambda problem, planner, timeout, **kw: seen.append((planner, timeout))
                         or solver.SolveResult(status="timeout", planner=planner))
     hmax = dataclasses.replace(portfolio.SCHEDULE["classical"][1], planner="fast-downward-opt", share=0.5)
     monkeypatch.setitem(portfolio.SCHEDULE, "classical", (portfolio.SCHEDULE["classical"][0], hmax))

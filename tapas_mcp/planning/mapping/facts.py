@@ -15,7 +15,6 @@ from typing import Any
 
 from tapas_mcp.planning.mapping.info import GroundTruthInfo, ProblemFacts
 from tapas_mcp.planning.pddl.decls import Decl, conjuncts, decl_type, parse_domain, parse_problem
-from tapas_mcp.planning.pddl.names import names_of
 from tapas_mcp.planning.pddl.sexpr import DEFAULT_MAX_BYTES, SList, Source, clean_text, flat_atom
 from tapas_mcp.planning.pddl_io import load_pddl  # UP itself is imported by load_pddl, on first use
 
@@ -74,8 +73,8 @@ def ground_truth_info(domain_pddl: str, problem_pddl: str) -> GroundTruthInfo:
 
     Parsed in this process with our reader and normaliser (trusted benchmark files only).
     """
-    problem = load_pddl(domain_pddl, problem_pddl).problem
-    names = names_of(problem)
+    parsed = load_pddl(domain_pddl, problem_pddl)
+    problem, names = parsed.problem, parsed.names
     actions: dict[str, list[list[str]]] = {}
     for a in problem.actions:
         actions.setdefault(names.action(a.name), []).append([p.type.name for p in a.parameters])

@@ -39,7 +39,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from tapas_mcp.planning.mapping.names import action_candidates
 from tapas_mcp.planning.mapping.plans import assignments
-from tapas_mcp.planning.pddl.names import names_of
+from tapas_mcp.planning.pddl.names import NO_NAMES, NameMap
 from tapas_mcp.results import PlanStep
 
 __all__ = ["GroundModel", "STEP_NODES", "STEP_SECONDS", "StepJudgement", "Unsupported", "correspond",
@@ -75,10 +75,10 @@ def _ground(refs: tuple, args: tuple[str, ...]) -> tuple[str, ...]:
 
 
 class GroundModel:
-    """A grounded STRIPS view of a parsed ground-truth problem, in original PDDL names."""
+    """A grounded STRIPS view of a parsed ground-truth problem, in original PDDL names (``names``: the
+    reader's map back, ``load_pddl(...).names``)."""
 
-    def __init__(self, problem: Any) -> None:
-        names = names_of(problem)
+    def __init__(self, problem: Any, names: NameMap = NO_NAMES) -> None:
         self._obj = names.obj
         self.schemas: dict[str, list[_Schema]] = {}
         for a in problem.actions:

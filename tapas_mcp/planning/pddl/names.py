@@ -2,8 +2,14 @@
 
 UP has one namespace for types, fluents, actions and objects and no ``either`` types, so
 :mod:`tapas_mcp.planning.pddl.normalize` renames some elements; a :class:`NameMap` maps each internal
-(UP) name back to the original PDDL name, so plans and messages use the user's names. A problem read
-by :func:`tapas_mcp.planning.pddl_io.load_pddl` carries its map (:func:`names_of`).
+(UP) name back to the original PDDL name, so plans and messages use the user's names.
+
+The map is part of the rewrite's result, never state on the UP problem (the way UP's compilers return a
+``CompilerResult`` with ``map_back_action_instance``): :func:`tapas_mcp.planning.pddl_io.load_pddl` returns
+a :class:`~tapas_mcp.planning.pddl_io.ParsedPDDL` (problem, ``names``, ``notes``), and the caller passes
+``names=`` to whatever reports plans or messages in the user's names (``solver.solve_problem``,
+``validate.validate_plan``, ``simulate.simulate``, ``mapping.steps.GroundModel`` ...). A problem built
+from code has no renames: the empty map (:data:`NO_NAMES`) is the default.
 """
 
 from __future__ import annotations
@@ -12,14 +18,12 @@ import re
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["NameMap", "attach_names", "names_of"]
-
-_NAMES_ATTR = "_tapas_pddl_names"
+__all__ = ["NO_NAMES", "NameMap"]
 
 
-@dataclass
+@dataclass(frozen=True)
 class NameMap:
-    """Internal (UP) names -> original PDDL names, for names the normaliser changed."""
+    """Internal (UP) names -> original PDDL names, for names the normaliser changed (read-only)."""
 
     actions: dict[str, str] = field(default_factory=dict)
     objects: dict[str, str] = field(default_factory=dict)
@@ -60,12 +64,11 @@ class NameMap:
         data = data or {}
         return cls(**{k: dict(data.get(k) or {}) for k in ("actions", "objects", "fluents", "types")})
 
+    def map_back_action_instance(self, ai: Any) -> tuple[str, list[str]]:
+        """A UP action instance of the renamed problem -> (original action name, original argument names)."""
+        return self.action(ai.action.name), [self.obj(p.object().name) if p.is_object_exp() else str(p)
+                                              for p in ai.actual_parameters]
 
-def attach_names(problem: Any, names: NameMap) -> None:
-    """Attach ``names`` to a UP problem read from normalised PDDL (read back by :func:`names_of`)."""
-    setattr(problem, _NAMES_ATTR, names)
 
-
-def names_of(problem: Any) -> NameMap:
-    """The :class:`NameMap` attached to a problem read by ``pddl_io.load_pddl`` (empty otherwise)."""
-    return getattr(problem, _NAMES_ATTR, None) or NameMap()
+#: the map of a problem nothing renamed (one built from code)
+NO_NAMES = NameMap()
