@@ -27,8 +27,7 @@ def test_atoms_read_as_before(atom):
 
 
 def test_the_validator_grounds_a_camel_case_atom_through_the_reader():
-    from tapas_mcp.agents.executor import WorldView
-    from tapas_mcp.agents.validator import ground_atom
+    from tapas_mcp.agents.validator import WorldView, ground_atom  # WorldView as the validator imports it
 
     view = WorldView(world="tabletop", skills=[], kinds={"a": "block", "b": "block", "table": "table"})
     assert ground_atom("(onTable a)", view, set())[0] == "(on-table a)"
