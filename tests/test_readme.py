@@ -10,6 +10,7 @@ import pytest
 from mcp import Client
 
 from tapas_mcp.config import load_settings
+from tapas_mcp.planning.planners import NAMES
 from tapas_mcp.server import build_server
 
 REPO = Path(__file__).resolve().parents[1]
@@ -90,3 +91,12 @@ def test_relative_links_in_readme_and_docs_resolve():
             elif anchor and anchor not in {_slug(h) for h in re.findall(r"^#+ (.*)$", target.read_text(), re.M)}:
                 bad.append(f"{page.name}: {link} (no such heading)")
     assert not bad, bad
+
+
+def test_the_solve_row_names_exactly_the_planner_table():
+    """The README's planner values for `solve` are the planner table's names (plus `auto`), in its order:
+    a planner added to or removed from planning/planners.py without the README fails here."""
+    row = next(line for line in README.read_text(encoding="utf-8").splitlines() if line.startswith("| `solve` |"))
+    listed = re.search(r"`planner\?` \(([^)]*)\)", row)
+    assert listed, "the solve row lost its planner list"
+    assert re.findall(r"`([^`]+)`", listed.group(1)) == ["auto", *NAMES]
