@@ -48,6 +48,18 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def _stale(host: str, pid: int, stamp: str, max_age_s: float) -> bool:
+    """The one staleness rule of both lease kinds: its process died (same host, pid gone), or its
+    time ``stamp`` (ISO, UTC) is older than ``max_age_s``."""
+    oldest = (datetime.now(timezone.utc) - timedelta(seconds=max_age_s)).isoformat(timespec="microseconds")
+    return (host == socket.gethostname() and not _pid_alive(pid)) or stamp < oldest
+
+
+def _check_holder(holder: Any) -> None:
+    if not isinstance(holder, str) or not _TOOL_RE.fullmatch(holder):
+        raise InvalidInput(f"invalid lease holder {holder!r}", details={"field": "holder"})
+
+
 class Leases:
     """The lease methods of the store (they use its transactions and its owner check)."""
 
@@ -57,8 +69,7 @@ class Leases:
         :meth:`delete` refuses meanwhile, in this process and in any other sharing the database.
         A lease left by a process that died is stale (same host, its pid gone) and ignored."""
         validate_workspace_id(ws)
-        if not isinstance(holder, str) or not _TOOL_RE.fullmatch(holder):
-            raise InvalidInput(f"invalid lease holder {holder!r}", details={"field": "holder"})
+        _check_holder(holder)
         with self._tx(write=True) as conn:
             self._require(conn, ws)
             lease_id = self._db.insert(
@@ -82,17 +93,14 @@ class Leases:
         :data:`WORLD_LEASE_RENEW_S` (a background thread), and it is released on every exit."""
         if not isinstance(world, str) or not _TOOL_RE.fullmatch(world):
             raise InvalidInput(f"invalid world name {world!r}", details={"field": "world"})
-        if not isinstance(holder, str) or not _TOOL_RE.fullmatch(holder):
-            raise InvalidInput(f"invalid lease holder {holder!r}", details={"field": "holder"})
+        _check_holder(holder)
         token = f"{self.replica}:{secrets.token_hex(4)}"
         here, pid = socket.gethostname(), os.getpid()
         with self._tx(write=True) as conn:
             row = conn.execute("SELECT token, host, pid, renewed_at FROM world_leases WHERE world = ?",
                                (world,)).fetchone()
             if row is not None:
-                oldest = (datetime.now(timezone.utc) - timedelta(seconds=WORLD_LEASE_MAX_AGE_S)).isoformat(
-                    timespec="microseconds")
-                if not ((row[1] == here and not _pid_alive(row[2])) or row[3] < oldest):
+                if not _stale(row[1], row[2], row[3], WORLD_LEASE_MAX_AGE_S):
                     raise Busy(f"another execute_plan is running in the {world} world",
                                hint="retry when it has finished", details={"world": world})
                 log.warning("world lease on %s taken over from a stale holder", world)
@@ -128,13 +136,8 @@ class Leases:
     def _live_leases(conn: Any, ws: str) -> list[tuple[str, int]]:
         """``(holder, lease id)`` of the leases on ``ws`` whose process may still run (and that are
         younger than :data:`LEASE_MAX_AGE_S`, so a reused pid cannot block a workspace forever)."""
-        here = socket.gethostname()
-        oldest = (datetime.now(timezone.utc) - timedelta(seconds=LEASE_MAX_AGE_S)).isoformat(timespec="microseconds")
-        live = []
-        for lease_id, holder, host, pid, created in conn.execute(
-                "SELECT id, holder, host, pid, created_at FROM leases WHERE workspace_id = ?", (ws,)).fetchall():
-            if (host == here and not _pid_alive(pid)) or created < oldest:
-                continue
-            live.append((holder, lease_id))
-        return live
+        rows = conn.execute("SELECT id, holder, host, pid, created_at FROM leases WHERE workspace_id = ?",
+                            (ws,)).fetchall()
+        return [(holder, lease_id) for lease_id, holder, host, pid, created in rows
+                if not _stale(host, pid, created, LEASE_MAX_AGE_S)]
 
