@@ -36,7 +36,8 @@ from mcp_types import ElicitResult
 from tapas_bench.replicas import Deployment, client, data
 from tapas_mcp.workspaces.store import SCHEMA_VERSION
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_GOAL, BLOCKSWORLD_INIT
-from tests.server.test_http_stateless import BW, SCRIPT_A, SCRIPT_B, _Router
+from tests.server._replicas import Router
+from tests.server.test_http_stateless import BW, SCRIPT_A, SCRIPT_B
 from tests.server.test_llm_tools import ANSWERS
 from tests.server.test_stdio_questions import PLAN
 
@@ -236,13 +237,10 @@ async def test_kill_replica_1_during_solve_and_a_pending_question(deployment):
             await answer.wait()
             return ElicitResult(action="accept", content=ANSWERS)
 
-        calls = {"n": 0}
+        def pick(method: str, n: int) -> int:
+            return port["r1"] if n <= 1 else port["balancer"]
 
-        def pick(method: str) -> int:
-            calls["n"] += method == "tools/call"
-            return port["r1"] if calls["n"] <= 1 else port["balancer"]
-
-        router = _Router(pick)
+        router = Router(pick)
 
         async def modern() -> dict:
             async with client(r1, deployment.token, transport=router, elicitation_callback=elicit) as c:
@@ -268,7 +266,7 @@ async def test_kill_replica_1_during_solve_and_a_pending_question(deployment):
     resumed = await mrtr
     assert resumed["status"] == "solved" and resumed["solve"]["validation"]["valid"] is True, resumed
     assert [s["stage"] for s in resumed["stages"]] == ["initial_state", "goal"]  # continued on replica 2
-    assert [p for m, p in router.log if m == "tools/call"] == [port["r1"], port["balancer"]], router.log
+    assert [p for m, p, _ in router.log if m == "tools/call"] == [port["r1"], port["balancer"]], router.log
     assert not Path(f"/proc/{pid}").exists()
     assert (deployment.run_dir / "replica-1.killed").exists()  # down will not signal a reusable pid
     deployment.kill_replica(1)  # again: nothing to do, not an error

@@ -1,5 +1,6 @@
 """Start `serve --http --stateless` replicas as real processes over one store (the tests of
-test_http_stateless.py and test_http_owners.py), each with its scripted LLM replies."""
+test_http_stateless.py, test_http_owners.py and tests/deploy), each with its scripted LLM replies, and
+route a client's requests among them (:class:`Router`)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+import httpx2
 
 
 def free_port() -> int:
@@ -59,3 +62,28 @@ def replicas(plan: Mapping[str, tuple[Mapping[str, list], int, Mapping[str, str]
             p.kill()
         for p in procs:
             p.wait(timeout=30)
+
+
+class Router(httpx2.AsyncBaseTransport):
+    """Sends each request where ``pick(method, n)`` says (``n``: the tools/call requests so far, this
+    one included): a port, or ``(port, bearer token)``; logs ``(method, port, token)`` per request."""
+
+    def __init__(self, pick) -> None:
+        self.pick, self.log, self.inner, self.calls = pick, [], httpx2.AsyncHTTPTransport(), 0
+
+    async def handle_async_request(self, request):
+        body = json.loads(request.content or b"{}") if request.method == "POST" else {}
+        method = body.get("method", request.method) if isinstance(body, dict) else "batch"
+        if method == "tools/call":
+            self.calls += 1
+        target = self.pick(method, self.calls)
+        port, token = target if isinstance(target, tuple) else (target, None)
+        self.log.append((method, port, token))
+        request.url = request.url.copy_with(port=port)
+        request.headers["host"] = f"127.0.0.1:{port}"
+        if token is not None:
+            request.headers["authorization"] = f"Bearer {token}"
+        return await self.inner.handle_async_request(request)
+
+    async def aclose(self) -> None:
+        await self.inner.aclose()

@@ -29,7 +29,7 @@ from mcp.shared.exceptions import MCPError
 from mcp_types import ElicitResult
 
 from tests.server.conftest import data
-from tests.server._replicas import replicas as start_replicas
+from tests.server._replicas import Router, replicas as start_replicas
 from tests.server.test_http_stateless import BW, SCRIPT_A, SCRIPT_B, store_env  # noqa: F401 - a fixture
 from tests.server.test_llm_tools import ANSWERS
 from tests.server.test_stdio_questions import PLAN
@@ -62,30 +62,8 @@ def replicas(tmp_path_factory, store_env):  # noqa: F811
         yield ports
 
 
-class _Router(httpx2.AsyncBaseTransport):
-    """Sends request n to the port and with the token ``pick(method, n)`` returns; logs (method, port, token)."""
-
-    def __init__(self, pick) -> None:
-        self.pick, self.log, self.inner, self.calls = pick, [], httpx2.AsyncHTTPTransport(), 0
-
-    async def handle_async_request(self, request):
-        body = json.loads(request.content or b"{}") if request.method == "POST" else {}
-        method = body.get("method", request.method) if isinstance(body, dict) else "batch"
-        if method == "tools/call":
-            self.calls += 1
-        port, token = self.pick(method, self.calls)
-        self.log.append((method, port, token))
-        request.url = request.url.copy_with(port=port)
-        request.headers["host"] = f"127.0.0.1:{port}"
-        request.headers["authorization"] = f"Bearer {token}"
-        return await self.inner.handle_async_request(request)
-
-    async def aclose(self) -> None:
-        await self.inner.aclose()
-
-
-def _client(pick, **kw) -> tuple[Client, _Router]:
-    router = _Router(pick)
+def _client(pick, **kw) -> tuple[Client, Router]:
+    router = Router(pick)
     http = httpx2.AsyncClient(transport=router, timeout=httpx2.Timeout(30, read=120))
     return Client(streamable_http_client("http://127.0.0.1:1/mcp", http_client=http), **kw), router
 

@@ -15,7 +15,6 @@ The store is PostgreSQL (a fresh schema) when TAPAS_TEST_PG_URL is set, else one
 
 from __future__ import annotations
 
-import json
 import os
 import secrets
 import subprocess
@@ -34,7 +33,7 @@ from tapas_mcp.llm import tool_reply
 from tests.agents.conftest import ok, py
 from tests.agents.scenarios import COLOUR_DOMAIN, COLOUR_INIT
 from tests.fixtures.up_code import BLOCKSWORLD_DOMAIN, BLOCKSWORLD_INIT
-from tests.server._replicas import replicas as start_replicas
+from tests.server._replicas import Router, replicas as start_replicas
 from tests.server.conftest import data
 from tests.server.test_llm_tools import ANSWERS, QUESTIONS
 from tests.server.test_stdio_questions import PLAN
@@ -101,26 +100,7 @@ def replicas(tmp_path_factory, store_env):
         yield ports
 
 
-class _Router(httpx2.AsyncBaseTransport):
-    """Sends each request to the port ``pick(method)`` names; records (method, port) per request."""
-
-    def __init__(self, pick) -> None:
-        self.pick, self.log, self.inner = pick, [], httpx2.AsyncHTTPTransport()
-
-    async def handle_async_request(self, request):
-        body = json.loads(request.content or b"{}") if request.method == "POST" else {}
-        method = body.get("method", request.method) if isinstance(body, dict) else "batch"
-        port = self.pick(method)
-        self.log.append((method, port))
-        request.url = request.url.copy_with(port=port)
-        request.headers["host"] = f"127.0.0.1:{port}"
-        return await self.inner.handle_async_request(request)
-
-    async def aclose(self) -> None:
-        await self.inner.aclose()
-
-
-def _client(router: _Router, port: int, **kw) -> Client:
+def _client(router: Router, port: int, **kw) -> Client:
     http = httpx2.AsyncClient(transport=router, timeout=httpx2.Timeout(30, read=120))
     return Client(streamable_http_client(f"http://127.0.0.1:{port}/mcp", http_client=http), **kw)
 
@@ -128,7 +108,7 @@ def _client(router: _Router, port: int, **kw) -> Client:
 async def test_workspace_made_on_one_replica_is_read_and_solved_on_the_other(replicas, store_env):
     a, b = replicas["a"], replicas["b"]
     target = {"port": a}
-    router = _Router(lambda method: target["port"])
+    router = Router(lambda method, n: target["port"])
     domain, problem = (BW / "domain.pddl").read_text(), (BW / "problems" / "p01.pddl").read_text()
     async with _client(router, a, mode="legacy") as client:  # a session-era client: its session id means nothing to B
         assert client.protocol_version == "2025-11-25"
@@ -142,7 +122,7 @@ async def test_workspace_made_on_one_replica_is_read_and_solved_on_the_other(rep
         again = data(await client.call_tool("solve", {"workspace": ws}))
         assert again["result"]["status"] == "solved" and again["workspace"] == ws, again
         assert again["result"]["plan"] == first["result"]["plan"] and again["plan_id"] != first["plan_id"]
-    calls = [(m, p) for m, p in router.log if m == "tools/call"]
+    calls = [(m, p) for m, p, _ in router.log if m == "tools/call"]
     assert [p for _, p in calls] == [a, b, b], router.log
     sqlite_file = load_settings(env={}, home=store_env["TAPAS_HOME"]).db_path
     assert sqlite_file.exists() is ("TAPAS_DB_URL" not in store_env)  # the store the replicas shared
@@ -160,13 +140,10 @@ def test_stateless_without_a_shared_state_key_is_refused(tmp_path):
 
 async def test_mrtr_question_asked_on_one_replica_is_answered_on_the_other(replicas):
     a, b = replicas["a"], replicas["b"]
-    calls = {"n": 0}
-
-    def pick(method: str) -> int:  # the first tools/call (and anything before it) on A, the rest on B
+    def pick(method: str, n: int) -> int:  # the first tools/call (and anything before it) on A, the rest on B
         if method == "tools/call":
-            calls["n"] += 1
-            return a if calls["n"] == 1 else b
-        return a if calls["n"] == 0 else b
+            return a if n == 1 else b
+        return a if n == 0 else b
 
     asked = []
 
@@ -174,31 +151,27 @@ async def test_mrtr_question_asked_on_one_replica_is_answered_on_the_other(repli
         asked.append(params.message)
         return ElicitResult(action="accept", content=ANSWERS)
 
-    router = _Router(pick)
+    router = Router(pick)
     async with _client(router, a, elicitation_callback=elicit) as client:
         assert client.protocol_version == "2026-07-28"
         out = data(await client.call_tool("plan_task", PLAN))
     assert out["status"] == "solved" and out["solve"]["validation"]["valid"] is True, out
     assert len(asked) == 1 and "What colour is block b1?" in asked[0]
     assert [s["stage"] for s in out["stages"]] == ["initial_state", "goal"]  # continued on B, nothing redone
-    assert [p for m, p in router.log if m == "tools/call"] == [a, b], router.log
+    assert [p for m, p, _ in router.log if m == "tools/call"] == [a, b], router.log
 
 
 async def test_a_replica_with_another_state_key_refuses_the_retry(replicas):
     """The shared key is what lets B open A's request state: under another key the retry is refused
     (a protocol error naming the request state), and B runs none of the work."""
     a, b = replicas["a"], replicas["c"]
-    calls = {"n": 0}
-
-    def pick(method: str) -> int:
-        if method == "tools/call":
-            calls["n"] += 1
-        return a if calls["n"] <= 1 else b
+    def pick(method: str, n: int) -> int:
+        return a if n <= 1 else b
 
     async def elicit(context, params):
         return ElicitResult(action="accept", content=ANSWERS)
 
-    async with _client(_Router(pick), a, elicitation_callback=elicit) as client:
+    async with _client(Router(pick), a, elicitation_callback=elicit) as client:
         with pytest.raises(MCPError, match="requestState"):
             await client.call_tool("plan_task", PLAN)
 
@@ -215,7 +188,7 @@ async def test_legacy_client_gets_needs_input_on_one_replica_and_answers_on_the_
         asked.append(params.message)
         return ElicitResult(action="accept", content=ANSWERS)
 
-    router = _Router(lambda method: target["port"])
+    router = Router(lambda method, n: target["port"])
     async with _client(router, a, mode="legacy", elicitation_callback=elicit) as client:
         first = data(await client.call_tool("plan_task", PLAN))
         assert first["status"] == "needs_input" and [q["id"] for q in first["questions"]] == list(ANSWERS), first
@@ -225,4 +198,4 @@ async def test_legacy_client_gets_needs_input_on_one_replica_and_answers_on_the_
     assert asked == []
     assert out["status"] == "solved" and out["solve"]["validation"]["valid"] is True, out
     assert [s["stage"] for s in out["stages"]] == ["initial_state", "goal"]
-    assert [p for m, p in router.log if m == "tools/call"] == [a, b], router.log
+    assert [p for m, p, _ in router.log if m == "tools/call"] == [a, b], router.log
