@@ -36,18 +36,13 @@ from pathlib import Path
 from typing import Any
 
 from tapas_bench import REPO
+from tapas_bench.reliability.server import free_port
+from tapas_bench.reliability.server import structured as data
 from tapas_bench.system import hardware, llmp_dir, load_average, pct, versions
 
 __all__ = ["Deployment", "LOCAL_SH", "client", "data", "main", "render_markdown", "run_load", "start_replica"]
 
 LOCAL_SH = REPO / "deploy" / "local.sh"
-
-
-def data(result: Any) -> dict:
-    """The structured content of a tool result (or its JSON text)."""
-    if result.structured_content is not None:
-        return result.structured_content
-    return json.loads(result.content[0].text)
 
 
 def client(url: str, token: str, *, transport: Any = None, read_s: float = 300, **kw: Any):
@@ -119,16 +114,10 @@ class Deployment:
                 if r.startswith("tapas,") and r.split(",")[1] not in ("FRONTEND", "BACKEND")}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def start_replica(env: dict[str, str], token: str, home: Path, *, wait_s: float = 120) -> tuple[subprocess.Popen, str]:
     """One more stateless replica (its own process, not behind the balancer): ``env`` over a clean
     environment (no TAPAS_* of ours), its URL once it listens."""
-    port = _free_port()
+    port = free_port()
     full = {k: v for k, v in os.environ.items() if not k.startswith("TAPAS_")}
     full.update({"TAPAS_HOME": str(home), "TAPAS_HTTP_TOKEN": token, "TAPAS_HTTP_STATE_KEY": secrets.token_hex(32),
                  **env})
