@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tapas_mcp.agents.session import STATE_KEY, AgentMemory
+from tapas_mcp.agents.session import AgentMemory
 from tapas_mcp.bench.common import (
     BenchError,
     ModelConfig,
@@ -33,6 +33,7 @@ from tapas_mcp.ops import debug_ops, domain_ops, planning_ops
 from tapas_mcp.ops.authoring import submit_stage
 from tapas_mcp.ops.llm import check_plan_intent, generate_stage
 from tapas_mcp.ops.runtime import LLMServices
+from tapas_mcp.ops.state import StoredState, update_state
 
 __all__ = ["run_llmp"]
 
@@ -338,10 +339,10 @@ class _Runner:
                     out["reason"] = "the domain does not build: " + "; ".join(i.message for i in sub.issues[:3])
                     raise _Done
                 # the Domain Generator may be asked for changes: it needs its description
-                mem = AgentMemory(descriptions={"domain": self.data.domain_nl(domain)})
-                state = dict(self.rt.store.get_state(ws).state)
-                state[STATE_KEY] = mem.model_dump(mode="json")
-                self.rt.store.set_state(ws, state)
+                def with_description(st: StoredState) -> None:
+                    st.agents = AgentMemory(descriptions={"domain": self.data.domain_nl(domain)})
+
+                update_state(self.rt.store, ws, with_description)  # under the state's version, retried
                 init_text, goal_text = split_problem_text(self.data.problem_nl(domain, n))
                 for stage, text in (("initial_state", init_text), ("goal", goal_text)):
                     res = await self._generate(stage, text, ws, self.services_for(cfg), run,
